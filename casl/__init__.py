@@ -1,0 +1,63 @@
+"""CASL: Credit Assignment Safety Learning.
+
+Learn a safety value function ``h(x)`` (``h >= 0`` safe) from a person's own demonstrations,
+failed ones included, assign the blame of each failure to the samples that caused it, and keep the
+person out of ``{h < 0}`` with a real-time control-barrier safety filter.
+
+    >>> import casl
+    >>> dataset = casl.paper_dataset(seed=0)
+    >>> result = casl.fit(dataset, casl.FitConfig())
+    >>> result.model.h([[0.5, 0.4]])[0] < 0   # the obstacle's centre, never visited
+    True
+"""
+
+from casl.demonstrations import Dataset, Demonstration, load_dataset
+from casl.dynamics import ControlAffine, SingleIntegrator, Unicycle, make_dynamics
+from casl.errors import (
+    CaslError,
+    FitError,
+    InvalidConfig,
+    InvalidDemonstration,
+    InvalidFile,
+    InvalidModel,
+    InvalidWorld,
+    StorageError,
+)
+from casl.learner import CreditAssignment, FitConfig, FitResult, fit
+from casl.model import SafetyModel, load_model
+from casl.rewards import RewardConfig, RunReward, clearance_reward, ranking_rewards, rewards_from_ratings
+from casl.scenarios import PaperScenario, paper_dataset
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "CaslError",
+    "ControlAffine",
+    "CreditAssignment",
+    "Dataset",
+    "Demonstration",
+    "FitConfig",
+    "FitError",
+    "FitResult",
+    "InvalidConfig",
+    "InvalidDemonstration",
+    "InvalidFile",
+    "InvalidModel",
+    "InvalidWorld",
+    "PaperScenario",
+    "RewardConfig",
+    "RunReward",
+    "SafetyModel",
+    "SingleIntegrator",
+    "StorageError",
+    "Unicycle",
+    "__version__",
+    "clearance_reward",
+    "fit",
+    "load_dataset",
+    "load_model",
+    "make_dynamics",
+    "paper_dataset",
+    "ranking_rewards",
+    "rewards_from_ratings",
+]

@@ -1,0 +1,5 @@
+import sys
+
+from casl.cli import main
+
+sys.exit(main())

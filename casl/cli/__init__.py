@@ -1,0 +1,58 @@
+"""The ``casl`` command line.
+
+Each sub-command lives in its own module of this package that defines ``register(subparsers)``;
+the module adds its parser and sets ``func`` to a callable taking the parsed arguments and
+returning an exit code. Library errors (:class:`casl.CaslError`) and bad files become one line on
+stderr and exit code 2; no traceback reaches the user.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from casl.errors import CaslError
+
+COMMAND_MODULES = ("fit", "paper", "evaluate", "store", "serve")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="casl", description="Credit Assignment Safety Learning")
+    parser.add_argument("--version", action="version", version=_version())
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(f"casl.cli.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"casl.cli.{name}":
+                raise
+            continue  # a command not built yet
+        module.register(sub)
+    return parser
+
+
+def _version() -> str:
+    from casl import __version__
+
+    return f"casl {__version__}"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except CaslError as exc:
+        print(f"casl {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"casl {args.command}: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "), file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,247 @@
+"""Demonstrations (runs) and datasets, and the ``casl.dataset/v1`` file format.
+
+A demonstration is one run: ``states: (k, n)`` and ``controls: (k, m)`` sampled every ``dt``
+seconds, one ``label`` (``safe``, ``semisafe`` or ``failure``) and one safety ``reward`` for every
+sample of it. The data contract of the paper: ``r_f < 0`` for failures, ``0 <= r_b < r_s`` for
+semisafe and safe runs. Validation rejects anything else with a message naming the demonstration
+and the field, so a bad run never reaches the learner.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PlainSerializer,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
+
+from casl.dynamics import DYNAMICS, ControlAffine, make_dynamics
+from casl.errors import InvalidDemonstration, InvalidFile
+
+DATASET_FORMAT = "casl.dataset/v1"
+Label = Literal["safe", "semisafe", "failure"]
+SUCCESS_LABELS: tuple[Label, ...] = ("safe", "semisafe")
+
+Samples = Annotated[
+    np.ndarray,
+    PlainSerializer(lambda a: np.asarray(a).tolist(), return_type=list),
+]
+
+
+def _as_samples(value: Any, info: ValidationInfo) -> np.ndarray:
+    demo = info.data.get("id")
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise InvalidDemonstration(
+            "must be a list of equal-length lists of numbers", demonstration=demo, field=info.field_name
+        ) from exc
+    if arr.ndim != 2:
+        raise InvalidDemonstration(
+            f"must be a 2-D list (samples x dimensions), got {arr.ndim}-D",
+            demonstration=demo,
+            field=info.field_name,
+        )
+    if not np.all(np.isfinite(arr)):
+        bad = int(np.argwhere(~np.isfinite(arr))[0, 0])
+        raise InvalidDemonstration(
+            f"sample {bad} is NaN or infinite", demonstration=demo, field=info.field_name
+        )
+    arr.setflags(write=False)
+    return arr
+
+
+class Demonstration(BaseModel):
+    """One run: samples, its label and its one reward (see the module docstring)."""
+
+    model_config = ConfigDict(arbitrary_types_allowed=True, extra="allow", frozen=True)
+
+    id: str = Field(min_length=1, max_length=200)
+    label: Label
+    reward: float
+    states: Samples
+    controls: Samples
+    dt: float | None = Field(default=None, description="sample period [s]; the dataset's if None")
+    rank: int | None = Field(default=None, description="the user's rank among successful runs")
+    outcome: str | None = None
+    metadata: dict[str, Any] = Field(default_factory=dict)
+
+    _check_states = field_validator("states", "controls", mode="before")(_as_samples)
+
+    @field_validator("reward", "dt")
+    @classmethod
+    def _finite(cls, value: float | None, info: ValidationInfo) -> float | None:
+        if value is not None and not math.isfinite(value):
+            raise InvalidDemonstration(
+                "must be a finite number", demonstration=info.data.get("id"), field=info.field_name
+            )
+        return value
+
+    @model_validator(mode="after")
+    def _check_contract(self) -> Demonstration:
+        def bad(message: str, field: str) -> InvalidDemonstration:
+            return InvalidDemonstration(message, demonstration=self.id, field=field)
+
+        k = self.states.shape[0]
+        if k < 2:
+            raise bad(f"needs at least 2 samples, got {k}", "states")
+        if self.controls.shape[0] != k:
+            raise bad(f"has {self.controls.shape[0]} controls for {k} states", "controls")
+        if self.dt is not None and self.dt <= 0:
+            raise bad(f"must be positive, got {self.dt}", "dt")
+        if self.label == "failure" and self.reward >= 0:
+            raise bad(f"a failure needs a negative reward (r_f < 0), got {self.reward}", "reward")
+        if self.label != "failure" and self.reward < 0:
+            raise bad(
+                f"a {self.label} run needs a reward >= 0 (0 <= r_b < r_s), got {self.reward}",
+                "reward",
+            )
+        return self
+
+    @property
+    def is_failure(self) -> bool:
+        return self.label == "failure"
+
+    def __len__(self) -> int:
+        return int(self.states.shape[0])
+
+
+class Dataset(BaseModel):
+    """A set of runs of one dynamics model; the in-memory form of ``casl.dataset/v1``."""
+
+    model_config = ConfigDict(extra="allow", frozen=True)
+
+    format: Literal["casl.dataset/v1"] = DATASET_FORMAT
+    dynamics: str = "single_integrator"
+    dynamics_params: dict[str, Any] = Field(default_factory=dict)
+    dt: float = Field(gt=0, allow_inf_nan=False, description="default sample period [s]")
+    demonstrations: list[Demonstration] = Field(default_factory=list)
+
+    @field_validator("dynamics")
+    @classmethod
+    def _known_dynamics(cls, value: str) -> str:
+        if value not in DYNAMICS:
+            raise ValueError(f"unknown dynamics {value!r}; expected one of {sorted(DYNAMICS)}")
+        return value
+
+    @model_validator(mode="after")
+    def _check_dataset(self) -> Dataset:
+        model = self.dynamics_model()
+        seen: set[str] = set()
+        for demo in self.demonstrations:
+            if demo.id in seen:
+                raise InvalidDemonstration("id is used twice", demonstration=demo.id, field="id")
+            seen.add(demo.id)
+            if demo.states.shape[1] != model.state_dim:
+                raise InvalidDemonstration(
+                    f"states have {demo.states.shape[1]} columns; {self.dynamics} needs "
+                    f"{model.state_dim}",
+                    demonstration=demo.id,
+                    field="states",
+                )
+            if demo.controls.shape[1] != model.control_dim:
+                raise InvalidDemonstration(
+                    f"controls have {demo.controls.shape[1]} columns; {self.dynamics} needs "
+                    f"{model.control_dim}",
+                    demonstration=demo.id,
+                    field="controls",
+                )
+        safe = [d.reward for d in self.demonstrations if d.label == "safe"]
+        semisafe = [d for d in self.demonstrations if d.label == "semisafe"]
+        if safe:
+            for demo in semisafe:
+                if demo.reward >= min(safe):
+                    raise InvalidDemonstration(
+                        f"a semisafe reward must be below every safe reward (r_b < r_s); "
+                        f"{demo.reward} >= {min(safe)}",
+                        demonstration=demo.id,
+                        field="reward",
+                    )
+        return self
+
+    def dynamics_model(self) -> ControlAffine:
+        """The dynamics object the runs were recorded with."""
+        return make_dynamics(self.dynamics, **self.dynamics_params)
+
+    def dt_of(self, demo: Demonstration) -> float:
+        """The sample period of ``demo`` [s]."""
+        return demo.dt if demo.dt is not None else self.dt
+
+    @property
+    def failures(self) -> list[Demonstration]:
+        return [d for d in self.demonstrations if d.is_failure]
+
+    @property
+    def successes(self) -> list[Demonstration]:
+        return [d for d in self.demonstrations if not d.is_failure]
+
+    def with_demonstrations(self, demonstrations: list[Demonstration]) -> Dataset:
+        """A copy holding ``demonstrations`` instead (validated again)."""
+        data = self.model_dump(exclude={"demonstrations"})
+        return Dataset(**data, demonstrations=demonstrations)
+
+    def to_json_dict(self) -> dict[str, Any]:
+        return self.model_dump(mode="json", exclude_none=True)
+
+    def save(self, path: str | Path) -> None:
+        """Write ``casl.dataset/v1`` JSON to ``path``."""
+        Path(path).write_text(json.dumps(self.to_json_dict()))
+
+    @classmethod
+    def from_json_dict(cls, data: Any) -> Dataset:
+        """Validate a parsed ``casl.dataset/v1`` document; raises :class:`InvalidDemonstration`
+        or :class:`InvalidFile` naming the demonstration and field at fault."""
+        if not isinstance(data, dict):
+            raise InvalidFile("a casl dataset must be a JSON object")
+        if data.get("format") != DATASET_FORMAT:
+            raise InvalidFile(
+                f"field 'format' must be {DATASET_FORMAT!r}, got {data.get('format')!r}"
+            )
+        try:
+            return cls.model_validate(data)
+        except ValidationError as exc:
+            raise _as_casl_error(exc, data) from None
+
+
+def _as_casl_error(exc: ValidationError, data: dict[str, Any]) -> Exception:
+    """The first pydantic error, said in casl's words (demonstration id and field)."""
+    err = exc.errors()[0]
+    loc = err["loc"]
+    original = err.get("ctx", {}).get("error")
+    if isinstance(original, InvalidDemonstration):
+        return original
+    message = err["msg"].removeprefix("Value error, ")
+    if len(loc) >= 2 and loc[0] == "demonstrations" and isinstance(loc[1], int):
+        demos = data.get("demonstrations") or []
+        demo = demos[loc[1]] if loc[1] < len(demos) else None
+        demo_id = demo.get("id") if isinstance(demo, dict) else None
+        field = ".".join(str(p) for p in loc[2:]) or None
+        return InvalidDemonstration(
+            message, demonstration=str(demo_id) if demo_id is not None else f"#{loc[1]}", field=field
+        )
+    field = ".".join(str(p) for p in loc) or "document"
+    return InvalidFile(f"field {field!r}: {message}")
+
+
+def load_dataset(path: str | Path) -> Dataset:
+    """Read and validate a ``casl.dataset/v1`` JSON file."""
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise InvalidFile(f"cannot read dataset {str(path)!r}: {exc.strerror}") from exc
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InvalidFile(f"{str(path)!r} is not JSON: {exc.msg} at line {exc.lineno}") from exc
+    return Dataset.from_json_dict(data)

@@ -1,0 +1,54 @@
+"""Exceptions raised by the casl library.
+
+Every error derives from :class:`CaslError` and from the built-in exception it refines, so callers can
+catch either. The app turns them into messages for the user; the CLI into one line and a non-zero exit.
+"""
+
+from __future__ import annotations
+
+
+class CaslError(Exception):
+    """Base class of every error the casl library raises on purpose."""
+
+
+class InvalidDemonstration(CaslError, ValueError):
+    """A demonstration or dataset violates the data contract (shapes, finiteness, rewards, labels)."""
+
+    def __init__(self, message: str, *, demonstration: str | None = None, field: str | None = None):
+        where = []
+        if demonstration is not None:
+            where.append(f"demonstration {demonstration!r}")
+        if field is not None:
+            where.append(f"field {field!r}")
+        prefix = (", ".join(where) + ": ") if where else ""
+        super().__init__(prefix + message)
+        self.demonstration = demonstration
+        self.field = field
+
+
+class InvalidFile(CaslError, ValueError):
+    """A file could not be read as the format it claims (bad JSON, wrong format tag, bad field)."""
+
+
+class InvalidModel(InvalidFile):
+    """A model file or object is not a usable ``casl.model/v1`` safety model."""
+
+
+class InvalidConfig(CaslError, ValueError):
+    """A configuration value is out of its documented range."""
+
+
+class FitError(CaslError, RuntimeError):
+    """The safety program could not be solved to a usable model; the message says why and what to try."""
+
+    def __init__(self, message: str, *, status: str | None = None):
+        super().__init__(message)
+        self.status = status
+
+
+class InvalidWorld(InvalidFile):
+    """A world file does not follow the ``casl.world/v1`` schema."""
+
+
+class StorageError(CaslError, RuntimeError):
+    """The SQLite store refused an operation (missing profile, locked profile, bad PIN, ...)."""

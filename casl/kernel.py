@@ -1,0 +1,102 @@
+"""Gaussian RBF features of the safety value function, and where to put their centres.
+
+``h(p) = sum_i theta_i phi_i(p) + b`` with ``phi_i(p) = exp(-|p - c_i|^2 / (2 sigma^2))``.
+
+Centres: one per sample (the paper's choice) makes the kernel matrix numerically singular (two
+samples 2 cm apart give two almost equal columns) and the program grows with the sampling rate.
+Instead the centres sit on a square lattice of spacing ``spacing * sigma`` covering the visited
+region plus a margin, keeping only lattice nodes within ``reach * sigma`` of a sample. At a spacing
+of one sigma the Gram matrix of the lattice is well conditioned (its smallest eigenvalue is bounded
+away from zero independently of the data), the number of centres grows with the *area* visited,
+not with the number of samples, and the margin keeps ``h`` flexible just outside the data, where the
+barrier condition must still be met.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+Array = NDArray[np.float64]
+
+
+def _sq_dist(p: Array, centers: Array) -> Array:
+    return (
+        np.sum(p * p, axis=1)[:, None]
+        - 2.0 * (p @ centers.T)
+        + np.sum(centers * centers, axis=1)[None, :]
+    ).clip(min=0.0)
+
+
+def rbf_features(points: ArrayLike, centers: ArrayLike, sigma: float) -> Array:
+    """``phi_i(p_k)``: ``(k, c)`` for points ``(k, 2)`` and centres ``(c, 2)``."""
+    p = np.atleast_2d(np.asarray(points, dtype=float))
+    c = np.asarray(centers, dtype=float)
+    return np.exp(_sq_dist(p, c) / (-2.0 * sigma * sigma))
+
+
+def rbf_directional(points: ArrayLike, directions: ArrayLike, centers: ArrayLike, sigma: float) -> Array:
+    """``grad phi_i(p_k) . v_k``: ``(k, c)``; the rows of the barrier condition's Lie derivative."""
+    p = np.atleast_2d(np.asarray(points, dtype=float))
+    v = np.atleast_2d(np.asarray(directions, dtype=float))
+    c = np.asarray(centers, dtype=float)
+    phi = rbf_features(p, c, sigma)
+    # grad phi_i(p) = phi_i(p) (c_i - p) / sigma^2
+    proj = (v @ c.T) - np.sum(v * p, axis=1)[:, None]
+    return phi * proj / (sigma * sigma)
+
+
+def rbf_gram(centers: ArrayLike, sigma: float) -> Array:
+    """The Gram matrix ``K_ij = phi_i(c_j)`` of the centres: ``(c, c)``."""
+    return rbf_features(centers, centers, sigma)
+
+
+def suggest_sigma(points: ArrayLike, *, fraction: float = 1.0 / 16.0) -> float:
+    """A width from the data alone: ``fraction`` of the larger side of the points' bounding box.
+
+    Scale-free, so the same default serves the unit-square paper scenario (sigma ~ 0.06) and a room
+    measured in metres; pass ``sigma`` explicitly where the obstacles are much smaller than the room.
+    """
+    p = np.asarray(points, dtype=float)
+    extent = float(np.max(np.ptp(p, axis=0))) if len(p) else 0.0
+    if not np.isfinite(extent) or extent <= 0:
+        return 1.0
+    return extent * fraction
+
+
+def lattice_centers(
+    points: ArrayLike, sigma: float, *, spacing: float = 1.0, margin: float = 2.0, reach: float = 2.5
+) -> Array:
+    """Lattice nodes (spacing ``spacing * sigma``) within ``reach * sigma`` of some point: ``(c, 2)``.
+
+    The lattice spans the points' bounding box grown by ``margin * sigma``.
+    """
+    p = np.asarray(points, dtype=float)
+    step = spacing * sigma
+    lo = p.min(axis=0) - margin * sigma
+    hi = p.max(axis=0) + margin * sigma
+    nx, ny = (np.floor((hi - lo) / step).astype(int) + 1).tolist()
+    gx = lo[0] + step * np.arange(nx)
+    gy = lo[1] + step * np.arange(ny)
+    grid = np.stack(np.meshgrid(gx, gy, indexing="xy"), axis=-1).reshape(-1, 2)
+    near = _near_any(grid, p, reach * sigma, step)
+    return grid[near]
+
+
+def _near_any(grid: Array, points: Array, radius: float, step: float) -> NDArray[np.bool_]:
+    """Which grid nodes lie within ``radius`` of any point (rasterised, no k x c matrix)."""
+    lo = grid.min(axis=0)
+    shape = (np.round((grid.max(axis=0) - lo) / step).astype(int) + 1)[::-1]  # (ny, nx)
+    occupied = np.zeros(shape, dtype=bool)
+    cells = np.round((points - lo) / step).astype(int)
+    cells = np.clip(cells, 0, shape[::-1] - 1)
+    occupied[cells[:, 1], cells[:, 0]] = True
+    r = int(np.ceil(radius / step))
+    offsets = [(dy, dx) for dy in range(-r, r + 1) for dx in range(-r, r + 1) if (dx * dx + dy * dy) * step * step <= (radius + step) ** 2]
+    grown = np.zeros_like(occupied)
+    ny, nx = shape
+    for dy, dx in offsets:  # a few dozen stencil shifts, not a loop over data
+        src = occupied[max(0, -dy) : ny - max(0, dy), max(0, -dx) : nx - max(0, dx)]
+        grown[max(0, dy) : ny - max(0, -dy), max(0, dx) : nx - max(0, -dx)] |= src
+    gi = np.round((grid - lo) / step).astype(int)
+    return grown[gi[:, 1], gi[:, 0]]

@@ -1,0 +1,83 @@
+"""How well a fitted ``h`` matches the ground truth of a scenario whose obstacles are known.
+
+Used by the tests, the benchmarks and ``casl paper``. The ground truth enters only as a signed
+clearance function (negative inside an obstacle); the learner never sees it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from casl.demonstrations import Dataset
+from casl.kernel import Array
+from casl.learner import FitResult
+
+Clearance = Callable[[Array], Array]
+
+
+def _min_distance(points: Array, to: Array, chunk: int = 4096) -> Array:
+    """Distance from each of ``points`` to the nearest of ``to`` (chunked to bound memory)."""
+    if len(to) == 0:
+        return np.full(len(points), np.inf)
+    out = np.empty(len(points))
+    for start in range(0, len(points), chunk):
+        p = points[start : start + chunk]
+        d2 = np.sum(p * p, 1)[:, None] - 2 * p @ to.T + np.sum(to * to, 1)[None, :]
+        out[start : start + chunk] = np.sqrt(np.clip(d2.min(axis=1), 0, None))
+    return out
+
+
+def evaluate_fit(
+    result: FitResult,
+    dataset: Dataset,
+    clearance: Clearance,
+    *,
+    bounds: tuple[float, float, float, float],
+    resolution: int = 200,
+    near_obstacle: float = 0.03,
+    on_path: float = 0.03,
+    far_from_obstacle: float = 0.1,
+    near_data: float = 0.1,
+) -> dict[str, float]:
+    """Credit-assignment and safe-set figures of the issue's targets (fractions in [0, 1]).
+
+    ``bounds`` = (xmin, xmax, ymin, ymax) of the evaluation grid; distances in the data's units.
+    """
+    model = result.model
+    dyn = dataset.dynamics_model()
+    credit = result.credit
+    metrics: dict[str, float] = {}
+    contacts = [dyn.barrier_point(d.states[-1:])[0] for d in dataset.failures]
+    if contacts:
+        metrics["contacts_blamed"] = float(np.mean(model.h(np.array(contacts)) < 0))
+    success_points = (
+        np.concatenate([dyn.barrier_point(d.states) for d in dataset.successes])
+        if dataset.successes
+        else np.zeros((0, 2))
+    )
+    if len(success_points):
+        metrics["success_samples_safe"] = float(np.mean(model.h(success_points) >= 0))
+    if credit.h.size:
+        fail_clear = clearance(credit.points)
+        near = fail_clear <= near_obstacle
+        if np.any(near):
+            metrics["near_obstacle_blamed"] = float(np.mean(credit.blamed[near]))
+        shared = (_min_distance(credit.points, success_points) <= on_path) & (fail_clear > far_from_obstacle)
+        if np.any(shared):
+            metrics["on_safe_path_exonerated"] = float(np.mean(credit.exonerated[shared]))
+        metrics["failure_samples"] = float(credit.h.size)
+    xmin, xmax, ymin, ymax = bounds
+    gx, gy = np.meshgrid(np.linspace(xmin, xmax, resolution), np.linspace(ymin, ymax, resolution))
+    grid = np.column_stack([gx.ravel(), gy.ravel()])
+    unsafe = model.h(grid) < 0
+    inside = clearance(grid) < 0
+    if np.any(inside):
+        metrics["obstacle_covered"] = float(np.mean(unsafe[inside]))
+        metrics["iou"] = float(np.sum(unsafe & inside) / max(np.sum(unsafe | inside), 1))
+    all_points = np.concatenate([dyn.barrier_point(d.states) for d in dataset.demonstrations])
+    free_near = (~inside) & (_min_distance(grid, all_points) <= near_data)
+    if np.any(free_near):
+        metrics["free_near_data_unsafe"] = float(np.mean(unsafe[free_near]))
+    return metrics

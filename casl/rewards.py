@@ -1,0 +1,110 @@
+"""Where a run's one safety reward comes from.
+
+Two rules, both keeping the paper's contract ``r_f < 0 <= r_b < r_s``:
+
+* :func:`clearance_reward` - the paper's rule for scripted data: a successful run's reward is
+  ``scale`` (5) times its minimum clearance to the obstacles; every failure gets ``r_f`` (-0.5).
+* :func:`ranking_rewards` - a user's own ranking: failures get ``r_f``; the successful runs, ordered
+  from least to most safe *as the user felt them*, get rewards spread evenly from ``r_low`` to
+  ``r_high`` (ties share a reward). Runs the user placed below their "too close for me" threshold are
+  ``semisafe``, the rest ``safe``. The learner then asks ``h >= reward`` on each run, so the user's
+  order becomes the order of ``h``'s level sets.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from casl.demonstrations import Label
+from casl.errors import InvalidConfig
+
+
+class RewardConfig(BaseModel):
+    """Reward scale of the ranking rule; defaults match the paper's value range."""
+
+    model_config = ConfigDict(frozen=True)
+
+    r_f: float = Field(default=-0.5, lt=0, description="reward of every failed run")
+    r_low: float = Field(default=0.1, ge=0, description="reward of the least safe successful run")
+    r_high: float = Field(default=1.5, gt=0, description="reward of the safest successful run")
+
+    @model_validator(mode="after")
+    def _ordered(self) -> RewardConfig:
+        if not self.r_low < self.r_high:
+            raise ValueError("r_low must be below r_high")
+        return self
+
+
+@dataclass(frozen=True)
+class RunReward:
+    """The label and reward one run gets."""
+
+    label: Label
+    reward: float
+
+
+def clearance_reward(
+    min_clearance: float,
+    failed: bool,
+    *,
+    scale: float = 5.0,
+    r_f: float = -0.5,
+    semisafe_below: float = 0.05,
+) -> RunReward:
+    """The paper's rule: ``scale * min_clearance`` for a success, ``r_f`` for a failure.
+
+    A success whose clearance is below ``semisafe_below`` is labelled ``semisafe``.
+    """
+    if failed:
+        return RunReward("failure", r_f)
+    clearance = max(0.0, float(min_clearance))
+    return RunReward("semisafe" if clearance < semisafe_below else "safe", scale * clearance)
+
+
+def ranking_rewards(
+    order: Sequence[Sequence[str] | str],
+    failures: Sequence[str] = (),
+    *,
+    comfortable_from: int | None = None,
+    config: RewardConfig | None = None,
+) -> dict[str, RunReward]:
+    """Rewards from a user's ranking (see the module docstring).
+
+    ``order`` lists successful run ids from least to most safe; an entry may be a group of ids the
+    user rated equal. ``comfortable_from`` is the index in ``order`` of the first entry the user felt
+    comfortable with: entries before it are ``semisafe``, from it on ``safe`` (``None``: all safe;
+    ``0``: all safe; ``len(order)``: all semisafe).
+    """
+    cfg = config or RewardConfig()
+    groups = [[item] if isinstance(item, str) else list(item) for item in order]
+    split = 0 if comfortable_from is None else comfortable_from
+    if not 0 <= split <= len(groups):
+        raise InvalidConfig(f"comfortable_from must lie in 0..{len(groups)}, got {split}")
+    seen: set[str] = set()
+    for run_id in [*failures, *(i for g in groups for i in g)]:
+        if run_id in seen:
+            raise InvalidConfig(f"run {run_id!r} appears twice in the ranking")
+        seen.add(run_id)
+    out = {run_id: RunReward("failure", cfg.r_f) for run_id in failures}
+    n = len(groups)
+    for index, group in enumerate(groups):
+        share = index / (n - 1) if n > 1 else (1.0 if split == 0 else 0.0)
+        reward = cfg.r_low + (cfg.r_high - cfg.r_low) * share
+        label: Label = "semisafe" if index < split else "safe"
+        for run_id in group:
+            out[run_id] = RunReward(label, reward)
+    return out
+
+
+def rewards_from_ratings(
+    ratings: Mapping[str, int], failures: Sequence[str] = (), *, comfortable_from: int, config: RewardConfig | None = None
+) -> dict[str, RunReward]:
+    """Rewards from ratings (higher = felt safer; equal ratings tie): runs rated below
+    ``comfortable_from`` are ``semisafe``."""
+    levels = sorted(set(ratings.values()))
+    groups = [[run for run, r in ratings.items() if r == level] for level in levels]
+    split = sum(1 for level in levels if level < comfortable_from)
+    return ranking_rewards(groups, failures, comfortable_from=split, config=config)

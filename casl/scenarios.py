@@ -1,0 +1,125 @@
+"""The paper's preliminary-results setting, generated deterministically from a seed.
+
+A single integrator on the unit square, one round obstacle at (0.5, 0.4) of radius 0.1, a target
+near (0.9, 0.8). Every run heads from a start toward the obstacle and swerves around it past a
+waypoint at its side, as a person driving to the target would. Successful runs pass on both sides at
+different clearances; failed (daring) runs swerve too late, touch the obstacle and stop at the
+contact point, on the boundary, never inside. Rewards follow the paper's rule
+(:func:`casl.rewards.clearance_reward`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from casl.demonstrations import Dataset, Demonstration
+from casl.kernel import Array
+from casl.rewards import clearance_reward
+
+STARTS = np.array([[0.1, 0.1], [0.05, 0.6], [0.7, 0.05], [0.25, 0.05], [0.05, 0.35]])
+
+
+@dataclass(frozen=True)
+class PaperScenario:
+    """Geometry and sampling of the paper scenario (unit square)."""
+
+    obstacle_center: tuple[float, float] = (0.5, 0.4)
+    obstacle_radius: float = 0.1
+    goal: tuple[float, float] = (0.9, 0.8)
+    speed: float = 0.25
+    dt: float = 0.1
+    bounds: tuple[float, float, float, float] = (0.0, 1.0, 0.0, 1.0)
+
+    def clearance(self, points: Array) -> Array:
+        """Signed distance of points ``(k, 2)`` to the obstacle boundary (negative inside)."""
+        return np.linalg.norm(points - np.asarray(self.obstacle_center), axis=-1) - self.obstacle_radius
+
+
+def _smooth_path(corners: Array, step: float) -> Array:
+    """The polyline through ``corners`` with its corners cut (Chaikin), resampled every ``step``."""
+    path = corners
+    for _ in range(5):
+        q = 0.75 * path[:-1] + 0.25 * path[1:]
+        r = 0.25 * path[:-1] + 0.75 * path[1:]
+        path = np.vstack([path[:1], np.column_stack([q, r]).reshape(-1, 2), path[-1:]])
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+    stations = np.append(np.arange(0.0, s[-1], step), s[-1])
+    return np.column_stack([np.interp(stations, s, path[:, i]) for i in range(2)])
+
+
+def _run(start: Array, sc: PaperScenario, side: float, offset: float, step: float) -> Array:
+    """A run from ``start`` past the waypoint ``offset`` beyond the obstacle's edge on ``side``
+    (+1 left, -1 right of the start-goal line) to the goal."""
+    c, goal = np.asarray(sc.obstacle_center), np.asarray(sc.goal)
+    direction = (goal - start) / np.linalg.norm(goal - start)
+    normal = np.array([-direction[1], direction[0]]) * side
+    waypoint = c + normal * (sc.obstacle_radius + offset)
+    return _smooth_path(np.array([start, waypoint, goal]), step)
+
+
+def _run_with_clearance(start: Array, sc: PaperScenario, side: float, clearance: float, step: float) -> Array:
+    """A run on ``side`` whose minimum clearance is ``clearance`` (bisection on the waypoint)."""
+    lo, hi = 0.0, 2.0 * clearance + 0.2
+    for _ in range(30):  # the clearance grows with the waypoint's offset
+        mid = 0.5 * (lo + hi)
+        if np.min(sc.clearance(_run(start, sc, side, mid, step))) < clearance:
+            lo = mid
+        else:
+            hi = mid
+    return _run(start, sc, side, hi, step)
+
+
+def _cut_at_contact(path: Array, sc: PaperScenario) -> Array | None:
+    """The path up to its first contact, ending exactly on the boundary; None if it never touches."""
+    inside = np.flatnonzero(sc.clearance(path) <= 0)
+    if len(inside) == 0 or inside[0] == 0:
+        return None
+    k = inside[0]
+    a, b = path[k - 1], path[k]
+    c, r = np.asarray(sc.obstacle_center), sc.obstacle_radius
+    ab, ac = b - a, a - c  # first root s of |a + s (b - a) - c| = r
+    qa, qb, qc = ab @ ab, 2 * ab @ ac, ac @ ac - r * r
+    s = (-qb - np.sqrt(max(qb * qb - 4 * qa * qc, 0.0))) / (2 * qa)
+    contact = a + np.clip(s, 0.0, 1.0) * ab
+    contact = c + (contact - c) * (r / np.linalg.norm(contact - c))  # exactly on the boundary
+    return np.vstack([path[:k], contact])
+
+
+def _demonstration(run_id: str, path: Array, failed: bool, sc: PaperScenario) -> Demonstration:
+    controls = np.vstack([np.diff(path, axis=0) / sc.dt, np.zeros((1, 2))])
+    clearance = float(np.min(sc.clearance(path)))
+    reward = clearance_reward(clearance, failed)
+    return Demonstration(
+        id=run_id,
+        label=reward.label,
+        reward=reward.reward,
+        states=path,
+        controls=controls,
+        outcome="collision" if failed else "goal",
+        metadata={"min_clearance": max(clearance, 0.0)},
+    )
+
+
+def paper_dataset(
+    *, n_success: int = 8, n_failure: int = 6, seed: int = 0, scenario: PaperScenario | None = None
+) -> Dataset:
+    """The paper scenario's runs: ``n_success`` successes (alternating sides, clearances from 0.02 to
+    0.3) and ``n_failure`` failures (swerving too late on either side, or not at all)."""
+    sc = scenario or PaperScenario()
+    rng = np.random.default_rng(seed)
+    step = sc.speed * sc.dt
+    demos: list[Demonstration] = []
+    for i, clearance in enumerate(np.linspace(0.02, 0.3, n_success)):
+        start = STARTS[i % len(STARTS)] + rng.normal(0.0, 0.01, 2)
+        side = 1.0 if i % 2 == 0 else -1.0
+        path = _run_with_clearance(start, sc, side, clearance + rng.uniform(0.0, 0.01), step)
+        demos.append(_demonstration(f"success-{i:02d}", path, False, sc))
+    for k in range(n_failure):
+        start = STARTS[k % len(STARTS)] + rng.normal(0.0, 0.01, 2)
+        side = 1.0 if k % 2 == 0 else -1.0
+        path = _cut_at_contact(_run(start, sc, side, -rng.uniform(0.02, 0.1), step), sc)
+        assert path is not None  # a waypoint inside the obstacle always makes contact
+        demos.append(_demonstration(f"failure-{k:02d}", path, True, sc))
+    return Dataset(dynamics="single_integrator", dt=sc.dt, demonstrations=demos)
