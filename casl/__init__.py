@@ -25,7 +25,13 @@ from casl.errors import (
 )
 from casl.learner import CreditAssignment, FitConfig, FitResult, fit
 from casl.model import SafetyModel, load_model
-from casl.rewards import RewardConfig, RunReward, clearance_reward, ranking_rewards, rewards_from_ratings
+from casl.rewards import (
+    RewardConfig,
+    RunReward,
+    clearance_reward,
+    ranking_rewards,
+    rewards_from_ratings,
+)
 from casl.scenarios import PaperScenario, paper_dataset
 
 __version__ = "0.1.0"

@@ -45,7 +45,9 @@ def _as_samples(value: Any, info: ValidationInfo) -> np.ndarray:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError, OverflowError) as exc:
         raise InvalidDemonstration(
-            "must be a list of equal-length lists of numbers", demonstration=demo, field=info.field_name
+            "must be a list of equal-length lists of numbers",
+            demonstration=demo,
+            field=info.field_name,
         ) from exc
     if arr.ndim != 2:
         raise InvalidDemonstration(
@@ -228,7 +230,9 @@ def _as_casl_error(exc: ValidationError, data: dict[str, Any]) -> Exception:
         demo_id = demo.get("id") if isinstance(demo, dict) else None
         field = ".".join(str(p) for p in loc[2:]) or None
         return InvalidDemonstration(
-            message, demonstration=str(demo_id) if demo_id is not None else f"#{loc[1]}", field=field
+            message,
+            demonstration=str(demo_id) if demo_id is not None else f"#{loc[1]}",
+            field=field,
         )
     field = ".".join(str(p) for p in loc) or "document"
     return InvalidFile(f"field {field!r}: {message}")

@@ -37,7 +37,9 @@ def plot_fit(
     h = model.h(np.column_stack([gx.ravel(), gy.ravel()])).reshape(gx.shape)
     fig, ax = plt.subplots(figsize=(7.2, 6.0), dpi=120)
     span = max(float(np.max(np.abs(h))), 1e-6)
-    mesh = ax.pcolormesh(gx, gy, h, cmap="RdYlGn", norm=TwoSlopeNorm(0.0, -span, span), shading="auto")
+    mesh = ax.pcolormesh(
+        gx, gy, h, cmap="RdYlGn", norm=TwoSlopeNorm(0.0, -span, span), shading="auto"
+    )
     fig.colorbar(mesh, ax=ax, label="h(x)")
     ax.contour(gx, gy, h, levels=[0.0], colors="k", linewidths=2.5)
     levels = sorted({round(d.reward, 6) for d in dataset.successes if d.reward > 0})
@@ -53,11 +55,27 @@ def plot_fit(
     credit = result.credit
     if credit.h.size:
         b, e = credit.blamed, credit.exonerated
-        ax.scatter(*credit.points[b].T, marker="x", s=18, c="crimson", label="blamed failure sample", zorder=5)
-        ax.scatter(*credit.points[e].T, marker="o", s=14, facecolors="none", edgecolors="navy",
-                   label="exonerated failure sample", zorder=5)
+        ax.scatter(
+            *credit.points[b].T,
+            marker="x",
+            s=18,
+            c="crimson",
+            label="blamed failure sample",
+            zorder=5,
+        )
+        ax.scatter(
+            *credit.points[e].T,
+            marker="o",
+            s=14,
+            facecolors="none",
+            edgecolors="navy",
+            label="exonerated failure sample",
+            zorder=5,
+        )
     for cx, cy, r in obstacles:
-        ax.add_patch(plt.Circle((cx, cy), r, fill=False, ec="magenta", lw=2, ls=":", label="true obstacle"))
+        ax.add_patch(
+            plt.Circle((cx, cy), r, fill=False, ec="magenta", lw=2, ls=":", label="true obstacle")
+        )
     sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(lo, hi))
     fig.colorbar(sm, ax=ax, label="run reward")
     ax.set_xlim(xmin, xmax)

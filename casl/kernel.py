@@ -35,7 +35,9 @@ def rbf_features(points: ArrayLike, centers: ArrayLike, sigma: float) -> Array:
     return np.exp(_sq_dist(p, c) / (-2.0 * sigma * sigma))
 
 
-def rbf_directional(points: ArrayLike, directions: ArrayLike, centers: ArrayLike, sigma: float) -> Array:
+def rbf_directional(
+    points: ArrayLike, directions: ArrayLike, centers: ArrayLike, sigma: float
+) -> Array:
     """``grad phi_i(p_k) . v_k``: ``(k, c)``; the rows of the barrier condition's Lie derivative."""
     p = np.atleast_2d(np.asarray(points, dtype=float))
     v = np.atleast_2d(np.asarray(directions, dtype=float))
@@ -51,11 +53,11 @@ def rbf_gram(centers: ArrayLike, sigma: float) -> Array:
     return rbf_features(centers, centers, sigma)
 
 
-def suggest_sigma(points: ArrayLike, *, fraction: float = 1.0 / 16.0) -> float:
+def suggest_sigma(points: ArrayLike, *, fraction: float = 1.0 / 12.0) -> float:
     """A width from the data alone: ``fraction`` of the larger side of the points' bounding box.
 
-    Scale-free, so the same default serves the unit-square paper scenario (sigma ~ 0.06) and a room
-    measured in metres; pass ``sigma`` explicitly where the obstacles are much smaller than the room.
+    Scale-free, so the same default serves the unit-square paper scenario (sigma ~ 0.08) and a room
+    measured in metres (sigma ~ extent / 12); pass ``sigma`` explicitly where the obstacles are much smaller than the room.
     """
     p = np.asarray(points, dtype=float)
     extent = float(np.max(np.ptp(p, axis=0))) if len(p) else 0.0
@@ -65,7 +67,12 @@ def suggest_sigma(points: ArrayLike, *, fraction: float = 1.0 / 16.0) -> float:
 
 
 def lattice_centers(
-    points: ArrayLike, sigma: float, *, spacing: float = 1.0, margin: float = 2.0, reach: float = 2.5
+    points: ArrayLike,
+    sigma: float,
+    *,
+    spacing: float = 1.0,
+    margin: float = 2.0,
+    reach: float = 2.5,
 ) -> Array:
     """Lattice nodes (spacing ``spacing * sigma``) within ``reach * sigma`` of some point: ``(c, 2)``.
 
@@ -92,7 +99,12 @@ def _near_any(grid: Array, points: Array, radius: float, step: float) -> NDArray
     cells = np.clip(cells, 0, shape[::-1] - 1)
     occupied[cells[:, 1], cells[:, 0]] = True
     r = int(np.ceil(radius / step))
-    offsets = [(dy, dx) for dy in range(-r, r + 1) for dx in range(-r, r + 1) if (dx * dx + dy * dy) * step * step <= (radius + step) ** 2]
+    offsets = [
+        (dy, dx)
+        for dy in range(-r, r + 1)
+        for dx in range(-r, r + 1)
+        if (dx * dx + dy * dy) * step * step <= (radius + step) ** 2
+    ]
     grown = np.zeros_like(occupied)
     ny, nx = shape
     for dy, dx in offsets:  # a few dozen stencil shifts, not a loop over data

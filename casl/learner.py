@@ -1,28 +1,34 @@
 """The paper's safety program: fit ``h`` and assign the blame of each failed run to its samples.
 
-    minimise    ||h|| + C sum_j w_j xi_j
-    subject to  h(p_i) >= r_s                          on samples of safe runs
-                h(p_k) >= r_b                          on samples of semisafe runs
-                grad h(p_k) . pdot_k + alpha h(p_k) >= gamma_dyn   on semisafe samples (option)
-                h(p_j) <= r_f + xi_j,  xi_j >= 0       on samples of failed runs
+    minimise    ||h||_H^2 + C sum_j w_j xi_j
+    subject to  h(p_i) >= r_s                                   on samples of safe runs
+                h(p_k) >= r_b                                   on samples of semisafe runs
+                grad h(p_k) . pdot_k + alpha h(p_k) >= gamma_dyn   on semisafe samples
+                h(p_j) <= r_f + xi_j,   xi_j >= 0               on samples of failed runs
 
-``h`` is an RBF expansion on lattice centres (:mod:`casl.kernel`). A failure sample whose slack is
-zero is *blamed* (the fit puts it in ``{h < 0}``); one whose slack is large is *exonerated*: safe
-runs pass there, so the failure cannot be its fault.
+``h(p) = sum_i theta_i phi_i(p) + bias`` on lattice centres (:mod:`casl.kernel`), ``p`` the barrier
+point of the dynamics. A failure sample the fit puts in ``{h < 0}`` is *blamed*; one it keeps at
+``h >= 0`` (paying slack) is *exonerated*: safe runs pass there, so the failure was not its fault.
 
 Choices the paper leaves open, made explicit in :class:`FitConfig`:
 
-* **Sampling-rate invariance.** Samples are merged onto cells of side ``merge * sigma``: one
-  constraint per occupied cell and class (the tightest reward in it), and one slack per failure cell
-  weighted by the number of failed runs that crossed it. A run recorded at 50 Hz and the same run
-  at 10 Hz give the same program, and its size grows with the area visited, not the sample count.
-* **The norm** is the RKHS norm ``sqrt(theta' K theta)`` through a Cholesky factor of the centres'
-  Gram matrix (plus a small jitter), so Clarabel gets a second-order cone, not a quad form that
-  needs an eigen-check; ``l2`` (``||theta||``) is the alternative.
+* **The norm is squared** (``theta' K theta``, the RKHS norm of the kernel part). With the plain
+  norm the price of blaming one more sample is second order while the saved slack is first order,
+  so every sample no safe run vouches for would be blamed, and how much is blamed would depend on
+  data far away. Squared, the trade-off is local and ``C`` means the same on every dataset.
+  ``K`` goes to Clarabel as a sparse PSD quadratic (``psd_wrap``): no eigen-check, no ARPACK.
+* **Sampling-rate invariance.** Samples are merged onto cells of side ``merge * sigma``: one row per
+  occupied cell and class (the tightest reward in it); a failure cell's slack is weighted by the
+  failed runs that crossed it, each counted once. The same runs recorded at 50 Hz or 10 Hz give the
+  same program, and its size grows with the area visited, not with the number of samples.
+* **Blame moves toward the end of a failed run**: each run's weight in a cell is
+  ``(p + 1) (t / T)^p`` (``p = failure_time_weight``, mean 1 over the run), so the samples just
+  before the collision carry the evidence and the approach, which may well be safe, is cheap to
+  exonerate. ``p = 0`` weighs a failed run uniformly, as the paper's program does.
 * **Unexplored space** (far from all data ``h -> bias``) is a decision, not an accident of a free
-  bias term: ``optimistic`` fixes ``bias = +unexplored_margin`` (unvisited space counts as safe,
-  just), ``pessimistic`` fixes ``bias = -unexplored_margin`` (only where the user has driven is
-  safe), ``fitted`` lets the program choose (the paper's form).
+  bias term: ``optimistic`` fixes ``bias = +unexplored_margin`` (unvisited space counts as just
+  safe), ``pessimistic`` fixes ``bias = -unexplored_margin`` (only where the person has driven is
+  safe), ``fitted`` lets the program choose, as in the paper.
 """
 
 from __future__ import annotations
@@ -37,56 +43,81 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
-from casl.demonstrations import Dataset
+from casl.demonstrations import Dataset, Label
 from casl.errors import FitError, InvalidDemonstration
-from casl.kernel import Array, lattice_centers, rbf_directional, rbf_features, rbf_gram, suggest_sigma
+from casl.kernel import (
+    Array,
+    lattice_centers,
+    rbf_directional,
+    rbf_features,
+    rbf_gram,
+    suggest_sigma,
+)
 from casl.model import SafetyModel
 
-_NEGLIGIBLE = 1e-9  # kernel entries below this are dropped from the sparse constraint matrices
+_NEGLIGIBLE = 1e-9  # kernel entries below this are left out of the sparse program matrices
+_ACCEPTED = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
 
 
 class FitConfig(BaseModel):
-    """Options of :func:`fit`, with the paper's defaults (``C = 1``, ``gamma_dyn = 0.1``, ``alpha = 1``)."""
+    """Options of :func:`fit`, with the paper's defaults (``C = 1``, ``gamma_dyn = 0.1``, ``alpha = 1``).
+
+    Lengths are in units of ``sigma`` so that the same defaults serve the unit-square paper
+    scenario and rooms measured in metres.
+    """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     C: float = Field(default=1.0, gt=0, description="penalty on the failure slack")
     gamma_dyn: float = Field(default=0.1, ge=0, description="margin of the barrier condition")
-    alpha: float = Field(default=1.0, gt=0, description="class-K gain of the barrier condition")
+    alpha: float = Field(
+        default=1.0, gt=0, description="class-K gain of the barrier condition [1/s]"
+    )
     sigma: float | None = Field(default=None, gt=0, description="RBF width; None: from the data")
     sigma_fraction: float = Field(
-        default=1.0 / 16.0, gt=0, le=1, description="sigma = this x the data's larger extent, if None"
+        default=1.0 / 12.0,
+        gt=0,
+        le=1,
+        description="if sigma is None: this x the data's larger extent",
     )
-    center_spacing: float = Field(default=1.0, gt=0.2, le=4, description="lattice step / sigma")
-    center_margin: float = Field(default=2.0, ge=0, le=10, description="lattice beyond data / sigma")
-    center_reach: float = Field(default=2.5, gt=0, le=10, description="keep centres this near data / sigma")
-    merge: float = Field(default=0.25, ge=0, le=2, description="merge cell side / sigma; 0: no merge")
-    norm: Literal["rkhs", "l2"] = "rkhs"
+    center_spacing: float = Field(default=1.0, ge=0.25, le=4, description="lattice step / sigma")
+    center_margin: float = Field(
+        default=2.0, ge=0, le=10, description="lattice beyond the data / sigma"
+    )
+    center_reach: float = Field(
+        default=2.5, gt=0, le=10, description="keep centres this near data / sigma"
+    )
+    merge: float = Field(
+        default=0.25, ge=0, le=2, description="merge cell side / sigma; 0: a row per sample"
+    )
+    norm: Literal["rkhs", "l2"] = Field(default="rkhs", description="theta' K theta, or |theta|^2")
     dynamics_on: Literal["semisafe", "successful", "none"] = Field(
-        default="semisafe", description="samples that get the barrier-condition constraint"
+        default="semisafe", description="which samples get the barrier-condition constraint"
     )
     failure_time_weight: float = Field(
-        default=0.0, ge=0, le=10,
-        description="exponent p: a failure sample's slack weight grows as (t / T)^p toward the end",
+        default=6.0, ge=0, le=20, description="p: slack weight (p + 1) (t / T)^p along a failed run"
     )
     unexplored: Literal["optimistic", "pessimistic", "fitted"] = "optimistic"
-    unexplored_margin: float = Field(default=0.1, gt=0, description="|bias| when not fitted")
-    max_centers: int = Field(default=4000, ge=1, description="refuse to build a larger program")
+    unexplored_margin: float = Field(
+        default=0.1, gt=0, description="|h| far from all data, if not fitted"
+    )
+    max_centers: int = Field(default=5000, ge=1, description="refuse to build a larger program")
 
 
 @dataclass(frozen=True)
 class CreditAssignment:
-    """Blame of every failure sample: slack ``xi``, ``h`` and whether the fit blamed it (``h < 0``)."""
+    """The blame of every failure sample, in the dataset's order of failed runs and samples."""
 
     demonstration_ids: tuple[str, ...]
-    demonstration: NDArray[np.int64]
-    sample: NDArray[np.int64]
-    points: Array
-    slack: Array
-    h: Array
+    demonstration: NDArray[np.int64]  # index into demonstration_ids, per sample
+    sample: NDArray[np.int64]  # sample index within its run
+    points: Array  # barrier points (k, 2)
+    slack: Array  # xi of the row the sample was merged into
+    h: Array  # h at the sample
 
     @property
     def blamed(self) -> NDArray[np.bool_]:
+        """Samples the fit assigns to the unsafe set (``h < 0``)."""
         return self.h < 0
 
     @property
@@ -94,9 +125,8 @@ class CreditAssignment:
         return ~self.blamed
 
     def of(self, demonstration_id: str) -> NDArray[np.bool_]:
-        """Mask of the samples of one failed run (in sample order)."""
-        index = self.demonstration_ids.index(demonstration_id)
-        return self.demonstration == index
+        """Mask of one failed run's samples."""
+        return self.demonstration == self.demonstration_ids.index(demonstration_id)
 
     def summary(self) -> dict[str, int]:
         return {"failure_samples": int(self.h.size), "blamed": int(np.sum(self.blamed))}
@@ -109,8 +139,8 @@ class FitResult:
     model: SafetyModel
     status: str
     objective: float
-    build_time: float
-    solve_time: float
+    build_time: float  # [s]
+    solve_time: float  # [s]
     n_samples: int
     n_constraints: int
     credit: CreditAssignment
@@ -122,9 +152,28 @@ class FitResult:
 
 
 @dataclass(frozen=True)
+class _Samples:
+    """Every sample of some runs, flattened: barrier points, their velocities and bookkeeping."""
+
+    points: Array
+    velocity: Array
+    reward: Array
+    run: NDArray[np.int64]
+    time_share: Array  # (i + 1) / n within its run
+
+    def where(self, mask: NDArray[np.bool_]) -> _Samples:
+        return _Samples(
+            self.points[mask],
+            self.velocity[mask],
+            self.reward[mask],
+            self.run[mask],
+            self.time_share[mask],
+        )
+
+
+@dataclass(frozen=True)
 class _Rows:
-    """Merged constraint rows of one class: points, rewards, velocities, slack weights, and for each
-    original sample the row it was merged into."""
+    """Constraint rows after merging, and for each sample the row it went into."""
 
     points: Array
     reward: Array
@@ -133,204 +182,252 @@ class _Rows:
     row_of_sample: NDArray[np.int64]
 
 
-@dataclass(frozen=True)
-class _Samples:
-    points: Array
-    velocity: Array
-    reward: Array
-    run: NDArray[np.int64]
-    time_share: Array  # t / T within the run, in (0, 1]
-
-
-def _collect(dataset: Dataset, labels: tuple[str, ...]) -> _Samples:
+def _collect(dataset: Dataset, labels: tuple[Label, ...]) -> _Samples:
     dyn = dataset.dynamics_model()
     demos = [d for d in dataset.demonstrations if d.label in labels]
     if not demos:
-        empty = np.zeros((0, 2))
-        return _Samples(empty, empty, np.zeros(0), np.zeros(0, dtype=np.int64), np.zeros(0))
+        return _Samples(
+            np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0, np.int64), np.zeros(0)
+        )
     states = np.concatenate([d.states for d in demos])
     controls = np.concatenate([d.controls for d in demos])
-    lengths = np.array([len(d) for d in demos])
-    share = np.concatenate([np.arange(1, n + 1) / n for n in lengths])
+    counts = np.array([len(d) for d in demos])
+    run = np.repeat(np.arange(len(demos)), counts)
+    index = np.arange(len(run)) - np.repeat(np.cumsum(counts) - counts, counts)
     return _Samples(
         points=dyn.barrier_point(states),
         velocity=dyn.barrier_velocity(states, controls),
-        reward=np.repeat([d.reward for d in demos], lengths),
-        run=np.repeat(np.arange(len(demos)), lengths),
-        time_share=share,
+        reward=np.repeat([d.reward for d in demos], counts),
+        run=run,
+        time_share=(index + 1) / np.repeat(counts, counts),
     )
 
 
-def _merge(s: _Samples, cell: float, *, lower_bound: bool, time_weight: float) -> _Rows:
-    """One row per occupied cell (and reward, for failures); see the module docstring."""
-    n = len(s.reward)
-    if n == 0 or cell <= 0:
-        w = s.time_share**time_weight * (time_weight + 1) if n else np.zeros(0)
-        return _Rows(s.points, s.reward, s.velocity, w, np.arange(n))
-    key_cells = np.floor(s.points / cell).astype(np.int64)
-    if lower_bound:
-        keys = key_cells
-    else:  # failures with different rewards keep different rows
-        keys = np.column_stack([key_cells, np.unique(s.reward, return_inverse=True)[1]])
-    _, row, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+def _group(keys: NDArray[np.int64]) -> tuple[NDArray[np.int64], int]:
+    _, row = np.unique(keys, axis=0, return_inverse=True)
     row = row.reshape(-1)
-    m = counts.size
-    points = np.zeros((m, 2))
-    np.add.at(points, row, s.points)
-    points /= counts[:, None]
-    velocity = np.zeros((m, 2))
-    np.add.at(velocity, row, s.velocity)
-    velocity /= counts[:, None]
-    reward = np.full(m, -np.inf if lower_bound else np.inf)
-    (np.maximum if lower_bound else np.minimum).at(reward, row, s.reward)
-    # Slack weight: each failed run crossing the cell counts once (times its time-to-end factor).
-    factor = s.time_share**time_weight * (time_weight + 1)
-    run_row, inverse = np.unique(np.column_stack([row, s.run]), axis=0, return_inverse=True)
-    per_run = np.zeros(len(run_row))
+    return row, int(row.max()) + 1 if row.size else 0
+
+
+def _mean_by(row: NDArray[np.int64], m: int, values: Array) -> Array:
+    total = np.zeros((m, values.shape[1]))
+    np.add.at(total, row, values)
+    return total / np.bincount(row, minlength=m)[:, None]
+
+
+def _merge(s: _Samples, cell: float, *, upper: bool, time_weight: float = 0.0) -> _Rows:
+    """Bound rows, one per occupied cell (and reward, for the upper bounds of failures)."""
+    factor = (time_weight + 1.0) * s.time_share**time_weight
+    if cell <= 0 or len(s.reward) == 0:
+        return _Rows(s.points, s.reward, s.velocity, factor, np.arange(len(s.reward)))
+    keys = np.floor(s.points / cell).astype(np.int64)
+    if upper:
+        keys = np.column_stack([keys, np.unique(s.reward, return_inverse=True)[1].reshape(-1)])
+    row, m = _group(keys)
+    reward = np.full(m, np.inf if upper else -np.inf)
+    (np.minimum if upper else np.maximum).at(reward, row, s.reward)
+    # Each run crossing a cell counts once there, with its largest time-to-end factor.
+    run_cell, inverse = np.unique(np.column_stack([row, s.run]), axis=0, return_inverse=True)
+    per_run = np.zeros(len(run_cell))
     np.maximum.at(per_run, inverse.reshape(-1), factor)
-    weight = np.bincount(run_row[:, 0], weights=per_run, minlength=m)
-    return _Rows(points, reward, velocity, weight, row)
+    weight = np.bincount(run_cell[:, 0], weights=per_run, minlength=m)
+    return _Rows(_mean_by(row, m, s.points), reward, _mean_by(row, m, s.velocity), weight, row)
 
 
-def _dynamics_rows(dataset: Dataset, cfg: FitConfig, cell: float) -> _Rows:
-    """Rows of the barrier condition: merged per cell and heading octant, so crossing runs keep theirs."""
-    labels = {"semisafe": ("semisafe",), "successful": ("safe", "semisafe"), "none": ()}[cfg.dynamics_on]
-    s = _collect(dataset, labels)
-    moving = np.linalg.norm(s.velocity, axis=1) > 1e-9
-    s = _Samples(s.points[moving], s.velocity[moving], s.reward[moving], s.run[moving], s.time_share[moving])
-    if len(s.reward) == 0 or cell <= 0:
-        return _merge(s, 0.0, lower_bound=True, time_weight=0.0)
-    octant = np.floor((np.arctan2(s.velocity[:, 1], s.velocity[:, 0]) + np.pi) / (np.pi / 4)).astype(np.int64) % 8
-    keys = np.column_stack([np.floor(s.points / cell).astype(np.int64), octant])
-    _, row, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-    row = row.reshape(-1)
-    m = counts.size
-    points = np.zeros((m, 2))
-    velocity = np.zeros((m, 2))
-    np.add.at(points, row, s.points)
-    np.add.at(velocity, row, s.velocity)
-    return _Rows(points / counts[:, None], np.zeros(m), velocity / counts[:, None], np.ones(m), row)
+def _merge_dynamics(s: _Samples, cell: float) -> _Rows:
+    """Barrier-condition rows, one per cell and heading octant, so that crossing runs keep theirs."""
+    s = s.where(np.linalg.norm(s.velocity, axis=1) > 1e-12)
+    if cell <= 0 or len(s.reward) == 0:
+        return _Rows(
+            s.points, s.reward, s.velocity, np.ones(len(s.reward)), np.arange(len(s.reward))
+        )
+    heading = np.arctan2(s.velocity[:, 1], s.velocity[:, 0])
+    octant = np.floor((heading + np.pi) / (np.pi / 4)).astype(np.int64) % 8
+    row, m = _group(np.column_stack([np.floor(s.points / cell).astype(np.int64), octant]))
+    return _Rows(
+        _mean_by(row, m, s.points), np.zeros(m), _mean_by(row, m, s.velocity), np.ones(m), row
+    )
 
 
 def _sparse(a: Array) -> sp.csr_matrix:
-    a = a.copy()
     a[np.abs(a) < _NEGLIGIBLE] = 0.0
     return sp.csr_matrix(a)
 
 
-def _norm_factor(centers: Array, sigma: float, norm: str) -> Array | None:
-    """Upper-triangular ``R`` with ``R' R = K + jitter I``, or None for the plain ``l2`` norm."""
-    if norm == "l2":
-        return None
-    gram = rbf_gram(centers, sigma)
-    jitter = 1e-8 * len(centers)
-    return np.linalg.cholesky(gram + jitter * np.eye(len(centers))).T
+@dataclass(frozen=True)
+class SafetyProgram:
+    """The built convex program of one dataset, ready for :meth:`solve`."""
+
+    problem: cp.Problem
+    theta: cp.Variable
+    bias: cp.Variable | float
+    xi: cp.Variable | None
+    centers: Array
+    sigma: float
+    failures: _Samples
+    failure_rows: _Rows
+    n_samples: int
+    build_time: float
 
 
-def _check_fittable(dataset: Dataset) -> None:
-    if not dataset.demonstrations:
-        raise InvalidDemonstration("the dataset has no demonstrations to learn from", field="demonstrations")
+def _choose_sigma(points: Array, cfg: FitConfig) -> float:
+    if cfg.sigma is not None:
+        return cfg.sigma
+    extent = float(np.max(np.ptp(points, axis=0)))
+    if not extent > 0:
+        raise InvalidDemonstration(
+            "all samples lie at one point, so no width can be read from the data; pass sigma explicitly",
+            field="states",
+        )
+    return suggest_sigma(points, fraction=cfg.sigma_fraction)
 
 
-def fit(dataset: Dataset, config: FitConfig | None = None) -> FitResult:
-    """Fit ``h`` to ``dataset`` (see the module docstring); raises :class:`FitError` if Clarabel fails."""
+def build_program(dataset: Dataset, config: FitConfig | None = None) -> SafetyProgram:
+    """Assemble the program of the module docstring as sparse matrices (no loop over samples)."""
     cfg = config or FitConfig()
-    _check_fittable(dataset)
     t0 = time.perf_counter()
-    dyn = dataset.dynamics_model()
+    if not dataset.demonstrations:
+        raise InvalidDemonstration(
+            "the dataset has no demonstrations to learn from", field="demonstrations"
+        )
     everything = _collect(dataset, ("safe", "semisafe", "failure"))
-    sigma = cfg.sigma if cfg.sigma is not None else suggest_sigma(everything.points, fraction=cfg.sigma_fraction)
+    sigma = _choose_sigma(everything.points, cfg)
     cell = cfg.merge * sigma
     centers = lattice_centers(
-        everything.points, sigma, spacing=cfg.center_spacing, margin=cfg.center_margin, reach=cfg.center_reach
+        everything.points,
+        sigma,
+        spacing=cfg.center_spacing,
+        margin=cfg.center_margin,
+        reach=cfg.center_reach,
     )
     if len(centers) > cfg.max_centers:
         raise FitError(
-            f"{len(centers)} RBF centres exceed max_centers={cfg.max_centers}; raise sigma "
-            f"(now {sigma:.3g}) or center_spacing",
+            f"{len(centers)} RBF centres exceed max_centers={cfg.max_centers}: the runs span "
+            f"{np.ptp(everything.points, axis=0).max():.3g} with sigma {sigma:.3g}; raise sigma or center_spacing",
             status="too_large",
         )
-    safe = _merge(_collect(dataset, ("safe",)), cell, lower_bound=True, time_weight=0.0)
-    semisafe = _merge(_collect(dataset, ("semisafe",)), cell, lower_bound=True, time_weight=0.0)
-    failure_samples = _collect(dataset, ("failure",))
-    failure = _merge(failure_samples, cell, lower_bound=False, time_weight=cfg.failure_time_weight)
-    dyn_rows = _dynamics_rows(dataset, cfg, cell)
+    lower = _merge(_collect(dataset, ("safe", "semisafe")), cell, upper=False)
+    failures = _collect(dataset, ("failure",))
+    upper = _merge(failures, cell, upper=True, time_weight=cfg.failure_time_weight)
+    dyn_labels: tuple[Label, ...] = {
+        "semisafe": ("semisafe",),
+        "successful": ("safe", "semisafe"),
+        "none": (),
+    }[cfg.dynamics_on]
+    barrier = _merge_dynamics(_collect(dataset, dyn_labels), cell)
 
     theta = cp.Variable(len(centers), name="theta")
     bias: cp.Variable | float
     if cfg.unexplored == "fitted":
         bias = cp.Variable(name="bias")
     else:
-        bias = cfg.unexplored_margin * (1.0 if cfg.unexplored == "optimistic" else -1.0)
-    factor = _norm_factor(centers, sigma, cfg.norm)
-    objective = cp.sum_squares(factor @ theta if factor is not None else theta)
+        bias = cfg.unexplored_margin if cfg.unexplored == "optimistic" else -cfg.unexplored_margin
+    if cfg.norm == "rkhs":
+        gram = sp.csc_matrix(_sparse(rbf_gram(centers, sigma)) + 1e-8 * sp.eye(len(centers)))
+        objective = cp.quad_form(theta, cp.psd_wrap(gram))
+    else:
+        objective = cp.sum_squares(theta)
     constraints = []
-    lower = [rows for rows in (safe, semisafe) if len(rows.reward)]
-    if lower:
-        points = np.concatenate([r.points for r in lower])
-        reward = np.concatenate([r.reward for r in lower])
-        constraints.append(_sparse(rbf_features(points, centers, sigma)) @ theta + bias >= reward)
-    if len(dyn_rows.reward):
-        lie = rbf_directional(dyn_rows.points, dyn_rows.velocity, centers, sigma)
-        lie += cfg.alpha * rbf_features(dyn_rows.points, centers, sigma)
+    if len(lower.reward):
+        constraints.append(
+            _sparse(rbf_features(lower.points, centers, sigma)) @ theta + bias >= lower.reward
+        )
+    if len(barrier.reward):
+        lie = rbf_directional(barrier.points, barrier.velocity, centers, sigma)
+        lie += cfg.alpha * rbf_features(barrier.points, centers, sigma)
         constraints.append(_sparse(lie) @ theta + cfg.alpha * bias >= cfg.gamma_dyn)
     xi = None
-    if len(failure.reward):
-        xi = cp.Variable(len(failure.reward), nonneg=True, name="xi")
-        constraints.append(_sparse(rbf_features(failure.points, centers, sigma)) @ theta + bias <= failure.reward + xi)
-        objective = objective + cfg.C * (failure.weight @ xi)
-    problem = cp.Problem(cp.Minimize(objective), constraints)
-    t1 = time.perf_counter()
+    if len(upper.reward):
+        xi = cp.Variable(len(upper.reward), nonneg=True, name="xi")
+        constraints.append(
+            _sparse(rbf_features(upper.points, centers, sigma)) @ theta + bias <= upper.reward + xi
+        )
+        objective = objective + cfg.C * (upper.weight @ xi)
+    return SafetyProgram(
+        problem=cp.Problem(cp.Minimize(objective), constraints),
+        theta=theta,
+        bias=bias,
+        xi=xi,
+        centers=centers,
+        sigma=sigma,
+        failures=failures,
+        failure_rows=upper,
+        n_samples=len(everything.reward),
+        build_time=time.perf_counter() - t0,
+    )
+
+
+def solve_program(program: SafetyProgram, dataset: Dataset, config: FitConfig) -> FitResult:
+    """Solve with Clarabel; raises :class:`FitError` unless it reports an (inaccurate) optimum."""
+    t0 = time.perf_counter()
     try:
-        problem.solve(solver=cp.CLARABEL)
+        # QDLDL beats the multithreaded default on these small, fairly dense KKT systems.
+        program.problem.solve(solver=cp.CLARABEL, direct_solve_method="qdldl")
     except cp.error.SolverError as exc:
-        raise FitError(f"Clarabel failed: {exc}", status="solver_error") from exc
-    t2 = time.perf_counter()
-    status = str(problem.status)
-    if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or theta.value is None:
         raise FitError(
-            f"the safety program is {status}; check that failure and success rewards are "
-            "consistent, or relax gamma_dyn",
+            f"Clarabel failed on the safety program: {exc}", status="solver_error"
+        ) from exc
+    solve_time = time.perf_counter() - t0
+    status = str(program.problem.status)
+    if status not in _ACCEPTED or program.theta.value is None:
+        raise FitError(
+            f"the safety program is {status}; check that the rewards are consistent "
+            "(r_f < 0 <= r_b < r_s) or lower gamma_dyn",
             status=status,
         )
-    bias_value = float(bias.value) if isinstance(bias, cp.Variable) else float(bias)
-    timings = {"build_s": t1 - t0, "solve_s": t2 - t1}
+    bias = (
+        float(program.bias.value) if isinstance(program.bias, cp.Variable) else float(program.bias)
+    )
+    n_constraints = int(sum(c.size for c in program.problem.constraints))
     model = SafetyModel(
-        sigma=sigma,
-        centers=centers,
-        theta=np.asarray(theta.value),
-        bias=bias_value,
-        dynamics=dyn.name,
+        sigma=program.sigma,
+        centers=program.centers,
+        theta=np.asarray(program.theta.value),
+        bias=bias,
+        dynamics=dataset.dynamics,
         dynamics_params=dataset.dynamics_params,
         info={
             "fit": {
-                "config": cfg.model_dump(mode="json"),
+                "config": config.model_dump(mode="json"),
                 "status": status,
-                "objective": float(problem.value),
-                "timings": timings,
-                "samples": len(everything.reward),
-                "constraints": int(sum(c.size for c in constraints)),
+                "objective": float(program.problem.value),
+                "timings": {"build_s": program.build_time, "solve_s": solve_time},
+                "samples": program.n_samples,
+                "centers": len(program.centers),
+                "constraints": n_constraints,
             }
         },
-    )
-    slack_rows = np.asarray(xi.value) if xi is not None else np.zeros(0)
-    failed_ids = tuple(d.id for d in dataset.failures)
-    credit = CreditAssignment(
-        demonstration_ids=failed_ids,
-        demonstration=failure_samples.run,
-        sample=np.concatenate([np.arange(len(d)) for d in dataset.failures]) if failed_ids else np.zeros(0, dtype=np.int64),
-        points=failure_samples.points,
-        slack=slack_rows[failure.row_of_sample] if len(slack_rows) else np.zeros(0),
-        h=model.h(failure_samples.points) if len(failure_samples.reward) else np.zeros(0),
     )
     return FitResult(
         model=model,
         status=status,
-        objective=float(problem.value),
-        build_time=t1 - t0,
-        solve_time=t2 - t1,
-        n_samples=len(everything.reward),
-        n_constraints=int(sum(c.size for c in constraints)),
-        credit=credit,
-        config=cfg,
+        objective=float(program.problem.value),
+        build_time=program.build_time,
+        solve_time=solve_time,
+        n_samples=program.n_samples,
+        n_constraints=n_constraints,
+        credit=_credit(program, dataset, model),
+        config=config,
     )
+
+
+def _credit(program: SafetyProgram, dataset: Dataset, model: SafetyModel) -> CreditAssignment:
+    failed = dataset.failures
+    f = program.failures
+    slack_rows = np.asarray(program.xi.value) if program.xi is not None else np.zeros(0)
+    return CreditAssignment(
+        demonstration_ids=tuple(d.id for d in failed),
+        demonstration=f.run,
+        sample=np.concatenate([np.arange(len(d)) for d in failed])
+        if failed
+        else np.zeros(0, np.int64),
+        points=f.points,
+        slack=slack_rows[program.failure_rows.row_of_sample] if len(f.reward) else np.zeros(0),
+        h=model.h(f.points) if len(f.reward) else np.zeros(0),
+    )
+
+
+def fit(dataset: Dataset, config: FitConfig | None = None) -> FitResult:
+    """Fit ``h`` to ``dataset`` and assign the blame of its failures (see the module docstring)."""
+    cfg = config or FitConfig()
+    return solve_program(build_program(dataset, cfg), dataset, cfg)

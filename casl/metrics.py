@@ -64,7 +64,9 @@ def evaluate_fit(
         near = fail_clear <= near_obstacle
         if np.any(near):
             metrics["near_obstacle_blamed"] = float(np.mean(credit.blamed[near]))
-        shared = (_min_distance(credit.points, success_points) <= on_path) & (fail_clear > far_from_obstacle)
+        shared = (_min_distance(credit.points, success_points) <= on_path) & (
+            fail_clear > far_from_obstacle
+        )
         if np.any(shared):
             metrics["on_safe_path_exonerated"] = float(np.mean(credit.exonerated[shared]))
         metrics["failure_samples"] = float(credit.h.size)

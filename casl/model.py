@@ -43,7 +43,9 @@ class SafetyModel:
             raise InvalidModel(f"{centers.shape[0]} centers but {theta.shape[0]} theta values")
         if not (np.isfinite(self.sigma) and self.sigma > 0):
             raise InvalidModel(f"sigma must be a positive number, got {self.sigma}")
-        if not (np.all(np.isfinite(centers)) and np.all(np.isfinite(theta)) and np.isfinite(self.bias)):
+        if not (
+            np.all(np.isfinite(centers)) and np.all(np.isfinite(theta)) and np.isfinite(self.bias)
+        ):
             raise InvalidModel("centers, theta and bias must be finite numbers")
         centers.setflags(write=False)
         theta.setflags(write=False)
@@ -109,14 +111,27 @@ class SafetyModel:
         if not isinstance(data, dict):
             raise InvalidModel("a casl model must be a JSON object")
         if data.get("format") != MODEL_FORMAT:
-            raise InvalidModel(f"field 'format' must be {MODEL_FORMAT!r}, got {data.get('format')!r}")
+            raise InvalidModel(
+                f"field 'format' must be {MODEL_FORMAT!r}, got {data.get('format')!r}"
+            )
         if data.get("kernel") != "rbf":
             raise InvalidModel(f"field 'kernel' must be 'rbf', got {data.get('kernel')!r}")
         missing = [k for k in ("sigma", "centers", "theta", "bias") if k not in data]
         if missing:
             raise InvalidModel(f"missing field {missing[0]!r}")
-        known = {"format", "kernel", "formula", "input", "lookahead", "dynamics", "dynamics_params",
-                 "sigma", "centers", "theta", "bias"}
+        known = {
+            "format",
+            "kernel",
+            "formula",
+            "input",
+            "lookahead",
+            "dynamics",
+            "dynamics_params",
+            "sigma",
+            "centers",
+            "theta",
+            "bias",
+        }
         try:
             dynamics = str(data.get("dynamics", "single_integrator"))
             params = dict(data.get("dynamics_params") or {})

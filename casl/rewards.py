@@ -100,7 +100,11 @@ def ranking_rewards(
 
 
 def rewards_from_ratings(
-    ratings: Mapping[str, int], failures: Sequence[str] = (), *, comfortable_from: int, config: RewardConfig | None = None
+    ratings: Mapping[str, int],
+    failures: Sequence[str] = (),
+    *,
+    comfortable_from: int,
+    config: RewardConfig | None = None,
 ) -> dict[str, RunReward]:
     """Rewards from ratings (higher = felt safer; equal ratings tie): runs rated below
     ``comfortable_from`` are ``semisafe``."""

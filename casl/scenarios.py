@@ -34,7 +34,10 @@ class PaperScenario:
 
     def clearance(self, points: Array) -> Array:
         """Signed distance of points ``(k, 2)`` to the obstacle boundary (negative inside)."""
-        return np.linalg.norm(points - np.asarray(self.obstacle_center), axis=-1) - self.obstacle_radius
+        return (
+            np.linalg.norm(points - np.asarray(self.obstacle_center), axis=-1)
+            - self.obstacle_radius
+        )
 
 
 def _smooth_path(corners: Array, step: float) -> Array:
@@ -59,7 +62,9 @@ def _run(start: Array, sc: PaperScenario, side: float, offset: float, step: floa
     return _smooth_path(np.array([start, waypoint, goal]), step)
 
 
-def _run_with_clearance(start: Array, sc: PaperScenario, side: float, clearance: float, step: float) -> Array:
+def _run_with_clearance(
+    start: Array, sc: PaperScenario, side: float, clearance: float, step: float
+) -> Array:
     """A run on ``side`` whose minimum clearance is ``clearance`` (bisection on the waypoint)."""
     lo, hi = 0.0, 2.0 * clearance + 0.2
     for _ in range(30):  # the clearance grows with the waypoint's offset

@@ -48,7 +48,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"casl {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:
-        print(f"casl {args.command}: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "), file=sys.stderr)
+        print(
+            f"casl {args.command}: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "),
+            file=sys.stderr,
+        )
         return 2
     except KeyboardInterrupt:
         return 130

@@ -14,7 +14,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("dataset", nargs="?", help="a casl.dataset/v1 JSON file")
     p.add_argument("-o", "--output", help="where to write the casl.model/v1 JSON file")
     p.add_argument("--profile", help="fit the runs stored for this profile and store the model")
-    p.add_argument("--db", help="SQLite database (with --profile); default: $CASL_DB or the user data dir")
+    p.add_argument(
+        "--db", help="SQLite database (with --profile); default: $CASL_DB or the user data dir"
+    )
     add_fit_options(p)
     p.set_defaults(func=run)
 

@@ -13,12 +13,18 @@ def add_fit_options(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("fit options (defaults from the paper)")
     group.add_argument("--sigma", type=float, help="RBF width (default: from the data's extent)")
     group.add_argument("--C", dest="C", type=float, help="slack penalty (default 1)")
-    group.add_argument("--gamma-dyn", dest="gamma_dyn", type=float, help="barrier margin (default 0.1)")
+    group.add_argument(
+        "--gamma-dyn", dest="gamma_dyn", type=float, help="barrier margin (default 0.1)"
+    )
     group.add_argument("--alpha", type=float, help="class-K gain (default 1)")
-    group.add_argument("--center-spacing", dest="center_spacing", type=float, help="lattice step / sigma")
+    group.add_argument(
+        "--center-spacing", dest="center_spacing", type=float, help="lattice step / sigma"
+    )
     group.add_argument("--merge", type=float, help="merge cell / sigma; 0 keeps every sample")
     group.add_argument("--norm", choices=["rkhs", "l2"])
-    group.add_argument("--dynamics-on", dest="dynamics_on", choices=["semisafe", "successful", "none"])
+    group.add_argument(
+        "--dynamics-on", dest="dynamics_on", choices=["semisafe", "successful", "none"]
+    )
     group.add_argument("--failure-time-weight", dest="failure_time_weight", type=float)
     group.add_argument("--unexplored", choices=["optimistic", "pessimistic", "fitted"])
 

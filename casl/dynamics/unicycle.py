@@ -60,10 +60,10 @@ class Unicycle(ControlAffine):
     def barrier_rates(self, x: ArrayLike) -> tuple[Array, Array]:
         x = np.asarray(x, dtype=float)
         th = x[..., 2]
-        c, s, l = np.cos(th), np.sin(th), self.lookahead
+        c, s, ahead = np.cos(th), np.sin(th), self.lookahead
         b = np.empty((*x.shape[:-1], 2, 2))
-        b[..., 0, 0], b[..., 0, 1] = c, -l * s
-        b[..., 1, 0], b[..., 1, 1] = s, l * c
+        b[..., 0, 0], b[..., 0, 1] = c, -ahead * s
+        b[..., 1, 0], b[..., 1, 1] = s, ahead * c
         return np.zeros((*x.shape[:-1], 2)), b
 
     def step(self, x: ArrayLike, u: ArrayLike, dt: float) -> Array:
