@@ -21,6 +21,7 @@ from casl.errors import (
     InvalidFile,
     InvalidModel,
     InvalidWorld,
+    SimulationDone,
     StorageError,
 )
 from casl.learner import CreditAssignment, FitConfig, FitResult, fit
@@ -33,6 +34,8 @@ from casl.rewards import (
     rewards_from_ratings,
 )
 from casl.scenarios import PaperScenario, paper_dataset
+from casl.sim import Simulator, StepResult, WheelchairConfig
+from casl.world import Pose, World, list_worlds
 
 __version__ = "0.1.0"
 
@@ -51,15 +54,22 @@ __all__ = [
     "InvalidModel",
     "InvalidWorld",
     "PaperScenario",
+    "Pose",
     "RewardConfig",
     "RunReward",
     "SafetyModel",
+    "SimulationDone",
+    "Simulator",
     "SingleIntegrator",
+    "StepResult",
     "StorageError",
     "Unicycle",
+    "WheelchairConfig",
+    "World",
     "__version__",
     "clearance_reward",
     "fit",
+    "list_worlds",
     "load_dataset",
     "load_model",
     "make_dynamics",

@@ -47,7 +47,22 @@ class FitError(CaslError, RuntimeError):
 
 
 class InvalidWorld(InvalidFile):
-    """A world file does not follow the ``casl.world/v1`` schema."""
+    """A world file does not follow the ``casl.world/v1`` schema; ``field`` names the culprit."""
+
+    def __init__(self, message: str, *, world: str | None = None, field: str | None = None):
+        where = []
+        if world is not None:
+            where.append(f"world {world!r}")
+        if field is not None:
+            where.append(f"field {field!r}")
+        prefix = (", ".join(where) + ": ") if where else ""
+        super().__init__(prefix + message)
+        self.world = world
+        self.field = field
+
+
+class SimulationDone(CaslError, RuntimeError):
+    """The simulated run is over (collision, goal or time limit): call ``reset()`` to drive again."""
 
 
 class StorageError(CaslError, RuntimeError):
