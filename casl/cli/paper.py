@@ -1,0 +1,70 @@
+"""``casl paper --out DIR``: reproduce the paper's preliminary result in one command.
+
+Writes ``dataset.json`` (casl.dataset/v1), ``model.json`` (casl.model/v1), ``metrics.json``
+(credit-assignment and safe-set figures against the true obstacle, timings) and ``figure.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from casl.cli.options import add_fit_options, fit_config_from
+from casl.figures import plot_fit
+from casl.learner import fit
+from casl.metrics import evaluate_fit
+from casl.scenarios import PaperScenario, paper_dataset
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "paper", help="reproduce the paper's preliminary result (dataset, model, metrics, figure)"
+    )
+    p.add_argument("--out", required=True, help="directory to write into (created if missing)")
+    p.add_argument("--seed", type=int, default=0, help="scenario seed (default 0)")
+    p.add_argument("--successes", type=int, default=8, help="successful runs (default 8)")
+    p.add_argument("--failures", type=int, default=6, help="failed runs (default 6)")
+    add_fit_options(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    config = fit_config_from(args)
+    if args.successes < 0 or args.failures < 0 or args.successes + args.failures == 0:
+        raise SystemExit(
+            "casl paper: error: --successes and --failures must be >= 0 and not both 0"
+        )
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    scenario = PaperScenario()
+    dataset = paper_dataset(n_success=args.successes, n_failure=args.failures, seed=args.seed)
+    result = fit(dataset, config)
+    metrics = evaluate_fit(result, dataset, scenario.clearance, bounds=scenario.bounds)
+    metrics.update(
+        status=result.status,
+        samples=result.n_samples,
+        centers=result.n_centers,
+        constraints=result.n_constraints,
+        build_s=result.build_time,
+        solve_s=result.solve_time,
+        sigma=result.model.sigma,
+    )
+    dataset.save(out / "dataset.json")
+    result.model.save(out / "model.json")
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    cx, cy = scenario.obstacle_center
+    plot_fit(
+        result,
+        dataset,
+        out / "figure.png",
+        bounds=scenario.bounds,
+        obstacles=[(cx, cy, scenario.obstacle_radius)],
+        title="CASL: learned safety value function h(x), paper scenario",
+    )
+    print(
+        f"{result.status} in {(result.build_time + result.solve_time) * 1e3:.0f} ms: "
+        f"IoU {metrics.get('iou', float('nan')):.2f}, obstacle covered {metrics.get('obstacle_covered', float('nan')):.0%}, "
+        f"contacts blamed {metrics.get('contacts_blamed', float('nan')):.0%} -> {out}/"
+    )
+    return 0

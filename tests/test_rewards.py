@@ -1,0 +1,53 @@
+"""Both reward rules keep the paper's contract r_f < 0 <= r_b < r_s."""
+
+from __future__ import annotations
+
+import pytest
+
+from casl.errors import InvalidConfig
+from casl.rewards import RewardConfig, clearance_reward, ranking_rewards, rewards_from_ratings
+
+
+def test_clearance_rule_is_five_times_clearance():
+    assert clearance_reward(0.2, failed=False).reward == pytest.approx(1.0)
+    assert clearance_reward(0.2, failed=False).label == "safe"
+    assert clearance_reward(0.01, failed=False).label == "semisafe"
+    assert clearance_reward(0.3, failed=True) == clearance_reward(0.0, failed=True)
+    assert clearance_reward(0.3, failed=True).reward == -0.5
+
+
+def test_ranking_spreads_rewards_in_the_users_order():
+    out = ranking_rewards(["a", "b", "c"], failures=["f"], comfortable_from=1)
+    assert out["f"].label == "failure" and out["f"].reward < 0
+    assert out["a"].label == "semisafe"
+    assert out["b"].label == out["c"].label == "safe"
+    assert out["a"].reward < out["b"].reward < out["c"].reward
+    cfg = RewardConfig()
+    assert out["a"].reward == pytest.approx(cfg.r_low)
+    assert out["c"].reward == pytest.approx(cfg.r_high)
+
+
+def test_ties_share_a_reward():
+    out = ranking_rewards([["a", "b"], "c"])
+    assert out["a"].reward == out["b"].reward < out["c"].reward
+
+
+def test_single_run_gets_the_top_reward_when_comfortable():
+    assert ranking_rewards(["a"])["a"].reward == pytest.approx(RewardConfig().r_high)
+    assert ranking_rewards(["a"], comfortable_from=1)["a"].label == "semisafe"
+
+
+def test_ratings_group_equal_ratings_and_split_at_threshold():
+    out = rewards_from_ratings({"a": 1, "b": 3, "c": 3, "d": 5}, comfortable_from=3)
+    assert out["a"].label == "semisafe"
+    assert out["b"].label == out["c"].label == out["d"].label == "safe"
+    assert out["b"].reward == out["c"].reward
+
+
+def test_bad_ranking_is_refused():
+    with pytest.raises(InvalidConfig, match="twice"):
+        ranking_rewards(["a", "a"])
+    with pytest.raises(InvalidConfig, match="comfortable_from"):
+        ranking_rewards(["a"], comfortable_from=3)
+    with pytest.raises(ValueError):
+        RewardConfig(r_low=2.0, r_high=1.0)
