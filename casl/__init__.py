@@ -20,9 +20,17 @@ from casl.errors import (
     InvalidDemonstration,
     InvalidFile,
     InvalidModel,
+    InvalidProfileName,
     InvalidWorld,
+    PinRequired,
+    ProfileExists,
+    ProfileLocked,
+    ProfileNotFound,
+    RunNotFound,
+    SessionNotFound,
     SimulationDone,
     StorageError,
+    WrongPin,
 )
 from casl.learner import CreditAssignment, FitConfig, FitResult, fit
 from casl.model import SafetyModel, load_model
@@ -35,6 +43,7 @@ from casl.rewards import (
 )
 from casl.scenarios import PaperScenario, paper_dataset
 from casl.sim import Simulator, StepResult, WheelchairConfig
+from casl.storage import ProfileInfo, ProfileStore, Store, StoredModel, StoredRun, default_db_path
 from casl.world import Pose, World, list_worlds
 
 __version__ = "0.1.0"
@@ -52,22 +61,36 @@ __all__ = [
     "InvalidDemonstration",
     "InvalidFile",
     "InvalidModel",
+    "InvalidProfileName",
     "InvalidWorld",
     "PaperScenario",
+    "PinRequired",
     "Pose",
+    "ProfileExists",
+    "ProfileInfo",
+    "ProfileLocked",
+    "ProfileNotFound",
+    "ProfileStore",
     "RewardConfig",
+    "RunNotFound",
     "RunReward",
     "SafetyModel",
+    "SessionNotFound",
     "SimulationDone",
     "Simulator",
     "SingleIntegrator",
     "StepResult",
     "StorageError",
+    "Store",
+    "StoredModel",
+    "StoredRun",
     "Unicycle",
     "WheelchairConfig",
     "World",
+    "WrongPin",
     "__version__",
     "clearance_reward",
+    "default_db_path",
     "fit",
     "list_worlds",
     "load_dataset",

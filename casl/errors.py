@@ -67,3 +67,51 @@ class SimulationDone(CaslError, RuntimeError):
 
 class StorageError(CaslError, RuntimeError):
     """The SQLite store refused an operation (missing profile, locked profile, bad PIN, ...)."""
+
+
+class ProfileNotFound(StorageError, LookupError):
+    """No profile has this name (or it was deleted while a handle on it was open)."""
+
+    def __init__(self, message: str, *, name: str | None = None):
+        super().__init__(message)
+        self.name = name
+
+
+class ProfileExists(StorageError, ValueError):
+    """A profile of this name (letter case ignored) exists already."""
+
+    def __init__(self, message: str, *, name: str | None = None):
+        super().__init__(message)
+        self.name = name
+
+
+class InvalidProfileName(StorageError, ValueError):
+    """A profile name breaks the naming rule (length, allowed characters)."""
+
+
+class WrongPin(StorageError, PermissionError):
+    """The PIN given does not open the profile."""
+
+
+class PinRequired(WrongPin):
+    """The profile has a PIN and none was given (not counted as a wrong attempt)."""
+
+
+class ProfileLocked(StorageError, PermissionError):
+    """Too many wrong PINs: the profile refuses every PIN until ``until`` (seconds since the epoch)."""
+
+    def __init__(self, name: str, until: float, now: float, *, after_wrong_pin: bool = False):
+        wait = max(0.0, until - now)
+        minutes = f"{wait / 60:.0f} min" if wait >= 90 else f"{wait:.0f} s"
+        cause = "wrong PIN; " if after_wrong_pin else ""
+        super().__init__(f"{cause}profile {name!r} is locked after repeated wrong PINs; try again in {minutes}")
+        self.name = name
+        self.until = until
+
+
+class RunNotFound(StorageError, LookupError):
+    """The profile holds no run of this id (another profile's run ids count as absent)."""
+
+
+class SessionNotFound(StorageError, LookupError):
+    """The profile holds no session of this id."""
