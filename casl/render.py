@@ -1,0 +1,288 @@
+"""What the app draws of a safety model, computed with numpy alone (no viser, no matplotlib).
+
+* :func:`floor_grid` and :func:`evaluate_grid`: ``h`` on a regular grid over a floor
+  ``bounds = (xmin, xmax, ymin, ymax)`` [m]; ``H[i, j] = h(xs[j], ys[i])`` (row ``i`` is ``y``);
+  :func:`rbf_grid` does the same for an RBF model in one matrix product.
+* :func:`colorize`: ``H`` as an RGB ``uint8`` image, unsafe (``h < 0``) in reds, safe in teals,
+  white at ``h = 0``; row 0 of the image is the *largest* ``y``, so the image reads like the floor
+  seen from above with ``+y`` up.
+* :func:`contour_segments`: the level set ``{h = level}`` as line segments ``(k, 2, 2)`` by
+  marching squares (linear interpolation along cell edges; saddles resolved by the cell's mean).
+* :func:`user_levels`: which level sets of ``h`` stand for the user's own safety levels: the
+  rewards of their successful runs (the learner asks ``h >= reward`` along each run), with the
+  "too close for me" boundary (the lowest reward of a run labelled ``safe`` when some are
+  ``semisafe``) picked out.
+* :func:`reward_colors`, :func:`polyline_segments`, :func:`decimate`: runs as coloured lines.
+
+``h`` is evaluated on the points given: for the wheelchair that is the barrier (look-ahead)
+point, so the map shows where the point ahead of the axle may go.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+Array = NDArray[np.float64]
+Image = NDArray[np.uint8]
+
+UNSAFE_LIGHT = (252, 228, 222)
+UNSAFE_DARK = (196, 42, 38)
+ZERO_WHITE = (250, 250, 246)
+SAFE_DARK = (34, 130, 118)
+FAILURE_COLOR = (25, 25, 25)
+_REWARD_RAMP = ((236, 132, 24), (150, 62, 176), (32, 92, 224))  # low -> high reward
+
+
+def floor_grid(bounds: Sequence[float], resolution: float, *, max_cells: int = 250_000) -> tuple[Array, Array]:
+    """Cell-centre coordinates ``(xs (nx,), ys (ny,))`` covering ``bounds`` every ``resolution`` m.
+
+    The step grows if the grid would exceed ``max_cells`` cells, so a large floor stays cheap.
+    """
+    xmin, xmax, ymin, ymax = (float(b) for b in bounds)
+    if not (xmin < xmax and ymin < ymax):
+        raise ValueError("bounds must be (xmin, xmax, ymin, ymax) with xmin < xmax and ymin < ymax")
+    if not resolution > 0:
+        raise ValueError(f"resolution must be positive, got {resolution}")
+    width, depth = xmax - xmin, ymax - ymin
+    step = max(float(resolution), float(np.sqrt(width * depth / max_cells)))
+    nx = max(2, int(np.ceil(width / step)))
+    ny = max(2, int(np.ceil(depth / step)))
+    xs = xmin + (np.arange(nx) + 0.5) * (width / nx)
+    ys = ymin + (np.arange(ny) + 0.5) * (depth / ny)
+    return xs, ys
+
+
+def evaluate_grid(
+    h: Callable[[Array], ArrayLike], xs: ArrayLike, ys: ArrayLike, *, chunk: int = 8192
+) -> Array:
+    """``H (ny, nx)`` with ``H[i, j] = h([[xs[j], ys[i]]])``; ``h`` maps ``(k, 2)`` points to ``(k,)``
+    and is called on chunks of at most ``chunk`` points."""
+    xs = np.asarray(xs, dtype=float).reshape(-1)
+    ys = np.asarray(ys, dtype=float).reshape(-1)
+    gx, gy = np.meshgrid(xs, ys)
+    points = np.column_stack([gx.ravel(), gy.ravel()])
+    out = np.empty(len(points))
+    for start in range(0, len(points), chunk):
+        part = points[start : start + chunk]
+        out[start : start + chunk] = np.asarray(h(part), dtype=float).reshape(len(part))
+    return out.reshape(len(ys), len(xs))
+
+
+def rbf_grid(
+    centers: ArrayLike, theta: ArrayLike, sigma: float, bias: float, xs: ArrayLike, ys: ArrayLike
+) -> Array:
+    """:func:`evaluate_grid` of the RBF model ``h(p) = sum_c theta_c exp(-|p - c|^2 / (2 sigma^2))
+    + bias`` (:class:`casl.SafetyModel`), exactly and fast: the Gaussian separates in ``x`` and
+    ``y``, so ``H = (E_y * theta) E_x' + bias`` with ``E_x[j, c] = exp(-(xs_j - c_x)^2 / (2
+    sigma^2))``: one matrix product instead of a kernel row per grid point."""
+    c = np.asarray(centers, dtype=float).reshape(-1, 2)
+    t = np.asarray(theta, dtype=float).reshape(-1)
+    xs = np.asarray(xs, dtype=float).reshape(-1)
+    ys = np.asarray(ys, dtype=float).reshape(-1)
+    k = -0.5 / float(sigma) ** 2
+    ex = np.exp(k * (xs[:, None] - c[None, :, 0]) ** 2)  # (nx, c)
+    ey = np.exp(k * (ys[:, None] - c[None, :, 1]) ** 2)  # (ny, c)
+    return (ey * t) @ ex.T + float(bias)
+
+
+def _ramp(t: Array, start: Sequence[int], end: Sequence[int]) -> Array:
+    a = np.asarray(start, dtype=float)
+    b = np.asarray(end, dtype=float)
+    return a + (b - a) * t[..., None]
+
+
+def colorize(
+    H: ArrayLike, *, unsafe_scale: float | None = None, safe_scale: float | None = None
+) -> Image:
+    """``H (ny, nx)`` as an RGB image ``(ny, nx, 3)`` ``uint8``, row 0 = largest ``y``.
+
+    ``h < 0`` goes from light to dark red as ``-h`` reaches ``unsafe_scale``, ``h >= 0`` from white
+    to teal as ``h`` reaches ``safe_scale``; a scale of None is the 95th percentile of ``|h|`` on
+    that side (so one outlier does not wash the map out). Non-finite values are drawn grey.
+    """
+    H = np.asarray(H, dtype=float)
+    if H.ndim != 2:
+        raise ValueError(f"H must be 2-D (ny, nx), got shape {H.shape}")
+    finite = np.isfinite(H)
+    values = np.where(finite, H, 0.0)
+
+    def scale(side: Array, given: float | None) -> float:
+        if given is not None:
+            if not given > 0:
+                raise ValueError(f"a colour scale must be positive, got {given}")
+            return float(given)
+        return float(np.percentile(side, 95)) if side.size else 1.0
+
+    neg = scale(-values[finite & (values < 0)], unsafe_scale) or 1.0
+    pos = scale(values[finite & (values >= 0)], safe_scale) or 1.0
+    t_neg = np.clip(-values / neg, 0.0, 1.0)
+    t_pos = np.clip(values / pos, 0.0, 1.0)
+    unsafe = _ramp(t_neg, UNSAFE_LIGHT, UNSAFE_DARK)
+    safe = _ramp(t_pos, ZERO_WHITE, SAFE_DARK)
+    rgb = np.where((values < 0)[..., None], unsafe, safe)
+    rgb[~finite] = 128.0
+    return np.ascontiguousarray(np.round(rgb[::-1]).astype(np.uint8))
+
+
+def contour_segments(H: ArrayLike, xs: ArrayLike, ys: ArrayLike, level: float = 0.0) -> Array:
+    """Line segments ``(k, 2, 2)`` [m] of ``{h = level}`` on the grid ``H[i, j] = h(xs[j], ys[i])``.
+
+    Marching squares: a corner is *above* when ``h >= level``; each cell edge whose corners
+    differ holds one crossing, placed by linear interpolation; a cell with two crossings gives one
+    segment, a saddle (four) gives two, paired by whether the cell's mean is above.
+    """
+    H = np.asarray(H, dtype=float)
+    xs = np.asarray(xs, dtype=float).reshape(-1)
+    ys = np.asarray(ys, dtype=float).reshape(-1)
+    if H.shape != (len(ys), len(xs)):
+        raise ValueError(f"H has shape {H.shape}, expected (len(ys), len(xs)) = {(len(ys), len(xs))}")
+    if H.shape[0] < 2 or H.shape[1] < 2:
+        return np.zeros((0, 2, 2))
+    v0, v1 = H[:-1, :-1], H[:-1, 1:]  # bottom-left, bottom-right
+    v3, v2 = H[1:, :-1], H[1:, 1:]  # top-left, top-right
+    shape = v0.shape
+    x0 = np.broadcast_to(xs[:-1][None, :], shape)
+    x1 = np.broadcast_to(xs[1:][None, :], shape)
+    y0 = np.broadcast_to(ys[:-1][:, None], shape)
+    y1 = np.broadcast_to(ys[1:][:, None], shape)
+    above = [v >= level for v in (v0, v1, v2, v3)]
+
+    def cross(a: Array, b: Array) -> Array:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (level - a) / (b - a)
+        return np.clip(np.nan_to_num(t, nan=0.5), 0.0, 1.0)
+
+    # Edge e0: v0 -> v1 (bottom), e1: v1 -> v2 (right), e2: v3 -> v2 (top), e3: v0 -> v3 (left).
+    t0, t1, t2, t3 = cross(v0, v1), cross(v1, v2), cross(v3, v2), cross(v0, v3)
+    points = np.stack(
+        [
+            np.stack([x0 + t0 * (x1 - x0), y0], -1),
+            np.stack([x1, y0 + t1 * (y1 - y0)], -1),
+            np.stack([x0 + t2 * (x1 - x0), y1], -1),
+            np.stack([x0, y0 + t3 * (y1 - y0)], -1),
+        ],
+        axis=2,
+    )  # (ny-1, nx-1, 4, 2)
+    crossed = np.stack(
+        [above[0] != above[1], above[1] != above[2], above[3] != above[2], above[0] != above[3]], -1
+    )
+    count = crossed.sum(-1)
+    segments = []
+    two = count == 2
+    if np.any(two):
+        edges = np.argsort(~crossed[two], axis=-1, kind="stable")[:, :2]  # the two crossed edges
+        p = points[two]
+        rows = np.arange(len(p))
+        segments.append(np.stack([p[rows, edges[:, 0]], p[rows, edges[:, 1]]], 1))
+    four = count == 4
+    if np.any(four):
+        p = points[four]
+        center_above = (v0[four] + v1[four] + v2[four] + v3[four]) / 4 >= level
+        same = center_above == above[0][four]
+        first = np.where(same[:, None], np.array([0, 1]), np.array([3, 0]))
+        second = np.where(same[:, None], np.array([2, 3]), np.array([1, 2]))
+        rows = np.arange(len(p))
+        for pair in (first, second):
+            segments.append(np.stack([p[rows, pair[:, 0]], p[rows, pair[:, 1]]], 1))
+    if not segments:
+        return np.zeros((0, 2, 2))
+    return np.concatenate(segments)
+
+
+@dataclass(frozen=True)
+class SafetyLevels:
+    """Level sets of ``h`` that carry the user's meaning (see :func:`user_levels`)."""
+
+    comfort: float | None  # the "too close for me" boundary, or None if the user set none
+    levels: tuple[float, ...]  # other reward levels of successful runs, ascending
+
+
+def user_levels(
+    labels: Sequence[str], rewards: Sequence[float], *, max_levels: int = 4
+) -> SafetyLevels:
+    """The user's safety levels from their runs' labels and rewards.
+
+    The learner asks ``h >= reward`` along every successful run, so each successful run's reward is
+    a level of ``h`` the user vouched for. ``comfort`` is the lowest reward of a ``safe`` run when
+    the user marked some runs ``semisafe`` (too close for them); ``levels`` are up to
+    ``max_levels`` of the other distinct positive rewards, spread over their range.
+    """
+    if len(labels) != len(rewards):
+        raise ValueError(f"{len(labels)} labels for {len(rewards)} rewards")
+    safe = [float(r) for lab, r in zip(labels, rewards, strict=True) if lab == "safe"]
+    semisafe = [float(r) for lab, r in zip(labels, rewards, strict=True) if lab == "semisafe"]
+    comfort = min(safe) if safe and semisafe else None
+    distinct = sorted({round(r, 9) for r in safe + semisafe if r > 0 and r != comfort})
+    if len(distinct) > max_levels > 0:
+        picks = np.linspace(0, len(distinct) - 1, max_levels).round().astype(int)
+        distinct = [distinct[i] for i in sorted(set(picks.tolist()))]
+    elif max_levels <= 0:
+        distinct = []
+    return SafetyLevels(comfort=comfort, levels=tuple(distinct))
+
+
+def reward_colors(rewards: ArrayLike, *, low: float | None = None, high: float | None = None) -> Image:
+    """RGB ``uint8`` colours ``(n, 3)`` of runs by reward: failures (``< 0``) near black, successes
+    along orange -> purple -> blue from ``low`` to ``high`` (default: their own range)."""
+    r = np.asarray(rewards, dtype=float).reshape(-1)
+    ok = r >= 0
+    lo = float(np.min(r[ok])) if low is None and np.any(ok) else (low if low is not None else 0.0)
+    hi = float(np.max(r[ok])) if high is None and np.any(ok) else (high if high is not None else 1.0)
+    t = np.clip((r - lo) / (hi - lo), 0.0, 1.0) if hi > lo else np.full(r.shape, 1.0)
+    ramp = np.asarray(_REWARD_RAMP, dtype=float)
+    scaled = t * (len(ramp) - 1)
+    k = np.minimum(scaled.astype(int), len(ramp) - 2)
+    frac = (scaled - k)[:, None]
+    rgb = ramp[k] + (ramp[k + 1] - ramp[k]) * frac
+    rgb[~ok] = FAILURE_COLOR
+    return np.round(rgb).astype(np.uint8)
+
+
+def decimate(points: ArrayLike, min_step: float) -> Array:
+    """The polyline ``(k, d)`` keeping a point only once it is ``min_step`` from the last kept one
+    (first and last points always kept): fewer segments to send, same shape on screen."""
+    p = np.asarray(points, dtype=float)
+    if len(p) <= 2 or min_step <= 0:
+        return p.copy()
+    keep = [0]
+    last = p[0]
+    for i in range(1, len(p) - 1):
+        if np.linalg.norm(p[i, :2] - last[:2]) >= min_step:
+            keep.append(i)
+            last = p[i]
+    keep.append(len(p) - 1)
+    return p[keep]
+
+
+def polyline_segments(points: ArrayLike, z: float = 0.0) -> NDArray[np.float32]:
+    """A polyline ``(k, 2)`` as segments ``(k - 1, 2, 3)`` at height ``z`` (viser's line format)."""
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    if len(p) < 2:
+        return np.zeros((0, 2, 3), dtype=np.float32)
+    xyz = np.column_stack([p, np.full(len(p), float(z))])
+    return np.stack([xyz[:-1], xyz[1:]], axis=1).astype(np.float32)
+
+
+def lift(segments: ArrayLike, z: float = 0.0) -> NDArray[np.float32]:
+    """Planar segments ``(k, 2, 2)`` as ``(k, 2, 3)`` at height ``z``."""
+    s = np.asarray(segments, dtype=float).reshape(-1, 2, 2)
+    return np.concatenate([s, np.full((*s.shape[:2], 1), float(z))], axis=-1).astype(np.float32)
+
+
+__all__ = [
+    "SafetyLevels",
+    "colorize",
+    "contour_segments",
+    "decimate",
+    "evaluate_grid",
+    "floor_grid",
+    "lift",
+    "polyline_segments",
+    "rbf_grid",
+    "reward_colors",
+    "user_levels",
+]
