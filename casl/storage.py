@@ -182,19 +182,25 @@ def validate_profile_name(name: object) -> str:
     return name
 
 
+def _short(value: object, limit: int = 40) -> str:
+    """``repr(value)``, cut to ``limit`` characters: hostile input never floods a message."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 def _name_key(name: str) -> str:
     return name.casefold()
 
 
 def _token(value: object, what: str) -> str:
     if not isinstance(value, str) or not _TOKEN.fullmatch(value):
-        raise InvalidConfig(f"{what} must be 1 to 64 of A-Z a-z 0-9 _ . -, got {value!r}")
+        raise InvalidConfig(f"{what} must be 1 to 64 of A-Z a-z 0-9 _ . -, got {_short(value)}")
     return value
 
 
 def _text(value: object, what: str) -> str:
     if not isinstance(value, str) or not 1 <= len(value) <= 64 or not value.isprintable():
-        raise InvalidConfig(f"{what} must be 1 to 64 printable characters, got {value!r}")
+        raise InvalidConfig(f"{what} must be 1 to 64 printable characters, got {_short(value)}")
     return value
 
 
@@ -242,7 +248,7 @@ def _finite_or_none(value: object, what: str) -> float | None:
 
 def _int64(value: object, what: str) -> int:
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or abs(int(value)) > _INT64:
-        raise InvalidConfig(f"{what} must be an integer of at most 64 bits, got {value!r}")
+        raise InvalidConfig(f"{what} must be an integer of at most 64 bits, got {_short(value)}")
     return int(value)
 
 
@@ -682,7 +688,7 @@ def _dynamics_of(dynamics: str | None, n: int, m: int) -> str:
                                        f"pass dynamics= one of {sorted(DYNAMICS)}", field="dynamics")
         return fits[0]
     if dynamics not in DYNAMICS:
-        raise InvalidDemonstration(f"unknown dynamics {dynamics!r}; expected one of {sorted(DYNAMICS)}",
+        raise InvalidDemonstration(f"unknown dynamics {_short(dynamics)}; expected one of {sorted(DYNAMICS)}",
                                    field="dynamics")
     cls = DYNAMICS[dynamics]
     if (cls.state_dim, cls.control_dim) != (n, m):
@@ -812,7 +818,7 @@ class ProfileStore:
             raise InvalidDemonstration(f"must be positive, got {dt}", demonstration=name, field="dt")
         clearance = check("clearance", _finite_or_none, clearance, "clearance")
         if assist is not None and not isinstance(assist, bool | np.bool_):
-            raise InvalidDemonstration(f"must be true or false, got {assist!r}", demonstration=name,
+            raise InvalidDemonstration(f"must be true or false, got {_short(assist)}", demonstration=name,
                                        field="assist")
         if rank is not None:
             rank = check("rank", _int64, rank, "rank")

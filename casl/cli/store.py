@@ -1,0 +1,156 @@
+"""The storage commands: ``casl profiles list | create NAME [--pin] | delete NAME``,
+``casl import FILE --profile NAME``, ``casl export --profile NAME -o FILE [--model]``, and the
+database side of ``casl fit --profile NAME``.
+
+Every command takes ``--db PATH`` (default: ``$CASL_DB``, else ``casl.db`` in the user data
+directory, see :func:`casl.storage.default_db_path`). A profile with a PIN asks for it on the
+terminal (``getpass``, nothing echoed); scripts set ``CASL_PIN`` instead. ``create --pin`` reads the
+new PIN the same way (typed twice). Errors are one line on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import getpass
+import os
+import sys
+
+from casl.demonstrations import load_dataset
+from casl.errors import InvalidConfig, StorageError
+from casl.learner import FitConfig
+from casl.storage import ProfileStore, Store, default_db_path
+
+PIN_ENV = "CASL_PIN"
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    profiles = sub.add_parser("profiles", help="list, create or delete the profiles of a database")
+    actions = profiles.add_subparsers(dest="action", required=True, metavar="ACTION")
+    p = actions.add_parser("list", help="list the profiles with their runs and models")
+    _add_db(p)
+    p.set_defaults(func=run_list)
+    p = actions.add_parser("create", help="create a profile")
+    p.add_argument("name", metavar="NAME")
+    p.add_argument("--pin", action="store_true",
+                   help=f"protect it with a PIN (asked on the terminal, or ${PIN_ENV})")
+    _add_db(p)
+    p.set_defaults(func=run_create)
+    p = actions.add_parser("delete", help="delete a profile and all its runs and models")
+    p.add_argument("name", metavar="NAME")
+    _add_db(p)
+    p.set_defaults(func=run_delete)
+
+    p = sub.add_parser("import", help="import a casl.dataset/v1 file into a profile (all or nothing)")
+    p.add_argument("file", metavar="FILE")
+    p.add_argument("--profile", required=True, metavar="NAME")
+    _add_db(p)
+    p.set_defaults(func=run_import)
+
+    p = sub.add_parser("export", help="export a profile's runs (casl.dataset/v1) or latest model")
+    p.add_argument("--profile", required=True, metavar="NAME")
+    p.add_argument("-o", "--output", required=True, metavar="FILE")
+    p.add_argument("--model", action="store_true", help="export the latest model (casl.model/v1)")
+    p.add_argument("--world", help="only the runs of this world")
+    _add_db(p)
+    p.set_defaults(func=run_export)
+
+
+def _add_db(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--db", metavar="PATH",
+                        help=f"SQLite database (default: $CASL_DB or {default_db_path()})")
+
+
+def _store(args: argparse.Namespace) -> Store:
+    return Store(args.db) if args.db else Store()
+
+
+def _ask_pin(prompt: str) -> str:
+    if os.environ.get(PIN_ENV):
+        return os.environ[PIN_ENV]
+    if not sys.stdin.isatty():
+        raise StorageError(f"a PIN is needed: run in a terminal or set {PIN_ENV}")
+    return getpass.getpass(prompt)
+
+
+def _open(store: Store, name: str) -> ProfileStore:
+    pin = _ask_pin(f"PIN of {name}: ") if store.profile_info(name).has_pin else None
+    return store.open_profile(name, pin)
+
+
+def run_list(args: argparse.Namespace) -> int:
+    with _store(args) as store:
+        profiles = store.list_profiles()
+        if not profiles:
+            print(f"no profiles in {store.path}; create one with `casl profiles create NAME`")
+            return 0
+        width = max(len(p.name) for p in profiles)
+        print(f"{'NAME':<{width}}  RUNS  MODELS  PIN  CREATED")
+        for p in profiles:
+            pin = "yes" if p.has_pin else "no"
+            locked = "  (locked)" if p.locked_until is not None else ""
+            print(f"{p.name:<{width}}  {p.n_runs:>4}  {p.n_models:>6}  {pin:<3}  {p.created[:19]}{locked}")
+    return 0
+
+
+def run_create(args: argparse.Namespace) -> int:
+    pin = None
+    if args.pin:
+        pin = _ask_pin(f"new PIN for {args.name}: ")
+        if not os.environ.get(PIN_ENV) and getpass.getpass("again: ") != pin:
+            raise InvalidConfig("the two PINs differ; nothing was created")
+    with _store(args) as store:
+        info = store.create_profile(args.name, pin=pin)
+        print(f"created profile {info.name!r}{' with a PIN' if info.has_pin else ''} in {store.path}")
+    return 0
+
+
+def run_delete(args: argparse.Namespace) -> int:
+    with _store(args) as store:
+        info = store.profile_info(args.name)
+        pin = _ask_pin(f"PIN of {info.name}: ") if info.has_pin else None
+        store.delete_profile(info.name, pin)
+        print(f"deleted profile {info.name!r} with {info.n_runs} runs and {info.n_models} models")
+    return 0
+
+
+def run_import(args: argparse.Namespace) -> int:
+    dataset = load_dataset(args.file)  # a bad file fails here, before the database is opened
+    with _store(args) as store:
+        profile = _open(store, args.profile)
+        runs = profile.import_dataset(dataset, source=os.path.basename(args.file))
+        print(f"imported {len(runs)} runs from {args.file} into profile {profile.name!r}")
+    return 0
+
+
+def run_export(args: argparse.Namespace) -> int:
+    with _store(args) as store:
+        profile = _open(store, args.profile)
+        if args.model:
+            model = profile.export_model(args.output)
+            print(f"wrote the latest model of {profile.name!r} ({model.centers.shape[0]} centres) "
+                  f"to {args.output}")
+            return 0
+        dataset = profile.export_dataset(args.output, world=args.world)
+        print(f"wrote {len(dataset.demonstrations)} runs of {profile.name!r} to {args.output}")
+    return 0
+
+
+def fit_profile(args: argparse.Namespace, config: FitConfig) -> int:
+    """``casl fit --profile NAME [--db PATH] [-o MODEL.json]``: fit the profile's stored runs
+    (rewards from its ranking), store the model, and print one line."""
+    if getattr(args, "dataset", None) is not None:
+        raise InvalidConfig("give a DATASET file or --profile NAME, not both")
+    with _store(args) as store:
+        profile = _open(store, args.profile)
+        result, stored = profile.fit(config)
+        if getattr(args, "output", None):
+            result.model.save(args.output)
+        blamed = int(result.credit.blamed.sum())
+        target = f" -> {args.output}" if getattr(args, "output", None) else ""
+        print(
+            f"{result.status}: {result.n_samples} samples of {len(stored.run_ids)} runs, "
+            f"{result.n_centers} centres, {blamed}/{result.credit.h.size} failure samples blamed, "
+            f"build {result.build_time * 1e3:.0f} ms, solve {result.solve_time * 1e3:.0f} ms; "
+            f"stored as model {stored.id} of profile {profile.name!r}{target}"
+        )
+    return 0

@@ -1,0 +1,167 @@
+"""``casl profiles | import | export | fit --profile``: one line per error, exit 2, database unchanged."""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+from pathlib import Path
+
+import pytest
+
+import casl
+from casl.cli import main
+
+
+@pytest.fixture
+def db(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    monkeypatch.delenv("CASL_PIN", raising=False)
+    monkeypatch.setattr("sys.stdin.isatty", lambda: False)  # never wait for a typed PIN
+    return tmp_path / "cli.db"
+
+
+def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def rows(path: Path) -> list[str]:
+    conn = sqlite3.connect(path)
+    try:
+        return list(conn.iterdump())
+    finally:
+        conn.close()
+
+
+@pytest.fixture
+def paper_file(tmp_path: Path, paper_data: casl.Dataset) -> Path:
+    path = tmp_path / "paper.json"
+    paper_data.save(path)
+    return path
+
+
+def test_create_list_delete_profiles(db: Path, capsys):
+    assert run(capsys, "profiles", "create", "alice", "--db", str(db))[0] == 0
+    assert run(capsys, "profiles", "create", "bob", "--db", str(db))[0] == 0
+    code, out, _ = run(capsys, "profiles", "list", "--db", str(db))
+    assert code == 0 and [line.split()[0] for line in out.splitlines()] == ["NAME", "alice", "bob"]
+    assert run(capsys, "profiles", "delete", "alice", "--db", str(db))[0] == 0
+    code, out, _ = run(capsys, "profiles", "list", "--db", str(db))
+    assert "alice" not in out and "bob" in out
+
+
+def test_casl_db_is_the_default_database(db: Path, capsys, monkeypatch: pytest.MonkeyPatch):
+    monkeypatch.setenv("CASL_DB", str(db))
+    assert run(capsys, "profiles", "create", "cleo")[0] == 0
+    assert [p.name for p in casl.Store(db).list_profiles()] == ["cleo"]
+
+
+def test_import_export_and_fit_a_profile(db: Path, capsys, paper_file: Path, tmp_path: Path):
+    run(capsys, "profiles", "create", "dan", "--db", str(db))
+    code, out, _ = run(capsys, "import", str(paper_file), "--profile", "dan", "--db", str(db))
+    assert code == 0 and "imported 14 runs" in out
+    out_file = tmp_path / "back.json"
+    assert run(capsys, "export", "--profile", "dan", "-o", str(out_file), "--db", str(db))[0] == 0
+    assert json.loads(out_file.read_text()) == json.loads(paper_file.read_text())
+
+    code, _, err = run(capsys, "export", "--profile", "dan", "-o", str(tmp_path / "m.json"), "--model",
+                       "--db", str(db))
+    assert code == 2 and "casl fit --profile dan" in err and not (tmp_path / "m.json").exists()
+    code, out, _ = run(capsys, "fit", "--profile", "dan", "--db", str(db))
+    assert code == 0 and len(out.splitlines()) == 1 and "stored as model 1 of profile 'dan'" in out
+    assert run(capsys, "export", "--profile", "dan", "-o", str(tmp_path / "m.json"), "--model",
+               "--db", str(db))[0] == 0
+    model = casl.load_model(tmp_path / "m.json")
+    assert model.h([[0.5, 0.4]])[0] < 0  # the paper obstacle's centre
+
+
+def test_pin_from_casl_pin_and_refusals(db: Path, capsys, monkeypatch: pytest.MonkeyPatch, paper_file: Path):
+    monkeypatch.setenv("CASL_PIN", "8642")
+    assert run(capsys, "profiles", "create", "eva", "--pin", "--db", str(db))[0] == 0
+    assert run(capsys, "import", str(paper_file), "--profile", "eva", "--db", str(db))[0] == 0
+    monkeypatch.setenv("CASL_PIN", "0000")
+    code, _, err = run(capsys, "profiles", "delete", "eva", "--db", str(db))
+    assert code == 2 and err.startswith("casl profiles: error: wrong PIN") and err.count("\n") == 1
+    monkeypatch.delenv("CASL_PIN")
+    code, _, err = run(capsys, "export", "--profile", "eva", "-o", "x.json", "--db", str(db))
+    assert code == 2 and "CASL_PIN" in err
+    assert casl.Store(db).profile_info("eva").n_runs == 14
+
+
+def demo_dict(**changes) -> dict:
+    demo = {"id": "d0", "label": "safe", "reward": 1.0, "states": [[0, 0], [1, 1]],
+            "controls": [[1, 1], [1, 1]]}
+    demo.update(changes)
+    return demo
+
+
+def document(*demos: dict) -> dict:
+    return {"format": "casl.dataset/v1", "dynamics": "single_integrator", "dt": 0.1,
+            "demonstrations": [demo_dict(id="fine"), *demos]}
+
+
+BAD_FILES = [
+    ("not json {", None),
+    ("[1, 2, 3]", None),
+    (json.dumps({**document(), "format": "casl.dataset/v0"}), "format"),
+    (json.dumps(document(demo_dict(reward="lots"))), "reward"),
+    (json.dumps(document(demo_dict(states=[["a", "b"], ["c", "d"]]))), "states"),
+    (json.dumps(document(demo_dict(states=[[1, 2], [3]]))), "states"),
+    (json.dumps(document(demo_dict(label="heroic"))), "label"),
+    (json.dumps(document(demo_dict(label="failure", reward=0.5))), "reward"),
+    (json.dumps(document(demo_dict(dt=-1))), "dt"),
+    (json.dumps(document(demo_dict(id="fine"))), "id"),
+    (json.dumps(document(demo_dict(rank=10**30))), "rank"),
+    (json.dumps(document(demo_dict(world="<script>alert(1)</script>"))), "world"),
+    (json.dumps(document(demo_dict(assist="maybe"))), "assist"),
+    (json.dumps(document(demo_dict())).replace("1.0", "1e400"), "reward"),
+    (json.dumps(document(demo_dict(states=[[0, 0], [1, 1e308]]))).replace("1e+308", "1e999"), "states"),
+    (json.dumps(document(demo_dict(metadata={"x": 1}))).replace('"x": 1', '"x": NaN'), "metadata"),
+    (json.dumps({**document(), "dt": "fast"}), "dt"),
+]
+
+
+@pytest.mark.parametrize(("text", "field"), BAD_FILES)
+def test_a_bad_file_is_refused_in_one_line_and_changes_nothing(db: Path, capsys, tmp_path: Path, text, field):
+    run(capsys, "profiles", "create", "finn", "--db", str(db))
+    before = rows(db)
+    bad = tmp_path / "bad.json"
+    bad.write_text(text)
+    code, out, err = run(capsys, "import", str(bad), "--profile", "finn", "--db", str(db))
+    assert code == 2 and out == ""
+    assert err.startswith("casl import: error: ") and err.count("\n") == 1, err
+    if field is not None:
+        assert repr(field) in err
+    if field not in (None, "format", "dt"):  # a demonstration's fault: the message names it
+        assert "demonstration 'd0'" in err or "demonstration 'fine'" in err
+    assert rows(db) == before
+
+
+@pytest.mark.parametrize("name", ["'; DROP TABLE profiles; --", "<b>bold</b>", "x" * 300, ""])
+def test_hostile_profile_names_on_the_command_line(db: Path, capsys, name: str):
+    run(capsys, "profiles", "create", "gail", "--db", str(db))
+    before = rows(db)
+    for argv in (["profiles", "create", name], ["profiles", "delete", name],
+                 ["export", "--profile", name, "-o", "x.json"]):
+        code, _, err = run(capsys, *argv, "--db", str(db))
+        assert code == 2 and err.count("\n") == 1 and "profile name" in err
+    assert rows(db) == before
+
+
+def test_a_missing_profile_is_one_line(db: Path, capsys, paper_file: Path):
+    code, _, err = run(capsys, "import", str(paper_file), "--profile", "nobody", "--db", str(db))
+    assert code == 2 and err == "casl import: error: no profile called 'nobody'; create it with `casl profiles create`\n"
+
+
+def test_fit_of_a_profile_without_runs_is_one_line(db: Path, capsys):
+    run(capsys, "profiles", "create", "hana", "--db", str(db))
+    code, _, err = run(capsys, "fit", "--profile", "hana", "--db", str(db))
+    assert code == 2 and err.count("\n") == 1 and "no demonstrations" in err
+    assert casl.Store(db).profile_info("hana").n_models == 0
+
+
+def test_the_dataset_and_the_profile_exclude_each_other(db: Path, capsys, paper_file: Path):
+    run(capsys, "profiles", "create", "ida", "--db", str(db))
+    code, _, err = run(capsys, "fit", str(paper_file), "--profile", "ida", "--db", str(db))
+    assert code == 2 and "not both" in err
+
