@@ -502,6 +502,9 @@ class Store:
             finally:
                 self._local.depth -= 1
             return
+        # Not db.atomic(): its deferred BEGIN takes the write lock only at the first write, and a
+        # reader upgrading to a writer while another process writes gets SQLITE_BUSY at once,
+        # without the busy timeout. BEGIN IMMEDIATE takes the lock up front and waits for it.
         with self._write_lock:
             try:
                 db.conn.execute("BEGIN IMMEDIATE")
@@ -610,7 +613,7 @@ class Store:
             raise ProfileLocked(row["name"], row["locked_until"], now)
         if pin is None:
             raise PinRequired(f"profile {row['name']!r} needs its PIN")
-        if not isinstance(pin, str) or not _pin_matches(pin, row["pin_hash"]):
+        if not isinstance(pin, str) or len(pin) > PIN_MAX or not _pin_matches(pin, row["pin_hash"]):
             failures = row["pin_failures"] + 1
             if failures >= MAX_PIN_ATTEMPTS:
                 lockout = min(LOCKOUT_SECONDS * 2 ** row["pin_lockouts"], MAX_LOCKOUT_SECONDS)
