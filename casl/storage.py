@@ -25,6 +25,7 @@ Public API (everything raises :class:`casl.CaslError` subclasses, see :mod:`casl
     profile.set_ranking(order, comfortable_from=None);  profile.set_ratings(ratings, comfortable_from)
     profile.clear_ranking();  profile.ranking() -> Ranking;  profile.ranking_history()
     profile.dataset(world=None, *, rewards=None) -> casl.Dataset
+    profile.dataset_with_run_ids(world=None, *, rewards=None) -> tuple[casl.Dataset, tuple[int, ...]]
     profile.import_dataset(dataset, *, source=None) -> list[StoredRun]   # all or nothing
     profile.export_dataset(path=None, *, world=None, rewards=None) -> casl.Dataset
     profile.save_model(result_or_model, *, run_ids=None, metrics=None) -> StoredModel
@@ -463,9 +464,16 @@ class Store:
             self.path.parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise StorageError(f"cannot create the folder of {str(self.path)!r}: {exc.strerror}") from exc
-        db = self._db()
-        with self._write():
-            migrations.apply(db)
+        try:
+            db = self._db()
+            with self._write():
+                migrations.apply(db)
+        except sqlite3.DatabaseError as exc:
+            self.close()
+            raise StorageError(f"{str(self.path)!r} is not a usable casl database: {exc}") from exc
+        except BaseException:
+            self.close()
+            raise
 
     # connections and transactions
     def _db(self) -> Database:
@@ -1019,9 +1027,12 @@ class ProfileStore:
     # datasets
     def dataset(self, world: str | None = None, *, rewards: RewardConfig | None = None) -> Dataset:
         """The runs as a :class:`casl.Dataset`, labelled by the rule in the module docstring."""
-        return self._dataset(world, rewards)[0]
+        return self.dataset_with_run_ids(world, rewards=rewards)[0]
 
-    def _dataset(self, world: str | None, rewards: RewardConfig | None) -> tuple[Dataset, tuple[int, ...]]:
+    def dataset_with_run_ids(self, world: str | None = None, *, rewards: RewardConfig | None = None
+                             ) -> tuple[Dataset, tuple[int, ...]]:
+        """:meth:`dataset` and the ids of its runs, in its order, read in one snapshot (for
+        ``save_model(..., run_ids=...)`` after a fit elsewhere)."""
         cfg = rewards or RewardConfig()
         sql = (f"SELECT {', '.join('d.' + c.strip() for c in _RUN_COLUMNS.split(','))}, s.states, "
                "s.controls FROM demonstrations d JOIN samples s ON s.demonstration_id = d.id "
@@ -1188,7 +1199,7 @@ class ProfileStore:
         Raises :class:`casl.FitError` (nothing stored) if the program fails."""
         from casl.learner import fit
 
-        dataset, run_ids = self._dataset(world, rewards)
+        dataset, run_ids = self.dataset_with_run_ids(world, rewards=rewards)
         result = fit(dataset, config)
         return result, self.save_model(result, run_ids=run_ids)
 

@@ -94,6 +94,12 @@ def test_default_db_path_honours_casl_db_then_xdg(monkeypatch: pytest.MonkeyPatc
     assert default_db_path() == tmp_path / "data" / "casl" / "casl.db"
 
 
+def test_a_file_that_is_not_a_database_is_one_clear_error(tmp_path: Path):
+    (tmp_path / "junk.db").write_bytes(b"this is not SQLite" * 100)
+    with pytest.raises(StorageError, match="junk.db.*file is not a database"):
+        Store(tmp_path / "junk.db")
+
+
 def test_memory_database_is_refused_because_threads_would_not_share_it():
     with pytest.raises(InvalidConfig):
         Store(":memory:")
@@ -664,7 +670,9 @@ def test_fit_stores_a_model_that_evaluates_like_the_fitted_one(store: Store, pap
     p = store.open_profile(store.create_profile("vic").name)
     p.import_dataset(paper_data)
     result, stored = p.fit()
-    assert stored.run_ids == tuple(r.id for r in p.runs())
+    dataset, run_ids = p.dataset_with_run_ids()
+    assert stored.run_ids == run_ids == tuple(r.id for r in p.runs())
+    assert [d.id for d in dataset.demonstrations] == [r.name for r in p.runs()]
     assert stored.status == result.status and stored.n_centers == result.n_centers
     points = np.random.default_rng(1).random((50, 2))
     assert np.array_equal(p.latest_model().h(points), result.model.h(points))
