@@ -657,7 +657,7 @@ class Store:
         """A handle on one profile's data; :class:`WrongPin`/:class:`PinRequired`/
         :class:`ProfileLocked` if its PIN does not open it."""
         row = self._checked(name, pin)
-        return ProfileStore(self, row["id"], row["name"])
+        return ProfileStore(self, row["id"], row["name"], _opened=_OPENED)
 
     def delete_profile(self, name: str, pin: str | None = None) -> None:
         """Delete a profile and everything it owns (its PIN is checked as by :meth:`open_profile`)."""
@@ -666,6 +666,7 @@ class Store:
 
 # --- one profile ----------------------------------------------------------------------------
 
+_OPENED = object()  # only Store.open_profile makes ProfileStore handles
 _RUN_COLUMNS = ("id, name, session_id, import_id, world, dynamics, dynamics_params, outcome, failed, "
                 "label, reward, rank, rating, clearance, assist, dt, n_samples, state_dim, "
                 "control_dim, metadata, extra, created")
@@ -711,7 +712,9 @@ def _dynamics_of(dynamics: str | None, n: int, m: int) -> str:
 class ProfileStore:
     """Every read and write of one profile (made by :meth:`Store.open_profile`; thread-safe)."""
 
-    def __init__(self, store: Store, profile_id: int, name: str):
+    def __init__(self, store: Store, profile_id: int, name: str, *, _opened: object = None):
+        if _opened is not _OPENED:
+            raise TypeError("a ProfileStore comes from Store.open_profile(name, pin)")
         self._store = store
         self.id = profile_id
         self.name = name

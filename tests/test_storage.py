@@ -96,7 +96,7 @@ def test_default_db_path_honours_casl_db_then_xdg(monkeypatch: pytest.MonkeyPatc
 
 def test_a_file_that_is_not_a_database_is_one_clear_error(tmp_path: Path):
     (tmp_path / "junk.db").write_bytes(b"this is not SQLite" * 100)
-    with pytest.raises(StorageError, match="junk.db.*file is not a database"):
+    with pytest.raises(StorageError, match=r"junk\.db.*file is not a database"):
         Store(tmp_path / "junk.db")
 
 
@@ -376,6 +376,12 @@ def test_one_profile_never_sees_another_profiles_rows(store: Store, rng: np.rand
     with pytest.raises(ProfileNotFound):
         a.add_run(arrays(rng), outcome="goal", dt=0.1)
     assert store._db().execute("SELECT count(*) FROM samples").fetchone()[0] == 2
+
+
+def test_a_handle_is_only_made_by_open_profile(store: Store):
+    info = store.create_profile("kai", pin="9753")
+    with pytest.raises(TypeError):
+        casl.ProfileStore(store, info.id, info.name)
 
 
 def test_a_handle_on_a_deleted_and_recreated_name_stays_dead(store: Store, rng: np.random.Generator):

@@ -142,7 +142,7 @@ def fit_profile(args: argparse.Namespace, config: FitConfig) -> int:
         raise InvalidConfig("give a DATASET file or --profile NAME, not both")
     with _store(args) as store:
         profile = _open(store, args.profile)
-        result, stored = profile.fit(config)
+        result, stored = profile.fit(config, world=getattr(args, "world", None))
         if getattr(args, "output", None):
             result.model.save(args.output)
         blamed = int(result.credit.blamed.sum())
