@@ -7,7 +7,8 @@ The schema is applied with sqlite-utils ``Migrations`` whenever a :class:`Store`
 
 Public API (everything raises :class:`casl.CaslError` subclasses, see :mod:`casl.errors`)::
 
-    store = Store(path=None, *, clock=time.time)      # path None: default_db_path()
+    store = Store(path=None, *, clock=time.time, busy_timeout=30.0, power_safe=True)
+    # path None: default_db_path()
     store.create_profile(name, pin=None) -> ProfileInfo
     store.list_profiles() -> list[ProfileInfo]
     store.profile_info(name) -> ProfileInfo
@@ -42,8 +43,9 @@ wait in WAL mode and see one consistent snapshot per call. Do not share a store 
 open a new one in the child.
 
 **Durability.** Every call that writes is one transaction: a run and its samples, a whole import, a
-ranking change and its history row. After a crash (even ``SIGKILL`` or a power cut, thanks to
-``synchronous=FULL``) each of them is either all there or not there at all.
+ranking change and its history row. After a crash (a killed process or a power cut) each of them
+is either all there or not there at all; with the default ``power_safe=True``
+(``synchronous=FULL``) a call that has returned also survives a power cut.
 
 **Isolation.** A :class:`ProfileStore` is only made by :meth:`Store.open_profile`, which checks the
 PIN; every query it runs is filtered by its profile id, and run, session and model ids of another
@@ -446,15 +448,20 @@ class Store:
     """One SQLite file of profiles; safe to share between threads (see the module docstring).
 
     ``clock``: seconds since the epoch, for timestamps and PIN lockouts (tests inject a fake one).
+    ``power_safe``: ``synchronous=FULL``, a commit survives a power cut (one fsync per write, 0.3 to
+    4 ms here); False: ``NORMAL``, still atomic and safe against a killed process, but a power cut
+    may lose the last commits.
     """
 
     def __init__(self, path: str | os.PathLike[str] | None = None, *,
-                 clock: Callable[[], float] = time.time, busy_timeout: float = BUSY_TIMEOUT_S):
+                 clock: Callable[[], float] = time.time, busy_timeout: float = BUSY_TIMEOUT_S,
+                 power_safe: bool = True):
         if path is not None and str(path) in ("", ":memory:"):
             raise InvalidConfig("the store needs a file: each thread opens its own connection")
         self.path = Path(path).expanduser() if path is not None else default_db_path()
         self.clock = clock
         self._busy_timeout = float(busy_timeout)
+        self._synchronous = "FULL" if power_safe else "NORMAL"
         self._local = threading.local()
         self._connections: list[sqlite3.Connection] = []
         self._connections_lock = threading.Lock()
@@ -487,7 +494,7 @@ class Store:
                                    check_same_thread=False)
             conn.execute("PRAGMA journal_mode=WAL")
             conn.execute("PRAGMA foreign_keys=ON")
-            conn.execute("PRAGMA synchronous=FULL")
+            conn.execute(f"PRAGMA synchronous={self._synchronous}")
             conn.execute(f"PRAGMA busy_timeout={int(self._busy_timeout * 1000)}")
         except sqlite3.Error as exc:
             raise StorageError(f"cannot open {str(self.path)!r}: {exc}") from exc

@@ -79,6 +79,11 @@ def test_connection_uses_wal_foreign_keys_full_sync_and_busy_timeout(store: Stor
             "imports"} <= set(db.table_names())
 
 
+def test_power_safe_off_trades_the_fsync_for_normal_sync(tmp_path: Path):
+    with Store(tmp_path / "n.db", power_safe=False) as s:
+        assert s._db().execute("PRAGMA synchronous").fetchone()[0] == 1
+
+
 def test_reopening_applies_no_migration_twice(tmp_path: Path):
     Store(tmp_path / "a.db").close()
     with Store(tmp_path / "a.db") as again:
