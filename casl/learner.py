@@ -16,7 +16,9 @@ Choices the paper leaves open, made explicit in :class:`FitConfig`:
   norm the price of blaming one more sample is second order while the saved slack is first order,
   so every sample no safe run vouches for would be blamed, and how much is blamed would depend on
   data far away. Squared, the trade-off is local and ``C`` means the same on every dataset.
-  ``K`` goes to Clarabel as a sparse PSD quadratic (``psd_wrap``): no eigen-check, no ARPACK.
+  ``K`` goes to Clarabel as a sparse quadratic (entries below 1e-5 dropped, a 1e-8 jitter added):
+  no eigen-check, no ARPACK. The matrices are handed to Clarabel directly; going through cvxpy
+  cost a fifth of the fit time in canonicalisation (``tests/test_learner.py`` checks the two agree).
 * **Sampling-rate invariance.** Samples are merged onto cells of side ``merge * sigma``: one row per
   occupied cell and class (the tightest reward in it); a failure cell's slack is weighted by the
   failed runs that crossed it, each counted once. The same runs recorded at 50 Hz or 10 Hz give the
@@ -37,7 +39,7 @@ import time
 from dataclasses import dataclass
 from typing import Literal
 
-import cvxpy as cp
+import clarabel
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
@@ -55,8 +57,9 @@ from casl.kernel import (
 )
 from casl.model import SafetyModel
 
-_NEGLIGIBLE = 1e-9  # kernel entries below this are left out of the sparse program matrices
-_ACCEPTED = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
+_NEGLIGIBLE = 1e-5  # kernel entries below this (beyond ~4.8 sigma) are left out of the program
+_STATUS = {"Solved": "optimal", "AlmostSolved": "optimal_inaccurate"}
+_ACCEPTED = ("optimal", "optimal_inaccurate")
 
 
 class FitConfig(BaseModel):
@@ -256,18 +259,30 @@ def _sparse(a: Array) -> sp.csr_matrix:
 
 @dataclass(frozen=True)
 class SafetyProgram:
-    """The built convex program of one dataset, ready for :meth:`solve`."""
+    """The program of one dataset in Clarabel's form: minimise ``z' P z / 2 + q' z`` subject to
+    ``A z <= b``, with ``z = (theta, [bias], xi)``. Built by :func:`build_program`."""
 
-    problem: cp.Problem
-    theta: cp.Variable
-    bias: cp.Variable | float
-    xi: cp.Variable | None
+    P: sp.csc_matrix  # upper triangle
+    q: Array
+    A: sp.csc_matrix
+    b: Array
+    n_theta: int
+    bias: float | None  # fixed bias, or None when it is a variable (unexplored="fitted")
     centers: Array
     sigma: float
     failures: _Samples
     failure_rows: _Rows
     n_samples: int
     build_time: float
+
+    @property
+    def n_xi(self) -> int:
+        return len(self.failure_rows.reward)
+
+    @property
+    def n_constraints(self) -> int:
+        """Rows of ``A`` other than the slacks' own ``xi >= 0``."""
+        return self.A.shape[0] - self.n_xi
 
 
 def _choose_sigma(points: Array, cfg: FitConfig) -> float:
@@ -316,38 +331,42 @@ def build_program(dataset: Dataset, config: FitConfig | None = None) -> SafetyPr
     }[cfg.dynamics_on]
     barrier = _merge_dynamics(_collect(dataset, dyn_labels), cell)
 
-    theta = cp.Variable(len(centers), name="theta")
-    bias: cp.Variable | float
-    if cfg.unexplored == "fitted":
-        bias = cp.Variable(name="bias")
-    else:
-        bias = cfg.unexplored_margin if cfg.unexplored == "optimistic" else -cfg.unexplored_margin
+    c, m = len(centers), len(upper.reward)
+    fixed_bias = None
+    if cfg.unexplored != "fitted":
+        fixed_bias = cfg.unexplored_margin * (1.0 if cfg.unexplored == "optimistic" else -1.0)
+    b0 = fixed_bias or 0.0
+    lie = rbf_directional(barrier.points, barrier.velocity, centers, sigma)
+    lie += cfg.alpha * rbf_features(barrier.points, centers, sigma)
+    # Rows "kernel part + bias_coef * bias - xi <= rhs", one block per kind of constraint.
+    blocks = [
+        (-_sparse(rbf_features(lower.points, centers, sigma)), -1.0, None, -(lower.reward - b0)),
+        (-_sparse(lie), -cfg.alpha, None, -(cfg.gamma_dyn - cfg.alpha * b0) * np.ones(len(lie))),
+        (_sparse(rbf_features(upper.points, centers, sigma)), 1.0, -sp.eye(m), upper.reward - b0),
+        (sp.csr_matrix((m, c)), 0.0, -sp.eye(m), np.zeros(m)),
+    ]
+    rows, rhs = [], []
+    for kernel, bias_coef, slack, bound in blocks:
+        n = kernel.shape[0]
+        parts = [kernel]
+        if fixed_bias is None:
+            parts.append(sp.csr_matrix(np.full((n, 1), bias_coef)))
+        parts.append(slack if slack is not None else sp.csr_matrix((n, m)))
+        rows.append(sp.hstack(parts))
+        rhs.append(bound)
+    nb = 0 if fixed_bias is not None else 1
     if cfg.norm == "rkhs":
-        gram = sp.csc_matrix(_sparse(rbf_gram(centers, sigma)) + 1e-8 * sp.eye(len(centers)))
-        objective = cp.quad_form(theta, cp.psd_wrap(gram))
+        gram = _sparse(rbf_gram(centers, sigma)) + 1e-8 * sp.eye(c)
     else:
-        objective = cp.sum_squares(theta)
-    constraints = []
-    if len(lower.reward):
-        constraints.append(
-            _sparse(rbf_features(lower.points, centers, sigma)) @ theta + bias >= lower.reward
-        )
-    if len(barrier.reward):
-        lie = rbf_directional(barrier.points, barrier.velocity, centers, sigma)
-        lie += cfg.alpha * rbf_features(barrier.points, centers, sigma)
-        constraints.append(_sparse(lie) @ theta + cfg.alpha * bias >= cfg.gamma_dyn)
-    xi = None
-    if len(upper.reward):
-        xi = cp.Variable(len(upper.reward), nonneg=True, name="xi")
-        constraints.append(
-            _sparse(rbf_features(upper.points, centers, sigma)) @ theta + bias <= upper.reward + xi
-        )
-        objective = objective + cfg.C * (upper.weight @ xi)
+        gram = sp.eye(c)
+    P = sp.block_diag([2.0 * gram, sp.csc_matrix((nb + m, nb + m))], format="csc")
     return SafetyProgram(
-        problem=cp.Problem(cp.Minimize(objective), constraints),
-        theta=theta,
-        bias=bias,
-        xi=xi,
+        P=sp.triu(P, format="csc"),
+        q=np.concatenate([np.zeros(c + nb), cfg.C * upper.weight]),
+        A=sp.vstack(rows, format="csc"),
+        b=np.concatenate(rhs),
+        n_theta=c,
+        bias=fixed_bias,
         centers=centers,
         sigma=sigma,
         failures=failures,
@@ -357,64 +376,72 @@ def build_program(dataset: Dataset, config: FitConfig | None = None) -> SafetyPr
     )
 
 
+def _clarabel_settings() -> clarabel.DefaultSettings:
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    # QDLDL beats the multithreaded default on these small, fairly dense KKT systems.
+    settings.direct_solve_method = "qdldl"
+    return settings
+
+
 def solve_program(program: SafetyProgram, dataset: Dataset, config: FitConfig) -> FitResult:
-    """Solve with Clarabel; raises :class:`FitError` unless it reports an (inaccurate) optimum."""
+    """Solve with Clarabel; raises :class:`FitError` unless it reports an (almost) solved problem."""
     t0 = time.perf_counter()
-    try:
-        # QDLDL beats the multithreaded default on these small, fairly dense KKT systems.
-        program.problem.solve(solver=cp.CLARABEL, direct_solve_method="qdldl")
-    except cp.error.SolverError as exc:
-        raise FitError(
-            f"Clarabel failed on the safety program: {exc}", status="solver_error"
-        ) from exc
+    cones = [clarabel.NonnegativeConeT(program.A.shape[0])]
+    solver = clarabel.DefaultSolver(
+        program.P, program.q, program.A, program.b, cones, _clarabel_settings()
+    )
+    solution = solver.solve()
     solve_time = time.perf_counter() - t0
-    status = str(program.problem.status)
-    if status not in _ACCEPTED or program.theta.value is None:
+    status = _STATUS.get(str(solution.status), str(solution.status))
+    if status not in _ACCEPTED:
         raise FitError(
-            f"the safety program is {status}; check that the rewards are consistent "
-            "(r_f < 0 <= r_b < r_s) or lower gamma_dyn",
+            f"Clarabel reports the safety program {status}; check that the rewards are consistent "
+            "(r_f < 0 <= r_b < r_s), or lower gamma_dyn",
             status=status,
         )
-    bias = (
-        float(program.bias.value) if isinstance(program.bias, cp.Variable) else float(program.bias)
-    )
-    n_constraints = int(sum(c.size for c in program.problem.constraints))
+    z = np.asarray(solution.x)
+    c = program.n_theta
+    bias = program.bias if program.bias is not None else float(z[c])
+    objective = float(solution.obj_val)
     model = SafetyModel(
         sigma=program.sigma,
         centers=program.centers,
-        theta=np.asarray(program.theta.value),
+        theta=z[:c],
         bias=bias,
         dynamics=dataset.dynamics,
         dynamics_params=dataset.dynamics_params,
         info={
             "fit": {
                 "config": config.model_dump(mode="json"),
+                "solver": "clarabel",
                 "status": status,
-                "objective": float(program.problem.value),
+                "objective": objective,
                 "timings": {"build_s": program.build_time, "solve_s": solve_time},
                 "samples": program.n_samples,
-                "centers": len(program.centers),
-                "constraints": n_constraints,
+                "centers": c,
+                "constraints": program.n_constraints,
             }
         },
     )
     return FitResult(
         model=model,
         status=status,
-        objective=float(program.problem.value),
+        objective=objective,
         build_time=program.build_time,
         solve_time=solve_time,
         n_samples=program.n_samples,
-        n_constraints=n_constraints,
-        credit=_credit(program, dataset, model),
+        n_constraints=program.n_constraints,
+        credit=_credit(program, dataset, model, z[len(z) - program.n_xi :]),
         config=config,
     )
 
 
-def _credit(program: SafetyProgram, dataset: Dataset, model: SafetyModel) -> CreditAssignment:
+def _credit(
+    program: SafetyProgram, dataset: Dataset, model: SafetyModel, slack_rows: Array
+) -> CreditAssignment:
     failed = dataset.failures
     f = program.failures
-    slack_rows = np.asarray(program.xi.value) if program.xi is not None else np.zeros(0)
     return CreditAssignment(
         demonstration_ids=tuple(d.id for d in failed),
         demonstration=f.run,

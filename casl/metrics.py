@@ -17,10 +17,12 @@ from casl.learner import FitResult
 Clearance = Callable[[Array], Array]
 
 
-def _min_distance(points: Array, to: Array, chunk: int = 4096) -> Array:
-    """Distance from each of ``points`` to the nearest of ``to`` (chunked to bound memory)."""
+def _min_distance(points: Array, to: Array, budget: int = 2_000_000) -> Array:
+    """Distance from each of ``points`` to the nearest of ``to``, in chunks of at most ``budget``
+    pairwise distances so that memory stays bounded."""
     if len(to) == 0:
         return np.full(len(points), np.inf)
+    chunk = max(1, budget // len(to))
     out = np.empty(len(points))
     for start in range(0, len(points), chunk):
         p = points[start : start + chunk]

@@ -76,6 +76,20 @@ def _run_with_clearance(
     return _run(start, sc, side, hi, step)
 
 
+def _failed_run(start: Array, sc: PaperScenario, side: float, offset: float, step: float) -> Array:
+    """A run that swerves too late: its waypoint lies ``-offset`` inside the obstacle's edge. Corner
+    cutting can make a shallow one miss, so the waypoint moves inward until the run touches."""
+    for inward in np.linspace(offset, -sc.obstacle_radius, 8):
+        path = _cut_at_contact(_run(start, sc, side, inward, step), sc)
+        if path is not None:
+            return path
+    straight = _smooth_path(np.array([start, np.asarray(sc.obstacle_center)]), step)
+    path = _cut_at_contact(straight, sc)
+    if path is None:
+        raise ValueError("a start inside the obstacle cannot begin a run")
+    return path
+
+
 def _cut_at_contact(path: Array, sc: PaperScenario) -> Array | None:
     """The path up to its first contact, ending exactly on the boundary; None if it never touches."""
     inside = np.flatnonzero(sc.clearance(path) <= 0)
@@ -124,7 +138,12 @@ def paper_dataset(
     for k in range(n_failure):
         start = STARTS[k % len(STARTS)] + rng.normal(0.0, 0.01, 2)
         side = 1.0 if k % 2 == 0 else -1.0
-        path = _cut_at_contact(_run(start, sc, side, -rng.uniform(0.02, 0.1), step), sc)
-        assert path is not None  # a waypoint inside the obstacle always makes contact
-        demos.append(_demonstration(f"failure-{k:02d}", path, True, sc))
+        demos.append(
+            _demonstration(
+                f"failure-{k:02d}",
+                _failed_run(start, sc, side, -rng.uniform(0.02, 0.1), step),
+                True,
+                sc,
+            )
+        )
     return Dataset(dynamics="single_integrator", dt=sc.dt, demonstrations=demos)

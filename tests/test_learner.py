@@ -96,7 +96,7 @@ def test_fit_does_not_depend_on_the_sampling_rate(paper_data, paper_fit):
     # Once samples are denser than the merge cells, more samples add no rows.
     denser = build_program(_resampled(paper_data, 10))
     assert denser.n_samples > 1.9 * result.n_samples
-    assert denser.problem.size_metrics.num_scalar_leq_constr <= 1.1 * result.n_constraints
+    assert denser.n_constraints <= 1.1 * result.n_constraints
 
 
 def test_unexplored_space_is_a_stated_choice(paper_data):
@@ -182,3 +182,42 @@ def test_config_rejects_out_of_range_values():
         casl.FitConfig(alpha=-1)
     with pytest.raises(ValueError):
         casl.FitConfig(colour="red")
+
+
+@pytest.mark.parametrize("unexplored", ["optimistic", "fitted"])
+def test_clarabel_matrices_agree_with_the_program_written_in_cvxpy(paper_data, unexplored):
+    """An independent cvxpy statement of the paper's program (one row per sample, merge=0) on the
+    same centres reaches the same optimum as the sparse matrices handed to Clarabel."""
+    import cvxpy as cp
+
+    from casl.kernel import rbf_directional, rbf_features, rbf_gram
+
+    data = paper_data.with_demonstrations(paper_data.demonstrations[::2])
+    cfg = casl.FitConfig(merge=0.0, unexplored=unexplored)
+    program = build_program(data, cfg)
+    ours = casl.fit(data, cfg)
+    dyn = data.dynamics_model()
+    c, s = program.centers, program.sigma
+    theta = cp.Variable(len(c))
+    bias = cp.Variable() if unexplored == "fitted" else cfg.unexplored_margin
+    objective = cp.quad_form(theta, cp.psd_wrap(rbf_gram(c, s) + 1e-8 * np.eye(len(c))))
+    constraints = []
+    for d in data.demonstrations:
+        p = dyn.barrier_point(d.states)
+        h = rbf_features(p, c, s) @ theta + bias
+        if d.is_failure:
+            xi = cp.Variable(len(d), nonneg=True)
+            share = np.arange(1, len(d) + 1) / len(d)
+            weight = (cfg.failure_time_weight + 1) * share**cfg.failure_time_weight
+            constraints.append(h <= d.reward + xi)
+            objective = objective + cfg.C * (weight @ xi)
+        else:
+            constraints.append(h >= d.reward)
+        if d.label == "semisafe":
+            v = dyn.barrier_velocity(d.states, d.controls)
+            lie = rbf_directional(p, v, c, s) @ theta + cfg.alpha * h
+            constraints.append(lie >= cfg.gamma_dyn)
+    problem = cp.Problem(cp.Minimize(objective), constraints)
+    problem.solve(solver=cp.CLARABEL)
+    assert problem.status == "optimal"
+    assert ours.objective == pytest.approx(problem.value, rel=2e-3)
