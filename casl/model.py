@@ -102,8 +102,12 @@ class SafetyModel:
         }
 
     def save(self, path: str | Path) -> None:
-        """Write the ``casl.model/v1`` JSON file."""
-        Path(path).write_text(json.dumps(self.to_json_dict(), indent=1))
+        """Write the ``casl.model/v1`` JSON file (through a temporary file, so a crash never leaves
+        half a model where a good one was)."""
+        path = Path(path)
+        tmp = path.with_name(f".{path.name}.tmp")
+        tmp.write_text(json.dumps(self.to_json_dict(), indent=1))
+        tmp.replace(path)
 
     @classmethod
     def from_json_dict(cls, data: Any) -> SafetyModel:
