@@ -29,7 +29,7 @@ from pydantic import (
 from casl.dynamics import DYNAMICS, ControlAffine, make_dynamics
 from casl.errors import InvalidDemonstration, InvalidFile
 
-DATASET_FORMAT = "casl.dataset/v1"
+DATASET_FORMAT: Literal["casl.dataset/v1"] = "casl.dataset/v1"
 Label = Literal["safe", "semisafe", "failure"]
 SUCCESS_LABELS: tuple[Label, ...] = ("safe", "semisafe")
 

@@ -56,7 +56,8 @@ def plot_fit(
     if credit.h.size:
         b, e = credit.blamed, credit.exonerated
         ax.scatter(
-            *credit.points[b].T,
+            credit.points[b, 0],
+            credit.points[b, 1],
             marker="x",
             s=18,
             c="crimson",
@@ -64,7 +65,8 @@ def plot_fit(
             zorder=5,
         )
         ax.scatter(
-            *credit.points[e].T,
+            credit.points[e, 0],
+            credit.points[e, 1],
             marker="o",
             s=14,
             facecolors="none",

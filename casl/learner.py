@@ -233,7 +233,7 @@ def _merge(s: _Samples, cell: float, *, upper: bool, time_weight: float = 0.0) -
     run_cell, inverse = np.unique(np.column_stack([row, s.run]), axis=0, return_inverse=True)
     per_run = np.zeros(len(run_cell))
     np.maximum.at(per_run, inverse.reshape(-1), factor)
-    weight = np.bincount(run_cell[:, 0], weights=per_run, minlength=m)
+    weight = np.bincount(run_cell[:, 0], weights=per_run, minlength=m).astype(float)
     return _Rows(_mean_by(row, m, s.points), reward, _mean_by(row, m, s.velocity), weight, row)
 
 
@@ -324,7 +324,7 @@ def build_program(dataset: Dataset, config: FitConfig | None = None) -> SafetyPr
     lower = _merge(_collect(dataset, ("safe", "semisafe")), cell, upper=False)
     failures = _collect(dataset, ("failure",))
     upper = _merge(failures, cell, upper=True, time_weight=cfg.failure_time_weight)
-    dyn_labels: tuple[Label, ...] = {
+    dyn_labels: tuple[Label, ...] = {  # type: ignore[assignment]  # literal tuples
         "semisafe": ("semisafe",),
         "successful": ("safe", "semisafe"),
         "none": (),

@@ -79,7 +79,7 @@ def evaluate_fit(
     inside = clearance(grid) < 0
     if np.any(inside):
         metrics["obstacle_covered"] = float(np.mean(unsafe[inside]))
-        metrics["iou"] = float(np.sum(unsafe & inside) / max(np.sum(unsafe | inside), 1))
+        metrics["iou"] = float(np.sum(unsafe & inside)) / max(int(np.sum(unsafe | inside)), 1)
     all_points = np.concatenate([dyn.barrier_point(d.states) for d in dataset.demonstrations])
     free_near = (~inside) & (_min_distance(grid, all_points) <= near_data)
     if np.any(free_near):

@@ -40,7 +40,8 @@ def run(args: argparse.Namespace) -> int:
     scenario = PaperScenario()
     dataset = paper_dataset(n_success=args.successes, n_failure=args.failures, seed=args.seed)
     result = fit(dataset, config)
-    metrics = evaluate_fit(result, dataset, scenario.clearance, bounds=scenario.bounds)
+    quality = evaluate_fit(result, dataset, scenario.clearance, bounds=scenario.bounds)
+    metrics: dict[str, object] = dict(quality)
     metrics.update(
         status=result.status,
         samples=result.n_samples,
@@ -64,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     )
     print(
         f"{result.status} in {(result.build_time + result.solve_time) * 1e3:.0f} ms: "
-        f"IoU {metrics.get('iou', float('nan')):.2f}, obstacle covered {metrics.get('obstacle_covered', float('nan')):.0%}, "
-        f"contacts blamed {metrics.get('contacts_blamed', float('nan')):.0%} -> {out}/"
+        f"IoU {quality['iou']:.2f}, obstacle covered {quality['obstacle_covered']:.0%}, "
+        f"contacts blamed {quality.get('contacts_blamed', 1.0):.0%} -> {out}/"
     )
     return 0
