@@ -31,6 +31,7 @@ class PaperScenario:
     speed: float = 0.25
     dt: float = 0.1
     bounds: tuple[float, float, float, float] = (0.0, 1.0, 0.0, 1.0)
+    starts: tuple[tuple[float, float], ...] = tuple(map(tuple, STARTS.tolist()))
 
     def clearance(self, points: Array) -> Array:
         """Signed distance of points ``(k, 2)`` to the obstacle boundary (negative inside)."""
@@ -129,14 +130,15 @@ def paper_dataset(
     sc = scenario or PaperScenario()
     rng = np.random.default_rng(seed)
     step = sc.speed * sc.dt
+    starts = np.asarray(sc.starts, dtype=float)
     demos: list[Demonstration] = []
     for i, clearance in enumerate(np.linspace(0.02, 0.3, n_success)):
-        start = STARTS[i % len(STARTS)] + rng.normal(0.0, 0.01, 2)
+        start = starts[i % len(starts)] + rng.normal(0.0, 0.01, 2)
         side = 1.0 if i % 2 == 0 else -1.0
         path = _run_with_clearance(start, sc, side, clearance + rng.uniform(0.0, 0.01), step)
         demos.append(_demonstration(f"success-{i:02d}", path, False, sc))
     for k in range(n_failure):
-        start = STARTS[k % len(STARTS)] + rng.normal(0.0, 0.01, 2)
+        start = starts[k % len(starts)] + rng.normal(0.0, 0.01, 2)
         side = 1.0 if k % 2 == 0 else -1.0
         demos.append(
             _demonstration(
