@@ -1,0 +1,337 @@
+"""Refitting h in the background: a debounced queue, one worker thread, one solver process.
+
+Every new run or ranking change asks for a refit of one (profile, world). :class:`FitService`
+waits ``debounce`` seconds for more requests of the same key (a burst of rating clicks becomes
+one fit), never longer than ``max_delay`` after the first one, then its worker thread reads the
+dataset from storage (``load``), runs :func:`compute` (the fit and everything drawn of it) in a
+separate process, and hands the outcome to ``on_done``. Nothing runs on viser's callback pool,
+and the solver's Python work does not compete for the GIL with the 50 Hz driving loop.
+
+A fit that fails (solver error, bad data, a crashed process) is reported as a :class:`FitOutcome`
+with ``error`` set; the caller keeps the previous model. A request for a key that is fitting right
+now runs again after it, on the newest data.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import threading
+import time
+from collections.abc import Callable, Hashable
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from casl import render
+from casl.demonstrations import Dataset
+from casl.errors import CaslError
+from casl.learner import CreditAssignment, FitConfig, FitResult, fit
+from casl.model import SafetyModel
+
+log = logging.getLogger(__name__)
+
+HEAT_RESOLUTION = 0.04  # [m] heat-map cell
+
+
+@dataclass(frozen=True)
+class FloorDrawing:
+    """Everything drawn of one model over one floor, ready for the scene."""
+
+    bounds: tuple[float, float, float, float]
+    image: np.ndarray  # (ny, nx, 3) uint8, row 0 = largest y
+    zero: np.ndarray  # (k, 2, 2) segments of h = 0
+    comfort: np.ndarray  # (k, 2, 2) the user's "too close for me" level
+    levels: np.ndarray  # (k, 2, 2) the user's other levels
+    blamed: np.ndarray  # (k, 2) failure samples in {h < 0}
+    exonerated: np.ndarray  # (k, 2) failure samples kept safe
+    comfort_level: float | None
+    level_values: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class FitProduct:
+    result: FitResult | None  # None when drawn from a stored model
+    model: SafetyModel
+    drawing: FloorDrawing
+    fit_time: float  # [s] build + solve
+    draw_time: float  # [s]
+
+
+def draw_model(
+    model: SafetyModel,
+    bounds: tuple[float, float, float, float],
+    labels: list[str],
+    rewards: list[float],
+    credit: CreditAssignment | None = None,
+    *,
+    resolution: float = HEAT_RESOLUTION,
+) -> FloorDrawing:
+    """The heat map, the h = 0 contour, the user's levels and the credit markers of ``model``."""
+    xs, ys = render.floor_grid(bounds, resolution)
+    H = render.rbf_grid(model.centers, model.theta, model.sigma, model.bias, xs, ys)
+    levels = render.user_levels(labels, rewards)
+    scale = max([*levels.levels, levels.comfort or 0.0, 0.2])
+    image = render.colorize(H, unsafe_scale=0.5, safe_scale=scale)
+    zero = render.contour_segments(H, xs, ys, 0.0)
+    comfort = (
+        render.contour_segments(H, xs, ys, levels.comfort)
+        if levels.comfort is not None
+        else np.zeros((0, 2, 2))
+    )
+    others = [render.contour_segments(H, xs, ys, v) for v in levels.levels]
+    empty = np.zeros((0, 2))
+    return FloorDrawing(
+        bounds=tuple(float(b) for b in bounds),  # type: ignore[arg-type]
+        image=image,
+        zero=zero,
+        comfort=comfort,
+        levels=np.concatenate(others) if others else np.zeros((0, 2, 2)),
+        blamed=credit.points[credit.blamed] if credit is not None else empty,
+        exonerated=credit.points[credit.exonerated] if credit is not None else empty,
+        comfort_level=levels.comfort,
+        level_values=levels.levels,
+    )
+
+
+def compute(dataset: Dataset, config: FitConfig, bounds: tuple[float, float, float, float]) -> FitProduct:
+    """Fit ``h`` to ``dataset`` and draw it (runs in the solver process; raises on failure)."""
+    result = fit(dataset, config)
+    t0 = time.perf_counter()
+    drawing = draw_model(
+        result.model,
+        bounds,
+        [d.label for d in dataset.demonstrations],
+        [d.reward for d in dataset.demonstrations],
+        result.credit,
+    )
+    return FitProduct(
+        result=result,
+        model=result.model,
+        drawing=drawing,
+        fit_time=result.build_time + result.solve_time,
+        draw_time=time.perf_counter() - t0,
+    )
+
+
+def _warm_up() -> bool:
+    import cvxpy  # noqa: F401  (the first fit would otherwise pay for these imports)
+
+    import casl.learner  # noqa: F401
+
+    return True
+
+
+@dataclass(frozen=True)
+class FitJob:
+    """What ``load`` returns: the data of one fit (None from ``load``: nothing to fit)."""
+
+    dataset: Dataset
+    config: FitConfig
+    bounds: tuple[float, float, float, float]
+    context: Any = None  # handed back in the outcome (e.g. the run ids the fit saw)
+
+
+@dataclass(frozen=True)
+class FitOutcome:
+    key: Hashable
+    job: FitJob | None
+    product: FitProduct | None
+    error: str | None
+    requested: float  # time.monotonic() of the first request this fit answers
+    finished: float
+
+    @property
+    def latency(self) -> float:
+        """[s] from the first request to the outcome (debounce, queue, load, fit and draw)."""
+        return self.finished - self.requested
+
+
+@dataclass
+class _Pending:
+    load: Callable[[], FitJob | None]
+    on_start: Callable[[], None] | None
+    on_done: Callable[[FitOutcome], None]
+    first: float
+    due: float
+    order: int = field(default=0)
+
+
+class FitService:
+    """Debounced background refits (see the module docstring).
+
+    ``processes=False`` runs :func:`compute` in the worker thread itself (tests, or a platform
+    without ``spawn``).
+    """
+
+    def __init__(
+        self,
+        *,
+        debounce: float = 0.25,
+        max_delay: float = 1.0,
+        processes: bool = True,
+        compute_fn: Callable[[Dataset, FitConfig, tuple[float, float, float, float]], FitProduct] = compute,
+    ):
+        self.debounce = float(debounce)
+        self.max_delay = float(max_delay)
+        self._compute = compute_fn
+        self._processes = processes
+        self._pool: ProcessPoolExecutor | None = None
+        self._cond = threading.Condition()
+        self._pending: dict[Hashable, _Pending] = {}
+        self._running: Hashable | None = None
+        self._closed = False
+        self._counter = 0
+        self.fits = 0
+        self.failures = 0
+        self._thread = threading.Thread(target=self._loop, name="casl-fit", daemon=True)
+        self._thread.start()
+
+    # -- public -------------------------------------------------------------------------------
+
+    def submit(
+        self,
+        key: Hashable,
+        load: Callable[[], FitJob | None],
+        on_done: Callable[[FitOutcome], None],
+        on_start: Callable[[], None] | None = None,
+    ) -> None:
+        """Ask for a fit of ``key``; requests within ``debounce`` of each other become one."""
+        now = time.monotonic()
+        with self._cond:
+            if self._closed:
+                return
+            old = self._pending.get(key)
+            first = old.first if old is not None else now
+            self._counter += 1
+            self._pending[key] = _Pending(
+                load=load,
+                on_start=on_start,
+                on_done=on_done,
+                first=first,
+                due=min(now + self.debounce, first + self.max_delay),
+                order=self._counter,
+            )
+            self._cond.notify_all()
+
+    def busy(self, key: Hashable) -> bool:
+        with self._cond:
+            return self._running == key or key in self._pending
+
+    def idle(self) -> bool:
+        with self._cond:
+            return self._running is None and not self._pending
+
+    def wait_idle(self, timeout: float = 30.0) -> bool:
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while self._running is not None or self._pending:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self._cond.wait(min(left, 0.05))
+            return True
+
+    def close(self) -> None:
+        with self._cond:
+            self._closed = True
+            self._pending.clear()
+            self._cond.notify_all()
+        self._thread.join(timeout=5.0)
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = None
+
+    def warm_up(self) -> None:
+        """Start the solver process now (imports take seconds), off the caller's thread."""
+        if not self._processes:
+            return
+        threading.Thread(target=self._warm, name="casl-fit-warmup", daemon=True).start()
+
+    # -- worker -------------------------------------------------------------------------------
+
+    def _warm(self) -> None:
+        try:
+            self._executor().submit(_warm_up).result(timeout=120)
+        except Exception:  # a failed warm-up only costs time on the first fit
+            log.exception("solver process warm-up failed")
+
+    def _executor(self) -> ProcessPoolExecutor:
+        with self._cond:
+            if self._pool is None:
+                self._pool = ProcessPoolExecutor(
+                    max_workers=1, mp_context=multiprocessing.get_context("spawn")
+                )
+            return self._pool
+
+    def _next(self) -> tuple[Hashable, _Pending] | None:
+        with self._cond:
+            while not self._closed:
+                if self._pending:
+                    key, item = min(self._pending.items(), key=lambda kv: (kv[1].due, kv[1].order))
+                    wait = item.due - time.monotonic()
+                    if wait <= 0:
+                        del self._pending[key]
+                        self._running = key
+                        return key, item
+                    self._cond.wait(wait)
+                else:
+                    self._cond.wait()
+            return None
+
+    def _loop(self) -> None:
+        while True:
+            nxt = self._next()
+            if nxt is None:
+                return
+            key, item = nxt
+            try:
+                outcome = self._run(key, item)
+                try:
+                    item.on_done(outcome)
+                except Exception:
+                    log.exception("fit callback for %r failed", key)
+            finally:
+                with self._cond:
+                    self._running = None
+                    self._cond.notify_all()
+
+    def _run(self, key: Hashable, item: _Pending) -> FitOutcome:
+        job: FitJob | None = None
+        try:
+            job = item.load()
+            if job is None:
+                return FitOutcome(key, None, None, None, item.first, time.monotonic())
+            if item.on_start is not None:
+                item.on_start()
+            if self._processes:
+                product = self._in_process(job)
+            else:
+                product = self._compute(job.dataset, job.config, job.bounds)
+            self.fits += 1
+            return FitOutcome(key, job, product, None, item.first, time.monotonic())
+        except CaslError as exc:
+            message = str(exc)
+        except BrokenProcessPool:
+            message = "the solver process crashed; it has been restarted"
+        except Exception as exc:  # a bug or a solver crash must not stop the service
+            log.exception("fit of %r failed", key)
+            message = f"unexpected {type(exc).__name__}: {exc}"
+        self.failures += 1
+        return FitOutcome(key, job, None, message, item.first, time.monotonic())
+
+    def _in_process(self, job: FitJob) -> FitProduct:
+        try:
+            return self._executor().submit(self._compute, job.dataset, job.config, job.bounds).result()
+        except BrokenProcessPool:
+            with self._cond:
+                pool, self._pool = self._pool, None
+            if pool is not None:
+                pool.shutdown(wait=False, cancel_futures=True)
+            raise
+
+
+__all__ = ["FitJob", "FitOutcome", "FitProduct", "FitService", "FloorDrawing", "compute", "draw_model"]

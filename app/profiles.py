@@ -1,0 +1,342 @@
+"""One open profile, shared by every browser tab that opened it.
+
+A :class:`ProfileHub` wraps the profile's :class:`casl.storage.ProfileStore` and keeps, per world,
+what the tabs draw: the runs with the labels and rewards the fit sees, their trajectories, the
+latest model and its drawing, and the fit status. Every change (a run stored, a rating, an
+import) goes through the hub, which stores it, reloads the world's view from storage and tells
+each subscribed tab, so two tabs on one profile show the same runs and the same h. Refits are
+asked of the :class:`app.fitting.FitService`; nothing here runs on viser's callback pool unless
+the caller put it there, and nothing here touches viser.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import Any, Protocol
+
+import numpy as np
+
+from app.fitting import FitJob, FitOutcome, FitProduct, FitService, draw_model
+from casl.demonstrations import Dataset
+from casl.errors import CaslError, InvalidConfig
+from casl.learner import FitConfig
+from casl.model import SafetyModel
+from casl.storage import ProfileStore, StoredRun
+from casl.world import World
+
+log = logging.getLogger(__name__)
+
+RATINGS = (1, 2, 3, 4, 5)
+
+
+class Subscriber(Protocol):
+    def profile_changed(self, world: str, what: str) -> None:
+        """``what``: ``"runs"`` (runs, labels, rewards), ``"model"`` (a new drawing) or ``"status"``."""
+
+
+@dataclass(frozen=True)
+class RunView:
+    """One run as the tabs list and draw it."""
+
+    number: int  # 1-based, per profile and world, in the order recorded
+    run: StoredRun
+    label: str
+    reward: float
+    states: np.ndarray  # (k, 3)
+
+    @property
+    def id(self) -> int:
+        return self.run.id
+
+    @property
+    def failed(self) -> bool:
+        return self.run.failed
+
+    @property
+    def duration(self) -> float:
+        return (len(self.states) - 1) * self.run.dt
+
+    @property
+    def rating(self) -> int | None:
+        return self.run.rating
+
+
+@dataclass
+class WorldView:
+    """What the tabs show of one world of the profile."""
+
+    runs: list[RunView] = field(default_factory=list)
+    product: FitProduct | None = None
+    status: str = "no model yet: record a run"
+    fitting: bool = False
+    error: str | None = None
+    last_latency: float | None = None  # [s] request -> drawing of the last successful refit
+    loaded: bool = False
+
+    @property
+    def n_failed(self) -> int:
+        return sum(r.failed for r in self.runs)
+
+
+class ProfileHub:
+    """The shared state of one open profile (see the module docstring). Thread-safe."""
+
+    def __init__(self, store: ProfileStore, fits: FitService):
+        self.store = store
+        self.fits = fits
+        self.id = store.id
+        self.name = store.name
+        self._lock = threading.RLock()
+        self._worlds: dict[str, WorldView] = {}
+        self._subscribers: dict[int, Subscriber] = {}
+        self._write_lock = threading.Lock()  # one change at a time: ratings merge read-modify-write
+
+    # -- subscribers ----------------------------------------------------------------------
+
+    def subscribe(self, key: int, subscriber: Subscriber) -> None:
+        with self._lock:
+            self._subscribers[key] = subscriber
+
+    def unsubscribe(self, key: int) -> None:
+        with self._lock:
+            self._subscribers.pop(key, None)
+
+    @property
+    def n_subscribers(self) -> int:
+        with self._lock:
+            return len(self._subscribers)
+
+    def _notify(self, world: str, what: str) -> None:
+        with self._lock:
+            subscribers = list(self._subscribers.values())
+        for s in subscribers:
+            try:
+                s.profile_changed(world, what)
+            except Exception:  # one broken tab must not stop the others
+                log.exception("tab update failed")
+
+    # -- reading --------------------------------------------------------------------------
+
+    def view(self, world: str) -> WorldView:
+        """The world's view (loaded from storage on first use; call off the callback pool)."""
+        with self._lock:
+            view = self._worlds.get(world)
+            if view is not None and view.loaded:
+                return view
+        self.reload(world)
+        with self._lock:
+            return self._worlds[world]
+
+    def reload(self, world: str) -> WorldView:
+        """Read the world's runs, labels, rewards and trajectories again from storage."""
+        runs = self.store.runs(world)
+        dataset = self.store.dataset(world) if runs else None
+        by_name = {d.id: d for d in dataset.demonstrations} if dataset is not None else {}
+        views = []
+        for number, run in enumerate(runs, start=1):
+            demo = by_name.get(run.name)
+            if demo is None:
+                continue
+            views.append(RunView(number, run, demo.label, float(demo.reward), np.asarray(demo.states)))
+        with self._lock:
+            view = self._worlds.setdefault(world, WorldView())
+            view.runs = views
+            view.loaded = True
+            return view
+
+    def run_view(self, world: str, run_id: int) -> RunView | None:
+        return next((r for r in self.view(world).runs if r.id == run_id), None)
+
+    def ratings(self) -> tuple[dict[int, int], int]:
+        """The user's ratings (all worlds) and the rating they are comfortable from (1: all)."""
+        ranking = self.store.ranking()
+        if ranking.kind == "ratings":
+            return dict(ranking.ratings), int(ranking.comfortable_from or 1)
+        if ranking.kind == "order":  # set elsewhere (CLI): spread the groups over 1..5
+            n = len(ranking.order)
+            ratings = {}
+            for index, group in enumerate(ranking.order):
+                level = 1 + round(4 * index / (n - 1)) if n > 1 else 5
+                for run_id in group:
+                    ratings[run_id] = level
+            return ratings, 1
+        return {}, 1
+
+    # -- changes --------------------------------------------------------------------------
+
+    def add_run(self, world: World, states: np.ndarray, controls: np.ndarray, *, outcome: str,
+                dt: float, clearance: float, session_id: int | None, assist: bool,
+                dynamics_params: dict[str, Any], metadata: dict[str, Any] | None = None) -> StoredRun:
+        """Store a finished run of the chair, refresh every tab and refit."""
+        with self._write_lock:
+            stored = self.store.add_run(
+                (states, controls),
+                outcome=outcome,
+                dt=dt,
+                session_id=session_id,
+                world=world.name,
+                assist=assist,
+                clearance=clearance,
+                dynamics="unicycle",
+                dynamics_params=dynamics_params,
+                metadata=metadata,
+            )
+        self._changed(world)
+        return stored
+
+    def rate(self, world: World, run_id: int, rating: int) -> None:
+        if rating not in RATINGS:
+            raise InvalidConfig(f"a rating is one of {RATINGS}, got {rating!r}")
+        with self._write_lock:
+            ratings, comfortable = self.ratings()
+            ratings[run_id] = rating
+            self.store.set_ratings(ratings, comfortable)
+        self._changed(world)
+
+    def set_comfortable_from(self, world: World, rating: int) -> None:
+        if rating not in RATINGS:
+            raise InvalidConfig(f"the comfort threshold is one of {RATINGS}, got {rating!r}")
+        with self._write_lock:
+            ratings, _ = self.ratings()
+            self.store.set_ratings(ratings, rating)
+        self._changed(world)
+
+    def import_dataset(self, world: World, dataset: Dataset, *, source: str) -> int:
+        """Import every run of ``dataset`` (all or nothing); runs without a world get ``world``.
+        Returns how many runs of ``world`` were imported."""
+        if dataset.dynamics != "unicycle":
+            raise InvalidConfig(
+                f"this dataset was recorded with {dataset.dynamics!r} dynamics; the wheelchair "
+                "worlds need 'unicycle' runs (export one from this app, or use casl import for others)"
+            )
+        demos = [d if (d.model_extra or {}).get("world") else d.model_copy(update={"world": world.name})
+                 for d in dataset.demonstrations]
+        if not demos:
+            raise InvalidConfig("the dataset holds no runs; nothing was imported")
+        with self._write_lock:
+            self.store.import_dataset(dataset.with_demonstrations(demos), source=source)
+        worlds = {str((d.model_extra or {})["world"]) for d in demos}
+        for name in worlds:
+            with self._lock:
+                known = name in self._worlds
+            if known or name == world.name:
+                self._changed(world if name == world.name else World.load(name))
+        return sum((d.model_extra or {})["world"] == world.name for d in demos)
+
+    def load_examples(self, world: World, dataset: Dataset) -> int:
+        """Fill an empty world of the profile with scripted runs (refused if it holds runs)."""
+        if self.store.runs(world.name):
+            raise InvalidConfig(
+                f"example runs only fill an empty world; this profile has runs in {world.name!r}"
+            )
+        demos = [
+            d.model_copy(update={"id": f"example-{world.name}-{i + 1:02d}", "world": world.name})
+            for i, d in enumerate(dataset.demonstrations)
+        ]
+        with self._write_lock:
+            self.store.import_dataset(dataset.with_demonstrations(demos), source="example runs")
+        self._changed(world)
+        return len(demos)
+
+    def _changed(self, world: World) -> None:
+        self.reload(world.name)
+        self._notify(world.name, "runs")
+        self.request_fit(world)
+
+    # -- models ---------------------------------------------------------------------------
+
+    def ensure_model(self, world: World) -> None:
+        """On opening a world: draw the stored model of exactly these runs, or refit."""
+        view = self.view(world.name)
+        if view.product is not None or view.fitting or not view.runs:
+            return
+        ids = {r.id for r in view.runs}
+        stored = self._stored_model(ids)
+        if stored is None:
+            self.request_fit(world)
+            return
+        model, info = stored
+        product = self._draw(model, world, view)
+        with self._lock:
+            view.product = product
+            view.status = f"stored model ({info})"
+        self._notify(world.name, "model")
+
+    def _stored_model(self, run_ids: set[int]) -> tuple[SafetyModel, str] | None:
+        for stored in reversed(self.store.models()):
+            if set(stored.run_ids) == run_ids:
+                return self.store.model(stored.id), f"{stored.n_samples or 0} samples, {stored.n_centers} centres"
+        return None
+
+    @staticmethod
+    def _draw(model: SafetyModel, world: World, view: WorldView) -> FitProduct:
+        t0 = time.perf_counter()
+        drawing = draw_model(model, world.bounds, [r.label for r in view.runs],
+                             [r.reward for r in view.runs])
+        failures = [r.states for r in view.runs if r.failed]
+        if failures:  # credit of a stored model: which failure samples it puts in {h < 0}
+            points = model.dynamics_model().barrier_point(np.concatenate(failures))
+            blamed = model.h(points) < 0
+            drawing = replace(drawing, blamed=points[blamed], exonerated=points[~blamed])
+        return FitProduct(None, model, drawing, 0.0, time.perf_counter() - t0)
+
+    def request_fit(self, world: World,
+                    on_outcome: Callable[[FitOutcome], None] | None = None) -> None:
+        key = (self.id, world.name)
+
+        def load() -> FitJob | None:
+            dataset = self.store.dataset(world.name)
+            if not dataset.demonstrations:
+                return None
+            names = {d.id for d in dataset.demonstrations}
+            run_ids = tuple(r.id for r in self.store.runs(world.name) if r.name in names)
+            return FitJob(dataset, FitConfig(**world.fit), world.bounds, context=run_ids)
+
+        def started() -> None:
+            with self._lock:
+                view = self._worlds.setdefault(world.name, WorldView())
+                view.fitting = True
+            self._notify(world.name, "status")
+
+        def done(outcome: FitOutcome) -> None:
+            with self._lock:
+                view = self._worlds.setdefault(world.name, WorldView())
+                view.fitting = self.fits.busy(key)
+            if outcome.product is not None and outcome.job is not None:
+                product = outcome.product
+                result = product.result
+                try:
+                    self.store.save_model(result if result is not None else product.model,
+                                          run_ids=outcome.job.context)
+                except CaslError as exc:
+                    log.warning("could not store the model of %s: %s", self.name, exc)
+                with self._lock:
+                    view.product = product
+                    view.error = None
+                    view.last_latency = outcome.latency
+                    n_samples = result.n_samples if result is not None else 0
+                    view.status = (f"fitted in {product.fit_time:.2f} s: {n_samples} samples, "
+                                   f"{result.n_centers if result else 0} centres")
+                self._notify(world.name, "model")
+            elif outcome.error is not None:
+                with self._lock:
+                    view.error = outcome.error
+                    kept = "keeping the previous model" if view.product is not None else "no model yet"
+                    view.status = f"fit failed: {outcome.error}; {kept}"
+                self._notify(world.name, "status")
+            else:
+                with self._lock:
+                    view.product = None
+                    view.status = "no model yet: record a run"
+                self._notify(world.name, "model")
+            if on_outcome is not None:
+                on_outcome(outcome)
+
+        self.fits.submit(key, load, done, started)
+
+
+__all__ = ["RATINGS", "ProfileHub", "RunView", "Subscriber", "WorldView"]

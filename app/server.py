@@ -1,0 +1,260 @@
+"""The CASL web app: a viser server, one :class:`app.session.Session` per tab, a 50 Hz tick.
+
+:class:`CaslApp` owns the SQLite :class:`casl.storage.Store`, the open profiles
+(:class:`app.profiles.ProfileHub`, shared by the tabs of one profile), the sessions (a dict under
+a lock, filled in ``on_client_connect`` and emptied in ``on_client_disconnect``), the background
+refits (:class:`app.fitting.FitService`), one I/O thread for storing finished runs, and the tick
+thread that steps every tab's chair at a fixed 50 Hz. :func:`main` is what ``casl serve`` and
+``python -m app`` run.
+
+A reload of the page is a new viser client: the tab keeps a random token in the browser's
+``localStorage`` and the app maps it (in memory, for ``RESUME_SECONDS``) to the profile, world
+and storage session, so the reloaded tab comes back to them without asking for the PIN again.
+"""
+
+from __future__ import annotations
+
+import logging
+import secrets
+import sys
+import threading
+import time
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import viser
+
+from app.fitting import FitService
+from app.profiles import ProfileHub
+from app.session import DT, Session
+from casl.errors import CaslError
+from casl.storage import ProfileStore, Store
+
+log = logging.getLogger(__name__)
+
+RESUME_SECONDS = 12 * 3600.0  # a token brings a reloaded tab back for this long after last use
+IDLE_SESSION_SECONDS = 15 * 60.0  # end a storage session this long after its last tab closed
+
+
+@dataclass
+class _Resume:
+    profile_id: int
+    world: str
+    storage_session: int | None
+    last_seen: float
+
+
+class CaslApp:
+    """The running app (see the module docstring). ``port=0`` picks a free port."""
+
+    def __init__(
+        self,
+        *,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        db: str | Path | None = None,
+        fit_processes: bool = True,
+        debounce: float = 0.25,
+        verbose: bool = False,
+    ):
+        self.store = Store(db)
+        self.fits = FitService(debounce=debounce, processes=fit_processes)
+        self.io = ThreadPoolExecutor(max_workers=1, thread_name_prefix="casl-io")
+        self._lock = threading.Lock()
+        self.sessions: dict[int, Session] = {}
+        self._hubs: dict[int, ProfileHub] = {}
+        self._tokens: dict[str, _Resume] = {}
+        self.tick_durations: deque[float] = deque(maxlen=30_000)  # [s] work per tick
+        self.tick_lateness: deque[float] = deque(maxlen=30_000)  # [s] start after schedule
+        self.ticks = 0
+        self._stop = threading.Event()
+        # The driving loop should not wait 5 ms for the GIL behind a callback thread.
+        sys.setswitchinterval(0.001)
+        self.server = viser.ViserServer(host=host, port=port, label="CASL", verbose=verbose)
+        self._lock_down()
+        self.server.on_client_connect(self._connect)
+        self.server.on_client_disconnect(self._disconnect)
+        self._tick_thread = threading.Thread(target=self._tick_loop, name="casl-tick", daemon=True)
+        self._tick_thread.start()
+        self.fits.warm_up()
+
+    # -- server ---------------------------------------------------------------------------
+
+    def _lock_down(self) -> None:
+        """No share button, and no share tunnel even if a client asks for one anyway."""
+        self.server.gui.configure_theme(
+            show_share_button=False, show_logo=False, control_width="large",
+            brand_color=(34, 130, 118),
+        )
+        try:
+            from viser import _messages
+
+            self.server._websock_server.unregister_handler(_messages.ShareUrlRequest)
+        except (AttributeError, AssertionError, KeyError, ImportError):
+            log.warning("could not remove viser's share-URL handler; the share button is only hidden")
+
+    @property
+    def port(self) -> int:
+        return self.server.get_port()
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.server.get_host()}:{self.port}"
+
+    def _connect(self, client: viser.ClientHandle) -> None:
+        session = Session(self, client)
+        with self._lock:
+            self.sessions[client.client_id] = session
+        try:
+            session.start()
+        except Exception:
+            log.exception("building tab %s failed", client.client_id)
+            session.notify("The app could not start this tab", "Reload the page to try again.",
+                           error=True)
+
+    def _disconnect(self, client: viser.ClientHandle) -> None:
+        with self._lock:
+            session = self.sessions.pop(client.client_id, None)
+        if session is not None:
+            session.close()
+            if session.token:
+                self.touch(session.token)
+
+    # -- profiles and tokens --------------------------------------------------------------
+
+    def hub_for(self, profile: ProfileStore) -> ProfileHub:
+        with self._lock:
+            hub = self._hubs.get(profile.id)
+            if hub is None:
+                hub = self._hubs[profile.id] = ProfileHub(profile, self.fits)
+            return hub
+
+    def new_token(self) -> str:
+        return secrets.token_urlsafe(32)
+
+    def remember(self, token: str, hub: ProfileHub, world: str, storage_session: int | None) -> None:
+        with self._lock:
+            self._tokens[token] = _Resume(hub.id, world, storage_session, time.monotonic())
+
+    def touch(self, token: str) -> None:
+        with self._lock:
+            if token in self._tokens:
+                self._tokens[token].last_seen = time.monotonic()
+
+    def resume(self, token: str) -> tuple[ProfileHub, str, int | None] | None:
+        """The profile, world and storage session a token stands for, if it is still valid."""
+        with self._lock:
+            entry = self._tokens.get(token)
+            if entry is None or time.monotonic() - entry.last_seen > RESUME_SECONDS:
+                return None
+            hub = self._hubs.get(entry.profile_id)
+            if hub is None:
+                return None
+            entry.last_seen = time.monotonic()
+            return hub, entry.world, entry.storage_session
+
+    def forget(self, token: str) -> None:
+        with self._lock:
+            self._tokens.pop(token, None)
+
+    def _janitor(self) -> None:
+        """End the storage sessions no tab has used for a while; drop stale tokens."""
+        now = time.monotonic()
+        with self._lock:
+            live = {s.token for s in self.sessions.values() if s.token}
+            stale = [(t, e) for t, e in self._tokens.items()
+                     if t not in live and now - e.last_seen > IDLE_SESSION_SECONDS]
+            expired = [t for t, e in self._tokens.items() if now - e.last_seen > RESUME_SECONDS]
+            for t in expired:
+                self._tokens.pop(t, None)
+            hubs = dict(self._hubs)
+        for _token, entry in stale:
+            hub = hubs.get(entry.profile_id)
+            if hub is not None and entry.storage_session is not None:
+                try:
+                    hub.store.end_session(entry.storage_session)
+                except CaslError:
+                    pass
+                entry.storage_session = None
+
+    # -- the tick -------------------------------------------------------------------------
+
+    def _tick_loop(self) -> None:
+        next_at = time.perf_counter()
+        k = 0
+        while not self._stop.is_set():
+            now = time.perf_counter()
+            if now < next_at:
+                time.sleep(next_at - now)
+                now = time.perf_counter()
+            self.tick_lateness.append(now - next_at)
+            with self._lock:
+                sessions = list(self.sessions.values())
+            for session in sessions:
+                try:
+                    session.tick(k)
+                except Exception:
+                    log.exception("tick of tab %s failed", session.id)
+            self.tick_durations.append(time.perf_counter() - now)
+            self.ticks += 1
+            k += 1
+            if k % 500 == 0:  # every 10 s
+                self.io.submit(self._janitor)
+            next_at += DT
+            if time.perf_counter() - next_at > 0.25:  # fell far behind (a stall): do not race
+                next_at = time.perf_counter()
+
+    def tick_stats(self) -> dict[str, float]:
+        """Tick work and lateness percentiles [ms] over the last ``maxlen`` ticks."""
+        d = np.array(self.tick_durations) * 1e3
+        late = np.array(self.tick_lateness) * 1e3
+        if d.size == 0:
+            return {"ticks": 0}
+        return {
+            "ticks": float(d.size),
+            "p50_ms": float(np.percentile(d, 50)),
+            "p95_ms": float(np.percentile(d, 95)),
+            "max_ms": float(d.max()),
+            "late_p95_ms": float(np.percentile(late, 95)),
+        }
+
+    # -- shutdown -------------------------------------------------------------------------
+
+    def close(self) -> None:
+        self._stop.set()
+        self._tick_thread.join(timeout=2.0)
+        with self._lock:
+            sessions = list(self.sessions.values())
+            self.sessions.clear()
+        for s in sessions:
+            s.close()
+        self.server.stop()
+        self.fits.close()
+        self.io.shutdown(wait=True, cancel_futures=False)
+        self.store.close()
+
+    def __enter__(self) -> CaslApp:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def main(host: str = "127.0.0.1", port: int = 8080, db: str | Path | None = None) -> None:
+    """Serve the app until Ctrl-C (``casl serve`` and ``python -m app``)."""
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    app = CaslApp(host=host, port=port, db=db)
+    print(f"CASL is running at {app.url}  (database {app.store.path}; Ctrl-C stops it)", flush=True)
+    try:
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        app.close()
+
+
+__all__ = ["CaslApp", "main"]
