@@ -22,9 +22,10 @@ breakpoints. So the solution is exact and needs no solver:
 * ``max_box c . u >= d``: walk the sorted breakpoints to the segment where ``phi`` crosses ``d``
   and interpolate (``active`` True);
 * otherwise no bounded input satisfies the constraint: return the box corner that maximises
-  ``c . u`` (the least violation; coordinates with ``c_i = 0`` keep the clipped nominal), with
-  ``feasible`` False and the remaining ``violation = d - c . u > 0``. The nominal input is never
-  passed through silently.
+  ``c . u`` (the least violation), with ``feasible`` False and the remaining
+  ``violation = d - c . u > 0``. Inputs with ``c_i = 0`` do not change the violation; they are set
+  to the bounded value nearest zero (a filter that cannot tell which way is safe stops rather
+  than carrying on). The nominal input is never passed through silently.
 
 ``filter(x, u_nominal, u_min=..., u_max=...)`` narrows the box for one call, e.g. to what the
 wheelchair's acceleration limits allow this step (:meth:`casl.Simulator.input_bounds`).
@@ -114,11 +115,15 @@ class SafetyFilter:
             raise InvalidConfig("weights must be positive")
         self._inverse_weights = (1.0 / self.weights).tolist()
         self._lookahead = float(dynamics.lookahead) if isinstance(dynamics, Unicycle) else None
-        self._cx = np.ascontiguousarray(model.centers[:, 0])
-        self._cy = np.ascontiguousarray(model.centers[:, 1])
-        self._theta = np.ascontiguousarray(model.theta)
+        self._lo, self._hi = self.u_min.tolist(), self.u_max.tolist()
+        self._u_shape = (m,)
+        centres, theta = model.centers, model.theta
+        self._k = -0.5 / model.sigma**2
+        self._minus_2k_centres = np.ascontiguousarray(-2.0 * self._k * centres)
+        self._k_c2 = self._k * np.einsum("ij,ij->i", centres, centres)
+        self._moments = np.ascontiguousarray(np.vstack([theta, theta * centres[:, 0], theta * centres[:, 1]]))
+        self._p = np.empty(2)
         self._bias = float(model.bias)
-        self._exponent = -0.5 / model.sigma**2
         self._inv_s2 = 1.0 / model.sigma**2
 
     def build(
@@ -142,9 +147,17 @@ class SafetyFilter:
     ) -> FilterResult:
         """The safe input closest to ``u_nominal`` at state ``x`` (see the module docstring)."""
         c, d, h = self._constraint(x)
-        lo, hi = self._box(u_min, u_max)
-        nominal = np.asarray(u_nominal, dtype=float).reshape(self.dynamics.control_dim)
-        u, g, active, feasible = _solve(c, d, lo, hi, nominal.tolist(), self._inverse_weights)
+        if u_min is None and u_max is None:
+            lo, hi = self._lo, self._hi
+        else:
+            lo, hi = self._box(u_min, u_max)
+        nominal = np.asarray(u_nominal, dtype=float)
+        if nominal.shape != self._u_shape:
+            nominal = nominal.reshape(self._u_shape)
+        if len(c) == 2:
+            u, g, active, feasible = _solve2(c, d, lo, hi, nominal.tolist(), self._inverse_weights)
+        else:
+            u, g, active, feasible = _solve(c, d, lo, hi, nominal.tolist(), self._inverse_weights)
         return FilterResult(np.array(u), nominal, h, active, feasible, max(0.0, d - g))
 
     def barrier_condition(self, x: ArrayLike, u: ArrayLike) -> float:
@@ -153,19 +166,28 @@ class SafetyFilter:
         return sum(ci * ui for ci, ui in zip(c, np.asarray(u, dtype=float).tolist(), strict=True)) - d
 
     def _box(self, u_min: ArrayLike | None, u_max: ArrayLike | None) -> tuple[list[float], list[float]]:
-        lo = self.u_min if u_min is None else np.maximum(self.u_min, u_min)
-        hi = self.u_max if u_max is None else np.minimum(self.u_max, u_max)
-        if np.any(lo > hi):
-            raise InvalidConfig(f"empty input box: u_min {lo.tolist()} exceeds u_max {hi.tolist()}")
-        return lo.tolist(), hi.tolist()
+        lo = self._lo if u_min is None else [max(a, b) for a, b in zip(self._lo, np.asarray(u_min, dtype=float).reshape(self._u_shape).tolist(), strict=True)]
+        hi = self._hi if u_max is None else [min(a, b) for a, b in zip(self._hi, np.asarray(u_max, dtype=float).reshape(self._u_shape).tolist(), strict=True)]
+        if any(a > b for a, b in zip(lo, hi, strict=True)):
+            raise InvalidConfig(f"empty input box: u_min {lo} exceeds u_max {hi}")
+        return lo, hi
 
     def _h_and_grad(self, px: float, py: float) -> tuple[float, float, float]:
-        """:meth:`SafetyModel.h_and_grad` on pre-split centre columns (the hot path)."""
-        dx = self._cx - px
-        dy = self._cy - py
-        w = np.exp((dx * dx + dy * dy) * self._exponent)
-        w *= self._theta
-        return float(w.sum()) + self._bias, float(w @ dx) * self._inv_s2, float(w @ dy) * self._inv_s2
+        """:meth:`SafetyModel.h_and_grad` in six array operations (the hot path).
+
+        With ``k = -1 / (2 sigma^2)``: ``w_i = theta_i exp(k |c_i - p|^2)`` and
+        ``k |c_i - p|^2 = k |c_i|^2 - 2 k c_i . p + k |p|^2``, so one matrix-vector product gives
+        every exponent; a second gives ``sum w``, ``sum w c_x`` and ``sum w c_y``, from which
+        ``grad h = (sum w (c - p)) / sigma^2``.
+        """
+        p = self._p
+        p[0], p[1] = px, py
+        arg = self._minus_2k_centres @ p
+        arg += self._k_c2
+        arg += self._k * (px * px + py * py)
+        np.exp(arg, out=arg)
+        s0, sx, sy = (self._moments @ arg).tolist()
+        return s0 + self._bias, (sx - s0 * px) * self._inv_s2, (sy - s0 * py) * self._inv_s2
 
     def _constraint(self, x: ArrayLike) -> tuple[list[float], float, float]:
         """``(c, d, h)`` of the half-space ``c . u >= d`` at state ``x``."""
@@ -206,7 +228,7 @@ def _solve(
     g0 = sum(c[i] * u0[i] for i in range(m))
     if g0 >= d:
         return u0, g0, False, True
-    best = [hi[i] if c[i] > 0 else lo[i] if c[i] < 0 else u0[i] for i in range(m)]
+    best = [hi[i] if c[i] > 0 else lo[i] if c[i] < 0 else min(max(0.0, lo[i]), hi[i]) for i in range(m)]
     g_best = sum(c[i] * best[i] for i in range(m))
     if g_best < d:
         return best, g_best, True, False
@@ -230,6 +252,47 @@ def _solve(
         return best, g_best, True, True
     u = [min(max(un[i] + lam * e[i], lo[i]), hi[i]) for i in range(m)]
     return u, sum(c[i] * u[i] for i in range(m)), True, True
+
+
+def _solve2(
+    c: list[float], d: float, lo: list[float], hi: list[float], un: list[float], inv_w: list[float]
+) -> tuple[list[float], float, bool, bool]:
+    """:func:`_solve` unrolled for two inputs (the filter's hot path; tests check they agree)."""
+    c0, c1 = c
+    l0, l1 = lo
+    h0, h1 = hi
+    n0, n1 = un
+    u0 = l0 if n0 < l0 else h0 if n0 > h0 else n0
+    u1 = l1 if n1 < l1 else h1 if n1 > h1 else n1
+    g = c0 * u0 + c1 * u1
+    if g >= d:
+        return [u0, u1], g, False, True
+    b0 = h0 if c0 > 0 else l0 if c0 < 0 else (l0 if l0 > 0 else h0 if h0 < 0 else 0.0)
+    b1 = h1 if c1 > 0 else l1 if c1 < 0 else (l1 if l1 > 0 else h1 if h1 < 0 else 0.0)
+    g_best = c0 * b0 + c1 * b1
+    if g_best < d:
+        return [b0, b1], g_best, True, False
+    e0, e1 = c0 * inv_w[0], c1 * inv_w[1]
+    breaks = []
+    if e0 != 0.0:
+        breaks += [t for t in ((l0 - n0) / e0, (h0 - n0) / e0) if t > 0.0]
+    if e1 != 0.0:
+        breaks += [t for t in ((l1 - n1) / e1, (h1 - n1) / e1) if t > 0.0]
+    breaks.sort()
+    lam_prev, phi_prev = 0.0, g
+    for lam in breaks:
+        a0, a1 = n0 + lam * e0, n1 + lam * e1
+        phi = c0 * (l0 if a0 < l0 else h0 if a0 > h0 else a0) + c1 * (l1 if a1 < l1 else h1 if a1 > h1 else a1)
+        if phi >= d:
+            lam = lam_prev + (d - phi_prev) * (lam - lam_prev) / (phi - phi_prev)
+            break
+        lam_prev, phi_prev = lam, phi
+    else:  # unreachable in exact arithmetic (phi at the last break is g_best >= d): rounding
+        return [b0, b1], g_best, True, True
+    a0, a1 = n0 + lam * e0, n1 + lam * e1
+    u0 = l0 if a0 < l0 else h0 if a0 > h0 else a0
+    u1 = l1 if a1 < l1 else h1 if a1 > h1 else a1
+    return [u0, u1], c0 * u0 + c1 * u1, True, True
 
 
 __all__ = ["FilterProblem", "FilterResult", "SafetyFilter", "solve"]

@@ -197,21 +197,25 @@ class World(BaseModel):
 
     # ---- geometry -------------------------------------------------------------------------
 
-    def clearance(self, points: ArrayLike) -> Array:
+    def clearance(self, points: ArrayLike, *, floor: bool = True) -> Array:
         """Signed distance [m] of points ``(k, 2)`` to the nearest obstacle or floor edge: ``(k,)``.
 
         Positive in free space, zero on a surface, negative inside an obstacle or off the floor.
+        ``floor=False`` leaves the floor's edges out (``inf`` in a world without obstacles).
         """
         p = np.asarray(points, dtype=float).reshape(-1, 2)
-        xmin, xmax, ymin, ymax = self.bounds
-        out = np.minimum(
-            np.minimum(p[:, 0] - xmin, xmax - p[:, 0]), np.minimum(p[:, 1] - ymin, ymax - p[:, 1])
-        )
-        outside = np.hypot(
-            np.maximum(np.maximum(xmin - p[:, 0], p[:, 0] - xmax), 0.0),
-            np.maximum(np.maximum(ymin - p[:, 1], p[:, 1] - ymax), 0.0),
-        )
-        out = np.where(outside > 0, -outside, out)  # off the floor: minus the distance to it
+        if floor:
+            xmin, xmax, ymin, ymax = self.bounds
+            out = np.minimum(
+                np.minimum(p[:, 0] - xmin, xmax - p[:, 0]), np.minimum(p[:, 1] - ymin, ymax - p[:, 1])
+            )
+            outside = np.hypot(
+                np.maximum(np.maximum(xmin - p[:, 0], p[:, 0] - xmax), 0.0),
+                np.maximum(np.maximum(ymin - p[:, 1], p[:, 1] - ymax), 0.0),
+            )
+            out = np.where(outside > 0, -outside, out)  # off the floor: minus the distance to it
+        else:
+            out = np.full(len(p), np.inf)
         if len(self._radii):
             d = p[:, None, :] - self._circles[None]
             out = np.minimum(out, (np.sqrt(np.einsum("kni,kni->kn", d, d)) - self._radii).min(axis=1))

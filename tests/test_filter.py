@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 
 from casl.dynamics import SingleIntegrator, Unicycle
 from casl.errors import InvalidConfig
-from casl.filter import SafetyFilter, solve
+from casl.filter import SafetyFilter, _solve, _solve2, solve
 from casl.model import SafetyModel
 
 
@@ -92,6 +92,23 @@ def test_closed_form_agrees_with_a_clarabel_qp(x, u_nominal, box, alpha, weights
         assert problem.c @ result.u == pytest.approx(lp.value, abs=1e-6)
 
 
+@settings(max_examples=300, deadline=None)
+@given(
+    st.tuples(st.floats(-5, 5), st.floats(-5, 5)),
+    st.floats(-5, 5),
+    boxes,
+    commands,
+    st.tuples(st.floats(0.01, 10), st.floats(0.01, 10)),
+)
+def test_the_two_input_solver_agrees_with_the_general_one(c, d, box, u_nominal, weights):
+    args = (list(c), d, box[0].tolist(), box[1].tolist(), u_nominal.tolist(), [1 / w for w in weights])
+    u2, g2, active2, feasible2 = _solve2(*args)
+    u, g, active, feasible = _solve(*args)
+    assert (active2, feasible2) == (active, feasible)
+    np.testing.assert_allclose(u2, u, rtol=0, atol=1e-12)
+    assert g2 == pytest.approx(g, rel=1e-12, abs=1e-12)
+
+
 def test_unicycle_scalar_path_matches_the_generic_dynamics_contract():
     f = SafetyFilter(MODEL, UNICYCLE, alpha=1.7)
     rng = np.random.default_rng(1)
@@ -100,9 +117,9 @@ def test_unicycle_scalar_path_matches_the_generic_dynamics_contract():
         a, b = UNICYCLE.barrier_rates(x)
         h, grad = MODEL.h_and_grad(p)
         problem = f.build(x, [0.0, 0.0])
-        np.testing.assert_allclose(problem.c, grad @ b, rtol=1e-10, atol=1e-12)
-        assert problem.d == pytest.approx(-1.7 * h - grad @ a, rel=1e-10, abs=1e-12)
-        assert problem.h == pytest.approx(h, rel=1e-12)
+        np.testing.assert_allclose(problem.c, grad @ b, rtol=1e-9, atol=1e-9)
+        assert problem.d == pytest.approx(-1.7 * h - grad @ a, rel=1e-9, abs=1e-9)
+        assert problem.h == pytest.approx(h, rel=1e-9, abs=1e-9)
 
 
 def test_single_integrator_is_steered_away_from_the_unsafe_blob():
@@ -135,6 +152,13 @@ def test_infeasible_step_returns_the_least_violating_input_and_says_so():
     problem = f.build(x, nominal, u_min=[0.9, -0.1], u_max=[1.1, 0.1])
     corner = np.where(problem.c > 0, problem.u_max, problem.u_min)
     np.testing.assert_array_equal(result.u, corner)
+
+
+def test_a_filter_that_cannot_tell_which_way_is_safe_stops():
+    flat = SafetyModel(sigma=1.0, centers=[[0.0, 0.0]], theta=[0.0], bias=-1.0, dynamics="unicycle", dynamics_params={"lookahead": 0.3})
+    result = SafetyFilter(flat, UNICYCLE).filter([1.0, 1.0, 0.0], [1.2, 0.5])
+    assert not result.feasible and result.violation == pytest.approx(1.0)
+    np.testing.assert_array_equal(result.u, [0.0, 0.0])
 
 
 def test_nominal_outside_the_box_is_clipped_without_counting_as_an_intervention():

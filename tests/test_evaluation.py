@@ -1,0 +1,88 @@
+import json
+import math
+
+import numpy as np
+import pytest
+
+from casl.cli import main
+from casl.drivers import scripted_dataset
+from casl.evaluation import evaluate, random_starts, reckless_command
+from casl.learner import FitConfig, fit
+from casl.model import SafetyModel
+from casl.sim import WheelchairConfig
+from casl.world import World
+
+
+def constant_model(value):
+    """h = value everywhere (one centre with zero weight)."""
+    return SafetyModel(
+        sigma=1.0, centers=[[0.0, 0.0]], theta=[0.0], bias=value, dynamics="unicycle", dynamics_params={"lookahead": 0.3}
+    )
+
+
+@pytest.fixture(scope="module")
+def paper_model():
+    world = World.load("paper")
+    dataset = scripted_dataset(world, n_runs=24, seed=0)
+    return fit(dataset, FitConfig(**world.fit)).model
+
+
+def test_reckless_driver_goes_flat_out_for_the_goal():
+    config = WheelchairConfig()
+    goal = np.array([5.0, 0.0])
+    assert reckless_command(np.array([0.0, 0.0, 0.0]), goal, config) == pytest.approx([1.2, 0.0])
+    v, omega = reckless_command(np.array([0.0, 0.0, 0.3]), goal, config)
+    assert v == 1.2 and omega < 0
+    v, omega = reckless_command(np.array([0.0, 0.0, math.pi]), goal, config)
+    assert v == 0.0 and abs(omega) == 1.5
+
+
+def test_random_starts_are_reproducible_and_clear_of_everything():
+    world = World.load("doorway")
+    a = random_starts(world, 20, np.random.default_rng(4))
+    b = random_starts(world, 20, np.random.default_rng(4))
+    assert a == b
+    points = np.array([[p.x, p.y] for p in a])
+    assert np.all(world.obstacle_distance(points, 0.35) >= 0.05)
+
+
+def test_a_model_that_sees_no_danger_changes_nothing():
+    report = evaluate(constant_model(10.0), World.load("paper"), episodes=6, seed=1)
+    assert report.filtered.mean_intervention == 0.0 and report.filtered.infeasible_rate == 0.0
+    assert report.filtered.collision_rate == report.unfiltered.collision_rate > 0
+    assert report.filtered.latency_p99_us is not None and report.unfiltered.latency_p99_us is None
+
+
+def test_a_model_that_sees_danger_everywhere_stops_the_chair_and_says_the_filter_was_infeasible():
+    report = evaluate(constant_model(-1.0), World.load("paper"), episodes=3, seed=1, time_limit=3.0)
+    assert report.filtered.collision_rate == 0.0 and report.filtered.goal_rate == 0.0
+    assert report.filtered.timeout_rate == 1.0
+    assert report.filtered.infeasible_rate > 0.9
+    assert report.filtered.mean_intervention > 0
+
+
+def test_filter_on_a_model_learned_from_scripted_runs_prevents_repeat_collisions(paper_model):
+    report = evaluate(paper_model, World.load("paper"), episodes=10, seed=0)
+    assert report.unfiltered.collision_rate >= 0.5
+    assert report.filtered.collision_rate == 0.0
+    assert report.filtered.goal_rate >= 0.9
+    assert report.filtered.min_clearance >= 0.0
+    assert 0 < report.filtered.mean_intervention
+    assert "collisions" in report.format()
+
+
+def test_cli_prints_the_report_as_json(tmp_path, capsys):
+    path = tmp_path / "model.json"
+    constant_model(10.0).save(path)
+    assert main(["evaluate", str(path), "--world", "paper", "--episodes", "2", "--seed", "3", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["world"] == "paper" and report["episodes"] == 2 and report["seed"] == 3
+    assert set(report["filtered"]) >= {"collision_rate", "goal_rate", "time_to_goal_mean", "min_clearance",
+                                        "mean_intervention", "latency_median_us", "latency_p99_us"}
+
+
+def test_cli_refuses_a_model_of_the_wrong_dynamics(tmp_path, capsys):
+    path = tmp_path / "model.json"
+    SafetyModel(sigma=1.0, centers=[[0.0, 0.0]], theta=[0.0], bias=1.0).save(path)
+    assert main(["evaluate", str(path), "--world", "paper", "--episodes", "1"]) == 2
+    assert "single_integrator" in capsys.readouterr().err
