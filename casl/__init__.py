@@ -12,6 +12,7 @@ person out of ``{h < 0}`` with a real-time control-barrier safety filter.
 """
 
 from casl.demonstrations import Dataset, Demonstration, load_dataset
+from casl.drivers import scripted_dataset, scripted_runs
 from casl.dynamics import ControlAffine, SingleIntegrator, Unicycle, make_dynamics
 from casl.errors import (
     CaslError,
@@ -32,6 +33,7 @@ from casl.errors import (
     StorageError,
     WrongPin,
 )
+from casl.filter import FilterResult, SafetyFilter
 from casl.learner import CreditAssignment, FitConfig, FitResult, fit
 from casl.model import SafetyModel, load_model
 from casl.rewards import (
@@ -54,6 +56,7 @@ __all__ = [
     "CreditAssignment",
     "Dataset",
     "Demonstration",
+    "FilterResult",
     "FitConfig",
     "FitError",
     "FitResult",
@@ -74,6 +77,7 @@ __all__ = [
     "RewardConfig",
     "RunNotFound",
     "RunReward",
+    "SafetyFilter",
     "SafetyModel",
     "SessionNotFound",
     "SimulationDone",
@@ -99,4 +103,6 @@ __all__ = [
     "paper_dataset",
     "ranking_rewards",
     "rewards_from_ratings",
+    "scripted_dataset",
+    "scripted_runs",
 ]
