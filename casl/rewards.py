@@ -8,14 +8,17 @@ Two rules, both keeping the paper's contract ``r_f < 0 <= r_b < r_s``:
   from least to most safe *as the user felt them*, get rewards spread evenly from ``r_low`` to
   ``r_high`` (ties share a reward). Runs the user placed below their "too close for me" threshold are
   ``semisafe``, the rest ``safe``. The learner then asks ``h >= reward`` on each run, so the user's
-  order becomes the order of ``h``'s level sets.
+  order becomes the order of ``h``'s level sets. :func:`partial_ranking_rewards` first places the
+  successful runs the user left out of the ranking, by their minimum clearance.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from casl.demonstrations import Label
@@ -112,3 +115,53 @@ def rewards_from_ratings(
     groups = [[run for run, r in ratings.items() if r == level] for level in levels]
     split = sum(1 for level in levels if level < comfortable_from)
     return ranking_rewards(groups, failures, comfortable_from=split, config=config)
+
+
+def partial_ranking_rewards(
+    order: Sequence[Sequence[str] | str],
+    clearances: Mapping[str, float | None],
+    failures: Sequence[str] = (),
+    *,
+    comfortable_from: int = 0,
+    config: RewardConfig | None = None,
+) -> dict[str, RunReward]:
+    """:func:`ranking_rewards` of a ranking that may leave successful runs out.
+
+    ``clearances`` maps every successful run, ranked or not, to its minimum clearance [m] (None:
+    unknown, counted as the lowest); ``order`` and ``comfortable_from`` are as for
+    :func:`ranking_rewards`. A run missing from ``order`` is placed before ranked group ``p``, where
+    ``p`` is the number of groups whose mean clearance is below its own; unranked runs among
+    themselves by clearance (ties keep the order of ``clearances``). It is ``semisafe`` if it lands
+    before group ``comfortable_from``. With no groups at all the runs are ordered by clearance and
+    all ``safe``.
+    """
+    groups = [[item] if isinstance(item, str) else list(item) for item in order]
+    if not 0 <= comfortable_from <= len(groups):
+        raise InvalidConfig(
+            f"comfortable_from must lie in 0..{len(groups)}, got {comfortable_from}"
+        )
+    if any(not g for g in groups):
+        raise InvalidConfig("a ranking group is empty")
+    missing = next((i for g in groups for i in g if i not in clearances), None)
+    if missing is not None:
+        raise InvalidConfig(f"ranked run {missing!r} has no entry in clearances")
+
+    def clearance(run_id: str) -> float:
+        c = clearances[run_id]
+        return -math.inf if c is None else c
+
+    ranked = {i for g in groups for i in g}
+    means = [float(np.mean([clearance(i) for i in g])) for g in groups]
+    unranked = sorted((i for i in clearances if i not in ranked), key=clearance)
+    place = {i: sum(1 for m in means if m < clearance(i)) for i in unranked}
+    merged: list[list[str]] = []
+    merged_split = 0
+    for index in range(len(groups) + 1):
+        for i in unranked:
+            if place[i] == index:
+                merged.append([i])
+                merged_split += index < comfortable_from
+        if index < len(groups):
+            merged.append(groups[index])
+            merged_split += index < comfortable_from
+    return ranking_rewards(merged, failures, comfortable_from=merged_split, config=config)

@@ -1,0 +1,84 @@
+"""Checks of the values a caller hands the store, each raising :class:`casl.errors.InvalidConfig`
+with a message that says what was expected; and the atomic file write of the exports."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import re
+import secrets
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from casl.errors import InvalidConfig
+
+INT64_MAX = 2**63 - 1
+_TOKEN = re.compile(r"[A-Za-z0-9_.-]{1,64}")  # worlds and outcomes
+
+
+def short(value: object, limit: int = 40) -> str:
+    """``repr(value)``, cut to ``limit`` characters: hostile input never floods a message."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def token(value: object, what: str) -> str:
+    """1 to 64 of ``A-Z a-z 0-9 _ . -`` (a world's name)."""
+    if not isinstance(value, str) or not _TOKEN.fullmatch(value):
+        raise InvalidConfig(f"{what} must be 1 to 64 of A-Z a-z 0-9 _ . -, got {short(value)}")
+    return value
+
+
+def printable(value: object, what: str) -> str:
+    """1 to 64 printable characters (an outcome)."""
+    if not isinstance(value, str) or not 1 <= len(value) <= 64 or not value.isprintable():
+        raise InvalidConfig(f"{what} must be 1 to 64 printable characters, got {short(value)}")
+    return value
+
+
+def to_json(value: Any, what: str) -> str:
+    """``value`` as JSON text with sorted keys; NaN and infinity refused."""
+    try:
+        return json.dumps(value, allow_nan=False, sort_keys=True)
+    except (TypeError, ValueError) as exc:
+        raise InvalidConfig(f"{what} must be JSON data with finite numbers: {exc}") from exc
+
+
+def finite_or_none(value: object, what: str) -> float | None:
+    """A finite float, or None for None; booleans are not numbers here."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
+        raise InvalidConfig(f"{what} must be a number, got {type(value).__name__}")
+    if not math.isfinite(float(value)):
+        raise InvalidConfig(f"{what} must be finite, got {value}")
+    return float(value)
+
+
+def int64(value: object, what: str) -> int:
+    """An integer SQLite can hold (ids, ranks, ratings)."""
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | np.integer)
+        or abs(int(value)) > INT64_MAX
+    ):
+        raise InvalidConfig(f"{what} must be an integer of at most 64 bits, got {short(value)}")
+    return int(value)
+
+
+def write_atomically(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file and a rename: never a half file."""
+    tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
+    try:
+        with open(tmp, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()

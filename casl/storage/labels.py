@@ -1,0 +1,104 @@
+"""Stored runs plus the ranking in force, as the labelled :class:`casl.Dataset` the fit sees.
+
+1. *No ranking set and every successful run carries its own reward* (an imported dataset): every run
+   keeps the label and reward it came with; a failure without one gets ``r_f``.
+2. *Otherwise* :func:`casl.rewards.partial_ranking_rewards`: failures get ``r_f``; successful runs
+   are ordered by the user's ranking or ratings, and a successful run the user has not ranked is
+   placed by its minimum clearance. With no ranking at all every successful run is ordered by
+   clearance and ``safe``.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from casl.demonstrations import Dataset, Demonstration, Label
+from casl.errors import InvalidDemonstration
+from casl.rewards import RewardConfig, partial_ranking_rewards
+from casl.storage.records import Ranking
+from casl.storage.runs import decode_run
+
+
+def labels(
+    rows: Sequence[Mapping[str, Any]], ranking: Ranking, cfg: RewardConfig
+) -> dict[int, tuple[Label, float]]:
+    """``{run id: (label, reward)}`` of ``rows`` (``id, failed, label, reward, clearance``, in id
+    order) by the rule in the module docstring."""
+    successes = [r for r in rows if not r["failed"]]
+    if ranking.kind is None and all(r["reward"] is not None for r in successes):
+        return {
+            r["id"]: (r["label"], r["reward"]) if r["reward"] is not None else ("failure", cfg.r_f)
+            for r in rows
+        }
+    present = {r["id"] for r in successes}
+    groups = [[i for i in g if i in present] for g in ranking.order]
+    if ranking.kind == "ratings":
+        levels = sorted({ranking.ratings[g[0]] for g in groups if g})
+        split = sum(1 for level in levels if level < (ranking.comfortable_from or 0))
+    else:
+        split = ranking.comfortable_from or 0
+    kept = [
+        (index < split, g) for index, g in enumerate(groups) if g
+    ]  # a deleted run empties a group
+    given = partial_ranking_rewards(
+        [[str(i) for i in g] for _, g in kept],
+        {str(r["id"]): r["clearance"] for r in successes},
+        [str(r["id"]) for r in rows if r["failed"]],
+        comfortable_from=sum(1 for semisafe, _ in kept if semisafe),
+        config=cfg,
+    )
+    return {r["id"]: (given[str(r["id"])].label, given[str(r["id"])].reward) for r in rows}
+
+
+def dataset(rows: Sequence[Mapping[str, Any]], ranking: Ranking, cfg: RewardConfig) -> Dataset:
+    """The runs of ``rows`` (every ``demonstrations`` column plus ``states`` and ``controls``, in id
+    order) as one :class:`casl.Dataset`: the dynamics they share, the commonest ``dt`` (runs with
+    another keep their own), ``world``/``clearance``/``assist`` as extra fields, ``rank`` from the
+    ranking, labels and rewards from :func:`labels`."""
+    if not rows:
+        return Dataset(dt=0.1, demonstrations=[])
+    first = rows[0]
+    for r in rows:
+        if (r["dynamics"], r["dynamics_params"]) != (first["dynamics"], first["dynamics_params"]):
+            raise InvalidDemonstration(
+                f"uses {r['dynamics']} {r['dynamics_params']} but run {first['name']!r} "
+                f"{first['dynamics']} {first['dynamics_params']}; pick one world",
+                demonstration=r["name"],
+                field="dynamics",
+            )
+    dt = Counter(r["dt"] for r in rows).most_common(1)[0][0]
+    given = labels(rows, ranking, cfg)
+    position = {i: index for index, g in enumerate(ranking.order) for i in g}
+    demos = []
+    for r in rows:
+        label, reward = given[r["id"]]
+        extras = json.loads(r["extra"])
+        for key in ("world", "clearance"):
+            if r[key] is not None:
+                extras[key] = r[key]
+        if r["assist"] is not None:
+            extras["assist"] = bool(r["assist"])
+        states, controls = decode_run(r)
+        demos.append(
+            Demonstration(
+                id=r["name"],
+                label=label,
+                reward=reward,
+                states=states,
+                controls=controls,
+                dt=None if r["dt"] == dt else r["dt"],
+                rank=position.get(r["id"]) if ranking.kind is not None else r["rank"],
+                outcome=r["outcome"],
+                metadata=json.loads(r["metadata"]),
+                **extras,
+            )
+        )
+    return Dataset(
+        dynamics=first["dynamics"],
+        dynamics_params=json.loads(first["dynamics_params"]),
+        dt=dt,
+        demonstrations=demos,
+    )
