@@ -51,3 +51,32 @@ def test_bad_ranking_is_refused():
         ranking_rewards(["a"], comfortable_from=3)
     with pytest.raises(ValueError):
         RewardConfig(r_low=2.0, r_high=1.0)
+
+
+def test_unranked_runs_are_placed_by_clearance_among_the_ranked():
+    from casl.rewards import partial_ranking_rewards
+
+    clearances = {"a": 0.1, "b": 0.5, "new": 0.3, "blind": None}
+    out = partial_ranking_rewards(["a", "b"], clearances, failures=["f"], comfortable_from=1)
+    order = sorted(clearances, key=lambda run: out[run].reward)
+    assert order == ["blind", "a", "new", "b"]  # unknown clearance counts as the least safe
+    assert out["blind"].label == out["a"].label == "semisafe"
+    assert out["new"].label == out["b"].label == "safe"
+    assert out["f"].label == "failure"
+
+
+def test_no_ranking_yet_orders_by_clearance_all_safe():
+    from casl.rewards import partial_ranking_rewards
+
+    out = partial_ranking_rewards([], {"x": 0.4, "y": 0.2})
+    assert out["y"].reward < out["x"].reward
+    assert {r.label for r in out.values()} == {"safe"}
+
+
+def test_partial_ranking_refuses_runs_it_cannot_place():
+    from casl.rewards import partial_ranking_rewards
+
+    with pytest.raises(InvalidConfig, match="no entry in clearances"):
+        partial_ranking_rewards(["ghost"], {"a": 0.1})
+    with pytest.raises(InvalidConfig, match="empty"):
+        partial_ranking_rewards([[]], {"a": 0.1})
