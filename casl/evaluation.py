@@ -14,12 +14,16 @@ where ``u_nominal`` is the reckless command clipped to what the chair can reach 
 filter's own change counts); the share of infeasible filter steps; and the filter's step latency
 (``h``, ``grad h`` and the solve, for one state: median and 99th percentile, microseconds).
 
-Filter defaults, and why: ``level = 0.5`` keeps the chair in ``{h >= 0.5}`` rather than on the
-learned boundary itself, because ``h`` lives on the look-ahead point while the footprint is a disc
-around the axle, and the closest successful runs (``h >= 5 x 0.1 m``) pass within centimetres of
-contact; ``weights = (1, 0.02)`` makes turning cheaper than braking, so a driver aimed straight at
-an obstacle is steered round it instead of being stopped in front of it (the classic CBF
-deadlock).
+Filter defaults, and why (measured on ``paper`` and ``doorway`` with models fitted from 48
+scripted runs): ``level = 0.5`` keeps the chair in ``{h >= 0.5}`` rather than on the learned
+boundary itself, because ``h`` lives on the look-ahead point while the footprint is a disc around
+the axle, and the closest successful runs (``h >= 5 x 0.1 m``) pass within centimetres of contact:
+at level 0 the filtered chair still grazed obstacles in 13-40 % of episodes. ``weights = (1,
+0.02)`` makes turning cheaper than braking, so a driver aimed straight at an obstacle is steered
+round it instead of being stopped in front of it (the classic CBF deadlock: 40 % time-outs on
+``paper`` with unit weights). ``alpha = 2``: with ``alpha = 1`` one of three doorway datasets
+still let 6-7 % of episodes clip the door frame; at 2 (and 3) none of 3 datasets x 3 start seeds
+x 100 episodes collided on either world.
 """
 
 from __future__ import annotations
@@ -39,6 +43,7 @@ from casl.model import SafetyModel
 from casl.sim import Simulator, WheelchairConfig
 from casl.world import Pose, World
 
+DEFAULT_ALPHA = 2.0  # class-K gain; see the module docstring for the measurements behind it
 DEFAULT_LEVEL = 0.5  # keep {h >= 0.5}: about 0.1 m of learned clearance under the paper's rewards
 DEFAULT_WEIGHTS = (1.0, 0.02)  # a change of 1 rad/s in turn rate costs what 0.14 m/s of speed does
 
@@ -224,7 +229,7 @@ def evaluate(
     *,
     episodes: int = 100,
     seed: int = 0,
-    alpha: float = 1.0,
+    alpha: float = DEFAULT_ALPHA,
     level: float = DEFAULT_LEVEL,
     weights: tuple[float, float] = DEFAULT_WEIGHTS,
     config: WheelchairConfig | None = None,

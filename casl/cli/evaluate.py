@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 
 from casl.errors import InvalidConfig
-from casl.evaluation import DEFAULT_LEVEL, DEFAULT_WEIGHTS, evaluate
+from casl.evaluation import DEFAULT_ALPHA, DEFAULT_LEVEL, DEFAULT_WEIGHTS, evaluate
 from casl.model import load_model
 from casl.world import World
 
@@ -22,7 +22,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--episodes", type=int, default=100, help="episodes per condition (default 100)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random starts (default 0)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
-    p.add_argument("--alpha", type=float, default=1.0, help="class-K gain of the filter (default 1)")
+    p.add_argument("--alpha", type=float, default=DEFAULT_ALPHA, help=f"class-K gain of the filter (default {DEFAULT_ALPHA:g})")
     p.add_argument("--level", type=float, default=DEFAULT_LEVEL, help=f"keep h >= LEVEL (default {DEFAULT_LEVEL})")
     p.add_argument(
         "--turn-weight",
