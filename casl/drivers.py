@@ -1,10 +1,10 @@
 """Scripted drivers: deterministic, seeded people of different caution driving any world.
 
-Each run plans a route from a start to the goal on a grid over the floor (Dijkstra through
-:mod:`scipy.sparse.csgraph`), pulls it taut and smooths it, then follows it with a pure-pursuit
-controller in the :class:`casl.Simulator`, so the data is what the simulated chair really did
-(acceleration limits, exact contact). A style sets how far from obstacles the route keeps and
-how fast the driver goes:
+Each run plans a route from a start to the goal on a 5 cm grid over the floor (Dijkstra through
+:mod:`scipy.sparse.csgraph`, with a penalty for coming closer than the style's margin), smooths
+it, then follows it with a pure-pursuit controller in the :class:`casl.Simulator` (slowing near
+obstacles), so the data is what the simulated chair really did (acceleration limits, exact
+contact). A style sets how far from obstacles the route keeps and how fast the driver goes:
 
 * ``careful``: 0.6-0.9 m of footprint clearance, 0.5-0.7 m/s;
 * ``average``: 0.3-0.5 m, 0.7-0.9 m/s;
