@@ -221,6 +221,11 @@ class FitService:
         with self._cond:
             return self._running == key or key in self._pending
 
+    def pending(self, key: Hashable) -> bool:
+        """A fit of ``key`` is waiting (not counting one running now)."""
+        with self._cond:
+            return key in self._pending
+
     def idle(self) -> bool:
         with self._cond:
             return self._running is None and not self._pending

@@ -75,6 +75,7 @@ class WorldView:
     fitting: bool = False
     error: str | None = None
     last_latency: float | None = None  # [s] request -> drawing of the last successful refit
+    n_fits: int = 0  # successful refits since the hub opened this world
     loaded: bool = False
 
     @property
@@ -234,7 +235,8 @@ class ProfileHub:
                 f"example runs only fill an empty world; this profile has runs in {world.name!r}"
             )
         demos = [
-            d.model_copy(update={"id": f"example-{world.name}-{i + 1:02d}", "world": world.name})
+            d.model_copy(update={"id": f"example-{world.name}-{i + 1:02d}", "world": world.name,
+                                 "clearance": d.metadata.get("min_clearance")})
             for i, d in enumerate(dataset.demonstrations)
         ]
         with self._write_lock:
@@ -305,7 +307,7 @@ class ProfileHub:
         def done(outcome: FitOutcome) -> None:
             with self._lock:
                 view = self._worlds.setdefault(world.name, WorldView())
-                view.fitting = self.fits.busy(key)
+                view.fitting = self.fits.pending(key)
             if outcome.product is not None and outcome.job is not None:
                 product = outcome.product
                 result = product.result
@@ -319,8 +321,9 @@ class ProfileHub:
                     view.error = None
                     view.last_latency = outcome.latency
                     n_samples = result.n_samples if result is not None else 0
-                    view.status = (f"fitted in {product.fit_time:.2f} s: {n_samples} samples, "
-                                   f"{result.n_centers if result else 0} centres")
+                    view.n_fits += 1
+                    view.status = (f"fit {view.n_fits} in {product.fit_time:.2f} s: {n_samples} "
+                                   f"samples, {result.n_centers if result else 0} centres")
                 self._notify(world.name, "model")
             elif outcome.error is not None:
                 with self._lock:

@@ -120,6 +120,7 @@ class Session:
         # bookkeeping for the load benchmark and tests
         self.poses_sent = 0
         self._hint_at = 0.0
+        self._verdict_at = 0.0
         self._gui_main: list[Any] = []
         self._commands: list[Any] = []
         self._login: Any = None
@@ -364,8 +365,10 @@ class Session:
         stick.on_drag(dragged)
 
     def _hint_if_idle(self) -> None:
-        if self.mode == "idle" and time.monotonic() - self._hint_at > 2.0:
-            self._hint_at = time.monotonic()
+        """Driving while no run is recorded: say so (but leave a run's verdict up for a while)."""
+        now = time.monotonic()
+        if self.mode == "idle" and now - self._hint_at > 2.0 and now - self._verdict_at > 6.0:
+            self._hint_at = now
             self.gui_drive_status.content = "Not recording: press **Start run** to drive."
 
     # ==== worlds =========================================================================
@@ -525,6 +528,7 @@ class Session:
                 label = self._rate_label_of(number, view)
                 if label is not None:
                     self.gui_rate_run.value = label
+            self._verdict_at = time.monotonic()
             self.gui_drive_status.content = text
         except CaslError as exc:
             self.notify("Run not stored", str(exc), error=True)
@@ -593,16 +597,29 @@ class Session:
                         f"{rating if rating is not None else '–'} | {r.reward:.2f} ({md(r.label)}) |")
         self.gui_runs.content = "\n".join(rows) if view.runs else "No runs yet."
         successes = [r for r in reversed(view.runs) if not r.failed]
-        self._rate_choices = {self._choice_label(r, ratings.get(r.id)): r.id for r in successes}
-        previous_id = self._rate_choices.get(str(self.gui_rate_run.value))
-        options = list(self._rate_choices) or ["no successful run yet"]
-        self.gui_rate_run.options = options
-        chosen = next((label for label, rid in self._rate_choices.items() if rid == previous_id), options[0])
-        self.gui_rate_run.value = chosen
+        self._rate_choices = self._refill(
+            self.gui_rate_run, self._rate_choices,
+            {self._choice_label(r, ratings.get(r.id)): r.id for r in successes},
+            "no successful run yet")
         self.gui_comfort.value = "none" if comfortable <= 1 else str(comfortable)
-        self._replay_choices = {f"Run {r.number} ({'failed' if r.failed else r.run.outcome})": r.id
-                                for r in reversed(view.runs)}
-        self.gui_replay_run.options = list(self._replay_choices) or ["no run yet"]
+        self._replay_choices = self._refill(
+            self.gui_replay_run, self._replay_choices,
+            {f"Run {r.number} ({'failed' if r.failed else r.run.outcome})": r.id
+             for r in reversed(view.runs)},
+            "no run yet")
+
+    @staticmethod
+    def _refill(dropdown: Any, old: dict[str, int], new: dict[str, int], empty: str) -> dict[str, int]:
+        """New options for a dropdown of runs, keeping the run that was selected (its label may
+        have changed, e.g. from "not rated" to "rated 4")."""
+        selected = old.get(str(dropdown.value))
+        options = list(new) or [empty]
+        keep = next((label for label, rid in new.items() if rid == selected), options[0])
+        if tuple(options) != tuple(dropdown.options):
+            dropdown.options = options
+        if dropdown.value != keep:
+            dropdown.value = keep
+        return new
 
     @staticmethod
     def _choice_label(run: RunView, rating: int | None) -> str:

@@ -1,0 +1,97 @@
+"""Helpers of the UI tests: finding viser's controls, opening profiles, waiting."""
+
+from __future__ import annotations
+
+import itertools
+import re
+import time
+from collections.abc import Callable
+
+from playwright.sync_api import Locator, Page, expect
+
+from app.server import CaslApp
+from app.session import Session
+
+TIMEOUT_MS = 30_000
+
+_names = itertools.count(1)
+
+
+def unique(prefix: str) -> str:
+    return f"{prefix} {next(_names)}"
+
+
+def field(page: Page, label: str) -> Locator:
+    """The input next to a viser label (``get_by_label`` does not find them)."""
+    lab = page.locator("label").filter(has_text=re.compile(f"^{re.escape(label)}$"))
+    return page.locator(".mantine-Flex-root", has=lab).locator("input").first
+
+
+def row(page: Page, label: str) -> Locator:
+    """The row of a labelled control (to click a button of a button group inside it)."""
+    lab = page.locator("label, p").filter(has_text=re.compile(f"^{re.escape(label)}$"))
+    return page.locator(".mantine-Flex-root", has=lab).first
+
+
+def open_profile(page: Page, name: str, pin: str | None = None) -> None:
+    page.get_by_role("button", name="Open profile").wait_for()
+    field(page, "Profile name").fill(name)
+    if pin is not None:
+        field(page, "PIN").fill(pin)
+    page.get_by_role("button", name="Open profile").click()
+
+
+def expect_text(page: Page, text: str | re.Pattern[str], timeout: float = TIMEOUT_MS) -> None:
+    expect(page.get_by_text(text).first).to_be_visible(timeout=timeout)
+
+
+def session_of(app: CaslApp, profile: str, timeout: float = 10.0) -> Session:
+    """The server-side session of the (one) tab that opened ``profile``."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        with app._lock:
+            found = [s for s in app.sessions.values() if s.hub is not None and s.hub.name == profile]
+        if found:
+            return found[-1]
+        time.sleep(0.05)
+    raise AssertionError(f"no session has profile {profile!r} open")
+
+
+def wait_for(predicate: Callable[[], bool], timeout: float = 10.0, what: str = "condition") -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def hold(page: Page, button: str, seconds: float) -> None:
+    """Press a pad button with the mouse for ``seconds``, then release it."""
+    box = page.get_by_role("button", name=button, exact=True).bounding_box()
+    assert box is not None
+    page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+    page.mouse.down()
+    page.wait_for_timeout(seconds * 1000)
+    page.mouse.up()
+
+
+def open_folder(page: Page, name: str, probe: str) -> None:
+    """Expand a collapsed GUI folder unless the control labelled ``probe`` in it is visible."""
+    target = page.get_by_text(probe, exact=True).first
+    if not target.is_visible():
+        page.get_by_text(name, exact=True).first.click()
+    expect(target).to_be_visible()
+
+
+def choose(page: Page, label: str, option: str) -> None:
+    """Pick ``option`` in the dropdown labelled ``label``."""
+    field(page, label).click()
+    page.get_by_role("option", name=option, exact=True).click()
+
+
+def load_examples(page: Page) -> None:
+    open_folder(page, "Files", "Load example runs")
+    page.get_by_role("button", name="Load example runs").click()
+    expect_text(page, re.compile(r"Runs: 12 "))
+    expect_text(page, re.compile(r"model: fit \d+ in"))
