@@ -276,3 +276,19 @@ def test_download_then_upload_a_dataset_and_refuse_a_bad_file(new_page, casl_app
     expect_text(b, "Dataset imported")
     expect_text(b, re.compile(r"Runs: 12 "))
     assert len(casl_app.store.open_profile(name).runs("paper")) == 12
+
+
+def test_a_tab_closed_mid_run_is_torn_down_and_the_server_keeps_going(page: Page, casl_app: CaslApp):
+    name = unique("Vanish")
+    open_profile(page, name)
+    expect_text(page, re.compile(r"Runs: 0 "))
+    session = session_of(casl_app, name)
+    page.get_by_role("button", name="Start run").click()
+    expect_text(page, re.compile(r"^Recording"))
+    hold(page, "Forward", 0.5)
+    page.close()
+    wait_for(lambda: session.id not in casl_app.sessions, timeout=5.0, what="the session teardown")
+    assert session.mode == "closed" and session.hub.n_subscribers == 0
+    ticks = casl_app.ticks
+    wait_for(lambda: casl_app.ticks > ticks + 10, what="the tick to go on")
+    assert casl_app.store.open_profile(name).runs() == []  # the unfinished run was not stored

@@ -1,0 +1,258 @@
+"""app.fitting: debounced background refits, failures that keep the service alive, the drawing;
+app.profiles: the shared profile state the tabs draw; app.text: escaping for viser's markdown."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from app.fitting import FitJob, FitOutcome, FitService, compute, draw_model
+from app.profiles import ProfileHub
+from app.text import md
+from casl.drivers import scripted_dataset
+from casl.errors import FitError
+from casl.learner import FitConfig
+from casl.storage import Store
+from casl.world import World
+
+BOUNDS = (0.0, 8.0, 0.0, 8.0)
+
+
+@pytest.fixture(scope="module")
+def world() -> World:
+    return World.load("paper")
+
+
+@pytest.fixture(scope="module")
+def examples(world):
+    return scripted_dataset(world, n_runs=8, seed=1)
+
+
+class Recorder:
+    def __init__(self) -> None:
+        self.outcomes: list[FitOutcome] = []
+        self.event = threading.Event()
+
+    def __call__(self, outcome: FitOutcome) -> None:
+        self.outcomes.append(outcome)
+        self.event.set()
+
+
+def test_compute_fits_and_draws_the_floor(examples, world):
+    product = compute(examples, FitConfig(**world.fit), world.bounds)
+    d = product.drawing
+    assert d.image.dtype == np.uint8 and d.image.shape[2] == 3
+    assert len(d.zero) > 0  # the obstacle is cut out by h = 0
+    assert len(d.blamed) + len(d.exonerated) == sum(len(x) for x in examples.failures)
+    assert len(d.blamed) > 0
+    # blamed samples lie in {h < 0}, exonerated ones do not
+    assert np.all(product.model.h(d.blamed) < 0) and np.all(product.model.h(d.exonerated) >= 0)
+
+
+def test_draw_model_marks_the_comfort_level_only_with_semisafe_runs(examples, world):
+    model = compute(examples, FitConfig(**world.fit), world.bounds).model
+    plain = draw_model(model, world.bounds, ["safe", "safe"], [0.5, 1.0])
+    assert plain.comfort_level is None and len(plain.comfort) == 0
+    split = draw_model(model, world.bounds, ["semisafe", "safe"], [0.3, 1.0])
+    assert split.comfort_level == pytest.approx(1.0)
+
+
+def test_requests_within_the_debounce_become_one_fit(examples, world):
+    calls = []
+
+    def fake_compute(dataset, config, bounds):
+        calls.append(time.monotonic())
+        return compute(dataset, config, bounds)
+
+    service = FitService(debounce=0.2, processes=False, compute_fn=fake_compute)
+    done = Recorder()
+    job = FitJob(examples, FitConfig(**world.fit), world.bounds)
+    try:
+        for _ in range(5):
+            service.submit("k", lambda: job, done)
+            time.sleep(0.02)
+        assert service.wait_idle(30)
+    finally:
+        service.close()
+    assert len(calls) == 1 and len(done.outcomes) == 1
+    assert done.outcomes[0].product is not None and done.outcomes[0].error is None
+    assert done.outcomes[0].latency >= 0.2
+
+
+def test_a_stream_of_requests_is_not_postponed_past_max_delay(examples, world):
+    started = []
+
+    def timed(*args):
+        started.append(time.monotonic())
+        return compute(*args)
+
+    service = FitService(debounce=0.15, max_delay=0.4, processes=False, compute_fn=timed)
+    done = Recorder()
+    job = FitJob(examples, FitConfig(**world.fit), world.bounds)
+    try:
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 1.0:  # a request every 50 ms: each would re-arm the debounce
+            service.submit("k", lambda: job, done)
+            time.sleep(0.05)
+        assert service.wait_idle(30)
+    finally:
+        service.close()
+    assert started and started[0] - t0 < 0.4 + 0.15
+    assert 1 < len(started) < 10  # batched, and the last request still got its fit
+
+
+def test_a_failed_fit_is_reported_and_the_service_keeps_working(examples, world):
+    def failing(dataset, config, bounds):
+        raise FitError("the safety program is infeasible", status="infeasible")
+
+    service = FitService(debounce=0.0, processes=False, compute_fn=failing)
+    done = Recorder()
+    job = FitJob(examples, FitConfig(**world.fit), world.bounds)
+    try:
+        service.submit("k", lambda: job, done)
+        assert service.wait_idle(10)
+        assert done.outcomes[0].product is None
+        assert "infeasible" in done.outcomes[0].error
+        service._compute = lambda *a: compute(*a)
+        service.submit("k", lambda: job, done)
+        assert service.wait_idle(30)
+        assert done.outcomes[1].product is not None
+    finally:
+        service.close()
+    assert service.failures == 1 and service.fits == 1
+
+
+def test_a_bug_in_a_fit_becomes_a_message(examples, world):
+    service = FitService(debounce=0.0, processes=False, compute_fn=lambda *a: 1 / 0)
+    done = Recorder()
+    try:
+        service.submit("k", lambda: FitJob(examples, FitConfig(), BOUNDS), done)
+        assert service.wait_idle(10)
+    finally:
+        service.close()
+    assert "ZeroDivisionError" in done.outcomes[0].error
+
+
+def test_nothing_to_fit_is_not_an_error():
+    service = FitService(debounce=0.0, processes=False)
+    done = Recorder()
+    try:
+        service.submit("k", lambda: None, done)
+        assert service.wait_idle(10)
+    finally:
+        service.close()
+    assert done.outcomes[0].product is None and done.outcomes[0].error is None
+
+
+def test_fits_run_in_a_separate_process(examples, world):
+    service = FitService(debounce=0.0, processes=True)
+    done = Recorder()
+    try:
+        service.submit("k", lambda: FitJob(examples, FitConfig(**world.fit), world.bounds), done)
+        assert service.wait_idle(120)
+        assert service._pool is not None  # the solver process exists
+    finally:
+        service.close()
+    assert done.outcomes[0].product is not None, done.outcomes[0].error
+
+
+# ---- the shared profile state -------------------------------------------------------------
+
+
+@pytest.fixture
+def hub(tmp_path, world):
+    store = Store(tmp_path / "casl.db")
+    store.create_profile("alice")
+    service = FitService(debounce=0.05, processes=False)
+    yield ProfileHub(store.open_profile("alice"), service)
+    service.close()
+    store.close()
+
+
+class Tab:
+    def __init__(self) -> None:
+        self.events: list[tuple[str, str]] = []
+
+    def profile_changed(self, world: str, what: str) -> None:
+        self.events.append((world, what))
+
+
+def test_examples_fill_a_world_every_tab_hears_of_it_and_a_model_follows(hub, world):
+    tabs = Tab(), Tab()
+    hub.subscribe(1, tabs[0])
+    hub.subscribe(2, tabs[1])
+    n = hub.load_examples(world, scripted_dataset(world, n_runs=6, seed=2))
+    assert n == 6
+    assert hub.fits.wait_idle(60)
+    for tab in tabs:
+        assert ("paper", "runs") in tab.events and ("paper", "model") in tab.events
+    view = hub.view("paper")
+    assert len(view.runs) == 6 and [r.number for r in view.runs] == [1, 2, 3, 4, 5, 6]
+    assert view.product is not None and view.n_fits == 1 and "fit 1" in view.status
+    assert hub.store.models()[-1].run_ids == tuple(r.id for r in view.runs)
+    with pytest.raises(Exception, match="empty world"):
+        hub.load_examples(world, scripted_dataset(world, n_runs=2, seed=3))
+
+
+def test_ratings_merge_and_set_labels(hub, world):
+    hub.load_examples(world, scripted_dataset(world, n_runs=8, seed=2))
+    successes = [r for r in hub.view("paper").runs if not r.failed]
+    hub.rate(world, successes[0].id, 5)
+    hub.rate(world, successes[1].id, 2)
+    hub.set_comfortable_from(world, 3)
+    ratings, comfortable = hub.ratings()
+    assert ratings == {successes[0].id: 5, successes[1].id: 2} and comfortable == 3
+    labels = {r.id: r.label for r in hub.view("paper").runs}
+    assert labels[successes[1].id] == "semisafe" and labels[successes[0].id] == "safe"
+    with pytest.raises(Exception, match="rating"):
+        hub.rate(world, successes[0].id, 7)
+
+
+def test_a_failed_refit_keeps_the_previous_model(hub, world):
+    hub.load_examples(world, scripted_dataset(world, n_runs=6, seed=2))
+    assert hub.fits.wait_idle(60)
+    kept = hub.view("paper").product
+    hub.fits._compute = lambda *a: (_ for _ in ()).throw(FitError("solver gave up", status="x"))
+    hub.request_fit(world)
+    assert hub.fits.wait_idle(10)
+    view = hub.view("paper")
+    assert view.product is kept
+    assert view.status.startswith("fit failed: solver gave up; keeping the previous model")
+
+
+def test_a_stored_model_of_the_same_runs_is_drawn_without_a_refit(hub, world, tmp_path):
+    hub.load_examples(world, scripted_dataset(world, n_runs=6, seed=2))
+    assert hub.fits.wait_idle(60)
+    fresh = ProfileHub(hub.store, hub.fits)  # e.g. after a server restart
+    fresh.ensure_model(world)
+    view = fresh.view("paper")
+    assert view.product is not None and view.product.result is None
+    assert view.status.startswith("stored model")
+    assert len(view.product.drawing.blamed) > 0  # credit recomputed from the stored model
+    assert hub.fits.idle()
+
+
+def test_importing_non_wheelchair_data_is_refused(hub, world, paper_data):
+    with pytest.raises(Exception, match="unicycle"):
+        hub.import_dataset(world, paper_data, source="paper")
+    assert hub.store.runs() == []
+
+
+# ---- escaping ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("text", "shown"),
+    [
+        ("<script>alert(1)</script>", "&lt;script&gt;alert\\(1\\)&lt;/script&gt;"),
+        ("x _y_ **z**", "x \\_y\\_ \\*\\*z\\*\\*"),
+        ("a\n# b", "a \\# b"),
+        ("it's", "it&#x27;s"),
+        ("[link](javascript:x)", "\\[link\\]\\(javascript:x\\)"),
+    ],
+)
+def test_md_escapes_html_and_markdown(text, shown):
+    assert md(text) == shown

@@ -1,0 +1,72 @@
+"""app.server without a browser: binding, the share tunnel, the tick, the CLI entry points."""
+
+from __future__ import annotations
+
+import inspect
+import subprocess
+import sys
+import time
+
+import pytest
+from viser import _messages
+
+import app
+from app.server import CaslApp, main
+from casl.cli import build_parser
+
+
+@pytest.fixture(scope="module")
+def running(tmp_path_factory):
+    with CaslApp(port=0, db=tmp_path_factory.mktemp("srv") / "casl.db", fit_processes=False) as a:
+        yield a
+
+
+def test_binds_to_loopback_by_default_on_the_port_asked(running):
+    assert running.server.get_host() == "127.0.0.1"
+    assert running.port > 0 and running.url == f"http://127.0.0.1:{running.port}"
+
+
+def test_share_tunnel_cannot_be_requested(running):
+    handlers = running.server._websock_server._incoming_handlers
+    assert _messages.ShareUrlRequest not in handlers
+
+
+def test_tick_runs_at_50_hz_and_on_time(running):
+    start = running.ticks
+    time.sleep(1.0)
+    ticks = running.ticks - start
+    assert 45 <= ticks <= 55
+    stats = running.tick_stats()
+    assert stats["p95_ms"] < 10.0
+
+
+def test_resume_tokens_are_random_and_forgettable(running):
+    tokens = {running.new_token() for _ in range(100)}
+    assert len(tokens) == 100 and all(len(t) >= 40 for t in tokens)
+    assert running.resume("not-a-token") is None
+
+
+def test_main_is_typed_with_loopback_defaults():
+    sig = inspect.signature(main)
+    assert sig.parameters["host"].default == "127.0.0.1"
+    assert sig.parameters["port"].default == 8080
+    assert sig.parameters["db"].default is None
+    assert app.main is main
+
+
+def test_casl_serve_parses_its_options():
+    args = build_parser().parse_args(["serve", "--port", "0", "--db", "x.db"])
+    assert (args.host, args.port, args.db) == ("127.0.0.1", 0, "x.db")
+    assert args.func.__module__ == "casl.cli.serve"
+
+
+def test_the_library_and_its_cli_do_not_import_viser():
+    code = ("import sys, casl, casl.cli; casl.cli.build_parser(); "
+            "sys.exit(1 if 'viser' in sys.modules or 'app' in sys.modules else 0)")
+    assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
+
+
+def test_python_m_app_help():
+    out = subprocess.run([sys.executable, "-m", "app", "--help"], capture_output=True, text=True,
+                         check=True).stdout
+    assert "--host" in out and "--port" in out and "--db" in out
