@@ -769,7 +769,11 @@ class Session:
     # ==== the 50 Hz tick =================================================================
 
     def tick(self, k: int) -> None:
-        """One simulation step (called by the app's tick thread; never blocks on I/O)."""
+        """One simulation step (called by the app's tick thread; never blocks on I/O).
+
+        The 5 Hz extras (trail, readouts) are staggered by tab, so that eight tabs do not all
+        redraw their trails on the same tick."""
+        k += self.id
         finished: Simulator | None = None
         pose: np.ndarray | None = None
         trail: np.ndarray | None = None

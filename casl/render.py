@@ -243,18 +243,17 @@ def reward_colors(rewards: ArrayLike, *, low: float | None = None, high: float |
 
 
 def decimate(points: ArrayLike, min_step: float) -> Array:
-    """The polyline ``(k, d)`` keeping a point only once it is ``min_step`` from the last kept one
-    (first and last points always kept): fewer segments to send, same shape on screen."""
+    """The polyline ``(k, d)`` with one point per ``min_step`` of path length (the first point of
+    each stretch; the last point always kept): fewer segments to send, the same shape on screen.
+    Vectorised (cumulative arc length), so it is cheap enough for a 50 Hz loop."""
     p = np.asarray(points, dtype=float)
     if len(p) <= 2 or min_step <= 0:
         return p.copy()
-    keep = [0]
-    last = p[0]
-    for i in range(1, len(p) - 1):
-        if np.linalg.norm(p[i, :2] - last[:2]) >= min_step:
-            keep.append(i)
-            last = p[i]
-    keep.append(len(p) - 1)
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p[:, :2], axis=0), axis=1))])
+    bucket = np.floor(arc / min_step)
+    keep = np.flatnonzero(np.diff(bucket, prepend=-1.0) > 0)
+    if keep[-1] != len(p) - 1:
+        keep = np.append(keep, len(p) - 1)
     return p[keep]
 
 

@@ -141,12 +141,18 @@ def test_reward_colors_mark_failures_and_order_successes():
     assert colors.dtype == np.uint8
 
 
-def test_decimate_keeps_ends_and_spacing():
+def test_decimate_keeps_ends_and_one_point_per_step_of_path():
     p = np.column_stack([np.linspace(0, 1, 101), np.zeros(101)])
     kept = render.decimate(p, 0.1)
     assert kept[0, 0] == 0.0 and kept[-1, 0] == 1.0
     assert len(kept) in (11, 12)
-    assert np.all(np.diff(kept[:-1, 0]) >= 0.1 - 1e-12)
+    assert np.all(np.diff(kept[:-1, 0]) >= 0.1 - 0.01 - 1e-12)  # within one sample of the step
+
+
+def test_decimate_keeps_a_chair_at_rest_as_one_point():
+    p = np.vstack([np.zeros((50, 2)), [[1.0, 0.0]]])
+    kept = render.decimate(p, 0.05)
+    np.testing.assert_array_equal(kept, [[0.0, 0.0], [1.0, 0.0]])
 
 
 def test_polyline_segments_join_consecutive_points_at_height():

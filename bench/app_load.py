@@ -1,0 +1,259 @@
+"""Load benchmark of the CASL web app: refit latency, and 8 tabs driving at once.
+
+Starts the app in this process (a temporary database, a free port) and connects *simulated
+tabs*: Python websocket clients that speak viser's wire protocol the way the browser does (they
+send the camera message that makes viser count a client as connected, answer ``localStorage``
+reads, type into text fields, click buttons and trigger the drive commands the I/J/K/L keys
+trigger, at the 20 Hz a held key or pad button sends). They decode every frame the server sends
+and time the chair's pose messages as they arrive.
+
+1. **Refit to floor**: one tab on a profile with 20 scripted runs rates a run (the "Felt safety"
+   buttons) and waits for the new heat map (``/safety/heat``) to arrive; repeated ``--ratings``
+   times. Target: within 1 s.
+2. **Load**: ``--clients`` tabs (default 8) each open their own profile, start a run and drive
+   in circles (``Forward and left``) for ``--seconds``; every ``--run-seconds`` each stops its run
+   (stored, refit in the background) and starts another. Reported: the server's tick (work per
+   50 Hz step) p50/p95/max and how late ticks start, and per tab the pose messages received per
+   second while driving. Targets: tick p95 <= 10 ms, every tab >= 15 Hz.
+
+    python bench/app_load.py [--clients 8] [--seconds 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import msgspec
+import numpy as np
+import viser
+import zstandard
+from websockets.sync.client import connect
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from app.server import CaslApp
+from casl.drivers import scripted_dataset
+from casl.world import World
+
+CAMERA = {
+    "type": "ViewerCameraMessage", "wxyz": (1.0, 0.0, 0.0, 0.0), "position": (4.0, 4.0, 12.0),
+    "fov": 1.3, "near": 0.01, "far": 1000.0, "image_height": 860, "image_width": 1280,
+    "look_at": (4.0, 4.0, 0.0), "up_direction": (0.0, 1.0, 0.0),
+}
+
+
+class SimulatedTab(threading.Thread):
+    """One browser tab, simulated at the protocol level (see the module docstring)."""
+
+    def __init__(self, url: str):
+        super().__init__(daemon=True)
+        self.ws = connect(url, subprotocols=[f"viser-v{viser.__version__}"], max_size=None)
+        self.uuids: dict[str, str] = {}  # label -> uuid of GUI elements and commands
+        self.texts: dict[str, str] = {}  # uuid -> markdown
+        self.pose_times: list[float] = []
+        self.heat_times: list[float] = []
+        self._lock = threading.Lock()
+        self._send_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._dz = zstandard.ZstdDecompressor()
+        self.send(CAMERA)
+
+    def send(self, message: dict[str, Any]) -> None:
+        with self._send_lock:
+            self.ws.send(msgspec.msgpack.encode(message))
+
+    def run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                raw = self.ws.recv(timeout=0.2)
+            except TimeoutError:
+                continue
+            except Exception:
+                return
+            now = time.monotonic()
+            size = int.from_bytes(raw[:8], "little")
+            compressed = int.from_bytes(raw[8:16], "little")
+            frame = msgspec.msgpack.decode(self._dz.decompress(raw[16:16 + compressed], max_output_size=size))
+            for m in frame["messages"]:
+                self._handle(m, now)
+
+    def _handle(self, m: dict[str, Any], now: float) -> None:
+        kind = m["type"]
+        if kind == "LocalStorageGetItemRequestMessage":
+            self.send({"type": "LocalStorageGetItemResponseMessage", "value": None, "error": None,
+                       "request_uuid": m["request_uuid"]})
+        elif kind == "SetPositionMessage" and m.get("name") == "/chair":
+            with self._lock:
+                self.pose_times.append(now)
+        elif m.get("name") == "/safety/heat" and kind.endswith("ImageMessage"):
+            with self._lock:
+                self.heat_times.append(now)
+        elif "props" in m and isinstance(m["props"], dict):
+            label = m["props"].get("label")
+            if isinstance(label, str):
+                with self._lock:
+                    self.uuids[label] = m["uuid"]
+            if "_markdown" in m["props"]:
+                with self._lock:
+                    self.texts[m["uuid"]] = m["props"]["_markdown"]
+        elif kind == "GuiUpdateMessage" and "_markdown" in m.get("updates", {}):
+            with self._lock:
+                self.texts[m["uuid"]] = m["updates"]["_markdown"]
+
+    # -- acting like a person ---------------------------------------------------------------
+
+    def uuid(self, label: str, timeout: float = 20.0) -> str:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with self._lock:
+                if label in self.uuids:
+                    return self.uuids[label]
+            time.sleep(0.02)
+        raise TimeoutError(f"no control labelled {label!r}")
+
+    def wait_text(self, needle: str, timeout: float = 30.0) -> str:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with self._lock:
+                hit = next((t for t in self.texts.values() if needle in t), None)
+            if hit is not None:
+                return hit
+            time.sleep(0.02)
+        raise TimeoutError(f"no text containing {needle!r}")
+
+    def set_value(self, label: str, value: Any) -> None:
+        self.send({"type": "GuiUpdateMessage", "uuid": self.uuid(label), "updates": {"value": value}})
+
+    def click(self, label: str) -> None:
+        self.set_value(label, True)
+
+    def command(self, label: str) -> None:
+        self.send({"type": "CommandTriggerMessage", "uuid": self.uuid(label)})
+
+    def open_profile(self, name: str) -> None:
+        self.set_value("Profile name", name)
+        time.sleep(0.1)
+        self.click("Open profile")
+        self.wait_text("Runs: ")
+
+    def close(self) -> None:
+        self._stop.set()
+        try:
+            self.ws.close()
+        except Exception:
+            pass
+
+
+def refit_latency(app: CaslApp, ratings: int) -> list[float]:
+    """Seconds from a rating click to the new heat map arriving, on a 20-run profile."""
+    world = World.load("paper")
+    app.store.create_profile("bench-rank")
+    profile = app.store.open_profile("bench-rank")
+    profile.import_dataset(scripted_dataset(world, n_runs=20, seed=0).with_demonstrations(
+        [d.model_copy(update={"world": "paper", "id": f"r{i}"})
+         for i, d in enumerate(scripted_dataset(world, n_runs=20, seed=0).demonstrations)]))
+    tab = SimulatedTab(f"ws://127.0.0.1:{app.port}")
+    tab.start()
+    try:
+        tab.open_profile("bench-rank")
+        tab.wait_text("model: fit 1", timeout=60)
+        hub = next(s.hub for s in app.sessions.values() if s.hub is not None)
+        time.sleep(1.0)
+        out = []
+        for i in range(ratings):
+            before = len(tab.heat_times)
+            fits = hub.view("paper").n_fits
+            t0 = time.monotonic()
+            tab.set_value("Felt safety", str(1 + (i % 5)))
+            deadline = t0 + 30
+            while (len(tab.heat_times) == before or hub.view("paper").n_fits == fits) and time.monotonic() < deadline:
+                time.sleep(0.005)
+            out.append(tab.heat_times[-1] - t0 if len(tab.heat_times) > before else float("nan"))
+            time.sleep(0.6)
+        return out
+    finally:
+        tab.close()
+
+
+def load(app: CaslApp, clients: int, seconds: float, run_seconds: float) -> dict[str, Any]:
+    tabs = [SimulatedTab(f"ws://127.0.0.1:{app.port}") for _ in range(clients)]
+    for t in tabs:
+        t.start()
+    for i, t in enumerate(tabs):
+        t.open_profile(f"bench-load-{i}")
+    for t in tabs:
+        t.set_value("Start pose", "4")
+        t.set_value("Top speed", 0.3)  # circles of 0.3 m around start 4 stay clear of everything
+    time.sleep(0.5)
+    app.tick_durations.clear()
+    app.tick_lateness.clear()
+    driving = {id(t): [] for t in tabs}  # (start, end) of each run, per tab
+    t_end = time.monotonic() + seconds
+    run_started = 0.0
+    while time.monotonic() < t_end:
+        for t in tabs:
+            t.click("Start run")
+        run_started = time.monotonic()
+        time.sleep(0.3)
+        while time.monotonic() - run_started < run_seconds and time.monotonic() < t_end:
+            for t in tabs:
+                t.command("Forward and left")
+            time.sleep(0.05)
+        for t in tabs:
+            driving[id(t)].append((run_started + 0.3, time.monotonic()))
+            t.click("Stop run")
+        time.sleep(0.5)
+    stats = app.tick_stats()
+    rates = []
+    for t in tabs:
+        with t._lock:
+            times = np.array(t.pose_times)
+        count = sum(int(np.sum((times >= a) & (times <= b))) for a, b in driving[id(t)])
+        span = sum(b - a for a, b in driving[id(t)])
+        rates.append(count / span)
+    for t in tabs:
+        t.close()
+    runs = sum(len(app.store.open_profile(f"bench-load-{i}").runs()) for i in range(clients))
+    return {"tick": stats, "pose_hz": rates, "runs_stored": runs, "fits": app.fits.fits}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--clients", type=int, default=8)
+    parser.add_argument("--seconds", type=float, default=20.0)
+    parser.add_argument("--run-seconds", type=float, default=8.0)
+    parser.add_argument("--ratings", type=int, default=6)
+    parser.add_argument("--json", action="store_true", help="print the figures as JSON")
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp, CaslApp(port=0, db=Path(tmp) / "bench.db") as app:
+        app.fits.wait_idle(5)
+        time.sleep(3.0)  # let the solver process finish importing
+        latencies = refit_latency(app, args.ratings)
+        result = load(app, args.clients, args.seconds, args.run_seconds)
+    result["refit_to_floor_s"] = latencies
+    if args.json:
+        print(json.dumps(result, indent=1))
+        return
+    tick = result["tick"]
+    hz = result["pose_hz"]
+    good = [x for x in latencies if x == x]
+    print(f"refit to floor, 20-run profile ({len(latencies)} rating changes): median "
+          f"{statistics.median(good):.2f} s, max {max(good):.2f} s  (target <= 1 s)")
+    print(f"{args.clients} tabs driving for {args.seconds:.0f} s: tick p50 {tick['p50_ms']:.2f} ms, "
+          f"p95 {tick['p95_ms']:.2f} ms, max {tick['max_ms']:.1f} ms (target p95 <= 10 ms); "
+          f"ticks start late by p95 {tick['late_p95_ms']:.1f} ms")
+    print(f"pose updates per tab while driving: min {min(hz):.1f} Hz, median "
+          f"{statistics.median(hz):.1f} Hz (target >= 15 Hz); {result['runs_stored']} runs stored, "
+          f"{result['fits']} background refits")
+
+
+if __name__ == "__main__":
+    main()
