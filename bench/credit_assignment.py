@@ -8,7 +8,10 @@ one side of the obstacle, and the wheelchair worlds (`paper`, `doorway`: walls w
 the issue's targets (0.03 near an obstacle or a path, 0.1 far or near the data) are fractions of
 the unit square; in a world they are scaled by the floor's larger side. For the wheelchair, ``h``
 lives on the look-ahead point, which at a head-on contact is ``radius - lookahead`` from the
-obstacle, so the ground truth is each obstacle grown by that much.
+obstacle, so the ground truth is each obstacle grown by that much. Each world is fitted twice:
+with the library's defaults and with the world file's recommended ``fit`` (smaller sigma,
+pessimistic unexplored space), which the closed-loop evaluation found the safer basis for the
+filter at the price of calling unexplored floor unsafe.
 """
 
 from __future__ import annotations
@@ -72,14 +75,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=24, help="scripted runs per wheelchair world")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument(
-        "--unexplored",
-        choices=["world", "optimistic", "pessimistic", "fitted"],
-        default="world",
-        help="override the worlds' recommended FitConfig.unexplored (default: keep it)",
-    )
     args = parser.parse_args()
-    overrides = {} if args.unexplored == "world" else {"unexplored": args.unexplored}
     header = f"{'world':<22} {'samples':>7} {'fit s':>6} {'status':>8} " + " ".join(
         f"{label:>{max(len(label), 5)}}" for _, label, _ in COLUMNS
     )
@@ -94,8 +90,7 @@ def main() -> None:
     one_sided = casl.PaperScenario(starts=((0.1, 0.1), (0.25, 0.05)))
     for name, sc in (("paper scenario", paper), ("paper, one side only", one_sided)):
         data = casl.paper_dataset(seed=args.seed, scenario=sc)
-        result = casl.fit(data, casl.FitConfig(**overrides))
-        print(_row(name, result, data, sc.clearance, sc.bounds, 1.0))
+        print(_row(name, casl.fit(data), data, sc.clearance, sc.bounds, 1.0))
 
     chair = WheelchairConfig()
     grow = chair.radius - chair.lookahead
@@ -104,15 +99,20 @@ def main() -> None:
         t0 = time.perf_counter()
         data = scripted_dataset(world, n_runs=args.runs, seed=args.seed)
         drive_s = time.perf_counter() - t0
-        result = casl.fit(data, casl.FitConfig(**{**world.fit, **overrides}))
 
         def clearance(points, world=world):
             return world.clearance(points, floor=False) - grow
 
         xmin, xmax, ymin, ymax = world.bounds
-        label = f"{world_name} ({result.config.unexplored[:5]})"
-        row = _row(label, result, data, clearance, world.bounds, max(xmax - xmin, ymax - ymin))
-        print(f"{row}   (driving {drive_s:.1f} s)")
+        scale = max(xmax - xmin, ymax - ymin)
+        # The library's defaults, then what the world file recommends for the safety filter.
+        for tag, config in (
+            ("defaults", casl.FitConfig()),
+            ("world fit", casl.FitConfig(**world.fit)),
+        ):
+            result = casl.fit(data, config)
+            row = _row(f"{world_name} ({tag})", result, data, clearance, world.bounds, scale)
+            print(f"{row}   (driving {drive_s:.1f} s)" if tag == "defaults" else row)
 
 
 if __name__ == "__main__":
