@@ -23,11 +23,13 @@ from uihelpers import (
     open_folder,
     open_profile,
     row,
+    screen_point,
     session_of,
     unique,
     wait_for,
 )
 
+from app.scene import JOYSTICK_RADIUS
 from app.server import CaslApp
 
 pytestmark = pytest.mark.ui
@@ -292,3 +294,29 @@ def test_a_tab_closed_mid_run_is_torn_down_and_the_server_keeps_going(page: Page
     ticks = casl_app.ticks
     wait_for(lambda: casl_app.ticks > ticks + 10, what="the tick to go on")
     assert casl_app.store.open_profile(name).runs() == []  # the unfinished run was not stored
+
+
+def test_dragging_the_joystick_drives_forward_and_letting_go_stops(page: Page, casl_app: CaslApp):
+    name = unique("Stick")
+    open_profile(page, name)
+    expect_text(page, re.compile(r"Runs: 0 "))
+    session = session_of(casl_app, name)
+    page.get_by_role("button", name="Start run").click()
+    expect_text(page, re.compile(r"^Recording"))
+    cx, cy, _ = session.scene.joystick.position
+    camera = session.client.camera
+    wait_for(lambda: camera.position[2] > 5 and abs(camera.position[1] - 4.0) < 0.1,
+             what="the browser to report the top-down camera")
+    start = screen_point(session, (cx, cy, 0.04))
+    ahead = screen_point(session, (cx, cy + 0.8 * JOYSTICK_RADIUS, 0.04))  # "up" on the puck
+    x0 = session.sim.state.copy()
+    page.mouse.move(*start)
+    page.mouse.down()
+    page.mouse.move((start[0] + ahead[0]) / 2, (start[1] + ahead[1]) / 2, steps=4)
+    page.mouse.move(*ahead, steps=4)
+    page.wait_for_timeout(1200)
+    page.mouse.up()
+    wait_for(lambda: session.sim.velocity[0] == 0.0, timeout=2.0, what="the chair to stop")
+    moved = session.sim.state[:2] - x0[:2]
+    assert moved @ np.array([np.cos(x0[2]), np.sin(x0[2])]) > 0.3
+    assert session.drive.command() == (0.0, 0.0)

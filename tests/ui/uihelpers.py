@@ -95,3 +95,17 @@ def load_examples(page: Page) -> None:
     page.get_by_role("button", name="Load example runs").click()
     expect_text(page, re.compile(r"Runs: 12 "))
     expect_text(page, re.compile(r"model: fit \d+ in"))
+
+
+def screen_point(session: Session, xyz: tuple[float, float, float]) -> tuple[float, float]:
+    """Where a world point appears in the tab's viewport [px], from the camera the browser reported
+    (OpenCV convention: +z forward, +y down; vertical field of view ``fov``)."""
+    import numpy as np
+    import viser.transforms as tf
+
+    cam = session.client.camera
+    rotation = tf.SO3(np.asarray(cam.wxyz)).as_matrix()
+    p = rotation.T @ (np.asarray(xyz, dtype=float) - np.asarray(cam.position))
+    focal = (cam.image_height / 2) / np.tan(cam.fov / 2)
+    return (float(cam.image_width / 2 + focal * p[0] / p[2]),
+            float(cam.image_height / 2 + focal * p[1] / p[2]))
