@@ -23,6 +23,7 @@ import math
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
@@ -76,6 +77,21 @@ HOTKEYS: tuple[tuple[str, str, tuple[Direction, ...]], ...] = (
     ("Forward and right", "O", ("forward", "right")),
 )
 STOP_HOTKEY = "space"
+
+
+@dataclass(frozen=True)
+class _EndedRun:
+    """What is needed to store a run, captured when it ends (the tab may change world or close
+    before the I/O thread gets to it)."""
+
+    sim: Simulator
+    reason: str
+    hub: ProfileHub
+    storage_session: int | None
+    assist_steps: int
+    corrected_steps: int
+    steps: int
+    start_index: int
 
 
 def _fmt(x: float | None, unit: str = "", digits: int = 2) -> str:
@@ -477,9 +493,9 @@ class Session:
                 if self.mode != "recording" or self.sim is None:
                     return
                 self.mode = "saving"
-                sim = self.sim
+                ended = self._ended(self.sim, reason)
             self.drive.stop()
-            self.app.io.submit(self._store_run, sim, reason)
+            self.app.io.submit(self._store_run, ended)
 
     def discard_run(self) -> None:
         with self._actions:
@@ -498,34 +514,39 @@ class Session:
         self.gui_stop.disabled = True
         self.gui_discard.disabled = True
 
-    def _store_run(self, sim: Simulator, reason: str) -> None:
-        """On the I/O thread: store the run that just ended, then show what happened."""
+    def _ended(self, sim: Simulator, reason: str) -> _EndedRun:
+        """Snapshot of the run that just ended (call with ``self._lock`` held)."""
+        assert self.hub is not None
+        return _EndedRun(sim, reason, self.hub, self.storage_session, self._assist_steps,
+                         self._corrected_steps, self._steps, self.start_index)
+
+    def _store_run(self, ended: _EndedRun) -> None:
+        """On the I/O thread: store the run that just ended, then show what happened. A run that
+        ended is stored even if its tab has closed meanwhile."""
+        sim = ended.sim
         try:
-            hub, world = self.hub, self.world
-            if hub is None or world is None or self.mode == "closed":
-                return
-            outcome = sim.outcome or ("timeout" if sim.done else reason)
+            outcome = sim.outcome or ("timeout" if sim.done else ended.reason)
             states, controls = sim.trajectory()
-            with self._lock:
-                assist_steps, corrected, steps = self._assist_steps, self._corrected_steps, self._steps
             if len(states) < 2:
                 self.gui_drive_status.content = "Nothing stored: the chair never moved."
                 return
-            stored = hub.add_run(
-                world, states, controls, outcome=outcome, dt=sim.dt,
-                clearance=max(sim.min_clearance, 0.0), session_id=self.storage_session,
-                assist=assist_steps > 0, dynamics_params=sim.dynamics.params(),
-                metadata={"assist_steps": assist_steps, "corrected_steps": corrected,
-                          "steps": steps, "start": self.start_index},
+            stored = ended.hub.add_run(
+                sim.world, states, controls, outcome=outcome, dt=sim.dt,
+                clearance=max(sim.min_clearance, 0.0), session_id=ended.storage_session,
+                assist=ended.assist_steps > 0, dynamics_params=sim.dynamics.params(),
+                metadata={"assist_steps": ended.assist_steps, "corrected_steps": ended.corrected_steps,
+                          "steps": ended.steps, "start": ended.start_index},
             )
-            view = hub.view(world.name)
+            if self.mode == "closed" or self.world is None or self.world.name != sim.world.name:
+                return
+            view = ended.hub.view(sim.world.name)
             number = next((r.number for r in view.runs if r.id == stored.id), len(view.runs))
             verdict = {"collision": "failure (collision)", "goal": "success (goal reached)",
                        "timeout": "time limit reached", "stopped": "stopped by you"}.get(outcome, outcome)
             text = f"Run {number} stored: {verdict} after {sim.t:.1f} s."
             if not stored.failed:
                 text += " How safe did it feel? Rate it under **Rank**."
-                label = self._rate_label_of(number, view)
+                label = next((lab for lab, rid in self._rate_choices.items() if rid == stored.id), None)
                 if label is not None:
                     self.gui_rate_run.value = label
             self._verdict_at = time.monotonic()
@@ -543,10 +564,6 @@ class Session:
                 self._buttons_idle()
 
     # ==== ranking ========================================================================
-
-    def _rate_label_of(self, number: int, view: WorldView) -> str | None:
-        return next((label for label, rid in self._rate_choices.items()
-                     if any(r.id == rid and r.number == number for r in view.runs)), None)
 
     def _rate_clicked(self, value: str) -> None:
         assert self.hub is not None and self.world is not None
@@ -775,6 +792,7 @@ class Session:
         redraw their trails on the same tick."""
         k += self.id
         finished: Simulator | None = None
+        ended: _EndedRun | None = None
         pose: np.ndarray | None = None
         trail: np.ndarray | None = None
         result = None
@@ -803,6 +821,7 @@ class Session:
                 if step.done:
                     self.mode = "saving"
                     finished = sim
+                    ended = self._ended(sim, "stopped")
                     halo = HALO_CRASH if step.collided else HALO_GOAL
                 if k % TRAIL_EVERY == 0 or finished is not None:
                     trail = sim.trajectory()[0]
@@ -835,9 +854,9 @@ class Session:
                     f"Recording: {sim_now.t:.1f} s, clearance {max(sim_now.clearance, 0.0):.2f} m")
             if self.assist:
                 self._show_assist(self._last_filter)
-        if finished is not None:
+        if ended is not None:
             self.drive.stop()
-            self.app.io.submit(self._store_run, finished, "stopped")
+            self.app.io.submit(self._store_run, ended)
         if mode == "replay" and self.mode == "idle":
             self.gui_drive_status.content = f"Replay of run {self._replay_number} finished."
 
