@@ -261,8 +261,9 @@ class FitService:
     def _warm(self) -> None:
         try:
             self._executor().submit(_warm_up).result(timeout=120)
-        except Exception:  # a failed warm-up only costs time on the first fit
-            log.exception("solver process warm-up failed")
+        except Exception:  # no solver process on this machine: fit in the worker thread instead
+            log.exception("the solver process did not start; fitting in a thread from now on")
+            self._processes = False
 
     def _executor(self) -> ProcessPoolExecutor:
         with self._cond:

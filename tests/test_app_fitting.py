@@ -256,3 +256,26 @@ def test_importing_non_wheelchair_data_is_refused(hub, world, paper_data):
 )
 def test_md_escapes_html_and_markdown(text, shown):
     assert md(text) == shown
+
+
+def test_without_a_solver_process_fits_run_in_the_worker_thread(examples, world):
+    from concurrent.futures import Future
+    from concurrent.futures.process import BrokenProcessPool
+
+    class NoProcesses:
+        def submit(self, *args, **kwargs):
+            future: Future = Future()
+            future.set_exception(BrokenProcessPool("cannot start a process here"))
+            return future
+
+    service = FitService(debounce=0.0, processes=True)
+    service._executor = lambda: NoProcesses()
+    service._warm()
+    assert service._processes is False
+    done = Recorder()
+    try:
+        service.submit("k", lambda: FitJob(examples, FitConfig(**world.fit), world.bounds), done)
+        assert service.wait_idle(60)
+    finally:
+        service.close()
+    assert done.outcomes[0].product is not None
