@@ -9,7 +9,6 @@ and the field, so a bad run never reaches the learner.
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -28,6 +27,7 @@ from pydantic import (
 
 from casl.dynamics import DYNAMICS, ControlAffine, make_dynamics
 from casl.errors import InvalidDemonstration, InvalidFile
+from casl.files import read_json, write_json
 
 DATASET_FORMAT: Literal["casl.dataset/v1"] = "casl.dataset/v1"
 Label = Literal["safe", "semisafe", "failure"]
@@ -197,8 +197,8 @@ class Dataset(BaseModel):
         return self.model_dump(mode="json", exclude_none=True)
 
     def save(self, path: str | Path) -> None:
-        """Write ``casl.dataset/v1`` JSON to ``path``."""
-        Path(path).write_text(json.dumps(self.to_json_dict()))
+        """Write ``casl.dataset/v1`` JSON to ``path`` (atomically: see :mod:`casl.files`)."""
+        write_json(path, self.to_json_dict())
 
     @classmethod
     def from_json_dict(cls, data: Any) -> Dataset:
@@ -240,12 +240,4 @@ def _as_casl_error(exc: ValidationError, data: dict[str, Any]) -> Exception:
 
 def load_dataset(path: str | Path) -> Dataset:
     """Read and validate a ``casl.dataset/v1`` JSON file."""
-    try:
-        text = Path(path).read_text()
-    except OSError as exc:
-        raise InvalidFile(f"cannot read dataset {str(path)!r}: {exc.strerror}") from exc
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InvalidFile(f"{str(path)!r} is not JSON: {exc.msg} at line {exc.lineno}") from exc
-    return Dataset.from_json_dict(data)
+    return Dataset.from_json_dict(read_json(path, kind="dataset"))

@@ -11,17 +11,17 @@ class CaslError(Exception):
     """Base class of every error the casl library raises on purpose."""
 
 
+def _located(message: str, **where: str | None) -> str:
+    """``message`` prefixed with where it happened: ``demonstration 'r1', field 'dt': ...``."""
+    parts = [f"{kind} {value!r}" for kind, value in where.items() if value is not None]
+    return (", ".join(parts) + ": " + message) if parts else message
+
+
 class InvalidDemonstration(CaslError, ValueError):
     """A demonstration or dataset violates the data contract (shapes, finiteness, rewards, labels)."""
 
     def __init__(self, message: str, *, demonstration: str | None = None, field: str | None = None):
-        where = []
-        if demonstration is not None:
-            where.append(f"demonstration {demonstration!r}")
-        if field is not None:
-            where.append(f"field {field!r}")
-        prefix = (", ".join(where) + ": ") if where else ""
-        super().__init__(prefix + message)
+        super().__init__(_located(message, demonstration=demonstration, field=field))
         self.demonstration = demonstration
         self.field = field
 
@@ -50,13 +50,7 @@ class InvalidWorld(InvalidFile):
     """A world file does not follow the ``casl.world/v1`` schema; ``field`` names the culprit."""
 
     def __init__(self, message: str, *, world: str | None = None, field: str | None = None):
-        where = []
-        if world is not None:
-            where.append(f"world {world!r}")
-        if field is not None:
-            where.append(f"field {field!r}")
-        prefix = (", ".join(where) + ": ") if where else ""
-        super().__init__(prefix + message)
+        super().__init__(_located(message, world=world, field=field))
         self.world = world
         self.field = field
 
@@ -104,7 +98,9 @@ class ProfileLocked(StorageError, PermissionError):
         wait = max(0.0, until - now)
         minutes = f"{wait / 60:.0f} min" if wait >= 90 else f"{wait:.0f} s"
         cause = "wrong PIN; " if after_wrong_pin else ""
-        super().__init__(f"{cause}profile {name!r} is locked after repeated wrong PINs; try again in {minutes}")
+        super().__init__(
+            f"{cause}profile {name!r} is locked after repeated wrong PINs; try again in {minutes}"
+        )
         self.name = name
         self.until = until
 

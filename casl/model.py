@@ -8,7 +8,6 @@ to evaluate ``h`` is in the file; the fit's configuration, status, timings and m
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -18,6 +17,7 @@ from numpy.typing import ArrayLike
 
 from casl.dynamics import ControlAffine, Unicycle, make_dynamics
 from casl.errors import InvalidModel
+from casl.files import read_json, write_json
 from casl.kernel import Array, rbf_features
 
 MODEL_FORMAT = "casl.model/v1"
@@ -104,10 +104,7 @@ class SafetyModel:
     def save(self, path: str | Path) -> None:
         """Write the ``casl.model/v1`` JSON file (through a temporary file, so a crash never leaves
         half a model where a good one was)."""
-        path = Path(path)
-        tmp = path.with_name(f".{path.name}.tmp")
-        tmp.write_text(json.dumps(self.to_json_dict(), indent=1))
-        tmp.replace(path)
+        write_json(path, self.to_json_dict(), indent=1)
 
     @classmethod
     def from_json_dict(cls, data: Any) -> SafetyModel:
@@ -159,10 +156,4 @@ class SafetyModel:
 
 def load_model(path: str | Path) -> SafetyModel:
     """Read and validate a ``casl.model/v1`` JSON file."""
-    try:
-        data = json.loads(Path(path).read_text())
-    except OSError as exc:
-        raise InvalidModel(f"cannot read model {str(path)!r}: {exc.strerror}") from exc
-    except json.JSONDecodeError as exc:
-        raise InvalidModel(f"{str(path)!r} is not JSON: {exc.msg} at line {exc.lineno}") from exc
-    return SafetyModel.from_json_dict(data)
+    return SafetyModel.from_json_dict(read_json(path, kind="model", error=InvalidModel))

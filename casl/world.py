@@ -32,7 +32,6 @@ A malformed file raises :class:`casl.InvalidWorld` naming the field at fault.
 
 from __future__ import annotations
 
-import json
 import math
 import re
 from pathlib import Path
@@ -51,6 +50,7 @@ from pydantic import (
 )
 
 from casl.errors import InvalidWorld
+from casl.files import read_json, write_json
 from casl.kernel import Array
 
 WORLD_FORMAT = "casl.world/v1"
@@ -172,7 +172,11 @@ class World(BaseModel):
 
     def model_post_init(self, context: Any, /) -> None:
         circles = [o for o in self.obstacles if isinstance(o, Circle)]
-        boxes = [o.as_rectangle() if isinstance(o, Wall) else o for o in self.obstacles if not isinstance(o, Circle)]
+        boxes = [
+            o.as_rectangle() if isinstance(o, Wall) else o
+            for o in self.obstacles
+            if not isinstance(o, Circle)
+        ]
         self._circles = np.array([c.center for c in circles], dtype=float).reshape(-1, 2)
         self._radii = np.array([c.radius for c in circles], dtype=float)
         self._boxes = np.array([b.center for b in boxes], dtype=float).reshape(-1, 2)
@@ -185,9 +189,17 @@ class World(BaseModel):
     def _places_are_free(self) -> World:
         for i, start in enumerate(self.starts):
             if self.clearance([[start.x, start.y]])[0] <= 0:
-                raise InvalidWorld("lies inside an obstacle or off the floor", world=self.name, field=f"starts[{i}]")
+                raise InvalidWorld(
+                    "lies inside an obstacle or off the floor",
+                    world=self.name,
+                    field=f"starts[{i}]",
+                )
         if self.clearance([self.goal.center])[0] <= 0:
-            raise InvalidWorld("the goal centre lies inside an obstacle or off the floor", world=self.name, field="goal.center")
+            raise InvalidWorld(
+                "the goal centre lies inside an obstacle or off the floor",
+                world=self.name,
+                field="goal.center",
+            )
         return self
 
     def __eq__(self, other: object) -> bool:  # the cached geometry arrays are not compared
@@ -207,7 +219,8 @@ class World(BaseModel):
         if floor:
             xmin, xmax, ymin, ymax = self.bounds
             out = np.minimum(
-                np.minimum(p[:, 0] - xmin, xmax - p[:, 0]), np.minimum(p[:, 1] - ymin, ymax - p[:, 1])
+                np.minimum(p[:, 0] - xmin, xmax - p[:, 0]),
+                np.minimum(p[:, 1] - ymin, ymax - p[:, 1]),
             )
             outside = np.hypot(
                 np.maximum(np.maximum(xmin - p[:, 0], p[:, 0] - xmax), 0.0),
@@ -218,9 +231,14 @@ class World(BaseModel):
             out = np.full(len(p), np.inf)
         if len(self._radii):
             d = p[:, None, :] - self._circles[None]
-            out = np.minimum(out, (np.sqrt(np.einsum("kni,kni->kn", d, d)) - self._radii).min(axis=1))
+            out = np.minimum(
+                out, (np.sqrt(np.einsum("kni,kni->kn", d, d)) - self._radii).min(axis=1)
+            )
         if len(self._half):
-            q = np.abs(np.einsum("nij,knj->kni", self._rot, p[:, None, :] - self._boxes[None])) - self._half
+            q = (
+                np.abs(np.einsum("nij,knj->kni", self._rot, p[:, None, :] - self._boxes[None]))
+                - self._half
+            )
             outer = np.sqrt(np.einsum("kni,kni->kn", np.maximum(q, 0.0), np.maximum(q, 0.0)))
             inner = np.minimum(q.max(axis=2), 0.0)
             out = np.minimum(out, (outer + inner).min(axis=1))
@@ -248,8 +266,8 @@ class World(BaseModel):
         return self.model_dump(mode="json")
 
     def save(self, path: str | Path) -> None:
-        """Write the ``casl.world/v1`` JSON file."""
-        Path(path).write_text(json.dumps(self.to_json_dict(), indent=1))
+        """Write the ``casl.world/v1`` JSON file (atomically: see :mod:`casl.files`)."""
+        write_json(path, self.to_json_dict(), indent=1)
 
     @classmethod
     def from_json_dict(cls, data: Any) -> World:
@@ -258,7 +276,9 @@ class World(BaseModel):
             raise InvalidWorld("a casl world must be a JSON object")
         name = data.get("name") if isinstance(data.get("name"), str) else None
         if data.get("format") != WORLD_FORMAT:
-            raise InvalidWorld(f"must be {WORLD_FORMAT!r}, got {data.get('format')!r}", world=name, field="format")
+            raise InvalidWorld(
+                f"must be {WORLD_FORMAT!r}, got {data.get('format')!r}", world=name, field="format"
+            )
         try:
             return cls.model_validate(data)
         except ValidationError as exc:
@@ -267,7 +287,9 @@ class World(BaseModel):
             if isinstance(original, InvalidWorld):
                 raise original from None
             message = err["msg"].removeprefix("Value error, ")
-            raise InvalidWorld(message, world=name, field=_field_name(err["loc"]) or "document") from None
+            raise InvalidWorld(
+                message, world=name, field=_field_name(err["loc"]) or "document"
+            ) from None
 
     @classmethod
     def load(cls, name_or_path: str | Path) -> World:
@@ -280,15 +302,7 @@ class World(BaseModel):
                     known = ", ".join(list_worlds()) or "none"
                     raise InvalidWorld(f"no world called {name_or_path!r}; bundled worlds: {known}")
                 path = bundled
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise InvalidWorld(f"cannot read world {str(path)!r}: {exc.strerror}") from exc
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise InvalidWorld(f"{str(path)!r} is not JSON: {exc.msg} at line {exc.lineno}") from exc
-        return cls.from_json_dict(data)
+        return cls.from_json_dict(read_json(path, kind="world", error=InvalidWorld))
 
 
 def _field_name(loc: tuple[int | str, ...]) -> str:
@@ -309,4 +323,15 @@ def list_worlds() -> list[str]:
     return sorted(p.stem for p in WORLDS_DIR.glob("*.json"))
 
 
-__all__ = ["WORLDS_DIR", "WORLD_FORMAT", "Circle", "Goal", "Obstacle", "Pose", "Rectangle", "Wall", "World", "list_worlds"]
+__all__ = [
+    "WORLDS_DIR",
+    "WORLD_FORMAT",
+    "Circle",
+    "Goal",
+    "Obstacle",
+    "Pose",
+    "Rectangle",
+    "Wall",
+    "World",
+    "list_worlds",
+]

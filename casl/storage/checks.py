@@ -1,20 +1,19 @@
 """Checks of the values a caller hands the store, each raising :class:`casl.errors.InvalidConfig`
-with a message that says what was expected; and the atomic file write of the exports."""
+with a message that says what was expected. (The exports' atomic write is :mod:`casl.files`.)"""
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
-import os
 import re
-import secrets
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from casl.errors import InvalidConfig
+from casl.files import write_atomically
+
+__all__ = ["finite_or_none", "int64", "printable", "short", "to_json", "token", "write_atomically"]
 
 INT64_MAX = 2**63 - 1
 _TOKEN = re.compile(r"[A-Za-z0-9_.-]{1,64}")  # worlds and outcomes
@@ -68,17 +67,3 @@ def int64(value: object, what: str) -> int:
     ):
         raise InvalidConfig(f"{what} must be an integer of at most 64 bits, got {short(value)}")
     return int(value)
-
-
-def write_atomically(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file and a rename: never a half file."""
-    tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
-    try:
-        with open(tmp, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
