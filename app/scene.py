@@ -41,6 +41,7 @@ _LAYER_NODES = {
 
 OBSTACLE_HEIGHT = 0.45
 Z_HEAT, Z_CONTOUR, Z_RUNS, Z_CREDIT = 0.004, 0.02, 0.03, 0.045
+Z_ASSIST = 0.32  # above the chair's body, so the predicted paths show from above
 HALO_IDLE, HALO_ASSIST, HALO_CORRECTING, HALO_CRASH, HALO_GOAL = (
     (120, 120, 120), (60, 150, 230), (245, 140, 20), (210, 30, 30), (40, 170, 70))
 JOYSTICK_RADIUS = 0.6  # [m] full deflection of the drag joystick
@@ -85,7 +86,7 @@ class SceneView:
     def draw_world(self, world: World) -> None:
         """Floor, obstacles, goal, starts and the joystick; clears every drawing of the last world."""
         with self._lock:
-            for name in ("/world", "/safety", "/runs", "/credit", "/joystick"):
+            for name in ("/world", "/safety", "/runs", "/credit", "/assist", "/joystick"):
                 self.scene.remove_by_name(name)
             self._nodes.clear()
             self._world = world
@@ -238,6 +239,16 @@ class SceneView:
             return
         seg = render.polyline_segments(render.decimate(points[:, :2], 0.05), Z_RUNS + 0.005)
         self._lines("/runs/live", seg, color, 0.045)
+
+    def draw_correction(self, asked: np.ndarray | None, applied: np.ndarray | None) -> None:
+        """Where the chair would go in the next 1.5 s under the command asked (grey) and under
+        the command the safety assist applies (orange); None removes them."""
+        for path, points, color in (("/assist/asked", asked, (110, 110, 110)),
+                                    ("/assist/applied", applied, (245, 140, 20))):
+            if points is None or len(points) < 2:
+                self._replace(path, None)
+            else:
+                self._lines(path, render.polyline_segments(points[:, :2], Z_ASSIST), color, 0.05)
 
     def set_layer(self, layer: str, visible: bool) -> None:
         self.visible[layer] = visible

@@ -163,6 +163,10 @@ class Session:
     def _build_login(self) -> None:
         self.mode = "login"
         gui = self.gui
+        world = World.load(DEFAULT_WORLD)  # something to look at while choosing a profile
+        self.scene.draw_world(world)
+        start = world.starts[0]
+        self.scene.set_pose(start.x, start.y, start.heading)
         self._login = gui.add_folder("Profile", order=0)
         with self._login:
             gui.add_markdown(
@@ -480,6 +484,7 @@ class Session:
                 return
             self.drive.stop()
             self.scene.draw_trail(None)
+            self.scene.draw_correction(None, None)
             self._place_at_start()
             self.gui_start.disabled = True
             self.gui_stop.disabled = False
@@ -495,6 +500,7 @@ class Session:
                 self.mode = "saving"
                 ended = self._ended(self.sim, reason)
             self.drive.stop()
+            self.scene.draw_correction(None, None)
             self.app.io.submit(self._store_run, ended)
 
     def discard_run(self) -> None:
@@ -505,6 +511,7 @@ class Session:
                 self.mode = "idle"
             self.drive.stop()
             self.scene.draw_trail(None)
+            self.scene.draw_correction(None, None)
             self._place_at_start()
             self._buttons_idle()
             self.gui_drive_status.content = "Run discarded: nothing stored."
@@ -686,6 +693,19 @@ class Session:
             text += f" · corrected {100 * corrected / assisted:.0f}% of this run"
         self.gui_assist_status.content = text
 
+    def _show_correction(self, pose: np.ndarray | None, result: Any) -> None:
+        """While the assist is on: the next 1.5 s under the asked and the applied command (the
+        two paths coincide when it does not correct)."""
+        if pose is None or result is None:
+            self.scene.draw_correction(None, None)
+            return
+        dynamics = self.config.dynamics()
+        t = np.linspace(0.0, 1.5, 16)[:, None]
+        x = np.broadcast_to(pose, (len(t), 3))
+        asked = dynamics.step(x, np.broadcast_to(result.u_nominal, (len(t), 2)), t[:, 0])
+        applied = dynamics.step(x, np.broadcast_to(result.u, (len(t), 2)), t[:, 0])
+        self.scene.draw_correction(asked, applied)
+
     # ==== replay =========================================================================
 
     def start_replay(self) -> None:
@@ -854,8 +874,10 @@ class Session:
                     f"Recording: {sim_now.t:.1f} s, clearance {max(sim_now.clearance, 0.0):.2f} m")
             if self.assist:
                 self._show_assist(self._last_filter)
+                self._show_correction(pose, self._last_filter)
         if ended is not None:
             self.drive.stop()
+            self.scene.draw_correction(None, None)
             self.app.io.submit(self._store_run, ended)
         if mode == "replay" and self.mode == "idle":
             self.gui_drive_status.content = f"Replay of run {self._replay_number} finished."
@@ -869,6 +891,7 @@ class Session:
             self._replay_states = None
         self.drive.stop()
         self.scene.draw_trail(None)
+        self.scene.draw_correction(None, None)
 
     def close(self) -> None:
         """The tab is gone: stop driving, drop the subscription (a run in progress is discarded)."""
