@@ -78,8 +78,8 @@ class SceneView:
         self.scene.add_icosphere("/chair/lookahead", radius=0.05, color=(40, 40, 40),
                                  position=(lookahead, 0.0, 0.3), cast_shadow=False)
         self._pose: tuple[float, float, float] | None = None
-        self.joystick: viser.SceneNodeHandle | None = None
-        self.knob: viser.SceneNodeHandle | None = None
+        self.joystick: viser.CylinderHandle | None = None
+        self.knob: viser.CylinderHandle | None = None
 
     # -- the world ------------------------------------------------------------------------
 
@@ -178,8 +178,8 @@ class SceneView:
     def _visible_for(self, path: str) -> bool:
         return next((self.visible[layer] for layer, paths in _LAYER_NODES.items() if path in paths), True)
 
-    def _lines(self, path: str, segments: np.ndarray, color: Sequence[int] | np.ndarray,
-               thickness: float) -> None:
+    def _lines(self, path: str, segments: np.ndarray,
+               color: tuple[int, int, int] | np.ndarray, thickness: float) -> None:
         if len(segments) == 0:
             self._replace(path, None)
             return

@@ -17,6 +17,7 @@ never held while storage or viser is called. User actions that change the mode t
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import math
@@ -28,6 +29,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import viser
+from viser._messages import HotkeyKey
 
 from app.drive import Direction, DriveInput
 from app.profiles import RATINGS, ProfileHub, RunView, WorldView
@@ -68,7 +70,7 @@ RESUME_KEY = "casl.resume"
 # Keys: I/J/K/L (a "T" of keys under the right hand, like W/A/S/D for the left) because viser's
 # camera already moves on W/A/S/D/Q/E and the arrows. U/O drive forward while turning: keyboards
 # auto-repeat only the last key pressed, so I held with J would not combine. Space stops.
-HOTKEYS: tuple[tuple[str, str, tuple[Direction, ...]], ...] = (
+HOTKEYS: tuple[tuple[str, HotkeyKey, tuple[Direction, ...]], ...] = (
     ("Drive forward", "I", ("forward",)),
     ("Drive in reverse", "K", ("reverse",)),
     ("Turn left", "J", ("left",)),
@@ -76,7 +78,7 @@ HOTKEYS: tuple[tuple[str, str, tuple[Direction, ...]], ...] = (
     ("Forward and left", "U", ("forward", "left")),
     ("Forward and right", "O", ("forward", "right")),
 )
-STOP_HOTKEY = "space"
+STOP_HOTKEY: HotkeyKey = "space"
 
 
 @dataclass(frozen=True)
@@ -174,7 +176,7 @@ class Session:
                 "(a new name creates one; a PIN is optional)."
             )
             self.gui_name = gui.add_text("Profile name", "", hint="letters, digits, spaces, _ . -")
-            self.gui_pin = gui.add_text("PIN", "", hint="optional: 4 to 64 characters")
+            self.gui_pin: Any = gui.add_text("PIN", "", hint="optional: 4 to 64 characters")
             self.gui_open = gui.add_button("Open profile", color="blue")
             names = [p.name for p in self.app.store.list_profiles()][:30]
             listing = ", ".join(md(n) for n in names) if names else "none yet"
@@ -240,24 +242,24 @@ class Session:
     def _build_main(self) -> None:
         gui = self.gui
         assert self.hub is not None
-        top = []
+        top: list[Any] = []
         top.append(gui.add_markdown(f"**Profile:** {md(self.hub.name)}", order=1))
-        self.gui_world = gui.add_dropdown("World", list_worlds(), initial_value=DEFAULT_WORLD, order=2)
+        self.gui_world: Any = gui.add_dropdown("World", list_worlds(), initial_value=DEFAULT_WORLD, order=2)
         top.append(self.gui_world)
         self.gui_status = gui.add_markdown("Runs: 0", order=3)
         top.append(self.gui_status)
 
         drive = gui.add_folder("Drive", order=4)
         with drive:
-            self.gui_start_pose = gui.add_dropdown("Start pose", ["1"], initial_value="1")
-            self.gui_start = gui.add_button("Start run", color="green", icon="player-play")
-            self.gui_stop = gui.add_button("Stop run", icon="player-stop", disabled=True)
-            self.gui_discard = gui.add_button("Discard run", icon="trash", disabled=True)
+            self.gui_start_pose: Any = gui.add_dropdown("Start pose", ["1"], initial_value="1")
+            self.gui_start = gui.add_button("Start run", color="green", icon=viser.Icon.PLAYER_PLAY)
+            self.gui_stop = gui.add_button("Stop run", icon=viser.Icon.PLAYER_STOP, disabled=True)
+            self.gui_discard = gui.add_button("Discard run", icon=viser.Icon.TRASH, disabled=True)
             self.gui_drive_status = gui.add_markdown("Press **Start run**, then drive.")
-            self.gui_forward = gui.add_button("Forward", icon="arrow-up", hint="hold; key I")
-            self.gui_left = gui.add_button("Left", icon="arrow-left", hint="hold; key J")
-            self.gui_right = gui.add_button("Right", icon="arrow-right", hint="hold; key L")
-            self.gui_reverse = gui.add_button("Reverse", icon="arrow-down", hint="hold; key K")
+            self.gui_forward = gui.add_button("Forward", icon=viser.Icon.ARROW_UP, hint="hold; key I")
+            self.gui_left = gui.add_button("Left", icon=viser.Icon.ARROW_LEFT, hint="hold; key J")
+            self.gui_right = gui.add_button("Right", icon=viser.Icon.ARROW_RIGHT, hint="hold; key L")
+            self.gui_reverse = gui.add_button("Reverse", icon=viser.Icon.ARROW_DOWN, hint="hold; key K")
             self.gui_speed = gui.add_slider("Top speed", 0.2, 1.0, 0.1, self.speed_fraction,
                                             hint="fraction of the chair's fastest speed")
             self.gui_assist = gui.add_checkbox("Safety assist", False,
@@ -267,10 +269,10 @@ class Session:
                              "forward-left/right, **space** stop. Or drag the puck beside the floor.")
         rank = gui.add_folder("Rank", order=5)
         with rank:
-            self.gui_rate_run = gui.add_dropdown("Rate run", ["no successful run yet"])
+            self.gui_rate_run: Any = gui.add_dropdown("Rate run", ["no successful run yet"])
             self.gui_rating = gui.add_button_group("Felt safety", [str(r) for r in RATINGS],
                                                    hint="1 = far too close for me, 5 = relaxed")
-            self.gui_comfort = gui.add_button_group(
+            self.gui_comfort: Any = gui.add_button_group(
                 "Too close for me below", ["none", *[str(r) for r in RATINGS[1:]]],
                 hint="runs rated below this felt too close (semisafe)")
             self.gui_runs = gui.add_markdown("No runs yet.")
@@ -283,17 +285,17 @@ class Session:
                 "blue by reward. Red dots: blamed failure samples; white: exonerated.")
         replay = gui.add_folder("Replay", order=7, expand_by_default=False)
         with replay:
-            self.gui_replay_run = gui.add_dropdown("Replay run", ["no run yet"])
-            self.gui_replay = gui.add_button("Replay", icon="player-play")
-            self.gui_replay_stop = gui.add_button("Stop replay", icon="player-stop")
+            self.gui_replay_run: Any = gui.add_dropdown("Replay run", ["no run yet"])
+            self.gui_replay = gui.add_button("Replay", icon=viser.Icon.PLAYER_PLAY)
+            self.gui_replay_stop = gui.add_button("Stop replay", icon=viser.Icon.PLAYER_STOP)
         files = gui.add_folder("Files", order=8, expand_by_default=False)
         with files:
-            self.gui_download_data = gui.add_button("Download dataset", icon="download")
-            self.gui_download_model = gui.add_button("Download model", icon="download")
-            self.gui_upload = gui.add_upload_button("Upload dataset", icon="upload",
+            self.gui_download_data = gui.add_button("Download dataset", icon=viser.Icon.DOWNLOAD)
+            self.gui_download_model = gui.add_button("Download model", icon=viser.Icon.DOWNLOAD)
+            self.gui_upload = gui.add_upload_button("Upload dataset", icon=viser.Icon.UPLOAD,
                                                     mime_type="application/json")
-            self.gui_examples = gui.add_button("Load example runs", icon="wand")
-        self.gui_logout = gui.add_button("Switch profile", order=9, icon="logout")
+            self.gui_examples = gui.add_button("Load example runs", icon=viser.Icon.WAND)
+        self.gui_logout = gui.add_button("Switch profile", order=9, icon=viser.Icon.LOGOUT)
         self._gui_main = [*top, drive, rank, layers, replay, files, self.gui_logout]
         self._wire_main()
 
@@ -320,7 +322,7 @@ class Session:
         on(self.gui_rating, self._rate_clicked, kind="on_click")
         on(self.gui_comfort, self._comfort_clicked, kind="on_click")
         for layer, box in self.gui_layers.items():
-            on(box, lambda v, layer=layer: self.scene.set_layer(layer, bool(v)))
+            on(box, functools.partial(self._layer_switched, layer))
         on(self.gui_replay, lambda _: self.start_replay(), kind="on_click")
         on(self.gui_replay_stop, lambda _: self.stop_replay(), kind="on_click")
         on(self.gui_download_data, lambda _: self.download_dataset(), kind="on_click")
@@ -329,11 +331,13 @@ class Session:
         on(self.gui_examples, lambda _: self.load_examples(), kind="on_click")
         on(self.gui_logout, lambda _: self._logout(), kind="on_click")
 
-        for button, direction in ((self.gui_forward, "forward"), (self.gui_reverse, "reverse"),
-                                  (self.gui_left, "left"), (self.gui_right, "right")):
-            self._wire_pad(button, direction)  # type: ignore[arg-type]
+        pad: tuple[tuple[viser.GuiButtonHandle, Direction], ...] = (
+            (self.gui_forward, "forward"), (self.gui_reverse, "reverse"),
+            (self.gui_left, "left"), (self.gui_right, "right"))
+        for button, direction in pad:
+            self._wire_pad(button, direction)
         for label, key, directions in HOTKEYS:
-            command = self.gui.add_command(label, hotkey=key)  # type: ignore[arg-type]
+            command = self.gui.add_command(label, hotkey=key)
             command.on_trigger(self._key_handler(directions))
             self._commands.append(command)
         stop = self.gui.add_command("Stop the chair", hotkey=STOP_HOTKEY)
@@ -343,6 +347,9 @@ class Session:
 
         stop.on_trigger(stop_now)
         self._commands.append(stop)
+
+    def _layer_switched(self, layer: str, visible: object) -> None:
+        self.scene.set_layer(layer, bool(visible))
 
     def _wire_pad(self, button: viser.GuiButtonHandle, direction: Direction) -> None:
         async def held(_: object) -> None:
@@ -700,10 +707,10 @@ class Session:
             self.scene.draw_correction(None, None)
             return
         dynamics = self.config.dynamics()
-        t = np.linspace(0.0, 1.5, 16)[:, None]
+        t: Any = np.linspace(0.0, 1.5, 16)  # Unicycle.step takes one dt per row
         x = np.broadcast_to(pose, (len(t), 3))
-        asked = dynamics.step(x, np.broadcast_to(result.u_nominal, (len(t), 2)), t[:, 0])
-        applied = dynamics.step(x, np.broadcast_to(result.u, (len(t), 2)), t[:, 0])
+        asked = dynamics.step(x, np.broadcast_to(result.u_nominal, (len(t), 2)), t)
+        applied = dynamics.step(x, np.broadcast_to(result.u, (len(t), 2)), t)
         self.scene.draw_correction(asked, applied)
 
     # ==== replay =========================================================================

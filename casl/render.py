@@ -51,8 +51,8 @@ def floor_grid(bounds: Sequence[float], resolution: float, *, max_cells: int = 2
     step = max(float(resolution), float(np.sqrt(width * depth / max_cells)))
     nx = max(2, int(np.ceil(width / step)))
     ny = max(2, int(np.ceil(depth / step)))
-    xs = xmin + (np.arange(nx) + 0.5) * (width / nx)
-    ys = ymin + (np.arange(ny) + 0.5) * (depth / ny)
+    xs = xmin + (np.arange(nx, dtype=np.float64) + 0.5) * (width / nx)
+    ys = ymin + (np.arange(ny, dtype=np.float64) + 0.5) * (depth / ny)
     return xs, ys
 
 
