@@ -184,8 +184,11 @@ class Session:
         self._on(self.gui_open, lambda _: self._open_clicked(), kind="on_click")
 
     def _open_clicked(self) -> None:
-        name = self.gui_name.value.strip()
-        pin = self.gui_pin.value or None
+        with self._actions:  # a double click must not open the profile twice
+            if self.hub is None and self.mode == "login":
+                self._open(self.gui_name.value.strip(), self.gui_pin.value or None)
+
+    def _open(self, name: str, pin: str | None) -> None:
         store = self.app.store
         created = False
         try:

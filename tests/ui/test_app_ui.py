@@ -320,3 +320,15 @@ def test_dragging_the_joystick_drives_forward_and_letting_go_stops(page: Page, c
     moved = session.sim.state[:2] - x0[:2]
     assert moved @ np.array([np.cos(x0[2]), np.sin(x0[2])]) > 0.3
     assert session.drive.command() == (0.0, 0.0)
+
+
+def test_switch_profile_goes_back_to_the_profile_screen_and_forgets_the_tab(page: Page, casl_app: CaslApp):
+    name = unique("Leaver")
+    open_profile(page, name)
+    expect_text(page, f"Profile: {name}")
+    page.get_by_role("button", name="Switch profile").click()
+    expect(page.get_by_role("button", name="Open profile")).to_be_visible()
+    expect(page.get_by_text(f"Profile: {name}")).to_have_count(0)
+    page.reload()
+    expect(page.get_by_role("button", name="Open profile")).to_be_visible()
+    expect(page.get_by_text("Welcome back")).to_have_count(0)
