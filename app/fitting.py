@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import multiprocessing
+import os
 import threading
 import time
 from collections.abc import Callable, Hashable
@@ -115,6 +116,19 @@ def compute(dataset: Dataset, config: FitConfig, bounds: tuple[float, float, flo
         fit_time=result.build_time + result.solve_time,
         draw_time=time.perf_counter() - t0,
     )
+
+
+def _exit_with_parent(parent: int) -> None:
+    """In the solver process: exit when the server process is gone (even after a SIGKILL, which
+    leaves no chance to shut the pool down), instead of lingering as an orphan."""
+
+    def watch() -> None:
+        while True:
+            time.sleep(1.0)
+            if os.getppid() != parent:
+                os._exit(0)
+
+    threading.Thread(target=watch, name="casl-fit-parent-watch", daemon=True).start()
 
 
 def _warm_up() -> bool:
@@ -269,7 +283,8 @@ class FitService:
         with self._cond:
             if self._pool is None:
                 self._pool = ProcessPoolExecutor(
-                    max_workers=1, mp_context=multiprocessing.get_context("spawn")
+                    max_workers=1, mp_context=multiprocessing.get_context("spawn"),
+                    initializer=_exit_with_parent, initargs=(os.getpid(),),
                 )
             return self._pool
 
