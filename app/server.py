@@ -246,6 +246,7 @@ class CaslApp:
 def main(host: str = "127.0.0.1", port: int = 8080, db: str | Path | None = None) -> None:
     """Serve the app until Ctrl-C (``casl serve`` and ``python -m app``)."""
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    logging.getLogger("websockets").setLevel(logging.WARNING)  # one line per connection otherwise
     app = CaslApp(host=host, port=port, db=db)
     print(f"CASL is running at {app.url}  (database {app.store.path}; Ctrl-C stops it)", flush=True)
     try:
