@@ -279,13 +279,15 @@ def scripted_dataset(
     """:func:`scripted_runs` as a unicycle ``casl.dataset/v1`` dataset (the chair's dynamics)."""
     cfg = config or WheelchairConfig()
     runs = scripted_runs(world, n_runs=n_runs, seed=seed, styles=styles, config=cfg)
-    return Dataset(
-        dynamics="unicycle",
-        dynamics_params=cfg.dynamics().params(),
-        dt=runs[0].dt if runs else 0.05,
-        demonstrations=runs,
-        world=world.name,
-        seed=seed,
+    return Dataset.model_validate(
+        {
+            "dynamics": "unicycle",
+            "dynamics_params": cfg.dynamics().params(),
+            "dt": (runs[0].dt if runs else None) or 0.05,
+            "demonstrations": runs,
+            "world": world.name,  # extra fields the format keeps
+            "seed": seed,
+        }
     )
 
 

@@ -53,7 +53,7 @@ from casl.errors import InvalidWorld
 from casl.files import read_json, write_json
 from casl.kernel import Array
 
-WORLD_FORMAT = "casl.world/v1"
+WORLD_FORMAT: Literal["casl.world/v1"] = "casl.world/v1"
 WORLDS_DIR = Path(__file__).resolve().parent.parent / "static" / "worlds"
 
 Point = tuple[float, float]

@@ -63,10 +63,11 @@ class ControlAffine(ABC):
         """``u`` projected onto the input box."""
         return np.clip(np.asarray(u, dtype=float), self.u_min, self.u_max)
 
-    def step(self, x: ArrayLike, u: ArrayLike, dt: float) -> Array:
-        """State after ``dt`` seconds with ``u`` held constant (explicit Euler unless overridden)."""
+    def step(self, x: ArrayLike, u: ArrayLike, dt: float | Array) -> Array:
+        """State after ``dt`` seconds with ``u`` held constant (explicit Euler unless overridden);
+        ``dt`` may be one step per row of ``x``."""
         x = np.asarray(x, dtype=float)
-        return x + dt * self.xdot(x, u)
+        return x + np.asarray(dt, dtype=float)[..., None] * self.xdot(x, u)
 
     def params(self) -> dict[str, object]:
         """Parameters that rebuild this model with :func:`casl.dynamics.make_dynamics`."""

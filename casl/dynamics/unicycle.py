@@ -66,7 +66,7 @@ class Unicycle(ControlAffine):
         b[..., 1, 0], b[..., 1, 1] = s, ahead * c
         return np.zeros((*x.shape[:-1], 2)), b
 
-    def step(self, x: ArrayLike, u: ArrayLike, dt: float) -> Array:
+    def step(self, x: ArrayLike, u: ArrayLike, dt: float | Array) -> Array:
         """Exact integration for ``u`` held over ``dt`` (arc of a circle; a line when omega ~ 0)."""
         x = np.asarray(x, dtype=float)
         u = np.asarray(u, dtype=float)

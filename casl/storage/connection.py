@@ -120,3 +120,10 @@ class Connections:
                     conn.close()
             self._open.clear()
         self._local = threading.local()
+
+
+def inserted_id(cursor: sqlite3.Cursor) -> int:
+    """The row id an ``INSERT`` just made (sqlite3 types it optional; after an insert it is set)."""
+    if cursor.lastrowid is None:
+        raise RuntimeError("the INSERT made no row")
+    return int(cursor.lastrowid)

@@ -29,6 +29,7 @@ from casl.storage import labels, pins
 from casl.storage import models as stored_models
 from casl.storage import ranking as rankings
 from casl.storage.checks import int64, token, write_atomically
+from casl.storage.connection import inserted_id
 from casl.storage.records import (
     RUN_COLUMNS,
     Ranking,
@@ -92,7 +93,7 @@ class ProfileStore:
                 "INSERT INTO sessions (profile_id, world, started) VALUES (?, ?, ?)",
                 [self.id, world, self._store.now()],
             )
-            return int(cursor.lastrowid)
+            return inserted_id(cursor)
 
     def end_session(self, session_id: int) -> None:
         """Mark a session ended (again: no change)."""
@@ -209,7 +210,7 @@ class ProfileStore:
         cursor = db.execute(
             f"INSERT INTO demonstrations ({columns}) VALUES ({marks})", list(record.values())
         )
-        run_id = int(cursor.lastrowid)
+        run_id = inserted_id(cursor)
         if given is None:
             name, n = f"run-{run_id}", 1
             while self._name_taken(db, name):
@@ -367,11 +368,11 @@ class ProfileStore:
                     demonstration=clash[0],
                     field="id",
                 )
-            import_id = int(
+            import_id = inserted_id(
                 db.execute(
                     "INSERT INTO imports (profile_id, created, source, n_runs) VALUES (?, ?, ?, ?)",
                     [self.id, self._store.now(), source, len(names)],
-                ).lastrowid
+                )
             )
             return [
                 self._insert(
