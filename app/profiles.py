@@ -313,7 +313,7 @@ class ProfileHub:
                 result = product.result
                 try:
                     self.store.save_model(result if result is not None else product.model,
-                                          run_ids=outcome.job.context)
+                                          run_ids=outcome.job.context, world=world.name)
                 except CaslError as exc:
                     log.warning("could not store the model of %s: %s", self.name, exc)
                 with self._lock:

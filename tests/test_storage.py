@@ -53,7 +53,9 @@ def store(tmp_path: Path, clock: FakeClock):
         yield s
 
 
-def arrays(rng: np.random.Generator, k: int = 50, n: int = 3, m: int = 2) -> tuple[np.ndarray, np.ndarray]:
+def arrays(
+    rng: np.random.Generator, k: int = 50, n: int = 3, m: int = 2
+) -> tuple[np.ndarray, np.ndarray]:
     return rng.normal(size=(k, n)), rng.normal(size=(k, m))
 
 
@@ -75,8 +77,15 @@ def test_connection_uses_wal_foreign_keys_full_sync_and_busy_timeout(store: Stor
     assert db.execute("PRAGMA foreign_keys").fetchone()[0] == 1
     assert db.execute("PRAGMA synchronous").fetchone()[0] == 2
     assert db.execute("PRAGMA busy_timeout").fetchone()[0] == 30_000
-    assert {"profiles", "sessions", "demonstrations", "samples", "models", "ranking_history",
-            "imports"} <= set(db.table_names())
+    assert {
+        "profiles",
+        "sessions",
+        "demonstrations",
+        "samples",
+        "models",
+        "ranking_history",
+        "imports",
+    } <= set(db.table_names())
 
 
 def test_power_safe_off_trades_the_fsync_for_normal_sync(tmp_path: Path):
@@ -88,7 +97,7 @@ def test_reopening_applies_no_migration_twice(tmp_path: Path):
     Store(tmp_path / "a.db").close()
     with Store(tmp_path / "a.db") as again:
         rows = list(again._db().query("SELECT name FROM _sqlite_migrations"))
-    assert [r["name"] for r in rows] == ["m001_initial"]
+    assert [r["name"] for r in rows] == ["m001_initial", "m002_model_world"]
 
 
 def test_default_db_path_honours_casl_db_then_xdg(monkeypatch: pytest.MonkeyPatch, tmp_path: Path):
@@ -124,7 +133,9 @@ def sample_pairs(draw: st.DrawFn) -> tuple[np.ndarray, np.ndarray]:
     return states, controls
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 @given(pair=sample_pairs())
 def test_samples_round_trip_bit_for_bit(store: Store, pair: tuple[np.ndarray, np.ndarray]):
     profile = store.open_profile(store.create_profile(f"p{len(store.list_profiles())}").name)
@@ -138,7 +149,9 @@ def test_samples_round_trip_bit_for_bit(store: Store, pair: tuple[np.ndarray, np
 
 
 tokens = st.text(alphabet="abcxyz019_.-", min_size=1, max_size=12)
-json_values = st.one_of(st.none(), st.booleans(), st.integers(-(2**70), 2**70), finite, st.text(max_size=8))
+json_values = st.one_of(
+    st.none(), st.booleans(), st.integers(-(2**70), 2**70), finite, st.text(max_size=8)
+)
 
 
 @st.composite
@@ -150,10 +163,16 @@ def datasets(draw: st.DrawFn) -> casl.Dataset:
         reward = base + draw(st.floats(0, 0.49)) * (-1 if label == "failure" else 1)
         states, controls = draw(sample_pairs().filter(lambda p: p[0].shape[1] == 3))
         fields = {
-            "id": f"d{j}-" + draw(tokens), "label": label, "reward": reward, "states": states,
-            "controls": controls, "dt": draw(st.one_of(st.none(), st.floats(1e-4, 10))),
+            "id": f"d{j}-" + draw(tokens),
+            "label": label,
+            "reward": reward,
+            "states": states,
+            "controls": controls,
+            "dt": draw(st.one_of(st.none(), st.floats(1e-4, 10))),
             "rank": draw(st.one_of(st.none(), st.integers(-(2**63) + 1, 2**63 - 1))),
-            "outcome": draw(st.one_of(st.none(), st.text(min_size=1, max_size=20).filter(str.isprintable))),
+            "outcome": draw(
+                st.one_of(st.none(), st.text(min_size=1, max_size=20).filter(str.isprintable))
+            ),
             "metadata": draw(st.dictionaries(st.text(max_size=5), json_values, max_size=3)),
         }
         if draw(st.booleans()):
@@ -167,14 +186,22 @@ def same_data(a: casl.Dataset, b: casl.Dataset) -> None:
     assert len(a.demonstrations) == len(b.demonstrations)
     for x, y in zip(a.demonstrations, b.demonstrations, strict=True):
         assert (x.id, x.label, x.reward, x.rank, x.outcome, x.metadata) == (
-            y.id, y.label, y.reward, y.rank, y.outcome, y.metadata)
+            y.id,
+            y.label,
+            y.reward,
+            y.rank,
+            y.outcome,
+            y.metadata,
+        )
         assert x.states.tobytes() == y.states.tobytes()
         assert x.controls.tobytes() == y.controls.tobytes()
         assert a.dt_of(x) == b.dt_of(y)
         assert x.model_extra == y.model_extra
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 @given(dataset=datasets())
 def test_import_then_export_gives_the_same_data(store: Store, dataset: casl.Dataset):
     profile = store.open_profile(store.create_profile(f"p{len(store.list_profiles())}").name)
@@ -184,11 +211,15 @@ def test_import_then_export_gives_the_same_data(store: Store, dataset: casl.Data
     same_data(casl.Dataset.from_json_dict(json.loads(json.dumps(exported.to_json_dict()))), dataset)
 
 
-def test_paper_dataset_file_round_trips_exactly(store: Store, paper_data: casl.Dataset, tmp_path: Path):
+def test_paper_dataset_file_round_trips_exactly(
+    store: Store, paper_data: casl.Dataset, tmp_path: Path
+):
     profile = store.open_profile(store.create_profile("paper").name)
     profile.import_dataset(paper_data)
     profile.export_dataset(tmp_path / "out.json")
-    assert json.loads((tmp_path / "out.json").read_text()) == json.loads(json.dumps(paper_data.to_json_dict()))
+    assert json.loads((tmp_path / "out.json").read_text()) == json.loads(
+        json.dumps(paper_data.to_json_dict())
+    )
 
 
 # --- crashes ----------------------------------------------------------------------------------
@@ -201,19 +232,34 @@ def _import_until_killed(path: str, base: list[casl.Demonstration], tag: str, pi
     pipe.send("ready")
     for batch in range(10**6):
         demos = [d.model_copy(update={"id": f"{tag}.{batch}.{j}"}) for j, d in enumerate(base)]
-        dataset = casl.Dataset.model_construct(dynamics="unicycle", dynamics_params={}, dt=0.05,
-                                               demonstrations=demos, format="casl.dataset/v1")
+        dataset = casl.Dataset.model_construct(
+            dynamics="unicycle",
+            dynamics_params={},
+            dt=0.05,
+            demonstrations=demos,
+            format="casl.dataset/v1",
+        )
         pipe.send(("begin", batch))
         profile.import_dataset(dataset, source=f"{tag}.{batch}")
         pipe.send(("commit", batch))
 
 
-def test_sigkill_during_imports_leaves_each_import_whole_or_absent(tmp_path: Path, rng: np.random.Generator):
+def test_sigkill_during_imports_leaves_each_import_whole_or_absent(
+    tmp_path: Path, rng: np.random.Generator
+):
     path = str(tmp_path / "killed.db")
     with Store(path) as s:
         s.create_profile("writer")
-    base = [casl.Demonstration(id=str(j), label="safe", reward=1.0, states=rng.normal(size=(400, 3)),
-                               controls=rng.normal(size=(400, 2))) for j in range(RUNS_PER_IMPORT)]
+    base = [
+        casl.Demonstration(
+            id=str(j),
+            label="safe",
+            reward=1.0,
+            states=rng.normal(size=(400, 3)),
+            controls=rng.normal(size=(400, 2)),
+        )
+        for j in range(RUNS_PER_IMPORT)
+    ]
     ctx = multiprocessing.get_context("fork")
     kills, mid_import, committed = 0, 0, {}
     random.seed(0)
@@ -239,10 +285,13 @@ def test_sigkill_during_imports_leaves_each_import_whole_or_absent(tmp_path: Pat
             per_import = db.execute(
                 "SELECT i.source, i.n_runs, count(d.id), sum(length(x.states) = 400 * 3 * 8) FROM imports i "
                 "LEFT JOIN demonstrations d ON d.import_id = i.id "
-                "LEFT JOIN samples x ON x.demonstration_id = d.id GROUP BY i.id").fetchall()
+                "LEFT JOIN samples x ON x.demonstration_id = d.id GROUP BY i.id"
+            ).fetchall()
             for source, n_runs, n, whole in per_import:
                 assert n_runs == n == whole == RUNS_PER_IMPORT, source
-            stray = db.execute("SELECT count(*) FROM demonstrations WHERE import_id IS NULL").fetchone()
+            stray = db.execute(
+                "SELECT count(*) FROM demonstrations WHERE import_id IS NULL"
+            ).fetchone()
             assert stray[0] == 0
             sources = {row[0] for row in per_import}
             for tag, batches in committed.items():  # every import the child saw commit is there
@@ -267,8 +316,13 @@ def test_four_writer_threads_lose_nothing(store: Store, rng: np.random.Generator
         try:
             start.wait()
             for _ in range(25):
-                run = profile.add_run(pairs[index], outcome="goal", session_id=session, dt=0.05,
-                                      metadata={"thread": index})
+                run = profile.add_run(
+                    pairs[index],
+                    outcome="goal",
+                    session_id=session,
+                    dt=0.05,
+                    metadata={"thread": index},
+                )
                 stored.append(run.id)
         except BaseException as exc:
             errors.append(exc)
@@ -282,7 +336,9 @@ def test_four_writer_threads_lose_nothing(store: Store, rng: np.random.Generator
         except BaseException as exc:
             errors.append(exc)
 
-    threads = [threading.Thread(target=write, args=(i,)) for i in range(4)] + [threading.Thread(target=read)]
+    threads = [threading.Thread(target=write, args=(i,)) for i in range(4)] + [
+        threading.Thread(target=read)
+    ]
     for t in threads:
         t.start()
     for t in threads:
@@ -315,7 +371,9 @@ def test_threads_creating_profiles_and_wrong_pins_at_once(store: Store):
         t.join()
     assert errors == []
     assert len(store.list_profiles()) == 21
-    failures = store._db().execute("SELECT pin_failures FROM profiles WHERE name = 'target'").fetchone()[0]
+    failures = (
+        store._db().execute("SELECT pin_failures FROM profiles WHERE name = 'target'").fetchone()[0]
+    )
     assert failures == 4  # every wrong attempt counted, none lost to a race
 
 
@@ -343,7 +401,9 @@ def test_two_processes_writing_at_once_lose_nothing(tmp_path: Path, rng: np.rand
 # --- isolation --------------------------------------------------------------------------------
 
 
-def test_one_profile_never_sees_another_profiles_rows(store: Store, rng: np.random.Generator, paper_fit):
+def test_one_profile_never_sees_another_profiles_rows(
+    store: Store, rng: np.random.Generator, paper_fit
+):
     a = store.open_profile(store.create_profile("anna").name)
     b = store.open_profile(store.create_profile("ben").name)
     a_run = a.add_run(arrays(rng), outcome="goal", dt=0.1, world="corridor")
@@ -357,8 +417,13 @@ def test_one_profile_never_sees_another_profiles_rows(store: Store, rng: np.rand
     assert [d.id for d in a.dataset().demonstrations] == [a_run.name]
     assert a.sessions() == [] and a.models() == [] and a.latest_model() is None
     assert a.ranking().kind is None and a.ranking_history() == []
-    for call in (lambda: a.samples(b_run.id), lambda: a.run(b_run.id), lambda: a.delete_run(b_run.id),
-                 lambda: a.set_ranking([b_run.id]), lambda: a.set_ratings({b_run.id: 1}, 1)):
+    for call in (
+        lambda: a.samples(b_run.id),
+        lambda: a.run(b_run.id),
+        lambda: a.delete_run(b_run.id),
+        lambda: a.set_ranking([b_run.id]),
+        lambda: a.set_ratings({b_run.id: 1}, 1),
+    ):
         with pytest.raises(RunNotFound):
             call()
     with pytest.raises(SessionNotFound):
@@ -374,7 +439,8 @@ def test_one_profile_never_sees_another_profiles_rows(store: Store, rng: np.rand
         store._db().execute(
             "INSERT INTO demonstrations (profile_id, session_id, name, dynamics, failed, dt, n_samples, "
             "state_dim, control_dim, created) VALUES (?, ?, 'x', 'unicycle', 0, 0.1, 2, 3, 2, 'now')",
-            [a.id, b_session])
+            [a.id, b_session],
+        )
 
     store.delete_profile("anna")
     assert [r.id for r in b.runs()] == [b_run.id, b_fail.id]
@@ -389,7 +455,9 @@ def test_a_handle_is_only_made_by_open_profile(store: Store):
         casl.ProfileStore(store, info.id, info.name)
 
 
-def test_a_handle_on_a_deleted_and_recreated_name_stays_dead(store: Store, rng: np.random.Generator):
+def test_a_handle_on_a_deleted_and_recreated_name_stays_dead(
+    store: Store, rng: np.random.Generator
+):
     old = store.open_profile(store.create_profile("carl").name)
     store.delete_profile("carl")
     new = store.open_profile(store.create_profile("carl").name)
@@ -427,7 +495,9 @@ def test_right_pin_opens_wrong_or_missing_pin_does_not(store: Store):
     assert store.profile_info("fay").has_pin
 
 
-def test_repeated_wrong_pins_lock_the_profile_for_a_while_across_restarts(tmp_path: Path, clock: FakeClock):
+def test_repeated_wrong_pins_lock_the_profile_for_a_while_across_restarts(
+    tmp_path: Path, clock: FakeClock
+):
     path = tmp_path / "locks.db"
     store = Store(path, clock=clock)
     store.create_profile("gus", pin="1111")
@@ -474,9 +544,26 @@ def test_set_pin_changes_and_removes_the_pin(store: Store):
 # --- hostile and malformed input -------------------------------------------------------------
 
 HOSTILE_NAMES = [
-    "'; DROP TABLE profiles; --", "Robert'); DELETE FROM demonstrations;--", "<script>alert(1)</script>",
-    '<img src=x onerror="alert(1)">', "a&amp;b", "", " ", " lead", "trail ", "a" * 41, "bob\x00",
-    "bob\nbob", "../../etc/passwd", "a\u202eb", "back\\slash", "semi;colon", "100%", 42, None, b"bytes",
+    "'; DROP TABLE profiles; --",
+    "Robert'); DELETE FROM demonstrations;--",
+    "<script>alert(1)</script>",
+    '<img src=x onerror="alert(1)">',
+    "a&amp;b",
+    "",
+    " ",
+    " lead",
+    "trail ",
+    "a" * 41,
+    "bob\x00",
+    "bob\nbob",
+    "../../etc/passwd",
+    "a\u202eb",
+    "back\\slash",
+    "semi;colon",
+    "100%",
+    42,
+    None,
+    b"bytes",
 ]
 
 
@@ -520,7 +607,9 @@ def test_names_are_unique_ignoring_case_and_unicode_form(store: Store):
         ({"dynamics_params": {"lookahead": -1}}, "dynamics_params"),
     ],
 )
-def test_bad_run_fields_are_refused_naming_the_field(store: Store, rng: np.random.Generator, kwargs, field):
+def test_bad_run_fields_are_refused_naming_the_field(
+    store: Store, rng: np.random.Generator, kwargs, field
+):
     profile = store.open_profile(store.create_profile("jo").name)
     args = {"outcome": "goal", "dt": 0.1, **kwargs}
     with pytest.raises(InvalidDemonstration) as err:
@@ -554,12 +643,31 @@ def test_huge_finite_numbers_are_stored_exactly(store: Store):
     assert profile.run(run.id).clearance == 1e300
 
 
-def test_an_import_failing_at_its_last_run_stores_nothing(store: Store, rng: np.random.Generator, tmp_path: Path):
+def test_an_import_failing_at_its_last_run_stores_nothing(
+    store: Store, rng: np.random.Generator, tmp_path: Path
+):
     profile = store.open_profile(store.create_profile("max").name)
-    demos = [casl.Demonstration(id=f"d{j}", label="safe", reward=1.0, states=rng.normal(size=(20, 3)),
-                                controls=rng.normal(size=(20, 2)), rank=j) for j in range(3)]
-    demos.append(casl.Demonstration(id="huge", label="safe", reward=1.0, states=np.zeros((2, 3)),
-                                    controls=np.zeros((2, 2)), rank=2**70))
+    demos = [
+        casl.Demonstration(
+            id=f"d{j}",
+            label="safe",
+            reward=1.0,
+            states=rng.normal(size=(20, 3)),
+            controls=rng.normal(size=(20, 2)),
+            rank=j,
+        )
+        for j in range(3)
+    ]
+    demos.append(
+        casl.Demonstration(
+            id="huge",
+            label="safe",
+            reward=1.0,
+            states=np.zeros((2, 3)),
+            controls=np.zeros((2, 2)),
+            rank=2**70,
+        )
+    )
     before = dump(tmp_path / "casl.db")
     with pytest.raises(InvalidDemonstration) as err:
         profile.import_dataset(casl.Dataset(dynamics="unicycle", dt=0.1, demonstrations=demos))
@@ -583,7 +691,9 @@ def labels(profile) -> dict[str, tuple[str, float]]:
     return {d.id: (d.label, d.reward) for d in profile.dataset().demonstrations}
 
 
-def test_ranking_orders_rewards_and_the_threshold_makes_semisafe(store: Store, rng: np.random.Generator):
+def test_ranking_orders_rewards_and_the_threshold_makes_semisafe(
+    store: Store, rng: np.random.Generator
+):
     p = store.open_profile(store.create_profile("olga").name)
     runs = [p.add_run(arrays(rng), outcome="goal", dt=0.1, clearance=c) for c in (0.5, 0.1, 0.3)]
     crash = p.add_run(arrays(rng), outcome="collision", dt=0.1)
@@ -592,7 +702,10 @@ def test_ranking_orders_rewards_and_the_threshold_makes_semisafe(store: Store, r
     assert got[runs[1].name] == ("semisafe", 0.1)
     assert got[runs[2].name] == got[runs[0].name] == ("safe", 1.5)
     assert got[crash.name] == ("failure", -0.5)
-    assert p.ranking().order == ((runs[1].id,), (runs[0].id, runs[2].id))  # a group lists ids in order
+    assert p.ranking().order == (
+        (runs[1].id,),
+        (runs[0].id, runs[2].id),
+    )  # a group lists ids in order
     assert [d.rank for d in p.dataset().demonstrations] == [1, 0, 1, None]
     with pytest.raises(InvalidConfig, match="only successful runs"):
         p.set_ranking([crash.id])
@@ -605,7 +718,10 @@ def test_ranking_orders_rewards_and_the_threshold_makes_semisafe(store: Store, r
 def test_unranked_runs_are_placed_by_minimum_clearance(store: Store, rng: np.random.Generator):
     p = store.open_profile(store.create_profile("pat").name)
     low, high = (p.add_run(arrays(rng), outcome="goal", dt=0.1, clearance=c) for c in (0.1, 0.9))
-    assert labels(p) == {low.name: ("safe", 0.1), high.name: ("safe", 1.5)}  # no ranking: by clearance
+    assert labels(p) == {
+        low.name: ("safe", 0.1),
+        high.name: ("safe", 1.5),
+    }  # no ranking: by clearance
     p.set_ranking([low.id, high.id], comfortable_from=1)
     middle = p.add_run(arrays(rng), outcome="goal", dt=0.1, clearance=0.5)
     unknown = p.add_run(arrays(rng), outcome="goal", dt=0.1)
@@ -616,7 +732,9 @@ def test_unranked_runs_are_placed_by_minimum_clearance(store: Store, rng: np.ran
     assert got[high.name] == ("safe", 1.5)
 
 
-def test_deleting_a_ranked_run_keeps_the_others_order_and_threshold(store: Store, rng: np.random.Generator):
+def test_deleting_a_ranked_run_keeps_the_others_order_and_threshold(
+    store: Store, rng: np.random.Generator
+):
     p = store.open_profile(store.create_profile("quin").name)
     a, b, c = (p.add_run(arrays(rng), outcome="goal", dt=0.1) for _ in range(3))
     p.set_ranking([a.id, b.id, c.id], comfortable_from=2)
@@ -677,7 +795,9 @@ def test_sessions_give_their_world_to_their_runs(store: Store, rng: np.random.Ge
     assert session["ended"] is not None and session["n_runs"] == 1
 
 
-def test_fit_stores_a_model_that_evaluates_like_the_fitted_one(store: Store, paper_data: casl.Dataset):
+def test_fit_stores_a_model_that_evaluates_like_the_fitted_one(
+    store: Store, paper_data: casl.Dataset
+):
     p = store.open_profile(store.create_profile("vic").name)
     p.import_dataset(paper_data)
     result, stored = p.fit()
@@ -688,3 +808,32 @@ def test_fit_stores_a_model_that_evaluates_like_the_fitted_one(store: Store, pap
     points = np.random.default_rng(1).random((50, 2))
     assert np.array_equal(p.latest_model().h(points), result.model.h(points))
     assert [m.id for m in p.models()] == [stored.id]
+
+
+def test_latest_model_can_be_asked_per_world(store: Store, paper_data: casl.Dataset):
+    p = store.open_profile(store.create_profile("wes").name)
+    result = casl.fit(paper_data)
+    first = p.save_model(result, world="doorway")
+    second = p.save_model(result.model, world="paper")
+    assert (first.world, second.world) == ("doorway", "paper")
+    assert p.latest_model("doorway") is not None and p.latest_model("cluttered") is None
+    assert [m.world for m in p.models()] == ["doorway", "paper"]
+    with pytest.raises(StorageError, match="no model for world 'cluttered'"):
+        p.export_model(store.path.parent / "m.json", world="cluttered")
+
+
+def test_a_database_from_before_model_worlds_opens_and_keeps_its_models(tmp_path: Path, paper_data):
+    from sqlite_utils import Database
+    from sqlite_utils.migrations import Migrations
+
+    from casl.storage import m001_initial
+
+    path = tmp_path / "old.db"
+    old = Migrations("casl")
+    old()(m001_initial)
+    old.apply(Database(path))
+    with Store(path) as s:
+        p = s.open_profile(s.create_profile("old timer").name)
+        p.save_model(casl.fit(paper_data))
+        assert p.models()[0].world is None
+        assert p.latest_model() is not None and p.latest_model("paper") is None

@@ -31,8 +31,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run_list)
     p = actions.add_parser("create", help="create a profile")
     p.add_argument("name", metavar="NAME")
-    p.add_argument("--pin", action="store_true",
-                   help=f"protect it with a PIN (asked on the terminal, or ${PIN_ENV})")
+    p.add_argument(
+        "--pin",
+        action="store_true",
+        help=f"protect it with a PIN (asked on the terminal, or ${PIN_ENV})",
+    )
     _add_db(p)
     p.set_defaults(func=run_create)
     p = actions.add_parser("delete", help="delete a profile and all its runs and models")
@@ -40,7 +43,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     _add_db(p)
     p.set_defaults(func=run_delete)
 
-    p = sub.add_parser("import", help="import a casl.dataset/v1 file into a profile (all or nothing)")
+    p = sub.add_parser(
+        "import", help="import a casl.dataset/v1 file into a profile (all or nothing)"
+    )
     p.add_argument("file", metavar="FILE")
     p.add_argument("--profile", required=True, metavar="NAME")
     _add_db(p)
@@ -50,14 +55,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--profile", required=True, metavar="NAME")
     p.add_argument("-o", "--output", required=True, metavar="FILE")
     p.add_argument("--model", action="store_true", help="export the latest model (casl.model/v1)")
-    p.add_argument("--world", help="only the runs of this world")
+    p.add_argument(
+        "--world", help="only the runs (or, with --model, the latest model) of this world"
+    )
     _add_db(p)
     p.set_defaults(func=run_export)
 
 
 def _add_db(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--db", metavar="PATH",
-                        help=f"SQLite database (default: $CASL_DB or {default_db_path()})")
+    parser.add_argument(
+        "--db", metavar="PATH", help=f"SQLite database (default: $CASL_DB or {default_db_path()})"
+    )
 
 
 def _store(args: argparse.Namespace) -> Store:
@@ -88,7 +96,9 @@ def run_list(args: argparse.Namespace) -> int:
         for p in profiles:
             pin = "yes" if p.has_pin else "no"
             locked = "  (locked)" if p.locked_until is not None else ""
-            print(f"{p.name:<{width}}  {p.n_runs:>4}  {p.n_models:>6}  {pin:<3}  {p.created[:19]}{locked}")
+            print(
+                f"{p.name:<{width}}  {p.n_runs:>4}  {p.n_models:>6}  {pin:<3}  {p.created[:19]}{locked}"
+            )
     return 0
 
 
@@ -100,7 +110,9 @@ def run_create(args: argparse.Namespace) -> int:
             raise InvalidConfig("the two PINs differ; nothing was created")
     with _store(args) as store:
         info = store.create_profile(args.name, pin=pin)
-        print(f"created profile {info.name!r}{' with a PIN' if info.has_pin else ''} in {store.path}")
+        print(
+            f"created profile {info.name!r}{' with a PIN' if info.has_pin else ''} in {store.path}"
+        )
     return 0
 
 
@@ -126,9 +138,11 @@ def run_export(args: argparse.Namespace) -> int:
     with _store(args) as store:
         profile = _open(store, args.profile)
         if args.model:
-            model = profile.export_model(args.output)
-            print(f"wrote the latest model of {profile.name!r} ({model.centers.shape[0]} centres) "
-                  f"to {args.output}")
+            model = profile.export_model(args.output, world=args.world)
+            print(
+                f"wrote the latest model of {profile.name!r} ({model.centers.shape[0]} centres) "
+                f"to {args.output}"
+            )
             return 0
         dataset = profile.export_dataset(args.output, world=args.world)
         print(f"wrote {len(dataset.demonstrations)} runs of {profile.name!r} to {args.output}")

@@ -84,7 +84,7 @@ records handed back), :mod:`~casl.storage.checks` (input checks, atomic file wri
 """
 
 # Also importable from here, as from the single module this package replaced: BUSY_TIMEOUT_S,
-# MAX_LOCKOUT_SECONDS, NAME_MAX, PIN_MAX, PIN_MIN, migrations, m001_initial.
+# MAX_LOCKOUT_SECONDS, NAME_MAX, PIN_MAX, PIN_MIN, migrations, m001_initial, m002_model_world.
 from casl.storage.pins import LOCKOUT_SECONDS, MAX_PIN_ATTEMPTS
 from casl.storage.pins import MAX_LOCKOUT_SECONDS as MAX_LOCKOUT_SECONDS
 from casl.storage.pins import PIN_MAX as PIN_MAX
@@ -93,6 +93,7 @@ from casl.storage.profile import ProfileStore
 from casl.storage.records import ProfileInfo, Ranking, RankingChange, StoredModel, StoredRun
 from casl.storage.runs import FAILURE_OUTCOMES
 from casl.storage.schema import m001_initial as m001_initial
+from casl.storage.schema import m002_model_world as m002_model_world
 from casl.storage.schema import migrations as migrations
 from casl.storage.store import BUSY_TIMEOUT_S as BUSY_TIMEOUT_S
 from casl.storage.store import NAME_MAX as NAME_MAX

@@ -18,7 +18,8 @@ if TYPE_CHECKING:
     from casl.learner import FitResult
 
 COLUMNS = (
-    "id, created, status, config, build_time, solve_time, n_samples, n_centers, metrics, run_ids"
+    "id, created, status, config, build_time, solve_time, n_samples, n_centers, metrics, run_ids, "
+    "world"
 )
 
 
@@ -58,6 +59,7 @@ def values(
     result: FitResult | SafetyModel,
     run_ids: Sequence[int] | None,
     metrics: Mapping[str, Any] | None,
+    world: str | None = None,
 ) -> list[Any]:
     """The ``models`` columns from ``status`` on, checked (``profile_id`` and ``created`` go first)."""
     model, row = model_record(result)
@@ -73,6 +75,7 @@ def values(
         int(model.centers.shape[0]),
         to_json(row["metrics"], "metrics"),
         json.dumps(ids),
+        world,
     ]
 
 
@@ -80,8 +83,8 @@ def insert(db: Database, profile_id: int, created: str, row: list[Any]) -> Store
     """Store one model row (:func:`values`) and return its record."""
     cursor = db.execute(
         "INSERT INTO models (profile_id, created, status, config, parameters, build_time, "
-        "solve_time, n_samples, n_centers, metrics, run_ids) VALUES "
-        "(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+        "solve_time, n_samples, n_centers, metrics, run_ids, world) VALUES "
+        "(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
         [profile_id, created, *row],
     )
     rows = list(db.query(f"SELECT {COLUMNS} FROM models WHERE id = ?", [cursor.lastrowid]))
@@ -94,9 +97,18 @@ def listed(db: Database, profile_id: int) -> list[StoredModel]:
     return [model_from_row(r) for r in rows]
 
 
-def load(db: Database, profile_id: int, model_id: int | None = None) -> SafetyModel | None:
-    """Model ``model_id`` of the profile (None: its latest), or None if there is none."""
-    if model_id is None:
+def load(
+    db: Database, profile_id: int, model_id: int | None = None, *, world: str | None = None
+) -> SafetyModel | None:
+    """Model ``model_id`` of the profile (None: its latest, of ``world`` if given), or None if
+    there is none."""
+    if model_id is None and world is not None:
+        sql, params = (
+            "SELECT parameters FROM models WHERE profile_id = ? AND world = ? "
+            "ORDER BY id DESC LIMIT 1",
+            [profile_id, world],
+        )
+    elif model_id is None:
         sql, params = (
             "SELECT parameters FROM models WHERE profile_id = ? ORDER BY id DESC LIMIT 1",
             [profile_id],

@@ -416,9 +416,13 @@ class ProfileStore:
         *,
         run_ids: Sequence[int] | None = None,
         metrics: Mapping[str, Any] | None = None,
+        world: str | None = None,
     ) -> StoredModel:
-        """Store a fitted model (a :class:`casl.FitResult` or a bare :class:`casl.SafetyModel`)."""
-        row = stored_models.values(result, run_ids, metrics)
+        """Store a fitted model (a :class:`casl.FitResult` or a bare :class:`casl.SafetyModel`),
+        with the world whose runs it was fitted to (None: all of them, or unknown)."""
+        row = stored_models.values(
+            result, run_ids, metrics, None if world is None else token(world, "world")
+        )
         created = self._store.now()
         with self._store._write() as db:
             self._alive(db)
@@ -437,7 +441,7 @@ class ProfileStore:
 
         dataset, run_ids = self.dataset_with_run_ids(world, rewards=rewards)
         result = fit(dataset, config)
-        return result, self.save_model(result, run_ids=run_ids)
+        return result, self.save_model(result, run_ids=run_ids, world=world)
 
     def models(self) -> list[StoredModel]:
         """Every stored model of this profile, oldest first (without parameters)."""
@@ -450,19 +454,26 @@ class ProfileStore:
             raise StorageError(f"profile {self.name!r} has no model {mid}")
         return model
 
-    def export_model(self, path: str | os.PathLike[str]) -> SafetyModel:
-        """Write the latest model as ``casl.model/v1`` to ``path`` (atomically); StorageError if
-        there is none."""
-        model = self.latest_model()
+    def export_model(
+        self, path: str | os.PathLike[str], *, world: str | None = None
+    ) -> SafetyModel:
+        """Write the latest model (of ``world``, if given) as ``casl.model/v1`` to ``path``
+        (atomically); StorageError if there is none."""
+        model = self.latest_model(world)
         if model is None:
+            where = f" for world {world!r}" if world is not None else ""
             raise StorageError(
-                f"profile {self.name!r} has no model yet; run `casl fit --profile {self.name}`"
+                f"profile {self.name!r} has no model{where} yet; run `casl fit --profile "
+                f"{self.name}{'' if world is None else ' --world ' + world}`"
             )
         write_atomically(Path(path), json.dumps(model.to_json_dict(), indent=1))
         return model
 
-    def latest_model(self) -> SafetyModel | None:
-        return stored_models.load(self._store._db(), self.id)
+    def latest_model(self, world: str | None = None) -> SafetyModel | None:
+        """The newest stored model, or the newest fitted to ``world``'s runs; None if none."""
+        return stored_models.load(
+            self._store._db(), self.id, world=None if world is None else token(world, "world")
+        )
 
     # PIN
     def set_pin(self, pin: str | None) -> None:

@@ -87,6 +87,7 @@ class StoredModel:
     n_centers: int
     metrics: dict[str, Any]
     run_ids: tuple[int, ...]
+    world: str | None = None
 
 
 def run_from_row(row: Mapping[str, Any]) -> StoredRun:
@@ -124,4 +125,5 @@ def model_from_row(row: Mapping[str, Any]) -> StoredModel:
         n_centers=row["n_centers"],
         metrics=json.loads(row["metrics"]),
         run_ids=tuple(json.loads(row["run_ids"])),
+        world=row["world"],
     )

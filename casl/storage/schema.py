@@ -99,3 +99,11 @@ def m001_initial(db: Database) -> None:
     ]
     for sql in statements:
         db.execute(sql)
+
+
+@migrations()
+def m002_model_world(db: Database) -> None:
+    """Which world a model was fitted in (NULL: every world's runs, or unknown), so that "the
+    latest model" of a profile that drives several worlds can be asked per world."""
+    db.execute("ALTER TABLE models ADD COLUMN world TEXT")
+    db.execute("CREATE INDEX models_profile_world ON models(profile_id, world, id)")
