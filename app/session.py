@@ -1,8 +1,10 @@
 """One browser tab: its profile, world, chair, run being recorded, GUI and scene.
 
 A :class:`Session` is made in ``on_client_connect`` and closed in ``on_client_disconnect``. Its
-GUI lives in ``client.gui``, its scene in ``client.scene`` (:class:`app.scene.SceneView`). Three
-kinds of threads touch it:
+GUI lives in ``client.gui``, built by the panels of :mod:`app.panels` that it owns (login, drive,
+rank, layers, replay, files); its scene in ``client.scene`` (:class:`app.scene.SceneView`). The
+session keeps the state machine (login, idle, recording, saving, replay, closed) and what the tick
+reads; the panels keep their GUI handles. Three kinds of threads touch it:
 
 * viser's callback threads (buttons, uploads) and event loop (drive input, as ``async``
   callbacks so that a release is never handled before the hold that preceded it);
@@ -17,36 +19,26 @@ never held while storage or viser is called. User actions that change the mode t
 
 from __future__ import annotations
 
-import functools
-import json
 import logging
-import math
 import threading
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import viser
-from viser._messages import HotkeyKey
 
-from app.drive import Direction, DriveInput
-from app.profiles import RATINGS, ProfileHub, RunView, WorldView
-from app.scene import (
-    HALO_ASSIST,
-    HALO_CORRECTING,
-    HALO_CRASH,
-    HALO_GOAL,
-    HALO_IDLE,
-    JOYSTICK_RADIUS,
-    LAYER_LABELS,
-    LAYERS,
-    SceneView,
-)
+from app.drive import DriveInput
+from app.panels.drive import HOTKEYS, DrivePanel
+from app.panels.files import FilesPanel
+from app.panels.layers import LayersPanel
+from app.panels.login import DEFAULT_WORLD, RESUME_KEY, LoginPanel
+from app.panels.rank import RankPanel
+from app.panels.replay import ReplayPanel
+from app.profiles import ProfileHub, WorldView
+from app.scene import HALO_ASSIST, HALO_CORRECTING, HALO_CRASH, HALO_GOAL, HALO_IDLE, SceneView
 from app.text import md
-from casl.demonstrations import Dataset
-from casl.errors import CaslError, InvalidConfig, InvalidFile, ProfileNotFound
+from casl.errors import CaslError
 from casl.filter import SafetyFilter
 from casl.sim import Simulator, WheelchairConfig
 from casl.world import World, list_worlds
@@ -63,22 +55,6 @@ RUN_TIME_LIMIT = 180.0  # [s] of simulated time; the run ends as "timeout"
 POSE_EVERY = 2  # ticks between pose messages: 25 Hz
 TRAIL_EVERY = 10  # ticks between trail and readout updates: 5 Hz
 TURN_FRACTION = 0.8  # of the chair's fastest turn, at full deflection
-MAX_UPLOAD_BYTES = 20 * 2**20
-DEFAULT_WORLD = "paper"
-RESUME_KEY = "casl.resume"
-
-# Keys: I/J/K/L (a "T" of keys under the right hand, like W/A/S/D for the left) because viser's
-# camera already moves on W/A/S/D/Q/E and the arrows. U/O drive forward while turning: keyboards
-# auto-repeat only the last key pressed, so I held with J would not combine. Space stops.
-HOTKEYS: tuple[tuple[str, HotkeyKey, tuple[Direction, ...]], ...] = (
-    ("Drive forward", "I", ("forward",)),
-    ("Drive in reverse", "K", ("reverse",)),
-    ("Turn left", "J", ("left",)),
-    ("Turn right", "L", ("right",)),
-    ("Forward and left", "U", ("forward", "left")),
-    ("Forward and right", "O", ("forward", "right")),
-)
-STOP_HOTKEY: HotkeyKey = "space"
 
 
 @dataclass(frozen=True)
@@ -96,12 +72,8 @@ class _EndedRun:
     start_index: int
 
 
-def _fmt(x: float | None, unit: str = "", digits: int = 2) -> str:
-    return "–" if x is None else f"{x:.{digits}f}{unit}"
-
-
 class Session:
-    """The state and UI of one tab (see the module docstring)."""
+    """The state of one tab, and the panels of its UI (see the module docstring)."""
 
     def __init__(self, app: CaslApp, client: viser.ClientHandle):
         self.app = app
@@ -137,13 +109,24 @@ class Session:
         self._replay_number = 0
         # bookkeeping for the load benchmark and tests
         self.poses_sent = 0
-        self._hint_at = 0.0
-        self._verdict_at = 0.0
+        # the panels: the login screen, then (once a profile is open) the main screen
+        self.login = LoginPanel(self)
+        self.drive_panel: DrivePanel | None = None
+        self.rank_panel: RankPanel | None = None
+        self.layers_panel: LayersPanel | None = None
+        self.replay_panel: ReplayPanel | None = None
+        self.files_panel: FilesPanel | None = None
         self._gui_main: list[Any] = []
-        self._commands: list[Any] = []
-        self._login: Any = None
-        self._rate_choices: dict[str, int] = {}
-        self._replay_choices: dict[str, int] = {}
+
+    @property
+    def _rate_choices(self) -> dict[str, int]:
+        """The runs offered in *Rate run*, by label (empty before a profile is open)."""
+        return self.rank_panel.choices if self.rank_panel is not None else {}
+
+    @property
+    def _replay_choices(self) -> dict[str, int]:
+        """The runs offered in *Replay run*, by label (empty before a profile is open)."""
+        return self.replay_panel.choices if self.replay_panel is not None else {}
 
     # ==== login ==========================================================================
 
@@ -158,62 +141,18 @@ class Session:
         if resume is not None:
             hub, world_name, storage_session = resume
             self.token = token
-            self._enter(hub, world_name, storage_session, resumed=True)
+            self.enter(hub, world_name, storage_session, resumed=True)
             return
         self._build_login()
 
     def _build_login(self) -> None:
         self.mode = "login"
-        gui = self.gui
-        world = World.load(DEFAULT_WORLD)  # something to look at while choosing a profile
-        self.scene.draw_world(world)
-        start = world.starts[0]
-        self.scene.set_pose(start.x, start.y, start.heading)
-        self._login = gui.add_folder("Profile", order=0)
-        with self._login:
-            gui.add_markdown(
-                "Teach the wheelchair where **you** feel unsafe: open your profile "
-                "(a new name creates one; a PIN is optional)."
-            )
-            self.gui_name = gui.add_text("Profile name", "", hint="letters, digits, spaces, _ . -")
-            self.gui_pin: Any = gui.add_text("PIN", "", hint="optional: 4 to 64 characters")
-            self.gui_open = gui.add_button("Open profile", color="blue")
-            names = [p.name for p in self.app.store.list_profiles()][:30]
-            listing = ", ".join(md(n) for n in names) if names else "none yet"
-            self.gui_known = gui.add_markdown(f"Existing profiles: {listing}")
-        self._on(self.gui_open, lambda _: self._open_clicked(), kind="on_click")
+        self.login.build()
 
-    def _open_clicked(self) -> None:
-        with self._actions:  # a double click must not open the profile twice
-            if self.hub is None and self.mode == "login":
-                self._open(self.gui_name.value.strip(), self.gui_pin.value or None)
-
-    def _open(self, name: str, pin: str | None) -> None:
-        store = self.app.store
-        created = False
-        try:
-            try:
-                store.profile_info(name)
-            except ProfileNotFound:
-                store.create_profile(name, pin)
-                created = True
-            profile = store.open_profile(name, pin)
-        except CaslError as exc:
-            self.notify("Profile not opened", str(exc), error=True)
-            return
-        self.gui_pin.value = ""
-        hub = self.app.hub_for(profile)
-        self.token = self.app.new_token()
-        self.client.local_storage.set_item(RESUME_KEY, self.token)
-        if created:
-            self.notify("Profile created", f"Welcome, {profile.name}.")
-        self._enter(hub, DEFAULT_WORLD, None, resumed=False)
-
-    def _enter(self, hub: ProfileHub, world_name: str, storage_session: int | None, *,
-               resumed: bool) -> None:
-        if self._login is not None:
-            self._login.remove()
-            self._login = None
+    def enter(self, hub: ProfileHub, world_name: str, storage_session: int | None, *,
+              resumed: bool) -> None:
+        """Open ``hub``'s profile in this tab: the main screen, on ``world_name``."""
+        self.login.remove()
         self.hub = hub
         self._build_main()
         hub.subscribe(self.id, self)
@@ -234,9 +173,11 @@ class Session:
                 self.client.local_storage.remove_item(RESUME_KEY)
             self.token = None
             self.hub = None
-            for handle in self._gui_main + self._commands:
+            for handle in self._gui_main:
                 handle.remove()
-            self._gui_main, self._commands = [], []
+            if self.drive_panel is not None:
+                self.drive_panel.remove_commands()
+            self._gui_main = []
             self.scene.chair.visible = False
             self._build_login()
 
@@ -251,58 +192,26 @@ class Session:
         top.append(self.gui_world)
         self.gui_status = gui.add_markdown("Runs: 0", order=3)
         top.append(self.gui_status)
-
-        drive = gui.add_folder("Drive", order=4)
-        with drive:
-            self.gui_start_pose: Any = gui.add_dropdown("Start pose", ["1"], initial_value="1")
-            self.gui_start = gui.add_button("Start run", color="green", icon=viser.Icon.PLAYER_PLAY)
-            self.gui_stop = gui.add_button("Stop run", icon=viser.Icon.PLAYER_STOP, disabled=True)
-            self.gui_discard = gui.add_button("Discard run", icon=viser.Icon.TRASH, disabled=True)
-            self.gui_drive_status = gui.add_markdown("Press **Start run**, then drive.")
-            self.gui_forward = gui.add_button("Forward", icon=viser.Icon.ARROW_UP, hint="hold; key I")
-            self.gui_left = gui.add_button("Left", icon=viser.Icon.ARROW_LEFT, hint="hold; key J")
-            self.gui_right = gui.add_button("Right", icon=viser.Icon.ARROW_RIGHT, hint="hold; key L")
-            self.gui_reverse = gui.add_button("Reverse", icon=viser.Icon.ARROW_DOWN, hint="hold; key K")
-            self.gui_speed = gui.add_slider("Top speed", 0.2, 1.0, 0.1, self.speed_fraction,
-                                            hint="fraction of the chair's fastest speed")
-            self.gui_assist = gui.add_checkbox("Safety assist", False,
-                                               hint="filter every command through the learned h")
-            self.gui_assist_status = gui.add_markdown("Safety assist: off")
-            gui.add_markdown("Keys: **I** forward, **K** reverse, **J**/**L** turn, **U**/**O** "
-                             "forward-left/right, **space** stop. Or drag the puck beside the floor.")
-        rank = gui.add_folder("Rank", order=5)
-        with rank:
-            self.gui_rate_run: Any = gui.add_dropdown("Rate run", ["no successful run yet"])
-            self.gui_rating = gui.add_button_group("Felt safety", [str(r) for r in RATINGS],
-                                                   hint="1 = far too close for me, 5 = relaxed")
-            self.gui_comfort: Any = gui.add_button_group(
-                "Too close for me below", ["none", *[str(r) for r in RATINGS[1:]]],
-                hint="runs rated below this felt too close (semisafe)")
-            self.gui_runs = gui.add_markdown("No runs yet.")
-        layers = gui.add_folder("Layers", order=6, expand_by_default=False)
-        with layers:
-            self.gui_layers = {layer: gui.add_checkbox(LAYER_LABELS[layer], True) for layer in LAYERS}
-            self.gui_legend = gui.add_markdown(
-                "Heat map: red h < 0 (unsafe), white h = 0, teal safe. Black line: h = 0. "
-                "Blue lines: your levels (thick: too close for me). Runs: black failed, orange to "
-                "blue by reward. Red dots: blamed failure samples; white: exonerated.")
-        replay = gui.add_folder("Replay", order=7, expand_by_default=False)
-        with replay:
-            self.gui_replay_run: Any = gui.add_dropdown("Replay run", ["no run yet"])
-            self.gui_replay = gui.add_button("Replay", icon=viser.Icon.PLAYER_PLAY)
-            self.gui_replay_stop = gui.add_button("Stop replay", icon=viser.Icon.PLAYER_STOP)
-        files = gui.add_folder("Files", order=8, expand_by_default=False)
-        with files:
-            self.gui_download_data = gui.add_button("Download dataset", icon=viser.Icon.DOWNLOAD)
-            self.gui_download_model = gui.add_button("Download model", icon=viser.Icon.DOWNLOAD)
-            self.gui_upload = gui.add_upload_button("Upload dataset", icon=viser.Icon.UPLOAD,
-                                                    mime_type="application/json")
-            self.gui_examples = gui.add_button("Load example runs", icon=viser.Icon.WAND)
+        self.drive_panel = DrivePanel(self)
+        self.rank_panel = RankPanel(self)
+        self.layers_panel = LayersPanel(self)
+        self.replay_panel = ReplayPanel(self)
+        self.files_panel = FilesPanel(self)
         self.gui_logout = gui.add_button("Switch profile", order=9, icon=viser.Icon.LOGOUT)
-        self._gui_main = [*top, drive, rank, layers, replay, files, self.gui_logout]
-        self._wire_main()
+        self._gui_main = [*top, self.drive_panel.folder, self.rank_panel.folder, self.layers_panel.folder,
+                          self.replay_panel.folder, self.files_panel.folder, self.gui_logout]
+        self.on_user(self.gui_world, lambda _: self._world_changed())
+        for panel in (self.drive_panel, self.rank_panel, self.layers_panel, self.replay_panel,
+                      self.files_panel):
+            panel.wire()
+        self.on_user(self.gui_logout, lambda _: self._logout(), kind="on_click")
 
-    def _on(self, handle: Any, action: Callable[[Any], None], *, kind: str = "on_update") -> None:
+    @property
+    def _drive_ui(self) -> DrivePanel:
+        assert self.drive_panel is not None
+        return self.drive_panel
+
+    def on_user(self, handle: Any, action: Callable[[Any], None], *, kind: str = "on_update") -> None:
         """Run ``action(value)`` when the *user* changes ``handle``: viser also calls the
         callbacks when the server sets a value (``event.client`` is None then), which would loop."""
 
@@ -312,94 +221,6 @@ class Session:
             self._safely(lambda: action(event.target.value))
 
         getattr(handle, kind)(callback)
-
-    def _wire_main(self) -> None:
-        on = self._on
-        on(self.gui_world, lambda _: self._world_changed())
-        on(self.gui_start, lambda _: self.start_run(), kind="on_click")
-        on(self.gui_stop, lambda _: self.stop_run("stopped"), kind="on_click")
-        on(self.gui_discard, lambda _: self.discard_run(), kind="on_click")
-        on(self.gui_start_pose, lambda _: self._start_pose_changed())
-        on(self.gui_speed, lambda v: setattr(self, "speed_fraction", float(v)))
-        on(self.gui_assist, lambda v: self.set_assist(bool(v)))
-        on(self.gui_rating, self._rate_clicked, kind="on_click")
-        on(self.gui_comfort, self._comfort_clicked, kind="on_click")
-        for layer, box in self.gui_layers.items():
-            on(box, functools.partial(self._layer_switched, layer))
-        on(self.gui_replay, lambda _: self.start_replay(), kind="on_click")
-        on(self.gui_replay_stop, lambda _: self.stop_replay(), kind="on_click")
-        on(self.gui_download_data, lambda _: self.download_dataset(), kind="on_click")
-        on(self.gui_download_model, lambda _: self.download_model(), kind="on_click")
-        on(self.gui_upload, self.upload_dataset, kind="on_upload")
-        on(self.gui_examples, lambda _: self.load_examples(), kind="on_click")
-        on(self.gui_logout, lambda _: self._logout(), kind="on_click")
-
-        pad: tuple[tuple[viser.GuiButtonHandle, Direction], ...] = (
-            (self.gui_forward, "forward"), (self.gui_reverse, "reverse"),
-            (self.gui_left, "left"), (self.gui_right, "right"))
-        for button, direction in pad:
-            self._wire_pad(button, direction)
-        for label, key, directions in HOTKEYS:
-            command = self.gui.add_command(label, hotkey=key)
-            command.on_trigger(self._key_handler(directions))
-            self._commands.append(command)
-        stop = self.gui.add_command("Stop the chair", hotkey=STOP_HOTKEY)
-
-        async def stop_now(_: object) -> None:
-            self.drive.stop()
-
-        stop.on_trigger(stop_now)
-        self._commands.append(stop)
-
-    def _layer_switched(self, layer: str, visible: object) -> None:
-        self.scene.set_layer(layer, bool(visible))
-
-    def _wire_pad(self, button: viser.GuiButtonHandle, direction: Direction) -> None:
-        async def held(_: object) -> None:
-            self.drive.hold(direction)
-            self._hint_if_idle()
-
-        async def released(_: object) -> None:
-            self.drive.release(direction)
-
-        button.on_hold(held, callback_hz=20.0)
-        button.on_click(released)
-
-    def _key_handler(self, directions: tuple[Direction, ...]) -> Callable[[object], Any]:
-        async def pressed(_: object) -> None:
-            self.drive.key(*directions)
-            self._hint_if_idle()
-
-        return pressed
-
-    def _wire_joystick(self) -> None:
-        stick = self.scene.joystick
-        if stick is None:
-            return
-
-        async def dragged(event: Any) -> None:
-            if event.phase == "end":
-                self.drive.joystick_end()
-                self.scene.set_knob(0.0, 0.0)
-                return
-            cx, cy, _ = stick.position
-            dx = float(event.end_position[0]) - cx
-            dy = float(event.end_position[1]) - cy
-            reach = math.hypot(dx, dy)
-            if reach > JOYSTICK_RADIUS:
-                dx, dy = dx * JOYSTICK_RADIUS / reach, dy * JOYSTICK_RADIUS / reach
-            self.drive.joystick(dy / JOYSTICK_RADIUS, -dx / JOYSTICK_RADIUS)
-            self.scene.set_knob(dx, dy)
-            self._hint_if_idle()
-
-        stick.on_drag(dragged)
-
-    def _hint_if_idle(self) -> None:
-        """Driving while no run is recorded: say so (but leave a run's verdict up for a while)."""
-        now = time.monotonic()
-        if self.mode == "idle" and now - self._hint_at > 2.0 and now - self._verdict_at > 6.0:
-            self._hint_at = now
-            self.gui_drive_status.content = "Not recording: press **Start run** to drive."
 
     # ==== worlds =========================================================================
 
@@ -427,10 +248,9 @@ class Session:
                 self.mode = "idle"
             if self.gui_world.value != name:
                 self.gui_world.value = name
-            self.gui_start_pose.options = [str(i + 1) for i in range(len(world.starts))]
-            self.gui_start_pose.value = "1"
+            self._drive_ui.show_start_poses(len(world.starts))
             self.scene.draw_world(world)
-            self._wire_joystick()
+            self._drive_ui.wire_joystick()
             self._place_at_start()
             if self.token:
                 self.app.remember(self.token, self.hub, world.name, storage_session)
@@ -439,9 +259,9 @@ class Session:
             self._show_model(view)
             self.hub.ensure_model(world)
 
-    def _start_pose_changed(self) -> None:
+    def start_pose_changed(self) -> None:
         try:
-            index = int(self.gui_start_pose.value) - 1
+            index = int(self._drive_ui.gui_start_pose.value) - 1
         except ValueError:
             return
         with self._lock:
@@ -470,6 +290,12 @@ class Session:
 
     # ==== runs ===========================================================================
 
+    def _clear_floor(self) -> None:
+        """Stop the chair and wipe the trail and the assist's paths."""
+        self.drive.stop()
+        self.scene.draw_trail(None)
+        self.scene.draw_correction(None, None)
+
     def start_run(self) -> None:
         with self._actions:
             with self._lock:
@@ -492,14 +318,10 @@ class Session:
             if busy is not None:
                 self.notify("Run not started", busy, error=True)
                 return
-            self.drive.stop()
-            self.scene.draw_trail(None)
-            self.scene.draw_correction(None, None)
+            self._clear_floor()
             self._place_at_start()
-            self.gui_start.disabled = True
-            self.gui_stop.disabled = False
-            self.gui_discard.disabled = False
-            self.gui_drive_status.content = "Recording: drive to the goal."
+            self._drive_ui.buttons_recording()
+            self._drive_ui.say("Recording: drive to the goal.")
 
     def stop_run(self, reason: str = "stopped") -> None:
         """End the run now and store it (``reason`` is its outcome)."""
@@ -519,17 +341,10 @@ class Session:
                 if self.mode != "recording":
                     return
                 self.mode = "idle"
-            self.drive.stop()
-            self.scene.draw_trail(None)
-            self.scene.draw_correction(None, None)
+            self._clear_floor()
             self._place_at_start()
-            self._buttons_idle()
-            self.gui_drive_status.content = "Run discarded: nothing stored."
-
-    def _buttons_idle(self) -> None:
-        self.gui_start.disabled = False
-        self.gui_stop.disabled = True
-        self.gui_discard.disabled = True
+            self._drive_ui.buttons_idle()
+            self._drive_ui.say("Run discarded: nothing stored.")
 
     def _ended(self, sim: Simulator, reason: str) -> _EndedRun:
         """Snapshot of the run that just ended (call with ``self._lock`` held)."""
@@ -545,7 +360,7 @@ class Session:
             outcome = sim.outcome or ("timeout" if sim.done else ended.reason)
             states, controls = sim.trajectory()
             if len(states) < 2:
-                self.gui_drive_status.content = "Nothing stored: the chair never moved."
+                self._drive_ui.say("Nothing stored: the chair never moved.")
                 return
             stored = ended.hub.add_run(
                 sim.world, states, controls, outcome=outcome, dt=sim.dt,
@@ -563,11 +378,9 @@ class Session:
             text = f"Run {number} stored: {verdict} after {sim.t:.1f} s."
             if not stored.failed:
                 text += " How safe did it feel? Rate it under **Rank**."
-                label = next((lab for lab, rid in self._rate_choices.items() if rid == stored.id), None)
-                if label is not None:
-                    self.gui_rate_run.value = label
-            self._verdict_at = time.monotonic()
-            self.gui_drive_status.content = text
+                if self.rank_panel is not None:
+                    self.rank_panel.select(stored.id)
+            self._drive_ui.say_verdict(text)
         except CaslError as exc:
             self.notify("Run not stored", str(exc), error=True)
         except Exception as exc:
@@ -578,21 +391,7 @@ class Session:
                 if self.mode == "saving":
                     self.mode = "idle"
             if self.mode != "closed":
-                self._buttons_idle()
-
-    # ==== ranking ========================================================================
-
-    def _rate_clicked(self, value: str) -> None:
-        assert self.hub is not None and self.world is not None
-        run_id = self._rate_choices.get(str(self.gui_rate_run.value))
-        if run_id is None:
-            self.notify("Nothing to rate", "Finish a run at the goal first.", error=True)
-            return
-        self.hub.rate(self.world, run_id, int(value))
-
-    def _comfort_clicked(self, value: str) -> None:
-        assert self.hub is not None and self.world is not None
-        self.hub.set_comfortable_from(self.world, 1 if value == "none" else int(value))
+                self._drive_ui.buttons_idle()
 
     # ==== what the hub tells us ==========================================================
 
@@ -617,48 +416,12 @@ class Session:
         )
 
     def _show_runs(self, view: WorldView) -> None:
-        assert self.hub is not None
+        assert self.hub is not None and self.rank_panel is not None and self.replay_panel is not None
         self._show_status(view)
         self.scene.draw_runs(view.runs)
         ratings, comfortable = self.hub.ratings()
-        rows = ["| # | outcome | time | min clearance | assist | rating | reward |",
-                "|---|---|---|---|---|---|---|"]
-        for r in reversed(view.runs):
-            outcome = "failed" if r.failed else (r.run.outcome or "success")
-            rating = ratings.get(r.id)
-            rows.append(f"| {r.number} | {md(outcome)} | {r.duration:.1f} s | "
-                        f"{_fmt(r.run.clearance, ' m')} | {'on' if r.run.assist else 'off'} | "
-                        f"{rating if rating is not None else '–'} | {r.reward:.2f} ({md(r.label)}) |")
-        self.gui_runs.content = "\n".join(rows) if view.runs else "No runs yet."
-        successes = [r for r in reversed(view.runs) if not r.failed]
-        self._rate_choices = self._refill(
-            self.gui_rate_run, self._rate_choices,
-            {self._choice_label(r, ratings.get(r.id)): r.id for r in successes},
-            "no successful run yet")
-        self.gui_comfort.value = "none" if comfortable <= 1 else str(comfortable)
-        self._replay_choices = self._refill(
-            self.gui_replay_run, self._replay_choices,
-            {f"Run {r.number} ({'failed' if r.failed else r.run.outcome})": r.id
-             for r in reversed(view.runs)},
-            "no run yet")
-
-    @staticmethod
-    def _refill(dropdown: Any, old: dict[str, int], new: dict[str, int], empty: str) -> dict[str, int]:
-        """New options for a dropdown of runs, keeping the run that was selected (its label may
-        have changed, e.g. from "not rated" to "rated 4")."""
-        selected = old.get(str(dropdown.value))
-        options = list(new) or [empty]
-        keep = next((label for label, rid in new.items() if rid == selected), options[0])
-        if tuple(options) != tuple(dropdown.options):
-            dropdown.options = options
-        if dropdown.value != keep:
-            dropdown.value = keep
-        return new
-
-    @staticmethod
-    def _choice_label(run: RunView, rating: int | None) -> str:
-        felt = f", rated {rating}" if rating is not None else ", not rated"
-        return f"Run {run.number} ({run.duration:.1f} s{felt})"
+        self.rank_panel.show(view, ratings, comfortable)
+        self.replay_panel.show(view)
 
     def _show_model(self, view: WorldView) -> None:
         self._show_status(view)
@@ -674,53 +437,18 @@ class Session:
         with self._lock:
             self.filter = new_filter
             self.filter_note = note
-        self._show_assist(None)
-
-    # ==== assist =========================================================================
+        self._drive_ui.show_assist(None)
 
     def set_assist(self, on: bool) -> None:
         with self._lock:
             self.assist = on
-        self._show_assist(None)
-
-    def _show_assist(self, result: Any) -> None:
-        with self._lock:
-            on, note, filt = self.assist, self.filter_note, self.filter
-            corrected, assisted = self._corrected_steps, self._assist_steps
-        if not on:
-            text = "Safety assist: off"
-        elif filt is None:
-            text = f"Safety assist: on, waiting ({md(note)})"
-        elif result is None:
-            text = "Safety assist: on"
-        elif result.active:
-            text = (f"Safety assist: **correcting** speed {result.u_nominal[0]:.2f} → "
-                    f"{result.u[0]:.2f} m/s, turn {result.u_nominal[1]:.2f} → {result.u[1]:.2f} rad/s "
-                    f"(h = {result.h:.2f})")
-        else:
-            text = f"Safety assist: on, not correcting (h = {result.h:.2f})"
-        if on and assisted:
-            text += f" · corrected {100 * corrected / assisted:.0f}% of this run"
-        self.gui_assist_status.content = text
-
-    def _show_correction(self, pose: np.ndarray | None, result: Any) -> None:
-        """While the assist is on: the next 1.5 s under the asked and the applied command (the
-        two paths coincide when it does not correct)."""
-        if pose is None or result is None:
-            self.scene.draw_correction(None, None)
-            return
-        dynamics = self.config.dynamics()
-        t: Any = np.linspace(0.0, 1.5, 16)  # Unicycle.step takes one dt per row
-        x = np.broadcast_to(pose, (len(t), 3))
-        asked = dynamics.step(x, np.broadcast_to(result.u_nominal, (len(t), 2)), t)
-        applied = dynamics.step(x, np.broadcast_to(result.u, (len(t), 2)), t)
-        self.scene.draw_correction(asked, applied)
+        self._drive_ui.show_assist(None)
 
     # ==== replay =========================================================================
 
     def start_replay(self) -> None:
-        assert self.hub is not None and self.world is not None
-        run_id = self._replay_choices.get(str(self.gui_replay_run.value))
+        assert self.hub is not None and self.world is not None and self.replay_panel is not None
+        run_id = self.replay_panel.selected()
         if run_id is None:
             self.notify("Nothing to replay", "Record a run first.", error=True)
             return
@@ -736,7 +464,7 @@ class Session:
             self._replay_step = DT / run.run.dt
             self._replay_number = run.number
             self.mode = "replay"
-        self.gui_drive_status.content = f"Replaying run {run.number}."
+        self._drive_ui.say(f"Replaying run {run.number}.")
 
     def stop_replay(self) -> None:
         with self._lock:
@@ -746,72 +474,7 @@ class Session:
             self._replay_states = None
         self.scene.draw_trail(None)
         self._place_at_start()
-        self.gui_drive_status.content = "Replay stopped."
-
-    # ==== files ==========================================================================
-
-    def download_dataset(self) -> None:
-        assert self.hub is not None and self.world is not None
-        dataset = self.hub.store.export_dataset(world=self.world.name)
-        if not dataset.demonstrations:
-            self.notify("Nothing to download", "This world has no runs yet.", error=True)
-            return
-        body = json.dumps(dataset.to_json_dict()).encode()
-        self.client.send_file_download(self._filename("dataset"), body, save_immediately=True)
-
-    def download_model(self) -> None:
-        assert self.hub is not None and self.world is not None
-        product = self.hub.view(self.world.name).product
-        if product is None:
-            self.notify("No model yet", "Record a run first; the model appears when it is fitted.",
-                        error=True)
-            return
-        body = json.dumps(product.model.to_json_dict(), indent=1).encode()
-        self.client.send_file_download(self._filename("model"), body, save_immediately=True)
-
-    def _filename(self, kind: str) -> str:
-        assert self.hub is not None and self.world is not None
-        safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in self.hub.name)
-        return f"casl-{safe}-{self.world.name}.{kind}.json"
-
-    def upload_dataset(self, uploaded: Any) -> None:
-        assert self.hub is not None and self.world is not None
-        name = str(getattr(uploaded, "name", "upload"))[:200]
-        content = getattr(uploaded, "content", b"")
-        try:
-            if len(content) > MAX_UPLOAD_BYTES:
-                raise InvalidFile(f"the file has {len(content) / 2**20:.0f} MB; the limit is "
-                                  f"{MAX_UPLOAD_BYTES / 2**20:.0f} MB")
-            try:
-                data = json.loads(content.decode("utf-8"))
-            except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-                raise InvalidFile(f"not a JSON file ({exc})") from None
-            dataset = Dataset.from_json_dict(data)
-            n = self.hub.import_dataset(self.world, dataset, source=name)
-        except CaslError as exc:
-            self.notify(f"Nothing imported from {name}", str(exc), error=True)
-            return
-        others = len(dataset.demonstrations) - n
-        where = f" ({others} of them for other worlds)" if others else ""
-        self.notify("Dataset imported", f"{len(dataset.demonstrations)} runs from {name}{where}.")
-
-    def load_examples(self) -> None:
-        assert self.hub is not None and self.world is not None
-        from casl.drivers import scripted_dataset
-
-        world = self.world
-        self.gui_examples.disabled = True
-        try:
-            if self.hub.store.runs(world.name):
-                raise InvalidConfig("example runs only fill a world with no runs; this one has some")
-            dataset = scripted_dataset(world, n_runs=12, seed=0, config=self.config)
-            n = self.hub.load_examples(world, dataset)
-        except CaslError as exc:
-            self.notify("No example runs loaded", str(exc), error=True)
-            return
-        finally:
-            self.gui_examples.disabled = False
-        self.notify("Example runs loaded", f"{n} runs of scripted drivers (careful to crashing).")
+        self._drive_ui.say("Replay stopped.")
 
     # ==== the 50 Hz tick =================================================================
 
@@ -880,17 +543,17 @@ class Session:
         if mode == "recording" and (k % TRAIL_EVERY == 0 or finished is not None):
             sim_now = finished or self.sim
             if sim_now is not None and finished is None:
-                self.gui_drive_status.content = (
+                self._drive_ui.say(
                     f"Recording: {sim_now.t:.1f} s, clearance {max(sim_now.clearance, 0.0):.2f} m")
             if self.assist:
-                self._show_assist(self._last_filter)
-                self._show_correction(pose, self._last_filter)
+                self._drive_ui.show_assist(self._last_filter)
+                self._drive_ui.show_correction(pose, self._last_filter)
         if ended is not None:
             self.drive.stop()
             self.scene.draw_correction(None, None)
             self.app.io.submit(self._store_run, ended)
         if mode == "replay" and self.mode == "idle":
-            self.gui_drive_status.content = f"Replay of run {self._replay_number} finished."
+            self._drive_ui.say(f"Replay of run {self._replay_number} finished.")
 
     # ==== teardown and helpers ===========================================================
 
@@ -899,9 +562,7 @@ class Session:
             if self.mode in ("recording", "replay"):
                 self.mode = "idle"
             self._replay_states = None
-        self.drive.stop()
-        self.scene.draw_trail(None)
-        self.scene.draw_correction(None, None)
+        self._clear_floor()
 
     def close(self) -> None:
         """The tab is gone: stop driving, drop the subscription (a run in progress is discarded)."""

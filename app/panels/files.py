@@ -1,0 +1,104 @@
+"""The *Files* folder: download the dataset or model, upload a dataset, load example runs."""
+
+from __future__ import annotations
+
+import json
+from typing import TYPE_CHECKING, Any
+
+import viser
+
+from casl.demonstrations import Dataset
+from casl.errors import CaslError, InvalidConfig, InvalidFile
+
+if TYPE_CHECKING:
+    from app.session import Session
+
+MAX_UPLOAD_BYTES = 20 * 2**20
+
+
+class FilesPanel:
+    def __init__(self, session: Session):
+        self.session = session
+        gui = session.gui
+        self.folder: Any = gui.add_folder("Files", order=8, expand_by_default=False)
+        with self.folder:
+            self.gui_download_data = gui.add_button("Download dataset", icon=viser.Icon.DOWNLOAD)
+            self.gui_download_model = gui.add_button("Download model", icon=viser.Icon.DOWNLOAD)
+            self.gui_upload = gui.add_upload_button("Upload dataset", icon=viser.Icon.UPLOAD,
+                                                    mime_type="application/json")
+            self.gui_examples = gui.add_button("Load example runs", icon=viser.Icon.WAND)
+
+    def wire(self) -> None:
+        on = self.session.on_user
+        on(self.gui_download_data, lambda _: self.download_dataset(), kind="on_click")
+        on(self.gui_download_model, lambda _: self.download_model(), kind="on_click")
+        on(self.gui_upload, self.upload_dataset, kind="on_upload")
+        on(self.gui_examples, lambda _: self.load_examples(), kind="on_click")
+
+    def download_dataset(self) -> None:
+        s = self.session
+        assert s.hub is not None and s.world is not None
+        dataset = s.hub.store.export_dataset(world=s.world.name)
+        if not dataset.demonstrations:
+            s.notify("Nothing to download", "This world has no runs yet.", error=True)
+            return
+        body = json.dumps(dataset.to_json_dict()).encode()
+        s.client.send_file_download(self._filename("dataset"), body, save_immediately=True)
+
+    def download_model(self) -> None:
+        s = self.session
+        assert s.hub is not None and s.world is not None
+        product = s.hub.view(s.world.name).product
+        if product is None:
+            s.notify("No model yet", "Record a run first; the model appears when it is fitted.",
+                     error=True)
+            return
+        body = json.dumps(product.model.to_json_dict(), indent=1).encode()
+        s.client.send_file_download(self._filename("model"), body, save_immediately=True)
+
+    def _filename(self, kind: str) -> str:
+        s = self.session
+        assert s.hub is not None and s.world is not None
+        safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in s.hub.name)
+        return f"casl-{safe}-{s.world.name}.{kind}.json"
+
+    def upload_dataset(self, uploaded: Any) -> None:
+        s = self.session
+        assert s.hub is not None and s.world is not None
+        name = str(getattr(uploaded, "name", "upload"))[:200]
+        content = getattr(uploaded, "content", b"")
+        try:
+            if len(content) > MAX_UPLOAD_BYTES:
+                raise InvalidFile(f"the file has {len(content) / 2**20:.0f} MB; the limit is "
+                                  f"{MAX_UPLOAD_BYTES / 2**20:.0f} MB")
+            try:
+                data = json.loads(content.decode("utf-8"))
+            except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+                raise InvalidFile(f"not a JSON file ({exc})") from None
+            dataset = Dataset.from_json_dict(data)
+            n = s.hub.import_dataset(s.world, dataset, source=name)
+        except CaslError as exc:
+            s.notify(f"Nothing imported from {name}", str(exc), error=True)
+            return
+        others = len(dataset.demonstrations) - n
+        where = f" ({others} of them for other worlds)" if others else ""
+        s.notify("Dataset imported", f"{len(dataset.demonstrations)} runs from {name}{where}.")
+
+    def load_examples(self) -> None:
+        s = self.session
+        assert s.hub is not None and s.world is not None
+        from casl.drivers import scripted_dataset
+
+        world = s.world
+        self.gui_examples.disabled = True
+        try:
+            if s.hub.store.runs(world.name):
+                raise InvalidConfig("example runs only fill a world with no runs; this one has some")
+            dataset = scripted_dataset(world, n_runs=12, seed=0, config=s.config)
+            n = s.hub.load_examples(world, dataset)
+        except CaslError as exc:
+            s.notify("No example runs loaded", str(exc), error=True)
+            return
+        finally:
+            self.gui_examples.disabled = False
+        s.notify("Example runs loaded", f"{n} runs of scripted drivers (careful to crashing).")
