@@ -22,7 +22,6 @@ from __future__ import annotations
 import logging
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
@@ -36,6 +35,7 @@ from app.panels.login import DEFAULT_WORLD, RESUME_KEY, LoginPanel
 from app.panels.rank import RankPanel
 from app.panels.replay import ReplayPanel
 from app.profiles import ProfileHub, WorldView
+from app.runs import EndedRun, store_run
 from app.scene import HALO_ASSIST, HALO_CORRECTING, HALO_CRASH, HALO_GOAL, HALO_IDLE, SceneView
 from app.text import md
 from casl.errors import CaslError
@@ -55,21 +55,6 @@ RUN_TIME_LIMIT = 180.0  # [s] of simulated time; the run ends as "timeout"
 POSE_EVERY = 2  # ticks between pose messages: 25 Hz
 TRAIL_EVERY = 10  # ticks between trail and readout updates: 5 Hz
 TURN_FRACTION = 0.8  # of the chair's fastest turn, at full deflection
-
-
-@dataclass(frozen=True)
-class _EndedRun:
-    """What is needed to store a run, captured when it ends (the tab may change world or close
-    before the I/O thread gets to it)."""
-
-    sim: Simulator
-    reason: str
-    hub: ProfileHub
-    storage_session: int | None
-    assist_steps: int
-    corrected_steps: int
-    steps: int
-    start_index: int
 
 
 class Session:
@@ -207,7 +192,8 @@ class Session:
         self.on_user(self.gui_logout, lambda _: self._logout(), kind="on_click")
 
     @property
-    def _drive_ui(self) -> DrivePanel:
+    def drive_ui(self) -> DrivePanel:
+        """The *Drive* panel (there is one once a profile has been opened)."""
         assert self.drive_panel is not None
         return self.drive_panel
 
@@ -248,9 +234,9 @@ class Session:
                 self.mode = "idle"
             if self.gui_world.value != name:
                 self.gui_world.value = name
-            self._drive_ui.show_start_poses(len(world.starts))
+            self.drive_ui.show_start_poses(len(world.starts))
             self.scene.draw_world(world)
-            self._drive_ui.wire_joystick()
+            self.drive_ui.wire_joystick()
             self._place_at_start()
             if self.token:
                 self.app.remember(self.token, self.hub, world.name, storage_session)
@@ -261,7 +247,7 @@ class Session:
 
     def start_pose_changed(self) -> None:
         try:
-            index = int(self._drive_ui.gui_start_pose.value) - 1
+            index = int(self.drive_ui.gui_start_pose.value) - 1
         except ValueError:
             return
         with self._lock:
@@ -320,8 +306,8 @@ class Session:
                 return
             self._clear_floor()
             self._place_at_start()
-            self._drive_ui.buttons_recording()
-            self._drive_ui.say("Recording: drive to the goal.")
+            self.drive_ui.buttons_recording()
+            self.drive_ui.say("Recording: drive to the goal.")
 
     def stop_run(self, reason: str = "stopped") -> None:
         """End the run now and store it (``reason`` is its outcome)."""
@@ -333,7 +319,7 @@ class Session:
                 ended = self._ended(self.sim, reason)
             self.drive.stop()
             self.scene.draw_correction(None, None)
-            self.app.io.submit(self._store_run, ended)
+            self.app.io.submit(store_run, self, ended)
 
     def discard_run(self) -> None:
         with self._actions:
@@ -343,55 +329,14 @@ class Session:
                 self.mode = "idle"
             self._clear_floor()
             self._place_at_start()
-            self._drive_ui.buttons_idle()
-            self._drive_ui.say("Run discarded: nothing stored.")
+            self.drive_ui.buttons_idle()
+            self.drive_ui.say("Run discarded: nothing stored.")
 
-    def _ended(self, sim: Simulator, reason: str) -> _EndedRun:
+    def _ended(self, sim: Simulator, reason: str) -> EndedRun:
         """Snapshot of the run that just ended (call with ``self._lock`` held)."""
         assert self.hub is not None
-        return _EndedRun(sim, reason, self.hub, self.storage_session, self._assist_steps,
+        return EndedRun(sim, reason, self.hub, self.storage_session, self._assist_steps,
                          self._corrected_steps, self._steps, self.start_index)
-
-    def _store_run(self, ended: _EndedRun) -> None:
-        """On the I/O thread: store the run that just ended, then show what happened. A run that
-        ended is stored even if its tab has closed meanwhile."""
-        sim = ended.sim
-        try:
-            outcome = sim.outcome or ("timeout" if sim.done else ended.reason)
-            states, controls = sim.trajectory()
-            if len(states) < 2:
-                self._drive_ui.say("Nothing stored: the chair never moved.")
-                return
-            stored = ended.hub.add_run(
-                sim.world, states, controls, outcome=outcome, dt=sim.dt,
-                clearance=max(sim.min_clearance, 0.0), session_id=ended.storage_session,
-                assist=ended.assist_steps > 0, dynamics_params=sim.dynamics.params(),
-                metadata={"assist_steps": ended.assist_steps, "corrected_steps": ended.corrected_steps,
-                          "steps": ended.steps, "start": ended.start_index},
-            )
-            if self.mode == "closed" or self.world is None or self.world.name != sim.world.name:
-                return
-            view = ended.hub.view(sim.world.name)
-            number = next((r.number for r in view.runs if r.id == stored.id), len(view.runs))
-            verdict = {"collision": "failure (collision)", "goal": "success (goal reached)",
-                       "timeout": "time limit reached", "stopped": "stopped by you"}.get(outcome, outcome)
-            text = f"Run {number} stored: {verdict} after {sim.t:.1f} s."
-            if not stored.failed:
-                text += " How safe did it feel? Rate it under **Rank**."
-                if self.rank_panel is not None:
-                    self.rank_panel.select(stored.id)
-            self._drive_ui.say_verdict(text)
-        except CaslError as exc:
-            self.notify("Run not stored", str(exc), error=True)
-        except Exception as exc:
-            log.exception("storing a run failed")
-            self.notify("Run not stored", f"unexpected error: {exc}", error=True)
-        finally:
-            with self._lock:
-                if self.mode == "saving":
-                    self.mode = "idle"
-            if self.mode != "closed":
-                self._drive_ui.buttons_idle()
 
     # ==== what the hub tells us ==========================================================
 
@@ -437,12 +382,12 @@ class Session:
         with self._lock:
             self.filter = new_filter
             self.filter_note = note
-        self._drive_ui.show_assist(None)
+        self.drive_ui.show_assist(None)
 
     def set_assist(self, on: bool) -> None:
         with self._lock:
             self.assist = on
-        self._drive_ui.show_assist(None)
+        self.drive_ui.show_assist(None)
 
     # ==== replay =========================================================================
 
@@ -464,7 +409,7 @@ class Session:
             self._replay_step = DT / run.run.dt
             self._replay_number = run.number
             self.mode = "replay"
-        self._drive_ui.say(f"Replaying run {run.number}.")
+        self.drive_ui.say(f"Replaying run {run.number}.")
 
     def stop_replay(self) -> None:
         with self._lock:
@@ -474,7 +419,7 @@ class Session:
             self._replay_states = None
         self.scene.draw_trail(None)
         self._place_at_start()
-        self._drive_ui.say("Replay stopped.")
+        self.drive_ui.say("Replay stopped.")
 
     # ==== the 50 Hz tick =================================================================
 
@@ -485,7 +430,7 @@ class Session:
         redraw their trails on the same tick."""
         k += self.id
         finished: Simulator | None = None
-        ended: _EndedRun | None = None
+        ended: EndedRun | None = None
         pose: np.ndarray | None = None
         trail: np.ndarray | None = None
         result = None
@@ -543,17 +488,17 @@ class Session:
         if mode == "recording" and (k % TRAIL_EVERY == 0 or finished is not None):
             sim_now = finished or self.sim
             if sim_now is not None and finished is None:
-                self._drive_ui.say(
+                self.drive_ui.say(
                     f"Recording: {sim_now.t:.1f} s, clearance {max(sim_now.clearance, 0.0):.2f} m")
             if self.assist:
-                self._drive_ui.show_assist(self._last_filter)
-                self._drive_ui.show_correction(pose, self._last_filter)
+                self.drive_ui.show_assist(self._last_filter)
+                self.drive_ui.show_correction(pose, self._last_filter)
         if ended is not None:
             self.drive.stop()
             self.scene.draw_correction(None, None)
-            self.app.io.submit(self._store_run, ended)
+            self.app.io.submit(store_run, self, ended)
         if mode == "replay" and self.mode == "idle":
-            self._drive_ui.say(f"Replay of run {self._replay_number} finished.")
+            self.drive_ui.say(f"Replay of run {self._replay_number} finished.")
 
     # ==== teardown and helpers ===========================================================
 
