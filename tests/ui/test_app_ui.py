@@ -25,6 +25,7 @@ from uihelpers import (
     row,
     screen_point,
     session_of,
+    start_recording,
     unique,
     wait_for,
 )
@@ -46,12 +47,7 @@ def test_create_profile_shows_it_with_no_runs(page: Page, casl_app: CaslApp):
 
 
 def test_pad_drives_the_chair_and_the_dead_man_stops_it(page: Page, casl_app: CaslApp):
-    name = unique("Pad")
-    open_profile(page, name)
-    expect_text(page, re.compile(r"Runs: 0 "))
-    session = session_of(casl_app, name)
-    page.get_by_role("button", name="Start run").click()
-    expect_text(page, re.compile(r"^Recording"))
+    _, session = start_recording(page, casl_app, "Pad")
     x0 = session.sim.state.copy()
     hold(page, "Forward", 1.2)
     wait_for(lambda: session.sim.velocity[0] == 0.0, timeout=2.0, what="the chair to stop")
@@ -67,16 +63,11 @@ def test_pad_drives_the_chair_and_the_dead_man_stops_it(page: Page, casl_app: Ca
 
 
 def test_a_run_into_the_obstacle_ends_as_a_stored_failure(page: Page, casl_app: CaslApp):
-    name = unique("Crash")
-    open_profile(page, name)
-    expect_text(page, re.compile(r"Runs: 0 "))
-    page.get_by_role("button", name="Start run").click()
-    expect_text(page, re.compile(r"^Recording"))
+    _, session = start_recording(page, casl_app, "Crash")
     # Start 1 of the paper world faces the round obstacle: straight ahead is a collision.
     hold(page, "Forward", 6.5)
     expect_text(page, re.compile(r"Run 1 stored: failure \(collision\)"))
     expect_text(page, re.compile(r"Runs: 1 \(1 failed"))
-    session = session_of(casl_app, name)
     assert session.sim.outcome == "collision"
     assert session.world.obstacle_distance([session.sim.state[:2]], session.config.radius)[0] == pytest.approx(0.0, abs=1e-6)
     runs = session.hub.store.runs("paper")
@@ -281,12 +272,7 @@ def test_download_then_upload_a_dataset_and_refuse_a_bad_file(new_page, casl_app
 
 
 def test_a_tab_closed_mid_run_is_torn_down_and_the_server_keeps_going(page: Page, casl_app: CaslApp):
-    name = unique("Vanish")
-    open_profile(page, name)
-    expect_text(page, re.compile(r"Runs: 0 "))
-    session = session_of(casl_app, name)
-    page.get_by_role("button", name="Start run").click()
-    expect_text(page, re.compile(r"^Recording"))
+    name, session = start_recording(page, casl_app, "Vanish")
     hold(page, "Forward", 0.5)
     page.close()
     wait_for(lambda: session.id not in casl_app.sessions, timeout=5.0, what="the session teardown")
@@ -297,12 +283,7 @@ def test_a_tab_closed_mid_run_is_torn_down_and_the_server_keeps_going(page: Page
 
 
 def test_dragging_the_joystick_drives_forward_and_letting_go_stops(page: Page, casl_app: CaslApp):
-    name = unique("Stick")
-    open_profile(page, name)
-    expect_text(page, re.compile(r"Runs: 0 "))
-    session = session_of(casl_app, name)
-    page.get_by_role("button", name="Start run").click()
-    expect_text(page, re.compile(r"^Recording"))
+    _, session = start_recording(page, casl_app, "Stick")
     cx, cy, _ = session.scene.joystick.position
     camera = session.client.camera
     wait_for(lambda: camera.position[2] > 5 and abs(camera.position[1] - 4.0) < 0.1,

@@ -109,3 +109,15 @@ def screen_point(session: Session, xyz: tuple[float, float, float]) -> tuple[flo
     focal = (cam.image_height / 2) / np.tan(cam.fov / 2)
     return (float(cam.image_width / 2 + focal * p[0] / p[2]),
             float(cam.image_height / 2 + focal * p[1] / p[2]))
+
+
+def start_recording(page: Page, app: CaslApp, prefix: str) -> tuple[str, Session]:
+    """Open a new profile, start a run from the first start pose and wait until it records;
+    returns the profile's name and the tab's server-side session."""
+    name = unique(prefix)
+    open_profile(page, name)
+    expect_text(page, re.compile(r"Runs: 0 "))
+    session = session_of(app, name)
+    page.get_by_role("button", name="Start run").click()
+    expect_text(page, re.compile(r"^Recording"))
+    return name, session
