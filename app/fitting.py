@@ -73,7 +73,7 @@ def draw_model(
 ) -> FloorDrawing:
     """The heat map, the h = 0 contour, the user's levels and the credit markers of ``model``."""
     xs, ys = render.floor_grid(bounds, resolution)
-    H = render.rbf_grid(model.centers, model.theta, model.sigma, model.bias, xs, ys)
+    H = render.rbf_grid(model.centers, model.theta, model.kernel_widths, model.bias, xs, ys)
     levels = render.user_levels(labels, rewards)
     scale = max([*levels.levels, levels.comfort or 0.0, 0.2])
     image = render.colorize(H, unsafe_scale=0.5, safe_scale=scale)

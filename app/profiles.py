@@ -23,7 +23,7 @@ import numpy as np
 from app.fitting import FitJob, FitOutcome, FitProduct, FitService, draw_model
 from casl.demonstrations import Dataset
 from casl.errors import CaslError, InvalidConfig
-from casl.learner import FitConfig
+from casl.learner import credit_of, fit_config_for
 from casl.model import SafetyModel
 from casl.storage import ProfileStore, StoredRun
 from casl.world import World
@@ -262,7 +262,7 @@ class ProfileHub:
             self.request_fit(world)
             return
         model, info = stored
-        product = self._draw(model, world, view)
+        product = self._draw(model, world, view, self.store.dataset(world.name))
         with self._lock:
             view.product = product
             view.status = f"stored model ({info})"
@@ -275,15 +275,13 @@ class ProfileHub:
         return None
 
     @staticmethod
-    def _draw(model: SafetyModel, world: World, view: WorldView) -> FitProduct:
+    def _draw(model: SafetyModel, world: World, view: WorldView, dataset: Dataset) -> FitProduct:
         t0 = time.perf_counter()
         drawing = draw_model(model, world.bounds, [r.label for r in view.runs],
                              [r.reward for r in view.runs])
-        failures = [r.states for r in view.runs if r.failed]
-        if failures:  # credit of a stored model: which failure samples it puts in {h < 0}
-            points = model.dynamics_model().barrier_point(np.concatenate(failures))
-            blamed = model.h(points) < 0
-            drawing = replace(drawing, blamed=points[blamed], exonerated=points[~blamed])
+        if any(r.failed for r in view.runs):  # credit of a stored model: what it puts in {h < 0}
+            credit = credit_of(model, dataset)
+            drawing = replace(drawing, blamed=credit.points[credit.blamed], exonerated=credit.points[credit.exonerated])
         return FitProduct(None, model, drawing, 0.0, time.perf_counter() - t0)
 
     def request_fit(self, world: World,
@@ -296,7 +294,7 @@ class ProfileHub:
                 return None
             names = {d.id for d in dataset.demonstrations}
             run_ids = tuple(r.id for r in self.store.runs(world.name) if r.name in names)
-            return FitJob(dataset, FitConfig(**world.fit), world.bounds, context=run_ids)
+            return FitJob(dataset, fit_config_for(dataset, world).config, world.bounds, context=run_ids)
 
         def started() -> None:
             with self._lock:

@@ -46,7 +46,8 @@ def store_run(session: Session, ended: EndedRun) -> None:
             clearance=max(sim.min_clearance, 0.0), session_id=ended.storage_session,
             assist=ended.assist_steps > 0, dynamics_params=sim.dynamics.params(),
             metadata={"assist_steps": ended.assist_steps, "corrected_steps": ended.corrected_steps,
-                      "steps": ended.steps, "start": ended.start_index},
+                      "steps": ended.steps, "start": ended.start_index,
+                      **({"contact": sim.contact.tolist()} if sim.contact is not None else {})},
         )
         if session.mode == "closed" or session.world is None or session.world.name != sim.world.name:
             return

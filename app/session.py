@@ -375,7 +375,7 @@ class Session:
         new_filter, note = None, "no model yet"
         if product is not None:
             try:
-                new_filter = SafetyFilter(product.model, self.config.dynamics(), alpha=1.0)
+                new_filter = SafetyFilter(product.model, self.config.dynamics())  # the one assist: FilterConfig's
                 note = "ready"
             except CaslError as exc:
                 note = f"unavailable: {exc}"

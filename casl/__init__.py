@@ -33,8 +33,8 @@ from casl.errors import (
     StorageError,
     WrongPin,
 )
-from casl.filter import FilterResult, SafetyFilter
-from casl.learner import CreditAssignment, FitConfig, FitResult, fit
+from casl.filter import FilterConfig, FilterResult, SafetyFilter
+from casl.learner import CreditAssignment, FitConfig, FitResult, credit_of, fit, fit_config_for
 from casl.model import SafetyModel, load_model
 from casl.rewards import (
     RewardConfig,
@@ -56,6 +56,7 @@ __all__ = [
     "CreditAssignment",
     "Dataset",
     "Demonstration",
+    "FilterConfig",
     "FilterResult",
     "FitConfig",
     "FitError",
@@ -94,8 +95,10 @@ __all__ = [
     "WrongPin",
     "__version__",
     "clearance_reward",
+    "credit_of",
     "default_db_path",
     "fit",
+    "fit_config_for",
     "list_worlds",
     "load_dataset",
     "load_model",

@@ -31,7 +31,6 @@ def plot_fit(
     from matplotlib.colors import TwoSlopeNorm
 
     model = result.model
-    dyn = dataset.dynamics_model()
     xmin, xmax, ymin, ymax = bounds
     gx, gy = np.meshgrid(np.linspace(xmin, xmax, resolution), np.linspace(ymin, ymax, resolution))
     h = model.h(np.column_stack([gx.ravel(), gy.ravel()])).reshape(gx.shape)
@@ -49,7 +48,7 @@ def plot_fit(
     cmap = plt.get_cmap("viridis")
     lo, hi = float(rewards.min()), float(rewards.max())
     for demo in dataset.demonstrations:
-        p = dyn.barrier_point(demo.states)
+        p = demo.states[:, :2]  # where the robot was
         colour = cmap((demo.reward - lo) / (hi - lo) if hi > lo else 0.5)
         ax.plot(p[:, 0], p[:, 1], color=colour, lw=1.2, ls="--" if demo.is_failure else "-")
     credit = result.credit

@@ -1,31 +1,40 @@
-"""The real-time control-barrier safety filter on a learned ``h``.
+"""The real-time control-barrier safety filter on a learned ``h``: the assist.
 
 For a state ``x`` and the user's command ``u_nominal`` the filter returns
 
     u = argmin |u - u_nominal|_W^2
-        subject to  grad h(p) . (a(x) + B(x) u) + alpha (h(p) - level) >= 0,   u_min <= u <= u_max
+        subject to  grad h(p_k) . (a_k(x) + B_k(x) u) + alpha (h(p_k) - level) >= 0   for every k,
+                    u_min <= u <= u_max
 
-with ``p = barrier_point(x)`` and ``pdot = a + B u`` from :meth:`casl.ControlAffine.barrier_rates`
-(for the unicycle, ``p`` is the look-ahead point, so both ``v`` and ``omega`` enter the constraint
-and the filter can brake *and* steer). ``W = diag(weights)`` (identity by default). The kept set
-is ``{h >= level}``: ``level = 0`` is the learned safe set itself; a positive level keeps a margin
-inside it (with the paper's clearance rewards, ``h ~ 5 x`` clearance [m] along the runs, so
-``level = 0.5`` asks for about the 0.1 m of the closest successful runs).
+with ``p_k`` the model's barrier points at ``x`` (:attr:`casl.SafetyModel.body`: the rim of the
+wheelchair's footprint for a ``casl.model/v2`` fit, one look-ahead point for a ``v1`` model) and
+``pdot_k = a_k + B_k u`` from :meth:`casl.ControlAffine.body_rates`. For the unicycle both ``v``
+and ``omega`` move every rim point, so the filter can brake *and* steer. ``W = diag(weights)``.
+The kept set is ``{h >= level}`` at every barrier point, so the whole chair stays in it.
 
-One half-space ``c . u >= d`` (``c = B' grad h``, ``d = alpha (level - h) - grad h . a``) and a box:
-the KKT conditions give ``u(lam) = clip(u_nominal + lam W^-1 c, u_min, u_max)`` with ``lam >= 0``,
-and ``phi(lam) = c . u(lam)`` is piecewise linear and non-decreasing with at most ``2 m``
-breakpoints. So the solution is exact and needs no solver:
+:class:`FilterConfig` holds the assist's settings; its defaults are the measured best (the
+reasons in ``docs/worlds.md``), and ``SafetyFilter(model)`` with no other argument is exactly
+the assist the app uses and ``casl evaluate`` reports.
 
-* ``phi(0) >= d``: the clipped nominal already satisfies the constraint (``active`` False; an
+Each row is a half-plane ``c_k . u >= d_k`` (``c_k = B_k' grad h``, ``d_k = alpha (level - h_k) -
+grad h . a_k``). Rows that every input of the box satisfies are dropped first (most, far from
+the boundary). Then, exactly and without a solver:
+
+* **no row left, or the clipped nominal meets them all**: it comes back (``active`` False; an
   in-box nominal comes back bit for bit);
-* ``max_box c . u >= d``: walk the sorted breakpoints to the segment where ``phi`` crosses ``d``
-  and interpolate (``active`` True);
-* otherwise no bounded input satisfies the constraint: return the box corner that maximises
-  ``c . u`` (the least violation), with ``feasible`` False and the remaining
-  ``violation = d - c . u > 0``. Inputs with ``c_i = 0`` do not change the violation; they are set
-  to the bounded value nearest zero (a filter that cannot tell which way is safe stops rather
-  than carrying on). The nominal input is never passed through silently.
+* **one row**: the KKT conditions give ``u(lam) = clip(u_nominal + lam W^-1 c)`` with ``lam >=
+  0``; ``phi(lam) = c . u(lam)`` is piecewise linear and non-decreasing with at most ``2 m``
+  breakpoints, so walk them to the crossing of ``d`` and interpolate;
+* **several rows** (two inputs): in the coordinates ``z = W^(1/2) u`` the problem is the
+  projection of ``z_nominal`` onto a convex polygon, which lies on an edge (the projection onto
+  one line) or at a vertex (where two lines cross): every such candidate is checked against all
+  rows at once and the nearest feasible one is the solution;
+* **no bounded input meets every row** (``feasible`` False): the filter returns the input of the
+  box whose worst row is violated least (for one row, the box corner maximising ``c . u``; with
+  several, the best of the candidate points), with the remaining ``violation``. Inputs with
+  ``c_i = 0`` in a one-row problem are set to the bounded value nearest zero (a filter that cannot
+  tell which way is safe stops rather than carrying on). The nominal input is never passed
+  through silently.
 
 ``filter(x, u_nominal, u_min=..., u_max=...)`` narrows the box for one call, e.g. to what the
 wheelchair's acceleration limits allow this step (:meth:`casl.Simulator.input_bounds`).
@@ -33,29 +42,53 @@ wheelchair's acceleration limits allow this step (:meth:`casl.Simulator.input_bo
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
+from pydantic import BaseModel, ConfigDict, Field
 
+from casl.barrier import BarrierPoints
 from casl.dynamics import ControlAffine, Unicycle
 from casl.errors import InvalidConfig
 from casl.kernel import Array
 from casl.model import SafetyModel
 
 
+class FilterConfig(BaseModel):
+    """The assist's settings. Defaults: the measured best on the bundled worlds (``docs/worlds.md``).
+
+    ``alpha``: class-K gain [1/s], how fast ``h`` may fall toward ``level``; ``level``: the level
+    set kept invariant at every barrier point; ``turn_weight``: the cost of a change of turn rate
+    [per rad/s] against a change of speed [per m/s] (unicycle), small so that a driver aimed at an
+    obstacle is steered round it rather than stopped in front of it."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+    alpha: float = Field(default=2.0, gt=0, description="class-K gain [1/s]")
+    level: float = Field(default=0.5, description="keep h >= level at every barrier point")
+    turn_weight: float = Field(default=0.02, gt=0, description="unicycle: weight of omega vs v")
+
+    def weights(self, dynamics: ControlAffine) -> tuple[float, ...]:
+        """``W``'s diagonal for ``dynamics``: ``(1, turn_weight)`` for the unicycle, ones otherwise."""
+        if isinstance(dynamics, Unicycle):
+            return (1.0, self.turn_weight)
+        return (1.0,) * dynamics.control_dim
+
+
 @dataclass(frozen=True)
 class FilterProblem:
-    """One step's QP in numbers: min |u - u_nominal|_W^2 s.t. ``c . u >= d``, ``u_min <= u <= u_max``."""
+    """One step's QP in numbers: min |u - u_nominal|_W^2 s.t. ``C u >= d``, ``u_min <= u <= u_max``."""
 
-    c: Array  # (m,)
-    d: float
+    c: Array  # (K, m) one row per barrier point
+    d: Array  # (K,)
     u_min: Array  # (m,)
     u_max: Array  # (m,)
     u_nominal: Array  # (m,)
     weights: Array  # (m,)
-    h: float
+    h: float  # least h over the barrier points
 
 
 @dataclass(frozen=True)
@@ -64,19 +97,20 @@ class FilterResult:
 
     u: Array  # (m,) input to apply
     u_nominal: Array  # (m,) the command it started from
-    h: float  # h at the barrier point
-    active: bool  # the barrier constraint changed the (box-clipped) command
-    feasible: bool  # some bounded input meets the constraint; False: u violates it least
-    violation: float  # max(0, d - c . u): how far u falls short of the constraint
+    h: float  # least h over the barrier points
+    active: bool  # the barrier constraints changed the (box-clipped) command
+    feasible: bool  # some bounded input meets every constraint; False: u violates them least
+    violation: float  # max_k max(0, d_k - c_k . u): how far u falls short
 
 
 class SafetyFilter:
-    """``u = argmin |u - u_nominal|^2`` s.t. the barrier condition and the box (module docstring).
+    """The assist: ``u = argmin |u - u_nominal|_W^2`` s.t. the barrier condition at every barrier
+    point and the input box (module docstring).
 
-    ``alpha``: class-K gain [1/s]; ``u_min``/``u_max``: input box (default: the dynamics');
-    ``level``: the level set of ``h`` kept invariant; ``weights``: per-input cost weights (e.g.
-    ``(1, 0.05)`` makes turning much cheaper than braking, so the chair steers around an obstacle
-    instead of stopping in front of it).
+    ``SafetyFilter(model)`` builds it from the model's own dynamics and :class:`FilterConfig`'s
+    defaults. ``dynamics``: the robot's dynamics (must match the model's, parameters included);
+    ``config``: the settings; ``alpha``, ``level``, ``weights`` (per-input cost weights, e.g.
+    ``(1, 0.02)``), ``u_min``/``u_max`` (the input box, default the dynamics'): overrides.
     """
 
     def __init__(
@@ -84,19 +118,18 @@ class SafetyFilter:
         model: SafetyModel,
         dynamics: ControlAffine | None = None,
         *,
-        alpha: float = 1.0,
+        config: FilterConfig | None = None,
+        alpha: float | None = None,
         u_min: ArrayLike | None = None,
         u_max: ArrayLike | None = None,
-        level: float = 0.0,
+        level: float | None = None,
         weights: ArrayLike | None = None,
     ):
         dynamics = dynamics if dynamics is not None else model.dynamics_model()
-        if dynamics.name != model.dynamics:
-            raise InvalidConfig(f"the model was learned for {model.dynamics!r} dynamics, not {dynamics.name!r}")
-        learned = model.dynamics_params.get("lookahead")
-        own = getattr(dynamics, "lookahead", None)
-        if learned is not None and own is not None and not math.isclose(learned, own):
-            raise InvalidConfig(f"the model's h lives on a look-ahead point {learned} m ahead; the dynamics use {own} m")
+        _check_match(model, dynamics)
+        cfg = config or FilterConfig()
+        alpha = cfg.alpha if alpha is None else alpha
+        level = cfg.level if level is None else level
         if not (math.isfinite(alpha) and alpha > 0):
             raise InvalidConfig(f"alpha must be a positive number, got {alpha}")
         if not math.isfinite(level):
@@ -104,119 +137,286 @@ class SafetyFilter:
         m = dynamics.control_dim
         self.model = model
         self.dynamics = dynamics
+        self.config = cfg
         self.alpha = float(alpha)
         self.level = float(level)
         self.u_min = dynamics.u_min.copy() if u_min is None else np.asarray(u_min, dtype=float).reshape(m)
         self.u_max = dynamics.u_max.copy() if u_max is None else np.asarray(u_max, dtype=float).reshape(m)
         if np.any(self.u_min > self.u_max):
             raise InvalidConfig("u_min must not exceed u_max")
-        self.weights = np.ones(m) if weights is None else np.asarray(weights, dtype=float).reshape(m)
+        self.weights = np.asarray(cfg.weights(dynamics) if weights is None else weights, dtype=float).reshape(m)
         if not np.all(self.weights > 0):
             raise InvalidConfig("weights must be positive")
+        if len(model.points) > 1 and m != 2:
+            raise InvalidConfig("several barrier points need a two-input robot")
         self._inverse_weights = (1.0 / self.weights).tolist()
-        self._lookahead = float(dynamics.lookahead) if isinstance(dynamics, Unicycle) else None
-        self._lo, self._hi = self.u_min.tolist(), self.u_max.tolist()
+        self._sqrt_w = np.sqrt(self.weights)
         self._u_shape = (m,)
-        centres, theta = model.centers, model.theta
-        self._k = -0.5 / model.sigma**2
-        self._minus_2k_centres = np.ascontiguousarray(-2.0 * self._k * centres)
-        self._k_c2 = self._k * np.einsum("ij,ij->i", centres, centres)
-        self._moments = np.ascontiguousarray(np.vstack([theta, theta * centres[:, 0], theta * centres[:, 1]]))
-        self._p = np.empty(2)
+        self._anchors = np.ascontiguousarray(model.points.anchors)
+        self._rims = np.ascontiguousarray(model.points.rims)
+        self._sectors = _HeadingSectors(model.points) if isinstance(dynamics, Unicycle) else None
+        self._unicycle = isinstance(dynamics, Unicycle)
         self._bias = float(model.bias)
-        self._inv_s2 = 1.0 / model.sigma**2
+        reach = float(np.max(np.hypot(*self._anchors.T) + np.hypot(*self._rims.T)))
+        self._near = _Neighbourhoods(model, reach=reach)
+
+    @classmethod
+    def from_config(cls, model: SafetyModel, config: FilterConfig, dynamics: ControlAffine | None = None) -> SafetyFilter:
+        return cls(model, dynamics, config=config)
 
     def build(
         self, x: ArrayLike, u_nominal: ArrayLike, *, u_min: ArrayLike | None = None, u_max: ArrayLike | None = None
     ) -> FilterProblem:
         """The QP of one step at state ``x`` ``(n,)`` for ``u_nominal`` ``(m,)``."""
-        c, d, h = self._constraint(x)
+        c, d, h = self._constraints(x)
         lo, hi = self._box(u_min, u_max)
         return FilterProblem(
-            c=np.array(c),
+            c=c,
             d=d,
-            u_min=np.array(lo),
-            u_max=np.array(hi),
+            u_min=lo.copy(),
+            u_max=hi.copy(),
             u_nominal=np.asarray(u_nominal, dtype=float).reshape(self.dynamics.control_dim),
             weights=self.weights,
-            h=h,
+            h=float(h.min()),
         )
 
     def filter(
         self, x: ArrayLike, u_nominal: ArrayLike, *, u_min: ArrayLike | None = None, u_max: ArrayLike | None = None
     ) -> FilterResult:
         """The safe input closest to ``u_nominal`` at state ``x`` (see the module docstring)."""
-        c, d, h = self._constraint(x)
-        if u_min is None and u_max is None:
-            lo, hi = self._lo, self._hi
-        else:
-            lo, hi = self._box(u_min, u_max)
+        c, d, h = self._constraints(x)
+        lo, hi = self._box(u_min, u_max)
         nominal = np.asarray(u_nominal, dtype=float)
         if nominal.shape != self._u_shape:
             nominal = nominal.reshape(self._u_shape)
-        if len(c) == 2:
-            u, g, active, feasible = _solve2(c, d, lo, hi, nominal.tolist(), self._inverse_weights)
-        else:
-            u, g, active, feasible = _solve(c, d, lo, hi, nominal.tolist(), self._inverse_weights)
-        return FilterResult(np.array(u), nominal, h, active, feasible, max(0.0, d - g))
+        u, violation, active, feasible = _solve_rows(c, d, lo, hi, nominal, self._inverse_weights, self._sqrt_w)
+        return FilterResult(np.array(u), nominal, float(h.min()), active, feasible, violation)
 
     def barrier_condition(self, x: ArrayLike, u: ArrayLike) -> float:
-        """``grad h . (a + B u) + alpha (h - level)``: ``>= 0`` when ``u`` is safe at ``x``."""
-        c, d, _ = self._constraint(x)
-        return sum(ci * ui for ci, ui in zip(c, np.asarray(u, dtype=float).tolist(), strict=True)) - d
+        """``min_k grad h(p_k) . (a_k + B_k u) + alpha (h(p_k) - level)``: ``>= 0`` when ``u`` is
+        safe at ``x``."""
+        c, d, _ = self._constraints(x)
+        return float(np.min(c @ np.asarray(u, dtype=float).reshape(self._u_shape) - d))
 
-    def _box(self, u_min: ArrayLike | None, u_max: ArrayLike | None) -> tuple[list[float], list[float]]:
-        lo = self._lo if u_min is None else [max(a, b) for a, b in zip(self._lo, np.asarray(u_min, dtype=float).reshape(self._u_shape).tolist(), strict=True)]
-        hi = self._hi if u_max is None else [min(a, b) for a, b in zip(self._hi, np.asarray(u_max, dtype=float).reshape(self._u_shape).tolist(), strict=True)]
-        if any(a > b for a, b in zip(lo, hi, strict=True)):
-            raise InvalidConfig(f"empty input box: u_min {lo} exceeds u_max {hi}")
+    def _box(self, u_min: ArrayLike | None, u_max: ArrayLike | None) -> tuple[Array, Array]:
+        lo = self.u_min if u_min is None else np.maximum(self.u_min, u_min)
+        hi = self.u_max if u_max is None else np.minimum(self.u_max, u_max)
+        if lo.shape != self._u_shape or hi.shape != self._u_shape:
+            raise InvalidConfig(f"u_min and u_max must have {self._u_shape[0]} entries")
+        if (lo > hi).any():
+            raise InvalidConfig(f"empty input box: u_min {lo.tolist()} exceeds u_max {hi.tolist()}")
         return lo, hi
 
-    def _h_and_grad(self, px: float, py: float) -> tuple[float, float, float]:
-        """:meth:`SafetyModel.h_and_grad` in six array operations (the hot path).
+    def _h_and_grad(self, points: Array, x: float, y: float) -> tuple[Array, Array]:
+        """``h (K,)`` and ``grad h (K, 2)`` at floor points ``(K, 2)`` near ``(x, y)``, in a few
+        array operations over the centres near there (:class:`_Neighbourhoods`).
 
-        With ``k = -1 / (2 sigma^2)``: ``w_i = theta_i exp(k |c_i - p|^2)`` and
-        ``k |c_i - p|^2 = k |c_i|^2 - 2 k c_i . p + k |p|^2``, so one matrix-vector product gives
-        every exponent; a second gives ``sum w``, ``sum w c_x`` and ``sum w c_y``, from which
-        ``grad h = (sum w (c - p)) / sigma^2``.
+        With ``k_i = -1 / (2 sigma_i^2)``: ``w_ik = theta_i exp(k_i |c_i - p_k|^2)`` and ``k_i
+        |c_i - p|^2 = k_i |c_i|^2 - 2 k_i c_i . p + k_i |p|^2``, so one matrix product gives every
+        exponent; a second gives ``sum w``, ``sum w / sigma^2`` and ``sum w c / sigma^2``, from
+        which ``grad h = sum w (c - p) / sigma^2``.
         """
-        p = self._p
-        p[0], p[1] = px, py
-        arg = self._minus_2k_centres @ p
-        arg += self._k_c2
-        arg += self._k * (px * px + py * py)
+        minus_2k_centres, k_c2, k, moments = self._near.around(x, y)
+        arg = minus_2k_centres @ points.T  # (c, K)
+        arg += k_c2
+        arg += k * (points * points).sum(axis=1)
         np.exp(arg, out=arg)
-        s0, sx, sy = (self._moments @ arg).tolist()
-        return s0 + self._bias, (sx - s0 * px) * self._inv_s2, (sy - s0 * py) * self._inv_s2
+        s = moments @ arg  # (4, K): sum w, sum w / sigma^2, sum w c / sigma^2
+        return s[0] + self._bias, s[2:].T - s[1][:, None] * points
 
-    def _constraint(self, x: ArrayLike) -> tuple[list[float], float, float]:
-        """``(c, d, h)`` of the half-space ``c . u >= d`` at state ``x``."""
-        if self._lookahead is not None:  # the unicycle, in scalars: a = 0, B = [[c, -l s], [s, l c]]
+    def _constraints(self, x: ArrayLike) -> tuple[Array, Array, Array]:
+        """``(C (K, m), d (K,), h (K,))`` of the half-planes ``C u >= d`` at state ``x``."""
+        if self._sectors is not None:  # in closed form: a = 0, B_k = [[c, -l_k s], [s, l_k c]]
             px, py, th = np.asarray(x, dtype=float).reshape(3).tolist()
-            ell = self._lookahead
             cos, sin = math.cos(th), math.sin(th)
-            h, gx, gy = self._h_and_grad(px + ell * cos, py + ell * sin)
-            c = [gx * cos + gy * sin, ell * (gy * cos - gx * sin)]
-            return c, self.alpha * (self.level - h), h
+            rims, ahead, rear = self._sectors.at(th)
+            frame = np.array(((cos, -sin), (sin, cos)))  # columns: heading, left
+            points = rims + ahead[:, None] * frame[:, 0]
+            points += (px, py)
+            h, g = self._h_and_grad(points, px, py)
+            c = g @ frame  # (grad . heading, grad . left)
+            c[:, 1] *= ahead  # omega moves a point l_k ahead of the axle sideways at l_k omega
+            d = self.alpha * (self.level - h)
+            if rear.any():  # a rear point guards reversing only (module docstring)
+                keep = ~rear | (c[:, 0] > 0.0)
+                c, d = c[keep], d[keep]
+            return c, d, h
         x = np.asarray(x, dtype=float)
-        p = self.dynamics.barrier_point(x)
-        a, b = self.dynamics.barrier_rates(x)
-        h, gx, gy = self._h_and_grad(float(p[0]), float(p[1]))
-        grad = np.array([gx, gy])
-        return (grad @ b).tolist(), self.alpha * (self.level - h) - float(grad @ a), h
+        points = self.dynamics.body_points(x, self._anchors) + self._rims
+        a, b = self.dynamics.body_rates(x, self._anchors)
+        h, g = self._h_and_grad(points, float(x[0]), float(x[1]))
+        c = np.einsum("kp,kpm->km", g, b)
+        return c, self.alpha * (self.level - h) - np.einsum("kp,kp->k", g, a), h
+
+
+class _HeadingSectors:
+    """The unicycle's barrier points as rim offsets and look-ahead distances, for each heading.
+
+    A point with ``rear`` set is used only while its rim lies behind the heading (``rim . (cos,
+    sin) < 0``). That set changes only where the heading crosses a rim's angle plus or minus a
+    right angle, so one table per interval between those angles is built once and looked up with
+    a bisection at each step (on a crossing itself, the interval after it)."""
+
+    def __init__(self, points: BarrierPoints):
+        if np.any(points.anchors[:, 1] != 0):
+            raise InvalidConfig("the unicycle's barrier anchors must lie on its axis (forward only)")
+        self._rims, self._ahead, self._rear = points.rims, points.anchors[:, 0], points.rear_flags
+        angle = np.arctan2(self._rims[self._rear, 1], self._rims[self._rear, 0])
+        cuts = np.unique(np.round(np.concatenate([angle + np.pi / 2, angle - np.pi / 2]) % (2 * np.pi), 12))
+        self._cuts = cuts.tolist()
+        edges = [*self._cuts, (self._cuts[0] if self._cuts else 0.0) + 2 * np.pi]
+        starts = [edges[-1] - 2 * np.pi, *self._cuts]  # interval i runs from starts[i] to edges[i]
+        self._tables = [self._table(0.5 * (lo + hi)) for lo, hi in zip(starts, edges, strict=True)]
+
+    def _table(self, th: float) -> tuple[Array, Array, NDArray[np.bool_]]:
+        use = ~self._rear | (self._rims @ (math.cos(th), math.sin(th)) < 0.0)
+        return np.ascontiguousarray(self._rims[use]), np.ascontiguousarray(self._ahead[use]), self._rear[use].copy()
+
+    def at(self, th: float) -> tuple[Array, Array, NDArray[np.bool_]]:
+        """``(rims (K', 2), look-ahead distances (K',), rear (K',))`` of the points in use at
+        heading ``th``."""
+        return self._tables[bisect.bisect_right(self._cuts, th % (2 * math.pi)) % len(self._tables)]
+
+
+class _Neighbourhoods:
+    """The centres that matter around each cell of a grid over the model, precomputed.
+
+    A centre farther than ``CUTOFF`` of its widths from a point adds less than ``1.6e-8 |theta|``
+    to ``h`` there, so the filter evaluates only the centres within ``reach + CUTOFF sigma_i`` of the
+    robot's cell (``reach``: the farthest barrier point from the axle). Outside the grid, all."""
+
+    CUTOFF = 6.0
+    CELL = 0.5  # [m] or the data's units: cells are at least one main width
+
+    def __init__(self, model: SafetyModel, *, reach: float):
+        centres, theta, widths = model.centers, model.theta, model.kernel_widths
+        k = -0.5 / widths**2
+        tw = theta / widths**2
+        self._all = self._pack(centres, k, np.vstack([theta, tw, tw * centres[:, 0], tw * centres[:, 1]]))
+        self._cell = max(self.CELL, float(widths.max()))
+        self._lo = centres.min(axis=0) - reach - self.CUTOFF * widths.max()
+        hi = centres.max(axis=0) + reach + self.CUTOFF * widths.max()
+        self._shape = tuple(np.ceil((hi - self._lo) / self._cell).astype(int).tolist())
+        mid = self._lo + self._cell * (np.indices(self._shape).reshape(2, -1).T + 0.5)  # (cells, 2)
+        limit = reach + self.CUTOFF * widths + self._cell / math.sqrt(2)  # (c,)
+        d2 = ((mid[:, None, :] - centres[None]) ** 2).sum(axis=2)  # (cells, c): built once
+        near = d2 <= limit[None, :] ** 2
+        self._tables = [self._pack(centres[m], k[m], self._all[3][:, m]) for m in near]
+
+    @staticmethod
+    def _pack(centres: Array, k: Array, moments: Array) -> tuple[Array, Array, Array, Array]:
+        return (
+            np.ascontiguousarray(-2.0 * k[:, None] * centres),
+            (k * np.einsum("ij,ij->i", centres, centres))[:, None],
+            k[:, None],
+            np.ascontiguousarray(moments),
+        )
+
+    def around(self, x: float, y: float) -> tuple[Array, Array, Array, Array]:
+        i = int((x - self._lo[0]) // self._cell)
+        j = int((y - self._lo[1]) // self._cell)
+        if 0 <= i < self._shape[0] and 0 <= j < self._shape[1]:
+            return self._tables[i * self._shape[1] + j]
+        return self._all
+
+
+def _check_match(model: SafetyModel, dynamics: ControlAffine) -> None:
+    """A model learned for other dynamics, another look-ahead or footprint is refused: its ``h``
+    would be read at the wrong points."""
+    if dynamics.name != model.dynamics:
+        raise InvalidConfig(f"the model was learned for {model.dynamics!r} dynamics, not {dynamics.name!r}")
+    if not isinstance(dynamics, Unicycle):
+        return
+    ahead = float(np.max(model.points.anchors[:, 0]))
+    if not math.isclose(ahead, dynamics.lookahead, rel_tol=1e-6):
+        raise InvalidConfig(
+            f"the model's h lives on a look-ahead point {ahead:g} m ahead; the dynamics use {dynamics.lookahead:g} m"
+        )
+    if model.input == "footprint" and not math.isclose(model.points.radius, dynamics.radius, rel_tol=1e-6):
+        raise InvalidConfig(
+            f"the model keeps h >= 0 on a footprint of radius {model.points.radius:g} m; this chair's "
+            f"footprint is {dynamics.radius:g} m"
+        )
 
 
 def solve(problem: FilterProblem) -> FilterResult:
-    """Exact solution of one :class:`FilterProblem` (breakpoint walk; see the module docstring)."""
-    u, g, active, feasible = _solve(
-        problem.c.tolist(),
+    """Exact solution of one :class:`FilterProblem` (see the module docstring)."""
+    u, violation, active, feasible = _solve_rows(
+        problem.c,
         problem.d,
-        problem.u_min.tolist(),
-        problem.u_max.tolist(),
-        problem.u_nominal.tolist(),
+        problem.u_min,
+        problem.u_max,
+        problem.u_nominal,
         (1.0 / problem.weights).tolist(),
+        np.sqrt(problem.weights),
     )
-    return FilterResult(np.array(u), problem.u_nominal, problem.h, active, feasible, max(0.0, problem.d - g))
+    return FilterResult(np.array(u), problem.u_nominal, problem.h, active, feasible, violation)
+
+
+def _solve_rows(
+    c: Array, d: Array, lo: Array, hi: Array, un: Array, inv_w: list[float], sqrt_w: Array
+) -> tuple[list[float], float, bool, bool]:
+    """``(u, violation, active, feasible)`` for min |u - un|_W^2 s.t. ``c u >= d`` and the box."""
+    worst_case = np.minimum(c * lo, c * hi).sum(axis=1)
+    rows = np.flatnonzero(worst_case < d)  # rows some box input violates; the others never bind
+    if len(rows) == 0:
+        return np.minimum(np.maximum(un, lo), hi).tolist(), 0.0, False, True
+    if len(rows) == 1:
+        i = int(rows[0])
+        ci, di = c[i].tolist(), float(d[i])
+        solver = _solve2 if len(ci) == 2 else _solve
+        u, g, active, feasible = solver(ci, di, lo.tolist(), hi.tolist(), un.tolist(), inv_w)
+        return u, max(0.0, di - g), active, feasible
+    return _solve_polygon(c[rows], d[rows], lo, hi, un, sqrt_w)
+
+
+def _solve_polygon(c: Array, d: Array, lo: Array, hi: Array, un: Array, sqrt_w: Array) -> tuple[list[float], float, bool, bool]:
+    """Two inputs, several rows that bind (module docstring).
+
+    The optimum has some set of constraints active. With one row and any box sides active, it is
+    the optimum of that row and the box alone (:func:`_solve2`); with two rows, their lines'
+    crossing. So the nearest of those candidates that meets every row is the solution."""
+    rows = list(zip(c[:, 0].tolist(), c[:, 1].tolist(), d.tolist(), strict=True))
+    l0, l1 = lo.tolist()
+    h0, h1 = hi.tolist()
+    n0, n1 = un.tolist()
+    c0, c1 = min(max(n0, l0), h0), min(max(n1, l1), h1)
+    if all(a0 * c0 + a1 * c1 >= di for a0, a1, di in rows):
+        return [c0, c1], 0.0, False, True
+    w0, w1 = (sqrt_w * sqrt_w).tolist()
+    inv_w = [1.0 / w0, 1.0 / w1]
+    tol = 1e-9
+
+    def worst(u0: float, u1: float) -> float:  # the least c . u - d over the rows
+        return min(a0 * u0 + a1 * u1 - di for a0, a1, di in rows)
+
+    candidates = []
+    for a0, a1, di in rows:
+        (u0, u1), _, _, ok = _solve2([a0, a1], di, [l0, l1], [h0, h1], [n0, n1], inv_w)
+        if ok:
+            candidates.append((u0, u1))
+    for i in range(len(rows)):
+        a0, a1, di = rows[i]
+        for b0, b1, dj in rows[i + 1 :]:
+            det = a0 * b1 - a1 * b0
+            if abs(det) > 1e-12:
+                u0, u1 = (di * b1 - dj * a1) / det, (a0 * dj - b0 * di) / det
+                if l0 - tol <= u0 <= h0 + tol and l1 - tol <= u1 <= h1 + tol:
+                    candidates.append((min(max(u0, l0), h0), min(max(u1, l1), h1)))
+    best, best_cost = None, math.inf
+    for u0, u1 in candidates:
+        if worst(u0, u1) >= -tol * (1.0 + max(abs(r[2]) for r in rows)):
+            cost = w0 * (u0 - n0) ** 2 + w1 * (u1 - n1) ** 2
+            if cost < best_cost:
+                best, best_cost = (u0, u1), cost
+    if best is not None:
+        return list(best), max(0.0, -worst(*best)), True, True
+    # No bounded input meets every row: the candidate or box corner whose worst row, measured
+    # in distance to its line, is violated least.
+    norms = [math.hypot(a0, a1) or 1.0 for a0, a1, _ in rows]
+    pool = [*candidates, (l0, l1), (l0, h1), (h0, l1), (h0, h1)]
+    u = max(pool, key=lambda u: min((a0 * u[0] + a1 * u[1] - di) / n for (a0, a1, di), n in zip(rows, norms, strict=True)))
+    return list(u), max(0.0, -worst(*u)), True, False
 
 
 def _solve(
@@ -295,4 +495,4 @@ def _solve2(
     return [u0, u1], c0 * u0 + c1 * u1, True, True
 
 
-__all__ = ["FilterProblem", "FilterResult", "SafetyFilter", "solve"]
+__all__ = ["FilterConfig", "FilterProblem", "FilterResult", "SafetyFilter", "solve"]

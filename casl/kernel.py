@@ -1,6 +1,8 @@
 """Gaussian RBF features of the safety value function, and where to put their centres.
 
-``h(p) = sum_i theta_i phi_i(p) + b`` with ``phi_i(p) = exp(-|p - c_i|^2 / (2 sigma^2))``.
+``h(p) = sum_i theta_i phi_i(p) + b`` with ``phi_i(p) = exp(-|p - c_i|^2 / (2 sigma_i^2))``.
+Every function takes one width ``sigma`` for all centres or one per centre (``(c,)``): the learner
+adds a few narrow centres where a contact lies close to safe evidence, on top of the main lattice.
 
 Centres: one per sample (the paper's choice) makes the kernel matrix numerically singular (two
 samples 2 cm apart give two almost equal columns) and the program grows with the sampling rate.
@@ -28,29 +30,41 @@ def _sq_dist(p: Array, centers: Array) -> Array:
     ).clip(min=0.0)
 
 
-def rbf_features(points: ArrayLike, centers: ArrayLike, sigma: float) -> Array:
+Widths = float | Array  # one sigma, or one per centre (c,)
+
+
+def rbf_features(points: ArrayLike, centers: ArrayLike, sigma: Widths) -> Array:
     """``phi_i(p_k)``: ``(k, c)`` for points ``(k, 2)`` and centres ``(c, 2)``."""
     p = np.atleast_2d(np.asarray(points, dtype=float))
     c = np.asarray(centers, dtype=float)
-    return np.exp(_sq_dist(p, c) / (-2.0 * sigma * sigma))
+    s = np.asarray(sigma, dtype=float)
+    return np.exp(_sq_dist(p, c) / (-2.0 * s * s))
 
 
 def rbf_directional(
-    points: ArrayLike, directions: ArrayLike, centers: ArrayLike, sigma: float
+    points: ArrayLike, directions: ArrayLike, centers: ArrayLike, sigma: Widths
 ) -> Array:
     """``grad phi_i(p_k) . v_k``: ``(k, c)``; the rows of the barrier condition's Lie derivative."""
     p = np.atleast_2d(np.asarray(points, dtype=float))
     v = np.atleast_2d(np.asarray(directions, dtype=float))
     c = np.asarray(centers, dtype=float)
-    phi = rbf_features(p, c, sigma)
-    # grad phi_i(p) = phi_i(p) (c_i - p) / sigma^2
+    s = np.asarray(sigma, dtype=float)
+    phi = rbf_features(p, c, s)
+    # grad phi_i(p) = phi_i(p) (c_i - p) / sigma_i^2
     proj = (v @ c.T) - np.sum(v * p, axis=1)[:, None]
-    return phi * proj / (sigma * sigma)
+    return phi * proj / (s * s)
 
 
-def rbf_gram(centers: ArrayLike, sigma: float) -> Array:
-    """The Gram matrix ``K_ij = phi_i(c_j)`` of the centres: ``(c, c)``."""
-    return rbf_features(centers, centers, sigma)
+def rbf_gram(centers: ArrayLike, sigma: Widths) -> Array:
+    """The Gram matrix ``K_ij = phi_i(c_j)`` of centres of one width: ``(c, c)``.
+
+    With one width per centre, the block-diagonal Gram of each width's centres: ``theta' K
+    theta`` is then the sum of the squared RKHS norms of the kernel parts of each width, an upper
+    bound of the norm of their sum (and a convex one)."""
+    c = np.asarray(centers, dtype=float)
+    s = np.broadcast_to(np.asarray(sigma, dtype=float), (len(c),))
+    gram = rbf_features(c, c, s)
+    return np.where(s[:, None] == s[None, :], gram, 0.0)
 
 
 def suggest_sigma(points: ArrayLike, *, fraction: float = 1.0 / 12.0) -> float:

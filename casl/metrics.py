@@ -13,8 +13,14 @@ import numpy as np
 from casl.demonstrations import Dataset
 from casl.kernel import Array
 from casl.learner import FitResult
+from casl.model import SafetyModel
 
 Clearance = Callable[[Array], Array]
+
+
+def _learned_points(model: SafetyModel, states: np.ndarray) -> np.ndarray:
+    """The points of ``states`` the fit read: ``(k * K, 2)``."""
+    return model.barrier_points(states)[:, model.points.learned].reshape(-1, 2)
 
 
 def _min_distance(points: Array, to: Array, budget: int = 2_000_000) -> Array:
@@ -48,14 +54,12 @@ def evaluate_fit(
     ``bounds`` = (xmin, xmax, ymin, ymax) of the evaluation grid; distances in the data's units.
     """
     model = result.model
-    dyn = dataset.dynamics_model()
     credit = result.credit
     metrics: dict[str, float] = {}
-    contacts = [dyn.barrier_point(d.states[-1:])[0] for d in dataset.failures]
-    if contacts:
-        metrics["contacts_blamed"] = float(np.mean(model.h(np.array(contacts)) < 0))
+    if credit.contact_h.size:
+        metrics["contacts_blamed"] = float(np.mean(credit.contacts_blamed))
     success_points = (
-        np.concatenate([dyn.barrier_point(d.states) for d in dataset.successes])
+        np.concatenate([_learned_points(model, d.states) for d in dataset.successes])
         if dataset.successes
         else np.zeros((0, 2))
     )
@@ -80,7 +84,7 @@ def evaluate_fit(
     if np.any(inside):
         metrics["obstacle_covered"] = float(np.mean(unsafe[inside]))
         metrics["iou"] = float(np.sum(unsafe & inside)) / max(int(np.sum(unsafe | inside)), 1)
-    all_points = np.concatenate([dyn.barrier_point(d.states) for d in dataset.demonstrations])
+    all_points = np.concatenate([_learned_points(model, d.states) for d in dataset.demonstrations])
     free_near = (~inside) & (_min_distance(grid, all_points) <= near_data)
     if np.any(free_near):
         metrics["free_near_data_unsafe"] = float(np.mean(unsafe[free_near]))

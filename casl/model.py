@@ -1,9 +1,15 @@
-"""The learned safety value function and its ``casl.model/v1`` file.
+"""The learned safety value function and its ``casl.model/v2`` file (``v1`` files still load).
 
-``h(p) = sum_i theta_i exp(-|p - c_i|^2 / (2 sigma^2)) + bias``, with ``h >= 0`` the safe set. ``p`` is
-the barrier point of the dynamics (``input`` in the file): the position itself for the single
-integrator, the look-ahead point ``(x + l cos th, y + l sin th)`` for the unicycle. Everything needed
-to evaluate ``h`` is in the file; the fit's configuration, status, timings and metrics ride along.
+``h(p) = sum_i theta_i exp(-|p - c_i|^2 / (2 sigma_i^2)) + bias`` is a function on the floor, with
+``h >= 0`` the safe set. The assist keeps it above its level at the robot's *barrier points*
+(:class:`casl.barrier.BarrierPoints`, ``barrier`` in the file): for a fit of the wheelchair, the rim
+of its round footprint and the same rim carried to the look-ahead point, so the whole chair stays
+in the learned safe set whatever its heading; for a ``casl.model/v1`` file, the one look-ahead
+point (unicycle) or the position (single integrator). The safety of a state is the least ``h``
+over its learned barrier points (:meth:`SafetyModel.h_states`).
+
+Everything needed to evaluate ``h`` is in the file; the fit's configuration, status, timings and
+its evidence (where failed runs started and touched something) ride along.
 """
 
 from __future__ import annotations
@@ -14,19 +20,25 @@ from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from casl.dynamics import ControlAffine, Unicycle, make_dynamics
+from casl.barrier import BarrierKind, BarrierPoints
+from casl.dynamics import DYNAMICS, HEADING_CONVENTION, ControlAffine, make_dynamics
 from casl.errors import InvalidModel
 from casl.files import read_json, write_json
 from casl.kernel import Array, rbf_features
 
-MODEL_FORMAT = "casl.model/v1"
-InputKind = Literal["position", "lookahead"]
-
+MODEL_FORMAT = "casl.model/v2"
+MODEL_FORMAT_V1 = "casl.model/v1"
+FORMULA = "h(p) = sum_i theta_i exp(-|p - c_i|^2 / (2 sigma_i^2)) + bias"
 
 @dataclass(frozen=True, eq=False)
 class SafetyModel:
-    """An RBF safety value function ``h`` on the barrier point ``p`` (see the module docstring)."""
+    """An RBF safety value function ``h`` read at barrier points (see the module docstring).
+
+    ``sigma`` is the main width; ``widths`` gives one per centre (default: ``sigma`` for all).
+    ``barrier``: where ``h`` is read (default: the dynamics' one point, the ``v1`` convention).
+    """
 
     sigma: float
     centers: Array
@@ -35,6 +47,8 @@ class SafetyModel:
     dynamics: str = "single_integrator"
     dynamics_params: dict[str, Any] = field(default_factory=dict)
     info: dict[str, Any] = field(default_factory=dict)
+    widths: Array | None = None
+    barrier: BarrierPoints | None = None
 
     def __post_init__(self) -> None:
         centers = np.asarray(self.centers, dtype=float).reshape(-1, 2)
@@ -43,58 +57,95 @@ class SafetyModel:
             raise InvalidModel(f"{centers.shape[0]} centers but {theta.shape[0]} theta values")
         if not (np.isfinite(self.sigma) and self.sigma > 0):
             raise InvalidModel(f"sigma must be a positive number, got {self.sigma}")
-        if not (
-            np.all(np.isfinite(centers)) and np.all(np.isfinite(theta)) and np.isfinite(self.bias)
-        ):
+        widths = np.full(len(theta), float(self.sigma)) if self.widths is None else np.asarray(self.widths, dtype=float).reshape(-1)
+        if widths.shape != theta.shape or not np.all(np.isfinite(widths) & (widths > 0)):
+            raise InvalidModel(f"widths must be {len(theta)} positive numbers, one per centre")
+        if not (np.all(np.isfinite(centers)) and np.all(np.isfinite(theta)) and np.isfinite(self.bias)):
             raise InvalidModel("centers, theta and bias must be finite numbers")
-        centers.setflags(write=False)
-        theta.setflags(write=False)
+        try:
+            dyn = make_dynamics(self.dynamics, **self.dynamics_params)
+        except ValueError as exc:
+            raise InvalidModel(str(exc)) from None
+        barrier = self.barrier or BarrierPoints.default_for(dyn)
+        if dyn.name != "unicycle" and barrier.kind != "position":
+            raise InvalidModel(f"{dyn.name} has no heading: its only barrier point is the position")
+        for a in (centers, theta, widths):
+            a.setflags(write=False)
         object.__setattr__(self, "centers", centers)
         object.__setattr__(self, "theta", theta)
+        object.__setattr__(self, "widths", widths)
+        object.__setattr__(self, "barrier", barrier)
         object.__setattr__(self, "bias", float(self.bias))
         object.__setattr__(self, "sigma", float(self.sigma))
+        object.__setattr__(self, "dynamics_params", dyn.params())
+        object.__setattr__(self, "_dynamics", dyn)
 
     @property
-    def input(self) -> InputKind:
-        """Which point ``h`` takes: ``position`` or ``lookahead``."""
-        return "lookahead" if self.dynamics == Unicycle.name else "position"
+    def input(self) -> BarrierKind:
+        """Which points ``h`` is kept non-negative at: ``position``, ``lookahead`` or ``footprint``."""
+        return self.points.kind
+
+    @property
+    def points(self) -> BarrierPoints:
+        """The barrier points (all of them: the filter keeps ``h >= level`` at each)."""
+        assert self.barrier is not None
+        return self.barrier
+
+    @property
+    def kernel_widths(self) -> Array:
+        """``sigma_i`` of every centre: ``(c,)``."""
+        assert self.widths is not None
+        return self.widths
 
     def dynamics_model(self) -> ControlAffine:
-        return make_dynamics(self.dynamics, **self.dynamics_params)
+        """The dynamics (with their parameters) ``h`` was learned for."""
+        return self._dynamics  # type: ignore[attr-defined]
 
     def h(self, points: ArrayLike) -> Array:
-        """``h`` at barrier points ``(k, 2)``: ``(k,)``."""
+        """``h`` at floor points ``(k, 2)``: ``(k,)``."""
         p = np.atleast_2d(np.asarray(points, dtype=float))
-        return rbf_features(p, self.centers, self.sigma) @ self.theta + self.bias
+        return rbf_features(p, self.centers, self.kernel_widths) @ self.theta + self.bias
 
     def grad(self, points: ArrayLike) -> Array:
-        """``grad h`` at barrier points ``(k, 2)``: ``(k, 2)``."""
+        """``grad h`` at floor points ``(k, 2)``: ``(k, 2)``."""
         p = np.atleast_2d(np.asarray(points, dtype=float))
-        w = rbf_features(p, self.centers, self.sigma) * self.theta  # (k, c)
-        return (w @ self.centers - w.sum(axis=1, keepdims=True) * p) / (self.sigma**2)
+        w = rbf_features(p, self.centers, self.kernel_widths) * (self.theta / self.kernel_widths**2)
+        return w @ self.centers - w.sum(axis=1, keepdims=True) * p
 
     def h_and_grad(self, point: ArrayLike) -> tuple[float, Array]:
-        """``h`` and ``grad h`` at one barrier point ``(2,)``, sharing the kernel evaluation."""
+        """``h`` and ``grad h`` at one floor point ``(2,)``, sharing the kernel evaluation."""
         p = np.asarray(point, dtype=float).reshape(2)
         d = self.centers - p
-        w = np.exp(np.einsum("ij,ij->i", d, d) / (-2.0 * self.sigma**2)) * self.theta
-        return float(w.sum() + self.bias), (w @ d) / (self.sigma**2)
+        s2 = self.kernel_widths**2
+        w = np.exp(np.einsum("ij,ij->i", d, d) / (-2.0 * s2)) * self.theta
+        return float(w.sum() + self.bias), (w / s2) @ d
+
+    def barrier_points(self, states: ArrayLike) -> Array:
+        """Every barrier point of states ``(k, n)``: ``(k, K, 2)``."""
+        return self.points.points(self.dynamics_model(), np.atleast_2d(np.asarray(states, dtype=float)))
+
+    def h_barrier(self, states: ArrayLike) -> Array:
+        """``h`` at every barrier point of states ``(k, n)``: ``(k, K)``."""
+        pts = self.barrier_points(states)
+        return self.h(pts.reshape(-1, 2)).reshape(pts.shape[:-1])
 
     def h_states(self, states: ArrayLike) -> Array:
-        """``h`` of states ``(k, n)`` of the model's dynamics (through their barrier points)."""
-        return self.h(self.dynamics_model().barrier_point(np.asarray(states, dtype=float)))
+        """The safety of states ``(k, n)``: the least ``h`` over their learned barrier points (for
+        the wheelchair, the rim of its footprint), ``(k,)``."""
+        return self.h_barrier(states)[:, self.points.learned].min(axis=1)
 
     def to_json_dict(self) -> dict[str, Any]:
-        lookahead = self.dynamics_params.get("lookahead", Unicycle().lookahead)
+        widths = self.kernel_widths
         return {
             "format": MODEL_FORMAT,
             "kernel": "rbf",
-            "formula": "h(p) = sum_i theta_i exp(-|p - c_i|^2 / (2 sigma^2)) + bias",
-            "input": self.input,
-            **({"lookahead": lookahead} if self.input == "lookahead" else {}),
+            "formula": FORMULA,
             "dynamics": self.dynamics,
             "dynamics_params": self.dynamics_params,
+            "heading": HEADING_CONVENTION if self.dynamics == "unicycle" else None,
+            "barrier": self.points.to_json_dict(),
             "sigma": self.sigma,
+            **({"widths": widths.tolist()} if np.any(widths != self.sigma) else {}),
             "centers": self.centers.tolist(),
             "theta": self.theta.tolist(),
             "bias": self.bias,
@@ -102,58 +153,123 @@ class SafetyModel:
         }
 
     def save(self, path: str | Path) -> None:
-        """Write the ``casl.model/v1`` JSON file (through a temporary file, so a crash never leaves
+        """Write the ``casl.model/v2`` JSON file (through a temporary file, so a crash never leaves
         half a model where a good one was)."""
         write_json(path, self.to_json_dict(), indent=1)
 
     @classmethod
     def from_json_dict(cls, data: Any) -> SafetyModel:
-        """Validate a parsed ``casl.model/v1`` document."""
+        """Validate a parsed ``casl.model/v2`` (or ``v1``) document."""
         if not isinstance(data, dict):
             raise InvalidModel("a casl model must be a JSON object")
-        if data.get("format") != MODEL_FORMAT:
-            raise InvalidModel(
-                f"field 'format' must be {MODEL_FORMAT!r}, got {data.get('format')!r}"
-            )
-        if data.get("kernel") != "rbf":
-            raise InvalidModel(f"field 'kernel' must be 'rbf', got {data.get('kernel')!r}")
-        missing = [k for k in ("sigma", "centers", "theta", "bias") if k not in data]
-        if missing:
-            raise InvalidModel(f"missing field {missing[0]!r}")
-        known = {
-            "format",
-            "kernel",
-            "formula",
-            "input",
-            "lookahead",
-            "dynamics",
-            "dynamics_params",
-            "sigma",
-            "centers",
-            "theta",
-            "bias",
-        }
+        fmt = data.get("format")
+        if fmt not in (MODEL_FORMAT, MODEL_FORMAT_V1):
+            raise InvalidModel(f"field 'format' must be {MODEL_FORMAT!r} (or {MODEL_FORMAT_V1!r}), got {fmt!r}")
+        schema = _ModelFileV2 if fmt == MODEL_FORMAT else _ModelFileV1
         try:
-            dynamics = str(data.get("dynamics", "single_integrator"))
-            params = dict(data.get("dynamics_params") or {})
-            if "lookahead" in data and dynamics == Unicycle.name:
-                params.setdefault("lookahead", float(data["lookahead"]))
-            make_dynamics(dynamics, **params)
-            return cls(
-                sigma=float(data["sigma"]),
-                centers=np.array(data["centers"], dtype=float),
-                theta=np.array(data["theta"], dtype=float),
-                bias=float(data["bias"]),
-                dynamics=dynamics,
-                dynamics_params=params,
-                info={k: v for k, v in data.items() if k not in known},
+            doc = schema.model_validate(data)
+        except ValidationError as exc:
+            err = exc.errors()[0]
+            where = ".".join(str(p) for p in err["loc"]) or "document"
+            if err["type"] == "missing":
+                raise InvalidModel(f"missing field {where!r}") from None
+            raise InvalidModel(f"field {where!r}: {err['msg'].removeprefix('Value error, ')}") from None
+        return doc.to_model({k: v for k, v in data.items() if k not in schema.model_fields})
+
+
+_FILE = ConfigDict(extra="allow", frozen=True, allow_inf_nan=False)
+
+
+class _ModelFileCommon(BaseModel):
+    model_config = _FILE
+    format: str
+    kernel: Literal["rbf"]
+    formula: str | None = None
+    dynamics: str = "single_integrator"
+    dynamics_params: dict[str, Any] = Field(default_factory=dict)
+    sigma: float = Field(gt=0)
+    centers: list[tuple[float, float]]
+    theta: list[float]
+    bias: float
+
+    @model_validator(mode="after")
+    def _shapes(self) -> _ModelFileCommon:
+        if self.dynamics not in DYNAMICS:
+            raise ValueError(f"unknown dynamics {self.dynamics!r}; expected one of {sorted(DYNAMICS)}")
+        if len(self.centers) != len(self.theta):
+            raise ValueError(f"{len(self.centers)} centers but {len(self.theta)} theta values")
+        return self
+
+
+class _ModelFileV1(_ModelFileCommon):
+    """``casl.model/v1``: one width, ``h`` on the position or the look-ahead point."""
+
+    input: Literal["position", "lookahead"] | None = None
+    lookahead: float | None = Field(default=None, gt=0)
+
+    def to_model(self, info: dict[str, Any]) -> SafetyModel:
+        params = dict(self.dynamics_params)
+        if self.lookahead is not None and self.dynamics == "unicycle":
+            params.setdefault("lookahead", self.lookahead)
+        return _build(self, params, None, None, info)
+
+
+class _Barrier(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+    kind: BarrierKind
+    anchors: list[tuple[float, float]] = Field(min_length=1)
+    rims: list[tuple[float, float]] = Field(min_length=1)
+    learned: list[bool] = Field(min_length=1)
+    rear: list[bool] | None = None
+
+    @model_validator(mode="after")
+    def _lengths(self) -> _Barrier:
+        rear = self.rear if self.rear is not None else self.learned
+        if not len(self.anchors) == len(self.rims) == len(self.learned) == len(rear) or not any(self.learned):
+            raise ValueError("anchors, rims, learned and rear must have one entry per point, one learned at least")
+        return self
+
+    def points(self) -> BarrierPoints:
+        rear = None if self.rear is None else np.array(self.rear)
+        return BarrierPoints(self.kind, np.array(self.anchors), np.array(self.rims), np.array(self.learned), rear)
+
+
+class _ModelFileV2(_ModelFileCommon):
+    """``casl.model/v2``: per-centre widths, barrier points on the body, a heading convention."""
+
+    heading: str | None = None
+    barrier: _Barrier
+    widths: list[float] | None = None
+
+    @model_validator(mode="after")
+    def _conventions(self) -> _ModelFileV2:
+        if self.dynamics == "unicycle" and self.heading != HEADING_CONVENTION:
+            raise ValueError(
+                f"the heading convention is {self.heading!r}; casl's unicycle uses "
+                f"{HEADING_CONVENTION!r} (radians, anticlockwise from +x)"
             )
-        except InvalidModel:
-            raise
-        except (TypeError, ValueError) as exc:
-            raise InvalidModel(f"malformed model: {exc}") from exc
+        if self.widths is not None and len(self.widths) != len(self.theta):
+            raise ValueError(f"{len(self.widths)} widths for {len(self.theta)} centres")
+        return self
+
+    def to_model(self, info: dict[str, Any]) -> SafetyModel:
+        return _build(self, dict(self.dynamics_params), self.widths, self.barrier, info)
+
+
+def _build(doc: _ModelFileCommon, params: dict[str, Any], widths: list[float] | None, barrier: _Barrier | None, info: dict[str, Any]) -> SafetyModel:
+    return SafetyModel(
+        sigma=doc.sigma,
+        centers=np.array(doc.centers, dtype=float).reshape(-1, 2),
+        theta=np.array(doc.theta, dtype=float),
+        bias=doc.bias,
+        dynamics=doc.dynamics,
+        dynamics_params=params,
+        info=info,
+        widths=None if widths is None else np.array(widths, dtype=float),
+        barrier=None if barrier is None else barrier.points(),
+    )
 
 
 def load_model(path: str | Path) -> SafetyModel:
-    """Read and validate a ``casl.model/v1`` JSON file."""
+    """Read and validate a ``casl.model/v2`` (or ``v1``) JSON file."""
     return SafetyModel.from_json_dict(read_json(path, kind="model", error=InvalidModel))

@@ -73,7 +73,7 @@ def evaluate_grid(
 
 
 def rbf_grid(
-    centers: ArrayLike, theta: ArrayLike, sigma: float, bias: float, xs: ArrayLike, ys: ArrayLike
+    centers: ArrayLike, theta: ArrayLike, sigma: float | ArrayLike, bias: float, xs: ArrayLike, ys: ArrayLike
 ) -> Array:
     """:func:`evaluate_grid` of the RBF model ``h(p) = sum_c theta_c exp(-|p - c|^2 / (2 sigma^2))
     + bias`` (:class:`casl.SafetyModel`), exactly and fast: the Gaussian separates in ``x`` and
@@ -83,7 +83,7 @@ def rbf_grid(
     t = np.asarray(theta, dtype=float).reshape(-1)
     xs = np.asarray(xs, dtype=float).reshape(-1)
     ys = np.asarray(ys, dtype=float).reshape(-1)
-    k = -0.5 / float(sigma) ** 2
+    k = -0.5 / np.asarray(sigma, dtype=float) ** 2  # one width, or one per centre
     ex = np.exp(k * (xs[:, None] - c[None, :, 0]) ** 2)  # (nx, c)
     ey = np.exp(k * (ys[:, None] - c[None, :, 1]) ** 2)  # (ny, c)
     return (ey * t) @ ex.T + float(bias)

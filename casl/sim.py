@@ -70,8 +70,8 @@ class WheelchairConfig(BaseModel):
         return np.array([self.v_max, self.omega_max])
 
     def dynamics(self) -> Unicycle:
-        """The unicycle model with this chair's speed box and look-ahead."""
-        return Unicycle(self.u_min, self.u_max, lookahead=self.lookahead)
+        """The unicycle model with this chair's speed box, look-ahead and footprint."""
+        return Unicycle(self.u_min, self.u_max, lookahead=self.lookahead, radius=self.radius)
 
 
 @dataclass(frozen=True)
@@ -137,6 +137,7 @@ class Simulator:
         self._t = 0.0
         self._outcome: str | None = None
         self._timed_out = False
+        self._contact: Array | None = None
         self._states = [x.copy()]
         self._controls: list[Array] = []
         self._clearance = float(clearance)
@@ -222,6 +223,7 @@ class Simulator:
         reached = False
         if collided:
             self._outcome = "collision"
+            self._contact = self._touched(x1)
             self._u = np.zeros(2)
         else:
             self._u = u
@@ -239,6 +241,21 @@ class Simulator:
             reached_goal=reached,
             done=self.done,
         )
+
+    def _touched(self, x: Array) -> Array:
+        """The point of the footprint's rim that touches the nearest surface at pose ``x``."""
+        eps = 1e-5
+        probe = x[:2] + np.array([[eps, 0.0], [-eps, 0.0], [0.0, eps], [0.0, -eps]])
+        c = self.world.clearance(probe)
+        away = np.array([c[0] - c[1], c[2] - c[3]])
+        away /= max(float(np.hypot(*away)), 1e-12)
+        return x[:2] - self.config.radius * away
+
+    @property
+    def contact(self) -> Array | None:
+        """``(x, y)`` where the footprint touched something, if the run ended in a collision: the
+        rim point facing the nearest surface (a bumper would report it)."""
+        return None if self._contact is None else self._contact.copy()
 
     def _first_contact(self, x0: Array, u: Array, length: float) -> float:
         """Fraction of the step at the first contact (1.0 if none); the pose there is not inside."""
@@ -299,6 +316,7 @@ class Simulator:
             "duration": self._t,
             "min_clearance": max(self._min_clearance, 0.0),
             "wheelchair": self.config.model_dump(),
+            **({"contact": self._contact.tolist()} if self._contact is not None else {}),
             **metadata,
         }
         return Demonstration(

@@ -68,7 +68,8 @@ def test_import_export_and_fit_a_profile(db: Path, capsys, paper_file: Path, tmp
                        "--db", str(db))
     assert code == 2 and "casl fit --profile dan" in err and not (tmp_path / "m.json").exists()
     code, out, _ = run(capsys, "fit", "--profile", "dan", "--db", str(db))
-    assert code == 0 and len(out.splitlines()) == 1 and "stored as model 1 of profile 'dan'" in out
+    settings, result = out.splitlines()
+    assert code == 0 and settings.startswith("settings: ") and "stored as model 1 of profile 'dan'" in result
     assert run(capsys, "export", "--profile", "dan", "-o", str(tmp_path / "m.json"), "--model",
                "--db", str(db))[0] == 0
     model = casl.load_model(tmp_path / "m.json")

@@ -6,9 +6,10 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
+from casl.barrier import BarrierPoints
 from casl.dynamics import SingleIntegrator, Unicycle
 from casl.errors import InvalidConfig
-from casl.filter import SafetyFilter, _solve, _solve2, solve
+from casl.filter import FilterConfig, SafetyFilter, _solve, _solve2, solve
 from casl.model import SafetyModel
 
 
@@ -21,8 +22,20 @@ def blob_model(dynamics="unicycle", *, depth=3.0, seed=0):
     return SafetyModel(sigma=0.4, centers=centers, theta=theta, bias=0.5, dynamics=dynamics, dynamics_params=params)
 
 
-MODEL = blob_model()
+MODEL = blob_model()  # h on the one look-ahead point (casl.model/v1)
 UNICYCLE = Unicycle()
+
+
+def footprint_blob(*, depth=3.0, seed=0):
+    """The blob model read on the footprint's rim and the rim carried ahead (casl.model/v2)."""
+    m = blob_model(depth=depth, seed=seed)
+    return SafetyModel(
+        sigma=m.sigma, centers=m.centers, theta=m.theta, bias=m.bias, dynamics="unicycle",
+        barrier=BarrierPoints.footprint(UNICYCLE, 8),
+    )
+
+
+FOOTPRINT = footprint_blob()
 
 states = st.tuples(st.floats(0.0, 4.0), st.floats(0.0, 4.0), st.floats(-math.pi, math.pi)).map(np.array)
 commands = st.tuples(st.floats(-2.0, 2.0), st.floats(-3.0, 3.0)).map(np.array)
@@ -33,7 +46,7 @@ alphas = st.floats(0.1, 5.0)
 
 
 def clarabel_qp(problem):
-    u = cp.Variable(len(problem.c))
+    u = cp.Variable(problem.c.shape[1])
     objective = cp.sum_squares(cp.multiply(np.sqrt(problem.weights), u - problem.u_nominal))
     constraints = [problem.c @ u >= problem.d, u >= problem.u_min, u <= problem.u_max]
     qp = cp.Problem(cp.Minimize(objective), constraints)
@@ -50,10 +63,9 @@ def test_feasible_filtered_input_meets_the_constraint_and_the_bounds(x, u_nomina
     condition = f.barrier_condition(x, result.u)
     if result.feasible:
         assert condition >= -1e-9 and result.violation <= 1e-9
-    else:
+    else:  # never the nominal passed through: flagged, with the violation it leaves
         assert result.active and result.violation > 0
         assert condition == pytest.approx(-result.violation, abs=1e-9)
-        assert not np.array_equal(result.u, u_nominal) or condition < 0
 
 
 @settings(max_examples=100, deadline=None)
@@ -75,7 +87,7 @@ def test_closed_form_agrees_with_a_clarabel_qp(x, u_nominal, box, alpha, weights
     result = solve(problem)
     np.testing.assert_array_equal(result.u, f.filter(x, u_nominal, u_min=box[0], u_max=box[1]).u)
     status, u_qp = clarabel_qp(problem)
-    slack = problem.c @ result.u - problem.d
+    slack = float(np.min(problem.c @ result.u - problem.d))
     if status == cp.OPTIMAL:
         assert result.feasible or slack > -1e-7  # a box that only just reaches the half-space
         cost = float(problem.weights @ (result.u - problem.u_nominal) ** 2)
@@ -87,9 +99,30 @@ def test_closed_form_agrees_with_a_clarabel_qp(x, u_nominal, box, alpha, weights
         assert not result.feasible or slack > -1e-7
     if not result.feasible:  # least violation: the largest c . u the box allows
         u = cp.Variable(2)
-        lp = cp.Problem(cp.Maximize(problem.c @ u), [u >= problem.u_min, u <= problem.u_max])
+        lp = cp.Problem(cp.Maximize(problem.c[0] @ u), [u >= problem.u_min, u <= problem.u_max])
         lp.solve(solver=cp.CLARABEL)
-        assert problem.c @ result.u == pytest.approx(lp.value, abs=1e-6)
+        assert problem.c[0] @ result.u == pytest.approx(lp.value, abs=1e-6)
+
+
+@settings(max_examples=120, deadline=None)
+@given(states, commands, boxes, alphas, st.sampled_from([(1.0, 1.0), (1.0, 0.02), (3.0, 0.5)]))
+def test_several_rows_agree_with_a_clarabel_qp(x, u_nominal, box, alpha, weights):
+    """The footprint's rows (one per barrier point in use) against the same QP in Clarabel."""
+    f = SafetyFilter(FOOTPRINT, UNICYCLE, alpha=alpha, weights=weights, level=0.3)
+    problem = f.build(x, u_nominal, u_min=box[0], u_max=box[1])
+    result = solve(problem)
+    np.testing.assert_array_equal(result.u, f.filter(x, u_nominal, u_min=box[0], u_max=box[1]).u)
+    assert np.all(result.u >= problem.u_min - 1e-12) and np.all(result.u <= problem.u_max + 1e-12)
+    status, u_qp = clarabel_qp(problem)
+    worst = float(np.min(problem.c @ result.u - problem.d))
+    if status == cp.OPTIMAL:
+        assert result.feasible or worst > -1e-7
+        cost = float(problem.weights @ (result.u - problem.u_nominal) ** 2)
+        cost_qp = float(problem.weights @ (u_qp - problem.u_nominal) ** 2)
+        assert cost <= cost_qp + 1e-6 and worst >= -1e-7
+    else:
+        assert status == cp.INFEASIBLE
+        assert not result.feasible and result.violation == pytest.approx(-worst, abs=1e-9)
 
 
 @settings(max_examples=300, deadline=None)
@@ -116,10 +149,26 @@ def test_unicycle_scalar_path_matches_the_generic_dynamics_contract():
         p = UNICYCLE.barrier_point(x)
         a, b = UNICYCLE.barrier_rates(x)
         h, grad = MODEL.h_and_grad(p)
-        problem = f.build(x, [0.0, 0.0])
-        np.testing.assert_allclose(problem.c, grad @ b, rtol=1e-9, atol=1e-9)
-        assert problem.d == pytest.approx(-1.7 * h - grad @ a, rel=1e-9, abs=1e-9)
-        assert problem.h == pytest.approx(h, rel=1e-9, abs=1e-9)
+        problem = f.build(x, [0.0, 0.0])  # only the centres near the chair count (1.6e-8 |theta| cut)
+        np.testing.assert_allclose(problem.c[0], grad @ b, rtol=1e-7, atol=1e-7)
+        assert problem.d[0] == pytest.approx(1.7 * (f.level - h) - grad @ a, rel=1e-7, abs=1e-7)
+        assert problem.h == pytest.approx(h, rel=1e-7, abs=1e-7)
+
+
+def test_footprint_rows_are_the_barrier_condition_at_each_point_in_use():
+    """Finite differences of h at the rim points along the unicycle's motion give the rows."""
+    f = SafetyFilter(FOOTPRINT, UNICYCLE, alpha=1.3, level=0.2)
+    rng = np.random.default_rng(2)
+    for x in rng.uniform([0, 0, -3], [4, 4, 3], (30, 3)):
+        c, d, _ = f._constraints(x)
+        for u in ([0.0, 1.0], [1.0, 0.0], [-0.4, 0.7]):
+            eps = 1e-6
+            pts0 = FOOTPRINT.barrier_points(x[None])[0]
+            pts1 = FOOTPRINT.barrier_points(UNICYCLE.step(x, u, eps)[None])[0]
+            rates = (FOOTPRINT.h(pts1) - FOOTPRINT.h(pts0)) / eps
+            rows = set(np.round(c @ u - d, 4))
+            conditions = np.round(rates + 1.3 * (FOOTPRINT.h(pts0) - 0.2), 4)
+            assert rows <= set(conditions) | {r for r in rows if any(abs(r - v) < 2e-4 for v in conditions)}
 
 
 def test_single_integrator_is_steered_away_from_the_unsafe_blob():
@@ -150,34 +199,33 @@ def test_infeasible_step_returns_the_least_violating_input_and_says_so():
     assert not result.feasible and result.violation > 0 and result.h < 0
     assert not np.array_equal(result.u, nominal)
     problem = f.build(x, nominal, u_min=[0.9, -0.1], u_max=[1.1, 0.1])
-    corner = np.where(problem.c > 0, problem.u_max, problem.u_min)
+    corner = np.where(problem.c[0] > 0, problem.u_max, problem.u_min)
     np.testing.assert_array_equal(result.u, corner)
 
 
 def test_a_filter_that_cannot_tell_which_way_is_safe_stops():
     flat = SafetyModel(sigma=1.0, centers=[[0.0, 0.0]], theta=[0.0], bias=-1.0, dynamics="unicycle", dynamics_params={"lookahead": 0.3})
-    result = SafetyFilter(flat, UNICYCLE).filter([1.0, 1.0, 0.0], [1.2, 0.5])
+    result = SafetyFilter(flat, UNICYCLE, alpha=1.0, level=0.0).filter([1.0, 1.0, 0.0], [1.2, 0.5])
     assert not result.feasible and result.violation == pytest.approx(1.0)
     np.testing.assert_array_equal(result.u, [0.0, 0.0])
 
 
 def test_nominal_outside_the_box_is_clipped_without_counting_as_an_intervention():
-    f = SafetyFilter(MODEL, UNICYCLE)
-    x = np.array([0.2, 0.2, math.pi])  # facing away from the blob
-    result = f.filter(x, [-3.0, 0.0])
-    if f.barrier_condition(x, [-0.5, 0.0]) >= 0:
-        assert not result.active
-        np.testing.assert_array_equal(result.u, [-0.5, 0.0])
+    safe = SafetyModel(sigma=1.0, centers=[[0.0, 0.0]], theta=[0.0], bias=5.0, dynamics="unicycle")
+    f = SafetyFilter(safe, UNICYCLE)
+    result = f.filter([0.2, 0.2, math.pi], [-3.0, 0.0])
+    assert not result.active and result.feasible
+    np.testing.assert_array_equal(result.u, [-0.5, 0.0])
 
 
 def test_a_positive_level_keeps_the_chair_further_inside_the_safe_set():
     x = np.array([0.9, 2.0, 0.0])
-    plain = SafetyFilter(MODEL, UNICYCLE).filter(x, [1.2, 0.0])
-    strict = SafetyFilter(MODEL, UNICYCLE, level=0.5)
+    plain = SafetyFilter(MODEL, UNICYCLE, alpha=1.0, level=0.0).filter(x, [1.2, 0.0])
+    strict = SafetyFilter(MODEL, UNICYCLE, alpha=1.0, level=0.5)
     result = strict.filter(x, [1.2, 0.0])
     assert strict.barrier_condition(x, result.u) >= -1e-9
     problem = strict.build(x, [1.2, 0.0])
-    assert problem.d == pytest.approx(1.0 * (0.5 - problem.h))
+    assert problem.d[0] == pytest.approx(1.0 * (0.5 - problem.h))
     assert np.hypot(*(result.u - [1.2, 0.0])) >= np.hypot(*(plain.u - [1.2, 0.0]))
 
 
@@ -190,3 +238,48 @@ def test_filter_refuses_mismatched_models_and_empty_boxes():
         SafetyFilter(MODEL, UNICYCLE, alpha=0.0)
     with pytest.raises(InvalidConfig, match="empty input box"):
         SafetyFilter(MODEL, UNICYCLE).filter([1, 1, 0], [0, 0], u_min=[1.3, 0.0])
+    with pytest.raises(InvalidConfig, match=r"footprint of radius 0\.35"):
+        SafetyFilter(FOOTPRINT, Unicycle(radius=0.45))
+    with pytest.raises(InvalidConfig, match="look-ahead"):
+        SafetyFilter(FOOTPRINT, Unicycle(lookahead=0.2))
+
+
+def test_the_default_assist_is_the_filter_config_defaults():
+    f = SafetyFilter(FOOTPRINT)
+    defaults = FilterConfig()
+    assert (f.alpha, f.level) == (defaults.alpha, defaults.level)
+    assert f.weights.tolist() == [1.0, defaults.turn_weight]
+    assert f.dynamics.params() == FOOTPRINT.dynamics_model().params()
+    custom = SafetyFilter(FOOTPRINT, config=FilterConfig(alpha=0.5, level=0.1, turn_weight=0.3))
+    assert (custom.alpha, custom.level, custom.weights.tolist()) == (0.5, 0.1, [1.0, 0.3])
+
+
+def wall_model(x_wall: float) -> SafetyModel:
+    """h falls to -1 across a wall at x = x_wall (many centres along it), rising to 1 elsewhere."""
+    ys = np.arange(-3.0, 3.01, 0.2)
+    centres = np.column_stack([np.full(len(ys), x_wall), ys])
+    return SafetyModel(sigma=0.3, centers=centres, theta=np.full(len(ys), -1.3), bias=1.0,
+                       dynamics="unicycle", barrier=BarrierPoints.footprint(UNICYCLE, 8))
+
+
+def test_turning_on_the_spot_moves_no_part_of_the_footprint():
+    """A round chair turning moves none of its body: the rows of its rim hold no omega; only the
+    rim carried ahead turns with the chair (toward a wall: slowed; away from it: free)."""
+    f = SafetyFilter(wall_model(0.9), UNICYCLE, level=0.3)  # a wall right of the chair
+    x = np.array([0.0, 0.0, np.pi / 2])  # facing +y
+    _, b = FOOTPRINT.points.rates(UNICYCLE, x)
+    learned = FOOTPRINT.points.learned
+    assert np.all(b[learned, :, 1] == 0.0) and np.all(np.abs(b[~learned, :, 1]).sum(axis=1) > 0)
+    away = f.filter(x, [0.0, 1.5])
+    assert not away.active and away.u == pytest.approx([0.0, 1.5])
+    toward = f.filter(x, [0.0, -1.5])
+    assert toward.active and toward.feasible and toward.u[1] > -1.5
+
+
+def test_reversing_into_a_wall_is_braked_and_driving_away_is_not():
+    f = SafetyFilter(wall_model(-0.75), UNICYCLE, level=0.3)  # the wall behind, facing +x
+    x = np.array([0.0, 0.0, 0.0])
+    back = f.filter(x, [-0.5, 0.0])
+    assert back.active and back.u[0] > -0.5
+    ahead = f.filter(x, [1.2, 0.0])
+    assert not ahead.active and ahead.u == pytest.approx([1.2, 0.0])

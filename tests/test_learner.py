@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 
 import casl
+import casl.learner.fitting
+import casl.learner.solver
 from casl.errors import FitError, InvalidDemonstration
 from casl.learner import build_program
 from casl.metrics import evaluate_fit
@@ -50,10 +52,35 @@ def test_credit_is_reported_per_failed_run(paper_fit, paper_data):
         assert credit.blamed[mask][-1]  # the contact
 
 
-def test_solver_is_clarabel_and_status_optimal(paper_fit):
-    assert paper_fit.status == "optimal"
+def test_solver_is_clarabel_and_status_optimal(paper_fit, monkeypatch):
+    assert paper_fit.status == "optimal" and paper_fit.model.info["fit"]["solver"] == "clarabel"
     assert paper_fit.build_time > 0 and paper_fit.solve_time > 0
     assert paper_fit.model.info["fit"]["config"]["C"] == 1.0
+    assert paper_fit.residuals["max_violation"] <= 1e-6
+    assert paper_fit.program.config is paper_fit.config
+    called = []
+    real = casl.learner.solver.clarabel.DefaultSolver
+
+    def spy(*args):
+        called.append(args)
+        return real(*args)
+
+    monkeypatch.setattr(casl.learner.solver.clarabel, "DefaultSolver", spy)
+    casl.learner.solve(paper_fit.program)
+    assert len(called) == 1 and called[0][-1].direct_solve_method == "qdldl"
+
+
+def test_a_solver_panic_becomes_a_fit_error(paper_fit, monkeypatch):
+    class PanicException(BaseException):  # what pyo3 raises for a Rust panic
+        pass
+
+    def panic(*args):
+        raise PanicException("index out of bounds")
+
+    monkeypatch.setattr(casl.learner.solver.clarabel, "DefaultSolver", panic)
+    with pytest.raises(FitError, match="failed inside: PanicException") as info:
+        casl.learner.solve(paper_fit.program)
+    assert info.value.status == "solver_error"
 
 
 def test_defaults_are_the_papers():
@@ -64,6 +91,7 @@ def test_defaults_are_the_papers():
 def test_semisafe_runs_meet_the_barrier_condition(paper_fit, paper_data):
     model = paper_fit.model
     dyn = paper_data.dynamics_model()
+    assert any(d.label == "semisafe" for d in paper_data.demonstrations)
     for demo in paper_data.demonstrations:
         if demo.label != "semisafe":
             continue
@@ -153,15 +181,72 @@ def test_repeated_samples_need_an_explicit_sigma():
     assert result.model.h(np.array([[0.5, 0.5]]))[0] <= -0.5 + 1e-6
 
 
-def test_unicycle_runs_are_learned_on_the_lookahead_point():
+def _straight_failure(**metadata):
     t = np.linspace(0, 4, 41)
     states = np.column_stack([t, np.zeros_like(t), np.zeros_like(t)])  # straight along x at 1 m/s
     controls = np.column_stack([np.ones_like(t), np.zeros_like(t)])
-    run = casl.Demonstration(id="u", label="failure", reward=-0.5, states=states, controls=controls)
-    ds = casl.Dataset(dynamics="unicycle", dt=0.1, demonstrations=[run])
-    result = casl.fit(ds, casl.FitConfig(sigma=0.3))
+    run = casl.Demonstration(id="u", label="failure", reward=-0.5, states=states, controls=controls, metadata=metadata)
+    return casl.Dataset(dynamics="unicycle", dt=0.1, demonstrations=[run])
+
+
+def test_unicycle_runs_are_learned_on_the_footprint_rim_and_blame_its_leading_half():
+    result = casl.fit(_straight_failure(), casl.FitConfig(sigma=0.3))
+    assert result.model.input == "footprint"
+    rim = result.credit.points - np.column_stack([np.linspace(0, 4, 41), np.zeros(41)])
+    np.testing.assert_allclose(np.hypot(*rim.T), 0.35)  # on the rim of the 0.35 m footprint
+    assert np.all(rim[:, 0] >= -1e-9)  # its leading half, driving along +x
+    np.testing.assert_allclose(result.credit.contact_points, [[4.35, 0.0]])  # the front, at the end
+    assert result.credit.contacts_blamed.all()
+
+
+def test_a_recorded_contact_is_where_the_run_touched_something():
+    result = casl.fit(_straight_failure(contact=[4.25, 0.25]), casl.FitConfig(sigma=0.3))
+    np.testing.assert_allclose(result.credit.contact_points, [[4.25, 0.25]])
+    assert result.model.h(result.credit.contact_points)[0] <= -0.5 + 1e-6
+
+
+def test_the_lookahead_barrier_is_still_there_for_v1_style_fits():
+    result = casl.fit(_straight_failure(), casl.FitConfig(sigma=0.3, barrier="lookahead"))
     assert result.model.input == "lookahead"
     np.testing.assert_allclose(result.credit.points[-1], [4.3, 0.0])
+
+
+@pytest.mark.parametrize("world", ["paper", "doorway", "cluttered"])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_every_contact_of_scripted_runs_is_blamed(world, seed):
+    dataset = casl.scripted_dataset(casl.World.load(world), n_runs=8, seed=seed)
+    result = casl.fit(dataset)
+    assert len(result.credit.contact_h) == len(dataset.failures) > 0
+    assert result.credit.contacts_blamed.all(), result.credit.contact_h
+
+
+def test_every_contact_of_the_paper_scenarios_is_blamed():
+    for seed in range(4):
+        assert casl.fit(casl.paper_dataset(seed=seed), casl.FitConfig()).credit.contacts_blamed.all()
+
+
+def test_a_contact_beside_a_safe_pass_is_blamed_with_narrow_centres_there():
+    """A glancing contact 4 cm from where a successful run passed: one width cannot tell them
+    apart, so the fit refines around the contact, and only there."""
+    t = np.linspace(0, 3, 31)
+    safe = casl.Demonstration(
+        id="s", label="safe", reward=1.0, states=np.column_stack([t, np.zeros_like(t), np.zeros_like(t)]),
+        controls=np.column_stack([np.ones_like(t), np.zeros_like(t)]),
+    )
+    y = np.full_like(t, 0.74)  # the rims pass 4 cm apart at y = 0.39 / 0.35
+    crash = casl.Demonstration(
+        id="f", label="failure", reward=-0.5, states=np.column_stack([t, y, np.zeros_like(t)]),
+        controls=np.column_stack([np.ones_like(t), np.zeros_like(t)]), metadata={"contact": [1.5, 0.39]},
+    )
+    ds = casl.Dataset(dynamics="unicycle", dt=0.1, demonstrations=[safe, crash])
+    cfg = casl.FitConfig(sigma=0.3)
+    plain = casl.learner.fitting.result_of(p := build_program(ds, cfg), casl.learner.solve(p), ds)
+    result = casl.fit(ds, cfg)
+    assert result.credit.contacts_blamed.all()
+    narrow = result.model.kernel_widths < cfg.sigma
+    assert narrow.any() == (not plain.credit.contacts_blamed.all())
+    if narrow.any():
+        assert np.max(np.hypot(*(result.model.centers[narrow] - [1.5, 0.39]).T)) <= 0.3 * cfg.sigma * (cfg.fine_reach + 2)
 
 
 def test_empty_dataset_is_a_clear_error():
@@ -182,6 +267,34 @@ def test_config_rejects_out_of_range_values():
         casl.FitConfig(alpha=-1)
     with pytest.raises(ValueError):
         casl.FitConfig(colour="red")
+    with pytest.raises(ValueError, match="finite"):
+        casl.FitConfig(C=float("inf"))
+    with pytest.raises(ValueError, match="center_spacing"):
+        casl.FitConfig(center_spacing=0.1)
+
+
+@pytest.mark.parametrize("spacing", [0.5, 0.75, 0.85])
+def test_a_dense_lattice_still_solves(paper_data, spacing):
+    """Dropping negligible Gram entries once made a lattice denser than one width indefinite."""
+    assert casl.fit(paper_data, casl.FitConfig(center_spacing=spacing)).status in ("optimal", "optimal_inaccurate")
+    scripted = casl.scripted_dataset(casl.World.load("paper"), n_runs=8, seed=0)
+    assert casl.fit(scripted, casl.fit_config_for(scripted, overrides={"center_spacing": spacing}).config).status in ("optimal", "optimal_inaccurate")
+
+
+def test_one_rule_chooses_the_settings(paper_data):
+    scripted = casl.scripted_dataset(casl.World.load("paper"), n_runs=4, seed=0)
+    chosen = casl.fit_config_for(scripted)  # the dataset names the bundled world "paper"
+    assert (chosen.config.sigma, chosen.config.unexplored) == (0.3, "pessimistic")
+    assert chosen.sources["sigma"] == "world paper" and chosen.sources["merge"] == "unicycle default"
+    unknown = scripted.model_copy(update={"world": "my-kitchen"})
+    assert casl.fit_config_for(unknown).sources["sigma"] == "unicycle default"
+    assert casl.fit_config_for(scripted, overrides={"sigma": 0.4}).config.sigma == 0.4
+    assert casl.fit_config_for(paper_data).config == casl.FitConfig()
+    with pytest.raises(casl.InvalidConfig, match="--sigma"):
+        casl.fit_config_for(scripted, overrides={"sigma": -1})
+    with pytest.raises(casl.InvalidConfig, match="nosuchworld"):
+        casl.fit_config_for(scripted, "nosuchworld")
+    assert casl.fit(scripted).config == chosen.config
 
 
 @pytest.mark.parametrize("unexplored", ["optimistic", "fitted"])
@@ -196,6 +309,7 @@ def test_clarabel_matrices_agree_with_the_program_written_in_cvxpy(paper_data, u
     cfg = casl.FitConfig(merge=0.0, unexplored=unexplored)
     program = build_program(data, cfg)
     ours = casl.fit(data, cfg)
+    assert np.all(ours.model.kernel_widths == program.sigma)  # no refinement on this data
     dyn = data.dynamics_model()
     c, s = program.centers, program.sigma
     theta = cp.Variable(len(c))
@@ -211,6 +325,9 @@ def test_clarabel_matrices_agree_with_the_program_written_in_cvxpy(paper_data, u
             weight = (cfg.failure_time_weight + 1) * share**cfg.failure_time_weight
             constraints.append(h <= d.reward + xi)
             objective = objective + cfg.C * (weight @ xi)
+            xi_contact = cp.Variable(nonneg=True)  # the contact: the last point, its own slack
+            constraints.append(h[len(d) - 1] <= d.reward + xi_contact)
+            objective = objective + cfg.C * cfg.contact_penalty * xi_contact
         else:
             constraints.append(h >= d.reward)
         if d.label == "semisafe":
@@ -221,3 +338,16 @@ def test_clarabel_matrices_agree_with_the_program_written_in_cvxpy(paper_data, u
     problem.solve(solver=cp.CLARABEL)
     assert problem.status == "optimal"
     assert ours.objective == pytest.approx(problem.value, rel=2e-3)
+
+
+def test_the_cvxpy_form_of_the_program_reaches_the_same_optimum_and_takes_new_constraints(paper_data):
+    cfg = casl.FitConfig()
+    ours = casl.fit(paper_data, cfg)
+    prog = casl.learner.cvxpy_program(paper_data, cfg)
+    same = prog.solve(solver="CLARABEL")
+    assert same.objective == pytest.approx(ours.objective, rel=1e-4)
+    np.testing.assert_allclose(same.model.h(np.array([SCENARIO.obstacle_center])), ours.model.h(np.array([SCENARIO.obstacle_center])), atol=1e-3)
+    corner = np.array([[0.9, 0.1]])  # never driven; ask for it to be unsafe as well
+    prog.constraints.append(prog.h(corner) <= -1.0)
+    extended = prog.solve(solver="CLARABEL")
+    assert extended.model.h(corner)[0] <= -1.0 + 1e-5 and extended.objective >= ours.objective - 1e-6

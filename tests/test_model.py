@@ -1,4 +1,4 @@
-"""The safety model: gradients, and the casl.model/v1 file evaluated on its own."""
+"""The safety model: gradients, barrier points, and the casl.model/v2 file (v1 files still load)."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import casl
+from casl.barrier import BarrierPoints
 from casl.errors import InvalidModel
 
 
@@ -41,13 +42,13 @@ def test_file_alone_evaluates_h(tmp_path, paper_fit):
     path = tmp_path / "model.json"
     paper_fit.model.save(path)
     doc = json.loads(path.read_text())
-    assert (
-        doc["format"] == "casl.model/v1" and doc["kernel"] == "rbf" and doc["input"] == "position"
-    )
+    assert doc["format"] == "casl.model/v2" and doc["kernel"] == "rbf"
+    assert doc["barrier"]["kind"] == "position" and doc["barrier"]["anchors"] == [[0.0, 0.0]]
     p = np.array([0.3, 0.7])
+    widths = doc.get("widths") or [doc["sigma"]] * len(doc["theta"])
     by_hand = doc["bias"] + sum(
-        t * math.exp(-((p[0] - c[0]) ** 2 + (p[1] - c[1]) ** 2) / (2 * doc["sigma"] ** 2))
-        for t, c in zip(doc["theta"], doc["centers"], strict=True)
+        t * math.exp(-((p[0] - c[0]) ** 2 + (p[1] - c[1]) ** 2) / (2 * s**2))
+        for t, c, s in zip(doc["theta"], doc["centers"], widths, strict=True)
     )
     assert by_hand == pytest.approx(paper_fit.model.h(p[None])[0], abs=1e-12)
     assert doc["fit"]["status"] == paper_fit.status
@@ -56,27 +57,79 @@ def test_file_alone_evaluates_h(tmp_path, paper_fit):
     np.testing.assert_array_equal(loaded.theta, paper_fit.model.theta)
 
 
-def test_unicycle_model_says_it_reads_the_lookahead_point():
+V1_UNICYCLE = {  # a casl.model/v1 file as the first release wrote it
+    "format": "casl.model/v1",
+    "kernel": "rbf",
+    "formula": "h(p) = sum_i theta_i exp(-|p - c_i|^2 / (2 sigma^2)) + bias",
+    "input": "lookahead",
+    "lookahead": 0.4,
+    "dynamics": "unicycle",
+    "dynamics_params": {"u_min": [-0.5, -1.5], "u_max": [1.2, 1.5], "lookahead": 0.4},
+    "sigma": 0.3,
+    "centers": [[0.0, 0.0], [1.0, 0.5]],
+    "theta": [1.0, -0.5],
+    "bias": 0.0,
+    "fit": {"status": "optimal"},
+}
+
+
+def test_a_v1_unicycle_file_still_reads_the_lookahead_point():
+    model = casl.SafetyModel.from_json_dict(V1_UNICYCLE)
+    assert model.input == "lookahead" and model.dynamics_model().lookahead == 0.4
+    assert model.info["fit"]["status"] == "optimal"
+    state = np.array([[-0.4, 0.0, 0.0]])  # look-ahead point at the first centre
+    assert model.h_states(state)[0] == pytest.approx(model.h([[0.0, 0.0]])[0])
+    again = casl.SafetyModel.from_json_dict(model.to_json_dict())  # written back as v2
+    assert again.input == "lookahead" and again.to_json_dict()["format"] == "casl.model/v2"
+    np.testing.assert_array_equal(again.h_barrier(state), model.h_barrier(state))
+
+
+def test_a_v1_model_filters_as_before():
+    """The v1 assist: one constraint on the look-ahead point, grad h . B u + alpha h >= 0."""
+    model = casl.SafetyModel.from_json_dict(V1_UNICYCLE)
+    f = casl.SafetyFilter(model, alpha=1.0, level=0.0, weights=(1.0, 1.0))
+    x = np.array([-1.2, 0.4, 0.1])
+    ell, th = 0.4, x[2]
+    p = x[:2] + ell * np.array([np.cos(th), np.sin(th)])
+    h, g = model.h_and_grad(p)
+    b = np.array([[np.cos(th), -ell * np.sin(th)], [np.sin(th), ell * np.cos(th)]])
+    for u in ([1.0, 0.0], [0.3, -1.0]):
+        assert f.barrier_condition(x, u) == pytest.approx(g @ b @ u + h, abs=1e-9)
+
+
+def test_a_footprint_model_reads_the_whole_rim_and_says_so():
+    chair = casl.Unicycle()
+    barrier = BarrierPoints.footprint(chair, 8)
     model = casl.SafetyModel(
-        sigma=0.3,
-        centers=[[0, 0]],
-        theta=[1.0],
-        bias=0.0,
-        dynamics="unicycle",
-        dynamics_params={"lookahead": 0.4},
+        sigma=0.3, centers=[[1.0, 0.0]], theta=[-2.0], bias=1.0, dynamics="unicycle", barrier=barrier
     )
     doc = model.to_json_dict()
-    assert doc["input"] == "lookahead" and doc["lookahead"] == 0.4
-    again = casl.SafetyModel.from_json_dict(doc)
-    assert again.dynamics_model().lookahead == 0.4
-    state = np.array([[-0.4, 0.0, 0.0]])  # look-ahead point at the centre
-    assert model.h_states(state)[0] == pytest.approx(1.0)
+    assert doc["barrier"]["kind"] == "footprint" and len(doc["barrier"]["anchors"]) == 16
+    assert doc["heading"] == "rad-ccw-from-x"
+    state = np.array([[0.0, 0.0, np.pi / 2]])  # the dip is beside the chair, not ahead
+    rim = chair.body_points(state, np.zeros((8, 2)))[0] + barrier.rims[:8]
+    assert model.h_states(state)[0] == pytest.approx(model.h(rim).min())
+    again = casl.SafetyModel.from_json_dict(json.loads(json.dumps(doc)))
+    np.testing.assert_allclose(again.h_barrier(state), model.h_barrier(state))
+
+
+def test_a_file_of_another_heading_convention_is_refused():
+    model = casl.SafetyModel(sigma=0.3, centers=[[0, 0]], theta=[1.0], bias=0.0, dynamics="unicycle")
+    doc = model.to_json_dict() | {"heading": "deg-cw-from-north"}
+    with pytest.raises(InvalidModel, match="heading convention"):
+        casl.SafetyModel.from_json_dict(doc)
+
+
+def test_unknown_dynamics_parameters_are_refused_by_name():
+    doc = dict(V1_UNICYCLE, dynamics_params={"lookahead": 0.3, "wheel_base": 0.6})
+    with pytest.raises(InvalidModel, match="wheel_base"):
+        casl.SafetyModel.from_json_dict(doc)
 
 
 @pytest.mark.parametrize(
     ("doc", "message"),
     [
-        ({"format": "casl.dataset/v1"}, "casl.model/v1"),
+        ({"format": "casl.dataset/v1"}, "casl.model/v2"),
         ({"format": "casl.model/v1", "kernel": "poly"}, "'kernel'"),
         (
             {
@@ -119,7 +172,7 @@ def test_unicycle_model_says_it_reads_the_lookahead_point():
                 "theta": [1],
                 "bias": 0,
             },
-            "malformed",
+            "centers",
         ),
     ],
 )

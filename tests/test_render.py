@@ -42,7 +42,7 @@ def test_evaluate_grid_rows_are_y_and_columns_x():
 def test_rbf_grid_matches_the_model_pointwise(paper_fit):
     model = paper_fit.model
     xs, ys = render.floor_grid((0, 1, 0, 1), 0.05)
-    fast = render.rbf_grid(model.centers, model.theta, model.sigma, model.bias, xs, ys)
+    fast = render.rbf_grid(model.centers, model.theta, model.kernel_widths, model.bias, xs, ys)
     np.testing.assert_allclose(fast, render.evaluate_grid(model.h, xs, ys), atol=1e-10)
 
 

@@ -1,8 +1,11 @@
 """``casl evaluate MODEL.json --world NAME --episodes 100 --seed 0 [--json]``: closed-loop test.
 
-A reckless driver heads straight for the goal from random starts, without and with the safety
-filter on the model; prints collision and goal rates, time to goal, clearance, intervention and
-filter latency for both (a table, or JSON with ``--json``). See :mod:`casl.evaluation`.
+Two drivers, each without and with the assist on the model: a reckless driver flat out for the
+goal from random starts, and a repeat driver aimed from each failed run's start at the place it
+crashed. Prints collision, repeat-collision and goal rates, time to goal, clearance, the
+shared-control figures and the filter's latency (a table, or JSON with ``--json``). The assist is
+``casl.SafetyFilter(model)``, the app's, unless ``--alpha``, ``--level`` or ``--turn-weight``
+change it. See :mod:`casl.evaluation`.
 """
 
 from __future__ import annotations
@@ -10,25 +13,29 @@ from __future__ import annotations
 import argparse
 
 from casl.errors import InvalidConfig
-from casl.evaluation import DEFAULT_ALPHA, DEFAULT_LEVEL, DEFAULT_WEIGHTS, evaluate
+from casl.evaluation import Failure, evaluate
+from casl.filter import FilterConfig
 from casl.model import load_model
-from casl.world import World
+from casl.world import Pose, World
+
+_DEFAULTS = FilterConfig()
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("evaluate", help="drive a reckless driver with and without the safety filter")
-    p.add_argument("model", help="a casl.model/v1 JSON file learned for the unicycle")
+    p = sub.add_parser("evaluate", help="drive scripted drivers with and without the assist")
+    p.add_argument("model", help="a casl.model/v2 (or v1) JSON file learned for the unicycle")
     p.add_argument("--world", required=True, help="a bundled world name (paper, doorway, ...) or a world file")
-    p.add_argument("--episodes", type=int, default=100, help="episodes per condition (default 100)")
+    p.add_argument("--episodes", type=int, default=100, help="reckless episodes per condition (default 100)")
+    p.add_argument("--repeat-episodes", type=int, help="repeat-driver episodes per condition (default: --episodes)")
+    p.add_argument("--dataset", help="take the failed runs to repeat from this dataset, not the model file")
     p.add_argument("--seed", type=int, default=0, help="seed of the random starts (default 0)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
-    p.add_argument("--alpha", type=float, default=DEFAULT_ALPHA, help=f"class-K gain of the filter (default {DEFAULT_ALPHA:g})")
-    p.add_argument("--level", type=float, default=DEFAULT_LEVEL, help=f"keep h >= LEVEL (default {DEFAULT_LEVEL})")
+    p.add_argument("--alpha", type=float, help=f"class-K gain of the assist (default {_DEFAULTS.alpha:g})")
+    p.add_argument("--level", type=float, help=f"keep h >= LEVEL (default {_DEFAULTS.level:g})")
     p.add_argument(
         "--turn-weight",
         type=float,
-        default=DEFAULT_WEIGHTS[1],
-        help=f"cost of turn-rate changes relative to speed changes (default {DEFAULT_WEIGHTS[1]})",
+        help=f"cost of turn-rate changes relative to speed changes (default {_DEFAULTS.turn_weight:g})",
     )
     p.add_argument("--time-limit", type=float, default=60.0, help="seconds per episode (default 60)")
     p.set_defaults(func=run)
@@ -37,19 +44,41 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.episodes < 1:
         raise InvalidConfig(f"--episodes must be at least 1, got {args.episodes}")
-    if not args.turn_weight > 0:
-        raise InvalidConfig(f"--turn-weight must be positive, got {args.turn_weight}")
+    if args.repeat_episodes is not None and args.repeat_episodes < 0:
+        raise InvalidConfig(f"--repeat-episodes must not be negative, got {args.repeat_episodes}")
+    if args.seed < 0:
+        raise InvalidConfig(f"--seed must be a non-negative integer, got {args.seed}")
+    if not args.time_limit > 0:
+        raise InvalidConfig(f"--time-limit must be positive, got {args.time_limit}")
+    overrides = {k: v for k, v in {"alpha": args.alpha, "level": args.level, "turn_weight": args.turn_weight}.items() if v is not None}
+    try:
+        filter_config = FilterConfig(**overrides)
+    except ValueError as exc:
+        err = exc.errors()[0] if hasattr(exc, "errors") else None
+        name = "--" + str(err["loc"][0]).replace("_", "-") if err else "option"
+        raise InvalidConfig(f"{name}: {err['msg'] if err else exc}") from None
     model = load_model(args.model)
     world = World.load(args.world)
+    failures = None
+    if args.dataset is not None:
+        from casl.demonstrations import load_dataset
+        from casl.learner.rows import Barrier
+
+        dataset = load_dataset(args.dataset)
+        barrier = Barrier(model.dynamics_model(), model.points)
+        failures = [
+            Failure(Pose(x=float(d.states[0][0]), y=float(d.states[0][1]), heading=float(d.states[0][2])), tuple(barrier.contact(d).tolist()))
+            for d in dataset.failures
+        ]
     report = evaluate(
         model,
         world,
         episodes=args.episodes,
         seed=args.seed,
-        alpha=args.alpha,
-        level=args.level,
-        weights=(1.0, args.turn_weight),
+        filter_config=filter_config,
         time_limit=args.time_limit,
+        failures=failures,
+        repeat_episodes=args.repeat_episodes,
     )
     print(report.to_json() if args.json else report.format())
     return 0

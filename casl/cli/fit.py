@@ -1,12 +1,16 @@
-"""``casl fit DATASET.json -o MODEL.json``: fit h to a dataset file and write the model file."""
+"""``casl fit DATASET.json -o MODEL.json``: fit h to a dataset file and write the model file.
+
+The settings are :func:`casl.learner.fit_config_for`'s, the same as the app's: options given,
+else the dataset's world's recommendation (``--world``, or the bundled world the dataset names),
+else the defaults of its dynamics. The first line printed says which were used and why."""
 
 from __future__ import annotations
 
 import argparse
 
-from casl.cli.options import add_fit_options, fit_config_from
+from casl.cli.options import add_fit_options, fit_overrides
 from casl.demonstrations import load_dataset
-from casl.learner import fit
+from casl.learner import fit, fit_config_for
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -17,20 +21,27 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--db", help="SQLite database (with --profile); default: $CASL_DB or the user data dir"
     )
+    p.add_argument(
+        "--world",
+        help="the world the runs were driven in (a bundled name or a world file): its recommended "
+        "settings; with --profile, fit only that world's runs",
+    )
     add_fit_options(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    config = fit_config_from(args)
+    overrides = fit_overrides(args)
     if args.profile is not None:
         from casl.cli.store import fit_profile  # the storage commands own the database side
 
-        return fit_profile(args, config)
+        return fit_profile(args, overrides)
     if args.dataset is None or args.output is None:
         raise SystemExit("casl fit: error: give DATASET.json and -o MODEL.json, or --profile NAME")
     dataset = load_dataset(args.dataset)
-    result = fit(dataset, config)
+    chosen = fit_config_for(dataset, args.world, overrides)
+    print(f"settings: {chosen.describe()}")
+    result = fit(dataset, chosen.config)
     result.model.save(args.output)
     blamed = int(result.credit.blamed.sum())
     print(

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
-from casl.errors import InvalidConfig
 from casl.learner import FitConfig
 
 
@@ -27,17 +27,15 @@ def add_fit_options(parser: argparse.ArgumentParser) -> None:
     )
     group.add_argument("--failure-time-weight", dest="failure_time_weight", type=float)
     group.add_argument("--unexplored", choices=["optimistic", "pessimistic", "fitted"])
+    group.add_argument(
+        "--barrier",
+        choices=["footprint", "lookahead"],
+        help="unicycle: keep h >= 0 on the footprint's rim (default) or one look-ahead point",
+    )
+    group.add_argument("--footprint-points", dest="footprint_points", type=int)
 
 
-def fit_config_from(args: argparse.Namespace) -> FitConfig:
-    """The :class:`FitConfig` the options ask for; a bad value raises :class:`InvalidConfig`."""
-    fields = [name for name in FitConfig.model_fields if getattr(args, name, None) is not None]
-    values = {name: getattr(args, name) for name in fields}
-    try:
-        return FitConfig(**values)
-    except ValueError as exc:
-        first = exc.errors()[0] if hasattr(exc, "errors") else None
-        if first:
-            name = "--" + str(first["loc"][0]).replace("_", "-")
-            raise InvalidConfig(f"{name}: {first['msg']}") from None
-        raise InvalidConfig(str(exc)) from None
+def fit_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The :class:`FitConfig` fields the options set (for :func:`casl.learner.fit_config_for`,
+    which validates them and names a bad one)."""
+    return {name: getattr(args, name) for name in FitConfig.model_fields if getattr(args, name, None) is not None}

@@ -1,6 +1,6 @@
 """``casl paper --out DIR``: reproduce the paper's preliminary result in one command.
 
-Writes ``dataset.json`` (casl.dataset/v1), ``model.json`` (casl.model/v1), ``metrics.json``
+Writes ``dataset.json`` (casl.dataset/v1), ``model.json`` (casl.model/v2), ``metrics.json``
 (credit-assignment and safe-set figures against the true obstacle, timings) and ``figure.png``.
 """
 
@@ -10,9 +10,9 @@ import argparse
 import json
 from pathlib import Path
 
-from casl.cli.options import add_fit_options, fit_config_from
+from casl.cli.options import add_fit_options, fit_overrides
 from casl.figures import plot_fit
-from casl.learner import fit
+from casl.learner import fit, fit_config_for
 from casl.metrics import evaluate_fit
 from casl.scenarios import PaperScenario, paper_dataset
 
@@ -30,7 +30,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    config = fit_config_from(args)
+    config = fit_config_for(None, overrides=fit_overrides(args)).config
     if args.successes < 0 or args.failures < 0 or args.successes + args.failures == 0:
         raise SystemExit(
             "casl paper: error: --successes and --failures must be >= 0 and not both 0"

@@ -14,10 +14,11 @@ import argparse
 import getpass
 import os
 import sys
+from typing import Any
 
 from casl.demonstrations import load_dataset
 from casl.errors import InvalidConfig, StorageError
-from casl.learner import FitConfig
+from casl.learner import fit_config_for
 from casl.storage import ProfileStore, Store, default_db_path
 
 PIN_ENV = "CASL_PIN"
@@ -149,14 +150,19 @@ def run_export(args: argparse.Namespace) -> int:
     return 0
 
 
-def fit_profile(args: argparse.Namespace, config: FitConfig) -> int:
-    """``casl fit --profile NAME [--db PATH] [-o MODEL.json]``: fit the profile's stored runs
-    (rewards from its ranking), store the model, and print one line."""
+def fit_profile(args: argparse.Namespace, overrides: dict[str, Any]) -> int:
+    """``casl fit --profile NAME [--world W] [--db PATH] [-o MODEL.json]``: fit the profile's
+    stored runs (rewards from its ranking) with the app's settings (:func:`fit_config_for`),
+    store the model, and print what was used and one line of results."""
     if getattr(args, "dataset", None) is not None:
         raise InvalidConfig("give a DATASET file or --profile NAME, not both")
     with _store(args) as store:
         profile = _open(store, args.profile)
-        result, stored = profile.fit(config, world=getattr(args, "world", None))
+        world = getattr(args, "world", None)
+        dataset, _ = profile.dataset_with_run_ids(world)
+        chosen = fit_config_for(dataset, world, overrides)
+        print(f"settings: {chosen.describe()}")
+        result, stored = profile.fit(chosen.config, world=world)
         if getattr(args, "output", None):
             result.model.save(args.output)
         blamed = int(result.credit.blamed.sum())

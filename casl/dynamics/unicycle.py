@@ -6,16 +6,36 @@ does not depend on ``omega`` and a barrier on the position alone can only brake,
 the point ``p = (x + l cos(heading), y + l sin(heading))`` a distance ``l`` ahead (Olfati-Saber's
 near-identity map), ``pdot = B(heading) (v, omega)`` with
 ``B = [[cos, -l sin], [sin, l cos]]``, which is invertible for ``l > 0``: both inputs enter the
-barrier condition, so the safety filter can slow down *and* turn away. ``h`` is learned and
-evaluated on ``p``.
+barrier condition, so the safety filter can slow down *and* turn away.
+
+The same holds for any point of the body away from the axle: a body-frame offset ``o = (forward,
+left)`` sits at ``p = (x, y) + R(heading) o`` and moves with ``pdot = v (cos, sin) + omega R(heading)
+(-o_left, o_forward)``. :meth:`Unicycle.footprint` puts ``n`` such points on the rim of the chair's
+round footprint (``radius``), so ``h`` can be kept non-negative on the whole chair rather than on
+one point ahead of it (:mod:`casl.learner`, :mod:`casl.filter`). Heading convention: radians,
+anticlockwise from the +x axis.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike
+from pydantic import BaseModel, ConfigDict, Field
 
 from casl.dynamics.base import Array, ControlAffine
+
+HEADING_CONVENTION = "rad-ccw-from-x"  # heading in radians, anticlockwise from the +x axis
+
+
+class UnicycleParams(BaseModel):
+    """Keyword parameters of :class:`Unicycle` (``dynamics_params`` in files)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+    u_min: tuple[float, float] = (-0.5, -1.5)
+    u_max: tuple[float, float] = (1.2, 1.5)
+    lookahead: float = Field(default=0.3, gt=0, description="barrier point ahead of the axle [m]")
+    radius: float = Field(default=0.35, gt=0, description="round footprint's radius [m]")
 
 
 class Unicycle(ControlAffine):
@@ -24,6 +44,7 @@ class Unicycle(ControlAffine):
     name = "unicycle"
     state_dim = 3
     control_dim = 2
+    Params = UnicycleParams
 
     def __init__(
         self,
@@ -31,11 +52,24 @@ class Unicycle(ControlAffine):
         u_max: ArrayLike = (1.2, 1.5),
         *,
         lookahead: float = 0.3,
+        radius: float = 0.35,
     ):
         super().__init__(u_min, u_max)
         if not lookahead > 0:
             raise ValueError("unicycle: lookahead must be positive (the filter could not steer)")
+        if not radius > 0:
+            raise ValueError("unicycle: radius (the footprint's) must be positive")
         self.lookahead = float(lookahead)
+        self.radius = float(radius)
+
+    @property
+    def default_offset(self) -> tuple[float, float]:
+        return (self.lookahead, 0.0)
+
+    def footprint(self, n: int = 8) -> Array:
+        """``n`` body-frame points evenly on the footprint's rim, the first straight ahead: ``(n, 2)``."""
+        angle = 2.0 * np.pi * np.arange(n) / n
+        return self.radius * np.column_stack([np.cos(angle), np.sin(angle)])
 
     def f(self, x: ArrayLike) -> Array:
         return np.zeros_like(np.asarray(x, dtype=float))
@@ -49,22 +83,23 @@ class Unicycle(ControlAffine):
         g[..., 2, 1] = 1.0
         return g
 
-    def barrier_point(self, x: ArrayLike) -> Array:
+    def body_points(self, x: ArrayLike, offsets: ArrayLike) -> Array:
         x = np.asarray(x, dtype=float)
-        th = x[..., 2]
-        return np.stack(
-            [x[..., 0] + self.lookahead * np.cos(th), x[..., 1] + self.lookahead * np.sin(th)],
-            axis=-1,
-        )
+        o = np.asarray(offsets, dtype=float).reshape(-1, 2)
+        c, s = np.cos(x[..., 2])[..., None], np.sin(x[..., 2])[..., None]
+        px = x[..., 0, None] + c * o[:, 0] - s * o[:, 1]
+        py = x[..., 1, None] + s * o[:, 0] + c * o[:, 1]
+        return np.stack([px, py], axis=-1)
 
-    def barrier_rates(self, x: ArrayLike) -> tuple[Array, Array]:
+    def body_rates(self, x: ArrayLike, offsets: ArrayLike) -> tuple[Array, Array]:
         x = np.asarray(x, dtype=float)
-        th = x[..., 2]
-        c, s, ahead = np.cos(th), np.sin(th), self.lookahead
-        b = np.empty((*x.shape[:-1], 2, 2))
-        b[..., 0, 0], b[..., 0, 1] = c, -ahead * s
-        b[..., 1, 0], b[..., 1, 1] = s, ahead * c
-        return np.zeros((*x.shape[:-1], 2)), b
+        o = np.asarray(offsets, dtype=float).reshape(-1, 2)
+        c, s = np.cos(x[..., 2])[..., None], np.sin(x[..., 2])[..., None]
+        b = np.empty((*x.shape[:-1], len(o), 2, 2))
+        b[..., 0, 0], b[..., 1, 0] = c, s  # v moves every point along the heading
+        b[..., 0, 1] = -s * o[:, 0] - c * o[:, 1]  # omega turns R(th) o: d/dth R o = R (-o_y, o_x)
+        b[..., 1, 1] = c * o[:, 0] - s * o[:, 1]
+        return np.zeros((*x.shape[:-1], len(o), 2)), b
 
     def step(self, x: ArrayLike, u: ArrayLike, dt: float | Array) -> Array:
         """Exact integration for ``u`` held over ``dt`` (arc of a circle; a line when omega ~ 0)."""
@@ -81,4 +116,4 @@ class Unicycle(ControlAffine):
         return np.stack([x[..., 0] + dx, x[..., 1] + dy, heading], axis=-1)
 
     def params(self) -> dict[str, object]:
-        return {**super().params(), "lookahead": self.lookahead}
+        return {**super().params(), "lookahead": self.lookahead, "radius": self.radius}

@@ -16,6 +16,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from casl.demonstrations import Dataset, Demonstration, Label
+from casl.dynamics import validate_params
 from casl.errors import InvalidDemonstration
 from casl.rewards import RewardConfig, partial_ranking_rewards
 from casl.storage.records import Ranking
@@ -61,8 +62,12 @@ def dataset(rows: Sequence[Mapping[str, Any]], ranking: Ranking, cfg: RewardConf
     if not rows:
         return Dataset(dt=0.1, demonstrations=[])
     first = rows[0]
+
+    def chair(r: Mapping[str, Any]) -> tuple[str, dict[str, Any]]:  # defaults filled in
+        return r["dynamics"], validate_params(r["dynamics"], json.loads(r["dynamics_params"]))
+
     for r in rows:
-        if (r["dynamics"], r["dynamics_params"]) != (first["dynamics"], first["dynamics_params"]):
+        if chair(r) != chair(first):
             raise InvalidDemonstration(
                 f"uses {r['dynamics']} {r['dynamics_params']} but run {first['name']!r} "
                 f"{first['dynamics']} {first['dynamics_params']}; pick one world",

@@ -436,11 +436,12 @@ class ProfileStore:
         rewards: RewardConfig | None = None,
     ) -> tuple[FitResult, StoredModel]:
         """Fit ``h`` to :meth:`dataset` and store the model with the ids of the runs it saw.
+        Without ``config``, the settings :func:`casl.learner.fit_config_for` chooses (the app's).
         Raises :class:`casl.FitError` (nothing stored) if the program fails."""
-        from casl.learner import fit
+        from casl.learner import fit, fit_config_for
 
         dataset, run_ids = self.dataset_with_run_ids(world, rewards=rewards)
-        result = fit(dataset, config)
+        result = fit(dataset, config if config is not None else fit_config_for(dataset, world).config)
         return result, self.save_model(result, run_ids=run_ids, world=world)
 
     def models(self) -> list[StoredModel]:

@@ -1,0 +1,167 @@
+"""The options of a fit (:class:`FitConfig`), and the one rule that chooses them for a dataset.
+
+Every default is the paper's where the paper gives one (``C = 1``, ``gamma_dyn = 0.1``,
+``alpha = 1``). Lengths are in units of ``sigma``, so the same defaults serve the unit-square
+paper scenario and rooms measured in metres.
+
+:func:`fit_config_for` is the single source of the settings that ``casl fit``, ``casl fit
+--profile`` and the app use, in this order: options given explicitly; the ``fit`` block of the
+world the dataset was driven in (a bundled world, named by the dataset's ``world`` field or
+passed); the defaults of the dataset's dynamics (:data:`DYNAMICS_DEFAULTS`); :class:`FitConfig`'s
+own.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from casl.errors import InvalidConfig, InvalidWorld
+
+if TYPE_CHECKING:
+    from casl.demonstrations import Dataset
+    from casl.world import World
+
+
+class FitConfig(BaseModel):
+    """Options of :func:`casl.fit`, with the paper's defaults (``C = 1``, ``gamma_dyn = 0.1``,
+    ``alpha = 1``); each open choice of the paper is one field, its reason in
+    :mod:`casl.learner.program`."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+    C: float = Field(default=1.0, gt=0, description="penalty on the failure slack")
+    gamma_dyn: float = Field(default=0.1, ge=0, description="margin of the barrier condition")
+    alpha: float = Field(
+        default=1.0, gt=0, description="class-K gain of the barrier condition [1/s]"
+    )
+    sigma: float | None = Field(default=None, gt=0, description="RBF width; None: from the data")
+    sigma_fraction: float = Field(
+        default=1.0 / 12.0,
+        gt=0,
+        le=1,
+        description="if sigma is None: this x the data's larger extent",
+    )
+    center_spacing: float = Field(default=1.0, ge=0.25, le=4, description="lattice step / sigma")
+    center_margin: float = Field(
+        default=2.0, ge=0, le=10, description="lattice beyond the data / sigma"
+    )
+    center_reach: float = Field(
+        default=2.5, gt=0, le=10, description="keep centres this near data / sigma"
+    )
+    merge: float = Field(
+        default=0.25, ge=0, le=2, description="merge cell side / sigma; 0: a row per sample"
+    )
+    norm: Literal["rkhs", "l2"] = Field(default="rkhs", description="theta' K theta, or |theta|^2")
+    dynamics_on: Literal["semisafe", "successful", "none"] = Field(
+        default="semisafe", description="which samples get the barrier-condition constraint"
+    )
+    failure_time_weight: float = Field(
+        default=6.0, ge=0, le=20, description="p: slack weight (p + 1) (t / T)^p along a failed run"
+    )
+    unexplored: Literal["optimistic", "pessimistic", "fitted"] = "optimistic"
+    unexplored_margin: float = Field(
+        default=0.1, gt=0, description="|h| far from all data, if not fitted"
+    )
+    frontier: float = Field(
+        default=0.0,
+        ge=0,
+        le=5,
+        description="pessimistic: floor this far (/ sigma) beyond where successful runs went is "
+        "asked softly for h <= -unexplored_margin; 0: the bias alone",
+    )
+    barrier: Literal["footprint", "lookahead"] = Field(
+        default="footprint",
+        description="unicycle: keep h >= 0 on the rim of the round footprint, or on the one "
+        "look-ahead point (casl.model/v1)",
+    )
+    footprint_points: int = Field(
+        default=8, ge=3, le=32, description="points on the footprint's rim (barrier=footprint)"
+    )
+    contact_penalty: float = Field(
+        default=100.0,
+        ge=1,
+        le=1e4,
+        description="x C on the slack of a contact (h <= r_f where the chair touched something): "
+        "an exact penalty, so the bound holds whenever the data allow it",
+    )
+    fine_width: float = Field(
+        default=1.0 / 3.0,
+        gt=0,
+        le=1,
+        description="width / sigma of the narrow centres around contacts; 1: none",
+    )
+    fine_reach: float = Field(
+        default=2.5, gt=0, le=10, description="narrow centres this near a contact / their width"
+    )
+    max_centers: int = Field(default=5000, ge=1, description="refuse to build a larger program")
+
+
+DYNAMICS_DEFAULTS: dict[str, dict[str, Any]] = {
+    # A wheelchair in a room [m]: a width of the footprint's size; only driven floor is safe, so
+    # that obstacles nobody has touched yet are kept out of too; merge cells of half a width,
+    # since the footprint's rim gives eight points a sample (a refit stays well under a second).
+    "unicycle": {"sigma": 0.3, "unexplored": "pessimistic", "merge": 0.5},
+}
+
+
+@dataclass(frozen=True)
+class ChosenConfig:
+    """The settings :func:`fit_config_for` chose, and where each came from."""
+
+    config: FitConfig
+    sources: dict[str, str]  # field -> "option", "world NAME", "unicycle default"
+
+    def describe(self) -> str:
+        """One line: the settings that differ from :class:`FitConfig`'s defaults, and why."""
+        if not self.sources:
+            return "FitConfig defaults"
+        parts = [f"{k}={getattr(self.config, k)!s} ({v})" for k, v in self.sources.items()]
+        return ", ".join(parts) + "; other fields: FitConfig defaults"
+
+
+def fit_config_for(
+    dataset: Dataset | None = None,
+    world: World | str | None = None,
+    overrides: Mapping[str, Any] | None = None,
+) -> ChosenConfig:
+    """The fit settings for ``dataset`` (module docstring): ``overrides`` > the world's ``fit`` >
+    the dynamics' defaults > :class:`FitConfig`. ``world`` defaults to the bundled world the
+    dataset names, if any; a name that is no bundled world is ignored there, but refused when
+    passed explicitly."""
+    from casl.world import World, list_worlds  # the world module imports this one
+
+    sources: dict[str, str] = {}
+    values: dict[str, Any] = {}
+    dynamics = dataset.dynamics if dataset is not None else None
+    for key, value in DYNAMICS_DEFAULTS.get(dynamics or "", {}).items():
+        values[key], sources[key] = value, f"{dynamics} default"
+    if world is None and dataset is not None:
+        named = (dataset.model_extra or {}).get("world")
+        if isinstance(named, str) and named in list_worlds():
+            world = named
+    if isinstance(world, str):
+        try:
+            world = World.load(world)
+        except InvalidWorld as exc:
+            raise InvalidConfig(f"world {world!r}: {exc}") from None
+    if world is not None:
+        for key, value in world.fit.items():
+            values[key], sources[key] = value, f"world {world.name}"
+    for key, value in (overrides or {}).items():
+        if value is not None:
+            values[key], sources[key] = value, "option"
+    try:
+        config = FitConfig(**values)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        name = str(err["loc"][0]) if err["loc"] else "config"
+        where = {"option": f"--{name.replace('_', '-')}"}.get(sources.get(name, ""), f"{name} ({sources.get(name, 'option')})")
+        raise InvalidConfig(f"{where}: {err['msg']}") from None
+    return ChosenConfig(config, sources)
+
+
+__all__ = ["DYNAMICS_DEFAULTS", "ChosenConfig", "FitConfig", "fit_config_for"]

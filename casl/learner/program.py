@@ -1,0 +1,259 @@
+"""The paper's safety program for one dataset, stated as sparse matrices for Clarabel.
+
+    minimise    ||h||_H^2 + C sum_j w_j xi_j + C_c sum_f xi_f
+    subject to  h(p_i) >= r_s                                   barrier points of safe runs
+                h(p_k) >= r_b                                   barrier points of semisafe runs
+                grad h(p_k) . pdot_k + alpha h(p_k) >= gamma_dyn   on those of semisafe runs
+                h(p_j) <= r_f + xi_j,   xi_j >= 0               leading points of failed runs
+                h(c_f) <= r_f + xi_f,   xi_f >= 0               the contact of each failed run
+
+``h(p) = sum_i theta_i phi_i(p) + bias`` on lattice centres (:mod:`casl.kernel`), ``p`` the
+barrier points of the samples (:mod:`casl.learner.rows`). A failure sample the fit puts in
+``{h < 0}`` is *blamed*; one it keeps at ``h >= 0`` (paying slack) is *exonerated*: safe runs pass
+there, so the failure was not its fault.
+
+Choices the paper leaves open, each a :class:`~casl.learner.config.FitConfig` field:
+
+* **The whole chair** (``barrier``): ``h`` is a function on the floor, read at points on the rim
+  of the wheelchair's round footprint rather than at one look-ahead point. A successful run
+  vouches for all the floor its footprint covered; a failure blames only its leading rim. With
+  one point, ``h`` could not tell a chair heading past an obstacle from one heading into it
+  (``docs/worlds.md`` has the measurements).
+* **Contacts are unsafe** (``contact_penalty``): the contact of each failed run has its own slack
+  at ``contact_penalty x C``, an exact penalty: larger than any multiplier the other rows can
+  produce in practice, so ``h(contact) <= r_f`` holds whenever some ``h`` can meet it, and the
+  program stays solvable when none can.
+* **Resolution where evidence is close** (``fine_width``): a contact the main lattice cannot
+  put below zero (a glancing contact centimetres from a successful pass) gets narrow centres
+  (``fine_width x sigma``) on a lattice within ``fine_reach`` of their width around it, on top of
+  the main lattice, and the program is solved again (:func:`casl.fit`): resolution only where
+  opposite evidence is too close for one width, never the whole lattice (narrow centres round
+  every contact shrank the learned obstacle, IoU 0.53 -> 0.37 on the paper scenario). Their norm
+  is their own RKHS norm (a block-diagonal Gram).
+* **The norm is squared** (``theta' K theta``, the RKHS norm of the kernel part). With the plain
+  norm the price of blaming one more sample is second order while the saved slack is first order,
+  so every sample no safe run vouches for would be blamed. Squared, the trade-off is local.
+  ``K`` goes to Clarabel as a sparse quadratic (entries below 1e-5 dropped, a 1e-8 jitter added).
+* **Sampling-rate invariance** and **blame toward the end of a failed run**: see
+  :mod:`casl.learner.rows`.
+* **Unexplored space** (far from all data ``h -> bias``) is a decision: ``optimistic`` fixes
+  ``bias = +unexplored_margin``, ``pessimistic`` fixes ``bias = -unexplored_margin`` (only where
+  the person has driven is safe), ``fitted`` lets the program choose, as in the paper.
+  Pessimistic, the bias alone lets ``h`` fall only over a width: beside a run rewarded highly, it
+  stays above the assist's level up to a width beyond where the chair had been, into obstacles
+  nobody touched. The option ``frontier`` says "nobody's chair has been here" where it starts: a
+  band of floor points ``frontier x sigma`` beyond every point a successful run covered gets
+  ``h <= -unexplored_margin + xi``, ``xi >= 0`` at ``C`` each. Off by default: it closed the
+  doorway to the assist (measured: ``docs/worlds.md``).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.spatial import cKDTree
+
+from casl.demonstrations import Dataset, Label
+from casl.errors import FitError, InvalidDemonstration
+from casl.kernel import (
+    Array,
+    lattice_centers,
+    rbf_directional,
+    rbf_features,
+    rbf_gram,
+    suggest_sigma,
+)
+from casl.learner.config import FitConfig
+from casl.learner.rows import (
+    Barrier,
+    Rows,
+    Samples,
+    collect,
+    contacts,
+    merge_bounds,
+    merge_dynamics,
+)
+
+NEGLIGIBLE = 1e-5  # kernel entries below this (beyond ~4.8 sigma) are left out of the program
+
+
+@dataclass(frozen=True)
+class SafetyProgram:
+    """One dataset's program in Clarabel's form: minimise ``z' P z / 2 + q' z`` subject to
+    ``A z <= b``, with ``z = (theta, [bias], xi, xi_contact)``. Built by :func:`build_program`;
+    carries the configuration it was built with and every row's origin."""
+
+    P: sp.csc_matrix  # upper triangle
+    q: Array
+    A: sp.csc_matrix
+    b: Array
+    config: FitConfig
+    barrier: Barrier
+    centers: Array
+    widths: Array  # sigma of every centre
+    sigma: float  # the main lattice's width
+    bias: float | None  # fixed bias, or None when it is a variable (unexplored="fitted")
+    lower: Rows
+    dynamics_rows: Rows
+    failures: Samples
+    failure_rows: Rows
+    contact_points: Array
+    contact_rewards: Array
+    frontier_points: Array
+    n_samples: int
+    build_time: float
+
+    @property
+    def n_theta(self) -> int:
+        return len(self.centers)
+
+    @property
+    def n_xi(self) -> int:
+        """Slack variables: one per merged failure row, one per contact, one per frontier point."""
+        return len(self.failure_rows) + len(self.contact_points) + len(self.frontier_points)
+
+    @property
+    def n_constraints(self) -> int:
+        """Rows of ``A`` other than the slacks' own ``xi >= 0``."""
+        return self.A.shape[0] - self.n_xi
+
+
+def choose_sigma(points: Array, cfg: FitConfig) -> float:
+    if cfg.sigma is not None:
+        return cfg.sigma
+    extent = float(np.max(np.ptp(points, axis=0)))
+    if not extent > 0:
+        raise InvalidDemonstration(
+            "all samples lie at one point, so no width can be read from the data; pass sigma explicitly",
+            field="states",
+        )
+    return suggest_sigma(points, fraction=cfg.sigma_fraction)
+
+
+def _sparse(a: Array) -> sp.csr_matrix:
+    a[np.abs(a) < NEGLIGIBLE] = 0.0
+    return sp.csr_matrix(a)
+
+
+def _definite(gram: Array) -> sp.csr_matrix:
+    """The Gram matrix without its negligible entries, made safe to drop: each row's dropped
+    mass goes onto the diagonal. ``K - D + diag(sum_j |D_ij|)`` is ``K`` plus a diagonally
+    dominant matrix, so it stays positive definite however dense the lattice (dropping alone
+    broke definiteness below a spacing of about one width), and ``theta' K theta`` is changed by
+    at most ``NEGLIGIBLE`` per neighbour; a 1e-8 jitter on top."""
+    dropped = np.where(np.abs(gram) < NEGLIGIBLE, np.abs(gram), 0.0).sum(axis=1)
+    return _sparse(gram) + sp.diags(dropped + 1e-8)
+
+
+def _centres(points: Array, close: Array, sigma: float, cfg: FitConfig) -> tuple[Array, Array]:
+    main = lattice_centers(points, sigma, spacing=cfg.center_spacing, margin=cfg.center_margin, reach=cfg.center_reach)
+    fine_sigma = cfg.fine_width * sigma
+    if len(close) == 0 or cfg.fine_width >= 1:
+        return main, np.full(len(main), sigma)
+    fine = lattice_centers(close, fine_sigma, spacing=1.0, margin=cfg.fine_reach, reach=cfg.fine_reach)
+    centres = np.vstack([main, fine])
+    return centres, np.concatenate([np.full(len(main), sigma), np.full(len(fine), fine_sigma)])
+
+
+def frontier(safe_points: Array, centers: Array, sigma: float, cfg: FitConfig) -> Array:
+    """Floor points between ``frontier`` and ``frontier + 1.5 merge`` widths from the nearest
+    point a successful run covered, on a grid of ``merge x sigma`` over the centres' extent."""
+    if cfg.unexplored != "pessimistic" or cfg.frontier <= 0 or len(safe_points) == 0:
+        return np.zeros((0, 2))
+    step = max(cfg.merge, 0.25) * sigma
+    lo, hi = centers.min(axis=0), centers.max(axis=0)
+    gx, gy = np.meshgrid(np.arange(lo[0], hi[0] + step, step), np.arange(lo[1], hi[1] + step, step))
+    grid = np.column_stack([gx.ravel(), gy.ravel()])
+    distance, _ = cKDTree(safe_points).query(grid, distance_upper_bound=(cfg.frontier + 2.0 * max(cfg.merge, 0.25)) * sigma)
+    inner = cfg.frontier * sigma
+    return grid[(distance >= inner) & (distance < inner + 1.5 * step)]
+
+
+def build_program(dataset: Dataset, config: FitConfig | None = None, *, refine_at: Array | None = None) -> SafetyProgram:
+    """Assemble the program of the module docstring as sparse matrices (no loop over samples);
+    ``refine_at``: points ``(r, 2)`` to put narrow centres around (see :func:`casl.fit`)."""
+    cfg = config or FitConfig()
+    t0 = time.perf_counter()
+    if not dataset.demonstrations:
+        raise InvalidDemonstration("the dataset has no demonstrations to learn from", field="demonstrations")
+    barrier = Barrier.of(dataset, cfg)
+    successes = collect(dataset, barrier, ("safe", "semisafe"))
+    failures = collect(dataset, barrier, ("failure",), leading_only=True)
+    contact_points, contact_rewards = contacts(dataset, barrier)
+    everything = np.vstack([successes.points, failures.points, contact_points])
+    sigma = choose_sigma(everything, cfg)
+    refine = np.zeros((0, 2)) if refine_at is None else np.asarray(refine_at, dtype=float).reshape(-1, 2)
+    centers, widths = _centres(everything, refine, sigma, cfg)
+    if len(centers) > cfg.max_centers:
+        raise FitError(
+            f"{len(centers)} RBF centres exceed max_centers={cfg.max_centers}: the runs span "
+            f"{np.ptp(everything, axis=0).max():.3g} with sigma {sigma:.3g}; raise sigma or center_spacing",
+            status="too_large",
+        )
+    cell = cfg.merge * sigma
+    lower = merge_bounds(successes, cell, upper=False)
+    upper = merge_bounds(failures, cell, upper=True, time_weight=cfg.failure_time_weight)
+    dyn_labels: dict[str, tuple[Label, ...]] = {"semisafe": ("semisafe",), "successful": ("safe", "semisafe"), "none": ()}
+    dynamics_rows = merge_dynamics(collect(dataset, barrier, dyn_labels[cfg.dynamics_on]), cell)
+
+    far = frontier(successes.points, centers, sigma, cfg)
+    c, m, f, nf = len(centers), len(upper), len(contact_points), len(far)
+    n_xi = m + f + nf
+    fixed_bias = None
+    if cfg.unexplored != "fitted":
+        fixed_bias = cfg.unexplored_margin * (1.0 if cfg.unexplored == "optimistic" else -1.0)
+    b0 = fixed_bias or 0.0
+    lie = rbf_directional(dynamics_rows.points, dynamics_rows.velocity, centers, widths)
+    lie += cfg.alpha * rbf_features(dynamics_rows.points, centers, widths)
+    slack_upper = sp.hstack([-sp.eye(m), sp.csr_matrix((m, f + nf))])
+    slack_contact = sp.hstack([sp.csr_matrix((f, m)), -sp.eye(f), sp.csr_matrix((f, nf))])
+    slack_frontier = sp.hstack([sp.csr_matrix((nf, m + f)), -sp.eye(nf)])
+    # Rows "kernel part + bias_coef * bias + slack part <= rhs", one block per kind of constraint.
+    blocks = [
+        (-_sparse(rbf_features(lower.points, centers, widths)), -1.0, None, -(lower.reward - b0)),
+        (-_sparse(lie), -cfg.alpha, None, -(cfg.gamma_dyn - cfg.alpha * b0) * np.ones(len(lie))),
+        (_sparse(rbf_features(upper.points, centers, widths)), 1.0, slack_upper, upper.reward - b0),
+        (_sparse(rbf_features(contact_points, centers, widths)), 1.0, slack_contact, contact_rewards - b0),
+        (_sparse(rbf_features(far, centers, widths)), 1.0, slack_frontier, np.full(nf, -cfg.unexplored_margin - b0)),
+        (sp.csr_matrix((n_xi, c)), 0.0, -sp.eye(n_xi), np.zeros(n_xi)),
+    ]
+    rows, rhs = [], []
+    for kernel, bias_coef, slack, bound in blocks:
+        n = kernel.shape[0]
+        parts = [kernel]
+        if fixed_bias is None:
+            parts.append(sp.csr_matrix(np.full((n, 1), bias_coef)))
+        parts.append(slack if slack is not None else sp.csr_matrix((n, n_xi)))
+        rows.append(sp.hstack(parts))
+        rhs.append(bound)
+    nb = 0 if fixed_bias is not None else 1
+    gram = _definite(rbf_gram(centers, widths)) if cfg.norm == "rkhs" else sp.eye(c)
+    P = sp.block_diag([2.0 * gram, sp.csc_matrix((nb + n_xi, nb + n_xi))], format="csc")
+    slack_weights = np.concatenate([cfg.C * upper.weight, np.full(f, cfg.C * cfg.contact_penalty), np.full(nf, cfg.C)])
+    return SafetyProgram(
+        P=sp.triu(P, format="csc"),
+        q=np.concatenate([np.zeros(c + nb), slack_weights]),
+        A=sp.vstack(rows, format="csc"),
+        b=np.concatenate(rhs),
+        config=cfg,
+        barrier=barrier,
+        centers=centers,
+        widths=widths,
+        sigma=sigma,
+        bias=fixed_bias,
+        lower=lower,
+        dynamics_rows=dynamics_rows,
+        failures=failures,
+        failure_rows=upper,
+        contact_points=contact_points,
+        contact_rewards=contact_rewards,
+        frontier_points=far,
+        n_samples=sum(len(d) for d in dataset.demonstrations),
+        build_time=time.perf_counter() - t0,
+    )
+
+
+__all__ = ["NEGLIGIBLE", "SafetyProgram", "build_program", "choose_sigma"]

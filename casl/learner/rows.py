@@ -1,0 +1,178 @@
+"""From runs to the program's rows: the barrier points of every sample, merged onto cells.
+
+Where ``h`` is read on a sample of state ``x``: at the learned barrier points
+(:class:`casl.barrier.BarrierPoints`, the rim of the footprint for the wheelchair):
+
+* samples of **successful** runs give every such point: the whole chair was there, safely;
+* samples of **failed** runs give their *leading* points only, those on the half of the footprint
+  facing the direction of travel (all of them for a single point): a chair that runs into
+  something touches it with the part of its rim that moves toward it, and the trailing half
+  passes over floor the chair has just covered;
+* each failed run has one **contact**: the point where it touched something. A run that recorded
+  it (``metadata["contact"]``, as the simulator and a chair with a bumper do) gives it; otherwise
+  it is the foremost leading point of the last sample (the last point itself for a single point).
+
+Merging (sampling-rate invariance): rows are one per occupied cell of side ``merge * sigma`` and
+class, with the tightest reward in the cell; a failure cell's slack is weighted by the failed
+runs that crossed it, each counted once, with its largest time-to-end factor ``(p + 1) (t /
+T)^p``. The same runs recorded at 50 Hz or 10 Hz give the same program.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from casl.barrier import BarrierPoints
+from casl.demonstrations import Dataset, Demonstration, Label
+from casl.dynamics import ControlAffine, Unicycle
+from casl.kernel import Array
+from casl.learner.config import FitConfig
+
+
+@dataclass(frozen=True)
+class Barrier:
+    """The robot's dynamics and the barrier points a fit reads (the learned ones) and gives its
+    model (all of them): :class:`casl.barrier.BarrierPoints`."""
+
+    dynamics: ControlAffine
+    points: BarrierPoints
+
+    @classmethod
+    def of(cls, dataset: Dataset, config: FitConfig) -> Barrier:
+        dyn = dataset.dynamics_model()
+        if isinstance(dyn, Unicycle) and config.barrier == "footprint":
+            return cls(dyn, BarrierPoints.footprint(dyn, config.footprint_points))
+        return cls(dyn, BarrierPoints.default_for(dyn))
+
+    @property
+    def learned(self) -> BarrierPoints:
+        return self.points.only_learned()
+
+    def contact(self, demo: Demonstration) -> Array:
+        """Where failed run ``demo`` touched something (module docstring): ``(2,)``."""
+        recorded = demo.metadata.get("contact")
+        if recorded is not None and self.points.kind == "footprint":
+            return np.asarray(recorded, dtype=float).reshape(2)
+        moving = demo.controls[np.abs(demo.controls[:, 0]) > 1e-9]
+        last_control = moving[-1] if len(moving) else demo.controls[-1]
+        return self.learned.foremost(self.dynamics, demo.states[-1], last_control)
+
+
+@dataclass(frozen=True)
+class Samples:
+    """Barrier points of some runs' samples, flattened, with their velocities and bookkeeping."""
+
+    points: Array  # (k, 2)
+    velocity: Array  # (k, 2) pdot of the point under the recorded control
+    reward: Array  # (k,)
+    run: NDArray[np.int64]  # index of the run among those collected
+    sample: NDArray[np.int64]  # index of the sample within its run
+    time_share: Array  # (sample + 1) / n within its run
+
+    @classmethod
+    def empty(cls) -> Samples:
+        z = np.zeros(0)
+        return cls(np.zeros((0, 2)), np.zeros((0, 2)), z, np.zeros(0, np.int64), np.zeros(0, np.int64), z)
+
+    def where(self, mask: NDArray[np.bool_]) -> Samples:
+        return Samples(
+            self.points[mask], self.velocity[mask], self.reward[mask], self.run[mask], self.sample[mask], self.time_share[mask]
+        )
+
+    def __len__(self) -> int:
+        return len(self.reward)
+
+
+def collect(dataset: Dataset, barrier: Barrier, labels: tuple[Label, ...], *, leading_only: bool = False) -> Samples:
+    """The barrier points of every sample of the runs labelled ``labels`` (module docstring)."""
+    demos = [d for d in dataset.demonstrations if d.label in labels]
+    if not demos:
+        return Samples.empty()
+    states = np.concatenate([d.states for d in demos])
+    controls = np.concatenate([d.controls for d in demos])
+    counts = np.array([len(d) for d in demos])
+    run = np.repeat(np.arange(len(demos)), counts)
+    sample = np.arange(len(run)) - np.repeat(np.cumsum(counts) - counts, counts)
+    learned = barrier.learned
+    k = len(learned)
+    keep = learned.leading(states, controls) if leading_only else np.ones((len(states), k), dtype=bool)
+    keep = keep.reshape(-1)
+    per_point = np.repeat  # every per-sample quantity, once per barrier point
+    return Samples(
+        points=learned.points(barrier.dynamics, states).reshape(-1, 2)[keep],
+        velocity=learned.velocity(barrier.dynamics, states, controls).reshape(-1, 2)[keep],
+        reward=per_point(np.repeat([d.reward for d in demos], counts), k)[keep],
+        run=per_point(run, k)[keep],
+        sample=per_point(sample, k)[keep],
+        time_share=per_point((sample + 1) / np.repeat(counts, counts), k)[keep],
+    )
+
+
+@dataclass(frozen=True)
+class Rows:
+    """Constraint rows after merging, and for each sample the row it went into."""
+
+    points: Array
+    reward: Array
+    velocity: Array
+    weight: Array
+    row_of_sample: NDArray[np.int64]
+
+    def __len__(self) -> int:
+        return len(self.reward)
+
+
+def _group(keys: NDArray[np.int64]) -> tuple[NDArray[np.int64], int]:
+    _, row = np.unique(keys, axis=0, return_inverse=True)
+    row = row.reshape(-1)
+    return row, int(row.max()) + 1 if row.size else 0
+
+
+def _mean_by(row: NDArray[np.int64], m: int, values: Array) -> Array:
+    total = np.zeros((m, values.shape[1]))
+    np.add.at(total, row, values)
+    return total / np.bincount(row, minlength=m)[:, None]
+
+
+def merge_bounds(s: Samples, cell: float, *, upper: bool, time_weight: float = 0.0) -> Rows:
+    """Bound rows, one per occupied cell (and reward, for the upper bounds of failures)."""
+    factor = (time_weight + 1.0) * s.time_share**time_weight
+    if cell <= 0 or len(s) == 0:
+        return Rows(s.points, s.reward, s.velocity, factor, np.arange(len(s)))
+    keys = np.floor(s.points / cell).astype(np.int64)
+    if upper:
+        keys = np.column_stack([keys, np.unique(s.reward, return_inverse=True)[1].reshape(-1)])
+    row, m = _group(keys)
+    reward = np.full(m, np.inf if upper else -np.inf)
+    (np.minimum if upper else np.maximum).at(reward, row, s.reward)
+    # Each run crossing a cell counts once there, with its largest time-to-end factor.
+    run_cell, inverse = np.unique(np.column_stack([row, s.run]), axis=0, return_inverse=True)
+    per_run = np.zeros(len(run_cell))
+    np.maximum.at(per_run, inverse.reshape(-1), factor)
+    weight = np.bincount(run_cell[:, 0], weights=per_run, minlength=m).astype(float)
+    return Rows(_mean_by(row, m, s.points), reward, _mean_by(row, m, s.velocity), weight, row)
+
+
+def merge_dynamics(s: Samples, cell: float) -> Rows:
+    """Barrier-condition rows, one per cell and direction octant, so that crossing runs keep theirs."""
+    s = s.where(np.linalg.norm(s.velocity, axis=1) > 1e-12)
+    if cell <= 0 or len(s) == 0:
+        return Rows(s.points, s.reward, s.velocity, np.ones(len(s)), np.arange(len(s)))
+    heading = np.arctan2(s.velocity[:, 1], s.velocity[:, 0])
+    octant = np.floor((heading + np.pi) / (np.pi / 4)).astype(np.int64) % 8
+    row, m = _group(np.column_stack([np.floor(s.points / cell).astype(np.int64), octant]))
+    return Rows(_mean_by(row, m, s.points), np.zeros(m), _mean_by(row, m, s.velocity), np.ones(m), row)
+
+
+def contacts(dataset: Dataset, barrier: Barrier) -> tuple[Array, Array]:
+    """``(points (f, 2), rewards (f,))``: the contact of every failed run, in dataset order."""
+    failed = dataset.failures
+    if not failed:
+        return np.zeros((0, 2)), np.zeros(0)
+    return np.array([barrier.contact(d) for d in failed]), np.array([d.reward for d in failed])
+
+
+__all__ = ["Barrier", "Rows", "Samples", "collect", "contacts", "merge_bounds", "merge_dynamics"]
