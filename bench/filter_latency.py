@@ -1,26 +1,26 @@
-"""Safety-filter step latency beside a cvxpy QP per step, and the closed-loop evaluation per world.
+"""The assist per world: closed-loop figures of both drivers, and the filter step beside cvxpy.
 
-    python bench/filter_latency.py [--centres 100 400 1600] [--steps 20000] [--baseline-steps 1000]
-                                   [--worlds paper doorway cluttered] [--runs 48] [--episodes 100]
-                                   [--json OUT.json]
+    python bench/filter_latency.py [--worlds paper doorway cluttered tests/data/worlds/hallway.json]
+                                   [--runs 12] [--seeds 0] [--episodes 50] [--steps 5000]
+                                   [--baseline-steps 500] [--json OUT.json]
 
-Latency: one step is ``SafetyFilter.filter(x, u_nominal)`` for one unicycle state: ``h`` and
-``grad h`` at the look-ahead point, the barrier row, and the exact solve. Models: RBF centres on a
-square lattice over the 8 m paper room (spacing = sigma), random weights, so every step evaluates
-every centre, as a fitted model does. States are uniform over the room and commands uniform over
-the input box, so roughly half the steps have an active constraint. The baseline, timed in the same
-run on the same steps, computes the same ``h``, ``grad h`` and barrier row with numpy and solves
-the same QP with cvxpy + Clarabel, built once with ``cp.Parameter`` and re-solved every step (the
-fair way to use cvxpy in a loop; the ratio is against this one), and, for reference, written out
-and solved afresh every step. Each step is timed on its own with ``perf_counter``.
+For each world and seed: :func:`casl.scripted_dataset` (12 runs by default, all four styles,
+crashes included), fitted with ``casl.fit(dataset)`` (the defaults every entry point uses), and
+:func:`casl.evaluation.evaluate` with ``casl.SafetyFilter(model)`` (the app's assist): the reckless
+driver flat out for the goal and the repeat driver aimed at each crash, each without and with the
+assist. In the same process, two baselines on the same runs and starts: the look-ahead point
+alone (``barrier="lookahead"``, the ``casl.model/v1`` fit) with the evaluation's former assist
+(alpha 2, level 0.5, turn weight 0.02), and with the app's former assist (alpha 1, level 0, unit
+weights). ``tests/data/worlds/hallway.json`` is a world no setting was tuned on.
 
-Evaluation: for each world, :func:`casl.drivers.scripted_dataset` (all four styles, crashes
-included), a fit with the world's recommended ``fit`` overrides, then :func:`casl.evaluation.evaluate`
-(the reckless driver, with and without the filter at its defaults).
+Latency: on each world's fitted model, ``SafetyFilter(model).filter(x, u)`` for states near the
+runs (their samples moved up to 0.3 m, any heading) and commands uniform over the input box. The
+baseline computes the same rows (one per barrier point in use) and solves the same QP with
+cvxpy + Clarabel, built once with ``cp.Parameter`` and re-solved each step.
 
-Targets (issue 3): p99 <= 100 us at 400 centres and >= 100x faster than the cvxpy baseline; on
-``paper`` and ``doorway`` the reckless driver collides in >= 50 % of episodes without the filter,
-in none with it, and reaches the goal in >= 90 % with it.
+Targets (issue 8): repeat collisions 0 % on every world for both drivers; reckless collisions
+<= 5 % (paper, doorway), <= 10 % (cluttered), goal >= 90 % (paper, doorway), >= 70 % (cluttered);
+the same on the untuned world; contacts blamed 100 %; filter p99 <= 100 us and >= 100x cvxpy.
 """
 
 from __future__ import annotations
@@ -29,65 +29,49 @@ import argparse
 import json
 import math
 import time
+from pathlib import Path
 
 import cvxpy as cp
 import numpy as np
 
-from casl.drivers import scripted_dataset
-from casl.dynamics import Unicycle
-from casl.evaluation import evaluate
-from casl.filter import SafetyFilter
-from casl.learner import FitConfig, fit
+import casl
+from casl.evaluation import EvaluationReport, evaluate
+from casl.filter import FilterConfig, SafetyFilter
 from casl.model import SafetyModel
-from casl.world import World
 
-
-def lattice_model(n_centres: int, *, side: float = 8.0, seed: int = 0) -> SafetyModel:
-    k = round(math.sqrt(n_centres))
-    spacing = side / k
-    g = (np.arange(k) + 0.5) * spacing
-    centres = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
-    theta = np.random.default_rng(seed).normal(0.0, 1.0, len(centres))
-    return SafetyModel(
-        sigma=spacing, centers=centres, theta=theta, bias=0.1, dynamics="unicycle", dynamics_params={"lookahead": 0.3}
-    )
+TARGETS = {  # world: (max collisions, min goal) of the reckless driver with the assist
+    "paper": (0.05, 0.90),
+    "doorway": (0.05, 0.90),
+    "cluttered": (0.10, 0.70),
+    "hallway": (0.05, 0.90),
+}
+FORMER_EVALUATION = FilterConfig(alpha=2.0, level=0.5, turn_weight=0.02)
+FORMER_APP = dict(alpha=1.0, level=0.0, weights=(1.0, 1.0))
 
 
 class CvxpyFilter:
-    """The same QP through cvxpy + Clarabel, parametrised once and re-solved each step."""
+    """The same rows through cvxpy + Clarabel: parametrised once (``rows`` rows, unused ones
+    padded with ``0 . u >= -1``), re-solved every step."""
 
-    def __init__(self, model: SafetyModel, dynamics: Unicycle, alpha: float = 1.0):
-        self.model, self.dynamics, self.alpha = model, dynamics, alpha
-        self.c = cp.Parameter(2)
-        self.d = cp.Parameter()
+    def __init__(self, ours: SafetyFilter, rows: int):
+        self.ours = ours
+        self.c = cp.Parameter((rows, 2))
+        self.d = cp.Parameter(rows)
         self.un = cp.Parameter(2)
         self.u = cp.Variable(2)
-        constraints = [self.c @ self.u >= self.d, self.u >= dynamics.u_min, self.u <= dynamics.u_max]
-        self.problem = cp.Problem(cp.Minimize(cp.sum_squares(self.u - self.un)), constraints)
+        w = np.sqrt(ours.weights)
+        constraints = [self.c @ self.u >= self.d, self.u >= ours.u_min, self.u <= ours.u_max]
+        self.problem = cp.Problem(cp.Minimize(cp.sum_squares(cp.multiply(w, self.u - self.un))), constraints)
 
-    def filter(self, x: np.ndarray, u_nominal: np.ndarray) -> np.ndarray:
-        p = self.dynamics.barrier_point(x)
-        a, b = self.dynamics.barrier_rates(x)
-        h, grad = self.model.h_and_grad(p)
-        self.c.value = grad @ b
-        self.d.value = -self.alpha * h - float(grad @ a)
-        self.un.value = u_nominal
+    def filter(self, x: np.ndarray, u_nominal: np.ndarray) -> np.ndarray | None:
+        problem = self.ours.build(x, u_nominal)
+        k = len(problem.d)
+        c = np.zeros(self.c.shape)
+        d = np.full(self.d.shape, -1.0)
+        c[:k], d[:k] = problem.c, problem.d
+        self.c.value, self.d.value, self.un.value = c, d, u_nominal
         self.problem.solve(solver=cp.CLARABEL)
         return self.u.value
-
-
-class CvxpyRebuiltFilter(CvxpyFilter):
-    """The same QP written out and solved afresh every step (cvxpy as most examples use it)."""
-
-    def filter(self, x: np.ndarray, u_nominal: np.ndarray) -> np.ndarray:
-        p = self.dynamics.barrier_point(x)
-        a, b = self.dynamics.barrier_rates(x)
-        h, grad = self.model.h_and_grad(p)
-        u = cp.Variable(2)
-        constraints = [(grad @ b) @ u >= -self.alpha * h - float(grad @ a), u >= self.dynamics.u_min, u <= self.dynamics.u_max]
-        problem = cp.Problem(cp.Minimize(cp.sum_squares(u - u_nominal)), constraints)
-        problem.solve(solver=cp.CLARABEL)
-        return u.value
 
 
 def time_steps(fn, xs, us) -> np.ndarray:
@@ -100,133 +84,128 @@ def time_steps(fn, xs, us) -> np.ndarray:
     return out * 1e6
 
 
-def latency(centres: list[int], steps: int, baseline_steps: int) -> list[dict]:
-    dyn = Unicycle()
+def latency(model: SafetyModel, dataset: casl.Dataset, steps: int, baseline_steps: int) -> dict:
+    ours = SafetyFilter(model)
     rng = np.random.default_rng(0)
-    xs = rng.uniform([0.0, 0.0, -math.pi], [8.0, 8.0, math.pi], (steps, 3))
-    us = rng.uniform(dyn.u_min, dyn.u_max, (steps, 2))
-    rows = []
-    for n in centres:
-        model = lattice_model(n)
-        ours = SafetyFilter(model, dyn)
-        reference = CvxpyFilter(model, dyn)
-        rebuilt = CvxpyRebuiltFilter(model, dyn)
-        time_steps(ours.filter, xs[:500], us[:500])  # warm-up
-        time_steps(reference.filter, xs[:20], us[:20])
-        time_steps(rebuilt.filter, xs[:5], us[:5])
-        t_ours = time_steps(ours.filter, xs, us)
-        t_ref = time_steps(reference.filter, xs[:baseline_steps], us[:baseline_steps])
-        t_rebuilt = time_steps(rebuilt.filter, xs[: baseline_steps // 5], us[: baseline_steps // 5])
-        worst = 0.0  # largest input difference where both found a solution
-        for x, u in zip(xs[:200], us[:200], strict=True):
-            mine, theirs = ours.filter(x, u), reference.filter(x, u)
-            if mine.feasible and theirs is not None:
-                worst = max(worst, float(np.abs(mine.u - theirs).max()))
-        results = [ours.filter(x, u) for x, u in zip(xs[:2000], us[:2000], strict=True)]
-        active = float(np.mean([r.active for r in results]))
-        infeasible = float(np.mean([not r.feasible for r in results]))
-        rows.append(
-            {
-                "centres": len(model.centers),
-                "ours_median_us": float(np.median(t_ours)),
-                "ours_p99_us": float(np.percentile(t_ours, 99)),
-                "ours_p999_us": float(np.percentile(t_ours, 99.9)),
-                "cvxpy_median_us": float(np.median(t_ref)),
-                "cvxpy_p99_us": float(np.percentile(t_ref, 99)),
-                "cvxpy_rebuilt_median_us": float(np.median(t_rebuilt)),
-                "ratio_median": float(np.median(t_ref) / np.median(t_ours)),
-                "ratio_rebuilt_median": float(np.median(t_rebuilt) / np.median(t_ours)),
-                "ratio_p99": float(np.percentile(t_ref, 99) / np.percentile(t_ours, 99)),
-                "active_share": active,
-                "infeasible_share": infeasible,
-                "max_abs_diff_vs_cvxpy": worst,
-            }
-        )
-    return rows
+    samples = np.concatenate([d.states for d in dataset.demonstrations])
+    pick = samples[rng.integers(len(samples), size=steps)]
+    r, phi = 0.3 * np.sqrt(rng.uniform(size=steps)), rng.uniform(0, 2 * math.pi, steps)
+    xs = np.column_stack([pick[:, 0] + r * np.cos(phi), pick[:, 1] + r * np.sin(phi), rng.uniform(-math.pi, math.pi, steps)])
+    us = rng.uniform(ours.u_min, ours.u_max, (steps, 2))
+    reference = CvxpyFilter(ours, len(model.points))
+    time_steps(ours.filter, xs[:500], us[:500])  # warm-up
+    time_steps(reference.filter, xs[:20], us[:20])
+    t_ours = time_steps(ours.filter, xs, us)
+    t_ref = time_steps(reference.filter, xs[:baseline_steps], us[:baseline_steps])
+    worst = 0.0
+    for x, u in zip(xs[:200], us[:200], strict=True):
+        mine, theirs = ours.filter(x, u), reference.filter(x, u)
+        if mine.feasible and theirs is not None:
+            worst = max(worst, float(np.abs(mine.u - theirs).max()))
+    return {
+        "centres": len(model.centers),
+        "barrier_points": len(model.points),
+        "median_us": float(np.median(t_ours)),
+        "p99_us": float(np.percentile(t_ours, 99)),
+        "cvxpy_median_us": float(np.median(t_ref)),
+        "cvxpy_p99_us": float(np.percentile(t_ref, 99)),
+        "ratio_median": float(np.median(t_ref) / np.median(t_ours)),
+        "ratio_p99": float(np.percentile(t_ref, 99) / np.percentile(t_ours, 99)),
+        "max_abs_diff_vs_cvxpy": worst,
+    }
 
 
-def worlds(names: list[str], runs: int, episodes: int) -> list[dict]:
-    rows = []
-    for name in names:
-        world = World.load(name)
-        t0 = time.perf_counter()
-        dataset = scripted_dataset(world, n_runs=runs, seed=0)
-        t1 = time.perf_counter()
-        result = fit(dataset, FitConfig(**world.fit))
-        t2 = time.perf_counter()
-        report = evaluate(result.model, world, episodes=episodes, seed=0)
-        t3 = time.perf_counter()
-        rows.append(
-            {
-                "world": name,
-                "runs": len(dataset.demonstrations),
-                "failures": len(dataset.failures),
-                "fit": dict(world.fit),
-                "centres": result.n_centers,
-                "samples": result.n_samples,
-                "fit_s": t2 - t1,
-                "data_s": t1 - t0,
-                "evaluate_s": t3 - t2,
-                "report": report.to_json_dict(),
-                "text": report.format(),
-            }
-        )
-    return rows
+def short(report: EvaluationReport) -> dict:
+    f, u = report.filtered, report.unfiltered
+    out = {
+        "collisions": (u.collision_rate, f.collision_rate),
+        "goal": f.goal_rate,
+        "timeout": f.timeout_rate,
+        "reckless_repeat": (u.repeat_collision_rate, f.repeat_collision_rate),
+        "agreement": f.agreement,
+        "corrected": f.corrected_share,
+        "time_ratio": f.time_to_goal_ratio,
+    }
+    if report.repeat is not None:
+        out["repeat"] = (report.repeat.unfiltered.repeat_collision_rate, report.repeat.filtered.repeat_collision_rate)
+    return out
+
+
+def world_rows(name: str, seed: int, runs: int, episodes: int, steps: int, baseline_steps: int) -> dict:
+    world = casl.World.load(name)
+    dataset = casl.scripted_dataset(world, n_runs=runs, seed=seed)
+    t0 = time.perf_counter()
+    result = casl.fit(dataset)
+    fit_s = time.perf_counter() - t0
+    lookahead = casl.fit(dataset, casl.fit_config_for(dataset, overrides={"barrier": "lookahead"}).config)
+    row = {
+        "world": world.name,
+        "seed": seed,
+        "runs": len(dataset.demonstrations),
+        "failures": len(dataset.failures),
+        "settings": casl.fit_config_for(dataset).describe(),
+        "centres": result.n_centers,
+        "fit_s": fit_s,
+        "contacts_blamed": float(np.mean(result.credit.contacts_blamed)) if result.credit.contact_h.size else None,
+        "footprint": evaluate(result.model, world, episodes=episodes, seed=seed),
+        "lookahead, former evaluation assist": evaluate(lookahead.model, world, episodes=episodes, seed=seed, filter_config=FORMER_EVALUATION),
+        "lookahead, former app assist": evaluate(lookahead.model, world, episodes=episodes, seed=seed, **FORMER_APP),
+        "latency": latency(result.model, dataset, steps, baseline_steps),
+    }
+    return row
+
+
+def pct(v: float | None) -> str:
+    return "-" if v is None else f"{100 * v:.0f}%"
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--centres", type=int, nargs="+", default=[100, 400, 1600])
-    parser.add_argument("--steps", type=int, default=20000)
-    parser.add_argument("--baseline-steps", type=int, default=1000)
-    parser.add_argument("--worlds", nargs="*", default=["paper", "doorway", "cluttered"])
-    parser.add_argument("--runs", type=int, default=48, help="scripted runs per world for the fit")
-    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--worlds", nargs="*", default=["paper", "doorway", "cluttered", str(Path(__file__).resolve().parents[1] / "tests/data/worlds/hallway.json")])
+    parser.add_argument("--runs", type=int, default=12)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0])
+    parser.add_argument("--episodes", type=int, default=50)
+    parser.add_argument("--steps", type=int, default=5000)
+    parser.add_argument("--baseline-steps", type=int, default=500)
     parser.add_argument("--json", help="also write the figures to this file")
     args = parser.parse_args()
-
-    lat = latency(args.centres, args.steps, args.baseline_steps)
-    print(
-        f"Filter step latency: {args.steps} steps ours; cvxpy + Clarabel on the first {args.baseline_steps} of the "
-        f"same steps (parametrised, re-solved) and {args.baseline_steps // 5} (rebuilt every step)"
-    )
-    print(
-        f"{'centres':>8} {'median':>9} {'p99':>9} {'p99.9':>9} {'cvxpy med':>10} {'cvxpy p99':>10} {'x median':>9} "
-        f"{'x p99':>7} {'rebuilt med':>12} {'x':>6} {'active':>7} {'|du| max':>9}"
-    )
-    for r in lat:
-        print(
-            f"{r['centres']:>8} {r['ours_median_us']:>7.1f}us {r['ours_p99_us']:>7.1f}us {r['ours_p999_us']:>7.1f}us "
-            f"{r['cvxpy_median_us']:>8.0f}us {r['cvxpy_p99_us']:>8.0f}us {r['ratio_median']:>8.0f}x {r['ratio_p99']:>6.0f}x "
-            f"{r['cvxpy_rebuilt_median_us']:>10.0f}us {r['ratio_rebuilt_median']:>5.0f}x "
-            f"{r['active_share']:>6.0%} {r['max_abs_diff_vs_cvxpy']:>9.1e}"
-        )
-    at400 = [r for r in lat if r["centres"] == 400]
-    if at400:
-        r = at400[0]
-        print(
-            f"target at 400 centres: p99 {r['ours_p99_us']:.1f} us (<= 100: {'met' if r['ours_p99_us'] <= 100 else 'NOT met'}), "
-            f"{r['ratio_median']:.0f}x faster than cvxpy at the median ({'met' if r['ratio_median'] >= 100 else 'NOT met'})"
-        )
-    evaluation = worlds(args.worlds, args.runs, args.episodes) if args.worlds else []
-    for row in evaluation:
-        print()
-        print(
-            f"{row['world']}: {row['runs']} scripted runs ({row['failures']} failures), fit {row['fit']} -> "
-            f"{row['centres']} centres in {row['fit_s']:.1f} s; evaluation {row['evaluate_s']:.1f} s"
-        )
-        print(row["text"])
-        if row["world"] in ("paper", "doorway"):
-            rep = row["report"]
-            ok = (
-                rep["unfiltered"]["collision_rate"] >= 0.5
-                and rep["filtered"]["collision_rate"] == 0.0
-                and rep["filtered"]["goal_rate"] >= 0.9
-            )
-            print(f"target (>= 50 % collisions without, none with, >= 90 % goal with): {'met' if ok else 'NOT met'}")
+    out = []
+    print(f"{args.runs} scripted runs per world and seed, {args.episodes} episodes per driver and condition")
+    for name in args.worlds:
+        for seed in args.seeds:
+            row = world_rows(name, seed, args.runs, args.episodes, args.steps, args.baseline_steps)
+            out.append(row)
+            print(f"\n{row['world']} seed {seed}: {row['runs']} runs ({row['failures']} crashes), {row['centres']} centres, "
+                  f"fit {row['fit_s']:.2f} s, contacts blamed {pct(row['contacts_blamed'])}; {row['settings']}")
+            print(f"  {'assist':38} {'collide w/o->with':>18} {'goal':>5} {'stuck':>6} {'repeat (reckless)':>18} {'repeat (repeat drv)':>20} {'agree':>6} {'corr.':>6} {'t/t0':>5}")
+            for key in ("footprint", "lookahead, former evaluation assist", "lookahead, former app assist"):
+                s = short(row[key])
+                rep = s.get("repeat", (None, None))
+                agree = "-" if s["agreement"] is None else f"{s['agreement']:.2f}"
+                ratio = "-" if s["time_ratio"] is None else f"{s['time_ratio']:.2f}"
+                print(f"  {key:38} {pct(s['collisions'][0]):>8} -> {pct(s['collisions'][1]):>5} {pct(s['goal']):>5} {pct(s['timeout']):>6} "
+                      f"{pct(s['reckless_repeat'][0]):>8} -> {pct(s['reckless_repeat'][1]):>5} {pct(rep[0]):>9} -> {pct(rep[1]):>5}   "
+                      f"{agree:>6} {pct(s['corrected']):>6} {ratio:>5}")
+            lat = row["latency"]
+            print(f"  filter step at {lat['centres']} centres, {lat['barrier_points']} barrier points: median {lat['median_us']:.1f} us, "
+                  f"p99 {lat['p99_us']:.1f} us; cvxpy median {lat['cvxpy_median_us']:.0f} us ({lat['ratio_median']:.0f}x), "
+                  f"p99 {lat['cvxpy_p99_us']:.0f} us ({lat['ratio_p99']:.0f}x); max |du| vs cvxpy {lat['max_abs_diff_vs_cvxpy']:.1e}")
+            s = short(row["footprint"])
+            limit = TARGETS.get(row["world"], (0.05, 0.9))
+            checks = {
+                "repeat 0 %": s["reckless_repeat"][1] == 0 and s.get("repeat", (0, 0))[1] == 0,
+                f"collisions <= {limit[0]:.0%}": s["collisions"][1] <= limit[0],
+                f"goal >= {limit[1]:.0%}": s["goal"] >= limit[1],
+                "contacts blamed 100 %": row["contacts_blamed"] in (None, 1.0),
+                "p99 <= 100 us": lat["p99_us"] <= 100,
+                ">= 100x cvxpy": lat["ratio_median"] >= 100,
+            }
+            print("  targets: " + ", ".join(f"{k} {'met' if v else 'NOT MET'}" for k, v in checks.items()))
     if args.json:
+        def plain(v):
+            return v.to_json_dict() if isinstance(v, EvaluationReport) else v
         with open(args.json, "w") as fh:
-            json.dump({"latency": lat, "worlds": [{k: v for k, v in r.items() if k != "text"} for r in evaluation]}, fh, indent=1)
+            json.dump([{k: plain(v) for k, v in r.items()} for r in out], fh, indent=1)
 
 
 if __name__ == "__main__":

@@ -354,8 +354,8 @@ def evaluate(
     plain = [run_episode(sim, s, shown=shown) for s in starts]
     guarded = [run_episode(sim, s, safety_filter=safety_filter, shown=shown) for s in starts]
     repeat = None
-    if len(shown_failures):
-        n = repeat_episodes if repeat_episodes is not None else episodes
+    n = repeat_episodes if repeat_episodes is not None else episodes
+    if len(shown_failures) and n > 0:
         repeats = repeat_starts(world, shown_failures, n, rng, radius=cfg.radius)
         sim_repeat = Simulator(world, cfg, dt=dt, time_limit=min(time_limit, 20.0))
         a = [run_episode(sim_repeat, s, target=t, shown=shown) for s, t in repeats]

@@ -55,9 +55,11 @@ class SharedControlTally:
         asked, applied = math.hypot(a0, a1), math.hypot(b0, b1)
         if asked > _STILL:
             self._asked += 1
-            if applied > _STILL:
-                cos = max(-1.0, min(1.0, (a0 * b0 + a1 * b1) / (asked * applied)))
-                self._agreement += 1.0 - math.acos(cos) / math.pi
+            if (a0, a1) == (b0, b1):
+                self._agreement += 1.0
+            elif applied > _STILL:
+                angle = abs(math.atan2(a0 * b1 - a1 * b0, a0 * b0 + a1 * b1))
+                self._agreement += 1.0 - angle / math.pi
             else:
                 self._agreement += 0.5
 

@@ -60,3 +60,45 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, paper_data, capsys, args, me
     assert main([a.format(**paths) for a in args]) == 2
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err and err.count("\n") == 1
+
+
+def _scripted_file(tmp_path, world="paper", runs=4):
+    path = tmp_path / f"{world}.json"
+    casl.scripted_dataset(casl.World.load(world), n_runs=runs, seed=0).save(path)
+    return path
+
+
+def test_fit_says_which_settings_it_used_and_takes_the_worlds(tmp_path, capsys):
+    data, model = _scripted_file(tmp_path), tmp_path / "m.json"
+    assert main(["fit", str(data), "-o", str(model)]) == 0
+    settings = capsys.readouterr().out.splitlines()[0]
+    assert settings.startswith("settings: ") and "sigma=0.3 (world paper)" in settings
+    assert casl.load_model(model).info["fit"]["config"] == casl.fit_config_for(casl.load_dataset(data)).config.model_dump(mode="json")
+    assert main(["fit", str(data), "-o", str(model), "--sigma", "0.4", "--world", "doorway"]) == 0
+    settings = capsys.readouterr().out.splitlines()[0]
+    assert "sigma=0.4 (option)" in settings and "(world doorway)" in settings
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--C", "inf"], "--C: Input should be a finite number"),
+        (["--center-spacing", "0.1"], "--center-spacing"),
+        (["--world", "nosuchworld"], "nosuchworld"),
+    ],
+)
+def test_bad_fit_settings_are_named_in_one_line(tmp_path, capsys, args, message):
+    data = _scripted_file(tmp_path, runs=2)
+    assert main(["fit", str(data), "-o", str(tmp_path / "m.json"), *args]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1 and not (tmp_path / "m.json").exists()
+
+
+def test_a_dataset_with_an_unknown_dynamics_parameter_is_one_line(tmp_path, capsys):
+    data = _scripted_file(tmp_path, runs=2)
+    doc = json.loads(data.read_text())
+    doc["dynamics_params"]["wheel_base"] = 0.6
+    data.write_text(json.dumps(doc))
+    assert main(["fit", str(data), "-o", str(tmp_path / "m.json")]) == 2
+    err = capsys.readouterr().err
+    assert "wheel_base" in err and "lookahead" in err and err.count("\n") == 1 and "Traceback" not in err

@@ -6,8 +6,9 @@ import pytest
 
 from casl.cli import main
 from casl.drivers import scripted_dataset
+from casl.errors import InvalidConfig
 from casl.evaluation import evaluate, random_starts, reckless_command
-from casl.learner import FitConfig, fit
+from casl.learner import fit
 from casl.model import SafetyModel
 from casl.sim import WheelchairConfig
 from casl.world import World
@@ -24,7 +25,7 @@ def constant_model(value):
 def paper_model():
     world = World.load("paper")
     dataset = scripted_dataset(world, n_runs=24, seed=0)
-    return fit(dataset, FitConfig(**world.fit)).model
+    return fit(dataset).model  # the defaults every entry point uses
 
 
 def test_reckless_driver_goes_flat_out_for_the_goal():
@@ -86,3 +87,37 @@ def test_cli_refuses_a_model_of_the_wrong_dynamics(tmp_path, capsys):
     SafetyModel(sigma=1.0, centers=[[0.0, 0.0]], theta=[0.0], bias=1.0).save(path)
     assert main(["evaluate", str(path), "--world", "paper", "--episodes", "1"]) == 2
     assert "single_integrator" in capsys.readouterr().err
+
+
+def test_the_repeat_driver_aims_at_each_crash_and_the_assist_stops_the_repeat(paper_model):
+    report = evaluate(paper_model, World.load("paper"), episodes=4, seed=0, repeat_episodes=6)
+    assert report.repeat is not None and report.repeat.episodes == 6
+    assert len(report.shown_contacts) == len(paper_model.info["evidence"]["failures"]) > 0
+    assert report.repeat.unfiltered.repeat_collision_rate >= 0.5  # driving at a crash repeats it
+    assert report.repeat.filtered.repeat_collision_rate == 0.0
+    assert report.repeat.filtered.collision_rate == 0.0
+    assert report.filtered.repeat_collision_rate == 0.0
+    assert "repeat driver" in report.format()
+
+
+def test_shared_control_figures_are_reported_for_the_assisted_runs(paper_model):
+    report = evaluate(paper_model, World.load("paper"), episodes=4, seed=0, repeat_episodes=0)
+    f = report.filtered
+    assert 0 < f.corrected_share < 1 and 0.5 < f.agreement <= 1
+    assert f.time_to_goal_ratio is None or f.time_to_goal_ratio >= 0.9
+    assert report.unfiltered.corrected_share == 0.0 and report.unfiltered.agreement == 1.0
+
+
+def test_the_evaluation_uses_the_apps_assist_unless_told_otherwise(paper_model):
+    from casl.filter import FilterConfig
+
+    report = evaluate(paper_model, World.load("paper"), episodes=1, seed=0, repeat_episodes=0)
+    defaults = FilterConfig()
+    assert (report.alpha, report.level, report.weights) == (defaults.alpha, defaults.level, (1.0, defaults.turn_weight))
+    custom = evaluate(paper_model, World.load("paper"), episodes=1, seed=0, repeat_episodes=0, filter_config=FilterConfig(level=0.1))
+    assert custom.level == 0.1
+
+
+def test_a_negative_seed_is_refused():
+    with pytest.raises(InvalidConfig, match="seed"):
+        evaluate(constant_model(1.0), World.load("paper"), episodes=1, seed=-1)
