@@ -4,14 +4,15 @@
 
 Rows: the paper scenario (unit square, single integrator), the same with every run starting on
 one side of the obstacle, and the wheelchair worlds (`paper`, `doorway`: walls with a gap,
-`cluttered`: several obstacles) driven by the scripted drivers (unicycle, metres). Distances of
-the issue's targets (0.03 near an obstacle or a path, 0.1 far or near the data) are fractions of
-the unit square; in a world they are scaled by the floor's larger side. For the wheelchair, ``h``
-lives on the look-ahead point, which at a head-on contact is ``radius - lookahead`` from the
-obstacle, so the ground truth is each obstacle grown by that much. Each world is fitted twice:
-with the library's defaults and with the world file's recommended ``fit`` (smaller sigma,
-pessimistic unexplored space), which the closed-loop evaluation found the safer basis for the
-filter at the price of calling unexplored floor unsafe.
+`cluttered`: several obstacles; `hallway`, a test world nobody tuned on) driven by the scripted
+drivers (unicycle, metres). Distances of the issue's targets (0.03 near an obstacle or a path, 0.1
+far or near the data) are fractions of the unit square; in a world they are scaled by the floor's
+larger side. Each world is fitted twice: with the defaults every entry point uses
+(``casl.fit(dataset)``: ``h`` on the floor the footprint covers, so the ground truth is the
+obstacles themselves), and with the former ``h`` on the one look-ahead point (which at a head-on
+contact is ``radius - lookahead`` from the obstacle, so there the ground truth is each obstacle
+grown by that much). Pessimistic unexplored space calls undriven floor unsafe, so "IoU" is low by
+design on the worlds; "covered" and "contacts" are the figures that matter there.
 """
 
 from __future__ import annotations
@@ -93,26 +94,27 @@ def main() -> None:
         print(_row(name, casl.fit(data), data, sc.clearance, sc.bounds, 1.0))
 
     chair = WheelchairConfig()
-    grow = chair.radius - chair.lookahead
-    for world_name in ("paper", "doorway", "cluttered"):
+    hallway = Path(__file__).resolve().parents[1] / "tests" / "data" / "worlds" / "hallway.json"
+    for world_name in ("paper", "doorway", "cluttered", str(hallway)):
         world = World.load(world_name)
         t0 = time.perf_counter()
         data = scripted_dataset(world, n_runs=args.runs, seed=args.seed)
         drive_s = time.perf_counter() - t0
 
-        def clearance(points, world=world):
-            return world.clearance(points, floor=False) - grow
-
         xmin, xmax, ymin, ymax = world.bounds
         scale = max(xmax - xmin, ymax - ymin)
-        # The library's defaults, then what the world file recommends for the safety filter.
-        for tag, config in (
-            ("defaults", casl.FitConfig()),
-            ("world fit", casl.FitConfig(**world.fit)),
+        defaults = casl.fit_config_for(data).config
+        for tag, config, grow in (
+            ("footprint", defaults, 0.0),
+            ("look-ahead", defaults.model_copy(update={"barrier": "lookahead"}), chair.radius - chair.lookahead),
         ):
+
+            def clearance(points, world=world, grow=grow):
+                return world.clearance(points, floor=False) - grow
+
             result = casl.fit(data, config)
-            row = _row(f"{world_name} ({tag})", result, data, clearance, world.bounds, scale)
-            print(f"{row}   (driving {drive_s:.1f} s)" if tag == "defaults" else row)
+            row = _row(f"{world.name} ({tag})", result, data, clearance, world.bounds, scale)
+            print(f"{row}   (driving {drive_s:.1f} s)" if tag == "footprint" else row)
 
 
 if __name__ == "__main__":
