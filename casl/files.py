@@ -9,16 +9,21 @@ import contextlib
 import json
 import os
 import secrets
+from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import Any
 
 from casl.errors import InvalidFile
 
 
-def read_json(path: str | Path, *, kind: str, error: type[InvalidFile] = InvalidFile) -> Any:
-    """The parsed JSON document at ``path``; ``kind`` names it in messages ("dataset", ...)."""
+def read_json(
+    path: str | Path | Traversable, *, kind: str, error: type[InvalidFile] = InvalidFile
+) -> Any:
+    """The parsed JSON document at ``path`` (a file, or package data from
+    :mod:`importlib.resources`); ``kind`` names it in messages ("dataset", ...)."""
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        source = Path(path) if isinstance(path, str) else path
+        text = source.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         reason = exc.strerror if isinstance(exc, OSError) else "not UTF-8 text"
         raise error(f"cannot read {kind} {str(path)!r}: {reason}") from exc

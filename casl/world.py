@@ -25,7 +25,8 @@ the deepest one rather than the distance to the union's boundary; outside every 
 exact. The wheelchair's footprint of radius ``r`` touches something when ``clearance == r``
 (:meth:`World.obstacle_distance`).
 
-Bundled worlds live in ``static/worlds/NAME.json`` at the repository root (next to ``casl/``):
+Bundled worlds ship inside the package as ``casl/worlds/NAME.json`` (package data, read through
+:mod:`importlib.resources`, so an installed wheel finds them as a source checkout does):
 ``World.load("paper")`` or ``World.load("path/to/file.json")``; :func:`list_worlds` names them.
 A malformed file raises :class:`casl.InvalidWorld` naming the field at fault.
 """
@@ -34,6 +35,8 @@ from __future__ import annotations
 
 import math
 import re
+from importlib import resources
+from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -54,7 +57,7 @@ from casl.files import read_json, write_json
 from casl.kernel import Array
 
 WORLD_FORMAT: Literal["casl.world/v1"] = "casl.world/v1"
-WORLDS_DIR = Path(__file__).resolve().parent.parent / "static" / "worlds"
+WORLDS_DIR: Traversable = resources.files("casl") / "worlds"  # the bundled ``NAME.json`` files
 
 Point = tuple[float, float]
 Positive = Annotated[float, Field(gt=0)]
@@ -292,13 +295,15 @@ class World(BaseModel):
             ) from None
 
     @classmethod
-    def load(cls, name_or_path: str | Path) -> World:
+    def load(cls, name_or_path: str | Path | Traversable) -> World:
         """A bundled world by name (``paper``, ``doorway``, ...) or a world file by path."""
-        path = Path(name_or_path)
+        path: Path | Traversable = (
+            Path(name_or_path) if isinstance(name_or_path, str) else name_or_path
+        )
         if isinstance(name_or_path, str) and re.fullmatch(r"[a-z0-9][a-z0-9_-]*", name_or_path):
             bundled = WORLDS_DIR / f"{name_or_path}.json"
-            if bundled.exists() or not path.exists():
-                if not bundled.exists():
+            if bundled.is_file() or not Path(name_or_path).exists():
+                if not bundled.is_file():
                     known = ", ".join(list_worlds()) or "none"
                     raise InvalidWorld(f"no world called {name_or_path!r}; bundled worlds: {known}")
                 path = bundled
@@ -319,8 +324,12 @@ def _field_name(loc: tuple[int | str, ...]) -> str:
 
 
 def list_worlds() -> list[str]:
-    """Names of the bundled worlds (``static/worlds/*.json``), sorted."""
-    return sorted(p.stem for p in WORLDS_DIR.glob("*.json"))
+    """Names of the bundled worlds (``casl/worlds/*.json`` package data), sorted."""
+    return sorted(
+        p.name.removesuffix(".json")
+        for p in WORLDS_DIR.iterdir()
+        if p.is_file() and p.name.endswith(".json")
+    )
 
 
 __all__ = [
