@@ -30,6 +30,7 @@ import viser
 from app.fitting import FitService
 from app.profiles import ProfileHub
 from app.session import DT, Session
+from app.viser_compat import refuse_share_tunnel
 from casl.errors import CaslError
 from casl.storage import ProfileStore, Store
 
@@ -89,12 +90,7 @@ class CaslApp:
             show_share_button=False, show_logo=False, control_width="large",
             brand_color=(34, 130, 118),
         )
-        try:
-            from viser import _messages
-
-            self.server._websock_server.unregister_handler(_messages.ShareUrlRequest)
-        except (AttributeError, AssertionError, KeyError, ImportError):
-            log.warning("could not remove viser's share-URL handler; the share button is only hidden")
+        refuse_share_tunnel(self.server)
 
     @property
     def port(self) -> int:

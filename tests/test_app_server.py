@@ -3,15 +3,18 @@
 from __future__ import annotations
 
 import inspect
+import re
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
-from viser import _messages
 
 import app
+from app import viser_compat
 from app.server import CaslApp, main
+from app.viser_compat import share_tunnel_refused
 from casl.cli import build_parser
 
 
@@ -27,8 +30,7 @@ def test_binds_to_loopback_by_default_on_the_port_asked(running):
 
 
 def test_share_tunnel_cannot_be_requested(running):
-    handlers = running.server._websock_server._incoming_handlers
-    assert _messages.ShareUrlRequest not in handlers
+    assert share_tunnel_refused(running.server)
 
 
 def test_tick_runs_at_50_hz_and_on_time(running):
@@ -70,3 +72,19 @@ def test_python_m_app_help():
     out = subprocess.run([sys.executable, "-m", "app", "--help"], capture_output=True, text=True,
                          check=True).stdout
     assert "--host" in out and "--port" in out and "--db" in out
+
+
+def test_private_viser_api_stays_in_the_adapter():
+    root = Path(app.__file__).parent
+    users = sorted(
+        p.relative_to(root).as_posix()
+        for p in root.rglob("*.py")
+        if re.search(r"viser\._|from viser import _|\._websock_server", p.read_text())
+    )
+    assert users == ["viser_compat.py"]
+
+
+def test_viser_version_check_reads_release_numbers():
+    assert viser_compat._parse("1.0.27") == (1, 0, 27)
+    assert viser_compat._parse("1.1.0rc1") == (1, 1, 0)
+    assert viser_compat.VISER_MIN <= viser_compat.VISER_VERSION

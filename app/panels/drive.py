@@ -10,11 +10,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import viser
-from viser._messages import HotkeyKey
 
 from app.drive import Direction
 from app.scene import JOYSTICK_RADIUS
 from app.text import md
+from app.viser_compat import HotkeyKey
 
 if TYPE_CHECKING:
     from app.session import Session

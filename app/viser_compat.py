@@ -1,0 +1,59 @@
+"""The one place the app touches viser's private API, with the version range it was checked on.
+
+viser has no public way to refuse a share tunnel (only to hide its button) and exports the hotkey
+type only from its private ``_messages`` module. Both are used here and nowhere else in ``app/``,
+so a viser upgrade that moves them breaks this module, loudly and at import, instead of the panels.
+
+Checked on viser 1.0.27 to 1.1.x: ``HotkeyKey`` and ``ShareUrlRequest`` live in
+``viser._messages``; the server keeps its websocket server in ``ViserServer._websock_server``,
+whose ``unregister_handler`` / ``_incoming_handlers`` hold the message handlers.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+from importlib.metadata import version
+
+import viser
+from viser import _messages
+
+log = logging.getLogger(__name__)
+
+VISER_MIN = (1, 0, 27)  # gui.add_command and HotkeyKey first shipped in 1.0.27
+VISER_BELOW = (2, 0, 0)
+
+
+def _parse(text: str) -> tuple[int, int, int]:
+    major, minor, patch = ([int(n) for n in re.findall(r"\d+", text)[:3]] + [0, 0, 0])[:3]
+    return major, minor, patch
+
+
+VISER_VERSION = _parse(version("viser"))
+if not VISER_MIN <= VISER_VERSION < VISER_BELOW:
+    raise ImportError(
+        f"the CASL app needs viser >= {'.'.join(map(str, VISER_MIN))} and < 2, found "
+        f"{version('viser')}: python3 -m pip install 'viser>=1.0.27,<2'"
+    )
+
+HotkeyKey = _messages.HotkeyKey  # the keys gui.add_command(hotkey=...) accepts
+
+
+def refuse_share_tunnel(server: viser.ViserServer) -> bool:
+    """Drop the server's handler of share-URL requests, so no client can open a public tunnel
+    (``configure_theme(show_share_button=False)`` only hides the button). True when it worked."""
+    try:
+        server._websock_server.unregister_handler(_messages.ShareUrlRequest)
+    except (AttributeError, AssertionError, KeyError, ValueError):
+        log.warning("could not remove viser's share-URL handler; the share button is only hidden")
+        return False
+    return True
+
+
+def share_tunnel_refused(server: viser.ViserServer) -> bool:
+    """Whether the server has no handler left for share-URL requests (for the tests)."""
+    handlers = getattr(server._websock_server, "_incoming_handlers", None)
+    return handlers is not None and _messages.ShareUrlRequest not in handlers
+
+
+__all__ = ["VISER_MIN", "VISER_VERSION", "HotkeyKey", "refuse_share_tunnel", "share_tunnel_refused"]
