@@ -3,19 +3,23 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from collections.abc import Sequence
 
-from casl.cli.serve import add_serve_options
+from app.cli import add_serve_options
+from app.cli import run as serve
+from casl.errors import CaslError
 
 
 def run(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m app", description="Serve the CASL web app.")
     add_serve_options(parser)
     args = parser.parse_args(argv)
-    from app.server import main
-
-    main(host=args.host, port=args.port, db=args.db)
-    return 0
+    try:
+        return serve(args)
+    except CaslError as exc:
+        print(f"python -m app: error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

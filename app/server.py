@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import secrets
+import signal
 import sys
 import threading
 import time
@@ -27,17 +28,19 @@ from pathlib import Path
 import numpy as np
 import viser
 
+from app.cli import check_bindable
 from app.fitting import FitService
 from app.profiles import ProfileHub
 from app.session import DT, Session
 from app.viser_compat import refuse_share_tunnel
-from casl.errors import CaslError
+from casl.errors import CaslError, InvalidConfig
 from casl.storage import ProfileStore, Store
 
 log = logging.getLogger(__name__)
 
 RESUME_SECONDS = 12 * 3600.0  # a token brings a reloaded tab back for this long after last use
 IDLE_SESSION_SECONDS = 15 * 60.0  # end a storage session this long after its last tab closed
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)  # main() stops cleanly on either
 
 
 @dataclass
@@ -61,6 +64,7 @@ class CaslApp:
         debounce: float = 0.25,
         verbose: bool = False,
     ):
+        check_bindable(host, port)  # before anything starts: viser would hang or move port
         self.store = Store(db)
         self.fits = FitService(debounce=debounce, processes=fit_processes)
         self.io = ThreadPoolExecutor(max_workers=1, thread_name_prefix="casl-io")
@@ -75,6 +79,13 @@ class CaslApp:
         # The driving loop should not wait 5 ms for the GIL behind a callback thread.
         sys.setswitchinterval(0.001)
         self.server = viser.ViserServer(host=host, port=port, label="CASL", verbose=verbose)
+        if port and self.server.get_port() != port:  # taken since the check: refuse, as it does
+            taken = self.server.get_port()
+            self.server.stop()
+            self.fits.close()
+            self.io.shutdown()
+            self.store.close()
+            raise InvalidConfig(f"--port {port}: already in use (viser moved to {taken})")
         self._lock_down()
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
@@ -240,18 +251,25 @@ class CaslApp:
 
 
 def main(host: str = "127.0.0.1", port: int = 8080, db: str | Path | None = None) -> None:
-    """Serve the app until Ctrl-C (``casl serve`` and ``python -m app``)."""
+    """Serve the app until Ctrl-C or SIGTERM (``casl serve`` and ``python -m app``), then stop
+    cleanly: the tabs, the server, the solver process and the database are closed in order."""
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     logging.getLogger("websockets").setLevel(logging.WARNING)  # one line per connection otherwise
-    app = CaslApp(host=host, port=port, db=db)
-    print(f"CASL is running at {app.url}  (database {app.store.path}; Ctrl-C stops it)", flush=True)
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in STOP_SIGNALS}
     try:
-        while True:
-            time.sleep(3600)
-    except KeyboardInterrupt:
-        pass
+        app = CaslApp(host=host, port=port, db=db)
+        try:
+            print(f"CASL is running at {app.url}  (database {app.store.path}; Ctrl-C stops it)",
+                  flush=True)
+            while not stop.wait(0.5):
+                pass
+            print("CASL is stopping", flush=True)
+        finally:
+            app.close()
     finally:
-        app.close()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 __all__ = ["CaslApp", "main"]

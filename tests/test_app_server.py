@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 import app
+import casl
 from app import viser_compat
 from app.server import CaslApp, main
 from app.viser_compat import share_tunnel_refused
@@ -56,16 +57,26 @@ def test_main_is_typed_with_loopback_defaults():
     assert app.main is main
 
 
-def test_casl_serve_parses_its_options():
+def test_casl_serve_is_the_apps_command_and_parses_its_options():
     args = build_parser().parse_args(["serve", "--port", "0", "--db", "x.db"])
     assert (args.host, args.port, args.db) == ("127.0.0.1", 0, "x.db")
-    assert args.func.__module__ == "casl.cli.serve"
+    assert args.func.__module__ == "app.cli"  # registered through the casl.commands entry point
 
 
 def test_the_library_and_its_cli_do_not_import_viser():
-    code = ("import sys, casl, casl.cli; casl.cli.build_parser(); "
-            "sys.exit(1 if 'viser' in sys.modules or 'app' in sys.modules else 0)")
+    code = ("import sys, casl; assert 'app' not in sys.modules; import casl.cli; "
+            "casl.cli.build_parser(); sys.exit(1 if 'viser' in sys.modules else 0)")
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
+
+
+def test_no_library_module_imports_the_app():
+    root = Path(casl.__file__).parent
+    importers = sorted(
+        p.relative_to(root).as_posix()
+        for p in root.rglob("*.py")
+        if re.search(r"^\s*(from app\b|import app\b)", p.read_text(), re.M)
+    )
+    assert importers == []
 
 
 def test_python_m_app_help():

@@ -4,6 +4,10 @@ Each sub-command lives in its own module of this package that defines ``register
 the module adds its parser and sets ``func`` to a callable taking the parsed arguments and
 returning an exit code. Library errors (:class:`casl.CaslError`) and bad files become one line on
 stderr and exit code 2; no traceback reaches the user.
+
+Other packages add sub-commands through the ``casl.commands`` entry-point group, whose entries
+are such ``register`` functions: the web app's ``casl serve`` is one (``app.cli:register``), so
+the library never imports the app.
 """
 
 from __future__ import annotations
@@ -12,14 +16,24 @@ import argparse
 import importlib
 import sys
 from collections.abc import Sequence
+from importlib.metadata import entry_points
+from typing import NoReturn
 
 from casl.errors import CaslError
 
-COMMAND_MODULES = ("fit", "paper", "evaluate", "store", "serve")
+COMMAND_MODULES = ("fit", "paper", "evaluate", "simulate", "store")
+ENTRY_POINT_GROUP = "casl.commands"
+
+
+class _Parser(argparse.ArgumentParser):
+    """A usage error is one line on stderr too (argparse would print the usage first), exit 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="casl", description="Credit Assignment Safety Learning")
+    parser = _Parser(prog="casl", description="Credit Assignment Safety Learning")
     parser.add_argument("--version", action="version", version=_version())
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMAND_MODULES:
@@ -30,6 +44,8 @@ def build_parser() -> argparse.ArgumentParser:
                 raise
             continue  # a command not built yet
         module.register(sub)
+    for entry in sorted(entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
+        entry.load()(sub)
     return parser
 
 

@@ -1,0 +1,91 @@
+"""``casl serve [--host 127.0.0.1] [--port 8080] [--db PATH]``: serve the CASL web app.
+
+The library's command line (:mod:`casl.cli`) knows nothing of the app: it loads the extra
+sub-commands registered under the ``casl.commands`` entry-point group, and this module is the
+app's entry there (see ``pyproject.toml``), so the dependency runs one way, ``app`` -> ``casl``.
+Building the parser imports neither viser nor the server; :func:`run` does. ``python -m app``
+takes the same options (:func:`add_serve_options`).
+
+Bad options are refused before viser starts, with one line and exit code 2: a port outside
+0..65535, a host that does not resolve or is not an address of this machine, a port already in
+use (viser would silently move to the next free one).
+"""
+
+from __future__ import annotations
+
+import argparse
+import errno
+import socket
+
+from casl.errors import InvalidConfig
+
+
+def port_number(text: str) -> int:
+    """An ``argparse`` type: a TCP port, 0..65535 (0: any free port)."""
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a port number: {text!r}") from None
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"must be 0..65535 (0: any free port), got {port}")
+    return port
+
+
+def add_serve_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--host", default="127.0.0.1",
+                        help="interface to bind (default 127.0.0.1: this machine only)")
+    parser.add_argument("--port", type=port_number, default=8080,
+                        help="port (default 8080; 0: any free port)")
+    parser.add_argument("--db", default=None, metavar="PATH",
+                        help="SQLite database (default: $CASL_DB, else casl.db in the user data directory)")
+
+
+def check_bindable(host: str, port: int) -> None:
+    """Raise :class:`casl.InvalidConfig` unless a server can listen on ``host:port`` now.
+
+    Resolving and binding a throwaway socket takes microseconds, where viser, given an address
+    it cannot bind, retries on the next port forever and never reports."""
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE)
+    except (socket.gaierror, UnicodeError) as exc:
+        reason = exc.strerror if isinstance(exc, socket.gaierror) else str(exc)
+        raise InvalidConfig(f"--host {host!r}: cannot resolve it ({reason})") from None
+    family, kind, proto, _, address = infos[0]
+    with socket.socket(family, kind, proto) as sock:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server's own socket
+        try:
+            sock.bind(address)
+        except OSError as exc:
+            if exc.errno == errno.EADDRINUSE:
+                raise InvalidConfig(
+                    f"--port {port}: already in use on {host}; stop what listens there, or pick "
+                    "another port (--port 0: any free port)"
+                ) from None
+            if exc.errno == errno.EADDRNOTAVAIL:
+                raise InvalidConfig(
+                    f"--host {host!r}: not an address of this machine (127.0.0.1 serves this "
+                    "machine only, 0.0.0.0 every interface)"
+                ) from None
+            if exc.errno == errno.EACCES:
+                raise InvalidConfig(
+                    f"--port {port}: permission denied (ports below 1024 need privileges)"
+                ) from None
+            raise InvalidConfig(f"cannot listen on {host}:{port}: {exc.strerror}") from None
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """The ``casl.commands`` entry point: add ``serve`` to the ``casl`` command line."""
+    p = sub.add_parser("serve", help="serve the web app: drive, record, rank and watch h refit")
+    add_serve_options(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    check_bindable(args.host, args.port)
+    from app.server import main  # here, not at import: building the parser stays quick
+
+    main(host=args.host, port=args.port, db=args.db)
+    return 0
+
+
+__all__ = ["add_serve_options", "check_bindable", "port_number", "register", "run"]
