@@ -6,6 +6,7 @@ file where a good one was."""
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
 import secrets
@@ -34,8 +35,15 @@ def read_json(
 
 
 def write_atomically(path: str | Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file, an fsync and a rename."""
+    """Write ``text`` to ``path`` through a temporary file, an fsync and a rename.
+
+    An :class:`OSError` names ``path``, not the temporary file (a missing folder, a folder in the
+    way, no permission)."""
     path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(
+            errno.EISDIR, f"cannot write {str(path)!r}: it is a folder; give a file name"
+        )
     tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
     try:
         with open(tmp, "w", encoding="utf-8") as fh:
@@ -43,6 +51,11 @@ def write_atomically(path: str | Path, text: str) -> None:
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
+    except OSError as exc:
+        reason = exc.strerror or str(exc)
+        if not path.parent.is_dir():
+            reason = f"its folder {str(path.parent)!r} does not exist"
+        raise type(exc)(exc.errno, f"cannot write {str(path)!r}: {reason}") from exc
     finally:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()

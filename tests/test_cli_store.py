@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 import sqlite3
 from pathlib import Path
@@ -15,7 +16,7 @@ from casl.cli import main
 @pytest.fixture
 def db(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     monkeypatch.delenv("CASL_PIN", raising=False)
-    monkeypatch.setattr("sys.stdin.isatty", lambda: False)  # never wait for a typed PIN
+    monkeypatch.setattr("sys.stdin", io.StringIO(""))  # not a terminal, and no PIN on it
     return tmp_path / "cli.db"
 
 
@@ -149,6 +150,7 @@ def test_hostile_profile_names_on_the_command_line(db: Path, capsys, name: str):
 
 
 def test_a_missing_profile_is_one_line(db: Path, capsys, paper_file: Path):
+    run(capsys, "profiles", "create", "somebody", "--db", str(db))
     code, _, err = run(capsys, "import", str(paper_file), "--profile", "nobody", "--db", str(db))
     assert code == 2 and err == "casl import: error: no profile called 'nobody'; create it with `casl profiles create`\n"
 

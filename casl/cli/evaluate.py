@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 
+from casl.cli.arguments import seed
 from casl.errors import InvalidConfig
 from casl.evaluation import DEFAULT_ALPHA, DEFAULT_LEVEL, DEFAULT_WEIGHTS, evaluate
 from casl.model import load_model
@@ -20,7 +21,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("model", help="a casl.model/v1 JSON file learned for the unicycle")
     p.add_argument("--world", required=True, help="a bundled world name (paper, doorway, ...) or a world file")
     p.add_argument("--episodes", type=int, default=100, help="episodes per condition (default 100)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the random starts (default 0)")
+    p.add_argument("--seed", type=seed, default=0, help="seed of the random starts (default 0)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.add_argument("--alpha", type=float, default=DEFAULT_ALPHA, help=f"class-K gain of the filter (default {DEFAULT_ALPHA:g})")
     p.add_argument("--level", type=float, default=DEFAULT_LEVEL, help=f"keep h >= LEVEL (default {DEFAULT_LEVEL})")

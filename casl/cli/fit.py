@@ -6,6 +6,7 @@ import argparse
 
 from casl.cli.options import add_fit_options, fit_config_from
 from casl.demonstrations import load_dataset
+from casl.errors import InvalidConfig
 from casl.learner import fit
 
 
@@ -28,7 +29,7 @@ def run(args: argparse.Namespace) -> int:
 
         return fit_profile(args, config)
     if args.dataset is None or args.output is None:
-        raise SystemExit("casl fit: error: give DATASET.json and -o MODEL.json, or --profile NAME")
+        raise InvalidConfig("give DATASET.json and -o MODEL.json, or --profile NAME")
     dataset = load_dataset(args.dataset)
     result = fit(dataset, config)
     result.model.save(args.output)

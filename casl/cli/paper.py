@@ -10,7 +10,9 @@ import argparse
 import json
 from pathlib import Path
 
+from casl.cli.arguments import count, seed
 from casl.cli.options import add_fit_options, fit_config_from
+from casl.errors import InvalidConfig
 from casl.figures import plot_fit
 from casl.learner import fit
 from casl.metrics import evaluate_fit
@@ -22,21 +24,20 @@ def register(sub: argparse._SubParsersAction) -> None:
         "paper", help="reproduce the paper's preliminary result (dataset, model, metrics, figure)"
     )
     p.add_argument("--out", required=True, help="directory to write into (created if missing)")
-    p.add_argument("--seed", type=int, default=0, help="scenario seed (default 0)")
-    p.add_argument("--successes", type=int, default=8, help="successful runs (default 8)")
-    p.add_argument("--failures", type=int, default=6, help="failed runs (default 6)")
+    p.add_argument("--seed", type=seed, default=0, help="scenario seed (default 0)")
+    p.add_argument("--successes", type=count, default=8, help="successful runs (default 8)")
+    p.add_argument("--failures", type=count, default=6, help="failed runs (default 6)")
     add_fit_options(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     config = fit_config_from(args)
-    if args.successes < 0 or args.failures < 0 or args.successes + args.failures == 0:
-        raise SystemExit(
-            "casl paper: error: --successes and --failures must be >= 0 and not both 0"
-        )
+    if args.successes + args.failures == 0:
+        raise InvalidConfig("--successes and --failures must not both be 0")
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise InvalidConfig(f"--out {args.out!r} is a file, not a folder")
     scenario = PaperScenario()
     dataset = paper_dataset(n_success=args.successes, n_failure=args.failures, seed=args.seed)
     result = fit(dataset, config)
@@ -51,6 +52,7 @@ def run(args: argparse.Namespace) -> int:
         solve_s=result.solve_time,
         sigma=result.model.sigma,
     )
+    out.mkdir(parents=True, exist_ok=True)  # only now: a refused or failed run leaves no folder
     dataset.save(out / "dataset.json")
     result.model.save(out / "model.json")
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))

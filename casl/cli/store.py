@@ -3,9 +3,13 @@
 database side of ``casl fit --profile NAME``.
 
 Every command takes ``--db PATH`` (default: ``$CASL_DB``, else ``casl.db`` in the user data
-directory, see :func:`casl.storage.default_db_path`). A profile with a PIN asks for it on the
-terminal (``getpass``, nothing echoed); scripts set ``CASL_PIN`` instead. ``create --pin`` reads the
-new PIN the same way (typed twice). Errors are one line on stderr and exit code 2.
+directory, see :func:`casl.storage.default_db_path`). Only ``profiles create`` makes a database
+(and its folder); the others refuse a path where there is none, and create nothing.
+
+A profile's PIN comes from ``$CASL_PIN`` if set; else, when stdin is not a terminal, from the
+first line of stdin (``printf '%s\n' "$PIN" | casl export ...``); else it is asked on the terminal
+(``getpass``, nothing echoed; ``create --pin`` asks twice). Errors are one line on stderr and exit
+code 2.
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ import argparse
 import getpass
 import os
 import sys
+from pathlib import Path
 
 from casl.demonstrations import load_dataset
 from casl.errors import InvalidConfig, StorageError
@@ -34,7 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--pin",
         action="store_true",
-        help=f"protect it with a PIN (asked on the terminal, or ${PIN_ENV})",
+        help=f"protect it with a PIN (${PIN_ENV}, else a line on stdin, else asked)",
     )
     _add_db(p)
     p.set_defaults(func=run_create)
@@ -68,16 +73,40 @@ def _add_db(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _store(args: argparse.Namespace) -> Store:
-    return Store(args.db) if args.db else Store()
+def _db_path(args: argparse.Namespace) -> Path:
+    return Path(args.db).expanduser() if args.db else default_db_path()
 
 
-def _ask_pin(prompt: str) -> str:
+def _store(args: argparse.Namespace, *, create: bool = False) -> Store:
+    """The database of ``--db``; unless ``create``, one that exists already (nothing is made)."""
+    path = _db_path(args)
+    if not create:
+        if not path.parent.is_dir():
+            raise StorageError(
+                f"no database at {str(path)!r}: the folder {str(path.parent)!r} does not exist"
+            )
+        if not path.is_file():
+            raise StorageError(
+                f"no database at {str(path)!r}; `casl profiles create NAME` makes one"
+            )
+    return Store(path)
+
+
+def _ask_pin(prompt: str, *, confirm: bool = False) -> str:
+    """The PIN from ``$CASL_PIN``, else a line of stdin when it is not a terminal, else typed."""
     if os.environ.get(PIN_ENV):
         return os.environ[PIN_ENV]
     if not sys.stdin.isatty():
-        raise StorageError(f"a PIN is needed: run in a terminal or set {PIN_ENV}")
-    return getpass.getpass(prompt)
+        pin = sys.stdin.readline().rstrip("\r\n")
+        if not pin:
+            raise StorageError(
+                f"a PIN is needed: give it as a line on stdin, set {PIN_ENV}, or run in a terminal"
+            )
+        return pin
+    pin = getpass.getpass(prompt)
+    if confirm and getpass.getpass("again: ") != pin:
+        raise InvalidConfig("the two PINs differ; nothing was created")
+    return pin
 
 
 def _open(store: Store, name: str) -> ProfileStore:
@@ -86,6 +115,10 @@ def _open(store: Store, name: str) -> ProfileStore:
 
 
 def run_list(args: argparse.Namespace) -> int:
+    path = _db_path(args)
+    if path.parent.is_dir() and not path.exists():  # say so, without making a database
+        print(f"no profiles in {path} (no database yet); create one with `casl profiles create NAME`")
+        return 0
     with _store(args) as store:
         profiles = store.list_profiles()
         if not profiles:
@@ -105,10 +138,8 @@ def run_list(args: argparse.Namespace) -> int:
 def run_create(args: argparse.Namespace) -> int:
     pin = None
     if args.pin:
-        pin = _ask_pin(f"new PIN for {args.name}: ")
-        if not os.environ.get(PIN_ENV) and getpass.getpass("again: ") != pin:
-            raise InvalidConfig("the two PINs differ; nothing was created")
-    with _store(args) as store:
+        pin = _ask_pin(f"new PIN for {args.name}: ", confirm=True)
+    with _store(args, create=True) as store:
         info = store.create_profile(args.name, pin=pin)
         print(
             f"created profile {info.name!r}{' with a PIN' if info.has_pin else ''} in {store.path}"

@@ -1,0 +1,38 @@
+"""``casl simulate WORLD --runs N --seed S -o DATASET.json``: a wheelchair dataset from the
+scripted drivers (:func:`casl.drivers.scripted_dataset`), written as ``casl.dataset/v1``.
+
+The runs are driven by the simulated chair in a bundled world (or a world file), some careful and
+some reckless, so the file has successes and failures to fit: ``casl fit DATASET.json -o
+MODEL.json``, then ``casl evaluate MODEL.json --world WORLD``, or ``casl import`` it into a
+profile to see it in the app.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from casl.cli.arguments import positive_count, seed
+from casl.drivers import scripted_dataset
+from casl.world import World
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("simulate", help="drive scripted runs in a world and write them as a dataset")
+    p.add_argument("world", metavar="WORLD", help="a bundled world name (paper, doorway, ...) or a world file")
+    p.add_argument("--runs", type=positive_count, default=12, help="runs to drive (default 12)")
+    p.add_argument("--seed", type=seed, default=0, help="seed of the drivers' choices (default 0)")
+    p.add_argument("-o", "--output", required=True, metavar="DATASET.json",
+                   help="where to write the casl.dataset/v1 file")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    world = World.load(args.world)
+    dataset = scripted_dataset(world, n_runs=args.runs, seed=args.seed)
+    dataset.save(args.output)
+    n_fail = len(dataset.failures)
+    print(
+        f"{len(dataset.demonstrations)} runs in {world.name!r} ({len(dataset.successes)} successes, "
+        f"{n_fail} failures) -> {args.output}"
+    )
+    return 0
