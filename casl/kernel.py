@@ -5,7 +5,8 @@
 Centres: one per sample (the paper's choice) makes the kernel matrix numerically singular (two
 samples 2 cm apart give two almost equal columns) and the program grows with the sampling rate.
 Instead the centres sit on a square lattice of spacing ``spacing * sigma`` covering the visited
-region plus a margin, keeping only lattice nodes within ``reach * sigma`` of a sample. At a spacing
+region plus a margin, keeping the lattice nodes within about ``reach * sigma`` of a sample (see
+:func:`lattice_centers` for the exact rule). At a spacing
 of one sigma the Gram matrix of the lattice is well conditioned (its smallest eigenvalue is bounded
 away from zero independently of the data), the number of centres grows with the *area* visited,
 not with the number of samples, and the margin keeps ``h`` flexible just outside the data, where the
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy import ndimage
 
 Array = NDArray[np.float64]
 
@@ -74,9 +76,13 @@ def lattice_centers(
     margin: float = 2.0,
     reach: float = 2.5,
 ) -> Array:
-    """Lattice nodes (spacing ``spacing * sigma``) within ``reach * sigma`` of some point: ``(c, 2)``.
+    """Nodes of a square lattice of step ``spacing * sigma`` near the points: ``(c, 2)``.
 
-    The lattice spans the points' bounding box grown by ``margin * sigma``.
+    The lattice spans the points' bounding box grown by ``margin * sigma``. Nearness is decided on
+    the lattice itself (no points x nodes matrix): each point marks its nearest node, and a node
+    is kept when it lies within ``(reach + spacing) * sigma`` of a marked node. So every node
+    within ``reach * sigma`` of a point is kept, and none farther than about ``(reach + 1.71
+    spacing) * sigma`` (``1 + sqrt(2) / 2`` steps of rounding).
     """
     p = np.asarray(points, dtype=float)
     step = spacing * sigma
@@ -91,7 +97,8 @@ def lattice_centers(
 
 
 def _near_any(grid: Array, points: Array, radius: float, step: float) -> NDArray[np.bool_]:
-    """Which grid nodes lie within ``radius`` of any point (rasterised, no k x c matrix)."""
+    """Which grid nodes lie within ``radius + step`` of the node nearest some point: the
+    occupied nodes dilated by a disc (:func:`scipy.ndimage.binary_dilation`)."""
     lo = grid.min(axis=0)
     shape = (np.round((grid.max(axis=0) - lo) / step).astype(int) + 1)[::-1]  # (ny, nx)
     occupied = np.zeros(shape, dtype=bool)
@@ -99,16 +106,8 @@ def _near_any(grid: Array, points: Array, radius: float, step: float) -> NDArray
     cells = np.clip(cells, 0, shape[::-1] - 1)
     occupied[cells[:, 1], cells[:, 0]] = True
     r = int(np.ceil(radius / step))
-    offsets = [
-        (dy, dx)
-        for dy in range(-r, r + 1)
-        for dx in range(-r, r + 1)
-        if (dx * dx + dy * dy) * step * step <= (radius + step) ** 2
-    ]
-    grown = np.zeros_like(occupied)
-    ny, nx = shape
-    for dy, dx in offsets:  # a few dozen stencil shifts, not a loop over data
-        src = occupied[max(0, -dy) : ny - max(0, dy), max(0, -dx) : nx - max(0, dx)]
-        grown[max(0, dy) : ny - max(0, -dy), max(0, dx) : nx - max(0, -dx)] |= src
+    dy, dx = np.mgrid[-r : r + 1, -r : r + 1]
+    disc = (dx * dx + dy * dy) * step * step <= (radius + step) ** 2
+    grown = ndimage.binary_dilation(occupied, structure=disc)
     gi = np.round((grid - lo) / step).astype(int)
     return grown[gi[:, 1], gi[:, 0]]

@@ -9,6 +9,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from casl.demonstrations import Dataset
 from casl.kernel import Array
@@ -17,18 +18,12 @@ from casl.learner import FitResult
 Clearance = Callable[[Array], Array]
 
 
-def _min_distance(points: Array, to: Array, budget: int = 2_000_000) -> Array:
-    """Distance from each of ``points`` to the nearest of ``to``, in chunks of at most ``budget``
-    pairwise distances so that memory stays bounded."""
+def _min_distance(points: Array, to: Array) -> Array:
+    """Distance from each of ``points`` to the nearest of ``to`` (a k-d tree query)."""
     if len(to) == 0:
         return np.full(len(points), np.inf)
-    chunk = max(1, budget // len(to))
-    out = np.empty(len(points))
-    for start in range(0, len(points), chunk):
-        p = points[start : start + chunk]
-        d2 = np.sum(p * p, 1)[:, None] - 2 * p @ to.T + np.sum(to * to, 1)[None, :]
-        out[start : start + chunk] = np.sqrt(np.clip(d2.min(axis=1), 0, None))
-    return out
+    distance, _ = cKDTree(to).query(points)
+    return np.asarray(distance, dtype=float)
 
 
 def evaluate_fit(
