@@ -1,4 +1,4 @@
-"""What the app draws of a safety model, computed with numpy alone (no viser, no matplotlib).
+"""What the app draws of a safety model, computed with numpy and contourpy (no viser, no matplotlib).
 
 * :func:`floor_grid` and :func:`evaluate_grid`: ``h`` on a regular grid over a floor
   ``bounds = (xmin, xmax, ymin, ymax)`` [m]; ``H[i, j] = h(xs[j], ys[i])`` (row ``i`` is ``y``);
@@ -7,7 +7,8 @@
   white at ``h = 0``; row 0 of the image is the *largest* ``y``, so the image reads like the floor
   seen from above with ``+y`` up.
 * :func:`contour_segments`: the level set ``{h = level}`` as line segments ``(k, 2, 2)`` by
-  marching squares (linear interpolation along cell edges; saddles resolved by the cell's mean).
+  contourpy's marching squares (linear interpolation along cell edges; saddles resolved by the
+  cell's mean).
 * :func:`user_levels`: which level sets of ``h`` stand for the user's own safety levels: the
   rewards of their successful runs (the learner asks ``h >= reward`` along each run), with the
   "too close for me" boundary (the lowest reward of a run labelled ``safe`` when some are
@@ -22,9 +23,13 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
+from contourpy import LineType, contour_generator
 from numpy.typing import ArrayLike, NDArray
+
+from casl.errors import InvalidConfig
 
 Array = NDArray[np.float64]
 Image = NDArray[np.uint8]
@@ -44,9 +49,9 @@ def floor_grid(bounds: Sequence[float], resolution: float, *, max_cells: int = 2
     """
     xmin, xmax, ymin, ymax = (float(b) for b in bounds)
     if not (xmin < xmax and ymin < ymax):
-        raise ValueError("bounds must be (xmin, xmax, ymin, ymax) with xmin < xmax and ymin < ymax")
+        raise InvalidConfig("bounds must be (xmin, xmax, ymin, ymax) with xmin < xmax and ymin < ymax")
     if not resolution > 0:
-        raise ValueError(f"resolution must be positive, got {resolution}")
+        raise InvalidConfig(f"resolution must be positive, got {resolution}")
     width, depth = xmax - xmin, ymax - ymin
     step = max(float(resolution), float(np.sqrt(width * depth / max_cells)))
     nx = max(2, int(np.ceil(width / step)))
@@ -106,14 +111,14 @@ def colorize(
     """
     H = np.asarray(H, dtype=float)
     if H.ndim != 2:
-        raise ValueError(f"H must be 2-D (ny, nx), got shape {H.shape}")
+        raise InvalidConfig(f"H must be 2-D (ny, nx), got shape {H.shape}")
     finite = np.isfinite(H)
     values = np.where(finite, H, 0.0)
 
     def scale(side: Array, given: float | None) -> float:
         if given is not None:
             if not given > 0:
-                raise ValueError(f"a colour scale must be positive, got {given}")
+                raise InvalidConfig(f"a colour scale must be positive, got {given}")
             return float(given)
         return float(np.percentile(side, 95)) if side.size else 1.0
 
@@ -131,66 +136,28 @@ def colorize(
 def contour_segments(H: ArrayLike, xs: ArrayLike, ys: ArrayLike, level: float = 0.0) -> Array:
     """Line segments ``(k, 2, 2)`` [m] of ``{h = level}`` on the grid ``H[i, j] = h(xs[j], ys[i])``.
 
-    Marching squares: a corner is *above* when ``h >= level``; each cell edge whose corners
-    differ holds one crossing, placed by linear interpolation; a cell with two crossings gives one
-    segment, a saddle (four) gives two, paired by whether the cell's mean is above.
+    Marching squares by :mod:`contourpy` (its ``serial`` algorithm, matplotlib's): a corner is
+    *above* when ``h >= level``; crossings placed by linear interpolation along cell edges, a
+    saddle cell split by the value at its centre (the mean of its corners); non-finite values
+    are left out. Each polyline is returned
+    as its consecutive segments, in no particular order.
     """
     H = np.asarray(H, dtype=float)
     xs = np.asarray(xs, dtype=float).reshape(-1)
     ys = np.asarray(ys, dtype=float).reshape(-1)
     if H.shape != (len(ys), len(xs)):
-        raise ValueError(f"H has shape {H.shape}, expected (len(ys), len(xs)) = {(len(ys), len(xs))}")
+        raise InvalidConfig(f"H has shape {H.shape}, expected (len(ys), len(xs)) = {(len(ys), len(xs))}")
     if H.shape[0] < 2 or H.shape[1] < 2:
         return np.zeros((0, 2, 2))
-    v0, v1 = H[:-1, :-1], H[:-1, 1:]  # bottom-left, bottom-right
-    v3, v2 = H[1:, :-1], H[1:, 1:]  # top-left, top-right
-    shape = v0.shape
-    x0 = np.broadcast_to(xs[:-1][None, :], shape)
-    x1 = np.broadcast_to(xs[1:][None, :], shape)
-    y0 = np.broadcast_to(ys[:-1][:, None], shape)
-    y1 = np.broadcast_to(ys[1:][:, None], shape)
-    above = [v >= level for v in (v0, v1, v2, v3)]
-
-    def cross(a: Array, b: Array) -> Array:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = (level - a) / (b - a)
-        return np.clip(np.nan_to_num(t, nan=0.5), 0.0, 1.0)
-
-    # Edge e0: v0 -> v1 (bottom), e1: v1 -> v2 (right), e2: v3 -> v2 (top), e3: v0 -> v3 (left).
-    t0, t1, t2, t3 = cross(v0, v1), cross(v1, v2), cross(v3, v2), cross(v0, v3)
-    points = np.stack(
-        [
-            np.stack([x0 + t0 * (x1 - x0), y0], -1),
-            np.stack([x1, y0 + t1 * (y1 - y0)], -1),
-            np.stack([x0 + t2 * (x1 - x0), y1], -1),
-            np.stack([x0, y0 + t3 * (y1 - y0)], -1),
-        ],
-        axis=2,
-    )  # (ny-1, nx-1, 4, 2)
-    crossed = np.stack(
-        [above[0] != above[1], above[1] != above[2], above[3] != above[2], above[0] != above[3]], -1
+    generator = contour_generator(
+        x=xs, y=ys, z=np.ma.masked_invalid(H), name="serial", line_type=LineType.Separate
     )
-    count = crossed.sum(-1)
-    segments = []
-    two = count == 2
-    if np.any(two):
-        edges = np.argsort(~crossed[two], axis=-1, kind="stable")[:, :2]  # the two crossed edges
-        p = points[two]
-        rows = np.arange(len(p))
-        segments.append(np.stack([p[rows, edges[:, 0]], p[rows, edges[:, 1]]], 1))
-    four = count == 4
-    if np.any(four):
-        p = points[four]
-        center_above = (v0[four] + v1[four] + v2[four] + v3[four]) / 4 >= level
-        same = center_above == above[0][four]
-        first = np.where(same[:, None], np.array([0, 1]), np.array([3, 0]))
-        second = np.where(same[:, None], np.array([2, 3]), np.array([1, 2]))
-        rows = np.arange(len(p))
-        for pair in (first, second):
-            segments.append(np.stack([p[rows, pair[:, 0]], p[rows, pair[:, 1]]], 1))
+    # contourpy counts a corner as above when h > level; one ulp lower makes it h >= level.
+    lines = cast("list[Array]", generator.lines(float(np.nextafter(float(level), -np.inf))))
+    segments = [np.stack([line[:-1], line[1:]], axis=1) for line in lines if len(line) >= 2]
     if not segments:
         return np.zeros((0, 2, 2))
-    return np.concatenate(segments)
+    return np.concatenate(segments).astype(np.float64, copy=False)
 
 
 @dataclass(frozen=True)
@@ -212,7 +179,7 @@ def user_levels(
     ``max_levels`` of the other distinct positive rewards, spread over their range.
     """
     if len(labels) != len(rewards):
-        raise ValueError(f"{len(labels)} labels for {len(rewards)} rewards")
+        raise InvalidConfig(f"{len(labels)} labels for {len(rewards)} rewards")
     safe = [float(r) for lab, r in zip(labels, rewards, strict=True) if lab == "safe"]
     semisafe = [float(r) for lab, r in zip(labels, rewards, strict=True) if lab == "semisafe"]
     comfort = min(safe) if safe and semisafe else None
