@@ -26,7 +26,7 @@ from pydantic import (
 )
 
 from casl.dynamics import DYNAMICS, ControlAffine, make_dynamics
-from casl.errors import InvalidDemonstration, InvalidFile
+from casl.errors import InvalidDemonstration, InvalidFile, first_error
 from casl.files import read_json, write_json
 
 DATASET_FORMAT: Literal["casl.dataset/v1"] = "casl.dataset/v1"
@@ -218,12 +218,10 @@ class Dataset(BaseModel):
 
 def _as_casl_error(exc: ValidationError, data: dict[str, Any]) -> Exception:
     """The first pydantic error, said in casl's words (demonstration id and field)."""
-    err = exc.errors()[0]
-    loc = err["loc"]
-    original = err.get("ctx", {}).get("error")
-    if isinstance(original, InvalidDemonstration):
-        return original
-    message = err["msg"].removeprefix("Value error, ")
+    err = first_error(exc)
+    loc, message = err.loc, err.message
+    if isinstance(err.cause, InvalidDemonstration):
+        return err.cause
     if len(loc) >= 2 and loc[0] == "demonstrations" and isinstance(loc[1], int):
         demos = data.get("demonstrations") or []
         demo = demos[loc[1]] if loc[1] < len(demos) else None

@@ -1,10 +1,23 @@
-"""Exceptions raised by the casl library.
+"""Exceptions raised by the casl library, and :func:`first_error`, which says a pydantic
+validation error in casl's words.
 
-Every error derives from :class:`CaslError` and from the built-in exception it refines, so callers can
-catch either. The app turns them into messages for the user; the CLI into one line and a non-zero exit.
+The errors the library raises on purpose derive from :class:`CaslError` and from the built-in
+exception they refine, so callers can catch either. The app turns them into messages for the user;
+the CLI into one line and exit code 2. What does not derive from it:
+
+* :class:`pydantic.ValidationError` (a :class:`ValueError`) from building a configuration model
+  directly (``FitConfig(C=-1)``, ``WheelchairConfig(...)``, ``RewardConfig(...)``); the file
+  loaders and the CLI translate it into :class:`InvalidFile` / :class:`InvalidConfig`;
+* :class:`ValueError` from the dynamics constructors (``Unicycle(lookahead=0)``) and
+  :func:`casl.dynamics.make_dynamics` of an unknown name;
+* :class:`OSError` from writing a file (its message names the path) and programming errors
+  (:class:`TypeError` for a ``ProfileStore`` not made by ``Store.open_profile``).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
 
 
 class CaslError(Exception):
@@ -111,3 +124,29 @@ class RunNotFound(StorageError, LookupError):
 
 class SessionNotFound(StorageError, LookupError):
     """The profile holds no session of this id."""
+
+
+@dataclass(frozen=True)
+class FirstError:
+    """The first error of a :class:`pydantic.ValidationError`, ready to be said in casl's words."""
+
+    loc: tuple[int | str, ...]  # where in the document: ("demonstrations", 0, "dt")
+    message: str  # pydantic's message without its "Value error, " prefix
+    cause: BaseException | None  # the exception a validator raised, if one did
+
+    @property
+    def where(self) -> str:
+        """``loc`` joined with dots: ``demonstrations.0.dt``."""
+        return ".".join(str(part) for part in self.loc)
+
+
+def first_error(exc: Any) -> FirstError:
+    """The first error of ``exc`` (a :class:`pydantic.ValidationError`, anything with
+    ``errors()``), the one place casl reads pydantic's error records."""
+    err = exc.errors()[0]
+    cause = err.get("ctx", {}).get("error")
+    return FirstError(
+        loc=tuple(err["loc"]),
+        message=str(err["msg"]).removeprefix("Value error, "),
+        cause=cause if isinstance(cause, BaseException) else None,
+    )

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from casl.demonstrations import Dataset, Demonstration
+from casl.errors import InvalidConfig
 from casl.kernel import Array
 from casl.rewards import clearance_reward
 
@@ -87,7 +88,7 @@ def _failed_run(start: Array, sc: PaperScenario, side: float, offset: float, ste
     straight = _smooth_path(np.array([start, np.asarray(sc.obstacle_center)]), step)
     path = _cut_at_contact(straight, sc)
     if path is None:
-        raise ValueError("a start inside the obstacle cannot begin a run")
+        raise InvalidConfig("a start inside the obstacle cannot begin a run")
     return path
 
 

@@ -52,7 +52,7 @@ from pydantic import (
     model_validator,
 )
 
-from casl.errors import InvalidWorld
+from casl.errors import InvalidWorld, first_error
 from casl.files import read_json, write_json
 from casl.kernel import Array
 
@@ -168,9 +168,8 @@ class World(BaseModel):
         try:
             FitConfig(**value)
         except ValidationError as exc:
-            err = exc.errors()[0]
-            where = ".".join(str(p) for p in err["loc"])
-            raise ValueError(f"{where}: {err['msg']} (keys are casl.FitConfig fields)") from None
+            err = first_error(exc)
+            raise ValueError(f"{err.where}: {err.message} (keys are casl.FitConfig fields)") from None
         return value
 
     def model_post_init(self, context: Any, /) -> None:
@@ -285,13 +284,11 @@ class World(BaseModel):
         try:
             return cls.model_validate(data)
         except ValidationError as exc:
-            err = exc.errors()[0]
-            original = err.get("ctx", {}).get("error")
-            if isinstance(original, InvalidWorld):
-                raise original from None
-            message = err["msg"].removeprefix("Value error, ")
+            err = first_error(exc)
+            if isinstance(err.cause, InvalidWorld):
+                raise err.cause from None
             raise InvalidWorld(
-                message, world=name, field=_field_name(err["loc"]) or "document"
+                err.message, world=name, field=_field_name(err.loc) or "document"
             ) from None
 
     @classmethod

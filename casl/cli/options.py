@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 
-from casl.errors import InvalidConfig
+from pydantic import ValidationError
+
+from casl.errors import InvalidConfig, first_error
 from casl.learner import FitConfig
 
 
@@ -36,8 +38,9 @@ def fit_config_from(args: argparse.Namespace) -> FitConfig:
     try:
         return FitConfig(**values)
     except ValueError as exc:
-        first = exc.errors()[0] if hasattr(exc, "errors") else None
-        if first:
-            name = "--" + str(first["loc"][0]).replace("_", "-")
-            raise InvalidConfig(f"{name}: {first['msg']}") from None
+        if isinstance(exc, ValidationError):
+            err = first_error(exc)
+            if err.loc:
+                name = "--" + str(err.loc[0]).replace("_", "-")
+                raise InvalidConfig(f"{name}: {err.message}") from None
         raise InvalidConfig(str(exc)) from None
