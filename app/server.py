@@ -215,13 +215,15 @@ class CaslApp:
                 next_at = time.perf_counter()
 
     def tick_stats(self) -> dict[str, float]:
-        """Tick work and lateness percentiles [ms] over the last ``maxlen`` ticks."""
+        """Tick work and lateness percentiles [ms] over the last ``maxlen`` ticks, and ``missed``:
+        how many of them started more than one period (``DT``) after their scheduled time."""
         d = np.array(self.tick_durations) * 1e3
-        late = np.array(self.tick_lateness) * 1e3
+        late = np.array(self.tick_lateness)[: d.size] * 1e3
         if d.size == 0:
             return {"ticks": 0}
         return {
             "ticks": float(d.size),
+            "missed": float(np.sum(late > DT * 1e3)),
             "p50_ms": float(np.percentile(d, 50)),
             "p95_ms": float(np.percentile(d, 95)),
             "max_ms": float(d.max()),

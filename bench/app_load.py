@@ -7,6 +7,9 @@ reads, type into text fields, click buttons and trigger the drive commands the I
 trigger, at the 20 Hz a held key or pad button sends). They decode every frame the server sends
 and time the chair's pose messages as they arrive.
 
+0. **Idle tick**: no tab open; the tick's rate (target 50 per second), work p95 (target <= 10 ms)
+   and missed deadlines (ticks that started more than one period late). These figures were a
+   test once; on a loaded machine they measure the machine, so they are reported here instead.
 1. **Refit to floor**: one tab on a profile with 20 scripted runs rates a run (the "Felt safety"
    buttons) and waits for the new heat map (``/safety/heat``) to arrive; repeated ``--ratings``
    times. Target: within 1 s.
@@ -183,6 +186,16 @@ def refit_latency(app: CaslApp, ratings: int) -> list[float]:
         tab.close()
 
 
+def idle_ticks(app: CaslApp, seconds: float) -> dict[str, float]:
+    """The tick of a server with no tab: ticks per second, work and lateness, missed deadlines."""
+    app.tick_durations.clear()
+    app.tick_lateness.clear()
+    start, t0 = app.ticks, time.perf_counter()
+    time.sleep(seconds)
+    rate = (app.ticks - start) / (time.perf_counter() - t0)
+    return {"rate_hz": rate, **app.tick_stats()}
+
+
 def load(app: CaslApp, clients: int, seconds: float, run_seconds: float) -> dict[str, Any]:
     tabs = [SimulatedTab(f"ws://127.0.0.1:{app.port}") for _ in range(clients)]
     for t in tabs:
@@ -196,6 +209,7 @@ def load(app: CaslApp, clients: int, seconds: float, run_seconds: float) -> dict
     app.tick_durations.clear()
     app.tick_lateness.clear()
     driving = {id(t): [] for t in tabs}  # (start, end) of each run, per tab
+    ticks_before, t0 = app.ticks, time.perf_counter()
     t_end = time.monotonic() + seconds
     run_started = 0.0
     while time.monotonic() < t_end:
@@ -211,7 +225,7 @@ def load(app: CaslApp, clients: int, seconds: float, run_seconds: float) -> dict
             driving[id(t)].append((run_started + 0.3, time.monotonic()))
             t.click("Stop run")
         time.sleep(0.5)
-    stats = app.tick_stats()
+    stats = {"rate_hz": (app.ticks - ticks_before) / (time.perf_counter() - t0), **app.tick_stats()}
     rates = []
     for t in tabs:
         with t._lock:
@@ -231,25 +245,31 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=20.0)
     parser.add_argument("--run-seconds", type=float, default=8.0)
     parser.add_argument("--ratings", type=int, default=6)
+    parser.add_argument("--idle-seconds", type=float, default=3.0)
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp, CaslApp(port=0, db=Path(tmp) / "bench.db") as app:
         app.fits.wait_idle(5)
         time.sleep(3.0)  # let the solver process finish importing
+        idle = idle_ticks(app, args.idle_seconds)
         latencies = refit_latency(app, args.ratings)
         result = load(app, args.clients, args.seconds, args.run_seconds)
     result["refit_to_floor_s"] = latencies
+    result["idle_tick"] = idle
     if args.json:
         print(json.dumps(result, indent=1))
         return
     tick = result["tick"]
     hz = result["pose_hz"]
     good = [x for x in latencies if x == x]
+    print(f"idle server for {args.idle_seconds:.0f} s: {idle['rate_hz']:.1f} ticks/s (target 50), "
+          f"tick p95 {idle['p95_ms']:.2f} ms (target <= 10 ms), {idle['missed']:.0f} missed deadlines")
     print(f"refit to floor, 20-run profile ({len(latencies)} rating changes): median "
           f"{statistics.median(good):.2f} s, max {max(good):.2f} s  (target <= 1 s)")
     print(f"{args.clients} tabs driving for {args.seconds:.0f} s: tick p50 {tick['p50_ms']:.2f} ms, "
           f"p95 {tick['p95_ms']:.2f} ms, max {tick['max_ms']:.1f} ms (target p95 <= 10 ms); "
-          f"ticks start late by p95 {tick['late_p95_ms']:.1f} ms")
+          f"ticks start late by p95 {tick['late_p95_ms']:.1f} ms; {tick['rate_hz']:.1f} ticks/s, "
+          f"{tick['missed']:.0f} missed deadlines")
     print(f"pose updates per tab while driving: min {min(hz):.1f} Hz, median "
           f"{statistics.median(hz):.1f} Hz (target >= 15 Hz); {result['runs_stored']} runs stored, "
           f"{result['fits']} background refits")

@@ -13,7 +13,7 @@ from app.fitting import FitJob, FitOutcome, FitService, compute, draw_model
 from app.profiles import ProfileHub
 from app.text import md
 from casl.drivers import scripted_dataset
-from casl.errors import FitError
+from casl.errors import FitError, InvalidConfig
 from casl.learner import FitConfig
 from casl.storage import Store
 from casl.world import World
@@ -193,7 +193,7 @@ def test_examples_fill_a_world_every_tab_hears_of_it_and_a_model_follows(hub, wo
     assert len(view.runs) == 6 and [r.number for r in view.runs] == [1, 2, 3, 4, 5, 6]
     assert view.product is not None and view.n_fits == 1 and "fit 1" in view.status
     assert hub.store.models()[-1].run_ids == tuple(r.id for r in view.runs)
-    with pytest.raises(Exception, match="empty world"):
+    with pytest.raises(InvalidConfig, match="empty world"):
         hub.load_examples(world, scripted_dataset(world, n_runs=2, seed=3))
 
 
@@ -207,7 +207,7 @@ def test_ratings_merge_and_set_labels(hub, world):
     assert ratings == {successes[0].id: 5, successes[1].id: 2} and comfortable == 3
     labels = {r.id: r.label for r in hub.view("paper").runs}
     assert labels[successes[1].id] == "semisafe" and labels[successes[0].id] == "safe"
-    with pytest.raises(Exception, match="rating"):
+    with pytest.raises(InvalidConfig, match="rating"):
         hub.rate(world, successes[0].id, 7)
 
 
@@ -236,7 +236,7 @@ def test_a_stored_model_of_the_same_runs_is_drawn_without_a_refit(hub, world, tm
 
 
 def test_importing_non_wheelchair_data_is_refused(hub, world, paper_data):
-    with pytest.raises(Exception, match="unicycle"):
+    with pytest.raises(InvalidConfig, match="unicycle"):
         hub.import_dataset(world, paper_data, source="paper")
     assert hub.store.runs() == []
 

@@ -9,12 +9,14 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import app
 import casl
 from app import viser_compat
 from app.server import CaslApp, main
+from app.session import DT
 from app.viser_compat import share_tunnel_refused
 from casl.cli import build_parser
 
@@ -34,19 +36,67 @@ def test_share_tunnel_cannot_be_requested(running):
     assert share_tunnel_refused(running.server)
 
 
-def test_tick_runs_at_50_hz_and_on_time(running):
+class _Recorder:
+    """A stand-in tab that records the tick numbers it is given; one tick can stall."""
+
+    id = -1
+    token = None
+
+    def __init__(self, stall_at: int | None = None, stall: float = 0.0):
+        self.ks: list[int] = []
+        self.stall_at, self.stall = stall_at, stall
+
+    def tick(self, k: int) -> None:
+        self.ks.append(k)
+        if len(self.ks) == self.stall_at:
+            time.sleep(self.stall)
+
+
+def _with_recorder(running, recorder, n_ticks: int, timeout: float = 30.0) -> None:
+    with running._lock:
+        running.sessions[-1] = recorder
+    try:
+        deadline = time.monotonic() + timeout
+        while len(recorder.ks) < n_ticks and time.monotonic() < deadline:
+            time.sleep(0.02)
+    finally:
+        with running._lock:
+            running.sessions.pop(-1, None)
+
+
+def test_every_tab_gets_every_tick_in_order(running):
     start = running.ticks
-    time.sleep(1.0)
-    ticks = running.ticks - start
-    assert 45 <= ticks <= 55
+    recorder = _Recorder()
+    _with_recorder(running, recorder, n_ticks=20)
+    ks = recorder.ks
+    assert len(ks) >= 20 and running.ticks - start >= 20
+    assert ks == list(range(ks[0], ks[0] + len(ks)))  # no tick skipped, none repeated
+
+
+def test_a_stalled_tick_counts_as_missed_deadlines_and_the_loop_goes_on(running):
+    # Rates and latency figures are bench/app_load.py's; here only the rule: a tick that starts
+    # more than one period late is counted as missed, and ticks keep coming after a stall.
+    before = running.tick_stats().get("missed", 0.0)
+    recorder = _Recorder(stall_at=3, stall=5 * DT)
+    _with_recorder(running, recorder, n_ticks=10)
+    assert len(recorder.ks) >= 10
     stats = running.tick_stats()
-    assert stats["p95_ms"] < 10.0
+    late = np.array(running.tick_lateness)[: int(stats["ticks"])]
+    assert stats["missed"] >= before + 1
+    assert stats["missed"] == np.sum(late * 1e3 > DT * 1e3)
 
 
 def test_resume_tokens_are_random_and_forgettable(running):
     tokens = {running.new_token() for _ in range(100)}
     assert len(tokens) == 100 and all(len(t) >= 40 for t in tokens)
     assert running.resume("not-a-token") is None
+    running.store.create_profile("tokens")
+    hub = running.hub_for(running.store.open_profile("tokens"))
+    token = running.new_token()
+    running.remember(token, hub, "paper", None)
+    assert running.resume(token) == (hub, "paper", None)
+    running.forget(token)
+    assert running.resume(token) is None
 
 
 def test_main_is_typed_with_loopback_defaults():
