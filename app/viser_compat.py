@@ -4,9 +4,11 @@ viser has no public way to refuse a share tunnel (only to hide its button) and e
 type only from its private ``_messages`` module. Both are used here and nowhere else in ``app/``,
 so a viser upgrade that moves them breaks this module, loudly and at import, instead of the panels.
 
-Checked on viser 1.0.27 to 1.1.x: ``HotkeyKey`` and ``ShareUrlRequest`` live in
+Checked on viser 1.1.0 and 1.1.1: ``HotkeyKey`` and ``ShareUrlRequest`` live in
 ``viser._messages``; the server keeps its websocket server in ``ViserServer._websock_server``,
-whose ``unregister_handler`` / ``_incoming_handlers`` hold the message handlers.
+whose ``unregister_handler`` / ``_incoming_handlers`` hold the message handlers. The floor is
+1.1.0: ``gui.add_command`` and ``HotkeyKey`` came in 1.0.27, but before 1.1.0 ``get_port()``
+answered 0 for a server started on port 0 (any free port).
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from viser import _messages
 
 log = logging.getLogger(__name__)
 
-VISER_MIN = (1, 0, 27)  # gui.add_command and HotkeyKey first shipped in 1.0.27
+VISER_MIN = (1, 1, 0)  # get_port() reports the bound port of port=0 from 1.1.0 on
 VISER_BELOW = (2, 0, 0)
 
 
@@ -33,7 +35,7 @@ VISER_VERSION = _parse(version("viser"))
 if not VISER_MIN <= VISER_VERSION < VISER_BELOW:
     raise ImportError(
         f"the CASL app needs viser >= {'.'.join(map(str, VISER_MIN))} and < 2, found "
-        f"{version('viser')}: python3 -m pip install 'viser>=1.0.27,<2'"
+        f"{version('viser')}: python3 -m pip install 'viser>=1.1,<2'"
     )
 
 HotkeyKey = _messages.HotkeyKey  # the keys gui.add_command(hotkey=...) accepts
