@@ -116,6 +116,9 @@ def test_listing_a_database_in_a_missing_folder_is_refused_and_creates_nothing(t
     assert not (tmp_path / "missing").exists()
     assert casl("profiles", "list", "--db", str(tmp_path / "x.db")).returncode == 0
     assert list(tmp_path.iterdir()) == []  # listing a missing database in a real folder: nothing made
+    fresh = casl("profiles", "list", env={"XDG_DATA_HOME": str(tmp_path / "data")})
+    assert fresh.returncode == 0 and "no profiles" in fresh.stdout  # a new user's default path
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_simulate_fit_evaluate_import_chain(chain):

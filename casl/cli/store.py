@@ -116,7 +116,8 @@ def _open(store: Store, name: str) -> ProfileStore:
 
 def run_list(args: argparse.Namespace) -> int:
     path = _db_path(args)
-    if path.parent.is_dir() and not path.exists():  # say so, without making a database
+    chosen = bool(args.db or os.environ.get("CASL_DB"))  # a typed path with no folder is refused
+    if not path.exists() and (path.parent.is_dir() or not chosen):  # say so, making nothing
         print(f"no profiles in {path} (no database yet); create one with `casl profiles create NAME`")
         return 0
     with _store(args) as store:
