@@ -1,5 +1,6 @@
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -169,3 +170,11 @@ def test_a_bad_world_file_says_what_is_wrong(tmp_path):
 def test_unknown_world_name_lists_the_bundled_ones():
     with pytest.raises(InvalidWorld, match="paper"):
         World.load("atlantis")
+
+
+def test_bundled_worlds_are_package_data_of_casl():
+    import casl
+
+    package = Path(casl.__file__).resolve().parent
+    assert Path(str(WORLDS_DIR)).resolve() == package / "worlds"
+    assert all((WORLDS_DIR / f"{name}.json").is_file() for name in list_worlds())
