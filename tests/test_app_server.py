@@ -3,15 +3,21 @@
 from __future__ import annotations
 
 import inspect
+import re
 import subprocess
 import sys
 import time
+from pathlib import Path
 
+import numpy as np
 import pytest
-from viser import _messages
 
 import app
+import casl
+from app import viser_compat
 from app.server import CaslApp, main
+from app.session import DT
+from app.viser_compat import share_tunnel_refused
 from casl.cli import build_parser
 
 
@@ -27,23 +33,70 @@ def test_binds_to_loopback_by_default_on_the_port_asked(running):
 
 
 def test_share_tunnel_cannot_be_requested(running):
-    handlers = running.server._websock_server._incoming_handlers
-    assert _messages.ShareUrlRequest not in handlers
+    assert share_tunnel_refused(running.server)
 
 
-def test_tick_runs_at_50_hz_and_on_time(running):
+class _Recorder:
+    """A stand-in tab that records the tick numbers it is given; one tick can stall."""
+
+    id = -1
+    token = None
+
+    def __init__(self, stall_at: int | None = None, stall: float = 0.0):
+        self.ks: list[int] = []
+        self.stall_at, self.stall = stall_at, stall
+
+    def tick(self, k: int) -> None:
+        self.ks.append(k)
+        if len(self.ks) == self.stall_at:
+            time.sleep(self.stall)
+
+
+def _with_recorder(running, recorder, n_ticks: int, timeout: float = 30.0) -> None:
+    with running._lock:
+        running.sessions[-1] = recorder
+    try:
+        deadline = time.monotonic() + timeout
+        while len(recorder.ks) < n_ticks and time.monotonic() < deadline:
+            time.sleep(0.02)
+    finally:
+        with running._lock:
+            running.sessions.pop(-1, None)
+
+
+def test_every_tab_gets_every_tick_in_order(running):
     start = running.ticks
-    time.sleep(1.0)
-    ticks = running.ticks - start
-    assert 45 <= ticks <= 55
+    recorder = _Recorder()
+    _with_recorder(running, recorder, n_ticks=20)
+    ks = recorder.ks
+    assert len(ks) >= 20 and running.ticks - start >= 20
+    assert ks == list(range(ks[0], ks[0] + len(ks)))  # no tick skipped, none repeated
+
+
+def test_a_stalled_tick_counts_as_missed_deadlines_and_the_loop_goes_on(running):
+    # Rates and latency figures are bench/app_load.py's; here only the rule: a tick that starts
+    # more than one period late is counted as missed, and ticks keep coming after a stall.
+    before = running.tick_stats().get("missed", 0.0)
+    recorder = _Recorder(stall_at=3, stall=5 * DT)
+    _with_recorder(running, recorder, n_ticks=10)
+    assert len(recorder.ks) >= 10
     stats = running.tick_stats()
-    assert stats["p95_ms"] < 10.0
+    late = np.array(running.tick_lateness)[: int(stats["ticks"])]
+    assert stats["missed"] >= before + 1
+    assert stats["missed"] == np.sum(late * 1e3 > DT * 1e3)
 
 
 def test_resume_tokens_are_random_and_forgettable(running):
     tokens = {running.new_token() for _ in range(100)}
     assert len(tokens) == 100 and all(len(t) >= 40 for t in tokens)
     assert running.resume("not-a-token") is None
+    running.store.create_profile("tokens")
+    hub = running.hub_for(running.store.open_profile("tokens"))
+    token = running.new_token()
+    running.remember(token, hub, "paper", None)
+    assert running.resume(token) == (hub, "paper", None)
+    running.forget(token)
+    assert running.resume(token) is None
 
 
 def test_main_is_typed_with_loopback_defaults():
@@ -54,19 +107,45 @@ def test_main_is_typed_with_loopback_defaults():
     assert app.main is main
 
 
-def test_casl_serve_parses_its_options():
+def test_casl_serve_is_the_apps_command_and_parses_its_options():
     args = build_parser().parse_args(["serve", "--port", "0", "--db", "x.db"])
     assert (args.host, args.port, args.db) == ("127.0.0.1", 0, "x.db")
-    assert args.func.__module__ == "casl.cli.serve"
+    assert args.func.__module__ == "app.cli"  # registered through the casl.commands entry point
 
 
 def test_the_library_and_its_cli_do_not_import_viser():
-    code = ("import sys, casl, casl.cli; casl.cli.build_parser(); "
-            "sys.exit(1 if 'viser' in sys.modules or 'app' in sys.modules else 0)")
+    code = ("import sys, casl; assert 'app' not in sys.modules; import casl.cli; "
+            "casl.cli.build_parser(); sys.exit(1 if 'viser' in sys.modules else 0)")
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
+
+
+def test_no_library_module_imports_the_app():
+    root = Path(casl.__file__).parent
+    importers = sorted(
+        p.relative_to(root).as_posix()
+        for p in root.rglob("*.py")
+        if re.search(r"^\s*(from app\b|import app\b)", p.read_text(), re.M)
+    )
+    assert importers == []
 
 
 def test_python_m_app_help():
     out = subprocess.run([sys.executable, "-m", "app", "--help"], capture_output=True, text=True,
                          check=True).stdout
     assert "--host" in out and "--port" in out and "--db" in out
+
+
+def test_private_viser_api_stays_in_the_adapter():
+    root = Path(app.__file__).parent
+    users = sorted(
+        p.relative_to(root).as_posix()
+        for p in root.rglob("*.py")
+        if re.search(r"viser\._|from viser import _|\._websock_server", p.read_text())
+    )
+    assert users == ["viser_compat.py"]
+
+
+def test_viser_version_check_reads_release_numbers():
+    assert viser_compat._parse("1.0.27") == (1, 0, 27)
+    assert viser_compat._parse("1.1.0rc1") == (1, 1, 0)
+    assert viser_compat.VISER_MIN <= viser_compat.VISER_VERSION

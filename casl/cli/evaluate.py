@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 
+from casl.cli.arguments import seed
 from casl.errors import InvalidConfig
 from casl.evaluation import Failure, evaluate
 from casl.filter import FilterConfig
@@ -28,7 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--episodes", type=int, default=100, help="reckless episodes per condition (default 100)")
     p.add_argument("--repeat-episodes", type=int, help="repeat-driver episodes per condition (default: --episodes)")
     p.add_argument("--dataset", help="take the failed runs to repeat from this dataset, not the model file")
-    p.add_argument("--seed", type=int, default=0, help="seed of the random starts (default 0)")
+    p.add_argument("--seed", type=seed, default=0, help="seed of the random starts (default 0)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.add_argument("--alpha", type=float, help=f"class-K gain of the assist (default {_DEFAULTS.alpha:g})")
     p.add_argument("--level", type=float, help=f"keep h >= LEVEL (default {_DEFAULTS.level:g})")
