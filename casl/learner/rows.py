@@ -125,16 +125,27 @@ class Rows:
         return len(self.reward)
 
 
+def _codes(keys: NDArray[np.int64]) -> NDArray[np.int64]:
+    """One integer per row of ``keys (k, j)``, equal exactly when the rows are (a mixed radix:
+    ``np.unique`` on rows sorts views of the rows, several times slower)."""
+    keys = keys - keys.min(axis=0)
+    code = np.zeros(len(keys), dtype=np.int64)
+    for column in keys.T:
+        code = code * (int(column.max()) + 1) + column
+    return code
+
+
 def _group(keys: NDArray[np.int64]) -> tuple[NDArray[np.int64], int]:
-    _, row = np.unique(keys, axis=0, return_inverse=True)
+    if not len(keys):
+        return np.zeros(0, np.int64), 0
+    _, row = np.unique(_codes(keys), return_inverse=True)
     row = row.reshape(-1)
-    return row, int(row.max()) + 1 if row.size else 0
+    return row, int(row.max()) + 1
 
 
 def _mean_by(row: NDArray[np.int64], m: int, values: Array) -> Array:
-    total = np.zeros((m, values.shape[1]))
-    np.add.at(total, row, values)
-    return total / np.bincount(row, minlength=m)[:, None]
+    count = np.bincount(row, minlength=m)
+    return np.column_stack([np.bincount(row, weights=v, minlength=m) for v in values.T]) / count[:, None]
 
 
 def merge_bounds(s: Samples, cell: float, *, upper: bool, time_weight: float = 0.0) -> Rows:
@@ -149,10 +160,10 @@ def merge_bounds(s: Samples, cell: float, *, upper: bool, time_weight: float = 0
     reward = np.full(m, np.inf if upper else -np.inf)
     (np.minimum if upper else np.maximum).at(reward, row, s.reward)
     # Each run crossing a cell counts once there, with its largest time-to-end factor.
-    run_cell, inverse = np.unique(np.column_stack([row, s.run]), axis=0, return_inverse=True)
-    per_run = np.zeros(len(run_cell))
+    pair, inverse = np.unique(row * (int(s.run.max()) + 1) + s.run, return_inverse=True)
+    per_run = np.zeros(len(pair))
     np.maximum.at(per_run, inverse.reshape(-1), factor)
-    weight = np.bincount(run_cell[:, 0], weights=per_run, minlength=m).astype(float)
+    weight = np.bincount(pair // (int(s.run.max()) + 1), weights=per_run, minlength=m).astype(float)
     return Rows(_mean_by(row, m, s.points), reward, _mean_by(row, m, s.velocity), weight, row)
 
 
