@@ -313,7 +313,9 @@ class FitService:
                 outcome = self._run(key, item)
                 try:
                     item.on_done(outcome)
-                except Exception:
+                except (KeyboardInterrupt, SystemExit):
+                    raise
+                except BaseException:
                     log.exception("fit callback for %r failed", key)
             finally:
                 with self._cond:
@@ -338,7 +340,10 @@ class FitService:
             message = str(exc)
         except BrokenProcessPool:
             message = "the solver process crashed; it has been restarted"
-        except Exception as exc:  # a bug or a solver crash must not stop the service
+        except (KeyboardInterrupt, SystemExit):
+            raise
+        except BaseException as exc:  # a bug or a solver panic (a Rust extension raises a
+            # BaseException) must not end the only fit thread while requests keep queueing
             log.exception("fit of %r failed", key)
             message = f"unexpected {type(exc).__name__}: {exc}"
         self.failures += 1

@@ -136,6 +136,27 @@ def test_a_bug_in_a_fit_becomes_a_message(examples, world):
     assert "ZeroDivisionError" in done.outcomes[0].error
 
 
+class SolverPanic(BaseException):
+    """What a panic in a Rust extension (pyo3's PanicException) looks like: not an Exception."""
+
+
+def panic(*args: object) -> None:
+    raise SolverPanic("the solver panicked")
+
+
+def test_a_solver_panic_is_reported_and_the_fit_thread_keeps_serving(examples, world):
+    service = FitService(debounce=0.0, processes=False, compute_fn=panic)
+    done = Recorder()
+    try:
+        service.submit("k", lambda: FitJob(examples, FitConfig(), BOUNDS), done)
+        assert service.wait_idle(10)
+        service.submit("k", lambda: FitJob(examples, FitConfig(), BOUNDS), done)
+        assert service.wait_idle(10)  # the thread is alive: the second request is served
+    finally:
+        service.close()
+    assert [("SolverPanic" in (o.error or "")) for o in done.outcomes] == [True, True]
+
+
 def test_nothing_to_fit_is_not_an_error():
     service = FitService(debounce=0.0, processes=False)
     done = Recorder()
