@@ -97,7 +97,7 @@ def test_reopening_applies_no_migration_twice(tmp_path: Path):
     Store(tmp_path / "a.db").close()
     with Store(tmp_path / "a.db") as again:
         rows = list(again._db().query("SELECT name FROM _sqlite_migrations"))
-    assert [r["name"] for r in rows] == ["m001_initial", "m002_model_world"]
+    assert [r["name"] for r in rows] == ["m001_initial", "m002_model_world", "m003_history_of_deletions"]
 
 
 def test_default_db_path_honours_casl_db_then_xdg(monkeypatch: pytest.MonkeyPatch, tmp_path: Path):
@@ -837,3 +837,81 @@ def test_a_database_from_before_model_worlds_opens_and_keeps_its_models(tmp_path
         p.save_model(casl.fit(paper_data))
         assert p.models()[0].world is None
         assert p.latest_model() is not None and p.latest_model("paper") is None
+
+
+# -- one model per world, stopped runs, deleting one run ---------------------------------------
+
+
+def unicycle_runs(prefix: str, world: str | None, lookahead: float) -> casl.Dataset:
+    demos = [
+        casl.Demonstration(id=f"{prefix}-{i}", label="safe", reward=1.0 + i,
+                           states=[[0.1 * k, 0.2 * i, 0.0] for k in range(5)],
+                           controls=[[0.5, 0.0]] * 5)
+        for i in range(3)
+    ]
+    extra = {"world": world} if world is not None else {}
+    return casl.Dataset(dynamics="unicycle", dynamics_params={"lookahead": lookahead}, dt=0.1,
+                        demonstrations=demos, **extra)
+
+
+def test_an_import_whose_dynamics_differ_from_the_world_is_refused_in_the_same_transaction(store, tmp_path):
+    store.create_profile("una")
+    profile = store.open_profile("una")
+    profile.import_dataset(unicycle_runs("a", "paper", 0.3))
+    before = list(sqlite3.connect(tmp_path / "casl.db").iterdump())
+    with pytest.raises(InvalidDemonstration, match=r"lookahead=0\.5.*lookahead=0\.3.*nothing was stored"):
+        profile.import_dataset(unicycle_runs("b", "paper", 0.5))
+    assert list(sqlite3.connect(tmp_path / "casl.db").iterdump()) == before
+    assert len(profile.dataset("paper").demonstrations) == 3  # the world still loads
+    profile.import_dataset(unicycle_runs("c", "doorway", 0.5))  # another world is another model
+
+
+def test_a_run_with_another_model_than_its_world_is_refused(store, rng):
+    store.create_profile("vic")
+    profile = store.open_profile("vic")
+    profile.add_run(arrays(rng), outcome="goal", dt=0.1, world="paper", dynamics_params={"lookahead": 0.3})
+    with pytest.raises(InvalidDemonstration, match="share one model"):
+        profile.add_run(arrays(rng), outcome="goal", dt=0.1, world="paper",
+                        dynamics_params={"lookahead": 0.5})
+    # the same model spelled with its defaults is the same model
+    profile.add_run(arrays(rng), outcome="goal", dt=0.1, world="paper", dynamics_params={})
+
+
+def test_a_dataset_that_names_its_world_tags_its_runs(store):
+    store.create_profile("wes")
+    profile = store.open_profile("wes")
+    profile.import_dataset(unicycle_runs("a", "paper", 0.3))
+    assert {r.world for r in profile.runs()} == {"paper"}
+    assert len(profile.export_dataset(world="paper").demonstrations) == 3
+
+
+def test_stopped_runs_enter_the_fit_only_once_rated(store, rng):
+    store.create_profile("xan")
+    profile = store.open_profile("xan")
+    goal = profile.add_run(arrays(rng), outcome="goal", dt=0.1, world="paper", clearance=0.5)
+    stopped = profile.add_run(arrays(rng), outcome="stopped", dt=0.1, world="paper", clearance=0.9)
+    crash = profile.add_run(arrays(rng), outcome="collision", dt=0.1, world="paper")
+    names = {d.id for d in profile.dataset("paper").demonstrations}
+    assert names == {goal.name, crash.name}
+    _, run_ids = profile.dataset_with_run_ids("paper")
+    assert stopped.id not in run_ids
+    profile.set_ratings({stopped.id: 2, goal.id: 4}, 3)
+    labelled = {d.id: d.label for d in profile.dataset("paper").demonstrations}
+    assert labelled == {goal.name: "safe", stopped.name: "semisafe", crash.name: "failure"}
+
+
+def test_deleting_a_run_is_recorded_in_the_ranking_history(store, rng):
+    store.create_profile("yan")
+    profile = store.open_profile("yan")
+    a = profile.add_run(arrays(rng), outcome="goal", dt=0.1, world="paper")
+    b = profile.add_run(arrays(rng), outcome="goal", dt=0.1, world="paper")
+    profile.set_ratings({a.id: 5, b.id: 2}, 3)
+    gone = profile.delete_run(b.id)
+    assert gone.name == b.name and [r.id for r in profile.runs()] == [a.id]
+    history = profile.ranking_history()
+    assert [h.kind for h in history] == ["ratings", "deleted"]
+    assert history[-1].entries == {"run": b.id, "name": b.name, "world": "paper", "outcome": "goal",
+                                   "rating": 2, "rank": None}
+    assert profile.ranking().ratings == {a.id: 5}
+    with pytest.raises(RunNotFound):
+        profile.delete_run(b.id)

@@ -1,5 +1,6 @@
 """The storage commands: ``casl profiles list | create NAME [--pin] | delete NAME``,
-``casl import FILE --profile NAME``, ``casl export --profile NAME -o FILE [--model]``, and the
+``casl import FILE --profile NAME``, ``casl runs list | delete RUN_ID --profile NAME``,
+``casl export --profile NAME -o FILE [--model] [--world W]``, and the
 database side of ``casl fit --profile NAME``.
 
 Every command takes ``--db PATH`` (default: ``$CASL_DB``, else ``casl.db`` in the user data
@@ -50,6 +51,21 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--profile", required=True, metavar="NAME")
     _add_db(p)
     p.set_defaults(func=run_import)
+
+    runs = sub.add_parser("runs", help="list or delete single runs of a profile")
+    run_actions = runs.add_subparsers(dest="action", required=True, metavar="ACTION")
+    p = run_actions.add_parser("list", help="list the runs of a profile (id, world, outcome, rating)")
+    p.add_argument("--profile", required=True, metavar="NAME")
+    p.add_argument("--world", help="only the runs of this world")
+    _add_db(p)
+    p.set_defaults(func=run_runs_list)
+    p = run_actions.add_parser(
+        "delete", help="delete one run (recorded in the ranking history; refit afterwards)"
+    )
+    p.add_argument("run_id", type=int, metavar="RUN_ID", help="the id shown by `casl runs list`")
+    p.add_argument("--profile", required=True, metavar="NAME")
+    _add_db(p)
+    p.set_defaults(func=run_runs_delete)
 
     p = sub.add_parser("export", help="export a profile's runs (casl.dataset/v1) or latest model")
     p.add_argument("--profile", required=True, metavar="NAME")
@@ -134,9 +150,49 @@ def run_import(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_runs_list(args: argparse.Namespace) -> int:
+    with _store(args) as store:
+        profile = _open(store, args.profile)
+        runs = profile.runs(args.world)
+        if not runs:
+            print(f"profile {profile.name!r} has no runs{_in_world(args.world)}")
+            return 0
+        print(f"{'ID':>5}  {'WORLD':<12}  {'OUTCOME':<10}  {'SAMPLES':>7}  RATING  NAME")
+        for r in runs:
+            rating = "-" if r.rating is None else str(r.rating)
+            print(f"{r.id:>5}  {r.world or '-':<12}  {r.outcome or '-':<10}  {r.n_samples:>7}  "
+                  f"{rating:>6}  {r.name}")
+    return 0
+
+
+def run_runs_delete(args: argparse.Namespace) -> int:
+    with _store(args) as store:
+        profile = _open(store, args.profile)
+        run = profile.delete_run(args.run_id)
+        print(f"deleted run {run.id} ({run.name!r}, {run.outcome or 'no outcome'}"
+              f"{_in_world(run.world)}) of profile {profile.name!r}")
+    return 0
+
+
+def _in_world(world: str | None) -> str:
+    return f" in world {world!r}" if world else ""
+
+
+def _check_world(profile: ProfileStore, world: str) -> None:
+    """``--world`` must name a world this profile has runs in (else one line and exit 2)."""
+    have = sorted({r.world or "(none)" for r in profile.runs()})
+    if world not in have:
+        listing = ", ".join(have) if have else "none: the profile has no runs"
+        raise InvalidConfig(
+            f"profile {profile.name!r} has no runs in world {world!r}; worlds with runs: {listing}"
+        )
+
+
 def run_export(args: argparse.Namespace) -> int:
     with _store(args) as store:
         profile = _open(store, args.profile)
+        if args.world is not None and not args.model:
+            _check_world(profile, args.world)
         if args.model:
             model = profile.export_model(args.output, world=args.world)
             print(

@@ -6,6 +6,9 @@
    are ordered by the user's ranking or ratings, and a successful run the user has not ranked is
    placed by its minimum clearance. With no ranking at all every successful run is ordered by
    clearance and ``safe``.
+
+Before either, :func:`in_fit` leaves out the stopped runs nobody rated: they are stored and shown,
+not fitted.
 """
 
 from __future__ import annotations
@@ -19,7 +22,21 @@ from casl.demonstrations import Dataset, Demonstration, Label
 from casl.errors import InvalidDemonstration
 from casl.rewards import RewardConfig, partial_ranking_rewards
 from casl.storage.records import Ranking
-from casl.storage.runs import decode_run
+from casl.storage.runs import decode_run, dynamics_clash
+
+
+STOPPED = "stopped"
+
+
+def in_fit(rows: Sequence[Mapping[str, Any]], ranking: Ranking) -> list[Mapping[str, Any]]:
+    """``rows`` without the stopped runs nobody has ranked or rated. A run the driver stopped
+    reached neither the goal nor an obstacle: it is no evidence of safety (it may have stopped
+    just short of a wall) nor of danger. It enters the fit once the user rates or ranks it, as a
+    successful run at that place; a stopped run imported with its own reward keeps it."""
+    ranked = {i for g in ranking.order for i in g}
+    return [r for r in rows
+            if not (r["outcome"] == STOPPED and not r["failed"] and r["reward"] is None
+                    and r["id"] not in ranked)]
 
 
 def labels(
@@ -61,9 +78,10 @@ def dataset(rows: Sequence[Mapping[str, Any]], ranking: Ranking, cfg: RewardConf
     if not rows:
         return Dataset(dt=0.1, demonstrations=[])
     first = rows[0]
-    for r in rows:
-        if (r["dynamics"], r["dynamics_params"]) != (first["dynamics"], first["dynamics_params"]):
-            raise InvalidDemonstration(
+    clash = dynamics_clash(rows, first["dynamics"], first["dynamics_params"])
+    if clash is not None:
+        r = clash
+        raise InvalidDemonstration(
                 f"uses {r['dynamics']} {r['dynamics_params']} but run {first['name']!r} "
                 f"{first['dynamics']} {first['dynamics_params']}; pick one world",
                 demonstration=r["name"],

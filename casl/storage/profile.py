@@ -38,7 +38,7 @@ from casl.storage.records import (
     StoredRun,
     run_from_row,
 )
-from casl.storage.runs import decode_run, run_record
+from casl.storage.runs import decode_run, describe_dynamics, dynamics_clash, run_record
 
 if TYPE_CHECKING:
     from casl.learner import FitConfig, FitResult
@@ -195,6 +195,7 @@ class ProfileStore:
 
     def _insert(self, db: Database, record: dict[str, Any]) -> StoredRun:
         self._alive(db)
+        self._check_dynamics(db, record)
         states, controls = record.pop("_states"), record.pop("_controls")
         given = record["name"]
         if given is not None and self._name_taken(db, given):
@@ -221,6 +222,26 @@ class ProfileStore:
             [run_id, states, controls],
         )
         return self._run(db, run_id)
+
+    def _check_dynamics(self, db: Database, record: Mapping[str, Any]) -> None:
+        """Refuse a run driven with another model (or parameters) than the runs already in its
+        world: such a world could no longer be loaded, fitted or exported."""
+        world = record["world"]
+        rows = list(db.query(
+            "SELECT name, dynamics, dynamics_params FROM demonstrations "
+            "WHERE profile_id = ? AND world IS ? ORDER BY id LIMIT 50", [self.id, world]))
+        clash = dynamics_clash(rows, record["dynamics"], record["dynamics_params"])
+        if clash is None:
+            return
+        where = f"world {world!r}" if world is not None else "runs without a world"
+        raise InvalidDemonstration(
+            f"was driven with {describe_dynamics(record['dynamics'], record['dynamics_params'])}, but "
+            f"the runs in {where} of profile {self.name!r} (e.g. {clash['name']!r}) with "
+            f"{describe_dynamics(clash['dynamics'], clash['dynamics_params'])}; the runs of one "
+            "world share one model, so nothing was stored (use another profile or world)",
+            demonstration=record["name"],
+            field="dynamics_params",
+        )
 
     def _run(self, db: Database, run_id: object) -> StoredRun:
         rid = int64(run_id, "run id")
@@ -261,17 +282,24 @@ class ProfileStore:
             raise self._no_run(rid)
         return decode_run(rows[0])
 
-    def delete_run(self, run_id: int) -> None:
-        """Delete one run and its samples (the ranking keeps the other runs' order)."""
+    def delete_run(self, run_id: int) -> StoredRun:
+        """Delete one run and its samples; returns what it was. The ranking keeps the other runs'
+        order, and the ranking history records the deletion (kind ``deleted``, entries
+        ``{"run", "name", "world", "outcome", "rating", "rank"}``)."""
         rid = int64(run_id, "run id")
         with self._store._write() as db:
-            if (
-                db.execute(
-                    "DELETE FROM demonstrations WHERE id = ? AND profile_id = ?", [rid, self.id]
-                ).rowcount
-                != 1
-            ):
-                raise self._no_run(rid)
+            profile = self._alive(db)
+            run = self._run(db, rid)
+            db.execute("DELETE FROM demonstrations WHERE id = ? AND profile_id = ?", [rid, self.id])
+            db.execute(
+                "INSERT INTO ranking_history (profile_id, created, kind, entries, comfortable_from) "
+                "VALUES (?, ?, 'deleted', ?, ?)",
+                [self.id, self._store.now(),
+                 json.dumps({"run": rid, "name": run.name, "world": run.world, "outcome": run.outcome,
+                             "rating": run.rating, "rank": run.rank}),
+                 profile["comfortable_from"]],
+            )
+            return run
 
     # rankings (casl.storage.ranking)
     def set_ranking(
@@ -331,7 +359,8 @@ class ProfileStore:
         self, world: str | None = None, *, rewards: RewardConfig | None = None
     ) -> tuple[Dataset, tuple[int, ...]]:
         """:meth:`dataset` and the ids of its runs, in its order, read in one snapshot (for
-        ``save_model(..., run_ids=...)`` after a fit elsewhere)."""
+        ``save_model(..., run_ids=...)`` after a fit elsewhere). Stopped runs nobody ranked are
+        left out (:func:`casl.storage.labels.in_fit`)."""
         cfg = rewards or RewardConfig()
         sql = (
             f"SELECT {_RUN_COLUMNS_D}, s.states, s.controls FROM demonstrations d "
@@ -345,18 +374,22 @@ class ProfileStore:
             profile = self._alive(db)
             rows = list(db.query(sql + " ORDER BY d.id", params))
             in_force = rankings.read(db, self.id, profile)
+        rows = labels.in_fit(rows, in_force)
         return labels.dataset(rows, in_force, cfg), tuple(r["id"] for r in rows)
 
     def import_dataset(self, dataset: Dataset, *, source: str | None = None) -> list[StoredRun]:
         """Store every run of ``dataset`` in one transaction, or none of them: a run whose id this
-        profile already holds, or whose fields do not fit, rejects the whole import. Extra fields
-        ``world``, ``clearance`` and ``assist`` fill those columns; ranks are kept unless the profile
+        profile already holds, whose fields do not fit, or whose dynamics differ from the runs
+        already in its world rejects the whole import, and the database is as it was. Extra fields
+        ``world``, ``clearance`` and ``assist`` fill those columns (a run without ``world`` takes
+        the dataset's own top-level ``world``, if it names one); ranks are kept unless the profile
         has a ranking of its own."""
         if not isinstance(dataset, Dataset):
             raise InvalidConfig("import_dataset takes a casl.Dataset (see casl.load_dataset)")
         if source is not None and (not isinstance(source, str) or len(source) > 1000):
             raise InvalidConfig("source must be text of at most 1000 characters")
         names = [d.id for d in dataset.demonstrations]
+        default_world = (dataset.model_extra or {}).get("world")
         with self._store._write() as db:
             profile = self._alive(db)
             keep_rank = profile["ranking_kind"] is None
@@ -382,7 +415,7 @@ class ProfileStore:
                         demo,
                         outcome=None,
                         session_id=None,
-                        world=None,
+                        world=None if (demo.model_extra or {}).get("world") else default_world,
                         assist=None,
                         dt=dataset.dt_of(demo),
                         clearance=None,

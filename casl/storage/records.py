@@ -70,8 +70,8 @@ class Ranking:
 class RankingChange:
     id: int
     created: str
-    kind: Literal["order", "ratings", "cleared"]
-    entries: Any  # list of id groups, or {"id": rating}
+    kind: Literal["order", "ratings", "cleared", "deleted"]
+    entries: Any  # list of id groups, {"id": rating}, or for "deleted" the run that went
     comfortable_from: int | None
 
 

@@ -6,7 +6,8 @@ Samples are float64 little-endian bytes, row-major, ``(n_samples, state_dim)`` a
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+import json
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -83,6 +84,32 @@ def dynamics_of(dynamics: str | None, n: int, m: int) -> str:
             field="states",
         )
     return dynamics
+
+
+def canonical_dynamics(dynamics: str, params_json: str) -> tuple[str, str]:
+    """``(dynamics, params)`` with every parameter spelled out (defaults filled in), so that two
+    runs driven with the same model compare equal whichever parameters their files named."""
+    try:
+        params = make_dynamics(dynamics, **json.loads(params_json)).params()
+    except (TypeError, ValueError, KeyError, json.JSONDecodeError):
+        return dynamics, params_json
+    return dynamics, json.dumps(params, sort_keys=True)
+
+
+def dynamics_clash(rows: Sequence[Mapping[str, Any]], dynamics: str, params_json: str) -> Mapping[str, Any] | None:
+    """The first of ``rows`` (``name, dynamics, dynamics_params``) driven with another model than
+    ``dynamics`` with ``params_json``, or None. Runs of one world of one profile share one model:
+    a fit and a filter assume one set of dynamics."""
+    mine = canonical_dynamics(dynamics, params_json)
+    return next((r for r in rows
+                 if canonical_dynamics(r["dynamics"], r["dynamics_params"]) != mine), None)
+
+
+def describe_dynamics(dynamics: str, params_json: str) -> str:
+    params = json.loads(params_json) if params_json else {}
+    shown = ", ".join(f"{k}={v}" for k, v in sorted(params.items()) if k not in ("u_min", "u_max"))
+    bounds = " with other speed limits" if {"u_min", "u_max"} & set(params) else ""
+    return f"{dynamics}" + (f" ({shown})" if shown else "") + bounds
 
 
 def run_record(

@@ -107,3 +107,25 @@ def m002_model_world(db: Database) -> None:
     latest model" of a profile that drives several worlds can be asked per world."""
     db.execute("ALTER TABLE models ADD COLUMN world TEXT")
     db.execute("CREATE INDEX models_profile_world ON models(profile_id, world, id)")
+
+
+@migrations()
+def m003_history_of_deletions(db: Database) -> None:
+    """The ranking history also records a deleted run (kind ``deleted``): a rating or a place in
+    the order can vanish with it, and the history should say why. SQLite cannot change a CHECK
+    constraint, so the table is rebuilt with the same rows."""
+    for sql in (
+        """CREATE TABLE ranking_history_new (
+            id INTEGER PRIMARY KEY AUTOINCREMENT,
+            profile_id INTEGER NOT NULL REFERENCES profiles(id) ON DELETE CASCADE,
+            created TEXT NOT NULL,
+            kind TEXT NOT NULL CHECK (kind IN ('order', 'ratings', 'cleared', 'deleted')),
+            entries TEXT NOT NULL,
+            comfortable_from INTEGER)""",
+        "INSERT INTO ranking_history_new SELECT id, profile_id, created, kind, entries, "
+        "comfortable_from FROM ranking_history",
+        "DROP TABLE ranking_history",
+        "ALTER TABLE ranking_history_new RENAME TO ranking_history",
+        "CREATE INDEX ranking_history_profile ON ranking_history(profile_id, id)",
+    ):
+        db.execute(sql)
