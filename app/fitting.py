@@ -69,14 +69,20 @@ def draw_model(
     rewards: list[float],
     credit: CreditAssignment | None = None,
     *,
+    samples: np.ndarray | None = None,
     resolution: float = HEAT_RESOLUTION,
 ) -> FloorDrawing:
-    """The heat map, the h = 0 contour, the user's levels and the credit markers of ``model``."""
+    """The heat map, the h = 0 contour, the user's levels and the credit markers of ``model``.
+    ``samples (k, 2)``: the barrier points the model was fitted to; the floor farther than
+    ``render.UNEXPLORED_SIGMAS`` sigma from all of them is hatched grey (unexplored)."""
     xs, ys = render.floor_grid(bounds, resolution)
     H = render.rbf_grid(model.centers, model.theta, model.sigma, model.bias, xs, ys)
     levels = render.user_levels(labels, rewards)
     scale = max([*levels.levels, levels.comfort or 0.0, 0.2])
     image = render.colorize(H, unsafe_scale=0.5, safe_scale=scale)
+    if samples is not None:
+        explored = render.explored_mask(xs, ys, samples, render.UNEXPLORED_SIGMAS * model.sigma)
+        image = render.shade_unexplored(image, explored)
     zero = render.contour_segments(H, xs, ys, 0.0)
     comfort = (
         render.contour_segments(H, xs, ys, levels.comfort)
@@ -98,6 +104,13 @@ def draw_model(
     )
 
 
+def barrier_points(model: SafetyModel, states: list[np.ndarray]) -> np.ndarray:
+    """The points ``(k, 2)`` where ``model`` evaluates ``h`` along the runs ``states``."""
+    if not states:
+        return np.zeros((0, 2))
+    return np.asarray(model.dynamics_model().barrier_point(np.concatenate(states)))[:, :2]
+
+
 def compute(dataset: Dataset, config: FitConfig, bounds: tuple[float, float, float, float]) -> FitProduct:
     """Fit ``h`` to ``dataset`` and draw it (runs in the solver process; raises on failure)."""
     result = fit(dataset, config)
@@ -108,6 +121,7 @@ def compute(dataset: Dataset, config: FitConfig, bounds: tuple[float, float, flo
         [d.label for d in dataset.demonstrations],
         [d.reward for d in dataset.demonstrations],
         result.credit,
+        samples=barrier_points(result.model, [d.states for d in dataset.demonstrations]),
     )
     return FitProduct(
         result=result,
@@ -360,4 +374,4 @@ class FitService:
             raise
 
 
-__all__ = ["FitJob", "FitOutcome", "FitProduct", "FitService", "FloorDrawing", "compute", "draw_model"]
+__all__ = ["FitJob", "FitOutcome", "FitProduct", "FitService", "FloorDrawing", "barrier_points", "compute", "draw_model"]

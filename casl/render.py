@@ -13,6 +13,8 @@
   "too close for me" boundary (the lowest reward of a run labelled ``safe`` when some are
   ``semisafe``) picked out.
 * :func:`reward_colors`, :func:`polyline_segments`, :func:`decimate`: runs as coloured lines.
+* :func:`explored_mask`, :func:`shade_unexplored`: where no sample of any run has been within
+  ``UNEXPLORED_SIGMAS`` sigma, drawn hatched grey rather than in the colours of learned ``h``.
 
 ``h`` is evaluated on the points given: for the wheelchair that is the barrier (look-ahead)
 point, so the map shows where the point ahead of the axle may go.
@@ -266,6 +268,53 @@ def polyline_segments(points: ArrayLike, z: float = 0.0) -> NDArray[np.float32]:
     return np.stack([xyz[:-1], xyz[1:]], axis=1).astype(np.float32)
 
 
+UNEXPLORED_SIGMAS = 2.0  # a floor point farther than this many sigma from every sample is unexplored
+UNEXPLORED_GREY = (178, 178, 174)
+
+
+def explored_mask(xs: ArrayLike, ys: ArrayLike, points: ArrayLike, radius: float) -> NDArray[np.bool_]:
+    """``E (ny, nx)``: True where the grid point ``(xs[j], ys[i])`` lies within ``radius`` [m] of at
+    least one of ``points (k, 2)`` (the samples the model was fitted to). Elsewhere no run
+    has been near, and ``h`` there is the model's guess for empty space, not something learned:
+    with an RBF model of width ``sigma``, ``radius = UNEXPLORED_SIGMAS * sigma`` is where a
+    sample's kernel has fallen below ``exp(-2) = 0.14``. Exact (a distance transform over the
+    points, one grid row at a time), so cost is ``O(k * nx * ny)`` in chunks."""
+    xs = np.asarray(xs, dtype=float).reshape(-1)
+    ys = np.asarray(ys, dtype=float).reshape(-1)
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    mask = np.zeros((len(ys), len(xs)), dtype=bool)
+    if len(p) == 0 or not radius > 0:
+        return mask
+    r2 = float(radius) ** 2
+    # thin the samples to one per radius/4 cell: the mask changes by at most radius/4 at its edge
+    cell = np.floor(p / (radius / 4.0))
+    _, keep = np.unique(cell, axis=0, return_index=True)
+    p = p[np.sort(keep)]
+    dx2 = (xs[None, :] - p[:, 0, None]) ** 2  # (k, nx)
+    for i, y in enumerate(ys):
+        near = (p[:, 1] - y) ** 2 <= r2
+        if np.any(near):
+            mask[i] = np.any(dx2[near] + (p[near, 1, None] - y) ** 2 <= r2, axis=0)
+    return mask
+
+
+def shade_unexplored(image: ArrayLike, explored: ArrayLike, *, stripe: int = 6) -> Image:
+    """``image`` (as from :func:`colorize`, row 0 = largest ``y``) with every unexplored cell
+    (``explored[i, j]`` False, row 0 = smallest ``y`` like ``H``) drawn as grey diagonal hatching
+    over a faded copy of its colour: "nobody has driven here" instead of "learned unsafe"."""
+    img = np.asarray(image, dtype=float)
+    out = img.copy()
+    unexplored = ~np.asarray(explored, dtype=bool)[::-1]
+    if img.shape[:2] != unexplored.shape:
+        raise ValueError(f"image {img.shape[:2]} and mask {unexplored.shape} differ in shape")
+    ii, jj = np.indices(unexplored.shape)
+    hatch = ((ii + jj) % stripe) < max(1, stripe // 3)
+    faded = 0.35 * img + 0.65 * np.asarray(UNEXPLORED_GREY, dtype=float)
+    out[unexplored] = faded[unexplored]
+    out[unexplored & hatch] = (120.0, 120.0, 116.0)
+    return np.ascontiguousarray(np.round(out).astype(np.uint8))
+
+
 def lift(segments: ArrayLike, z: float = 0.0) -> NDArray[np.float32]:
     """Planar segments ``(k, 2, 2)`` as ``(k, 2, 3)`` at height ``z``."""
     s = np.asarray(segments, dtype=float).reshape(-1, 2, 2)
@@ -278,10 +327,12 @@ __all__ = [
     "contour_segments",
     "decimate",
     "evaluate_grid",
+    "explored_mask",
     "floor_grid",
     "lift",
     "polyline_segments",
     "rbf_grid",
     "reward_colors",
+    "shade_unexplored",
     "user_levels",
 ]
