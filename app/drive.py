@@ -8,9 +8,16 @@ its direction until a deadline, and each new event pushes the deadline on. A rel
 latch at once; a lost release (a closed tab, a blurred window, a key released with no event)
 stops the chair when the deadline passes: that is the dead-man.
 
-Keys latch for ``key_timeout`` (0.7 s) rather than ``timeout`` (0.5 s) because the first
-auto-repeat comes only after the keyboard's repeat delay; a shorter latch would make a held key
-stutter once. Most keyboards auto-repeat only the last key pressed, so two held keys do not
+Keys: a held key sends key-down, then nothing for the keyboard's repeat delay (0.3-0.7 s), then
+repeats at about 30 Hz. A tap and a hold look alike until the first repeat, so the first press of
+a *turn* key latches only ``turn_tap`` (0.15 s: about 7 degrees of turn with the chair's turn
+acceleration), and every repeat (an event for the same direction within ``repeat_window`` of the
+last one) latches ``repeat_timeout`` (0.2 s): a tap turns a few degrees, a held key turns on
+after the repeat delay, with one short pause. The first press of forward or reverse latches
+``key_timeout`` (0.7 s), so a held key drives through the repeat delay without a stutter (a
+forward tap matters less: the chair barely gets going). Once the repeats stop (a key released,
+the window losing focus) the latch runs out within ``repeat_timeout``, or ``key_timeout`` after
+the first press. Most keyboards auto-repeat only the last key pressed, so two held keys do not
 combine; the diagonal keys (forward-left, forward-right) exist for that.
 
 The command is ``(speed, turn)`` in ``[-1, 1]``: ``speed > 0`` forward, ``turn > 0`` to the left
@@ -37,12 +44,19 @@ class DriveInput:
         *,
         timeout: float = 0.5,
         key_timeout: float = 0.7,
+        turn_tap: float = 0.15,
+        repeat_timeout: float = 0.2,
+        repeat_window: float = 0.8,
         clock: Callable[[], float] = time.monotonic,
     ):
-        if not (timeout > 0 and key_timeout > 0):
+        if not all(t > 0 for t in (timeout, key_timeout, turn_tap, repeat_timeout, repeat_window)):
             raise ValueError("timeouts must be positive")
         self.timeout = float(timeout)
         self.key_timeout = float(key_timeout)
+        self.turn_tap = float(turn_tap)
+        self.repeat_timeout = float(repeat_timeout)
+        self.repeat_window = float(repeat_window)
+        self._key_seen: dict[Direction, float] = {}
         self._clock = clock
         self._lock = threading.Lock()
         self._until: dict[Direction, float] = {}
@@ -55,8 +69,20 @@ class DriveInput:
         self._latch(directions, self.timeout)
 
     def key(self, *directions: Direction) -> None:
-        """A key went down or auto-repeated: latch for ``key_timeout``."""
-        self._latch(directions, self.key_timeout)
+        """A key went down or auto-repeated: latch as the module docstring says."""
+        now = self._clock()
+        with self._lock:
+            for d in directions:
+                if d not in DIRECTIONS:
+                    raise ValueError(f"unknown direction {d!r}")
+                repeat = now - self._key_seen.get(d, -math.inf) <= self.repeat_window
+                self._key_seen[d] = now
+                if repeat:
+                    duration = self.repeat_timeout
+                else:
+                    duration = self.turn_tap if d in ("left", "right") else self.key_timeout
+                self._until[d] = max(self._until.get(d, -math.inf), now + duration)
+            self._last_input = now
 
     def _latch(self, directions: tuple[Direction, ...], duration: float) -> None:
         now = self._clock()
@@ -92,6 +118,7 @@ class DriveInput:
         """Drop every latch (a stop key, a new run, a world change)."""
         with self._lock:
             self._until.clear()
+            self._key_seen.clear()
             self._stick = (0.0, 0.0)
             self._stick_until = -math.inf
 

@@ -62,6 +62,55 @@ def test_keys_latch_longer_to_cover_the_auto_repeat_delay(drive, clock):
     assert drive.command() == (0.0, 0.0)
 
 
+def test_a_tap_of_a_turn_key_turns_a_few_degrees(drive, clock):
+    drive.key("left")
+    assert drive.command() == (0.0, 1.0)
+    clock.t += 0.16  # the old 0.7 s latch turned the chair about 50-60 degrees per tap
+    assert drive.command() == (0.0, 0.0)
+
+
+def test_a_tap_turns_the_chair_by_a_few_degrees_in_the_simulator(clock):
+    import numpy as np
+
+    from app.tabstate import TURN_FRACTION
+    from casl.sim import Simulator, WheelchairConfig
+    from casl.world import World
+
+    drive = DriveInput(clock=clock)
+    cfg = WheelchairConfig()
+    sim = Simulator(World.load("paper"), cfg, dt=0.02)
+    sim.reset(0)
+    h0 = sim.state[2]
+    drive.key("left")
+    for _ in range(100):  # 2 s
+        clock.t += 0.02
+        _, turn = drive.command()
+        sim.step([0.0, turn * TURN_FRACTION * cfg.omega_max])
+    assert 2.0 < np.degrees(sim.state[2] - h0) < 12.0
+
+
+def test_a_held_turn_key_keeps_turning_once_the_repeats_come(drive, clock):
+    drive.key("right")
+    clock.t += 0.5  # the keyboard's repeat delay: the tap's latch has run out meanwhile
+    drive.key("right")
+    for _ in range(30):  # auto-repeat at 30 Hz for a second
+        assert drive.command() == (0.0, -1.0)
+        clock.t += 1 / 30
+        drive.key("right")
+    clock.t += 0.21  # the repeats stop (key released, or the window lost focus): dead-man
+    assert drive.command() == (0.0, 0.0)
+
+
+def test_a_held_forward_key_stops_soon_after_the_repeats_stop(drive, clock):
+    drive.key("forward")
+    for _ in range(40):
+        clock.t += 0.05
+        drive.key("forward")
+    assert drive.command() == (1.0, 0.0)
+    clock.t += 0.21  # no key state outlives the repeats by more than repeat_timeout
+    assert drive.command() == (0.0, 0.0)
+
+
 def test_a_diagonal_key_drives_and_turns(drive):
     drive.key("forward", "right")
     assert drive.command() == (1.0, -1.0)
