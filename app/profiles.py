@@ -20,7 +20,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from app.fitting import FitJob, FitOutcome, FitProduct, FitService, draw_model
+from app.fitting import FitJob, FitOutcome, FitProduct, FitService, barrier_points, draw_model
 from casl.demonstrations import Dataset
 from casl.errors import CaslError, InvalidConfig
 from casl.learner import FitConfig
@@ -140,7 +140,9 @@ class ProfileHub:
         views = []
         for number, run in enumerate(runs, start=1):
             demo = by_name.get(run.name)
-            if demo is None:
+            if demo is None:  # a stopped run nobody rated: shown, not fitted
+                states = self.store.samples(run.id)[0]
+                views.append(RunView(number, run, "unused", float("nan"), np.asarray(states)))
                 continue
             views.append(RunView(number, run, demo.label, float(demo.reward), np.asarray(demo.states)))
         with self._lock:
@@ -206,15 +208,31 @@ class ProfileHub:
             self.store.set_ratings(ratings, rating)
         self._changed(world)
 
+    def end_session(self, storage_session: int) -> None:
+        """Mark a storage session ended (a failure is logged: it only dates the session)."""
+        try:
+            self.store.end_session(storage_session)
+        except CaslError:
+            log.warning("could not end storage session %s", storage_session)
+
+    def delete_run(self, world: World, run_id: int) -> None:
+        """Delete one run of the profile (recorded in the ranking history), refresh and refit."""
+        with self._write_lock:
+            self.store.delete_run(run_id)
+        self._changed(world)
+
     def import_dataset(self, world: World, dataset: Dataset, *, source: str) -> int:
-        """Import every run of ``dataset`` (all or nothing); runs without a world get ``world``.
-        Returns how many runs of ``world`` were imported."""
+        """Import every run of ``dataset`` (all or nothing, dynamics checked against the runs
+        already in each world, in the same transaction: :meth:`ProfileStore.import_dataset`).
+        Runs without a world get the dataset's ``world``, else ``world``. Returns how many runs
+        of ``world`` were imported."""
         if dataset.dynamics != "unicycle":
             raise InvalidConfig(
                 f"this dataset was recorded with {dataset.dynamics!r} dynamics; the wheelchair "
                 "worlds need 'unicycle' runs (export one from this app, or use casl import for others)"
             )
-        demos = [d if (d.model_extra or {}).get("world") else d.model_copy(update={"world": world.name})
+        default = str((dataset.model_extra or {}).get("world") or world.name)
+        demos = [d if (d.model_extra or {}).get("world") else d.model_copy(update={"world": default})
                  for d in dataset.demonstrations]
         if not demos:
             raise InvalidConfig("the dataset holds no runs; nothing was imported")
@@ -277,8 +295,9 @@ class ProfileHub:
     @staticmethod
     def _draw(model: SafetyModel, world: World, view: WorldView) -> FitProduct:
         t0 = time.perf_counter()
-        drawing = draw_model(model, world.bounds, [r.label for r in view.runs],
-                             [r.reward for r in view.runs])
+        fitted = [r for r in view.runs if r.label != "unused"]
+        drawing = draw_model(model, world.bounds, [r.label for r in fitted], [r.reward for r in fitted],
+                             samples=barrier_points(model, [r.states for r in fitted]))
         failures = [r.states for r in view.runs if r.failed]
         if failures:  # credit of a stored model: which failure samples it puts in {h < 0}
             points = model.dynamics_model().barrier_point(np.concatenate(failures))

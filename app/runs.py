@@ -4,70 +4,65 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 from app.profiles import ProfileHub
+from app.tabstate import EndedRun
 from casl.errors import CaslError
-from casl.sim import Simulator
-
-if TYPE_CHECKING:
-    from app.session import Session
 
 log = logging.getLogger(__name__)
 
+VERDICTS = {"collision": "failure (collision)", "goal": "success (goal reached)",
+            "timeout": "time limit reached", "stopped": "stopped by you"}
+
 
 @dataclass(frozen=True)
-class EndedRun:
-    """What is needed to store a run, captured when it ends (the tab may change world or close
-    before the I/O thread gets to it)."""
+class StoredVerdict:
+    """What became of an ended run: ``text`` for the drive status, or ``error``."""
 
-    sim: Simulator
-    reason: str
-    hub: ProfileHub
-    storage_session: int | None
-    assist_steps: int
-    corrected_steps: int
-    steps: int
-    start_index: int
+    world: str
+    text: str
+    run_id: int | None = None
+    rateable: bool = False
+    error: str | None = None
 
 
-def store_run(session: Session, ended: EndedRun) -> None:
-    """On the I/O thread: store the run that just ended, then show what happened. A run that
-    ended is stored even if its tab has closed meanwhile."""
-    sim = ended.sim
+class RunSink(Protocol):
+    def run_stored(self, verdict: StoredVerdict) -> None: ...
+
+
+def store_run(tab: RunSink, ended: EndedRun, hub: ProfileHub, storage_session: int | None) -> None:
+    """On the I/O thread: store the run that ended (in the world, profile and storage session it
+    was driven in, even if the tab has moved on), then tell the tab. The tab always hears back,
+    so that its buttons are freed whatever happened."""
+    sim, world = ended.sim, ended.world.name
     try:
         outcome = sim.outcome or ("timeout" if sim.done else ended.reason)
         states, controls = sim.trajectory()
         if len(states) < 2:
-            session.drive_ui.say("Nothing stored: the chair never moved.")
-            return
-        stored = ended.hub.add_run(
-            sim.world, states, controls, outcome=outcome, dt=sim.dt,
-            clearance=max(sim.min_clearance, 0.0), session_id=ended.storage_session,
-            assist=ended.assist_steps > 0, dynamics_params=sim.dynamics.params(),
-            metadata={"assist_steps": ended.assist_steps, "corrected_steps": ended.corrected_steps,
-                      "steps": ended.steps, "start": ended.start_index},
-        )
-        if session.mode == "closed" or session.world is None or session.world.name != sim.world.name:
-            return
-        view = ended.hub.view(sim.world.name)
-        number = next((r.number for r in view.runs if r.id == stored.id), len(view.runs))
-        verdict = {"collision": "failure (collision)", "goal": "success (goal reached)",
-                   "timeout": "time limit reached", "stopped": "stopped by you"}.get(outcome, outcome)
-        text = f"Run {number} stored: {verdict} after {sim.t:.1f} s."
-        if not stored.failed:
-            text += " How safe did it feel? Rate it under **Rank**."
-            if session.rank_panel is not None:
-                session.rank_panel.select(stored.id)
-        session.drive_ui.say_verdict(text)
+            verdict = StoredVerdict(world, "Nothing stored: the chair never moved.")
+        else:
+            stored = hub.add_run(
+                sim.world, states, controls, outcome=outcome, dt=sim.dt,
+                clearance=max(sim.min_clearance, 0.0), session_id=storage_session,
+                assist=ended.assist_steps > 0, dynamics_params=sim.dynamics.params(),
+                metadata={"assist_steps": ended.assist_steps, "corrected_steps": ended.corrected_steps,
+                          "steps": ended.steps, "start": ended.start_index},
+            )
+            view = hub.view(world)
+            number = next((r.number for r in view.runs if r.id == stored.id), len(view.runs))
+            text = f"Run {number} stored: {VERDICTS.get(outcome, outcome)} after {sim.t:.1f} s."
+            if outcome == "stopped":
+                text += " Not in the fit unless you rate it under **Rank**."
+            elif not stored.failed:
+                text += " How safe did it feel? Rate it under **Rank**."
+            verdict = StoredVerdict(world, text, stored.id, not stored.failed)
     except CaslError as exc:
-        session.notify("Run not stored", str(exc), error=True)
+        verdict = StoredVerdict(world, "", error=str(exc))
     except Exception as exc:
         log.exception("storing a run failed")
-        session.notify("Run not stored", f"unexpected error: {exc}", error=True)
-    finally:
-        with session._lock:
-            if session.mode == "saving":
-                session.mode = "idle"
-        if session.mode != "closed":
-            session.drive_ui.buttons_idle()
+        verdict = StoredVerdict(world, "", error=f"unexpected error: {exc}")
+    tab.run_stored(verdict)
+
+
+__all__ = ["StoredVerdict", "store_run"]

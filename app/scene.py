@@ -40,11 +40,32 @@ _LAYER_NODES = {
 }
 
 OBSTACLE_HEIGHT = 0.45
-Z_HEAT, Z_CONTOUR, Z_RUNS, Z_CREDIT = 0.004, 0.02, 0.03, 0.045
+# failed runs are drawn above their blamed / exonerated dots, so the black line shows through them
+Z_HEAT, Z_CONTOUR, Z_CREDIT, Z_RUNS = 0.004, 0.02, 0.025, 0.035
 Z_ASSIST = 0.32  # above the chair's body, so the predicted paths show from above
 HALO_IDLE, HALO_ASSIST, HALO_CORRECTING, HALO_CRASH, HALO_GOAL = (
     (120, 120, 120), (60, 150, 230), (245, 140, 20), (210, 30, 30), (40, 170, 70))
 JOYSTICK_RADIUS = 0.6  # [m] full deflection of the drag joystick
+LEGEND_ROW = 0.42  # [m] between the rows of the legend below the floor
+# (kind, colour, words): the legend of every colour, line and dot drawn on the floor
+LEGEND: tuple[tuple[str, tuple[int, int, int], str], ...] = (
+    ("box", render.UNSAFE_DARK, "learned unsafe (h < 0)"),
+    ("box", render.SAFE_DARK, "learned safe (h > 0)"),
+    ("hatch", (0, 0, 0), "unexplored: no run within 2σ"),
+    ("line", (20, 20, 20), "thick black: h = 0"),
+    ("line", (30, 80, 200), "blue: \"too close\" level"),
+    ("ramp", (0, 0, 0), "runs: low → high reward"),
+    ("line", render.FAILURE_COLOR, "thin black: a failed run"),
+    ("dot", (220, 20, 60), "blamed moment"),
+    ("dot", (255, 255, 255), "exonerated moment"),
+)
+
+
+def arrowhead(length: float, width: float) -> tuple[np.ndarray, np.ndarray]:
+    """A flat triangle pointing along +x, its tip at ``x = length / 2``: ``(vertices, faces)``."""
+    vertices = np.array([[length / 2, 0.0, 0.0], [-length / 2, width / 2, 0.0],
+                         [-length / 2, -width / 2, 0.0]], dtype=np.float32)
+    return vertices, np.array([[0, 1, 2]], dtype=np.uint32)
 
 
 def yaw_wxyz(angle: float) -> tuple[float, float, float, float]:
@@ -73,11 +94,17 @@ class SceneView:
         self.halo = self.scene.add_cylinder("/chair/halo", radius=radius + 0.07, height=0.02,
                                             color=HALO_IDLE, position=(0.0, 0.0, 0.01),
                                             cast_shadow=False)
-        self.scene.add_box("/chair/nose", color=(40, 40, 40), dimensions=(radius * 0.9, 0.14, 0.05),
-                           position=(radius * 0.45, 0.0, 0.27), cast_shadow=False)
+        self.scene.add_box("/chair/nose", color=(40, 40, 40), dimensions=(radius * 0.55, 0.1, 0.05),
+                           position=(radius * 0.3, 0.0, 0.27), cast_shadow=False)
+        tip, faces = arrowhead(radius * 0.6, radius * 0.9)  # the front: an arrowhead on the seat
+        self.scene.add_mesh_simple("/chair/front", tip, faces, color=(40, 40, 40), side="double",
+                                   position=(radius * 0.62, 0.0, 0.27), cast_shadow=False,
+                                   receive_shadow=False)
         self.scene.add_icosphere("/chair/lookahead", radius=0.05, color=(40, 40, 40),
                                  position=(lookahead, 0.0, 0.3), cast_shadow=False)
         self._pose: tuple[float, float, float] | None = None
+        self.camera_position: tuple[float, float, float] | None = None
+        self.legend: list[viser.LabelHandle] = []  # the legend's words, on the floor plane
         self.joystick: viser.CylinderHandle | None = None
         self.knob: viser.CylinderHandle | None = None
 
@@ -110,10 +137,14 @@ class SceneView:
         s.add_cylinder("/world/goal", radius=world.goal.radius, height=0.03, color=(60, 190, 90),
                        opacity=0.75, position=(*world.goal.center, 0.05), cast_shadow=False)
         s.add_label("/world/goal/label", "Goal", position=(0.0, 0.0, 0.1))
-        for i, start in enumerate(world.starts):
-            s.add_box(f"/world/starts/{i}", color=(150, 150, 150), dimensions=(0.5, 0.06, 0.01),
+        tip, faces = arrowhead(0.22, 0.24)
+        for i, start in enumerate(world.starts):  # an arrow: where the chair starts, facing where
+            s.add_box(f"/world/starts/{i}", color=(120, 120, 120), dimensions=(0.4, 0.06, 0.01),
                       wxyz=yaw_wxyz(start.heading), position=(start.x, start.y, 0.06),
                       cast_shadow=False)
+            s.add_mesh_simple(f"/world/starts/{i}/head", tip, faces, color=(120, 120, 120),
+                              side="double", position=(0.3, 0.0, 0.0), cast_shadow=False,
+                              receive_shadow=False)
             s.add_label(f"/world/starts/{i}/label", str(i + 1), position=(-0.3, 0.0, 0.05))
         # The drag joystick: a puck beside the floor's lower-right corner.
         jx, jy = xmax + JOYSTICK_RADIUS + 0.5, ymin + JOYSTICK_RADIUS
@@ -123,14 +154,54 @@ class SceneView:
         self.knob = s.add_cylinder("/joystick/knob", radius=0.18, height=0.06, color=(70, 80, 100),
                                    position=(0.0, 0.0, 0.05), cast_shadow=False)
         s.add_label("/joystick/label", "drag to drive", position=(-JOYSTICK_RADIUS, -JOYSTICK_RADIUS - 0.15, 0.0))
+        self.draw_legend(world)
         self.chair.visible = True
         self.frame_camera(world)
 
+    def draw_legend(self, world: World) -> None:
+        """The legend of the floor, on the floor's own plane just below it (so it is always in
+        view with the floor, and scales with it): three rows of three swatches and words."""
+        xmin, xmax, ymin, _ = world.bounds
+        col = (xmax - xmin) / 3
+        s = self.scene
+        self.legend = []
+        for i, (kind, color, text) in enumerate(LEGEND):
+            x = xmin + 0.15 + col * (i % 3)
+            y = ymin - LEGEND_ROW * (0.8 + i // 3)
+            name = f"/world/legend/{i}"
+            if kind == "box":
+                s.add_box(name, color=color, dimensions=(0.32, 0.22, 0.01), position=(x, y, 0.0),
+                          cast_shadow=False)
+            elif kind == "hatch":
+                s.add_image(name, render.shade_unexplored(np.full((16, 24, 3), 250, np.uint8),
+                                                          np.zeros((16, 24), bool), stripe=4),
+                            0.32, 0.22, format="png", position=(x, y, 0.0), cast_shadow=False,
+                            receive_shadow=False)
+            elif kind == "line":
+                s.add_box(name, color=color, dimensions=(0.36, 0.06, 0.01), position=(x, y, 0.0),
+                          cast_shadow=False)
+            elif kind == "ramp":
+                ts = np.linspace(0.0, 1.0, 7)
+                colors = render.reward_colors(ts)
+                pts = np.column_stack([-0.18 + 0.36 * ts, np.zeros(7), np.zeros(7)])
+                seg = np.stack([pts[:-1], pts[1:]], axis=1).astype(np.float32)
+                s.add_line_segments(name, seg, np.stack([colors[:-1], colors[1:]], axis=1),
+                                    thickness=0.06, thickness_units="world", position=(x, y, 0.0))
+            else:  # a dot, ringed in grey so that a white one shows on a white page
+                s.add_cylinder(name, radius=0.11, height=0.01, color=(110, 110, 110),
+                               position=(x, y, 0.0), cast_shadow=False)
+                s.add_cylinder(f"{name}/dot", radius=0.08, height=0.012, color=color,
+                               position=(0.0, 0.0, 0.001), cast_shadow=False)
+            self.legend.append(s.add_label(f"/world/legend/words/{i}", text, position=(x + 0.25, y, 0.0),
+                                           font_size_mode="scene", font_scene_height=0.2,
+                                           anchor="center-left"))
+
     def frame_camera(self, world: World) -> None:
-        """Look straight down on the whole floor (and the joystick), +y up, leaving room on the
-        right for the control panel."""
+        """Look straight down on the whole floor (with the joystick on its right and the legend
+        below), +y up, leaving room on the right for the control panel."""
         xmin, xmax, ymin, ymax = world.bounds
         xmax += 2 * JOYSTICK_RADIUS + 0.6
+        ymin -= LEGEND_ROW * 3.4
         w, d = xmax - xmin, ymax - ymin
         height = max(d * 1.15 / (2 * math.tan(math.radians(37.5))),
                      w * 1.6 / (2 * math.tan(math.radians(47.0))))
@@ -140,6 +211,7 @@ class SceneView:
         cam.up_direction = (0.0, 1.0, 0.0)
         cam.position = (cx, cy, height)
         cam.look_at = (cx, cy, 0.0)
+        self.camera_position = (cx, cy, height)
 
     # -- the chair ------------------------------------------------------------------------
 
@@ -223,7 +295,11 @@ class SceneView:
         if not runs:
             self._lines("/runs/all", np.zeros((0, 2, 3)), (0, 0, 0), 0.03)
             return
-        colors = render.reward_colors([r.reward for r in runs])
+        rewards = np.array([r.reward for r in runs], dtype=float)
+        fitted = np.isfinite(rewards)  # a stopped run nobody rated has no reward: drawn grey
+        colors = np.full((len(runs), 3), 150, dtype=np.uint8)
+        if fitted.any():
+            colors[fitted] = render.reward_colors(rewards[fitted])
         segments, seg_colors = [], []
         for run, color in zip(runs, colors, strict=True):
             path = render.decimate(run.states[:, :2], 0.08)

@@ -35,6 +35,7 @@ from casl.storage import ProfileStore, Store
 
 log = logging.getLogger(__name__)
 
+LOOPBACK = frozenset({"127.0.0.1", "localhost", "::1"})
 RESUME_SECONDS = 12 * 3600.0  # a token brings a reloaded tab back for this long after last use
 IDLE_SESSION_SECONDS = 15 * 60.0  # end a storage session this long after its last tab closed
 
@@ -45,6 +46,7 @@ class _Resume:
     world: str
     storage_session: int | None
     last_seen: float
+    note: str | None = None  # told to the tab that comes back with this token
 
 
 class CaslApp:
@@ -61,6 +63,8 @@ class CaslApp:
         verbose: bool = False,
     ):
         self.store = Store(db)
+        # Served beyond loopback, the login lists no profile names and new profiles need a PIN.
+        self.shared = host not in LOOPBACK
         self.fits = FitService(debounce=debounce, processes=fit_processes)
         self.io = ThreadPoolExecutor(max_workers=1, thread_name_prefix="casl-io")
         self._lock = threading.Lock()
@@ -137,7 +141,9 @@ class CaslApp:
 
     def remember(self, token: str, hub: ProfileHub, world: str, storage_session: int | None) -> None:
         with self._lock:
-            self._tokens[token] = _Resume(hub.id, world, storage_session, time.monotonic())
+            old = self._tokens.get(token)
+            self._tokens[token] = _Resume(hub.id, world, storage_session, time.monotonic(),
+                                          old.note if old is not None else None)
 
     def touch(self, token: str) -> None:
         with self._lock:
@@ -155,6 +161,24 @@ class CaslApp:
                 return None
             entry.last_seen = time.monotonic()
             return hub, entry.world, entry.storage_session
+
+    def leave_note(self, token: str, note: str) -> None:
+        """Tell the tab that comes back with ``token`` (e.g. of a discarded run): now, if it is
+        already back (a reload connects before the old tab disconnects), else when it resumes."""
+        with self._lock:
+            back = [s for s in self.sessions.values() if s.token == token]
+            if token in self._tokens and not back:
+                self._tokens[token].note = note
+        for session in back:
+            session.notify("While you were away", note)
+
+    def take_note(self, token: str) -> str | None:
+        with self._lock:
+            entry = self._tokens.get(token)
+            if entry is None:
+                return None
+            note, entry.note = entry.note, None
+            return note
 
     def forget(self, token: str) -> None:
         with self._lock:

@@ -21,3 +21,9 @@ def paper_data() -> casl.Dataset:
 @pytest.fixture(scope="session")
 def paper_fit(paper_data: casl.Dataset) -> casl.FitResult:
     return casl.fit(paper_data, casl.FitConfig())
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption("--screenshots", metavar="DIR", default=None,
+                     help="keep the UI tests' screenshots in DIR (default: $CASL_SCREENSHOTS, else "
+                          "each test's temporary folder)")

@@ -84,7 +84,7 @@ def test_an_import_with_other_dynamics_than_the_world_is_refused_and_changes_not
     done = casl("import", str(other), "--profile", "ivy", db=db)
     assert done.returncode == 2
     line = done.stderr.strip()
-    assert len(line.splitlines()) == 1 and "lookahead=0.5" in line and "lookahead=0.3" in line
+    assert len(line.splitlines()) == 1 and "lookahead 0.5, not 0.3" in line
     assert "nothing was stored" in line
     assert dump(db) == before
     # the world still loads, fits and exports

@@ -859,7 +859,7 @@ def test_an_import_whose_dynamics_differ_from_the_world_is_refused_in_the_same_t
     profile = store.open_profile("una")
     profile.import_dataset(unicycle_runs("a", "paper", 0.3))
     before = list(sqlite3.connect(tmp_path / "casl.db").iterdump())
-    with pytest.raises(InvalidDemonstration, match=r"lookahead=0\.5.*lookahead=0\.3.*nothing was stored"):
+    with pytest.raises(InvalidDemonstration, match=r"lookahead 0\.5, not 0\.3.*nothing was stored"):
         profile.import_dataset(unicycle_runs("b", "paper", 0.5))
     assert list(sqlite3.connect(tmp_path / "casl.db").iterdump()) == before
     assert len(profile.dataset("paper").demonstrations) == 3  # the world still loads

@@ -13,11 +13,13 @@ import viser
 from viser._messages import HotkeyKey
 
 from app.drive import Direction
+from app.runs import StoredVerdict
 from app.scene import JOYSTICK_RADIUS
+from app.tabstate import Mode
 from app.text import md
 
 if TYPE_CHECKING:
-    from app.session import Session
+    from app.panels.tab import Tab
 
 # Keys: I/J/K/L (a "T" of keys under the right hand, like W/A/S/D for the left) because viser's
 # camera already moves on W/A/S/D/Q/E and the arrows. U/O drive forward while turning: keyboards
@@ -34,7 +36,7 @@ STOP_HOTKEY: HotkeyKey = "space"
 
 
 class DrivePanel:
-    def __init__(self, session: Session):
+    def __init__(self, session: Tab):
         self.session = session
         gui = session.gui
         self._hint_at = 0.0
@@ -51,7 +53,7 @@ class DrivePanel:
             self.gui_left = gui.add_button("Left", icon=viser.Icon.ARROW_LEFT, hint="hold; key J")
             self.gui_right = gui.add_button("Right", icon=viser.Icon.ARROW_RIGHT, hint="hold; key L")
             self.gui_reverse = gui.add_button("Reverse", icon=viser.Icon.ARROW_DOWN, hint="hold; key K")
-            self.gui_speed = gui.add_slider("Top speed", 0.2, 1.0, 0.1, session.speed_fraction,
+            self.gui_speed = gui.add_slider("Top speed", 0.2, 1.0, 0.1, session.state.speed_fraction,
                                             hint="fraction of the chair's fastest speed")
             self.gui_assist = gui.add_checkbox("Safety assist", False,
                                                hint="filter every command through the learned h")
@@ -61,15 +63,18 @@ class DrivePanel:
 
     # -- wiring ---------------------------------------------------------------------------
 
+    def handles(self) -> list[Any]:
+        return [self.folder]
+
     def wire(self) -> None:
         s = self.session
         on = s.on_user
-        on(self.gui_start, lambda _: s.start_run(), kind="on_click")
-        on(self.gui_stop, lambda _: s.stop_run("stopped"), kind="on_click")
-        on(self.gui_discard, lambda _: s.discard_run(), kind="on_click")
-        on(self.gui_start_pose, lambda _: s.start_pose_changed())
-        on(self.gui_speed, lambda v: setattr(s, "speed_fraction", float(v)))
-        on(self.gui_assist, lambda v: s.set_assist(bool(v)))
+        on(self.gui_start, lambda _: self.start_run(), kind="on_click")
+        on(self.gui_stop, lambda _: s.save(s.state.stop_run(), None), kind="on_click")
+        on(self.gui_discard, lambda _: self.discard_run(), kind="on_click")
+        on(self.gui_start_pose, lambda v: self._start_pose(int(v) - 1))
+        on(self.gui_speed, lambda v: setattr(s.state, "speed_fraction", float(v)))
+        on(self.gui_assist, lambda v: self._assist(bool(v)))
 
         pad: tuple[tuple[viser.GuiButtonHandle, Direction], ...] = (
             (self.gui_forward, "forward"), (self.gui_reverse, "reverse"),
@@ -87,6 +92,46 @@ class DrivePanel:
 
         stop.on_trigger(stop_now)
         self._commands.append(stop)
+
+    def start_run(self) -> None:
+        s = self.session
+        busy = s.state.start_run()
+        if busy is not None:
+            s.notify("Run not started", busy, error=True)
+            return
+        s.clear_floor()
+        s.place_at_start()
+        self.buttons_recording()
+        self.say("Recording: the clock starts with your first command.")
+
+    def discard_run(self) -> None:
+        s = self.session
+        if not s.state.discard_run():
+            return
+        s.clear_floor()
+        s.place_at_start()
+        self.buttons_idle()
+        self.say("Run discarded: nothing stored.")
+
+    def show_stored(self, verdict: StoredVerdict, *, idle: bool) -> None:
+        """What became of the run that ended; the buttons are free again once the tab is idle."""
+        s = self.session
+        if verdict.error is not None:
+            s.notify("Run not stored", verdict.error, error=True)
+        elif s.world is not None and verdict.world == s.world.name:
+            self.say_verdict(verdict.text)
+            if verdict.run_id is not None and verdict.rateable:
+                s.select_for_rating(verdict.run_id)
+        if idle:
+            self.buttons_idle()
+
+    def _start_pose(self, index: int) -> None:
+        if self.session.state.set_start(index):
+            self.session.place_at_start()
+
+    def _assist(self, on: bool) -> None:
+        self.session.state.set_assist(on)
+        self.show_assist(None)
 
     def remove_commands(self) -> None:
         """Remove the keyboard commands (the folder goes with the rest of the main screen)."""
@@ -152,7 +197,7 @@ class DrivePanel:
     def _hint_if_idle(self) -> None:
         """Driving while no run is recorded: say so (but leave a run's verdict up for a while)."""
         now = time.monotonic()
-        if self.session.mode == "idle" and now - self._hint_at > 2.0 and now - self._verdict_at > 6.0:
+        if self.session.state.is_(Mode.IDLE) and now - self._hint_at > 2.0 and now - self._verdict_at > 6.0:
             self._hint_at = now
             self.gui_drive_status.content = "Not recording: press **Start run** to drive."
 
@@ -160,6 +205,12 @@ class DrivePanel:
         self.gui_start.disabled = True
         self.gui_stop.disabled = False
         self.gui_discard.disabled = False
+
+    def buttons_saving(self) -> None:
+        """A run is being stored: nothing to stop or discard, and no new run until it is in."""
+        self.gui_start.disabled = True
+        self.gui_stop.disabled = True
+        self.gui_discard.disabled = True
 
     def buttons_idle(self) -> None:
         self.gui_start.disabled = False
@@ -171,13 +222,11 @@ class DrivePanel:
         self.gui_start_pose.value = "1"
 
     def show_assist(self, result: Any) -> None:
-        s = self.session
-        with s._lock:
-            on, note, filt = s.assist, s.filter_note, s.filter
-            corrected, assisted = s._corrected_steps, s._assist_steps
+        info = self.session.state.assist_info()
+        on, note, corrected, assisted = info.on, info.note, info.corrected, info.assisted
         if not on:
             text = "Safety assist: off"
-        elif filt is None:
+        elif not info.ready:
             text = f"Safety assist: on, waiting ({md(note)})"
         elif result is None:
             text = "Safety assist: on"

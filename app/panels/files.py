@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import html
 import json
 from typing import TYPE_CHECKING, Any
 
@@ -11,13 +12,13 @@ from casl.demonstrations import Dataset
 from casl.errors import CaslError, InvalidConfig, InvalidFile
 
 if TYPE_CHECKING:
-    from app.session import Session
+    from app.panels.tab import Tab
 
 MAX_UPLOAD_BYTES = 20 * 2**20
 
 
 class FilesPanel:
-    def __init__(self, session: Session):
+    def __init__(self, session: Tab):
         self.session = session
         gui = session.gui
         self.folder: Any = gui.add_folder("Files", order=8, expand_by_default=False)
@@ -26,7 +27,11 @@ class FilesPanel:
             self.gui_download_model = gui.add_button("Download model", icon=viser.Icon.DOWNLOAD)
             self.gui_upload = gui.add_upload_button("Upload dataset", icon=viser.Icon.UPLOAD,
                                                     mime_type="application/json")
+            self.gui_upload_status = gui.add_html("")
             self.gui_examples = gui.add_button("Load example runs", icon=viser.Icon.WAND)
+
+    def handles(self) -> list[Any]:
+        return [self.folder]
 
     def wire(self) -> None:
         on = self.session.on_user
@@ -78,11 +83,21 @@ class FilesPanel:
             dataset = Dataset.from_json_dict(data)
             n = s.hub.import_dataset(s.world, dataset, source=name)
         except CaslError as exc:
-            s.notify(f"Nothing imported from {name}", str(exc), error=True)
+            # viser's own "File uploaded successfully." toast cannot be turned off: it only says
+            # the bytes arrived. Our verdict is a red notification and a red line here.
+            s.notify(f"Upload refused: nothing imported from {name}", str(exc), error=True)
+            self._upload_verdict(False, f"Upload refused: nothing imported from {name}. {exc}")
             return
         others = len(dataset.demonstrations) - n
         where = f" ({others} of them for other worlds)" if others else ""
         s.notify("Dataset imported", f"{len(dataset.demonstrations)} runs from {name}{where}.")
+        self._upload_verdict(True, f"Imported {len(dataset.demonstrations)} runs from {name}{where}.")
+
+    def _upload_verdict(self, ok: bool, text: str) -> None:
+        color, mark = ("#1b6e3a", "✔") if ok else ("#b3261e", "✖")
+        self.gui_upload_status.content = (
+            f'<div style="font-size:0.85em;font-weight:600;color:{color};border-left:4px solid '
+            f'{color};padding:2px 6px">{mark} {html.escape(text)}</div>')
 
     def load_examples(self) -> None:
         s = self.session

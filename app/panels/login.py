@@ -5,11 +5,11 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 from app.text import md
-from casl.errors import CaslError, ProfileNotFound
+from casl.errors import CaslError, InvalidConfig, ProfileNotFound
 from casl.world import World
 
 if TYPE_CHECKING:
-    from app.session import Session
+    from app.panels.tab import Tab
 
 DEFAULT_WORLD = "paper"
 RESUME_KEY = "casl.resume"
@@ -18,7 +18,7 @@ RESUME_KEY = "casl.resume"
 class LoginPanel:
     """The *Profile* folder; removed once a profile is open."""
 
-    def __init__(self, session: Session):
+    def __init__(self, session: Tab):
         self.session = session
         self._folder: Any = None
 
@@ -36,11 +36,18 @@ class LoginPanel:
                 "(a new name creates one; a PIN is optional)."
             )
             self.gui_name = gui.add_text("Profile name", "", hint="letters, digits, spaces, _ . -")
-            self.gui_pin: Any = gui.add_text("PIN", "", hint="optional: 4 to 64 characters")
+            self.gui_pin: Any = gui.add_text(
+                "PIN", "", hint="4 to 64 characters; needed for a new profile on this shared server"
+                if s.shared else "optional: 4 to 64 characters")
             self.gui_open = gui.add_button("Open profile", color="blue")
-            names = [p.name for p in s.app.store.list_profiles()][:30]
-            listing = ", ".join(md(n) for n in names) if names else "none yet"
-            self.gui_known = gui.add_markdown(f"Existing profiles: {listing}")
+            if s.shared:  # served to a network: who uses this server is nobody else's business
+                self.gui_known = gui.add_markdown(
+                    "This server is shared on a network: profile names are not listed, and a new "
+                    "profile needs a PIN.")
+            else:
+                names = [p.name for p in s.store.list_profiles()][:30]
+                listing = ", ".join(md(n) for n in names) if names else "none yet"
+                self.gui_known = gui.add_markdown(f"Existing profiles: {listing}")
         s.on_user(self.gui_open, lambda _: self._open_clicked(), kind="on_click")
 
     def remove(self) -> None:
@@ -49,19 +56,20 @@ class LoginPanel:
             self._folder = None
 
     def _open_clicked(self) -> None:
-        s = self.session
-        with s._actions:  # a double click must not open the profile twice
-            if s.hub is None and s.mode == "login":
-                self._open(self.gui_name.value.strip(), self.gui_pin.value or None)
+        self._open(self.gui_name.value.strip(), self.gui_pin.value or None)
 
     def _open(self, name: str, pin: str | None) -> None:
         s = self.session
-        store = s.app.store
+        store = s.store
         created = False
         try:
             try:
                 store.profile_info(name)
             except ProfileNotFound:
+                if s.shared and not pin:
+                    raise InvalidConfig(
+                        "this server is shared on a network: choose a PIN (4 to 64 characters) "
+                        "for the new profile") from None
                 store.create_profile(name, pin)
                 created = True
             profile = store.open_profile(name, pin)
@@ -69,9 +77,4 @@ class LoginPanel:
             s.notify("Profile not opened", str(exc), error=True)
             return
         self.gui_pin.value = ""
-        hub = s.app.hub_for(profile)
-        s.token = s.app.new_token()
-        s.client.local_storage.set_item(RESUME_KEY, s.token)
-        if created:
-            s.notify("Profile created", f"Welcome, {profile.name}.")
-        s.enter(hub, DEFAULT_WORLD, None, resumed=False)
+        s.signed_in(profile, created=created)

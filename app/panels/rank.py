@@ -1,14 +1,25 @@
-"""The *Rank* folder: the runs table, rating a successful run, and the "too close" threshold."""
+"""The *Rank* folder: the runs table, rating a run, the "too close" threshold, deleting a run."""
 
 from __future__ import annotations
 
+import html
 from typing import TYPE_CHECKING, Any
+
+import viser
 
 from app.profiles import RATINGS, RunView, WorldView
 from app.text import md
 
 if TYPE_CHECKING:
-    from app.session import Session
+    from app.panels.tab import Tab
+
+CHIP = ("display:inline-block;min-width:1.6em;text-align:center;border-radius:4px;"
+        "padding:0 5px;margin-right:3px;font-weight:700;")
+ON = CHIP + "background:#228276;color:#fff;"
+OFF = CHIP + "background:#e4e6e8;color:#8a8f96;font-weight:400;"
+NONE_MEANS = (" <i>every rated run counts as safe, however low its rating; its reward follows its "
+              "rating and clearance</i>")
+CELL = "padding:1px 7px;white-space:nowrap;text-align:left;"
 
 
 def fmt(x: float | None, unit: str = "", digits: int = 2) -> str:
@@ -28,16 +39,35 @@ def refill(dropdown: Any, old: dict[str, int], new: dict[str, int], empty: str) 
     return new
 
 
+def outcome_of(run: RunView) -> str:
+    """How the table and the status name a run: failed, goal, stopped, timeout."""
+    return "failed" if run.failed else (run.run.outcome or "success")
+
+
+def in_fit(run: RunView) -> bool:
+    """A stopped run enters the fit only once rated (see docs/app.md, "Stopped runs")."""
+    return run.label != "unused"
+
+
 def choice_label(run: RunView, rating: int | None) -> str:
     felt = f", rated {rating}" if rating is not None else ", not rated"
-    return f"Run {run.number} ({run.duration:.1f} s{felt})"
+    stopped = ", stopped" if outcome_of(run) == "stopped" else ""
+    return f"Run {run.number} ({run.duration:.1f} s{stopped}{felt})"
+
+
+def chips(options: list[str], selected: str | None) -> str:
+    return "".join(f'<span data-selected="{int(o == selected)}" style="{ON if o == selected else OFF}">'
+                   f'{html.escape(o)}</span>' for o in options)
 
 
 class RankPanel:
-    def __init__(self, session: Session):
+    def __init__(self, session: Tab):
         self.session = session
         gui = session.gui
         self.choices: dict[str, int] = {}  # label in *Rate run* -> run id
+        self.delete_choices: dict[str, int] = {}  # label in *Run to delete* -> run id
+        self._ratings: dict[int, int] = {}
+        self._comfortable = 1
         self.folder: Any = gui.add_folder("Rank", order=5)
         with self.folder:
             self.gui_rate_run: Any = gui.add_dropdown("Rate run", ["no successful run yet"])
@@ -46,35 +76,80 @@ class RankPanel:
             self.gui_comfort: Any = gui.add_button_group(
                 "Too close for me below", ["none", *[str(r) for r in RATINGS[1:]]],
                 hint="runs rated below this felt too close (semisafe)")
-            self.gui_runs = gui.add_markdown("No runs yet.")
+            self.gui_selected = gui.add_html("")
+            self.gui_runs = gui.add_html("No runs yet.")
+            self.gui_delete_run: Any = gui.add_dropdown("Run to delete", ["no run yet"])
+            self.gui_delete = gui.add_button("Delete run", icon=viser.Icon.TRASH, color="red",
+                                             hint="removes the run and its samples; the model refits")
+
+    def handles(self) -> list[Any]:
+        return [self.folder]
 
     def wire(self) -> None:
         on = self.session.on_user
         on(self.gui_rating, self._rate_clicked, kind="on_click")
         on(self.gui_comfort, self._comfort_clicked, kind="on_click")
+        on(self.gui_rate_run, lambda _: self._show_selected())
+        on(self.gui_delete, lambda _: self._delete_clicked(), kind="on_click")
+
+    @staticmethod
+    def status_line(view: WorldView) -> str:
+        """``Runs: N (F failed, S successful[, T stopped, not in the fit]) · model: ...``."""
+        failed = view.n_failed
+        unused = sum(not in_fit(r) for r in view.runs)
+        stopped = f", {unused} stopped, not in the fit" if unused else ""
+        fitting = " · **fitting…**" if view.fitting else ""
+        latency = f" · shown {view.last_latency:.2f} s after the change" if view.last_latency else ""
+        return (f"Runs: {len(view.runs)} ({failed} failed, {len(view.runs) - failed - unused} "
+                f"successful{stopped}) · model: {md(view.status)}{latency}{fitting}")
 
     def show(self, view: WorldView, ratings: dict[int, int], comfortable: int) -> None:
-        rows = ["| # | outcome | time | min clearance | assist | rating | reward |",
-                "|---|---|---|---|---|---|---|"]
+        self._ratings, self._comfortable = ratings, comfortable
+        head = ["#", "result", "time", "clearance", "assist", "rated", "reward"]
+        rows = []
         for r in reversed(view.runs):
-            outcome = "failed" if r.failed else (r.run.outcome or "success")
             rating = ratings.get(r.id)
-            rows.append(f"| {r.number} | {md(outcome)} | {r.duration:.1f} s | "
-                        f"{fmt(r.run.clearance, ' m')} | {'on' if r.run.assist else 'off'} | "
-                        f"{rating if rating is not None else '–'} | {r.reward:.2f} ({md(r.label)}) |")
-        self.gui_runs.content = "\n".join(rows) if view.runs else "No runs yet."
-        successes = [r for r in reversed(view.runs) if not r.failed]
+            reward = f"{r.reward:.2f} {r.label}" if in_fit(r) else "not in fit"
+            cells = [str(r.number), outcome_of(r), f"{r.duration:.1f}s", fmt(r.run.clearance, "m"),
+                     "on" if r.run.assist else "off", "–" if rating is None else str(rating), reward]
+            rows.append("<tr>" + "".join(f'<td style="{CELL}">{html.escape(c)}</td>' for c in cells)
+                        + "</tr>")
+        header = "<tr>" + "".join(f'<th style="{CELL}border-bottom:1px solid #bbb;">{h}</th>'
+                                  for h in head) + "</tr>"
+        self.gui_runs.content = (
+            f'<table style="border-collapse:collapse;font-size:0.8em;">{header}{"".join(rows)}</table>'
+            if view.runs else "No runs yet.")
+        rateable = [r for r in reversed(view.runs) if not r.failed]
         self.choices = refill(
             self.gui_rate_run, self.choices,
-            {choice_label(r, ratings.get(r.id)): r.id for r in successes},
+            {choice_label(r, ratings.get(r.id)): r.id for r in rateable},
             "no successful run yet")
+        self.delete_choices = refill(
+            self.gui_delete_run, self.delete_choices,
+            {f"Run {r.number} ({outcome_of(r)}, {r.duration:.1f} s)": r.id for r in reversed(view.runs)},
+            "no run yet")
         self.gui_comfort.value = "none" if comfortable <= 1 else str(comfortable)
+        self._show_selected()
+
+    def _show_selected(self) -> None:
+        """The rating of the run picked and the threshold, shown as selected chips."""
+        run_id = self.choices.get(str(self.gui_rate_run.value))
+        rating = self._ratings.get(run_id) if run_id is not None else None
+        threshold = "none" if self._comfortable <= 1 else str(self._comfortable)
+        which = str(self.gui_rate_run.value).split(" (")[0] if run_id is not None else "no run picked"
+        self.gui_selected.content = (
+            f'<div style="font-size:0.85em;line-height:1.9">{html.escape(which)} felt: '
+            f'{chips([str(r) for r in RATINGS], None if rating is None else str(rating))}'
+            f'{"" if rating is not None else " <i>not rated</i>"}<br>'
+            f'Too close below: {chips(["none", *[str(r) for r in RATINGS[1:]]], threshold)}'
+            f'{NONE_MEANS if threshold == "none" else ""}</div>')
 
     def select(self, run_id: int) -> None:
         """Pick ``run_id`` in *Rate run*, if it is offered there."""
         label = next((lab for lab, rid in self.choices.items() if rid == run_id), None)
         if label is not None:
             self.gui_rate_run.value = label
+            self._show_selected()
 
     def _rate_clicked(self, value: str) -> None:
         s = self.session
@@ -89,3 +164,14 @@ class RankPanel:
         s = self.session
         assert s.hub is not None and s.world is not None
         s.hub.set_comfortable_from(s.world, 1 if value == "none" else int(value))
+
+    def _delete_clicked(self) -> None:
+        s = self.session
+        assert s.hub is not None and s.world is not None
+        label = str(self.gui_delete_run.value)
+        run_id = self.delete_choices.get(label)
+        if run_id is None:
+            s.notify("Nothing to delete", "This world has no runs.", error=True)
+            return
+        s.hub.delete_run(s.world, run_id)
+        s.notify("Run deleted", f"{label} was deleted; the model refits without it.")

@@ -2,11 +2,14 @@
 Chromium driven by Playwright, shared by the UI tests of one pytest session.
 
 Each test gets a fresh browser context (its own ``localStorage``, so its own resume token) and
-uses its own profile names, so tests do not see each other's runs.
+uses its own profile names, so tests do not see each other's runs. Screenshots taken with the
+``shot`` fixture go to ``--screenshots=DIR`` (or ``$CASL_SCREENSHOTS``) when given, else to the
+test's temporary folder.
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -27,6 +30,21 @@ CHROMIUM_ARGS = [
     "--disable-component-update",
     "--disable-sync",
 ]
+
+
+@pytest.fixture
+def shot(request: pytest.FixtureRequest, tmp_path: Path) -> Callable[[Page, str], Path]:
+    """``shot(page, name)``: a PNG of the page, kept where ``--screenshots`` says."""
+    folder = request.config.getoption("--screenshots", None) or os.environ.get("CASL_SCREENSHOTS")
+    target = Path(folder) if folder else tmp_path
+    target.mkdir(parents=True, exist_ok=True)
+
+    def take(page: Page, name: str) -> Path:
+        path = target / f"{name}.png"
+        page.screenshot(path=str(path))
+        return path
+
+    return take
 
 
 @pytest.fixture(scope="session")
@@ -52,12 +70,12 @@ def new_page(browser: Browser, casl_app: CaslApp) -> Iterator[Callable[[], Page]
     """Open the app in a new browser context (a new visitor); closed after the test."""
     contexts = []
 
-    def make() -> Page:
-        context = browser.new_context(viewport={"width": 1280, "height": 860}, accept_downloads=True)
+    def make(width: int = 1280, height: int = 860, url: str | None = None) -> Page:
+        context = browser.new_context(viewport={"width": width, "height": height}, accept_downloads=True)
         context.set_default_timeout(TIMEOUT_MS)
         contexts.append(context)
         page = context.new_page()
-        page.goto(casl_app.url)
+        page.goto(url or casl_app.url)
         return page
 
     yield make

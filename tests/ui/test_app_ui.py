@@ -26,12 +26,14 @@ from uihelpers import (
     screen_point,
     session_of,
     start_recording,
+    ticks_pass,
     unique,
     wait_for,
 )
 
 from app.scene import JOYSTICK_RADIUS
 from app.server import CaslApp
+from app.tabstate import Mode
 
 pytestmark = pytest.mark.ui
 
@@ -48,15 +50,18 @@ def test_create_profile_shows_it_with_no_runs(page: Page, casl_app: CaslApp):
 
 def test_pad_drives_the_chair_and_the_dead_man_stops_it(page: Page, casl_app: CaslApp):
     _, session = start_recording(page, casl_app, "Pad")
-    x0 = session.sim.state.copy()
-    hold(page, "Forward", 1.2)
-    wait_for(lambda: session.sim.velocity[0] == 0.0, timeout=2.0, what="the chair to stop")
-    moved = session.sim.state[:2] - x0[:2]
+    x0 = session.state.sim.state.copy()
     heading = np.array([np.cos(x0[2]), np.sin(x0[2])])
-    assert moved @ heading > 0.3  # drove forward along its heading
-    hold(page, "Left", 0.6)
-    wait_for(lambda: session.sim.velocity[1] == 0.0, timeout=2.0, what="the turn to stop")
-    assert session.sim.state[2] > x0[2] + 0.1  # turned anticlockwise
+
+    def ahead() -> float:
+        return float((session.state.sim.state[:2] - x0[:2]) @ heading)
+
+    hold(page, "Forward", lambda: ahead() > 0.3, what="the chair to drive 0.3 m")
+    wait_for(lambda: session.state.sim.velocity[0] == 0.0, timeout=2.0, what="the chair to stop")
+    assert ahead() > 0.3  # drove forward along its heading
+    hold(page, "Left", lambda: session.state.sim.state[2] > x0[2] + 0.1, what="the chair to turn")
+    wait_for(lambda: session.state.sim.velocity[1] == 0.0, timeout=2.0, what="the turn to stop")
+    assert session.state.sim.state[2] > x0[2] + 0.1  # turned anticlockwise
     page.get_by_role("button", name="Discard run").click()
     expect_text(page, "Run discarded: nothing stored.")
     expect_text(page, re.compile(r"Runs: 0 "))
@@ -65,11 +70,11 @@ def test_pad_drives_the_chair_and_the_dead_man_stops_it(page: Page, casl_app: Ca
 def test_a_run_into_the_obstacle_ends_as_a_stored_failure(page: Page, casl_app: CaslApp):
     _, session = start_recording(page, casl_app, "Crash")
     # Start 1 of the paper world faces the round obstacle: straight ahead is a collision.
-    hold(page, "Forward", 6.5)
+    hold(page, "Forward", lambda: session.state.sim.done, what="the collision")
     expect_text(page, re.compile(r"Run 1 stored: failure \(collision\)"))
     expect_text(page, re.compile(r"Runs: 1 \(1 failed"))
-    assert session.sim.outcome == "collision"
-    assert session.world.obstacle_distance([session.sim.state[:2]], session.config.radius)[0] == pytest.approx(0.0, abs=1e-6)
+    assert session.state.sim.outcome == "collision"
+    assert session.world.obstacle_distance([session.state.sim.state[:2]], session.config.radius)[0] == pytest.approx(0.0, abs=1e-6)
     runs = session.hub.store.runs("paper")
     assert [r.failed for r in runs] == [True] and runs[0].outcome == "collision"
 
@@ -83,15 +88,15 @@ def test_keys_drive_a_run_to_the_goal_as_a_success(page: Page, casl_app: CaslApp
     speed.fill("1")
     speed.press("Enter")
     session = session_of(casl_app, name)
-    wait_for(lambda: session.speed_fraction == 1.0, what="the top speed")
+    wait_for(lambda: session.state.speed_fraction == 1.0, what="the top speed")
     page.get_by_role("button", name="Start run").click()
     expect_text(page, re.compile(r"^Recording"))
     page.get_by_text("Keys:").first.click()  # focus out of the number box: keys drive again
     done = page.get_by_text(re.compile(r"Run 1 stored"))
     deadline = time.monotonic() + 25
     while not done.is_visible() and time.monotonic() < deadline:
-        page.keyboard.press("i")  # a key latches forward for 0.7 s; pressing it again renews it
-        page.wait_for_timeout(150)
+        page.keyboard.press("i")  # a key latches forward; pressing it again (a repeat) renews it
+        ticks_pass(casl_app, 5)
     expect_text(page, re.compile(r"Run 1 stored: success \(goal reached\)"))
     expect_text(page, re.compile(r"Runs: 1 \(0 failed, 1 successful\)"))
     assert session.hub.store.runs("paper")[0].outcome == "goal"
@@ -119,7 +124,7 @@ def test_ranking_refits_and_redraws_h(page: Page, casl_app: CaslApp):
     assert after.product is not before
     assert after.last_latency is not None and after.last_latency < 5.0
     # ... another one 2, and say that below 3 is too close: that run becomes semisafe
-    options = [o for o in session._rate_choices if "not rated" in o]
+    options = [o for o in session.screen.rank.choices if "not rated" in o]
     choose(page, "Rate run", options[-1])
     row(page, "Felt safety").get_by_role("button", name="2", exact=True).click()
     expect(field(page, "Rate run")).to_have_value(re.compile(r"rated 2\)$"))
@@ -139,7 +144,7 @@ def test_reload_comes_back_to_the_same_profile_and_world(page: Page, casl_app: C
     choose(page, "World", "doorway")
     expect(field(page, "World")).to_have_value("doorway")
     first = session_of(casl_app, name)
-    wait_for(lambda: first.world.name == "doorway" and first.mode == "idle", what="the world switch")
+    wait_for(lambda: first.world.name == "doorway" and first.state.mode is Mode.IDLE, what="the world switch")
     storage_session = first.storage_session
     page.reload()
     expect_text(page, "Welcome back")
@@ -205,11 +210,13 @@ def test_safety_assist_corrects_the_command_and_marks_the_run(page: Page, casl_a
     expect_text(page, re.compile(r"Safety assist: on"))
     page.get_by_role("button", name="Start run").click()
     expect_text(page, re.compile(r"^Recording"))
-    hold(page, "Forward", 6.5)  # straight at the obstacle, as in the failure test
-    expect_text(page, re.compile(r"Safety assist: .*corrected [1-9]\d*% of this run"))
     session = session_of(casl_app, name)
-    assert session._corrected_steps > 0
-    if session.mode == "recording":
+    # straight at the obstacle, as in the failure test, until the filter has corrected a while
+    hold(page, "Forward", lambda: session.state.sim.done or session.state.assist_info().corrected > 25,
+         what="the assist to correct")
+    expect_text(page, re.compile(r"Safety assist: .*corrected [1-9]\d*% of this run"))
+    assert session.state.assist_info().corrected > 0
+    if session.state.mode is Mode.RECORDING:
         page.get_by_role("button", name="Stop run").click()
     expect_text(page, re.compile(r"Run 13 stored"))
     run = session.hub.store.runs("paper")[-1]
@@ -262,7 +269,7 @@ def test_download_then_upload_a_dataset_and_refuse_a_bad_file(new_page, casl_app
     bad = tmp_path / "bad <img src=y>.json"
     bad.write_text('{"format": "casl.dataset/v1", "dt": 0.05, "demonstrations": [{"id": "a"}]}')
     b.locator("input[type=file]").set_input_files(bad)
-    expect_text(b, re.compile(r"Nothing imported from bad <img src=y>\.json"))
+    expect_text(b, re.compile(r"Upload refused: nothing imported from bad <img src=y>\.json"))
     assert b.locator("img[src=y]").count() == 0
     expect_text(b, re.compile(r"Runs: 0 "))
     b.locator("input[type=file]").set_input_files(path)
@@ -273,10 +280,10 @@ def test_download_then_upload_a_dataset_and_refuse_a_bad_file(new_page, casl_app
 
 def test_a_tab_closed_mid_run_is_torn_down_and_the_server_keeps_going(page: Page, casl_app: CaslApp):
     name, session = start_recording(page, casl_app, "Vanish")
-    hold(page, "Forward", 0.5)
+    hold(page, "Forward", lambda: session.state.sim.t > 0.3, what="the chair to drive")
     page.close()
     wait_for(lambda: session.id not in casl_app.sessions, timeout=5.0, what="the session teardown")
-    assert session.mode == "closed" and session.hub.n_subscribers == 0
+    assert session.state.mode is Mode.CLOSED and session.hub.n_subscribers == 0
     ticks = casl_app.ticks
     wait_for(lambda: casl_app.ticks > ticks + 10, what="the tick to go on")
     assert casl_app.store.open_profile(name).runs() == []  # the unfinished run was not stored
@@ -286,20 +293,23 @@ def test_dragging_the_joystick_drives_forward_and_letting_go_stops(page: Page, c
     _, session = start_recording(page, casl_app, "Stick")
     cx, cy, _ = session.scene.joystick.position
     camera = session.client.camera
-    wait_for(lambda: camera.position[2] > 5 and abs(camera.position[1] - 4.0) < 0.1,
+    framed = session.scene.camera_position
+    wait_for(lambda: np.allclose(camera.position, framed, atol=0.1),
              what="the browser to report the top-down camera")
     start = screen_point(session, (cx, cy, 0.04))
     ahead = screen_point(session, (cx, cy + 0.8 * JOYSTICK_RADIUS, 0.04))  # "up" on the puck
-    x0 = session.sim.state.copy()
+    x0 = session.state.sim.state.copy()
     page.mouse.move(*start)
     page.mouse.down()
     page.mouse.move((start[0] + ahead[0]) / 2, (start[1] + ahead[1]) / 2, steps=4)
     page.mouse.move(*ahead, steps=4)
-    page.wait_for_timeout(1200)
-    page.mouse.up()
-    wait_for(lambda: session.sim.velocity[0] == 0.0, timeout=2.0, what="the chair to stop")
-    moved = session.sim.state[:2] - x0[:2]
-    assert moved @ np.array([np.cos(x0[2]), np.sin(x0[2])]) > 0.3
+    forward = np.array([np.cos(x0[2]), np.sin(x0[2])])
+    try:
+        wait_for(lambda: (session.state.sim.state[:2] - x0[:2]) @ forward > 0.3,
+                 what="the chair to drive 0.3 m")
+    finally:
+        page.mouse.up()
+    wait_for(lambda: session.state.sim.velocity[0] == 0.0, timeout=2.0, what="the chair to stop")
     assert session.drive.command() == (0.0, 0.0)
 
 

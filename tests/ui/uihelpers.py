@@ -66,15 +66,26 @@ def wait_for(predicate: Callable[[], bool], timeout: float = 10.0, what: str = "
     raise AssertionError(f"timed out waiting for {what}")
 
 
-def hold(page: Page, button: str, seconds: float) -> None:
-    """Press a pad button with the mouse for ``seconds``, then release it."""
-    box = page.get_by_role("button", name=button, exact=True).bounding_box()
+def hold(page: Page, button: str, until: Callable[[], bool], timeout: float = 20.0,
+         what: str = "the drive to get there") -> None:
+    """Press a pad button with the mouse until ``until()`` holds (or ``timeout`` s), then release
+    it: the test waits on what the chair did, not on a fixed time."""
+    target = page.get_by_role("button", name=button, exact=True)
+    target.scroll_into_view_if_needed()  # the panel may have scrolled (to the Files folder, say)
+    box = target.bounding_box()
     assert box is not None
     page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
     page.mouse.down()
-    page.wait_for_timeout(seconds * 1000)
-    page.mouse.up()
+    try:
+        wait_for(until, timeout=timeout, what=what)
+    finally:
+        page.mouse.up()
 
+
+def ticks_pass(app: CaslApp, n: int) -> None:
+    """Wait until the app's 50 Hz tick has run ``n`` more times (the app's clock, not ours)."""
+    start = app.ticks
+    wait_for(lambda: app.ticks >= start + n, what=f"{n} ticks")
 
 def open_folder(page: Page, name: str, probe: str) -> None:
     """Expand a collapsed GUI folder unless the control labelled ``probe`` in it is visible."""
@@ -121,3 +132,9 @@ def start_recording(page: Page, app: CaslApp, prefix: str) -> tuple[str, Session
     page.get_by_role("button", name="Start run").click()
     expect_text(page, re.compile(r"^Recording"))
     return name, session
+
+
+def drive_a_little(page: Page, session: Session, seconds: float = 0.3) -> None:
+    """Hold *Forward* until the run's clock has passed ``seconds``."""
+    hold(page, "Forward", lambda: session.state.sim is not None and session.state.sim.t > seconds,
+         what="the chair to drive")

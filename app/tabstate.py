@@ -1,0 +1,375 @@
+"""The state of one tab, without viser: its mode, world, chair, the run being recorded, the replay.
+
+A :class:`TabState` is what the 50 Hz tick, viser's callback threads and the app's I/O thread
+share. Every change of :class:`Mode` goes through :meth:`TabState._go`, under ``self.lock``, and
+only along :data:`TRANSITIONS`; a refused change raises :class:`IllegalTransition` (a bug, never
+a user error). The public methods are the user's and the threads' actions; each takes the lock
+once, changes what it changes and returns what the caller must do next (a run to store, a
+reason the action was refused), so that nothing is drawn, stored or notified with the lock held.
+
+::
+
+    LOGIN --open world--> IDLE --start_run--> RECORDING --tick: goal/collision/timeout--> SAVING
+      ^                   |  ^                  |  | stop_run (stored)                     |
+      |                   |  +--discard_run-----+  +-------------------------------------->|
+      |                   +--start_replay--> REPLAY --stop_replay / end--> IDLE            |
+      +------------ logout (from any mode but CLOSED) <-- ... -- saved() --> IDLE <--------+
+    any mode --close--> CLOSED (final)
+
+A world change, a profile switch (logout) or a tab close while a run is recorded ends that run:
+:meth:`change_world` and :meth:`logout` hand it back to be stored as ``stopped`` (the mode goes
+to SAVING, or LOGIN), :meth:`close` discards it. While a run is being stored (SAVING) a world
+change keeps SAVING, so no new run starts before the last one is in the database; the I/O thread
+calls :meth:`saved` when it is.
+"""
+
+from __future__ import annotations
+
+import enum
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from casl.filter import SafetyFilter
+from casl.sim import Simulator, WheelchairConfig
+from casl.world import World
+
+DT = 0.02  # [s] simulation step: 50 Hz
+RUN_TIME_LIMIT = 180.0  # [s] of simulated time; the run ends as "timeout"
+TURN_FRACTION = 0.8  # of the chair's fastest turn, at full deflection
+
+
+class Mode(enum.Enum):
+    LOGIN = "login"  # no profile open
+    IDLE = "idle"  # a world is open, nothing recorded or replayed
+    RECORDING = "recording"  # a run is being driven and recorded
+    SAVING = "saving"  # a run ended and the I/O thread is storing it
+    REPLAY = "replay"  # a stored run is played back
+    CLOSED = "closed"  # the tab is gone (final)
+
+
+TRANSITIONS: dict[Mode, frozenset[Mode]] = {
+    Mode.LOGIN: frozenset({Mode.IDLE, Mode.CLOSED}),
+    Mode.IDLE: frozenset({Mode.IDLE, Mode.RECORDING, Mode.REPLAY, Mode.LOGIN, Mode.CLOSED}),
+    Mode.RECORDING: frozenset({Mode.SAVING, Mode.IDLE, Mode.LOGIN, Mode.CLOSED}),
+    Mode.SAVING: frozenset({Mode.SAVING, Mode.IDLE, Mode.LOGIN, Mode.CLOSED}),
+    Mode.REPLAY: frozenset({Mode.IDLE, Mode.RECORDING, Mode.LOGIN, Mode.CLOSED}),
+    Mode.CLOSED: frozenset(),
+}
+
+
+class IllegalTransition(RuntimeError):
+    """A mode change not in :data:`TRANSITIONS` (a bug in the caller)."""
+
+
+@dataclass(frozen=True)
+class EndedRun:
+    """A run that ended, as it was when it ended (the tab may change world or close before the
+    I/O thread stores it). ``reason`` is its outcome unless the simulator says otherwise."""
+
+    sim: Simulator
+    reason: str
+    world: World
+    assist_steps: int
+    corrected_steps: int
+    steps: int
+    start_index: int
+    moved: bool = True  # False: no command came, the run is empty
+
+
+@dataclass(frozen=True)
+class TickReport:
+    """What one tick did, for the session to draw (no field is drawn by the state itself)."""
+
+    mode: Mode
+    pose: np.ndarray | None = None
+    halo: str = "idle"  # idle, assist, correcting, crash, goal, replay
+    trail: np.ndarray | None = None
+    ended: EndedRun | None = None
+    filter_result: Any = None
+    t: float = 0.0  # [s] of the run, or of the replay
+    duration: float = 0.0  # [s] of the replayed run
+    clearance: float = 0.0
+    waiting: bool = False  # recording, but no command yet: the clock has not started
+    replay_finished: bool = False
+    number: int = 0  # of the replayed run
+
+
+@dataclass(frozen=True)
+class AssistInfo:
+    on: bool
+    note: str
+    ready: bool
+    corrected: int
+    assisted: int
+
+
+class TabState:
+    """The state of one tab (see the module docstring). Thread-safe."""
+
+    def __init__(self, config: WheelchairConfig | None = None, *, dt: float = DT,
+                 time_limit: float = RUN_TIME_LIMIT):
+        self.lock = threading.Lock()
+        self.config = config or WheelchairConfig()
+        self.dt = dt
+        self.time_limit = time_limit
+        self._mode = Mode.LOGIN
+        self.world: World | None = None
+        self.sim: Simulator | None = None
+        self.start_index = 0
+        self.speed_fraction = 0.6
+        self._assist = False
+        self._filter: SafetyFilter | None = None
+        self._filter_note = "no model yet"
+        self._steps = self._assist_steps = self._corrected_steps = 0
+        self._moved = False
+        self._last_filter: Any = None
+        self._replay: np.ndarray | None = None
+        self._replay_index = 0.0
+        self._replay_step = 1.0
+        self._replay_dt = DT
+        self.replay_number = 0
+
+    # -- the mode -------------------------------------------------------------------------
+
+    @property
+    def mode(self) -> Mode:
+        with self.lock:
+            return self._mode
+
+    def _go(self, to: Mode) -> None:
+        """The one place the mode changes (call with ``self.lock`` held)."""
+        if to not in TRANSITIONS[self._mode]:
+            raise IllegalTransition(f"{self._mode.name} -> {to.name} is not a transition of a tab")
+        self._mode = to
+
+    def _end_run(self, reason: str) -> EndedRun:
+        assert self.sim is not None and self.world is not None
+        ended = EndedRun(self.sim, reason, self.world, self._assist_steps, self._corrected_steps,
+                         self._steps, self.start_index, self._moved)
+        self._go(Mode.SAVING)
+        return ended
+
+    # -- worlds and profiles --------------------------------------------------------------
+
+    def change_world(self, world: World) -> EndedRun | None:
+        """Open ``world`` (also the first world after login). A run being recorded ends and is
+        returned, to be stored as ``stopped``; a replay stops; a run being stored stays SAVING."""
+        with self.lock:
+            if self._mode is Mode.CLOSED:
+                return None
+            ended = self._end_run("stopped") if self._mode is Mode.RECORDING else None
+            self.world = world
+            self.start_index = 0
+            self.sim = Simulator(world, self.config, dt=self.dt, time_limit=self.time_limit)
+            self._filter = None
+            self._filter_note = "no model yet"
+            self._replay = None
+            self._go(Mode.SAVING if self._mode is Mode.SAVING else Mode.IDLE)
+            return ended
+
+    def logout(self) -> EndedRun | None:
+        """Back to the login screen; a run being recorded is returned to be stored."""
+        with self.lock:
+            if self._mode is Mode.CLOSED:
+                return None
+            ended = self._end_run("stopped") if self._mode is Mode.RECORDING else None
+            self._replay = None
+            self._go(Mode.LOGIN)
+            self.world = None
+            return ended
+
+    def close(self) -> bool:
+        """The tab is gone; returns whether a run being recorded was discarded."""
+        with self.lock:
+            if self._mode is Mode.CLOSED:
+                return False
+            discarded = self._mode is Mode.RECORDING and self._moved
+            self._replay = None
+            self._go(Mode.CLOSED)
+            return discarded
+
+    def set_start(self, index: int) -> bool:
+        """Choose start pose ``index``; returns whether the chair should be put there now."""
+        with self.lock:
+            if self.world is None or not 0 <= index < len(self.world.starts):
+                return False
+            self.start_index = index
+            return self._mode is Mode.IDLE
+
+    def start_pose(self) -> tuple[float, float, float] | None:
+        with self.lock:
+            if self.world is None:
+                return None
+            start = self.world.starts[self.start_index]
+            return start.x, start.y, start.heading
+
+    # -- runs -----------------------------------------------------------------------------
+
+    def start_run(self) -> str | None:
+        """Start recording from the chosen start; returns why not, or None."""
+        with self.lock:
+            if self.world is None or self._mode in (Mode.LOGIN, Mode.CLOSED):
+                return "open a world first"
+            if self._mode is Mode.RECORDING:
+                return "a run is being recorded: stop or discard it first"
+            if self._mode is Mode.SAVING:
+                return "the last run is still being stored; try again in a moment"
+            sim = Simulator(self.world, self.config, dt=self.dt, time_limit=self.time_limit)
+            sim.reset(self.start_index)
+            self.sim = sim
+            self._replay = None
+            self._steps = self._assist_steps = self._corrected_steps = 0
+            self._moved = False
+            self._last_filter = None
+            self._go(Mode.RECORDING)
+            return None
+
+    def stop_run(self) -> EndedRun | None:
+        """End the run now (to be stored as ``stopped``); None if none is recorded."""
+        with self.lock:
+            if self._mode is not Mode.RECORDING:
+                return None
+            return self._end_run("stopped")
+
+    def discard_run(self) -> bool:
+        with self.lock:
+            if self._mode is not Mode.RECORDING:
+                return False
+            self._go(Mode.IDLE)
+            return True
+
+    def saved(self) -> bool:
+        """The I/O thread stored (or failed to store) the run; returns whether the tab is idle
+        again because of it (False if it had moved on: logged out, closed)."""
+        with self.lock:
+            if self._mode is not Mode.SAVING:
+                return False
+            self._go(Mode.IDLE)
+            return True
+
+    # -- the assist -----------------------------------------------------------------------
+
+    def set_filter(self, new_filter: SafetyFilter | None, note: str) -> None:
+        with self.lock:
+            self._filter = new_filter
+            self._filter_note = note
+
+    def set_assist(self, on: bool) -> None:
+        with self.lock:
+            self._assist = bool(on)
+
+    def assist_info(self) -> AssistInfo:
+        with self.lock:
+            return AssistInfo(self._assist, self._filter_note, self._filter is not None,
+                              self._corrected_steps, self._assist_steps)
+
+    # -- replay ---------------------------------------------------------------------------
+
+    def start_replay(self, states: np.ndarray, dt: float, number: int) -> str | None:
+        with self.lock:
+            if self._mode in (Mode.RECORDING, Mode.SAVING):
+                return "finish the run being recorded first"
+            if self._mode not in (Mode.IDLE, Mode.REPLAY):
+                return "open a world first"
+            self._replay = np.asarray(states)
+            self._replay_index = 0.0
+            self._replay_step = self.dt / dt
+            self._replay_dt = dt
+            self.replay_number = number
+            if self._mode is Mode.REPLAY:
+                return None
+            self._go(Mode.REPLAY)
+            return None
+
+    def stop_replay(self) -> bool:
+        with self.lock:
+            if self._mode is not Mode.REPLAY:
+                return False
+            self._replay = None
+            self._go(Mode.IDLE)
+            return True
+
+    # -- the tick -------------------------------------------------------------------------
+
+    def step(self, command: tuple[float, float], *, trail: bool) -> TickReport | None:
+        """One tick: step the chair by ``command`` (speed, turn in [-1, 1]) or the replay.
+        ``trail``: also return the path so far. None when there is nothing to step."""
+        with self.lock:
+            if self._mode is Mode.RECORDING and self.sim is not None:
+                return self._drive(self.sim, command, trail)
+            if self._mode is Mode.REPLAY and self._replay is not None:
+                return self._play(self._replay, trail)
+            return None
+
+    def _drive(self, sim: Simulator, command: tuple[float, float], trail: bool) -> TickReport:
+        speed, turn = command
+        if not self._moved and speed == 0.0 and turn == 0.0:
+            # the clock starts at the first command: standing still at the start is no part of it
+            return TickReport(Mode.RECORDING, pose=sim.state, waiting=True,
+                              clearance=sim.clearance)
+        self._moved = True
+        cfg = self.config
+        v = speed * self.speed_fraction * (cfg.v_max if speed >= 0 else -cfg.v_min)
+        w = turn * TURN_FRACTION * (cfg.omega_max if turn >= 0 else -cfg.omega_min)
+        u = np.array([v, w])
+        halo, result = "idle", None
+        if self._assist and self._filter is not None:
+            lo, hi = sim.input_bounds()
+            result = self._filter.filter(sim.state, u, u_min=lo, u_max=hi)
+            u = result.u
+            self._assist_steps += 1
+            self._corrected_steps += bool(result.active)
+            self._last_filter = result
+            halo = "correcting" if result.active else "assist"
+        step = sim.step(u)
+        self._steps += 1
+        ended = None
+        if step.done:
+            ended = self._end_run("stopped")
+            halo = "crash" if step.collided else "goal"
+        path = sim.trajectory()[0] if trail or ended is not None else None
+        return TickReport(Mode.RECORDING, pose=step.state, halo=halo, trail=path, ended=ended,
+                          filter_result=self._last_filter if self._assist else None, t=sim.t,
+                          clearance=sim.clearance)
+
+    def _play(self, states: np.ndarray, trail: bool) -> TickReport:
+        index = int(self._replay_index)
+        duration = (len(states) - 1) * self._replay_dt
+        if index >= len(states):
+            self._replay = None
+            self._go(Mode.IDLE)
+            return TickReport(Mode.REPLAY, pose=states[-1], halo="replay", trail=states,
+                              t=duration, duration=duration, replay_finished=True,
+                              number=self.replay_number)
+        self._replay_index += self._replay_step
+        return TickReport(Mode.REPLAY, pose=states[index], halo="replay",
+                          trail=states[: index + 1] if trail else None,
+                          t=index * self._replay_dt, duration=duration, number=self.replay_number)
+
+    # -- for the panels -------------------------------------------------------------------
+
+    def is_(self, *modes: Mode) -> bool:
+        with self.lock:
+            return self._mode in modes
+
+    def under_lock(self, read: Callable[[TabState], Any]) -> Any:
+        """``read(self)`` with the lock held (for tests that look at several fields at once)."""
+        with self.lock:
+            return read(self)
+
+
+__all__ = [
+    "DT",
+    "RUN_TIME_LIMIT",
+    "TRANSITIONS",
+    "AssistInfo",
+    "EndedRun",
+    "IllegalTransition",
+    "Mode",
+    "TabState",
+    "TickReport",
+]

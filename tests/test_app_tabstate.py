@@ -1,0 +1,204 @@
+"""app.tabstate: every transition of a tab's mode, the run a world change or logout hands back,
+and the I/O thread storing while the user changes world (no viser, no browser)."""
+
+from __future__ import annotations
+
+import itertools
+import threading
+
+import numpy as np
+import pytest
+
+from app.tabstate import TRANSITIONS, IllegalTransition, Mode, TabState
+from casl.world import World
+
+PAPER = World.load("paper")
+DOORWAY = World.load("doorway")
+
+
+@pytest.fixture
+def state() -> TabState:
+    s = TabState()
+    assert s.change_world(PAPER) is None
+    return s
+
+
+def recording(state: TabState, ticks: int = 20) -> TabState:
+    assert state.start_run() is None
+    for _ in range(ticks):
+        state.step((1.0, 0.0), trail=False)
+    return state
+
+
+@pytest.mark.parametrize(("start", "to"), list(itertools.product(Mode, Mode)))
+def test_only_the_listed_transitions_are_allowed(start: Mode, to: Mode):
+    s = TabState()
+    s._mode = start  # the table itself is under test
+    with s.lock:
+        if to in TRANSITIONS[start]:
+            s._go(to)
+            assert s._mode is to
+        else:
+            with pytest.raises(IllegalTransition):
+                s._go(to)
+            assert s._mode is start
+
+
+def test_a_tab_starts_at_login_and_a_world_makes_it_idle():
+    s = TabState()
+    assert s.mode is Mode.LOGIN
+    assert s.start_run() == "open a world first"
+    s.change_world(PAPER)
+    assert s.mode is Mode.IDLE
+
+
+def test_a_run_records_then_is_stored(state: TabState):
+    recording(state)
+    assert state.mode is Mode.RECORDING
+    assert "being recorded" in (state.start_run() or "")
+    ended = state.stop_run()
+    assert ended is not None and ended.reason == "stopped" and ended.world is PAPER
+    assert state.mode is Mode.SAVING
+    assert "still being stored" in (state.start_run() or "")
+    assert state.stop_run() is None and not state.discard_run()
+    assert state.saved() and state.mode is Mode.IDLE
+    assert state.start_run() is None
+
+
+def test_discard_goes_back_to_idle_and_keeps_nothing(state: TabState):
+    recording(state)
+    assert state.discard_run() and state.mode is Mode.IDLE
+    assert not state.discard_run()
+
+
+def test_a_world_change_while_recording_hands_the_run_back_and_leaves_the_tab_saving(state: TabState):
+    recording(state)
+    ended = state.change_world(DOORWAY)
+    assert ended is not None and ended.world is PAPER and ended.steps == 20
+    assert state.world is DOORWAY and state.mode is Mode.SAVING
+    assert state.saved() and state.mode is Mode.IDLE
+    assert state.start_run() is None  # the controls are usable again
+
+
+def test_a_world_change_while_saving_does_not_let_a_new_run_start(state: TabState):
+    recording(state)
+    assert state.stop_run() is not None
+    assert state.change_world(DOORWAY) is None  # the old code wrote "idle" over "saving" here
+    assert state.mode is Mode.SAVING
+    assert state.start_run() is not None
+    assert state.saved() and state.start_run() is None
+
+
+def test_logout_while_recording_hands_the_run_back_and_a_late_save_leaves_login_alone(state: TabState):
+    recording(state)
+    ended = state.logout()
+    assert ended is not None and state.mode is Mode.LOGIN and state.world is None
+    assert not state.saved() and state.mode is Mode.LOGIN
+
+
+def test_close_while_recording_discards_and_is_final(state: TabState):
+    recording(state)
+    assert state.close() is True
+    assert state.mode is Mode.CLOSED
+    assert state.change_world(PAPER) is None and state.logout() is None and not state.saved()
+    assert state.start_run() is not None and state.step((1.0, 0.0), trail=False) is None
+    assert state.close() is False
+
+
+def test_a_run_ending_in_the_tick_goes_to_saving_once(state: TabState):
+    state.set_start(0)  # start 1 of the paper world faces the obstacle
+    assert state.start_run() is None
+    ends = []
+    for _ in range(3000):
+        report = state.step((1.0, 0.0), trail=False)
+        if report is None:
+            break
+        if report.ended is not None:
+            ends.append(report)
+    assert len(ends) == 1 and ends[0].halo == "crash" and ends[0].ended.sim.outcome == "collision"
+    assert state.mode is Mode.SAVING
+
+
+def test_the_run_clock_starts_at_the_first_command(state: TabState):
+    assert state.start_run() is None
+    for _ in range(50):  # a second standing still at the start
+        report = state.step((0.0, 0.0), trail=False)
+        assert report is not None and report.waiting
+    assert state.sim is not None and state.sim.t == 0.0
+    state.step((1.0, 0.0), trail=False)
+    assert state.sim.t == pytest.approx(0.02)
+    report = state.step((0.0, 0.0), trail=False)  # once moving, standing still is part of the run
+    assert report is not None and not report.waiting and state.sim.t == pytest.approx(0.04)
+
+
+def test_replay_reports_progress_and_ends_idle(state: TabState):
+    states = np.zeros((11, 3))
+    assert state.start_replay(states, 0.02, 4) is None and state.mode is Mode.REPLAY
+    times = []
+    for _ in range(20):
+        report = state.step((0.0, 0.0), trail=False)
+        if report is None:
+            break
+        times.append((report.t, report.duration, report.replay_finished))
+    assert times[0] == (0.0, pytest.approx(0.2), False)
+    assert times[-1][2] and state.mode is Mode.IDLE
+    assert state.start_run() is None
+    assert state.start_replay(states, 0.02, 4) == "finish the run being recorded first"
+
+
+def race(seed: int) -> tuple[TabState, list[object], list[BaseException]]:
+    """A user thread (start, stop, change world at random) against an I/O thread that keeps
+    finishing saves; returns the state, the runs handed back and any exception raised."""
+    s = TabState()
+    s.change_world(PAPER)
+    ended: list[object] = []
+    errors: list[BaseException] = []
+    rng = np.random.default_rng(seed)
+
+    def user() -> None:
+        try:
+            for i in range(60):
+                choice = rng.integers(4)
+                if choice == 0:
+                    s.start_run()
+                    s.step((1.0, 0.0), trail=False)
+                    continue
+                got = s.stop_run() if choice == 1 else s.change_world(DOORWAY if i % 2 else PAPER)
+                if got is not None:
+                    ended.append(got)
+        except BaseException as exc:
+            errors.append(exc)
+
+    def io() -> None:
+        try:
+            for _ in range(400):
+                s.saved()
+        except BaseException as exc:
+            errors.append(exc)
+
+    threads = [threading.Thread(target=user), threading.Thread(target=io)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(10)
+    return s, ended, errors
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_storing_on_the_io_thread_while_the_user_changes_world_leaves_a_usable_tab(seed: int):
+    """Whatever the interleaving: no transition is illegal, each ended run is handed back once,
+    and the tab ends idle with its controls usable."""
+    s, ended, errors = race(seed)
+    assert not errors
+    assert len({id(e) for e in ended}) == len(ended)
+    s.stop_run()
+    s.saved()
+    assert s.mode is Mode.IDLE and s.start_run() is None
+
+
+def test_closing_while_a_run_is_stored_keeps_the_store_going_and_the_tab_closed(state: TabState):
+    recording(state)
+    ended = state.stop_run()
+    assert ended is not None
+    assert state.close() is False  # nothing discarded: the run is being stored
+    assert not state.saved() and state.mode is Mode.CLOSED
