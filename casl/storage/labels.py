@@ -24,7 +24,6 @@ from casl.rewards import RewardConfig, partial_ranking_rewards
 from casl.storage.records import Ranking
 from casl.storage.runs import decode_run, dynamics_clash
 
-
 STOPPED = "stopped"
 
 

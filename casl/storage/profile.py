@@ -38,7 +38,7 @@ from casl.storage.records import (
     StoredRun,
     run_from_row,
 )
-from casl.storage.runs import decode_run, describe_dynamics, dynamics_clash, run_record
+from casl.storage.runs import decode_run, dynamics_clash, dynamics_difference, run_record
 
 if TYPE_CHECKING:
     from casl.learner import FitConfig, FitResult
@@ -233,12 +233,13 @@ class ProfileStore:
         clash = dynamics_clash(rows, record["dynamics"], record["dynamics_params"])
         if clash is None:
             return
-        where = f"world {world!r}" if world is not None else "runs without a world"
+        where = f"world {world!r}" if world is not None else "the runs without a world"
+        differ = dynamics_difference((record["dynamics"], record["dynamics_params"]),
+                                     (clash["dynamics"], clash["dynamics_params"]))
         raise InvalidDemonstration(
-            f"was driven with {describe_dynamics(record['dynamics'], record['dynamics_params'])}, but "
-            f"the runs in {where} of profile {self.name!r} (e.g. {clash['name']!r}) with "
-            f"{describe_dynamics(clash['dynamics'], clash['dynamics_params'])}; the runs of one "
-            "world share one model, so nothing was stored (use another profile or world)",
+            f"was driven with {differ} as the runs in {where} of profile {self.name!r} were (e.g. "
+            f"{clash['name']!r}); the runs of one world share one model, so nothing was stored "
+            "(use another profile or world)",
             demonstration=record["name"],
             field="dynamics_params",
         )
@@ -374,8 +375,8 @@ class ProfileStore:
             profile = self._alive(db)
             rows = list(db.query(sql + " ORDER BY d.id", params))
             in_force = rankings.read(db, self.id, profile)
-        rows = labels.in_fit(rows, in_force)
-        return labels.dataset(rows, in_force, cfg), tuple(r["id"] for r in rows)
+        fitted = labels.in_fit(rows, in_force)
+        return labels.dataset(fitted, in_force, cfg), tuple(r["id"] for r in fitted)
 
     def import_dataset(self, dataset: Dataset, *, source: str | None = None) -> list[StoredRun]:
         """Store every run of ``dataset`` in one transaction, or none of them: a run whose id this

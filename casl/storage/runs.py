@@ -105,11 +105,14 @@ def dynamics_clash(rows: Sequence[Mapping[str, Any]], dynamics: str, params_json
                  if canonical_dynamics(r["dynamics"], r["dynamics_params"]) != mine), None)
 
 
-def describe_dynamics(dynamics: str, params_json: str) -> str:
-    params = json.loads(params_json) if params_json else {}
-    shown = ", ".join(f"{k}={v}" for k, v in sorted(params.items()) if k not in ("u_min", "u_max"))
-    bounds = " with other speed limits" if {"u_min", "u_max"} & set(params) else ""
-    return f"{dynamics}" + (f" ({shown})" if shown else "") + bounds
+def dynamics_difference(mine: tuple[str, str], theirs: tuple[str, str]) -> str:
+    """How two ``(dynamics, params JSON)`` differ, in words: ``"lookahead 0.5, not 0.3"``."""
+    (a, a_params), (b, b_params) = canonical_dynamics(*mine), canonical_dynamics(*theirs)
+    if a != b:
+        return f"{a} dynamics, not {b}"
+    pa, pb = json.loads(a_params), json.loads(b_params)
+    keys = sorted(k for k in {*pa, *pb} if pa.get(k) != pb.get(k))
+    return ", ".join(f"{k} {pa.get(k, 'unset')}, not {pb.get(k, 'unset')}" for k in keys)
 
 
 def run_record(
