@@ -202,3 +202,17 @@ def test_closing_while_a_run_is_stored_keeps_the_store_going_and_the_tab_closed(
     assert ended is not None
     assert state.close() is False  # nothing discarded: the run is being stored
     assert not state.saved() and state.mode is Mode.CLOSED
+
+
+def test_the_mode_is_read_under_the_lock(state: TabState):
+    """Another thread (the fit's, the I/O thread's) reading the mode waits for a transition in
+    progress instead of seeing a half-made change (the old mode string was read unlocked)."""
+    seen: list[Mode] = []
+    with state.lock:
+        reader = threading.Thread(target=lambda: seen.append(state.mode))
+        reader.start()
+        reader.join(0.2)
+        assert reader.is_alive() and not seen  # blocked on the lock
+        state._go(Mode.RECORDING)  # a transition, as start_run makes it
+    reader.join(5)
+    assert seen == [Mode.RECORDING]
