@@ -69,14 +69,20 @@ def draw_model(
     rewards: list[float],
     credit: CreditAssignment | None = None,
     *,
+    samples: np.ndarray | None = None,
     resolution: float = HEAT_RESOLUTION,
 ) -> FloorDrawing:
-    """The heat map, the h = 0 contour, the user's levels and the credit markers of ``model``."""
+    """The heat map, the h = 0 contour, the user's levels and the credit markers of ``model``.
+    ``samples (k, 2)``: the barrier points the model was fitted to; the floor farther than
+    ``render.UNEXPLORED_SIGMAS`` sigma from all of them is hatched grey (unexplored)."""
     xs, ys = render.floor_grid(bounds, resolution)
     H = render.rbf_grid(model.centers, model.theta, model.kernel_widths, model.bias, xs, ys)
     levels = render.user_levels(labels, rewards)
     scale = max([*levels.levels, levels.comfort or 0.0, 0.2])
     image = render.colorize(H, unsafe_scale=0.5, safe_scale=scale)
+    if samples is not None:
+        explored = render.explored_mask(xs, ys, samples, render.UNEXPLORED_SIGMAS * model.sigma)
+        image = render.shade_unexplored(image, explored)
     zero = render.contour_segments(H, xs, ys, 0.0)
     comfort = (
         render.contour_segments(H, xs, ys, levels.comfort)
@@ -98,6 +104,14 @@ def draw_model(
     )
 
 
+def barrier_points(model: SafetyModel, states: list[np.ndarray]) -> np.ndarray:
+    """The points ``(k, 2)`` where ``model`` read ``h`` along the runs ``states`` (for the
+    wheelchair, the rim of its footprint)."""
+    if not states:
+        return np.zeros((0, 2))
+    return model.barrier_points(np.concatenate(states))[:, model.points.learned].reshape(-1, 2)
+
+
 def compute(dataset: Dataset, config: FitConfig, bounds: tuple[float, float, float, float]) -> FitProduct:
     """Fit ``h`` to ``dataset`` and draw it (runs in the solver process; raises on failure)."""
     result = fit(dataset, config)
@@ -108,6 +122,7 @@ def compute(dataset: Dataset, config: FitConfig, bounds: tuple[float, float, flo
         [d.label for d in dataset.demonstrations],
         [d.reward for d in dataset.demonstrations],
         result.credit,
+        samples=barrier_points(result.model, [d.states for d in dataset.demonstrations]),
     )
     return FitProduct(
         result=result,
@@ -313,7 +328,9 @@ class FitService:
                 outcome = self._run(key, item)
                 try:
                     item.on_done(outcome)
-                except Exception:
+                except (KeyboardInterrupt, SystemExit):
+                    raise
+                except BaseException:
                     log.exception("fit callback for %r failed", key)
             finally:
                 with self._cond:
@@ -338,7 +355,10 @@ class FitService:
             message = str(exc)
         except BrokenProcessPool:
             message = "the solver process crashed; it has been restarted"
-        except Exception as exc:  # a bug or a solver crash must not stop the service
+        except (KeyboardInterrupt, SystemExit):
+            raise
+        except BaseException as exc:  # a bug or a solver panic (a Rust extension raises a
+            # BaseException) must not end the only fit thread while requests keep queueing
             log.exception("fit of %r failed", key)
             message = f"unexpected {type(exc).__name__}: {exc}"
         self.failures += 1
@@ -355,4 +375,4 @@ class FitService:
             raise
 
 
-__all__ = ["FitJob", "FitOutcome", "FitProduct", "FitService", "FloorDrawing", "compute", "draw_model"]
+__all__ = ["FitJob", "FitOutcome", "FitProduct", "FitService", "FloorDrawing", "barrier_points", "compute", "draw_model"]

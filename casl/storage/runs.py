@@ -6,7 +6,8 @@ Samples are float64 little-endian bytes, row-major, ``(n_samples, state_dim)`` a
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+import json
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -83,6 +84,35 @@ def dynamics_of(dynamics: str | None, n: int, m: int) -> str:
             field="states",
         )
     return dynamics
+
+
+def canonical_dynamics(dynamics: str, params_json: str) -> tuple[str, str]:
+    """``(dynamics, params)`` with every parameter spelled out (defaults filled in), so that two
+    runs driven with the same model compare equal whichever parameters their files named."""
+    try:
+        params = make_dynamics(dynamics, **json.loads(params_json)).params()
+    except (TypeError, ValueError, KeyError, json.JSONDecodeError):
+        return dynamics, params_json
+    return dynamics, json.dumps(params, sort_keys=True)
+
+
+def dynamics_clash(rows: Sequence[Mapping[str, Any]], dynamics: str, params_json: str) -> Mapping[str, Any] | None:
+    """The first of ``rows`` (``name, dynamics, dynamics_params``) driven with another model than
+    ``dynamics`` with ``params_json``, or None. Runs of one world of one profile share one model:
+    a fit and a filter assume one set of dynamics."""
+    mine = canonical_dynamics(dynamics, params_json)
+    return next((r for r in rows
+                 if canonical_dynamics(r["dynamics"], r["dynamics_params"]) != mine), None)
+
+
+def dynamics_difference(mine: tuple[str, str], theirs: tuple[str, str]) -> str:
+    """How two ``(dynamics, params JSON)`` differ, in words: ``"lookahead 0.5, not 0.3"``."""
+    (a, a_params), (b, b_params) = canonical_dynamics(*mine), canonical_dynamics(*theirs)
+    if a != b:
+        return f"{a} dynamics, not {b}"
+    pa, pb = json.loads(a_params), json.loads(b_params)
+    keys = sorted(k for k in {*pa, *pb} if pa.get(k) != pb.get(k))
+    return ", ".join(f"{k} {pa.get(k, 'unset')}, not {pb.get(k, 'unset')}" for k in keys)
 
 
 def run_record(
