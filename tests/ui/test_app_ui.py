@@ -259,7 +259,7 @@ def test_download_then_upload_a_dataset_and_refuse_a_bad_file(new_page, casl_app
     with a.expect_download() as download:
         a.get_by_role("button", name="Download model").click()
     model = json.loads(download.value.path().read_text())
-    assert model["format"] == "casl.model/v1"
+    assert model["format"] == "casl.model/v2"
 
     b = new_page()
     name = unique("Taker")

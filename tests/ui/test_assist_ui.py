@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from playwright.sync_api import Page
 from uihelpers import (
-    TIMEOUT_MS,
     expect_text,
     field,
+    hold,
     load_examples,
     open_profile,
     session_of,
@@ -24,18 +24,6 @@ from app.server import CaslApp
 pytestmark = pytest.mark.ui
 
 
-def hold_until(page: Page, button: str, done, *, what: str) -> None:
-    """Press a pad button with the mouse until ``done()`` holds, then release it."""
-    box = page.get_by_role("button", name=button, exact=True).bounding_box()
-    assert box is not None
-    page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
-    page.mouse.down()
-    try:
-        wait_for(done, timeout=TIMEOUT_MS / 1000 * 2, what=what)
-    finally:
-        page.mouse.up()
-
-
 def test_a_repeat_of_a_crash_with_the_assist_on_does_not_crash(page: Page, casl_app: CaslApp):
     name = unique("Repeat")
     open_profile(page, name)
@@ -44,7 +32,7 @@ def test_a_repeat_of_a_crash_with_the_assist_on_does_not_crash(page: Page, casl_
     # Start 1 of the paper world faces the round obstacle: straight ahead is a collision.
     page.get_by_role("button", name="Start run").click()
     expect_text(page, re.compile(r"^Recording"))
-    hold_until(page, "Forward", lambda: session.sim.outcome == "collision", what="the crash")
+    hold(page, "Forward", lambda: session.state.sim.outcome == "collision", timeout=60, what="the crash")
     expect_text(page, re.compile(r"Run 13 stored: failure \(collision\)"))
     crash = session.hub.store.runs("paper")[-1]
     assert crash.failed and "contact" in crash.metadata
@@ -56,11 +44,11 @@ def test_a_repeat_of_a_crash_with_the_assist_on_does_not_crash(page: Page, casl_
     expect_text(page, re.compile(r"Safety assist: on"))
     page.get_by_role("button", name="Start run").click()
     expect_text(page, re.compile(r"^Recording"))
-    start = session.sim.state.copy()
-    sim = session.sim
+    start = session.state.sim.state.copy()
+    sim = session.state.sim
     crash_time = crash.n_samples * crash.dt
     # The same drive from the same start, for twice as long (simulated time) as the crash took.
-    hold_until(page, "Forward", lambda: sim.done or sim.t >= 2 * crash_time, what="the repeat")
+    hold(page, "Forward", lambda: sim.done or sim.t >= 2 * crash_time, timeout=60, what="the repeat")
     assert sim.outcome != "collision" and sim.min_clearance >= 0.0
     assert np.hypot(*(sim.state[:2] - start[:2])) >= 1.0  # the assist let the chair drive
     contact = np.asarray(crash.metadata["contact"])
