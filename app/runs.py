@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Protocol
 
 from app.profiles import ProfileHub
@@ -48,7 +48,8 @@ def store_run(tab: RunSink, ended: EndedRun, hub: ProfileHub, storage_session: i
                 assist=ended.assist_steps > 0, dynamics_params=sim.dynamics.params(),
                 metadata={"assist_steps": ended.assist_steps, "corrected_steps": ended.corrected_steps,
                           "steps": ended.steps, "start": ended.start_index,
-                          **({"contact": sim.contact.tolist()} if sim.contact is not None else {})},
+                          **({"contact": sim.contact.tolist()} if sim.contact is not None else {}),
+                          **({"shared_control": asdict(ended.shared)} if ended.shared is not None else {})},
             )
             view = hub.view(world)
             number = next((r.number for r in view.runs if r.id == stored.id), len(view.runs))

@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from casl.filter import SafetyFilter
+from casl.shared_control import SharedControlFigures, SharedControlTally
 from casl.sim import Simulator, WheelchairConfig
 from casl.world import World
 
@@ -78,6 +79,7 @@ class EndedRun:
     steps: int
     start_index: int
     moved: bool = True  # False: no command came, the run is empty
+    shared: SharedControlFigures | None = None  # the assisted steps' figures, if any
 
 
 @dataclass(frozen=True)
@@ -125,6 +127,7 @@ class TabState:
         self._filter: SafetyFilter | None = None
         self._filter_note = "no model yet"
         self._steps = self._assist_steps = self._corrected_steps = 0
+        self._shared = SharedControlTally()
         self._moved = False
         self._last_filter: Any = None
         self._replay: np.ndarray | None = None
@@ -148,8 +151,9 @@ class TabState:
 
     def _end_run(self, reason: str) -> EndedRun:
         assert self.sim is not None and self.world is not None
+        shared = self._shared.figures() if self._shared.steps else None
         ended = EndedRun(self.sim, reason, self.world, self._assist_steps, self._corrected_steps,
-                         self._steps, self.start_index, self._moved)
+                         self._steps, self.start_index, self._moved, shared)
         self._go(Mode.SAVING)
         return ended
 
@@ -223,6 +227,7 @@ class TabState:
             self.sim = sim
             self._replay = None
             self._steps = self._assist_steps = self._corrected_steps = 0
+            self._shared = SharedControlTally()
             self._moved = False
             self._last_filter = None
             self._go(Mode.RECORDING)
@@ -320,6 +325,7 @@ class TabState:
         if self._assist and self._filter is not None:
             lo, hi = sim.input_bounds()
             result = self._filter.filter(sim.state, u, u_min=lo, u_max=hi)
+            self._shared.add(np.minimum(np.maximum(u, lo), hi), result.u, corrected=result.active)
             u = result.u
             self._assist_steps += 1
             self._corrected_steps += bool(result.active)

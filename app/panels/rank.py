@@ -9,6 +9,7 @@ import viser
 
 from app.profiles import RATINGS, RunView, WorldView
 from app.text import md
+from casl.storage import StoredRun
 
 if TYPE_CHECKING:
     from app.panels.tab import Tab
@@ -104,6 +105,7 @@ class RankPanel:
                 f"successful{stopped}) · model: {md(view.status)}{latency}{fitting}")
 
     def show(self, view: WorldView, ratings: dict[int, int], comfortable: int) -> None:
+        """The runs table; an assisted run's cell reads ``corrected% · agreement``."""
         self._ratings, self._comfortable = ratings, comfortable
         head = ["#", "result", "time", "clearance", "assist", "rated", "reward"]
         rows = []
@@ -111,7 +113,7 @@ class RankPanel:
             rating = ratings.get(r.id)
             reward = f"{r.reward:.2f} {r.label}" if in_fit(r) else "not in fit"
             cells = [str(r.number), outcome_of(r), f"{r.duration:.1f}s", fmt(r.run.clearance, "m"),
-                     "on" if r.run.assist else "off", "–" if rating is None else str(rating), reward]
+                     assist_cell(r.run), "–" if rating is None else str(rating), reward]
             rows.append("<tr>" + "".join(f'<td style="{CELL}">{html.escape(c)}</td>' for c in cells)
                         + "</tr>")
         header = "<tr>" + "".join(f'<th style="{CELL}border-bottom:1px solid #bbb;">{h}</th>'
@@ -175,3 +177,15 @@ class RankPanel:
             return
         s.hub.delete_run(s.world, run_id)
         s.notify("Run deleted", f"{label} was deleted; the model refits without it.")
+
+
+def assist_cell(run: StoredRun) -> str:
+    """``off``, or for an assisted run the share of steps the assist corrected and the agreement
+    of what it applied with what was asked (:mod:`casl.shared_control`): ``23% · 0.95``."""
+    if not run.assist:
+        return "off"
+    figures = run.metadata.get("shared_control") or {}
+    share, agreement = figures.get("corrected_share"), figures.get("agreement")
+    if share is None:
+        return "on"
+    return f"{100 * share:.0f}% · {agreement:.2f}" if agreement is not None else f"{100 * share:.0f}%"

@@ -53,3 +53,11 @@ def test_a_repeat_of_a_crash_with_the_assist_on_does_not_crash(page: Page, casl_
     assert np.hypot(*(sim.state[:2] - start[:2])) >= 1.0  # the assist let the chair drive
     contact = np.asarray(crash.metadata["contact"])
     assert np.hypot(*(sim.state[:2] - contact)) > session.config.radius
+    if not sim.done:
+        page.get_by_role("button", name="Stop run").click()
+    expect_text(page, re.compile(r"Run 14 stored"))
+    assisted = session.hub.store.runs("paper")[-1]
+    figures = assisted.metadata["shared_control"]
+    assert assisted.assist and 0 < figures["corrected_share"] <= 1 and 0 < figures["agreement"] <= 1
+    # the runs table shows the assisted run's share of corrected steps and agreement
+    expect_text(page, re.compile(rf"{100 * figures['corrected_share']:.0f}% · {figures['agreement']:.2f}"))
