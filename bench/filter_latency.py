@@ -147,11 +147,12 @@ def world_rows(name: str, seed: int, runs: int, episodes: int, steps: int, basel
         "centres": result.n_centers,
         "fit_s": fit_s,
         "contacts_blamed": float(np.mean(result.credit.contacts_blamed)) if result.credit.contact_h.size else None,
-        "footprint": evaluate(result.model, world, episodes=episodes, seed=seed),
-        "lookahead, former evaluation assist": evaluate(lookahead.model, world, episodes=episodes, seed=seed, filter_config=FORMER_EVALUATION),
-        "lookahead, former app assist": evaluate(lookahead.model, world, episodes=episodes, seed=seed, **FORMER_APP),
         "latency": latency(result.model, dataset, steps, baseline_steps),
     }
+    if episodes > 0:  # --episodes 0: the latency alone
+        row["footprint"] = evaluate(result.model, world, episodes=episodes, seed=seed)
+        row["lookahead, former evaluation assist"] = evaluate(lookahead.model, world, episodes=episodes, seed=seed, filter_config=FORMER_EVALUATION)
+        row["lookahead, former app assist"] = evaluate(lookahead.model, world, episodes=episodes, seed=seed, **FORMER_APP)
     return row
 
 
@@ -178,7 +179,7 @@ def main() -> None:
             print(f"\n{row['world']} seed {seed}: {row['runs']} runs ({row['failures']} crashes), {row['centres']} centres, "
                   f"fit {row['fit_s']:.2f} s, contacts blamed {pct(row['contacts_blamed'])}; {row['settings']}")
             print(f"  {'assist':38} {'collide w/o->with':>18} {'goal':>5} {'stuck':>6} {'repeat (reckless)':>18} {'repeat (repeat drv)':>20} {'agree':>6} {'corr.':>6} {'t/t0':>5}")
-            for key in ("footprint", "lookahead, former evaluation assist", "lookahead, former app assist"):
+            for key in [k for k in ("footprint", "lookahead, former evaluation assist", "lookahead, former app assist") if k in row]:
                 s = short(row[key])
                 rep = s.get("repeat", (None, None))
                 agree = "-" if s["agreement"] is None else f"{s['agreement']:.2f}"
@@ -190,16 +191,19 @@ def main() -> None:
             print(f"  filter step at {lat['centres']} centres, {lat['barrier_points']} barrier points: median {lat['median_us']:.1f} us, "
                   f"p99 {lat['p99_us']:.1f} us; cvxpy median {lat['cvxpy_median_us']:.0f} us ({lat['ratio_median']:.0f}x), "
                   f"p99 {lat['cvxpy_p99_us']:.0f} us ({lat['ratio_p99']:.0f}x); max |du| vs cvxpy {lat['max_abs_diff_vs_cvxpy']:.1e}")
-            s = short(row["footprint"])
             limit = TARGETS.get(row["world"], (0.05, 0.9))
             checks = {
-                "repeat 0 %": s["reckless_repeat"][1] == 0 and s.get("repeat", (0, 0))[1] == 0,
-                f"collisions <= {limit[0]:.0%}": s["collisions"][1] <= limit[0],
-                f"goal >= {limit[1]:.0%}": s["goal"] >= limit[1],
                 "contacts blamed 100 %": row["contacts_blamed"] in (None, 1.0),
                 "p99 <= 100 us": lat["p99_us"] <= 100,
                 ">= 100x cvxpy": lat["ratio_median"] >= 100,
             }
+            if "footprint" in row:
+                s = short(row["footprint"])
+                checks |= {
+                    "repeat 0 %": s["reckless_repeat"][1] == 0 and s.get("repeat", (0, 0))[1] == 0,
+                    f"collisions <= {limit[0]:.0%}": s["collisions"][1] <= limit[0],
+                    f"goal >= {limit[1]:.0%}": s["goal"] >= limit[1],
+                }
             print("  targets: " + ", ".join(f"{k} {'met' if v else 'NOT MET'}" for k, v in checks.items()))
     if args.json:
         def plain(v):
