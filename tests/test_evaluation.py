@@ -121,3 +121,16 @@ def test_the_evaluation_uses_the_apps_assist_unless_told_otherwise(paper_model):
 def test_a_negative_seed_is_refused():
     with pytest.raises(InvalidConfig, match="seed"):
         evaluate(constant_model(1.0), World.load("paper"), episodes=1, seed=-1)
+
+
+def test_cli_refuses_a_model_of_another_chair(tmp_path, capsys):
+    from casl.barrier import BarrierPoints
+    from casl.dynamics import Unicycle
+
+    bigger = Unicycle(radius=0.45)
+    path = tmp_path / "model.json"
+    SafetyModel(sigma=0.3, centers=[[0.0, 0.0]], theta=[0.0], bias=1.0, dynamics="unicycle",
+                dynamics_params=bigger.params(), barrier=BarrierPoints.footprint(bigger)).save(path)
+    assert main(["evaluate", str(path), "--world", "paper", "--episodes", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "footprint of radius 0.45 m" in err and err.count("\n") == 1
