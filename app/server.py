@@ -170,7 +170,7 @@ class CaslApp:
             if token in self._tokens and not back:
                 self._tokens[token].note = note
         for session in back:
-            session.notify("While you were away", note)
+            session.notify("While you were away", note, keep=True)
 
     def take_note(self, token: str) -> str | None:
         with self._lock:

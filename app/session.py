@@ -77,10 +77,12 @@ class Session:
 
         getattr(handle, kind)(callback)
 
-    def notify(self, title: str, body: str, *, error: bool = False) -> None:
-        """A notification (plain text in viser: no escaping needed, none done)."""
+    def notify(self, title: str, body: str, *, error: bool = False, keep: bool = False) -> None:
+        """A notification (plain text in viser: no escaping needed, none done); errors and
+        ``keep`` ones stay until closed."""
         try:
-            self.client.add_notification(title, body, auto_close_seconds=None if error else 6.0,
+            self.client.add_notification(title, body,
+                                         auto_close_seconds=None if error or keep else 6.0,
                                          color="red" if error else None, with_close_button=True)
         except Exception:  # the tab may be gone
             log.debug("notification to a closed tab dropped")
@@ -103,7 +105,7 @@ class Session:
         self._enter(hub, world_name, storage_session)
         self.notify("Welcome back", f"Profile {hub.name}, world {world_name}.")
         if note:
-            self.notify("While you were away", note)
+            self.notify("While you were away", note, keep=True)
 
     def signed_in(self, profile: ProfileStore, *, created: bool) -> None:
         with self._actions:
@@ -187,8 +189,9 @@ class Session:
 
     def clear_floor(self) -> None:
         self.drive.stop()
-        self.scene.draw_trail(None)
-        self.scene.draw_correction(None, None)
+        with self.state.view_lock:  # after a stale tick's trail, not before it
+            self.scene.draw_trail(None)
+            self.scene.draw_correction(None, None)
 
     def save(self, ended: EndedRun | None, because: str | None) -> None:
         """Hand a run that ended to the I/O thread (``because``: why it ended early)."""
@@ -198,11 +201,13 @@ class Session:
         self.scene.draw_correction(None, None)
         if not ended.moved:  # nothing to store: the tab is idle again at once
             if because is not None:
-                self.notify("Run discarded", f"The run had not started moving when {because}.")
+                self.notify("Run discarded", f"The run had not started moving when {because}.",
+                            keep=True)
             self.run_stored(StoredVerdict(ended.world.name, "Nothing stored: the chair never moved."))
             return
         if because is not None:
-            self.notify("Run stored as stopped", f"The run being recorded was stored because {because}.")
+            self.notify("Run stored as stopped",
+                        f"The run being recorded was stored because {because}.", keep=True)
         if self.screen is not None:
             self.screen.drive.buttons_saving()
         self.app.io.submit(store_run, self, ended, self.hub, self.storage_session)
@@ -256,7 +261,7 @@ class Session:
             return
         screen = self.screen
         if show_tick(self.scene, screen.drive if screen else None, screen.replay if screen else None,
-                     report, k):
+                     report, k, self.state):
             self.poses_sent += 1
         if report.ended is not None:
             self.save(report.ended, None)

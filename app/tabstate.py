@@ -28,7 +28,7 @@ from __future__ import annotations
 import enum
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -96,6 +96,7 @@ class TickReport:
     waiting: bool = False  # recording, but no command yet: the clock has not started
     replay_finished: bool = False
     number: int = 0  # of the replayed run
+    generation: int = 0  # of the state when the tick made this report
 
 
 @dataclass(frozen=True)
@@ -113,6 +114,11 @@ class TabState:
     def __init__(self, config: WheelchairConfig | None = None, *, dt: float = DT,
                  time_limit: float = RUN_TIME_LIMIT):
         self.lock = threading.Lock()
+        # Held (briefly, never with ``lock``) by whoever draws the run's live readouts and trail:
+        # the tick draws a report only if no transition came since (``generation``), and a user
+        # action draws its verdict after its transition, so a late tick cannot overwrite it.
+        self.view_lock = threading.RLock()
+        self._generation = 0
         self.config = config or WheelchairConfig()
         self.dt = dt
         self.time_limit = time_limit
@@ -140,11 +146,18 @@ class TabState:
         with self.lock:
             return self._mode
 
+    @property
+    def generation(self) -> int:
+        """How many transitions there have been (a report of an older generation is stale)."""
+        with self.lock:
+            return self._generation
+
     def _go(self, to: Mode) -> None:
         """The one place the mode changes (call with ``self.lock`` held)."""
         if to not in TRANSITIONS[self._mode]:
             raise IllegalTransition(f"{self._mode.name} -> {to.name} is not a transition of a tab")
         self._mode = to
+        self._generation += 1
 
     def _end_run(self, reason: str) -> EndedRun:
         assert self.sim is not None and self.world is not None
@@ -300,10 +313,12 @@ class TabState:
         ``trail``: also return the path so far. None when there is nothing to step."""
         with self.lock:
             if self._mode is Mode.RECORDING and self.sim is not None:
-                return self._drive(self.sim, command, trail)
-            if self._mode is Mode.REPLAY and self._replay is not None:
-                return self._play(self._replay, trail)
-            return None
+                report = self._drive(self.sim, command, trail)
+            elif self._mode is Mode.REPLAY and self._replay is not None:
+                report = self._play(self._replay, trail)
+            else:
+                return None
+            return replace(report, generation=self._generation)
 
     def _drive(self, sim: Simulator, command: tuple[float, float], trail: bool) -> TickReport:
         speed, turn = command

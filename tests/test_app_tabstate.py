@@ -216,3 +216,13 @@ def test_the_mode_is_read_under_the_lock(state: TabState):
         state._go(Mode.RECORDING)  # a transition, as start_run makes it
     reader.join(5)
     assert seen == [Mode.RECORDING]
+
+
+def test_a_tick_report_made_before_a_transition_is_stale(state: TabState):
+    """The tick draws its readouts after it let go of the lock; a discard in between must win
+    (a late 'Recording: 4.0 s' once overwrote 'Run discarded: nothing stored.')."""
+    recording(state)
+    report = state.step((1.0, 0.0), trail=True)
+    assert report is not None and report.generation == state.generation
+    assert state.discard_run()
+    assert report.generation != state.generation

@@ -186,13 +186,15 @@ class DrivePanel:
     # -- what it shows --------------------------------------------------------------------
 
     def say(self, text: str) -> None:
-        """Put ``text`` in the drive status line."""
-        self.gui_drive_status.content = text
+        """Put ``text`` in the drive status line (under the view lock: a stale tick cannot
+        overwrite what an action said after its transition)."""
+        with self.session.state.view_lock:
+            self.gui_drive_status.content = text
 
     def say_verdict(self, text: str) -> None:
         """The verdict on a run that ended: kept up for a while over the "not recording" hint."""
         self._verdict_at = time.monotonic()
-        self.gui_drive_status.content = text
+        self.say(text)
 
     def _hint_if_idle(self) -> None:
         """Driving while no run is recorded: say so (but leave a run's verdict up for a while)."""

@@ -58,12 +58,14 @@ class ReplayPanel:
 
     def stop(self) -> None:
         if self.session.state.stop_replay():
-            self.session.scene.draw_trail(None)
+            with self.session.state.view_lock:
+                self.session.scene.draw_trail(None)
             self.session.place_at_start()
             self.say("Replay stopped.")
 
     def say(self, text: str) -> None:
-        self.gui_replay_status.content = text
+        with self.session.state.view_lock:  # see DrivePanel.say
+            self.gui_replay_status.content = text
 
     def progress(self, t: float, duration: float, number: int, *, finished: bool = False) -> None:
         """How far the replay of run ``number`` has got, as seconds and a bar of 20 cells."""

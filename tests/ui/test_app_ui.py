@@ -129,7 +129,8 @@ def test_ranking_refits_and_redraws_h(page: Page, casl_app: CaslApp):
     row(page, "Felt safety").get_by_role("button", name="2", exact=True).click()
     expect(field(page, "Rate run")).to_have_value(re.compile(r"rated 2\)$"))
     row(page, "Too close for me below").get_by_role("button", name="3", exact=True).click()
-    expect_text(page, "(semisafe)")
+    # the runs table (not the threshold's tooltip, which also says "semisafe")
+    expect(page.locator("td").filter(has_text=re.compile(r"^\d\.\d\d semisafe$")).first).to_be_visible()
     ratings, comfortable = session.hub.ratings()
     assert sorted(ratings.values()) == [2, 5] and comfortable == 3
     levels = session.hub.view("paper")
