@@ -1,14 +1,8 @@
-"""One browser tab: wiring between its :class:`app.tabstate.TabState`, its panels and its scene.
-
-A :class:`Session` is made in ``on_client_connect`` and closed in ``on_client_disconnect``. The
-state (mode, world, chair, run, replay) and every transition live in :class:`TabState`; the
-GUI in the panels of :mod:`app.panels`, which see the session through :class:`app.panels.tab.Tab`;
-the scene in :class:`app.scene.SceneView`. Three kinds of threads call in: viser's callback
-threads and event loop (user actions), the 50 Hz tick thread (:meth:`tick`), the I/O thread
-(:meth:`run_stored`) and the fit thread (:meth:`profile_changed`). Nothing here holds the
-state's lock while it draws, stores or notifies; ``self._actions`` serialises user actions so
-that two clicks cannot interleave.
-"""
+"""One browser tab: wiring of its :class:`app.tabstate.TabState` (mode, world, chair, run, every
+transition), its panels (:mod:`app.panels`, which see it as :class:`app.panels.tab.Tab`) and its
+scene. Callers: viser's callback threads (user actions), the tick thread (:meth:`tick`), the I/O
+thread (:meth:`run_stored`), the fit thread (:meth:`profile_changed`). Nothing here holds the
+state's lock while drawing, storing or notifying; ``_actions`` serialises the user's actions."""
 
 from __future__ import annotations
 
@@ -121,10 +115,11 @@ class Session:
     def _enter(self, hub: ProfileHub, world_name: str, storage_session: int | None) -> None:
         self.login.remove()
         self.hub = hub
-        self.screen = MainScreen(self, hub.name, DEFAULT_WORLD)
+        world_name = world_name if world_name in list_worlds() else DEFAULT_WORLD
+        self.screen = MainScreen(self, hub.name, world_name)  # the dropdown starts on it
         self.screen.wire(lambda name: self._set_world(name, None), self._logout)
         hub.subscribe(self.id, self)
-        self._set_world(world_name if world_name in list_worlds() else DEFAULT_WORLD, storage_session)
+        self._set_world(world_name, storage_session)
 
     def _logout(self) -> None:
         with self._actions:
@@ -161,6 +156,8 @@ class Session:
             assert self.screen is not None
             self.screen.show_world(name)
             self.clear_floor()
+            if ended is None:
+                drive.say("Press **Start run**, then drive.")
             drive.show_start_poses(len(world.starts))
             self.scene.draw_world(world)
             drive.wire_joystick()

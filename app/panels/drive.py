@@ -122,6 +122,8 @@ class DrivePanel:
             self.say_verdict(verdict.text)
             if verdict.run_id is not None and verdict.rateable:
                 s.select_for_rating(verdict.run_id)
+        else:  # the tab has changed world since: say where the run went
+            self.say_verdict(f"In world {verdict.world}: {verdict.text.split(' Not in the fit')[0]}")
         if idle:
             self.buttons_idle()
 
