@@ -1,14 +1,8 @@
-"""One browser tab: wiring between its :class:`app.tabstate.TabState`, its panels and its scene.
-
-A :class:`Session` is made in ``on_client_connect`` and closed in ``on_client_disconnect``. The
-state (mode, world, chair, run, replay) and every transition live in :class:`TabState`; the
-GUI in the panels of :mod:`app.panels`, which see the session through :class:`app.panels.tab.Tab`;
-the scene in :class:`app.scene.SceneView`. Three kinds of threads call in: viser's callback
-threads and event loop (user actions), the 50 Hz tick thread (:meth:`tick`), the I/O thread
-(:meth:`run_stored`) and the fit thread (:meth:`profile_changed`). Nothing here holds the
-state's lock while it draws, stores or notifies; ``self._actions`` serialises user actions so
-that two clicks cannot interleave.
-"""
+"""One browser tab: wiring of its :class:`app.tabstate.TabState` (mode, world, chair, run, every
+transition), its panels (:mod:`app.panels`, which see it as :class:`app.panels.tab.Tab`) and its
+scene. Callers: viser's callback threads (user actions), the tick thread (:meth:`tick`), the I/O
+thread (:meth:`run_stored`), the fit thread (:meth:`profile_changed`). Nothing here holds the
+state's lock while drawing, storing or notifying; ``_actions`` serialises the user's actions."""
 
 from __future__ import annotations
 
@@ -77,10 +71,12 @@ class Session:
 
         getattr(handle, kind)(callback)
 
-    def notify(self, title: str, body: str, *, error: bool = False) -> None:
-        """A notification (plain text in viser: no escaping needed, none done)."""
+    def notify(self, title: str, body: str, *, error: bool = False, keep: bool = False) -> None:
+        """A notification (plain text in viser: no escaping needed, none done); errors and
+        ``keep`` ones stay until closed."""
         try:
-            self.client.add_notification(title, body, auto_close_seconds=None if error else 6.0,
+            self.client.add_notification(title, body,
+                                         auto_close_seconds=None if error or keep else 6.0,
                                          color="red" if error else None, with_close_button=True)
         except Exception:  # the tab may be gone
             log.debug("notification to a closed tab dropped")
@@ -103,7 +99,7 @@ class Session:
         self._enter(hub, world_name, storage_session)
         self.notify("Welcome back", f"Profile {hub.name}, world {world_name}.")
         if note:
-            self.notify("While you were away", note)
+            self.notify("While you were away", note, keep=True)
 
     def signed_in(self, profile: ProfileStore, *, created: bool) -> None:
         with self._actions:
@@ -119,10 +115,11 @@ class Session:
     def _enter(self, hub: ProfileHub, world_name: str, storage_session: int | None) -> None:
         self.login.remove()
         self.hub = hub
-        self.screen = MainScreen(self, hub.name, DEFAULT_WORLD)
+        world_name = world_name if world_name in list_worlds() else DEFAULT_WORLD
+        self.screen = MainScreen(self, hub.name, world_name)  # the dropdown starts on it
         self.screen.wire(lambda name: self._set_world(name, None), self._logout)
         hub.subscribe(self.id, self)
-        self._set_world(world_name if world_name in list_worlds() else DEFAULT_WORLD, storage_session)
+        self._set_world(world_name, storage_session)
 
     def _logout(self) -> None:
         with self._actions:
@@ -159,6 +156,8 @@ class Session:
             assert self.screen is not None
             self.screen.show_world(name)
             self.clear_floor()
+            if ended is None:
+                drive.say("Press **Start run**, then drive.")
             drive.show_start_poses(len(world.starts))
             self.scene.draw_world(world)
             drive.wire_joystick()
@@ -187,8 +186,9 @@ class Session:
 
     def clear_floor(self) -> None:
         self.drive.stop()
-        self.scene.draw_trail(None)
-        self.scene.draw_correction(None, None)
+        with self.state.view_lock:  # after a stale tick's trail, not before it
+            self.scene.draw_trail(None)
+            self.scene.draw_correction(None, None)
 
     def save(self, ended: EndedRun | None, because: str | None) -> None:
         """Hand a run that ended to the I/O thread (``because``: why it ended early)."""
@@ -198,11 +198,13 @@ class Session:
         self.scene.draw_correction(None, None)
         if not ended.moved:  # nothing to store: the tab is idle again at once
             if because is not None:
-                self.notify("Run discarded", f"The run had not started moving when {because}.")
+                self.notify("Run discarded", f"The run had not started moving when {because}.",
+                            keep=True)
             self.run_stored(StoredVerdict(ended.world.name, "Nothing stored: the chair never moved."))
             return
         if because is not None:
-            self.notify("Run stored as stopped", f"The run being recorded was stored because {because}.")
+            self.notify("Run stored as stopped",
+                        f"The run being recorded was stored because {because}.", keep=True)
         if self.screen is not None:
             self.screen.drive.buttons_saving()
         self.app.io.submit(store_run, self, ended, self.hub, self.storage_session)
@@ -256,7 +258,7 @@ class Session:
             return
         screen = self.screen
         if show_tick(self.scene, screen.drive if screen else None, screen.replay if screen else None,
-                     report, k):
+                     report, k, self.state):
             self.poses_sent += 1
         if report.ended is not None:
             self.save(report.ended, None)

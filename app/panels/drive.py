@@ -122,6 +122,8 @@ class DrivePanel:
             self.say_verdict(verdict.text)
             if verdict.run_id is not None and verdict.rateable:
                 s.select_for_rating(verdict.run_id)
+        else:  # the tab has changed world since: say where the run went
+            self.say_verdict(f"In world {verdict.world}: {verdict.text.split(' Not in the fit')[0]}")
         if idle:
             self.buttons_idle()
 
@@ -186,13 +188,15 @@ class DrivePanel:
     # -- what it shows --------------------------------------------------------------------
 
     def say(self, text: str) -> None:
-        """Put ``text`` in the drive status line."""
-        self.gui_drive_status.content = text
+        """Put ``text`` in the drive status line (under the view lock: a stale tick cannot
+        overwrite what an action said after its transition)."""
+        with self.session.state.view_lock:
+            self.gui_drive_status.content = text
 
     def say_verdict(self, text: str) -> None:
         """The verdict on a run that ended: kept up for a while over the "not recording" hint."""
         self._verdict_at = time.monotonic()
-        self.gui_drive_status.content = text
+        self.say(text)
 
     def _hint_if_idle(self) -> None:
         """Driving while no run is recorded: say so (but leave a run's verdict up for a while)."""
