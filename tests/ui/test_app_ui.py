@@ -153,7 +153,9 @@ def test_reload_comes_back_to_the_same_profile_and_world(page: Page, casl_app: C
     expect(field(page, "World")).to_have_value("doorway")
     expect(page.get_by_role("button", name="Open profile")).to_have_count(0)
     wait_for(lambda: session_of(casl_app, name) is not first, what="the new tab's session")
-    assert session_of(casl_app, name).storage_session == storage_session
+    # the new tab resumes the same storage session once it has reopened the world
+    wait_for(lambda: session_of(casl_app, name).storage_session == storage_session,
+             what="the resumed storage session")
 
 
 def test_another_profile_in_a_second_tab_sees_none_of_the_runs(new_page, casl_app: CaslApp):
