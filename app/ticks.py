@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+from app.panels.drive import WAITING
 from app.scene import HALO_ASSIST, HALO_CORRECTING, HALO_CRASH, HALO_GOAL, HALO_IDLE
 from app.tabstate import Mode, TabState, TickReport
 
@@ -40,8 +41,7 @@ def show_tick(scene: SceneView, drive: DrivePanel | None, replay: ReplayPanel | 
             replay.progress(r.t, r.duration, r.number, finished=r.replay_finished)
         elif r.mode is Mode.RECORDING and drive is not None:
             if r.ended is None:
-                drive.say("Recording: waiting for your first command (the clock starts with it)."
-                          if r.waiting else
+                drive.say(WAITING if r.waiting else
                           f"Recording: {r.t:.1f} s, clearance {max(r.clearance, 0.0):.2f} m")
             if r.filter_result is not None:
                 drive.show_assist(r.filter_result)

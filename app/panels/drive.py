@@ -33,6 +33,9 @@ HOTKEYS: tuple[tuple[str, HotkeyKey, tuple[Direction, ...]], ...] = (
     ("Forward and right", "O", ("forward", "right")),
 )
 STOP_HOTKEY: HotkeyKey = "space"
+# One line, like "Recording: 4.0 s, clearance 0.83 m": a status that changes height would move
+# the pad buttons from under a held mouse button (the clock starts with the first command).
+WAITING = "Recording: waiting for your first command"
 
 
 class DrivePanel:
@@ -102,7 +105,7 @@ class DrivePanel:
         s.clear_floor()
         s.place_at_start()
         self.buttons_recording()
-        self.say("Recording: the clock starts with your first command.")
+        self.say(WAITING)
 
     def discard_run(self) -> None:
         s = self.session
