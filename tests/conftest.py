@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+
+import hypothesis
 import numpy as np
 import pytest
 
@@ -27,3 +30,10 @@ def pytest_addoption(parser: pytest.Parser) -> None:
     parser.addoption("--screenshots", metavar="DIR", default=None,
                      help="keep the UI tests' screenshots in DIR (default: $CASL_SCREENSHOTS, else "
                           "each test's temporary folder)")
+
+
+# CI draws the same hypothesis examples on every run (``CI=true``), so a submission's result
+# does not depend on a lucky draw; a local run keeps exploring new ones.
+hypothesis.settings.register_profile("ci", derandomize=True, print_blob=True)
+if os.environ.get("CI"):
+    hypothesis.settings.load_profile("ci")

@@ -87,6 +87,7 @@ def test_closed_form_agrees_with_a_clarabel_qp(x, u_nominal, box, alpha, weights
     result = solve(problem)
     np.testing.assert_array_equal(result.u, f.filter(x, u_nominal, u_min=box[0], u_max=box[1]).u)
     status, u_qp = clarabel_qp(problem)
+    assume(status in (cp.OPTIMAL, cp.INFEASIBLE))  # the reference must decide (not user_limit)
     slack = float(np.min(problem.c @ result.u - problem.d))
     if status == cp.OPTIMAL:
         assert result.feasible or slack > -1e-7  # a box that only just reaches the half-space
@@ -114,6 +115,7 @@ def test_several_rows_agree_with_a_clarabel_qp(x, u_nominal, box, alpha, weights
     np.testing.assert_array_equal(result.u, f.filter(x, u_nominal, u_min=box[0], u_max=box[1]).u)
     assert np.all(result.u >= problem.u_min - 1e-12) and np.all(result.u <= problem.u_max + 1e-12)
     status, u_qp = clarabel_qp(problem)
+    assume(status in (cp.OPTIMAL, cp.INFEASIBLE))  # the reference must decide (not user_limit)
     worst = float(np.min(problem.c @ result.u - problem.d))
     if status == cp.OPTIMAL:
         assert result.feasible or worst > -1e-7
