@@ -32,12 +32,20 @@ def port_number(text: str) -> int:
 
 
 def add_serve_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--host", default="127.0.0.1",
-                        help="interface to bind (default 127.0.0.1: this machine only)")
-    parser.add_argument("--port", type=port_number, default=8080,
-                        help="port (default 8080; 0: any free port)")
-    parser.add_argument("--db", default=None, metavar="PATH",
-                        help="SQLite database (default: $CASL_DB, else casl.db in the user data directory)")
+    parser.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="interface to bind (default 127.0.0.1: this machine only)",
+    )
+    parser.add_argument(
+        "--port", type=port_number, default=8080, help="port (default 8080; 0: any free port)"
+    )
+    parser.add_argument(
+        "--db",
+        default=None,
+        metavar="PATH",
+        help="SQLite database (default: $CASL_DB, else casl.db in the user data directory)",
+    )
 
 
 def check_bindable(host: str, port: int) -> None:

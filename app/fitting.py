@@ -112,7 +112,9 @@ def barrier_points(model: SafetyModel, states: list[np.ndarray]) -> np.ndarray:
     return model.barrier_points(np.concatenate(states))[:, model.points.learned].reshape(-1, 2)
 
 
-def compute(dataset: Dataset, config: FitConfig, bounds: tuple[float, float, float, float]) -> FitProduct:
+def compute(
+    dataset: Dataset, config: FitConfig, bounds: tuple[float, float, float, float]
+) -> FitProduct:
     """Fit ``h`` to ``dataset`` and draw it (runs in the solver process; raises on failure)."""
     result = fit(dataset, config)
     t0 = time.perf_counter()
@@ -202,7 +204,9 @@ class FitService:
         debounce: float = 0.25,
         max_delay: float = 1.0,
         processes: bool = True,
-        compute_fn: Callable[[Dataset, FitConfig, tuple[float, float, float, float]], FitProduct] = compute,
+        compute_fn: Callable[
+            [Dataset, FitConfig, tuple[float, float, float, float]], FitProduct
+        ] = compute,
     ):
         self.debounce = float(debounce)
         self.max_delay = float(max_delay)
@@ -298,8 +302,10 @@ class FitService:
         with self._cond:
             if self._pool is None:
                 self._pool = ProcessPoolExecutor(
-                    max_workers=1, mp_context=multiprocessing.get_context("spawn"),
-                    initializer=_exit_with_parent, initargs=(os.getpid(),),
+                    max_workers=1,
+                    mp_context=multiprocessing.get_context("spawn"),
+                    initializer=_exit_with_parent,
+                    initargs=(os.getpid(),),
                 )
             return self._pool
 
@@ -366,7 +372,9 @@ class FitService:
 
     def _in_process(self, job: FitJob) -> FitProduct:
         try:
-            return self._executor().submit(self._compute, job.dataset, job.config, job.bounds).result()
+            return (
+                self._executor().submit(self._compute, job.dataset, job.config, job.bounds).result()
+            )
         except BrokenProcessPool:
             with self._cond:
                 pool, self._pool = self._pool, None
@@ -375,4 +383,13 @@ class FitService:
             raise
 
 
-__all__ = ["FitJob", "FitOutcome", "FitProduct", "FitService", "FloorDrawing", "barrier_points", "compute", "draw_model"]
+__all__ = [
+    "FitJob",
+    "FitOutcome",
+    "FitProduct",
+    "FitService",
+    "FloorDrawing",
+    "barrier_points",
+    "compute",
+    "draw_model",
+]

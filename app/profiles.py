@@ -144,7 +144,9 @@ class ProfileHub:
                 states = self.store.samples(run.id)[0]
                 views.append(RunView(number, run, "unused", float("nan"), np.asarray(states)))
                 continue
-            views.append(RunView(number, run, demo.label, float(demo.reward), np.asarray(demo.states)))
+            views.append(
+                RunView(number, run, demo.label, float(demo.reward), np.asarray(demo.states))
+            )
         with self._lock:
             view = self._worlds.setdefault(world, WorldView())
             view.runs = views
@@ -171,9 +173,20 @@ class ProfileHub:
 
     # -- changes --------------------------------------------------------------------------
 
-    def add_run(self, world: World, states: np.ndarray, controls: np.ndarray, *, outcome: str,
-                dt: float, clearance: float, session_id: int | None, assist: bool,
-                dynamics_params: dict[str, Any], metadata: dict[str, Any] | None = None) -> StoredRun:
+    def add_run(
+        self,
+        world: World,
+        states: np.ndarray,
+        controls: np.ndarray,
+        *,
+        outcome: str,
+        dt: float,
+        clearance: float,
+        session_id: int | None,
+        assist: bool,
+        dynamics_params: dict[str, Any],
+        metadata: dict[str, Any] | None = None,
+    ) -> StoredRun:
         """Store a finished run of the chair, refresh every tab and refit."""
         with self._write_lock:
             stored = self.store.add_run(
@@ -232,8 +245,10 @@ class ProfileHub:
                 "worlds need 'unicycle' runs (export one from this app, or use casl import for others)"
             )
         default = str((dataset.model_extra or {}).get("world") or world.name)
-        demos = [d if (d.model_extra or {}).get("world") else d.model_copy(update={"world": default})
-                 for d in dataset.demonstrations]
+        demos = [
+            d if (d.model_extra or {}).get("world") else d.model_copy(update={"world": default})
+            for d in dataset.demonstrations
+        ]
         if not demos:
             raise InvalidConfig("the dataset holds no runs; nothing was imported")
         with self._write_lock:
@@ -253,8 +268,13 @@ class ProfileHub:
                 f"example runs only fill an empty world; this profile has runs in {world.name!r}"
             )
         demos = [
-            d.model_copy(update={"id": f"example-{world.name}-{i + 1:02d}", "world": world.name,
-                                 "clearance": d.metadata.get("min_clearance")})
+            d.model_copy(
+                update={
+                    "id": f"example-{world.name}-{i + 1:02d}",
+                    "world": world.name,
+                    "clearance": d.metadata.get("min_clearance"),
+                }
+            )
             for i, d in enumerate(dataset.demonstrations)
         ]
         with self._write_lock:
@@ -289,22 +309,34 @@ class ProfileHub:
     def _stored_model(self, run_ids: set[int]) -> tuple[SafetyModel, str] | None:
         for stored in reversed(self.store.models()):
             if set(stored.run_ids) == run_ids:
-                return self.store.model(stored.id), f"{stored.n_samples or 0} samples, {stored.n_centers} centres"
+                return self.store.model(
+                    stored.id
+                ), f"{stored.n_samples or 0} samples, {stored.n_centers} centres"
         return None
 
     @staticmethod
     def _draw(model: SafetyModel, world: World, view: WorldView, dataset: Dataset) -> FitProduct:
         t0 = time.perf_counter()
         fitted = [r for r in view.runs if r.label != "unused"]
-        drawing = draw_model(model, world.bounds, [r.label for r in fitted], [r.reward for r in fitted],
-                             samples=barrier_points(model, [r.states for r in fitted]))
+        drawing = draw_model(
+            model,
+            world.bounds,
+            [r.label for r in fitted],
+            [r.reward for r in fitted],
+            samples=barrier_points(model, [r.states for r in fitted]),
+        )
         if any(r.failed for r in view.runs):  # credit of a stored model: what it puts in {h < 0}
             credit = credit_of(model, dataset)
-            drawing = replace(drawing, blamed=credit.points[credit.blamed], exonerated=credit.points[credit.exonerated])
+            drawing = replace(
+                drawing,
+                blamed=credit.points[credit.blamed],
+                exonerated=credit.points[credit.exonerated],
+            )
         return FitProduct(None, model, drawing, 0.0, time.perf_counter() - t0)
 
-    def request_fit(self, world: World,
-                    on_outcome: Callable[[FitOutcome], None] | None = None) -> None:
+    def request_fit(
+        self, world: World, on_outcome: Callable[[FitOutcome], None] | None = None
+    ) -> None:
         key = (self.id, world.name)
 
         def load() -> FitJob | None:
@@ -313,7 +345,9 @@ class ProfileHub:
                 return None
             names = {d.id for d in dataset.demonstrations}
             run_ids = tuple(r.id for r in self.store.runs(world.name) if r.name in names)
-            return FitJob(dataset, fit_config_for(dataset, world).config, world.bounds, context=run_ids)
+            return FitJob(
+                dataset, fit_config_for(dataset, world).config, world.bounds, context=run_ids
+            )
 
         def started() -> None:
             with self._lock:
@@ -329,8 +363,11 @@ class ProfileHub:
                 product = outcome.product
                 result = product.result
                 try:
-                    self.store.save_model(result if result is not None else product.model,
-                                          run_ids=outcome.job.context, world=world.name)
+                    self.store.save_model(
+                        result if result is not None else product.model,
+                        run_ids=outcome.job.context,
+                        world=world.name,
+                    )
                 except CaslError as exc:
                     log.warning("could not store the model of %s: %s", self.name, exc)
                 with self._lock:
@@ -339,13 +376,17 @@ class ProfileHub:
                     view.last_latency = outcome.latency
                     n_samples = result.n_samples if result is not None else 0
                     view.n_fits += 1
-                    view.status = (f"fit {view.n_fits} in {product.fit_time:.2f} s: {n_samples} "
-                                   f"samples, {result.n_centers if result else 0} centres")
+                    view.status = (
+                        f"fit {view.n_fits} in {product.fit_time:.2f} s: {n_samples} "
+                        f"samples, {result.n_centers if result else 0} centres"
+                    )
                 self._notify(world.name, "model")
             elif outcome.error is not None:
                 with self._lock:
                     view.error = outcome.error
-                    kept = "keeping the previous model" if view.product is not None else "no model yet"
+                    kept = (
+                        "keeping the previous model" if view.product is not None else "no model yet"
+                    )
                     view.status = f"fit failed: {outcome.error}; {kept}"
                 self._notify(world.name, "status")
             else:

@@ -44,7 +44,12 @@ OBSTACLE_HEIGHT = 0.45
 Z_HEAT, Z_CONTOUR, Z_CREDIT, Z_RUNS = 0.004, 0.02, 0.025, 0.035
 Z_ASSIST = 0.32  # above the chair's body, so the predicted paths show from above
 HALO_IDLE, HALO_ASSIST, HALO_CORRECTING, HALO_CRASH, HALO_GOAL = (
-    (120, 120, 120), (60, 150, 230), (245, 140, 20), (210, 30, 30), (40, 170, 70))
+    (120, 120, 120),
+    (60, 150, 230),
+    (245, 140, 20),
+    (210, 30, 30),
+    (40, 170, 70),
+)
 JOYSTICK_RADIUS = 0.6  # [m] full deflection of the drag joystick
 LEGEND_ROW = 0.42  # [m] between the rows of the legend below the floor
 # (kind, colour, words): the legend of every colour, line and dot drawn on the floor
@@ -53,7 +58,7 @@ LEGEND: tuple[tuple[str, tuple[int, int, int], str], ...] = (
     ("box", render.SAFE_DARK, "learned safe (h > 0)"),
     ("hatch", (0, 0, 0), "unexplored: no run within 2σ"),
     ("line", (20, 20, 20), "thick black: h = 0"),
-    ("line", (30, 80, 200), "blue: \"too close\" level"),
+    ("line", (30, 80, 200), 'blue: "too close" level'),
     ("ramp", (0, 0, 0), "runs: low → high reward"),
     ("line", render.FAILURE_COLOR, "thin black: a failed run"),
     ("dot", (220, 20, 60), "blamed moment"),
@@ -63,8 +68,10 @@ LEGEND: tuple[tuple[str, tuple[int, int, int], str], ...] = (
 
 def arrowhead(length: float, width: float) -> tuple[np.ndarray, np.ndarray]:
     """A flat triangle pointing along +x, its tip at ``x = length / 2``: ``(vertices, faces)``."""
-    vertices = np.array([[length / 2, 0.0, 0.0], [-length / 2, width / 2, 0.0],
-                         [-length / 2, -width / 2, 0.0]], dtype=np.float32)
+    vertices = np.array(
+        [[length / 2, 0.0, 0.0], [-length / 2, width / 2, 0.0], [-length / 2, -width / 2, 0.0]],
+        dtype=np.float32,
+    )
     return vertices, np.array([[0, 1, 2]], dtype=np.uint32)
 
 
@@ -89,19 +96,47 @@ class SceneView:
         self.scene.configure_environment_map(None)  # the default one stalls the first frames
         self.scene.configure_default_lights(enabled=True, cast_shadow=False)
         self.chair = self.scene.add_frame("/chair", show_axes=False, visible=False)
-        self.scene.add_cylinder("/chair/body", radius=radius, height=0.25, color=(235, 235, 228),
-                                position=(0.0, 0.0, 0.125), cast_shadow=False)
-        self.halo = self.scene.add_cylinder("/chair/halo", radius=radius + 0.07, height=0.02,
-                                            color=HALO_IDLE, position=(0.0, 0.0, 0.01),
-                                            cast_shadow=False)
-        self.scene.add_box("/chair/nose", color=(40, 40, 40), dimensions=(radius * 0.55, 0.1, 0.05),
-                           position=(radius * 0.3, 0.0, 0.27), cast_shadow=False)
+        self.scene.add_cylinder(
+            "/chair/body",
+            radius=radius,
+            height=0.25,
+            color=(235, 235, 228),
+            position=(0.0, 0.0, 0.125),
+            cast_shadow=False,
+        )
+        self.halo = self.scene.add_cylinder(
+            "/chair/halo",
+            radius=radius + 0.07,
+            height=0.02,
+            color=HALO_IDLE,
+            position=(0.0, 0.0, 0.01),
+            cast_shadow=False,
+        )
+        self.scene.add_box(
+            "/chair/nose",
+            color=(40, 40, 40),
+            dimensions=(radius * 0.55, 0.1, 0.05),
+            position=(radius * 0.3, 0.0, 0.27),
+            cast_shadow=False,
+        )
         tip, faces = arrowhead(radius * 0.6, radius * 0.9)  # the front: an arrowhead on the seat
-        self.scene.add_mesh_simple("/chair/front", tip, faces, color=(40, 40, 40), side="double",
-                                   position=(radius * 0.62, 0.0, 0.27), cast_shadow=False,
-                                   receive_shadow=False)
-        self.scene.add_icosphere("/chair/lookahead", radius=0.05, color=(40, 40, 40),
-                                 position=(lookahead, 0.0, 0.3), cast_shadow=False)
+        self.scene.add_mesh_simple(
+            "/chair/front",
+            tip,
+            faces,
+            color=(40, 40, 40),
+            side="double",
+            position=(radius * 0.62, 0.0, 0.27),
+            cast_shadow=False,
+            receive_shadow=False,
+        )
+        self.scene.add_icosphere(
+            "/chair/lookahead",
+            radius=0.05,
+            color=(40, 40, 40),
+            position=(lookahead, 0.0, 0.3),
+            cast_shadow=False,
+        )
         self._pose: tuple[float, float, float] | None = None
         self.camera_position: tuple[float, float, float] | None = None
         self.legend: list[viser.LabelHandle] = []  # the legend's words, on the floor plane
@@ -121,39 +156,90 @@ class SceneView:
         w, d = xmax - xmin, ymax - ymin
         cx, cy = (xmin + xmax) / 2, (ymin + ymax) / 2
         s = self.scene
-        s.add_box("/world/floor", color=(214, 214, 208), dimensions=(w, d, 0.02),
-                  position=(cx, cy, -0.011), cast_shadow=False)
+        s.add_box(
+            "/world/floor",
+            color=(214, 214, 208),
+            dimensions=(w, d, 0.02),
+            position=(cx, cy, -0.011),
+            cast_shadow=False,
+        )
         for i, ob in enumerate(world.obstacles):
             name = f"/world/obstacles/{i}"
             if isinstance(ob, Circle):
-                s.add_cylinder(name, radius=ob.radius, height=OBSTACLE_HEIGHT, color=(92, 96, 110),
-                               position=(*ob.center, OBSTACLE_HEIGHT / 2), cast_shadow=False)
+                s.add_cylinder(
+                    name,
+                    radius=ob.radius,
+                    height=OBSTACLE_HEIGHT,
+                    color=(92, 96, 110),
+                    position=(*ob.center, OBSTACLE_HEIGHT / 2),
+                    cast_shadow=False,
+                )
             else:
                 rect = ob.as_rectangle() if isinstance(ob, Wall) else ob
                 assert isinstance(rect, Rectangle)
-                s.add_box(name, color=(92, 96, 110), dimensions=(*rect.size, OBSTACLE_HEIGHT),
-                          wxyz=yaw_wxyz(rect.angle), position=(*rect.center, OBSTACLE_HEIGHT / 2),
-                          cast_shadow=False)
-        s.add_cylinder("/world/goal", radius=world.goal.radius, height=0.03, color=(60, 190, 90),
-                       opacity=0.75, position=(*world.goal.center, 0.05), cast_shadow=False)
+                s.add_box(
+                    name,
+                    color=(92, 96, 110),
+                    dimensions=(*rect.size, OBSTACLE_HEIGHT),
+                    wxyz=yaw_wxyz(rect.angle),
+                    position=(*rect.center, OBSTACLE_HEIGHT / 2),
+                    cast_shadow=False,
+                )
+        s.add_cylinder(
+            "/world/goal",
+            radius=world.goal.radius,
+            height=0.03,
+            color=(60, 190, 90),
+            opacity=0.75,
+            position=(*world.goal.center, 0.05),
+            cast_shadow=False,
+        )
         s.add_label("/world/goal/label", "Goal", position=(0.0, 0.0, 0.1))
         tip, faces = arrowhead(0.22, 0.24)
         for i, start in enumerate(world.starts):  # an arrow: where the chair starts, facing where
-            s.add_box(f"/world/starts/{i}", color=(120, 120, 120), dimensions=(0.4, 0.06, 0.01),
-                      wxyz=yaw_wxyz(start.heading), position=(start.x, start.y, 0.06),
-                      cast_shadow=False)
-            s.add_mesh_simple(f"/world/starts/{i}/head", tip, faces, color=(120, 120, 120),
-                              side="double", position=(0.3, 0.0, 0.0), cast_shadow=False,
-                              receive_shadow=False)
+            s.add_box(
+                f"/world/starts/{i}",
+                color=(120, 120, 120),
+                dimensions=(0.4, 0.06, 0.01),
+                wxyz=yaw_wxyz(start.heading),
+                position=(start.x, start.y, 0.06),
+                cast_shadow=False,
+            )
+            s.add_mesh_simple(
+                f"/world/starts/{i}/head",
+                tip,
+                faces,
+                color=(120, 120, 120),
+                side="double",
+                position=(0.3, 0.0, 0.0),
+                cast_shadow=False,
+                receive_shadow=False,
+            )
             s.add_label(f"/world/starts/{i}/label", str(i + 1), position=(-0.3, 0.0, 0.05))
         # The drag joystick: a puck beside the floor's lower-right corner.
         jx, jy = xmax + JOYSTICK_RADIUS + 0.5, ymin + JOYSTICK_RADIUS
-        self.joystick = s.add_cylinder("/joystick", radius=JOYSTICK_RADIUS, height=0.04,
-                                       color=(200, 205, 215), opacity=0.9, position=(jx, jy, 0.02),
-                                       cast_shadow=False)
-        self.knob = s.add_cylinder("/joystick/knob", radius=0.18, height=0.06, color=(70, 80, 100),
-                                   position=(0.0, 0.0, 0.05), cast_shadow=False)
-        s.add_label("/joystick/label", "drag to drive", position=(-JOYSTICK_RADIUS, -JOYSTICK_RADIUS - 0.15, 0.0))
+        self.joystick = s.add_cylinder(
+            "/joystick",
+            radius=JOYSTICK_RADIUS,
+            height=0.04,
+            color=(200, 205, 215),
+            opacity=0.9,
+            position=(jx, jy, 0.02),
+            cast_shadow=False,
+        )
+        self.knob = s.add_cylinder(
+            "/joystick/knob",
+            radius=0.18,
+            height=0.06,
+            color=(70, 80, 100),
+            position=(0.0, 0.0, 0.05),
+            cast_shadow=False,
+        )
+        s.add_label(
+            "/joystick/label",
+            "drag to drive",
+            position=(-JOYSTICK_RADIUS, -JOYSTICK_RADIUS - 0.15, 0.0),
+        )
         self.draw_legend(world)
         self.chair.visible = True
         self.frame_camera(world)
@@ -170,31 +256,74 @@ class SceneView:
             y = ymin - LEGEND_ROW * (0.8 + i // 3)
             name = f"/world/legend/{i}"
             if kind == "box":
-                s.add_box(name, color=color, dimensions=(0.32, 0.22, 0.01), position=(x, y, 0.0),
-                          cast_shadow=False)
+                s.add_box(
+                    name,
+                    color=color,
+                    dimensions=(0.32, 0.22, 0.01),
+                    position=(x, y, 0.0),
+                    cast_shadow=False,
+                )
             elif kind == "hatch":
-                s.add_image(name, render.shade_unexplored(np.full((16, 24, 3), 250, np.uint8),
-                                                          np.zeros((16, 24), bool), stripe=4),
-                            0.32, 0.22, format="png", position=(x, y, 0.0), cast_shadow=False,
-                            receive_shadow=False)
+                s.add_image(
+                    name,
+                    render.shade_unexplored(
+                        np.full((16, 24, 3), 250, np.uint8), np.zeros((16, 24), bool), stripe=4
+                    ),
+                    0.32,
+                    0.22,
+                    format="png",
+                    position=(x, y, 0.0),
+                    cast_shadow=False,
+                    receive_shadow=False,
+                )
             elif kind == "line":
-                s.add_box(name, color=color, dimensions=(0.36, 0.06, 0.01), position=(x, y, 0.0),
-                          cast_shadow=False)
+                s.add_box(
+                    name,
+                    color=color,
+                    dimensions=(0.36, 0.06, 0.01),
+                    position=(x, y, 0.0),
+                    cast_shadow=False,
+                )
             elif kind == "ramp":
                 ts = np.linspace(0.0, 1.0, 7)
                 colors = render.reward_colors(ts)
                 pts = np.column_stack([-0.18 + 0.36 * ts, np.zeros(7), np.zeros(7)])
                 seg = np.stack([pts[:-1], pts[1:]], axis=1).astype(np.float32)
-                s.add_line_segments(name, seg, np.stack([colors[:-1], colors[1:]], axis=1),
-                                    thickness=0.06, thickness_units="world", position=(x, y, 0.0))
+                s.add_line_segments(
+                    name,
+                    seg,
+                    np.stack([colors[:-1], colors[1:]], axis=1),
+                    thickness=0.06,
+                    thickness_units="world",
+                    position=(x, y, 0.0),
+                )
             else:  # a dot, ringed in grey so that a white one shows on a white page
-                s.add_cylinder(name, radius=0.11, height=0.01, color=(110, 110, 110),
-                               position=(x, y, 0.0), cast_shadow=False)
-                s.add_cylinder(f"{name}/dot", radius=0.08, height=0.012, color=color,
-                               position=(0.0, 0.0, 0.001), cast_shadow=False)
-            self.legend.append(s.add_label(f"/world/legend/words/{i}", text, position=(x + 0.25, y, 0.0),
-                                           font_size_mode="scene", font_scene_height=0.2,
-                                           anchor="center-left"))
+                s.add_cylinder(
+                    name,
+                    radius=0.11,
+                    height=0.01,
+                    color=(110, 110, 110),
+                    position=(x, y, 0.0),
+                    cast_shadow=False,
+                )
+                s.add_cylinder(
+                    f"{name}/dot",
+                    radius=0.08,
+                    height=0.012,
+                    color=color,
+                    position=(0.0, 0.0, 0.001),
+                    cast_shadow=False,
+                )
+            self.legend.append(
+                s.add_label(
+                    f"/world/legend/words/{i}",
+                    text,
+                    position=(x + 0.25, y, 0.0),
+                    font_size_mode="scene",
+                    font_scene_height=0.2,
+                    anchor="center-left",
+                )
+            )
 
     def frame_camera(self, world: World) -> None:
         """Look straight down on the whole floor (with the joystick on its right and the legend
@@ -203,8 +332,10 @@ class SceneView:
         xmax += 2 * JOYSTICK_RADIUS + 0.6
         ymin -= LEGEND_ROW * 3.4
         w, d = xmax - xmin, ymax - ymin
-        height = max(d * 1.15 / (2 * math.tan(math.radians(37.5))),
-                     w * 1.6 / (2 * math.tan(math.radians(47.0))))
+        height = max(
+            d * 1.15 / (2 * math.tan(math.radians(37.5))),
+            w * 1.6 / (2 * math.tan(math.radians(47.0))),
+        )
         cx = (xmin + xmax) / 2 + 0.17 * w
         cy = (ymin + ymax) / 2
         cam = self.client.camera
@@ -248,31 +379,57 @@ class SceneView:
             self.scene.remove_by_name(path)
 
     def _visible_for(self, path: str) -> bool:
-        return next((self.visible[layer] for layer, paths in _LAYER_NODES.items() if path in paths), True)
+        return next(
+            (self.visible[layer] for layer, paths in _LAYER_NODES.items() if path in paths), True
+        )
 
-    def _lines(self, path: str, segments: np.ndarray,
-               color: tuple[int, int, int] | np.ndarray, thickness: float) -> None:
+    def _lines(
+        self,
+        path: str,
+        segments: np.ndarray,
+        color: tuple[int, int, int] | np.ndarray,
+        thickness: float,
+    ) -> None:
         if len(segments) == 0:
             self._replace(path, None)
             return
-        node = self.scene.add_line_segments(path, segments, color, thickness=thickness,
-                                            thickness_units="world", visible=self._visible_for(path))
+        node = self.scene.add_line_segments(
+            path,
+            segments,
+            color,
+            thickness=thickness,
+            thickness_units="world",
+            visible=self._visible_for(path),
+        )
         self._replace(path, node)
 
-    def _points(self, path: str, points: np.ndarray, color: tuple[int, int, int], size: float) -> None:
+    def _points(
+        self, path: str, points: np.ndarray, color: tuple[int, int, int], size: float
+    ) -> None:
         if len(points) == 0:
             self._replace(path, None)
             return
         xyz = np.column_stack([points, np.full(len(points), Z_CREDIT)]).astype(np.float32)
-        node = self.scene.add_point_cloud(path, xyz, color, point_size=size, point_shape="circle",
-                                          precision="float32", visible=self._visible_for(path))
+        node = self.scene.add_point_cloud(
+            path,
+            xyz,
+            color,
+            point_size=size,
+            point_shape="circle",
+            precision="float32",
+            visible=self._visible_for(path),
+        )
         self._replace(path, node)
 
     def draw_model(self, drawing: FloorDrawing | None) -> None:
         """The heat map, contours and credit markers of a model (None: remove them)."""
         if drawing is None:
-            for paths in (_LAYER_NODES["heat"], _LAYER_NODES["zero"], _LAYER_NODES["levels"],
-                          _LAYER_NODES["credit"]):
+            for paths in (
+                _LAYER_NODES["heat"],
+                _LAYER_NODES["zero"],
+                _LAYER_NODES["levels"],
+                _LAYER_NODES["credit"],
+            ):
                 for path in paths:
                     self._replace(path, None)
             return
@@ -280,13 +437,24 @@ class SceneView:
         with self.client.atomic():
             # viser puts an image's row 0 at the plane's -y edge; the drawing's row 0 is +y.
             heat = self.scene.add_image(
-                "/safety/heat", np.ascontiguousarray(drawing.image[::-1]), xmax - xmin, ymax - ymin,
-                format="png", position=((xmin + xmax) / 2, (ymin + ymax) / 2, Z_HEAT),
-                cast_shadow=False, receive_shadow=False, visible=self.visible["heat"])
+                "/safety/heat",
+                np.ascontiguousarray(drawing.image[::-1]),
+                xmax - xmin,
+                ymax - ymin,
+                format="png",
+                position=((xmin + xmax) / 2, (ymin + ymax) / 2, Z_HEAT),
+                cast_shadow=False,
+                receive_shadow=False,
+                visible=self.visible["heat"],
+            )
             self._replace("/safety/heat", heat)
             self._lines("/safety/zero", render.lift(drawing.zero, Z_CONTOUR), (20, 20, 20), 0.07)
-            self._lines("/safety/comfort", render.lift(drawing.comfort, Z_CONTOUR), (30, 80, 200), 0.04)
-            self._lines("/safety/levels", render.lift(drawing.levels, Z_CONTOUR), (70, 110, 160), 0.018)
+            self._lines(
+                "/safety/comfort", render.lift(drawing.comfort, Z_CONTOUR), (30, 80, 200), 0.04
+            )
+            self._lines(
+                "/safety/levels", render.lift(drawing.levels, Z_CONTOUR), (70, 110, 160), 0.018
+            )
             self._points("/credit/blamed", drawing.blamed, (220, 20, 60), 0.09)
             self._points("/credit/exonerated", drawing.exonerated, (255, 255, 255), 0.07)
 
@@ -306,9 +474,13 @@ class SceneView:
             seg = render.polyline_segments(path, Z_RUNS)
             segments.append(seg)
             seg_colors.append(np.broadcast_to(color, (len(seg), 2, 3)))
-        self._lines("/runs/all", np.concatenate(segments), np.concatenate(seg_colors).astype(np.uint8), 0.03)
+        self._lines(
+            "/runs/all", np.concatenate(segments), np.concatenate(seg_colors).astype(np.uint8), 0.03
+        )
 
-    def draw_trail(self, points: np.ndarray | None, color: tuple[int, int, int] = (245, 140, 20)) -> None:
+    def draw_trail(
+        self, points: np.ndarray | None, color: tuple[int, int, int] = (245, 140, 20)
+    ) -> None:
         """The run being driven or replayed (None: remove it)."""
         if points is None or len(points) < 2:
             self._replace("/runs/live", None)
@@ -319,8 +491,10 @@ class SceneView:
     def draw_correction(self, asked: np.ndarray | None, applied: np.ndarray | None) -> None:
         """Where the chair would go in the next 1.5 s under the command asked (grey) and under
         the command the safety assist applies (orange); None removes them."""
-        for path, points, color in (("/assist/asked", asked, (110, 110, 110)),
-                                    ("/assist/applied", applied, (245, 140, 20))):
+        for path, points, color in (
+            ("/assist/asked", asked, (110, 110, 110)),
+            ("/assist/applied", applied, (245, 140, 20)),
+        ):
             if points is None or len(points) < 2:
                 self._replace(path, None)
             else:

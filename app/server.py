@@ -102,7 +102,9 @@ class CaslApp:
     def _lock_down(self) -> None:
         """No share button, and no share tunnel even if a client asks for one anyway."""
         self.server.gui.configure_theme(
-            show_share_button=False, show_logo=False, control_width="large",
+            show_share_button=False,
+            show_logo=False,
+            control_width="large",
             brand_color=(34, 130, 118),
         )
         refuse_share_tunnel(self.server)
@@ -123,8 +125,9 @@ class CaslApp:
             session.start()
         except Exception:
             log.exception("building tab %s failed", client.client_id)
-            session.notify("The app could not start this tab", "Reload the page to try again.",
-                           error=True)
+            session.notify(
+                "The app could not start this tab", "Reload the page to try again.", error=True
+            )
 
     def _disconnect(self, client: viser.ClientHandle) -> None:
         with self._lock:
@@ -146,11 +149,18 @@ class CaslApp:
     def new_token(self) -> str:
         return secrets.token_urlsafe(32)
 
-    def remember(self, token: str, hub: ProfileHub, world: str, storage_session: int | None) -> None:
+    def remember(
+        self, token: str, hub: ProfileHub, world: str, storage_session: int | None
+    ) -> None:
         with self._lock:
             old = self._tokens.get(token)
-            self._tokens[token] = _Resume(hub.id, world, storage_session, time.monotonic(),
-                                          old.note if old is not None else None)
+            self._tokens[token] = _Resume(
+                hub.id,
+                world,
+                storage_session,
+                time.monotonic(),
+                old.note if old is not None else None,
+            )
 
     def touch(self, token: str) -> None:
         with self._lock:
@@ -196,8 +206,11 @@ class CaslApp:
         now = time.monotonic()
         with self._lock:
             live = {s.token for s in self.sessions.values() if s.token}
-            stale = [(t, e) for t, e in self._tokens.items()
-                     if t not in live and now - e.last_seen > IDLE_SESSION_SECONDS]
+            stale = [
+                (t, e)
+                for t, e in self._tokens.items()
+                if t not in live and now - e.last_seen > IDLE_SESSION_SECONDS
+            ]
             expired = [t for t, e in self._tokens.items() if now - e.last_seen > RESUME_SECONDS]
             for t in expired:
                 self._tokens.pop(t, None)
@@ -286,8 +299,10 @@ def main(host: str = "127.0.0.1", port: int = 8080, db: str | Path | None = None
     try:
         app = CaslApp(host=host, port=port, db=db)
         try:
-            print(f"CASL is running at {app.url}  (database {app.store.path}; Ctrl-C stops it)",
-                  flush=True)
+            print(
+                f"CASL is running at {app.url}  (database {app.store.path}; Ctrl-C stops it)",
+                flush=True,
+            )
             while not stop.wait(0.5):
                 pass
             print("CASL is stopping", flush=True)

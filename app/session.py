@@ -18,7 +18,7 @@ from app.panels.drive import HOTKEYS
 from app.panels.login import DEFAULT_WORLD, RESUME_KEY, LoginPanel
 from app.panels.main import MainScreen
 from app.profiles import ProfileHub
-from app.runs import StoredVerdict, store_run
+from app.runs import StoredVerdict, hand_over
 from app.scene import HALO_IDLE, SceneView
 from app.tabstate import DT, EndedRun, Mode, TabState
 from app.ticks import TRAIL_EVERY, show_tick
@@ -61,7 +61,9 @@ class Session:
     def world(self) -> World | None:
         return self.state.world
 
-    def on_user(self, handle: Any, action: Callable[[Any], None], *, kind: str = "on_update") -> None:
+    def on_user(
+        self, handle: Any, action: Callable[[Any], None], *, kind: str = "on_update"
+    ) -> None:
         """Run ``action(value)`` when the *user* changes ``handle`` (viser also calls back when the
         server sets a value, with ``event.client`` None, which would loop)."""
 
@@ -75,9 +77,13 @@ class Session:
         """A notification (plain text in viser: no escaping needed, none done); errors and
         ``keep`` ones stay until closed."""
         try:
-            self.client.add_notification(title, body,
-                                         auto_close_seconds=None if error or keep else 6.0,
-                                         color="red" if error else None, with_close_button=True)
+            self.client.add_notification(
+                title,
+                body,
+                auto_close_seconds=None if error or keep else 6.0,
+                color="red" if error else None,
+                with_close_button=True,
+            )
         except Exception:  # the tab may be gone
             log.debug("notification to a closed tab dropped")
 
@@ -149,7 +155,9 @@ class Session:
             world = World.load(name)
             ended = self.state.change_world(world)
             self.save(ended, f"you changed the world to {name}")
-            if storage_session is None or self.storage_session is not None:  # a resumed tab keeps its own
+            if (
+                storage_session is None or self.storage_session is not None
+            ):  # a resumed tab keeps its own
                 self._end_storage_session()
                 storage_session = self.hub.store.start_session(world.name)
             self.storage_session = storage_session
@@ -192,22 +200,10 @@ class Session:
 
     def save(self, ended: EndedRun | None, because: str | None) -> None:
         """Hand a run that ended to the I/O thread (``because``: why it ended early)."""
-        if ended is None or self.hub is None:
-            return
-        self.drive.stop()
-        self.scene.draw_correction(None, None)
-        if not ended.moved:  # nothing to store: the tab is idle again at once
-            if because is not None:
-                self.notify("Run discarded", f"The run had not started moving when {because}.",
-                            keep=True)
-            self.run_stored(StoredVerdict(ended.world.name, "Nothing stored: the chair never moved."))
-            return
-        if because is not None:
-            self.notify("Run stored as stopped",
-                        f"The run being recorded was stored because {because}.", keep=True)
-        if self.screen is not None:
-            self.screen.drive.buttons_saving()
-        self.app.io.submit(store_run, self, ended, self.hub, self.storage_session)
+        if ended is not None and self.hub is not None:
+            self.drive.stop()
+            self.scene.draw_correction(None, None)
+            hand_over(self, ended, because, self.hub, self.storage_session)
 
     def run_stored(self, verdict: StoredVerdict) -> None:
         """On the I/O thread, after a run was stored (or was not): say so, free the buttons."""
@@ -222,7 +218,8 @@ class Session:
     # -- what the hub tells us ------------------------------------------------------------
 
     def profile_changed(self, world: str, what: str) -> None:
-        if self.state.is_(Mode.CLOSED) or self.world is None or world != self.world.name or self.hub is None:
+        here = self.world.name if self.world is not None else None
+        if self.state.is_(Mode.CLOSED) or self.hub is None or world != here:
             return
         view = self.hub.view(world)
         assert self.screen is not None
@@ -256,9 +253,8 @@ class Session:
         report = self.state.step(self.drive.command(), trail=k % TRAIL_EVERY == 0)
         if report is None:
             return
-        screen = self.screen
-        if show_tick(self.scene, screen.drive if screen else None, screen.replay if screen else None,
-                     report, k, self.state):
+        drive, replay = (self.screen.drive, self.screen.replay) if self.screen else (None, None)
+        if show_tick(self.scene, drive, replay, report, k, self.state):
             self.poses_sent += 1
         if report.ended is not None:
             self.save(report.ended, None)
@@ -273,8 +269,11 @@ class Session:
         if self.hub is not None:
             self.hub.unsubscribe(self.id)
         if discarded and self.token:
-            self.app.leave_note(self.token, "The run you were recording was discarded when the "
-                                "page closed or reloaded: nothing of it was stored.")
+            self.app.leave_note(
+                self.token,
+                "The run you were recording was discarded when the "
+                "page closed or reloaded: nothing of it was stored.",
+            )
 
     def _safely(self, action: Callable[[], None]) -> None:
         """Run a user action; library errors become a message, bugs are logged and reported."""

@@ -113,8 +113,13 @@ class AssistInfo:
 class TabState:
     """The state of one tab (see the module docstring). Thread-safe."""
 
-    def __init__(self, config: WheelchairConfig | None = None, *, dt: float = DT,
-                 time_limit: float = RUN_TIME_LIMIT):
+    def __init__(
+        self,
+        config: WheelchairConfig | None = None,
+        *,
+        dt: float = DT,
+        time_limit: float = RUN_TIME_LIMIT,
+    ):
         self.lock = threading.Lock()
         # Held (briefly, never with ``lock``) by whoever draws the run's live readouts and trail:
         # the tick draws a report only if no transition came since (``generation``), and a user
@@ -165,8 +170,17 @@ class TabState:
     def _end_run(self, reason: str) -> EndedRun:
         assert self.sim is not None and self.world is not None
         shared = self._shared.figures() if self._shared.steps else None
-        ended = EndedRun(self.sim, reason, self.world, self._assist_steps, self._corrected_steps,
-                         self._steps, self.start_index, self._moved, shared)
+        ended = EndedRun(
+            self.sim,
+            reason,
+            self.world,
+            self._assist_steps,
+            self._corrected_steps,
+            self._steps,
+            self.start_index,
+            self._moved,
+            shared,
+        )
         self._go(Mode.SAVING)
         return ended
 
@@ -282,8 +296,13 @@ class TabState:
 
     def assist_info(self) -> AssistInfo:
         with self.lock:
-            return AssistInfo(self._assist, self._filter_note, self._filter is not None,
-                              self._corrected_steps, self._assist_steps)
+            return AssistInfo(
+                self._assist,
+                self._filter_note,
+                self._filter is not None,
+                self._corrected_steps,
+                self._assist_steps,
+            )
 
     # -- replay ---------------------------------------------------------------------------
 
@@ -329,8 +348,7 @@ class TabState:
         speed, turn = command
         if not self._moved and speed == 0.0 and turn == 0.0:
             # the clock starts at the first command: standing still at the start is no part of it
-            return TickReport(Mode.RECORDING, pose=sim.state, waiting=True,
-                              clearance=sim.clearance)
+            return TickReport(Mode.RECORDING, pose=sim.state, waiting=True, clearance=sim.clearance)
         self._moved = True
         cfg = self.config
         v = speed * self.speed_fraction * (cfg.v_max if speed >= 0 else -cfg.v_min)
@@ -353,9 +371,16 @@ class TabState:
             ended = self._end_run("stopped")
             halo = "crash" if step.collided else "goal"
         path = sim.trajectory()[0] if trail or ended is not None else None
-        return TickReport(Mode.RECORDING, pose=step.state, halo=halo, trail=path, ended=ended,
-                          filter_result=self._last_filter if self._assist else None, t=sim.t,
-                          clearance=sim.clearance)
+        return TickReport(
+            Mode.RECORDING,
+            pose=step.state,
+            halo=halo,
+            trail=path,
+            ended=ended,
+            filter_result=self._last_filter if self._assist else None,
+            t=sim.t,
+            clearance=sim.clearance,
+        )
 
     def _play(self, states: np.ndarray, trail: bool) -> TickReport:
         index = int(self._replay_index)
@@ -363,13 +388,26 @@ class TabState:
         if index >= len(states):
             self._replay = None
             self._go(Mode.IDLE)
-            return TickReport(Mode.REPLAY, pose=states[-1], halo="replay", trail=states,
-                              t=duration, duration=duration, replay_finished=True,
-                              number=self.replay_number)
+            return TickReport(
+                Mode.REPLAY,
+                pose=states[-1],
+                halo="replay",
+                trail=states,
+                t=duration,
+                duration=duration,
+                replay_finished=True,
+                number=self.replay_number,
+            )
         self._replay_index += self._replay_step
-        return TickReport(Mode.REPLAY, pose=states[index], halo="replay",
-                          trail=states[: index + 1] if trail else None,
-                          t=index * self._replay_dt, duration=duration, number=self.replay_number)
+        return TickReport(
+            Mode.REPLAY,
+            pose=states[index],
+            halo="replay",
+            trail=states[: index + 1] if trail else None,
+            t=index * self._replay_dt,
+            duration=duration,
+            number=self.replay_number,
+        )
 
     # -- for the panels -------------------------------------------------------------------
 

@@ -11,8 +11,14 @@ from app.tabstate import Mode, TabState, TickReport
 
 POSE_EVERY = 2  # ticks between pose messages: 25 Hz
 TRAIL_EVERY = 10  # ticks between trail and readout updates: 5 Hz
-HALOS = {"idle": HALO_IDLE, "assist": HALO_ASSIST, "correcting": HALO_CORRECTING,
-         "crash": HALO_CRASH, "goal": HALO_GOAL, "replay": HALO_ASSIST}
+HALOS = {
+    "idle": HALO_IDLE,
+    "assist": HALO_ASSIST,
+    "correcting": HALO_CORRECTING,
+    "crash": HALO_CRASH,
+    "goal": HALO_GOAL,
+    "replay": HALO_ASSIST,
+}
 if TYPE_CHECKING:
     from app.panels.drive import DrivePanel
     from app.panels.replay import ReplayPanel
@@ -21,8 +27,14 @@ if TYPE_CHECKING:
 TRAIL_COLORS = {Mode.REPLAY: (130, 130, 230), Mode.RECORDING: (245, 140, 20)}
 
 
-def show_tick(scene: SceneView, drive: DrivePanel | None, replay: ReplayPanel | None, r: TickReport,
-              k: int, state: TabState) -> bool:
+def show_tick(
+    scene: SceneView,
+    drive: DrivePanel | None,
+    replay: ReplayPanel | None,
+    r: TickReport,
+    k: int,
+    state: TabState,
+) -> bool:
     """Draw ``r`` (tick number ``k``, staggered by tab); returns whether a pose was sent. The trail
     and the readouts are drawn only if no transition has come since the report was made."""
     final = r.ended is not None or r.replay_finished
@@ -41,8 +53,11 @@ def show_tick(scene: SceneView, drive: DrivePanel | None, replay: ReplayPanel | 
             replay.progress(r.t, r.duration, r.number, finished=r.replay_finished)
         elif r.mode is Mode.RECORDING and drive is not None:
             if r.ended is None:
-                drive.say(WAITING if r.waiting else
-                          f"Recording: {r.t:.1f} s, clearance {max(r.clearance, 0.0):.2f} m")
+                drive.say(
+                    WAITING
+                    if r.waiting
+                    else f"Recording: {r.t:.1f} s, clearance {max(r.clearance, 0.0):.2f} m"
+                )
             if r.filter_result is not None:
                 drive.show_assist(r.filter_result)
                 drive.show_correction(r.pose, r.filter_result)

@@ -47,9 +47,16 @@ from casl.drivers import scripted_dataset
 from casl.world import World
 
 CAMERA = {
-    "type": "ViewerCameraMessage", "wxyz": (1.0, 0.0, 0.0, 0.0), "position": (4.0, 4.0, 12.0),
-    "fov": 1.3, "near": 0.01, "far": 1000.0, "image_height": 860, "image_width": 1280,
-    "look_at": (4.0, 4.0, 0.0), "up_direction": (0.0, 1.0, 0.0),
+    "type": "ViewerCameraMessage",
+    "wxyz": (1.0, 0.0, 0.0, 0.0),
+    "position": (4.0, 4.0, 12.0),
+    "fov": 1.3,
+    "near": 0.01,
+    "far": 1000.0,
+    "image_height": 860,
+    "image_width": 1280,
+    "look_at": (4.0, 4.0, 0.0),
+    "up_direction": (0.0, 1.0, 0.0),
 }
 
 
@@ -84,15 +91,23 @@ class SimulatedTab(threading.Thread):
             now = time.monotonic()
             size = int.from_bytes(raw[:8], "little")
             compressed = int.from_bytes(raw[8:16], "little")
-            frame = msgspec.msgpack.decode(self._dz.decompress(raw[16:16 + compressed], max_output_size=size))
+            frame = msgspec.msgpack.decode(
+                self._dz.decompress(raw[16 : 16 + compressed], max_output_size=size)
+            )
             for m in frame["messages"]:
                 self._handle(m, now)
 
     def _handle(self, m: dict[str, Any], now: float) -> None:
         kind = m["type"]
         if kind == "LocalStorageGetItemRequestMessage":
-            self.send({"type": "LocalStorageGetItemResponseMessage", "value": None, "error": None,
-                       "request_uuid": m["request_uuid"]})
+            self.send(
+                {
+                    "type": "LocalStorageGetItemResponseMessage",
+                    "value": None,
+                    "error": None,
+                    "request_uuid": m["request_uuid"],
+                }
+            )
         elif kind == "SetPositionMessage" and m.get("name") == "/chair":
             with self._lock:
                 self.pose_times.append(now)
@@ -133,7 +148,9 @@ class SimulatedTab(threading.Thread):
         raise TimeoutError(f"no text containing {needle!r}")
 
     def set_value(self, label: str, value: Any) -> None:
-        self.send({"type": "GuiUpdateMessage", "uuid": self.uuid(label), "updates": {"value": value}})
+        self.send(
+            {"type": "GuiUpdateMessage", "uuid": self.uuid(label), "updates": {"value": value}}
+        )
 
     def click(self, label: str) -> None:
         self.set_value(label, True)
@@ -160,9 +177,14 @@ def refit_latency(app: CaslApp, ratings: int) -> list[float]:
     world = World.load("paper")
     app.store.create_profile("bench-rank")
     profile = app.store.open_profile("bench-rank")
-    profile.import_dataset(scripted_dataset(world, n_runs=20, seed=0).with_demonstrations(
-        [d.model_copy(update={"world": "paper", "id": f"r{i}"})
-         for i, d in enumerate(scripted_dataset(world, n_runs=20, seed=0).demonstrations)]))
+    profile.import_dataset(
+        scripted_dataset(world, n_runs=20, seed=0).with_demonstrations(
+            [
+                d.model_copy(update={"world": "paper", "id": f"r{i}"})
+                for i, d in enumerate(scripted_dataset(world, n_runs=20, seed=0).demonstrations)
+            ]
+        )
+    )
     tab = SimulatedTab(f"ws://127.0.0.1:{app.port}")
     tab.start()
     try:
@@ -177,7 +199,9 @@ def refit_latency(app: CaslApp, ratings: int) -> list[float]:
             t0 = time.monotonic()
             tab.set_value("Felt safety", str(1 + (i % 5)))
             deadline = t0 + 30
-            while (len(tab.heat_times) == before or hub.view("paper").n_fits == fits) and time.monotonic() < deadline:
+            while (
+                len(tab.heat_times) == before or hub.view("paper").n_fits == fits
+            ) and time.monotonic() < deadline:
                 time.sleep(0.005)
             out.append(tab.heat_times[-1] - t0 if len(tab.heat_times) > before else float("nan"))
             time.sleep(0.6)
@@ -262,17 +286,25 @@ def main() -> None:
     tick = result["tick"]
     hz = result["pose_hz"]
     good = [x for x in latencies if x == x]
-    print(f"idle server for {args.idle_seconds:.0f} s: {idle['rate_hz']:.1f} ticks/s (target 50), "
-          f"tick p95 {idle['p95_ms']:.2f} ms (target <= 10 ms), {idle['missed']:.0f} missed deadlines")
-    print(f"refit to floor, 20-run profile ({len(latencies)} rating changes): median "
-          f"{statistics.median(good):.2f} s, max {max(good):.2f} s  (target <= 1 s)")
-    print(f"{args.clients} tabs driving for {args.seconds:.0f} s: tick p50 {tick['p50_ms']:.2f} ms, "
-          f"p95 {tick['p95_ms']:.2f} ms, max {tick['max_ms']:.1f} ms (target p95 <= 10 ms); "
-          f"ticks start late by p95 {tick['late_p95_ms']:.1f} ms; {tick['rate_hz']:.1f} ticks/s, "
-          f"{tick['missed']:.0f} missed deadlines")
-    print(f"pose updates per tab while driving: min {min(hz):.1f} Hz, median "
-          f"{statistics.median(hz):.1f} Hz (target >= 15 Hz); {result['runs_stored']} runs stored, "
-          f"{result['fits']} background refits")
+    print(
+        f"idle server for {args.idle_seconds:.0f} s: {idle['rate_hz']:.1f} ticks/s (target 50), "
+        f"tick p95 {idle['p95_ms']:.2f} ms (target <= 10 ms), {idle['missed']:.0f} missed deadlines"
+    )
+    print(
+        f"refit to floor, 20-run profile ({len(latencies)} rating changes): median "
+        f"{statistics.median(good):.2f} s, max {max(good):.2f} s  (target <= 1 s)"
+    )
+    print(
+        f"{args.clients} tabs driving for {args.seconds:.0f} s: tick p50 {tick['p50_ms']:.2f} ms, "
+        f"p95 {tick['p95_ms']:.2f} ms, max {tick['max_ms']:.1f} ms (target p95 <= 10 ms); "
+        f"ticks start late by p95 {tick['late_p95_ms']:.1f} ms; {tick['rate_hz']:.1f} ticks/s, "
+        f"{tick['missed']:.0f} missed deadlines"
+    )
+    print(
+        f"pose updates per tab while driving: min {min(hz):.1f} Hz, median "
+        f"{statistics.median(hz):.1f} Hz (target >= 15 Hz); {result['runs_stored']} runs stored, "
+        f"{result['fits']} background refits"
+    )
 
 
 if __name__ == "__main__":

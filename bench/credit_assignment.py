@@ -106,7 +106,11 @@ def main() -> None:
         defaults = casl.fit_config_for(data).config
         for tag, config, grow in (
             ("footprint", defaults, 0.0),
-            ("look-ahead", defaults.model_copy(update={"barrier": "lookahead"}), chair.radius - chair.lookahead),
+            (
+                "look-ahead",
+                defaults.model_copy(update={"barrier": "lookahead"}),
+                chair.radius - chair.lookahead,
+            ),
         ):
 
             def clearance(points, world=world, grow=grow):

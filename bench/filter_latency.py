@@ -61,7 +61,9 @@ class CvxpyFilter:
         self.u = cp.Variable(2)
         w = np.sqrt(ours.weights)
         constraints = [self.c @ self.u >= self.d, self.u >= ours.u_min, self.u <= ours.u_max]
-        self.problem = cp.Problem(cp.Minimize(cp.sum_squares(cp.multiply(w, self.u - self.un))), constraints)
+        self.problem = cp.Problem(
+            cp.Minimize(cp.sum_squares(cp.multiply(w, self.u - self.un))), constraints
+        )
 
     def filter(self, x: np.ndarray, u_nominal: np.ndarray) -> np.ndarray | None:
         problem = self.ours.build(x, u_nominal)
@@ -90,7 +92,13 @@ def latency(model: SafetyModel, dataset: casl.Dataset, steps: int, baseline_step
     samples = np.concatenate([d.states for d in dataset.demonstrations])
     pick = samples[rng.integers(len(samples), size=steps)]
     r, phi = 0.3 * np.sqrt(rng.uniform(size=steps)), rng.uniform(0, 2 * math.pi, steps)
-    xs = np.column_stack([pick[:, 0] + r * np.cos(phi), pick[:, 1] + r * np.sin(phi), rng.uniform(-math.pi, math.pi, steps)])
+    xs = np.column_stack(
+        [
+            pick[:, 0] + r * np.cos(phi),
+            pick[:, 1] + r * np.sin(phi),
+            rng.uniform(-math.pi, math.pi, steps),
+        ]
+    )
     us = rng.uniform(ours.u_min, ours.u_max, (steps, 2))
     reference = CvxpyFilter(ours, len(model.points))
     time_steps(ours.filter, xs[:500], us[:500])  # warm-up
@@ -127,17 +135,24 @@ def short(report: EvaluationReport) -> dict:
         "time_ratio": f.time_to_goal_ratio,
     }
     if report.repeat is not None:
-        out["repeat"] = (report.repeat.unfiltered.repeat_collision_rate, report.repeat.filtered.repeat_collision_rate)
+        out["repeat"] = (
+            report.repeat.unfiltered.repeat_collision_rate,
+            report.repeat.filtered.repeat_collision_rate,
+        )
     return out
 
 
-def world_rows(name: str, seed: int, runs: int, episodes: int, steps: int, baseline_steps: int) -> dict:
+def world_rows(
+    name: str, seed: int, runs: int, episodes: int, steps: int, baseline_steps: int
+) -> dict:
     world = casl.World.load(name)
     dataset = casl.scripted_dataset(world, n_runs=runs, seed=seed)
     t0 = time.perf_counter()
     result = casl.fit(dataset)
     fit_s = time.perf_counter() - t0
-    lookahead = casl.fit(dataset, casl.fit_config_for(dataset, overrides={"barrier": "lookahead"}).config)
+    lookahead = casl.fit(
+        dataset, casl.fit_config_for(dataset, overrides={"barrier": "lookahead"}).config
+    )
     row = {
         "world": world.name,
         "seed": seed,
@@ -146,13 +161,19 @@ def world_rows(name: str, seed: int, runs: int, episodes: int, steps: int, basel
         "settings": casl.fit_config_for(dataset).describe(),
         "centres": result.n_centers,
         "fit_s": fit_s,
-        "contacts_blamed": float(np.mean(result.credit.contacts_blamed)) if result.credit.contact_h.size else None,
+        "contacts_blamed": float(np.mean(result.credit.contacts_blamed))
+        if result.credit.contact_h.size
+        else None,
         "latency": latency(result.model, dataset, steps, baseline_steps),
     }
     if episodes > 0:  # --episodes 0: the latency alone
         row["footprint"] = evaluate(result.model, world, episodes=episodes, seed=seed)
-        row["lookahead, former evaluation assist"] = evaluate(lookahead.model, world, episodes=episodes, seed=seed, filter_config=FORMER_EVALUATION)
-        row["lookahead, former app assist"] = evaluate(lookahead.model, world, episodes=episodes, seed=seed, **FORMER_APP)
+        row["lookahead, former evaluation assist"] = evaluate(
+            lookahead.model, world, episodes=episodes, seed=seed, filter_config=FORMER_EVALUATION
+        )
+        row["lookahead, former app assist"] = evaluate(
+            lookahead.model, world, episodes=episodes, seed=seed, **FORMER_APP
+        )
     return row
 
 
@@ -162,7 +183,16 @@ def pct(v: float | None) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--worlds", nargs="*", default=["paper", "doorway", "cluttered", str(Path(__file__).resolve().parents[1] / "tests/data/worlds/hallway.json")])
+    parser.add_argument(
+        "--worlds",
+        nargs="*",
+        default=[
+            "paper",
+            "doorway",
+            "cluttered",
+            str(Path(__file__).resolve().parents[1] / "tests/data/worlds/hallway.json"),
+        ],
+    )
     parser.add_argument("--runs", type=int, default=12)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--episodes", type=int, default=50)
@@ -171,26 +201,44 @@ def main() -> None:
     parser.add_argument("--json", help="also write the figures to this file")
     args = parser.parse_args()
     out = []
-    print(f"{args.runs} scripted runs per world and seed, {args.episodes} episodes per driver and condition")
+    print(
+        f"{args.runs} scripted runs per world and seed, {args.episodes} episodes per driver and condition"
+    )
     for name in args.worlds:
         for seed in args.seeds:
             row = world_rows(name, seed, args.runs, args.episodes, args.steps, args.baseline_steps)
             out.append(row)
-            print(f"\n{row['world']} seed {seed}: {row['runs']} runs ({row['failures']} crashes), {row['centres']} centres, "
-                  f"fit {row['fit_s']:.2f} s, contacts blamed {pct(row['contacts_blamed'])}; {row['settings']}")
-            print(f"  {'assist':38} {'collide w/o->with':>18} {'goal':>5} {'stuck':>6} {'repeat (reckless)':>18} {'repeat (repeat drv)':>20} {'agree':>6} {'corr.':>6} {'t/t0':>5}")
-            for key in [k for k in ("footprint", "lookahead, former evaluation assist", "lookahead, former app assist") if k in row]:
+            print(
+                f"\n{row['world']} seed {seed}: {row['runs']} runs ({row['failures']} crashes), {row['centres']} centres, "
+                f"fit {row['fit_s']:.2f} s, contacts blamed {pct(row['contacts_blamed'])}; {row['settings']}"
+            )
+            print(
+                f"  {'assist':38} {'collide w/o->with':>18} {'goal':>5} {'stuck':>6} {'repeat (reckless)':>18} {'repeat (repeat drv)':>20} {'agree':>6} {'corr.':>6} {'t/t0':>5}"
+            )
+            for key in [
+                k
+                for k in (
+                    "footprint",
+                    "lookahead, former evaluation assist",
+                    "lookahead, former app assist",
+                )
+                if k in row
+            ]:
                 s = short(row[key])
                 rep = s.get("repeat", (None, None))
                 agree = "-" if s["agreement"] is None else f"{s['agreement']:.2f}"
                 ratio = "-" if s["time_ratio"] is None else f"{s['time_ratio']:.2f}"
-                print(f"  {key:38} {pct(s['collisions'][0]):>8} -> {pct(s['collisions'][1]):>5} {pct(s['goal']):>5} {pct(s['timeout']):>6} "
-                      f"{pct(s['reckless_repeat'][0]):>8} -> {pct(s['reckless_repeat'][1]):>5} {pct(rep[0]):>9} -> {pct(rep[1]):>5}   "
-                      f"{agree:>6} {pct(s['corrected']):>6} {ratio:>5}")
+                print(
+                    f"  {key:38} {pct(s['collisions'][0]):>8} -> {pct(s['collisions'][1]):>5} {pct(s['goal']):>5} {pct(s['timeout']):>6} "
+                    f"{pct(s['reckless_repeat'][0]):>8} -> {pct(s['reckless_repeat'][1]):>5} {pct(rep[0]):>9} -> {pct(rep[1]):>5}   "
+                    f"{agree:>6} {pct(s['corrected']):>6} {ratio:>5}"
+                )
             lat = row["latency"]
-            print(f"  filter step at {lat['centres']} centres, {lat['barrier_points']} barrier points: median {lat['median_us']:.1f} us, "
-                  f"p99 {lat['p99_us']:.1f} us; cvxpy median {lat['cvxpy_median_us']:.0f} us ({lat['ratio_median']:.0f}x), "
-                  f"p99 {lat['cvxpy_p99_us']:.0f} us ({lat['ratio_p99']:.0f}x); max |du| vs cvxpy {lat['max_abs_diff_vs_cvxpy']:.1e}")
+            print(
+                f"  filter step at {lat['centres']} centres, {lat['barrier_points']} barrier points: median {lat['median_us']:.1f} us, "
+                f"p99 {lat['p99_us']:.1f} us; cvxpy median {lat['cvxpy_median_us']:.0f} us ({lat['ratio_median']:.0f}x), "
+                f"p99 {lat['cvxpy_p99_us']:.0f} us ({lat['ratio_p99']:.0f}x); max |du| vs cvxpy {lat['max_abs_diff_vs_cvxpy']:.1e}"
+            )
             limit = TARGETS.get(row["world"], (0.05, 0.9))
             checks = {
                 "contacts blamed 100 %": row["contacts_blamed"] in (None, 1.0),
@@ -204,10 +252,15 @@ def main() -> None:
                     f"collisions <= {limit[0]:.0%}": s["collisions"][1] <= limit[0],
                     f"goal >= {limit[1]:.0%}": s["goal"] >= limit[1],
                 }
-            print("  targets: " + ", ".join(f"{k} {'met' if v else 'NOT MET'}" for k, v in checks.items()))
+            print(
+                "  targets: "
+                + ", ".join(f"{k} {'met' if v else 'NOT MET'}" for k, v in checks.items())
+            )
     if args.json:
+
         def plain(v):
             return v.to_json_dict() if isinstance(v, EvaluationReport) else v
+
         with open(args.json, "w") as fh:
             json.dump([{k: plain(v) for k, v in r.items()} for r in out], fh, indent=1)
 

@@ -36,8 +36,10 @@ def _median_ms(fn, repeats: int) -> float:
 def _store_ms(path: Path, pair, repeats: int, power_safe: bool) -> float:
     with Store(path, power_safe=power_safe) as store:
         profile = store.open_profile(store.create_profile("bench-store").name)
-        return _median_ms(lambda: profile.add_run(pair, outcome="goal", dt=0.02, clearance=0.4,
-                                                  assist=True), repeats)
+        return _median_ms(
+            lambda: profile.add_run(pair, outcome="goal", dt=0.02, clearance=0.4, assist=True),
+            repeats,
+        )
 
 
 def main(repeats: int = 30, samples: int = 1000, runs: int = 50) -> None:
@@ -50,15 +52,23 @@ def main(repeats: int = 30, samples: int = 1000, runs: int = 50) -> None:
             load_profile = store.open_profile(store.create_profile("bench-load").name)
             session = load_profile.start_session("corridor")
             for i in range(runs):
-                load_profile.add_run((rng.normal(size=(samples, 3)), rng.normal(size=(samples, 2))),
-                                     outcome="collision" if i % 4 == 0 else "goal", dt=0.02,
-                                     session_id=session, clearance=float(rng.random()))
+                load_profile.add_run(
+                    (rng.normal(size=(samples, 3)), rng.normal(size=(samples, 2))),
+                    outcome="collision" if i % 4 == 0 else "goal",
+                    dt=0.02,
+                    session_id=session,
+                    clearance=float(rng.random()),
+                )
             load_ms = _median_ms(load_profile.dataset, repeats)
             list_ms = _median_ms(load_profile.runs, repeats)
             n = sum(len(d) for d in load_profile.dataset().demonstrations)
-    print(f"store one {samples}-sample run (synchronous=FULL, the default): {full_ms:7.2f} ms  (target <= 5 ms)")
+    print(
+        f"store one {samples}-sample run (synchronous=FULL, the default): {full_ms:7.2f} ms  (target <= 5 ms)"
+    )
     print(f"store one {samples}-sample run (power_safe=False, NORMAL):      {normal_ms:7.2f} ms")
-    print(f"load a profile of {runs} runs as a Dataset ({n} samples):  {load_ms:7.2f} ms  (target <= 50 ms)")
+    print(
+        f"load a profile of {runs} runs as a Dataset ({n} samples):  {load_ms:7.2f} ms  (target <= 50 ms)"
+    )
     print(f"list those {runs} runs (no samples):                        {list_ms:7.2f} ms")
 
 

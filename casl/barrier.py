@@ -60,13 +60,22 @@ class BarrierPoints:
             a.setflags(write=False)
             object.__setattr__(self, name, a)
         learned = np.asarray(self.learned, dtype=bool).reshape(-1)
-        rear = np.zeros(len(learned), bool) if self.rear is None else np.asarray(self.rear, dtype=bool).reshape(-1)
+        rear = (
+            np.zeros(len(learned), bool)
+            if self.rear is None
+            else np.asarray(self.rear, dtype=bool).reshape(-1)
+        )
         for flags in (learned, rear):
             flags.setflags(write=False)
         object.__setattr__(self, "learned", learned)
         object.__setattr__(self, "rear", rear)
-        if not (len(self.anchors) == len(self.rims) == len(learned) == len(rear) >= 1) or not learned.any():
-            raise ValueError("barrier points need one anchor, rim, learned and rear flag each, one learned at least")
+        if (
+            not (len(self.anchors) == len(self.rims) == len(learned) == len(rear) >= 1)
+            or not learned.any()
+        ):
+            raise ValueError(
+                "barrier points need one anchor, rim, learned and rear flag each, one learned at least"
+            )
         if not (np.all(np.isfinite(self.anchors)) and np.all(np.isfinite(self.rims))):
             raise ValueError("barrier points must be finite")
 
@@ -79,7 +88,9 @@ class BarrierPoints:
 
     @classmethod
     def lookahead(cls, dynamics: Unicycle) -> BarrierPoints:
-        return cls("lookahead", np.array([[dynamics.lookahead, 0.0]]), np.zeros((1, 2)), np.ones(1, bool))
+        return cls(
+            "lookahead", np.array([[dynamics.lookahead, 0.0]]), np.zeros((1, 2)), np.ones(1, bool)
+        )
 
     @classmethod
     def footprint(cls, dynamics: Unicycle, n: int = 8) -> BarrierPoints:
@@ -100,7 +111,9 @@ class BarrierPoints:
     def only_learned(self) -> BarrierPoints:
         """The points the fit reads."""
         m = self.learned
-        return BarrierPoints(self.kind, self.anchors[m], self.rims[m], m[m], np.zeros(int(m.sum()), bool))
+        return BarrierPoints(
+            self.kind, self.anchors[m], self.rims[m], m[m], np.zeros(int(m.sum()), bool)
+        )
 
     @property
     def rear_flags(self) -> NDArray[np.bool_]:
@@ -156,7 +169,13 @@ class BarrierPoints:
 
     @classmethod
     def from_json_dict(cls, data: dict[str, Any]) -> BarrierPoints:
-        return cls(data["kind"], np.array(data["anchors"], float), np.array(data["rims"], float), np.array(data["learned"], bool), np.array(data.get("rear", [False] * len(data["learned"])), bool))
+        return cls(
+            data["kind"],
+            np.array(data["anchors"], float),
+            np.array(data["rims"], float),
+            np.array(data["learned"], bool),
+            np.array(data.get("rear", [False] * len(data["learned"])), bool),
+        )
 
 
 __all__ = ["BarrierKind", "BarrierPoints"]

@@ -118,7 +118,10 @@ def plan_route(
         rows.append(a)
         cols.append(b)
         weights.append(_GRID * math.hypot(dx, dy) * 0.5 * (cost[a] + cost[b]))
-    graph = sp.csr_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))), shape=(nx * ny, nx * ny))
+    graph = sp.csr_matrix(
+        (np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))),
+        shape=(nx * ny, nx * ny),
+    )
 
     def nearest_allowed(p: Sequence[float]) -> int:
         d = np.where(allowed, np.hypot(cells[:, 0] - p[0], cells[:, 1] - p[1]), np.inf)
@@ -127,7 +130,9 @@ def plan_route(
     source, target = nearest_allowed(start), nearest_allowed(goal)
     dist, pred = dijkstra(graph, directed=False, indices=source, return_predecessors=True)
     if not np.isfinite(dist[target]):
-        raise InvalidConfig(f"world {world.name!r}: no route from {list(start)} to the goal with margin {margin:.2f} m")
+        raise InvalidConfig(
+            f"world {world.name!r}: no route from {list(start)} to the goal with margin {margin:.2f} m"
+        )
     chain = [target]
     while chain[-1] != source:
         chain.append(int(pred[chain[-1]]))
@@ -142,8 +147,12 @@ def _smooth(path: Array, *, step: float = 0.1, window: int = 11) -> Array:
         kernel = np.ones(window) / window
         ends = path[[0, -1]]
         for _ in range(2):
-            padded = np.vstack([np.repeat(path[:1], window // 2, 0), path, np.repeat(path[-1:], window // 2, 0)])
-            path = np.column_stack([np.convolve(padded[:, i], kernel, mode="valid") for i in range(2)])
+            padded = np.vstack(
+                [np.repeat(path[:1], window // 2, 0), path, np.repeat(path[-1:], window // 2, 0)]
+            )
+            path = np.column_stack(
+                [np.convolve(padded[:, i], kernel, mode="valid") for i in range(2)]
+            )
             path[[0, -1]] = ends
     s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
     stations = np.append(np.arange(0.0, s[-1], step), s[-1])
@@ -153,7 +162,9 @@ def _smooth(path: Array, *, step: float = 0.1, window: int = 11) -> Array:
 # ---- driving ---------------------------------------------------------------------------------
 
 
-def pursuit_command(state: Array, target: Array, speed: float, omega_max: float) -> tuple[float, float]:
+def pursuit_command(
+    state: Array, target: Array, speed: float, omega_max: float
+) -> tuple[float, float]:
     """Pure pursuit toward ``target``: the arc through it, slowed so the turn rate stays in bounds;
     turns on the spot when the target is behind."""
     x, y, th = state
@@ -183,7 +194,9 @@ def follow(sim: Simulator, path: Array, speed: float, *, swerve_at: float | None
             target = aim
         else:
             station = min(s[j] + _PURSUIT, s[-1])
-            target = np.array([np.interp(station, s, path[:, 0]), np.interp(station, s, path[:, 1])])
+            target = np.array(
+                [np.interp(station, s, path[:, 0]), np.interp(station, s, path[:, 1])]
+            )
         cap = speed if aim is not None else _SLOW[0] + _SLOW[1] * max(sim.clearance, 0.0)
         sim.step(pursuit_command(x, target, min(speed, cap), omega_max))
 
@@ -230,7 +243,15 @@ def scripted_runs(
     return runs
 
 
-def _one_run(sim: Simulator, world: World, style: Style, start_index: int, rng: np.random.Generator, *, run_id: str) -> Demonstration:
+def _one_run(
+    sim: Simulator,
+    world: World,
+    style: Style,
+    start_index: int,
+    rng: np.random.Generator,
+    *,
+    run_id: str,
+) -> Demonstration:
     params = STYLE_PARAMS[style]
     radius = sim.config.radius
     for attempt in range(20):
@@ -245,7 +266,15 @@ def _one_run(sim: Simulator, world: World, style: Style, start_index: int, rng: 
         margin = float(rng.uniform(*params.margin))
         speed = float(rng.uniform(*params.speed))
         bend = float(rng.uniform(0.0, 2.0))
-        route = plan_route(world, (pose.x, pose.y), world.goal.center, margin=margin, radius=radius, bend=bend, rng=rng)
+        route = plan_route(
+            world,
+            (pose.x, pose.y),
+            world.goal.center,
+            margin=margin,
+            radius=radius,
+            bend=bend,
+            rng=rng,
+        )
         tries: list[tuple[str, Array, float | None]] = [("route", route, None)]
         if params.crashes:  # not swerving at all, swerving too late, or looking away: in turn
             straight = _smooth(np.array([[pose.x, pose.y], world.goal.center]))
@@ -270,11 +299,18 @@ def _one_run(sim: Simulator, world: World, style: Style, start_index: int, rng: 
                 swerve=swerve,
                 attempt=attempt,
             )
-    raise InvalidConfig(f"world {world.name!r}: a {style} driver found no run from start {start_index} in 20 attempts")
+    raise InvalidConfig(
+        f"world {world.name!r}: a {style} driver found no run from start {start_index} in 20 attempts"
+    )
 
 
 def scripted_dataset(
-    world: World, *, n_runs: int = 12, seed: int = 0, styles: Sequence[Style] = STYLES, config: WheelchairConfig | None = None
+    world: World,
+    *,
+    n_runs: int = 12,
+    seed: int = 0,
+    styles: Sequence[Style] = STYLES,
+    config: WheelchairConfig | None = None,
 ) -> Dataset:
     """:func:`scripted_runs` as a unicycle ``casl.dataset/v1`` dataset (the chair's dynamics)."""
     cfg = config or WheelchairConfig()
@@ -291,4 +327,14 @@ def scripted_dataset(
     )
 
 
-__all__ = ["STYLES", "STYLE_PARAMS", "DriverStyle", "Style", "follow", "plan_route", "pursuit_command", "scripted_dataset", "scripted_runs"]
+__all__ = [
+    "STYLES",
+    "STYLE_PARAMS",
+    "DriverStyle",
+    "Style",
+    "follow",
+    "plan_route",
+    "pursuit_command",
+    "scripted_dataset",
+    "scripted_runs",
+]

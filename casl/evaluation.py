@@ -44,7 +44,9 @@ from casl.world import Pose, World
 REPEAT_RADIUS = 0.5  # [m] a collision this near a contact the assist was shown repeats it
 
 
-def reckless_command(state: Array, goal: Array, config: WheelchairConfig, *, gain: float = 3.0) -> Array:
+def reckless_command(
+    state: Array, goal: Array, config: WheelchairConfig, *, gain: float = 3.0
+) -> Array:
     """Full speed ahead, turning toward ``goal`` (proportional, saturated); on the spot if it is
     behind. Never slows for obstacles."""
     bearing = math.atan2(goal[1] - state[1], goal[0] - state[0])
@@ -54,7 +56,14 @@ def reckless_command(state: Array, goal: Array, config: WheelchairConfig, *, gai
     return np.array([v, omega])
 
 
-def random_starts(world: World, n: int, rng: np.random.Generator, *, radius: float = 0.35, start_jitter: float = 0.3) -> list[Pose]:
+def random_starts(
+    world: World,
+    n: int,
+    rng: np.random.Generator,
+    *,
+    radius: float = 0.35,
+    start_jitter: float = 0.3,
+) -> list[Pose]:
     """``n`` start poses: a random world start moved uniformly within ``start_jitter`` [m], facing
     the goal within about 0.15 rad; redrawn if the footprint would be within 5 cm of anything."""
     goal = np.asarray(world.goal.center)
@@ -84,11 +93,24 @@ def failures_of(model: SafetyModel) -> list[Failure]:
     out = []
     for f in shown:
         x, y, *rest = f["start"]
-        out.append(Failure(Pose(x=x, y=y, heading=rest[0] if rest else 0.0), (float(f["contact"][0]), float(f["contact"][1]))))
+        out.append(
+            Failure(
+                Pose(x=x, y=y, heading=rest[0] if rest else 0.0),
+                (float(f["contact"][0]), float(f["contact"][1])),
+            )
+        )
     return out
 
 
-def repeat_starts(world: World, failures: Sequence[Failure], n: int, rng: np.random.Generator, *, radius: float = 0.35, jitter: float = 0.1) -> list[tuple[Pose, Array]]:
+def repeat_starts(
+    world: World,
+    failures: Sequence[Failure],
+    n: int,
+    rng: np.random.Generator,
+    *,
+    radius: float = 0.35,
+    jitter: float = 0.1,
+) -> list[tuple[Pose, Array]]:
     """``n`` repeats of the failures, in turn: each failure's start moved within ``jitter`` [m],
     facing the place it crashed, with that place as the target."""
     out: list[tuple[Pose, Array]] = []
@@ -166,7 +188,10 @@ def run_episode(
         sim.step(u)
     contact = None if sim.contact is None else (float(sim.contact[0]), float(sim.contact[1]))
     repeat = bool(
-        contact is not None and shown is not None and len(shown) and np.min(np.hypot(*(np.asarray(shown) - contact).T)) <= REPEAT_RADIUS
+        contact is not None
+        and shown is not None
+        and len(shown)
+        and np.min(np.hypot(*(np.asarray(shown) - contact).T)) <= REPEAT_RADIUS
     )
     return EpisodeResult(
         start=start,
@@ -205,7 +230,9 @@ class ConditionSummary:
     time_to_goal_ratio: float | None = None  # mean assisted / unassisted time, same starts
 
     @classmethod
-    def of(cls, episodes: list[EpisodeResult], unassisted: list[EpisodeResult] | None = None) -> ConditionSummary:
+    def of(
+        cls, episodes: list[EpisodeResult], unassisted: list[EpisodeResult] | None = None
+    ) -> ConditionSummary:
         n = len(episodes)
         goal_times = [e.time for e in episodes if e.outcome == "goal"]
         latencies = np.concatenate([e.latencies for e in episodes]) if episodes else np.zeros(0)
@@ -216,7 +243,11 @@ class ConditionSummary:
         shared: SharedControlFigures = tally.figures()
         ratio = None
         if unassisted is not None:
-            pairs = [(a.time, b.time) for a, b in zip(episodes, unassisted, strict=True) if a.outcome == b.outcome == "goal"]
+            pairs = [
+                (a.time, b.time)
+                for a, b in zip(episodes, unassisted, strict=True)
+                if a.outcome == b.outcome == "goal"
+            ]
             ratio = float(np.mean([a / b for a, b in pairs])) if pairs else None
         return cls(
             filtered=bool(episodes and episodes[0].filtered),
@@ -298,7 +329,11 @@ class EvaluationReport:
                 ("min clearance (worst)", f"{a.min_clearance:.3f} m", f"{b.min_clearance:.3f} m"),
                 ("steps corrected", "-", pct(b.corrected_share)),
                 ("agreement", "-", num(b.agreement)),
-                ("mean |u - u_nominal|", f"{a.mean_intervention:.3f}", f"{b.mean_intervention:.3f}"),
+                (
+                    "mean |u - u_nominal|",
+                    f"{a.mean_intervention:.3f}",
+                    f"{b.mean_intervention:.3f}",
+                ),
                 ("infeasible steps", "-", pct(b.infeasible_rate)),
                 ("filter step (median)", "-", us(b.latency_median_us)),
                 ("filter step (p99)", "-", us(b.latency_p99_us)),
@@ -308,10 +343,17 @@ class EvaluationReport:
             f"{self.world}: seed {self.seed}; assist alpha {self.alpha:g}, level {self.level:g}, "
             f"weights {', '.join(f'{w:g}' for w in self.weights)}"
         )
-        sections = [(f"reckless driver, {self.episodes} episodes", rows(self.unfiltered, self.filtered))]
+        sections = [
+            (f"reckless driver, {self.episodes} episodes", rows(self.unfiltered, self.filtered))
+        ]
         if self.repeat is not None:
             r = self.repeat
-            sections.append((f"repeat driver, {r.episodes} episodes at {len(self.shown_contacts)} shown contacts", rows(r.unfiltered, r.filtered)[:4] + rows(r.unfiltered, r.filtered)[6:7]))
+            sections.append(
+                (
+                    f"repeat driver, {r.episodes} episodes at {len(self.shown_contacts)} shown contacts",
+                    rows(r.unfiltered, r.filtered)[:4] + rows(r.unfiltered, r.filtered)[6:7],
+                )
+            )
         width = max(len(name) for _, table in sections for name, _, _ in table)
         lines = [head]
         for title, table in sections:
@@ -346,7 +388,9 @@ def evaluate(
         raise InvalidConfig(f"seed must be a non-negative integer, got {seed}")
     cfg = config or WheelchairConfig()
     sim = Simulator(world, cfg, dt=dt, time_limit=time_limit)
-    safety_filter = SafetyFilter(model, sim.dynamics, config=filter_config, alpha=alpha, level=level, weights=weights)
+    safety_filter = SafetyFilter(
+        model, sim.dynamics, config=filter_config, alpha=alpha, level=level, weights=weights
+    )
     shown_failures = list(failures) if failures is not None else failures_of(model)
     shown = np.array([f.contact for f in shown_failures]).reshape(-1, 2)
     rng = np.random.default_rng(seed)
@@ -359,8 +403,13 @@ def evaluate(
         repeats = repeat_starts(world, shown_failures, n, rng, radius=cfg.radius)
         sim_repeat = Simulator(world, cfg, dt=dt, time_limit=min(time_limit, 20.0))
         a = [run_episode(sim_repeat, s, target=t, shown=shown) for s, t in repeats]
-        b = [run_episode(sim_repeat, s, target=t, safety_filter=safety_filter, shown=shown) for s, t in repeats]
-        repeat = DriverReport("repeat", len(repeats), ConditionSummary.of(a), ConditionSummary.of(b))
+        b = [
+            run_episode(sim_repeat, s, target=t, safety_filter=safety_filter, shown=shown)
+            for s, t in repeats
+        ]
+        repeat = DriverReport(
+            "repeat", len(repeats), ConditionSummary.of(a), ConditionSummary.of(b)
+        )
     return EvaluationReport(
         world=world.name,
         episodes=episodes,

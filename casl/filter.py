@@ -140,11 +140,17 @@ class SafetyFilter:
         self.config = cfg
         self.alpha = float(alpha)
         self.level = float(level)
-        self.u_min = dynamics.u_min.copy() if u_min is None else np.asarray(u_min, dtype=float).reshape(m)
-        self.u_max = dynamics.u_max.copy() if u_max is None else np.asarray(u_max, dtype=float).reshape(m)
+        self.u_min = (
+            dynamics.u_min.copy() if u_min is None else np.asarray(u_min, dtype=float).reshape(m)
+        )
+        self.u_max = (
+            dynamics.u_max.copy() if u_max is None else np.asarray(u_max, dtype=float).reshape(m)
+        )
         if np.any(self.u_min > self.u_max):
             raise InvalidConfig("u_min must not exceed u_max")
-        self.weights = np.asarray(cfg.weights(dynamics) if weights is None else weights, dtype=float).reshape(m)
+        self.weights = np.asarray(
+            cfg.weights(dynamics) if weights is None else weights, dtype=float
+        ).reshape(m)
         if not np.all(self.weights > 0):
             raise InvalidConfig("weights must be positive")
         if len(model.points) > 1 and m != 2:
@@ -161,11 +167,18 @@ class SafetyFilter:
         self._near = _Neighbourhoods(model, reach=reach)
 
     @classmethod
-    def from_config(cls, model: SafetyModel, config: FilterConfig, dynamics: ControlAffine | None = None) -> SafetyFilter:
+    def from_config(
+        cls, model: SafetyModel, config: FilterConfig, dynamics: ControlAffine | None = None
+    ) -> SafetyFilter:
         return cls(model, dynamics, config=config)
 
     def build(
-        self, x: ArrayLike, u_nominal: ArrayLike, *, u_min: ArrayLike | None = None, u_max: ArrayLike | None = None
+        self,
+        x: ArrayLike,
+        u_nominal: ArrayLike,
+        *,
+        u_min: ArrayLike | None = None,
+        u_max: ArrayLike | None = None,
     ) -> FilterProblem:
         """The QP of one step at state ``x`` ``(n,)`` for ``u_nominal`` ``(m,)``."""
         c, d, h = self._constraints(x)
@@ -181,7 +194,12 @@ class SafetyFilter:
         )
 
     def filter(
-        self, x: ArrayLike, u_nominal: ArrayLike, *, u_min: ArrayLike | None = None, u_max: ArrayLike | None = None
+        self,
+        x: ArrayLike,
+        u_nominal: ArrayLike,
+        *,
+        u_min: ArrayLike | None = None,
+        u_max: ArrayLike | None = None,
     ) -> FilterResult:
         """The safe input closest to ``u_nominal`` at state ``x`` (see the module docstring)."""
         c, d, h = self._constraints(x)
@@ -189,7 +207,9 @@ class SafetyFilter:
         nominal = np.asarray(u_nominal, dtype=float)
         if nominal.shape != self._u_shape:
             nominal = nominal.reshape(self._u_shape)
-        u, violation, active, feasible = _solve_rows(c, d, lo, hi, nominal, self._inverse_weights, self._sqrt_w)
+        u, violation, active, feasible = _solve_rows(
+            c, d, lo, hi, nominal, self._inverse_weights, self._sqrt_w
+        )
         return FilterResult(np.array(u), nominal, float(h.min()), active, feasible, violation)
 
     def barrier_condition(self, x: ArrayLike, u: ArrayLike) -> float:
@@ -259,10 +279,14 @@ class _HeadingSectors:
 
     def __init__(self, points: BarrierPoints):
         if np.any(points.anchors[:, 1] != 0):
-            raise InvalidConfig("the unicycle's barrier anchors must lie on its axis (forward only)")
+            raise InvalidConfig(
+                "the unicycle's barrier anchors must lie on its axis (forward only)"
+            )
         self._rims, self._ahead, self._rear = points.rims, points.anchors[:, 0], points.rear_flags
         angle = np.arctan2(self._rims[self._rear, 1], self._rims[self._rear, 0])
-        cuts = np.unique(np.round(np.concatenate([angle + np.pi / 2, angle - np.pi / 2]) % (2 * np.pi), 12))
+        cuts = np.unique(
+            np.round(np.concatenate([angle + np.pi / 2, angle - np.pi / 2]) % (2 * np.pi), 12)
+        )
         self._cuts = cuts.tolist()
         edges = [*self._cuts, (self._cuts[0] if self._cuts else 0.0) + 2 * np.pi]
         starts = [edges[-1] - 2 * np.pi, *self._cuts]  # interval i runs from starts[i] to edges[i]
@@ -270,7 +294,11 @@ class _HeadingSectors:
 
     def _table(self, th: float) -> tuple[Array, Array, NDArray[np.bool_]]:
         use = ~self._rear | (self._rims @ (math.cos(th), math.sin(th)) < 0.0)
-        return np.ascontiguousarray(self._rims[use]), np.ascontiguousarray(self._ahead[use]), self._rear[use].copy()
+        return (
+            np.ascontiguousarray(self._rims[use]),
+            np.ascontiguousarray(self._ahead[use]),
+            self._rear[use].copy(),
+        )
 
     def at(self, th: float) -> tuple[Array, Array, NDArray[np.bool_]]:
         """``(rims (K', 2), look-ahead distances (K',), rear (K',))`` of the points in use at
@@ -292,7 +320,9 @@ class _Neighbourhoods:
         centres, theta, widths = model.centers, model.theta, model.kernel_widths
         k = -0.5 / widths**2
         tw = theta / widths**2
-        self._all = self._pack(centres, k, np.vstack([theta, tw, tw * centres[:, 0], tw * centres[:, 1]]))
+        self._all = self._pack(
+            centres, k, np.vstack([theta, tw, tw * centres[:, 0], tw * centres[:, 1]])
+        )
         self._cell = max(self.CELL, float(widths.max()))
         self._lo = centres.min(axis=0) - reach - self.CUTOFF * widths.max()
         hi = centres.max(axis=0) + reach + self.CUTOFF * widths.max()
@@ -324,7 +354,9 @@ def _check_match(model: SafetyModel, dynamics: ControlAffine) -> None:
     """A model learned for other dynamics, another look-ahead or footprint is refused: its ``h``
     would be read at the wrong points."""
     if dynamics.name != model.dynamics:
-        raise InvalidConfig(f"the model was learned for {model.dynamics!r} dynamics, not {dynamics.name!r}")
+        raise InvalidConfig(
+            f"the model was learned for {model.dynamics!r} dynamics, not {dynamics.name!r}"
+        )
     if not isinstance(dynamics, Unicycle):
         return
     ahead = float(np.max(model.points.anchors[:, 0]))
@@ -332,7 +364,9 @@ def _check_match(model: SafetyModel, dynamics: ControlAffine) -> None:
         raise InvalidConfig(
             f"the model's h lives on a look-ahead point {ahead:g} m ahead; the dynamics use {dynamics.lookahead:g} m"
         )
-    if model.input == "footprint" and not math.isclose(model.points.radius, dynamics.radius, rel_tol=1e-6):
+    if model.input == "footprint" and not math.isclose(
+        model.points.radius, dynamics.radius, rel_tol=1e-6
+    ):
         raise InvalidConfig(
             f"the model keeps h >= 0 on a footprint of radius {model.points.radius:g} m; this chair's "
             f"footprint is {dynamics.radius:g} m"
@@ -370,7 +404,9 @@ def _solve_rows(
     return _solve_polygon(c[rows], d[rows], lo, hi, un, sqrt_w)
 
 
-def _solve_polygon(c: Array, d: Array, lo: Array, hi: Array, un: Array, sqrt_w: Array) -> tuple[list[float], float, bool, bool]:
+def _solve_polygon(
+    c: Array, d: Array, lo: Array, hi: Array, un: Array, sqrt_w: Array
+) -> tuple[list[float], float, bool, bool]:
     """Two inputs, several rows that bind (module docstring).
 
     The optimum has some set of constraints active. With one row and any box sides active, it is
@@ -415,7 +451,12 @@ def _solve_polygon(c: Array, d: Array, lo: Array, hi: Array, un: Array, sqrt_w: 
     # in distance to its line, is violated least.
     norms = [math.hypot(a0, a1) or 1.0 for a0, a1, _ in rows]
     pool = [*candidates, (l0, l1), (l0, h1), (h0, l1), (h0, h1)]
-    u = max(pool, key=lambda u: min((a0 * u[0] + a1 * u[1] - di) / n for (a0, a1, di), n in zip(rows, norms, strict=True)))
+    u = max(
+        pool,
+        key=lambda u: min(
+            (a0 * u[0] + a1 * u[1] - di) / n for (a0, a1, di), n in zip(rows, norms, strict=True)
+        ),
+    )
     return list(u), max(0.0, -worst(*u)), True, False
 
 
@@ -428,7 +469,9 @@ def _solve(
     g0 = sum(c[i] * u0[i] for i in range(m))
     if g0 >= d:
         return u0, g0, False, True
-    best = [hi[i] if c[i] > 0 else lo[i] if c[i] < 0 else min(max(0.0, lo[i]), hi[i]) for i in range(m)]
+    best = [
+        hi[i] if c[i] > 0 else lo[i] if c[i] < 0 else min(max(0.0, lo[i]), hi[i]) for i in range(m)
+    ]
     g_best = sum(c[i] * best[i] for i in range(m))
     if g_best < d:
         return best, g_best, True, False
@@ -482,7 +525,9 @@ def _solve2(
     lam_prev, phi_prev = 0.0, g
     for lam in breaks:
         a0, a1 = n0 + lam * e0, n1 + lam * e1
-        phi = c0 * (l0 if a0 < l0 else h0 if a0 > h0 else a0) + c1 * (l1 if a1 < l1 else h1 if a1 > h1 else a1)
+        phi = c0 * (l0 if a0 < l0 else h0 if a0 > h0 else a0) + c1 * (
+            l1 if a1 < l1 else h1 if a1 > h1 else a1
+        )
         if phi >= d:
             lam = lam_prev + (d - phi_prev) * (lam - lam_prev) / (phi - phi_prev)
             break

@@ -32,6 +32,7 @@ MODEL_FORMAT = "casl.model/v2"
 MODEL_FORMAT_V1 = "casl.model/v1"
 FORMULA = "h(p) = sum_i theta_i exp(-|p - c_i|^2 / (2 sigma_i^2)) + bias"
 
+
 @dataclass(frozen=True, eq=False)
 class SafetyModel:
     """An RBF safety value function ``h`` read at barrier points (see the module docstring).
@@ -57,10 +58,16 @@ class SafetyModel:
             raise InvalidModel(f"{centers.shape[0]} centers but {theta.shape[0]} theta values")
         if not (np.isfinite(self.sigma) and self.sigma > 0):
             raise InvalidModel(f"sigma must be a positive number, got {self.sigma}")
-        widths = np.full(len(theta), float(self.sigma)) if self.widths is None else np.asarray(self.widths, dtype=float).reshape(-1)
+        widths = (
+            np.full(len(theta), float(self.sigma))
+            if self.widths is None
+            else np.asarray(self.widths, dtype=float).reshape(-1)
+        )
         if widths.shape != theta.shape or not np.all(np.isfinite(widths) & (widths > 0)):
             raise InvalidModel(f"widths must be {len(theta)} positive numbers, one per centre")
-        if not (np.all(np.isfinite(centers)) and np.all(np.isfinite(theta)) and np.isfinite(self.bias)):
+        if not (
+            np.all(np.isfinite(centers)) and np.all(np.isfinite(theta)) and np.isfinite(self.bias)
+        ):
             raise InvalidModel("centers, theta and bias must be finite numbers")
         try:
             dyn = make_dynamics(self.dynamics, **self.dynamics_params)
@@ -122,7 +129,9 @@ class SafetyModel:
 
     def barrier_points(self, states: ArrayLike) -> Array:
         """Every barrier point of states ``(k, n)``: ``(k, K, 2)``."""
-        return self.points.points(self.dynamics_model(), np.atleast_2d(np.asarray(states, dtype=float)))
+        return self.points.points(
+            self.dynamics_model(), np.atleast_2d(np.asarray(states, dtype=float))
+        )
 
     def h_barrier(self, states: ArrayLike) -> Array:
         """``h`` at every barrier point of states ``(k, n)``: ``(k, K)``."""
@@ -164,7 +173,9 @@ class SafetyModel:
             raise InvalidModel("a casl model must be a JSON object")
         fmt = data.get("format")
         if fmt not in (MODEL_FORMAT, MODEL_FORMAT_V1):
-            raise InvalidModel(f"field 'format' must be {MODEL_FORMAT!r} (or {MODEL_FORMAT_V1!r}), got {fmt!r}")
+            raise InvalidModel(
+                f"field 'format' must be {MODEL_FORMAT!r} (or {MODEL_FORMAT_V1!r}), got {fmt!r}"
+            )
         schema = _ModelFileV2 if fmt == MODEL_FORMAT else _ModelFileV1
         try:
             doc = schema.model_validate(data)
@@ -173,7 +184,9 @@ class SafetyModel:
             where = ".".join(str(p) for p in err["loc"]) or "document"
             if err["type"] == "missing":
                 raise InvalidModel(f"missing field {where!r}") from None
-            raise InvalidModel(f"field {where!r}: {err['msg'].removeprefix('Value error, ')}") from None
+            raise InvalidModel(
+                f"field {where!r}: {err['msg'].removeprefix('Value error, ')}"
+            ) from None
         return doc.to_model({k: v for k, v in data.items() if k not in schema.model_fields})
 
 
@@ -195,7 +208,9 @@ class _ModelFileCommon(BaseModel):
     @model_validator(mode="after")
     def _shapes(self) -> _ModelFileCommon:
         if self.dynamics not in DYNAMICS:
-            raise ValueError(f"unknown dynamics {self.dynamics!r}; expected one of {sorted(DYNAMICS)}")
+            raise ValueError(
+                f"unknown dynamics {self.dynamics!r}; expected one of {sorted(DYNAMICS)}"
+            )
         if len(self.centers) != len(self.theta):
             raise ValueError(f"{len(self.centers)} centers but {len(self.theta)} theta values")
         return self
@@ -225,13 +240,19 @@ class _Barrier(BaseModel):
     @model_validator(mode="after")
     def _lengths(self) -> _Barrier:
         rear = self.rear if self.rear is not None else self.learned
-        if not len(self.anchors) == len(self.rims) == len(self.learned) == len(rear) or not any(self.learned):
-            raise ValueError("anchors, rims, learned and rear must have one entry per point, one learned at least")
+        if not len(self.anchors) == len(self.rims) == len(self.learned) == len(rear) or not any(
+            self.learned
+        ):
+            raise ValueError(
+                "anchors, rims, learned and rear must have one entry per point, one learned at least"
+            )
         return self
 
     def points(self) -> BarrierPoints:
         rear = None if self.rear is None else np.array(self.rear)
-        return BarrierPoints(self.kind, np.array(self.anchors), np.array(self.rims), np.array(self.learned), rear)
+        return BarrierPoints(
+            self.kind, np.array(self.anchors), np.array(self.rims), np.array(self.learned), rear
+        )
 
 
 class _ModelFileV2(_ModelFileCommon):
@@ -256,7 +277,13 @@ class _ModelFileV2(_ModelFileCommon):
         return _build(self, dict(self.dynamics_params), self.widths, self.barrier, info)
 
 
-def _build(doc: _ModelFileCommon, params: dict[str, Any], widths: list[float] | None, barrier: _Barrier | None, info: dict[str, Any]) -> SafetyModel:
+def _build(
+    doc: _ModelFileCommon,
+    params: dict[str, Any],
+    widths: list[float] | None,
+    barrier: _Barrier | None,
+    info: dict[str, Any],
+) -> SafetyModel:
     return SafetyModel(
         sigma=doc.sigma,
         centers=np.array(doc.centers, dtype=float).reshape(-1, 2),

@@ -44,14 +44,18 @@ FAILURE_COLOR = (25, 25, 25)
 _REWARD_RAMP = ((236, 132, 24), (150, 62, 176), (32, 92, 224))  # low -> high reward
 
 
-def floor_grid(bounds: Sequence[float], resolution: float, *, max_cells: int = 250_000) -> tuple[Array, Array]:
+def floor_grid(
+    bounds: Sequence[float], resolution: float, *, max_cells: int = 250_000
+) -> tuple[Array, Array]:
     """Cell-centre coordinates ``(xs (nx,), ys (ny,))`` covering ``bounds`` every ``resolution`` m.
 
     The step grows if the grid would exceed ``max_cells`` cells, so a large floor stays cheap.
     """
     xmin, xmax, ymin, ymax = (float(b) for b in bounds)
     if not (xmin < xmax and ymin < ymax):
-        raise InvalidConfig("bounds must be (xmin, xmax, ymin, ymax) with xmin < xmax and ymin < ymax")
+        raise InvalidConfig(
+            "bounds must be (xmin, xmax, ymin, ymax) with xmin < xmax and ymin < ymax"
+        )
     if not resolution > 0:
         raise InvalidConfig(f"resolution must be positive, got {resolution}")
     width, depth = xmax - xmin, ymax - ymin
@@ -80,7 +84,12 @@ def evaluate_grid(
 
 
 def rbf_grid(
-    centers: ArrayLike, theta: ArrayLike, sigma: float | ArrayLike, bias: float, xs: ArrayLike, ys: ArrayLike
+    centers: ArrayLike,
+    theta: ArrayLike,
+    sigma: float | ArrayLike,
+    bias: float,
+    xs: ArrayLike,
+    ys: ArrayLike,
 ) -> Array:
     """:func:`evaluate_grid` of the RBF model ``h(p) = sum_c theta_c exp(-|p - c|^2 / (2 sigma^2))
     + bias`` (:class:`casl.SafetyModel`), exactly and fast: the Gaussian separates in ``x`` and
@@ -148,7 +157,9 @@ def contour_segments(H: ArrayLike, xs: ArrayLike, ys: ArrayLike, level: float = 
     xs = np.asarray(xs, dtype=float).reshape(-1)
     ys = np.asarray(ys, dtype=float).reshape(-1)
     if H.shape != (len(ys), len(xs)):
-        raise InvalidConfig(f"H has shape {H.shape}, expected (len(ys), len(xs)) = {(len(ys), len(xs))}")
+        raise InvalidConfig(
+            f"H has shape {H.shape}, expected (len(ys), len(xs)) = {(len(ys), len(xs))}"
+        )
     if H.shape[0] < 2 or H.shape[1] < 2:
         return np.zeros((0, 2, 2))
     generator = contour_generator(
@@ -194,13 +205,17 @@ def user_levels(
     return SafetyLevels(comfort=comfort, levels=tuple(distinct))
 
 
-def reward_colors(rewards: ArrayLike, *, low: float | None = None, high: float | None = None) -> Image:
+def reward_colors(
+    rewards: ArrayLike, *, low: float | None = None, high: float | None = None
+) -> Image:
     """RGB ``uint8`` colours ``(n, 3)`` of runs by reward: failures (``< 0``) near black, successes
     along orange -> purple -> blue from ``low`` to ``high`` (default: their own range)."""
     r = np.asarray(rewards, dtype=float).reshape(-1)
     ok = r >= 0
     lo = float(np.min(r[ok])) if low is None and np.any(ok) else (low if low is not None else 0.0)
-    hi = float(np.max(r[ok])) if high is None and np.any(ok) else (high if high is not None else 1.0)
+    hi = (
+        float(np.max(r[ok])) if high is None and np.any(ok) else (high if high is not None else 1.0)
+    )
     t = np.clip((r - lo) / (hi - lo), 0.0, 1.0) if hi > lo else np.full(r.shape, 1.0)
     ramp = np.asarray(_REWARD_RAMP, dtype=float)
     scaled = t * (len(ramp) - 1)
@@ -235,11 +250,15 @@ def polyline_segments(points: ArrayLike, z: float = 0.0) -> NDArray[np.float32]:
     return np.stack([xyz[:-1], xyz[1:]], axis=1).astype(np.float32)
 
 
-UNEXPLORED_SIGMAS = 2.0  # a floor point farther than this many sigma from every sample is unexplored
+UNEXPLORED_SIGMAS = (
+    2.0  # a floor point farther than this many sigma from every sample is unexplored
+)
 UNEXPLORED_GREY = (178, 178, 174)
 
 
-def explored_mask(xs: ArrayLike, ys: ArrayLike, points: ArrayLike, radius: float) -> NDArray[np.bool_]:
+def explored_mask(
+    xs: ArrayLike, ys: ArrayLike, points: ArrayLike, radius: float
+) -> NDArray[np.bool_]:
     """``E (ny, nx)``: True where the grid point ``(xs[j], ys[i])`` lies within ``radius`` [m] of at
     least one of ``points (k, 2)`` (the samples the model was fitted to). Elsewhere no run
     has been near, and ``h`` there is the model's guess for empty space, not something learned:

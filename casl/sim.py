@@ -120,7 +120,9 @@ class Simulator:
         heading)``, at rest and at ``t = 0``; returns the state."""
         if isinstance(start, int | np.integer):
             if not 0 <= start < len(self.world.starts):
-                raise InvalidConfig(f"start {start} does not exist; {self.world.name} has {len(self.world.starts)}")
+                raise InvalidConfig(
+                    f"start {start} does not exist; {self.world.name} has {len(self.world.starts)}"
+                )
             x = self.world.starts[int(start)].as_array()
         elif isinstance(start, Pose):
             x = start.as_array()
@@ -194,7 +196,9 @@ class Simulator:
     def step(self, u_command: ArrayLike) -> StepResult:
         """Apply ``u_command = (v, omega)`` for one step ``dt`` (see the module docstring)."""
         if self.done:
-            raise SimulationDone(f"the run is over ({self._outcome or 'time limit'}); call reset() to drive again")
+            raise SimulationDone(
+                f"the run is over ({self._outcome or 'time limit'}); call reset() to drive again"
+            )
         command = np.asarray(u_command, dtype=float).reshape(2)
         if not np.all(np.isfinite(command)):
             raise InvalidConfig(f"u_command must be finite, got {command.tolist()}")
@@ -261,7 +265,9 @@ class Simulator:
         """Fraction of the step at the first contact (1.0 if none); the pose there is not inside."""
         n = max(2, math.ceil(length / _SCAN) + 1)
         s = np.linspace(0.0, 1.0, n + 1)[1:]
-        poses = self.dynamics.step(np.broadcast_to(x0, (n, 3)), np.broadcast_to(u, (n, 2)), s * self.dt)
+        poses = self.dynamics.step(
+            np.broadcast_to(x0, (n, 3)), np.broadcast_to(u, (n, 2)), s * self.dt
+        )
         inside = np.flatnonzero(self._footprint_clearance(poses[:, :2]) < 0)
         if len(inside) == 0:
             return 1.0
@@ -303,7 +309,9 @@ class Simulator:
         """
         states, controls = self.trajectory()
         if len(states) < 2:
-            raise InvalidDemonstration("drive at least one step before saving the run", demonstration=id, field="states")
+            raise InvalidDemonstration(
+                "drive at least one step before saving the run", demonstration=id, field="states"
+            )
         failed = self._outcome == "collision"
         if reward is None:
             rule = clearance_reward(self._min_clearance, failed)

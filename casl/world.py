@@ -169,7 +169,9 @@ class World(BaseModel):
             FitConfig(**value)
         except ValidationError as exc:
             err = first_error(exc)
-            raise ValueError(f"{err.where}: {err.message} (keys are casl.FitConfig fields)") from None
+            raise ValueError(
+                f"{err.where}: {err.message} (keys are casl.FitConfig fields)"
+            ) from None
         return value
 
     def model_post_init(self, context: Any, /) -> None:

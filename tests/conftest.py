@@ -27,9 +27,13 @@ def paper_fit(paper_data: casl.Dataset) -> casl.FitResult:
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:
-    parser.addoption("--screenshots", metavar="DIR", default=None,
-                     help="keep the UI tests' screenshots in DIR (default: $CASL_SCREENSHOTS, else "
-                          "each test's temporary folder)")
+    parser.addoption(
+        "--screenshots",
+        metavar="DIR",
+        default=None,
+        help="keep the UI tests' screenshots in DIR (default: $CASL_SCREENSHOTS, else "
+        "each test's temporary folder)",
+    )
 
 
 # CI draws the same hypothesis examples on every run (``CI=true``), so a submission's result

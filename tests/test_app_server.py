@@ -114,8 +114,10 @@ def test_casl_serve_is_the_apps_command_and_parses_its_options():
 
 
 def test_the_library_and_its_cli_do_not_import_viser():
-    code = ("import sys, casl; assert 'app' not in sys.modules; import casl.cli; "
-            "casl.cli.build_parser(); sys.exit(1 if 'viser' in sys.modules else 0)")
+    code = (
+        "import sys, casl; assert 'app' not in sys.modules; import casl.cli; "
+        "casl.cli.build_parser(); sys.exit(1 if 'viser' in sys.modules else 0)"
+    )
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
 
 
@@ -130,8 +132,9 @@ def test_no_library_module_imports_the_app():
 
 
 def test_python_m_app_help():
-    out = subprocess.run([sys.executable, "-m", "app", "--help"], capture_output=True, text=True,
-                         check=True).stdout
+    out = subprocess.run(
+        [sys.executable, "-m", "app", "--help"], capture_output=True, text=True, check=True
+    ).stdout
     assert "--host" in out and "--port" in out and "--db" in out
 
 

@@ -17,7 +17,11 @@ def test_a_panel_neither_imports_the_session_nor_touches_private_state(path: Pat
     for node in ast.walk(tree):
         if isinstance(node, ast.ImportFrom):
             assert node.module != "app.session", f"{path.name} imports app.session"
-        if isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__"):
+        if (
+            isinstance(node, ast.Attribute)
+            and node.attr.startswith("_")
+            and not node.attr.startswith("__")
+        ):
             owner = ast.unparse(node.value)
             assert owner == "self", f"{path.name} reaches into {owner}.{node.attr}"
 
@@ -41,7 +45,11 @@ def test_the_apps_assist_is_safety_filter_of_the_model():
     import casl
     from casl.sim import WheelchairConfig
 
-    calls = [m for p in APP.rglob("*.py") for m in re.findall(r"SafetyFilter\(([^)]*\))?\)", p.read_text())]
+    calls = [
+        m
+        for p in APP.rglob("*.py")
+        for m in re.findall(r"SafetyFilter\(([^)]*\))?\)", p.read_text())
+    ]
     assert calls == ["product.model, self.config.dynamics()"]
     dataset = casl.scripted_dataset(casl.World.load("paper"), n_runs=4, seed=0)
     model = casl.fit(dataset).model
@@ -49,6 +57,9 @@ def test_the_apps_assist_is_safety_filter_of_the_model():
     library = casl.SafetyFilter(model)
     assert (app_filter.alpha, app_filter.level) == (library.alpha, library.level)
     assert app_filter.weights.tolist() == library.weights.tolist()
-    assert app_filter.u_min.tolist() == library.u_min.tolist() and app_filter.u_max.tolist() == library.u_max.tolist()
+    assert (
+        app_filter.u_min.tolist() == library.u_min.tolist()
+        and app_filter.u_max.tolist() == library.u_max.tolist()
+    )
     x, u = [2.0, 1.5, 0.7], [1.2, 0.4]
     assert app_filter.filter(x, u).u.tolist() == library.filter(x, u).u.tolist()

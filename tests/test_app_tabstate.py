@@ -71,7 +71,9 @@ def test_discard_goes_back_to_idle_and_keeps_nothing(state: TabState):
     assert not state.discard_run()
 
 
-def test_a_world_change_while_recording_hands_the_run_back_and_leaves_the_tab_saving(state: TabState):
+def test_a_world_change_while_recording_hands_the_run_back_and_leaves_the_tab_saving(
+    state: TabState,
+):
     recording(state)
     ended = state.change_world(DOORWAY)
     assert ended is not None and ended.world is PAPER and ended.steps == 20
@@ -89,7 +91,9 @@ def test_a_world_change_while_saving_does_not_let_a_new_run_start(state: TabStat
     assert state.saved() and state.start_run() is None
 
 
-def test_logout_while_recording_hands_the_run_back_and_a_late_save_leaves_login_alone(state: TabState):
+def test_logout_while_recording_hands_the_run_back_and_a_late_save_leaves_login_alone(
+    state: TabState,
+):
     recording(state)
     ended = state.logout()
     assert ended is not None and state.mode is Mode.LOGIN and state.world is None

@@ -73,7 +73,9 @@ def test_fit_says_which_settings_it_used_and_takes_the_worlds(tmp_path, capsys):
     assert main(["fit", str(data), "-o", str(model)]) == 0
     settings = capsys.readouterr().out.splitlines()[0]
     assert settings.startswith("settings: ") and "sigma=0.3 (world paper)" in settings
-    assert casl.load_model(model).info["fit"]["config"] == casl.fit_config_for(casl.load_dataset(data)).config.model_dump(mode="json")
+    assert casl.load_model(model).info["fit"]["config"] == casl.fit_config_for(
+        casl.load_dataset(data)
+    ).config.model_dump(mode="json")
     assert main(["fit", str(data), "-o", str(model), "--sigma", "0.4", "--world", "doorway"]) == 0
     settings = capsys.readouterr().out.splitlines()[0]
     assert "sigma=0.4 (option)" in settings and "(world doorway)" in settings
@@ -101,4 +103,9 @@ def test_a_dataset_with_an_unknown_dynamics_parameter_is_one_line(tmp_path, caps
     data.write_text(json.dumps(doc))
     assert main(["fit", str(data), "-o", str(tmp_path / "m.json")]) == 2
     err = capsys.readouterr().err
-    assert "wheel_base" in err and "lookahead" in err and err.count("\n") == 1 and "Traceback" not in err
+    assert (
+        "wheel_base" in err
+        and "lookahead" in err
+        and err.count("\n") == 1
+        and "Traceback" not in err
+    )

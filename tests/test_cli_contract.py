@@ -19,12 +19,25 @@ import pytest
 CASL = [sys.executable, "-m", "casl"]
 
 
-def casl(*argv: str, cwd: Path | None = None, stdin: str = "", env: dict[str, str] | None = None,
-         timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
+def casl(
+    *argv: str,
+    cwd: Path | None = None,
+    stdin: str = "",
+    env: dict[str, str] | None = None,
+    timeout: float = 60.0,
+) -> subprocess.CompletedProcess[str]:
     full_env = {k: v for k, v in os.environ.items() if k not in ("CASL_PIN", "CASL_DB")}
     full_env.update(env or {})
-    return subprocess.run([*CASL, *argv], cwd=cwd, input=stdin, capture_output=True, text=True,
-                          env=full_env, timeout=timeout, check=False)
+    return subprocess.run(
+        [*CASL, *argv],
+        cwd=cwd,
+        input=stdin,
+        capture_output=True,
+        text=True,
+        env=full_env,
+        timeout=timeout,
+        check=False,
+    )
 
 
 def assert_one_line_exit_2(done: subprocess.CompletedProcess[str], *fragments: str) -> None:
@@ -45,7 +58,10 @@ def test_serve_refuses_a_port_outside_the_range(port):
 
 @pytest.mark.parametrize(
     ("host", "message"),
-    [("10.255.255.1", "not an address of this machine"), ("no-such-host.invalid", "cannot resolve")],
+    [
+        ("10.255.255.1", "not an address of this machine"),
+        ("no-such-host.invalid", "cannot resolve"),
+    ],
 )
 def test_serve_refuses_a_host_it_cannot_listen_on_quickly(tmp_path, host, message):
     start = time.monotonic()
@@ -115,7 +131,9 @@ def test_listing_a_database_in_a_missing_folder_is_refused_and_creates_nothing(t
     assert_one_line_exit_2(casl("profiles", "list", "--db", str(db)), "does not exist")
     assert not (tmp_path / "missing").exists()
     assert casl("profiles", "list", "--db", str(tmp_path / "x.db")).returncode == 0
-    assert list(tmp_path.iterdir()) == []  # listing a missing database in a real folder: nothing made
+    assert (
+        list(tmp_path.iterdir()) == []
+    )  # listing a missing database in a real folder: nothing made
     fresh = casl("profiles", "list", env={"XDG_DATA_HOME": str(tmp_path / "data")})
     assert fresh.returncode == 0 and "no profiles" in fresh.stdout  # a new user's default path
     assert list(tmp_path.iterdir()) == []
@@ -127,7 +145,9 @@ def test_simulate_fit_evaluate_import_chain(chain):
     assert len(data["demonstrations"]) == 8
     fit = casl("fit", "d.json", "-o", "m.json", cwd=chain)
     assert fit.returncode == 0 and "optimal" in fit.stdout, fit.stderr
-    evaluation = casl("evaluate", "m.json", "--world", "paper", "--episodes", "5", "--json", cwd=chain)
+    evaluation = casl(
+        "evaluate", "m.json", "--world", "paper", "--episodes", "5", "--json", cwd=chain
+    )
     assert evaluation.returncode == 0, evaluation.stderr
     assert json.loads(evaluation.stdout)
     create = casl("profiles", "create", "P", "--db", "x.db", cwd=chain)
@@ -147,8 +167,9 @@ def test_a_pin_comes_from_stdin_when_it_is_not_a_terminal(chain, tmp_path):
     assert created.returncode == 0 and "with a PIN" in created.stdout, created.stderr
     imported = casl("import", str(chain / "d.json"), "--profile", "Q", "--db", db, stdin="2468\n")
     assert imported.returncode == 0, imported.stderr
-    wrong = casl("export", "--profile", "Q", "-o", str(tmp_path / "e.json"), "--db", db,
-                 stdin="1111\n")
+    wrong = casl(
+        "export", "--profile", "Q", "-o", str(tmp_path / "e.json"), "--db", db, stdin="1111\n"
+    )
     assert_one_line_exit_2(wrong, "wrong PIN")
     assert_one_line_exit_2(casl("profiles", "delete", "Q", "--db", db), "stdin", "CASL_PIN")
     by_env = casl("profiles", "delete", "Q", "--db", db, env={"CASL_PIN": "2468"})
@@ -161,8 +182,13 @@ def test_a_pin_comes_from_stdin_when_it_is_not_a_terminal(chain, tmp_path):
 @pytest.mark.slow
 def test_serve_stops_cleanly_on_sigterm(tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "CASL_DB"}
-    proc = subprocess.Popen([*CASL, "serve", "--port", "0", "--db", str(tmp_path / "s.db")],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    proc = subprocess.Popen(
+        [*CASL, "serve", "--port", "0", "--db", str(tmp_path / "s.db")],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
     try:
         assert proc.stdout is not None
         deadline = time.monotonic() + 60

@@ -65,19 +65,46 @@ def test_import_export_and_fit_a_profile(db: Path, capsys, paper_file: Path, tmp
     assert run(capsys, "export", "--profile", "dan", "-o", str(out_file), "--db", str(db))[0] == 0
     assert json.loads(out_file.read_text()) == json.loads(paper_file.read_text())
 
-    code, _, err = run(capsys, "export", "--profile", "dan", "-o", str(tmp_path / "m.json"), "--model",
-                       "--db", str(db))
+    code, _, err = run(
+        capsys,
+        "export",
+        "--profile",
+        "dan",
+        "-o",
+        str(tmp_path / "m.json"),
+        "--model",
+        "--db",
+        str(db),
+    )
     assert code == 2 and "casl fit --profile dan" in err and not (tmp_path / "m.json").exists()
     code, out, _ = run(capsys, "fit", "--profile", "dan", "--db", str(db))
     settings, result = out.splitlines()
-    assert code == 0 and settings.startswith("settings: ") and "stored as model 1 of profile 'dan'" in result
-    assert run(capsys, "export", "--profile", "dan", "-o", str(tmp_path / "m.json"), "--model",
-               "--db", str(db))[0] == 0
+    assert (
+        code == 0
+        and settings.startswith("settings: ")
+        and "stored as model 1 of profile 'dan'" in result
+    )
+    assert (
+        run(
+            capsys,
+            "export",
+            "--profile",
+            "dan",
+            "-o",
+            str(tmp_path / "m.json"),
+            "--model",
+            "--db",
+            str(db),
+        )[0]
+        == 0
+    )
     model = casl.load_model(tmp_path / "m.json")
     assert model.h([[0.5, 0.4]])[0] < 0  # the paper obstacle's centre
 
 
-def test_pin_from_casl_pin_and_refusals(db: Path, capsys, monkeypatch: pytest.MonkeyPatch, paper_file: Path):
+def test_pin_from_casl_pin_and_refusals(
+    db: Path, capsys, monkeypatch: pytest.MonkeyPatch, paper_file: Path
+):
     monkeypatch.setenv("CASL_PIN", "8642")
     assert run(capsys, "profiles", "create", "eva", "--pin", "--db", str(db))[0] == 0
     assert run(capsys, "import", str(paper_file), "--profile", "eva", "--db", str(db))[0] == 0
@@ -91,15 +118,24 @@ def test_pin_from_casl_pin_and_refusals(db: Path, capsys, monkeypatch: pytest.Mo
 
 
 def demo_dict(**changes) -> dict:
-    demo = {"id": "d0", "label": "safe", "reward": 1.0, "states": [[0, 0], [1, 1]],
-            "controls": [[1, 1], [1, 1]]}
+    demo = {
+        "id": "d0",
+        "label": "safe",
+        "reward": 1.0,
+        "states": [[0, 0], [1, 1]],
+        "controls": [[1, 1], [1, 1]],
+    }
     demo.update(changes)
     return demo
 
 
 def document(*demos: dict) -> dict:
-    return {"format": "casl.dataset/v1", "dynamics": "single_integrator", "dt": 0.1,
-            "demonstrations": [demo_dict(id="fine"), *demos]}
+    return {
+        "format": "casl.dataset/v1",
+        "dynamics": "single_integrator",
+        "dt": 0.1,
+        "demonstrations": [demo_dict(id="fine"), *demos],
+    }
 
 
 BAD_FILES = [
@@ -117,14 +153,19 @@ BAD_FILES = [
     (json.dumps(document(demo_dict(world="<script>alert(1)</script>"))), "world"),
     (json.dumps(document(demo_dict(assist="maybe"))), "assist"),
     (json.dumps(document(demo_dict())).replace("1.0", "1e400"), "reward"),
-    (json.dumps(document(demo_dict(states=[[0, 0], [1, 1e308]]))).replace("1e+308", "1e999"), "states"),
+    (
+        json.dumps(document(demo_dict(states=[[0, 0], [1, 1e308]]))).replace("1e+308", "1e999"),
+        "states",
+    ),
     (json.dumps(document(demo_dict(metadata={"x": 1}))).replace('"x": 1', '"x": NaN'), "metadata"),
     (json.dumps({**document(), "dt": "fast"}), "dt"),
 ]
 
 
 @pytest.mark.parametrize(("text", "field"), BAD_FILES)
-def test_a_bad_file_is_refused_in_one_line_and_changes_nothing(db: Path, capsys, tmp_path: Path, text, field):
+def test_a_bad_file_is_refused_in_one_line_and_changes_nothing(
+    db: Path, capsys, tmp_path: Path, text, field
+):
     run(capsys, "profiles", "create", "finn", "--db", str(db))
     before = rows(db)
     bad = tmp_path / "bad.json"
@@ -143,8 +184,11 @@ def test_a_bad_file_is_refused_in_one_line_and_changes_nothing(db: Path, capsys,
 def test_hostile_profile_names_on_the_command_line(db: Path, capsys, name: str):
     run(capsys, "profiles", "create", "gail", "--db", str(db))
     before = rows(db)
-    for argv in (["profiles", "create", name], ["profiles", "delete", name],
-                 ["export", "--profile", name, "-o", "x.json"]):
+    for argv in (
+        ["profiles", "create", name],
+        ["profiles", "delete", name],
+        ["export", "--profile", name, "-o", "x.json"],
+    ):
         code, _, err = run(capsys, *argv, "--db", str(db))
         assert code == 2 and err.count("\n") == 1 and "profile name" in err
     assert rows(db) == before
@@ -153,7 +197,11 @@ def test_hostile_profile_names_on_the_command_line(db: Path, capsys, name: str):
 def test_a_missing_profile_is_one_line(db: Path, capsys, paper_file: Path):
     run(capsys, "profiles", "create", "somebody", "--db", str(db))
     code, _, err = run(capsys, "import", str(paper_file), "--profile", "nobody", "--db", str(db))
-    assert code == 2 and err == "casl import: error: no profile called 'nobody'; create it with `casl profiles create`\n"
+    assert (
+        code == 2
+        and err
+        == "casl import: error: no profile called 'nobody'; create it with `casl profiles create`\n"
+    )
 
 
 def test_fit_of_a_profile_without_runs_is_one_line(db: Path, capsys):
@@ -167,4 +215,3 @@ def test_the_dataset_and_the_profile_exclude_each_other(db: Path, capsys, paper_
     run(capsys, "profiles", "create", "ida", "--db", str(db))
     code, _, err = run(capsys, "fit", str(paper_file), "--profile", "ida", "--db", str(db))
     assert code == 2 and "not both" in err
-

@@ -16,18 +16,37 @@ import pytest
 def casl(*argv: str, db: Path) -> subprocess.CompletedProcess[str]:
     env = {**os.environ, "CASL_DB": str(db)}
     env.pop("CASL_PIN", None)
-    return subprocess.run([sys.executable, "-m", "casl", *argv], capture_output=True, text=True,
-                          env=env, stdin=subprocess.DEVNULL, timeout=120, check=False)
+    return subprocess.run(
+        [sys.executable, "-m", "casl", *argv],
+        capture_output=True,
+        text=True,
+        env=env,
+        stdin=subprocess.DEVNULL,
+        timeout=120,
+        check=False,
+    )
 
 
 def unicycle_dataset(prefix: str, *, world: str | None = "paper", lookahead: float = 0.3) -> dict:
     demos = []
     for i, (label, reward) in enumerate([("safe", 1.0), ("safe", 1.5), ("failure", -1.0)]):
         states = [[1.0 + 0.1 * k, 1.0 + 0.05 * i, 0.0] for k in range(6)]
-        demos.append({"id": f"{prefix}-{i}", "label": label, "reward": reward, "states": states,
-                      "controls": [[0.5, 0.0]] * 6})
-    doc = {"format": "casl.dataset/v1", "dynamics": "unicycle", "dynamics_params": {"lookahead": lookahead},
-           "dt": 0.1, "demonstrations": demos}
+        demos.append(
+            {
+                "id": f"{prefix}-{i}",
+                "label": label,
+                "reward": reward,
+                "states": states,
+                "controls": [[0.5, 0.0]] * 6,
+            }
+        )
+    doc = {
+        "format": "casl.dataset/v1",
+        "dynamics": "unicycle",
+        "dynamics_params": {"lookahead": lookahead},
+        "dt": 0.1,
+        "demonstrations": demos,
+    }
     if world is not None:
         doc["world"] = world
     return doc
@@ -54,7 +73,9 @@ def write(tmp_path: Path, name: str, doc: dict) -> Path:
     return path
 
 
-def test_runs_imported_from_a_dataset_of_a_world_are_exported_with_that_world(db: Path, tmp_path: Path):
+def test_runs_imported_from_a_dataset_of_a_world_are_exported_with_that_world(
+    db: Path, tmp_path: Path
+):
     source = write(tmp_path, "paper-runs.json", unicycle_dataset("a"))
     assert casl("import", str(source), "--profile", "ivy", db=db).returncode == 0
     out = tmp_path / "out.json"
@@ -69,16 +90,35 @@ def test_runs_imported_from_a_dataset_of_a_world_are_exported_with_that_world(db
 def test_export_of_a_world_without_runs_is_one_line_and_exit_2(db: Path, tmp_path: Path):
     source = write(tmp_path, "paper-runs.json", unicycle_dataset("a"))
     assert casl("import", str(source), "--profile", "ivy", db=db).returncode == 0
-    done = casl("export", "--profile", "ivy", "--world", "nosuchworld", "-o", str(tmp_path / "x.json"), db=db)
+    done = casl(
+        "export",
+        "--profile",
+        "ivy",
+        "--world",
+        "nosuchworld",
+        "-o",
+        str(tmp_path / "x.json"),
+        db=db,
+    )
     assert done.returncode == 2
     assert len(done.stderr.strip().splitlines()) == 1 and "Traceback" not in done.stderr
     assert "'nosuchworld'" in done.stderr and "paper" in done.stderr
     assert not (tmp_path / "x.json").exists()
 
 
-def test_an_import_with_other_dynamics_than_the_world_is_refused_and_changes_nothing(db: Path, tmp_path: Path):
-    assert casl("import", str(write(tmp_path, "a.json", unicycle_dataset("a"))), "--profile", "ivy",
-                db=db).returncode == 0
+def test_an_import_with_other_dynamics_than_the_world_is_refused_and_changes_nothing(
+    db: Path, tmp_path: Path
+):
+    assert (
+        casl(
+            "import",
+            str(write(tmp_path, "a.json", unicycle_dataset("a"))),
+            "--profile",
+            "ivy",
+            db=db,
+        ).returncode
+        == 0
+    )
     before = dump(db)
     other = write(tmp_path, "b.json", unicycle_dataset("b", lookahead=0.5))
     done = casl("import", str(other), "--profile", "ivy", db=db)
@@ -88,16 +128,30 @@ def test_an_import_with_other_dynamics_than_the_world_is_refused_and_changes_not
     assert "nothing was stored" in line
     assert dump(db) == before
     # the world still loads, fits and exports
-    assert casl("export", "--profile", "ivy", "--world", "paper", "-o", str(tmp_path / "o.json"),
-                db=db).returncode == 0
+    assert (
+        casl(
+            "export", "--profile", "ivy", "--world", "paper", "-o", str(tmp_path / "o.json"), db=db
+        ).returncode
+        == 0
+    )
     # the same runs are welcome in another world
     elsewhere = write(tmp_path, "c.json", unicycle_dataset("c", world="doorway", lookahead=0.5))
     assert casl("import", str(elsewhere), "--profile", "ivy", db=db).returncode == 0
 
 
-def test_runs_delete_removes_one_run_and_records_it_in_the_ranking_history(db: Path, tmp_path: Path):
-    assert casl("import", str(write(tmp_path, "a.json", unicycle_dataset("a"))), "--profile", "ivy",
-                db=db).returncode == 0
+def test_runs_delete_removes_one_run_and_records_it_in_the_ranking_history(
+    db: Path, tmp_path: Path
+):
+    assert (
+        casl(
+            "import",
+            str(write(tmp_path, "a.json", unicycle_dataset("a"))),
+            "--profile",
+            "ivy",
+            db=db,
+        ).returncode
+        == 0
+    )
     listing = casl("runs", "list", "--profile", "ivy", db=db)
     assert listing.returncode == 0
     ids = [int(line.split()[0]) for line in listing.stdout.splitlines()[1:]]

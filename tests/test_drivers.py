@@ -51,7 +51,10 @@ def test_successful_runs_reach_the_goal_with_the_clearance_reward(world_runs):
 def test_careful_drivers_keep_further_away_than_daring_ones():
     world = World.load("paper")
     runs = scripted_runs(world, n_runs=16, seed=0, styles=("careful", "daring"))
-    clearance = {s: np.mean([r.metadata["min_clearance"] for r in runs if r.metadata["style"] == s]) for s in ("careful", "daring")}
+    clearance = {
+        s: np.mean([r.metadata["min_clearance"] for r in runs if r.metadata["style"] == s])
+        for s in ("careful", "daring")
+    }
     assert clearance["careful"] > clearance["daring"] + 0.1
 
 
@@ -60,7 +63,10 @@ def test_routes_keep_their_margin_where_the_room_allows():
     route = plan_route(world, (0.8, 0.8), world.goal.center, margin=0.6)
     away_from_walls = world.clearance(route, floor=False) - 0.35
     assert away_from_walls.min() > 0.5
-    assert np.hypot(*(route[0] - (0.8, 0.8))) < 1e-9 and np.hypot(*(route[-1] - world.goal.center)) < 1e-9
+    assert (
+        np.hypot(*(route[0] - (0.8, 0.8))) < 1e-9
+        and np.hypot(*(route[-1] - world.goal.center)) < 1e-9
+    )
 
 
 def test_scripted_dataset_is_a_valid_unicycle_dataset_with_every_label():

@@ -17,7 +17,12 @@ from casl.world import World
 def constant_model(value):
     """h = value everywhere (one centre with zero weight)."""
     return SafetyModel(
-        sigma=1.0, centers=[[0.0, 0.0]], theta=[0.0], bias=value, dynamics="unicycle", dynamics_params={"lookahead": 0.3}
+        sigma=1.0,
+        centers=[[0.0, 0.0]],
+        theta=[0.0],
+        bias=value,
+        dynamics="unicycle",
+        dynamics_params={"lookahead": 0.3},
     )
 
 
@@ -75,11 +80,23 @@ def test_filter_on_a_model_learned_from_scripted_runs_prevents_repeat_collisions
 def test_cli_prints_the_report_as_json(tmp_path, capsys):
     path = tmp_path / "model.json"
     constant_model(10.0).save(path)
-    assert main(["evaluate", str(path), "--world", "paper", "--episodes", "2", "--seed", "3", "--json"]) == 0
+    assert (
+        main(
+            ["evaluate", str(path), "--world", "paper", "--episodes", "2", "--seed", "3", "--json"]
+        )
+        == 0
+    )
     report = json.loads(capsys.readouterr().out)
     assert report["world"] == "paper" and report["episodes"] == 2 and report["seed"] == 3
-    assert set(report["filtered"]) >= {"collision_rate", "goal_rate", "time_to_goal_mean", "min_clearance",
-                                        "mean_intervention", "latency_median_us", "latency_p99_us"}
+    assert set(report["filtered"]) >= {
+        "collision_rate",
+        "goal_rate",
+        "time_to_goal_mean",
+        "min_clearance",
+        "mean_intervention",
+        "latency_median_us",
+        "latency_p99_us",
+    }
 
 
 def test_cli_refuses_a_model_of_the_wrong_dynamics(tmp_path, capsys):
@@ -113,8 +130,19 @@ def test_the_evaluation_uses_the_apps_assist_unless_told_otherwise(paper_model):
 
     report = evaluate(paper_model, World.load("paper"), episodes=1, seed=0, repeat_episodes=0)
     defaults = FilterConfig()
-    assert (report.alpha, report.level, report.weights) == (defaults.alpha, defaults.level, (1.0, defaults.turn_weight))
-    custom = evaluate(paper_model, World.load("paper"), episodes=1, seed=0, repeat_episodes=0, filter_config=FilterConfig(level=0.1))
+    assert (report.alpha, report.level, report.weights) == (
+        defaults.alpha,
+        defaults.level,
+        (1.0, defaults.turn_weight),
+    )
+    custom = evaluate(
+        paper_model,
+        World.load("paper"),
+        episodes=1,
+        seed=0,
+        repeat_episodes=0,
+        filter_config=FilterConfig(level=0.1),
+    )
     assert custom.level == 0.1
 
 
@@ -129,8 +157,15 @@ def test_cli_refuses_a_model_of_another_chair(tmp_path, capsys):
 
     bigger = Unicycle(radius=0.45)
     path = tmp_path / "model.json"
-    SafetyModel(sigma=0.3, centers=[[0.0, 0.0]], theta=[0.0], bias=1.0, dynamics="unicycle",
-                dynamics_params=bigger.params(), barrier=BarrierPoints.footprint(bigger)).save(path)
+    SafetyModel(
+        sigma=0.3,
+        centers=[[0.0, 0.0]],
+        theta=[0.0],
+        bias=1.0,
+        dynamics="unicycle",
+        dynamics_params=bigger.params(),
+        barrier=BarrierPoints.footprint(bigger),
+    ).save(path)
     assert main(["evaluate", str(path), "--world", "paper", "--episodes", "1"]) == 2
     err = capsys.readouterr().err
     assert "footprint of radius 0.45 m" in err and err.count("\n") == 1

@@ -19,7 +19,9 @@ def blob_model(dynamics="unicycle", *, depth=3.0, seed=0):
     centers = np.vstack([[[2.0, 2.0]], rng.uniform(0.0, 4.0, (60, 2))])
     theta = np.concatenate([[-depth], rng.normal(0.0, 0.3, 60)])
     params = {"lookahead": 0.3} if dynamics == "unicycle" else {}
-    return SafetyModel(sigma=0.4, centers=centers, theta=theta, bias=0.5, dynamics=dynamics, dynamics_params=params)
+    return SafetyModel(
+        sigma=0.4, centers=centers, theta=theta, bias=0.5, dynamics=dynamics, dynamics_params=params
+    )
 
 
 MODEL = blob_model()  # h on the one look-ahead point (casl.model/v1)
@@ -30,18 +32,29 @@ def footprint_blob(*, depth=3.0, seed=0):
     """The blob model read on the footprint's rim and the rim carried ahead (casl.model/v2)."""
     m = blob_model(depth=depth, seed=seed)
     return SafetyModel(
-        sigma=m.sigma, centers=m.centers, theta=m.theta, bias=m.bias, dynamics="unicycle",
+        sigma=m.sigma,
+        centers=m.centers,
+        theta=m.theta,
+        bias=m.bias,
+        dynamics="unicycle",
         barrier=BarrierPoints.footprint(UNICYCLE, 8),
     )
 
 
 FOOTPRINT = footprint_blob()
 
-states = st.tuples(st.floats(0.0, 4.0), st.floats(0.0, 4.0), st.floats(-math.pi, math.pi)).map(np.array)
+states = st.tuples(st.floats(0.0, 4.0), st.floats(0.0, 4.0), st.floats(-math.pi, math.pi)).map(
+    np.array
+)
 commands = st.tuples(st.floats(-2.0, 2.0), st.floats(-3.0, 3.0)).map(np.array)
 boxes = st.tuples(
     st.floats(-0.5, 1.2), st.floats(-0.5, 1.2), st.floats(-1.5, 1.5), st.floats(-1.5, 1.5)
-).map(lambda b: (np.array([min(b[0], b[1]), min(b[2], b[3])]), np.array([max(b[0], b[1]), max(b[2], b[3])])))
+).map(
+    lambda b: (
+        np.array([min(b[0], b[1]), min(b[2], b[3])]),
+        np.array([max(b[0], b[1]), max(b[2], b[3])]),
+    )
+)
 alphas = st.floats(0.1, 5.0)
 
 
@@ -93,7 +106,9 @@ def test_closed_form_agrees_with_a_clarabel_qp(x, u_nominal, box, alpha, weights
         assert result.feasible or slack > -1e-7  # a box that only just reaches the half-space
         cost = float(problem.weights @ (result.u - problem.u_nominal) ** 2)
         cost_qp = float(problem.weights @ (u_qp - problem.u_nominal) ** 2)
-        assert cost <= cost_qp + 1e-6  # as good as the interior-point optimum (and exactly feasible)
+        assert (
+            cost <= cost_qp + 1e-6
+        )  # as good as the interior-point optimum (and exactly feasible)
         np.testing.assert_allclose(result.u, u_qp, atol=1e-3)
     else:
         assert status == cp.INFEASIBLE
@@ -136,7 +151,14 @@ def test_several_rows_agree_with_a_clarabel_qp(x, u_nominal, box, alpha, weights
     st.tuples(st.floats(0.01, 10), st.floats(0.01, 10)),
 )
 def test_the_two_input_solver_agrees_with_the_general_one(c, d, box, u_nominal, weights):
-    args = (list(c), d, box[0].tolist(), box[1].tolist(), u_nominal.tolist(), [1 / w for w in weights])
+    args = (
+        list(c),
+        d,
+        box[0].tolist(),
+        box[1].tolist(),
+        u_nominal.tolist(),
+        [1 / w for w in weights],
+    )
     u2, g2, active2, feasible2 = _solve2(*args)
     u, g, active, feasible = _solve(*args)
     assert (active2, feasible2) == (active, feasible)
@@ -151,7 +173,9 @@ def test_unicycle_scalar_path_matches_the_generic_dynamics_contract():
         p = UNICYCLE.barrier_point(x)
         a, b = UNICYCLE.barrier_rates(x)
         h, grad = MODEL.h_and_grad(p)
-        problem = f.build(x, [0.0, 0.0])  # only the centres near the chair count (1.6e-8 |theta| cut)
+        problem = f.build(
+            x, [0.0, 0.0]
+        )  # only the centres near the chair count (1.6e-8 |theta| cut)
         np.testing.assert_allclose(problem.c[0], grad @ b, rtol=1e-7, atol=1e-7)
         assert problem.d[0] == pytest.approx(1.7 * (f.level - h) - grad @ a, rel=1e-7, abs=1e-7)
         assert problem.h == pytest.approx(h, rel=1e-7, abs=1e-7)
@@ -170,7 +194,9 @@ def test_footprint_rows_are_the_barrier_condition_at_each_point_in_use():
             rates = (FOOTPRINT.h(pts1) - FOOTPRINT.h(pts0)) / eps
             rows = set(np.round(c @ u - d, 4))
             conditions = np.round(rates + 1.3 * (FOOTPRINT.h(pts0) - 0.2), 4)
-            assert rows <= set(conditions) | {r for r in rows if any(abs(r - v) < 2e-4 for v in conditions)}
+            assert rows <= set(conditions) | {
+                r for r in rows if any(abs(r - v) < 2e-4 for v in conditions)
+            }
 
 
 def test_single_integrator_is_steered_away_from_the_unsafe_blob():
@@ -206,7 +232,14 @@ def test_infeasible_step_returns_the_least_violating_input_and_says_so():
 
 
 def test_a_filter_that_cannot_tell_which_way_is_safe_stops():
-    flat = SafetyModel(sigma=1.0, centers=[[0.0, 0.0]], theta=[0.0], bias=-1.0, dynamics="unicycle", dynamics_params={"lookahead": 0.3})
+    flat = SafetyModel(
+        sigma=1.0,
+        centers=[[0.0, 0.0]],
+        theta=[0.0],
+        bias=-1.0,
+        dynamics="unicycle",
+        dynamics_params={"lookahead": 0.3},
+    )
     result = SafetyFilter(flat, UNICYCLE, alpha=1.0, level=0.0).filter([1.0, 1.0, 0.0], [1.2, 0.5])
     assert not result.feasible and result.violation == pytest.approx(1.0)
     np.testing.assert_array_equal(result.u, [0.0, 0.0])
@@ -260,8 +293,14 @@ def wall_model(x_wall: float) -> SafetyModel:
     """h falls to -1 across a wall at x = x_wall (many centres along it), rising to 1 elsewhere."""
     ys = np.arange(-3.0, 3.01, 0.2)
     centres = np.column_stack([np.full(len(ys), x_wall), ys])
-    return SafetyModel(sigma=0.3, centers=centres, theta=np.full(len(ys), -1.3), bias=1.0,
-                       dynamics="unicycle", barrier=BarrierPoints.footprint(UNICYCLE, 8))
+    return SafetyModel(
+        sigma=0.3,
+        centers=centres,
+        theta=np.full(len(ys), -1.3),
+        bias=1.0,
+        dynamics="unicycle",
+        barrier=BarrierPoints.footprint(UNICYCLE, 8),
+    )
 
 
 def test_turning_on_the_spot_moves_no_part_of_the_footprint():

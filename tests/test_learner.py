@@ -185,7 +185,9 @@ def _straight_failure(**metadata):
     t = np.linspace(0, 4, 41)
     states = np.column_stack([t, np.zeros_like(t), np.zeros_like(t)])  # straight along x at 1 m/s
     controls = np.column_stack([np.ones_like(t), np.zeros_like(t)])
-    run = casl.Demonstration(id="u", label="failure", reward=-0.5, states=states, controls=controls, metadata=metadata)
+    run = casl.Demonstration(
+        id="u", label="failure", reward=-0.5, states=states, controls=controls, metadata=metadata
+    )
     return casl.Dataset(dynamics="unicycle", dt=0.1, demonstrations=[run])
 
 
@@ -222,7 +224,9 @@ def test_every_contact_of_scripted_runs_is_blamed(world, seed):
 
 def test_every_contact_of_the_paper_scenarios_is_blamed():
     for seed in range(4):
-        assert casl.fit(casl.paper_dataset(seed=seed), casl.FitConfig()).credit.contacts_blamed.all()
+        assert casl.fit(
+            casl.paper_dataset(seed=seed), casl.FitConfig()
+        ).credit.contacts_blamed.all()
 
 
 def test_a_contact_beside_a_safe_pass_is_blamed_with_narrow_centres_there():
@@ -230,13 +234,20 @@ def test_a_contact_beside_a_safe_pass_is_blamed_with_narrow_centres_there():
     apart, so the fit refines around the contact, and only there."""
     t = np.linspace(0, 3, 31)
     safe = casl.Demonstration(
-        id="s", label="safe", reward=1.0, states=np.column_stack([t, np.zeros_like(t), np.zeros_like(t)]),
+        id="s",
+        label="safe",
+        reward=1.0,
+        states=np.column_stack([t, np.zeros_like(t), np.zeros_like(t)]),
         controls=np.column_stack([np.ones_like(t), np.zeros_like(t)]),
     )
     y = np.full_like(t, 0.74)  # the rims pass 4 cm apart at y = 0.39 / 0.35
     crash = casl.Demonstration(
-        id="f", label="failure", reward=-0.5, states=np.column_stack([t, y, np.zeros_like(t)]),
-        controls=np.column_stack([np.ones_like(t), np.zeros_like(t)]), metadata={"contact": [1.5, 0.39]},
+        id="f",
+        label="failure",
+        reward=-0.5,
+        states=np.column_stack([t, y, np.zeros_like(t)]),
+        controls=np.column_stack([np.ones_like(t), np.zeros_like(t)]),
+        metadata={"contact": [1.5, 0.39]},
     )
     ds = casl.Dataset(dynamics="unicycle", dt=0.1, demonstrations=[safe, crash])
     cfg = casl.FitConfig(sigma=0.3)
@@ -246,7 +257,9 @@ def test_a_contact_beside_a_safe_pass_is_blamed_with_narrow_centres_there():
     narrow = result.model.kernel_widths < cfg.sigma
     assert narrow.any() == (not plain.credit.contacts_blamed.all())
     if narrow.any():
-        assert np.max(np.hypot(*(result.model.centers[narrow] - [1.5, 0.39]).T)) <= 0.3 * cfg.sigma * (cfg.fine_reach + 2)
+        assert np.max(
+            np.hypot(*(result.model.centers[narrow] - [1.5, 0.39]).T)
+        ) <= 0.3 * cfg.sigma * (cfg.fine_reach + 2)
 
 
 def test_empty_dataset_is_a_clear_error():
@@ -276,16 +289,23 @@ def test_config_rejects_out_of_range_values():
 @pytest.mark.parametrize("spacing", [0.5, 0.75, 0.85])
 def test_a_dense_lattice_still_solves(paper_data, spacing):
     """Dropping negligible Gram entries once made a lattice denser than one width indefinite."""
-    assert casl.fit(paper_data, casl.FitConfig(center_spacing=spacing)).status in ("optimal", "optimal_inaccurate")
+    assert casl.fit(paper_data, casl.FitConfig(center_spacing=spacing)).status in (
+        "optimal",
+        "optimal_inaccurate",
+    )
     scripted = casl.scripted_dataset(casl.World.load("paper"), n_runs=8, seed=0)
-    assert casl.fit(scripted, casl.fit_config_for(scripted, overrides={"center_spacing": spacing}).config).status in ("optimal", "optimal_inaccurate")
+    assert casl.fit(
+        scripted, casl.fit_config_for(scripted, overrides={"center_spacing": spacing}).config
+    ).status in ("optimal", "optimal_inaccurate")
 
 
 def test_one_rule_chooses_the_settings(paper_data):
     scripted = casl.scripted_dataset(casl.World.load("paper"), n_runs=4, seed=0)
     chosen = casl.fit_config_for(scripted)  # the dataset names the bundled world "paper"
     assert (chosen.config.sigma, chosen.config.unexplored) == (0.3, "pessimistic")
-    assert chosen.sources["sigma"] == "world paper" and chosen.sources["merge"] == "unicycle default"
+    assert (
+        chosen.sources["sigma"] == "world paper" and chosen.sources["merge"] == "unicycle default"
+    )
     unknown = scripted.model_copy(update={"world": "my-kitchen"})
     assert casl.fit_config_for(unknown).sources["sigma"] == "unicycle default"
     assert casl.fit_config_for(scripted, overrides={"sigma": 0.4}).config.sigma == 0.4
@@ -340,14 +360,22 @@ def test_clarabel_matrices_agree_with_the_program_written_in_cvxpy(paper_data, u
     assert ours.objective == pytest.approx(problem.value, rel=2e-3)
 
 
-def test_the_cvxpy_form_of_the_program_reaches_the_same_optimum_and_takes_new_constraints(paper_data):
+def test_the_cvxpy_form_of_the_program_reaches_the_same_optimum_and_takes_new_constraints(
+    paper_data,
+):
     cfg = casl.FitConfig()
     ours = casl.fit(paper_data, cfg)
     prog = casl.learner.cvxpy_program(paper_data, cfg)
     same = prog.solve(solver="CLARABEL")
     assert same.objective == pytest.approx(ours.objective, rel=1e-4)
-    np.testing.assert_allclose(same.model.h(np.array([SCENARIO.obstacle_center])), ours.model.h(np.array([SCENARIO.obstacle_center])), atol=1e-3)
+    np.testing.assert_allclose(
+        same.model.h(np.array([SCENARIO.obstacle_center])),
+        ours.model.h(np.array([SCENARIO.obstacle_center])),
+        atol=1e-3,
+    )
     corner = np.array([[0.9, 0.1]])  # never driven; ask for it to be unsafe as well
     prog.constraints.append(prog.h(corner) <= -1.0)
     extended = prog.solve(solver="CLARABEL")
-    assert extended.model.h(corner)[0] <= -1.0 + 1e-5 and extended.objective >= ours.objective - 1e-6
+    assert (
+        extended.model.h(corner)[0] <= -1.0 + 1e-5 and extended.objective >= ours.objective - 1e-6
+    )

@@ -101,7 +101,12 @@ def test_a_footprint_model_reads_the_whole_rim_and_says_so():
     chair = casl.Unicycle()
     barrier = BarrierPoints.footprint(chair, 8)
     model = casl.SafetyModel(
-        sigma=0.3, centers=[[1.0, 0.0]], theta=[-2.0], bias=1.0, dynamics="unicycle", barrier=barrier
+        sigma=0.3,
+        centers=[[1.0, 0.0]],
+        theta=[-2.0],
+        bias=1.0,
+        dynamics="unicycle",
+        barrier=barrier,
     )
     doc = model.to_json_dict()
     assert doc["barrier"]["kind"] == "footprint" and len(doc["barrier"]["anchors"]) == 16
@@ -114,7 +119,9 @@ def test_a_footprint_model_reads_the_whole_rim_and_says_so():
 
 
 def test_a_file_of_another_heading_convention_is_refused():
-    model = casl.SafetyModel(sigma=0.3, centers=[[0, 0]], theta=[1.0], bias=0.0, dynamics="unicycle")
+    model = casl.SafetyModel(
+        sigma=0.3, centers=[[0, 0]], theta=[1.0], bias=0.0, dynamics="unicycle"
+    )
     doc = model.to_json_dict() | {"heading": "deg-cw-from-north"}
     with pytest.raises(InvalidModel, match="heading convention"):
         casl.SafetyModel.from_json_dict(doc)

@@ -13,7 +13,9 @@ def test_explored_is_within_the_radius_of_some_sample():
     points = np.array([[1.0, 1.0], [3.0, 1.0]])
     mask = render.explored_mask(xs, ys, points, 0.5)
     gx, gy = np.meshgrid(xs, ys)
-    exact = np.min(np.hypot(gx[..., None] - points[:, 0], gy[..., None] - points[:, 1]), axis=-1) <= 0.5
+    exact = (
+        np.min(np.hypot(gx[..., None] - points[:, 0], gy[..., None] - points[:, 1]), axis=-1) <= 0.5
+    )
     assert mask.shape == (21, 41)
     assert np.array_equal(mask, exact)
 
@@ -23,9 +25,16 @@ def test_thinning_dense_samples_moves_the_edge_inward_by_at_most_a_cell_diagonal
     points = rng.uniform(1.0, 2.0, size=(5000, 2))
     mask = render.explored_mask(xs, ys, points, 0.4)
     gx, gy = np.meshgrid(xs, ys)
-    d = np.min(np.hypot(gx[..., None] - points[None, None, ::7, 0], gy[..., None] - points[None, None, ::7, 1]), axis=-1)
+    d = np.min(
+        np.hypot(
+            gx[..., None] - points[None, None, ::7, 0], gy[..., None] - points[None, None, ::7, 1]
+        ),
+        axis=-1,
+    )
     assert mask[d <= 0.25].all()  # within radius - (radius / 4) sqrt 2 of a sample: explored
-    far = np.min(np.hypot(gx[..., None] - points[:, 0], gy[..., None] - points[:, 1]), axis=-1) > 0.4
+    far = (
+        np.min(np.hypot(gx[..., None] - points[:, 0], gy[..., None] - points[:, 1]), axis=-1) > 0.4
+    )
     assert not mask[far].any()  # never explored beyond the radius
 
 

@@ -42,7 +42,9 @@ def test_head_on_collision_stops_exactly_at_contact():
 
 
 def test_fast_step_does_not_tunnel_through_a_thin_wall():
-    world = make_world([{"kind": "wall", "start": [2.6, 0.0], "end": [2.6, 4.0], "thickness": 0.02}])
+    world = make_world(
+        [{"kind": "wall", "start": [2.6, 0.0], "end": [2.6, 4.0], "thickness": 0.02}]
+    )
     sim = Simulator(world, WheelchairConfig(accel=100.0), dt=1.0)
     sim.reset(Pose(x=1.9, y=2.0, heading=0.0))
     result = sim.step((1.2, 0.0))
@@ -51,7 +53,9 @@ def test_fast_step_does_not_tunnel_through_a_thin_wall():
 
 
 def test_turning_into_an_obstacle_ends_on_its_boundary():
-    world = make_world([{"kind": "rectangle", "center": [4.0, 3.2], "size": [3.0, 0.6], "angle": 0.2}])
+    world = make_world(
+        [{"kind": "rectangle", "center": [4.0, 3.2], "size": [3.0, 0.6], "angle": 0.2}]
+    )
     sim = Simulator(world)
     drive(sim, (1.0, 0.6))
     assert sim.outcome == "collision"
@@ -132,7 +136,11 @@ def test_failed_run_becomes_a_failure_demonstration_ending_on_the_boundary():
     drive(sim, (1.2, 0.0))
     demo = sim.to_demonstration("crash", style="test")
     assert demo.label == "failure" and demo.reward == -0.5 and demo.outcome == "collision"
-    assert demo.states.shape[1] == 3 and demo.controls.shape[1] == 2 and len(demo) == len(demo.controls)
+    assert (
+        demo.states.shape[1] == 3
+        and demo.controls.shape[1] == 2
+        and len(demo) == len(demo.controls)
+    )
     assert demo.states[-1, 0] == pytest.approx(3.65, abs=1e-8)
     assert demo.metadata["style"] == "test" and demo.metadata["world"] == "test"
     assert demo.dt == sim.dt

@@ -97,7 +97,11 @@ def test_reopening_applies_no_migration_twice(tmp_path: Path):
     Store(tmp_path / "a.db").close()
     with Store(tmp_path / "a.db") as again:
         rows = list(again._db().query("SELECT name FROM _sqlite_migrations"))
-    assert [r["name"] for r in rows] == ["m001_initial", "m002_model_world", "m003_history_of_deletions"]
+    assert [r["name"] for r in rows] == [
+        "m001_initial",
+        "m002_model_world",
+        "m003_history_of_deletions",
+    ]
 
 
 def test_default_db_path_honours_casl_db_then_xdg(monkeypatch: pytest.MonkeyPatch, tmp_path: Path):
@@ -844,17 +848,28 @@ def test_a_database_from_before_model_worlds_opens_and_keeps_its_models(tmp_path
 
 def unicycle_runs(prefix: str, world: str | None, lookahead: float) -> casl.Dataset:
     demos = [
-        casl.Demonstration(id=f"{prefix}-{i}", label="safe", reward=1.0 + i,
-                           states=[[0.1 * k, 0.2 * i, 0.0] for k in range(5)],
-                           controls=[[0.5, 0.0]] * 5)
+        casl.Demonstration(
+            id=f"{prefix}-{i}",
+            label="safe",
+            reward=1.0 + i,
+            states=[[0.1 * k, 0.2 * i, 0.0] for k in range(5)],
+            controls=[[0.5, 0.0]] * 5,
+        )
         for i in range(3)
     ]
     extra = {"world": world} if world is not None else {}
-    return casl.Dataset(dynamics="unicycle", dynamics_params={"lookahead": lookahead}, dt=0.1,
-                        demonstrations=demos, **extra)
+    return casl.Dataset(
+        dynamics="unicycle",
+        dynamics_params={"lookahead": lookahead},
+        dt=0.1,
+        demonstrations=demos,
+        **extra,
+    )
 
 
-def test_an_import_whose_dynamics_differ_from_the_world_is_refused_in_the_same_transaction(store, tmp_path):
+def test_an_import_whose_dynamics_differ_from_the_world_is_refused_in_the_same_transaction(
+    store, tmp_path
+):
     store.create_profile("una")
     profile = store.open_profile("una")
     profile.import_dataset(unicycle_runs("a", "paper", 0.3))
@@ -869,10 +884,13 @@ def test_an_import_whose_dynamics_differ_from_the_world_is_refused_in_the_same_t
 def test_a_run_with_another_model_than_its_world_is_refused(store, rng):
     store.create_profile("vic")
     profile = store.open_profile("vic")
-    profile.add_run(arrays(rng), outcome="goal", dt=0.1, world="paper", dynamics_params={"lookahead": 0.3})
+    profile.add_run(
+        arrays(rng), outcome="goal", dt=0.1, world="paper", dynamics_params={"lookahead": 0.3}
+    )
     with pytest.raises(InvalidDemonstration, match="share one model"):
-        profile.add_run(arrays(rng), outcome="goal", dt=0.1, world="paper",
-                        dynamics_params={"lookahead": 0.5})
+        profile.add_run(
+            arrays(rng), outcome="goal", dt=0.1, world="paper", dynamics_params={"lookahead": 0.5}
+        )
     # the same model spelled with its defaults is the same model
     profile.add_run(arrays(rng), outcome="goal", dt=0.1, world="paper", dynamics_params={})
 
@@ -910,8 +928,14 @@ def test_deleting_a_run_is_recorded_in_the_ranking_history(store, rng):
     assert gone.name == b.name and [r.id for r in profile.runs()] == [a.id]
     history = profile.ranking_history()
     assert [h.kind for h in history] == ["ratings", "deleted"]
-    assert history[-1].entries == {"run": b.id, "name": b.name, "world": "paper", "outcome": "goal",
-                                   "rating": 2, "rank": None}
+    assert history[-1].entries == {
+        "run": b.id,
+        "name": b.name,
+        "world": "paper",
+        "outcome": "goal",
+        "rating": 2,
+        "rank": None,
+    }
     assert profile.ranking().ratings == {a.id: 5}
     with pytest.raises(RunNotFound):
         profile.delete_run(b.id)

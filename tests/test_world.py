@@ -60,28 +60,42 @@ def test_circle_clearance_is_the_distance_to_its_surface():
 
 def test_negative_inside_a_rotated_rectangle_and_exact_at_its_corner():
     # a 2 x 1 rectangle turned by 90 degrees: it spans x in [4.5, 5.5], y in [2, 4]
-    world = make_world(obstacles=[{"kind": "rectangle", "center": [5.0, 3.0], "size": [2.0, 1.0], "angle": math.pi / 2}])
+    world = make_world(
+        obstacles=[
+            {"kind": "rectangle", "center": [5.0, 3.0], "size": [2.0, 1.0], "angle": math.pi / 2}
+        ]
+    )
     points = [[5.0, 3.0], [5.0, 3.9], [6.5, 3.0], [5.0, 4.8], [6.5, 4.5]]
-    np.testing.assert_allclose(world.clearance(points), [-0.5, -0.1, 1.0, 0.8, math.hypot(1.0, 0.5)], atol=1e-12)
+    np.testing.assert_allclose(
+        world.clearance(points), [-0.5, -0.1, 1.0, 0.8, math.hypot(1.0, 0.5)], atol=1e-12
+    )
 
 
 def test_wall_has_thickness_and_flat_ends():
-    world = make_world(obstacles=[{"kind": "wall", "start": [2.0, 3.0], "end": [6.0, 3.0], "thickness": 0.2}])
+    world = make_world(
+        obstacles=[{"kind": "wall", "start": [2.0, 3.0], "end": [6.0, 3.0], "thickness": 0.2}]
+    )
     points = [[4.0, 3.5], [4.0, 3.0], [7.0, 3.0], [7.0, 4.1], [2.0, 3.1]]
-    np.testing.assert_allclose(world.clearance(points), [0.4, -0.1, 1.0, math.hypot(1.0, 1.0), 0.0], atol=1e-12)
+    np.testing.assert_allclose(
+        world.clearance(points), [0.4, -0.1, 1.0, math.hypot(1.0, 1.0), 0.0], atol=1e-12
+    )
 
 
 def test_floor_edges_count_as_obstacles():
     world = make_world()
     points = [[1.0, 3.0], [5.0, 5.5], [-1.0, 3.0], [11.0, 7.0]]
-    np.testing.assert_allclose(world.clearance(points), [1.0, 0.5, -1.0, -math.hypot(1.0, 1.0)], atol=1e-12)
+    np.testing.assert_allclose(
+        world.clearance(points), [1.0, 0.5, -1.0, -math.hypot(1.0, 1.0)], atol=1e-12
+    )
 
 
 def test_clearance_matches_brute_force_distance_to_a_rotated_rectangle():
     angle, cx, cy, length, width = 0.4, 5.0, 3.0, 1.6, 0.7
     world = make_world(
         bounds=[-10.0, 20.0, -10.0, 20.0],
-        obstacles=[{"kind": "rectangle", "center": [cx, cy], "size": [length, width], "angle": angle}],
+        obstacles=[
+            {"kind": "rectangle", "center": [cx, cy], "size": [length, width], "angle": angle}
+        ],
     )
     s = np.linspace(-0.5, 0.5, 4001)
     edges = np.concatenate(
@@ -126,10 +140,27 @@ def test_save_and_load_round_trip(tmp_path):
 @pytest.mark.parametrize(
     ("change", "field"),
     [
-        ({"obstacles": [{"kind": "circle", "center": [5, 3], "radius": -1}]}, "obstacles[0].radius"),
-        ({"obstacles": [{"kind": "circle", "center": [5, 3], "radius": 1}, {"kind": "blob", "center": [1, 1]}]}, "obstacles[1]"),
-        ({"obstacles": [{"kind": "wall", "start": [1, 1], "end": [1, 1], "thickness": 0.1}]}, "obstacles[0]"),
-        ({"obstacles": [{"kind": "rectangle", "center": [5, 3], "size": [1, 0]}]}, "obstacles[0].size[1]"),
+        (
+            {"obstacles": [{"kind": "circle", "center": [5, 3], "radius": -1}]},
+            "obstacles[0].radius",
+        ),
+        (
+            {
+                "obstacles": [
+                    {"kind": "circle", "center": [5, 3], "radius": 1},
+                    {"kind": "blob", "center": [1, 1]},
+                ]
+            },
+            "obstacles[1]",
+        ),
+        (
+            {"obstacles": [{"kind": "wall", "start": [1, 1], "end": [1, 1], "thickness": 0.1}]},
+            "obstacles[0]",
+        ),
+        (
+            {"obstacles": [{"kind": "rectangle", "center": [5, 3], "size": [1, 0]}]},
+            "obstacles[0].size[1]",
+        ),
         ({"bounds": [0, -1, 0, 6]}, "bounds"),
         ({"starts": []}, "starts"),
         ({"starts": [{"x": 5.0, "y": 3.0}]}, "starts[0]"),

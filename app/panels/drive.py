@@ -52,17 +52,32 @@ class DrivePanel:
             self.gui_stop = gui.add_button("Stop run", icon=viser.Icon.PLAYER_STOP, disabled=True)
             self.gui_discard = gui.add_button("Discard run", icon=viser.Icon.TRASH, disabled=True)
             self.gui_drive_status = gui.add_markdown("Press **Start run**, then drive.")
-            self.gui_forward = gui.add_button("Forward", icon=viser.Icon.ARROW_UP, hint="hold; key I")
+            self.gui_forward = gui.add_button(
+                "Forward", icon=viser.Icon.ARROW_UP, hint="hold; key I"
+            )
             self.gui_left = gui.add_button("Left", icon=viser.Icon.ARROW_LEFT, hint="hold; key J")
-            self.gui_right = gui.add_button("Right", icon=viser.Icon.ARROW_RIGHT, hint="hold; key L")
-            self.gui_reverse = gui.add_button("Reverse", icon=viser.Icon.ARROW_DOWN, hint="hold; key K")
-            self.gui_speed = gui.add_slider("Top speed", 0.2, 1.0, 0.1, session.state.speed_fraction,
-                                            hint="fraction of the chair's fastest speed")
-            self.gui_assist = gui.add_checkbox("Safety assist", False,
-                                               hint="filter every command through the learned h")
+            self.gui_right = gui.add_button(
+                "Right", icon=viser.Icon.ARROW_RIGHT, hint="hold; key L"
+            )
+            self.gui_reverse = gui.add_button(
+                "Reverse", icon=viser.Icon.ARROW_DOWN, hint="hold; key K"
+            )
+            self.gui_speed = gui.add_slider(
+                "Top speed",
+                0.2,
+                1.0,
+                0.1,
+                session.state.speed_fraction,
+                hint="fraction of the chair's fastest speed",
+            )
+            self.gui_assist = gui.add_checkbox(
+                "Safety assist", False, hint="filter every command through the learned h"
+            )
             self.gui_assist_status = gui.add_markdown("Safety assist: off")
-            gui.add_markdown("Keys: **I** forward, **K** reverse, **J**/**L** turn, **U**/**O** "
-                             "forward-left/right, **space** stop. Or drag the puck beside the floor.")
+            gui.add_markdown(
+                "Keys: **I** forward, **K** reverse, **J**/**L** turn, **U**/**O** "
+                "forward-left/right, **space** stop. Or drag the puck beside the floor."
+            )
 
     # -- wiring ---------------------------------------------------------------------------
 
@@ -80,8 +95,11 @@ class DrivePanel:
         on(self.gui_assist, lambda v: self._assist(bool(v)))
 
         pad: tuple[tuple[viser.GuiButtonHandle, Direction], ...] = (
-            (self.gui_forward, "forward"), (self.gui_reverse, "reverse"),
-            (self.gui_left, "left"), (self.gui_right, "right"))
+            (self.gui_forward, "forward"),
+            (self.gui_reverse, "reverse"),
+            (self.gui_left, "left"),
+            (self.gui_right, "right"),
+        )
         for button, direction in pad:
             self._wire_pad(button, direction)
         for label, key, directions in HOTKEYS:
@@ -126,7 +144,9 @@ class DrivePanel:
             if verdict.run_id is not None and verdict.rateable:
                 s.select_for_rating(verdict.run_id)
         else:  # the tab has changed world since: say where the run went
-            self.say_verdict(f"In world {verdict.world}: {verdict.text.split(' Not in the fit')[0]}")
+            self.say_verdict(
+                f"In world {verdict.world}: {verdict.text.split(' Not in the fit')[0]}"
+            )
         if idle:
             self.buttons_idle()
 
@@ -204,7 +224,11 @@ class DrivePanel:
     def _hint_if_idle(self) -> None:
         """Driving while no run is recorded: say so (but leave a run's verdict up for a while)."""
         now = time.monotonic()
-        if self.session.state.is_(Mode.IDLE) and now - self._hint_at > 2.0 and now - self._verdict_at > 6.0:
+        if (
+            self.session.state.is_(Mode.IDLE)
+            and now - self._hint_at > 2.0
+            and now - self._verdict_at > 6.0
+        ):
             self._hint_at = now
             self.gui_drive_status.content = "Not recording: press **Start run** to drive."
 
@@ -238,9 +262,11 @@ class DrivePanel:
         elif result is None:
             text = "Safety assist: on"
         elif result.active:
-            text = (f"Safety assist: **correcting** speed {result.u_nominal[0]:.2f} → "
-                    f"{result.u[0]:.2f} m/s, turn {result.u_nominal[1]:.2f} → {result.u[1]:.2f} rad/s "
-                    f"(h = {result.h:.2f})")
+            text = (
+                f"Safety assist: **correcting** speed {result.u_nominal[0]:.2f} → "
+                f"{result.u[0]:.2f} m/s, turn {result.u_nominal[1]:.2f} → {result.u[1]:.2f} rad/s "
+                f"(h = {result.h:.2f})"
+            )
         else:
             text = f"Safety assist: on, not correcting (h = {result.h:.2f})"
         if on and assisted:

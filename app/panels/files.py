@@ -25,8 +25,9 @@ class FilesPanel:
         with self.folder:
             self.gui_download_data = gui.add_button("Download dataset", icon=viser.Icon.DOWNLOAD)
             self.gui_download_model = gui.add_button("Download model", icon=viser.Icon.DOWNLOAD)
-            self.gui_upload = gui.add_upload_button("Upload dataset", icon=viser.Icon.UPLOAD,
-                                                    mime_type="application/json")
+            self.gui_upload = gui.add_upload_button(
+                "Upload dataset", icon=viser.Icon.UPLOAD, mime_type="application/json"
+            )
             self.gui_upload_status = gui.add_html("")
             self.gui_examples = gui.add_button("Load example runs", icon=viser.Icon.WAND)
 
@@ -55,8 +56,11 @@ class FilesPanel:
         assert s.hub is not None and s.world is not None
         product = s.hub.view(s.world.name).product
         if product is None:
-            s.notify("No model yet", "Record a run first; the model appears when it is fitted.",
-                     error=True)
+            s.notify(
+                "No model yet",
+                "Record a run first; the model appears when it is fitted.",
+                error=True,
+            )
             return
         body = json.dumps(product.model.to_json_dict(), indent=1).encode()
         s.client.send_file_download(self._filename("model"), body, save_immediately=True)
@@ -74,8 +78,10 @@ class FilesPanel:
         content = getattr(uploaded, "content", b"")
         try:
             if len(content) > MAX_UPLOAD_BYTES:
-                raise InvalidFile(f"the file has {len(content) / 2**20:.0f} MB; the limit is "
-                                  f"{MAX_UPLOAD_BYTES / 2**20:.0f} MB")
+                raise InvalidFile(
+                    f"the file has {len(content) / 2**20:.0f} MB; the limit is "
+                    f"{MAX_UPLOAD_BYTES / 2**20:.0f} MB"
+                )
             try:
                 data = json.loads(content.decode("utf-8"))
             except (UnicodeDecodeError, json.JSONDecodeError) as exc:
@@ -91,13 +97,16 @@ class FilesPanel:
         others = len(dataset.demonstrations) - n
         where = f" ({others} of them for other worlds)" if others else ""
         s.notify("Dataset imported", f"{len(dataset.demonstrations)} runs from {name}{where}.")
-        self._upload_verdict(True, f"Imported {len(dataset.demonstrations)} runs from {name}{where}.")
+        self._upload_verdict(
+            True, f"Imported {len(dataset.demonstrations)} runs from {name}{where}."
+        )
 
     def _upload_verdict(self, ok: bool, text: str) -> None:
         color, mark = ("#1b6e3a", "✔") if ok else ("#b3261e", "✖")
         self.gui_upload_status.content = (
             f'<div style="font-size:0.85em;font-weight:600;color:{color};border-left:4px solid '
-            f'{color};padding:2px 6px">{mark} {html.escape(text)}</div>')
+            f'{color};padding:2px 6px">{mark} {html.escape(text)}</div>'
+        )
 
     def load_examples(self) -> None:
         s = self.session
@@ -108,7 +117,9 @@ class FilesPanel:
         self.gui_examples.disabled = True
         try:
             if s.hub.store.runs(world.name):
-                raise InvalidConfig("example runs only fill a world with no runs; this one has some")
+                raise InvalidConfig(
+                    "example runs only fill a world with no runs; this one has some"
+                )
             dataset = scripted_dataset(world, n_runs=12, seed=0, config=s.config)
             n = s.hub.load_examples(world, dataset)
         except CaslError as exc:

@@ -13,25 +13,27 @@ if TYPE_CHECKING:
 
 
 def _swatch(css: str) -> str:
-    return (f'<span style="display:inline-block;width:0.9em;height:0.9em;vertical-align:-0.1em;'
-            f'margin:0 3px 0 8px;border:1px solid #888;{css}"></span>')
+    return (
+        f'<span style="display:inline-block;width:0.9em;height:0.9em;vertical-align:-0.1em;'
+        f'margin:0 3px 0 8px;border:1px solid #888;{css}"></span>'
+    )
 
 
 HATCH = "background:repeating-linear-gradient(135deg,#78786f 0 2px,#b2b2ae 2px 6px);"
 LEGEND = (
     '<div style="font-size:0.78em;line-height:1.6">'
-    f'{_swatch("background:#c42a26;")}learned unsafe (h &lt; 0)'
-    f'{_swatch("background:#faf9f5;")}h = 0'
-    f'{_swatch("background:#228276;")}safe'
-    f'{_swatch(HATCH)}unexplored: no run within 2σ'
+    f"{_swatch('background:#c42a26;')}learned unsafe (h &lt; 0)"
+    f"{_swatch('background:#faf9f5;')}h = 0"
+    f"{_swatch('background:#228276;')}safe"
+    f"{_swatch(HATCH)}unexplored: no run within 2σ"
     "<br>"
-    f'{_swatch("background:#141414;height:0.25em;")}h = 0 line'
+    f"{_swatch('background:#141414;height:0.25em;')}h = 0 line"
     f'{_swatch("background:#1e50c8;height:0.25em;")}your "too close" level'
-    f'{_swatch("background:#191919;height:0.25em;")}failed run'
-    f'{_swatch("background:linear-gradient(90deg,#ec8418,#203ee0);height:0.25em;")}runs, low → high reward'
-    f'{_swatch("background:#dc143c;border-radius:50%;")}blamed moment'
-    f'{_swatch("background:#fff;border-radius:50%;")}exonerated moment'
-    f'{_swatch("background:#3c96e6;border-radius:50%;")}chair (black bar and dot: its front)'
+    f"{_swatch('background:#191919;height:0.25em;')}failed run"
+    f"{_swatch('background:linear-gradient(90deg,#ec8418,#203ee0);height:0.25em;')}runs, low → high reward"
+    f"{_swatch('background:#dc143c;border-radius:50%;')}blamed moment"
+    f"{_swatch('background:#fff;border-radius:50%;')}exonerated moment"
+    f"{_swatch('background:#3c96e6;border-radius:50%;')}chair (black bar and dot: its front)"
     "</div>"
 )
 
@@ -42,7 +44,9 @@ class LayersPanel:
         gui = session.gui
         self.folder: Any = gui.add_folder("Layers", order=6, expand_by_default=False)
         with self.folder:
-            self.gui_layers = {layer: gui.add_checkbox(LAYER_LABELS[layer], True) for layer in LAYERS}
+            self.gui_layers = {
+                layer: gui.add_checkbox(LAYER_LABELS[layer], True) for layer in LAYERS
+            }
             self.gui_legend = gui.add_html(LEGEND)
 
     def handles(self) -> list[Any]:

@@ -37,13 +37,18 @@ class LoginPanel:
             )
             self.gui_name = gui.add_text("Profile name", "", hint="letters, digits, spaces, _ . -")
             self.gui_pin: Any = gui.add_text(
-                "PIN", "", hint="4 to 64 characters; needed for a new profile on this shared server"
-                if s.shared else "optional: 4 to 64 characters")
+                "PIN",
+                "",
+                hint="4 to 64 characters; needed for a new profile on this shared server"
+                if s.shared
+                else "optional: 4 to 64 characters",
+            )
             self.gui_open = gui.add_button("Open profile", color="blue")
             if s.shared:  # served to a network: who uses this server is nobody else's business
                 self.gui_known = gui.add_markdown(
                     "This server is shared on a network: profile names are not listed, and a new "
-                    "profile needs a PIN.")
+                    "profile needs a PIN."
+                )
             else:
                 names = [p.name for p in s.store.list_profiles()][:30]
                 listing = ", ".join(md(n) for n in names) if names else "none yet"
@@ -69,7 +74,8 @@ class LoginPanel:
                 if s.shared and not pin:
                     raise InvalidConfig(
                         "this server is shared on a network: choose a PIN (4 to 64 characters) "
-                        "for the new profile") from None
+                        "for the new profile"
+                    ) from None
                 store.create_profile(name, pin)
                 created = True
             profile = store.open_profile(name, pin)

@@ -29,7 +29,13 @@ class MainScreen:
         self.drive = DrivePanel(tab)
         self.rank = RankPanel(tab)
         self.replay = ReplayPanel(tab)
-        self.panels: list[Any] = [self.drive, self.rank, LayersPanel(tab), self.replay, FilesPanel(tab)]
+        self.panels: list[Any] = [
+            self.drive,
+            self.rank,
+            LayersPanel(tab),
+            self.replay,
+            FilesPanel(tab),
+        ]
         self.gui_logout = gui.add_button("Switch profile", order=9, icon=viser.Icon.LOGOUT)
         self._tab = tab
 
@@ -44,8 +50,13 @@ class MainScreen:
             self.gui_world.value = name
 
     def remove(self) -> None:
-        handles = [self.gui_profile, self.gui_world, self.gui_status, self.gui_logout,
-                   *[h for p in self.panels for h in p.handles()]]
+        handles = [
+            self.gui_profile,
+            self.gui_world,
+            self.gui_status,
+            self.gui_logout,
+            *[h for p in self.panels for h in p.handles()],
+        ]
         for handle in handles:
             handle.remove()
         self.drive.remove_commands()

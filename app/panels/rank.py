@@ -14,12 +14,16 @@ from casl.storage import StoredRun
 if TYPE_CHECKING:
     from app.panels.tab import Tab
 
-CHIP = ("display:inline-block;min-width:1.6em;text-align:center;border-radius:4px;"
-        "padding:0 5px;margin-right:3px;font-weight:700;")
+CHIP = (
+    "display:inline-block;min-width:1.6em;text-align:center;border-radius:4px;"
+    "padding:0 5px;margin-right:3px;font-weight:700;"
+)
 ON = CHIP + "background:#228276;color:#fff;"
 OFF = CHIP + "background:#e4e6e8;color:#8a8f96;font-weight:400;"
-NONE_MEANS = (" <i>every rated run counts as safe, however low its rating; its reward follows its "
-              "rating and clearance</i>")
+NONE_MEANS = (
+    " <i>every rated run counts as safe, however low its rating; its reward follows its "
+    "rating and clearance</i>"
+)
 CELL = "padding:1px 7px;white-space:nowrap;text-align:left;"
 
 
@@ -57,8 +61,11 @@ def choice_label(run: RunView, rating: int | None) -> str:
 
 
 def chips(options: list[str], selected: str | None) -> str:
-    return "".join(f'<span data-selected="{int(o == selected)}" style="{ON if o == selected else OFF}">'
-                   f'{html.escape(o)}</span>' for o in options)
+    return "".join(
+        f'<span data-selected="{int(o == selected)}" style="{ON if o == selected else OFF}">'
+        f"{html.escape(o)}</span>"
+        for o in options
+    )
 
 
 class RankPanel:
@@ -72,16 +79,25 @@ class RankPanel:
         self.folder: Any = gui.add_folder("Rank", order=5)
         with self.folder:
             self.gui_rate_run: Any = gui.add_dropdown("Rate run", ["no successful run yet"])
-            self.gui_rating = gui.add_button_group("Felt safety", [str(r) for r in RATINGS],
-                                                   hint="1 = far too close for me, 5 = relaxed")
+            self.gui_rating = gui.add_button_group(
+                "Felt safety",
+                [str(r) for r in RATINGS],
+                hint="1 = far too close for me, 5 = relaxed",
+            )
             self.gui_comfort: Any = gui.add_button_group(
-                "Too close for me below", ["none", *[str(r) for r in RATINGS[1:]]],
-                hint="runs rated below this felt too close (semisafe)")
+                "Too close for me below",
+                ["none", *[str(r) for r in RATINGS[1:]]],
+                hint="runs rated below this felt too close (semisafe)",
+            )
             self.gui_selected = gui.add_html("")
             self.gui_runs = gui.add_html("No runs yet.")
             self.gui_delete_run: Any = gui.add_dropdown("Run to delete", ["no run yet"])
-            self.gui_delete = gui.add_button("Delete run", icon=viser.Icon.TRASH, color="red",
-                                             hint="removes the run and its samples; the model refits")
+            self.gui_delete = gui.add_button(
+                "Delete run",
+                icon=viser.Icon.TRASH,
+                color="red",
+                hint="removes the run and its samples; the model refits",
+            )
 
     def handles(self) -> list[Any]:
         return [self.folder]
@@ -100,9 +116,13 @@ class RankPanel:
         unused = sum(not in_fit(r) for r in view.runs)
         stopped = f", {unused} stopped, not in the fit" if unused else ""
         fitting = " · **fitting…**" if view.fitting else ""
-        latency = f" · shown {view.last_latency:.2f} s after the change" if view.last_latency else ""
-        return (f"Runs: {len(view.runs)} ({failed} failed, {len(view.runs) - failed - unused} "
-                f"successful{stopped}) · model: {md(view.status)}{latency}{fitting}")
+        latency = (
+            f" · shown {view.last_latency:.2f} s after the change" if view.last_latency else ""
+        )
+        return (
+            f"Runs: {len(view.runs)} ({failed} failed, {len(view.runs) - failed - unused} "
+            f"successful{stopped}) · model: {md(view.status)}{latency}{fitting}"
+        )
 
     def show(self, view: WorldView, ratings: dict[int, int], comfortable: int) -> None:
         """The runs table; an assisted run's cell reads ``corrected% · agreement``."""
@@ -112,24 +132,46 @@ class RankPanel:
         for r in reversed(view.runs):
             rating = ratings.get(r.id)
             reward = f"{r.reward:.2f} {r.label}" if in_fit(r) else "not in fit"
-            cells = [str(r.number), outcome_of(r), f"{r.duration:.1f}s", fmt(r.run.clearance, "m"),
-                     assist_cell(r.run), "–" if rating is None else str(rating), reward]
-            rows.append("<tr>" + "".join(f'<td style="{CELL}">{html.escape(c)}</td>' for c in cells)
-                        + "</tr>")
-        header = "<tr>" + "".join(f'<th style="{CELL}border-bottom:1px solid #bbb;">{h}</th>'
-                                  for h in head) + "</tr>"
+            cells = [
+                str(r.number),
+                outcome_of(r),
+                f"{r.duration:.1f}s",
+                fmt(r.run.clearance, "m"),
+                assist_cell(r.run),
+                "–" if rating is None else str(rating),
+                reward,
+            ]
+            rows.append(
+                "<tr>"
+                + "".join(f'<td style="{CELL}">{html.escape(c)}</td>' for c in cells)
+                + "</tr>"
+            )
+        header = (
+            "<tr>"
+            + "".join(f'<th style="{CELL}border-bottom:1px solid #bbb;">{h}</th>' for h in head)
+            + "</tr>"
+        )
         self.gui_runs.content = (
             f'<table style="border-collapse:collapse;font-size:0.8em;">{header}{"".join(rows)}</table>'
-            if view.runs else "No runs yet.")
+            if view.runs
+            else "No runs yet."
+        )
         rateable = [r for r in reversed(view.runs) if not r.failed]
         self.choices = refill(
-            self.gui_rate_run, self.choices,
+            self.gui_rate_run,
+            self.choices,
             {choice_label(r, ratings.get(r.id)): r.id for r in rateable},
-            "no successful run yet")
+            "no successful run yet",
+        )
         self.delete_choices = refill(
-            self.gui_delete_run, self.delete_choices,
-            {f"Run {r.number} ({outcome_of(r)}, {r.duration:.1f} s)": r.id for r in reversed(view.runs)},
-            "no run yet")
+            self.gui_delete_run,
+            self.delete_choices,
+            {
+                f"Run {r.number} ({outcome_of(r)}, {r.duration:.1f} s)": r.id
+                for r in reversed(view.runs)
+            },
+            "no run yet",
+        )
         self.gui_comfort.value = "none" if comfortable <= 1 else str(comfortable)
         self._show_selected()
 
@@ -138,13 +180,16 @@ class RankPanel:
         run_id = self.choices.get(str(self.gui_rate_run.value))
         rating = self._ratings.get(run_id) if run_id is not None else None
         threshold = "none" if self._comfortable <= 1 else str(self._comfortable)
-        which = str(self.gui_rate_run.value).split(" (")[0] if run_id is not None else "no run picked"
+        which = (
+            str(self.gui_rate_run.value).split(" (")[0] if run_id is not None else "no run picked"
+        )
         self.gui_selected.content = (
             f'<div style="font-size:0.85em;line-height:1.9">{html.escape(which)} felt: '
-            f'{chips([str(r) for r in RATINGS], None if rating is None else str(rating))}'
-            f'{"" if rating is not None else " <i>not rated</i>"}<br>'
-            f'Too close below: {chips(["none", *[str(r) for r in RATINGS[1:]]], threshold)}'
-            f'{NONE_MEANS if threshold == "none" else ""}</div>')
+            f"{chips([str(r) for r in RATINGS], None if rating is None else str(rating))}"
+            f"{'' if rating is not None else ' <i>not rated</i>'}<br>"
+            f"Too close below: {chips(['none', *[str(r) for r in RATINGS[1:]]], threshold)}"
+            f"{NONE_MEANS if threshold == 'none' else ''}</div>"
+        )
 
     def select(self, run_id: int) -> None:
         """Pick ``run_id`` in *Rate run*, if it is offered there."""
@@ -188,4 +233,6 @@ def assist_cell(run: StoredRun) -> str:
     share, agreement = figures.get("corrected_share"), figures.get("agreement")
     if share is None:
         return "on"
-    return f"{100 * share:.0f}% · {agreement:.2f}" if agreement is not None else f"{100 * share:.0f}%"
+    return (
+        f"{100 * share:.0f}% · {agreement:.2f}" if agreement is not None else f"{100 * share:.0f}%"
+    )

@@ -35,10 +35,14 @@ class ReplayPanel:
 
     def show(self, view: WorldView) -> None:
         self.choices = refill(
-            self.gui_replay_run, self.choices,
-            {f"Run {r.number} ({'failed' if r.failed else r.run.outcome})": r.id
-             for r in reversed(view.runs)},
-            "no run yet")
+            self.gui_replay_run,
+            self.choices,
+            {
+                f"Run {r.number} ({'failed' if r.failed else r.run.outcome})": r.id
+                for r in reversed(view.runs)
+            },
+            "no run yet",
+        )
 
     def _replay_clicked(self) -> None:
         run_id = self.selected()

@@ -25,20 +25,34 @@ _DEFAULTS = FilterConfig()
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("evaluate", help="drive scripted drivers with and without the assist")
     p.add_argument("model", help="a casl.model/v2 (or v1) JSON file learned for the unicycle")
-    p.add_argument("--world", required=True, help="a bundled world name (paper, doorway, ...) or a world file")
-    p.add_argument("--episodes", type=int, default=100, help="reckless episodes per condition (default 100)")
-    p.add_argument("--repeat-episodes", type=int, help="repeat-driver episodes per condition (default: --episodes)")
-    p.add_argument("--dataset", help="take the failed runs to repeat from this dataset, not the model file")
+    p.add_argument(
+        "--world", required=True, help="a bundled world name (paper, doorway, ...) or a world file"
+    )
+    p.add_argument(
+        "--episodes", type=int, default=100, help="reckless episodes per condition (default 100)"
+    )
+    p.add_argument(
+        "--repeat-episodes",
+        type=int,
+        help="repeat-driver episodes per condition (default: --episodes)",
+    )
+    p.add_argument(
+        "--dataset", help="take the failed runs to repeat from this dataset, not the model file"
+    )
     p.add_argument("--seed", type=seed, default=0, help="seed of the random starts (default 0)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
-    p.add_argument("--alpha", type=float, help=f"class-K gain of the assist (default {_DEFAULTS.alpha:g})")
+    p.add_argument(
+        "--alpha", type=float, help=f"class-K gain of the assist (default {_DEFAULTS.alpha:g})"
+    )
     p.add_argument("--level", type=float, help=f"keep h >= LEVEL (default {_DEFAULTS.level:g})")
     p.add_argument(
         "--turn-weight",
         type=float,
         help=f"cost of turn-rate changes relative to speed changes (default {_DEFAULTS.turn_weight:g})",
     )
-    p.add_argument("--time-limit", type=float, default=60.0, help="seconds per episode (default 60)")
+    p.add_argument(
+        "--time-limit", type=float, default=60.0, help="seconds per episode (default 60)"
+    )
     p.set_defaults(func=run)
 
 
@@ -51,7 +65,15 @@ def run(args: argparse.Namespace) -> int:
         raise InvalidConfig(f"--seed must be a non-negative integer, got {args.seed}")
     if not args.time_limit > 0:
         raise InvalidConfig(f"--time-limit must be positive, got {args.time_limit}")
-    overrides = {k: v for k, v in {"alpha": args.alpha, "level": args.level, "turn_weight": args.turn_weight}.items() if v is not None}
+    overrides = {
+        k: v
+        for k, v in {
+            "alpha": args.alpha,
+            "level": args.level,
+            "turn_weight": args.turn_weight,
+        }.items()
+        if v is not None
+    }
     try:
         filter_config = FilterConfig(**overrides)
     except ValueError as exc:
@@ -68,7 +90,12 @@ def run(args: argparse.Namespace) -> int:
         dataset = load_dataset(args.dataset)
         barrier = Barrier(model.dynamics_model(), model.points)
         failures = [
-            Failure(Pose(x=float(d.states[0][0]), y=float(d.states[0][1]), heading=float(d.states[0][2])), tuple(barrier.contact(d).tolist()))
+            Failure(
+                Pose(
+                    x=float(d.states[0][0]), y=float(d.states[0][1]), heading=float(d.states[0][2])
+                ),
+                tuple(barrier.contact(d).tolist()),
+            )
             for d in dataset.failures
         ]
     report = evaluate(

@@ -38,4 +38,8 @@ def add_fit_options(parser: argparse.ArgumentParser) -> None:
 def fit_overrides(args: argparse.Namespace) -> dict[str, Any]:
     """The :class:`FitConfig` fields the options set (for :func:`casl.learner.fit_config_for`,
     which validates them and names a bad one)."""
-    return {name: getattr(args, name) for name in FitConfig.model_fields if getattr(args, name, None) is not None}
+    return {
+        name: getattr(args, name)
+        for name in FitConfig.model_fields
+        if getattr(args, name, None) is not None
+    }

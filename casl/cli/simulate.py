@@ -17,12 +17,21 @@ from casl.world import World
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("simulate", help="drive scripted runs in a world and write them as a dataset")
-    p.add_argument("world", metavar="WORLD", help="a bundled world name (paper, doorway, ...) or a world file")
+    p = sub.add_parser(
+        "simulate", help="drive scripted runs in a world and write them as a dataset"
+    )
+    p.add_argument(
+        "world", metavar="WORLD", help="a bundled world name (paper, doorway, ...) or a world file"
+    )
     p.add_argument("--runs", type=positive_count, default=12, help="runs to drive (default 12)")
     p.add_argument("--seed", type=seed, default=0, help="seed of the drivers' choices (default 0)")
-    p.add_argument("-o", "--output", required=True, metavar="DATASET.json",
-                   help="where to write the casl.dataset/v1 file")
+    p.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        metavar="DATASET.json",
+        help="where to write the casl.dataset/v1 file",
+    )
     p.set_defaults(func=run)
 
 

@@ -60,7 +60,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     runs = sub.add_parser("runs", help="list or delete single runs of a profile")
     run_actions = runs.add_subparsers(dest="action", required=True, metavar="ACTION")
-    p = run_actions.add_parser("list", help="list the runs of a profile (id, world, outcome, rating)")
+    p = run_actions.add_parser(
+        "list", help="list the runs of a profile (id, world, outcome, rating)"
+    )
     p.add_argument("--profile", required=True, metavar="NAME")
     p.add_argument("--world", help="only the runs of this world")
     _add_db(p)
@@ -135,7 +137,9 @@ def run_list(args: argparse.Namespace) -> int:
     path = _db_path(args)
     chosen = bool(args.db or os.environ.get("CASL_DB"))  # a typed path with no folder is refused
     if not path.exists() and (path.parent.is_dir() or not chosen):  # say so, making nothing
-        print(f"no profiles in {path} (no database yet); create one with `casl profiles create NAME`")
+        print(
+            f"no profiles in {path} (no database yet); create one with `casl profiles create NAME`"
+        )
         return 0
     with _store(args) as store:
         profiles = store.list_profiles()
@@ -193,8 +197,10 @@ def run_runs_list(args: argparse.Namespace) -> int:
         print(f"{'ID':>5}  {'WORLD':<12}  {'OUTCOME':<10}  {'SAMPLES':>7}  RATING  NAME")
         for r in runs:
             rating = "-" if r.rating is None else str(r.rating)
-            print(f"{r.id:>5}  {r.world or '-':<12}  {r.outcome or '-':<10}  {r.n_samples:>7}  "
-                  f"{rating:>6}  {r.name}")
+            print(
+                f"{r.id:>5}  {r.world or '-':<12}  {r.outcome or '-':<10}  {r.n_samples:>7}  "
+                f"{rating:>6}  {r.name}"
+            )
     return 0
 
 
@@ -202,8 +208,10 @@ def run_runs_delete(args: argparse.Namespace) -> int:
     with _store(args) as store:
         profile = _open(store, args.profile)
         run = profile.delete_run(args.run_id)
-        print(f"deleted run {run.id} ({run.name!r}, {run.outcome or 'no outcome'}"
-              f"{_in_world(run.world)}) of profile {profile.name!r}")
+        print(
+            f"deleted run {run.id} ({run.name!r}, {run.outcome or 'no outcome'}"
+            f"{_in_world(run.world)}) of profile {profile.name!r}"
+        )
     return 0
 
 

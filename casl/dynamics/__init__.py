@@ -36,7 +36,9 @@ def validate_params(name: str, params: Mapping[str, Any]) -> dict[str, Any]:
         key = ".".join(str(p) for p in err["loc"]) or "dynamics_params"
         if err["type"] == "extra_forbidden":
             known = ", ".join(cls.Params.model_fields)
-            raise ValueError(f"{name} has no parameter {key!r}; its parameters are: {known}") from None
+            raise ValueError(
+                f"{name} has no parameter {key!r}; its parameters are: {known}"
+            ) from None
         raise ValueError(f"{name} parameter {key!r}: {err['msg']}") from None
     return checked.model_dump()
 

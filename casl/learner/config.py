@@ -159,7 +159,9 @@ def fit_config_for(
     except ValidationError as exc:
         err = exc.errors()[0]
         name = str(err["loc"][0]) if err["loc"] else "config"
-        where = {"option": f"--{name.replace('_', '-')}"}.get(sources.get(name, ""), f"{name} ({sources.get(name, 'option')})")
+        where = {"option": f"--{name.replace('_', '-')}"}.get(
+            sources.get(name, ""), f"{name} ({sources.get(name, 'option')})"
+        )
         raise InvalidConfig(f"{where}: {err['msg']}") from None
     return ChosenConfig(config, sources)
 

@@ -49,7 +49,11 @@ class CvxpyProgram:
     def h(self, points: ArrayLike) -> cp.Expression:
         """``h`` at floor points ``(k, 2)`` as a cvxpy expression (affine in the variables)."""
         p = self.program
-        return rbf_features(np.atleast_2d(np.asarray(points, dtype=float)), p.centers, p.widths) @ self.theta + self.bias
+        return (
+            rbf_features(np.atleast_2d(np.asarray(points, dtype=float)), p.centers, p.widths)
+            @ self.theta
+            + self.bias
+        )
 
     def problem(self) -> cp.Problem:
         return cp.Problem(cp.Minimize(self.objective), self.constraints)
@@ -67,7 +71,9 @@ class CvxpyProgram:
         if status not in ACCEPTED:
             raise FitError(f"cvxpy's {solver} reports the safety program {status}", status=status)
         bias = [] if isinstance(self.bias, float) else [float(np.asarray(self.bias.value))]
-        z = np.concatenate([np.asarray(self.theta.value), bias, np.asarray(self.xi.value).reshape(-1)])
+        z = np.concatenate(
+            [np.asarray(self.theta.value), bias, np.asarray(self.xi.value).reshape(-1)]
+        )
         stats = problem.solver_stats
         solution = Solution(
             z=z,

@@ -50,7 +50,13 @@ def result_of(program: SafetyProgram, solution: Solution, dataset: Dataset) -> F
         info={"fit": _fit_info(program, solution), "evidence": _evidence(program, dataset)},
     )
     slack = z[len(z) - program.n_xi :]
-    return FitResult(model=model, credit=_credit(program, dataset, model, slack), config=cfg, program=program, solution=solution)
+    return FitResult(
+        model=model,
+        credit=_credit(program, dataset, model, slack),
+        config=cfg,
+        program=program,
+        solution=solution,
+    )
 
 
 def _fit_info(program: SafetyProgram, solution: Solution) -> dict[str, Any]:
@@ -72,14 +78,22 @@ def _evidence(program: SafetyProgram, dataset: Dataset) -> dict[str, Any]:
     failed = dataset.failures
     return {
         "failures": [
-            {"id": d.id, "start": d.states[0].tolist(), "contact": program.contact_points[i].tolist()}
+            {
+                "id": d.id,
+                "start": d.states[0].tolist(),
+                "contact": program.contact_points[i].tolist(),
+            }
             for i, d in enumerate(failed)
         ]
     }
 
 
-def _credit(program: SafetyProgram, dataset: Dataset, model: SafetyModel, slack: np.ndarray) -> CreditAssignment:
-    point_slack = slack[program.failure_rows.row_of_sample] if len(program.failures) else np.zeros(0)
+def _credit(
+    program: SafetyProgram, dataset: Dataset, model: SafetyModel, slack: np.ndarray
+) -> CreditAssignment:
+    point_slack = (
+        slack[program.failure_rows.row_of_sample] if len(program.failures) else np.zeros(0)
+    )
     return _blame(program.failures, point_slack, dataset, model, program.contact_points)
 
 
@@ -92,12 +106,27 @@ def credit_of(model: SafetyModel, dataset: Dataset) -> CreditAssignment:
     return _blame(failures, np.full(len(failures), np.nan), dataset, model, contact_points)
 
 
-def _blame(f: Samples, point_slack: np.ndarray, dataset: Dataset, model: SafetyModel, contact_points: np.ndarray) -> CreditAssignment:
+def _blame(
+    f: Samples,
+    point_slack: np.ndarray,
+    dataset: Dataset,
+    model: SafetyModel,
+    contact_points: np.ndarray,
+) -> CreditAssignment:
     ids = tuple(d.id for d in dataset.failures)
     contact_h = model.h(contact_points) if len(contact_points) else np.zeros(0)
     if len(f) == 0:
         empty = np.zeros(0)
-        return CreditAssignment(ids, np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 2)), empty, empty, contact_points, contact_h)
+        return CreditAssignment(
+            ids,
+            np.zeros(0, np.int64),
+            np.zeros(0, np.int64),
+            np.zeros((0, 2)),
+            empty,
+            empty,
+            contact_points,
+            contact_h,
+        )
     h_points = model.h(f.points)
     # One entry per sample: its leading point of least h.
     key = f.run * (int(f.sample.max()) + 1) + f.sample

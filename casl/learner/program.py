@@ -149,11 +149,15 @@ def _definite(gram: Array) -> sp.csr_matrix:
 
 
 def _centres(points: Array, close: Array, sigma: float, cfg: FitConfig) -> tuple[Array, Array]:
-    main = lattice_centers(points, sigma, spacing=cfg.center_spacing, margin=cfg.center_margin, reach=cfg.center_reach)
+    main = lattice_centers(
+        points, sigma, spacing=cfg.center_spacing, margin=cfg.center_margin, reach=cfg.center_reach
+    )
     fine_sigma = cfg.fine_width * sigma
     if len(close) == 0 or cfg.fine_width >= 1:
         return main, np.full(len(main), sigma)
-    fine = lattice_centers(close, fine_sigma, spacing=1.0, margin=cfg.fine_reach, reach=cfg.fine_reach)
+    fine = lattice_centers(
+        close, fine_sigma, spacing=1.0, margin=cfg.fine_reach, reach=cfg.fine_reach
+    )
     centres = np.vstack([main, fine])
     return centres, np.concatenate([np.full(len(main), sigma), np.full(len(fine), fine_sigma)])
 
@@ -167,25 +171,33 @@ def frontier(safe_points: Array, centers: Array, sigma: float, cfg: FitConfig) -
     lo, hi = centers.min(axis=0), centers.max(axis=0)
     gx, gy = np.meshgrid(np.arange(lo[0], hi[0] + step, step), np.arange(lo[1], hi[1] + step, step))
     grid = np.column_stack([gx.ravel(), gy.ravel()])
-    distance, _ = cKDTree(safe_points).query(grid, distance_upper_bound=(cfg.frontier + 2.0 * max(cfg.merge, 0.25)) * sigma)
+    distance, _ = cKDTree(safe_points).query(
+        grid, distance_upper_bound=(cfg.frontier + 2.0 * max(cfg.merge, 0.25)) * sigma
+    )
     inner = cfg.frontier * sigma
     return grid[(distance >= inner) & (distance < inner + 1.5 * step)]
 
 
-def build_program(dataset: Dataset, config: FitConfig | None = None, *, refine_at: Array | None = None) -> SafetyProgram:
+def build_program(
+    dataset: Dataset, config: FitConfig | None = None, *, refine_at: Array | None = None
+) -> SafetyProgram:
     """Assemble the program of the module docstring as sparse matrices (no loop over samples);
     ``refine_at``: points ``(r, 2)`` to put narrow centres around (see :func:`casl.fit`)."""
     cfg = config or FitConfig()
     t0 = time.perf_counter()
     if not dataset.demonstrations:
-        raise InvalidDemonstration("the dataset has no demonstrations to learn from", field="demonstrations")
+        raise InvalidDemonstration(
+            "the dataset has no demonstrations to learn from", field="demonstrations"
+        )
     barrier = Barrier.of(dataset, cfg)
     successes = collect(dataset, barrier, ("safe", "semisafe"))
     failures = collect(dataset, barrier, ("failure",), leading_only=True)
     contact_points, contact_rewards = contacts(dataset, barrier)
     everything = np.vstack([successes.points, failures.points, contact_points])
     sigma = choose_sigma(everything, cfg)
-    refine = np.zeros((0, 2)) if refine_at is None else np.asarray(refine_at, dtype=float).reshape(-1, 2)
+    refine = (
+        np.zeros((0, 2)) if refine_at is None else np.asarray(refine_at, dtype=float).reshape(-1, 2)
+    )
     centers, widths = _centres(everything, refine, sigma, cfg)
     if len(centers) > cfg.max_centers:
         raise FitError(
@@ -196,7 +208,11 @@ def build_program(dataset: Dataset, config: FitConfig | None = None, *, refine_a
     cell = cfg.merge * sigma
     lower = merge_bounds(successes, cell, upper=False)
     upper = merge_bounds(failures, cell, upper=True, time_weight=cfg.failure_time_weight)
-    dyn_labels: dict[str, tuple[Label, ...]] = {"semisafe": ("semisafe",), "successful": ("safe", "semisafe"), "none": ()}
+    dyn_labels: dict[str, tuple[Label, ...]] = {
+        "semisafe": ("semisafe",),
+        "successful": ("safe", "semisafe"),
+        "none": (),
+    }
     dynamics_rows = merge_dynamics(collect(dataset, barrier, dyn_labels[cfg.dynamics_on]), cell)
 
     far = frontier(successes.points, centers, sigma, cfg)
@@ -216,8 +232,18 @@ def build_program(dataset: Dataset, config: FitConfig | None = None, *, refine_a
         (-_sparse(rbf_features(lower.points, centers, widths)), -1.0, None, -(lower.reward - b0)),
         (-_sparse(lie), -cfg.alpha, None, -(cfg.gamma_dyn - cfg.alpha * b0) * np.ones(len(lie))),
         (_sparse(rbf_features(upper.points, centers, widths)), 1.0, slack_upper, upper.reward - b0),
-        (_sparse(rbf_features(contact_points, centers, widths)), 1.0, slack_contact, contact_rewards - b0),
-        (_sparse(rbf_features(far, centers, widths)), 1.0, slack_frontier, np.full(nf, -cfg.unexplored_margin - b0)),
+        (
+            _sparse(rbf_features(contact_points, centers, widths)),
+            1.0,
+            slack_contact,
+            contact_rewards - b0,
+        ),
+        (
+            _sparse(rbf_features(far, centers, widths)),
+            1.0,
+            slack_frontier,
+            np.full(nf, -cfg.unexplored_margin - b0),
+        ),
         (sp.csr_matrix((n_xi, c)), 0.0, -sp.eye(n_xi), np.zeros(n_xi)),
     ]
     rows, rhs = [], []
@@ -232,7 +258,9 @@ def build_program(dataset: Dataset, config: FitConfig | None = None, *, refine_a
     nb = 0 if fixed_bias is not None else 1
     gram = _definite(rbf_gram(centers, widths)) if cfg.norm == "rkhs" else sp.eye(c)
     P = sp.block_diag([2.0 * gram, sp.csc_matrix((nb + n_xi, nb + n_xi))], format="csc")
-    slack_weights = np.concatenate([cfg.C * upper.weight, np.full(f, cfg.C * cfg.contact_penalty), np.full(nf, cfg.C)])
+    slack_weights = np.concatenate(
+        [cfg.C * upper.weight, np.full(f, cfg.C * cfg.contact_penalty), np.full(nf, cfg.C)]
+    )
     return SafetyProgram(
         P=sp.triu(P, format="csc"),
         q=np.concatenate([np.zeros(c + nb), slack_weights]),

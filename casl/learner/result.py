@@ -90,7 +90,11 @@ class FitResult:
         """Clarabel's primal and dual residuals, and the worst violation of ``A z <= b``."""
         p = self.program
         violation = float(np.max(p.A @ self.solution.z - p.b, initial=0.0))
-        return {"primal": self.solution.primal_residual, "dual": self.solution.dual_residual, "max_violation": violation}
+        return {
+            "primal": self.solution.primal_residual,
+            "dual": self.solution.dual_residual,
+            "max_violation": violation,
+        }
 
     @property
     def n_samples(self) -> int:

@@ -75,18 +75,27 @@ class Samples:
     @classmethod
     def empty(cls) -> Samples:
         z = np.zeros(0)
-        return cls(np.zeros((0, 2)), np.zeros((0, 2)), z, np.zeros(0, np.int64), np.zeros(0, np.int64), z)
+        return cls(
+            np.zeros((0, 2)), np.zeros((0, 2)), z, np.zeros(0, np.int64), np.zeros(0, np.int64), z
+        )
 
     def where(self, mask: NDArray[np.bool_]) -> Samples:
         return Samples(
-            self.points[mask], self.velocity[mask], self.reward[mask], self.run[mask], self.sample[mask], self.time_share[mask]
+            self.points[mask],
+            self.velocity[mask],
+            self.reward[mask],
+            self.run[mask],
+            self.sample[mask],
+            self.time_share[mask],
         )
 
     def __len__(self) -> int:
         return len(self.reward)
 
 
-def collect(dataset: Dataset, barrier: Barrier, labels: tuple[Label, ...], *, leading_only: bool = False) -> Samples:
+def collect(
+    dataset: Dataset, barrier: Barrier, labels: tuple[Label, ...], *, leading_only: bool = False
+) -> Samples:
     """The barrier points of every sample of the runs labelled ``labels`` (module docstring)."""
     demos = [d for d in dataset.demonstrations if d.label in labels]
     if not demos:
@@ -98,7 +107,9 @@ def collect(dataset: Dataset, barrier: Barrier, labels: tuple[Label, ...], *, le
     sample = np.arange(len(run)) - np.repeat(np.cumsum(counts) - counts, counts)
     learned = barrier.learned
     k = len(learned)
-    keep = learned.leading(states, controls) if leading_only else np.ones((len(states), k), dtype=bool)
+    keep = (
+        learned.leading(states, controls) if leading_only else np.ones((len(states), k), dtype=bool)
+    )
     keep = keep.reshape(-1)
     per_point = np.repeat  # every per-sample quantity, once per barrier point
     return Samples(
@@ -145,7 +156,10 @@ def _group(keys: NDArray[np.int64]) -> tuple[NDArray[np.int64], int]:
 
 def _mean_by(row: NDArray[np.int64], m: int, values: Array) -> Array:
     count = np.bincount(row, minlength=m)
-    return np.column_stack([np.bincount(row, weights=v, minlength=m) for v in values.T]) / count[:, None]
+    return (
+        np.column_stack([np.bincount(row, weights=v, minlength=m) for v in values.T])
+        / count[:, None]
+    )
 
 
 def merge_bounds(s: Samples, cell: float, *, upper: bool, time_weight: float = 0.0) -> Rows:
@@ -175,7 +189,9 @@ def merge_dynamics(s: Samples, cell: float) -> Rows:
     heading = np.arctan2(s.velocity[:, 1], s.velocity[:, 0])
     octant = np.floor((heading + np.pi) / (np.pi / 4)).astype(np.int64) % 8
     row, m = _group(np.column_stack([np.floor(s.points / cell).astype(np.int64), octant]))
-    return Rows(_mean_by(row, m, s.points), np.zeros(m), _mean_by(row, m, s.velocity), np.ones(m), row)
+    return Rows(
+        _mean_by(row, m, s.points), np.zeros(m), _mean_by(row, m, s.velocity), np.ones(m), row
+    )
 
 
 def contacts(dataset: Dataset, barrier: Barrier) -> tuple[Array, Array]:

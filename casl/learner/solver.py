@@ -49,12 +49,16 @@ def solve(program: SafetyProgram) -> Solution:
     t0 = time.perf_counter()
     cones = [clarabel.NonnegativeConeT(program.A.shape[0])]
     try:
-        solver = clarabel.DefaultSolver(program.P, program.q, program.A, program.b, cones, clarabel_settings())
+        solver = clarabel.DefaultSolver(
+            program.P, program.q, program.A, program.b, cones, clarabel_settings()
+        )
         result = solver.solve()
     except BaseException as exc:  # a Rust panic is a BaseException (module docstring)
         if isinstance(exc, KeyboardInterrupt | SystemExit):
             raise
-        raise FitError(f"the Clarabel solver failed inside: {type(exc).__name__}: {exc}", status="solver_error") from exc
+        raise FitError(
+            f"the Clarabel solver failed inside: {type(exc).__name__}: {exc}", status="solver_error"
+        ) from exc
     solve_time = time.perf_counter() - t0
     status = STATUS.get(str(result.status), str(result.status))
     if status not in ACCEPTED:

@@ -33,9 +33,16 @@ def in_fit(rows: Sequence[Mapping[str, Any]], ranking: Ranking) -> list[Mapping[
     just short of a wall) nor of danger. It enters the fit once the user rates or ranks it, as a
     successful run at that place; a stopped run imported with its own reward keeps it."""
     ranked = {i for g in ranking.order for i in g}
-    return [r for r in rows
-            if not (r["outcome"] == STOPPED and not r["failed"] and r["reward"] is None
-                    and r["id"] not in ranked)]
+    return [
+        r
+        for r in rows
+        if not (
+            r["outcome"] == STOPPED
+            and not r["failed"]
+            and r["reward"] is None
+            and r["id"] not in ranked
+        )
+    ]
 
 
 def labels(
@@ -81,11 +88,11 @@ def dataset(rows: Sequence[Mapping[str, Any]], ranking: Ranking, cfg: RewardConf
     if clash is not None:
         r = clash
         raise InvalidDemonstration(
-                f"uses {r['dynamics']} {r['dynamics_params']} but run {first['name']!r} "
-                f"{first['dynamics']} {first['dynamics_params']}; pick one world",
-                demonstration=r["name"],
-                field="dynamics",
-            )
+            f"uses {r['dynamics']} {r['dynamics_params']} but run {first['name']!r} "
+            f"{first['dynamics']} {first['dynamics_params']}; pick one world",
+            demonstration=r["name"],
+            field="dynamics",
+        )
     dt = Counter(r["dt"] for r in rows).most_common(1)[0][0]
     given = labels(rows, ranking, cfg)
     position = {i: index for index, g in enumerate(ranking.order) for i in g}

@@ -227,15 +227,21 @@ class ProfileStore:
         """Refuse a run driven with another model (or parameters) than the runs already in its
         world: such a world could no longer be loaded, fitted or exported."""
         world = record["world"]
-        rows = list(db.query(
-            "SELECT name, dynamics, dynamics_params FROM demonstrations "
-            "WHERE profile_id = ? AND world IS ? ORDER BY id LIMIT 50", [self.id, world]))
+        rows = list(
+            db.query(
+                "SELECT name, dynamics, dynamics_params FROM demonstrations "
+                "WHERE profile_id = ? AND world IS ? ORDER BY id LIMIT 50",
+                [self.id, world],
+            )
+        )
         clash = dynamics_clash(rows, record["dynamics"], record["dynamics_params"])
         if clash is None:
             return
         where = f"world {world!r}" if world is not None else "the runs without a world"
-        differ = dynamics_difference((record["dynamics"], record["dynamics_params"]),
-                                     (clash["dynamics"], clash["dynamics_params"]))
+        differ = dynamics_difference(
+            (record["dynamics"], record["dynamics_params"]),
+            (clash["dynamics"], clash["dynamics_params"]),
+        )
         raise InvalidDemonstration(
             f"was driven with {differ} as the runs in {where} of profile {self.name!r} were (e.g. "
             f"{clash['name']!r}); the runs of one world share one model, so nothing was stored "
@@ -295,10 +301,21 @@ class ProfileStore:
             db.execute(
                 "INSERT INTO ranking_history (profile_id, created, kind, entries, comfortable_from) "
                 "VALUES (?, ?, 'deleted', ?, ?)",
-                [self.id, self._store.now(),
-                 json.dumps({"run": rid, "name": run.name, "world": run.world, "outcome": run.outcome,
-                             "rating": run.rating, "rank": run.rank}),
-                 profile["comfortable_from"]],
+                [
+                    self.id,
+                    self._store.now(),
+                    json.dumps(
+                        {
+                            "run": rid,
+                            "name": run.name,
+                            "world": run.world,
+                            "outcome": run.outcome,
+                            "rating": run.rating,
+                            "rank": run.rank,
+                        }
+                    ),
+                    profile["comfortable_from"],
+                ],
             )
             return run
 
@@ -475,7 +492,9 @@ class ProfileStore:
         from casl.learner import fit, fit_config_for
 
         dataset, run_ids = self.dataset_with_run_ids(world, rewards=rewards)
-        result = fit(dataset, config if config is not None else fit_config_for(dataset, world).config)
+        result = fit(
+            dataset, config if config is not None else fit_config_for(dataset, world).config
+        )
         return result, self.save_model(result, run_ids=run_ids, world=world)
 
     def models(self) -> list[StoredModel]:

@@ -96,13 +96,16 @@ def canonical_dynamics(dynamics: str, params_json: str) -> tuple[str, str]:
     return dynamics, json.dumps(params, sort_keys=True)
 
 
-def dynamics_clash(rows: Sequence[Mapping[str, Any]], dynamics: str, params_json: str) -> Mapping[str, Any] | None:
+def dynamics_clash(
+    rows: Sequence[Mapping[str, Any]], dynamics: str, params_json: str
+) -> Mapping[str, Any] | None:
     """The first of ``rows`` (``name, dynamics, dynamics_params``) driven with another model than
     ``dynamics`` with ``params_json``, or None. Runs of one world of one profile share one model:
     a fit and a filter assume one set of dynamics."""
     mine = canonical_dynamics(dynamics, params_json)
-    return next((r for r in rows
-                 if canonical_dynamics(r["dynamics"], r["dynamics_params"]) != mine), None)
+    return next(
+        (r for r in rows if canonical_dynamics(r["dynamics"], r["dynamics_params"]) != mine), None
+    )
 
 
 def dynamics_difference(mine: tuple[str, str], theirs: tuple[str, str]) -> str:

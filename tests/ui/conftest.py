@@ -71,7 +71,9 @@ def new_page(browser: Browser, casl_app: CaslApp) -> Iterator[Callable[[], Page]
     contexts = []
 
     def make(width: int = 1280, height: int = 860, url: str | None = None) -> Page:
-        context = browser.new_context(viewport={"width": width, "height": height}, accept_downloads=True)
+        context = browser.new_context(
+            viewport={"width": width, "height": height}, accept_downloads=True
+        )
         context.set_default_timeout(TIMEOUT_MS)
         contexts.append(context)
         page = context.new_page()

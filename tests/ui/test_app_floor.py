@@ -52,7 +52,9 @@ def test_the_legend_is_in_view_with_the_floor(wide: Page, casl_app: CaslApp, sho
     shot(wide, "legend-empty-floor")
 
 
-def test_unexplored_space_is_hatched_grey_and_learned_unsafe_is_red(wide: Page, casl_app: CaslApp, shot):
+def test_unexplored_space_is_hatched_grey_and_learned_unsafe_is_red(
+    wide: Page, casl_app: CaslApp, shot
+):
     name = unique("Hatch")
     open_profile(wide, name)
     load_examples(wide)
@@ -115,4 +117,3 @@ def test_replay_shows_its_progress_in_its_own_folder(wide: Page, casl_app: CaslA
     expect(progress.first).to_be_visible()
     shot(wide, "replay-progress")
     expect_text(wide, re.compile(r"Replay of run 4 finished \(2\.\d s\)\."))
-

@@ -33,7 +33,9 @@ from app.tabstate import Mode
 pytestmark = pytest.mark.ui
 
 
-def test_a_world_change_while_recording_stores_the_run_and_frees_the_controls(page: Page, casl_app: CaslApp):
+def test_a_world_change_while_recording_stores_the_run_and_frees_the_controls(
+    page: Page, casl_app: CaslApp
+):
     name, session = start_recording(page, casl_app, "Hopper")
     drive_a_little(page, session)
     choose(page, "World", "doorway")
@@ -61,7 +63,9 @@ def test_switch_profile_during_a_run_stores_it_and_says_so(page: Page, casl_app:
     assert session.state.mode is Mode.LOGIN
 
 
-def test_a_reload_during_a_run_discards_it_and_the_reloaded_tab_says_so(page: Page, casl_app: CaslApp):
+def test_a_reload_during_a_run_discards_it_and_the_reloaded_tab_says_so(
+    page: Page, casl_app: CaslApp
+):
     name, session = start_recording(page, casl_app, "Reloader")
     drive_a_little(page, session)
     page.reload()
@@ -71,7 +75,9 @@ def test_a_reload_during_a_run_discards_it_and_the_reloaded_tab_says_so(page: Pa
     assert casl_app.store.open_profile(name).runs() == []
 
 
-def test_a_stopped_run_is_neither_success_nor_failure_until_rated(page: Page, casl_app: CaslApp, shot):
+def test_a_stopped_run_is_neither_success_nor_failure_until_rated(
+    page: Page, casl_app: CaslApp, shot
+):
     _, session = start_recording(page, casl_app, "Stopper")
     t0 = time.monotonic()
     expect_text(page, re.compile("waiting for your first command"))
@@ -98,8 +104,11 @@ def test_delete_run_removes_it_everywhere_and_in_the_history(page: Page, casl_ap
     load_examples(page)
     session = session_of(casl_app, name)
     newest = session.hub.store.runs("paper")[-1]
-    choose(page, "Run to delete", next(label for label in session.screen.rank.delete_choices
-                                       if label.startswith("Run 12 ")))
+    choose(
+        page,
+        "Run to delete",
+        next(label for label in session.screen.rank.delete_choices if label.startswith("Run 12 ")),
+    )
     page.get_by_role("button", name="Delete run").click()
     expect_text(page, "Run deleted")
     expect_text(page, re.compile(r"Runs: 11 "))
@@ -108,7 +117,8 @@ def test_delete_run_removes_it_everywhere_and_in_the_history(page: Page, casl_ap
 
 
 def test_an_upload_with_other_dynamics_is_refused_and_the_database_is_unchanged(
-        page: Page, casl_app: CaslApp, tmp_path: Path, shot):
+    page: Page, casl_app: CaslApp, tmp_path: Path, shot
+):
     name = unique("Guard")
     open_profile(page, name)
     load_examples(page)
@@ -122,8 +132,13 @@ def test_an_upload_with_other_dynamics_is_refused_and_the_database_is_unchanged(
     before = [(r.id, r.name) for r in session.hub.store.runs()]
     open_folder(page, "Files", "Upload dataset")
     page.locator("input[type=file]").set_input_files(path)
-    expect_text(page, re.compile(r"✖ Upload refused: nothing imported from lookahead-0\.5\.json\..*"
-                                 r"lookahead 0\.5, not 0\.3.*share one model"))
+    expect_text(
+        page,
+        re.compile(
+            r"✖ Upload refused: nothing imported from lookahead-0\.5\.json\..*"
+            r"lookahead 0\.5, not 0\.3.*share one model"
+        ),
+    )
     expect_text(page, re.compile(r"Runs: 12 "))
     assert [(r.id, r.name) for r in session.hub.store.runs()] == before
     assert len(session.hub.store.dataset("paper").demonstrations) == 12  # the world still loads
@@ -131,10 +146,13 @@ def test_an_upload_with_other_dynamics_is_refused_and_the_database_is_unchanged(
 
 
 def test_a_server_shared_beyond_loopback_lists_no_profiles_and_new_ones_need_a_pin(
-        new_page, tmp_path: Path, casl_app: CaslApp):
+    new_page, tmp_path: Path, casl_app: CaslApp
+):
     casl_app.store.create_profile(unique("Kiosk"))
     local = new_page()
-    expect_text(local, re.compile(r"Existing profiles: .*Kiosk"))  # loopback: a lab kiosk lists them
+    expect_text(
+        local, re.compile(r"Existing profiles: .*Kiosk")
+    )  # loopback: a lab kiosk lists them
 
     shared = CaslApp(host="0.0.0.0", port=0, db=tmp_path / "shared.db", fit_processes=False)
     try:
@@ -166,8 +184,10 @@ def test_a_tap_of_j_turns_a_few_degrees_and_repeats_keep_turning(page: Page, cas
     page.get_by_text("Keys:").first.click()  # focus on the page, not a field
     h0 = session.state.sim.state[2]
     page.keyboard.press("j")
-    wait_for(lambda: session.state.sim.t > 0 and session.state.sim.velocity[1] == 0.0,
-             what="the tap's turn to end")
+    wait_for(
+        lambda: session.state.sim.t > 0 and session.state.sim.velocity[1] == 0.0,
+        what="the tap's turn to end",
+    )
     tap = np.degrees(session.state.sim.state[2] - h0)
     assert 1.0 < tap < 15.0  # the old 0.7 s latch turned about 50 degrees
     h1 = session.state.sim.state[2]

@@ -74,7 +74,9 @@ def test_a_run_into_the_obstacle_ends_as_a_stored_failure(page: Page, casl_app: 
     expect_text(page, re.compile(r"Run 1 stored: failure \(collision\)"))
     expect_text(page, re.compile(r"Runs: 1 \(1 failed"))
     assert session.state.sim.outcome == "collision"
-    assert session.world.obstacle_distance([session.state.sim.state[:2]], session.config.radius)[0] == pytest.approx(0.0, abs=1e-6)
+    assert session.world.obstacle_distance([session.state.sim.state[:2]], session.config.radius)[
+        0
+    ] == pytest.approx(0.0, abs=1e-6)
     runs = session.hub.store.runs("paper")
     assert [r.failed for r in runs] == [True] and runs[0].outcome == "collision"
 
@@ -130,12 +132,16 @@ def test_ranking_refits_and_redraws_h(page: Page, casl_app: CaslApp):
     expect(field(page, "Rate run")).to_have_value(re.compile(r"rated 2\)$"))
     row(page, "Too close for me below").get_by_role("button", name="3", exact=True).click()
     # the runs table (not the threshold's tooltip, which also says "semisafe")
-    expect(page.locator("td").filter(has_text=re.compile(r"^\d\.\d\d semisafe$")).first).to_be_visible()
+    expect(
+        page.locator("td").filter(has_text=re.compile(r"^\d\.\d\d semisafe$")).first
+    ).to_be_visible()
     ratings, comfortable = session.hub.ratings()
     assert sorted(ratings.values()) == [2, 5] and comfortable == 3
     levels = session.hub.view("paper")
-    wait_for(lambda: session.hub.view("paper").product.drawing.comfort_level is not None,
-             what="the comfort level to be drawn")
+    wait_for(
+        lambda: session.hub.view("paper").product.drawing.comfort_level is not None,
+        what="the comfort level to be drawn",
+    )
     assert levels.product is not None
 
 
@@ -145,7 +151,10 @@ def test_reload_comes_back_to_the_same_profile_and_world(page: Page, casl_app: C
     choose(page, "World", "doorway")
     expect(field(page, "World")).to_have_value("doorway")
     first = session_of(casl_app, name)
-    wait_for(lambda: first.world.name == "doorway" and first.state.mode is Mode.IDLE, what="the world switch")
+    wait_for(
+        lambda: first.world.name == "doorway" and first.state.mode is Mode.IDLE,
+        what="the world switch",
+    )
     storage_session = first.storage_session
     page.reload()
     expect_text(page, "Welcome back")
@@ -154,8 +163,10 @@ def test_reload_comes_back_to_the_same_profile_and_world(page: Page, casl_app: C
     expect(page.get_by_role("button", name="Open profile")).to_have_count(0)
     wait_for(lambda: session_of(casl_app, name) is not first, what="the new tab's session")
     # the new tab resumes the same storage session once it has reopened the world
-    wait_for(lambda: session_of(casl_app, name).storage_session == storage_session,
-             what="the resumed storage session")
+    wait_for(
+        lambda: session_of(casl_app, name).storage_session == storage_session,
+        what="the resumed storage session",
+    )
 
 
 def test_another_profile_in_a_second_tab_sees_none_of_the_runs(new_page, casl_app: CaslApp):
@@ -215,8 +226,12 @@ def test_safety_assist_corrects_the_command_and_marks_the_run(page: Page, casl_a
     expect_text(page, re.compile(r"^Recording"))
     session = session_of(casl_app, name)
     # straight at the obstacle, as in the failure test, until the filter has corrected a while
-    hold(page, "Forward", lambda: session.state.sim.done or session.state.assist_info().corrected > 25,
-         what="the assist to correct")
+    hold(
+        page,
+        "Forward",
+        lambda: session.state.sim.done or session.state.assist_info().corrected > 25,
+        what="the assist to correct",
+    )
     expect_text(page, re.compile(r"Safety assist: .*corrected [1-9]\d*% of this run"))
     assert session.state.assist_info().corrected > 0
     if session.state.mode is Mode.RECORDING:
@@ -248,7 +263,9 @@ def test_replay_and_layer_switches(page: Page, casl_app: CaslApp):
     wait_for(lambda: session.scene._nodes["/safety/heat"].visible is True, what="the heat layer on")
 
 
-def test_download_then_upload_a_dataset_and_refuse_a_bad_file(new_page, casl_app: CaslApp, tmp_path):
+def test_download_then_upload_a_dataset_and_refuse_a_bad_file(
+    new_page, casl_app: CaslApp, tmp_path
+):
     a = new_page()
     open_profile(a, unique("Giver"))
     load_examples(a)
@@ -281,7 +298,9 @@ def test_download_then_upload_a_dataset_and_refuse_a_bad_file(new_page, casl_app
     assert len(casl_app.store.open_profile(name).runs("paper")) == 12
 
 
-def test_a_tab_closed_mid_run_is_torn_down_and_the_server_keeps_going(page: Page, casl_app: CaslApp):
+def test_a_tab_closed_mid_run_is_torn_down_and_the_server_keeps_going(
+    page: Page, casl_app: CaslApp
+):
     name, session = start_recording(page, casl_app, "Vanish")
     hold(page, "Forward", lambda: session.state.sim.t > 0.3, what="the chair to drive")
     page.close()
@@ -297,8 +316,10 @@ def test_dragging_the_joystick_drives_forward_and_letting_go_stops(page: Page, c
     cx, cy, _ = session.scene.joystick.position
     camera = session.client.camera
     framed = session.scene.camera_position
-    wait_for(lambda: np.allclose(camera.position, framed, atol=0.1),
-             what="the browser to report the top-down camera")
+    wait_for(
+        lambda: np.allclose(camera.position, framed, atol=0.1),
+        what="the browser to report the top-down camera",
+    )
     start = screen_point(session, (cx, cy, 0.04))
     ahead = screen_point(session, (cx, cy + 0.8 * JOYSTICK_RADIUS, 0.04))  # "up" on the puck
     x0 = session.state.sim.state.copy()
@@ -308,15 +329,19 @@ def test_dragging_the_joystick_drives_forward_and_letting_go_stops(page: Page, c
     page.mouse.move(*ahead, steps=4)
     forward = np.array([np.cos(x0[2]), np.sin(x0[2])])
     try:
-        wait_for(lambda: (session.state.sim.state[:2] - x0[:2]) @ forward > 0.3,
-                 what="the chair to drive 0.3 m")
+        wait_for(
+            lambda: (session.state.sim.state[:2] - x0[:2]) @ forward > 0.3,
+            what="the chair to drive 0.3 m",
+        )
     finally:
         page.mouse.up()
     wait_for(lambda: session.state.sim.velocity[0] == 0.0, timeout=2.0, what="the chair to stop")
     assert session.drive.command() == (0.0, 0.0)
 
 
-def test_switch_profile_goes_back_to_the_profile_screen_and_forgets_the_tab(page: Page, casl_app: CaslApp):
+def test_switch_profile_goes_back_to_the_profile_screen_and_forgets_the_tab(
+    page: Page, casl_app: CaslApp
+):
     name = unique("Leaver")
     open_profile(page, name)
     expect_text(page, f"Profile: {name}")

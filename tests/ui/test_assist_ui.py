@@ -32,14 +32,26 @@ def test_a_repeat_of_a_crash_with_the_assist_on_does_not_crash(page: Page, casl_
     # Start 1 of the paper world faces the round obstacle: straight ahead is a collision.
     page.get_by_role("button", name="Start run").click()
     expect_text(page, re.compile(r"^Recording"))
-    hold(page, "Forward", lambda: session.state.sim.outcome == "collision", timeout=60, what="the crash")
+    hold(
+        page,
+        "Forward",
+        lambda: session.state.sim.outcome == "collision",
+        timeout=60,
+        what="the crash",
+    )
     expect_text(page, re.compile(r"Run 13 stored: failure \(collision\)"))
     crash = session.hub.store.runs("paper")[-1]
     assert crash.failed and "contact" in crash.metadata
     expect_text(page, re.compile(r"Runs: 13 "))
-    wait_for(lambda: session.hub.view("paper").product is not None and not session.hub.view("paper").fitting
-             and len(session.hub.view("paper").product.model.info["evidence"]["failures"]) == 4,
-             timeout=60, what="the refit that saw the crash")
+    wait_for(
+        lambda: (
+            session.hub.view("paper").product is not None
+            and not session.hub.view("paper").fitting
+            and len(session.hub.view("paper").product.model.info["evidence"]["failures"]) == 4
+        ),
+        timeout=60,
+        what="the refit that saw the crash",
+    )
     field(page, "Safety assist").check()
     expect_text(page, re.compile(r"Safety assist: on"))
     page.get_by_role("button", name="Start run").click()
@@ -48,7 +60,9 @@ def test_a_repeat_of_a_crash_with_the_assist_on_does_not_crash(page: Page, casl_
     sim = session.state.sim
     crash_time = crash.n_samples * crash.dt
     # The same drive from the same start, for twice as long (simulated time) as the crash took.
-    hold(page, "Forward", lambda: sim.done or sim.t >= 2 * crash_time, timeout=60, what="the repeat")
+    hold(
+        page, "Forward", lambda: sim.done or sim.t >= 2 * crash_time, timeout=60, what="the repeat"
+    )
     assert sim.outcome != "collision" and sim.min_clearance >= 0.0
     assert np.hypot(*(sim.state[:2] - start[:2])) >= 1.0  # the assist let the chair drive
     contact = np.asarray(crash.metadata["contact"])
@@ -60,4 +74,6 @@ def test_a_repeat_of_a_crash_with_the_assist_on_does_not_crash(page: Page, casl_
     figures = assisted.metadata["shared_control"]
     assert assisted.assist and 0 < figures["corrected_share"] <= 1 and 0 < figures["agreement"] <= 1
     # the runs table shows the assisted run's share of corrected steps and agreement
-    expect_text(page, re.compile(rf"{100 * figures['corrected_share']:.0f}% · {figures['agreement']:.2f}"))
+    expect_text(
+        page, re.compile(rf"{100 * figures['corrected_share']:.0f}% · {figures['agreement']:.2f}")
+    )

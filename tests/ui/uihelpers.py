@@ -50,7 +50,9 @@ def session_of(app: CaslApp, profile: str, timeout: float = 10.0) -> Session:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         with app._lock:
-            found = [s for s in app.sessions.values() if s.hub is not None and s.hub.name == profile]
+            found = [
+                s for s in app.sessions.values() if s.hub is not None and s.hub.name == profile
+            ]
         if found:
             return found[-1]
         time.sleep(0.05)
@@ -66,8 +68,13 @@ def wait_for(predicate: Callable[[], bool], timeout: float = 10.0, what: str = "
     raise AssertionError(f"timed out waiting for {what}")
 
 
-def hold(page: Page, button: str, until: Callable[[], bool], timeout: float = 20.0,
-         what: str = "the drive to get there") -> None:
+def hold(
+    page: Page,
+    button: str,
+    until: Callable[[], bool],
+    timeout: float = 20.0,
+    what: str = "the drive to get there",
+) -> None:
     """Press a pad button with the mouse until ``until()`` holds (or ``timeout`` s), then release
     it: the test waits on what the chair did, not on a fixed time."""
     target = page.get_by_role("button", name=button, exact=True)
@@ -86,6 +93,7 @@ def ticks_pass(app: CaslApp, n: int) -> None:
     """Wait until the app's 50 Hz tick has run ``n`` more times (the app's clock, not ours)."""
     start = app.ticks
     wait_for(lambda: app.ticks >= start + n, what=f"{n} ticks")
+
 
 def open_folder(page: Page, name: str, probe: str) -> None:
     """Expand a collapsed GUI folder unless the control labelled ``probe`` in it is visible."""
@@ -118,8 +126,10 @@ def screen_point(session: Session, xyz: tuple[float, float, float]) -> tuple[flo
     rotation = tf.SO3(np.asarray(cam.wxyz)).as_matrix()
     p = rotation.T @ (np.asarray(xyz, dtype=float) - np.asarray(cam.position))
     focal = (cam.image_height / 2) / np.tan(cam.fov / 2)
-    return (float(cam.image_width / 2 + focal * p[0] / p[2]),
-            float(cam.image_height / 2 + focal * p[1] / p[2]))
+    return (
+        float(cam.image_width / 2 + focal * p[0] / p[2]),
+        float(cam.image_height / 2 + focal * p[1] / p[2]),
+    )
 
 
 def start_recording(page: Page, app: CaslApp, prefix: str) -> tuple[str, Session]:
@@ -136,5 +146,9 @@ def start_recording(page: Page, app: CaslApp, prefix: str) -> tuple[str, Session
 
 def drive_a_little(page: Page, session: Session, seconds: float = 0.3) -> None:
     """Hold *Forward* until the run's clock has passed ``seconds``."""
-    hold(page, "Forward", lambda: session.state.sim is not None and session.state.sim.t > seconds,
-         what="the chair to drive")
+    hold(
+        page,
+        "Forward",
+        lambda: session.state.sim is not None and session.state.sim.t > seconds,
+        what="the chair to drive",
+    )
