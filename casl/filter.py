@@ -166,12 +166,6 @@ class SafetyFilter:
         reach = float(np.max(np.hypot(*self._anchors.T) + np.hypot(*self._rims.T)))
         self._near = _Neighbourhoods(model, reach=reach)
 
-    @classmethod
-    def from_config(
-        cls, model: SafetyModel, config: FilterConfig, dynamics: ControlAffine | None = None
-    ) -> SafetyFilter:
-        return cls(model, dynamics, config=config)
-
     def build(
         self,
         x: ArrayLike,
