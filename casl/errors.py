@@ -133,6 +133,7 @@ class FirstError:
     loc: tuple[int | str, ...]  # where in the document: ("demonstrations", 0, "dt")
     message: str  # pydantic's message without its "Value error, " prefix
     cause: BaseException | None  # the exception a validator raised, if one did
+    kind: str = ""  # pydantic's error type: "missing", "extra_forbidden", ...
 
     @property
     def where(self) -> str:
@@ -149,4 +150,5 @@ def first_error(exc: Any) -> FirstError:
         loc=tuple(err["loc"]),
         message=str(err["msg"]).removeprefix("Value error, "),
         cause=cause if isinstance(cause, BaseException) else None,
+        kind=str(err.get("type", "")),
     )

@@ -24,7 +24,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from casl.barrier import BarrierKind, BarrierPoints
 from casl.dynamics import DYNAMICS, HEADING_CONVENTION, ControlAffine, make_dynamics
-from casl.errors import InvalidModel
+from casl.errors import InvalidModel, first_error
 from casl.files import read_json, write_json
 from casl.kernel import Array, rbf_features
 
@@ -180,13 +180,11 @@ class SafetyModel:
         try:
             doc = schema.model_validate(data)
         except ValidationError as exc:
-            err = exc.errors()[0]
-            where = ".".join(str(p) for p in err["loc"]) or "document"
-            if err["type"] == "missing":
+            err = first_error(exc)
+            where = err.where or "document"
+            if err.kind == "missing":
                 raise InvalidModel(f"missing field {where!r}") from None
-            raise InvalidModel(
-                f"field {where!r}: {err['msg'].removeprefix('Value error, ')}"
-            ) from None
+            raise InvalidModel(f"field {where!r}: {err.message}") from None
         return doc.to_model({k: v for k, v in data.items() if k not in schema.model_fields})
 
 

@@ -12,8 +12,10 @@ from __future__ import annotations
 
 import argparse
 
+from pydantic import ValidationError
+
 from casl.cli.arguments import seed
-from casl.errors import InvalidConfig
+from casl.errors import InvalidConfig, first_error
 from casl.evaluation import Failure, evaluate
 from casl.filter import FilterConfig
 from casl.model import load_model
@@ -76,10 +78,10 @@ def run(args: argparse.Namespace) -> int:
     }
     try:
         filter_config = FilterConfig(**overrides)
-    except ValueError as exc:
-        err = exc.errors()[0] if hasattr(exc, "errors") else None
-        name = "--" + str(err["loc"][0]).replace("_", "-") if err else "option"
-        raise InvalidConfig(f"{name}: {err['msg'] if err else exc}") from None
+    except ValidationError as exc:
+        err = first_error(exc)
+        name = "--" + str(err.loc[0]).replace("_", "-") if err.loc else "option"
+        raise InvalidConfig(f"{name}: {err.message}") from None
     model = load_model(args.model)
     world = World.load(args.world)
     failures = None

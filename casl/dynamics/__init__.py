@@ -10,6 +10,7 @@ from pydantic import ValidationError
 from casl.dynamics.base import ControlAffine
 from casl.dynamics.single_integrator import SingleIntegrator, SingleIntegratorParams
 from casl.dynamics.unicycle import HEADING_CONVENTION, Unicycle, UnicycleParams
+from casl.errors import first_error
 
 DYNAMICS: dict[str, type[ControlAffine]] = {
     SingleIntegrator.name: SingleIntegrator,
@@ -32,14 +33,14 @@ def validate_params(name: str, params: Mapping[str, Any]) -> dict[str, Any]:
     try:
         checked = cls.Params.model_validate(dict(params))
     except ValidationError as exc:
-        err = exc.errors()[0]
-        key = ".".join(str(p) for p in err["loc"]) or "dynamics_params"
-        if err["type"] == "extra_forbidden":
+        err = first_error(exc)
+        key = err.where or "dynamics_params"
+        if err.kind == "extra_forbidden":
             known = ", ".join(cls.Params.model_fields)
             raise ValueError(
                 f"{name} has no parameter {key!r}; its parameters are: {known}"
             ) from None
-        raise ValueError(f"{name} parameter {key!r}: {err['msg']}") from None
+        raise ValueError(f"{name} parameter {key!r}: {err.message}") from None
     return checked.model_dump()
 
 

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from casl.errors import InvalidConfig, InvalidWorld
+from casl.errors import InvalidConfig, InvalidWorld, first_error
 
 if TYPE_CHECKING:
     from casl.demonstrations import Dataset
@@ -157,12 +157,12 @@ def fit_config_for(
     try:
         config = FitConfig(**values)
     except ValidationError as exc:
-        err = exc.errors()[0]
-        name = str(err["loc"][0]) if err["loc"] else "config"
+        err = first_error(exc)
+        name = str(err.loc[0]) if err.loc else "config"
         where = {"option": f"--{name.replace('_', '-')}"}.get(
             sources.get(name, ""), f"{name} ({sources.get(name, 'option')})"
         )
-        raise InvalidConfig(f"{where}: {err['msg']}") from None
+        raise InvalidConfig(f"{where}: {err.message}") from None
     return ChosenConfig(config, sources)
 
 
