@@ -226,14 +226,17 @@ class SafetyFilter:
         array operations over the centres near there (:class:`_Neighbourhoods`).
 
         With ``k_i = -1 / (2 sigma_i^2)``: ``w_ik = theta_i exp(k_i |c_i - p_k|^2)`` and ``k_i
-        |c_i - p|^2 = k_i |c_i|^2 - 2 k_i c_i . p + k_i |p|^2``, so one matrix product gives every
+        |c_i - p|^2 = -2 k_i c_i . p + k_i |c_i|^2 + k_i |p|^2``, so one matrix product of the
+        centres' ``(-2 k_i c_i, k_i |c_i|^2, k_i)`` with the points' ``(p, 1, |p|^2)`` gives every
         exponent; a second gives ``sum w``, ``sum w / sigma^2`` and ``sum w c / sigma^2``, from
         which ``grad h = sum w (c - p) / sigma^2``.
         """
-        minus_2k_centres, k_c2, k, moments = self._near.around(x, y)
-        arg = minus_2k_centres @ points.T  # (c, K)
-        arg += k_c2
-        arg += k * (points * points).sum(axis=1)
+        exponents, moments = self._near.around(x, y)
+        lifted = np.empty((4, len(points)))
+        lifted[:2] = points.T
+        lifted[2] = 1.0
+        lifted[3] = (points * points).sum(axis=1)
+        arg = exponents @ lifted  # (c, K)
         np.exp(arg, out=arg)
         s = moments @ arg  # (4, K): sum w, sum w / sigma^2, sum w c / sigma^2
         return s[0] + self._bias, s[2:].T - s[1][:, None] * points
@@ -325,18 +328,16 @@ class _Neighbourhoods:
         limit = reach + self.CUTOFF * widths + self._cell / math.sqrt(2)  # (c,)
         d2 = ((mid[:, None, :] - centres[None]) ** 2).sum(axis=2)  # (cells, c): built once
         near = d2 <= limit[None, :] ** 2
-        self._tables = [self._pack(centres[m], k[m], self._all[3][:, m]) for m in near]
+        self._tables = [self._pack(centres[m], k[m], self._all[1][:, m]) for m in near]
 
     @staticmethod
-    def _pack(centres: Array, k: Array, moments: Array) -> tuple[Array, Array, Array, Array]:
-        return (
-            np.ascontiguousarray(-2.0 * k[:, None] * centres),
-            (k * np.einsum("ij,ij->i", centres, centres))[:, None],
-            k[:, None],
-            np.ascontiguousarray(moments),
+    def _pack(centres: Array, k: Array, moments: Array) -> tuple[Array, Array]:
+        exponents = np.column_stack(
+            [-2.0 * k[:, None] * centres, k * np.einsum("ij,ij->i", centres, centres), k]
         )
+        return np.ascontiguousarray(exponents), np.ascontiguousarray(moments)
 
-    def around(self, x: float, y: float) -> tuple[Array, Array, Array, Array]:
+    def around(self, x: float, y: float) -> tuple[Array, Array]:
         i = int((x - self._lo[0]) // self._cell)
         j = int((y - self._lo[1]) // self._cell)
         if 0 <= i < self._shape[0] and 0 <= j < self._shape[1]:
@@ -403,28 +404,53 @@ def _solve_polygon(
 ) -> tuple[list[float], float, bool, bool]:
     """Two inputs, several rows that bind (module docstring).
 
-    The optimum has some set of constraints active. With one row and any box sides active, it is
-    the optimum of that row and the box alone (:func:`_solve2`); with two rows, their lines'
-    crossing. So the nearest of those candidates that meets every row is the solution."""
+    Rows are added one at a time, the most violated first: the optimum over a subset of the rows
+    is the optimum of a relaxation, so once it meets every row it is the solution (usually after
+    one or two rows, as neighbouring barrier points give nearly the same row). Each subset is
+    solved exactly by :func:`_best_candidate`."""
     rows = list(zip(c[:, 0].tolist(), c[:, 1].tolist(), d.tolist(), strict=True))
-    l0, l1 = lo.tolist()
-    h0, h1 = hi.tolist()
+    box = lo.tolist(), hi.tolist()
     n0, n1 = un.tolist()
-    c0, c1 = min(max(n0, l0), h0), min(max(n1, l1), h1)
-    if all(a0 * c0 + a1 * c1 >= di for a0, a1, di in rows):
-        return [c0, c1], 0.0, False, True
     w0, w1 = (sqrt_w * sqrt_w).tolist()
-    inv_w = [1.0 / w0, 1.0 / w1]
+    tol = 1e-9 * (1.0 + max(abs(r[2]) for r in rows))
+    u0 = min(max(n0, box[0][0]), box[1][0])
+    u1 = min(max(n1, box[0][1]), box[1][1])
+    work: list[tuple[float, float, float]] = []
+    best: tuple[float, float] | None = (u0, u1)
+    while best is not None:
+        slack, worst_row = min(
+            (a0 * best[0] + a1 * best[1] - di, i) for i, (a0, a1, di) in enumerate(rows)
+        )
+        if slack >= -tol:
+            return list(best), max(0.0, -slack), bool(work), True
+        if rows[worst_row] in work:  # rounding: the subset's optimum misses its own row
+            best = _best_candidate(rows, box, (n0, n1), (w0, w1), tol)
+            if best is not None:
+                return list(best), max(0.0, -_worst(rows, best)), True, True
+            break
+        work.append(rows[worst_row])
+        best = _best_candidate(work, box, (n0, n1), (w0, w1), tol)
+    # No bounded input meets the rows in ``work``, so none meets them all.
+    return _least_violating(rows, _candidates(work, box, (n0, n1), (w0, w1)), box)
+
+
+def _candidates(
+    rows: list[tuple[float, float, float]],
+    box: tuple[list[float], list[float]],
+    un: tuple[float, float],
+    w: tuple[float, float],
+) -> list[tuple[float, float]]:
+    """Each row's optimum with the box (:func:`_solve2`), and the crossings of two rows' lines
+    inside the box: the optimum of a problem over ``rows`` has one or two rows active, so it is
+    one of these."""
+    (l0, l1), (h0, h1) = box
+    inv_w = [1.0 / w[0], 1.0 / w[1]]
     tol = 1e-9
-
-    def worst(u0: float, u1: float) -> float:  # the least c . u - d over the rows
-        return min(a0 * u0 + a1 * u1 - di for a0, a1, di in rows)
-
-    candidates = []
+    out = []
     for a0, a1, di in rows:
-        (u0, u1), _, _, ok = _solve2([a0, a1], di, [l0, l1], [h0, h1], [n0, n1], inv_w)
+        (u0, u1), _, _, ok = _solve2([a0, a1], di, [l0, l1], [h0, h1], list(un), inv_w)
         if ok:
-            candidates.append((u0, u1))
+            out.append((u0, u1))
     for i in range(len(rows)):
         a0, a1, di = rows[i]
         for b0, b1, dj in rows[i + 1 :]:
@@ -432,17 +458,42 @@ def _solve_polygon(
             if abs(det) > 1e-12:
                 u0, u1 = (di * b1 - dj * a1) / det, (a0 * dj - b0 * di) / det
                 if l0 - tol <= u0 <= h0 + tol and l1 - tol <= u1 <= h1 + tol:
-                    candidates.append((min(max(u0, l0), h0), min(max(u1, l1), h1)))
+                    out.append((min(max(u0, l0), h0), min(max(u1, l1), h1)))
+    return out
+
+
+def _best_candidate(
+    rows: list[tuple[float, float, float]],
+    box: tuple[list[float], list[float]],
+    un: tuple[float, float],
+    w: tuple[float, float],
+    tol: float,
+) -> tuple[float, float] | None:
+    """The exact optimum over ``rows`` and the box: the cheapest candidate meeting every row;
+    ``None`` if no bounded input does."""
     best, best_cost = None, math.inf
-    for u0, u1 in candidates:
-        if worst(u0, u1) >= -tol * (1.0 + max(abs(r[2]) for r in rows)):
-            cost = w0 * (u0 - n0) ** 2 + w1 * (u1 - n1) ** 2
+    for u0, u1 in _candidates(rows, box, un, w):
+        if _worst(rows, (u0, u1)) >= -tol:
+            cost = w[0] * (u0 - un[0]) ** 2 + w[1] * (u1 - un[1]) ** 2
             if cost < best_cost:
                 best, best_cost = (u0, u1), cost
-    if best is not None:
-        return list(best), max(0.0, -worst(*best)), True, True
-    # No bounded input meets every row: the candidate or box corner whose worst row, measured
-    # in distance to its line, is violated least.
+    return best
+
+
+def _worst(rows: list[tuple[float, float, float]], u: tuple[float, float]) -> float:
+    """The least ``c . u - d`` over ``rows``."""
+    return min(a0 * u[0] + a1 * u[1] - di for a0, a1, di in rows)
+
+
+def _least_violating(
+    rows: list[tuple[float, float, float]],
+    candidates: list[tuple[float, float]],
+    box: tuple[list[float], list[float]],
+) -> tuple[list[float], float, bool, bool]:
+    """No bounded input meets every row: of ``candidates`` (those of the rows that showed it)
+    and the box corners, the one whose worst row, measured in distance to its line, is violated
+    least."""
+    (l0, l1), (h0, h1) = box
     norms = [math.hypot(a0, a1) or 1.0 for a0, a1, _ in rows]
     pool = [*candidates, (l0, l1), (l0, h1), (h0, l1), (h0, h1)]
     u = max(
@@ -451,7 +502,7 @@ def _solve_polygon(
             (a0 * u[0] + a1 * u[1] - di) / n for (a0, a1, di), n in zip(rows, norms, strict=True)
         ),
     )
-    return list(u), max(0.0, -worst(*u)), True, False
+    return list(u), max(0.0, -_worst(rows, u)), True, False
 
 
 def _solve(
