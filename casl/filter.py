@@ -27,11 +27,14 @@ the boundary). Then, exactly and without a solver:
   breakpoints, so walk them to the crossing of ``d`` and interpolate;
 * **several rows** (two inputs): in the coordinates ``z = W^(1/2) u`` the problem is the
   projection of ``z_nominal`` onto a convex polygon, which lies on an edge (the projection onto
-  one line) or at a vertex (where two lines cross): every such candidate is checked against all
-  rows at once and the nearest feasible one is the solution;
+  one line) or at a vertex (where two lines cross). Rows enter one at a time, the most violated
+  first; the nearest candidate of the rows so far is the optimum of a relaxation, so the first
+  one that meets every row is the solution (one or two rows, mostly: neighbouring rim points
+  give nearly the same row);
 * **no bounded input meets every row** (``feasible`` False): the filter returns the input of the
   box whose worst row is violated least (for one row, the box corner maximising ``c . u``; with
-  several, the best of the candidate points), with the remaining ``violation``. Inputs with
+  several, the best of the candidates of the rows that proved it infeasible and the box's
+  corners, each scored on every row), with the remaining ``violation``. Inputs with
   ``c_i = 0`` in a one-row problem are set to the bounded value nearest zero (a filter that cannot
   tell which way is safe stops rather than carrying on). The nominal input is never passed
   through silently.
