@@ -23,6 +23,7 @@ from casl.errors import (
     InvalidModel,
     InvalidProfileName,
     InvalidWorld,
+    NoSuggestion,
     PinRequired,
     ProfileExists,
     ProfileLocked,
@@ -31,6 +32,7 @@ from casl.errors import (
     SessionNotFound,
     SimulationDone,
     StorageError,
+    WorldMismatch,
     WrongPin,
 )
 from casl.filter import FilterConfig, FilterResult, SafetyFilter
@@ -46,6 +48,8 @@ from casl.rewards import (
 from casl.scenarios import PaperScenario, paper_dataset
 from casl.sim import Simulator, StepResult, WheelchairConfig
 from casl.storage import ProfileInfo, ProfileStore, Store, StoredModel, StoredRun, default_db_path
+from casl.suggest import Region, Suggestion, suggest
+from casl.uncertainty import Uncertainty, uncertainty, uncertainty_of
 from casl.world import Pose, World, list_worlds
 
 __version__ = "0.1.0"
@@ -67,6 +71,7 @@ __all__ = [
     "InvalidModel",
     "InvalidProfileName",
     "InvalidWorld",
+    "NoSuggestion",
     "PaperScenario",
     "PinRequired",
     "Pose",
@@ -75,6 +80,7 @@ __all__ = [
     "ProfileLocked",
     "ProfileNotFound",
     "ProfileStore",
+    "Region",
     "RewardConfig",
     "RunNotFound",
     "RunReward",
@@ -89,9 +95,12 @@ __all__ = [
     "Store",
     "StoredModel",
     "StoredRun",
+    "Suggestion",
+    "Uncertainty",
     "Unicycle",
     "WheelchairConfig",
     "World",
+    "WorldMismatch",
     "WrongPin",
     "__version__",
     "clearance_reward",
@@ -108,4 +117,7 @@ __all__ = [
     "rewards_from_ratings",
     "scripted_dataset",
     "scripted_runs",
+    "suggest",
+    "uncertainty",
+    "uncertainty_of",
 ]

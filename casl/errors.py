@@ -152,3 +152,11 @@ def first_error(exc: Any) -> FirstError:
         cause=cause if isinstance(cause, BaseException) else None,
         kind=str(err.get("type", "")),
     )
+
+
+class WorldMismatch(InvalidConfig):
+    """The runs were not driven in the world given (another name, or off its floor)."""
+
+
+class NoSuggestion(CaslError, RuntimeError):
+    """Nothing can be suggested; the message says why."""
