@@ -134,6 +134,15 @@ def iou_near(
     return float(np.sum(learned & truth) / max(int(np.sum(learned | truth)), 1))
 
 
+def iou_fixed(result: casl.FitResult, world: World, margin: float, g: np.ndarray) -> float:
+    """The same IoU over a region that does not move: the floor within 1 m of an obstacle (its
+    inside included; the room's edges when it has none)."""
+    near = world.clearance(g, floor=not world.obstacles) <= 1.0
+    learned = result.model.h(g[near]) < 0
+    truth = world.clearance(g[near]) < margin
+    return float(np.sum(learned & truth) / max(int(np.sum(learned | truth)), 1))
+
+
 def repeat_rate(model: casl.SafetyModel, world: World, seed: int, repeats: int) -> float:
     report = evaluate(model, world, episodes=1, seed=seed, repeat_episodes=repeats)
     return 0.0 if report.repeat is None else report.repeat.filtered.repeat_collision_rate
@@ -150,7 +159,14 @@ def one_arm(world: World, seed: int, arm: str, args: argparse.Namespace) -> dict
     base = casl.scripted_dataset(world, n_runs=0, seed=seed)
     style_rng = np.random.default_rng([seed, 1])  # the same styles in both arms
     start_rng = np.random.default_rng([seed, 2])
-    curve: dict[str, Any] = {"n": [], "iou": [], "failures": [], "repeat_n": [], "repeat": []}
+    curve: dict[str, Any] = {
+        "n": [],
+        "iou": [],
+        "iou_fixed": [],
+        "failures": [],
+        "repeat_n": [],
+        "repeat": [],
+    }
     timing: dict[str, list[float]] = {"fit": [], "suggest": []}
     while True:
         dataset = person.rate(base.with_demonstrations(runs))
@@ -160,6 +176,7 @@ def one_arm(world: World, seed: int, arm: str, args: argparse.Namespace) -> dict
         n = len(runs)
         curve["n"].append(n)
         curve["iou"].append(iou_near(result, dataset, world, person.margin, g))
+        curve["iou_fixed"].append(iou_fixed(result, world, person.margin, g))
         curve["failures"].append(len(dataset.failures))
         if n in args.checkpoints:
             curve["repeat_n"].append(n)
@@ -185,49 +202,55 @@ def one_arm(world: World, seed: int, arm: str, args: argparse.Namespace) -> dict
     }
 
 
-def runs_to_reach(sug: dict[str, Any], iou_goal: float) -> float:
-    """The first checkpoint at which the suggested arm has IoU >= ``iou_goal`` and no repeat
-    collision (inf if none)."""
-    iou = dict(zip(sug["n"], sug["iou"], strict=True))
+def runs_to_reach(sug: dict[str, Any], key: str, goal: float, zero_repeats: bool) -> float:
+    """The first checkpoint at which the suggested arm has ``key`` >= ``goal`` (and, if asked, no
+    repeat collision); inf if none."""
+    iou = dict(zip(sug["n"], sug[key], strict=True))
     for n, rate in zip(sug["repeat_n"], sug["repeat"], strict=True):
-        if rate == 0 and iou[n] >= iou_goal - 1e-9:
+        if iou[n] >= goal - 1e-9 and (rate == 0 or not zero_repeats):
             return float(n)
     return math.inf
 
 
 def report(cases: list[dict[str, Any]], out: Path, final: int) -> str:
-    lines = [
-        f"| world | seed | margin m | random IoU@{final} | random repeat@{final} | "
-        f"suggested IoU@10 | suggested repeat@10 | suggested runs to reach random@{final} |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
+    head = (
+        f"| world | seed | margin m | metric | random @3 | random @10 | random @{final} | "
+        f"suggested @10 | suggested @{final} | suggested runs to reach random @{final} |"
+    )
+    lines = [head, "|" + "---|" * 10]
     summary = []
     for name in sorted({c["world"] for c in cases}):
-        needed = []
+        needed: dict[str, list[float]] = {"iou": [], "iou_fixed": []}
         for seed in sorted({c["seed"] for c in cases if c["world"] == name}):
             arms = {c["arm"]: c for c in cases if c["world"] == name and c["seed"] == seed}
             if set(arms) != {"random", "suggested"}:
                 continue
             rnd, sug = arms["random"], arms["suggested"]
-            goal = rnd["iou"][rnd["n"].index(final)] if final in rnd["n"] else rnd["iou"][-1]
-            rrep = rnd["repeat"][-1]
-            n_needed = runs_to_reach(sug, goal)
-            if rrep > 0:  # random never reached 0 repeats: the IoU criterion alone
-                iou = dict(zip(sug["n"], sug["iou"], strict=True))
-                n_needed = min(
-                    (n for n in sug["repeat_n"] if iou[n] >= goal - 1e-9), default=math.inf
+            zero = rnd["repeat"][-1] == 0  # random's final quality includes 0 repeats if it had it
+            for key in ("iou", "iou_fixed", "repeat"):
+                xs = "repeat_n" if key == "repeat" else "n"
+                r, s_ = (
+                    dict(zip(rnd[xs], rnd[key], strict=True)),
+                    dict(zip(sug[xs], sug[key], strict=True)),
                 )
-            needed.append(n_needed)
-            s_iou = dict(zip(sug["n"], sug["iou"], strict=True)).get(10, float("nan"))
-            s_rep = dict(zip(sug["repeat_n"], sug["repeat"], strict=True)).get(10, float("nan"))
-            lines.append(
-                f"| {name} | {seed} | {rnd['margin']:.2f} | {goal:.3f} | {rrep:.2f} | {s_iou:.3f} | {s_rep:.2f} | {n_needed:g} |"
-            )
-        if needed:
-            summary.append(
-                f"{name}: median runs for the suggested arm to reach random@{final}: {float(np.median(needed)):g} (per seed {needed})"
-            )
-    text = "\n".join(lines + [""] + summary) + "\n"
+                cell = "-"
+                if key != "repeat":
+                    got = runs_to_reach(sug, key, r[final], zero)
+                    needed[key].append(got)
+                    cell = f"{got:g}"
+                lines.append(
+                    f"| {name} | {seed} | {rnd['margin']:.2f} | {key} | {r.get(3, float('nan')):.3f} | "
+                    f"{r.get(10, float('nan')):.3f} | {r[final]:.3f} | {s_.get(10, float('nan')):.3f} | "
+                    f"{s_[final]:.3f} | {cell} |"
+                )
+        for key, values in needed.items():
+            if values:
+                summary.append(
+                    f"{name}, {key}: median runs for the suggested arm to reach random's quality at "
+                    f"{final} runs (and 0 repeat collisions where random had 0): "
+                    f"{float(np.median(values)):g} (per seed {values})"
+                )
+    text = "\n".join([*lines, "", *summary]) + "\n"
     (out / "active_learning.md").write_text(text)
     return text
 
@@ -239,13 +262,20 @@ def plot(cases: list[dict[str, Any]], out: Path) -> None:
     import matplotlib.pyplot as plt
 
     worlds = sorted({c["world"] for c in cases})
-    fig, axes = plt.subplots(2, len(worlds), figsize=(5.5 * len(worlds), 7), squeeze=False)
+    rows = (
+        ("n", "iou", "IoU of {h < 0} with the true unsafe set, within 1 m of the runs"),
+        ("n", "iou_fixed", "the same IoU within 1 m of the obstacles"),
+        ("repeat_n", "repeat", "assist's repeat-collision rate"),
+    )
+    fig, axes = plt.subplots(
+        len(rows), len(worlds), figsize=(5.5 * len(worlds), 9.5), squeeze=False
+    )
     for col, name in enumerate(worlds):
         for arm, colour in (("random", "#888888"), ("suggested", "#228276")):
             mine = [c for c in cases if c["world"] == name and c["arm"] == arm]
             if not mine:
                 continue
-            for row, (xs, ys) in enumerate((("n", "iou"), ("repeat_n", "repeat"))):
+            for row, (xs, ys, title) in enumerate(rows):
                 n = mine[0][xs]
                 y = np.array([c[ys] for c in mine if len(c[ys]) == len(n)])
                 ax = axes[row][col]
@@ -254,7 +284,7 @@ def plot(cases: list[dict[str, Any]], out: Path) -> None:
                     np.median(y, axis=0),
                     color=colour,
                     label=f"{arm} ({len(y)} seeds)",
-                    marker="o" if row else None,
+                    marker="o",
                 )
                 ax.fill_between(
                     n,
@@ -263,11 +293,9 @@ def plot(cases: list[dict[str, Any]], out: Path) -> None:
                     color=colour,
                     alpha=0.2,
                 )
-        axes[0][col].set_title(f"{name}: IoU of {{h < 0}} with the true unsafe set, near the runs")
-        axes[1][col].set_title(f"{name}: assist's repeat-collision rate")
-        for row in range(2):
-            axes[row][col].set_xlabel("runs")
-            axes[row][col].legend()
+                ax.set_title(f"{name}: {title}", fontsize=9)
+                ax.set_xlabel("runs")
+                ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out / "active_learning.png", dpi=110)
 
