@@ -22,7 +22,7 @@ import time
 from collections.abc import Callable, Hashable
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -32,10 +32,15 @@ from casl.demonstrations import Dataset
 from casl.errors import CaslError
 from casl.learner import CreditAssignment, FitConfig, FitResult, fit
 from casl.model import SafetyModel
+from casl.suggest import SUGGEST_MEASURE, Suggestion, suggest
+from casl.uncertainty import uncertainty_of
+from casl.world import World, list_worlds
 
 log = logging.getLogger(__name__)
 
 HEAT_RESOLUTION = 0.04  # [m] heat-map cell
+UNCERTAINTY_RESOLUTION = 0.1  # [m] (the measure varies over a kernel width, 0.25-0.3 m)
+UNCERTAINTY_COLOR = (120, 40, 170)
 
 
 @dataclass(frozen=True)
@@ -51,6 +56,7 @@ class FloorDrawing:
     exonerated: np.ndarray  # (k, 2) failure samples kept safe
     comfort_level: float | None
     level_values: tuple[float, ...]
+    uncertainty: np.ndarray | None = None  # (ny, nx, 4) uint8 RGBA, row 0 = largest y
 
 
 @dataclass(frozen=True)
@@ -60,6 +66,7 @@ class FitProduct:
     drawing: FloorDrawing
     fit_time: float  # [s] build + solve
     draw_time: float  # [s]
+    suggestions: tuple[Suggestion, ...] = ()  # casl.suggest's, best first (drive and compare)
 
 
 def draw_model(
@@ -104,6 +111,44 @@ def draw_model(
     )
 
 
+def draw_uncertainty(
+    model: SafetyModel | FitResult,
+    dataset: Dataset,
+    bounds: tuple[float, float, float, float],
+    *,
+    resolution: float = UNCERTAINTY_RESOLUTION,
+) -> np.ndarray:
+    """The uncertainty of ``h`` (:func:`casl.uncertainty_of`, the measure the suggestions use)
+    as a violet RGBA image, opaque where it is largest and clear where ``h`` is sure."""
+    xs, ys = render.floor_grid(bounds, resolution)
+    gx, gy = np.meshgrid(xs, ys[::-1])  # row 0 = largest y, as the heat map
+    u = uncertainty_of(model, dataset, measure=SUGGEST_MEASURE).points(
+        np.column_stack([gx.ravel(), gy.ravel()])
+    )
+    u = (u / max(float(u.max()), 1e-12)).reshape(gx.shape)
+    image = np.empty((*gx.shape, 4), dtype=np.uint8)
+    image[..., :3] = UNCERTAINTY_COLOR
+    image[..., 3] = np.round(220 * np.sqrt(u)).astype(np.uint8)
+    return image
+
+
+def suggestions_for(dataset: Dataset, result: FitResult) -> tuple[Suggestion, ...]:
+    """Drive suggestions, then compare questions between runs the user has ranked, for the
+    bundled world the dataset names (none without one)."""
+    name = (dataset.model_extra or {}).get("world")
+    if not isinstance(name, str) or name not in list_worlds():
+        return ()
+    world = World.load(name)
+    found: list[Suggestion] = []
+    for kinds, k in ((("drive",), 3), (("compare",), 20)):
+        try:
+            found += suggest(dataset, world, k=k, result=result, kinds=kinds)  # type: ignore[arg-type]
+        except CaslError:  # nothing of this kind to suggest
+            continue
+    ranked = {d.id for d in dataset.successes if d.rank is not None}
+    return tuple(s for s in found if s.kind == "drive" or set(s.runs) <= ranked)
+
+
 def barrier_points(model: SafetyModel, states: list[np.ndarray]) -> np.ndarray:
     """The points ``(k, 2)`` where ``model`` read ``h`` along the runs ``states`` (for the
     wheelchair, the rim of its footprint)."""
@@ -126,12 +171,14 @@ def compute(
         result.credit,
         samples=barrier_points(result.model, [d.states for d in dataset.demonstrations]),
     )
+    drawing = replace(drawing, uncertainty=draw_uncertainty(result, dataset, bounds))
     return FitProduct(
         result=result,
         model=result.model,
         drawing=drawing,
         fit_time=result.build_time + result.solve_time,
         draw_time=time.perf_counter() - t0,
+        suggestions=suggestions_for(dataset, result),
     )
 
 
@@ -392,4 +439,6 @@ __all__ = [
     "barrier_points",
     "compute",
     "draw_model",
+    "draw_uncertainty",
+    "suggestions_for",
 ]

@@ -20,11 +20,20 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from app.fitting import FitJob, FitOutcome, FitProduct, FitService, barrier_points, draw_model
+from app.fitting import (
+    FitJob,
+    FitOutcome,
+    FitProduct,
+    FitService,
+    barrier_points,
+    draw_model,
+    draw_uncertainty,
+)
 from casl.demonstrations import Dataset
 from casl.errors import CaslError, InvalidConfig
 from casl.learner import credit_of, fit_config_for
 from casl.model import SafetyModel
+from casl.rewards import Answer, compare_in_order
 from casl.storage import ProfileStore, StoredRun
 from casl.world import World
 
@@ -161,14 +170,15 @@ class ProfileHub:
         ranking = self.store.ranking()
         if ranking.kind == "ratings":
             return dict(ranking.ratings), int(ranking.comfortable_from or 1)
-        if ranking.kind == "order":  # set elsewhere (CLI): spread the groups over 1..5
+        if ranking.kind == "order":  # by the CLI or a comparison: spread the groups over 1..5
             n = len(ranking.order)
             ratings = {}
-            for index, group in enumerate(ranking.order):
-                level = 1 + round(4 * index / (n - 1)) if n > 1 else 5
+            levels = [1 + round(4 * index / (n - 1)) if n > 1 else 5 for index in range(n)]
+            for level, group in zip(levels, ranking.order, strict=True):
                 for run_id in group:
                     ratings[run_id] = level
-            return ratings, 1
+            split = ranking.comfortable_from or 0  # the first comfortable group's level
+            return ratings, (levels[split] if 0 < split < n else 1)
         return {}, 1
 
     # -- changes --------------------------------------------------------------------------
@@ -219,6 +229,23 @@ class ProfileHub:
         with self._write_lock:
             ratings, _ = self.ratings()
             self.store.set_ratings(ratings, rating)
+        self._changed(world)
+
+    def compare(self, world: World, a: int, b: int, answer: Answer) -> None:
+        """The answer to "which felt safer, run ``a`` or run ``b``?" enters the ranking as an
+        order (:func:`casl.rewards.compare_in_order`; ``about the same`` is a tie), recorded in
+        the ranking history; groups entirely below the comfort threshold stay too close."""
+        with self._write_lock:
+            ratings, comfortable = self.ratings()
+            for run_id in (a, b):
+                if run_id not in ratings:
+                    raise InvalidConfig(f"rate run {run_id} first: only rated runs are compared")
+            levels = sorted(set(ratings.values()))
+            order = [[r for r, v in ratings.items() if v == level] for level in levels]
+            close = {r for r, v in ratings.items() if v < comfortable}
+            order = compare_in_order(order, a, b, answer)
+            split = next((i for i, g in enumerate(order) if not set(g) <= close), len(order))
+            self.store.set_ranking(order, split)
         self._changed(world)
 
     def end_session(self, storage_session: int) -> None:
@@ -325,6 +352,8 @@ class ProfileHub:
             [r.reward for r in fitted],
             samples=barrier_points(model, [r.states for r in fitted]),
         )
+        if dataset.demonstrations:
+            drawing = replace(drawing, uncertainty=draw_uncertainty(model, dataset, world.bounds))
         if any(r.failed for r in view.runs):  # credit of a stored model: what it puts in {h < 0}
             credit = credit_of(model, dataset)
             drawing = replace(
@@ -345,8 +374,15 @@ class ProfileHub:
                 return None
             names = {d.id for d in dataset.demonstrations}
             run_ids = tuple(r.id for r in self.store.runs(world.name) if r.name in names)
+            named = Dataset.model_validate(  # the world's name rides along, for the suggestions
+                {
+                    **dataset.model_dump(exclude={"demonstrations"}),
+                    "world": world.name,
+                    "demonstrations": dataset.demonstrations,
+                }
+            )
             return FitJob(
-                dataset, fit_config_for(dataset, world).config, world.bounds, context=run_ids
+                named, fit_config_for(dataset, world).config, world.bounds, context=run_ids
             )
 
         def started() -> None:

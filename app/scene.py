@@ -4,8 +4,10 @@ Everything is added to ``client.scene`` (never the server-wide scene), under fix
 ``/world/...`` (floor, obstacles, goal, starts), ``/safety/heat`` (the heat map, an image on a
 plane), ``/safety/zero`` (h = 0, thick), ``/safety/comfort`` and ``/safety/levels`` (the user's
 levels, thinner), ``/runs/all`` (stored runs coloured by reward), ``/runs/live`` (the run being
-driven or replayed), ``/credit/blamed`` and ``/credit/exonerated`` (failure samples), ``/chair``
-and ``/joystick``. Layers keep their visibility across redraws. This module only sends what
+driven or replayed), ``/credit/blamed`` and ``/credit/exonerated`` (failure samples),
+``/safety/uncertainty`` (how unsure h is, hidden at first), ``/suggestion/chair`` and
+``/suggestion/target`` (the suggested run's ghost chair and target), ``/chair`` and
+``/joystick``. Layers keep their visibility across redraws. This module only sends what
 :mod:`casl.render` and the library computed.
 """
 
@@ -23,8 +25,9 @@ from app.profiles import RunView
 from casl import render
 from casl.world import Circle, Rectangle, Wall, World
 
-LAYERS = ("heat", "zero", "levels", "runs", "credit")
+LAYERS = ("heat", "zero", "levels", "runs", "credit", "uncertainty")
 LAYER_LABELS = {
+    "uncertainty": "Uncertainty",
     "heat": "Heat map of h",
     "zero": "h = 0 contour",
     "levels": "My safety levels",
@@ -37,11 +40,14 @@ _LAYER_NODES = {
     "levels": ("/safety/comfort", "/safety/levels"),
     "runs": ("/runs/all",),
     "credit": ("/credit/blamed", "/credit/exonerated"),
+    "uncertainty": ("/safety/uncertainty",),
 }
+HIDDEN_AT_FIRST = ("uncertainty",)  # it would hide the heat map under it
 
 OBSTACLE_HEIGHT = 0.45
 # failed runs are drawn above their blamed / exonerated dots, so the black line shows through them
-Z_HEAT, Z_CONTOUR, Z_CREDIT, Z_RUNS = 0.004, 0.02, 0.025, 0.035
+Z_HEAT, Z_UNCERTAINTY, Z_CONTOUR, Z_CREDIT, Z_RUNS = 0.004, 0.008, 0.02, 0.025, 0.035
+GHOST_COLOR, TARGET_COLOR = (120, 40, 170), (120, 40, 170)  # the suggested run
 Z_ASSIST = 0.32  # above the chair's body, so the predicted paths show from above
 HALO_IDLE, HALO_ASSIST, HALO_CORRECTING, HALO_CRASH, HALO_GOAL = (
     (120, 120, 120),
@@ -88,7 +94,7 @@ class SceneView:
         self.scene = client.scene
         self.radius = radius
         self.lookahead = lookahead
-        self.visible = dict.fromkeys(LAYERS, True)
+        self.visible = {layer: layer not in HIDDEN_AT_FIRST for layer in LAYERS}
         self._lock = threading.Lock()
         self._nodes: dict[str, viser.SceneNodeHandle] = {}
         self._world: World | None = None
@@ -429,6 +435,7 @@ class SceneView:
                 _LAYER_NODES["zero"],
                 _LAYER_NODES["levels"],
                 _LAYER_NODES["credit"],
+                _LAYER_NODES["uncertainty"],
             ):
                 for path in paths:
                     self._replace(path, None)
@@ -448,6 +455,21 @@ class SceneView:
                 visible=self.visible["heat"],
             )
             self._replace("/safety/heat", heat)
+            if drawing.uncertainty is None:
+                self._replace("/safety/uncertainty", None)
+            else:
+                unsure = self.scene.add_image(
+                    "/safety/uncertainty",
+                    np.ascontiguousarray(drawing.uncertainty[::-1]),
+                    xmax - xmin,
+                    ymax - ymin,
+                    format="png",
+                    position=((xmin + xmax) / 2, (ymin + ymax) / 2, Z_UNCERTAINTY),
+                    cast_shadow=False,
+                    receive_shadow=False,
+                    visible=self.visible["uncertainty"],
+                )
+                self._replace("/safety/uncertainty", unsure)
             self._lines("/safety/zero", render.lift(drawing.zero, Z_CONTOUR), (20, 20, 20), 0.07)
             self._lines(
                 "/safety/comfort", render.lift(drawing.comfort, Z_CONTOUR), (30, 80, 200), 0.04
@@ -499,6 +521,54 @@ class SceneView:
                 self._replace(path, None)
             else:
                 self._lines(path, render.polyline_segments(points[:, :2], Z_ASSIST), color, 0.05)
+
+    def draw_suggestion(
+        self, pose: tuple[float, float, float] | None, target: tuple[float, float, float] | None
+    ) -> None:
+        """A ghost chair at the suggested start ``(x, y, heading)`` and a ring round its target
+        ``(x, y, radius)``; None removes them."""
+        if pose is None or target is None:
+            self._replace("/suggestion/chair", None)
+            self._replace("/suggestion/target", None)
+            return
+        x, y, heading = pose
+        with self.client.atomic():
+            ghost = self.scene.add_frame(
+                "/suggestion/chair", show_axes=False, position=(x, y, 0.0), wxyz=yaw_wxyz(heading)
+            )
+            self.scene.add_cylinder(
+                "/suggestion/chair/body",
+                radius=self.radius,
+                height=0.12,
+                color=GHOST_COLOR,
+                opacity=0.45,
+                position=(0.0, 0.0, 0.06),
+                cast_shadow=False,
+                receive_shadow=False,
+            )
+            tip, faces = arrowhead(self.radius * 0.6, self.radius * 0.9)
+            self.scene.add_mesh_simple(
+                "/suggestion/chair/front",
+                tip,
+                faces,
+                color=GHOST_COLOR,
+                side="double",
+                position=(self.radius * 0.62, 0.0, 0.13),
+                cast_shadow=False,
+                receive_shadow=False,
+            )
+            self._replace("/suggestion/chair", ghost)
+            tx, ty, r = target
+            angle = np.linspace(0.0, 2.0 * np.pi, 49)
+            ring = np.column_stack([tx + r * np.cos(angle), ty + r * np.sin(angle)])
+            self._lines(
+                "/suggestion/target", render.polyline_segments(ring, Z_RUNS), TARGET_COLOR, 0.06
+            )
+
+    def node(self, path: str) -> viser.SceneNodeHandle | None:
+        """The node drawn at ``path``, if any (tests read positions off it)."""
+        with self._lock:
+            return self._nodes.get(path)
 
     def set_layer(self, layer: str, visible: bool) -> None:
         self.visible[layer] = visible

@@ -163,6 +163,7 @@ class Session:
             self.storage_session = storage_session
             assert self.screen is not None
             self.screen.show_world(name)
+            self.screen.suggest.clear()
             self.clear_floor()
             if ended is None:
                 drive.say("Press **Start run**, then drive.")
@@ -229,8 +230,11 @@ class Session:
             ratings, comfortable = self.hub.ratings()
             self.screen.rank.show(view, ratings, comfortable)
             self.screen.replay.show(view)
+            self.screen.rank.show_question(view)
         elif what == "model":
             self._show_model(view)
+            self.screen.rank.show_question(view)
+            self.screen.suggest.model_changed(view)
 
     def _show_model(self, view: Any) -> None:
         assert self.screen is not None

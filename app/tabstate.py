@@ -36,7 +36,7 @@ import numpy as np
 from casl.filter import SafetyFilter
 from casl.shared_control import SharedControlFigures, SharedControlTally
 from casl.sim import Simulator, WheelchairConfig
-from casl.world import World
+from casl.world import Pose, World
 
 DT = 0.02  # [s] simulation step: 50 Hz
 RUN_TIME_LIMIT = 180.0  # [s] of simulated time; the run ends as "timeout"
@@ -133,6 +133,7 @@ class TabState:
         self.world: World | None = None
         self.sim: Simulator | None = None
         self.start_index = 0
+        self._start_here: Pose | None = None  # a suggested start, instead of the world's
         self.speed_fraction = 0.6
         self._assist = False
         self._filter: SafetyFilter | None = None
@@ -195,6 +196,7 @@ class TabState:
             ended = self._end_run("stopped") if self._mode is Mode.RECORDING else None
             self.world = world
             self.start_index = 0
+            self._start_here = None
             self.sim = Simulator(world, self.config, dt=self.dt, time_limit=self.time_limit)
             self._filter = None
             self._filter_note = "no model yet"
@@ -229,13 +231,27 @@ class TabState:
             if self.world is None or not 0 <= index < len(self.world.starts):
                 return False
             self.start_index = index
+            self._start_here = None
+            return self._mode is Mode.IDLE
+
+    def start_here(self, pose: Pose) -> bool:
+        """Start the next runs from ``pose`` (a suggested start) until another start pose or world
+        is chosen; returns whether the chair should be put there now."""
+        with self.lock:
+            if self.world is None:
+                return False
+            self._start_here = pose
             return self._mode is Mode.IDLE
 
     def start_pose(self) -> tuple[float, float, float] | None:
         with self.lock:
             if self.world is None:
                 return None
-            start = self.world.starts[self.start_index]
+            start = (
+                self._start_here
+                if self._start_here is not None
+                else self.world.starts[self.start_index]
+            )
             return start.x, start.y, start.heading
 
     # -- runs -----------------------------------------------------------------------------
@@ -250,7 +266,7 @@ class TabState:
             if self._mode is Mode.SAVING:
                 return "the last run is still being stored; try again in a moment"
             sim = Simulator(self.world, self.config, dt=self.dt, time_limit=self.time_limit)
-            sim.reset(self.start_index)
+            sim.reset(self._start_here if self._start_here is not None else self.start_index)
             self.sim = sim
             self._replay = None
             self._steps = self._assist_steps = self._corrected_steps = 0

@@ -10,6 +10,7 @@ Two rules, both keeping the paper's contract ``r_f < 0 <= r_b < r_s``:
   ``semisafe``, the rest ``safe``. The learner then asks ``h >= reward`` on each run, so the user's
   order becomes the order of ``h``'s level sets. :func:`partial_ranking_rewards` first places the
   successful runs the user left out of the ranking, by their minimum clearance.
+  :func:`compare_in_order` applies the answer to "which felt safer?" to a ranking (ties allowed).
 """
 
 from __future__ import annotations
@@ -17,12 +18,15 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Literal, TypeVar
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from casl.demonstrations import Label
 from casl.errors import InvalidConfig
+
+T = TypeVar("T")
 
 
 class RewardConfig(BaseModel):
@@ -165,3 +169,34 @@ def partial_ranking_rewards(
             merged.append(groups[index])
             merged_split += index < comfortable_from
     return ranking_rewards(merged, failures, comfortable_from=merged_split, config=config)
+
+
+Answer = Literal["A", "B", "about the same"]
+
+
+def compare_in_order(order: Sequence[Sequence[T]], a: T, b: T, answer: Answer) -> list[list[T]]:
+    """A ranking (groups of run ids from least to most safe; a group is a tie) after the answer
+    to "which felt safer, A or B?": ``about the same`` puts ``b`` in ``a``'s group; ``A`` (or
+    ``B``) moves the run said to be safer just above the other, unless it is above it already.
+    Every other run keeps its place; groups left empty go."""
+    groups = [list(g) for g in order]
+    where = {run: i for i, g in enumerate(groups) for run in g}
+    missing = [run for run in (a, b) if run not in where]
+    if missing or a == b:
+        raise InvalidConfig(
+            f"a comparison needs two different ranked runs; {missing or [a]} "
+            + ("are not in the ranking" if missing else "is compared with itself")
+        )
+    if answer not in ("A", "B", "about the same"):
+        raise InvalidConfig(f"the answer is 'A', 'B' or 'about the same', got {answer!r}")
+    if answer == "about the same":
+        if where[a] != where[b]:
+            groups[where[b]].remove(b)
+            groups[where[a]].append(b)
+        return [g for g in groups if g]
+    safer, other = (a, b) if answer == "A" else (b, a)
+    if where[safer] > where[other]:
+        return groups
+    groups[where[safer]].remove(safer)
+    groups.insert(where[other] + 1, [safer])
+    return [g for g in groups if g]

@@ -10,7 +10,8 @@ Three kinds of :class:`Suggestion`, each with a reason in words and a score in `
   ``fc``: the runs that teach are those that pass close to something where ``h`` is near 0 and
   uncertain (:mod:`casl.uncertainty`). Targets at least 1.5 m apart; the start is 1.5-3 m away,
   on free floor (footprint clear by 0.1 m), with a straight clear line to the target if there is
-  one, preferring floor the person has driven safely; its heading faces the target.
+  one, preferring floor the person has driven safely (the footprint's ``h >= 0``); its heading
+  faces the target.
 * **compare**: two successful runs whose rewards are about equal and that passed the same floor
   (share of each one's points within ``sigma`` of the other's): "which felt safer?", answers
   A / B / about the same. The score is ``overlap * exp(-|r_a - r_b| / (0.15 span))``.
@@ -87,7 +88,7 @@ def check_world(dataset: Dataset, world: World) -> None:
             f"the dataset's runs were driven in world {named!r}, not {world.name!r}; "
             f"pass --world {named}"
         )
-    if dataset.dynamics != "unicycle":
+    if dataset.demonstrations and dataset.dynamics != "unicycle":
         raise WorldMismatch(
             f"the dataset's runs are of a {dataset.dynamics}, not the wheelchair of world "
             f"{world.name!r}"
@@ -297,7 +298,15 @@ def _start_for(
         if not ring.any():
             return None
     cand, dc = free[ring], d[ring]
-    hc = model.h(cand) if model is not None else np.zeros(len(cand))
+    if len(cand) > 240:  # every k-th: enough to choose from, and cheap to read h at
+        pick = np.arange(0, len(cand), len(cand) // 240 + 1)
+        cand, dc = cand[pick], dc[pick]
+    toward = np.arctan2(target[1] - cand[:, 1], target[0] - cand[:, 0])
+    hc = (  # the safety of the whole footprint there, facing the target
+        model.h_states(np.column_stack([cand, toward]))
+        if model is not None
+        else np.zeros(len(cand))
+    )
     line = _clear_line(world, cand, target, radius)
     # prefer a clear straight line, then floor driven safely (h >= 0), then about 2 m away
     rank = line * 4.0 + (hc >= 0) * 2.0 + np.clip(hc, -1, 1) * 0.5 - np.abs(dc - 2.0) * 0.1

@@ -34,6 +34,7 @@ LEGEND = (
     f"{_swatch('background:#dc143c;border-radius:50%;')}blamed moment"
     f"{_swatch('background:#fff;border-radius:50%;')}exonerated moment"
     f"{_swatch('background:#3c96e6;border-radius:50%;')}chair (black bar and dot: its front)"
+    f"{_swatch('background:#7828aa;opacity:0.6;')}uncertainty of h; suggested start and target"
     "</div>"
 )
 
@@ -45,7 +46,8 @@ class LayersPanel:
         self.folder: Any = gui.add_folder("Layers", order=6, expand_by_default=False)
         with self.folder:
             self.gui_layers = {
-                layer: gui.add_checkbox(LAYER_LABELS[layer], True) for layer in LAYERS
+                layer: gui.add_checkbox(LAYER_LABELS[layer], session.scene.visible[layer])
+                for layer in LAYERS
             }
             self.gui_legend = gui.add_html(LEGEND)
 

@@ -13,6 +13,7 @@ from app.panels.files import FilesPanel
 from app.panels.layers import LayersPanel
 from app.panels.rank import RankPanel
 from app.panels.replay import ReplayPanel
+from app.panels.suggest import SuggestPanel
 from app.text import md
 from casl.world import list_worlds
 
@@ -29,8 +30,10 @@ class MainScreen:
         self.drive = DrivePanel(tab)
         self.rank = RankPanel(tab)
         self.replay = ReplayPanel(tab)
+        self.suggest = SuggestPanel(tab)
         self.panels: list[Any] = [
             self.drive,
+            self.suggest,
             self.rank,
             LayersPanel(tab),
             self.replay,

@@ -10,6 +10,7 @@ import viser
 from app.profiles import RATINGS, RunView, WorldView
 from app.text import md
 from casl.storage import StoredRun
+from casl.suggest import ANSWERS, QUESTION
 
 if TYPE_CHECKING:
     from app.panels.tab import Tab
@@ -76,6 +77,7 @@ class RankPanel:
         self.delete_choices: dict[str, int] = {}  # label in *Run to delete* -> run id
         self._ratings: dict[int, int] = {}
         self._comfortable = 1
+        self.question: tuple[int, int] | None = None  # run ids (A, B) of the compare question
         self.folder: Any = gui.add_folder("Rank", order=5)
         with self.folder:
             self.gui_rate_run: Any = gui.add_dropdown("Rate run", ["no successful run yet"])
@@ -90,6 +92,10 @@ class RankPanel:
                 hint="runs rated below this felt too close (semisafe)",
             )
             self.gui_selected = gui.add_html("")
+            self.gui_question = gui.add_markdown("", visible=False)
+            self.gui_answer: Any = gui.add_button_group(
+                QUESTION, list(ANSWERS), visible=False, hint="your answer enters the ranking"
+            )
             self.gui_runs = gui.add_html("No runs yet.")
             self.gui_delete_run: Any = gui.add_dropdown("Run to delete", ["no run yet"])
             self.gui_delete = gui.add_button(
@@ -108,6 +114,7 @@ class RankPanel:
         on(self.gui_comfort, self._comfort_clicked, kind="on_click")
         on(self.gui_rate_run, lambda _: self._show_selected())
         on(self.gui_delete, lambda _: self._delete_clicked(), kind="on_click")
+        on(self.gui_answer, self._answer_clicked, kind="on_click")
 
     @staticmethod
     def status_line(view: WorldView) -> str:
@@ -206,6 +213,41 @@ class RankPanel:
             s.notify("Nothing to rate", "Finish a run at the goal first.", error=True)
             return
         s.hub.rate(s.world, run_id, int(value))
+
+    def show_question(self, view: WorldView) -> None:
+        """The best compare question of the latest fit (:func:`casl.suggest`) between two runs of
+        this world the user has rated; hidden when there is none."""
+        by_name = {r.run.name: r for r in view.runs}
+        product = view.product
+        asked = next(
+            (
+                q
+                for q in (product.suggestions if product else ())
+                if q.kind == "compare" and all(n in by_name for n in q.runs)
+            ),
+            None,
+        )
+        if asked is None:
+            self.question = None
+            self.gui_question.visible = self.gui_answer.visible = False
+            return
+        a, b = (by_name[n] for n in asked.runs)
+        self.question = (a.id, b.id)
+        self.gui_question.content = (
+            f"**Compare:** A = Run {a.number} ({a.duration:.1f} s), B = Run {b.number} "
+            f"({b.duration:.1f} s). {md(asked.reason)}"
+        )
+        self.gui_question.visible = self.gui_answer.visible = True
+
+    def _answer_clicked(self, value: str) -> None:
+        s = self.session
+        assert s.hub is not None and s.world is not None
+        if self.question is None:
+            s.notify("No question", "There is nothing to compare right now.", error=True)
+            return
+        a, b = self.question
+        s.hub.compare(s.world, a, b, value)  # type: ignore[arg-type]
+        s.notify("Answer recorded", f"{value}: the ranking changed; the model refits.")
 
     def _comfort_clicked(self, value: str) -> None:
         s = self.session

@@ -1,0 +1,121 @@
+"""The *Suggest* folder: *Suggest next run* shows a ghost chair where the next run should start,
+with its target, and why (:func:`casl.suggest`, computed in the fit process after each refit);
+*Start from here* puts the chair there for the next run."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import viser
+
+from app.text import md
+from casl.suggest import Suggestion, suggest
+from casl.world import Pose
+
+if TYPE_CHECKING:
+    from app.panels.tab import Tab
+    from app.profiles import WorldView
+
+WAITING = "Working out what to drive next (after the refit)…"
+
+
+class SuggestPanel:
+    def __init__(self, session: Tab):
+        self.session = session
+        gui = session.gui
+        self.shown: Suggestion | None = None
+        self._next = 0  # which drive suggestion the next press shows
+        self._waiting = False
+        self.folder: Any = gui.add_folder("Suggest", order=4.5)
+        with self.folder:
+            self.gui_suggest = gui.add_button(
+                "Suggest next run",
+                icon=viser.Icon.BULB,
+                hint="where a run would teach the map the most; press again for another",
+            )
+            self.gui_reason = gui.add_markdown("")
+            self.gui_here = gui.add_button(
+                "Start from here",
+                icon=viser.Icon.MAP_PIN,
+                disabled=True,
+                hint="the next run starts at the ghost chair",
+            )
+
+    def handles(self) -> list[Any]:
+        return [self.folder]
+
+    def wire(self) -> None:
+        on = self.session.on_user
+        on(self.gui_suggest, lambda _: self.suggest_clicked(), kind="on_click")
+        on(self.gui_here, lambda _: self.start_here_clicked(), kind="on_click")
+
+    def suggest_clicked(self) -> None:
+        s = self.session
+        if s.hub is None or s.world is None:
+            return
+        view = s.hub.view(s.world.name)
+        drives = self._drives(view)
+        if drives:
+            self.show(drives[self._next % len(drives)])
+            self._next += 1
+            return
+        if not view.runs:  # nothing to fit: the world alone says where to go
+            empty = s.hub.store.dataset(s.world.name)
+            self.show(suggest(empty, s.world, k=1, kinds=["drive"])[0])
+            return
+        self._waiting = True  # a stored model carries no suggestions: refit
+        self.gui_reason.content = WAITING
+        if not view.fitting:
+            s.hub.request_fit(s.world)
+
+    def model_changed(self, view: WorldView) -> None:
+        """A new model: its suggestions replace the old; a press that waited for them is answered."""
+        self._next = 0
+        if self._waiting:
+            drives = self._drives(view)
+            if drives:
+                self._waiting = False
+                self.show(drives[0])
+                self._next = 1
+            elif view.error is not None:
+                self._waiting = False
+                self.gui_reason.content = f"No suggestion: {md(view.error)}"
+
+    @staticmethod
+    def _drives(view: WorldView) -> list[Suggestion]:
+        product = view.product
+        return [x for x in (product.suggestions if product else ()) if x.kind == "drive"]
+
+    def show(self, suggestion: Suggestion) -> None:
+        assert suggestion.start is not None and suggestion.target is not None
+        self.shown = suggestion
+        start, target = suggestion.start, suggestion.target
+        self.session.scene.draw_suggestion(
+            (start.x, start.y, start.heading), (*target.center, target.radius)
+        )
+        self.gui_reason.content = f"{md(suggestion.reason)} *(score {suggestion.score:.2f})*"
+        self.gui_here.disabled = False
+
+    def start_here_clicked(self) -> None:
+        s = self.session
+        if self.shown is None or self.shown.start is None:
+            s.notify("No suggestion yet", "Press Suggest next run first.", error=True)
+            return
+        start = self.shown.start
+        if s.state.start_here(Pose(x=start.x, y=start.y, heading=start.heading)):
+            s.place_at_start()
+            s.notify("Start from here", "The next run starts at the ghost chair.")
+        else:
+            s.notify(
+                "Start from here",
+                "The next run starts at the ghost chair, once this one is over.",
+            )
+
+    def clear(self) -> None:
+        """Another world: no ghost, nothing waiting."""
+        self.shown = None
+        self._waiting = False
+        self._next = 0
+        self.gui_reason.content = ""
+        self.gui_here.disabled = True
+        self.session.scene.draw_suggestion(None, None)

@@ -1,0 +1,98 @@
+"""Suggestions in the browser: *Suggest next run* shows a ghost chair and its target, *Start from
+here* puts the chair there, and a compare answer in the Rank panel changes the ranking and refits."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+from playwright.sync_api import Page, expect
+from uihelpers import expect_text, load_examples, open_profile, row, session_of, unique, wait_for
+
+from app.server import CaslApp
+from app.session import Session
+from app.tabstate import Mode
+
+pytestmark = pytest.mark.ui
+
+
+def suggested(page: Page, app: CaslApp, prefix: str) -> Session:
+    name = unique(prefix)
+    open_profile(page, name)
+    load_examples(page)
+    page.get_by_role("button", name="Suggest next run").click()
+    session = session_of(app, name)
+    wait_for(lambda: session.scene.has_node("/suggestion/chair"), what="the ghost chair")
+    return session
+
+
+def test_the_ghost_chair_appears_at_the_suggestion_and_start_from_here_puts_the_chair_there(
+    page: Page, casl_app: CaslApp, shot
+):
+    session = suggested(page, casl_app, "Ghost")
+    shown = session.screen.suggest.shown
+    assert shown is not None and shown.kind == "drive"
+    product = session.hub.view("paper").product
+    assert shown == next(s for s in product.suggestions if s.kind == "drive")  # the fit's own
+    ghost = session.scene.node("/suggestion/chair")
+    np.testing.assert_allclose(ghost.position[:2], (shown.start.x, shown.start.y), atol=1e-6)
+    ring = session.scene.node("/suggestion/target").points[:, 0, :2]
+    np.testing.assert_allclose(
+        np.hypot(*(ring - shown.target.center).T), shown.target.radius, atol=1e-3
+    )
+    expect_text(page, re.compile(r"Start at \(\d\.\d, \d\.\d\) and drive through"))
+    shot(page, "suggest-ghost-chair")
+
+    pose = (shown.start.x, shown.start.y, shown.start.heading)
+    page.get_by_role("button", name="Start from here").click()
+    wait_for(
+        lambda: (
+            session.scene._pose is not None and np.allclose(session.scene._pose, pose, atol=1e-3)
+        ),
+        what="the chair on the ghost",
+    )
+    assert session.state.start_pose() == pose
+    page.get_by_role("button", name="Start run").click()
+    wait_for(lambda: session.state.is_(Mode.RECORDING), what="recording")
+    np.testing.assert_allclose(session.state.sim.state, pose, atol=1e-9)
+    page.get_by_role("button", name="Discard run").click()
+    wait_for(lambda: session.state.is_(Mode.IDLE), what="the run discarded")
+
+
+def test_a_compare_answer_changes_the_ranking_and_refits(page: Page, casl_app: CaslApp, shot):
+    name = unique("Compare")
+    open_profile(page, name)
+    load_examples(page)
+    session = session_of(casl_app, name)
+    hub, world = session.hub, session.world
+    successful = [r.id for r in hub.view("paper").runs if not r.failed]
+    for run_id in successful:  # every run "3": the order among them is open
+        hub.rate(world, run_id, 3)
+    wait_for(
+        lambda: (
+            hub.fits.wait_idle(1.0) and hub.store.dataset("paper").successes[0].rank is not None
+        ),
+        timeout=30,
+        what="the fit of the ratings",
+    )
+    wait_for(lambda: session.screen.rank.question is not None, what="a compare question")
+    expect(row(page, "Which felt safer?")).to_be_visible()
+    a, b = session.screen.rank.question
+    fits = hub.view("paper").n_fits
+    assert hub.store.ranking().kind == "ratings"
+    shot(page, "compare-question")
+    row(page, "Which felt safer?").get_by_role("button", name="A", exact=True).click()
+
+    def a_above_b() -> bool:
+        ranking = hub.store.ranking()
+        where = {i: g for g, group in enumerate(ranking.order) for i in group}
+        return ranking.kind == "order" and where.get(a, -1) > where.get(b, 99)
+
+    wait_for(a_above_b, what="A ranked above B")
+    assert hub.store.ranking_history()[-1].kind == "order"
+    wait_for(lambda: hub.view("paper").n_fits > fits, timeout=30, what="the refit")
+    dataset = hub.store.dataset("paper")
+    reward = {d.id: d.reward for d in dataset.demonstrations}
+    names = {r.id: r.run.name for r in hub.view("paper").runs}
+    assert reward[names[a]] > reward[names[b]]
