@@ -445,7 +445,7 @@ def suggestions_json(
         "k": k,
         "runs": runs,
         "measure": SUGGEST_MEASURE,
-        "suggestions": [s.model_dump(mode="json", exclude_none=True) for s in suggestions],
+        "suggestions": [s.model_dump(mode="json", exclude_defaults=True) for s in suggestions],
     }
 
 
