@@ -9,8 +9,8 @@ Three kinds of :class:`Suggestion`, each with a reason in words and a score in `
   ambiguous (``|h(c)| < 0.25``), with ``near(g) = exp(-fc / 0.6 m)`` for the footprint clearance
   ``fc``: the runs that teach are those that pass close to something where ``h`` is near 0 and
   uncertain (:mod:`casl.uncertainty`). Targets at least 1.5 m apart; the start is 1.5-3 m away,
-  on free floor (footprint clear by 0.1 m), with a straight clear line to the target if there is
-  one, preferring floor the person has driven safely (the footprint's ``h >= 0``); its heading
+  on free floor (footprint clear by 0.1 m) at least 1 m outside the goal, with a straight clear
+  line to the target (not through the goal) if there is one, preferring floor the person has driven safely (the footprint's ``h >= 0``); its heading
   faces the target.
 * **compare**: two successful runs whose rewards are about equal and that passed the same floor
   (share of each one's points within ``sigma`` of the other's): "which felt safer?", answers
@@ -54,6 +54,7 @@ _CELL = 0.1  # [m] reachability grid
 _APART = 1.5  # [m] between two drive targets
 _NEAR = 0.6  # [m] footprint clearance scale of near(g)
 _START = (1.5, 3.0)  # [m] start distance from the target
+_GOAL_GAP = 1.0  # [m] a start is this much farther from the goal than its edge
 
 
 class Region(BaseModel):
@@ -238,7 +239,9 @@ def _drives(
     score = score + rng.uniform(0.0, 1e-9, len(score))  # seeded tie-break
     out: list[Suggestion] = []
     chosen: list[Array] = []
-    free = cells[reach & (cell_fc > 0.1)]
+    goal, goal_r = np.asarray(world.goal.center), world.goal.radius
+    # starts on free floor, away from the goal (a run that starts there ends at once)
+    free = cells[reach & (cell_fc > 0.1) & (np.hypot(*(cells - goal).T) > goal_r + _GOAL_GAP)]
     model = result.model if result is not None else None
     for i in np.argsort(-score, kind="stable"):
         if len(out) == k:
@@ -288,6 +291,18 @@ def _ambiguous(result: FitResult, g: Array) -> tuple[Array, Array]:
     return out, blame
 
 
+def _through_goal(world: World, a: Array, b: Array) -> Array:
+    """Whether straight lines from each ``a (k, 2)`` to ``b (2,)`` cross the goal disc (the run
+    would end there, short of the target)."""
+    c = np.asarray(world.goal.center)
+    ab = b - a
+    t = np.clip(
+        np.einsum("ij,ij->i", c - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12), 0, 1
+    )
+    closest = a + t[:, None] * ab
+    return np.asarray(np.hypot(*(closest - c).T) <= world.goal.radius + 0.1)
+
+
 def _start_for(
     world: World, target: Array, free: Array, model: SafetyModel | None, radius: float
 ) -> Pose | None:
@@ -307,7 +322,7 @@ def _start_for(
         if model is not None
         else np.zeros(len(cand))
     )
-    line = _clear_line(world, cand, target, radius)
+    line = _clear_line(world, cand, target, radius) & ~_through_goal(world, cand, target)
     # prefer a clear straight line, then floor driven safely (h >= 0), then about 2 m away
     rank = line * 4.0 + (hc >= 0) * 2.0 + np.clip(hc, -1, 1) * 0.5 - np.abs(dc - 2.0) * 0.1
     best = cand[int(np.argmax(rank))]

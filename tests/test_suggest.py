@@ -27,7 +27,7 @@ def drives(found):
     return [s for s in found if s.kind == "drive"]
 
 
-def test_drive_starts_are_free_on_the_floor_facing_a_target_that_can_be_driven_to(case):
+def test_drive_starts_are_free_on_the_floor_away_from_the_goal_facing_a_reachable_target(case):
     world, data, result = case
     found = casl.suggest(data, world, k=3, result=result, kinds=["drive"])
     assert len(found) == 3
@@ -38,6 +38,7 @@ def test_drive_starts_are_free_on_the_floor_facing_a_target_that_can_be_driven_t
         assert world.obstacle_distance([start], RADIUS)[0] > 0  # the footprint is free ...
         assert xmin + RADIUS < start[0] < xmax - RADIUS and ymin + RADIUS < start[1] < ymax - RADIUS
         assert world.obstacle_distance([target], RADIUS)[0] > 0
+        assert math.dist(start, world.goal.center) > world.goal.radius + 1.0  # not ended at once
         bearing = math.atan2(*(target - start)[::-1])
         assert abs(math.remainder(bearing - s.start.heading, 2 * math.pi)) < 1e-3
         route = plan_route(world, start, target, margin=0.0, radius=RADIUS)  # raises if none
