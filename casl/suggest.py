@@ -29,6 +29,7 @@ from collections.abc import Collection, Sequence
 from typing import Any, Literal
 
 import numpy as np
+from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict
 from scipy import ndimage
 from scipy.spatial import cKDTree
@@ -184,7 +185,7 @@ def _reachable(world: World, radius: float) -> tuple[Array, Array, Any]:
     return cells, fc, np.isin(flat, sorted(ids))
 
 
-def _clear_line(world: World, a: Array, b: Array, radius: float) -> Array:
+def _clear_line(world: World, a: Array, b: Array, radius: float) -> NDArray[np.bool_]:
     """Whether the footprint stays clear (by 0.02 m) on straight lines from each ``a (k, 2)`` to
     ``b (2,)``."""
     t = np.linspace(0.0, 1.0, 16)
@@ -291,7 +292,7 @@ def _ambiguous(result: FitResult, g: Array) -> tuple[Array, Array]:
     return out, blame
 
 
-def _through_goal(world: World, a: Array, b: Array) -> Array:
+def _through_goal(world: World, a: Array, b: Array) -> NDArray[np.bool_]:
     """Whether straight lines from each ``a (k, 2)`` to ``b (2,)`` cross the goal disc (the run
     would end there, short of the target)."""
     c = np.asarray(world.goal.center)

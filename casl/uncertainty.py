@@ -44,7 +44,7 @@ from scipy.spatial import cKDTree
 from casl.demonstrations import Dataset
 from casl.errors import InvalidConfig
 from casl.kernel import Array, rbf_features, rbf_gram
-from casl.learner import FitResult, fit
+from casl.learner import FitConfig, FitResult, fit
 from casl.learner.program import SafetyProgram, build_program
 from casl.learner.rows import collect
 from casl.model import SafetyModel
@@ -172,9 +172,7 @@ def uncertainty_of(
             raise InvalidConfig(
                 "an uncertainty of a stored model needs the dataset it was fitted to"
             )
-        model = source
-        from casl.learner import FitConfig  # the model carries the settings it was fitted with
-
+        model = source  # it carries the settings it was fitted with
         config = FitConfig(**((model.info.get("fit") or {}).get("config") or {}))
         program = build_program(dataset, config)
     if measure == "density":
