@@ -232,7 +232,7 @@ def _drives(
         ambiguous = blame_h = np.zeros(len(g))
     else:
         h = result.model.h(g)
-        u = uncertainty_of(result, dataset, measure=measure).points(g)
+        u = uncertainty_of(result, dataset, measure=measure).points(g, h=h)
         u = u / max(float(u.max()), 1e-12)
         ambiguous, blame_h = _ambiguous(result, g)
     base = near * (0.2 + u) / 1.2 * np.exp(-((h / 0.5) ** 2))
@@ -292,6 +292,13 @@ def _ambiguous(result: FitResult, g: Array) -> tuple[Array, Array]:
     return out, blame
 
 
+def _h_footprint(model: SafetyModel, states: Array) -> Array:
+    """The least ``h`` over the learned barrier points of states ``(k, 3)`` (``h_states``,
+    without reading ``h`` at the points it does not learn from)."""
+    pts = model.barrier_points(states)[:, model.points.learned]
+    return np.asarray(model.h(pts.reshape(-1, 2)).reshape(pts.shape[:-1]).min(axis=1))
+
+
 def _through_goal(world: World, a: Array, b: Array) -> NDArray[np.bool_]:
     """Whether straight lines from each ``a (k, 2)`` to ``b (2,)`` cross the goal disc (the run
     would end there, short of the target)."""
@@ -314,12 +321,12 @@ def _start_for(
         if not ring.any():
             return None
     cand, dc = free[ring], d[ring]
-    if len(cand) > 240:  # every k-th: enough to choose from, and cheap to read h at
-        pick = np.arange(0, len(cand), len(cand) // 240 + 1)
+    if len(cand) > 120:  # every k-th: enough to choose from, and cheap to read h at
+        pick = np.arange(0, len(cand), len(cand) // 120 + 1)
         cand, dc = cand[pick], dc[pick]
     toward = np.arctan2(target[1] - cand[:, 1], target[0] - cand[:, 0])
     hc = (  # the safety of the whole footprint there, facing the target
-        model.h_states(np.column_stack([cand, toward]))
+        _h_footprint(model, np.column_stack([cand, toward]))
         if model is not None
         else np.zeros(len(cand))
     )
@@ -364,7 +371,7 @@ def _drive_reason(
 def _run_points(result: FitResult, dataset: Dataset) -> dict[str, Array]:
     model = result.model
     return {
-        d.id: model.barrier_points(d.states[:: max(1, len(d) // 30)])[
+        d.id: model.barrier_points(d.states[:: max(1, len(d) // 20)])[
             :, model.points.learned
         ].reshape(-1, 2)
         for d in dataset.successes

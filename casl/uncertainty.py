@@ -72,9 +72,9 @@ class Uncertainty:
     _origin: Array | None = None  # lower-left corner of that grid
     _cell: float = 0.0
 
-    def points(self, points: ArrayLike) -> Array:
+    def points(self, points: ArrayLike, *, h: Array | None = None) -> Array:
         """Uncertainty at floor points ``(k, 2)``: ``(k,)`` (``[0, 1]``, or ``h`` units for
-        ``bootstrap``)."""
+        ``bootstrap``); ``h``: the model's ``h`` there, if already known (``coverage`` needs it)."""
         p = np.atleast_2d(np.asarray(points, dtype=float)).reshape(-1, 2)
         if self.measure == "density":
             assert self._tree is not None
@@ -90,7 +90,8 @@ class Uncertainty:
             k = np.zeros(len(p))
             k[inside] = self._runs[ij[inside, 1], ij[inside, 0]]
             q = np.exp(-k)
-            return np.abs(self.model.h(p) - self.model.bias) * np.sqrt(q * (1.0 - q))
+            hp = self.model.h(p) if h is None else np.asarray(h, dtype=float)
+            return np.abs(hp - self.model.bias) * np.sqrt(q * (1.0 - q))
         out = np.empty(len(p))
         for start in range(0, len(p), _CHUNK):
             block = p[start : start + _CHUNK]

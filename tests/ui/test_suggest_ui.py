@@ -1,5 +1,6 @@
 """Suggestions in the browser: *Suggest next run* shows a ghost chair and its target, *Start from
-here* puts the chair there, and a compare answer in the Rank panel changes the ranking and refits."""
+here* puts the chair there, the *Uncertainty* layer switches on, and a compare answer in the Rank
+panel changes the ranking and refits."""
 
 from __future__ import annotations
 
@@ -8,7 +9,17 @@ import re
 import numpy as np
 import pytest
 from playwright.sync_api import Page, expect
-from uihelpers import expect_text, load_examples, open_profile, row, session_of, unique, wait_for
+from uihelpers import (
+    expect_text,
+    field,
+    load_examples,
+    open_folder,
+    open_profile,
+    row,
+    session_of,
+    unique,
+    wait_for,
+)
 
 from app.server import CaslApp
 from app.session import Session
@@ -43,6 +54,11 @@ def test_the_ghost_chair_appears_at_the_suggestion_and_start_from_here_puts_the_
     )
     expect_text(page, re.compile(r"Start at \(\d\.\d, \d\.\d\) and drive through"))
     shot(page, "suggest-ghost-chair")
+    assert session.scene.node("/safety/uncertainty").visible is False  # off at first
+    open_folder(page, "Layers", "Uncertainty")
+    field(page, "Uncertainty").check()
+    wait_for(lambda: session.scene.node("/safety/uncertainty").visible, what="the layer on")
+    shot(page, "suggest-uncertainty-layer")
 
     pose = (shown.start.x, shown.start.y, shown.start.heading)
     page.get_by_role("button", name="Start from here").click()
@@ -96,3 +112,4 @@ def test_a_compare_answer_changes_the_ranking_and_refits(page: Page, casl_app: C
     reward = {d.id: d.reward for d in dataset.demonstrations}
     names = {r.id: r.run.name for r in hub.view("paper").runs}
     assert reward[names[a]] > reward[names[b]]
+    assert hub.fits.wait_idle(30)  # no refit still drawing for this tab once it closes
