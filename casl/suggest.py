@@ -3,7 +3,8 @@
 Three kinds of :class:`Suggestion`, each with a reason in words and a score in ``[0, 1]``:
 
 * **drive**: a start pose (heading included) and a target region. Targets are floor points the
-  chair's footprint fits on, in the part of the floor connected to the world's starts, scored
+  chair's footprint fits on with 0.2 m to spare (close to something, never scraping it), in the
+  part of the floor connected to the world's starts, not in the goal, scored
   ``s(g) = near(g) * (0.2 + u(g) / max u) / 1.2 * exp(-(h(g) / 0.5)^2)``, raised to at least
   ``near(g) * 0.8 exp(-(h(c) / 0.25)^2)`` within ``sigma`` of a failed run's sample whose blame is
   ambiguous (``|h(c)| < 0.25``), with ``near(g) = exp(-fc / 0.6 m)`` for the footprint clearance
@@ -55,6 +56,7 @@ _CELL = 0.1  # [m] reachability grid
 _APART = 1.5  # [m] between two drive targets
 _NEAR = 0.6  # [m] footprint clearance scale of near(g)
 _START = (1.5, 3.0)  # [m] start distance from the target
+_TARGET_GAP = 0.2  # [m] a target's footprint clearance: close, never scraping (crashes cost)
 _GOAL_GAP = 1.0  # [m] a start is this much farther from the goal than its edge
 
 
@@ -221,7 +223,7 @@ def _drives(
     nx = round((xmax - xmin) / _CELL)
     ny = round((ymax - ymin) / _CELL)
     ci = np.minimum(ci, [nx - 1, ny - 1])
-    keep = (fc > 0.05) & reach[ci[:, 1] * nx + ci[:, 0]] & ~world.in_goal(g)
+    keep = (fc >= _TARGET_GAP) & reach[ci[:, 1] * nx + ci[:, 0]] & ~world.in_goal(g)
     g, fc, near_fc = g[keep], fc[keep], near_fc[keep]
     if not len(g):
         return []
@@ -358,6 +360,11 @@ def _drive_reason(
         return (
             f"A failed run passed here with its blame undecided (h = {h:.2f}): a run past it "
             f"shows whether this floor is safe for you. {go}"
+        )
+    if u < 0.05:
+        return (
+            f"No run has been here yet (h = {h:.2f}, what the map assumes of floor nobody "
+            f"drove): a run past it shows how close to it you are comfortable. {go}"
         )
     return (
         f"The map is unsure here: h = {h:.2f} is near 0 and rests on few runs "

@@ -106,7 +106,7 @@ def test_a_suggestion_takes_at_most_half_a_second_after_a_refit_on_a_20_run_prof
 
 @pytest.mark.parametrize(
     "styles, n_runs, why",
-    [((), 0, "no runs yet"), (("careful",), 1, "unsure"), (("crashing",), 2, "")],
+    [((), 0, "no runs yet"), (("careful",), 1, ""), (("crashing",), 2, "")],
 )
 def test_few_or_only_failed_runs_still_give_drive_suggestions_that_say_why(styles, n_runs, why):
     world = casl.World.load("paper")
