@@ -35,23 +35,28 @@ def on_a_run(runs: casl.Dataset) -> np.ndarray:
 FAR = [[7.6, 0.4]]  # a floor corner no scripted route goes near
 
 
-@pytest.mark.parametrize("measure", MEASURES)
-def test_every_measure_is_finite_on_points_and_states_with_one_value_each(runs, result, measure):
+@pytest.fixture(scope="module")
+def measures(runs, result):
+    """Every measure but the bootstrap (its refits are tested once, below), built once."""
+    return {m: uncertainty_of(result, runs, measure=m) for m in MEASURES if m != "bootstrap"}
+
+
+@pytest.mark.parametrize("measure", [m for m in MEASURES if m != "bootstrap"])
+def test_every_measure_is_finite_on_points_and_states_with_one_value_each(runs, measures, measure):
     points = np.array([on_a_run(runs), *FAR, [4.0, 6.0]])
-    u = casl.uncertainty(result, points, dataset=runs, measure=measure, samples=2)
+    u = measures[measure].points(points)
     assert u.shape == (3,) and np.all(np.isfinite(u)) and np.all(u >= 0)
-    if measure in ("laplace", "posterior", "density"):
+    if measure != "coverage":
         assert np.all(u <= 1)
     states = runs.successes[0].states[::20]
-    us = casl.uncertainty(result, states=states, dataset=runs, measure=measure, samples=2)
-    assert us.shape == (len(states),)
+    assert measures[measure].states(states).shape == (len(states),)
 
 
 @pytest.mark.parametrize("measure", ["laplace", "posterior", "density"])
 def test_kernel_and_density_measures_are_one_far_from_every_run_and_low_on_one(
-    runs, result, measure
+    runs, measures, measure
 ):
-    u = uncertainty_of(result, runs, measure=measure)
+    u = measures[measure]
     assert u.points(FAR)[0] > 0.99
     assert u.points([on_a_run(runs)])[0] < 0.5
 
@@ -87,24 +92,16 @@ def test_coverage_is_the_two_valued_bootstraps_spread_of_the_runs_within_sigma(r
     np.testing.assert_allclose(u.points(probe[stable]), expected, atol=1e-9)
 
 
-def test_the_bootstrap_is_deterministic_for_a_seed(runs, result):
-    a = casl.uncertainty(
-        result,
-        FAR + [on_a_run(runs).tolist()],
-        dataset=runs,
-        measure="bootstrap",
-        samples=2,
-        seed=1,
-    )
-    b = casl.uncertainty(
-        result,
-        FAR + [on_a_run(runs).tolist()],
-        dataset=runs,
-        measure="bootstrap",
-        samples=2,
-        seed=1,
-    )
+def test_the_bootstrap_is_the_spread_of_refits_and_deterministic_for_a_seed(runs, result):
+    points = np.array([*FAR, on_a_run(runs), [4.0, 2.2]])
+    a = casl.uncertainty(result, points, dataset=runs, measure="bootstrap", samples=2, seed=1)
+    b = casl.uncertainty(result, points, dataset=runs, measure="bootstrap", samples=2, seed=1)
     np.testing.assert_array_equal(a, b)
+    assert np.all(np.isfinite(a)) and np.all(a >= 0)
+    assert a[0] < 0.01  # nobody drove there: every refit says about the bias
+    states = runs.successes[0].states[::40]
+    u = casl.uncertainty(result, states=states, dataset=runs, measure="bootstrap", samples=2)
+    assert u.shape == (len(states),)
 
 
 def test_a_stored_model_with_its_dataset_gives_the_same_as_its_fit(runs, result, tmp_path):
