@@ -128,7 +128,7 @@ def draw_uncertainty(
     u = (u / max(float(u.max()), 1e-12)).reshape(gx.shape)
     image = np.empty((*gx.shape, 4), dtype=np.uint8)
     image[..., :3] = UNCERTAINTY_COLOR
-    image[..., 3] = np.round(220 * np.sqrt(u)).astype(np.uint8)
+    image[..., 3] = np.round(220 * u).astype(np.uint8)
     return image
 
 
