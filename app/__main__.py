@@ -2,17 +2,17 @@
 
 from __future__ import annotations
 
-import argparse
 import sys
 from collections.abc import Sequence
 
 from app.cli import add_serve_options
 from app.cli import run as serve
+from casl.cli import OneLineParser
 from casl.errors import CaslError
 
 
 def run(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m app", description="Serve the CASL web app.")
+    parser = OneLineParser(prog="python -m app", description="Serve the CASL web app.")
     add_serve_options(parser)
     args = parser.parse_args(argv)
     try:

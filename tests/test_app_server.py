@@ -138,6 +138,16 @@ def test_python_m_app_help():
     assert "--host" in out and "--port" in out and "--db" in out
 
 
+def test_python_m_app_usage_error_is_one_line_on_stderr(capsys):
+    from app.__main__ import run
+
+    with pytest.raises(SystemExit) as exit_info:
+        run(["--port", "not-a-port"])
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 2
+    assert err.count("\n") == 1 and "not a port number" in err and "usage:" not in err
+
+
 def test_private_viser_api_stays_in_the_adapter():
     root = Path(app.__file__).parent
     users = sorted(

@@ -25,7 +25,7 @@ COMMAND_MODULES = ("fit", "paper", "evaluate", "simulate", "store", "suggest")
 ENTRY_POINT_GROUP = "casl.commands"
 
 
-class _Parser(argparse.ArgumentParser):
+class OneLineParser(argparse.ArgumentParser):
     """A usage error is one line on stderr too (argparse would print the usage first), exit 2."""
 
     def error(self, message: str) -> NoReturn:
@@ -33,7 +33,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="casl", description="Credit Assignment Safety Learning")
+    parser = OneLineParser(prog="casl", description="Credit Assignment Safety Learning")
     parser.add_argument("--version", action="version", version=_version())
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMAND_MODULES:
