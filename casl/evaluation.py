@@ -33,9 +33,11 @@ from typing import Any
 
 import numpy as np
 
+from casl.demonstrations import Dataset
 from casl.errors import InvalidConfig
 from casl.filter import FilterConfig, SafetyFilter
 from casl.kernel import Array
+from casl.learner.rows import Barrier
 from casl.model import SafetyModel
 from casl.shared_control import SharedControlFigures, SharedControlTally
 from casl.sim import Simulator, WheelchairConfig
@@ -97,6 +99,25 @@ def failures_of(model: SafetyModel) -> list[Failure]:
             Failure(
                 Pose(x=x, y=y, heading=rest[0] if rest else 0.0),
                 (float(f["contact"][0]), float(f["contact"][1])),
+            )
+        )
+    return out
+
+
+def failures_in(dataset: Dataset, model: SafetyModel) -> list[Failure]:
+    """The failed runs of ``dataset``, each with where it touched something as ``model``'s barrier
+    points see it: what the repeat driver aims at when the failures come from a dataset rather
+    than from the model file's evidence (:func:`failures_of`)."""
+    barrier = Barrier(model.dynamics_model(), model.points)
+    out = []
+    for d in dataset.failures:
+        start = d.states[0]
+        heading = float(start[2]) if len(start) > 2 else 0.0
+        contact = barrier.contact(d)
+        out.append(
+            Failure(
+                Pose(x=float(start[0]), y=float(start[1]), heading=heading),
+                (float(contact[0]), float(contact[1])),
             )
         )
     return out
@@ -434,6 +455,7 @@ __all__ = [
     "EvaluationReport",
     "Failure",
     "evaluate",
+    "failures_in",
     "failures_of",
     "random_starts",
     "reckless_command",

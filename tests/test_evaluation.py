@@ -7,7 +7,7 @@ import pytest
 from casl.cli import main
 from casl.drivers import scripted_dataset
 from casl.errors import InvalidConfig
-from casl.evaluation import evaluate, random_starts, reckless_command
+from casl.evaluation import evaluate, failures_in, failures_of, random_starts, reckless_command
 from casl.learner import fit
 from casl.model import SafetyModel
 from casl.sim import WheelchairConfig
@@ -169,3 +169,29 @@ def test_cli_refuses_a_model_of_another_chair(tmp_path, capsys):
     assert main(["evaluate", str(path), "--world", "paper", "--episodes", "1"]) == 2
     err = capsys.readouterr().err
     assert "footprint of radius 0.45 m" in err and err.count("\n") == 1
+
+
+def test_failures_in_a_dataset_are_the_evidence_the_fit_stored():
+    world = World.load("paper")
+    dataset = scripted_dataset(world, n_runs=12, seed=0)
+    model = fit(dataset).model
+    from_dataset, from_model = failures_in(dataset, model), failures_of(model)
+    assert len(from_dataset) == len(dataset.failures) == len(from_model) > 0
+    for a, b in zip(from_dataset, from_model, strict=True):
+        assert a.start == pytest.approx(b.start)
+        assert a.contact == pytest.approx(b.contact)
+
+
+def test_evaluate_repeats_the_failures_of_a_dataset_given_on_the_command_line(
+    tmp_path, capsys, paper_model
+):
+    world = World.load("paper")
+    dataset = scripted_dataset(world, n_runs=12, seed=1)
+    (tmp_path / "runs.json").write_text(dataset.model_dump_json())
+    paper_model.save(tmp_path / "model.json")
+    argv = ["evaluate", str(tmp_path / "model.json"), "--world", "paper", "--episodes", "1"]
+    assert main([*argv, "--dataset", str(tmp_path / "runs.json"), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    expected = [f.contact for f in failures_in(dataset, paper_model)]
+    np.testing.assert_allclose(report["shown_contacts"], expected)
+    assert len(expected) == len(dataset.failures) > 0

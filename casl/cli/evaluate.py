@@ -15,11 +15,12 @@ import argparse
 from pydantic import ValidationError
 
 from casl.cli.arguments import seed
+from casl.demonstrations import load_dataset
 from casl.errors import InvalidConfig, first_error
-from casl.evaluation import Failure, evaluate
+from casl.evaluation import evaluate, failures_in
 from casl.filter import FilterConfig
 from casl.model import load_model
-from casl.world import Pose, World
+from casl.world import World
 
 _DEFAULTS = FilterConfig()
 
@@ -86,20 +87,7 @@ def run(args: argparse.Namespace) -> int:
     world = World.load(args.world)
     failures = None
     if args.dataset is not None:
-        from casl.demonstrations import load_dataset
-        from casl.learner.rows import Barrier
-
-        dataset = load_dataset(args.dataset)
-        barrier = Barrier(model.dynamics_model(), model.points)
-        failures = [
-            Failure(
-                Pose(
-                    x=float(d.states[0][0]), y=float(d.states[0][1]), heading=float(d.states[0][2])
-                ),
-                tuple(barrier.contact(d).tolist()),
-            )
-            for d in dataset.failures
-        ]
+        failures = failures_in(load_dataset(args.dataset), model)
     report = evaluate(
         model,
         world,
