@@ -46,6 +46,7 @@ from casl.rewards import (
 from casl.scenarios import PaperScenario, paper_dataset
 from casl.sim import Simulator, StepResult, WheelchairConfig
 from casl.storage import ProfileInfo, ProfileStore, Store, StoredModel, StoredRun, default_db_path
+from casl.verification import Margins, Verification, VerifyConfig, margins, verify
 from casl.world import Pose, World, list_worlds
 
 __version__ = "0.1.0"
@@ -67,6 +68,7 @@ __all__ = [
     "InvalidModel",
     "InvalidProfileName",
     "InvalidWorld",
+    "Margins",
     "PaperScenario",
     "PinRequired",
     "Pose",
@@ -90,6 +92,8 @@ __all__ = [
     "StoredModel",
     "StoredRun",
     "Unicycle",
+    "Verification",
+    "VerifyConfig",
     "WheelchairConfig",
     "World",
     "WrongPin",
@@ -103,9 +107,11 @@ __all__ = [
     "load_dataset",
     "load_model",
     "make_dynamics",
+    "margins",
     "paper_dataset",
     "ranking_rewards",
     "rewards_from_ratings",
     "scripted_dataset",
     "scripted_runs",
+    "verify",
 ]

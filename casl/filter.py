@@ -262,6 +262,15 @@ class SafetyFilter:
         c = np.einsum("kp,kpm->km", g, b)
         return c, self.alpha * (self.level - h) - np.einsum("kp,kp->k", g, a), h
 
+    def feasible(self, x: ArrayLike) -> bool:
+        """Whether some input of the box meets every row of the barrier condition at state ``x``
+        (what :func:`casl.verify` certifies over whole cells)."""
+        c, d, _ = self._constraints(x)
+        zero = np.minimum(np.maximum(0.0, self.u_min), self.u_max)
+        return _solve_rows(c, d, self.u_min, self.u_max, zero, self._inverse_weights, self._sqrt_w)[
+            3
+        ]
+
 
 class _HeadingSectors:
     """The unicycle's barrier points as rim offsets and look-ahead distances, for each heading.

@@ -21,7 +21,7 @@ from typing import NoReturn
 
 from casl.errors import CaslError
 
-COMMAND_MODULES = ("fit", "paper", "evaluate", "simulate", "store")
+COMMAND_MODULES = ("fit", "paper", "evaluate", "simulate", "store", "verify")
 ENTRY_POINT_GROUP = "casl.commands"
 
 

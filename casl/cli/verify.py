@@ -1,0 +1,71 @@
+"""``casl verify MODEL.json --world NAME [--cell 0.05] [--json]``: where the assist on the model can
+keep its promise, and where ``h`` says safe but the chair would touch something.
+
+Prints the certified share of ``{h >= level}``, the false-safe area and where it is, and (with
+``--dataset``) the worst margins of the training data; ``--json`` prints the
+``casl.verification/v1`` document instead (``docs/verify.md``). See :mod:`casl.verification`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from pydantic import ValidationError
+
+from casl.cli.arguments import positive_count
+from casl.errors import InvalidConfig, first_error
+from casl.model import load_model
+from casl.verification import VerifyConfig, verify
+from casl.world import World
+
+_DEFAULTS = VerifyConfig()
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("verify", help="certify the assist cell by cell and find false-safe floor")
+    p.add_argument("model", help="a casl.model/v2 (or v1) JSON file learned for the wheelchair")
+    p.add_argument(
+        "--world", required=True, help="the bundled world (paper, doorway, ...) or world file"
+    )
+    p.add_argument(
+        "--cell",
+        type=float,
+        default=_DEFAULTS.cell,
+        help=f"cell side [m] (default {_DEFAULTS.cell:g})",
+    )
+    p.add_argument(
+        "--min-cell", type=float, help="smallest cell side after bisection [m] (default cell / 4)"
+    )
+    p.add_argument(
+        "--headings",
+        type=positive_count,
+        default=_DEFAULTS.headings,
+        help=f"heading cells (default {_DEFAULTS.headings})",
+    )
+    p.add_argument("--dataset", help="the training dataset, to report its margins too")
+    p.add_argument("--json", action="store_true", help="print the casl.verification/v1 JSON")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        config = VerifyConfig(cell=args.cell, min_cell=args.min_cell, headings=args.headings)
+    except ValidationError as exc:
+        err = first_error(exc)
+        name = "--" + str(err.loc[0]).replace("_", "-") if err.loc else "option"
+        raise InvalidConfig(f"{name}: {err.message}") from None
+    model = load_model(args.model)
+    world = World.load(args.world)
+    dataset = None
+    if args.dataset is not None:
+        from casl.demonstrations import load_dataset
+
+        dataset = load_dataset(args.dataset)
+    result = verify(model, world, config, dataset=dataset)
+    if args.json:
+        print(json.dumps(result.to_json_dict()))
+    else:
+        print(f"casl verify: {args.model} on world {world.name} ({result.seconds:.1f} s)")
+        print(result.describe())
+    return 0

@@ -1,0 +1,927 @@
+"""Verify the learned safety: where the assist can keep its promise, and where ``h`` says safe but
+the chair would touch something.
+
+The assist is ``casl.SafetyFilter(model)``: with ``p_k(x)`` the barrier points of the state ``x =
+(x, y, heading)``, ``w_k(x, u) = pdot_k`` their velocities and ``S = {x : h(p_k(x)) >= level`` at
+every *learned* point ``k}`` (the chair's footprint in the learned safe set), it asks for an input
+of the box ``u_min <= u <= u_max`` meeting every row of :meth:`casl.SafetyFilter.barrier_condition`
+
+    g_k(x, u) = grad h(p_k) . w_k(x, u) + alpha (h(p_k) - level) >= 0,
+
+the rim carried ahead always, a rim point of the footprint only while it lies behind the heading and
+reversing would lower ``h`` there (``casl.filter``). :func:`verify` covers the world's floor by a
+grid of cells ``cell x cell`` over ``(x, y)`` and ``headings`` cells over the heading, and gives
+each cell a status:
+
+* ``outside``: no state of the cell is in ``S`` (an upper bound of ``h`` at some learned point,
+  over the whole cell, is below ``level``);
+* ``certified``: every state of the cell that lies in ``S`` admits a bounded input meeting every
+  row. Proved for one input ``u`` of a small candidate set over the whole cell, with a bound, never
+  a sample: for the points' box ``P_k`` (every ``p_k(x)`` of the cell) and a grid node ``p0`` in
+  it, ``rho = max |p - p0|``,
+
+      g_k >= |grad h(p0)| |w_k| min_theta cos(angle) - M_k rho |w_k| + alpha (min_P h - level),
+
+  ``M_k >= sup_P ||Hess h||`` and ``min_P h`` from a floor grid (below). Rows of learned points
+  need no bound for ``u = 0`` or, on the footprint's rim, for ``v >= 0``: on ``S`` their
+  ``h >= level``, and the filter keeps such a row only where ``grad h . heading > 0``. So a cell
+  whose rim carried ahead has ``min h >= level`` is certified by ``u = 0`` (the chair can stop);
+* ``violated``: at a sampled state of the cell in ``S`` no bounded input meets every row (an exact
+  two-input feasibility test: some vertex of the polygon ``box & {C u >= d}`` meets them all);
+  ``witness`` gives the state;
+* ``unknown``: neither, down to ``min_cell`` (cells are bisected in ``x``, ``y`` and heading).
+
+**The floor bounds** (:class:`_Floor`). ``h = sum_i theta_i exp(-|p - c_i|^2 / 2 sigma_i^2) + b``
+is separable in ``x`` and ``y``, so ``h``, ``grad h`` and ``Hess h`` at every node of a grid of
+step ``f = cell / 2`` are a few matrix products. Over the node's square ``||Hess h|| <= ||Hess
+h(node)|| + T f / sqrt 2``, with ``T`` a bound of the third derivative, ``||D^3 phi_i|| <= (s^3 +
+3 s) exp(-s^2 / 2) / sigma_i^3 <= 5.17 exp(-s^2 / 4) / sigma_i^3`` (``s = r / sigma_i``, ``r`` the
+least distance from the square to ``c_i``), summed with ``|theta_i|`` (separable again); ``h`` is
+bounded from its value, gradient and that Hessian bound. A cell's box ``P_k`` covers a few
+squares; their extremes bound ``h`` and the Hessian over it (sound: the squares cover ``P_k``).
+
+**False-safe**: a cell is flagged when some state of it might have ``h >= level`` at every learned
+point (it is not ``outside``) while the footprint (the disc of the chair's ``radius``) overlaps an
+obstacle or leaves the floor (``World.clearance`` minus the cell's half-diagonal is below the
+radius: the clearance is 1-Lipschitz). Flags are refined by bisection to ``min_cell`` too; a flag
+may be a false alarm, never a miss. The false-safe area is the floor area of the flagged cells.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+from scipy import ndimage
+
+from casl.dynamics import Unicycle
+from casl.errors import InvalidConfig
+from casl.filter import FilterConfig, SafetyFilter
+from casl.kernel import Array, rbf_features
+from casl.model import SafetyModel
+from casl.world import World
+
+VERIFICATION_FORMAT = "casl.verification/v1"
+Status = Literal["certified", "violated", "unknown", "outside"]
+STATUSES: tuple[Status, ...] = ("certified", "violated", "unknown", "outside")
+CERTIFIED, VIOLATED, UNKNOWN, OUTSIDE = range(4)
+THIRD = 5.17  # >= sup_s (s^3 + 3 s) exp(-s^2 / 4) = 5.1670...
+FINAL_CHECKS = 8192  # at most this many leaves get the exact test (each costs a kernel row)
+CHUNK = 2048  # cells evaluated together (bounds the working memory)
+BYTES_PER_CELL = 2000  # measured peak working memory per top-level cell (all points, candidates)
+EVIDENCE_TOLERANCE = (
+    0.1  # [m] a contact this far (plus the look-ahead) from every surface: another world
+)
+
+
+class VerifyConfig(BaseModel):
+    """The grid of :func:`verify`. ``cell``: side of the top cells over ``(x, y)`` [m];
+    ``min_cell``: the smallest side bisection goes to (default ``cell / 4``); ``headings``: cells
+    over the heading at the top level; ``memory_mb``: refuse a grid needing more."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+    cell: float = Field(default=0.05, gt=0, description="top cell side over (x, y) [m]")
+    min_cell: float | None = Field(
+        default=None, gt=0, description="smallest cell side after bisection [m]; None: cell / 4"
+    )
+    headings: int = Field(default=16, ge=1, le=720, description="heading cells at the top level")
+    memory_mb: float = Field(default=1500.0, gt=0, description="refuse grids needing more [MB]")
+
+    @model_validator(mode="after")
+    def _refinement(self) -> VerifyConfig:
+        if self.min_cell is not None and self.min_cell > self.cell:
+            raise ValueError(f"min_cell {self.min_cell:g} must not exceed cell {self.cell:g}")
+        return self
+
+    @property
+    def levels(self) -> int:
+        """How many bisections from ``cell`` down to ``min_cell``."""
+        smallest = self.min_cell if self.min_cell is not None else self.cell / 4
+        return max(0, math.ceil(math.log2(self.cell / smallest) - 1e-9))
+
+
+@dataclass(frozen=True)
+class Region:
+    """One connected false-safe region of the floor: its bounding box and area."""
+
+    lo: tuple[float, float]
+    hi: tuple[float, float]
+    area: float  # [m^2]
+
+
+@dataclass(frozen=True, eq=False)
+class Verification:
+    """The cells of :func:`verify` (leaves of the bisection) and what was found.
+
+    ``lo``, ``hi``: ``(N, 3)`` corners in state coordinates ``(x, y, heading)``; ``status``:
+    ``(N,)`` indices into :data:`STATUSES`; ``false_safe``: ``(N,)``; ``witness``: ``(N, 3)``, the
+    sampled state of a ``violated`` cell (NaN for the others)."""
+
+    world: str
+    lo: Array
+    hi: Array
+    status: NDArray[np.int8]
+    false_safe: NDArray[np.bool_]
+    witness: Array
+    false_safe_area: float
+    regions: tuple[Region, ...]
+    alpha: float
+    level: float
+    u_min: tuple[float, ...]
+    u_max: tuple[float, ...]
+    config: VerifyConfig
+    seconds: float
+    margins: Margins | None = None
+
+    @property
+    def volume(self) -> Array:
+        """Each cell's volume in state space [m^2 rad]."""
+        return np.prod(self.hi - self.lo, axis=1)
+
+    def share(self, status: Status = "certified") -> float:
+        """The share of the cells not ``outside`` (by volume) that have ``status``."""
+        vol = self.volume
+        inside = self.status != OUTSIDE
+        total = float(vol[inside].sum())
+        return float(vol[self.status == STATUSES.index(status)].sum()) / total if total else 0.0
+
+    def counts(self) -> dict[str, int]:
+        return {s: int(np.sum(self.status == i)) for i, s in enumerate(STATUSES)}
+
+    def summary(self) -> dict[str, Any]:
+        """The figures the CLI prints (and the JSON's ``summary``)."""
+        v = np.flatnonzero(self.status == VIOLATED)
+        return {
+            "world": self.world,
+            "certified_share": self.share("certified"),
+            "violated_share": self.share("violated"),
+            "unknown_share": self.share("unknown"),
+            "cells": self.counts(),
+            "false_safe_area_m2": self.false_safe_area,
+            "false_safe_regions": [
+                {"lo": list(r.lo), "hi": list(r.hi), "area_m2": r.area} for r in self.regions
+            ],
+            "first_violation": self.witness[v[0]].tolist() if len(v) else None,
+            "assist": {
+                "alpha": self.alpha,
+                "level": self.level,
+                "u_min": list(self.u_min),
+                "u_max": list(self.u_max),
+            },
+            "grid": {
+                "cell": self.config.cell,
+                "min_cell": self.config.cell / 2**self.config.levels,
+                "headings": self.config.headings,
+            },
+            "seconds": self.seconds,
+            "margins": None if self.margins is None else self.margins.summary(),
+        }
+
+    def describe(self) -> str:
+        """The summary in words (the CLI's and the app's)."""
+        s = self.summary()
+        c = s["cells"]
+        lines = [
+            f"certified {100 * s['certified_share']:.1f} % of {{h >= {self.level:g}}} "
+            f"(violated {100 * s['violated_share']:.1f} %, unknown {100 * s['unknown_share']:.1f} %; "
+            f"{c['certified']} certified, {c['violated']} violated, {c['unknown']} unknown cells)",
+            f"false-safe area {self.false_safe_area:.3f} m^2"
+            + (
+                " at "
+                + ", ".join(
+                    f"x {r.lo[0]:.2f}-{r.hi[0]:.2f} y {r.lo[1]:.2f}-{r.hi[1]:.2f} ({r.area:.3f} m^2)"
+                    for r in self.regions[:3]
+                )
+                + (f" and {len(self.regions) - 3} more" if len(self.regions) > 3 else "")
+                if self.regions
+                else ""
+            ),
+        ]
+        if self.margins is not None:
+            lines.append(self.margins.describe())
+        return "\n".join(lines)
+
+    def to_json_dict(self) -> dict[str, Any]:
+        """The ``casl.verification/v1`` document: the summary and every cell."""
+        cells = []
+        for lo, hi, st, fs, w in zip(
+            self.lo.tolist(),
+            self.hi.tolist(),
+            self.status.tolist(),
+            self.false_safe.tolist(),
+            self.witness.tolist(),
+            strict=True,
+        ):
+            cell: dict[str, Any] = {"lo": lo, "hi": hi, "status": STATUSES[st], "false_safe": fs}
+            if st == VIOLATED:
+                cell["witness"] = w
+            cells.append(cell)
+        return {"format": VERIFICATION_FORMAT, "summary": self.summary(), "cells": cells}
+
+
+# ---- the training data's margins ---------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Worst:
+    """The sample of one kind with the least margin."""
+
+    kind: str
+    margin: float
+    run: str
+    sample: int
+    point: tuple[float, float]
+
+
+@dataclass(frozen=True, eq=False)
+class Margins:
+    """Every training sample's constraint value (``>= 0``: met), by kind.
+
+    ``safe``/``semisafe``: ``h(p) - r`` at every learned point of every sample of those runs;
+    ``condition``: the fit's barrier condition ``grad h . pdot + alpha_fit h - gamma_dyn`` on the
+    semisafe samples; ``contact``: ``-h`` at each failed run's contact (blamed when ``> 0``)."""
+
+    values: dict[str, Array]
+    worst: dict[str, Worst | None]
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            kind: {
+                "samples": len(self.values[kind]),
+                "met": int(np.sum(self.values[kind] >= 0)),
+                "worst": None
+                if w is None
+                else {"margin": w.margin, "run": w.run, "sample": w.sample, "point": list(w.point)},
+            }
+            for kind, w in self.worst.items()
+        }
+
+    def describe(self) -> str:
+        parts = []
+        for kind, w in self.worst.items():
+            n = len(self.values[kind])
+            met = int(np.sum(self.values[kind] >= 0))
+            where = "" if w is None else f", worst {w.margin:+.3f} ({w.run} #{w.sample})"
+            parts.append(f"{kind} {met}/{n} met{where}")
+        return "margins: " + "; ".join(parts)
+
+
+def margins(model: SafetyModel, dataset: Any) -> Margins:
+    """The training data's margins under ``model`` (:class:`Margins`): ``dataset`` is the
+    :class:`casl.Dataset` it was fitted on. ``alpha`` and ``gamma_dyn`` of the fit come from the
+    model file's ``fit.config`` (the paper's defaults if absent)."""
+    from casl.learner.rows import Barrier, collect, contacts
+
+    fit_cfg = (model.info.get("fit") or {}).get("config") or {}
+    alpha = float(fit_cfg.get("alpha", 1.0))
+    gamma = float(fit_cfg.get("gamma_dyn", 0.1))
+    barrier = Barrier(model.dynamics_model(), model.points)
+    demos = dataset.demonstrations
+    values: dict[str, Array] = {}
+    worst: dict[str, Worst | None] = {}
+
+    def record(kind: str, margin: Array, label: str, s: Any) -> None:
+        values[kind] = margin
+        if not len(margin):
+            worst[kind] = None
+            return
+        i = int(np.argmin(margin))
+        runs = [d for d in demos if d.label == label]
+        worst[kind] = Worst(
+            kind, float(margin[i]), runs[s.run[i]].id, int(s.sample[i]), tuple(s.points[i])
+        )
+
+    for label in ("safe", "semisafe"):
+        s = collect(dataset, barrier, (label,))
+        record(label, model.h(s.points) - s.reward if len(s) else np.zeros(0), label, s)
+    s = collect(dataset, barrier, ("semisafe",))
+    cond = (
+        np.einsum("kp,kp->k", model.grad(s.points), s.velocity) + alpha * model.h(s.points) - gamma
+        if len(s)
+        else np.zeros(0)
+    )
+    record("condition", cond, "semisafe", s)
+    points, _ = contacts(dataset, barrier)
+    failed = dataset.failures
+    contact = -model.h(points) if len(points) else np.zeros(0)
+    values["contact"] = contact
+    if len(contact):
+        i = int(np.argmin(contact))
+        worst["contact"] = Worst("contact", float(contact[i]), failed[i].id, -1, tuple(points[i]))
+    else:
+        worst["contact"] = None
+    return Margins(values, worst)
+
+
+# ---- the floor grid ----------------------------------------------------------------------------
+
+
+class _Floor:
+    """``h``, ``grad h`` at the nodes of a grid of step ``f``, and over each node's square the
+    bounds ``hlo <= h <= hhi`` and ``||Hess h|| <= hess`` (module docstring). Arrays ``[a, b]``:
+    node ``(x0 + a f, y0 + b f)``."""
+
+    def __init__(self, model: SafetyModel, lo: Array, hi: Array, f: float):
+        self.f = f
+        self.x0, self.y0 = float(lo[0]), float(lo[1])
+        nx = math.ceil((hi[0] - lo[0]) / f) + 1
+        ny = math.ceil((hi[1] - lo[1]) / f) + 1
+        self.gx = self.x0 + f * np.arange(nx)
+        self.gy = self.y0 + f * np.arange(ny)
+        c, th, sg = model.centers, model.theta, model.kernel_widths
+        s2 = sg * sg
+        dx = c[None, :, 0] - self.gx[:, None]  # (nx, c)
+        dy = c[None, :, 1] - self.gy[:, None]  # (ny, c)
+        ex = np.exp(dx * dx / (-2 * s2)) * th
+        ey = np.exp(dy * dy / (-2 * s2))
+        h = ex @ ey.T + model.bias
+        hx = (ex * dx / s2) @ ey.T
+        hy = ex @ (ey * dy / s2).T
+        hxx = (ex * (dx * dx / s2 - 1) / s2) @ ey.T
+        hyy = ex @ (ey * (dy * dy / s2 - 1) / s2).T
+        hxy = (ex * dx / s2) @ (ey * dy / s2).T
+        ax = np.exp(np.maximum(np.abs(dx) - f / 2, 0) ** 2 / (-4 * s2)) * (
+            np.abs(th) * THIRD / (s2 * sg)
+        )
+        ay = np.exp(np.maximum(np.abs(dy) - f / 2, 0) ** 2 / (-4 * s2))
+        third = ax @ ay.T
+        hess = np.abs(hxx + hyy) / 2 + np.hypot((hxx - hyy) / 2, hxy) + third * f / math.sqrt(2)
+        slope = (np.abs(hx) + np.abs(hy)) * f / 2 + hess * f * f / 4
+        self.h = h
+        self.grad = np.stack([hx, hy], axis=-1)
+        self.hlo, self.hhi, self.hess = h - slope, h + slope, hess
+        self.shape = h.shape
+
+    def index(self, x: Array, axis: int, *, side: float = 0.0) -> NDArray[np.int64]:
+        """The square holding coordinate ``x`` (``side`` -1 / +1: rounding outward). The grid
+        reaches past every barrier point of a state on the floor, so no index falls off it."""
+        o = self.x0 if axis == 0 else self.y0
+        return np.floor((x - o) / self.f + (0.5 + side * 1e-7)).astype(np.int64)
+
+
+# ---- the state cells ---------------------------------------------------------------------------
+
+
+def _angle_range(t0: Array, t1: Array, phase: float) -> tuple[Array, Array]:
+    """``min`` and ``max`` of ``cos(t - phase)`` over ``[t0, t1]``."""
+    a0, a1 = t0 - phase, t1 - phase
+    lo = np.minimum(np.cos(a0), np.cos(a1))
+    hi = np.maximum(np.cos(a0), np.cos(a1))
+    two_pi = 2 * np.pi
+    top = two_pi * np.floor(a1 / two_pi) >= a0  # some 2 pi n inside
+    bottom = two_pi * np.floor((a1 - np.pi) / two_pi) + np.pi >= a0
+    return np.where(bottom, -1.0, lo), np.where(top, 1.0, hi)
+
+
+@dataclass
+class _Points:
+    """The assist's barrier points: ``ahead (K,)`` [m], ``rims (K, 2)``, flags ``learned``,
+    ``rear``."""
+
+    ahead: Array
+    rims: Array
+    learned: NDArray[np.bool_]
+    rear: NDArray[np.bool_]
+
+
+@dataclass
+class _Boxes:
+    """Per cell and point: the squares covering ``P_k`` (``a0..a1`` x ``b0..b1``), the node
+    ``p0`` and ``rho``."""
+
+    a0: NDArray[np.int64]
+    a1: NDArray[np.int64]
+    b0: NDArray[np.int64]
+    b1: NDArray[np.int64]
+    na: NDArray[np.int64]
+    nb: NDArray[np.int64]
+    rho: Array
+
+
+def _boxes(floor: _Floor, pts: _Points, lo: Array, side: float, dth: float) -> _Boxes:
+    """:class:`_Boxes` of cells with lower corners ``lo (N, 3)``, sides ``side`` and ``dth``."""
+    t0, t1 = lo[:, 2], lo[:, 2] + dth
+    cmin, cmax = _angle_range(t0, t1, 0.0)
+    smin, smax = _angle_range(t0, t1, np.pi / 2)
+    ahead = pts.ahead[None, :]
+    x0 = lo[:, :1] + ahead * cmin[:, None] + pts.rims[None, :, 0]
+    x1 = lo[:, :1] + side + ahead * cmax[:, None] + pts.rims[None, :, 0]
+    y0 = lo[:, 1:2] + ahead * smin[:, None] + pts.rims[None, :, 1]
+    y1 = lo[:, 1:2] + side + ahead * smax[:, None] + pts.rims[None, :, 1]
+    na = floor.index((x0 + x1) / 2, 0)
+    nb = floor.index((y0 + y1) / 2, 1)
+    px, py = floor.gx[na], floor.gy[nb]
+    rho = np.hypot(np.maximum(px - x0, x1 - px), np.maximum(py - y0, y1 - py))
+    return _Boxes(
+        floor.index(x0, 0, side=-1),
+        floor.index(x1, 0, side=1),
+        floor.index(y0, 1, side=-1),
+        floor.index(y1, 1, side=1),
+        na,
+        nb,
+        rho,
+    )
+
+
+def _gather(floor: _Floor, b: _Boxes) -> tuple[Array, Array, Array]:
+    """``(min hlo, max hhi, max hess)`` over each box's squares, ``(N, K)`` each."""
+    wa = int((b.a1 - b.a0).max(initial=0)) + 1
+    wb = int((b.b1 - b.b0).max(initial=0)) + 1
+    ia = np.minimum(b.a0[..., None] + np.arange(wa), b.a1[..., None])[..., :, None]
+    ib = np.minimum(b.b0[..., None] + np.arange(wb), b.b1[..., None])[..., None, :]
+    return (
+        floor.hlo[ia, ib].min(axis=(-2, -1)),
+        floor.hhi[ia, ib].max(axis=(-2, -1)),
+        floor.hess[ia, ib].max(axis=(-2, -1)),
+    )
+
+
+def _sliding(floor: _Floor, b: _Boxes) -> tuple[Array, Array, Array]:
+    """:func:`_gather` for a whole grid of cells whose boxes are the same up to a shift by whole
+    squares: forward running extremes of each window size once (``scipy.ndimage``), read at each
+    box's first square. Windows are the widest of each point, so they cover every box."""
+    out = [np.empty(b.a0.shape) for _ in range(3)]
+    wa = (b.a1 - b.a0).max(axis=0) + 1
+    wb = (b.b1 - b.b0).max(axis=0) + 1
+    cache: dict[tuple[int, int], tuple[Array, Array, Array]] = {}
+    for k in range(b.a0.shape[1]):
+        key = (int(wa[k]), int(wb[k]))
+        if key not in cache:
+            cache[key] = tuple(  # type: ignore[assignment]
+                _running(arr, key, op)
+                for arr, op in ((floor.hlo, min), (floor.hhi, max), (floor.hess, max))
+            )
+        for o, arr in zip(out, cache[key], strict=True):
+            o[:, k] = arr[b.a0[:, k], b.b0[:, k]]
+    return out[0], out[1], out[2]
+
+
+def _running(arr: Array, window: tuple[int, int], op: Any) -> Array:
+    """``op`` over ``arr[a : a + wa, b : b + wb]`` at every ``[a, b]`` (the edge repeated)."""
+    f1 = ndimage.minimum_filter1d if op is min else ndimage.maximum_filter1d
+    out = arr
+    for axis, w in enumerate(window):
+        if w > 1:
+            out = f1(out, w, axis=axis, origin=-(w // 2), mode="nearest")
+    return out
+
+
+@dataclass
+class _Assist:
+    """The filter's settings, the candidate inputs and the points."""
+
+    alpha: float
+    level: float
+    u_min: Array
+    u_max: Array
+    pts: _Points
+    candidates: Array  # (U, 2)
+
+
+def _candidates(u_min: Array, u_max: Array) -> Array:
+    """Inputs of the box to try: each input at its bounds, half of them and zero (the chair
+    reversing, stopping or driving on slowly, turning either way or not), 25 in all."""
+    axes = [
+        np.unique(np.clip([lo, lo / 2, 0.0, hi / 2, hi], lo, hi))
+        for lo, hi in zip(u_min.tolist(), u_max.tolist(), strict=True)
+    ]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 2)
+
+
+def _classify(
+    floor: _Floor,
+    a: _Assist,
+    lo: Array,
+    dth: float,
+    b: _Boxes,
+    hlo: Array,
+    hhi: Array,
+    hess: Array,
+) -> tuple[NDArray[np.int8], NDArray[np.bool_]]:
+    """``outside``, ``certified`` or ``unknown`` for each cell (module docstring), and whether
+    some candidate meets every row at the points' nodes, leaving the bound out (a guess, which
+    decides only where to look for a violation)."""
+    p = a.pts
+    status = np.full(len(lo), UNKNOWN, np.int8)
+    guess = np.ones(len(lo), bool)
+    outside = (hhi[:, p.learned] < a.level).any(axis=1)
+    stop = (hlo[:, ~p.learned] >= a.level).all(axis=1)
+    status[outside] = OUTSIDE
+    status[~outside & stop] = CERTIFIED
+    band = np.flatnonzero(status == UNKNOWN)
+    if not len(band):
+        return status, guess
+    u = a.candidates
+    wv = u[:, None, 0]  # (U, K): w_k = R(heading) (v, l_k omega)
+    wl = p.ahead[None, :] * u[:, None, 1]
+    wnorm = np.hypot(wv, wl)
+    psi = np.arctan2(wl, wv)
+    stops = (u[:, 0] == 0) & (u[:, 1] == 0)
+    exempt = p.learned[None, :] & (
+        stops[:, None] | ((p.ahead[None, :] == 0) & p.rear[None, :] & (u[:, :1] >= 0))
+    )  # (U, K): rows a learned point's h >= level on S settles (module docstring)
+    # A rear point whose rim stays ahead of the heading over the cell is never a row.
+    rim_angle = np.arctan2(p.rims[:, 1], p.rims[:, 0])
+    never = np.zeros((len(band), len(rim_angle)), bool)
+    for k in np.flatnonzero(p.rear & (p.ahead == 0)):
+        lowest, _ = _angle_range(lo[band, 2], lo[band, 2] + dth, float(rim_angle[k]))
+        never[:, k] = lowest >= 0
+    front = np.zeros((len(lo), len(rim_angle)), bool)
+    front[band] = never
+    for part in _chunks(len(band), max(1, CHUNK * 8 // len(u))):
+        cells = band[part]
+        g0 = floor.grad[b.na[cells], b.nb[cells]]  # (n, K, 2)
+        gnorm = np.hypot(g0[..., 0], g0[..., 1])
+        gangle = np.arctan2(g0[..., 1], g0[..., 0])
+        theta_c = lo[cells, 2] + dth / 2
+        phi = theta_c[:, None, None] + psi[None] - gangle[:, None, :]  # (n, U, K)
+        phi = np.abs((phi + np.pi) % (2 * np.pi) - np.pi)
+        gw = gnorm[:, None, :] * wnorm[None]
+        g = (
+            gw * np.cos(np.minimum(np.pi, phi + dth / 2))
+            - (hess[cells] * b.rho[cells])[:, None, :] * wnorm[None]
+            + a.alpha * (hlo[cells] - a.level)[:, None, :]
+        )
+        free = exempt[None] | front[cells][:, None, :]
+        ok = ((g >= 0) | free).all(axis=2).any(axis=1)
+        status[cells[ok]] = CERTIFIED
+        h0 = floor.h[b.na[cells], b.nb[cells]]
+        g = gw * np.cos(phi) + a.alpha * (h0 - a.level)[:, None, :]
+        guess[cells] = ((g >= 0) | free).all(axis=2).any(axis=1)
+    return status, guess
+
+
+# ---- exact rows at states ----------------------------------------------------------------------
+
+
+def _rows(
+    model: SafetyModel, a: _Assist, states: Array
+) -> tuple[Array, Array, NDArray[np.bool_], Array]:
+    """The filter's rows at states ``(N, 3)``: ``C (N, K, 2)``, ``d (N, K)``, ``used (N, K)`` and
+    ``h (N, K)``, as :meth:`casl.SafetyFilter._constraints` builds them."""
+    p = a.pts
+    cos, sin = np.cos(states[:, 2]), np.sin(states[:, 2])
+    heading = np.stack([cos, sin], axis=-1)  # (N, 2)
+    left = np.stack([-sin, cos], axis=-1)
+    pts = states[:, None, :2] + p.ahead[None, :, None] * heading[:, None, :] + p.rims[None]
+    flat = pts.reshape(-1, 2)
+    w = rbf_features(flat, model.centers, model.kernel_widths)  # one kernel matrix for h, grad
+    h = (w @ model.theta + model.bias).reshape(pts.shape[:2])
+    w *= model.theta / model.kernel_widths**2
+    g = (w @ model.centers - w.sum(axis=1, keepdims=True) * flat).reshape(pts.shape)
+    c = np.stack(
+        [np.einsum("nkp,np->nk", g, heading), p.ahead * np.einsum("nkp,np->nk", g, left)], axis=-1
+    )
+    behind = p.rims @ heading.T < 0.0  # (K, N)
+    used: NDArray[np.bool_] = np.asarray(~p.rear[None, :] | (behind.T & (c[..., 0] > 0.0)))
+    return c, a.alpha * (a.level - h), used, h
+
+
+def feasible_rows(
+    c: Array, d: Array, used: NDArray[np.bool_], u_min: Array, u_max: Array
+) -> NDArray[np.bool_]:
+    """Whether some ``u`` of the box meets ``c_k . u >= d_k`` for every used row, per state:
+    ``c (N, K, 2)``, ``d``, ``used (N, K)``. Exact: a non-empty polygon has a vertex where two
+    lines (box edges or rows) cross, so some such crossing meets every row."""
+    n, k = d.shape
+    tol = 1e-9 * (1.0 + np.abs(d))
+    dd = np.where(used, d, -np.inf)
+    cc = np.where(used[..., None], c, 0.0)
+    corners = np.array(
+        [[u_min[0], u_min[1]], [u_min[0], u_max[1]], [u_max[0], u_min[1]], [u_max[0], u_max[1]]]
+    )
+    cand = [np.broadcast_to(corners, (n, 4, 2))]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for axis in (0, 1):  # a row's line on a box edge u[axis] = bound
+            for bound in (u_min[axis], u_max[axis]):
+                other = (dd - cc[..., axis] * bound) / cc[..., 1 - axis]
+                pt = np.empty((n, k, 2))
+                pt[..., axis] = bound
+                pt[..., 1 - axis] = other
+                cand.append(pt)
+        i, j = np.triu_indices(k, 1)
+        a0, a1, b0, b1 = cc[:, i, 0], cc[:, i, 1], cc[:, j, 0], cc[:, j, 1]
+        det = a0 * b1 - a1 * b0
+        di, dj = dd[:, i], dd[:, j]
+        cand.append(np.stack([(di * b1 - dj * a1) / det, (a0 * dj - b0 * di) / det], axis=-1))
+    pts = np.concatenate(cand, axis=1)  # (N, P, 2)
+    span = np.abs(u_max - u_min) * 1e-9 + 1e-12
+    inside = np.all(np.isfinite(pts), axis=-1) & np.all(
+        (pts >= u_min - span) & (pts <= u_max + span), axis=-1
+    )
+    pts = np.minimum(np.maximum(np.nan_to_num(pts), u_min), u_max)
+    slack = np.einsum("nkm,npm->npk", cc, pts) - dd[:, None, :]  # (N, P, K)
+    ok = np.all(slack >= -tol[:, None, :], axis=-1) & inside
+    return ok.any(axis=1)
+
+
+# ---- verify ------------------------------------------------------------------------------------
+
+
+def _check(model: SafetyModel, world: World) -> Unicycle:
+    """The model must be the wheelchair's and have been learned in this world."""
+    dyn = model.dynamics_model()
+    if not isinstance(dyn, Unicycle):
+        raise InvalidConfig(
+            f"the worlds are driven by the wheelchair (unicycle dynamics); this model was learned "
+            f"for {model.dynamics!r}"
+        )
+    xmin, xmax, ymin, ymax = world.bounds
+    c = model.centers
+    if not (
+        c[:, 0].max() >= xmin
+        and c[:, 0].min() <= xmax
+        and c[:, 1].max() >= ymin
+        and c[:, 1].min() <= ymax
+    ):
+        raise InvalidConfig(
+            f"the model's h lives on x {c[:, 0].min():.2f}..{c[:, 0].max():.2f}, y "
+            f"{c[:, 1].min():.2f}..{c[:, 1].max():.2f}, off world {world.name!r}'s floor "
+            f"[{xmin:g}, {xmax:g}] x [{ymin:g}, {ymax:g}]"
+        )
+    for failure in (model.info.get("evidence") or {}).get("failures", []):
+        contact = np.asarray(failure.get("contact", []), float).reshape(-1)
+        if contact.shape != (2,):
+            continue
+        gap = float(world.clearance(contact[None])[0])
+        if abs(gap) > EVIDENCE_TOLERANCE + float(np.max(model.points.anchors[:, 0])):
+            raise InvalidConfig(
+                f"the model's failed run {failure.get('id')!r} touched something at "
+                f"({contact[0]:.2f}, {contact[1]:.2f}), {gap:.2f} m from every surface of world "
+                f"{world.name!r}: it was learned in another world"
+            )
+    return dyn
+
+
+def _memory(world: World, cfg: VerifyConfig, reach: float) -> tuple[int, float]:
+    xmin, xmax, ymin, ymax = world.bounds
+    top = math.ceil((xmax - xmin) / cfg.cell) * math.ceil((ymax - ymin) / cfg.cell)
+    f = cfg.cell / 2
+    floor = ((xmax - xmin + 2 * reach) / f + 2) * ((ymax - ymin + 2 * reach) / f + 2)
+    return top * cfg.headings, (top * cfg.headings * BYTES_PER_CELL + floor * 200) / 1e6
+
+
+def verify(
+    model: SafetyModel,
+    world: World,
+    config: VerifyConfig | None = None,
+    *,
+    dataset: Any = None,
+    filter_config: FilterConfig | None = None,
+) -> Verification:
+    """Verify the assist ``casl.SafetyFilter(model)`` (or with ``filter_config``) on ``world``'s
+    floor (module docstring). ``dataset``: the training data, to report its margins too."""
+    t_start = time.perf_counter()
+    cfg = config or VerifyConfig()
+    dyn = _check(model, world)
+    flt = SafetyFilter(model, config=filter_config)
+    bp = model.points
+    if np.any(bp.anchors[:, 1] != 0) or np.any(bp.anchors[:, 0] < 0):
+        raise InvalidConfig("verify needs barrier anchors on the chair's axis, ahead of the axle")
+    pts = _Points(bp.anchors[:, 0].copy(), bp.rims.copy(), bp.learned.copy(), bp.rear_flags.copy())
+    reach = float(np.max(pts.ahead + np.hypot(*pts.rims.T)))
+    n_cells, mb = _memory(world, cfg, reach)
+    if mb > cfg.memory_mb:
+        raise InvalidConfig(
+            f"a {cfg.cell:g} m grid of world {world.name!r} has {n_cells:,} cells and would need "
+            f"about {mb:,.0f} MB (limit {cfg.memory_mb:,.0f} MB): use a larger cell"
+        )
+    a = _Assist(flt.alpha, flt.level, flt.u_min, flt.u_max, pts, _candidates(flt.u_min, flt.u_max))
+    xmin, xmax, ymin, ymax = world.bounds
+    s = cfg.cell
+    pad = reach + 2 * s
+    floor = _Floor(
+        model, np.array([xmin - pad, ymin - pad]), np.array([xmax + pad, ymax + pad]), s / 2
+    )
+    nx, ny, nt = math.ceil((xmax - xmin) / s), math.ceil((ymax - ymin) / s), cfg.headings
+    dth = 2 * np.pi / nt
+    gi, gj = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
+    xy = np.column_stack([xmin + s * gi.ravel(), ymin + s * gj.ravel()])
+    learned = _learned(pts)
+    if not np.any(learned.ahead):  # S has no heading: find the cells outside it once
+        flat = np.column_stack([xy, np.full(len(xy), -np.pi)])
+        _, hhi, _ = _gather(floor, _boxes(floor, learned, flat, s, 2 * np.pi))
+        out2d = (hhi < a.level).any(axis=1)
+    else:
+        out2d = np.zeros(len(xy), bool)
+
+    leaves_lo: list[Array] = []
+    leaves_level: list[NDArray[np.int64]] = []
+    leaves_status: list[NDArray[np.int8]] = []
+    leaves_witness: list[Array] = []
+    outside = np.column_stack(
+        [np.repeat(xy[out2d], nt, axis=0), np.tile(-np.pi + dth * np.arange(nt), int(out2d.sum()))]
+    )
+    leaves_lo.append(outside)
+    leaves_status.append(np.full(len(outside), OUTSIDE, np.int8))
+    leaves_level.append(np.zeros(len(outside), np.int64))
+    leaves_witness.append(np.full((len(outside), 3), np.nan))
+    pending: list[Array] = []
+    for t in range(nt):  # one heading cell of the top grid at a time: all (x, y) cells at once
+        lo = np.column_stack([xy[~out2d], np.full(int((~out2d).sum()), -np.pi + t * dth)])
+        b = _boxes(floor, pts, lo, s, dth)
+        st, guess = _classify(floor, a, lo, dth, b, *_sliding(floor, b))
+        pending.append(np.column_stack([lo, st, guess]))
+    todo_all = np.concatenate(pending)
+    todo, st, guess = todo_all[:, :3], todo_all[:, 3].astype(np.int8), todo_all[:, 4] > 0
+    side, width = s, dth
+    for level in range(cfg.levels + 1):
+        if level > 0:
+            st = np.full(len(todo), UNKNOWN, np.int8)
+            guess = np.ones(len(todo), bool)
+            for part in _chunks(len(todo), CHUNK):
+                b = _boxes(floor, pts, todo[part], side, width)
+                st[part], guess[part] = _classify(
+                    floor, a, todo[part], width, b, *_gather(floor, b)
+                )
+        witness = np.full((len(todo), 3), np.nan)
+        look = np.flatnonzero((st == UNKNOWN) & ~guess)  # where a violation is likely
+        last = level == cfg.levels
+        if 0 < level < cfg.levels:
+            look = look[:0]  # a top cell's centre has been tried; the leaves' are tried next
+        elif last and level > 0:
+            look = look[:FINAL_CHECKS]
+        for part in _chunks(len(look), CHUNK):
+            cells = look[part]
+            centre = todo[cells] + np.array([side / 2, side / 2, width / 2])
+            c, d, used, h = _rows(model, a, centre)
+            in_s = (h[:, pts.learned] >= a.level).all(axis=1)
+            bad = in_s & ~feasible_rows(c, d, used, a.u_min, a.u_max)
+            st[cells[bad]] = VIOLATED
+            witness[cells[bad]] = centre[bad]
+        done = st != UNKNOWN if not last else np.ones(len(todo), bool)
+        leaves_lo.append(todo[done])
+        leaves_status.append(st[done])
+        leaves_level.append(np.full(int(done.sum()), level, np.int64))
+        leaves_witness.append(witness[done])
+        if last:
+            break
+        todo = _split(todo[~done], side, width)
+        side, width = side / 2, width / 2
+
+    lo = np.concatenate(leaves_lo)
+    lev = np.concatenate(leaves_level)
+    size = np.column_stack([s / 2.0**lev, s / 2.0**lev, dth / 2.0**lev])
+    fs_mask, fs_flags = _false_safe(model, world, floor, a, cfg, dyn.radius, lo, size)
+    regions, area = _regions(fs_mask, xmin, ymin, s / 2**cfg.levels)
+    return Verification(
+        world=world.name,
+        lo=lo,
+        hi=lo + size,
+        status=np.concatenate(leaves_status),
+        false_safe=fs_flags,
+        witness=np.concatenate(leaves_witness),
+        false_safe_area=area,
+        regions=regions,
+        alpha=a.alpha,
+        level=a.level,
+        u_min=tuple(a.u_min.tolist()),
+        u_max=tuple(a.u_max.tolist()),
+        config=cfg,
+        seconds=time.perf_counter() - t_start,
+        margins=None if dataset is None else margins(model, dataset),
+    )
+
+
+def _learned(pts: _Points) -> _Points:
+    """The learned points alone (those ``S`` is defined on)."""
+    m = pts.learned
+    return _Points(
+        pts.ahead[m], pts.rims[m], np.ones(int(m.sum()), bool), np.zeros(int(m.sum()), bool)
+    )
+
+
+def _chunks(n: int, size: int) -> list[slice]:
+    return [slice(i, min(i + size, n)) for i in range(0, n, size)]
+
+
+def _split(lo: Array, side: float, width: float) -> Array:
+    """The eight children of each cell (bisected in x, y and heading)."""
+    half = np.array(
+        [
+            [i * side / 2, j * side / 2, k * width / 2]
+            for i in (0, 1)
+            for j in (0, 1)
+            for k in (0, 1)
+        ]
+    )
+    return (lo[:, None, :] + half[None]).reshape(-1, 3)
+
+
+def _false_safe(
+    model: SafetyModel,
+    world: World,
+    floor: _Floor,
+    a: _Assist,
+    cfg: VerifyConfig,
+    radius: float,
+    lo: Array,
+    size: Array,
+) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """The false-safe floor on the finest grid ``(nx 2^L, ny 2^L)``, and each leaf's flag.
+
+    A cell may be false-safe when it is not provably outside and the footprint's clearance may be
+    below the radius somewhere in it. Bisected to ``min_cell``; with learned points that turn with
+    the heading (a look-ahead point) over the headings too."""
+    xmin, xmax, ymin, ymax = world.bounds
+    s, levels, nt = cfg.cell, cfg.levels, cfg.headings
+    learned = _learned(a.pts)
+    turning = bool(np.any(learned.ahead != 0))
+    nth = nt if turning else 1
+    dth = 2 * np.pi / nth
+    nx, ny = math.ceil((xmax - xmin) / s), math.ceil((ymax - ymin) / s)
+    fine = 2**levels
+    mask = np.zeros((nx * fine, ny * fine, nth * fine if turning else 1), bool)
+    gi, gj, gt = np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nth), indexing="ij")
+    todo = np.column_stack(
+        [xmin + s * gi.ravel(), ymin + s * gj.ravel(), -np.pi + dth * gt.ravel()]
+    )
+    side, width = s, dth
+    for level in range(levels + 1):
+        if not len(todo):
+            break
+        b = _boxes(floor, learned, todo, side, width)
+        _, hhi, _ = _gather(floor, b)
+        maybe_in = (hhi >= a.level).all(axis=1)
+        centre = todo[:, :2] + side / 2
+        near = world.clearance(centre) - side / math.sqrt(2) < radius
+        flagged = todo[maybe_in & near]
+        if level == levels:
+            step = s / fine
+            i = np.floor((flagged[:, 0] - xmin) / step + 0.5).astype(np.int64)
+            j = np.floor((flagged[:, 1] - ymin) / step + 0.5).astype(np.int64)
+            k = (
+                np.floor((flagged[:, 2] + np.pi) / width + 0.5).astype(np.int64)
+                if turning
+                else np.zeros(len(i), np.int64)
+            )
+            mask[i, j, k] = True
+            break
+        todo = _split(flagged, side, width)
+        if not turning:
+            todo = todo[::2]  # no heading to bisect
+        side, width = side / 2, width / 2
+    # Each leaf (aligned on its level's grid): any flagged fine cell within it, read off the
+    # mask reduced by blocks of the leaf's size.
+    flags = np.zeros(len(lo), bool)
+    step = s / fine
+    block = np.round(size[:, 0] / step).astype(np.int64)
+    for n in np.unique(block).tolist():
+        sel = block == n
+        nk = n if turning else 1
+        reduced: NDArray[np.bool_] = np.asarray(
+            mask.reshape(mask.shape[0] // n, n, mask.shape[1] // n, n, mask.shape[2] // nk, nk).any(
+                axis=(1, 3, 5)
+            )
+        )
+        i = np.floor((lo[sel, 0] - xmin) / (n * step) + 0.5).astype(np.int64)
+        j = np.floor((lo[sel, 1] - ymin) / (n * step) + 0.5).astype(np.int64)
+        k = (
+            np.floor((lo[sel, 2] + np.pi) / (nk * dth / fine) + 0.5).astype(np.int64)
+            % reduced.shape[2]
+            if turning
+            else np.zeros(int(sel.sum()), np.int64)
+        )
+        flags[sel] = reduced[i, j, k]
+    return np.asarray(mask.any(axis=2)), flags
+
+
+def _regions(
+    mask: NDArray[np.bool_], xmin: float, ymin: float, step: float
+) -> tuple[tuple[Region, ...], float]:
+    """Connected false-safe regions, largest first, and their total area."""
+    labels, n = ndimage.label(mask)
+    if n == 0:
+        return (), 0.0
+    found = ndimage.find_objects(labels)
+    sizes = np.bincount(labels.ravel(), minlength=n + 1)[1:]
+    regions = [
+        Region(
+            (xmin + sl[0].start * step, ymin + sl[1].start * step),
+            (xmin + sl[0].stop * step, ymin + sl[1].stop * step),
+            float(sizes[i] * step * step),
+        )
+        for i, sl in enumerate(found)
+    ]
+    regions.sort(key=lambda r: -r.area)
+    return tuple(regions), float(mask.sum() * step * step)
+
+
+__all__ = [
+    "STATUSES",
+    "VERIFICATION_FORMAT",
+    "Margins",
+    "Region",
+    "Verification",
+    "VerifyConfig",
+    "Worst",
+    "feasible_rows",
+    "margins",
+    "verify",
+]

@@ -1,0 +1,263 @@
+"""casl.verify: certified cells are sound, false-safe floor is never missed, a known violation is
+found, the training data's margins, and bad input refused."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import casl
+from casl.barrier import BarrierPoints
+from casl.errors import InvalidConfig
+from casl.verification import CERTIFIED, OUTSIDE, VIOLATED, Verification, VerifyConfig, verify
+
+CONFIG = VerifyConfig(cell=0.05, headings=8, min_cell=0.05)
+
+
+def half_world() -> casl.World:
+    """A 3 m floor with one round obstacle where ``h`` says safe (false-safe floor)."""
+    return casl.World.model_validate(
+        {
+            "name": "half",
+            "bounds": [-1.2, 1.2, -1.2, 1.2],
+            "obstacles": [{"kind": "circle", "center": [-0.9, 0.6], "radius": 0.15}],
+            "starts": [{"x": 0.9, "y": -0.9}],
+            "goal": {"center": [0.9, 0.9], "radius": 0.2},
+        }
+    )
+
+
+def half_model(width: float = 0.1) -> casl.SafetyModel:
+    """``h`` about 1 for ``x < 0`` (a lattice of narrow centres), falling within a few widths to
+    a flat -1 beyond: a chair near the edge heading +x has its look-ahead rim on the flat part,
+    where no input raises ``h``: a known violation. ``S`` is about ``x < -0.35``."""
+    g = np.arange(-1.8, 1e-9, width)
+    centres = np.stack(np.meshgrid(g, np.arange(-1.8, 1.8 + 1e-9, width)), -1).reshape(-1, 2)
+    unit = casl.SafetyModel(
+        sigma=width, centers=centres, theta=np.ones(len(centres)), bias=0.0, dynamics="unicycle"
+    )
+    scale = 2.0 / float(unit.h([[-0.9, 0.0]])[0])
+    return casl.SafetyModel(
+        sigma=width,
+        centers=centres,
+        theta=scale * np.ones(len(centres)),
+        bias=-1.0,
+        dynamics="unicycle",
+        barrier=BarrierPoints.footprint(casl.Unicycle()),
+    )
+
+
+@pytest.fixture(scope="module")
+def half() -> tuple[casl.SafetyModel, casl.World, Verification]:
+    model, world = half_model(), half_world()
+    return model, world, verify(model, world, CONFIG)
+
+
+@pytest.fixture(scope="module")
+def smooth() -> tuple[casl.SafetyModel, casl.World, Verification]:
+    model, world = half_model(0.25), half_world()
+    return model, world, verify(model, world, CONFIG)
+
+
+def _leaf_of(v: Verification, states: np.ndarray) -> np.ndarray:
+    """Index of the leaf cell holding each state: the cells tile the state space, each on the
+    grid of its own size, so look the state up on each size's grid."""
+    wrapped = states.copy()
+    wrapped[:, 2] = (wrapped[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    size = np.round(v.hi - v.lo, 9)
+    found = np.full(len(states), -1)
+    origin = np.array([v.lo[:, 0].min(), v.lo[:, 1].min(), -np.pi])
+    for step in np.unique(size, axis=0):
+        mine = np.flatnonzero(np.all(size == step, axis=1))
+
+        def key_of(x: np.ndarray, step: np.ndarray = step) -> tuple[np.ndarray, ...]:
+            return tuple(np.floor((x - origin) / step + 1e-9).astype(np.int64).T)
+
+        table = {
+            k: i
+            for k, i in zip(zip(*key_of(v.lo[mine] + step / 2), strict=True), mine, strict=True)
+        }
+        for n, k in enumerate(zip(*key_of(wrapped), strict=True)):
+            if k in table:
+                assert found[n] == -1, "cells overlap"
+                found[n] = table[k]
+    assert np.all(found >= 0), "every state lies in a cell"
+    return found
+
+
+def _in_s(model: casl.SafetyModel, states: np.ndarray, level: float) -> np.ndarray:
+    return model.h_states(states) >= level
+
+
+def _sample_in(v: Verification, which: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """``n`` states uniformly in the cells ``which`` (by volume)."""
+    vol = v.volume[which]
+    pick = rng.choice(which, size=n, p=vol / vol.sum())
+    return v.lo[pick] + rng.random((n, 3)) * (v.hi[pick] - v.lo[pick])
+
+
+@pytest.mark.parametrize("which", ["half", "smooth"])
+def test_states_in_certified_cells_admit_a_bounded_input(which, request, rng):
+    model, _, v = request.getfixturevalue(which)
+    certified = np.flatnonzero(v.status == CERTIFIED)
+    assert len(certified) > 100
+    states = _sample_in(v, certified, 2500, rng)
+    states = states[_in_s(model, states, v.level)]
+    assert len(states) > 1000
+    f = casl.SafetyFilter(model)
+    assert all(f.feasible(x) for x in states)
+
+
+def test_every_false_safe_state_lies_in_a_flagged_cell(half, rng):
+    model, world, v = half
+    xmin, xmax, ymin, ymax = world.bounds
+    n = 8000
+    states = np.column_stack(
+        [
+            rng.uniform(xmin, xmax, n),
+            rng.uniform(ymin, ymax, n),
+            rng.uniform(-np.pi, np.pi, n),
+        ]
+    )
+    touching = world.obstacle_distance(states[:, :2], casl.Unicycle().radius) < 0
+    false_safe = touching & _in_s(model, states, v.level)
+    assert false_safe.sum() > 50  # the test can fail: such states exist
+    assert np.all(v.false_safe[_leaf_of(v, states[false_safe])])
+    assert v.false_safe_area > 0
+    # And cells with no way of being in {h >= level} are never flagged.
+    assert not np.any(v.false_safe & (v.status == OUTSIDE))
+
+
+def test_a_known_violation_is_reported_violated_there(half):
+    """Heading +x just inside the edge, the look-ahead rim is on the flat part of h (-1): no input
+    raises it, whatever the speed or turn."""
+    model, _, v = half
+    x = np.array([-0.4, 0.03, 0.1])
+    assert _in_s(model, x[None], v.level)[0]
+    assert not casl.SafetyFilter(model).feasible(x)
+    cell = _leaf_of(v, x[None])[0]
+    assert v.status[cell] == VIOLATED
+    witness = v.witness[cell]
+    assert np.all(v.lo[cell] <= witness) and np.all(witness <= v.hi[cell])
+    assert not casl.SafetyFilter(model).feasible(witness)
+
+
+def test_violated_cells_witnesses_are_infeasible_states_of_the_set(half):
+    model, _, v = half
+    bad = np.flatnonzero(v.status == VIOLATED)
+    assert len(bad) > 0
+    f = casl.SafetyFilter(model)
+    w = v.witness[bad]
+    assert np.all(_in_s(model, w, v.level))
+    assert not any(f.feasible(x) for x in w[:200])
+
+
+def test_the_cells_tile_the_floor_and_the_headings(half):
+    _, world, v = half
+    xmin, xmax, ymin, ymax = world.bounds
+    assert np.isclose(v.volume.sum(), (xmax - xmin) * (ymax - ymin) * 2 * np.pi)
+
+
+def test_the_shares_of_the_set_add_up_to_one(half):
+    _, _, v = half
+    total = v.share("certified") + v.share("violated") + v.share("unknown")
+    assert 0 < v.share("certified") < 1
+    assert np.isclose(total, 1.0)
+
+
+def test_json_document_has_cells_and_summary(half):
+    _, _, v = half
+    doc = json.loads(json.dumps(v.to_json_dict()))
+    assert doc["format"] == "casl.verification/v1"
+    assert len(doc["cells"]) == len(v.lo)
+    cell = doc["cells"][0]
+    assert set(cell) >= {"lo", "hi", "status", "false_safe"}
+    assert doc["summary"]["certified_share"] == pytest.approx(v.share())
+    assert doc["summary"]["false_safe_area_m2"] == pytest.approx(v.false_safe_area)
+    violated = [c for c in doc["cells"] if c["status"] == "violated"]
+    assert violated and all(len(c["witness"]) == 3 for c in violated)
+
+
+# ---- margins ---------------------------------------------------------------------------------
+
+
+def test_margins_report_every_sample_and_the_worst_of_each_kind(paper_data, paper_fit):
+    # The paper scenario is a single integrator: its margins still read off the model.
+    m = casl.margins(paper_fit.model, paper_data)
+    assert set(m.values) == {"safe", "semisafe", "condition", "contact"}
+    for kind, values in m.values.items():
+        worst = m.worst[kind]
+        if len(values):
+            assert worst is not None and worst.margin == pytest.approx(values.min())
+    assert np.all(m.values["contact"] > 0) == bool(paper_fit.credit.contacts_blamed.all())
+    ids = {d.id for d in paper_data.demonstrations if d.label == "safe"}
+    assert m.worst["safe"] is not None and m.worst["safe"].run in ids
+
+
+# ---- bad input -------------------------------------------------------------------------------
+
+
+def test_a_model_of_another_world_is_refused():
+    model = half_model()
+    moved = casl.SafetyModel(
+        sigma=model.sigma,
+        centers=model.centers,
+        theta=model.theta,
+        bias=model.bias,
+        dynamics="unicycle",
+        barrier=model.points,
+        info={"evidence": {"failures": [{"id": "r1", "contact": [0.5, 0.5]}]}},
+    )
+    with pytest.raises(InvalidConfig, match="another world"):
+        verify(moved, half_world(), CONFIG)
+    far = casl.SafetyModel(
+        sigma=0.3, centers=[[40.0, 40.0]], theta=[1.0], bias=0.0, dynamics="unicycle"
+    )
+    with pytest.raises(InvalidConfig, match="off world 'half'"):
+        verify(far, half_world(), CONFIG)
+
+
+def test_a_model_of_other_dynamics_is_refused():
+    model = casl.SafetyModel(sigma=0.3, centers=[[0.0, 0.0]], theta=[1.0], bias=0.0)
+    with pytest.raises(InvalidConfig, match="unicycle"):
+        verify(model, half_world(), CONFIG)
+
+
+def test_a_cell_too_small_is_refused_with_the_memory_it_would_need():
+    with pytest.raises(InvalidConfig, match=r"would need about [\d,]+ MB"):
+        verify(half_model(), casl.World.load("paper"), VerifyConfig(cell=0.002))
+
+
+def test_min_cell_larger_than_cell_is_refused():
+    with pytest.raises(ValueError, match="must not exceed"):
+        VerifyConfig(cell=0.05, min_cell=0.1)
+
+
+# ---- CLI -------------------------------------------------------------------------------------
+
+
+def test_cli_prints_the_summary_and_the_json(tmp_path, capsys):
+    from casl.cli import main
+
+    half_model().save(tmp_path / "m.json")
+    half_world().save(tmp_path / "w.json")
+    args = ["verify", str(tmp_path / "m.json"), "--world", str(tmp_path / "w.json")]
+    args += ["--cell", "0.05", "--min-cell", "0.05", "--headings", "8"]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert "certified" in out and "false-safe area" in out
+    assert main([*args, "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["format"] == "casl.verification/v1"
+
+
+def test_cli_bad_cell_is_one_line_and_exit_2(tmp_path):
+    half_model().save(tmp_path / "m.json")
+    argv = [sys.executable, "-m", "casl", "verify", str(tmp_path / "m.json"), "--world", "paper"]
+    bad = subprocess.run([*argv, "--cell", "-1"], capture_output=True, text=True, check=False)
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "--cell" in bad.stderr
+    tiny = subprocess.run([*argv, "--cell", "0.002"], capture_output=True, text=True, check=False)
+    assert tiny.returncode == 2 and "MB" in tiny.stderr and "Traceback" not in tiny.stderr
