@@ -20,16 +20,18 @@ import viser
 
 from app.fitting import FloorDrawing
 from app.profiles import RunView
+from app.verifying import VerifyDrawing
 from casl import render
 from casl.world import Circle, Rectangle, Wall, World
 
-LAYERS = ("heat", "zero", "levels", "runs", "credit")
+LAYERS = ("heat", "zero", "levels", "runs", "credit", "verify")
 LAYER_LABELS = {
     "heat": "Heat map of h",
     "zero": "h = 0 contour",
     "levels": "My safety levels",
     "runs": "Runs",
     "credit": "Blamed / exonerated samples",
+    "verify": "Verify",
 }
 _LAYER_NODES = {
     "heat": ("/safety/heat",),
@@ -37,11 +39,13 @@ _LAYER_NODES = {
     "levels": ("/safety/comfort", "/safety/levels"),
     "runs": ("/runs/all",),
     "credit": ("/credit/blamed", "/credit/exonerated"),
+    "verify": ("/safety/verify",),
 }
 
 OBSTACLE_HEIGHT = 0.45
 # failed runs are drawn above their blamed / exonerated dots, so the black line shows through them
 Z_HEAT, Z_CONTOUR, Z_CREDIT, Z_RUNS = 0.004, 0.02, 0.025, 0.035
+Z_VERIFY = 0.012  # the Verify layer: over the heat map, under the contours
 Z_ASSIST = 0.32  # above the chair's body, so the predicted paths show from above
 HALO_IDLE, HALO_ASSIST, HALO_CORRECTING, HALO_CRASH, HALO_GOAL = (
     (120, 120, 120),
@@ -457,6 +461,25 @@ class SceneView:
             )
             self._points("/credit/blamed", drawing.blamed, (220, 20, 60), 0.09)
             self._points("/credit/exonerated", drawing.exonerated, (255, 255, 255), 0.07)
+
+    def draw_verify(self, drawing: VerifyDrawing | None) -> None:
+        """The *Verify* layer: violated, unknown and false-safe floor (None: remove it)."""
+        if drawing is None:
+            self._replace("/safety/verify", None)
+            return
+        xmin, xmax, ymin, ymax = drawing.bounds
+        node = self.scene.add_image(
+            "/safety/verify",
+            np.ascontiguousarray(drawing.image[::-1]),  # viser: row 0 at the -y edge
+            xmax - xmin,
+            ymax - ymin,
+            format="png",
+            position=((xmin + xmax) / 2, (ymin + ymax) / 2, Z_VERIFY),
+            cast_shadow=False,
+            receive_shadow=False,
+            visible=self.visible["verify"],
+        )
+        self._replace("/safety/verify", node)
 
     def draw_runs(self, runs: Sequence[RunView]) -> None:
         """Every stored run of the world as a line coloured by its reward (failures near black)."""

@@ -32,9 +32,11 @@ from app.cli import check_bindable
 from app.fitting import FitService
 from app.profiles import ProfileHub
 from app.session import DT, Session
+from app.verifying import VerifyService
 from app.viser_compat import refuse_share_tunnel
 from casl.errors import CaslError, InvalidConfig
 from casl.storage import ProfileStore, Store
+from casl.verification import VerifyConfig
 
 log = logging.getLogger(__name__)
 
@@ -65,12 +67,14 @@ class CaslApp:
         fit_processes: bool = True,
         debounce: float = 0.25,
         verbose: bool = False,
+        verify_config: VerifyConfig | None = None,
     ):
         check_bindable(host, port)  # before anything starts: viser would hang or move port
         self.store = Store(db)
         # Served beyond loopback, the login lists no profile names and new profiles need a PIN.
         self.shared = host not in LOOPBACK
         self.fits = FitService(debounce=debounce, processes=fit_processes)
+        self.verifier = VerifyService(processes=fit_processes, config=verify_config)
         self.io = ThreadPoolExecutor(max_workers=1, thread_name_prefix="casl-io")
         self._lock = threading.Lock()
         self.sessions: dict[int, Session] = {}
@@ -87,6 +91,7 @@ class CaslApp:
             taken = self.server.get_port()
             self.server.stop()
             self.fits.close()
+            self.verifier.close()
             self.io.shutdown()
             self.store.close()
             raise InvalidConfig(f"--port {port}: already in use (viser moved to {taken})")
@@ -279,6 +284,7 @@ class CaslApp:
             s.close()
         self.server.stop()
         self.fits.close()
+        self.verifier.close()
         self.io.shutdown(wait=True, cancel_futures=False)
         self.store.close()
 

@@ -137,6 +137,8 @@ class Verification:
     u_max: tuple[float, ...]
     config: VerifyConfig
     seconds: float
+    floor_mask: NDArray[np.bool_]  # (nx, ny) false-safe floor at the finest cell, from (xmin, ymin)
+    origin: tuple[float, float]
     margins: Margins | None = None
 
     @property
@@ -206,6 +208,30 @@ class Verification:
         if self.margins is not None:
             lines.append(self.margins.describe())
         return "\n".join(lines)
+
+    @property
+    def step(self) -> float:
+        """The finest cell side [m] (``min_cell``)."""
+        return self.config.cell / 2**self.config.levels
+
+    def floor_raster(self) -> NDArray[np.int8]:
+        """What to draw on the floor, per finest cell ``[i, j]`` from ``origin``: 0 nothing, 1 some
+        heading unknown, 2 some heading violated, 3 false-safe (the worst of them)."""
+        n = np.round((self.hi[:, 0] - self.lo[:, 0]) / self.step).astype(np.int64)
+        nx, ny = (int(k) for k in self.floor_mask.shape)
+        out = np.zeros((nx, ny), np.int8)
+        severity = np.zeros(len(self.lo), np.int8)
+        severity[self.status == UNKNOWN] = 1
+        severity[self.status == VIOLATED] = 2
+        for size in np.unique(n[severity > 0]).tolist():
+            sel = (n == size) & (severity > 0)
+            coarse = np.zeros((nx // size, ny // size), np.int8)
+            i = np.floor((self.lo[sel, 0] - self.origin[0]) / (size * self.step) + 0.5)
+            j = np.floor((self.lo[sel, 1] - self.origin[1]) / (size * self.step) + 0.5)
+            np.maximum.at(coarse, (i.astype(np.int64), j.astype(np.int64)), severity[sel])
+            np.maximum(out, np.kron(coarse, np.ones((size, size), np.int8)), out=out)
+        out[self.floor_mask] = 3
+        return out
 
     def to_json_dict(self) -> dict[str, Any]:
         """The ``casl.verification/v1`` document: the summary and every cell."""
@@ -785,6 +811,8 @@ def verify(
         u_max=tuple(a.u_max.tolist()),
         config=cfg,
         seconds=time.perf_counter() - t_start,
+        floor_mask=fs_mask,
+        origin=(float(xmin), float(ymin)),
         margins=None if dataset is None else margins(model, dataset),
     )
 

@@ -259,5 +259,12 @@ def test_cli_bad_cell_is_one_line_and_exit_2(tmp_path):
     argv = [sys.executable, "-m", "casl", "verify", str(tmp_path / "m.json"), "--world", "paper"]
     bad = subprocess.run([*argv, "--cell", "-1"], capture_output=True, text=True, check=False)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "--cell" in bad.stderr
-    tiny = subprocess.run([*argv, "--cell", "0.002"], capture_output=True, text=True, check=False)
-    assert tiny.returncode == 2 and "MB" in tiny.stderr and "Traceback" not in tiny.stderr
+
+
+def test_cli_refuses_a_grid_too_large_with_its_size(tmp_path, capsys):
+    from casl.cli import main
+
+    half_model().save(tmp_path / "m.json")
+    assert main(["verify", str(tmp_path / "m.json"), "--world", "paper", "--cell", "0.002"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "MB" in err

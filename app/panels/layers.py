@@ -38,6 +38,16 @@ LEGEND = (
 )
 
 
+VERIFY_LEGEND = (
+    '<div style="font-size:0.78em;line-height:1.6">Verify: '
+    f"{_swatch('background:#cd1919;')}violated"
+    f"{_swatch('background:#f0aa1e;')}unknown"
+    f"{_swatch('background:#be00be;')}false-safe (h says safe, the chair would touch)"
+    "</div>"
+)
+VERIFY_EMPTY = "**Verify:** no model yet"
+
+
 class LayersPanel:
     def __init__(self, session: Tab):
         self.session = session
@@ -48,6 +58,8 @@ class LayersPanel:
                 layer: gui.add_checkbox(LAYER_LABELS[layer], True) for layer in LAYERS
             }
             self.gui_legend = gui.add_html(LEGEND)
+            self.gui_verify_legend = gui.add_html(VERIFY_LEGEND)
+            self.gui_verify = gui.add_markdown(VERIFY_EMPTY)
 
     def handles(self) -> list[Any]:
         return [self.folder]
@@ -55,6 +67,10 @@ class LayersPanel:
     def wire(self) -> None:
         for layer, box in self.gui_layers.items():
             self.session.on_user(box, functools.partial(self._switched, layer))
+
+    def show_verify(self, text: str) -> None:
+        """The *Verify* layer's summary in words."""
+        self.gui_verify.content = text
 
     def _switched(self, layer: str, visible: object) -> None:
         self.session.scene.set_layer(layer, bool(visible))

@@ -29,10 +29,11 @@ class MainScreen:
         self.drive = DrivePanel(tab)
         self.rank = RankPanel(tab)
         self.replay = ReplayPanel(tab)
+        self.layers = LayersPanel(tab)
         self.panels: list[Any] = [
             self.drive,
             self.rank,
-            LayersPanel(tab),
+            self.layers,
             self.replay,
             FilesPanel(tab),
         ]

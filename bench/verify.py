@@ -1,0 +1,96 @@
+"""Verify the learned safety per world: time, certified share, false-safe area, before and after
+the whole chair.
+
+    python bench/verify.py [--worlds paper doorway cluttered tests/data/worlds/hallway.json]
+                           [--runs 12] [--seed 0] [--cell 0.05] [--json OUT.json]
+
+For each world: :func:`casl.scripted_dataset` (12 runs, all four styles, crashes included),
+fitted twice with ``casl.fit`` on :func:`casl.fit_config_for`'s settings: *before*, one look-ahead
+point (``barrier="lookahead"``, the fit before the whole-chair issue) and *after*, the defaults
+(the footprint's rim and the rim carried ahead). Each model is verified with
+:func:`casl.verify` at the default grid for ``casl.SafetyFilter(model)``, and its training data's
+margins are read (:func:`casl.margins`).
+
+Targets (issue 12): <= 2 s per bundled world at the default cell size; certified share of
+``{h >= level}`` >= 95 % on paper and doorway (cluttered reported); false-safe area reported for
+all worlds before and after, 0 wherever runs show the obstacle.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import casl
+from casl.verification import VerifyConfig
+
+
+def one(
+    world: casl.World, dataset: casl.Dataset, barrier: str, cfg: VerifyConfig
+) -> dict[str, Any]:
+    t = time.perf_counter()
+    model = casl.fit(
+        dataset, casl.fit_config_for(dataset, world, {"barrier": barrier}).config
+    ).model
+    fit_s = time.perf_counter() - t
+    v = casl.verify(model, world, cfg, dataset=dataset)
+    s = v.summary()
+    return {
+        "world": world.name,
+        "barrier": barrier,
+        "fit_s": fit_s,
+        "verify_s": v.seconds,
+        "certified_share": s["certified_share"],
+        "violated_share": s["violated_share"],
+        "unknown_share": s["unknown_share"],
+        "cells": s["cells"],
+        "false_safe_area_m2": s["false_safe_area_m2"],
+        "false_safe_regions": s["false_safe_regions"][:5],
+        "margins": s["margins"],
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--worlds",
+        nargs="+",
+        default=["paper", "doorway", "cluttered", "tests/data/worlds/hallway.json"],
+    )
+    parser.add_argument("--runs", type=int, default=12)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--cell", type=float, default=VerifyConfig().cell)
+    parser.add_argument("--json", type=Path)
+    args = parser.parse_args()
+    cfg = VerifyConfig(cell=args.cell)
+    rows = []
+    print(
+        f"{'world':10} {'barrier':10} {'verify s':>8} {'certified':>9} {'violated':>8} "
+        f"{'unknown':>8} {'false-safe m2':>13}  worst margins (safe / condition / contact)"
+    )
+    for name in args.worlds:
+        world = casl.World.load(name)
+        dataset = casl.scripted_dataset(world, n_runs=args.runs, seed=args.seed)
+        for barrier in ("lookahead", "footprint"):
+            r = one(world, dataset, barrier, cfg)
+            rows.append(r)
+            m = r["margins"]
+            worst = " / ".join(
+                "-" if m[k]["worst"] is None else f"{m[k]['worst']['margin']:+.3f}"
+                for k in ("safe", "condition", "contact")
+            )
+            print(
+                f"{r['world']:10} {barrier:10} {r['verify_s']:8.1f} "
+                f"{100 * r['certified_share']:8.1f}% {100 * r['violated_share']:7.1f}% "
+                f"{100 * r['unknown_share']:7.1f}% {r['false_safe_area_m2']:13.3f}  {worst}",
+                flush=True,
+            )
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=1))
+
+
+if __name__ == "__main__":
+    main()
