@@ -33,11 +33,12 @@ each cell a status:
 
 **The floor bounds** (:class:`_Floor`). ``h = sum_i theta_i exp(-|p - c_i|^2 / 2 sigma_i^2) + b``
 is separable in ``x`` and ``y``, so ``h``, ``grad h`` and ``Hess h`` at every node of a grid of
-step ``f = cell / 2`` are a few matrix products. Over the node's square ``||Hess h|| <= ||Hess
-h(node)|| + T f / sqrt 2``, with ``T`` a bound of the third derivative, ``||D^3 phi_i|| <= (s^3 +
-3 s) exp(-s^2 / 2) / sigma_i^3 <= 5.17 exp(-s^2 / 4) / sigma_i^3`` (``s = r / sigma_i``, ``r`` the
-least distance from the square to ``c_i``), summed with ``|theta_i|`` (separable again); ``h`` is
-bounded from its value, gradient and that Hessian bound. A cell's box ``P_k`` covers a few
+step ``f = cell / 2`` are a few matrix products, and so are its third derivatives there. Over the
+node's square ``||D^3 h|| <= ||D^3 h(node)||_F + Q f / sqrt 2`` with ``Q`` a bound of the fourth
+derivative, ``||D^4 phi_i|| <= (s^4 + 6 s^2 + 3) exp(-s^2 / 2) / sigma_i^4 <= 16.77 exp(-s^2 / 4) /
+sigma_i^4`` (``s = r / sigma_i``, ``r`` the least distance from the square to ``c_i``), summed
+with ``|theta_i|`` (separable again); then ``||Hess h|| <= ||Hess h(node)|| + ||D^3 h|| f /
+sqrt 2``, and ``h`` is bounded from its value, gradient and that Hessian bound. A cell's box ``P_k`` covers a few
 squares; their extremes bound ``h`` and the Hessian over it (sound: the squares cover ``P_k``).
 
 **False-safe**: a cell is flagged when some state of it might have ``h >= level`` at every learned
@@ -70,7 +71,7 @@ VERIFICATION_FORMAT = "casl.verification/v1"
 Status = Literal["certified", "violated", "unknown", "outside"]
 STATUSES: tuple[Status, ...] = ("certified", "violated", "unknown", "outside")
 CERTIFIED, VIOLATED, UNKNOWN, OUTSIDE = range(4)
-THIRD = 5.17  # >= sup_s (s^3 + 3 s) exp(-s^2 / 4) = 5.1670...
+FOURTH = 16.77  # >= sup_s (s^4 + 6 s^2 + 3) exp(-s^2 / 4) = 16.761...
 FINAL_CHECKS = 8192  # at most this many leaves get the exact test (each costs a kernel row)
 CHUNK = 2048  # cells evaluated together (bounds the working memory)
 BYTES_PER_CELL = 2000  # measured peak working memory per top-level cell (all points, candidates)
@@ -372,15 +373,25 @@ class _Floor:
         hxx = (ex * (dx * dx / s2 - 1) / s2) @ ey.T
         hyy = ex @ (ey * (dy * dy / s2 - 1) / s2).T
         hxy = (ex * dx / s2) @ (ey * dy / s2).T
+        # third derivatives at the node, exactly (separable again): d^3/dx^3 phi = phi (dx^3 /
+        # sigma^6 - 3 dx / sigma^4), ...
+        hxxx = (ex * (dx**3 / s2 - 3 * dx) / (s2 * s2)) @ ey.T
+        hxxy = (ex * (dx * dx / s2 - 1) / s2) @ (ey * dy / s2).T
+        hxyy = (ex * dx / s2) @ (ey * (dy * dy / s2 - 1) / s2).T
+        hyyy = ex @ (ey * (dy**3 / s2 - 3 * dy) / (s2 * s2)).T
+        # the fourth derivative over the square: sum_i |theta_i| FOURTH exp(-s^2/4) / sigma_i^4
         ax = np.exp(np.maximum(np.abs(dx) - f / 2, 0) ** 2 / (-4 * s2)) * (
-            np.abs(th) * THIRD / (s2 * sg)
+            np.abs(th) * FOURTH / (s2 * s2)
         )
         ay = np.exp(np.maximum(np.abs(dy) - f / 2, 0) ** 2 / (-4 * s2))
-        third = ax @ ay.T
-        hess = np.abs(hxx + hyy) / 2 + np.hypot((hxx - hyy) / 2, hxy) + third * f / math.sqrt(2)
+        reach = f / math.sqrt(2)  # node to the square's corners
+        third = np.sqrt(hxxx**2 + 3 * hxxy**2 + 3 * hxyy**2 + hyyy**2) + (ax @ ay.T) * reach
+        hess = np.abs(hxx + hyy) / 2 + np.hypot((hxx - hyy) / 2, hxy) + third * reach
         slope = (np.abs(hx) + np.abs(hy)) * f / 2 + hess * f * f / 4
         self.h = h
         self.grad = np.stack([hx, hy], axis=-1)
+        self.hessian = np.stack([hxx, hxy, hyy], axis=-1)  # at the node
+        self.third = third  # >= ||D^3 h|| over the square
         self.hlo, self.hhi, self.hess = h - slope, h + slope, hess
         self.shape = h.shape
 
@@ -455,8 +466,8 @@ def _boxes(floor: _Floor, pts: _Points, lo: Array, side: float, dth: float) -> _
     )
 
 
-def _gather(floor: _Floor, b: _Boxes) -> tuple[Array, Array, Array]:
-    """``(min hlo, max hhi, max hess)`` over each box's squares, ``(N, K)`` each."""
+def _gather(floor: _Floor, b: _Boxes) -> tuple[Array, Array, Array, Array]:
+    """``(min hlo, max hhi, max hess, max third)`` over each box's squares, ``(N, K)`` each."""
     wa = int((b.a1 - b.a0).max(initial=0)) + 1
     wb = int((b.b1 - b.b0).max(initial=0)) + 1
     ia = np.minimum(b.a0[..., None] + np.arange(wa), b.a1[..., None])[..., :, None]
@@ -465,27 +476,33 @@ def _gather(floor: _Floor, b: _Boxes) -> tuple[Array, Array, Array]:
         floor.hlo[ia, ib].min(axis=(-2, -1)),
         floor.hhi[ia, ib].max(axis=(-2, -1)),
         floor.hess[ia, ib].max(axis=(-2, -1)),
+        floor.third[ia, ib].max(axis=(-2, -1)),
     )
 
 
-def _sliding(floor: _Floor, b: _Boxes) -> tuple[Array, Array, Array]:
+def _sliding(floor: _Floor, b: _Boxes) -> tuple[Array, Array, Array, Array]:
     """:func:`_gather` for a whole grid of cells whose boxes are the same up to a shift by whole
     squares: forward running extremes of each window size once (``scipy.ndimage``), read at each
     box's first square. Windows are the widest of each point, so they cover every box."""
-    out = [np.empty(b.a0.shape) for _ in range(3)]
+    out = [np.empty(b.a0.shape) for _ in range(4)]
     wa = (b.a1 - b.a0).max(axis=0) + 1
     wb = (b.b1 - b.b0).max(axis=0) + 1
-    cache: dict[tuple[int, int], tuple[Array, Array, Array]] = {}
+    cache: dict[tuple[int, int], tuple[Array, ...]] = {}
     for k in range(b.a0.shape[1]):
         key = (int(wa[k]), int(wb[k]))
         if key not in cache:
-            cache[key] = tuple(  # type: ignore[assignment]
+            cache[key] = tuple(
                 _running(arr, key, op)
-                for arr, op in ((floor.hlo, min), (floor.hhi, max), (floor.hess, max))
+                for arr, op in (
+                    (floor.hlo, min),
+                    (floor.hhi, max),
+                    (floor.hess, max),
+                    (floor.third, max),
+                )
             )
         for o, arr in zip(out, cache[key], strict=True):
             o[:, k] = arr[b.a0[:, k], b.b0[:, k]]
-    return out[0], out[1], out[2]
+    return out[0], out[1], out[2], out[3]
 
 
 def _running(arr: Array, window: tuple[int, int], op: Any) -> Array:
@@ -524,11 +541,13 @@ def _classify(
     floor: _Floor,
     a: _Assist,
     lo: Array,
+    side: float,
     dth: float,
     b: _Boxes,
     hlo: Array,
     hhi: Array,
     hess: Array,
+    third: Array,
 ) -> tuple[NDArray[np.int8], NDArray[np.bool_]]:
     """``outside``, ``certified`` or ``unknown`` for each cell (module docstring), and whether
     some candidate meets every row at the points' nodes, leaving the bound out (a guess, which
@@ -574,6 +593,7 @@ def _classify(
             - (hess[cells] * b.rho[cells])[:, None, :] * wnorm[None]
             + a.alpha * (hlo[cells] - a.level)[:, None, :]
         )
+        g = np.maximum(g, _second_order(floor, a, lo[cells], side, dth, b, cells, third[cells]))
         free = exempt[None] | front[cells][:, None, :]
         ok = ((g >= 0) | free).all(axis=2).any(axis=1)
         status[cells[ok]] = CERTIFIED
@@ -581,6 +601,73 @@ def _classify(
         g = gw * np.cos(phi) + a.alpha * (h0 - a.level)[:, None, :]
         guess[cells] = ((g >= 0) | free).all(axis=2).any(axis=1)
     return status, guess
+
+
+def _second_order(
+    floor: _Floor,
+    a: _Assist,
+    lo: Array,
+    side: float,
+    dth: float,
+    b: _Boxes,
+    cells: NDArray[np.int64],
+    third: Array,
+) -> Array:
+    """A lower bound of each row over each cell, ``(n, U, K)``, of second order in the cell's
+    size: ``Q``, the rows with ``h`` replaced by its quadratic Taylor polynomial at the node
+    ``p0``, expanded at the cell's centre (exact value and gradient, minimised over the box),
+    less half a bound of ``Q``'s second derivative along the cell and the Taylor remainders
+    ``T rho^2 |w| / 2 + alpha T rho^3 / 6`` (``T >= ||D^3 h||`` over the points' box)."""
+    p, u = a.pts, a.candidates
+    na, nb = b.na[cells], b.nb[cells]
+    g0 = floor.grad[na, nb]  # (n, K, 2)
+    hxx, hxy, hyy = np.moveaxis(floor.hessian[na, nb], -1, 0)  # (n, K) each
+    theta = lo[:, 2] + dth / 2
+    heading = np.stack([np.cos(theta), np.sin(theta)], axis=-1)  # (n, 2)
+    left = np.stack([-heading[:, 1], heading[:, 0]], axis=-1)
+    ahead = p.ahead[None, :, None]
+    centre = lo[:, None, :2] + side / 2 + ahead * heading[:, None] + p.rims[None]  # (n, K, 2)
+    d = centre - np.stack([floor.gx[na], floor.gy[nb]], axis=-1)
+    hd = np.stack([hxx * d[..., 0] + hxy * d[..., 1], hxy * d[..., 0] + hyy * d[..., 1]], -1)
+    gc = g0 + hd  # grad Q at the centre
+    qc = floor.h[na, nb] + np.einsum("nki,nki->nk", g0 + hd / 2, d)  # Q's h at the centre
+    v = u[None, :, None, 0, None]  # (1, U, 1, 1)
+    turn = ahead[:, None] * u[None, :, None, 1, None]  # (1, U, K, 1): l_k omega
+    w = v * heading[:, None, None] + turn * left[:, None, None]  # (n, U, K, 2)
+    w_turned = v * left[:, None, None] - turn * heading[:, None, None]  # dw / dheading
+    hw = np.stack(
+        [
+            hxx[:, None] * w[..., 0] + hxy[:, None] * w[..., 1],
+            hxy[:, None] * w[..., 0] + hyy[:, None] * w[..., 1],
+        ],
+        axis=-1,
+    )
+    gcu = gc[:, None]
+    value = np.einsum("nuki,nuki->nuk", gcu, w) + a.alpha * (qc - a.level)[:, None]
+    d_xy = hw + a.alpha * gcu  # dQ / d(x, y)
+    arm = ahead * left[:, None]  # (n, K, 2): d p / d heading
+    d_th = (
+        np.einsum("nuki,nki->nuk", hw, arm)
+        + np.einsum("nuki,nuki->nuk", gcu, w_turned)
+        + a.alpha * np.einsum("nki,nki->nk", gc, arm)[:, None]
+    )
+    half = dth / 2
+    linear = (np.abs(d_xy[..., 0]) + np.abs(d_xy[..., 1])) * side / 2 + np.abs(d_th) * half
+    hn = (np.abs(hxx + hyy) / 2 + np.hypot((hxx - hyy) / 2, hxy))[:, None]  # ||Hess h(p0)||
+    gn = np.hypot(g0[..., 0], g0[..., 1])[:, None]
+    rho = b.rho[cells][:, None]
+    ell = p.ahead[None, None, :]
+    q = side / math.sqrt(2) + ell * half  # |d p| along the cell
+    wn = np.hypot(u[:, None, 0], ell[0] * u[:, None, 1])[None]  # (1, U, K)
+    curvature = (
+        hn * ell * half**2 * wn
+        + 2 * hn * q * wn * half
+        + (gn + hn * rho) * wn * half**2
+        + a.alpha * (gn * ell * half**2 + hn * q * q + hn * rho * ell * half**2)
+    )
+    t = third[:, None]
+    remainder = t * rho**2 * wn / 2 + a.alpha * t * rho**3 / 6
+    return np.asarray(value - linear - curvature / 2 - remainder)
 
 
 # ---- exact rows at states ----------------------------------------------------------------------
@@ -732,7 +819,7 @@ def verify(
     learned = _learned(pts)
     if not np.any(learned.ahead):  # S has no heading: find the cells outside it once
         flat = np.column_stack([xy, np.full(len(xy), -np.pi)])
-        _, hhi, _ = _gather(floor, _boxes(floor, learned, flat, s, 2 * np.pi))
+        _, hhi, _, _ = _gather(floor, _boxes(floor, learned, flat, s, 2 * np.pi))
         out2d = (hhi < a.level).any(axis=1)
     else:
         out2d = np.zeros(len(xy), bool)
@@ -752,7 +839,7 @@ def verify(
     for t in range(nt):  # one heading cell of the top grid at a time: all (x, y) cells at once
         lo = np.column_stack([xy[~out2d], np.full(int((~out2d).sum()), -np.pi + t * dth)])
         b = _boxes(floor, pts, lo, s, dth)
-        st, guess = _classify(floor, a, lo, dth, b, *_sliding(floor, b))
+        st, guess = _classify(floor, a, lo, s, dth, b, *_sliding(floor, b))
         pending.append(np.column_stack([lo, st, guess]))
     todo_all = np.concatenate(pending)
     todo, st, guess = todo_all[:, :3], todo_all[:, 3].astype(np.int8), todo_all[:, 4] > 0
@@ -764,7 +851,7 @@ def verify(
             for part in _chunks(len(todo), CHUNK):
                 b = _boxes(floor, pts, todo[part], side, width)
                 st[part], guess[part] = _classify(
-                    floor, a, todo[part], width, b, *_gather(floor, b)
+                    floor, a, todo[part], side, width, b, *_gather(floor, b)
                 )
         witness = np.full((len(todo), 3), np.nan)
         look = np.flatnonzero((st == UNKNOWN) & ~guess)  # where a violation is likely
@@ -875,7 +962,7 @@ def _false_safe(
         if not len(todo):
             break
         b = _boxes(floor, learned, todo, side, width)
-        _, hhi, _ = _gather(floor, b)
+        _, hhi, _, _ = _gather(floor, b)
         maybe_in = (hhi >= a.level).all(axis=1)
         centre = todo[:, :2] + side / 2
         near = world.clearance(centre) - side / math.sqrt(2) < radius
