@@ -563,10 +563,6 @@ def _classify(
     if not len(band):
         return status, guess
     u = a.candidates
-    wv = u[:, None, 0]  # (U, K): w_k = R(heading) (v, l_k omega)
-    wl = p.ahead[None, :] * u[:, None, 1]
-    wnorm = np.hypot(wv, wl)
-    psi = np.arctan2(wl, wv)
     stops = (u[:, 0] == 0) & (u[:, 1] == 0)
     exempt = p.learned[None, :] & (
         stops[:, None] | ((p.ahead[None, :] == 0) & p.rear[None, :] & (u[:, :1] >= 0))
@@ -581,26 +577,46 @@ def _classify(
     front[band] = never
     for part in _chunks(len(band), max(1, CHUNK * 8 // len(u))):
         cells = band[part]
-        g0 = floor.grad[b.na[cells], b.nb[cells]]  # (n, K, 2)
-        gnorm = np.hypot(g0[..., 0], g0[..., 1])
-        gangle = np.arctan2(g0[..., 1], g0[..., 0])
-        theta_c = lo[cells, 2] + dth / 2
-        phi = theta_c[:, None, None] + psi[None] - gangle[:, None, :]  # (n, U, K)
-        phi = np.abs((phi + np.pi) % (2 * np.pi) - np.pi)
-        gw = gnorm[:, None, :] * wnorm[None]
-        g = (
-            gw * np.cos(np.minimum(np.pi, phi + dth / 2))
-            - (hess[cells] * b.rho[cells])[:, None, :] * wnorm[None]
-            + a.alpha * (hlo[cells] - a.level)[:, None, :]
-        )
+        g, estimate = _first_order(floor, a, lo[cells], dth, b, cells, hlo[cells], hess[cells])
         g = np.maximum(g, _second_order(floor, a, lo[cells], side, dth, b, cells, third[cells]))
         free = exempt[None] | front[cells][:, None, :]
         ok = ((g >= 0) | free).all(axis=2).any(axis=1)
         status[cells[ok]] = CERTIFIED
-        h0 = floor.h[b.na[cells], b.nb[cells]]
-        g = gw * np.cos(phi) + a.alpha * (h0 - a.level)[:, None, :]
-        guess[cells] = ((g >= 0) | free).all(axis=2).any(axis=1)
+        guess[cells] = ((estimate >= 0) | free).all(axis=2).any(axis=1)
     return status, guess
+
+
+def _first_order(
+    floor: _Floor,
+    a: _Assist,
+    lo: Array,
+    dth: float,
+    b: _Boxes,
+    cells: NDArray[np.int64],
+    hlo: Array,
+    hess: Array,
+) -> tuple[Array, Array]:
+    """A lower bound of each row over each cell, ``(n, U, K)``, of first order in the cell's size
+    (the module docstring's), and the rows at the nodes without the bound (an estimate)."""
+    p, u = a.pts, a.candidates
+    wv = u[:, None, 0]  # (U, K): w_k = R(heading) (v, l_k omega)
+    wl = p.ahead[None, :] * u[:, None, 1]
+    wnorm = np.hypot(wv, wl)
+    psi = np.arctan2(wl, wv)
+    g0 = floor.grad[b.na[cells], b.nb[cells]]  # (n, K, 2)
+    gnorm = np.hypot(g0[..., 0], g0[..., 1])
+    gangle = np.arctan2(g0[..., 1], g0[..., 0])
+    theta_c = lo[:, 2] + dth / 2
+    phi = theta_c[:, None, None] + psi[None] - gangle[:, None, :]  # (n, U, K)
+    phi = np.abs((phi + np.pi) % (2 * np.pi) - np.pi)
+    gw = gnorm[:, None, :] * wnorm[None]
+    bound = (
+        gw * np.cos(np.minimum(np.pi, phi + dth / 2))
+        - (hess * b.rho[cells])[:, None, :] * wnorm[None]
+        + a.alpha * (hlo - a.level)[:, None, :]
+    )
+    h0 = floor.h[b.na[cells], b.nb[cells]]
+    return bound, gw * np.cos(phi) + a.alpha * (h0 - a.level)[:, None, :]
 
 
 def _second_order(

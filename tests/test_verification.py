@@ -268,3 +268,94 @@ def test_cli_refuses_a_grid_too_large_with_its_size(tmp_path, capsys):
     assert main(["verify", str(tmp_path / "m.json"), "--world", "paper", "--cell", "0.002"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "MB" in err
+
+
+# ---- the bounds themselves -------------------------------------------------------------------
+
+
+def random_model(rng: np.random.Generator) -> casl.SafetyModel:
+    """Mixed-sign weights on two widths: no structure for the bounds to lean on."""
+    centres = rng.uniform(-1.0, 1.0, (60, 2))
+    widths = np.where(np.arange(60) < 45, 0.3, 0.12)
+    return casl.SafetyModel(
+        sigma=0.3,
+        centers=centres,
+        theta=rng.normal(0, 1, 60),
+        bias=0.2,
+        dynamics="unicycle",
+        widths=widths,
+        barrier=BarrierPoints.footprint(casl.Unicycle()),
+    )
+
+
+def _derivatives(model: casl.SafetyModel, p: np.ndarray) -> tuple[np.ndarray, ...]:
+    """h, its Hessian (k, 2, 2) and third derivative (k, 2, 2, 2) at points, in closed form."""
+    z = model.centers[None] - p[:, None]  # (k, c, 2): c_i - p
+    s2 = model.kernel_widths**2
+    w = np.exp(-(z**2).sum(-1) / (2 * s2)) * model.theta  # (k, c)
+    eye = np.eye(2)
+    hess = np.einsum("kc,kci,kcj->kij", w / s2**2, z, z) - np.einsum("kc,ij->kij", w / s2, eye)
+    zzz = np.einsum("kci,kcj,kcl->kcijl", z, z, z)
+    ze = (
+        np.einsum("kci,jl->kcijl", z, eye)
+        + np.einsum("kcj,il->kcijl", z, eye)
+        + np.einsum("kcl,ij->kcijl", z, eye)
+    )
+    third = np.einsum("kc,kcijl->kijl", w / s2**3, zzz) - np.einsum("kc,kcijl->kijl", w / s2**2, ze)
+    return model.h(p), hess, third
+
+
+def test_floor_bounds_hold_over_every_square(rng):
+    from casl.verification import _Floor
+
+    model = random_model(rng)
+    f = 0.025
+    floor = _Floor(model, np.array([-1.2, -1.2]), np.array([1.2, 1.2]), f)
+    a = rng.integers(0, floor.shape[0], 3000)
+    b = rng.integers(0, floor.shape[1], 3000)
+    p = np.column_stack([floor.gx[a], floor.gy[b]]) + rng.uniform(-f / 2, f / 2, (3000, 2))
+    h, hess, third = _derivatives(model, p)
+    assert np.all(floor.hlo[a, b] <= h + 1e-12) and np.all(h <= floor.hhi[a, b] + 1e-12)
+    assert np.all(np.linalg.norm(hess, 2, axis=(1, 2)) <= floor.hess[a, b] + 1e-9)
+    angles = np.linspace(0, np.pi, 181)
+    v = np.stack([np.cos(angles), np.sin(angles)], -1)
+    cubic = np.abs(np.einsum("kijl,ai,aj,al->ka", third, v, v, v)).max(axis=1)
+    assert np.all(cubic <= floor.third[a, b] + 1e-9)
+    # The node values are h's own derivatives.
+    node = np.column_stack([floor.gx[a], floor.gy[b]])
+    h0, hess0, _ = _derivatives(model, node)
+    assert np.allclose(floor.h[a, b], h0)
+    assert np.allclose(floor.grad[a, b], model.grad(node))
+    assert np.allclose(floor.hessian[a, b], hess0.reshape(-1, 4)[:, [0, 1, 3]])
+
+
+@pytest.mark.parametrize("order", ["first", "second"])
+def test_each_rows_bound_holds_at_every_state_of_its_cell(order, rng):
+    from casl import verification as V
+
+    model = random_model(rng)
+    flt = casl.SafetyFilter(model)
+    bp = model.points
+    pts = V._Points(
+        bp.anchors[:, 0].copy(), bp.rims.copy(), bp.learned.copy(), bp.rear_flags.copy()
+    )
+    a = V._Assist(
+        flt.alpha, flt.level, flt.u_min, flt.u_max, pts, V._candidates(flt.u_min, flt.u_max)
+    )
+    side, dth = 0.05, 2 * np.pi / 16
+    floor = V._Floor(model, np.array([-2.0, -2.0]), np.array([2.0, 2.0]), side / 2)
+    n = 300
+    lo = np.column_stack([rng.uniform(-0.8, 0.8, (n, 2)), rng.uniform(-np.pi, np.pi - dth, n)])
+    b = V._boxes(floor, pts, lo, side, dth)
+    hlo, _, hess, third = V._gather(floor, b)
+    cells = np.arange(n)
+    if order == "first":
+        bound, _ = V._first_order(floor, a, lo, dth, b, cells, hlo, hess)
+    else:
+        bound = V._second_order(floor, a, lo, side, dth, b, cells, third)
+    states = lo[:, None] + rng.random((n, 20, 3)) * np.array([side, side, dth])
+    c, d, _, _ = V._rows(model, a, states.reshape(-1, 3))  # every row, used or not
+    value = np.einsum("nkm,um->nuk", c, a.candidates) - d[:, None]  # (n * 20, U, K)
+    worst = value.reshape(n, 20, *value.shape[1:]).min(axis=1)
+    assert np.all(bound <= worst + 1e-9)
+    assert np.mean(bound > worst - 1.0) > 0.2  # and not vacuous
