@@ -73,6 +73,7 @@ STATUSES: tuple[Status, ...] = ("certified", "violated", "unknown", "outside")
 CERTIFIED, VIOLATED, UNKNOWN, OUTSIDE = range(4)
 FOURTH = 16.77  # >= sup_s (s^4 + 6 s^2 + 3) exp(-s^2 / 4) = 16.761...
 FINAL_CHECKS = 8192  # at most this many leaves get the exact test (each costs a kernel row)
+TRIES = 4  # candidates per cell whose bounds are computed (the best by the estimate)
 CHUNK = 2048  # cells evaluated together (bounds the working memory)
 BYTES_PER_CELL = 2000  # measured peak working memory per top-level cell (all points, candidates)
 EVIDENCE_TOLERANCE = (
@@ -294,7 +295,8 @@ class Margins:
         for kind, w in self.worst.items():
             n = len(self.values[kind])
             met = int(np.sum(self.values[kind] >= 0))
-            where = "" if w is None else f", worst {w.margin:+.3f} ({w.run} #{w.sample})"
+            at = "" if w is None or w.sample < 0 else f" #{w.sample}"
+            where = "" if w is None else f", worst {w.margin:+.3f} ({w.run}{at})"
             parts.append(f"{kind} {met}/{n} met{where}")
         return "margins: " + "; ".join(parts)
 
@@ -577,13 +579,56 @@ def _classify(
     front[band] = never
     for part in _chunks(len(band), max(1, CHUNK * 8 // len(u))):
         cells = band[part]
-        g, estimate = _first_order(floor, a, lo[cells], dth, b, cells, hlo[cells], hess[cells])
-        g = np.maximum(g, _second_order(floor, a, lo[cells], side, dth, b, cells, third[cells]))
-        free = exempt[None] | front[cells][:, None, :]
+        free = exempt[None] | front[cells][:, None, :]  # (n, U, K): rows that need no bound
+        # The rows at the nodes and the middle heading: linear in u.
+        g0 = floor.grad[b.na[cells], b.nb[cells]]  # (n, K, 2)
+        theta = lo[cells, 2] + dth / 2
+        cos, sin = np.cos(theta)[:, None], np.sin(theta)[:, None]
+        along = g0[..., 0] * cos + g0[..., 1] * sin
+        sideways = p.ahead * (g0[..., 1] * cos - g0[..., 0] * sin)
+        h0 = floor.h[b.na[cells], b.nb[cells]]
+        estimate = (
+            along[:, None] * u[None, :, :1]
+            + sideways[:, None] * u[None, :, 1:]
+            + a.alpha * (h0 - a.level)[:, None]
+        )
+        guess[cells] = ((estimate >= 0) | free).all(axis=2).any(axis=1)
+        # Bound only the most promising candidates of each cell (by the estimate).
+        top = np.argsort(-np.where(free, np.inf, estimate).min(axis=2), axis=1)[:, :TRIES]
+        chosen = u[top]  # (n, TRIES, 2)
+        free = np.take_along_axis(free, top[..., None], axis=1)
+        g = np.maximum(
+            _first_order(floor, a, lo[cells], dth, b, cells, chosen, hlo[cells], hess[cells]),
+            _second_order(floor, a, lo[cells], side, dth, b, cells, chosen, third[cells]),
+        )
         ok = ((g >= 0) | free).all(axis=2).any(axis=1)
         status[cells[ok]] = CERTIFIED
-        guess[cells] = ((estimate >= 0) | free).all(axis=2).any(axis=1)
     return status, guess
+
+
+def _turning(
+    floor: _Floor,
+    a: _Assist,
+    lo: Array,
+    dth: float,
+    b: _Boxes,
+    cells: NDArray[np.int64],
+    u: Array,
+) -> tuple[Array, Array, Array]:
+    """For inputs ``u (n, m, 2)`` of each cell: ``|grad h(p0)| |w_k|``, the angle between them at
+    the cell's middle heading (in [0, pi]) and ``|w_k|``, each ``(n, m, K)``."""
+    p = a.pts
+    wv = u[..., :1]  # w_k = R(heading) (v, l_k omega)
+    wl = p.ahead[None, None, :] * u[..., 1:]
+    wnorm = np.hypot(wv, wl)
+    psi = np.arctan2(wl, wv)
+    g0 = floor.grad[b.na[cells], b.nb[cells]]  # (n, K, 2)
+    gnorm = np.hypot(g0[..., 0], g0[..., 1])
+    gangle = np.arctan2(g0[..., 1], g0[..., 0])
+    theta_c = lo[:, 2] + dth / 2
+    phi = theta_c[:, None, None] + psi - gangle[:, None, :]
+    phi = np.abs((phi + np.pi) % (2 * np.pi) - np.pi)
+    return gnorm[:, None, :] * wnorm, phi, wnorm
 
 
 def _first_order(
@@ -593,30 +638,18 @@ def _first_order(
     dth: float,
     b: _Boxes,
     cells: NDArray[np.int64],
+    u: Array,
     hlo: Array,
     hess: Array,
-) -> tuple[Array, Array]:
-    """A lower bound of each row over each cell, ``(n, U, K)``, of first order in the cell's size
-    (the module docstring's), and the rows at the nodes without the bound (an estimate)."""
-    p, u = a.pts, a.candidates
-    wv = u[:, None, 0]  # (U, K): w_k = R(heading) (v, l_k omega)
-    wl = p.ahead[None, :] * u[:, None, 1]
-    wnorm = np.hypot(wv, wl)
-    psi = np.arctan2(wl, wv)
-    g0 = floor.grad[b.na[cells], b.nb[cells]]  # (n, K, 2)
-    gnorm = np.hypot(g0[..., 0], g0[..., 1])
-    gangle = np.arctan2(g0[..., 1], g0[..., 0])
-    theta_c = lo[:, 2] + dth / 2
-    phi = theta_c[:, None, None] + psi[None] - gangle[:, None, :]  # (n, U, K)
-    phi = np.abs((phi + np.pi) % (2 * np.pi) - np.pi)
-    gw = gnorm[:, None, :] * wnorm[None]
-    bound = (
+) -> Array:
+    """A lower bound of each row over each cell for inputs ``u (n, m, 2)``, ``(n, m, K)``, of
+    first order in the cell's size (the module docstring's)."""
+    gw, phi, wnorm = _turning(floor, a, lo, dth, b, cells, u)
+    return np.asarray(
         gw * np.cos(np.minimum(np.pi, phi + dth / 2))
-        - (hess * b.rho[cells])[:, None, :] * wnorm[None]
+        - (hess * b.rho[cells])[:, None, :] * wnorm
         + a.alpha * (hlo - a.level)[:, None, :]
     )
-    h0 = floor.h[b.na[cells], b.nb[cells]]
-    return bound, gw * np.cos(phi) + a.alpha * (h0 - a.level)[:, None, :]
 
 
 def _second_order(
@@ -627,14 +660,16 @@ def _second_order(
     dth: float,
     b: _Boxes,
     cells: NDArray[np.int64],
+    u: Array,
     third: Array,
 ) -> Array:
-    """A lower bound of each row over each cell, ``(n, U, K)``, of second order in the cell's
+    """A lower bound of each row over each cell for inputs ``u (n, m, 2)``, ``(n, m, K)``, of
+    second order in the cell's
     size: ``Q``, the rows with ``h`` replaced by its quadratic Taylor polynomial at the node
     ``p0``, expanded at the cell's centre (exact value and gradient, minimised over the box),
     less half a bound of ``Q``'s second derivative along the cell and the Taylor remainders
     ``T rho^2 |w| / 2 + alpha T rho^3 / 6`` (``T >= ||D^3 h||`` over the points' box)."""
-    p, u = a.pts, a.candidates
+    p = a.pts
     na, nb = b.na[cells], b.nb[cells]
     g0 = floor.grad[na, nb]  # (n, K, 2)
     hxx, hxy, hyy = np.moveaxis(floor.hessian[na, nb], -1, 0)  # (n, K) each
@@ -647,8 +682,8 @@ def _second_order(
     hd = np.stack([hxx * d[..., 0] + hxy * d[..., 1], hxy * d[..., 0] + hyy * d[..., 1]], -1)
     gc = g0 + hd  # grad Q at the centre
     qc = floor.h[na, nb] + np.einsum("nki,nki->nk", g0 + hd / 2, d)  # Q's h at the centre
-    v = u[None, :, None, 0, None]  # (1, U, 1, 1)
-    turn = ahead[:, None] * u[None, :, None, 1, None]  # (1, U, K, 1): l_k omega
+    v = u[:, :, None, :1]  # (n, m, 1, 1)
+    turn = p.ahead[None, None, :, None] * u[:, :, None, 1:]  # (n, m, K, 1): l_k omega
     w = v * heading[:, None, None] + turn * left[:, None, None]  # (n, U, K, 2)
     w_turned = v * left[:, None, None] - turn * heading[:, None, None]  # dw / dheading
     hw = np.stack(
@@ -674,7 +709,7 @@ def _second_order(
     rho = b.rho[cells][:, None]
     ell = p.ahead[None, None, :]
     q = side / math.sqrt(2) + ell * half  # |d p| along the cell
-    wn = np.hypot(u[:, None, 0], ell[0] * u[:, None, 1])[None]  # (1, U, K)
+    wn = np.hypot(u[..., :1], ell * u[..., 1:])  # (n, m, K)
     curvature = (
         hn * ell * half**2 * wn
         + 2 * hn * q * wn * half

@@ -349,10 +349,11 @@ def test_each_rows_bound_holds_at_every_state_of_its_cell(order, rng):
     b = V._boxes(floor, pts, lo, side, dth)
     hlo, _, hess, third = V._gather(floor, b)
     cells = np.arange(n)
+    u = np.broadcast_to(a.candidates, (n, *a.candidates.shape))
     if order == "first":
-        bound, _ = V._first_order(floor, a, lo, dth, b, cells, hlo, hess)
+        bound = V._first_order(floor, a, lo, dth, b, cells, u, hlo, hess)
     else:
-        bound = V._second_order(floor, a, lo, side, dth, b, cells, third)
+        bound = V._second_order(floor, a, lo, side, dth, b, cells, u, third)
     states = lo[:, None] + rng.random((n, 20, 3)) * np.array([side, side, dth])
     c, d, _, _ = V._rows(model, a, states.reshape(-1, 3))  # every row, used or not
     value = np.einsum("nkm,um->nuk", c, a.candidates) - d[:, None]  # (n * 20, U, K)
