@@ -13,7 +13,8 @@ margins are read (:func:`casl.margins`).
 
 Targets (issue 12): <= 2 s per bundled world at the default cell size; certified share of
 ``{h >= level}`` >= 95 % on paper and doorway (cluttered reported); false-safe area reported for
-all worlds before and after, 0 wherever runs show the obstacle.
+all worlds before and after, 0 wherever runs show the obstacle (the column *near contacts*: the
+false-safe area within 0.5 m of a failed run's recorded contact).
 """
 
 from __future__ import annotations
@@ -24,8 +25,23 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 import casl
-from casl.verification import VerifyConfig
+from casl.verification import Verification, VerifyConfig
+
+NEAR = 0.5  # [m] "where runs show the obstacle": within this of a failed run's contact
+
+
+def near_contacts(v: Verification, model: casl.SafetyModel) -> float:
+    """False-safe area [m^2] within ``NEAR`` of some failed run's recorded contact."""
+    contacts = [f["contact"] for f in model.info.get("evidence", {}).get("failures", [])]
+    if not contacts or not v.floor_mask.any():
+        return 0.0
+    i, j = np.nonzero(v.floor_mask)
+    centres = np.column_stack([i, j]) * v.step + np.array(v.origin) + v.step / 2
+    d = np.linalg.norm(centres[:, None] - np.array(contacts)[None], axis=2).min(axis=1)
+    return float(np.sum(d <= NEAR) * v.step**2)
 
 
 def one(
@@ -48,6 +64,7 @@ def one(
         "unknown_share": s["unknown_share"],
         "cells": s["cells"],
         "false_safe_area_m2": s["false_safe_area_m2"],
+        "false_safe_near_contacts_m2": near_contacts(v, model),
         "false_safe_regions": s["false_safe_regions"][:5],
         "margins": s["margins"],
     }
@@ -69,7 +86,8 @@ def main() -> None:
     rows = []
     print(
         f"{'world':10} {'barrier':10} {'verify s':>8} {'certified':>9} {'violated':>8} "
-        f"{'unknown':>8} {'false-safe m2':>13}  worst margins (safe / condition / contact)"
+        f"{'unknown':>8} {'false-safe m2':>13} {'near contacts':>13}  "
+        "worst margins (safe / condition / contact)"
     )
     for name in args.worlds:
         world = casl.World.load(name)
@@ -85,7 +103,8 @@ def main() -> None:
             print(
                 f"{r['world']:10} {barrier:10} {r['verify_s']:8.1f} "
                 f"{100 * r['certified_share']:8.1f}% {100 * r['violated_share']:7.1f}% "
-                f"{100 * r['unknown_share']:7.1f}% {r['false_safe_area_m2']:13.3f}  {worst}",
+                f"{100 * r['unknown_share']:7.1f}% {r['false_safe_area_m2']:13.3f} "
+                f"{r['false_safe_near_contacts_m2']:13.3f}  {worst}",
                 flush=True,
             )
     if args.json:

@@ -22,7 +22,11 @@ each cell a status:
 
       g_k >= |grad h(p0)| |w_k| min_theta cos(angle) - M_k rho |w_k| + alpha (min_P h - level),
 
-  ``M_k >= sup_P ||Hess h||`` and ``min_P h`` from a floor grid (below). Rows of learned points
+  ``M_k >= sup_P ||Hess h||`` and ``min_P h`` from a floor grid (below); or, of second order in
+  the cell's size, the row with ``h`` replaced by its quadratic Taylor polynomial at ``p0``,
+  expanded at the cell's centre, less its curvature along the cell and the Taylor remainders
+  (:func:`_second_order`); the larger of the two. Only the four candidates best at the nodes
+  are bounded (the choice is a guess; the proof is not). Rows of learned points
   need no bound for ``u = 0`` or, on the footprint's rim, for ``v >= 0``: on ``S`` their
   ``h >= level``, and the filter keeps such a row only where ``grad h . heading > 0``. So a cell
   whose rim carried ahead has ``min h >= level`` is certified by ``u = 0`` (the chair can stop);
@@ -38,8 +42,9 @@ node's square ``||D^3 h|| <= ||D^3 h(node)||_F + Q f / sqrt 2`` with ``Q`` a bou
 derivative, ``||D^4 phi_i|| <= (s^4 + 6 s^2 + 3) exp(-s^2 / 2) / sigma_i^4 <= 16.77 exp(-s^2 / 4) /
 sigma_i^4`` (``s = r / sigma_i``, ``r`` the least distance from the square to ``c_i``), summed
 with ``|theta_i|`` (separable again); then ``||Hess h|| <= ||Hess h(node)|| + ||D^3 h|| f /
-sqrt 2``, and ``h`` is bounded from its value, gradient and that Hessian bound. A cell's box ``P_k`` covers a few
-squares; their extremes bound ``h`` and the Hessian over it (sound: the squares cover ``P_k``).
+sqrt 2``, and ``h`` is bounded from its value, gradient and that Hessian bound. A cell's box
+``P_k`` covers a few squares; their extremes bound ``h``, the Hessian and the third derivative
+over it (sound: the squares cover ``P_k``).
 
 **False-safe**: a cell is flagged when some state of it might have ``h >= level`` at every learned
 point (it is not ``outside``) while the footprint (the disc of the chair's ``radius``) overlaps an
