@@ -15,7 +15,6 @@ import viser
 
 from app.drive import DriveInput
 from app.panels.drive import HOTKEYS
-from app.panels.layers import VERIFY_EMPTY
 from app.panels.login import DEFAULT_WORLD, RESUME_KEY, LoginPanel
 from app.panels.main import MainScreen
 from app.profiles import ProfileHub
@@ -23,7 +22,6 @@ from app.runs import StoredVerdict, hand_over
 from app.scene import HALO_IDLE, SceneView
 from app.tabstate import DT, EndedRun, Mode, TabState
 from app.ticks import TRAIL_EVERY, show_tick
-from app.verifying import VerifyDrawing
 from casl.errors import CaslError
 from casl.filter import SafetyFilter
 from casl.storage import ProfileStore, Store
@@ -246,33 +244,7 @@ class Session:
                 note = f"unavailable: {exc}"
         self.state.set_filter(new_filter, note)
         self.screen.drive.show_assist(None)
-        self._verify(product)
-
-    def _verify(self, product: Any) -> None:
-        """Verify the model shown in the background; draw it when it is still the one shown."""
-        assert self.screen is not None
-        layers = self.screen.layers
-        world = self.world
-        if product is None or world is None:
-            self.scene.draw_verify(None)
-            layers.show_verify(VERIFY_EMPTY)
-            return
-        layers.show_verify("**Verify:** checking this model...")
-
-        def done(drawing: VerifyDrawing | None, error: str | None) -> None:
-            if self.state.is_(Mode.CLOSED) or self.hub is None or self.world is None:
-                return
-            if self.hub.view(self.world.name).product is not product:
-                return  # a newer model is shown; its own verification follows
-            if drawing is None:  # keep the last good layer
-                layers.show_verify(f"**Verify:** could not verify this model: {error}")
-                return
-            self.scene.draw_verify(drawing)
-            layers.show_verify(
-                f"**Verify** ({drawing.seconds:.0f} s): " + drawing.summary.replace("\n", "; ")
-            )
-
-        self.app.verifier.submit(self.id, product.model, world, done)
+        self.screen.layers.verify(self.app.verifier, product)
 
     # -- the 50 Hz tick -------------------------------------------------------------------
 

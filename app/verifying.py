@@ -1,7 +1,7 @@
 """Verifying each new model in the background, for the *Verify* layer.
 
 After every refit (or a stored model drawn on opening a world) the tab asks :class:`VerifyService`
-for :func:`casl.verify` of the model on its world with the defaults (``casl.SafetyFilter(model)``,
+for :func:`casl.verify` of the model on its world with the defaults (the app's assist,
 ``casl.VerifyConfig()``). One worker thread runs the newest request of each key in a separate
 process (as :mod:`app.fitting` runs the fit), so neither the 50 Hz driving loop nor viser's
 callbacks wait; a request made while one is running replaces any still waiting. What comes back

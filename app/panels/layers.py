@@ -7,8 +7,11 @@ import functools
 from typing import TYPE_CHECKING, Any
 
 from app.scene import LAYER_LABELS, LAYERS
+from app.tabstate import Mode
+from app.verifying import VerifyDrawing, VerifyService
 
 if TYPE_CHECKING:
+    from app.fitting import FitProduct
     from app.panels.tab import Tab
 
 
@@ -68,9 +71,30 @@ class LayersPanel:
         for layer, box in self.gui_layers.items():
             self.session.on_user(box, functools.partial(self._switched, layer))
 
-    def show_verify(self, text: str) -> None:
-        """The *Verify* layer's summary in words."""
-        self.gui_verify.content = text
+    def verify(self, service: VerifyService, product: FitProduct | None) -> None:
+        """Verify the model now shown in the background and draw the *Verify* layer when done,
+        if the tab still shows it (a newer model's verification follows it)."""
+        tab = self.session
+        scene, hub, world = tab.scene, tab.hub, tab.world
+        if product is None or world is None or hub is None:
+            scene.draw_verify(None)
+            self.gui_verify.content = VERIFY_EMPTY
+            return
+        self.gui_verify.content = "**Verify:** checking this model..."
+
+        def done(drawing: VerifyDrawing | None, error: str | None) -> None:
+            if tab.state.is_(Mode.CLOSED) or tab.world is not world:
+                return
+            if hub.view(world.name).product is not product:
+                return
+            if drawing is None:  # keep the last good layer
+                self.gui_verify.content = f"**Verify:** could not verify this model: {error}"
+                return
+            scene.draw_verify(drawing)
+            summary = drawing.summary.replace("\n", "; ")
+            self.gui_verify.content = f"**Verify** ({drawing.seconds:.0f} s): {summary}"
+
+        service.submit(id(self), product.model, world, done)
 
     def _switched(self, layer: str, visible: object) -> None:
         self.session.scene.set_layer(layer, bool(visible))
