@@ -240,17 +240,54 @@ class Verification:
         out[self.floor_mask] = 3
         return out
 
+    def merged(self) -> tuple[Array, Array, NDArray[np.int8], NDArray[np.bool_], Array]:
+        """The cells with siblings of one status and flag merged back into their parent, level
+        by level, and a top cell's headings into one cell when all agree (violated cells, which
+        carry a witness, stay as they are): ``(lo, hi, status, false_safe, witness)``."""
+        cfg = self.config
+        top = np.array([cfg.cell, cfg.cell, 2 * np.pi / cfg.headings])
+        size = self.hi - self.lo
+        level = np.round(np.log2(top[0] / size[:, 0])).astype(np.int64)
+        origin = np.array([self.origin[0], self.origin[1], -np.pi])
+        lo, st, fs, wit = self.lo, self.status, self.false_safe, self.witness
+        for lev in range(int(level.max(initial=0)), 0, -1):
+            step = top / 2.0**lev
+            at = np.flatnonzero((level == lev) & (st != VIOLATED))
+            idx = np.floor((lo[at] - origin) / step + 0.5).astype(np.int64)
+            parent = idx // 2
+            key = np.column_stack([parent, st[at], fs[at]])
+            _, group, count = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+            full = count[group.reshape(-1)] == 8
+            first = np.zeros(len(at), bool)
+            _, firsts = np.unique(group.reshape(-1), return_index=True)
+            first[firsts] = True
+            keep = np.ones(len(lo), bool)
+            keep[at[full & ~first]] = False
+            lo = lo.copy()
+            lo[at[full & first]] = origin + parent[full & first] * 2 * step
+            level = level.copy()
+            level[at[full & first]] = lev - 1
+            lo, st, fs, wit, level = lo[keep], st[keep], fs[keep], wit[keep], level[keep]
+        hi = lo + top / 2.0 ** level[:, None]
+        # A top cell whose every heading agrees: one cell over all headings.
+        at = np.flatnonzero((level == 0) & (st != VIOLATED))
+        idx = np.floor((lo[at, :2] - origin[:2]) / top[:2] + 0.5).astype(np.int64)
+        key = np.column_stack([idx, st[at], fs[at]])
+        _, group, count = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+        full = count[group.reshape(-1)] == cfg.headings
+        first = np.zeros(len(at), bool)
+        _, firsts = np.unique(group.reshape(-1), return_index=True)
+        first[firsts] = True
+        keep = np.ones(len(lo), bool)
+        keep[at[full & ~first]] = False
+        lo, hi = lo.copy(), hi.copy()
+        lo[at[full & first], 2], hi[at[full & first], 2] = -np.pi, np.pi
+        return lo[keep], hi[keep], st[keep], fs[keep], wit[keep]
+
     def to_json_dict(self) -> dict[str, Any]:
-        """The ``casl.verification/v1`` document: the summary and every cell."""
+        """The ``casl.verification/v1`` document: the summary and the cells (:meth:`merged`)."""
         cells = []
-        for lo, hi, st, fs, w in zip(
-            self.lo.tolist(),
-            self.hi.tolist(),
-            self.status.tolist(),
-            self.false_safe.tolist(),
-            self.witness.tolist(),
-            strict=True,
-        ):
+        for lo, hi, st, fs, w in zip(*(a.tolist() for a in self.merged()), strict=True):
             cell: dict[str, Any] = {"lo": lo, "hi": hi, "status": STATUSES[st], "false_safe": fs}
             if st == VIOLATED:
                 cell["witness"] = w

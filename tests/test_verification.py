@@ -173,13 +173,35 @@ def test_json_document_has_cells_and_summary(half):
     _, _, v = half
     doc = json.loads(json.dumps(v.to_json_dict()))
     assert doc["format"] == "casl.verification/v1"
-    assert len(doc["cells"]) == len(v.lo)
+    assert 0 < len(doc["cells"]) < len(v.lo)  # siblings that agree are merged
     cell = doc["cells"][0]
     assert set(cell) >= {"lo", "hi", "status", "false_safe"}
     assert doc["summary"]["certified_share"] == pytest.approx(v.share())
     assert doc["summary"]["false_safe_area_m2"] == pytest.approx(v.false_safe_area)
     violated = [c for c in doc["cells"] if c["status"] == "violated"]
     assert violated and all(len(c["witness"]) == 3 for c in violated)
+
+
+def test_merged_cells_say_what_their_leaves_say(half, rng):
+    _, world, v = half
+    lo, hi, status, false_safe, _ = v.merged()
+    vol = np.prod(hi - lo, axis=1)
+    for code in range(4):
+        assert np.isclose(vol[status == code].sum(), v.volume[v.status == code].sum())
+    xmin, xmax, ymin, ymax = world.bounds
+    states = np.column_stack(
+        [
+            rng.uniform(xmin, xmax, 300),
+            rng.uniform(ymin, ymax, 300),
+            rng.uniform(-np.pi, np.pi, 300),
+        ]
+    )
+    leaf = _leaf_of(v, states)
+    inside = np.all((lo[None] <= states[:, None]) & (states[:, None] < hi[None]), axis=2)
+    assert np.all(inside.sum(axis=1) == 1)
+    cell = inside.argmax(axis=1)
+    assert np.array_equal(status[cell], v.status[leaf])
+    assert np.array_equal(false_safe[cell], v.false_safe[leaf])
 
 
 # ---- margins ---------------------------------------------------------------------------------
