@@ -343,11 +343,30 @@ class Margins:
         return "margins: " + "; ".join(parts)
 
 
-def margins(model: SafetyModel, dataset: Any) -> Margins:
+def margins(model: SafetyModel, dataset: Any = None) -> Margins:
     """The training data's margins under ``model`` (:class:`Margins`): ``dataset`` is the
     :class:`casl.Dataset` it was fitted on. ``alpha`` and ``gamma_dyn`` of the fit come from the
-    model file's ``fit.config`` (the paper's defaults if absent)."""
+    model file's ``fit.config`` (the paper's defaults if absent). Without ``dataset``, the
+    contacts the model file's ``evidence`` records, alone."""
     from casl.learner.rows import Barrier, collect, contacts
+
+    if dataset is None:
+        failures = [
+            f
+            for f in (model.info.get("evidence") or {}).get("failures", [])
+            if len(f.get("contact") or []) == 2
+        ]
+        points = np.array([f["contact"] for f in failures], float).reshape(-1, 2)
+        margin = -model.h(points) if len(points) else np.zeros(0)
+        i = int(np.argmin(margin)) if len(margin) else -1
+        worst_contact = (
+            None
+            if i < 0
+            else Worst(
+                "contact", float(margin[i]), str(failures[i].get("id")), -1, tuple(points[i])
+            )
+        )
+        return Margins({"contact": margin}, {"contact": worst_contact})
 
     fit_cfg = (model.info.get("fit") or {}).get("config") or {}
     alpha = float(fit_cfg.get("alpha", 1.0))
@@ -882,7 +901,8 @@ def verify(
     filter_config: FilterConfig | None = None,
 ) -> Verification:
     """Verify the assist ``casl.SafetyFilter(model)`` (or with ``filter_config``) on ``world``'s
-    floor (module docstring). ``dataset``: the training data, to report its margins too."""
+    floor (module docstring). ``dataset``: the training data, to report all its margins
+    (without it, those of the contacts the model file records)."""
     t_start = time.perf_counter()
     cfg = config or VerifyConfig()
     dyn = _check(model, world)
@@ -993,7 +1013,7 @@ def verify(
         seconds=time.perf_counter() - t_start,
         floor_mask=fs_mask,
         origin=(float(xmin), float(ymin)),
-        margins=None if dataset is None else margins(model, dataset),
+        margins=margins(model, dataset),
     )
 
 

@@ -382,3 +382,13 @@ def test_each_rows_bound_holds_at_every_state_of_its_cell(order, rng):
     worst = value.reshape(n, 20, *value.shape[1:]).min(axis=1)
     assert np.all(bound <= worst + 1e-9)
     assert np.mean(bound > worst - 1.0) > 0.2  # and not vacuous
+
+
+def test_without_the_dataset_the_recorded_contacts_margins_are_reported(paper_fit):
+    model = paper_fit.model
+    m = casl.margins(model)
+    contacts = [f["contact"] for f in model.info["evidence"]["failures"]]
+    assert set(m.values) == {"contact"}
+    assert np.allclose(m.values["contact"], -model.h(np.array(contacts)))
+    assert m.worst["contact"] is not None
+    assert m.worst["contact"].margin == pytest.approx(m.values["contact"].min())
