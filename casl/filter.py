@@ -267,9 +267,10 @@ class SafetyFilter:
         (what :func:`casl.verify` certifies over whole cells)."""
         c, d, _ = self._constraints(x)
         zero = np.minimum(np.maximum(0.0, self.u_min), self.u_max)
-        return _solve_rows(c, d, self.u_min, self.u_max, zero, self._inverse_weights, self._sqrt_w)[
-            3
-        ]
+        *_, ok = _solve_rows(
+            c, d, self.u_min, self.u_max, zero, self._inverse_weights, self._sqrt_w
+        )
+        return ok
 
 
 class _HeadingSectors:
