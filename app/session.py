@@ -248,6 +248,7 @@ class Session:
                 note = f"unavailable: {exc}"
         self.state.set_filter(new_filter, note)
         self.screen.drive.show_assist(None)
+        self.screen.layers.verify(self.app.verifier, product)
 
     # -- the 50 Hz tick -------------------------------------------------------------------
 

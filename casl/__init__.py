@@ -50,6 +50,7 @@ from casl.sim import Simulator, StepResult, WheelchairConfig
 from casl.storage import ProfileInfo, ProfileStore, Store, StoredModel, StoredRun, default_db_path
 from casl.suggest import Region, Suggestion, suggest
 from casl.uncertainty import Uncertainty, uncertainty, uncertainty_of
+from casl.verification import Margins, Verification, VerifyConfig, margins, verify
 from casl.world import Pose, World, list_worlds
 
 __version__ = "0.1.0"
@@ -71,6 +72,7 @@ __all__ = [
     "InvalidModel",
     "InvalidProfileName",
     "InvalidWorld",
+    "Margins",
     "NoSuggestion",
     "PaperScenario",
     "PinRequired",
@@ -98,6 +100,8 @@ __all__ = [
     "Suggestion",
     "Uncertainty",
     "Unicycle",
+    "Verification",
+    "VerifyConfig",
     "WheelchairConfig",
     "World",
     "WorldMismatch",
@@ -112,6 +116,7 @@ __all__ = [
     "load_dataset",
     "load_model",
     "make_dynamics",
+    "margins",
     "paper_dataset",
     "ranking_rewards",
     "rewards_from_ratings",
@@ -120,4 +125,5 @@ __all__ = [
     "suggest",
     "uncertainty",
     "uncertainty_of",
+    "verify",
 ]

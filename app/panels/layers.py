@@ -7,8 +7,11 @@ import functools
 from typing import TYPE_CHECKING, Any
 
 from app.scene import LAYER_LABELS, LAYERS
+from app.tabstate import Mode
+from app.verifying import VerifyDrawing, VerifyService
 
 if TYPE_CHECKING:
+    from app.fitting import FitProduct
     from app.panels.tab import Tab
 
 
@@ -39,6 +42,16 @@ LEGEND = (
 )
 
 
+VERIFY_LEGEND = (
+    '<div style="font-size:0.78em;line-height:1.6">Verify: '
+    f"{_swatch('background:#cd1919;')}violated"
+    f"{_swatch('background:#f0aa1e;')}unknown"
+    f"{_swatch('background:#be00be;')}false-safe (h says safe, the chair would touch)"
+    "</div>"
+)
+VERIFY_EMPTY = "**Verify:** no model yet"
+
+
 class LayersPanel:
     def __init__(self, session: Tab):
         self.session = session
@@ -50,6 +63,8 @@ class LayersPanel:
                 for layer in LAYERS
             }
             self.gui_legend = gui.add_html(LEGEND)
+            self.gui_verify_legend = gui.add_html(VERIFY_LEGEND)
+            self.gui_verify = gui.add_markdown(VERIFY_EMPTY)
 
     def handles(self) -> list[Any]:
         return [self.folder]
@@ -57,6 +72,31 @@ class LayersPanel:
     def wire(self) -> None:
         for layer, box in self.gui_layers.items():
             self.session.on_user(box, functools.partial(self._switched, layer))
+
+    def verify(self, service: VerifyService, product: FitProduct | None) -> None:
+        """Verify the model now shown in the background and draw the *Verify* layer when done,
+        if the tab still shows it (a newer model's verification follows it)."""
+        tab = self.session
+        scene, hub, world = tab.scene, tab.hub, tab.world
+        if product is None or world is None or hub is None:
+            scene.draw_verify(None)
+            self.gui_verify.content = VERIFY_EMPTY
+            return
+        self.gui_verify.content = "**Verify:** checking this model..."
+
+        def done(drawing: VerifyDrawing | None, error: str | None) -> None:
+            if tab.state.is_(Mode.CLOSED) or tab.world is not world:
+                return
+            if hub.view(world.name).product is not product:
+                return
+            if drawing is None:  # keep the last good layer
+                self.gui_verify.content = f"**Verify:** could not verify this model: {error}"
+                return
+            scene.draw_verify(drawing)
+            summary = drawing.summary.replace("\n", "; ")
+            self.gui_verify.content = f"**Verify** ({drawing.seconds:.0f} s): {summary}"
+
+        service.submit(id(self), product.model, world, done)
 
     def _switched(self, layer: str, visible: object) -> None:
         self.session.scene.set_layer(layer, bool(visible))

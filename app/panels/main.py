@@ -31,11 +31,12 @@ class MainScreen:
         self.rank = RankPanel(tab)
         self.replay = ReplayPanel(tab)
         self.suggest = SuggestPanel(tab)
+        self.layers = LayersPanel(tab)
         self.panels: list[Any] = [
             self.drive,
             self.suggest,
             self.rank,
-            LayersPanel(tab),
+            self.layers,
             self.replay,
             FilesPanel(tab),
         ]
