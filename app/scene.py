@@ -45,7 +45,9 @@ _LAYER_NODES = {
     "uncertainty": ("/safety/uncertainty",),
     "verify": ("/safety/verify",),
 }
-HIDDEN_AT_FIRST = ("uncertainty",)  # it would hide the heat map under it
+# Uncertainty would hide the heat map under it; a verification takes 20-60 s of a core, so it
+# runs only while its layer is on (app.panels.layers).
+HIDDEN_AT_FIRST = ("uncertainty", "verify")
 
 OBSTACLE_HEIGHT = 0.45
 # failed runs are drawn above their blamed / exonerated dots, so the black line shows through them

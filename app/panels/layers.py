@@ -50,6 +50,7 @@ VERIFY_LEGEND = (
     "</div>"
 )
 VERIFY_EMPTY = "**Verify:** no model yet"
+VERIFY_OFF = "**Verify:** turn the layer on to check the model shown (it takes a while)"
 
 
 class LayersPanel:
@@ -65,6 +66,9 @@ class LayersPanel:
             self.gui_legend = gui.add_html(LEGEND)
             self.gui_verify_legend = gui.add_html(VERIFY_LEGEND)
             self.gui_verify = gui.add_markdown(VERIFY_EMPTY)
+        self._service: VerifyService | None = None
+        self._product: FitProduct | None = None
+        self._verified: FitProduct | None = None  # the model the layer shows
 
     def handles(self) -> list[Any]:
         return [self.folder]
@@ -74,13 +78,19 @@ class LayersPanel:
             self.session.on_user(box, functools.partial(self._switched, layer))
 
     def verify(self, service: VerifyService, product: FitProduct | None) -> None:
-        """Verify the model now shown in the background and draw the *Verify* layer when done,
-        if the tab still shows it (a newer model's verification follows it)."""
+        """The model now shown: while the *Verify* layer is on, verify it in the background and
+        draw the layer when done, if the tab still shows it (a newer model's verification follows
+        it). While the layer is off nothing runs: turning it on verifies the model shown then."""
+        self._service, self._product = service, product
         tab = self.session
         scene, hub, world = tab.scene, tab.hub, tab.world
         if product is None or world is None or hub is None:
-            scene.draw_verify(None)
-            self.gui_verify.content = VERIFY_EMPTY
+            self._clear(VERIFY_EMPTY)
+            return
+        if self._verified is product:
+            return
+        if not scene.visible["verify"]:
+            self._clear(VERIFY_OFF)
             return
         self.gui_verify.content = "**Verify:** checking this model..."
 
@@ -92,11 +102,19 @@ class LayersPanel:
             if drawing is None:  # keep the last good layer
                 self.gui_verify.content = f"**Verify:** could not verify this model: {error}"
                 return
+            self._verified = product
             scene.draw_verify(drawing)
             summary = drawing.summary.replace("\n", "; ")
             self.gui_verify.content = f"**Verify** ({drawing.seconds:.0f} s): {summary}"
 
         service.submit(id(self), product.model, world, done)
 
+    def _clear(self, message: str) -> None:
+        self.session.scene.draw_verify(None)
+        self._verified = None
+        self.gui_verify.content = message
+
     def _switched(self, layer: str, visible: object) -> None:
         self.session.scene.set_layer(layer, bool(visible))
+        if layer == "verify" and visible and self._service is not None:
+            self.verify(self._service, self._product)
