@@ -166,6 +166,7 @@ class SafetyFilter:
         self._sectors = _HeadingSectors(model.points) if isinstance(dynamics, Unicycle) else None
         self._unicycle = isinstance(dynamics, Unicycle)
         self._bias = float(model.bias)
+        self._alpha_level = self.alpha * self.level
         reach = float(np.max(np.hypot(*self._anchors.T) + np.hypot(*self._rims.T)))
         self._near = _Neighbourhoods(model, reach=reach)
 
@@ -224,43 +225,54 @@ class SafetyFilter:
             raise InvalidConfig(f"empty input box: u_min {lo.tolist()} exceeds u_max {hi.tolist()}")
         return lo, hi
 
-    def _h_and_grad(self, points: Array, x: float, y: float) -> tuple[Array, Array]:
-        """``h (K,)`` and ``grad h (K, 2)`` at floor points ``(K, 2)`` near ``(x, y)``, in a few
-        array operations over the centres near there (:class:`_Neighbourhoods`).
+    def _sums(self, lifted: Array, x: float, y: float) -> Array:
+        """``(sum w, sum w / sigma^2, sum w c / sigma^2)`` ``(4, K)`` at the floor points whose
+        ``(p, 1, |p|^2)`` are the columns of ``lifted``, near ``(x, y)``, in two matrix products
+        over the centres near there (:class:`_Neighbourhoods`).
 
         With ``k_i = -1 / (2 sigma_i^2)``: ``w_ik = theta_i exp(k_i |c_i - p_k|^2)`` and ``k_i
-        |c_i - p|^2 = -2 k_i c_i . p + k_i |c_i|^2 + k_i |p|^2``, so one matrix product of the
-        centres' ``(-2 k_i c_i, k_i |c_i|^2, k_i)`` with the points' ``(p, 1, |p|^2)`` gives every
-        exponent; a second gives ``sum w``, ``sum w / sigma^2`` and ``sum w c / sigma^2``, from
-        which ``grad h = sum w (c - p) / sigma^2``.
+        |c_i - p|^2 = -2 k_i c_i . p + k_i |c_i|^2 + k_i |p|^2``, so the product of the centres'
+        ``(-2 k_i c_i, k_i |c_i|^2, k_i)`` with ``lifted`` gives every exponent. Then ``h = sum w
+        + bias`` and ``grad h = sum w (c - p) / sigma^2``.
         """
         exponents, moments = self._near.around(x, y)
+        arg = exponents @ lifted  # (c, K)
+        np.exp(arg, out=arg)
+        return moments @ arg
+
+    def _h_and_grad(self, points: Array, x: float, y: float) -> tuple[Array, Array]:
+        """``h (K,)`` and ``grad h (K, 2)`` at floor points ``(K, 2)`` near ``(x, y)``."""
         lifted = np.empty((4, len(points)))
         lifted[:2] = points.T
         lifted[2] = 1.0
         lifted[3] = (points * points).sum(axis=1)
-        arg = exponents @ lifted  # (c, K)
-        np.exp(arg, out=arg)
-        s = moments @ arg  # (4, K): sum w, sum w / sigma^2, sum w c / sigma^2
+        s = self._sums(lifted, x, y)
         return s[0] + self._bias, s[2:].T - s[1][:, None] * points
 
     def _constraints(self, x: ArrayLike) -> tuple[Array, Array, Array]:
         """``(C (K, m), d (K,), h (K,))`` of the half-planes ``C u >= d`` at state ``x``."""
         if self._sectors is not None:  # in closed form: a = 0, B_k = [[c, -l_k s], [s, l_k c]]
-            px, py, th = np.asarray(x, dtype=float).reshape(3).tolist()
+            if type(x) is np.ndarray and x.shape == (3,):
+                px, py, th = x.tolist()
+            else:
+                px, py, th = np.asarray(x, dtype=float).reshape(3).tolist()
             cos, sin = math.cos(th), math.sin(th)
-            rims, ahead, rear = self._sectors.at(th)
-            frame = np.array(((cos, -sin), (sin, cos)))  # columns: heading, left
-            points = rims + ahead[:, None] * frame[:, 0]
-            points += (px, py)
-            h, g = self._h_and_grad(points, px, py)
-            c = g @ frame  # (grad . heading, grad . left)
-            c[:, 1] *= ahead  # omega moves a point l_k ahead of the axle sideways at l_k omega
-            d = self.alpha * (self.level - h)
-            if rear.any():  # a rear point guards reversing only (module docstring)
-                keep = ~rear | (c[:, 0] > 0.0)
-                c, d = c[keep], d[keep]
-            return c, d, h
+            sector = self._sectors.at(th)
+            lifted = sector.lifted.copy()  # rows: x, y, 1, |p|^2 of each point
+            points = lifted[:2]
+            points[:] = (sector.place @ np.array((px, py, cos, sin, 1.0))).reshape(2, -1)
+            lifted[3] = np.einsum("ij,ij->j", points, points)
+            s = self._sums(lifted, px, py)
+            grad = s[2:] - s[1] * points  # (2, K)
+            c = np.array(((cos, sin), (-sin, cos))) @ grad  # (grad . heading, grad . left)
+            c[1] *= sector.ahead  # omega moves a point l_k ahead of the axle sideways at l_k omega
+            h = s[0] + self._bias
+            d = self._alpha_level - self.alpha * h
+            if sector.any_rear:  # a rear point guards reversing only (module docstring)
+                keep = c[0] > 0.0
+                keep |= sector.front
+                return c.T[keep], d[keep], h
+            return c.T, d, h
         x = np.asarray(x, dtype=float)
         points = self.dynamics.body_points(x, self._anchors) + self._rims
         a, b = self.dynamics.body_rates(x, self._anchors)
@@ -302,18 +314,48 @@ class _HeadingSectors:
         starts = [edges[-1] - 2 * np.pi, *self._cuts]  # interval i runs from starts[i] to edges[i]
         self._tables = [self._table(0.5 * (lo + hi)) for lo, hi in zip(starts, edges, strict=True)]
 
-    def _table(self, th: float) -> tuple[Array, Array, NDArray[np.bool_]]:
+    def _table(self, th: float) -> _Sector:
         use = ~self._rear | (self._rims @ (math.cos(th), math.sin(th)) < 0.0)
-        return (
-            np.ascontiguousarray(self._rims[use]),
-            np.ascontiguousarray(self._ahead[use]),
-            self._rear[use].copy(),
-        )
+        return _Sector.of(self._rims[use], self._ahead[use], self._rear[use])
 
-    def at(self, th: float) -> tuple[Array, Array, NDArray[np.bool_]]:
-        """``(rims (K', 2), look-ahead distances (K',), rear (K',))`` of the points in use at
-        heading ``th``."""
+    def at(self, th: float) -> _Sector:
+        """The points in use at heading ``th``."""
         return self._tables[bisect.bisect_right(self._cuts, th % (2 * math.pi)) % len(self._tables)]
+
+
+@dataclass(frozen=True, eq=False)
+class _Sector:
+    """The barrier points in use over one interval of headings, laid out for one step's few array
+    operations: ``place @ (x, y, cos, sin, 1)`` gives the points' floor coordinates, ``xs`` then
+    ``ys``, at state ``(x, y, heading)``; ``lifted`` is the ``(4, K)`` buffer of ``(p, 1, |p|^2)``
+    with its row of ones filled (copied each step)."""
+
+    rims: Array  # (K, 2) world-frame offsets
+    ahead: Array  # (K,) look-ahead distances
+    rear: NDArray[np.bool_]  # (K,)
+    front: NDArray[np.bool_]  # ~rear
+    any_rear: bool
+    place: Array  # (2K, 5)
+    lifted: Array  # (4, K)
+
+    @classmethod
+    def of(cls, rims: Array, ahead: Array, rear: NDArray[np.bool_]) -> _Sector:
+        k = len(rims)
+        place = np.zeros((2 * k, 5))
+        place[:k, 0] = place[k:, 1] = 1.0
+        place[:k, 2] = place[k:, 3] = ahead
+        place[:k, 4], place[k:, 4] = rims[:, 0], rims[:, 1]
+        lifted = np.zeros((4, k))
+        lifted[2] = 1.0
+        return cls(
+            np.ascontiguousarray(rims),
+            np.ascontiguousarray(ahead),
+            rear.copy(),
+            ~rear,
+            bool(rear.any()),
+            place,
+            lifted,
+        )
 
 
 class _Neighbourhoods:
