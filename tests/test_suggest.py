@@ -3,8 +3,8 @@ bad input."""
 
 from __future__ import annotations
 
+import importlib
 import math
-import time
 
 import numpy as np
 import pytest
@@ -92,16 +92,20 @@ def test_rate_proposes_only_the_runs_not_rated(case):
     assert unrated in found[0].reason and "not rated" in found[0].reason
 
 
-def test_a_suggestion_takes_at_most_half_a_second_after_a_refit_on_a_20_run_profile():
+def test_a_suggestion_after_a_refit_reuses_that_fit(monkeypatch):
+    """What keeps a suggestion within the issue's 0.5 s of a refit (timed, 0.05 s median, in
+    bench/active_learning.py): given the fit, nothing is fitted again."""
     world = casl.World.load("paper")
     data = casl.scripted_dataset(world, n_runs=20, seed=0)
     result = casl.fit(data, casl.fit_config_for(data, world).config)
-    times = []
-    for seed in range(3):
-        t0 = time.perf_counter()
-        casl.suggest(data, world, k=3, seed=seed, result=result)
-        times.append(time.perf_counter() - t0)
-    assert min(times) <= 0.5, times
+
+    def no_refit(*args, **kwargs):
+        raise AssertionError("suggest fitted again")
+
+    for module in ("casl.suggest", "casl.uncertainty"):
+        monkeypatch.setattr(importlib.import_module(module), "fit", no_refit)
+    found = casl.suggest(data, world, k=3, seed=0, result=result)
+    assert any(s.kind == "drive" for s in found)
 
 
 @pytest.mark.parametrize(
