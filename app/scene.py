@@ -446,36 +446,18 @@ class SceneView:
                 for path in paths:
                     self._replace(path, None)
             return
-        xmin, xmax, ymin, ymax = drawing.bounds
         with self.client.atomic():
-            # viser puts an image's row 0 at the plane's -y edge; the drawing's row 0 is +y.
-            heat = self.scene.add_image(
-                "/safety/heat",
-                np.ascontiguousarray(drawing.image[::-1]),
-                xmax - xmin,
-                ymax - ymin,
-                format="png",
-                position=((xmin + xmax) / 2, (ymin + ymax) / 2, Z_HEAT),
-                cast_shadow=False,
-                receive_shadow=False,
-                visible=self.visible["heat"],
-            )
-            self._replace("/safety/heat", heat)
+            self._floor_image("/safety/heat", "heat", drawing.image, drawing.bounds, Z_HEAT)
             if drawing.uncertainty is None:
                 self._replace("/safety/uncertainty", None)
             else:
-                unsure = self.scene.add_image(
+                self._floor_image(
                     "/safety/uncertainty",
-                    np.ascontiguousarray(drawing.uncertainty[::-1]),
-                    xmax - xmin,
-                    ymax - ymin,
-                    format="png",
-                    position=((xmin + xmax) / 2, (ymin + ymax) / 2, Z_UNCERTAINTY),
-                    cast_shadow=False,
-                    receive_shadow=False,
-                    visible=self.visible["uncertainty"],
+                    "uncertainty",
+                    drawing.uncertainty,
+                    drawing.bounds,
+                    Z_UNCERTAINTY,
                 )
-                self._replace("/safety/uncertainty", unsure)
             self._lines("/safety/zero", render.lift(drawing.zero, Z_CONTOUR), (20, 20, 20), 0.07)
             self._lines(
                 "/safety/comfort", render.lift(drawing.comfort, Z_CONTOUR), (30, 80, 200), 0.04
@@ -491,19 +473,31 @@ class SceneView:
         if drawing is None:
             self._replace("/safety/verify", None)
             return
-        xmin, xmax, ymin, ymax = drawing.bounds
+        self._floor_image("/safety/verify", "verify", drawing.image, drawing.bounds, Z_VERIFY)
+
+    def _floor_image(
+        self,
+        path: str,
+        layer: str,
+        image: np.ndarray,
+        bounds: tuple[float, float, float, float],
+        z: float,
+    ) -> None:
+        """An RGBA image ``(ny, nx, 4)`` (row 0 = largest y) over the floor ``bounds`` at height
+        ``z``, shown as its layer is."""
+        xmin, xmax, ymin, ymax = bounds
         node = self.scene.add_image(
-            "/safety/verify",
-            np.ascontiguousarray(drawing.image[::-1]),  # viser: row 0 at the -y edge
+            path,
+            np.ascontiguousarray(image[::-1]),  # viser puts an image's row 0 at the -y edge
             xmax - xmin,
             ymax - ymin,
             format="png",
-            position=((xmin + xmax) / 2, (ymin + ymax) / 2, Z_VERIFY),
+            position=((xmin + xmax) / 2, (ymin + ymax) / 2, z),
             cast_shadow=False,
             receive_shadow=False,
-            visible=self.visible["verify"],
+            visible=self.visible[layer],
         )
-        self._replace("/safety/verify", node)
+        self._replace(path, node)
 
     def draw_runs(self, runs: Sequence[RunView]) -> None:
         """Every stored run of the world as a line coloured by its reward (failures near black)."""
