@@ -1,6 +1,7 @@
 """The assist per world: closed-loop figures of both drivers, and the filter step beside cvxpy.
 
-    python bench/filter_latency.py [--worlds paper doorway cluttered tests/data/worlds/hallway.json]
+    python bench/filter_latency.py [--worlds paper doorway cluttered tests/data/worlds/hallway.json
+                                            tests/data/worlds/office.json]
                                    [--runs 12] [--seeds 0] [--episodes 50] [--steps 5000]
                                    [--baseline-steps 500] [--json OUT.json]
 
@@ -11,7 +12,10 @@ driver flat out for the goal and the repeat driver aimed at each crash, each wit
 assist. In the same process, two baselines on the same runs and starts: the look-ahead point
 alone (``barrier="lookahead"``, the ``casl.model/v1`` fit) with the evaluation's former assist
 (alpha 2, level 0.5, turn weight 0.02), and with the app's former assist (alpha 1, level 0, unit
-weights). ``tests/data/worlds/hallway.json`` is a world no setting was tuned on.
+weights), and the footprint fitted without the frontier and filtered at level 0.5 (the
+defaults before the frontier). ``tests/data/worlds/hallway.json`` was made as a world nobody
+tuned on; the frontier was chosen because the assist failed there, so ``office.json``, made
+afterwards and never tuned on, is the untuned world now.
 
 Latency: on each world's fitted model, ``SafetyFilter(model).filter(x, u)`` for states near the
 runs (their samples moved up to 0.3 m, any heading) and commands uniform over the input box. The
@@ -44,9 +48,11 @@ TARGETS = {  # world: (max collisions, min goal) of the reckless driver with the
     "doorway": (0.05, 0.90),
     "cluttered": (0.10, 0.70),
     "hallway": (0.05, 0.90),
+    "office": (0.05, 0.90),
 }
 FORMER_EVALUATION = FilterConfig(alpha=2.0, level=0.5, turn_weight=0.02)
 FORMER_APP = dict(alpha=1.0, level=0.0, weights=(1.0, 1.0))
+BEFORE_FRONTIER = FilterConfig(level=0.5)  # the default assist until the frontier was on
 
 
 class CvxpyFilter:
@@ -153,6 +159,9 @@ def world_rows(
     lookahead = casl.fit(
         dataset, casl.fit_config_for(dataset, overrides={"barrier": "lookahead"}).config
     )
+    no_frontier = casl.fit(
+        dataset, casl.fit_config_for(dataset, world, overrides={"frontier": 0.0}).config
+    )
     row = {
         "world": world.name,
         "seed": seed,
@@ -168,6 +177,9 @@ def world_rows(
     }
     if episodes > 0:  # --episodes 0: the latency alone
         row["footprint"] = evaluate(result.model, world, episodes=episodes, seed=seed)
+        row["footprint, no frontier, level 0.5"] = evaluate(
+            no_frontier.model, world, episodes=episodes, seed=seed, filter_config=BEFORE_FRONTIER
+        )
         row["lookahead, former evaluation assist"] = evaluate(
             lookahead.model, world, episodes=episodes, seed=seed, filter_config=FORMER_EVALUATION
         )
@@ -191,6 +203,7 @@ def main() -> None:
             "doorway",
             "cluttered",
             str(Path(__file__).resolve().parents[1] / "tests/data/worlds/hallway.json"),
+            str(Path(__file__).resolve().parents[1] / "tests/data/worlds/office.json"),
         ],
     )
     parser.add_argument("--runs", type=int, default=12)
@@ -219,6 +232,7 @@ def main() -> None:
                 k
                 for k in (
                     "footprint",
+                    "footprint, no frontier, level 0.5",
                     "lookahead, former evaluation assist",
                     "lookahead, former app assist",
                 )

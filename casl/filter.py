@@ -71,7 +71,7 @@ class FilterConfig(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
     alpha: float = Field(default=2.0, gt=0, description="class-K gain [1/s]")
-    level: float = Field(default=0.5, description="keep h >= level at every barrier point")
+    level: float = Field(default=0.4, description="keep h >= level at every barrier point")
     turn_weight: float = Field(default=0.02, gt=0, description="unicycle: weight of omega vs v")
 
     def weights(self, dynamics: ControlAffine) -> tuple[float, ...]:

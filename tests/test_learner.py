@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -9,7 +11,10 @@ import casl
 import casl.learner.fitting
 import casl.learner.solver
 from casl.errors import FitError, InvalidDemonstration
+from casl.kernel import lattice_centers
 from casl.learner import build_program
+from casl.learner.program import frontier
+from casl.learner.rows import Samples
 from casl.metrics import evaluate_fit
 
 SCENARIO = casl.PaperScenario()
@@ -379,3 +384,89 @@ def test_the_cvxpy_form_of_the_program_reaches_the_same_optimum_and_takes_new_co
     assert (
         extended.model.h(corner)[0] <= -1.0 + 1e-5 and extended.objective >= ours.objective - 1e-6
     )
+
+
+HALLWAY = Path(__file__).parent / "data" / "worlds" / "hallway.json"
+
+
+def test_the_frontier_keeps_a_wall_end_beside_close_passes_out_of_the_assists_level():
+    # Every successful run of seed 0 passes the end of the hallway's upper wall (4.9, 4.2) about
+    # 0.15 m away and nobody touched it: only the frontier says the floor there is unexplored.
+    world = casl.World.load(HALLWAY)
+    runs = casl.scripted_dataset(world, n_runs=12, seed=0)
+    level = casl.FilterConfig().level
+    corner = np.array([[4.9, 4.2]])
+    without = casl.fit(runs, casl.fit_config_for(runs, world, {"frontier": 0.0}).config)
+    assert without.model.h(corner)[0] > level  # what let the assisted chair clip the wall
+    default = casl.fit(runs)  # the chair's defaults: an unknown world's dataset
+    assert default.config.frontier == 0.5 and len(default.program.frontier_points) > 0
+    assert default.model.h(corner)[0] < level
+
+
+def _line(y: float, run: int, xs: np.ndarray) -> Samples:
+    n = len(xs)
+    return Samples(
+        points=np.column_stack([xs, np.full(n, y)]),
+        velocity=np.zeros((n, 2)),
+        reward=np.ones(n),
+        run=np.full(n, run),
+        sample=np.arange(n),
+        time_share=(np.arange(n) + 1.0) / n,
+    )
+
+
+def _joined(*parts: Samples) -> Samples:
+    return Samples(
+        *(np.concatenate([getattr(p, f) for p in parts]) for f in Samples.__dataclass_fields__)
+    )
+
+
+def _frontier_of(samples: Samples) -> np.ndarray:
+    cfg = casl.FitConfig(sigma=0.3, unexplored="pessimistic", merge=0.5, frontier=0.5)
+    centers = lattice_centers(samples.points, 0.3)
+    return frontier(samples, centers, 0.3, cfg)
+
+
+def _loop(length: float, width: float) -> Samples:
+    """Covered floor round a thin strip: runs along both long sides and across both ends."""
+    along, across = np.linspace(0.0, length, int(length / 0.05) + 1), np.linspace(0, width, 10)
+    return _joined(
+        _line(0.0, 0, along),
+        _line(width, 1, along),
+        *(
+            Samples(
+                np.column_stack([np.full(10, x), across]),
+                np.zeros((10, 2)),
+                np.ones(10),
+                np.full(10, run),
+                np.arange(10),
+                np.full(10, 0.5),
+            )
+            for run, x in ((2, 0.0), (3, length))
+        ),
+    )
+
+
+def _between(far: np.ndarray, length: float, width: float) -> np.ndarray:
+    x, y = far[:, 0], far[:, 1]
+    return (y > 0.05) & (y < width - 0.05) & (x > 0.05) & (x < length - 0.05)
+
+
+def test_no_frontier_in_a_small_sliver_between_runs_that_passed_on_both_sides():
+    # Grid points midway are 0.22 m from every run (beyond the band's start, 0.15 m): without the
+    # closing they were frontier points, an obstacle in the middle of driven floor.
+    far = _frontier_of(_loop(1.0, 0.45))
+    assert not np.any(_between(far, 1.0, 0.45))
+    assert np.any(far[:, 1] < -0.1) and np.any(far[:, 1] > 0.6)  # the outer sides keep theirs
+
+
+def test_a_long_thin_strip_between_runs_keeps_its_frontier_like_a_partition_wall():
+    far = _frontier_of(_loop(4.0, 0.45))
+    assert np.count_nonzero(_between(far, 4.0, 0.45)) >= 10
+
+
+def test_no_frontier_ahead_of_where_a_run_ended():
+    far = _frontier_of(_line(0.0, 0, np.linspace(0.0, 4.0, 81)))  # ends at (4, 0)
+    ahead = np.hypot(far[:, 0] - 4.0, far[:, 1]) < 0.4
+    behind = np.hypot(far[:, 0] - 0.0, far[:, 1]) < 0.4  # where it started: no goal there
+    assert not np.any(ahead & (far[:, 0] > 4.0)) and np.any(behind & (far[:, 0] < 0.0))

@@ -32,6 +32,12 @@ def on_a_run(runs: casl.Dataset) -> np.ndarray:
     return d.states[len(d) // 2, :2]
 
 
+def along_a_run(runs: casl.Dataset) -> np.ndarray:
+    """Nine points along the first successful run (the chair's centre)."""
+    d = runs.successes[0]
+    return d.states[:: len(d) // 8, :2]
+
+
 FAR = [[7.6, 0.4]]  # a floor corner no scripted route goes near
 
 
@@ -58,7 +64,9 @@ def test_kernel_and_density_measures_are_one_far_from_every_run_and_low_on_one(
 ):
     u = measures[measure]
     assert u.points(FAR)[0] > 0.99
-    assert u.points([on_a_run(runs)])[0] < 0.5
+    # Along the run, not at one point of it: the Laplace measure counts only the rows that are
+    # active, and where the frontier holds h down, a run's own rows can go slack in places.
+    assert np.median(u.points(along_a_run(runs))) < 0.5
 
 
 def test_a_state_is_as_uncertain_as_its_most_uncertain_rim_point(runs, result):

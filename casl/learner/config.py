@@ -73,6 +73,13 @@ class FitConfig(BaseModel):
         description="pessimistic: floor this far (/ sigma) beyond where successful runs went is "
         "asked softly for h <= -unexplored_margin; 0: the bias alone",
     )
+    frontier_width: float = Field(
+        default=1.0,
+        gt=0,
+        le=1,
+        description="width / sigma of a narrow centre at each frontier point, so h can fall "
+        "from a close pass to the frontier within a fraction of a width; 1: none",
+    )
     barrier: Literal["footprint", "lookahead"] = Field(
         default="footprint",
         description="unicycle: keep h >= 0 on the rim of the round footprint, or on the one "
@@ -102,9 +109,11 @@ class FitConfig(BaseModel):
 
 DYNAMICS_DEFAULTS: dict[str, dict[str, Any]] = {
     # A wheelchair in a room [m]: a width of the footprint's size; only driven floor is safe, so
-    # that obstacles nobody has touched yet are kept out of too; merge cells of half a width,
-    # since the footprint's rim gives eight points a sample (a refit stays well under a second).
-    "unicycle": {"sigma": 0.3, "unexplored": "pessimistic", "merge": 0.5},
+    # that obstacles nobody has touched yet are kept out of too, from half a width beyond where
+    # any chair's rim went (without it the assist let the chair clip a wall end that every run
+    # had passed 0.15 m away: docs/worlds.md); merge cells of half a width, since the
+    # footprint's rim gives eight points a sample.
+    "unicycle": {"sigma": 0.3, "unexplored": "pessimistic", "merge": 0.5, "frontier": 0.5},
 }
 
 

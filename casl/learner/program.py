@@ -43,8 +43,14 @@ Choices the paper leaves open, each a :class:`~casl.learner.config.FitConfig` fi
   stays above the assist's level up to a width beyond where the chair had been, into obstacles
   nobody touched. The option ``frontier`` says "nobody's chair has been here" where it starts: a
   band of floor points ``frontier x sigma`` beyond every point a successful run covered gets
-  ``h <= -unexplored_margin + xi``, ``xi >= 0`` at ``C`` each. Off by default: it closed the
-  doorway to the assist (measured: ``docs/worlds.md``).
+  ``h <= -unexplored_margin + xi``, ``xi >= 0`` at ``C`` each (the chair's default: half a width,
+  ``casl.learner.config.DYNAMICS_DEFAULTS``). Two kinds of unexplored floor get no such points:
+  slivers between runs that passed on both sides (a closing of the covered floor fills them; they
+  became spurious obstacles in the middle of driven floor), and the floor ahead of where a run
+  ended (a person stops there because the task is done; the assist must let the chair reach the
+  same goal). ``frontier_width < 1`` puts a narrow centre on every frontier point, so ``h`` can
+  fall from a close pass to the frontier within a fraction of a width: the doorway's frame
+  lies that close to the runs on both sides of the door (measured: ``docs/worlds.md``).
 """
 
 from __future__ import annotations
@@ -54,6 +60,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+from numpy.typing import NDArray
+from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from casl.demonstrations import Dataset, Label
@@ -162,20 +170,44 @@ def _centres(points: Array, close: Array, sigma: float, cfg: FitConfig) -> tuple
     return centres, np.concatenate([np.full(len(main), sigma), np.full(len(fine), fine_sigma)])
 
 
-def frontier(safe_points: Array, centers: Array, sigma: float, cfg: FitConfig) -> Array:
+def frontier(successes: Samples, centers: Array, sigma: float, cfg: FitConfig) -> Array:
     """Floor points between ``frontier`` and ``frontier + 1.5 merge`` widths from the nearest
-    point a successful run covered, on a grid of ``merge x sigma`` over the centres' extent."""
-    if cfg.unexplored != "pessimistic" or cfg.frontier <= 0 or len(safe_points) == 0:
+    point a successful run covered, on a grid of ``merge x sigma`` over the centres' extent;
+    none ahead of where a run ended (nearest to its last sample): a person stops there because
+    the task is done, not because the floor beyond is unsafe, and the assist must let the chair
+    reach the same goal."""
+    if cfg.unexplored != "pessimistic" or cfg.frontier <= 0 or len(successes) == 0:
         return np.zeros((0, 2))
     step = max(cfg.merge, 0.25) * sigma
     lo, hi = centers.min(axis=0), centers.max(axis=0)
     gx, gy = np.meshgrid(np.arange(lo[0], hi[0] + step, step), np.arange(lo[1], hi[1] + step, step))
     grid = np.column_stack([gx.ravel(), gy.ravel()])
-    distance, _ = cKDTree(safe_points).query(
+    distance, nearest = cKDTree(successes.points).query(
         grid, distance_upper_bound=(cfg.frontier + 2.0 * max(cfg.merge, 0.25)) * sigma
     )
     inner = cfg.frontier * sigma
-    return grid[(distance >= inner) & (distance < inner + 1.5 * step)]
+    band = (distance >= inner) & (distance < inner + 1.5 * step)
+    band &= ~_gaps(distance < inner, gx.shape, cells=2)
+    ended = np.zeros(len(grid), dtype=bool)
+    ended[band] = successes.time_share[nearest[band]] >= 1.0
+    return grid[band & ~ended]
+
+
+def _gaps(explored: NDArray[np.bool_], shape: tuple[int, ...], cells: int) -> NDArray[np.bool_]:
+    """Unexplored grid points in slivers between runs that passed on both sides: holes in the
+    covered floor that a closing with a disc of ``cells`` fills and that span at most ``(2
+    cells)^2`` points (a hole up to about two widths across). A larger hole is floor nobody
+    went on, however thin: a partition wall that runs passed on both sides, or an obstacle."""
+    mask = explored.reshape(shape)
+    r = np.arange(-cells, cells + 1)
+    disc = (r[:, None] ** 2 + r[None, :] ** 2) <= cells**2
+    pad = cells + 1
+    closed = ndimage.binary_closing(np.pad(mask, pad), structure=disc)[pad:-pad, pad:-pad]
+    holes, _ = ndimage.label(~mask)
+    size = np.bincount(holes.ravel())
+    size[np.unique(np.concatenate([holes[0], holes[-1], holes[:, 0], holes[:, -1]]))] = 0
+    small = (size > 0) & (size <= (2 * cells) ** 2)
+    return (closed & ~mask & small[holes]).ravel()
 
 
 def build_program(
@@ -215,7 +247,10 @@ def build_program(
     }
     dynamics_rows = merge_dynamics(collect(dataset, barrier, dyn_labels[cfg.dynamics_on]), cell)
 
-    far = frontier(successes.points, centers, sigma, cfg)
+    far = frontier(successes, centers, sigma, cfg)
+    if len(far) and cfg.frontier_width < 1:
+        centers = np.vstack([centers, far])
+        widths = np.concatenate([widths, np.full(len(far), cfg.frontier_width * sigma)])
     c, m, f, nf = len(centers), len(upper), len(contact_points), len(far)
     n_xi = m + f + nf
     fixed_bias = None
