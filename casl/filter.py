@@ -50,13 +50,14 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 from pydantic import BaseModel, ConfigDict, Field
 
 from casl.barrier import BarrierPoints
 from casl.dynamics import ControlAffine, Unicycle
 from casl.errors import InvalidConfig
 from casl.kernel import Array
+from casl.local_kernel import FootprintPoints, LocalKernel
 from casl.model import SafetyModel
 
 
@@ -160,15 +161,18 @@ class SafetyFilter:
             raise InvalidConfig("several barrier points need a two-input robot")
         self._inverse_weights = (1.0 / self.weights).tolist()
         self._sqrt_w = np.sqrt(self.weights)
+        self._w2 = (self._sqrt_w * self._sqrt_w).tolist()
         self._u_shape = (m,)
+        self._box_lists = self.u_min.tolist(), self.u_max.tolist()
         self._anchors = np.ascontiguousarray(model.points.anchors)
         self._rims = np.ascontiguousarray(model.points.rims)
-        self._sectors = _HeadingSectors(model.points) if isinstance(dynamics, Unicycle) else None
-        self._unicycle = isinstance(dynamics, Unicycle)
         self._bias = float(model.bias)
         self._alpha_level = self.alpha * self.level
         reach = float(np.max(np.hypot(*self._anchors.T) + np.hypot(*self._rims.T)))
-        self._near = _Neighbourhoods(model, reach=reach)
+        self._kernel = LocalKernel(model, reach=reach)
+        self._sectors = (
+            _HeadingSectors(model.points, self._kernel) if isinstance(dynamics, Unicycle) else None
+        )
 
     def build(
         self,
@@ -184,11 +188,11 @@ class SafetyFilter:
         return FilterProblem(
             c=c,
             d=d,
-            u_min=lo.copy(),
-            u_max=hi.copy(),
+            u_min=np.array(lo),
+            u_max=np.array(hi),
             u_nominal=np.asarray(u_nominal, dtype=float).reshape(self.dynamics.control_dim),
             weights=self.weights,
-            h=float(h.min()),
+            h=h,
         )
 
     def filter(
@@ -200,15 +204,21 @@ class SafetyFilter:
         u_max: ArrayLike | None = None,
     ) -> FilterResult:
         """The safe input closest to ``u_nominal`` at state ``x`` (see the module docstring)."""
-        c, d, h = self._constraints(x)
         lo, hi = self._box(u_min, u_max)
         nominal = np.asarray(u_nominal, dtype=float)
         if nominal.shape != self._u_shape:
             nominal = nominal.reshape(self._u_shape)
-        u, violation, active, feasible = _solve_rows(
-            c, d, lo, hi, nominal, self._inverse_weights, self._sqrt_w
-        )
-        return FilterResult(np.array(u), nominal, float(h.min()), active, feasible, violation)
+        if self._sectors is not None:  # the hot path: rows as Python floats, solved as such
+            rows, h = self._footprint_rows(x)
+            u, violation, active, feasible = _solve_two(
+                rows, lo, hi, nominal.tolist(), self._inverse_weights, self._w2
+            )
+        else:
+            c, d, h = self._constraints(x)
+            u, violation, active, feasible = _solve_rows(
+                c, d, np.array(lo), np.array(hi), nominal, self._inverse_weights, self._sqrt_w
+            )
+        return FilterResult(np.array(u), nominal, h, active, feasible, violation)
 
     def barrier_condition(self, x: ArrayLike, u: ArrayLike) -> float:
         """``min_k grad h(p_k) . (a_k + B_k u) + alpha (h(p_k) - level)``: ``>= 0`` when ``u`` is
@@ -216,69 +226,66 @@ class SafetyFilter:
         c, d, _ = self._constraints(x)
         return float(np.min(c @ np.asarray(u, dtype=float).reshape(self._u_shape) - d))
 
-    def _box(self, u_min: ArrayLike | None, u_max: ArrayLike | None) -> tuple[Array, Array]:
-        lo = self.u_min if u_min is None else np.maximum(self.u_min, u_min)
-        hi = self.u_max if u_max is None else np.minimum(self.u_max, u_max)
-        if lo.shape != self._u_shape or hi.shape != self._u_shape:
-            raise InvalidConfig(f"u_min and u_max must have {self._u_shape[0]} entries")
-        if (lo > hi).any():
-            raise InvalidConfig(f"empty input box: u_min {lo.tolist()} exceeds u_max {hi.tolist()}")
+    def _box(
+        self, u_min: ArrayLike | None, u_max: ArrayLike | None
+    ) -> tuple[list[float], list[float]]:
+        """The filter's box narrowed to ``[u_min, u_max]`` for one call, as Python floats."""
+        lo, hi = self._box_lists
+        if u_min is None and u_max is None:
+            return lo, hi
+        if u_min is not None:
+            lo = [a if a > b else b for a, b in zip(lo, self._bound(u_min), strict=True)]
+        if u_max is not None:
+            hi = [a if a < b else b for a, b in zip(hi, self._bound(u_max), strict=True)]
+        if not all(a <= b for a, b in zip(lo, hi, strict=True)):
+            raise InvalidConfig(f"empty input box: u_min {lo} exceeds u_max {hi}")
         return lo, hi
 
-    def _sums(self, lifted: Array, x: float, y: float) -> Array:
-        """``(sum w, sum w / sigma^2, sum w c / sigma^2)`` ``(4, K)`` at the floor points whose
-        ``(p, 1, |p|^2)`` are the columns of ``lifted``, near ``(x, y)``, in two matrix products
-        over the centres near there (:class:`_Neighbourhoods`).
+    def _bound(self, value: ArrayLike) -> list[float]:
+        v = np.asarray(value, dtype=float)
+        if v.shape == self._u_shape:
+            return v.tolist()
+        if v.shape == ():
+            return [float(v)] * self._u_shape[0]
+        raise InvalidConfig(f"u_min and u_max must have {self._u_shape[0]} entries")
 
-        With ``k_i = -1 / (2 sigma_i^2)``: ``w_ik = theta_i exp(k_i |c_i - p_k|^2)`` and ``k_i
-        |c_i - p|^2 = -2 k_i c_i . p + k_i |c_i|^2 + k_i |p|^2``, so the product of the centres'
-        ``(-2 k_i c_i, k_i |c_i|^2, k_i)`` with ``lifted`` gives every exponent. Then ``h = sum w
-        + bias`` and ``grad h = sum w (c - p) / sigma^2``.
-        """
-        exponents, moments = self._near.around(x, y)
-        arg = exponents @ lifted  # (c, K)
-        np.exp(arg, out=arg)
-        return moments @ arg
+    def _footprint_rows(self, x: ArrayLike) -> tuple[list[tuple[float, float, float]], float]:
+        """The unicycle's rows ``(c_k0, c_k1, d_k)`` of ``C u >= d`` at state ``x``, as Python
+        floats (in closed form: ``a = 0``, ``B_k = [[cos, -l_k sin], [sin, l_k cos]]``), and the
+        least ``h`` over the barrier points in use."""
+        if type(x) is np.ndarray and x.shape == (3,):
+            px, py, th = x.tolist()
+        else:
+            px, py, th = np.asarray(x, dtype=float).reshape(3).tolist()
+        cos, sin = math.cos(th), math.sin(th)
+        assert self._sectors is not None
+        sector = self._sectors.at(th)
+        table = self._kernel.footprint_rows(sector.points, px, py, cos, sin).tolist()
+        bias, alpha, alpha_level = self._bias, self.alpha, self._alpha_level
+        rows = []
+        low = math.inf
+        for (c0, c1, h), rear in zip(table, sector.rear_list, strict=True):
+            h += bias
+            if h < low:
+                low = h
+            if rear and not c0 > 0.0:  # a rear point guards reversing only (module docstring)
+                continue
+            rows.append((c0, c1, alpha_level - alpha * h))
+        return rows, low
 
-    def _h_and_grad(self, points: Array, x: float, y: float) -> tuple[Array, Array]:
-        """``h (K,)`` and ``grad h (K, 2)`` at floor points ``(K, 2)`` near ``(x, y)``."""
-        lifted = np.empty((4, len(points)))
-        lifted[:2] = points.T
-        lifted[2] = 1.0
-        lifted[3] = (points * points).sum(axis=1)
-        s = self._sums(lifted, x, y)
-        return s[0] + self._bias, s[2:].T - s[1][:, None] * points
-
-    def _constraints(self, x: ArrayLike) -> tuple[Array, Array, Array]:
-        """``(C (K, m), d (K,), h (K,))`` of the half-planes ``C u >= d`` at state ``x``."""
-        if self._sectors is not None:  # in closed form: a = 0, B_k = [[c, -l_k s], [s, l_k c]]
-            if type(x) is np.ndarray and x.shape == (3,):
-                px, py, th = x.tolist()
-            else:
-                px, py, th = np.asarray(x, dtype=float).reshape(3).tolist()
-            cos, sin = math.cos(th), math.sin(th)
-            sector = self._sectors.at(th)
-            lifted = sector.lifted.copy()  # rows: x, y, 1, |p|^2 of each point
-            points = lifted[:2]
-            points[:] = (sector.place @ np.array((px, py, cos, sin, 1.0))).reshape(2, -1)
-            lifted[3] = np.einsum("ij,ij->j", points, points)
-            s = self._sums(lifted, px, py)
-            grad = s[2:] - s[1] * points  # (2, K)
-            c = np.array(((cos, sin), (-sin, cos))) @ grad  # (grad . heading, grad . left)
-            c[1] *= sector.ahead  # omega moves a point l_k ahead of the axle sideways at l_k omega
-            h = s[0] + self._bias
-            d = self._alpha_level - self.alpha * h
-            if sector.any_rear:  # a rear point guards reversing only (module docstring)
-                keep = c[0] > 0.0
-                keep |= sector.front
-                return c.T[keep], d[keep], h
-            return c.T, d, h
+    def _constraints(self, x: ArrayLike) -> tuple[Array, Array, float]:
+        """``(C (K, m), d (K,), least h)`` of the half-planes ``C u >= d`` at state ``x``."""
+        if self._sectors is not None:
+            rows, low = self._footprint_rows(x)
+            table = np.array(rows, dtype=float).reshape(-1, 3)
+            return table[:, :2].copy(), table[:, 2].copy(), low
         x = np.asarray(x, dtype=float)
         points = self.dynamics.body_points(x, self._anchors) + self._rims
         a, b = self.dynamics.body_rates(x, self._anchors)
-        h, g = self._h_and_grad(points, float(x[0]), float(x[1]))
+        hg = self._kernel.evaluate(np.ascontiguousarray(points.T), float(x[0]), float(x[1]))
+        h, g = hg[0], hg[1:].T
         c = np.einsum("kp,kpm->km", g, b)
-        return c, self.alpha * (self.level - h) - np.einsum("kp,kp->k", g, a), h
+        return c, self.alpha * (self.level - h) - np.einsum("kp,kp->k", g, a), float(h.min())
 
     def feasible(self, x: ArrayLike) -> bool:
         """Whether some input of the box meets every row of the barrier condition at state ``x``
@@ -299,7 +306,7 @@ class _HeadingSectors:
     right angle, so one table per interval between those angles is built once and looked up with
     a bisection at each step (on a crossing itself, the interval after it)."""
 
-    def __init__(self, points: BarrierPoints):
+    def __init__(self, points: BarrierPoints, kernel: LocalKernel):
         if np.any(points.anchors[:, 1] != 0):
             raise InvalidConfig(
                 "the unicycle's barrier anchors must lie on its axis (forward only)"
@@ -312,11 +319,15 @@ class _HeadingSectors:
         self._cuts = cuts.tolist()
         edges = [*self._cuts, (self._cuts[0] if self._cuts else 0.0) + 2 * np.pi]
         starts = [edges[-1] - 2 * np.pi, *self._cuts]  # interval i runs from starts[i] to edges[i]
-        self._tables = [self._table(0.5 * (lo + hi)) for lo, hi in zip(starts, edges, strict=True)]
+        self._tables = [
+            self._table(0.5 * (lo + hi), kernel) for lo, hi in zip(starts, edges, strict=True)
+        ]
 
-    def _table(self, th: float) -> _Sector:
+    def _table(self, th: float, kernel: LocalKernel) -> _Sector:
         use = ~self._rear | (self._rims @ (math.cos(th), math.sin(th)) < 0.0)
-        return _Sector.of(self._rims[use], self._ahead[use], self._rear[use])
+        return _Sector(
+            kernel.footprint(self._ahead[use], self._rims[use]), self._rear[use].tolist()
+        )
 
     def at(self, th: float) -> _Sector:
         """The points in use at heading ``th``."""
@@ -325,79 +336,11 @@ class _HeadingSectors:
 
 @dataclass(frozen=True, eq=False)
 class _Sector:
-    """The barrier points in use over one interval of headings, laid out for one step's few array
-    operations: ``place @ (x, y, cos, sin, 1)`` gives the points' floor coordinates, ``xs`` then
-    ``ys``, at state ``(x, y, heading)``; ``lifted`` is the ``(4, K)`` buffer of ``(p, 1, |p|^2)``
-    with its row of ones filled (copied each step)."""
+    """The barrier points in use over one interval of headings, laid out for the kernel
+    (:meth:`casl.local_kernel.LocalKernel.footprint_rows`), and which of them are rear points."""
 
-    rims: Array  # (K, 2) world-frame offsets
-    ahead: Array  # (K,) look-ahead distances
-    rear: NDArray[np.bool_]  # (K,)
-    front: NDArray[np.bool_]  # ~rear
-    any_rear: bool
-    place: Array  # (2K, 5)
-    lifted: Array  # (4, K)
-
-    @classmethod
-    def of(cls, rims: Array, ahead: Array, rear: NDArray[np.bool_]) -> _Sector:
-        k = len(rims)
-        place = np.zeros((2 * k, 5))
-        place[:k, 0] = place[k:, 1] = 1.0
-        place[:k, 2] = place[k:, 3] = ahead
-        place[:k, 4], place[k:, 4] = rims[:, 0], rims[:, 1]
-        lifted = np.zeros((4, k))
-        lifted[2] = 1.0
-        return cls(
-            np.ascontiguousarray(rims),
-            np.ascontiguousarray(ahead),
-            rear.copy(),
-            ~rear,
-            bool(rear.any()),
-            place,
-            lifted,
-        )
-
-
-class _Neighbourhoods:
-    """The centres that matter around each cell of a grid over the model, precomputed.
-
-    A centre farther than ``CUTOFF`` of its widths from a point adds less than ``1.6e-8 |theta|``
-    to ``h`` there, so the filter evaluates only the centres within ``reach + CUTOFF sigma_i`` of the
-    robot's cell (``reach``: the farthest barrier point from the axle). Outside the grid, all."""
-
-    CUTOFF = 6.0
-    CELL = 0.5  # [m] or the data's units: cells are at least one main width
-
-    def __init__(self, model: SafetyModel, *, reach: float):
-        centres, theta, widths = model.centers, model.theta, model.kernel_widths
-        k = -0.5 / widths**2
-        tw = theta / widths**2
-        self._all = self._pack(
-            centres, k, np.vstack([theta, tw, tw * centres[:, 0], tw * centres[:, 1]])
-        )
-        self._cell = max(self.CELL, float(widths.max()))
-        self._lo = centres.min(axis=0) - reach - self.CUTOFF * widths.max()
-        hi = centres.max(axis=0) + reach + self.CUTOFF * widths.max()
-        self._shape = tuple(np.ceil((hi - self._lo) / self._cell).astype(int).tolist())
-        mid = self._lo + self._cell * (np.indices(self._shape).reshape(2, -1).T + 0.5)  # (cells, 2)
-        limit = reach + self.CUTOFF * widths + self._cell / math.sqrt(2)  # (c,)
-        d2 = ((mid[:, None, :] - centres[None]) ** 2).sum(axis=2)  # (cells, c): built once
-        near = d2 <= limit[None, :] ** 2
-        self._tables = [self._pack(centres[m], k[m], self._all[1][:, m]) for m in near]
-
-    @staticmethod
-    def _pack(centres: Array, k: Array, moments: Array) -> tuple[Array, Array]:
-        exponents = np.column_stack(
-            [-2.0 * k[:, None] * centres, k * np.einsum("ij,ij->i", centres, centres), k]
-        )
-        return np.ascontiguousarray(exponents), np.ascontiguousarray(moments)
-
-    def around(self, x: float, y: float) -> tuple[Array, Array]:
-        i = int((x - self._lo[0]) // self._cell)
-        j = int((y - self._lo[1]) // self._cell)
-        if 0 <= i < self._shape[0] and 0 <= j < self._shape[1]:
-            return self._tables[i * self._shape[1] + j]
-        return self._all
+    points: FootprintPoints
+    rear_list: list[bool]
 
 
 def _check_match(model: SafetyModel, dynamics: ControlAffine) -> None:
@@ -441,21 +384,56 @@ def _solve_rows(
     c: Array, d: Array, lo: Array, hi: Array, un: Array, inv_w: list[float], sqrt_w: Array
 ) -> tuple[list[float], float, bool, bool]:
     """``(u, violation, active, feasible)`` for min |u - un|_W^2 s.t. ``c u >= d`` and the box."""
+    if c.shape[1] == 2:
+        rows = list(zip(c[:, 0].tolist(), c[:, 1].tolist(), d.tolist(), strict=True))
+        w2 = (sqrt_w * sqrt_w).tolist()
+        return _solve_two(rows, lo.tolist(), hi.tolist(), un.tolist(), inv_w, w2)
     worst_case = np.minimum(c * lo, c * hi).sum(axis=1)
-    rows = np.flatnonzero(worst_case < d)  # rows some box input violates; the others never bind
-    if len(rows) == 0:
+    rows_in = np.flatnonzero(worst_case < d)  # rows some box input violates; others never bind
+    if len(rows_in) == 0:
         return np.minimum(np.maximum(un, lo), hi).tolist(), 0.0, False, True
+    i = int(rows_in[0])  # one barrier point: one row
+    ci, di = c[i].tolist(), float(d[i])
+    u, g, active, feasible = _solve(ci, di, lo.tolist(), hi.tolist(), un.tolist(), inv_w)
+    return u, max(0.0, di - g), active, feasible
+
+
+def _solve_two(
+    rows: list[tuple[float, float, float]],
+    lo: list[float],
+    hi: list[float],
+    un: list[float],
+    inv_w: list[float],
+    w2: list[float],
+) -> tuple[list[float], float, bool, bool]:
+    """:func:`_solve_rows` for two inputs on rows ``(c_k0, c_k1, d_k)`` as Python floats (on so
+    few numbers a float operation costs ~30 ns, a numpy call ~1 us)."""
+    (l0, l1), (h0, h1), (n0, n1) = lo, hi, un
+    u0 = l0 if n0 < l0 else h0 if n0 > h0 else n0
+    u1 = l1 if n1 < l1 else h1 if n1 > h1 else n1
+    if all(a0 * u0 + a1 * u1 - di >= 0.0 for a0, a1, di in rows):
+        return [u0, u1], 0.0, False, True  # the (clipped) nominal meets every row: most steps
+    # rows some box input violates (the least of c . u over the box is below d); others never bind
+    rows = [
+        r
+        for r in rows
+        if (r[0] * l0 if r[0] >= 0 else r[0] * h0) + (r[1] * l1 if r[1] >= 0 else r[1] * h1) < r[2]
+    ]
+    if not rows:
+        return [u0, u1], 0.0, False, True
     if len(rows) == 1:
-        i = int(rows[0])
-        ci, di = c[i].tolist(), float(d[i])
-        solver = _solve2 if len(ci) == 2 else _solve
-        u, g, active, feasible = solver(ci, di, lo.tolist(), hi.tolist(), un.tolist(), inv_w)
+        a0, a1, di = rows[0]
+        u, g, active, feasible = _solve2([a0, a1], di, lo, hi, un, inv_w)
         return u, max(0.0, di - g), active, feasible
-    return _solve_polygon(c[rows], d[rows], lo, hi, un, sqrt_w)
+    return _solve_polygon(rows, lo, hi, un, w2)
 
 
 def _solve_polygon(
-    c: Array, d: Array, lo: Array, hi: Array, un: Array, sqrt_w: Array
+    rows: list[tuple[float, float, float]],
+    lo: list[float],
+    hi: list[float],
+    un: list[float],
+    w2: list[float],
 ) -> tuple[list[float], float, bool, bool]:
     """Two inputs, several rows that bind (module docstring).
 
@@ -463,30 +441,57 @@ def _solve_polygon(
     is the optimum of a relaxation, so once it meets every row it is the solution (usually after
     one or two rows, as neighbouring barrier points give nearly the same row). Each subset is
     solved exactly by :func:`_best_candidate`."""
-    rows = list(zip(c[:, 0].tolist(), c[:, 1].tolist(), d.tolist(), strict=True))
-    box = lo.tolist(), hi.tolist()
-    n0, n1 = un.tolist()
-    w0, w1 = (sqrt_w * sqrt_w).tolist()
+    box = lo, hi
+    (l0, l1), (h0, h1) = box
+    n0, n1 = un
+    w0, w1 = w2
+    inv_w = [1.0 / w0, 1.0 / w1]
     tol = 1e-9 * (1.0 + max(abs(r[2]) for r in rows))
-    u0 = min(max(n0, box[0][0]), box[1][0])
-    u1 = min(max(n1, box[0][1]), box[1][1])
+    u0 = min(max(n0, l0), h0)
+    u1 = min(max(n1, l1), h1)
     work: list[tuple[float, float, float]] = []
+    # The candidates of ``work`` (:func:`_candidates`), kept as rows enter: (order, u0, u1) with
+    # ``order`` their place in :func:`_candidates`'s list, and which of them meet all of ``work``.
+    found: list[tuple[tuple[int, int, int], float, float]] = []
+    meeting: list[tuple[float, tuple[int, int, int], float, float]] = []  # (cost, order, u0, u1)
     best: tuple[float, float] | None = (u0, u1)
     while best is not None:
-        slack, worst_row = min(
-            (a0 * best[0] + a1 * best[1] - di, i) for i, (a0, a1, di) in enumerate(rows)
-        )
+        b0, b1 = best
+        slacks = [a0 * b0 + a1 * b1 - di for a0, a1, di in rows]
+        slack = min(slacks)
         if slack >= -tol:
             return list(best), max(0.0, -slack), bool(work), True
-        if rows[worst_row] in work:  # rounding: the subset's optimum misses its own row
+        row = rows[slacks.index(slack)]  # the most violated, the first on a tie
+        if row in work:  # rounding: the subset's optimum misses its own row
             best = _best_candidate(rows, box, (n0, n1), (w0, w1), tol)
             if best is not None:
                 return list(best), max(0.0, -_worst(rows, best)), True, True
             break
-        work.append(rows[worst_row])
-        best = _best_candidate(work, box, (n0, n1), (w0, w1), tol)
+        a0, a1, di = row
+        k = len(work)
+        new: list[tuple[tuple[int, int, int], float, float]] = []
+        (c0, c1), _, _, ok = _solve2([a0, a1], di, [l0, l1], [h0, h1], [n0, n1], inv_w)
+        if ok:
+            new.append(((0, k, 0), c0, c1))
+        for j, (b0, b1, dj) in enumerate(work):  # the crossing of rows j and k, as _candidates
+            det = b0 * a1 - b1 * a0
+            if abs(det) > 1e-12:
+                c0, c1 = (dj * a1 - di * b1) / det, (b0 * di - a0 * dj) / det
+                if l0 - 1e-9 <= c0 <= h0 + 1e-9 and l1 - 1e-9 <= c1 <= h1 + 1e-9:
+                    new.append(((1, j, k), min(max(c0, l0), h0), min(max(c1, l1), h1)))
+        meeting = [m for m in meeting if a0 * m[2] + a1 * m[3] - di >= -tol]
+        work.append(row)
+        for order, c0, c1 in new:
+            if _worst(work, (c0, c1)) >= -tol:
+                cost = w0 * (c0 - n0) ** 2 + w1 * (c1 - n1) ** 2
+                meeting.append((cost, order, c0, c1))
+        found += new
+        # the exact optimum over ``work`` and the box (:func:`_best_candidate`): the cheapest
+        # candidate meeting every row of ``work``, the first in _candidates's order on a tie
+        best = min(meeting)[2:] if meeting else None
     # No bounded input meets the rows in ``work``, so none meets them all.
-    return _least_violating(rows, _candidates(work, box, (n0, n1), (w0, w1)), box)
+    found.sort()
+    return _least_violating(rows, [(c0, c1) for _, c0, c1 in found], box)
 
 
 def _candidates(
@@ -550,14 +555,15 @@ def _least_violating(
     least."""
     (l0, l1), (h0, h1) = box
     norms = [math.hypot(a0, a1) or 1.0 for a0, a1, _ in rows]
-    pool = [*candidates, (l0, l1), (l0, h1), (h0, l1), (h0, h1)]
-    u = max(
-        pool,
-        key=lambda u: min(
-            (a0 * u[0] + a1 * u[1] - di) / n for (a0, a1, di), n in zip(rows, norms, strict=True)
-        ),
-    )
-    return list(u), max(0.0, -_worst(rows, u)), True, False
+    scaled = list(zip(rows, norms, strict=True))
+    best, best_score = None, -math.inf
+    for u in [*candidates, (l0, l1), (l0, h1), (h0, l1), (h0, h1)]:  # the first best on a tie
+        u0, u1 = u
+        score = min([(a0 * u0 + a1 * u1 - di) / n for (a0, a1, di), n in scaled])
+        if best is None or score > best_score:
+            best, best_score = u, score
+    assert best is not None
+    return list(best), max(0.0, -_worst(rows, best)), True, False
 
 
 def _solve(
