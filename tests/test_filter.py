@@ -9,7 +9,15 @@ from hypothesis import strategies as st
 from casl.barrier import BarrierPoints
 from casl.dynamics import SingleIntegrator, Unicycle
 from casl.errors import InvalidConfig
-from casl.filter import FilterConfig, SafetyFilter, _solve, _solve2, solve
+from casl.filter import (
+    FilterConfig,
+    FilterProblem,
+    SafetyFilter,
+    _best_candidate,
+    _solve,
+    _solve2,
+    solve,
+)
 from casl.model import SafetyModel
 
 
@@ -324,3 +332,83 @@ def test_reversing_into_a_wall_is_braked_and_driving_away_is_not():
     assert back.active and back.u[0] > -0.5
     ahead = f.filter(x, [1.2, 0.0])
     assert not ahead.active and ahead.u == pytest.approx([1.2, 0.0])
+
+
+def reference_rows(f: SafetyFilter, x):
+    """The rows straight from the definitions: full kernel sums at every barrier point, ``c_k =
+    grad h B_k``, ``d_k = alpha (level - h_k) - grad h . a_k``; a rear point only while its rim
+    is behind the heading and the row bounds reversing (``c_k0 > 0``)."""
+    model, dyn = f.model, f.dynamics
+    pts = model.barrier_points(x[None])[0]
+    a, b = model.points.rates(dyn, x)
+    h, grad = model.h(pts), model.grad(pts)
+    c = np.einsum("kp,kpm->km", grad, b)
+    d = f.alpha * (f.level - h) - np.einsum("kp,kp->k", grad, a)
+    behind = model.points.rims @ (math.cos(x[2]), math.sin(x[2])) < 0.0
+    rear = model.points.rear_flags
+    keep = ~rear | (behind & (c[:, 0] > 0.0))
+    return c[keep], d[keep], float(h[~rear | behind].min())
+
+
+def lattice_footprint_model(seed=0):
+    """Centres where the learner puts them (a lattice over the visited floor, casl.kernel), random
+    weights: the filter's lattice path (casl.local_kernel)."""
+    from casl.kernel import lattice_centers
+
+    rng = np.random.default_rng(seed)
+    walk = np.cumsum(rng.normal(0.0, 0.12, (300, 2)), axis=0) + 2.0
+    centres = lattice_centers(walk, 0.3)
+    return SafetyModel(
+        sigma=0.3,
+        centers=centres,
+        theta=rng.normal(0.0, 1.5, len(centres)),
+        bias=0.3,
+        dynamics="unicycle",
+        barrier=BarrierPoints.footprint(UNICYCLE, 8),
+    )
+
+
+def enumerated_optimum(c, d, lo, hi, u, weights):
+    """The exact optimum by enumeration, without the filter's row-by-row relaxation: the clipped
+    command if it meets every row, else the cheapest of every row's own optimum and every crossing
+    of two rows that meets them all (the optimum has one or two rows active); ``None``: none."""
+    clipped = np.clip(u, lo, hi)
+    if np.all(c @ clipped - d >= 0):
+        return clipped
+    rows = list(zip(c[:, 0].tolist(), c[:, 1].tolist(), d.tolist(), strict=True))
+    tol = 1e-9 * (1.0 + float(np.abs(d).max()))
+    best = _best_candidate(rows, (lo.tolist(), hi.tolist()), tuple(u), tuple(weights), tol)
+    return None if best is None else np.array(best)
+
+
+@pytest.mark.parametrize("model", [lattice_footprint_model(), FOOTPRINT], ids=["lattice", "blob"])
+def test_the_filter_equals_a_straightforward_reference_on_random_states(model):
+    """The fast step (window sums, rows and solve in Python floats) against rows from the full
+    sums, solved by enumeration, on random states, commands and boxes; a Clarabel QP on some."""
+    f = SafetyFilter(model)
+    rng = np.random.default_rng(5)
+    lo_c, hi_c = model.centers.min(axis=0) - 0.5, model.centers.max(axis=0) + 0.5
+    active = infeasible = 0
+    for i in range(300):
+        x = rng.uniform([*lo_c, -math.pi], [*hi_c, math.pi])
+        u = rng.uniform(f.u_min, f.u_max)
+        box = (None, None) if i % 2 else np.sort(rng.uniform(f.u_min, f.u_max, (2, 2)), axis=0)
+        result = f.filter(x, u, u_min=box[0], u_max=box[1])
+        c, d, h = reference_rows(f, x)
+        lo = f.u_min if box[0] is None else box[0]
+        hi = f.u_max if box[1] is None else box[1]
+        assert result.h == pytest.approx(h, abs=1e-7)
+        best = enumerated_optimum(c, d, lo, hi, u, f.weights)
+        assert result.feasible == (best is not None)
+        if best is not None:
+            np.testing.assert_allclose(result.u, best, rtol=0, atol=1e-6)
+        else:  # the input it returns falls short by the violation it reports
+            assert result.violation == pytest.approx(max(0.0, -float(np.min(c @ result.u - d))))
+        active += result.active
+        infeasible += not result.feasible
+        if i % 10 == 0 and result.feasible:
+            status, u_qp = clarabel_qp(FilterProblem(c, d, lo, hi, u, f.weights, h))
+            if status == cp.OPTIMAL:
+                cost = float(f.weights @ (result.u - u) ** 2)
+                assert cost <= float(f.weights @ (u_qp - u) ** 2) + 1e-6
+    assert active > 30 and infeasible > 3  # the draws reach the rows and the infeasible steps
