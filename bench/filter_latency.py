@@ -2,7 +2,7 @@
 
     python bench/filter_latency.py [--worlds paper doorway cluttered tests/data/worlds/hallway.json]
                                    [--runs 12] [--seeds 0] [--episodes 50] [--steps 5000]
-                                   [--baseline-steps 500] [--json OUT.json]
+                                   [--baseline-steps 500] [--closed-loop-episodes 4] [--json OUT.json]
 
 For each world and seed: :func:`casl.scripted_dataset` (12 runs by default, all four styles,
 crashes included), fitted with ``casl.fit(dataset)`` (the defaults every entry point uses), and
@@ -14,9 +14,16 @@ alone (``barrier="lookahead"``, the ``casl.model/v1`` fit) with the evaluation's
 weights). ``tests/data/worlds/hallway.json`` is a world no setting was tuned on.
 
 Latency: on each world's fitted model, ``SafetyFilter(model).filter(x, u)`` for states near the
-runs (their samples moved up to 0.3 m, any heading) and commands uniform over the input box. The
-baseline computes the same rows (one per barrier point in use) and solves the same QP with
-cvxpy + Clarabel, built once with ``cp.Parameter`` and re-solved each step.
+runs (their samples moved up to 0.3 m, any heading) and commands uniform over the whole input box
+(harder than driving: random headings and the whole box give more binding rows and infeasible
+steps, and each step lands in another part of the floor). Each step is timed once; on a shared
+machine its p99 holds the machine's interruptions too, so the p99 of each state's best of three
+timings is given beside it (the data's own tail). The baseline computes the same rows (one per
+barrier point in use, with the filter's own code) and solves the same QP with cvxpy + Clarabel,
+built once with ``cp.Parameter`` and re-solved each step: the ratio counts only the solve's cost.
+Closed loop: the filter steps of :func:`casl.evaluation.evaluate` (the assisted episodes of both
+drivers, the box narrowed to the chair's acceleration limits each step, as in the app), from the
+``--episodes`` run or, with ``--episodes 0``, from ``--closed-loop-episodes`` episodes.
 
 Targets (issue 8): repeat collisions 0 % on every world for both drivers; reckless collisions
 <= 5 % (paper, doorway), <= 10 % (cluttered), goal >= 90 % (paper, doorway), >= 70 % (cluttered);
@@ -105,6 +112,7 @@ def latency(model: SafetyModel, dataset: casl.Dataset, steps: int, baseline_step
     time_steps(reference.filter, xs[:20], us[:20])
     t_ours = time_steps(ours.filter, xs, us)
     t_ref = time_steps(reference.filter, xs[:baseline_steps], us[:baseline_steps])
+    best_of_3 = np.min([time_steps(ours.filter, xs, us) for _ in range(3)], axis=0)
     worst = 0.0
     for x, u in zip(xs[:200], us[:200], strict=True):
         mine, theirs = ours.filter(x, u), reference.filter(x, u)
@@ -115,6 +123,7 @@ def latency(model: SafetyModel, dataset: casl.Dataset, steps: int, baseline_step
         "barrier_points": len(model.points),
         "median_us": float(np.median(t_ours)),
         "p99_us": float(np.percentile(t_ours, 99)),
+        "p99_best_of_3_us": float(np.percentile(best_of_3, 99)),
         "cvxpy_median_us": float(np.median(t_ref)),
         "cvxpy_p99_us": float(np.percentile(t_ref, 99)),
         "ratio_median": float(np.median(t_ref) / np.median(t_ours)),
@@ -142,8 +151,23 @@ def short(report: EvaluationReport) -> dict:
     return out
 
 
+def closed_loop(report: EvaluationReport) -> dict:
+    """The filter steps' latency in the evaluation's assisted episodes, per driver."""
+    out = {"reckless": (report.filtered.latency_median_us, report.filtered.latency_p99_us)}
+    if report.repeat is not None:
+        r = report.repeat.filtered
+        out["repeat"] = (r.latency_median_us, r.latency_p99_us)
+    return out
+
+
 def world_rows(
-    name: str, seed: int, runs: int, episodes: int, steps: int, baseline_steps: int
+    name: str,
+    seed: int,
+    runs: int,
+    episodes: int,
+    steps: int,
+    baseline_steps: int,
+    closed_loop_episodes: int = 4,
 ) -> dict:
     world = casl.World.load(name)
     dataset = casl.scripted_dataset(world, n_runs=runs, seed=seed)
@@ -168,12 +192,16 @@ def world_rows(
     }
     if episodes > 0:  # --episodes 0: the latency alone
         row["footprint"] = evaluate(result.model, world, episodes=episodes, seed=seed)
+        row["latency"]["closed_loop"] = closed_loop(row["footprint"])
         row["lookahead, former evaluation assist"] = evaluate(
             lookahead.model, world, episodes=episodes, seed=seed, filter_config=FORMER_EVALUATION
         )
         row["lookahead, former app assist"] = evaluate(
             lookahead.model, world, episodes=episodes, seed=seed, **FORMER_APP
         )
+    elif closed_loop_episodes > 0:
+        short_run = evaluate(result.model, world, episodes=closed_loop_episodes, seed=seed)
+        row["latency"]["closed_loop"] = closed_loop(short_run)
     return row
 
 
@@ -198,6 +226,7 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--steps", type=int, default=5000)
     parser.add_argument("--baseline-steps", type=int, default=500)
+    parser.add_argument("--closed-loop-episodes", type=int, default=4)
     parser.add_argument("--json", help="also write the figures to this file")
     args = parser.parse_args()
     out = []
@@ -206,7 +235,15 @@ def main() -> None:
     )
     for name in args.worlds:
         for seed in args.seeds:
-            row = world_rows(name, seed, args.runs, args.episodes, args.steps, args.baseline_steps)
+            row = world_rows(
+                name,
+                seed,
+                args.runs,
+                args.episodes,
+                args.steps,
+                args.baseline_steps,
+                args.closed_loop_episodes,
+            )
             out.append(row)
             print(
                 f"\n{row['world']} seed {seed}: {row['runs']} runs ({row['failures']} crashes), {row['centres']} centres, "
@@ -236,14 +273,20 @@ def main() -> None:
             lat = row["latency"]
             print(
                 f"  filter step at {lat['centres']} centres, {lat['barrier_points']} barrier points: median {lat['median_us']:.1f} us, "
-                f"p99 {lat['p99_us']:.1f} us; cvxpy median {lat['cvxpy_median_us']:.0f} us ({lat['ratio_median']:.0f}x), "
+                f"p99 {lat['p99_us']:.1f} us (best of 3 per state: {lat['p99_best_of_3_us']:.1f} us); "
+                f"cvxpy median {lat['cvxpy_median_us']:.0f} us ({lat['ratio_median']:.0f}x), "
                 f"p99 {lat['cvxpy_p99_us']:.0f} us ({lat['ratio_p99']:.0f}x); max |du| vs cvxpy {lat['max_abs_diff_vs_cvxpy']:.1e}"
             )
+            for driver, (median, p99) in lat.get("closed_loop", {}).items():
+                if median is not None:
+                    print(
+                        f"  closed loop, {driver} driver: median {median:.1f} us, p99 {p99:.1f} us"
+                    )
             limit = TARGETS.get(row["world"], (0.05, 0.9))
             checks = {
                 "contacts blamed 100 %": row["contacts_blamed"] in (None, 1.0),
                 "p99 <= 100 us": lat["p99_us"] <= 100,
-                ">= 100x cvxpy": lat["ratio_median"] >= 100,
+                ">= 100x cvxpy (median)": lat["ratio_median"] >= 100,
             }
             if "footprint" in row:
                 s = short(row["footprint"])

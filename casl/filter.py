@@ -41,6 +41,11 @@ the boundary). Then, exactly and without a solver:
 
 ``filter(x, u_nominal, u_min=..., u_max=...)`` narrows the box for one call, e.g. to what the
 wheelchair's acceleration limits allow this step (:meth:`casl.Simulator.input_bounds`).
+
+A step takes tens of microseconds, and on arrays this small a numpy call's fixed cost (about a
+microsecond) outweighs its arithmetic: ``h`` and ``grad h`` at the points come from a handful of
+calls (:mod:`casl.local_kernel`), and the rows are then solved as Python floats (an operation
+~30 ns), first checking whether the clipped nominal already meets them all.
 """
 
 from __future__ import annotations
@@ -456,8 +461,8 @@ def _solve_polygon(
     meeting: list[tuple[float, tuple[int, int, int], float, float]] = []  # (cost, order, u0, u1)
     best: tuple[float, float] | None = (u0, u1)
     while best is not None:
-        b0, b1 = best
-        slacks = [a0 * b0 + a1 * b1 - di for a0, a1, di in rows]
+        v0, v1 = best
+        slacks = [a0 * v0 + a1 * v1 - di for a0, a1, di in rows]
         slack = min(slacks)
         if slack >= -tol:
             return list(best), max(0.0, -slack), bool(work), True
@@ -470,7 +475,7 @@ def _solve_polygon(
         a0, a1, di = row
         k = len(work)
         new: list[tuple[tuple[int, int, int], float, float]] = []
-        (c0, c1), _, _, ok = _solve2([a0, a1], di, [l0, l1], [h0, h1], [n0, n1], inv_w)
+        (c0, c1), _, _, ok = _solve2([a0, a1], di, lo, hi, un, inv_w)
         if ok:
             new.append(((0, k, 0), c0, c1))
         for j, (b0, b1, dj) in enumerate(work):  # the crossing of rows j and k, as _candidates
@@ -482,7 +487,7 @@ def _solve_polygon(
         meeting = [m for m in meeting if a0 * m[2] + a1 * m[3] - di >= -tol]
         work.append(row)
         for order, c0, c1 in new:
-            if _worst(work, (c0, c1)) >= -tol:
+            if all(b0 * c0 + b1 * c1 - dj >= -tol for b0, b1, dj in work):
                 cost = w0 * (c0 - n0) ** 2 + w1 * (c1 - n1) ** 2
                 meeting.append((cost, order, c0, c1))
         found += new
@@ -556,13 +561,20 @@ def _least_violating(
     (l0, l1), (h0, h1) = box
     norms = [math.hypot(a0, a1) or 1.0 for a0, a1, _ in rows]
     scaled = list(zip(rows, norms, strict=True))
-    best, best_score = None, -math.inf
-    for u in [*candidates, (l0, l1), (l0, h1), (h0, l1), (h0, h1)]:  # the first best on a tie
+    pool = [*candidates, (l0, l1), (l0, h1), (h0, l1), (h0, h1)]
+    best = pool[0]
+    best_score = min([(a0 * best[0] + a1 * best[1] - di) / n for (a0, a1, di), n in scaled])
+    for u in pool[1:]:  # the first best on a tie
         u0, u1 = u
-        score = min([(a0 * u0 + a1 * u1 - di) / n for (a0, a1, di), n in scaled])
-        if best is None or score > best_score:
+        score = math.inf
+        for (a0, a1, di), n in scaled:
+            v = (a0 * u0 + a1 * u1 - di) / n
+            if v <= best_score:  # this row already leaves u no better than the best so far
+                break
+            if v < score:
+                score = v
+        else:
             best, best_score = u, score
-    assert best is not None
     return list(best), max(0.0, -_worst(rows, best)), True, False
 
 

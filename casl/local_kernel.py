@@ -136,8 +136,10 @@ class _Lattice:
         self._grid = grid
         self._k = -0.5 / sigma**2
         self._inv_s2 = 1.0 / sigma**2
-        self._off = math.ceil((reach + CUTOFF * sigma) / step) + 1
-        self._n = 2 * self._off + 2  # window: columns ix - off .. ix + off + 1 round the chair's ix
+        # The window: columns ix - off .. ix + off round the chair's column ix = floor((x - x0) /
+        # step) hold every node within reach + CUTOFF sigma of a point within reach of the chair.
+        self._off = math.ceil((reach + CUTOFF * sigma) / step)
+        self._n = 2 * self._off + 1
         self._local = step * np.arange(self._n)  # the window's nodes in its own coordinates
         self._windows: dict[tuple[int, int], _Window | None] = {}
 
