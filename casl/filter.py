@@ -214,10 +214,7 @@ class SafetyFilter:
         if nominal.shape != self._u_shape:
             nominal = nominal.reshape(self._u_shape)
         if self._sectors is not None:  # the hot path: rows as Python floats, solved as such
-            rows, h = self._footprint_rows(x)
-            u, violation, active, feasible = _solve_two(
-                rows, lo, hi, nominal.tolist(), self._inverse_weights, self._w2
-            )
+            u, violation, active, feasible, h = self._footprint_step(x, lo, hi, nominal.tolist())
         else:
             c, d, h = self._constraints(x)
             u, violation, active, feasible = _solve_rows(
@@ -277,6 +274,45 @@ class SafetyFilter:
                 continue
             rows.append((c0, c1, alpha_level - alpha * h))
         return rows, low
+
+    def _footprint_step(
+        self, x: ArrayLike, lo: list[float], hi: list[float], un: list[float]
+    ) -> tuple[list[float], float, bool, bool, float]:
+        """:meth:`_footprint_rows` and :func:`_solve_two` in one pass over the rows: each row is
+        made, kept only if some box input violates it, and checked at the clipped nominal."""
+        if type(x) is np.ndarray and x.shape == (3,):
+            px, py, th = x.tolist()
+        else:
+            px, py, th = np.asarray(x, dtype=float).reshape(3).tolist()
+        cos, sin = math.cos(th), math.sin(th)
+        assert self._sectors is not None
+        sector = self._sectors.at(th)
+        table = self._kernel.footprint_rows(sector.points, px, py, cos, sin).tolist()
+        bias, alpha, alpha_level = self._bias, self.alpha, self._alpha_level
+        (l0, l1), (h0, h1), (n0, n1) = lo, hi, un
+        u0 = l0 if n0 < l0 else h0 if n0 > h0 else n0
+        u1 = l1 if n1 < l1 else h1 if n1 > h1 else n1
+        binding = []
+        low = math.inf
+        meets = True
+        for (c0, c1, h), rear in zip(table, sector.rear_list, strict=True):
+            h += bias
+            if h < low:
+                low = h
+            if rear and not c0 > 0.0:
+                continue
+            d = alpha_level - alpha * h
+            if (c0 * l0 if c0 >= 0 else c0 * h0) + (c1 * l1 if c1 >= 0 else c1 * h1) < d:
+                binding.append((c0, c1, d))
+                if meets and c0 * u0 + c1 * u1 - d < 0.0:
+                    meets = False
+        if meets:  # rows that no box input violates are met at the clipped nominal too
+            return [u0, u1], 0.0, False, True, low
+        if len(binding) == 1:
+            a0, a1, di = binding[0]
+            u, g, active, feasible = _solve2([a0, a1], di, lo, hi, un, self._inverse_weights)
+            return u, max(0.0, di - g), active, feasible, low
+        return (*_solve_polygon(binding, lo, hi, un, self._w2), low)
 
     def _constraints(self, x: ArrayLike) -> tuple[Array, Array, float]:
         """``(C (K, m), d (K,), least h)`` of the half-planes ``C u >= d`` at state ``x``."""
