@@ -126,8 +126,9 @@ def latency(model: SafetyModel, dataset: casl.Dataset, steps: int, baseline_step
         "p99_best_of_3_us": float(np.percentile(best_of_3, 99)),
         "cvxpy_median_us": float(np.median(t_ref)),
         "cvxpy_p99_us": float(np.percentile(t_ref, 99)),
-        "ratio_median": float(np.median(t_ref) / np.median(t_ours)),
-        "ratio_p99": float(np.percentile(t_ref, 99) / np.percentile(t_ours, 99)),
+        # on the same states (the baseline's are the first ``baseline_steps``)
+        "ratio_median": float(np.median(t_ref) / np.median(t_ours[: len(t_ref)])),
+        "ratio_p99": float(np.percentile(t_ref, 99) / np.percentile(t_ours[: len(t_ref)], 99)),
         "max_abs_diff_vs_cvxpy": worst,
     }
 
