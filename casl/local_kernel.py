@@ -9,20 +9,20 @@ calls. A centre farther than ``CUTOFF`` of its widths from a point adds less tha
 
 * **on a square lattice** (how the learner places the centres of each width,
   :func:`casl.kernel.lattice_centers`): the Gaussian factors over the axes, ``exp(k |c_ij -
-  p|^2) = e_i(p_x) e_j(p_y)`` with ``e_i(t) = exp(k (s i - t)^2)``, ``k = -1 / (2 sigma^2)``, in
-  the coordinates of a square window of ``n`` lattice columns and rows round the chair (every
-  centre within ``reach + CUTOFF sigma`` of it; zero weight where the lattice has no node). With
-  ``Theta`` the window's weights and ``S = diag(s i)``:
+  p|^2) = e_i(p_x) e_j(p_y)`` with ``e_i(t) = exp(k (x_i - t)^2)``, ``k = -1 / (2 sigma^2)``,
+  over a square window of ``n`` lattice columns and rows round the chair (every centre within
+  ``reach + CUTOFF sigma`` of it; zero weight where the lattice has no node). With ``Theta`` the
+  window's weights and ``X = diag(x_i)``, ``Y = diag(y_j)`` its nodes' coordinates:
 
-      h(p) - bias = e_x' Theta e_y,    dh/dp_x = (e_x' S Theta e_y - p_x (h - bias)) / sigma^2,
-                                       dh/dp_y = (e_x' Theta S e_y - p_y (h - bias)) / sigma^2,
+      h(p) - bias = e_x' Theta e_y,    dh/dp_x = (e_x' X Theta e_y - p_x (h - bias)) / sigma^2,
+                                       dh/dp_y = (e_x' Theta Y e_y - p_y (h - bias)) / sigma^2,
 
-  so one product of the points' ``e_x`` with ``[Theta, S Theta, Theta S]`` and one with their
+  so one product of the points' ``e_x`` with ``[Theta, X Theta, Theta Y]`` and one with their
   ``e_y`` give ``h`` and the gradient: ``2 n`` exponentials per point instead of ``n^2``. The
-  window is cut once per lattice cell the chair enters and kept (the chair moves millimetres per
-  step). For the wheelchair's points (``(x, y) + l_k (cos, sin) + r_k``, :class:`FootprintPoints`)
-  every exponent and every coefficient of the barrier rows is a fixed linear map of 13 products
-  of the state's window coordinates and heading, one matrix product per step
+  three grids are built once, padded with zeros, so the window is a view (no copy, nothing built
+  while driving). For the wheelchair's points (``(x, y) + l_k (cos, sin) + r_k``,
+  :class:`FootprintPoints`) every exponent and every coefficient of the barrier rows is a fixed
+  linear map of 15 products of the state's coordinates and heading, one matrix product per step
   (:meth:`LocalKernel.footprint_rows`);
 * **anywhere else** (a model written by hand, a fit with its own centres): the direct sum over
   the centres within ``reach + CUTOFF sigma_i`` of the chair's grid cell (:class:`_Neighbourhoods`).
@@ -53,7 +53,7 @@ class FootprintPoints:
     ahead: Array  # (K,)
     rims: Array  # (K, 2)
     place: Array  # (2K, 5): place @ (x, y, cos, sin, 1) = the points' xs then ys
-    maps: list[Array] = field(default_factory=list)  # per lattice: (13, 2 K n + 9 K)
+    maps: list[Array] = field(default_factory=list)  # per lattice: (15, 2 K n + 9 K)
 
 
 class LocalKernel:
@@ -118,30 +118,36 @@ class LocalKernel:
         return np.zeros((len(points.ahead), 3)) if out is None else out
 
 
-_Window = tuple[float, float, Array]  # origin x, origin y, [Theta, S Theta, Theta S] (n, 3n)
-
-
 class _Lattice:
     """The centres of one width on a square lattice ``x0 + step i``, ``y0 + step j`` (module
-    docstring), their weights a dense ``(nx, ny)`` grid (zero where there is no node)."""
+    docstring), their weights a dense grid (zero where there is no node), padded with zeros so
+    that the window round the chair anywhere near the lattice is a view of it."""
 
     MAX_NODES = 4_000_000  # a dense grid larger than this (32 MB) is summed directly instead
-    MAX_WINDOWS = 4096  # windows kept, each (n, 3n) floats with n ~ 20-30: about 20 MB at most
 
     def __init__(
         self, origin: tuple[float, float], step: float, grid: Array, sigma: float, reach: float
     ):
         self._x0, self._y0 = origin
         self._step = step
-        self._grid = grid
         self._k = -0.5 / sigma**2
         self._inv_s2 = 1.0 / sigma**2
         # The window: columns ix - off .. ix + off round the chair's column ix = floor((x - x0) /
         # step) hold every node within reach + CUTOFF sigma of a point within reach of the chair.
         self._off = math.ceil((reach + CUTOFF * sigma) / step)
-        self._n = 2 * self._off + 1
-        self._local = step * np.arange(self._n)  # the window's nodes in its own coordinates
-        self._windows: dict[tuple[int, int], _Window | None] = {}
+        n = self._n = 2 * self._off + 1
+        self._local = step * np.arange(n)  # the window's nodes in its own coordinates
+        # [Theta, x Theta, y Theta] at each node (x, y: the node's floor coordinates), the three
+        # side by side for each column j, so the window's (n, 3 n) block is a strided view.
+        nx, ny = grid.shape
+        padded = np.zeros((nx + 2 * n, ny + 2 * n, 3))
+        padded[n : n + nx, n : n + ny, 0] = grid
+        xs = self._x0 + step * np.arange(-n, nx + n)
+        ys = self._y0 + step * np.arange(-n, ny + n)
+        padded[..., 1] = xs[:, None] * padded[..., 0]
+        padded[..., 2] = ys[None, :] * padded[..., 0]
+        self._padded = padded.reshape(nx + 2 * n, 3 * (ny + 2 * n))
+        self._last = (nx + n, ny + n)  # the last window start (padded index) that holds a node
 
     @classmethod
     def of(cls, centres: Array, theta: Array, sigma: float, *, reach: float) -> _Lattice | None:
@@ -174,32 +180,19 @@ class _Lattice:
         grid[ij[:, 0], ij[:, 1]] = theta
         return cls((float(lo[0]), float(lo[1])), step, grid, sigma, reach)
 
-    def _window(self, x: float, y: float) -> _Window | None:
-        """The window round the lattice cell of ``(x, y)``, cut once and kept; ``None`` where
-        it holds no node."""
-        key = (int((x - self._x0) // self._step), int((y - self._y0) // self._step))
-        if key in self._windows:
-            return self._windows[key]
-        if len(self._windows) >= self.MAX_WINDOWS:
-            self._windows.clear()
-        nx, ny = self._grid.shape
-        i0, j0 = key[0] - self._off, key[1] - self._off
+    def _window(self, x: float, y: float) -> tuple[float, float, Array] | None:
+        """The window round ``(x, y)``: its origin (its first node) and its ``(n, 3 n)`` block of
+        ``[Theta, x Theta, y Theta]``; ``None`` where it holds no node."""
+        i = int((x - self._x0) // self._step) - self._off  # the window's first column
+        j = int((y - self._y0) // self._step) - self._off
         n = self._n
-        a0, a1 = max(i0, 0), min(i0 + n, nx)
-        b0, b1 = max(j0, 0), min(j0 + n, ny)
-        theta = np.zeros((n, n))
-        if a0 < a1 and b0 < b1:
-            theta[a0 - i0 : a1 - i0, b0 - j0 : b1 - j0] = self._grid[a0:a1, b0:b1]
-        window = None
-        if theta.any():
-            s = self._local
-            window = (
-                self._x0 + self._step * i0,
-                self._y0 + self._step * j0,
-                np.hstack([theta, s[:, None] * theta, theta * s[None, :]]),
-            )
-        self._windows[key] = window
-        return window
+        if not (-n < i < self._last[0] - n and -n < j < self._last[1] - n):
+            return None
+        return (
+            self._x0 + self._step * i,
+            self._y0 + self._step * j,
+            self._padded[i + n : i + 2 * n, 3 * (j + n) : 3 * (j + 2 * n)],
+        )
 
     def add(self, points: Array, x: float, y: float, out: Array) -> None:
         """Add this lattice's ``(h - bias, dh/dx, dh/dy)`` at ``points`` ``(2, K)`` near ``(x,
@@ -214,26 +207,27 @@ class _Lattice:
         np.multiply(e, e, out=e)
         e *= self._k
         np.exp(e, out=e)
-        f = (e[:k] @ theta3).reshape(k, 3, n) @ e[k:, :, None]  # (K, 3, 1): h, t_x, t_y
+        f = e[k:, None, :] @ (e[:k] @ theta3).reshape(k, n, 3)  # (K, 1, 3): h, t_x, t_y
         h = f[:, 0, 0]
         out[0] += h
-        out[1:] += (f[:, 1:, 0].T - q * h) * self._inv_s2
+        out[1:] += (f[:, 0, 1:].T - points * h) * self._inv_s2
 
     def footprint_map(self, ahead: Array, rims: Array) -> Array:
-        """The linear map ``(13, 2 K n + 9 K)`` from ``w`` (:meth:`footprint_rows`) to the
+        """The linear map ``(15, 2 K n + 9 K)`` from ``w`` (:meth:`footprint_rows`) to the
         exponents ``k (s i - q)^2`` of the points' ``e_x`` ``(K, n)``, then their ``e_y``, then
         each point's ``(3, 3)`` coefficients taking ``(h, t_x, t_y)`` to its row.
 
-        With ``q_x = a + l cos + r_x`` (``a``: the state's x in window coordinates) and ``m = s i
-        - r_x``: ``(s i - q_x)^2 = m^2 - 2 m a - 2 m l cos + a^2 + 2 l a cos + l^2 cos^2``. With
-        ``t_x = e_x' S Theta e_y`` (and ``t_y``), ``grad h . (cos, sin) = (cos t_x + sin t_y - h
-        (q_x cos + q_y sin)) / sigma^2``, and ``q_x cos + q_y sin = a cos + b sin + l + r_x cos +
-        r_y sin``; ``grad h . (-sin, cos)`` likewise with ``q_y cos - q_x sin = b cos - a sin +
-        r_y cos - r_x sin``."""
+        In the window's coordinates (its first node at 0, node ``i`` at ``s i``), with ``q_x = a +
+        l cos + r_x`` (``a``: the state's x there) and ``m = s i - r_x``: ``(s i - q_x)^2 = m^2 - 2
+        m a - 2 m l cos + a^2 + 2 l a cos + l^2 cos^2``. With ``t_x = e_x' X Theta e_y`` (and
+        ``t_y``) in floor coordinates, ``grad h . (cos, sin) = (cos t_x + sin t_y - h (p_x cos +
+        p_y sin)) / sigma^2`` and ``p_x cos + p_y sin = x cos + y sin + l + r_x cos + r_y sin``;
+        ``grad h . (-sin, cos)`` likewise with ``p_y cos - p_x sin = y cos - x sin + r_y cos - r_x
+        sin``."""
         k, n, kk, g = len(ahead), self._n, self._k, self._inv_s2
-        out = np.zeros((2 * k * n + 9 * k, 13))
-        exps = out[: 2 * k * n].reshape(2, k, n, 13)
-        # w = (1, a, cos, a^2, a cos, cos^2, b, sin, b^2, b sin, sin^2, b cos, a sin)
+        out = np.zeros((2 * k * n + 9 * k, 15))
+        exps = out[: 2 * k * n].reshape(2, k, n, 15)
+        # w = (1, a, cos, a^2, a cos, cos^2, b, sin, b^2, b sin, sin^2, x cos, y sin, y cos, x sin)
         for axis, (base, trig, square, cross, trig2) in enumerate(
             ((1, 2, 3, 4, 5), (6, 7, 8, 9, 10))
         ):
@@ -246,13 +240,13 @@ class _Lattice:
                 row[:, square] = kk
                 row[:, cross] = 2.0 * kk * ahead[p]
                 row[:, trig2] = kk * ahead[p] ** 2
-        coef = out[2 * k * n :].reshape(k, 3, 3, 13)  # point, row (c0, c1, h), (h, t_x, t_y)
+        coef = out[2 * k * n :].reshape(k, 3, 3, 15)  # point, row (c0, c1, h), (h, t_x, t_y)
         for p in range(k):
             ell, rx, ry = float(ahead[p]), float(rims[p, 0]), float(rims[p, 1])
-            coef[p, 0, 0, [0, 4, 9, 2, 7]] = [-g * ell, -g, -g, -g * rx, -g * ry]
+            coef[p, 0, 0, [0, 11, 12, 2, 7]] = [-g * ell, -g, -g, -g * rx, -g * ry]
             coef[p, 0, 1, 2] = coef[p, 0, 2, 7] = g
             gl = g * ell
-            coef[p, 1, 0, [11, 12, 2, 7]] = [-gl, gl, -gl * ry, gl * rx]
+            coef[p, 1, 0, [13, 14, 2, 7]] = [-gl, gl, -gl * ry, gl * rx]
             coef[p, 1, 1, 7] = -gl
             coef[p, 1, 2, 2] = gl
             coef[p, 2, 0, 0] = 1.0
@@ -262,7 +256,8 @@ class _Lattice:
         self, linear: Array, k: int, x: float, y: float, cos: float, sin: float
     ) -> Array | None:
         """This lattice's part of :meth:`LocalKernel.footprint_rows` ``(K, 3)``; ``None`` where
-        no node is near. Five numpy calls: the map, the exponentials, two products, the rows."""
+        no node is near. Six numpy calls: ``w``, the map, the exponentials, two products, the
+        rows."""
         window = self._window(x, y)
         if window is None:
             return None
@@ -281,16 +276,18 @@ class _Lattice:
                 b * b,
                 b * sin,
                 sin * sin,
-                b * cos,
-                a * sin,
+                x * cos,
+                y * sin,
+                y * cos,
+                x * sin,
             )
         )
         z = w @ linear
         n = self._n
         e = z[: 2 * k * n]
         np.exp(e, out=e)
-        f = (e[: k * n].reshape(k, n) @ theta3).reshape(k, 3, n) @ e[k * n :].reshape(k, n, 1)
-        return (z[2 * k * n :].reshape(k, 3, 3) @ f).reshape(k, 3)
+        f = e[k * n :].reshape(k, 1, n) @ (e[: k * n].reshape(k, n) @ theta3).reshape(k, n, 3)
+        return (z[2 * k * n :].reshape(k, 3, 3) @ f.reshape(k, 3, 1)).reshape(k, 3)
 
 
 class _Neighbourhoods:
