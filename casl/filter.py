@@ -239,11 +239,14 @@ class SafetyFilter:
             lo = [a if a > b else b for a, b in zip(lo, self._bound(u_min), strict=True)]
         if u_max is not None:
             hi = [a if a < b else b for a, b in zip(hi, self._bound(u_max), strict=True)]
-        if not all(a <= b for a, b in zip(lo, hi, strict=True)):
+        if not all([a <= b for a, b in zip(lo, hi, strict=True)]):
             raise InvalidConfig(f"empty input box: u_min {lo} exceeds u_max {hi}")
         return lo, hi
 
     def _bound(self, value: ArrayLike) -> list[float]:
+        """One bound as ``m`` Python floats (a scalar is every input's)."""
+        if type(value) is np.ndarray and value.shape == self._u_shape and value.dtype == float:
+            return value.tolist()
         v = np.asarray(value, dtype=float)
         if v.shape == self._u_shape:
             return v.tolist()

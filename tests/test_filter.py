@@ -412,3 +412,15 @@ def test_the_filter_equals_a_straightforward_reference_on_random_states(model):
                 cost = float(f.weights @ (result.u - u) ** 2)
                 assert cost <= float(f.weights @ (u_qp - u) ** 2) + 1e-6
     assert active > 30 and infeasible > 3  # the draws reach the rows and the infeasible steps
+
+
+def test_a_one_call_box_takes_arrays_lists_or_scalars_and_refuses_other_shapes():
+    f = SafetyFilter(FOOTPRINT)
+    x, u = np.array([0.5, 0.5, 0.3]), np.array([1.0, 1.0])
+    as_array = f.filter(x, u, u_min=np.array([-0.2, -0.4]), u_max=np.array([0.8, 0.9]))
+    as_list = f.filter(x, u, u_min=[-0.2, -0.4], u_max=[0.8, 0.9])
+    np.testing.assert_array_equal(as_array.u, as_list.u)
+    scalar = f.build(x, u, u_min=-0.3, u_max=0.7)
+    assert scalar.u_min.tolist() == [-0.3, -0.3] and scalar.u_max.tolist() == [0.7, 0.7]
+    with pytest.raises(InvalidConfig, match="2 entries"):
+        f.filter(x, u, u_min=[0.0, 0.0, 0.0])
