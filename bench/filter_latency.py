@@ -21,6 +21,8 @@ machine its p99 holds the machine's interruptions too, so the p99 of each state'
 timings is given beside it (the data's own tail). The baseline computes the same rows (one per
 barrier point in use, with the filter's own code) and solves the same QP with cvxpy + Clarabel,
 built once with ``cp.Parameter`` and re-solved each step: the ratio counts only the solve's cost.
+The ratio is taken on the first ``--baseline-steps`` states, each timed with both filters in turn
+(so that the machine's load, which changes over a run, weighs on both alike).
 Closed loop: the filter steps of :func:`casl.evaluation.evaluate` (the assisted episodes of both
 drivers, the box narrowed to the chair's acceleration limits each step, as in the app), from the
 ``--episodes`` run or, with ``--episodes 0``, from ``--closed-loop-episodes`` episodes.
@@ -93,6 +95,19 @@ def time_steps(fn, xs, us) -> np.ndarray:
     return out * 1e6
 
 
+def time_pairs(fn_a, fn_b, xs, us) -> tuple[np.ndarray, np.ndarray]:
+    """Both step functions on each state in turn (which goes first alternates), so that a change
+    of the machine's load during the run weighs on both alike."""
+    a, b = np.empty(len(xs)), np.empty(len(xs))
+    clock = time.perf_counter
+    for i in range(len(xs)):
+        for fn, out in ((fn_a, a), (fn_b, b)) if i % 2 else ((fn_b, b), (fn_a, a)):
+            t0 = clock()
+            fn(xs[i], us[i])
+            out[i] = clock() - t0
+    return a * 1e6, b * 1e6
+
+
 def latency(model: SafetyModel, dataset: casl.Dataset, steps: int, baseline_steps: int) -> dict:
     ours = SafetyFilter(model)
     rng = np.random.default_rng(0)
@@ -111,7 +126,9 @@ def latency(model: SafetyModel, dataset: casl.Dataset, steps: int, baseline_step
     time_steps(ours.filter, xs[:500], us[:500])  # warm-up
     time_steps(reference.filter, xs[:20], us[:20])
     t_ours = time_steps(ours.filter, xs, us)
-    t_ref = time_steps(reference.filter, xs[:baseline_steps], us[:baseline_steps])
+    t_mine, t_ref = time_pairs(
+        ours.filter, reference.filter, xs[:baseline_steps], us[:baseline_steps]
+    )
     best_of_3 = np.min([time_steps(ours.filter, xs, us) for _ in range(3)], axis=0)
     worst = 0.0
     for x, u in zip(xs[:200], us[:200], strict=True):
@@ -126,9 +143,9 @@ def latency(model: SafetyModel, dataset: casl.Dataset, steps: int, baseline_step
         "p99_best_of_3_us": float(np.percentile(best_of_3, 99)),
         "cvxpy_median_us": float(np.median(t_ref)),
         "cvxpy_p99_us": float(np.percentile(t_ref, 99)),
-        # on the same states (the baseline's are the first ``baseline_steps``)
-        "ratio_median": float(np.median(t_ref) / np.median(t_ours[: len(t_ref)])),
-        "ratio_p99": float(np.percentile(t_ref, 99) / np.percentile(t_ours[: len(t_ref)], 99)),
+        # the same states, the two timed in turn (time_pairs)
+        "ratio_median": float(np.median(t_ref) / np.median(t_mine)),
+        "ratio_p99": float(np.percentile(t_ref, 99) / np.percentile(t_mine, 99)),
         "max_abs_diff_vs_cvxpy": worst,
     }
 
