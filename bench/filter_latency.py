@@ -21,8 +21,8 @@ machine its p99 holds the machine's interruptions too, so the p99 of each state'
 timings is given beside it (the data's own tail). The baseline computes the same rows (one per
 barrier point in use, with the filter's own code) and solves the same QP with cvxpy + Clarabel,
 built once with ``cp.Parameter`` and re-solved each step: the ratio counts only the solve's cost.
-The ratio is taken on the first ``--baseline-steps`` states, each timed with both filters in turn
-(so that the machine's load, which changes over a run, weighs on both alike).
+The ratio is taken on the first ``--baseline-steps`` states, timed with both filters in turns of
+25 steps (so that the machine's load, which changes over a run, weighs on both alike).
 Closed loop: the filter steps of :func:`casl.evaluation.evaluate` (the assisted episodes of both
 drivers, the box narrowed to the chair's acceleration limits each step, as in the app), from the
 ``--episodes`` run or, with ``--episodes 0``, from ``--closed-loop-episodes`` episodes.
@@ -95,17 +95,18 @@ def time_steps(fn, xs, us) -> np.ndarray:
     return out * 1e6
 
 
-def time_pairs(fn_a, fn_b, xs, us) -> tuple[np.ndarray, np.ndarray]:
-    """Both step functions on each state in turn (which goes first alternates), so that a change
-    of the machine's load during the run weighs on both alike."""
+def time_pairs(fn_a, fn_b, xs, us, block: int = 25) -> tuple[np.ndarray, np.ndarray]:
+    """Both step functions on the same states, in turns of ``block`` steps each (which goes
+    first alternates): a change of the machine's load during the run weighs on both alike, and
+    within a turn each runs with its own data in the caches, as in its own control loop (one
+    step of each in turn would leave each step the other's caches)."""
     a, b = np.empty(len(xs)), np.empty(len(xs))
-    clock = time.perf_counter
-    for i in range(len(xs)):
-        for fn, out in ((fn_a, a), (fn_b, b)) if i % 2 else ((fn_b, b), (fn_a, a)):
-            t0 = clock()
-            fn(xs[i], us[i])
-            out[i] = clock() - t0
-    return a * 1e6, b * 1e6
+    for k, start in enumerate(range(0, len(xs), block)):
+        part = slice(start, start + block)
+        turns = ((fn_a, a), (fn_b, b)) if k % 2 else ((fn_b, b), (fn_a, a))
+        for fn, out in turns:
+            out[part] = time_steps(fn, xs[part], us[part])
+    return a, b
 
 
 def latency(model: SafetyModel, dataset: casl.Dataset, steps: int, baseline_steps: int) -> dict:
