@@ -254,22 +254,27 @@ class SafetyFilter:
             return [float(v)] * self._u_shape[0]
         raise InvalidConfig(f"u_min and u_max must have {self._u_shape[0]} entries")
 
-    def _footprint_rows(self, x: ArrayLike) -> tuple[list[tuple[float, float, float]], float]:
-        """The unicycle's rows ``(c_k0, c_k1, d_k)`` of ``C u >= d`` at state ``x``, as Python
-        floats (in closed form: ``a = 0``, ``B_k = [[cos, -l_k sin], [sin, l_k cos]]``), and the
-        least ``h`` over the barrier points in use."""
+    def _footprint_table(self, x: ArrayLike) -> tuple[list[list[float]], list[bool]]:
+        """``(grad h . (cos, sin), l_k grad h . (-sin, cos), h - bias)`` at each barrier point in
+        use at the unicycle's state ``x`` (in closed form: ``a = 0``, ``B_k = [[cos, -l_k sin],
+        [sin, l_k cos]]``, so these are ``c_k``), and which of the points are rear points."""
         if type(x) is np.ndarray and x.shape == (3,):
             px, py, th = x.tolist()
         else:
             px, py, th = np.asarray(x, dtype=float).reshape(3).tolist()
-        cos, sin = math.cos(th), math.sin(th)
         assert self._sectors is not None
         sector = self._sectors.at(th)
-        table = self._kernel.footprint_rows(sector.points, px, py, cos, sin).tolist()
+        rows = self._kernel.footprint_rows(sector.points, px, py, math.cos(th), math.sin(th))
+        return rows.tolist(), sector.rear_list
+
+    def _footprint_rows(self, x: ArrayLike) -> tuple[list[tuple[float, float, float]], float]:
+        """The unicycle's rows ``(c_k0, c_k1, d_k)`` of ``C u >= d`` at state ``x`` as Python
+        floats, and the least ``h`` over the barrier points in use."""
+        table, rear_list = self._footprint_table(x)
         bias, alpha, alpha_level = self._bias, self.alpha, self._alpha_level
         rows = []
         low = math.inf
-        for (c0, c1, h), rear in zip(table, sector.rear_list, strict=True):
+        for (c0, c1, h), rear in zip(table, rear_list, strict=True):
             h += bias
             if h < low:
                 low = h
@@ -283,14 +288,7 @@ class SafetyFilter:
     ) -> tuple[list[float], float, bool, bool, float]:
         """:meth:`_footprint_rows` and :func:`_solve_two` in one pass over the rows: each row is
         made, kept only if some box input violates it, and checked at the clipped nominal."""
-        if type(x) is np.ndarray and x.shape == (3,):
-            px, py, th = x.tolist()
-        else:
-            px, py, th = np.asarray(x, dtype=float).reshape(3).tolist()
-        cos, sin = math.cos(th), math.sin(th)
-        assert self._sectors is not None
-        sector = self._sectors.at(th)
-        table = self._kernel.footprint_rows(sector.points, px, py, cos, sin).tolist()
+        table, rear_list = self._footprint_table(x)
         bias, alpha, alpha_level = self._bias, self.alpha, self._alpha_level
         (l0, l1), (h0, h1), (n0, n1) = lo, hi, un
         u0 = l0 if n0 < l0 else h0 if n0 > h0 else n0
@@ -298,11 +296,11 @@ class SafetyFilter:
         binding = []
         low = math.inf
         meets = True
-        for (c0, c1, h), rear in zip(table, sector.rear_list, strict=True):
+        for (c0, c1, h), rear in zip(table, rear_list, strict=True):
             h += bias
             if h < low:
                 low = h
-            if rear and not c0 > 0.0:
+            if rear and not c0 > 0.0:  # as in _footprint_rows
                 continue
             d = alpha_level - alpha * h
             if (c0 * l0 if c0 >= 0 else c0 * h0) + (c1 * l1 if c1 >= 0 else c1 * h1) < d:
@@ -436,6 +434,8 @@ def _solve_rows(
     rows_in = np.flatnonzero(worst_case < d)  # rows some box input violates; others never bind
     if len(rows_in) == 0:
         return np.minimum(np.maximum(un, lo), hi).tolist(), 0.0, False, True
+    if len(rows_in) > 1:
+        raise InvalidConfig("several rows need a two-input robot")
     i = int(rows_in[0])  # one barrier point: one row
     ci, di = c[i].tolist(), float(d[i])
     u, g, active, feasible = _solve(ci, di, lo.tolist(), hi.tolist(), un.tolist(), inv_w)
