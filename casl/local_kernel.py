@@ -123,7 +123,7 @@ class _Lattice:
     docstring), their weights a dense grid (zero where there is no node), padded with zeros so
     that the window round the chair anywhere near the lattice is a view of it."""
 
-    MAX_NODES = 4_000_000  # a dense grid larger than this (32 MB) is summed directly instead
+    MAX_NODES = 1_000_000  # a dense grid larger than this (24 MB padded, x3) is summed directly
 
     def __init__(
         self, origin: tuple[float, float], step: float, grid: Array, sigma: float, reach: float
