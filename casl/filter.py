@@ -32,9 +32,10 @@ the boundary). Then, exactly and without a solver:
   one that meets every row is the solution (one or two rows, mostly: neighbouring rim points
   give nearly the same row);
 * **no bounded input meets every row** (``feasible`` False): the filter returns the input of the
-  box whose worst row is violated least (for one row, the box corner maximising ``c . u``; with
-  several, the best of the candidates of the rows that proved it infeasible and the box's
-  corners, each scored on every row), with the remaining ``violation``. Inputs with
+  box whose worst row falls shortest in ``h``'s own unit (for one row, the box corner maximising
+  ``c . u``; with several, the best of the candidates of the rows that proved it infeasible, the
+  box's corners and its slowest inputs, each scored on every row, the slowest of those within a
+  thousandth of the best), with the remaining ``violation``. Inputs with
   ``c_i = 0`` in a one-row problem are set to the bounded value nearest zero (a filter that cannot
   tell which way is safe stops rather than carrying on). The nominal input is never passed
   through silently.
@@ -594,26 +595,32 @@ def _least_violating(
     candidates: list[tuple[float, float]],
     box: tuple[list[float], list[float]],
 ) -> tuple[list[float], float, bool, bool]:
-    """No bounded input meets every row: of ``candidates`` (those of the rows that showed it)
-    and the box corners, the one whose worst row, measured in distance to its line, is violated
-    least."""
+    """No bounded input meets every row: of ``candidates`` (those of the rows that showed it),
+    the box's corners and its slowest inputs, the one whose worst row falls shortest, ``max_u
+    min_k c_k . u - d_k`` in the rows' own unit (how much faster ``h`` falls than allowed); of
+    those within a thousandth of it, the slowest. Scaled by each row's norm instead, a row where
+    ``h`` is almost flat (floor no run covered) outweighed every other and sent the chair at full
+    speed along its gradient, into something a metre or more away; the slowest of near-equals
+    stops a chair that cannot tell which way is safe, as one row does (:func:`_solve2`)."""
     (l0, l1), (h0, h1) = box
-    norms = [math.hypot(a0, a1) or 1.0 for a0, a1, _ in rows]
-    scaled = list(zip(rows, norms, strict=True))
-    pool = [*candidates, (l0, l1), (l0, h1), (h0, l1), (h0, h1)]
-    best = pool[0]
-    best_score = min([(a0 * best[0] + a1 * best[1] - di) / n for (a0, a1, di), n in scaled])
-    for u in pool[1:]:  # the first best on a tie
-        u0, u1 = u
-        score = math.inf
-        for (a0, a1, di), n in scaled:
-            v = (a0 * u0 + a1 * u1 - di) / n
-            if v <= best_score:  # this row already leaves u no better than the best so far
-                break
-            if v < score:
-                score = v
-        else:
-            best, best_score = u, score
+    still0 = l0 if l0 > 0 else h0 if h0 < 0 else 0.0
+    still1 = l1 if l1 > 0 else h1 if h1 < 0 else 0.0
+    pool = [
+        *candidates,
+        (l0, l1),
+        (l0, h1),
+        (h0, l1),
+        (h0, h1),
+        (still0, still1),
+        (still0, l1),
+        (still0, h1),
+    ]
+    scores = [_worst(rows, u) for u in pool]
+    top = max(scores)
+    near = [
+        u for u, score in zip(pool, scores, strict=True) if score >= top - 1e-3 * (1 + abs(top))
+    ]
+    best = min(near, key=lambda u: abs(u[0]))  # the first slowest on a tie
     return list(best), max(0.0, -_worst(rows, best)), True, False
 
 

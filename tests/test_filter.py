@@ -424,3 +424,35 @@ def test_a_one_call_box_takes_arrays_lists_or_scalars_and_refuses_other_shapes()
     assert scalar.u_min.tolist() == [-0.3, -0.3] and scalar.u_max.tolist() == [0.7, 0.7]
     with pytest.raises(InvalidConfig, match="2 entries"):
         f.filter(x, u, u_min=[0.0, 0.0, 0.0])
+
+
+def _infeasible(c, d, lo=(-0.5, -1.5), hi=(1.2, 1.5), nominal=(1.0, 0.5)):
+    return solve(
+        FilterProblem(
+            np.array(c, dtype=float),
+            np.array(d, dtype=float),
+            np.array(lo),
+            np.array(hi),
+            np.array(nominal),
+            np.array([1.0, 0.02]),
+            -1.0,
+        )
+    )
+
+
+def test_with_rows_of_almost_flat_h_and_no_safe_input_the_chair_slows_instead_of_speeding():
+    # Floor no run covered: h is flat at the bias, so every input falls short by about the same.
+    # Scaled by each row's norm, these rows once sent the chair at full speed along the gradient.
+    result = _infeasible([[1e-7, 2e-8], [-3e-8, 1e-7], [2e-8, -1e-7]], [0.4, 0.5, 0.45])
+    assert not result.feasible and result.violation == pytest.approx(0.5, abs=1e-5)
+    assert result.u[0] == 0.0
+
+
+def test_with_no_safe_input_the_worst_row_falls_shortest_in_its_own_unit():
+    # Row 0 (almost flat h) asks for v >= 2, row 1 for v <= -0.3: in h's own unit row 1 is the
+    # one that matters, so the chair backs off (falling short by 0.23 at v = -0.3), where rows
+    # scaled to unit norm sent it forward at full speed (0.12 short on row 0, 1.5 on row 1).
+    result = _infeasible([[0.1, 0.0], [-1.0, 0.0]], [0.2, 0.3])
+    assert not result.feasible
+    assert result.u[0] == pytest.approx(-0.3)
+    assert result.violation == pytest.approx(0.23)
