@@ -17,9 +17,13 @@ barrier condition must still be met.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
+from scipy.spatial import cKDTree
 
 Array = NDArray[np.float64]
 
@@ -55,6 +59,34 @@ def rbf_directional(
     # grad phi_i(p) = phi_i(p) (c_i - p) / sigma_i^2
     proj = (v @ c.T) - np.sum(v * p, axis=1)[:, None]
     return phi * proj / (s * s)
+
+
+def rbf_pairs(
+    points: Array, centers: Array, sigma: Array, floor: float
+) -> tuple[NDArray[np.int64], NDArray[np.int64], Array]:
+    """``(k, i, phi_i(p_k))`` of every pair with ``phi_i(p_k) >= floor``, from the pairs within
+    the widest width's reach of ``floor`` (a k-d tree, no points x centres matrix)."""
+    reach = float(np.max(sigma)) * math.sqrt(2.0 * math.log(1.0 / floor))
+    near = cKDTree(points).sparse_distance_matrix(cKDTree(centers), reach, output_type="ndarray")
+    k, i, dist = near["i"], near["j"], near["v"]
+    s = sigma[i]
+    value = np.exp(dist * dist / (-2.0 * s * s))
+    keep = value >= floor
+    return k[keep], i[keep], value[keep]
+
+
+def rbf_features_sparse(
+    points: ArrayLike, centers: ArrayLike, sigma: Widths, *, floor: float
+) -> sp.csr_matrix:
+    """:func:`rbf_features` with the entries below ``floor`` left out, built sparse: ``(k, c)``.
+    The same matrix as thresholding the dense one, at a cost that grows with the pairs kept."""
+    p = np.atleast_2d(np.asarray(points, dtype=float)).reshape(-1, 2)
+    c = np.asarray(centers, dtype=float).reshape(-1, 2)
+    s = np.broadcast_to(np.asarray(sigma, dtype=float), (len(c),))
+    if len(p) == 0 or len(c) == 0:
+        return sp.csr_matrix((len(p), len(c)))
+    k, i, value = rbf_pairs(p, c, s, floor)
+    return sp.csr_matrix((value, (k, i)), shape=(len(p), len(c)))
 
 
 def rbf_gram(centers: ArrayLike, sigma: Widths) -> Array:

@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from casl.kernel import lattice_centers, rbf_directional, rbf_features, rbf_gram, suggest_sigma
+from casl.kernel import (
+    lattice_centers,
+    rbf_directional,
+    rbf_features,
+    rbf_features_sparse,
+    rbf_gram,
+    suggest_sigma,
+)
 
 
 def test_features_are_gaussians(rng):
@@ -41,3 +48,15 @@ def test_centre_count_follows_area_not_sample_count(rng):
 def test_sigma_scales_with_the_data():
     square = np.array([[0.0, 0.0], [1.0, 1.0]])
     assert suggest_sigma(square * 10) == 10 * suggest_sigma(square)
+
+
+def test_sparse_features_are_the_dense_ones_without_the_entries_below_the_floor():
+    rng = np.random.default_rng(4)
+    centers = rng.uniform(0, 3, (60, 2))
+    widths = np.where(rng.uniform(size=60) < 0.3, 0.1, 0.3)  # two widths, as with narrow centres
+    points = np.vstack([rng.uniform(-0.5, 3.5, (200, 2)), centers[:5]])  # some on a centre
+    dense = rbf_features(points, centers, widths)
+    sparse = rbf_features_sparse(points, centers, widths, floor=1e-5)
+    np.testing.assert_allclose(sparse.toarray(), np.where(dense >= 1e-5, dense, 0.0), atol=1e-14)
+    assert sparse.nnz == np.count_nonzero(dense >= 1e-5) < dense.size
+    assert rbf_features_sparse(np.zeros((0, 2)), centers, widths, floor=1e-5).shape == (0, 60)

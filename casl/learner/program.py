@@ -69,9 +69,8 @@ from casl.errors import FitError, InvalidDemonstration
 from casl.kernel import (
     Array,
     lattice_centers,
-    rbf_directional,
-    rbf_features,
-    rbf_gram,
+    rbf_features_sparse,
+    rbf_pairs,
     suggest_sigma,
 )
 from casl.learner.config import FitConfig
@@ -141,19 +140,43 @@ def choose_sigma(points: Array, cfg: FitConfig) -> float:
     return suggest_sigma(points, fraction=cfg.sigma_fraction)
 
 
-def _sparse(a: Array) -> sp.csr_matrix:
-    a[np.abs(a) < NEGLIGIBLE] = 0.0
-    return sp.csr_matrix(a)
+def _features(points: Array, centers: Array, widths: Array) -> sp.csr_matrix:
+    """``phi_i(p_k)`` without its negligible entries, built sparse."""
+    return rbf_features_sparse(points, centers, widths, floor=NEGLIGIBLE)
 
 
-def _definite(gram: Array) -> sp.csr_matrix:
-    """The Gram matrix without its negligible entries, made safe to drop: each row's dropped
-    mass goes onto the diagonal. ``K - D + diag(sum_j |D_ij|)`` is ``K`` plus a diagonally
-    dominant matrix, so it stays positive definite however dense the lattice (dropping alone
-    broke definiteness below a spacing of about one width), and ``theta' K theta`` is changed by
-    at most ``NEGLIGIBLE`` per neighbour; a 1e-8 jitter on top."""
-    dropped = np.where(np.abs(gram) < NEGLIGIBLE, np.abs(gram), 0.0).sum(axis=1)
-    return _sparse(gram) + sp.diags(dropped + 1e-8)
+def _lie_rows(
+    points: Array, velocity: Array, centers: Array, widths: Array, alpha: float
+) -> sp.csr_matrix:
+    """``grad phi_i(p_k) . pdot_k + alpha phi_i(p_k)`` without its negligible entries. The pairs
+    come from ``phi >= NEGLIGIBLE / 1e4``: a row entry at least ``NEGLIGIBLE`` with a smaller
+    ``phi`` would need ``|pdot| / sigma`` above 1e3 per second."""
+    if len(points) == 0:
+        return sp.csr_matrix((0, len(centers)))
+    k, i, phi = rbf_pairs(points, centers, widths, NEGLIGIBLE * 1e-4)
+    along = np.sum(velocity[k] * (centers[i] - points[k]), axis=1)
+    value = phi * (along / widths[i] ** 2 + alpha)
+    keep = np.abs(value) >= NEGLIGIBLE
+    return sp.csr_matrix((value[keep], (k[keep], i[keep])), shape=(len(points), len(centers)))
+
+
+def _definite_gram(centers: Array, widths: Array) -> sp.csr_matrix:
+    """The Gram matrix (:func:`casl.kernel.rbf_gram`) without its negligible entries, made safe
+    to drop: each row's dropped mass goes onto the diagonal. ``K - D + diag(sum_j |D_ij|)`` is
+    ``K`` plus a diagonally dominant matrix, so it stays positive definite however dense the
+    lattice (dropping alone broke definiteness below a spacing of about one width), and ``theta'
+    K theta`` is changed by at most ``NEGLIGIBLE`` per neighbour; a 1e-8 jitter on top. Built
+    sparse from the pairs with ``K_ij >= 1e-13`` (the rest, fewer than 1e-13 each, is below the
+    jitter)."""
+    k, i, value = rbf_pairs(centers, centers, widths, 1e-13)
+    same = widths[k] == widths[i]  # one block per width
+    k, i, value = k[same], i[same], value[same]
+    small = value < NEGLIGIBLE
+    dropped = np.bincount(k[small], weights=value[small], minlength=len(centers))
+    kept = sp.csr_matrix(
+        (value[~small], (k[~small], i[~small])), shape=(len(centers), len(centers))
+    )
+    return kept + sp.diags(dropped + 1e-8)
 
 
 def _centres(points: Array, close: Array, sigma: float, cfg: FitConfig) -> tuple[Array, Array]:
@@ -257,24 +280,23 @@ def build_program(
     if cfg.unexplored != "fitted":
         fixed_bias = cfg.unexplored_margin * (1.0 if cfg.unexplored == "optimistic" else -1.0)
     b0 = fixed_bias or 0.0
-    lie = rbf_directional(dynamics_rows.points, dynamics_rows.velocity, centers, widths)
-    lie += cfg.alpha * rbf_features(dynamics_rows.points, centers, widths)
+    lie = _lie_rows(dynamics_rows.points, dynamics_rows.velocity, centers, widths, cfg.alpha)
     slack_upper = sp.hstack([-sp.eye(m), sp.csr_matrix((m, f + nf))])
     slack_contact = sp.hstack([sp.csr_matrix((f, m)), -sp.eye(f), sp.csr_matrix((f, nf))])
     slack_frontier = sp.hstack([sp.csr_matrix((nf, m + f)), -sp.eye(nf)])
     # Rows "kernel part + bias_coef * bias + slack part <= rhs", one block per kind of constraint.
     blocks = [
-        (-_sparse(rbf_features(lower.points, centers, widths)), -1.0, None, -(lower.reward - b0)),
-        (-_sparse(lie), -cfg.alpha, None, -(cfg.gamma_dyn - cfg.alpha * b0) * np.ones(len(lie))),
-        (_sparse(rbf_features(upper.points, centers, widths)), 1.0, slack_upper, upper.reward - b0),
+        (-_features(lower.points, centers, widths), -1.0, None, -(lower.reward - b0)),
+        (-lie, -cfg.alpha, None, -(cfg.gamma_dyn - cfg.alpha * b0) * np.ones(lie.shape[0])),
+        (_features(upper.points, centers, widths), 1.0, slack_upper, upper.reward - b0),
         (
-            _sparse(rbf_features(contact_points, centers, widths)),
+            _features(contact_points, centers, widths),
             1.0,
             slack_contact,
             contact_rewards - b0,
         ),
         (
-            _sparse(rbf_features(far, centers, widths)),
+            _features(far, centers, widths),
             1.0,
             slack_frontier,
             np.full(nf, -cfg.unexplored_margin - b0),
@@ -291,7 +313,7 @@ def build_program(
         rows.append(sp.hstack(parts))
         rhs.append(bound)
     nb = 0 if fixed_bias is not None else 1
-    gram = _definite(rbf_gram(centers, widths)) if cfg.norm == "rkhs" else sp.eye(c)
+    gram = _definite_gram(centers, widths) if cfg.norm == "rkhs" else sp.eye(c)
     P = sp.block_diag([2.0 * gram, sp.csc_matrix((nb + n_xi, nb + n_xi))], format="csc")
     slack_weights = np.concatenate(
         [cfg.C * upper.weight, np.full(f, cfg.C * cfg.contact_penalty), np.full(nf, cfg.C)]
