@@ -55,6 +55,7 @@ may be a false alarm, never a miss. The false-safe area is the floor area of the
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -67,7 +68,7 @@ from scipy import ndimage
 
 from casl.dynamics import Unicycle
 from casl.errors import InvalidConfig
-from casl.filter import FilterConfig, SafetyFilter
+from casl.filter import FilterConfig, SafetyFilter, _Neighbourhoods
 from casl.kernel import Array, rbf_features
 from casl.model import SafetyModel
 from casl.world import World
@@ -77,8 +78,11 @@ Status = Literal["certified", "violated", "unknown", "outside"]
 STATUSES: tuple[Status, ...] = ("certified", "violated", "unknown", "outside")
 CERTIFIED, VIOLATED, UNKNOWN, OUTSIDE = range(4)
 FOURTH = 16.77  # >= sup_s (s^4 + 6 s^2 + 3) exp(-s^2 / 4) = 16.761...
-FINAL_CHECKS = 8192  # at most this many leaves get the exact test (each costs a kernel row)
-TRIES = 4  # candidates per cell whose bounds are computed (the best by the estimate)
+TRIES = 3  # candidates per cell whose bounds are computed (the best by the screen)
+HEADING_SPLITS = 0
+LOOK_ALWAYS = True
+INHERIT = True
+VIOLATION_ROWS = 4  # the tightest rows a violation is looked for with (fewer: a relaxation)
 CHUNK = 2048  # cells evaluated together (bounds the working memory)
 BYTES_PER_CELL = 2000  # measured peak working memory per top-level cell (all points, candidates)
 EVIDENCE_TOLERANCE = (
@@ -543,41 +547,6 @@ def _gather(floor: _Floor, b: _Boxes) -> tuple[Array, Array, Array, Array]:
     )
 
 
-def _sliding(floor: _Floor, b: _Boxes) -> tuple[Array, Array, Array, Array]:
-    """:func:`_gather` for a whole grid of cells whose boxes are the same up to a shift by whole
-    squares: forward running extremes of each window size once (``scipy.ndimage``), read at each
-    box's first square. Windows are the widest of each point, so they cover every box."""
-    out = [np.empty(b.a0.shape) for _ in range(4)]
-    wa = (b.a1 - b.a0).max(axis=0) + 1
-    wb = (b.b1 - b.b0).max(axis=0) + 1
-    cache: dict[tuple[int, int], tuple[Array, ...]] = {}
-    for k in range(b.a0.shape[1]):
-        key = (int(wa[k]), int(wb[k]))
-        if key not in cache:
-            cache[key] = tuple(
-                _running(arr, key, op)
-                for arr, op in (
-                    (floor.hlo, min),
-                    (floor.hhi, max),
-                    (floor.hess, max),
-                    (floor.third, max),
-                )
-            )
-        for o, arr in zip(out, cache[key], strict=True):
-            o[:, k] = arr[b.a0[:, k], b.b0[:, k]]
-    return out[0], out[1], out[2], out[3]
-
-
-def _running(arr: Array, window: tuple[int, int], op: Any) -> Array:
-    """``op`` over ``arr[a : a + wa, b : b + wb]`` at every ``[a, b]`` (the edge repeated)."""
-    f1 = ndimage.minimum_filter1d if op is min else ndimage.maximum_filter1d
-    out = arr
-    for axis, w in enumerate(window):
-        if w > 1:
-            out = f1(out, w, axis=axis, origin=-(w // 2), mode="nearest")
-    return out
-
-
 @dataclass
 class _Assist:
     """The filter's settings, the candidate inputs and the points."""
@@ -588,6 +557,7 @@ class _Assist:
     u_max: Array
     pts: _Points
     candidates: Array  # (U, 2)
+    tail: float = 0.0  # >= |h - the filter's h| and |grad h - the filter's|: its cut-off sums
 
 
 def _candidates(u_min: Array, u_max: Array) -> Array:
@@ -600,186 +570,384 @@ def _candidates(u_min: Array, u_max: Array) -> Array:
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 2)
 
 
-def _classify(
-    floor: _Floor,
+def _square_range(floor: _Floor, pts: _Points, lo: Array, side: float, dth: float) -> Array:
+    """For cells ``lo (n, 3)`` of one heading sector on a grid of whole squares: over each
+    point's box, the largest ``h`` of a learned point (what puts a cell outside ``S``) and the
+    least of the others (what lets the chair stop), ``(n, K)``, from the floor's squares (each
+    square's own bounds, tight where the derivative bounds over a whole box are not). Running
+    extremes of each window size once (``scipy.ndimage``), read at each box's first square;
+    windows are the widest of each point, so they cover every box."""
+    b = _boxes(floor, pts, lo, side, dth)
+    out = np.empty(b.a0.shape)
+    wa = (b.a1 - b.a0).max(axis=0) + 1
+    wb = (b.b1 - b.b0).max(axis=0) + 1
+    cache: dict[tuple[int, int, bool], Array] = {}
+    for k in range(b.a0.shape[1]):
+        key = (int(wa[k]), int(wb[k]), bool(pts.learned[k]))
+        if key not in cache:
+            arr, op = (floor.hhi, max) if key[2] else (floor.hlo, min)
+            cache[key] = _running(arr, key[:2], op)
+        out[:, k] = cache[key][b.a0[:, k], b.b0[:, k]]
+    return out
+
+
+def _running(arr: Array, window: tuple[int, int], op: Any) -> Array:
+    """``op`` over ``arr[a : a + wa, b : b + wb]`` at every ``[a, b]`` (the edge repeated)."""
+    f1 = ndimage.minimum_filter1d if op is min else ndimage.maximum_filter1d
+    out = arr
+    for axis, w in enumerate(window):
+        if w > 1:
+            out = f1(out, w, axis=axis, origin=-(w // 2), mode="nearest")
+    return out
+
+
+# Columns of :class:`_Pack`'s rows.
+_H, _GX, _GY, _HXX, _HXY, _HYY, _THIRD, _HESS, _M, _T = range(10)
+
+
+class _Pack:
+    """The floor's node values of one level, field by field ``(10, nodes)`` for one gather per
+    (cell, point): ``h``, ``grad h``, ``Hess h`` (xx, xy, yy) at the node, ``||D^3 h||`` and
+    ``||Hess h||`` over the node's square, and the largest ``||Hess h||`` (``M``) and ``||D^3
+    h||`` (``T``) over the squares within ``reach`` of the node (sliding maxima: every barrier
+    point of a cell of this level lies within ``reach`` of the node its centre's point is taken
+    at)."""
+
+    def __init__(self, floor: _Floor, reach: float, base: Array | None = None):
+        w = 2 * math.ceil(reach / floor.f + 0.5) + 1
+        self.fields = np.empty((10, floor.h.size)) if base is None else base
+        if base is None:
+            self.fields[_H] = floor.h.ravel()
+            self.fields[_GX : _GY + 1] = floor.grad.reshape(-1, 2).T
+            self.fields[_HXX : _HYY + 1] = floor.hessian.reshape(-1, 3).T
+            self.fields[_THIRD] = floor.third.ravel()
+            self.fields[_HESS] = floor.hess.ravel()
+        self.fields[_M] = ndimage.maximum_filter(floor.hess, size=w, mode="nearest").ravel()
+        self.fields[_T] = ndimage.maximum_filter(floor.third, size=w, mode="nearest").ravel()
+        self.floor = floor
+
+
+@dataclass
+class _Cells:
+    """Per cell ``(n,)`` and point ``(n, K)``, the Taylor data of :func:`_expand`."""
+
+    theta: Array  # (n,) the cells' middle headings
+    hc: Array  # (n, K) h at the point of the cell's centre state (from the node's Taylor)
+    ge: Array  # grad h there . heading
+    gp: Array  # grad h there . left
+    gx: Array
+    gy: Array
+    hee: Array  # Hess h (heading, heading), (heading, left), (left, left)
+    hep: Array
+    hpp: Array
+    hex_: Array  # (Hess h . heading) x, y; (Hess h . left) x, y
+    hey: Array
+    hpx: Array
+    hpy: Array
+    eh: Array  # >= |h - hc| at that point
+    eg: Array  # >= |grad h - (gx, gy)| there
+    eH: Array  # >= ||Hess h - the Hessian used|| there
+    m: Array  # >= ||Hess h|| over the points' box
+    t: Array  # >= ||D^3 h|| over it
+    g: Array  # >= |grad h| over it
+    rho: Array  # (K,) >= |p - p(centre)| over the cell: r_xy + l r_theta
+    r_xy: float  # half the cell's diagonal
+    r_th: float  # half its heading width
+    half: float  # half its side
+
+
+def _expand(pack: _Pack, a: _Assist, lo: Array, side: float, dth: float) -> _Cells:
+    """Taylor data of ``h`` at each barrier point of the centre state of each cell (lower
+    corners ``lo (n, 3)``, sides ``side`` and ``dth``): from the nearest floor node ``n``, at
+    ``d = p - n`` (``|d|_inf <= f / 2``, inside the node's square, whose ``T_n`` bounds the third
+    derivative): ``h(p) = h_n + g_n . d + d H_n d / 2 +- T_n |d|^3 / 6``, ``grad h(p) = g_n + H_n
+    d +- T_n |d|^2 / 2``, ``Hess h(p) = H_n +- T_n |d|``."""
+    floor, p = pack.floor, a.pts
+    theta = lo[:, 2] + dth / 2
+    cos, sin = np.cos(theta)[:, None], np.sin(theta)[:, None]
+    px = lo[:, :1] + side / 2 + p.ahead * cos + p.rims[:, 0]
+    py = lo[:, 1:2] + side / 2 + p.ahead * sin + p.rims[:, 1]
+    ia = np.floor((px - floor.x0) / floor.f + 0.5).astype(np.int64)
+    ib = np.floor((py - floor.y0) / floor.f + 0.5).astype(np.int64)
+    dx = px - (floor.x0 + floor.f * ia)
+    dy = py - (floor.y0 + floor.f * ib)
+    r = np.take(pack.fields, ia * floor.shape[1] + ib, axis=1)  # (10, n, K)
+    hxx, hxy, hyy = r[_HXX], r[_HXY], r[_HYY]
+    gx = r[_GX] + hxx * dx + hxy * dy
+    gy = r[_GY] + hxy * dx + hyy * dy
+    hc = r[_H] + (r[_GX] + gx) * (dx / 2) + (r[_GY] + gy) * (dy / 2)
+    d2 = dx * dx + dy * dy
+    third = r[_THIRD]
+    hex_, hey = hxx * cos + hxy * sin, hxy * cos + hyy * sin
+    hpx, hpy = hxy * cos - hxx * sin, hyy * cos - hxy * sin
+    eg = third * d2 / 2 + a.tail
+    m = r[_M]
+    rho = side / math.sqrt(2) + p.ahead * dth / 2
+    return _Cells(
+        theta=theta,
+        hc=hc,
+        ge=gx * cos + gy * sin,
+        gp=gy * cos - gx * sin,
+        gx=gx,
+        gy=gy,
+        hee=hex_ * cos + hey * sin,
+        hep=hpx * cos + hpy * sin,
+        hpp=hpy * cos - hpx * sin,
+        hex_=hex_,
+        hey=hey,
+        hpx=hpx,
+        hpy=hpy,
+        eh=third * d2 * np.sqrt(d2) / 6 + a.tail,
+        eg=eg,
+        eH=third * np.sqrt(d2),
+        m=m,
+        t=r[_T],
+        g=np.hypot(gx, gy) + eg + m * rho,
+        rho=rho,
+        r_xy=side / math.sqrt(2),
+        r_th=dth / 2,
+        half=side / 2,
+    )
+
+
+def _h_range(c: _Cells, a: _Assist) -> tuple[Array, Array]:
+    """Lower and upper bounds ``(n, K)`` of ``h`` at each barrier point over each cell: ``h(p(x))``
+    has state gradient ``(grad h, l grad h . left)`` and a second derivative along the cell of at
+    most ``M rho^2 + G l r_theta^2``."""
+    ell = a.pts.ahead
+    spread = (
+        c.eh
+        + (np.abs(c.gx) + np.abs(c.gy) + 2 * c.eg) * c.half
+        + ell * (np.abs(c.gp) + c.eg) * c.r_th
+        + (c.m * c.rho**2 + c.g * ell * c.r_th**2) / 2
+    )
+    return c.hc - spread, c.hc + spread
+
+
+def _row_bounds(c: _Cells, a: _Assist, u: Array, hlo: Array) -> tuple[Array, Array]:
+    """A lower bound ``(n, K, m)`` of each row ``g_k(x, u) = grad h(p_k) . w_k + alpha (h(p_k) -
+    level)`` over each cell, for each cell's inputs ``u (n, m, 2)``, and the rows' values at the
+    centre state (without the node's Taylor errors: a guess). Second order in the cell's
+    size: the row's value and state gradient at the centre are linear in ``u`` (exact but for
+    the node's Taylor errors), its state second derivative along the cell is at most
+
+        (T |Du| + alpha M) rho^2 + 2 M |Du| r_xy r_theta + (3 M l |Du| + G |Du| + alpha G l)
+        r_theta^2
+
+    (``Du = (v, l omega)``, ``rho = r_xy + l r_theta``; ``T``, ``M``, ``G`` bound ``||D^3 h||``,
+    ``||Hess h||`` and ``|grad h|`` over the points' box), and a row over a box is at least its
+    centre value less the gradient's reach and half that curvature. Or, of first order,
+    ``grad h(p0) . w(theta0) - (M rho + |grad h(p0)| r_theta) |Du| + alpha (min h - level)``
+    with ``hlo (n, K)`` bounding ``h`` below over the points' boxes: the larger of the two."""
+    al, ell = a.alpha, a.pts.ahead  # (K,)
+    v, om = u[..., 0], u[..., 1]  # (n, m)
+    du = np.hypot(v[:, None, :], ell[None, :, None] * om[:, None, :])  # (n, K, m)
+    # Affine in (v, omega): the value, d/dx, d/dy, d/dheading of the row at the centre.
+    v, om = v[:, None, :], om[:, None, :]
+
+    def affine(cv: Array, co: Array, c1: Array) -> Array:
+        return np.asarray(cv[..., None] * v + co[..., None] * om + c1[..., None])
+
+    value = affine(c.ge, ell * c.gp, al * (c.hc - a.level))
+    ddx = affine(c.hex_, ell * c.hpx, al * c.gx)
+    ddy = affine(c.hey, ell * c.hpy, al * c.gy)
+    ddt = affine(ell * c.hep + c.gp, ell * ell * c.hpp - ell * c.ge, al * ell * c.gp)
+    # Errors of the node's Taylor data, and the curvature, each E0 + E1 |Du|.
+    e1 = (
+        c.eg
+        + 2 * c.half * c.eH
+        + (ell * c.eH + c.eg) * c.r_th
+        + (c.t * c.rho**2 + 2 * c.m * c.r_xy * c.r_th + (3 * c.m * ell + c.g) * c.r_th**2) / 2
+    )
+    e0 = al * (
+        c.eh
+        + 2 * c.half * c.eg
+        + ell * c.eg * c.r_th
+        + (c.m * c.rho**2 + c.g * ell * c.r_th**2) / 2
+    )
+    bound = (
+        value
+        - c.half * (np.abs(ddx) + np.abs(ddy))
+        - c.r_th * np.abs(ddt)
+        - e1[..., None] * du
+        - e0[..., None]
+    )
+    slope = c.eg + c.m * c.rho + (np.hypot(c.gx, c.gy) + c.eg) * c.r_th
+    first = value + (al * (hlo - c.hc))[..., None] - slope[..., None] * du
+    return np.maximum(bound, first), value
+
+
+def _screen(c: _Cells, a: _Assist) -> Array:
+    """Each candidate's rows at the centre state less their curvature, ``(n, K, U)`` in single
+    precision: which candidates to bound (:func:`_row_bounds`). A guess, not a bound."""
+    u = a.candidates.astype(np.float32)
+    ell = a.pts.ahead.astype(np.float32)
+    value = (
+        c.ge.astype(np.float32)[..., None] * u[:, 0]
+        + (ell * c.gp).astype(np.float32)[..., None] * u[:, 1]
+        + (a.alpha * (c.hc - a.level)).astype(np.float32)[..., None]
+    )
+    du = np.hypot(u[:, 0], ell[:, None] * u[:, 1])  # (K, U)
+    spread = (c.t * c.rho**2 + 2 * c.m * c.r_xy * c.r_th + c.g * c.r_th**2).astype(np.float32)
+    return np.asarray(value - spread[..., None] * du / 2)
+
+
+def _penalties(a: _Assist, lo: Array, dth: float) -> tuple[Array, Array]:
+    """Rows that need no bound, as ``inf`` to add to them (0 elsewhere): ``(K, U)`` by candidate,
+    a learned point's row for ``u = 0`` or, on the footprint's rim, for ``v >= 0`` (on ``S`` its
+    ``h >= level``, and the filter keeps a rim row only where ``grad h . heading > 0``); ``(n,
+    K)`` by cell, a rear point's row while its rim stays ahead of the heading over the whole
+    cell (never a row)."""
+    p, u = a.pts, a.candidates
+    stops = (u[:, 0] == 0) & (u[:, 1] == 0)
+    rim_row = (p.ahead == 0) & p.rear
+    exempt = p.learned[:, None] & (stops[None, :] | (rim_row[:, None] & (u[:, 0] >= 0)[None, :]))
+    rim_angle = np.arctan2(p.rims[:, 1], p.rims[:, 0])
+    lowest, _ = _angle_range(lo[:, 2:3], lo[:, 2:3] + dth, rim_angle)  # type: ignore[arg-type]
+    never = rim_row & (lowest >= 0)
+    inf = np.float32(np.inf)
+    return np.where(exempt, inf, np.float32(0)), np.where(never, inf, np.float32(0))
+
+
+def _decide(
+    pack: _Pack,
     a: _Assist,
     lo: Array,
     side: float,
     dth: float,
-    b: _Boxes,
-    hlo: Array,
-    hhi: Array,
-    hess: Array,
-    third: Array,
-) -> tuple[NDArray[np.int8], NDArray[np.bool_]]:
-    """``outside``, ``certified`` or ``unknown`` for each cell (module docstring), and whether
-    some candidate meets every row at the points' nodes, leaving the bound out (a guess, which
-    decides only where to look for a violation)."""
+    best: NDArray[np.int64] | None,
+    depth: int,
+    look: bool,
+    hsq: Array | None,
+) -> tuple[NDArray[np.int8], Array, NDArray[np.int64], Array]:
+    """:func:`_classify`, and a cell it leaves unknown split in two over the heading, ``depth``
+    times over: a cell whose parts are each certified or outside is certified (every state of it
+    in ``S`` admits an input, not necessarily the same one), outside if all are; violated if one
+    is (with its witness). ``look``: whether to look for violations."""
+    status, witness, best, tight = _classify(pack, a, lo, side, dth, best, look, hsq)
+    open_ = np.flatnonzero(status == UNKNOWN)
+    if depth == 0 or not len(open_):
+        return status, witness, best, tight
+    n = len(open_)
+    halves = np.concatenate([lo[open_], lo[open_] + np.array([0.0, 0.0, dth / 2])])
+    twice = np.concatenate([tight[open_]] * 2)
+    hs, hw, _, _ = _decide(
+        pack, a, halves, side, dth / 2, np.concatenate([best[open_]] * 2), depth - 1, look, twice
+    )
+    first, second = hs[:n], hs[n:]
+    settled = (first == CERTIFIED) | (first == OUTSIDE)
+    settled &= (second == CERTIFIED) | (second == OUTSIDE)
+    st = np.where(settled, CERTIFIED, UNKNOWN).astype(np.int8)
+    st[(first == OUTSIDE) & (second == OUTSIDE)] = OUTSIDE
+    wit = np.where((first == VIOLATED)[:, None], hw[:n], hw[n:])
+    bad = (first == VIOLATED) | (second == VIOLATED)
+    st[bad] = VIOLATED
+    status[open_] = st
+    witness[open_[bad]] = wit[bad]
+    return status, witness, best, tight
+
+
+def _classify(
+    pack: _Pack,
+    a: _Assist,
+    lo: Array,
+    side: float,
+    dth: float,
+    best: NDArray[np.int64] | None = None,
+    look: bool = True,
+    hsq: Array | None = None,
+) -> tuple[NDArray[np.int8], Array, NDArray[np.int64], Array]:
+    """``outside``, ``certified``, ``violated`` or ``unknown`` for each cell (module docstring),
+    the witness of each violated one (its centre state; NaN for the others) and the candidates
+    bounded, ``(n, TRIES)`` indices into ``a.candidates``: ``best``'s (a parent's), or without
+    it the best by :func:`_screen`; and the tightest bounds of ``h`` over the points' boxes
+    (:func:`_square_range`'s kind, ``(n, K)``), of ``hsq`` (a parent's, or the squares') and
+    the cell's own."""
+    c = _expand(pack, a, lo, side, dth)
     p = a.pts
     status = np.full(len(lo), UNKNOWN, np.int8)
-    guess = np.ones(len(lo), bool)
+    witness = np.full((len(lo), 3), np.nan)
+    if best is None:
+        best = np.zeros((len(lo), TRIES), np.int64)
+        screen = True
+    else:
+        screen = False
+    hlo, hhi = _h_range(c, a)
+    if hsq is not None:
+        hhi = np.where(p.learned, np.minimum(hhi, hsq), hhi)
+        hlo = np.where(p.learned, hlo, np.maximum(hlo, hsq))
+    tight = np.where(p.learned, hhi, hlo)
     outside = (hhi[:, p.learned] < a.level).any(axis=1)
     stop = (hlo[:, ~p.learned] >= a.level).all(axis=1)
     status[outside] = OUTSIDE
     status[~outside & stop] = CERTIFIED
     band = np.flatnonzero(status == UNKNOWN)
     if not len(band):
-        return status, guess
-    u = a.candidates
-    stops = (u[:, 0] == 0) & (u[:, 1] == 0)
-    exempt = p.learned[None, :] & (
-        stops[:, None] | ((p.ahead[None, :] == 0) & p.rear[None, :] & (u[:, :1] >= 0))
-    )  # (U, K): rows a learned point's h >= level on S settles (module docstring)
-    # A rear point whose rim stays ahead of the heading over the cell is never a row.
-    rim_angle = np.arctan2(p.rims[:, 1], p.rims[:, 0])
-    never = np.zeros((len(band), len(rim_angle)), bool)
-    for k in np.flatnonzero(p.rear & (p.ahead == 0)):
-        lowest, _ = _angle_range(lo[band, 2], lo[band, 2] + dth, float(rim_angle[k]))
-        never[:, k] = lowest >= 0
-    front = np.zeros((len(lo), len(rim_angle)), bool)
-    front[band] = never
-    for part in _chunks(len(band), max(1, CHUNK * 8 // len(u))):
-        cells = band[part]
-        free = exempt[None] | front[cells][:, None, :]  # (n, U, K): rows that need no bound
-        # The rows at the nodes and the middle heading: linear in u.
-        g0 = floor.grad[b.na[cells], b.nb[cells]]  # (n, K, 2)
-        theta = lo[cells, 2] + dth / 2
-        cos, sin = np.cos(theta)[:, None], np.sin(theta)[:, None]
-        along = g0[..., 0] * cos + g0[..., 1] * sin
-        sideways = p.ahead * (g0[..., 1] * cos - g0[..., 0] * sin)
-        h0 = floor.h[b.na[cells], b.nb[cells]]
-        estimate = (
-            along[:, None] * u[None, :, :1]
-            + sideways[:, None] * u[None, :, 1:]
-            + a.alpha * (h0 - a.level)[:, None]
-        )
-        guess[cells] = ((estimate >= 0) | free).all(axis=2).any(axis=1)
-        # Bound only the most promising candidates of each cell (by the estimate).
-        top = np.argsort(-np.where(free, np.inf, estimate).min(axis=2), axis=1)[:, :TRIES]
-        chosen = u[top]  # (n, TRIES, 2)
-        free = np.take_along_axis(free, top[..., None], axis=1)
-        g = np.maximum(
-            _first_order(floor, a, lo[cells], dth, b, cells, chosen, hlo[cells], hess[cells]),
-            _second_order(floor, a, lo[cells], side, dth, b, cells, chosen, third[cells]),
-        )
-        ok = ((g >= 0) | free).all(axis=2).any(axis=1)
-        status[cells[ok]] = CERTIFIED
-    return status, guess
+        return status, witness, best, tight
+    sub = _take(c, band)
+    by_input, by_cell = _penalties(a, lo[band], dth)  # (K, U), (n, K)
+    if screen:
+        guess = _screen(sub, a)
+        guess += by_input
+        guess += by_cell[..., None]
+        best[band] = np.argpartition(-guess.min(axis=1), TRIES - 1, axis=1)[:, :TRIES]
+    tries = best[band]
+    bound, value = _row_bounds(sub, a, a.candidates[tries], hlo[band])  # (n, K, m)
+    free = by_input.T[tries].transpose(0, 2, 1) + by_cell[..., None]
+    ok = ((bound + free).min(axis=1) >= 0).any(axis=1)
+    status[band[ok]] = CERTIFIED
+    # Look for a violation at the centres of the others where no tried input meets the rows.
+    rest = np.flatnonzero(~ok & ~((value + free).min(axis=1) >= 0).any(axis=1))
+    if look and len(rest):
+        cells = band[rest]
+        bad = _violated(_take(sub, rest), a)
+        status[cells[bad]] = VIOLATED
+        witness[cells[bad]] = lo[cells[bad]] + np.array([side / 2, side / 2, dth / 2])
+    return status, witness, best, tight
 
 
-def _turning(
-    floor: _Floor,
-    a: _Assist,
-    lo: Array,
-    dth: float,
-    b: _Boxes,
-    cells: NDArray[np.int64],
-    u: Array,
-) -> tuple[Array, Array, Array]:
-    """For inputs ``u (n, m, 2)`` of each cell: ``|grad h(p0)| |w_k|``, the angle between them at
-    the cell's middle heading (in [0, pi]) and ``|w_k|``, each ``(n, m, K)``."""
+def _take(c: _Cells, rows: NDArray[np.int64]) -> _Cells:
+    """The cells ``rows`` of ``c``."""
+    return dataclasses.replace(
+        c,
+        **{
+            f.name: getattr(c, f.name)[rows]
+            for f in dataclasses.fields(c)
+            if f.name not in ("rho", "r_xy", "r_th", "half")
+        },
+    )
+
+
+def _violated(c: _Cells, a: _Assist) -> NDArray[np.bool_]:
+    """Whether each cell's centre state is provably in ``S`` with no bounded input meeting the
+    filter's rows there: its rows from the nodes' Taylor data, each relaxed by its error (and a
+    rear row whose use is in doubt dropped), still infeasible (:func:`feasible_rows`)."""
     p = a.pts
-    wv = u[..., :1]  # w_k = R(heading) (v, l_k omega)
-    wl = p.ahead[None, None, :] * u[..., 1:]
-    wnorm = np.hypot(wv, wl)
-    psi = np.arctan2(wl, wv)
-    g0 = floor.grad[b.na[cells], b.nb[cells]]  # (n, K, 2)
-    gnorm = np.hypot(g0[..., 0], g0[..., 1])
-    gangle = np.arctan2(g0[..., 1], g0[..., 0])
-    theta_c = lo[:, 2] + dth / 2
-    phi = theta_c[:, None, None] + psi - gangle[:, None, :]
-    phi = np.abs((phi + np.pi) % (2 * np.pi) - np.pi)
-    return gnorm[:, None, :] * wnorm, phi, wnorm
-
-
-def _first_order(
-    floor: _Floor,
-    a: _Assist,
-    lo: Array,
-    dth: float,
-    b: _Boxes,
-    cells: NDArray[np.int64],
-    u: Array,
-    hlo: Array,
-    hess: Array,
-) -> Array:
-    """A lower bound of each row over each cell for inputs ``u (n, m, 2)``, ``(n, m, K)``, of
-    first order in the cell's size (the module docstring's)."""
-    gw, phi, wnorm = _turning(floor, a, lo, dth, b, cells, u)
-    return np.asarray(
-        gw * np.cos(np.minimum(np.pi, phi + dth / 2))
-        - (hess * b.rho[cells])[:, None, :] * wnorm
-        + a.alpha * (hlo - a.level)[:, None, :]
+    in_s = (c.hc[:, p.learned] - c.eh[:, p.learned] >= a.level).all(axis=1)
+    rows = np.stack([c.ge, p.ahead * c.gp], axis=-1)  # (n, K, 2)
+    reach = np.max(np.abs(np.stack([a.u_min, a.u_max])), axis=0)
+    d = a.alpha * (a.level - c.hc) - a.alpha * c.eh - c.eg * (reach[0] + p.ahead * reach[1]) - 1e-7
+    behind = (
+        p.rims[None, :, 0] * np.cos(c.theta)[:, None]
+        + p.rims[None, :, 1] * np.sin(c.theta)[:, None]
     )
-
-
-def _second_order(
-    floor: _Floor,
-    a: _Assist,
-    lo: Array,
-    side: float,
-    dth: float,
-    b: _Boxes,
-    cells: NDArray[np.int64],
-    u: Array,
-    third: Array,
-) -> Array:
-    """A lower bound of each row over each cell for inputs ``u (n, m, 2)``, ``(n, m, K)``, of
-    second order in the cell's
-    size: ``Q``, the rows with ``h`` replaced by its quadratic Taylor polynomial at the node
-    ``p0``, expanded at the cell's centre (exact value and gradient, minimised over the box),
-    less half a bound of ``Q``'s second derivative along the cell and the Taylor remainders
-    ``T rho^2 |w| / 2 + alpha T rho^3 / 6`` (``T >= ||D^3 h||`` over the points' box)."""
-    p = a.pts
-    na, nb = b.na[cells], b.nb[cells]
-    g0 = floor.grad[na, nb]  # (n, K, 2)
-    hxx, hxy, hyy = np.moveaxis(floor.hessian[na, nb], -1, 0)  # (n, K) each
-    theta = lo[:, 2] + dth / 2
-    heading = np.stack([np.cos(theta), np.sin(theta)], axis=-1)  # (n, 2)
-    left = np.stack([-heading[:, 1], heading[:, 0]], axis=-1)
-    ahead = p.ahead[None, :, None]
-    centre = lo[:, None, :2] + side / 2 + ahead * heading[:, None] + p.rims[None]  # (n, K, 2)
-    d = centre - np.stack([floor.gx[na], floor.gy[nb]], axis=-1)
-    hd = np.stack([hxx * d[..., 0] + hxy * d[..., 1], hxy * d[..., 0] + hyy * d[..., 1]], -1)
-    gc = g0 + hd  # grad Q at the centre
-    qc = floor.h[na, nb] + np.einsum("nki,nki->nk", g0 + hd / 2, d)  # Q's h at the centre
-    v = u[:, :, None, :1]  # (n, m, 1, 1)
-    turn = p.ahead[None, None, :, None] * u[:, :, None, 1:]  # (n, m, K, 1): l_k omega
-    w = v * heading[:, None, None] + turn * left[:, None, None]  # (n, U, K, 2)
-    w_turned = v * left[:, None, None] - turn * heading[:, None, None]  # dw / dheading
-    hw = np.stack(
-        [
-            hxx[:, None] * w[..., 0] + hxy[:, None] * w[..., 1],
-            hxy[:, None] * w[..., 0] + hyy[:, None] * w[..., 1],
-        ],
-        axis=-1,
+    sure = (behind < -1e-9) & (c.ge > c.eg)  # a rear row surely in use
+    used = ~p.rear[None, :] | sure
+    # Only rows some input of the box can fail matter; at most the 6 tightest of them.
+    worst = np.minimum(rows[..., 0] * a.u_min[0], rows[..., 0] * a.u_max[0]) + np.minimum(
+        rows[..., 1] * a.u_min[1], rows[..., 1] * a.u_max[1]
     )
-    gcu = gc[:, None]
-    value = np.einsum("nuki,nuki->nuk", gcu, w) + a.alpha * (qc - a.level)[:, None]
-    d_xy = hw + a.alpha * gcu  # dQ / d(x, y)
-    arm = ahead * left[:, None]  # (n, K, 2): d p / d heading
-    d_th = (
-        np.einsum("nuki,nki->nuk", hw, arm)
-        + np.einsum("nuki,nuki->nuk", gcu, w_turned)
-        + a.alpha * np.einsum("nki,nki->nk", gc, arm)[:, None]
-    )
-    half = dth / 2
-    linear = (np.abs(d_xy[..., 0]) + np.abs(d_xy[..., 1])) * side / 2 + np.abs(d_th) * half
-    hn = (np.abs(hxx + hyy) / 2 + np.hypot((hxx - hyy) / 2, hxy))[:, None]  # ||Hess h(p0)||
-    gn = np.hypot(g0[..., 0], g0[..., 1])[:, None]
-    rho = b.rho[cells][:, None]
-    ell = p.ahead[None, None, :]
-    q = side / math.sqrt(2) + ell * half  # |d p| along the cell
-    wn = np.hypot(u[..., :1], ell * u[..., 1:])  # (n, m, K)
-    curvature = (
-        hn * ell * half**2 * wn
-        + 2 * hn * q * wn * half
-        + (gn + hn * rho) * wn * half**2
-        + a.alpha * (gn * ell * half**2 + hn * q * q + hn * rho * ell * half**2)
-    )
-    t = third[:, None]
-    remainder = t * rho**2 * wn / 2 + a.alpha * t * rho**3 / 6
-    return np.asarray(value - linear - curvature / 2 - remainder)
+    need = used & (worst < d)
+    slack = np.where(need, worst - d, np.inf)
+    k = min(int(need.sum(axis=1).max(initial=0)), VIOLATION_ROWS)
+    if k == 0:
+        return np.zeros(len(d), bool)
+    order = np.argsort(slack, axis=1)[:, :k]
+    pick = np.take_along_axis
+    cc = pick(rows, order[..., None], axis=1)
+    dd = pick(d, order, axis=1)
+    uu = pick(need, order, axis=1)
+    return np.asarray(in_s & ~feasible_rows(cc, dd, uu, a.u_min, a.u_max))
 
 
 # ---- exact rows at states ----------------------------------------------------------------------
@@ -918,12 +1086,23 @@ def verify(
             f"a {cfg.cell:g} m grid of world {world.name!r} has {n_cells:,} cells and would need "
             f"about {mb:,.0f} MB (limit {cfg.memory_mb:,.0f} MB): use a larger cell"
         )
-    a = _Assist(flt.alpha, flt.level, flt.u_min, flt.u_max, pts, _candidates(flt.u_min, flt.u_max))
+    a = _Assist(
+        flt.alpha,
+        flt.level,
+        flt.u_min,
+        flt.u_max,
+        pts,
+        _candidates(flt.u_min, flt.u_max),
+        _tail(model),
+    )
     xmin, xmax, ymin, ymax = world.bounds
     s = cfg.cell
     pad = reach + 2 * s
     floor = _Floor(
-        model, np.array([xmin - pad, ymin - pad]), np.array([xmax + pad, ymax + pad]), s / 2
+        model,
+        np.array([xmin - pad, ymin - pad]),
+        np.array([xmax + pad, ymax + pad]),
+        s / 2 ** min(cfg.levels + 1, 2),
     )
     nx, ny, nt = math.ceil((xmax - xmin) / s), math.ceil((ymax - ymin) / s), cfg.headings
     dth = 2 * np.pi / nt
@@ -948,39 +1127,38 @@ def verify(
     leaves_status.append(np.full(len(outside), OUTSIDE, np.int8))
     leaves_level.append(np.zeros(len(outside), np.int64))
     leaves_witness.append(np.full((len(outside), 3), np.nan))
-    pending: list[Array] = []
-    for t in range(nt):  # one heading cell of the top grid at a time: all (x, y) cells at once
-        lo = np.column_stack([xy[~out2d], np.full(int((~out2d).sum()), -np.pi + t * dth)])
-        b = _boxes(floor, pts, lo, s, dth)
-        st, guess = _classify(floor, a, lo, s, dth, b, *_sliding(floor, b))
-        pending.append(np.column_stack([lo, st, guess]))
-    todo_all = np.concatenate(pending)
-    todo, st, guess = todo_all[:, :3], todo_all[:, 3].astype(np.int8), todo_all[:, 4] > 0
+    inside = xy[~out2d]
+    todo = np.column_stack(
+        [np.repeat(inside, nt, axis=0), np.tile(-np.pi + dth * np.arange(nt), len(inside))]
+    )
     side, width = s, dth
+    base = None
+    best: NDArray[np.int64] | None = None
+    # The squares' bounds of h over the top cells' boxes, one heading sector at a time; the
+    # children's boxes lie in their parent's, so they inherit them.
+    hsq = np.empty((len(todo), len(pts.ahead)))
+    for t in range(nt):
+        hsq[t::nt] = _square_range(floor, pts, todo[t::nt], s, dth)
     for level in range(cfg.levels + 1):
-        if level > 0:
-            st = np.full(len(todo), UNKNOWN, np.int8)
-            guess = np.ones(len(todo), bool)
-            for part in _chunks(len(todo), CHUNK):
-                b = _boxes(floor, pts, todo[part], side, width)
-                st[part], guess[part] = _classify(
-                    floor, a, todo[part], side, width, b, *_gather(floor, b)
-                )
+        reach_l = (floor.f + side) / math.sqrt(2) + float(pts.ahead.max()) * width / 2
+        pack = _Pack(floor, reach_l, base)
+        base = pack.fields
+        st = np.full(len(todo), UNKNOWN, np.int8)
         witness = np.full((len(todo), 3), np.nan)
-        look = np.flatnonzero((st == UNKNOWN) & ~guess)  # where a violation is likely
+        chosen = np.zeros((len(todo), TRIES), np.int64)
+        for part in _chunks(len(todo), CHUNK):
+            st[part], witness[part], chosen[part], hsq[part] = _decide(
+                pack,
+                a,
+                todo[part],
+                side,
+                width,
+                None if best is None or not INHERIT else best[part],
+                HEADING_SPLITS,
+                LOOK_ALWAYS or level in (0, cfg.levels),
+                hsq[part],
+            )
         last = level == cfg.levels
-        if 0 < level < cfg.levels:
-            look = look[:0]  # a top cell's centre has been tried; the leaves' are tried next
-        elif last and level > 0:
-            look = look[:FINAL_CHECKS]
-        for part in _chunks(len(look), CHUNK):
-            cells = look[part]
-            centre = todo[cells] + np.array([side / 2, side / 2, width / 2])
-            c, d, used, h = _rows(model, a, centre)
-            in_s = (h[:, pts.learned] >= a.level).all(axis=1)
-            bad = in_s & ~feasible_rows(c, d, used, a.u_min, a.u_max)
-            st[cells[bad]] = VIOLATED
-            witness[cells[bad]] = centre[bad]
         done = st != UNKNOWN if not last else np.ones(len(todo), bool)
         leaves_lo.append(todo[done])
         leaves_status.append(st[done])
@@ -989,6 +1167,8 @@ def verify(
         if last:
             break
         todo = _split(todo[~done], side, width)
+        best = np.repeat(chosen[~done], 8, axis=0)
+        hsq = np.repeat(hsq[~done], 8, axis=0)
         side, width = side / 2, width / 2
 
     lo = np.concatenate(leaves_lo)
@@ -1015,6 +1195,16 @@ def verify(
         origin=(float(xmin), float(ymin)),
         margins=margins(model, dataset),
     )
+
+
+def _tail(model: SafetyModel) -> float:
+    """A bound of how far the filter's ``h`` and ``grad h`` may lie from the model's: it sums only
+    the centres within ``CUTOFF`` widths of every barrier point (``casl.filter``), and a centre
+    farther adds at most ``|theta_i| exp(-CUTOFF^2 / 2)`` to ``h``, ``CUTOFF / sigma_i`` times that
+    to ``|grad h|``."""
+    cut = _Neighbourhoods.CUTOFF
+    scale = np.maximum(1.0, cut / model.kernel_widths)
+    return float(np.sum(np.abs(model.theta) * scale) * math.exp(-cut * cut / 2))
 
 
 def _learned(pts: _Points) -> _Points:

@@ -63,6 +63,14 @@ def smooth() -> tuple[casl.SafetyModel, casl.World, Verification]:
     return model, world, verify(model, world, CONFIG)
 
 
+@pytest.fixture(scope="module")
+def refined() -> tuple[casl.SafetyModel, casl.World, Verification]:
+    """The smooth model bisected twice: cells whose look-ahead rim is below the level, where
+    only the rows' bounds (steering, braking, reversing) can certify."""
+    model, world = half_model(0.25), half_world()
+    return model, world, verify(model, world, VerifyConfig(cell=0.1, headings=8, min_cell=0.025))
+
+
 def _leaf_of(v: Verification, states: np.ndarray) -> np.ndarray:
     """Index of the leaf cell holding each state: the cells tile the state space, each on the
     grid of its own size, so look the state up on each size's grid."""
@@ -100,7 +108,7 @@ def _sample_in(v: Verification, which: np.ndarray, n: int, rng: np.random.Genera
     return v.lo[pick] + rng.random((n, 3)) * (v.hi[pick] - v.lo[pick])
 
 
-@pytest.mark.parametrize("which", ["half", "smooth"])
+@pytest.mark.parametrize("which", ["half", "smooth", "refined"])
 def test_states_in_certified_cells_admit_a_bounded_input(which, request, rng):
     model, _, v = request.getfixturevalue(which)
     certified = np.flatnonzero(v.status == CERTIFIED)
@@ -110,6 +118,24 @@ def test_states_in_certified_cells_admit_a_bounded_input(which, request, rng):
     assert len(states) > 1000
     f = casl.SafetyFilter(model)
     assert all(f.feasible(x) for x in states)
+
+
+def test_states_certified_by_the_rows_bounds_admit_a_bounded_input(refined, rng):
+    """States of certified cells where stopping is not enough (the look-ahead rim below the
+    level): what only the bounds of the rows over the cell can prove."""
+    model, _, v = refined
+    states = _sample_in(v, np.flatnonzero(v.status == CERTIFIED), 20000, rng)
+    ahead = (
+        states[:, None, :2]
+        + model.points.rims[None]
+        + model.points.anchors[None, :, :1]
+        * (np.stack([np.cos(states[:, 2]), np.sin(states[:, 2])], -1)[:, None])
+    )
+    h = model.h(ahead.reshape(-1, 2)).reshape(len(states), -1)
+    steer = _in_s(model, states, v.level) & (h[:, ~model.points.learned].min(axis=1) < v.level)
+    assert steer.sum() > 1000
+    f = casl.SafetyFilter(model)
+    assert all(f.feasible(x) for x in states[steer][:3000])
 
 
 def test_every_false_safe_state_lies_in_a_flagged_cell(half, rng):
@@ -351,8 +377,8 @@ def test_floor_bounds_hold_over_every_square(rng):
     assert np.allclose(floor.hessian[a, b], hess0.reshape(-1, 4)[:, [0, 1, 3]])
 
 
-@pytest.mark.parametrize("order", ["first", "second"])
-def test_each_rows_bound_holds_at_every_state_of_its_cell(order, rng):
+@pytest.mark.parametrize("side, dth", [(0.05, 2 * np.pi / 16), (0.0125, 2 * np.pi / 64)])
+def test_each_rows_bound_holds_at_every_state_of_its_cell(side, dth, rng):
     from casl import verification as V
 
     model = random_model(rng)
@@ -361,27 +387,52 @@ def test_each_rows_bound_holds_at_every_state_of_its_cell(order, rng):
     pts = V._Points(
         bp.anchors[:, 0].copy(), bp.rims.copy(), bp.learned.copy(), bp.rear_flags.copy()
     )
-    a = V._Assist(
-        flt.alpha, flt.level, flt.u_min, flt.u_max, pts, V._candidates(flt.u_min, flt.u_max)
-    )
-    side, dth = 0.05, 2 * np.pi / 16
-    floor = V._Floor(model, np.array([-2.0, -2.0]), np.array([2.0, 2.0]), side / 2)
+    u = V._candidates(flt.u_min, flt.u_max)
+    a = V._Assist(flt.alpha, flt.level, flt.u_min, flt.u_max, pts, u, V._tail(model))
+    floor = V._Floor(model, np.array([-2.0, -2.0]), np.array([2.0, 2.0]), 0.0125)
+    pack = V._Pack(floor, (floor.f + side) / np.sqrt(2) + pts.ahead.max() * dth / 2)
     n = 300
     lo = np.column_stack([rng.uniform(-0.8, 0.8, (n, 2)), rng.uniform(-np.pi, np.pi - dth, n)])
-    b = V._boxes(floor, pts, lo, side, dth)
-    hlo, _, hess, third = V._gather(floor, b)
-    cells = np.arange(n)
-    u = np.broadcast_to(a.candidates, (n, *a.candidates.shape))
-    if order == "first":
-        bound = V._first_order(floor, a, lo, dth, b, cells, u, hlo, hess)
-    else:
-        bound = V._second_order(floor, a, lo, side, dth, b, cells, u, third)
+    c = V._expand(pack, a, lo, side, dth)
+    hlo, hhi = V._h_range(c, a)
+    bound, _ = V._row_bounds(c, a, np.broadcast_to(u, (n, *u.shape)), hlo)  # (n, K, U)
     states = lo[:, None] + rng.random((n, 20, 3)) * np.array([side, side, dth])
-    c, d, _, _ = V._rows(model, a, states.reshape(-1, 3))  # every row, used or not
-    value = np.einsum("nkm,um->nuk", c, a.candidates) - d[:, None]  # (n * 20, U, K)
+    cc, d, _, h = V._rows(model, a, states.reshape(-1, 3))  # every row, used or not
+    value = np.einsum("nkm,um->nku", cc, u) - d[..., None]  # (n * 20, K, U)
     worst = value.reshape(n, 20, *value.shape[1:]).min(axis=1)
     assert np.all(bound <= worst + 1e-9)
     assert np.mean(bound > worst - 1.0) > 0.2  # and not vacuous
+    h = h.reshape(n, 20, -1)
+    assert np.all(hlo <= h.min(axis=1) + 1e-9) and np.all(h.max(axis=1) <= hhi + 1e-9)
+
+
+def test_square_bounds_cover_the_points_boxes(rng):
+    from casl import verification as V
+
+    model = random_model(rng)
+    bp = model.points
+    pts = V._Points(
+        bp.anchors[:, 0].copy(), bp.rims.copy(), bp.learned.copy(), bp.rear_flags.copy()
+    )
+    side, dth = 0.05, 2 * np.pi / 16
+    floor = V._Floor(model, np.array([-2.0, -2.0]), np.array([2.0, 2.0]), 0.0125)
+    g = np.arange(-0.8, 0.8, side)
+    xy = np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2)
+    for t in (0, 5):
+        lo = np.column_stack([xy, np.full(len(xy), -np.pi + t * dth)])
+        sq = V._square_range(floor, pts, lo, side, dth)
+        states = lo[:, None] + rng.random((len(lo), 12, 3)) * np.array([side, side, dth])
+        h = model.h(
+            (
+                states[..., None, :2]
+                + pts.ahead[:, None]
+                * np.stack([np.cos(states[..., 2]), np.sin(states[..., 2])], -1)[..., None, :]
+                + pts.rims
+            ).reshape(-1, 2)
+        ).reshape(len(lo), 12, -1)
+        assert np.all(
+            np.where(pts.learned, h.max(axis=1) <= sq + 1e-12, h.min(axis=1) >= sq - 1e-12)
+        )
 
 
 def test_without_the_dataset_the_recorded_contacts_margins_are_reported(paper_fit):
