@@ -78,11 +78,11 @@ Status = Literal["certified", "violated", "unknown", "outside"]
 STATUSES: tuple[Status, ...] = ("certified", "violated", "unknown", "outside")
 CERTIFIED, VIOLATED, UNKNOWN, OUTSIDE = range(4)
 FOURTH = 16.77  # >= sup_s (s^4 + 6 s^2 + 3) exp(-s^2 / 4) = 16.761...
+NEAR, FAR = 8.0, 12.0  # [widths] centres the floor's values and its fourth-derivative bound sum
+TILE = 128  # floor nodes per side of a tile (each summed over the centres near it)
 TRIES = 3  # candidates per cell whose bounds are computed (the best by the screen)
-HEADING_SPLITS = 0
-LOOK_ALWAYS = True
-INHERIT = True
-VIOLATION_ROWS = 4  # the tightest rows a violation is looked for with (fewer: a relaxation)
+HEADING_SPLITS = 1  # a cell left unknown above min_cell is tried as two heading halves first
+VIOLATION_ROWS = 8  # the tightest rows a violation is looked for with (fewer: a relaxation)
 CHUNK = 2048  # cells evaluated together (bounds the working memory)
 BYTES_PER_CELL = 2000  # measured peak working memory per top-level cell (all points, candidates)
 EVIDENCE_TOLERANCE = (
@@ -109,6 +109,11 @@ class VerifyConfig(BaseModel):
         if self.min_cell is not None and self.min_cell > self.cell:
             raise ValueError(f"min_cell {self.min_cell:g} must not exceed cell {self.cell:g}")
         return self
+
+    @property
+    def floor(self) -> float:
+        """The floor grid's step [m]: a quarter of the cell (half of it when not bisected)."""
+        return self.cell / 2 ** min(self.levels + 1, 2)
 
     @property
     def levels(self) -> int:
@@ -430,43 +435,75 @@ class _Floor:
         self.gy = self.y0 + f * np.arange(ny)
         c, th, sg = model.centers, model.theta, model.kernel_widths
         s2 = sg * sg
-        dx = c[None, :, 0] - self.gx[:, None]  # (nx, c)
-        dy = c[None, :, 1] - self.gy[:, None]  # (ny, c)
-        ex = np.exp(dx * dx / (-2 * s2)) * th
-        ey = np.exp(dy * dy / (-2 * s2))
-        h = ex @ ey.T + model.bias
-        hx = (ex * dx / s2) @ ey.T
-        hy = ex @ (ey * dy / s2).T
-        hxx = (ex * (dx * dx / s2 - 1) / s2) @ ey.T
-        hyy = ex @ (ey * (dy * dy / s2 - 1) / s2).T
-        hxy = (ex * dx / s2) @ (ey * dy / s2).T
-        # third derivatives at the node, exactly (separable again): d^3/dx^3 phi = phi (dx^3 /
-        # sigma^6 - 3 dx / sigma^4), ...
-        hxxx = (ex * (dx**3 / s2 - 3 * dx) / (s2 * s2)) @ ey.T
-        hxxy = (ex * (dx * dx / s2 - 1) / s2) @ (ey * dy / s2).T
-        hxyy = (ex * dx / s2) @ (ey * (dy * dy / s2 - 1) / s2).T
-        hyyy = ex @ (ey * (dy**3 / s2 - 3 * dy) / (s2 * s2)).T
-        # the fourth derivative over the square: sum_i |theta_i| FOURTH exp(-s^2/4) / sigma_i^4
-        ax = np.exp(np.maximum(np.abs(dx) - f / 2, 0) ** 2 / (-4 * s2)) * (
-            np.abs(th) * FOURTH / (s2 * s2)
-        )
-        ay = np.exp(np.maximum(np.abs(dy) - f / 2, 0) ** 2 / (-4 * s2))
+        # Tiles of the grid, each from the centres within NEAR (FAR for the fourth derivative's
+        # slower bound) widths of it; the rest add less than ``tail`` to any value or bound.
+        fx, fy = _factors(self.gx, c, th, s2, f, 0), _factors(self.gy, c, th, s2, f, 1)
+        out = np.zeros((11, nx, ny))
+        near, far = NEAR * float(sg.max()), FAR * float(sg.max())
+        for i0 in range(0, nx, TILE):
+            i1 = min(i0 + TILE, nx)
+            ox = np.maximum(self.gx[i0] - c[:, 0], c[:, 0] - self.gx[i1 - 1])
+            for j0 in range(0, ny, TILE):
+                j1 = min(j0 + TILE, ny)
+                oy = np.maximum(self.gy[j0] - c[:, 1], c[:, 1] - self.gy[j1 - 1])
+                m = np.flatnonzero((ox <= near) & (oy <= near))
+                xs = [x[i0:i1, m] for x in fx[:4]]
+                ys = [y[j0:j1, m].T for y in fy[:4]]
+                for k, (p, q) in enumerate(_TERMS):
+                    out[k, i0:i1, j0:j1] = xs[p] @ ys[q]
+                m = np.flatnonzero((ox <= far) & (oy <= far))
+                out[10, i0:i1, j0:j1] = fx[4][i0:i1, m] @ fy[4][j0:j1, m].T
+        h = out[0] + model.bias
+        hx, hy, hxx, hyy, hxy, hxxx, hxxy, hxyy, hyyy = out[1:10]
+        tail = _tail_of(th, sg)
+        h_t = out[10] + tail  # the fourth derivative's bound over the square
         reach = f / math.sqrt(2)  # node to the square's corners
-        third = np.sqrt(hxxx**2 + 3 * hxxy**2 + 3 * hxyy**2 + hyyy**2) + (ax @ ay.T) * reach
-        hess = np.abs(hxx + hyy) / 2 + np.hypot((hxx - hyy) / 2, hxy) + third * reach
-        slope = (np.abs(hx) + np.abs(hy)) * f / 2 + hess * f * f / 4
+        third = np.sqrt(hxxx**2 + 3 * hxxy**2 + 3 * hxyy**2 + hyyy**2) + h_t * reach + 2 * tail
+        hess = np.abs(hxx + hyy) / 2 + np.hypot((hxx - hyy) / 2, hxy) + third * reach + 2 * tail
+        slope = (np.abs(hx) + np.abs(hy)) * f / 2 + hess * f * f / 4 + tail
         self.h = h
         self.grad = np.stack([hx, hy], axis=-1)
         self.hessian = np.stack([hxx, hxy, hyy], axis=-1)  # at the node
         self.third = third  # >= ||D^3 h|| over the square
         self.hlo, self.hhi, self.hess = h - slope, h + slope, hess
         self.shape = h.shape
+        self.tail = tail  # >= the error of h, grad h, Hess h at a node (the centres left out)
 
     def index(self, x: Array, axis: int, *, side: float = 0.0) -> NDArray[np.int64]:
         """The square holding coordinate ``x`` (``side`` -1 / +1: rounding outward). The grid
         reaches past every barrier point of a state on the floor, so no index falls off it."""
         o = self.x0 if axis == 0 else self.y0
         return np.floor((x - o) / self.f + (0.5 + side * 1e-7)).astype(np.int64)
+
+
+def _factors(g: Array, c: Array, th: Array, s2: Array, f: float, axis: int) -> list[Array]:
+    """The one-axis factors of ``h``'s terms and their derivatives at the coordinates ``g`` (one
+    column per centre): ``exp(-d^2 / 2 sigma^2)`` (times ``theta`` along x), its first, second
+    and third derivatives' factors, and the fourth derivative bound's ``exp(-s^2 / 4)`` factor."""
+    d = c[None, :, axis] - g[:, None]
+    e = np.exp(d * d / (-2 * s2))
+    far = np.exp(np.maximum(np.abs(d) - f / 2, 0) ** 2 / (-4 * s2))
+    if axis == 0:
+        e, far = e * th, far * (np.abs(th) * FOURTH / (s2 * s2))
+    return [e, e * d / s2, e * (d * d / s2 - 1) / s2, e * (d**3 / s2 - 3 * d) / (s2 * s2), far]
+
+
+# Which x and y factors (of :func:`_factors`) make h and each derivative: (x order, y order).
+_TERMS = ((0, 0), (1, 0), (0, 1), (2, 0), (0, 2), (1, 1), (3, 0), (2, 1), (1, 2), (0, 3))
+
+
+def _tail_of(theta: Array, widths: Array) -> float:
+    """A bound of what the centres farther than ``NEAR`` widths from a node add to ``h`` or any of
+    its derivatives up to the third there (``(s^3 + 3 s) exp(-s^2 / 2) / sigma^3`` and its
+    lower orders fall for ``s >= NEAR``), plus what those farther than ``FAR`` add to the fourth
+    derivative's bound."""
+    s = NEAR
+    scale = np.maximum.reduce(
+        [np.ones_like(widths), s / widths, (s * s + 1) / widths**2, (s**3 + 3 * s) / widths**3]
+    )
+    near = np.sum(np.abs(theta) * scale) * math.exp(-s * s / 2)
+    far = np.sum(np.abs(theta) * FOURTH / widths**4) * math.exp(-FAR * FAR / 4)
+    return float(near + far)
 
 
 # ---- the state cells ---------------------------------------------------------------------------
@@ -577,17 +614,26 @@ def _square_range(floor: _Floor, pts: _Points, lo: Array, side: float, dth: floa
     square's own bounds, tight where the derivative bounds over a whole box are not). Running
     extremes of each window size once (``scipy.ndimage``), read at each box's first square;
     windows are the widest of each point, so they cover every box."""
-    b = _boxes(floor, pts, lo, side, dth)
-    out = np.empty(b.a0.shape)
-    wa = (b.a1 - b.a0).max(axis=0) + 1
-    wb = (b.b1 - b.b0).max(axis=0) + 1
+    ahead = pts.ahead[None, :]
+    if np.any(pts.ahead):
+        cmin, cmax = _angle_range(lo[:, 2], lo[:, 2] + dth, 0.0)
+        smin, smax = _angle_range(lo[:, 2], lo[:, 2] + dth, np.pi / 2)
+        ax0, ax1 = ahead * cmin[:, None], ahead * cmax[:, None]
+        ay0, ay1 = ahead * smin[:, None], ahead * smax[:, None]
+    else:
+        ax0 = ax1 = ay0 = ay1 = np.zeros((1, len(pts.ahead)))
+    a0 = floor.index(lo[:, :1] + ax0 + pts.rims[:, 0], 0, side=-1)
+    b0 = floor.index(lo[:, 1:2] + ay0 + pts.rims[:, 1], 1, side=-1)
+    wa = (floor.index(lo[:, :1] + side + ax1 + pts.rims[:, 0], 0, side=1) - a0).max(axis=0) + 1
+    wb = (floor.index(lo[:, 1:2] + side + ay1 + pts.rims[:, 1], 1, side=1) - b0).max(axis=0) + 1
+    out = np.empty(a0.shape)
     cache: dict[tuple[int, int, bool], Array] = {}
-    for k in range(b.a0.shape[1]):
+    for k in range(a0.shape[1]):
         key = (int(wa[k]), int(wb[k]), bool(pts.learned[k]))
         if key not in cache:
             arr, op = (floor.hhi, max) if key[2] else (floor.hlo, min)
             cache[key] = _running(arr, key[:2], op)
-        out[:, k] = cache[key][b.a0[:, k], b.b0[:, k]]
+        out[:, k] = cache[key][a0[:, k], b0[:, k]]
     return out
 
 
@@ -699,7 +745,7 @@ def _expand(pack: _Pack, a: _Assist, lo: Array, side: float, dth: float) -> _Cel
         hpy=hpy,
         eh=third * d2 * np.sqrt(d2) / 6 + a.tail,
         eg=eg,
-        eH=third * np.sqrt(d2),
+        eH=third * np.sqrt(d2) + a.tail,
         m=m,
         t=r[_T],
         g=np.hypot(gx, gy) + eg + m * rho,
@@ -708,6 +754,38 @@ def _expand(pack: _Pack, a: _Assist, lo: Array, side: float, dth: float) -> _Cel
         r_th=dth / 2,
         half=side / 2,
     )
+
+
+def _h_bounds(pack: _Pack, a: _Assist, lo: Array, side: float, dth: float) -> tuple[Array, Array]:
+    """:func:`_h_range` of :func:`_expand`'s cells, computing only what it needs (the test of
+    every cell for ``outside`` and stopping)."""
+    floor, p = pack.floor, a.pts
+    theta = lo[:, 2] + dth / 2
+    cos, sin = np.cos(theta)[:, None], np.sin(theta)[:, None]
+    px = lo[:, :1] + side / 2 + p.ahead * cos + p.rims[:, 0]
+    py = lo[:, 1:2] + side / 2 + p.ahead * sin + p.rims[:, 1]
+    ia = np.floor((px - floor.x0) / floor.f + 0.5).astype(np.int64)
+    ib = np.floor((py - floor.y0) / floor.f + 0.5).astype(np.int64)
+    dx = px - (floor.x0 + floor.f * ia)
+    dy = py - (floor.y0 + floor.f * ib)
+    r = np.take(pack.fields[: _M + 1], ia * floor.shape[1] + ib, axis=1)  # (9, n, K)
+    gx = r[_GX] + r[_HXX] * dx + r[_HXY] * dy
+    gy = r[_GY] + r[_HXY] * dx + r[_HYY] * dy
+    hc = r[_H] + (r[_GX] + gx) * (dx / 2) + (r[_GY] + gy) * (dy / 2)
+    d2 = dx * dx + dy * dy
+    eg = r[_THIRD] * d2 / 2 + a.tail
+    eh = r[_THIRD] * d2 * np.sqrt(d2) / 6 + a.tail
+    ell = p.ahead
+    rho = side / math.sqrt(2) + ell * dth / 2
+    g = np.hypot(gx, gy) + eg + r[_M] * rho
+    r_th, half = dth / 2, side / 2
+    spread = (
+        eh
+        + (np.abs(gx) + np.abs(gy) + 2 * eg) * half
+        + ell * (np.abs(gy * cos - gx * sin) + eg) * r_th
+        + (r[_M] * rho**2 + g * ell * r_th**2) / 2
+    )
+    return hc - spread, hc + spread
 
 
 def _h_range(c: _Cells, a: _Assist) -> tuple[Array, Array]:
@@ -817,14 +895,13 @@ def _decide(
     dth: float,
     best: NDArray[np.int64] | None,
     depth: int,
-    look: bool,
     hsq: Array | None,
 ) -> tuple[NDArray[np.int8], Array, NDArray[np.int64], Array]:
     """:func:`_classify`, and a cell it leaves unknown split in two over the heading, ``depth``
     times over: a cell whose parts are each certified or outside is certified (every state of it
     in ``S`` admits an input, not necessarily the same one), outside if all are; violated if one
-    is (with its witness). ``look``: whether to look for violations."""
-    status, witness, best, tight = _classify(pack, a, lo, side, dth, best, look, hsq)
+    is (with its witness)."""
+    status, witness, best, tight = _classify(pack, a, lo, side, dth, best, hsq)
     open_ = np.flatnonzero(status == UNKNOWN)
     if depth == 0 or not len(open_):
         return status, witness, best, tight
@@ -832,7 +909,7 @@ def _decide(
     halves = np.concatenate([lo[open_], lo[open_] + np.array([0.0, 0.0, dth / 2])])
     twice = np.concatenate([tight[open_]] * 2)
     hs, hw, _, _ = _decide(
-        pack, a, halves, side, dth / 2, np.concatenate([best[open_]] * 2), depth - 1, look, twice
+        pack, a, halves, side, dth / 2, np.concatenate([best[open_]] * 2), depth - 1, twice
     )
     first, second = hs[:n], hs[n:]
     settled = (first == CERTIFIED) | (first == OUTSIDE)
@@ -854,7 +931,6 @@ def _classify(
     side: float,
     dth: float,
     best: NDArray[np.int64] | None = None,
-    look: bool = True,
     hsq: Array | None = None,
 ) -> tuple[NDArray[np.int8], Array, NDArray[np.int64], Array]:
     """``outside``, ``certified``, ``violated`` or ``unknown`` for each cell (module docstring),
@@ -863,7 +939,6 @@ def _classify(
     it the best by :func:`_screen`; and the tightest bounds of ``h`` over the points' boxes
     (:func:`_square_range`'s kind, ``(n, K)``), of ``hsq`` (a parent's, or the squares') and
     the cell's own."""
-    c = _expand(pack, a, lo, side, dth)
     p = a.pts
     status = np.full(len(lo), UNKNOWN, np.int8)
     witness = np.full((len(lo), 3), np.nan)
@@ -872,19 +947,27 @@ def _classify(
         screen = True
     else:
         screen = False
-    hlo, hhi = _h_range(c, a)
-    if hsq is not None:
-        hhi = np.where(p.learned, np.minimum(hhi, hsq), hhi)
-        hlo = np.where(p.learned, hlo, np.maximum(hlo, hsq))
-    tight = np.where(p.learned, hhi, hlo)
+    tight = np.where(p.learned, np.inf, -np.inf) * np.ones((len(lo), 1)) if hsq is None else hsq
+    # The squares' bounds first (no expansion), then the cells' own for the rest.
+    status[(tight[:, p.learned] < a.level).any(axis=1)] = OUTSIDE
+    status[(status == UNKNOWN) & (tight[:, ~p.learned] >= a.level).all(axis=1)] = CERTIFIED
+    rest = np.flatnonzero(status == UNKNOWN)
+    if not len(rest):
+        return status, witness, best, tight
+    hlo, hhi = _h_bounds(pack, a, lo[rest], side, dth)
+    hhi = np.where(p.learned, np.minimum(hhi, tight[rest]), hhi)
+    hlo = np.where(p.learned, hlo, np.maximum(hlo, tight[rest]))
+    tight = tight.copy()
+    tight[rest] = np.where(p.learned, hhi, hlo)
     outside = (hhi[:, p.learned] < a.level).any(axis=1)
-    stop = (hlo[:, ~p.learned] >= a.level).all(axis=1)
-    status[outside] = OUTSIDE
-    status[~outside & stop] = CERTIFIED
-    band = np.flatnonzero(status == UNKNOWN)
+    stop = ~outside & (hlo[:, ~p.learned] >= a.level).all(axis=1)
+    status[rest[outside]] = OUTSIDE
+    status[rest[stop]] = CERTIFIED
+    keep = ~outside & ~stop
+    band, hlo = rest[keep], hlo[keep]
     if not len(band):
         return status, witness, best, tight
-    sub = _take(c, band)
+    sub = _expand(pack, a, lo[band], side, dth)
     by_input, by_cell = _penalties(a, lo[band], dth)  # (K, U), (n, K)
     if screen:
         guess = _screen(sub, a)
@@ -892,15 +975,15 @@ def _classify(
         guess += by_cell[..., None]
         best[band] = np.argpartition(-guess.min(axis=1), TRIES - 1, axis=1)[:, :TRIES]
     tries = best[band]
-    bound, value = _row_bounds(sub, a, a.candidates[tries], hlo[band])  # (n, K, m)
+    bound, value = _row_bounds(sub, a, a.candidates[tries], hlo)  # (n, K, m)
     free = by_input.T[tries].transpose(0, 2, 1) + by_cell[..., None]
     ok = ((bound + free).min(axis=1) >= 0).any(axis=1)
     status[band[ok]] = CERTIFIED
     # Look for a violation at the centres of the others where no tried input meets the rows.
-    rest = np.flatnonzero(~ok & ~((value + free).min(axis=1) >= 0).any(axis=1))
-    if look and len(rest):
-        cells = band[rest]
-        bad = _violated(_take(sub, rest), a)
+    others = np.flatnonzero(~ok & ~((value + free).min(axis=1) >= 0).any(axis=1))
+    if len(others):
+        cells = band[others]
+        bad = _violated(_take(sub, others), a)
         status[cells[bad]] = VIOLATED
         witness[cells[bad]] = lo[cells[bad]] + np.array([side / 2, side / 2, dth / 2])
     return status, witness, best, tight
@@ -1055,7 +1138,7 @@ def _check(model: SafetyModel, world: World) -> Unicycle:
 def _memory(world: World, cfg: VerifyConfig, reach: float) -> tuple[int, float]:
     xmin, xmax, ymin, ymax = world.bounds
     top = math.ceil((xmax - xmin) / cfg.cell) * math.ceil((ymax - ymin) / cfg.cell)
-    f = cfg.cell / 2
+    f = cfg.floor
     floor = ((xmax - xmin + 2 * reach) / f + 2) * ((ymax - ymin + 2 * reach) / f + 2)
     return top * cfg.headings, (top * cfg.headings * BYTES_PER_CELL + floor * 200) / 1e6
 
@@ -1099,11 +1182,9 @@ def verify(
     s = cfg.cell
     pad = reach + 2 * s
     floor = _Floor(
-        model,
-        np.array([xmin - pad, ymin - pad]),
-        np.array([xmax + pad, ymax + pad]),
-        s / 2 ** min(cfg.levels + 1, 2),
+        model, np.array([xmin - pad, ymin - pad]), np.array([xmax + pad, ymax + pad]), cfg.floor
     )
+    a = dataclasses.replace(a, tail=a.tail + 3 * floor.tail)  # the nodes' values are sums too
     nx, ny, nt = math.ceil((xmax - xmin) / s), math.ceil((ymax - ymin) / s), cfg.headings
     dth = 2 * np.pi / nt
     gi, gj = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
@@ -1111,7 +1192,7 @@ def verify(
     learned = _learned(pts)
     if not np.any(learned.ahead):  # S has no heading: find the cells outside it once
         flat = np.column_stack([xy, np.full(len(xy), -np.pi)])
-        _, hhi, _, _ = _gather(floor, _boxes(floor, learned, flat, s, 2 * np.pi))
+        hhi = _square_range(floor, learned, flat, s, 2 * np.pi)
         out2d = (hhi < a.level).any(axis=1)
     else:
         out2d = np.zeros(len(xy), bool)
@@ -1153,9 +1234,8 @@ def verify(
                 todo[part],
                 side,
                 width,
-                None if best is None or not INHERIT else best[part],
-                HEADING_SPLITS,
-                LOOK_ALWAYS or level in (0, cfg.levels),
+                None if best is None else best[part],
+                HEADING_SPLITS if level < cfg.levels else 0,
                 hsq[part],
             )
         last = level == cfg.levels
@@ -1264,8 +1344,10 @@ def _false_safe(
     for level in range(levels + 1):
         if not len(todo):
             break
-        b = _boxes(floor, learned, todo, side, width)
-        _, hhi, _, _ = _gather(floor, b)
+        if turning:  # the boxes turn with each cell's heading: gather their squares
+            _, hhi, _, _ = _gather(floor, _boxes(floor, learned, todo, side, width))
+        else:
+            hhi = _square_range(floor, learned, todo, side, width)
         maybe_in = (hhi >= a.level).all(axis=1)
         centre = todo[:, :2] + side / 2
         near = world.clearance(centre) - side / math.sqrt(2) < radius
