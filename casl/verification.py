@@ -16,35 +16,46 @@ each cell a status:
 * ``outside``: no state of the cell is in ``S`` (an upper bound of ``h`` at some learned point,
   over the whole cell, is below ``level``);
 * ``certified``: every state of the cell that lies in ``S`` admits a bounded input meeting every
-  row. Proved for one input ``u`` of a small candidate set over the whole cell, with a bound, never
-  a sample: for the points' box ``P_k`` (every ``p_k(x)`` of the cell) and a grid node ``p0`` in
-  it, ``rho = max |p - p0|``,
+  row. Proved for one input ``u`` of a small candidate set over the whole cell (or over each of
+  its two heading halves), with a bound, never a sample. The row is expanded about the cell's
+  centre state ``x0`` from the floor node nearest each point ``p_k(x0)`` (:func:`_expand`):
+  its value and state gradient there are linear in ``u``, and its state second derivative over
+  the cell is bounded through ``M >= ||Hess h||``, ``T >= ||D^3 h||`` and ``G >= |grad h|`` over
+  the points' box (:func:`_row_bounds`):
 
-      g_k >= |grad h(p0)| |w_k| min_theta cos(angle) - M_k rho |w_k| + alpha (min_P h - level),
+      g_k >= g_k(x0) - |d g_k / dx| s / 2 - |d g_k / dy| s / 2 - |d g_k / dheading| dth / 2
+             - ((T |Du| + alpha M) rho^2 + 2 M |Du| r_xy r_th + (3 M l |Du| + G |Du| + alpha
+             G l) r_th^2) / 2
 
-  ``M_k >= sup_P ||Hess h||`` and ``min_P h`` from a floor grid (below); or, of second order in
-  the cell's size, the row with ``h`` replaced by its quadratic Taylor polynomial at ``p0``,
-  expanded at the cell's centre, less its curvature along the cell and the Taylor remainders
-  (:func:`_second_order`); the larger of the two. Only the four candidates best at the nodes
-  are bounded (the choice is a guess; the proof is not). Rows of learned points
-  need no bound for ``u = 0`` or, on the footprint's rim, for ``v >= 0``: on ``S`` their
-  ``h >= level``, and the filter keeps such a row only where ``grad h . heading > 0``. So a cell
-  whose rim carried ahead has ``min h >= level`` is certified by ``u = 0`` (the chair can stop);
-* ``violated``: at a sampled state of the cell in ``S`` no bounded input meets every row (an exact
-  two-input feasibility test: some vertex of the polygon ``box & {C u >= d}`` meets them all);
-  ``witness`` gives the state;
+  (``Du = (v, l omega)``, ``l`` the point's look-ahead, ``r_xy`` half the cell's diagonal,
+  ``r_th = dth / 2``, ``rho = r_xy + l r_th``; the node's Taylor errors added), second order
+  in the cell's size; or of first order, ``grad h(p0) . w(theta0) - (M rho + |grad h| r_th) |Du|
+  + alpha (min h - level)``; the larger. The candidates bounded are the three best by a screen
+  at the top level, inherited by the children (the choice is a guess; the proof is not). Rows of
+  learned points need no bound for ``u = 0`` or, on the footprint's rim, for ``v >= 0``: on
+  ``S`` their ``h >= level``, and the filter keeps such a row only where ``grad h . heading >
+  0``. So a cell whose rim carried ahead has ``min h >= level`` is certified by ``u = 0`` (the
+  chair can stop);
+* ``violated``: at the cell's centre, in ``S``, no bounded input meets the rows: the rows from
+  the nodes' Taylor data, each relaxed by its error bound (a rear row whose use is in doubt
+  dropped), are still infeasible by an exact two-input test (some vertex of the polygon ``box &
+  {C u >= d}`` meets them all, :func:`feasible_rows`); ``witness`` gives the state. Such a cell
+  is not bisected further;
 * ``unknown``: neither, down to ``min_cell`` (cells are bisected in ``x``, ``y`` and heading).
 
 **The floor bounds** (:class:`_Floor`). ``h = sum_i theta_i exp(-|p - c_i|^2 / 2 sigma_i^2) + b``
-is separable in ``x`` and ``y``, so ``h``, ``grad h`` and ``Hess h`` at every node of a grid of
-step ``f = cell / 2`` are a few matrix products, and so are its third derivatives there. Over the
-node's square ``||D^3 h|| <= ||D^3 h(node)||_F + Q f / sqrt 2`` with ``Q`` a bound of the fourth
-derivative, ``||D^4 phi_i|| <= (s^4 + 6 s^2 + 3) exp(-s^2 / 2) / sigma_i^4 <= 16.77 exp(-s^2 / 4) /
+is separable in ``x`` and ``y``, so ``h`` and its derivatives up to the third at every node of a
+grid of step ``f`` (a quarter of the cell) are a few matrix products per tile of the grid, over
+the centres within 8 widths of the tile (the rest bounded: ``tail``). Over the node's square
+``||D^3 h|| <= ||D^3 h(node)||_F + Q f / sqrt 2`` with ``Q`` a bound of the fourth derivative,
+``||D^4 phi_i|| <= (s^4 + 6 s^2 + 3) exp(-s^2 / 2) / sigma_i^4 <= 16.77 exp(-s^2 / 4) /
 sigma_i^4`` (``s = r / sigma_i``, ``r`` the least distance from the square to ``c_i``), summed
 with ``|theta_i|`` (separable again); then ``||Hess h|| <= ||Hess h(node)|| + ||D^3 h|| f /
-sqrt 2``, and ``h`` is bounded from its value, gradient and that Hessian bound. A cell's box
-``P_k`` covers a few squares; their extremes bound ``h``, the Hessian and the third derivative
-over it (sound: the squares cover ``P_k``).
+sqrt 2``, and ``h`` is bounded from its value, gradient and that Hessian bound. ``M`` and ``T``
+of a level are running maxima over the squares a cell's points can reach; ``h`` over a top
+cell's boxes is also bounded by the extremes of the squares covering them (running extremes per
+heading sector, :func:`_square_range`), which its children inherit. The filter sums only the
+centres within 6 widths of the chair; what it leaves out is added to the errors as well.
 
 **False-safe**: a cell is flagged when some state of it might have ``h >= level`` at every learned
 point (it is not ``outside``) while the footprint (the disc of the chair's ``radius``) overlaps an
@@ -1221,6 +1232,8 @@ def verify(
     for t in range(nt):
         hsq[t::nt] = _square_range(floor, pts, todo[t::nt], s, dth)
     for level in range(cfg.levels + 1):
+        if not len(todo):
+            break
         reach_l = (floor.f + side) / math.sqrt(2) + float(pts.ahead.max()) * width / 2
         pack = _Pack(floor, reach_l, base)
         base = pack.fields
@@ -1344,8 +1357,13 @@ def _false_safe(
     for level in range(levels + 1):
         if not len(todo):
             break
-        if turning:  # the boxes turn with each cell's heading: gather their squares
-            _, hhi, _, _ = _gather(floor, _boxes(floor, learned, todo, side, width))
+        if turning:  # the boxes turn with each cell's heading: one sector at a time
+            hhi = np.empty((len(todo), len(learned.ahead)))
+            sector = np.floor((todo[:, 2] + np.pi) / width + 0.5).astype(np.int64)
+            order = np.argsort(sector, kind="stable")
+            cuts = np.flatnonzero(np.diff(sector[order])) + 1
+            for group in np.split(order, cuts):
+                hhi[group] = _square_range(floor, learned, todo[group], side, width)
         else:
             hhi = _square_range(floor, learned, todo, side, width)
         maybe_in = (hhi >= a.level).all(axis=1)
