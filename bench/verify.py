@@ -11,6 +11,10 @@ point (``barrier="lookahead"``, the fit before the whole-chair issue) and *after
 :func:`casl.verify` at the default grid for ``casl.SafetyFilter(model)``, and its training data's
 margins are read (:func:`casl.margins`).
 
+*verify s* is the wall-clock time (``Verification.seconds``), *cpu s* this process's CPU time
+(less sensitive to other work on a shared machine). The figures of the implementation before
+issue 12's speed-up (per-cell distance matrices, 20-59 s) are quoted in ``docs/verify.md``.
+
 Targets (issue 12): <= 2 s per bundled world at the default cell size; certified share of
 ``{h >= level}`` >= 95 % on paper and doorway (cluttered reported); false-safe area reported for
 all worlds before and after, 0 wherever runs show the obstacle (the column *near contacts*: the
@@ -52,13 +56,16 @@ def one(
         dataset, casl.fit_config_for(dataset, world, {"barrier": barrier}).config
     ).model
     fit_s = time.perf_counter() - t
+    cpu = time.process_time()
     v = casl.verify(model, world, cfg, dataset=dataset)
+    cpu = time.process_time() - cpu
     s = v.summary()
     return {
         "world": world.name,
         "barrier": barrier,
         "fit_s": fit_s,
         "verify_s": v.seconds,
+        "verify_cpu_s": cpu,
         "certified_share": s["certified_share"],
         "violated_share": s["violated_share"],
         "unknown_share": s["unknown_share"],
@@ -85,7 +92,7 @@ def main() -> None:
     cfg = VerifyConfig(cell=args.cell)
     rows = []
     print(
-        f"{'world':10} {'barrier':10} {'verify s':>8} {'certified':>9} {'violated':>8} "
+        f"{'world':10} {'barrier':10} {'verify s':>8} {'cpu s':>6} {'certified':>9} {'violated':>8} "
         f"{'unknown':>8} {'false-safe m2':>13} {'near contacts':>13}  "
         "worst margins (safe / condition / contact)"
     )
@@ -101,7 +108,7 @@ def main() -> None:
                 for k in ("safe", "condition", "contact")
             )
             print(
-                f"{r['world']:10} {barrier:10} {r['verify_s']:8.1f} "
+                f"{r['world']:10} {barrier:10} {r['verify_s']:8.1f} {r['verify_cpu_s']:6.1f} "
                 f"{100 * r['certified_share']:8.1f}% {100 * r['violated_share']:7.1f}% "
                 f"{100 * r['unknown_share']:7.1f}% {r['false_safe_area_m2']:13.3f} "
                 f"{r['false_safe_near_contacts_m2']:13.3f}  {worst}",

@@ -95,7 +95,7 @@ TRIES = 3  # candidates per cell whose bounds are computed (the best by the scre
 HEADING_SPLITS = 1  # a cell left unknown above min_cell is tried as two heading halves first
 VIOLATION_ROWS = 8  # the tightest rows a violation is looked for with (fewer: a relaxation)
 CHUNK = 2048  # cells evaluated together (bounds the working memory)
-BYTES_PER_CELL = 2000  # measured peak working memory per top-level cell (all points, candidates)
+BYTES_PER_CELL = 2000  # >= the peak working memory per top-level cell (measured 500-900 bytes)
 EVIDENCE_TOLERANCE = (
     0.1  # [m] a contact this far (plus the look-ahead) from every surface: another world
 )
@@ -694,8 +694,7 @@ class _Cells:
     gp: Array  # grad h there . left
     gx: Array
     gy: Array
-    hee: Array  # Hess h (heading, heading), (heading, left), (left, left)
-    hep: Array
+    hep: Array  # Hess h (heading, left), (left, left)
     hpp: Array
     hex_: Array  # (Hess h . heading) x, y; (Hess h . left) x, y
     hey: Array
@@ -747,7 +746,6 @@ def _expand(pack: _Pack, a: _Assist, lo: Array, side: float, dth: float) -> _Cel
         gp=gy * cos - gx * sin,
         gx=gx,
         gy=gy,
-        hee=hex_ * cos + hey * sin,
         hep=hpx * cos + hpy * sin,
         hpp=hpy * cos - hpx * sin,
         hex_=hex_,
@@ -1151,7 +1149,7 @@ def _memory(world: World, cfg: VerifyConfig, reach: float) -> tuple[int, float]:
     top = math.ceil((xmax - xmin) / cfg.cell) * math.ceil((ymax - ymin) / cfg.cell)
     f = cfg.floor
     floor = ((xmax - xmin + 2 * reach) / f + 2) * ((ymax - ymin + 2 * reach) / f + 2)
-    return top * cfg.headings, (top * cfg.headings * BYTES_PER_CELL + floor * 200) / 1e6
+    return top * cfg.headings, (top * cfg.headings * BYTES_PER_CELL + floor * 400) / 1e6
 
 
 def verify(
