@@ -90,7 +90,7 @@ STATUSES: tuple[Status, ...] = ("certified", "violated", "unknown", "outside")
 CERTIFIED, VIOLATED, UNKNOWN, OUTSIDE = range(4)
 FOURTH = 16.77  # >= sup_s (s^4 + 6 s^2 + 3) exp(-s^2 / 4) = 16.761...
 NEAR, FAR = 8.0, 12.0  # [widths] centres the floor's values and its fourth-derivative bound sum
-TILE = 128  # floor nodes per side of a tile (each summed over the centres near it)
+TILE = 32  # floor nodes per side of a tile (each summed over the centres near it)
 TRIES = 3  # candidates per cell whose bounds are computed (the best by the screen)
 HEADING_SPLITS = 1  # a cell left unknown above min_cell is tried as two heading halves first
 VIOLATION_ROWS = 8  # the tightest rows a violation is looked for with (fewer: a relaxation)
