@@ -118,9 +118,8 @@ def floor_grid(world: World, step: float = 0.1) -> np.ndarray:
     return np.column_stack([gx.ravel(), gy.ravel()])
 
 
-def iou_near(
-    result: casl.FitResult, dataset: Dataset, world: World, margin: float, g: np.ndarray
-) -> float:
+def near_runs(result: casl.FitResult, dataset: Dataset, g: np.ndarray) -> np.ndarray:
+    """Which grid points lie within 1 m of where any run's rim went."""
     model = result.model
     pts = np.concatenate(
         [
@@ -128,10 +127,21 @@ def iou_near(
             for d in dataset.demonstrations
         ]
     )
-    near = cKDTree(pts).query(g, distance_upper_bound=1.0)[0] <= 1.0
-    learned = model.h(g[near]) < 0
-    truth = world.clearance(g[near]) < margin
-    return float(np.sum(learned & truth) / max(int(np.sum(learned | truth)), 1))
+    return np.asarray(cKDTree(pts).query(g, distance_upper_bound=1.0)[0] <= 1.0)
+
+
+def iou_over(learned: np.ndarray, truth: np.ndarray, region: np.ndarray) -> float:
+    """The IoU of two sets of grid points (boolean masks) within ``region``."""
+    a, b = learned & region, truth & region
+    return float(np.sum(a & b) / max(int(np.sum(a | b)), 1))
+
+
+def bits(mask: np.ndarray) -> str:
+    return np.packbits(mask).tobytes().hex()
+
+
+def unbits(text: str, n: int) -> np.ndarray:
+    return np.unpackbits(np.frombuffer(bytes.fromhex(text), dtype=np.uint8))[:n].astype(bool)
 
 
 def iou_fixed(result: casl.FitResult, world: World, margin: float, g: np.ndarray) -> float:
@@ -163,6 +173,8 @@ def one_arm(world: World, seed: int, arm: str, args: argparse.Namespace) -> dict
         "n": [],
         "iou": [],
         "iou_fixed": [],
+        "unsafe_bits": [],
+        "near_bits": [],
         "failures": [],
         "repeat_n": [],
         "repeat": [],
@@ -175,7 +187,10 @@ def one_arm(world: World, seed: int, arm: str, args: argparse.Namespace) -> dict
         timing["fit"].append(time.perf_counter() - t0)
         n = len(runs)
         curve["n"].append(n)
-        curve["iou"].append(iou_near(result, dataset, world, person.margin, g))
+        unsafe, near = result.model.h(g) < 0, near_runs(result, dataset, g)
+        curve["iou"].append(iou_over(unsafe, world.clearance(g) < person.margin, near))
+        curve["unsafe_bits"].append(bits(unsafe))
+        curve["near_bits"].append(bits(near))
         curve["iou_fixed"].append(iou_fixed(result, world, person.margin, g))
         curve["failures"].append(len(dataset.failures))
         if n in args.checkpoints:
@@ -202,6 +217,24 @@ def one_arm(world: World, seed: int, arm: str, args: argparse.Namespace) -> dict
     }
 
 
+def shared_iou(cases: list[dict[str, Any]]) -> None:
+    """Adds ``iou_shared`` to every case whose seed has both arms: the IoU over one region for
+    both arms and every run count, the floor within 1 m of where the runs of either arm went by
+    the end. Each arm's own region (``iou``) grows with where its own runs went, and most of it
+    (the ring beyond the frontier, floor nobody drove) is ``h < 0`` by the fit's design: an arm
+    that drives more distinct floor is judged on more of that ring (docs/suggest.md)."""
+    for key in {(c["world"], c["seed"]) for c in cases}:
+        arms = [c for c in cases if (c["world"], c["seed"]) == key and "near_bits" in c]
+        if len(arms) < 2:
+            continue
+        world = World.load(key[0])
+        g = floor_grid(world)
+        region = np.logical_or.reduce([unbits(c["near_bits"][-1], len(g)) for c in arms])
+        truth = world.clearance(g) < arms[0]["margin"]
+        for c in arms:
+            c["iou_shared"] = [iou_over(unbits(u, len(g)), truth, region) for u in c["unsafe_bits"]]
+
+
 def runs_to_reach(sug: dict[str, Any], key: str, goal: float, zero_repeats: bool) -> float:
     """The first checkpoint at which the suggested arm has ``key`` >= ``goal`` (and, if asked, no
     repeat collision); inf if none."""
@@ -220,15 +253,17 @@ def report(cases: list[dict[str, Any]], out: Path, final: int) -> str:
     lines = [head, "|" + "---|" * 10]
     summary = []
     for name in sorted({c["world"] for c in cases}):
-        needed: dict[str, list[float]] = {"iou": [], "iou_fixed": []}
+        needed: dict[str, list[float]] = {"iou_shared": [], "iou": [], "iou_fixed": []}
         for seed in sorted({c["seed"] for c in cases if c["world"] == name}):
             arms = {c["arm"]: c for c in cases if c["world"] == name and c["seed"] == seed}
             if set(arms) != {"random", "suggested"}:
                 continue
             rnd, sug = arms["random"], arms["suggested"]
             zero = rnd["repeat"][-1] == 0  # random's final quality includes 0 repeats if it had it
-            for key in ("iou", "iou_fixed", "repeat"):
+            for key in ("iou_shared", "iou", "iou_fixed", "repeat"):
                 xs = "repeat_n" if key == "repeat" else "n"
+                if key not in rnd or key not in sug:
+                    continue
                 r, s_ = (
                     dict(zip(rnd[xs], rnd[key], strict=True)),
                     dict(zip(sug[xs], sug[key], strict=True)),
@@ -263,12 +298,17 @@ def plot(cases: list[dict[str, Any]], out: Path) -> None:
 
     worlds = sorted({c["world"] for c in cases})
     rows = (
-        ("n", "iou", "IoU of {h < 0} with the true unsafe set, within 1 m of the runs"),
+        (
+            "n",
+            "iou_shared",
+            "IoU of {h < 0} with the true unsafe set, within 1 m of both arms' runs",
+        ),
+        ("n", "iou", "the same IoU within 1 m of the arm's own runs"),
         ("n", "iou_fixed", "the same IoU within 1 m of the obstacles"),
         ("repeat_n", "repeat", "assist's repeat-collision rate"),
     )
     fig, axes = plt.subplots(
-        len(rows), len(worlds), figsize=(5.5 * len(worlds), 9.5), squeeze=False
+        len(rows), len(worlds), figsize=(5.5 * len(worlds), 12.5), squeeze=False
     )
     for col, name in enumerate(worlds):
         for arm, colour in (("random", "#888888"), ("suggested", "#228276")):
@@ -277,7 +317,9 @@ def plot(cases: list[dict[str, Any]], out: Path) -> None:
                 continue
             for row, (xs, ys, title) in enumerate(rows):
                 n = mine[0][xs]
-                y = np.array([c[ys] for c in mine if len(c[ys]) == len(n)])
+                y = np.array([c[ys] for c in mine if len(c.get(ys, ())) == len(n)])
+                if not len(y):
+                    continue
                 ax = axes[row][col]
                 ax.plot(
                     n,
@@ -333,6 +375,7 @@ def main() -> None:
                         f"({time.perf_counter() - t0:.0f} s)",
                         flush=True,
                     )
+    shared_iou(cases)
     plot(cases, out)
     print(report(cases, out, args.runs))
 
