@@ -5,11 +5,13 @@ Three kinds of :class:`Suggestion`, each with a reason in words and a score in `
 * **drive**: a start pose (heading included) and a target region. Targets are floor points the
   chair's footprint fits on with 0.2 m to spare (close to something, never scraping it), in the
   part of the floor connected to the world's starts, not in the goal, scored
-  ``s(g) = near(g) * (0.2 + u(g) / max u) / 1.2 * exp(-(h(g) / 0.5)^2)``, raised to at least
-  ``near(g) * 0.8 exp(-(h(c) / 0.25)^2)`` within ``sigma`` of a failed run's sample whose blame is
-  ambiguous (``|h(c)| < 0.25``), with ``near(g) = exp(-fc / 0.6 m)`` for the footprint clearance
-  ``fc``: the runs that teach are those that pass close to something where ``h`` is near 0 and
-  uncertain (:mod:`casl.uncertainty`). Targets at least 1.5 m apart; the start is 1.5-3 m away,
+  ``s(g) = near(g) * (0.2 e^-k(g) + u(g) / max u) / 1.2 * exp(-(h(g) / 0.5)^2)``, raised to at
+  least ``near(g) * 0.8 exp(-(h(c) / 0.25)^2) e^-(k(g) - 1)`` within ``sigma`` of a failed run's
+  sample whose blame is ambiguous (``|h(c)| < 0.25``), with ``near(g) = exp(-fc / 0.6 m)`` for the
+  footprint clearance ``fc`` and ``k(g)`` the runs that came within ``sigma``
+  (:meth:`casl.Uncertainty.covering`): the runs that teach are those that pass close to
+  something where ``h`` is near 0 and uncertain (:mod:`casl.uncertainty`), or where nobody went
+  yet; floor many runs agree on teaches nothing more, however close to 0 its ``h`` is. Targets at least 1.5 m apart; the start is 1.5-3 m away,
   on free floor (footprint clear by 0.1 m) at least 1 m outside the goal, with a straight clear
   line to the target (not through the goal) if there is one, preferring floor the person has driven safely (the footprint's ``h >= 0``); its heading
   faces the target.
@@ -231,14 +233,24 @@ def _drives(
     if result is None:
         h = np.zeros(len(g))
         u = np.ones(len(g))
-        ambiguous = blame_h = np.zeros(len(g))
+        runs = ambiguous = blame_h = np.zeros(len(g))
     else:
         h = result.model.h(g)
-        u = uncertainty_of(result, dataset, measure=measure).points(g, h=h)
+        coverage = uncertainty_of(result, dataset, measure="coverage")
+        runs = coverage.covering(g)
+        chosen_u = (
+            coverage if measure == "coverage" else uncertainty_of(result, dataset, measure=measure)
+        )
+        u = chosen_u.points(g, h=h)
         u = u / max(float(u.max()), 1e-12)
         ambiguous, blame_h = _ambiguous(result, g)
-    base = near * (0.2 + u) / 1.2 * np.exp(-((h / 0.5) ** 2))
-    score = np.maximum(base, near * ambiguous)
+    # fresh floor (no run within sigma: e^-k, the share of bootstrap resamples in which nobody
+    # went there) or floor whose h rests on few runs (u); floor many runs agree on teaches nothing
+    base = near * (0.2 * np.exp(-runs) + u) / 1.2 * np.exp(-((h / 0.5) ** 2))
+    # a failed run's undecided blame, until other runs have been there (the failed run is one of
+    # the k): if runs that went there since left it undecided, one more will too
+    blamed = near * ambiguous * np.exp(-np.maximum(runs - 1.0, 0.0))
+    score = np.maximum(base, blamed)
     score = score + rng.uniform(0.0, 1e-9, len(score))  # seeded tie-break
     out: list[Suggestion] = []
     chosen: list[Array] = []
@@ -262,10 +274,11 @@ def _drives(
                 reason=_drive_reason(
                     target,
                     start,
-                    float(blame_h[i] if ambiguous[i] > base[i] else h[i]),
+                    float(blame_h[i] if blamed[i] > base[i] else h[i]),
                     float(u[i]),
                     float(near_fc[i]),
-                    ambiguous[i] > base[i],
+                    int(runs[i]),
+                    blamed[i] > base[i],
                     why_not,
                 ),
                 score=round(float(score[i]), 6),
@@ -346,6 +359,7 @@ def _drive_reason(
     h: float,
     u: float,
     fc: float,
+    runs: int,
     ambiguous: bool,
     why_not: str,
 ) -> str:
@@ -361,10 +375,15 @@ def _drive_reason(
             f"A failed run passed here with its blame undecided (h = {h:.2f}): a run past it "
             f"shows whether this floor is safe for you. {go}"
         )
-    if u < 0.05:
+    if runs == 0:
         return (
             f"No run has been here yet (h = {h:.2f}, what the map assumes of floor nobody "
             f"drove): a run past it shows how close to it you are comfortable. {go}"
+        )
+    if u < 0.05:
+        return (
+            f"The map is least sure here of the floor left to learn: h = {h:.2f} rests on "
+            f"{runs} run{'s' if runs > 1 else ''}. {go}"
         )
     return (
         f"The map is unsure here: h = {h:.2f} is near 0 and rests on few runs "

@@ -83,13 +83,7 @@ class Uncertainty:
         if self.measure == "bootstrap":
             return np.std(np.stack([m.h(p) for m in self._models]), axis=0)
         if self.measure == "coverage":
-            assert self._runs is not None and self._origin is not None
-            ij = np.floor((p - self._origin) / self._cell).astype(np.int64)
-            ny, nx = self._runs.shape
-            inside = (ij[:, 0] >= 0) & (ij[:, 0] < nx) & (ij[:, 1] >= 0) & (ij[:, 1] < ny)
-            k = np.zeros(len(p))
-            k[inside] = self._runs[ij[inside, 1], ij[inside, 0]]
-            q = np.exp(-k)
+            q = np.exp(-self.covering(p))
             hp = self.model.h(p) if h is None else np.asarray(h, dtype=float)
             return np.abs(hp - self.model.bias) * np.sqrt(q * (1.0 - q))
         out = np.empty(len(p))
@@ -101,6 +95,20 @@ class Uncertainty:
             var = post + np.maximum(PRIOR_VAR - prior, 0.0)
             out[start : start + len(block)] = np.sqrt(np.clip(var / PRIOR_VAR, 0.0, 1.0))
         return out
+
+    def covering(self, points: ArrayLike) -> Array:
+        """How many runs came within ``sigma`` of each floor point ``(k, 2)``: ``(k,)`` (the
+        ``coverage`` measure's ``k(p)``; ``e^-k`` is the share of bootstrap resamples in which
+        no run went there)."""
+        if self._runs is None or self._origin is None:
+            raise InvalidConfig(f"the {self.measure} measure does not count runs; use coverage")
+        p = np.atleast_2d(np.asarray(points, dtype=float)).reshape(-1, 2)
+        ij = np.floor((p - self._origin) / self._cell).astype(np.int64)
+        ny, nx = self._runs.shape
+        inside = (ij[:, 0] >= 0) & (ij[:, 0] < nx) & (ij[:, 1] >= 0) & (ij[:, 1] < ny)
+        k = np.zeros(len(p))
+        k[inside] = self._runs[ij[inside, 1], ij[inside, 0]]
+        return k
 
     def states(self, states: ArrayLike) -> Array:
         """Uncertainty of states ``(k, n)``: the largest over their learned barrier points."""

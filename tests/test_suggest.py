@@ -47,6 +47,18 @@ def test_drive_starts_are_free_on_the_floor_away_from_the_goal_facing_a_reachabl
     assert min(math.dist(a, b) for i, a in enumerate(centres) for b in centres[i + 1 :]) >= 1.5
 
 
+def test_drive_targets_are_fresh_floor_or_floor_that_rests_on_few_runs(case):
+    """Floor that many runs agree on teaches nothing more: no target where more than two runs
+    went, even where h is near 0 or a failure's blame is undecided."""
+    world, data, result = case
+    counted = casl.uncertainty_of(result, data, measure="coverage")
+    for s in casl.suggest(data, world, k=3, result=result, kinds=["drive"]):
+        assert s.target is not None
+        runs = counted.covering([s.target.center])[0]
+        assert runs <= 2, s.reason
+        assert ("No run has been here yet" in s.reason) == (runs == 0)
+
+
 def test_the_same_seed_gives_the_same_suggestions(case):
     world, data, result = case
     a = casl.suggest(data, world, k=3, seed=4, result=result)

@@ -98,6 +98,12 @@ def test_coverage_is_the_two_valued_bootstraps_spread_of_the_runs_within_sigma(r
     q = np.exp(-k_out[stable])
     expected = np.abs(model.h(probe[stable]) - model.bias) * np.sqrt(q * (1 - q))
     np.testing.assert_allclose(u.points(probe[stable]), expected, atol=1e-9)
+    np.testing.assert_array_equal(u.covering(probe[stable]), k_out[stable])
+
+
+def test_only_the_coverage_measure_counts_runs(runs, measures):
+    with pytest.raises(casl.InvalidConfig, match="does not count runs"):
+        measures["density"].covering(FAR)
 
 
 def test_the_bootstrap_is_the_spread_of_refits_and_deterministic_for_a_seed(runs, result):
