@@ -79,8 +79,9 @@ from scipy import ndimage
 
 from casl.dynamics import Unicycle
 from casl.errors import InvalidConfig
-from casl.filter import FilterConfig, SafetyFilter, _Neighbourhoods
+from casl.filter import FilterConfig, SafetyFilter
 from casl.kernel import Array, rbf_features
+from casl.local_kernel import CUTOFF
 from casl.model import SafetyModel
 from casl.world import World
 
@@ -1290,10 +1291,10 @@ def verify(
 
 def _tail(model: SafetyModel) -> float:
     """A bound of how far the filter's ``h`` and ``grad h`` may lie from the model's: it sums only
-    the centres within ``CUTOFF`` widths of every barrier point (``casl.filter``), and a centre
+    the centres within ``CUTOFF`` widths of every barrier point (``casl.local_kernel``), and a centre
     farther adds at most ``|theta_i| exp(-CUTOFF^2 / 2)`` to ``h``, ``CUTOFF / sigma_i`` times that
     to ``|grad h|``."""
-    cut = _Neighbourhoods.CUTOFF
+    cut = CUTOFF
     scale = np.maximum(1.0, cut / model.kernel_widths)
     return float(np.sum(np.abs(model.theta) * scale) * math.exp(-cut * cut / 2))
 
