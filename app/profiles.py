@@ -215,12 +215,21 @@ class ProfileHub:
         return stored
 
     def rate(self, world: World, run_id: int, rating: int) -> None:
+        """Rate one run. While an order is in force (a comparison's, or the CLI's), the run moves
+        within it to the place of that rating and every other run keeps its finer place;
+        otherwise the rating joins the others."""
         if rating not in RATINGS:
             raise InvalidConfig(f"a rating is one of {RATINGS}, got {rating!r}")
         with self._write_lock:
             ratings, comfortable = self.ratings()
-            ratings[run_id] = rating
-            self.store.set_ratings(ratings, comfortable)
+            if self.store.ranking().kind == "order":
+                groups, close = self._order()
+                groups = _rated_in_order(groups, ratings, run_id, rating)
+                close = (close - {run_id}) | ({run_id} if rating < comfortable else set())
+                self.store.set_ranking(groups, _first_comfortable(groups, close))
+            else:
+                ratings[run_id] = rating
+                self.store.set_ratings(ratings, comfortable)
         self._changed(world)
 
     def set_comfortable_from(self, world: World, rating: int) -> None:
@@ -236,17 +245,26 @@ class ProfileHub:
         order (:func:`casl.rewards.compare_in_order`; ``about the same`` is a tie), recorded in
         the ranking history; groups entirely below the comfort threshold stay too close."""
         with self._write_lock:
-            ratings, comfortable = self.ratings()
+            groups, close = self._order()
+            ranked = {r for g in groups for r in g}
             for run_id in (a, b):
-                if run_id not in ratings:
+                if run_id not in ranked:
                     raise InvalidConfig(f"rate run {run_id} first: only rated runs are compared")
-            levels = sorted(set(ratings.values()))
-            order = [[r for r, v in ratings.items() if v == level] for level in levels]
-            close = {r for r, v in ratings.items() if v < comfortable}
-            order = compare_in_order(order, a, b, answer)
-            split = next((i for i, g in enumerate(order) if not set(g) <= close), len(order))
-            self.store.set_ranking(order, split)
+            order = compare_in_order(groups, a, b, answer)
+            self.store.set_ranking(order, _first_comfortable(order, close))
         self._changed(world)
+
+    def _order(self) -> tuple[list[list[int]], set[int]]:
+        """The ranking in force as groups, least safe first, and the runs too close: the order
+        itself if it is one (so a second answer keeps the first), else the ratings' levels."""
+        ranking = self.store.ranking()
+        if ranking.kind == "order":
+            groups = [list(g) for g in ranking.order]
+            return groups, {r for g in groups[: ranking.comfortable_from or 0] for r in g}
+        ratings, comfortable = self.ratings()
+        levels = sorted(set(ratings.values()))
+        groups = [[r for r, v in ratings.items() if v == level] for level in levels]
+        return groups, {r for r, v in ratings.items() if v < comfortable}
 
     def end_session(self, storage_session: int) -> None:
         """Mark a storage session ended (a failure is logged: it only dates the session)."""
@@ -434,6 +452,31 @@ class ProfileHub:
                 on_outcome(outcome)
 
         self.fits.submit(key, load, done, started)
+
+
+def _first_comfortable(groups: list[list[int]], close: set[int]) -> int:
+    """The index of the first group not entirely too close (groups below it are semisafe)."""
+    return next((i for i, g in enumerate(groups) if not set(g) <= close), len(groups))
+
+
+def _rated_in_order(
+    groups: list[list[int]], shown: dict[int, int], run_id: int, rating: int
+) -> list[list[int]]:
+    """``groups`` (least safe first) with ``run_id`` moved to where ``rating`` is shown: into the
+    first group shown at that rating, else into a group of its own after those shown below it.
+    ``shown``: each ranked run's rating as the Rank panel shows it. Every other run keeps its
+    place; a rating the run already shows changes nothing."""
+    if shown.get(run_id) == rating:
+        return groups
+    level = {i: shown[g[0]] for i, g in enumerate(groups) if g}
+    rest = [[r for r in g if r != run_id] for g in groups]
+    same = [i for i, v in level.items() if v == rating]
+    if same:
+        rest[same[0]].append(run_id)
+    else:
+        below = [i for i, v in level.items() if v < rating]
+        rest.insert(max(below) + 1 if below else 0, [run_id])
+    return [g for g in rest if g]
 
 
 __all__ = ["RATINGS", "ProfileHub", "RunView", "Subscriber", "WorldView"]

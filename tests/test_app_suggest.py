@@ -90,3 +90,26 @@ def test_a_compare_answer_enters_the_ranking_with_ties_and_keeps_the_threshold(h
     with pytest.raises(InvalidConfig, match="rate run"):
         hub.compare(world, a, ok[3], "B")
     assert hub.fits.wait_idle(60)
+
+
+def test_a_second_answer_and_a_new_rating_keep_the_finer_order_of_the_first_answer(hub, world):
+    hub.load_examples(world, scripted_dataset(world, n_runs=10, seed=2))
+    r1, r2, r3, r4, r5, r6 = [r.id for r in hub.view("paper").runs if not r.failed][:6]
+    for run, rating in ((r1, 1), (r2, 2), (r3, 3), (r4, 4), (r5, 5), (r6, 3)):
+        hub.rate(world, run, rating)
+    hub.set_comfortable_from(world, 3)  # r1 and r2 are too close
+    hub.compare(world, r6, r3, "A")  # six groups now: r3 and r6 both show a rating of 3
+
+    def groups():
+        return [set(g) for g in hub.store.ranking().order]
+
+    assert groups() == [{r1}, {r2}, {r3}, {r6}, {r4}, {r5}]
+    hub.rate(world, r1, 2)  # r1 joins r2; nothing else moves (spread ratings would tie r3, r6)
+    ranking = hub.store.ranking()
+    assert ranking.kind == "order" and groups() == [{r1, r2}, {r3}, {r6}, {r4}, {r5}]
+    assert ranking.comfortable_from == 1  # r1 and r2 still too close
+    hub.compare(world, r4, r5, "about the same")  # the first answer, r6 above r3, stays
+    assert groups() == [{r1, r2}, {r3}, {r6}, {r4, r5}]
+    hub.rate(world, r3, 5)
+    assert groups() == [{r1, r2}, {r6}, {r4, r5, r3}]
+    assert hub.fits.wait_idle(60)
