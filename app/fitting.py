@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from app.pools import stop_pool
 from casl import render
 from casl.demonstrations import Dataset
 from casl.errors import CaslError
@@ -327,7 +328,7 @@ class FitService:
             self._cond.notify_all()
         self._thread.join(timeout=5.0)
         if self._pool is not None:
-            self._pool.shutdown(wait=False, cancel_futures=True)
+            stop_pool(self._pool)
             self._pool = None
 
     def warm_up(self) -> None:
@@ -426,7 +427,7 @@ class FitService:
             with self._cond:
                 pool, self._pool = self._pool, None
             if pool is not None:
-                pool.shutdown(wait=False, cancel_futures=True)
+                stop_pool(pool)
             raise
 
 

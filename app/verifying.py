@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from app.pools import stop_pool
 from casl.errors import CaslError
 from casl.model import SafetyModel
 from casl.verification import VerifyConfig, verify
@@ -113,7 +114,7 @@ class VerifyService:
             self._cond.notify_all()
         self._thread.join(timeout=5.0)
         if self._pool is not None:
-            self._pool.shutdown(wait=False, cancel_futures=True)
+            stop_pool(self._pool)
             self._pool = None
 
     def _loop(self) -> None:
