@@ -713,12 +713,13 @@ class _Cells:
     half: float  # half its side
 
 
-def _expand(pack: _Pack, a: _Assist, lo: Array, side: float, dth: float) -> _Cells:
-    """Taylor data of ``h`` at each barrier point of the centre state of each cell (lower
-    corners ``lo (n, 3)``, sides ``side`` and ``dth``): from the nearest floor node ``n``, at
-    ``d = p - n`` (``|d|_inf <= f / 2``, inside the node's square, whose ``T_n`` bounds the third
-    derivative): ``h(p) = h_n + g_n . d + d H_n d / 2 +- T_n |d|^3 / 6``, ``grad h(p) = g_n + H_n
-    d +- T_n |d|^2 / 2``, ``Hess h(p) = H_n +- T_n |d|``."""
+def _at_nodes(
+    pack: _Pack, a: _Assist, lo: Array, side: float, dth: float, fields: int
+) -> tuple[Array, Array, Array, Array, Array, Array]:
+    """For the centre state of each cell (lower corners ``lo (n, 3)``, sides ``side`` and
+    ``dth``): its heading, ``cos`` and ``sin`` ``(n, 1)``, each barrier point's offset ``(dx,
+    dy)`` from its nearest floor node ``(n, K)``, and the first ``fields`` rows of that node's
+    Taylor data ``(fields, n, K)``."""
     floor, p = pack.floor, a.pts
     theta = lo[:, 2] + dth / 2
     cos, sin = np.cos(theta)[:, None], np.sin(theta)[:, None]
@@ -728,7 +729,18 @@ def _expand(pack: _Pack, a: _Assist, lo: Array, side: float, dth: float) -> _Cel
     ib = np.floor((py - floor.y0) / floor.f + 0.5).astype(np.int64)
     dx = px - (floor.x0 + floor.f * ia)
     dy = py - (floor.y0 + floor.f * ib)
-    r = np.take(pack.fields, ia * floor.shape[1] + ib, axis=1)  # (10, n, K)
+    r = np.take(pack.fields[:fields], ia * floor.shape[1] + ib, axis=1)
+    return theta, cos, sin, dx, dy, r
+
+
+def _expand(pack: _Pack, a: _Assist, lo: Array, side: float, dth: float) -> _Cells:
+    """Taylor data of ``h`` at each barrier point of the centre state of each cell (lower
+    corners ``lo (n, 3)``, sides ``side`` and ``dth``): from the nearest floor node ``n``, at
+    ``d = p - n`` (``|d|_inf <= f / 2``, inside the node's square, whose ``T_n`` bounds the third
+    derivative): ``h(p) = h_n + g_n . d + d H_n d / 2 +- T_n |d|^3 / 6``, ``grad h(p) = g_n + H_n
+    d +- T_n |d|^2 / 2``, ``Hess h(p) = H_n +- T_n |d|``."""
+    p = a.pts
+    theta, cos, sin, dx, dy, r = _at_nodes(pack, a, lo, side, dth, len(pack.fields))  # (10, n, K)
     hxx, hxy, hyy = r[_HXX], r[_HXY], r[_HYY]
     gx = r[_GX] + hxx * dx + hxy * dy
     gy = r[_GY] + hxy * dx + hyy * dy
@@ -769,16 +781,8 @@ def _expand(pack: _Pack, a: _Assist, lo: Array, side: float, dth: float) -> _Cel
 def _h_bounds(pack: _Pack, a: _Assist, lo: Array, side: float, dth: float) -> tuple[Array, Array]:
     """:func:`_h_range` of :func:`_expand`'s cells, computing only what it needs (the test of
     every cell for ``outside`` and stopping)."""
-    floor, p = pack.floor, a.pts
-    theta = lo[:, 2] + dth / 2
-    cos, sin = np.cos(theta)[:, None], np.sin(theta)[:, None]
-    px = lo[:, :1] + side / 2 + p.ahead * cos + p.rims[:, 0]
-    py = lo[:, 1:2] + side / 2 + p.ahead * sin + p.rims[:, 1]
-    ia = np.floor((px - floor.x0) / floor.f + 0.5).astype(np.int64)
-    ib = np.floor((py - floor.y0) / floor.f + 0.5).astype(np.int64)
-    dx = px - (floor.x0 + floor.f * ia)
-    dy = py - (floor.y0 + floor.f * ib)
-    r = np.take(pack.fields[: _M + 1], ia * floor.shape[1] + ib, axis=1)  # (9, n, K)
+    p = a.pts
+    _, cos, sin, dx, dy, r = _at_nodes(pack, a, lo, side, dth, _M + 1)  # (9, n, K)
     gx = r[_GX] + r[_HXX] * dx + r[_HXY] * dy
     gy = r[_GY] + r[_HXY] * dx + r[_HYY] * dy
     hc = r[_H] + (r[_GX] + gx) * (dx / 2) + (r[_GY] + gy) * (dy / 2)
