@@ -343,6 +343,8 @@ class FitService:
         try:
             self._executor().submit(_warm_up).result(timeout=120)
         except Exception:  # no solver process on this machine: fit in the worker thread instead
+            if self._closed:  # closed while it started: close() ended the process on purpose
+                return
             log.exception("the solver process did not start; fitting in a thread from now on")
             self._processes = False
 

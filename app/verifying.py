@@ -132,6 +132,11 @@ class VerifyService:
             except CaslError as exc:
                 drawing, error = None, str(exc)
             except Exception as exc:  # a bug must not end the only verify thread
+                if self._closed:  # close() ended the verifying process on purpose
+                    with self._cond:
+                        self._running = None
+                        self._cond.notify_all()
+                    return
                 log.exception("verification of %r failed", key)
                 drawing, error = None, f"unexpected {type(exc).__name__}: {exc}"
             try:
