@@ -4,7 +4,7 @@
 
 Rows: the paper scenario (unit square, single integrator), the same with every run starting on
 one side of the obstacle, and the wheelchair worlds (`paper`, `doorway`: walls with a gap,
-`cluttered`: several obstacles; `hallway` and `office`, test worlds) driven by the scripted
+`cluttered`: several obstacles; `hallway`, `office` and `lobby`, test worlds) driven by the scripted
 drivers (unicycle, metres). Distances of the issue's targets (0.03 near an obstacle or a path, 0.1
 far or near the data) are fractions of the unit square; in a world they are scaled by the floor's
 larger side. Each world is fitted twice: with the defaults every entry point uses
@@ -95,7 +95,7 @@ def main() -> None:
 
     chair = WheelchairConfig()
     tests_worlds = Path(__file__).resolve().parents[1] / "tests" / "data" / "worlds"
-    untuned = (str(tests_worlds / "hallway.json"), str(tests_worlds / "office.json"))
+    untuned = tuple(str(tests_worlds / f"{w}.json") for w in ("hallway", "office", "lobby"))
     for world_name in ("paper", "doorway", "cluttered", *untuned):
         world = World.load(world_name)
         t0 = time.perf_counter()

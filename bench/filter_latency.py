@@ -1,7 +1,8 @@
 """The assist per world: closed-loop figures of both drivers, and the filter step beside cvxpy.
 
     python bench/filter_latency.py [--worlds paper doorway cluttered tests/data/worlds/hallway.json
-                                            tests/data/worlds/office.json]
+                                            tests/data/worlds/office.json
+                                            tests/data/worlds/lobby.json]
                                    [--runs 12] [--seeds 0] [--episodes 50] [--steps 5000]
                                    [--baseline-steps 500] [--closed-loop-episodes 4] [--json OUT.json]
 
@@ -14,8 +15,10 @@ alone (``barrier="lookahead"``, the ``casl.model/v1`` fit) with the evaluation's
 (alpha 2, level 0.5, turn weight 0.02), and with the app's former assist (alpha 1, level 0, unit
 weights), and the footprint fitted without the frontier and filtered at level 0.5 (the
 defaults before the frontier). ``tests/data/worlds/hallway.json`` was made as a world nobody
-tuned on; the frontier was chosen because the assist failed there, so ``office.json``, made
-afterwards and never tuned on, is the untuned world now.
+tuned on; the frontier was chosen because the assist failed there, so ``office.json`` and
+``lobby.json``, made afterwards and never tuned on, are the untuned worlds now (``office``'s goal
+lies behind a partition, where a driver that only heads for the goal cannot go; ``lobby``'s is in
+reach round a desk).
 
 Latency: on each world's fitted model, ``SafetyFilter(model).filter(x, u)`` for states near the
 runs (their samples moved up to 0.3 m, any heading) and commands uniform over the whole input box
@@ -58,6 +61,7 @@ TARGETS = {  # world: (max collisions, min goal) of the reckless driver with the
     "cluttered": (0.10, 0.70),
     "hallway": (0.05, 0.90),
     "office": (0.05, 0.90),
+    "lobby": (0.05, 0.90),
 }
 FORMER_EVALUATION = FilterConfig(alpha=2.0, level=0.5, turn_weight=0.02)
 FORMER_APP = dict(alpha=1.0, level=0.0, weights=(1.0, 1.0))
@@ -251,6 +255,7 @@ def main() -> None:
             "cluttered",
             str(Path(__file__).resolve().parents[1] / "tests/data/worlds/hallway.json"),
             str(Path(__file__).resolve().parents[1] / "tests/data/worlds/office.json"),
+            str(Path(__file__).resolve().parents[1] / "tests/data/worlds/lobby.json"),
         ],
     )
     parser.add_argument("--runs", type=int, default=12)
