@@ -41,6 +41,9 @@ def clarabel_settings() -> clarabel.DefaultSettings:
     settings.verbose = False
     # QDLDL beats the multithreaded default on these small, fairly dense KKT systems.
     settings.direct_solve_method = "qdldl"
+    # Refining each step's linear solve bought nothing here: the same solution to 1e-11 and
+    # residuals below 1e-8 without it, and a fifth of the solve time back (20-run profiles).
+    settings.iterative_refinement_enable = False
     return settings
 
 
