@@ -1,8 +1,11 @@
 """Refitting h in the background: a debounced queue, one worker thread, one solver process.
 
-Every new run or ranking change asks for a refit of one (profile, world). :class:`FitService`
-waits ``debounce`` seconds for more requests of the same key (a burst of rating clicks becomes
-one fit), never longer than ``max_delay`` after the first one, then its worker thread reads the
+Every new run or ranking change asks for a refit of one (profile, world). A request for a key
+that has been quiet for ``debounce`` seconds starts at once (the user who rates one run sees the
+new map without waiting out a debounce); while it fits, or within ``debounce`` of the last request,
+:class:`FitService` waits ``debounce`` seconds for more requests of the same key (the rest of a
+burst of rating clicks becomes one more fit, on the last data), never longer than ``max_delay``
+after the first of them. The worker thread then reads the
 dataset from storage (``load``), runs :func:`compute` (the fit and everything drawn of it) in a
 separate process, and hands the outcome to ``on_done``. Nothing runs on viser's callback pool,
 and the solver's Python work does not compete for the GIL with the 50 Hz driving loop.
@@ -15,6 +18,7 @@ now runs again after it, on the newest data.
 from __future__ import annotations
 
 import logging
+import math
 import multiprocessing
 import os
 import threading
@@ -266,6 +270,7 @@ class FitService:
         self._running: Hashable | None = None
         self._closed = False
         self._counter = 0
+        self._last: dict[Hashable, float] = {}  # the time of each key's latest request
         self.fits = 0
         self.failures = 0
         self._thread = threading.Thread(target=self._loop, name="casl-fit", daemon=True)
@@ -280,20 +285,30 @@ class FitService:
         on_done: Callable[[FitOutcome], None],
         on_start: Callable[[], None] | None = None,
     ) -> None:
-        """Ask for a fit of ``key``; requests within ``debounce`` of each other become one."""
+        """Ask for a fit of ``key``: at once if ``key`` has been quiet for ``debounce``, else
+        with the requests within ``debounce`` of each other as one (module docstring)."""
         now = time.monotonic()
         with self._cond:
             if self._closed:
                 return
             old = self._pending.get(key)
             first = old.first if old is not None else now
+            quiet = (
+                old is None
+                and self._running != key
+                and now - self._last.get(key, -math.inf) >= self.debounce
+            )
+            self._last[key] = now
             self._counter += 1
             self._pending[key] = _Pending(
                 load=load,
                 on_start=on_start,
                 on_done=on_done,
                 first=first,
-                due=min(now + self.debounce, first + self.max_delay),
+                # A request that is due already stays due, and starts on the newest data.
+                due=now
+                if quiet or (old is not None and old.due <= now)
+                else min(now + self.debounce, first + self.max_delay),
                 order=self._counter,
             )
             self._cond.notify_all()

@@ -60,26 +60,41 @@ def test_draw_model_marks_the_comfort_level_only_with_semisafe_runs(examples, wo
     assert split.comfort_level == pytest.approx(1.0)
 
 
-def test_requests_within_the_debounce_become_one_fit(examples, world):
-    calls = []
+def test_a_request_after_a_quiet_spell_fits_at_once_and_the_rest_of_its_burst_once_more(
+    examples, world
+):
+    seen, starts = [], []
 
     def fake_compute(dataset, config, bounds):
-        calls.append(time.monotonic())
+        seen.append(dataset)
+        starts.append(time.monotonic())
         return compute(dataset, config, bounds)
 
-    service = FitService(debounce=0.2, processes=False, compute_fn=fake_compute)
+    service = FitService(debounce=0.5, processes=False, compute_fn=fake_compute)
     done = Recorder()
-    job = FitJob(examples, FitConfig(**world.fit), world.bounds)
+    started = threading.Event()
+    jobs = [
+        FitJob(
+            examples.with_demonstrations(examples.demonstrations[: 4 + i]),
+            FitConfig(**world.fit),
+            world.bounds,
+        )
+        for i in range(5)
+    ]
     try:
-        for _ in range(5):
-            service.submit("k", lambda: job, done)
-            time.sleep(0.02)
+        t0 = time.monotonic()
+        service.submit("k", lambda: jobs[0], done, on_start=started.set)
+        assert started.wait(30)
+        burst = time.monotonic()
+        for job in jobs[1:]:  # a burst while the first fits
+            service.submit("k", lambda job=job: job, done)
         assert service.wait_idle(30)
     finally:
         service.close()
-    assert len(calls) == 1 and len(done.outcomes) == 1
-    assert done.outcomes[0].product is not None and done.outcomes[0].error is None
-    assert done.outcomes[0].latency >= 0.2
+    # The first request did not wait out the debounce; the four after it became one fit of the last.
+    assert [len(d.demonstrations) for d in seen] == [4, 8]
+    assert len(done.outcomes) == 2 and all(o.error is None for o in done.outcomes)
+    assert starts[0] - t0 < 0.5 <= starts[1] - burst
 
 
 def test_a_stream_of_requests_is_not_postponed_past_max_delay(examples, world):
