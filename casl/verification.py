@@ -544,59 +544,6 @@ class _Points:
 
 
 @dataclass
-class _Boxes:
-    """Per cell and point: the squares covering ``P_k`` (``a0..a1`` x ``b0..b1``), the node
-    ``p0`` and ``rho``."""
-
-    a0: NDArray[np.int64]
-    a1: NDArray[np.int64]
-    b0: NDArray[np.int64]
-    b1: NDArray[np.int64]
-    na: NDArray[np.int64]
-    nb: NDArray[np.int64]
-    rho: Array
-
-
-def _boxes(floor: _Floor, pts: _Points, lo: Array, side: float, dth: float) -> _Boxes:
-    """:class:`_Boxes` of cells with lower corners ``lo (N, 3)``, sides ``side`` and ``dth``."""
-    t0, t1 = lo[:, 2], lo[:, 2] + dth
-    cmin, cmax = _angle_range(t0, t1, 0.0)
-    smin, smax = _angle_range(t0, t1, np.pi / 2)
-    ahead = pts.ahead[None, :]
-    x0 = lo[:, :1] + ahead * cmin[:, None] + pts.rims[None, :, 0]
-    x1 = lo[:, :1] + side + ahead * cmax[:, None] + pts.rims[None, :, 0]
-    y0 = lo[:, 1:2] + ahead * smin[:, None] + pts.rims[None, :, 1]
-    y1 = lo[:, 1:2] + side + ahead * smax[:, None] + pts.rims[None, :, 1]
-    na = floor.index((x0 + x1) / 2, 0)
-    nb = floor.index((y0 + y1) / 2, 1)
-    px, py = floor.gx[na], floor.gy[nb]
-    rho = np.hypot(np.maximum(px - x0, x1 - px), np.maximum(py - y0, y1 - py))
-    return _Boxes(
-        floor.index(x0, 0, side=-1),
-        floor.index(x1, 0, side=1),
-        floor.index(y0, 1, side=-1),
-        floor.index(y1, 1, side=1),
-        na,
-        nb,
-        rho,
-    )
-
-
-def _gather(floor: _Floor, b: _Boxes) -> tuple[Array, Array, Array, Array]:
-    """``(min hlo, max hhi, max hess, max third)`` over each box's squares, ``(N, K)`` each."""
-    wa = int((b.a1 - b.a0).max(initial=0)) + 1
-    wb = int((b.b1 - b.b0).max(initial=0)) + 1
-    ia = np.minimum(b.a0[..., None] + np.arange(wa), b.a1[..., None])[..., :, None]
-    ib = np.minimum(b.b0[..., None] + np.arange(wb), b.b1[..., None])[..., None, :]
-    return (
-        floor.hlo[ia, ib].min(axis=(-2, -1)),
-        floor.hhi[ia, ib].max(axis=(-2, -1)),
-        floor.hess[ia, ib].max(axis=(-2, -1)),
-        floor.third[ia, ib].max(axis=(-2, -1)),
-    )
-
-
-@dataclass
 class _Assist:
     """The filter's settings, the candidate inputs and the points."""
 
