@@ -1,0 +1,46 @@
+"""What :func:`casl.verify` is asked for (:class:`VerifyConfig`) and the names of what it finds:
+the four statuses of a cell and the JSON document's format."""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+VERIFICATION_FORMAT = "casl.verification/v1"
+Status = Literal["certified", "violated", "unknown", "outside"]
+STATUSES: tuple[Status, ...] = ("certified", "violated", "unknown", "outside")
+CERTIFIED, VIOLATED, UNKNOWN, OUTSIDE = range(4)
+
+
+class VerifyConfig(BaseModel):
+    """The grid of :func:`verify`. ``cell``: side of the top cells over ``(x, y)`` [m];
+    ``min_cell``: the smallest side bisection goes to (default ``cell / 4``); ``headings``: cells
+    over the heading at the top level; ``memory_mb``: refuse a grid needing more."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+    cell: float = Field(default=0.05, gt=0, description="top cell side over (x, y) [m]")
+    min_cell: float | None = Field(
+        default=None, gt=0, description="smallest cell side after bisection [m]; None: cell / 4"
+    )
+    headings: int = Field(default=16, ge=1, le=720, description="heading cells at the top level")
+    memory_mb: float = Field(default=1500.0, gt=0, description="refuse grids needing more [MB]")
+
+    @model_validator(mode="after")
+    def _refinement(self) -> VerifyConfig:
+        if self.min_cell is not None and self.min_cell > self.cell:
+            raise ValueError(f"min_cell {self.min_cell:g} must not exceed cell {self.cell:g}")
+        return self
+
+    @property
+    def floor(self) -> float:
+        """The floor grid's step [m]: a quarter of the cell (half of it when not bisected)."""
+        return self.cell / 2 ** min(self.levels + 1, 2)
+
+    @property
+    def levels(self) -> int:
+        """How many bisections from ``cell`` down to ``min_cell``."""
+        smallest = self.min_cell if self.min_cell is not None else self.cell / 4
+        return max(0, math.ceil(math.log2(self.cell / smallest) - 1e-9))
