@@ -1,0 +1,185 @@
+"""The floor grid (:class:`_Floor`): ``h`` and its derivatives at its nodes, bounded over each
+node's square, and what cells read of them (:func:`_square_range`, :class:`_Pack`).
+
+``h = sum_i theta_i exp(-|p - c_i|^2 / 2 sigma_i^2) + b`` is separable in ``x`` and ``y``, so ``h`` and its derivatives up to the third at every node of a
+grid of step ``f`` (a quarter of the cell) are a few matrix products per tile of the grid, over
+the centres within 8 widths of the tile (the rest bounded: ``tail``). Over the node's square
+``||D^3 h|| <= ||D^3 h(node)||_F + Q f / sqrt 2`` with ``Q`` a bound of the fourth derivative,
+``||D^4 phi_i|| <= (s^4 + 6 s^2 + 3) exp(-s^2 / 2) / sigma_i^4 <= 16.77 exp(-s^2 / 4) /
+sigma_i^4`` (``s = r / sigma_i``, ``r`` the least distance from the square to ``c_i``), summed
+with ``|theta_i|`` (separable again); then ``||Hess h|| <= ||Hess h(node)|| + ||D^3 h|| f /
+sqrt 2``, and ``h`` is bounded from its value, gradient and that Hessian bound. ``M`` and ``T``
+of a level are running maxima over the squares a cell's points can reach; ``h`` over a top
+cell's boxes is also bounded by the extremes of the squares covering them (running extremes per
+heading sector, :func:`_square_range`), which its children inherit. The filter sums only the
+centres within 6 widths of the chair; what it leaves out is added to the errors as well.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+
+from casl.kernel import Array
+from casl.model import SafetyModel
+from casl.verification.assist import _Points
+from casl.verification.grid import _angle_range
+
+FOURTH = 16.77  # >= sup_s (s^4 + 6 s^2 + 3) exp(-s^2 / 4) = 16.761...
+NEAR, FAR = 8.0, 12.0  # [widths] centres the floor's values and its fourth-derivative bound sum
+TILE = 32  # floor nodes per side of a tile (each summed over the centres near it)
+
+
+class _Floor:
+    """``h``, ``grad h`` at the nodes of a grid of step ``f``, and over each node's square the
+    bounds ``hlo <= h <= hhi`` and ``||Hess h|| <= hess`` (module docstring). Arrays ``[a, b]``:
+    node ``(x0 + a f, y0 + b f)``."""
+
+    def __init__(self, model: SafetyModel, lo: Array, hi: Array, f: float):
+        self.f = f
+        self.x0, self.y0 = float(lo[0]), float(lo[1])
+        nx = math.ceil((hi[0] - lo[0]) / f) + 1
+        ny = math.ceil((hi[1] - lo[1]) / f) + 1
+        self.gx = self.x0 + f * np.arange(nx)
+        self.gy = self.y0 + f * np.arange(ny)
+        c, th, sg = model.centers, model.theta, model.kernel_widths
+        s2 = sg * sg
+        # Tiles of the grid, each from the centres within NEAR (FAR for the fourth derivative's
+        # slower bound) widths of it; the rest add less than ``tail`` to any value or bound.
+        fx, fy = _factors(self.gx, c, th, s2, f, 0), _factors(self.gy, c, th, s2, f, 1)
+        out = np.zeros((11, nx, ny))
+        near, far = NEAR * float(sg.max()), FAR * float(sg.max())
+        for i0 in range(0, nx, TILE):
+            i1 = min(i0 + TILE, nx)
+            ox = np.maximum(self.gx[i0] - c[:, 0], c[:, 0] - self.gx[i1 - 1])
+            for j0 in range(0, ny, TILE):
+                j1 = min(j0 + TILE, ny)
+                oy = np.maximum(self.gy[j0] - c[:, 1], c[:, 1] - self.gy[j1 - 1])
+                m = np.flatnonzero((ox <= near) & (oy <= near))
+                xs = [x[i0:i1, m] for x in fx[:4]]
+                ys = [y[j0:j1, m].T for y in fy[:4]]
+                for k, (p, q) in enumerate(_TERMS):
+                    out[k, i0:i1, j0:j1] = xs[p] @ ys[q]
+                m = np.flatnonzero((ox <= far) & (oy <= far))
+                out[10, i0:i1, j0:j1] = fx[4][i0:i1, m] @ fy[4][j0:j1, m].T
+        h = out[0] + model.bias
+        hx, hy, hxx, hyy, hxy, hxxx, hxxy, hxyy, hyyy = out[1:10]
+        tail = _tail_of(th, sg)
+        h_t = out[10] + tail  # the fourth derivative's bound over the square
+        reach = f / math.sqrt(2)  # node to the square's corners
+        third = np.sqrt(hxxx**2 + 3 * hxxy**2 + 3 * hxyy**2 + hyyy**2) + h_t * reach + 2 * tail
+        hess = np.abs(hxx + hyy) / 2 + np.hypot((hxx - hyy) / 2, hxy) + third * reach + 2 * tail
+        slope = (np.abs(hx) + np.abs(hy)) * f / 2 + hess * f * f / 4 + tail
+        self.h = h
+        self.grad = np.stack([hx, hy], axis=-1)
+        self.hessian = np.stack([hxx, hxy, hyy], axis=-1)  # at the node
+        self.third = third  # >= ||D^3 h|| over the square
+        self.hlo, self.hhi, self.hess = h - slope, h + slope, hess
+        self.shape = h.shape
+        self.tail = tail  # >= the error of h, grad h, Hess h at a node (the centres left out)
+
+    def index(self, x: Array, axis: int, *, side: float = 0.0) -> NDArray[np.int64]:
+        """The square holding coordinate ``x`` (``side`` -1 / +1: rounding outward). The grid
+        reaches past every barrier point of a state on the floor, so no index falls off it."""
+        o = self.x0 if axis == 0 else self.y0
+        return np.floor((x - o) / self.f + (0.5 + side * 1e-7)).astype(np.int64)
+
+
+def _factors(g: Array, c: Array, th: Array, s2: Array, f: float, axis: int) -> list[Array]:
+    """The one-axis factors of ``h``'s terms and their derivatives at the coordinates ``g`` (one
+    column per centre): ``exp(-d^2 / 2 sigma^2)`` (times ``theta`` along x), its first, second
+    and third derivatives' factors, and the fourth derivative bound's ``exp(-s^2 / 4)`` factor."""
+    d = c[None, :, axis] - g[:, None]
+    e = np.exp(d * d / (-2 * s2))
+    far = np.exp(np.maximum(np.abs(d) - f / 2, 0) ** 2 / (-4 * s2))
+    if axis == 0:
+        e, far = e * th, far * (np.abs(th) * FOURTH / (s2 * s2))
+    return [e, e * d / s2, e * (d * d / s2 - 1) / s2, e * (d**3 / s2 - 3 * d) / (s2 * s2), far]
+
+
+# Which x and y factors (of :func:`_factors`) make h and each derivative: (x order, y order).
+_TERMS = ((0, 0), (1, 0), (0, 1), (2, 0), (0, 2), (1, 1), (3, 0), (2, 1), (1, 2), (0, 3))
+
+
+def _tail_of(theta: Array, widths: Array) -> float:
+    """A bound of what the centres farther than ``NEAR`` widths from a node add to ``h`` or any of
+    its derivatives up to the third there (``(s^3 + 3 s) exp(-s^2 / 2) / sigma^3`` and its
+    lower orders fall for ``s >= NEAR``), plus what those farther than ``FAR`` add to the fourth
+    derivative's bound."""
+    s = NEAR
+    scale = np.maximum.reduce(
+        [np.ones_like(widths), s / widths, (s * s + 1) / widths**2, (s**3 + 3 * s) / widths**3]
+    )
+    near = np.sum(np.abs(theta) * scale) * math.exp(-s * s / 2)
+    far = np.sum(np.abs(theta) * FOURTH / widths**4) * math.exp(-FAR * FAR / 4)
+    return float(near + far)
+
+
+def _square_range(floor: _Floor, pts: _Points, lo: Array, side: float, dth: float) -> Array:
+    """For cells ``lo (n, 3)`` of one heading sector on a grid of whole squares: over each
+    point's box, the largest ``h`` of a learned point (what puts a cell outside ``S``) and the
+    least of the others (what lets the chair stop), ``(n, K)``, from the floor's squares (each
+    square's own bounds, tight where the derivative bounds over a whole box are not). Running
+    extremes of each window size once (``scipy.ndimage``), read at each box's first square;
+    windows are the widest of each point, so they cover every box."""
+    ahead = pts.ahead[None, :]
+    if np.any(pts.ahead):
+        cmin, cmax = _angle_range(lo[:, 2], lo[:, 2] + dth, 0.0)
+        smin, smax = _angle_range(lo[:, 2], lo[:, 2] + dth, np.pi / 2)
+        ax0, ax1 = ahead * cmin[:, None], ahead * cmax[:, None]
+        ay0, ay1 = ahead * smin[:, None], ahead * smax[:, None]
+    else:
+        ax0 = ax1 = ay0 = ay1 = np.zeros((1, len(pts.ahead)))
+    a0 = floor.index(lo[:, :1] + ax0 + pts.rims[:, 0], 0, side=-1)
+    b0 = floor.index(lo[:, 1:2] + ay0 + pts.rims[:, 1], 1, side=-1)
+    wa = (floor.index(lo[:, :1] + side + ax1 + pts.rims[:, 0], 0, side=1) - a0).max(axis=0) + 1
+    wb = (floor.index(lo[:, 1:2] + side + ay1 + pts.rims[:, 1], 1, side=1) - b0).max(axis=0) + 1
+    out = np.empty(a0.shape)
+    cache: dict[tuple[int, int, bool], Array] = {}
+    for k in range(a0.shape[1]):
+        key = (int(wa[k]), int(wb[k]), bool(pts.learned[k]))
+        if key not in cache:
+            arr, op = (floor.hhi, max) if key[2] else (floor.hlo, min)
+            cache[key] = _running(arr, key[:2], op)
+        out[:, k] = cache[key][a0[:, k], b0[:, k]]
+    return out
+
+
+def _running(arr: Array, window: tuple[int, int], op: Any) -> Array:
+    """``op`` over ``arr[a : a + wa, b : b + wb]`` at every ``[a, b]`` (the edge repeated)."""
+    f1 = ndimage.minimum_filter1d if op is min else ndimage.maximum_filter1d
+    out = arr
+    for axis, w in enumerate(window):
+        if w > 1:
+            out = f1(out, w, axis=axis, origin=-(w // 2), mode="nearest")
+    return out
+
+
+# Columns of :class:`_Pack`'s rows.
+_H, _GX, _GY, _HXX, _HXY, _HYY, _THIRD, _HESS, _M, _T = range(10)
+
+
+class _Pack:
+    """The floor's node values of one level, field by field ``(10, nodes)`` for one gather per
+    (cell, point): ``h``, ``grad h``, ``Hess h`` (xx, xy, yy) at the node, ``||D^3 h||`` and
+    ``||Hess h||`` over the node's square, and the largest ``||Hess h||`` (``M``) and ``||D^3
+    h||`` (``T``) over the squares within ``reach`` of the node (sliding maxima: every barrier
+    point of a cell of this level lies within ``reach`` of the node its centre's point is taken
+    at)."""
+
+    def __init__(self, floor: _Floor, reach: float, base: Array | None = None):
+        w = 2 * math.ceil(reach / floor.f + 0.5) + 1
+        self.fields = np.empty((10, floor.h.size)) if base is None else base
+        if base is None:
+            self.fields[_H] = floor.h.ravel()
+            self.fields[_GX : _GY + 1] = floor.grad.reshape(-1, 2).T
+            self.fields[_HXX : _HYY + 1] = floor.hessian.reshape(-1, 3).T
+            self.fields[_THIRD] = floor.third.ravel()
+            self.fields[_HESS] = floor.hess.ravel()
+        self.fields[_M] = ndimage.maximum_filter(floor.hess, size=w, mode="nearest").ravel()
+        self.fields[_T] = ndimage.maximum_filter(floor.third, size=w, mode="nearest").ravel()
+        self.floor = floor
