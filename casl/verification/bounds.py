@@ -1,0 +1,246 @@
+"""Bounds over whole state cells, from the floor's node Taylor data at each cell's centre state:
+of ``h`` at each barrier point and of each row of the barrier condition for given inputs
+(:func:`_row_bounds`), a single-precision screen of the candidates, and the rows that need no
+bound."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from casl.kernel import Array
+from casl.verification.assist import _Assist
+from casl.verification.floor import _GX, _GY, _H, _HXX, _HXY, _HYY, _M, _T, _THIRD, _Pack
+from casl.verification.grid import _angle_range
+
+
+@dataclass
+class _Cells:
+    """Per cell ``(n,)`` and point ``(n, K)``, the Taylor data of :func:`_expand`."""
+
+    theta: Array  # (n,) the cells' middle headings
+    hc: Array  # (n, K) h at the point of the cell's centre state (from the node's Taylor)
+    ge: Array  # grad h there . heading
+    gp: Array  # grad h there . left
+    gx: Array
+    gy: Array
+    hep: Array  # Hess h (heading, left), (left, left)
+    hpp: Array
+    hex_: Array  # (Hess h . heading) x, y; (Hess h . left) x, y
+    hey: Array
+    hpx: Array
+    hpy: Array
+    eh: Array  # >= |h - hc| at that point
+    eg: Array  # >= |grad h - (gx, gy)| there
+    eH: Array  # >= ||Hess h - the Hessian used|| there
+    m: Array  # >= ||Hess h|| over the points' box
+    t: Array  # >= ||D^3 h|| over it
+    g: Array  # >= |grad h| over it
+    rho: Array  # (K,) >= |p - p(centre)| over the cell: r_xy + l r_theta
+    r_xy: float  # half the cell's diagonal
+    r_th: float  # half its heading width
+    half: float  # half its side
+
+
+def _at_nodes(
+    pack: _Pack, a: _Assist, lo: Array, side: float, dth: float, fields: int
+) -> tuple[Array, Array, Array, Array, Array, Array]:
+    """For the centre state of each cell (lower corners ``lo (n, 3)``, sides ``side`` and
+    ``dth``): its heading, ``cos`` and ``sin`` ``(n, 1)``, each barrier point's offset ``(dx,
+    dy)`` from its nearest floor node ``(n, K)``, and the first ``fields`` rows of that node's
+    Taylor data ``(fields, n, K)``."""
+    floor, p = pack.floor, a.pts
+    theta = lo[:, 2] + dth / 2
+    cos, sin = np.cos(theta)[:, None], np.sin(theta)[:, None]
+    px = lo[:, :1] + side / 2 + p.ahead * cos + p.rims[:, 0]
+    py = lo[:, 1:2] + side / 2 + p.ahead * sin + p.rims[:, 1]
+    ia = np.floor((px - floor.x0) / floor.f + 0.5).astype(np.int64)
+    ib = np.floor((py - floor.y0) / floor.f + 0.5).astype(np.int64)
+    dx = px - (floor.x0 + floor.f * ia)
+    dy = py - (floor.y0 + floor.f * ib)
+    r = np.take(pack.fields[:fields], ia * floor.shape[1] + ib, axis=1)
+    return theta, cos, sin, dx, dy, r
+
+
+def _expand(pack: _Pack, a: _Assist, lo: Array, side: float, dth: float) -> _Cells:
+    """Taylor data of ``h`` at each barrier point of the centre state of each cell (lower
+    corners ``lo (n, 3)``, sides ``side`` and ``dth``): from the nearest floor node ``n``, at
+    ``d = p - n`` (``|d|_inf <= f / 2``, inside the node's square, whose ``T_n`` bounds the third
+    derivative): ``h(p) = h_n + g_n . d + d H_n d / 2 +- T_n |d|^3 / 6``, ``grad h(p) = g_n + H_n
+    d +- T_n |d|^2 / 2``, ``Hess h(p) = H_n +- T_n |d|``."""
+    p = a.pts
+    theta, cos, sin, dx, dy, r = _at_nodes(pack, a, lo, side, dth, len(pack.fields))  # (10, n, K)
+    hxx, hxy, hyy = r[_HXX], r[_HXY], r[_HYY]
+    gx = r[_GX] + hxx * dx + hxy * dy
+    gy = r[_GY] + hxy * dx + hyy * dy
+    hc = r[_H] + (r[_GX] + gx) * (dx / 2) + (r[_GY] + gy) * (dy / 2)
+    d2 = dx * dx + dy * dy
+    third = r[_THIRD]
+    hex_, hey = hxx * cos + hxy * sin, hxy * cos + hyy * sin
+    hpx, hpy = hxy * cos - hxx * sin, hyy * cos - hxy * sin
+    eg = third * d2 / 2 + a.tail
+    m = r[_M]
+    rho = side / math.sqrt(2) + p.ahead * dth / 2
+    return _Cells(
+        theta=theta,
+        hc=hc,
+        ge=gx * cos + gy * sin,
+        gp=gy * cos - gx * sin,
+        gx=gx,
+        gy=gy,
+        hep=hpx * cos + hpy * sin,
+        hpp=hpy * cos - hpx * sin,
+        hex_=hex_,
+        hey=hey,
+        hpx=hpx,
+        hpy=hpy,
+        eh=third * d2 * np.sqrt(d2) / 6 + a.tail,
+        eg=eg,
+        eH=third * np.sqrt(d2) + a.tail,
+        m=m,
+        t=r[_T],
+        g=np.hypot(gx, gy) + eg + m * rho,
+        rho=rho,
+        r_xy=side / math.sqrt(2),
+        r_th=dth / 2,
+        half=side / 2,
+    )
+
+
+def _h_bounds(pack: _Pack, a: _Assist, lo: Array, side: float, dth: float) -> tuple[Array, Array]:
+    """:func:`_h_range` of :func:`_expand`'s cells, computing only what it needs (the test of
+    every cell for ``outside`` and stopping)."""
+    p = a.pts
+    _, cos, sin, dx, dy, r = _at_nodes(pack, a, lo, side, dth, _M + 1)  # (9, n, K)
+    gx = r[_GX] + r[_HXX] * dx + r[_HXY] * dy
+    gy = r[_GY] + r[_HXY] * dx + r[_HYY] * dy
+    hc = r[_H] + (r[_GX] + gx) * (dx / 2) + (r[_GY] + gy) * (dy / 2)
+    d2 = dx * dx + dy * dy
+    eg = r[_THIRD] * d2 / 2 + a.tail
+    eh = r[_THIRD] * d2 * np.sqrt(d2) / 6 + a.tail
+    ell = p.ahead
+    rho = side / math.sqrt(2) + ell * dth / 2
+    g = np.hypot(gx, gy) + eg + r[_M] * rho
+    r_th, half = dth / 2, side / 2
+    spread = (
+        eh
+        + (np.abs(gx) + np.abs(gy) + 2 * eg) * half
+        + ell * (np.abs(gy * cos - gx * sin) + eg) * r_th
+        + (r[_M] * rho**2 + g * ell * r_th**2) / 2
+    )
+    return hc - spread, hc + spread
+
+
+def _h_range(c: _Cells, a: _Assist) -> tuple[Array, Array]:
+    """Lower and upper bounds ``(n, K)`` of ``h`` at each barrier point over each cell: ``h(p(x))``
+    has state gradient ``(grad h, l grad h . left)`` and a second derivative along the cell of at
+    most ``M rho^2 + G l r_theta^2``."""
+    ell = a.pts.ahead
+    spread = (
+        c.eh
+        + (np.abs(c.gx) + np.abs(c.gy) + 2 * c.eg) * c.half
+        + ell * (np.abs(c.gp) + c.eg) * c.r_th
+        + (c.m * c.rho**2 + c.g * ell * c.r_th**2) / 2
+    )
+    return c.hc - spread, c.hc + spread
+
+
+def _row_bounds(c: _Cells, a: _Assist, u: Array, hlo: Array) -> tuple[Array, Array]:
+    """A lower bound ``(n, K, m)`` of each row ``g_k(x, u) = grad h(p_k) . w_k + alpha (h(p_k) -
+    level)`` over each cell, for each cell's inputs ``u (n, m, 2)``, and the rows' values at the
+    centre state (without the node's Taylor errors: a guess). Second order in the cell's
+    size: the row's value and state gradient at the centre are linear in ``u`` (exact but for
+    the node's Taylor errors), its state second derivative along the cell is at most
+
+        (T |Du| + alpha M) rho^2 + 2 M |Du| r_xy r_theta + (3 M l |Du| + G |Du| + alpha G l)
+        r_theta^2
+
+    (``Du = (v, l omega)``, ``rho = r_xy + l r_theta``; ``T``, ``M``, ``G`` bound ``||D^3 h||``,
+    ``||Hess h||`` and ``|grad h|`` over the points' box), and a row over a box is at least its
+    centre value less the gradient's reach and half that curvature. Or, of first order,
+    ``grad h(p0) . w(theta0) - (M rho + |grad h(p0)| r_theta) |Du| + alpha (min h - level)``
+    with ``hlo (n, K)`` bounding ``h`` below over the points' boxes: the larger of the two."""
+    al, ell = a.alpha, a.pts.ahead  # (K,)
+    v, om = u[..., 0], u[..., 1]  # (n, m)
+    du = np.hypot(v[:, None, :], ell[None, :, None] * om[:, None, :])  # (n, K, m)
+    # Affine in (v, omega): the value, d/dx, d/dy, d/dheading of the row at the centre.
+    v, om = v[:, None, :], om[:, None, :]
+
+    def affine(cv: Array, co: Array, c1: Array) -> Array:
+        return np.asarray(cv[..., None] * v + co[..., None] * om + c1[..., None])
+
+    value = affine(c.ge, ell * c.gp, al * (c.hc - a.level))
+    ddx = affine(c.hex_, ell * c.hpx, al * c.gx)
+    ddy = affine(c.hey, ell * c.hpy, al * c.gy)
+    ddt = affine(ell * c.hep + c.gp, ell * ell * c.hpp - ell * c.ge, al * ell * c.gp)
+    # Errors of the node's Taylor data, and the curvature, each E0 + E1 |Du|.
+    e1 = (
+        c.eg
+        + 2 * c.half * c.eH
+        + (ell * c.eH + c.eg) * c.r_th
+        + (c.t * c.rho**2 + 2 * c.m * c.r_xy * c.r_th + (3 * c.m * ell + c.g) * c.r_th**2) / 2
+    )
+    e0 = al * (
+        c.eh
+        + 2 * c.half * c.eg
+        + ell * c.eg * c.r_th
+        + (c.m * c.rho**2 + c.g * ell * c.r_th**2) / 2
+    )
+    bound = (
+        value
+        - c.half * (np.abs(ddx) + np.abs(ddy))
+        - c.r_th * np.abs(ddt)
+        - e1[..., None] * du
+        - e0[..., None]
+    )
+    slope = c.eg + c.m * c.rho + (np.hypot(c.gx, c.gy) + c.eg) * c.r_th
+    first = value + (al * (hlo - c.hc))[..., None] - slope[..., None] * du
+    return np.maximum(bound, first), value
+
+
+def _screen(c: _Cells, a: _Assist) -> Array:
+    """Each candidate's rows at the centre state less their curvature, ``(n, K, U)`` in single
+    precision: which candidates to bound (:func:`_row_bounds`). A guess, not a bound."""
+    u = a.candidates.astype(np.float32)
+    ell = a.pts.ahead.astype(np.float32)
+    value = (
+        c.ge.astype(np.float32)[..., None] * u[:, 0]
+        + (ell * c.gp).astype(np.float32)[..., None] * u[:, 1]
+        + (a.alpha * (c.hc - a.level)).astype(np.float32)[..., None]
+    )
+    du = np.hypot(u[:, 0], ell[:, None] * u[:, 1])  # (K, U)
+    spread = (c.t * c.rho**2 + 2 * c.m * c.r_xy * c.r_th + c.g * c.r_th**2).astype(np.float32)
+    return np.asarray(value - spread[..., None] * du / 2)
+
+
+def _penalties(a: _Assist, lo: Array, dth: float) -> tuple[Array, Array]:
+    """Rows that need no bound, as ``inf`` to add to them (0 elsewhere): ``(K, U)`` by candidate,
+    a learned point's row for ``u = 0`` or, on the footprint's rim, for ``v >= 0`` (on ``S`` its
+    ``h >= level``, and the filter keeps a rim row only where ``grad h . heading > 0``); ``(n,
+    K)`` by cell, a rear point's row while its rim stays ahead of the heading over the whole
+    cell (never a row)."""
+    p, u = a.pts, a.candidates
+    stops = (u[:, 0] == 0) & (u[:, 1] == 0)
+    rim_row = (p.ahead == 0) & p.rear
+    exempt = p.learned[:, None] & (stops[None, :] | (rim_row[:, None] & (u[:, 0] >= 0)[None, :]))
+    rim_angle = np.arctan2(p.rims[:, 1], p.rims[:, 0])
+    lowest, _ = _angle_range(lo[:, 2:3], lo[:, 2:3] + dth, rim_angle)  # type: ignore[arg-type]
+    never = rim_row & (lowest >= 0)
+    inf = np.float32(np.inf)
+    return np.where(exempt, inf, np.float32(0)), np.where(never, inf, np.float32(0))
+
+
+def _take(c: _Cells, rows: NDArray[np.int64]) -> _Cells:
+    """The cells ``rows`` of ``c``."""
+    return dataclasses.replace(
+        c,
+        **{
+            f.name: getattr(c, f.name)[rows]
+            for f in dataclasses.fields(c)
+            if f.name not in ("rho", "r_xy", "r_th", "half")
+        },
+    )

@@ -1,0 +1,159 @@
+"""Each cell's status from the bounds: ``outside``, ``certified``, ``violated`` or ``unknown``
+(:func:`_classify`), with a cell left unknown tried as two heading halves (:func:`_decide`)."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from casl.kernel import Array
+from casl.verification.assist import _Assist
+from casl.verification.bounds import (
+    _Cells,
+    _expand,
+    _h_bounds,
+    _penalties,
+    _row_bounds,
+    _screen,
+    _take,
+)
+from casl.verification.config import CERTIFIED, OUTSIDE, UNKNOWN, VIOLATED
+from casl.verification.floor import _Pack
+from casl.verification.rows import feasible_rows
+
+TRIES = 3  # candidates per cell whose bounds are computed (the best by the screen)
+VIOLATION_ROWS = 8  # the tightest rows a violation is looked for with (fewer: a relaxation)
+
+
+def _decide(
+    pack: _Pack,
+    a: _Assist,
+    lo: Array,
+    side: float,
+    dth: float,
+    best: NDArray[np.int64] | None,
+    depth: int,
+    hsq: Array | None,
+) -> tuple[NDArray[np.int8], Array, NDArray[np.int64], Array]:
+    """:func:`_classify`, and a cell it leaves unknown split in two over the heading, ``depth``
+    times over: a cell whose parts are each certified or outside is certified (every state of it
+    in ``S`` admits an input, not necessarily the same one), outside if all are; violated if one
+    is (with its witness)."""
+    status, witness, best, tight = _classify(pack, a, lo, side, dth, best, hsq)
+    open_ = np.flatnonzero(status == UNKNOWN)
+    if depth == 0 or not len(open_):
+        return status, witness, best, tight
+    n = len(open_)
+    halves = np.concatenate([lo[open_], lo[open_] + np.array([0.0, 0.0, dth / 2])])
+    twice = np.concatenate([tight[open_]] * 2)
+    hs, hw, _, _ = _decide(
+        pack, a, halves, side, dth / 2, np.concatenate([best[open_]] * 2), depth - 1, twice
+    )
+    first, second = hs[:n], hs[n:]
+    settled = (first == CERTIFIED) | (first == OUTSIDE)
+    settled &= (second == CERTIFIED) | (second == OUTSIDE)
+    st = np.where(settled, CERTIFIED, UNKNOWN).astype(np.int8)
+    st[(first == OUTSIDE) & (second == OUTSIDE)] = OUTSIDE
+    wit = np.where((first == VIOLATED)[:, None], hw[:n], hw[n:])
+    bad = (first == VIOLATED) | (second == VIOLATED)
+    st[bad] = VIOLATED
+    status[open_] = st
+    witness[open_[bad]] = wit[bad]
+    return status, witness, best, tight
+
+
+def _classify(
+    pack: _Pack,
+    a: _Assist,
+    lo: Array,
+    side: float,
+    dth: float,
+    best: NDArray[np.int64] | None = None,
+    hsq: Array | None = None,
+) -> tuple[NDArray[np.int8], Array, NDArray[np.int64], Array]:
+    """``outside``, ``certified``, ``violated`` or ``unknown`` for each cell (module docstring),
+    the witness of each violated one (its centre state; NaN for the others) and the candidates
+    bounded, ``(n, TRIES)`` indices into ``a.candidates``: ``best``'s (a parent's), or without
+    it the best by :func:`_screen`; and the tightest bounds of ``h`` over the points' boxes
+    (:func:`_square_range`'s kind, ``(n, K)``), of ``hsq`` (a parent's, or the squares') and
+    the cell's own."""
+    p = a.pts
+    status = np.full(len(lo), UNKNOWN, np.int8)
+    witness = np.full((len(lo), 3), np.nan)
+    if best is None:
+        best = np.zeros((len(lo), TRIES), np.int64)
+        screen = True
+    else:
+        screen = False
+    tight = np.where(p.learned, np.inf, -np.inf) * np.ones((len(lo), 1)) if hsq is None else hsq
+    # The squares' bounds first (no expansion), then the cells' own for the rest.
+    status[(tight[:, p.learned] < a.level).any(axis=1)] = OUTSIDE
+    status[(status == UNKNOWN) & (tight[:, ~p.learned] >= a.level).all(axis=1)] = CERTIFIED
+    rest = np.flatnonzero(status == UNKNOWN)
+    if not len(rest):
+        return status, witness, best, tight
+    hlo, hhi = _h_bounds(pack, a, lo[rest], side, dth)
+    hhi = np.where(p.learned, np.minimum(hhi, tight[rest]), hhi)
+    hlo = np.where(p.learned, hlo, np.maximum(hlo, tight[rest]))
+    tight = tight.copy()
+    tight[rest] = np.where(p.learned, hhi, hlo)
+    outside = (hhi[:, p.learned] < a.level).any(axis=1)
+    stop = ~outside & (hlo[:, ~p.learned] >= a.level).all(axis=1)
+    status[rest[outside]] = OUTSIDE
+    status[rest[stop]] = CERTIFIED
+    keep = ~outside & ~stop
+    band, hlo = rest[keep], hlo[keep]
+    if not len(band):
+        return status, witness, best, tight
+    sub = _expand(pack, a, lo[band], side, dth)
+    by_input, by_cell = _penalties(a, lo[band], dth)  # (K, U), (n, K)
+    if screen:
+        guess = _screen(sub, a)
+        guess += by_input
+        guess += by_cell[..., None]
+        best[band] = np.argpartition(-guess.min(axis=1), TRIES - 1, axis=1)[:, :TRIES]
+    tries = best[band]
+    bound, value = _row_bounds(sub, a, a.candidates[tries], hlo)  # (n, K, m)
+    free = by_input.T[tries].transpose(0, 2, 1) + by_cell[..., None]
+    ok = ((bound + free).min(axis=1) >= 0).any(axis=1)
+    status[band[ok]] = CERTIFIED
+    # Look for a violation at the centres of the others where no tried input meets the rows.
+    others = np.flatnonzero(~ok & ~((value + free).min(axis=1) >= 0).any(axis=1))
+    if len(others):
+        cells = band[others]
+        bad = _violated(_take(sub, others), a)
+        status[cells[bad]] = VIOLATED
+        witness[cells[bad]] = lo[cells[bad]] + np.array([side / 2, side / 2, dth / 2])
+    return status, witness, best, tight
+
+
+def _violated(c: _Cells, a: _Assist) -> NDArray[np.bool_]:
+    """Whether each cell's centre state is provably in ``S`` with no bounded input meeting the
+    filter's rows there: its rows from the nodes' Taylor data, each relaxed by its error (and a
+    rear row whose use is in doubt dropped), still infeasible (:func:`feasible_rows`)."""
+    p = a.pts
+    in_s = (c.hc[:, p.learned] - c.eh[:, p.learned] >= a.level).all(axis=1)
+    rows = np.stack([c.ge, p.ahead * c.gp], axis=-1)  # (n, K, 2)
+    reach = np.max(np.abs(np.stack([a.u_min, a.u_max])), axis=0)
+    d = a.alpha * (a.level - c.hc) - a.alpha * c.eh - c.eg * (reach[0] + p.ahead * reach[1]) - 1e-7
+    behind = (
+        p.rims[None, :, 0] * np.cos(c.theta)[:, None]
+        + p.rims[None, :, 1] * np.sin(c.theta)[:, None]
+    )
+    sure = (behind < -1e-9) & (c.ge > c.eg)  # a rear row surely in use
+    used = ~p.rear[None, :] | sure
+    # Only rows some input of the box can fail matter; at most the 6 tightest of them.
+    worst = np.minimum(rows[..., 0] * a.u_min[0], rows[..., 0] * a.u_max[0]) + np.minimum(
+        rows[..., 1] * a.u_min[1], rows[..., 1] * a.u_max[1]
+    )
+    need = used & (worst < d)
+    slack = np.where(need, worst - d, np.inf)
+    k = min(int(need.sum(axis=1).max(initial=0)), VIOLATION_ROWS)
+    if k == 0:
+        return np.zeros(len(d), bool)
+    order = np.argsort(slack, axis=1)[:, :k]
+    pick = np.take_along_axis
+    cc = pick(rows, order[..., None], axis=1)
+    dd = pick(d, order, axis=1)
+    uu = pick(need, order, axis=1)
+    return np.asarray(in_s & ~feasible_rows(cc, dd, uu, a.u_min, a.u_max))
