@@ -1,0 +1,108 @@
+"""The bisection of the state cells: the top grid over the floor and the headings, each cell's
+status decided level by level, the undecided bisected in ``x``, ``y`` and heading down to
+``min_cell`` (:func:`_bisect`)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from casl.kernel import Array
+from casl.verification.assist import _Assist, _learned
+from casl.verification.classify import TRIES, _decide
+from casl.verification.config import OUTSIDE, UNKNOWN, VerifyConfig
+from casl.verification.floor import _Floor, _Pack, _square_range
+from casl.verification.grid import _split
+from casl.world import World
+
+HEADING_SPLITS = 1  # a cell left unknown above min_cell is tried as two heading halves first
+CHUNK = 2048  # cells evaluated together (bounds the working memory)
+
+
+def _bisect(
+    floor: _Floor, a: _Assist, cfg: VerifyConfig, world: World
+) -> tuple[Array, Array, NDArray[np.int8], Array]:
+    """The leaves of the bisection of ``world``'s floor by ``cfg``'s grid: lower corners ``(N,
+    3)``, sides ``(N, 3)``, statuses ``(N,)`` and witnesses ``(N, 3)`` (NaN but for violated
+    cells)."""
+    pts = a.pts
+    xmin, xmax, ymin, ymax = world.bounds
+    s = cfg.cell
+    nx, ny, nt = math.ceil((xmax - xmin) / s), math.ceil((ymax - ymin) / s), cfg.headings
+    dth = 2 * np.pi / nt
+    gi, gj = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
+    xy = np.column_stack([xmin + s * gi.ravel(), ymin + s * gj.ravel()])
+    learned = _learned(pts)
+    if not np.any(learned.ahead):  # S has no heading: find the cells outside it once
+        flat = np.column_stack([xy, np.full(len(xy), -np.pi)])
+        hhi = _square_range(floor, learned, flat, s, 2 * np.pi)
+        out2d = (hhi < a.level).any(axis=1)
+    else:
+        out2d = np.zeros(len(xy), bool)
+
+    leaves_lo: list[Array] = []
+    leaves_level: list[NDArray[np.int64]] = []
+    leaves_status: list[NDArray[np.int8]] = []
+    leaves_witness: list[Array] = []
+    outside = np.column_stack(
+        [np.repeat(xy[out2d], nt, axis=0), np.tile(-np.pi + dth * np.arange(nt), int(out2d.sum()))]
+    )
+    leaves_lo.append(outside)
+    leaves_status.append(np.full(len(outside), OUTSIDE, np.int8))
+    leaves_level.append(np.zeros(len(outside), np.int64))
+    leaves_witness.append(np.full((len(outside), 3), np.nan))
+    inside = xy[~out2d]
+    todo = np.column_stack(
+        [np.repeat(inside, nt, axis=0), np.tile(-np.pi + dth * np.arange(nt), len(inside))]
+    )
+    side, width = s, dth
+    base = None
+    best: NDArray[np.int64] | None = None
+    # The squares' bounds of h over the top cells' boxes, one heading sector at a time; the
+    # children's boxes lie in their parent's, so they inherit them.
+    hsq = np.empty((len(todo), len(pts.ahead)))
+    for t in range(nt):
+        hsq[t::nt] = _square_range(floor, pts, todo[t::nt], s, dth)
+    for level in range(cfg.levels + 1):
+        if not len(todo):
+            break
+        reach_l = (floor.f + side) / math.sqrt(2) + float(pts.ahead.max()) * width / 2
+        pack = _Pack(floor, reach_l, base)
+        base = pack.fields
+        st = np.full(len(todo), UNKNOWN, np.int8)
+        witness = np.full((len(todo), 3), np.nan)
+        chosen = np.zeros((len(todo), TRIES), np.int64)
+        for part in _chunks(len(todo), CHUNK):
+            st[part], witness[part], chosen[part], hsq[part] = _decide(
+                pack,
+                a,
+                todo[part],
+                side,
+                width,
+                None if best is None else best[part],
+                HEADING_SPLITS if level < cfg.levels else 0,
+                hsq[part],
+            )
+        last = level == cfg.levels
+        done = st != UNKNOWN if not last else np.ones(len(todo), bool)
+        leaves_lo.append(todo[done])
+        leaves_status.append(st[done])
+        leaves_level.append(np.full(int(done.sum()), level, np.int64))
+        leaves_witness.append(witness[done])
+        if last:
+            break
+        todo = _split(todo[~done], side, width)
+        best = np.repeat(chosen[~done], 8, axis=0)
+        hsq = np.repeat(hsq[~done], 8, axis=0)
+        side, width = side / 2, width / 2
+
+    lo = np.concatenate(leaves_lo)
+    lev = np.concatenate(leaves_level)
+    size = np.column_stack([s / 2.0**lev, s / 2.0**lev, dth / 2.0**lev])
+    return lo, size, np.concatenate(leaves_status), np.concatenate(leaves_witness)
+
+
+def _chunks(n: int, size: int) -> list[slice]:
+    return [slice(i, min(i + size, n)) for i in range(0, n, size)]

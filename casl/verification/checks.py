@@ -1,0 +1,64 @@
+"""What :func:`casl.verify` refuses, and why: a model not of the wheelchair or not learned in
+the world, and a grid too large for the memory it may use."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from casl.dynamics import Unicycle
+from casl.errors import InvalidConfig
+from casl.model import SafetyModel
+from casl.verification.config import VerifyConfig
+from casl.world import World
+
+BYTES_PER_CELL = 2000  # >= the peak working memory per top-level cell (measured 500-900 bytes)
+
+
+EVIDENCE_TOLERANCE = (
+    0.1  # [m] a contact this far (plus the look-ahead) from every surface: another world
+)
+
+
+def _check(model: SafetyModel, world: World) -> Unicycle:
+    """The model must be the wheelchair's and have been learned in this world."""
+    dyn = model.dynamics_model()
+    if not isinstance(dyn, Unicycle):
+        raise InvalidConfig(
+            f"the worlds are driven by the wheelchair (unicycle dynamics); this model was learned "
+            f"for {model.dynamics!r}"
+        )
+    xmin, xmax, ymin, ymax = world.bounds
+    c = model.centers
+    if not (
+        c[:, 0].max() >= xmin
+        and c[:, 0].min() <= xmax
+        and c[:, 1].max() >= ymin
+        and c[:, 1].min() <= ymax
+    ):
+        raise InvalidConfig(
+            f"the model's h lives on x {c[:, 0].min():.2f}..{c[:, 0].max():.2f}, y "
+            f"{c[:, 1].min():.2f}..{c[:, 1].max():.2f}, off world {world.name!r}'s floor "
+            f"[{xmin:g}, {xmax:g}] x [{ymin:g}, {ymax:g}]"
+        )
+    for failure in (model.info.get("evidence") or {}).get("failures", []):
+        contact = np.asarray(failure.get("contact", []), float).reshape(-1)
+        if contact.shape != (2,):
+            continue
+        gap = float(world.clearance(contact[None])[0])
+        if abs(gap) > EVIDENCE_TOLERANCE + float(np.max(model.points.anchors[:, 0])):
+            raise InvalidConfig(
+                f"the model's failed run {failure.get('id')!r} touched something at "
+                f"({contact[0]:.2f}, {contact[1]:.2f}), {gap:.2f} m from every surface of world "
+                f"{world.name!r}: it was learned in another world"
+            )
+    return dyn
+
+
+def _memory(world: World, cfg: VerifyConfig, reach: float) -> tuple[int, float]:
+    xmin, xmax, ymin, ymax = world.bounds
+    top = math.ceil((xmax - xmin) / cfg.cell) * math.ceil((ymax - ymin) / cfg.cell)
+    f = cfg.floor
+    floor = ((xmax - xmin + 2 * reach) / f + 2) * ((ymax - ymin + 2 * reach) / f + 2)
+    return top * cfg.headings, (top * cfg.headings * BYTES_PER_CELL + floor * 400) / 1e6

@@ -1,0 +1,132 @@
+"""The false-safe floor: where ``h`` may call the chair safe while its footprint touches
+something (:func:`_false_safe`), and its connected regions (:func:`_regions`).
+
+A cell is flagged when some state of it might have ``h >= level`` at every learned
+point (it is not ``outside``) while the footprint (the disc of the chair's ``radius``) overlaps an
+obstacle or leaves the floor (``World.clearance`` minus the cell's half-diagonal is below the
+radius: the clearance is 1-Lipschitz). Flags are refined by bisection to ``min_cell`` too; a flag
+may be a false alarm, never a miss. The false-safe area is the floor area of the flagged cells.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+
+from casl.kernel import Array
+from casl.model import SafetyModel
+from casl.verification.assist import _Assist, _learned
+from casl.verification.config import VerifyConfig
+from casl.verification.floor import _Floor, _square_range
+from casl.verification.grid import _split
+from casl.verification.result import Region
+from casl.world import World
+
+
+def _false_safe(
+    model: SafetyModel,
+    world: World,
+    floor: _Floor,
+    a: _Assist,
+    cfg: VerifyConfig,
+    radius: float,
+    lo: Array,
+    size: Array,
+) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """The false-safe floor on the finest grid ``(nx 2^L, ny 2^L)``, and each leaf's flag.
+
+    A cell may be false-safe when it is not provably outside and the footprint's clearance may be
+    below the radius somewhere in it. Bisected to ``min_cell``; with learned points that turn with
+    the heading (a look-ahead point) over the headings too."""
+    xmin, xmax, ymin, ymax = world.bounds
+    s, levels, nt = cfg.cell, cfg.levels, cfg.headings
+    learned = _learned(a.pts)
+    turning = bool(np.any(learned.ahead != 0))
+    nth = nt if turning else 1
+    dth = 2 * np.pi / nth
+    nx, ny = math.ceil((xmax - xmin) / s), math.ceil((ymax - ymin) / s)
+    fine = 2**levels
+    mask = np.zeros((nx * fine, ny * fine, nth * fine if turning else 1), bool)
+    gi, gj, gt = np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nth), indexing="ij")
+    todo = np.column_stack(
+        [xmin + s * gi.ravel(), ymin + s * gj.ravel(), -np.pi + dth * gt.ravel()]
+    )
+    side, width = s, dth
+    for level in range(levels + 1):
+        if not len(todo):
+            break
+        if turning:  # the boxes turn with each cell's heading: one sector at a time
+            hhi = np.empty((len(todo), len(learned.ahead)))
+            sector = np.floor((todo[:, 2] + np.pi) / width + 0.5).astype(np.int64)
+            order = np.argsort(sector, kind="stable")
+            cuts = np.flatnonzero(np.diff(sector[order])) + 1
+            for group in np.split(order, cuts):
+                hhi[group] = _square_range(floor, learned, todo[group], side, width)
+        else:
+            hhi = _square_range(floor, learned, todo, side, width)
+        maybe_in = (hhi >= a.level).all(axis=1)
+        centre = todo[:, :2] + side / 2
+        near = world.clearance(centre) - side / math.sqrt(2) < radius
+        flagged = todo[maybe_in & near]
+        if level == levels:
+            step = s / fine
+            i = np.floor((flagged[:, 0] - xmin) / step + 0.5).astype(np.int64)
+            j = np.floor((flagged[:, 1] - ymin) / step + 0.5).astype(np.int64)
+            k = (
+                np.floor((flagged[:, 2] + np.pi) / width + 0.5).astype(np.int64)
+                if turning
+                else np.zeros(len(i), np.int64)
+            )
+            mask[i, j, k] = True
+            break
+        todo = _split(flagged, side, width)
+        if not turning:
+            todo = todo[::2]  # no heading to bisect
+        side, width = side / 2, width / 2
+    # Each leaf (aligned on its level's grid): any flagged fine cell within it, read off the
+    # mask reduced by blocks of the leaf's size.
+    flags = np.zeros(len(lo), bool)
+    step = s / fine
+    block = np.round(size[:, 0] / step).astype(np.int64)
+    for n in np.unique(block).tolist():
+        sel = block == n
+        nk = n if turning else 1
+        reduced: NDArray[np.bool_] = np.asarray(
+            mask.reshape(mask.shape[0] // n, n, mask.shape[1] // n, n, mask.shape[2] // nk, nk).any(
+                axis=(1, 3, 5)
+            )
+        )
+        i = np.floor((lo[sel, 0] - xmin) / (n * step) + 0.5).astype(np.int64)
+        j = np.floor((lo[sel, 1] - ymin) / (n * step) + 0.5).astype(np.int64)
+        k = (
+            np.floor((lo[sel, 2] + np.pi) / (nk * dth / fine) + 0.5).astype(np.int64)
+            % reduced.shape[2]
+            if turning
+            else np.zeros(int(sel.sum()), np.int64)
+        )
+        flags[sel] = reduced[i, j, k]
+    return np.asarray(mask.any(axis=2)), flags
+
+
+def _regions(
+    mask: NDArray[np.bool_], xmin: float, ymin: float, step: float
+) -> tuple[tuple[Region, ...], float]:
+    """Connected false-safe regions, largest first, and their total area."""
+    labels, n = ndimage.label(mask)
+    if n == 0:
+        return (), 0.0
+    found = ndimage.find_objects(labels)
+    sizes = np.bincount(labels.ravel(), minlength=n + 1)[1:]
+    regions = [
+        Region(
+            (xmin + sl[0].start * step, ymin + sl[1].start * step),
+            (xmin + sl[0].stop * step, ymin + sl[1].stop * step),
+            float(sizes[i] * step * step),
+        )
+        for i, sl in enumerate(found)
+    ]
+    regions.sort(key=lambda r: -r.area)
+    return tuple(regions), float(mask.sum() * step * step)
