@@ -17,21 +17,9 @@ each cell a status:
   over the whole cell, is below ``level``);
 * ``certified``: every state of the cell that lies in ``S`` admits a bounded input meeting every
   row. Proved for one input ``u`` of a small candidate set over the whole cell (or over each of
-  its two heading halves), with a bound, never a sample. The row is expanded about the cell's
-  centre state ``x0`` from the floor node nearest each point ``p_k(x0)`` (:func:`_expand`):
-  its value and state gradient there are linear in ``u``, and its state second derivative over
-  the cell is bounded through ``M >= ||Hess h||``, ``T >= ||D^3 h||`` and ``G >= |grad h|`` over
-  the points' box (:func:`_row_bounds`):
-
-      g_k >= g_k(x0) - |d g_k / dx| s / 2 - |d g_k / dy| s / 2 - |d g_k / dheading| dth / 2
-             - ((T |Du| + alpha M) rho^2 + 2 M |Du| r_xy r_th + (3 M l |Du| + G |Du| + alpha
-             G l) r_th^2) / 2
-
-  (``Du = (v, l omega)``, ``l`` the point's look-ahead, ``r_xy`` half the cell's diagonal,
-  ``r_th = dth / 2``, ``rho = r_xy + l r_th``; the node's Taylor errors added), second order
-  in the cell's size; or of first order, ``grad h(p0) . w(theta0) - (M rho + |grad h| r_th) |Du|
-  + alpha (min h - level)``; the larger. The candidates bounded are the three best by a screen
-  at the top level, inherited by the children (the choice is a guess; the proof is not). Rows of
+  its two heading halves), with a lower bound of each row over the cell, never a sample
+  (:mod:`casl.verification.bounds`). The candidates bounded are the three best by a screen at
+  the top level, inherited by the children (the choice is a guess; the proof is not). Rows of
   learned points need no bound for ``u = 0`` or, on the footprint's rim, for ``v >= 0``: on
   ``S`` their ``h >= level``, and the filter keeps such a row only where ``grad h . heading >
   0``. So a cell whose rim carried ahead has ``min h >= level`` is certified by ``u = 0`` (the
@@ -43,9 +31,16 @@ each cell a status:
   is not bisected further;
 * ``unknown``: neither, down to ``min_cell`` (cells are bisected in ``x``, ``y`` and heading).
 
-**The floor bounds** are in :mod:`casl.verification.floor`.
+**False-safe**: a cell is flagged when some state of it might be in ``S`` while the chair's
+footprint overlaps an obstacle or leaves the floor (:mod:`casl.verification.false_safe`).
 
-**False-safe** floor: :mod:`casl.verification.false_safe`.
+The modules, each building on those before it: ``config`` (:class:`VerifyConfig`, the
+statuses), ``assist`` (the filter's points and settings), ``grid`` (the cells' geometry),
+``floor`` (bounds of ``h`` over a floor grid's squares), ``bounds`` (of ``h`` and of the rows
+over a cell), ``rows`` (the exact rows and feasibility test), ``classify`` (a cell's status),
+``bisection`` (the cells refined down to ``min_cell``), ``margins`` (the training data's),
+``result`` (:class:`Verification`), ``false_safe`` and ``checks`` (what is refused);
+:func:`verify`, here, runs them.
 """
 
 from __future__ import annotations

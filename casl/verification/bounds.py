@@ -1,7 +1,21 @@
 """Bounds over whole state cells, from the floor's node Taylor data at each cell's centre state:
-of ``h`` at each barrier point and of each row of the barrier condition for given inputs
-(:func:`_row_bounds`), a single-precision screen of the candidates, and the rows that need no
-bound."""
+of ``h`` at each barrier point, of each row of the barrier condition for given inputs, a
+single-precision screen of the candidates, and the rows that need no bound.
+
+A row is expanded about the cell's centre state ``x0`` from the floor node nearest each point
+``p_k(x0)`` (:func:`_expand`): its value and state gradient there are linear in ``u``, and its
+state second derivative over the cell is bounded through ``M >= ||Hess h||``, ``T >= ||D^3 h||``
+and ``G >= |grad h|`` over the points' box (:func:`_row_bounds`):
+
+    g_k >= g_k(x0) - |d g_k / dx| s / 2 - |d g_k / dy| s / 2 - |d g_k / dheading| dth / 2
+           - ((T |Du| + alpha M) rho^2 + 2 M |Du| r_xy r_th + (3 M l |Du| + G |Du| + alpha
+           G l) r_th^2) / 2
+
+(``Du = (v, l omega)``, ``l`` the point's look-ahead, ``r_xy`` half the cell's diagonal, ``r_th =
+dth / 2``, ``rho = r_xy + l r_th``; the node's Taylor errors added), second order in the cell's
+size; or of first order, ``grad h(p0) . w(theta0) - (M rho + |grad h| r_th) |Du| + alpha (min h -
+level)``; the larger.
+"""
 
 from __future__ import annotations
 

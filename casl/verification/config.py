@@ -15,7 +15,7 @@ CERTIFIED, VIOLATED, UNKNOWN, OUTSIDE = range(4)
 
 
 class VerifyConfig(BaseModel):
-    """The grid of :func:`verify`. ``cell``: side of the top cells over ``(x, y)`` [m];
+    """The grid of :func:`casl.verify`. ``cell``: side of the top cells over ``(x, y)`` [m];
     ``min_cell``: the smallest side bisection goes to (default ``cell / 4``); ``headings``: cells
     over the heading at the top level; ``memory_mb``: refuse a grid needing more."""
 

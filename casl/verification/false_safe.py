@@ -1,11 +1,11 @@
 """The false-safe floor: where ``h`` may call the chair safe while its footprint touches
 something (:func:`_false_safe`), and its connected regions (:func:`_regions`).
 
-A cell is flagged when some state of it might have ``h >= level`` at every learned
-point (it is not ``outside``) while the footprint (the disc of the chair's ``radius``) overlaps an
-obstacle or leaves the floor (``World.clearance`` minus the cell's half-diagonal is below the
-radius: the clearance is 1-Lipschitz). Flags are refined by bisection to ``min_cell`` too; a flag
-may be a false alarm, never a miss. The false-safe area is the floor area of the flagged cells.
+A cell is flagged when some state of it might have ``h >= level`` at every learned point (it is not
+``outside``) while the footprint (the disc of the chair's ``radius``) overlaps an obstacle or leaves
+the floor (``World.clearance`` minus the cell's half-diagonal is below the radius: the clearance is
+1-Lipschitz). Flags are refined by bisection to ``min_cell`` too; a flag may be a false alarm, never
+a miss. The false-safe area is the floor area of the flagged cells.
 """
 
 from __future__ import annotations

@@ -1,18 +1,18 @@
 """The floor grid (:class:`_Floor`): ``h`` and its derivatives at its nodes, bounded over each
 node's square, and what cells read of them (:func:`_square_range`, :class:`_Pack`).
 
-``h = sum_i theta_i exp(-|p - c_i|^2 / 2 sigma_i^2) + b`` is separable in ``x`` and ``y``, so ``h`` and its derivatives up to the third at every node of a
-grid of step ``f`` (a quarter of the cell) are a few matrix products per tile of the grid, over
-the centres within 8 widths of the tile (the rest bounded: ``tail``). Over the node's square
-``||D^3 h|| <= ||D^3 h(node)||_F + Q f / sqrt 2`` with ``Q`` a bound of the fourth derivative,
-``||D^4 phi_i|| <= (s^4 + 6 s^2 + 3) exp(-s^2 / 2) / sigma_i^4 <= 16.77 exp(-s^2 / 4) /
-sigma_i^4`` (``s = r / sigma_i``, ``r`` the least distance from the square to ``c_i``), summed
-with ``|theta_i|`` (separable again); then ``||Hess h|| <= ||Hess h(node)|| + ||D^3 h|| f /
-sqrt 2``, and ``h`` is bounded from its value, gradient and that Hessian bound. ``M`` and ``T``
-of a level are running maxima over the squares a cell's points can reach; ``h`` over a top
-cell's boxes is also bounded by the extremes of the squares covering them (running extremes per
-heading sector, :func:`_square_range`), which its children inherit. The filter sums only the
-centres within 6 widths of the chair; what it leaves out is added to the errors as well.
+``h = sum_i theta_i exp(-|p - c_i|^2 / 2 sigma_i^2) + b`` is separable in ``x`` and ``y``, so ``h``
+and its derivatives up to the third at every node of a grid of step ``f`` (a quarter of the cell)
+are a few matrix products per tile of the grid, over the centres within 8 widths of the tile (the
+rest bounded: ``tail``). Over the node's square ``||D^3 h|| <= ||D^3 h(node)||_F + Q f / sqrt 2``
+with ``Q`` a bound of the fourth derivative, ``||D^4 phi_i|| <= (s^4 + 6 s^2 + 3) exp(-s^2 / 2) /
+sigma_i^4 <= 16.77 exp(-s^2 / 4) / sigma_i^4`` (``s = r / sigma_i``, ``r`` the least distance from
+the square to ``c_i``), summed with ``|theta_i|`` (separable again); then ``||Hess h|| <= ||Hess
+h(node)|| + ||D^3 h|| f / sqrt 2``, and ``h`` is bounded from its value, gradient and that Hessian
+bound. ``M`` and ``T`` of a level are running maxima over the squares a cell's points can reach;
+``h`` over a top cell's boxes is also bounded by the extremes of the squares covering them (running
+extremes per heading sector, :func:`_square_range`), which its children inherit. The filter sums
+only the centres within 6 widths of the chair; what it leaves out is added to the errors as well.
 """
 
 from __future__ import annotations

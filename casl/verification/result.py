@@ -34,7 +34,7 @@ class Region:
 
 @dataclass(frozen=True, eq=False)
 class Verification:
-    """The cells of :func:`verify` (leaves of the bisection) and what was found.
+    """The cells of :func:`casl.verify` (leaves of the bisection) and what was found.
 
     ``lo``, ``hi``: ``(N, 3)`` corners in state coordinates ``(x, y, heading)``; ``status``:
     ``(N,)`` indices into :data:`STATUSES`; ``false_safe``: ``(N,)``; ``witness``: ``(N, 3)``, the

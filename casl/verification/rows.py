@@ -1,5 +1,6 @@
-"""The filter's rows at given states, exactly (no bound), and an exact test whether some input of
-the box meets them all: what a violation is proved with."""
+"""The filter's rows exactly, at given states (:func:`_rows`: what the tests hold the cells'
+bounds to), and an exact test whether some input of the box meets a set of rows
+(:func:`feasible_rows`: what a violation is proved with)."""
 
 from __future__ import annotations
 
