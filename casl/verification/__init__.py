@@ -134,7 +134,7 @@ def verify(
     )
     a = dataclasses.replace(a, tail=a.tail + 3 * floor.tail)  # the nodes' values are sums too
     lo, size, status, witness = _bisect(floor, a, cfg, world)
-    fs_mask, fs_flags = _false_safe(model, world, floor, a, cfg, dyn.radius, lo, size)
+    fs_mask, fs_flags = _false_safe(world, floor, a, cfg, dyn.radius, lo, size)
     regions, area = _regions(fs_mask, xmin, ymin, s / 2**cfg.levels)
     return Verification(
         world=world.name,

@@ -17,7 +17,6 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 from casl.kernel import Array
-from casl.model import SafetyModel
 from casl.verification.assist import _Assist, _learned
 from casl.verification.config import VerifyConfig
 from casl.verification.floor import _Floor, _square_range
@@ -27,7 +26,6 @@ from casl.world import World
 
 
 def _false_safe(
-    model: SafetyModel,
     world: World,
     floor: _Floor,
     a: _Assist,
@@ -36,7 +34,18 @@ def _false_safe(
     lo: Array,
     size: Array,
 ) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
-    """The false-safe floor on the finest grid ``(nx 2^L, ny 2^L)``, and each leaf's flag.
+    """The false-safe floor on the finest grid ``(nx 2^L, ny 2^L)``, and the flag of each leaf
+    (lower corners ``lo``, sides ``size``)."""
+    turning = bool(np.any(_learned(a.pts).ahead != 0))
+    mask = _flagged(world, floor, a, cfg, radius, turning)
+    return np.asarray(mask.any(axis=2)), _leaf_flags(mask, world, cfg, turning, lo, size)
+
+
+def _flagged(
+    world: World, floor: _Floor, a: _Assist, cfg: VerifyConfig, radius: float, turning: bool
+) -> NDArray[np.bool_]:
+    """The flagged finest cells ``(nx 2^L, ny 2^L, nt 2^L)`` (one heading when no learned point
+    turns with it, ``turning`` false).
 
     A cell may be false-safe when it is not provably outside and the footprint's clearance may be
     below the radius somewhere in it. Bisected to ``min_cell``; with learned points that turn with
@@ -44,7 +53,6 @@ def _false_safe(
     xmin, xmax, ymin, ymax = world.bounds
     s, levels, nt = cfg.cell, cfg.levels, cfg.headings
     learned = _learned(a.pts)
-    turning = bool(np.any(learned.ahead != 0))
     nth = nt if turning else 1
     dth = 2 * np.pi / nth
     nx, ny = math.ceil((xmax - xmin) / s), math.ceil((ymax - ymin) / s)
@@ -86,8 +94,22 @@ def _false_safe(
         if not turning:
             todo = todo[::2]  # no heading to bisect
         side, width = side / 2, width / 2
-    # Each leaf (aligned on its level's grid): any flagged fine cell within it, read off the
-    # mask reduced by blocks of the leaf's size.
+    return mask
+
+
+def _leaf_flags(
+    mask: NDArray[np.bool_],
+    world: World,
+    cfg: VerifyConfig,
+    turning: bool,
+    lo: Array,
+    size: Array,
+) -> NDArray[np.bool_]:
+    """Each leaf's flag: any flagged finest cell within it (leaves are aligned on their level's
+    grid), read off ``mask`` reduced by blocks of the leaf's size."""
+    xmin, _, ymin, _ = world.bounds
+    s, fine = cfg.cell, 2**cfg.levels
+    dth = 2 * np.pi / (cfg.headings if turning else 1)
     flags = np.zeros(len(lo), bool)
     step = s / fine
     block = np.round(size[:, 0] / step).astype(np.int64)
@@ -108,7 +130,7 @@ def _false_safe(
             else np.zeros(int(sel.sum()), np.int64)
         )
         flags[sel] = reduced[i, j, k]
-    return np.asarray(mask.any(axis=2)), flags
+    return flags
 
 
 def _regions(
