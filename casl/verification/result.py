@@ -165,12 +165,7 @@ class Verification:
             at = np.flatnonzero((level == lev) & (st != VIOLATED))
             idx = np.floor((lo[at] - origin) / step + 0.5).astype(np.int64)
             parent = idx // 2
-            key = np.column_stack([parent, st[at], fs[at]])
-            _, group, count = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-            full = count[group.reshape(-1)] == 8
-            first = np.zeros(len(at), bool)
-            _, firsts = np.unique(group.reshape(-1), return_index=True)
-            first[firsts] = True
+            full, first = _full_groups(np.column_stack([parent, st[at], fs[at]]), 8)
             keep = np.ones(len(lo), bool)
             keep[at[full & ~first]] = False
             lo = lo.copy()
@@ -182,12 +177,7 @@ class Verification:
         # A top cell whose every heading agrees: one cell over all headings.
         at = np.flatnonzero((level == 0) & (st != VIOLATED))
         idx = np.floor((lo[at, :2] - origin[:2]) / top[:2] + 0.5).astype(np.int64)
-        key = np.column_stack([idx, st[at], fs[at]])
-        _, group, count = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-        full = count[group.reshape(-1)] == cfg.headings
-        first = np.zeros(len(at), bool)
-        _, firsts = np.unique(group.reshape(-1), return_index=True)
-        first[firsts] = True
+        full, first = _full_groups(np.column_stack([idx, st[at], fs[at]]), cfg.headings)
         keep = np.ones(len(lo), bool)
         keep[at[full & ~first]] = False
         lo, hi = lo.copy(), hi.copy()
@@ -203,3 +193,14 @@ class Verification:
                 cell["witness"] = w
             cells.append(cell)
         return {"format": VERIFICATION_FORMAT, "summary": self.summary(), "cells": cells}
+
+
+def _full_groups(key: NDArray[np.int64], size: int) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """For rows grouped by equal ``key``: whether each row's group has ``size`` rows (all the
+    parts of a cell, to merge), and whether the row is its group's first (the one kept)."""
+    _, group, count = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    full = count[group.reshape(-1)] == size
+    first = np.zeros(len(key), bool)
+    _, firsts = np.unique(group.reshape(-1), return_index=True)
+    first[firsts] = True
+    return full, first
