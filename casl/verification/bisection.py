@@ -34,13 +34,7 @@ def _bisect(
     dth = 2 * np.pi / nt
     gi, gj = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
     xy = np.column_stack([xmin + s * gi.ravel(), ymin + s * gj.ravel()])
-    learned = _learned(pts)
-    if not np.any(learned.ahead):  # S has no heading: find the cells outside it once
-        flat = np.column_stack([xy, np.full(len(xy), -np.pi)])
-        hhi = _square_range(floor, learned, flat, s, 2 * np.pi)
-        out2d = (hhi < a.level).any(axis=1)
-    else:
-        out2d = np.zeros(len(xy), bool)
+    out2d = _outside_squares(floor, a, xy, s)
 
     leaves_lo: list[Array] = []
     leaves_level: list[NDArray[np.int64]] = []
@@ -102,6 +96,17 @@ def _bisect(
     lev = np.concatenate(leaves_level)
     size = np.column_stack([s / 2.0**lev, s / 2.0**lev, dth / 2.0**lev])
     return lo, size, np.concatenate(leaves_status), np.concatenate(leaves_witness)
+
+
+def _outside_squares(floor: _Floor, a: _Assist, xy: Array, s: float) -> NDArray[np.bool_]:
+    """Which top squares (lower corners ``xy``, side ``s``) are outside ``S`` at every heading,
+    found once for all of them where ``S`` has no heading (no learned point turns with it)."""
+    learned = _learned(a.pts)
+    if not np.any(learned.ahead):  # S has no heading: find the cells outside it once
+        flat = np.column_stack([xy, np.full(len(xy), -np.pi)])
+        hhi = _square_range(floor, learned, flat, s, 2 * np.pi)
+        return np.asarray((hhi < a.level).any(axis=1))
+    return np.zeros(len(xy), bool)
 
 
 def _chunks(n: int, size: int) -> list[slice]:
