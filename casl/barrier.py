@@ -22,7 +22,13 @@ Kinds, for the round wheelchair (:meth:`BarrierPoints.footprint`, the default of
   sees a wall ``l`` before the chair reaches it. Driving forward, the chair's front half goes
   where this disc has just been. The filter keeps all of it in ``{h >= level}``; the fit does not
   learn from it (it is not where the chair was). Keeping the front half of the footprint as well
-  wedged the chair where a corridor of driven floor bends (measured: ``docs/worlds.md``).
+  wedged the chair where a corridor of driven floor bends (measured: ``docs/worlds.md``);
+* **the footprint carried halfway**: the same disc again, ``l / 2`` ahead. In a turn the axle
+  runs inside the look-ahead point's path, so the chair's inner side sweeps floor that the disc
+  carried ahead never covered (a car's inner rear wheel cutting a corner); this disc covers that
+  side (``omega l / 2`` still steers it) and, with the other two, the floor the chair sweeps on
+  its way to the look-ahead point. Without it, the side of a chair turning round the end of a
+  partition touched it on a world nobody tuned on (measured: ``docs/worlds.md``).
 
 The ``casl.model/v1`` kinds are one point: ``lookahead`` (the point ``l`` ahead, turning with the
 chair) and ``position`` (the position itself, for the single integrator).
@@ -94,12 +100,14 @@ class BarrierPoints:
 
     @classmethod
     def footprint(cls, dynamics: Unicycle, n: int = 8) -> BarrierPoints:
-        """``n`` rim points of the footprint, and the same ``n`` carried ``lookahead`` ahead."""
+        """``n`` rim points of the footprint, and the same ``n`` carried ``lookahead`` ahead and
+        carried half as far (module docstring)."""
         angle = 2.0 * np.pi * np.arange(n) / n
         rim = dynamics.radius * np.column_stack([np.cos(angle), np.sin(angle)])
-        anchors = np.vstack([np.zeros((n, 2)), np.tile([dynamics.lookahead, 0.0], (n, 1))])
-        learned = np.concatenate([np.ones(n, bool), np.zeros(n, bool)])
-        return cls("footprint", anchors, np.vstack([rim, rim]), learned, rear=learned)
+        ahead = np.repeat([0.0, dynamics.lookahead, dynamics.lookahead / 2], n)
+        anchors = np.column_stack([ahead, np.zeros(3 * n)])
+        learned = np.concatenate([np.ones(n, bool), np.zeros(2 * n, bool)])
+        return cls("footprint", anchors, np.vstack([rim, rim, rim]), learned, rear=learned)
 
     @classmethod
     def default_for(cls, dynamics: ControlAffine) -> BarrierPoints:

@@ -334,6 +334,57 @@ def test_reversing_into_a_wall_is_braked_and_driving_away_is_not():
     assert not ahead.active and ahead.u == pytest.approx([1.2, 0.0])
 
 
+def post_inside_a_turn(points: BarrierPoints) -> SafetyModel:
+    """h = 1 less a narrow dip (below 0 within 0.12 m, below 0.4 within 0.16 m) at a post 0.15 m
+    right of the centre of the chair's 0.6 m left turn from the origin: inside the path of the
+    rim carried ahead, outside the chair's inner side's."""
+    return SafetyModel(
+        sigma=0.105,
+        centers=np.array([[0.15, 0.6]]),
+        theta=np.array([-1.93]),
+        bias=1.0,
+        dynamics="unicycle",
+        barrier=points,
+    )
+
+
+def lowest_h_on_the_chair_turning_left(model: SafetyModel, filtered: bool) -> float:
+    """The least ``h`` on the chair's whole footprint (256 rim points) over one full left turn
+    of the command (0.6 m/s, 1 rad/s) from the origin, the assist on or off."""
+    f = SafetyFilter(model, UNICYCLE, level=0.4)
+    ring = UNICYCLE.radius * np.column_stack(
+        [
+            np.cos(np.linspace(0, 2 * np.pi, 256, endpoint=False)),
+            np.sin(np.linspace(0, 2 * np.pi, 256, endpoint=False)),
+        ]
+    )
+    x, lowest, dt = np.zeros(3), math.inf, 0.02
+    for _ in range(int(2 * math.pi / dt)):
+        v, w = f.filter(x, [0.6, 1.0]).u if filtered else (0.6, 1.0)
+        x = x + dt * np.array([v * math.cos(x[2]), v * math.sin(x[2]), w])
+        lowest = min(lowest, float(model.h(x[:2] + ring).min()))
+    return lowest
+
+
+def test_the_chairs_inner_side_stays_in_the_kept_set_round_a_post_inside_a_turn():
+    """In a turn the axle runs inside the look-ahead point's path, so the chair's inner side sweeps
+    floor the rim carried ahead never covers; the rim carried halfway covers it."""
+    points = BarrierPoints.footprint(UNICYCLE, 8)
+    model = post_inside_a_turn(points)
+    assert lowest_h_on_the_chair_turning_left(model, filtered=False) < 0.0  # it would touch
+    assert lowest_h_on_the_chair_turning_left(model, filtered=True) >= 0.4 - 0.05
+    halfway = np.isclose(points.anchors[:, 0], UNICYCLE.lookahead / 2)
+    assert halfway.sum() == 8
+    without = BarrierPoints(
+        "footprint",
+        points.anchors[~halfway],
+        points.rims[~halfway],
+        points.learned[~halfway],
+        points.rear_flags[~halfway],
+    )
+    assert lowest_h_on_the_chair_turning_left(post_inside_a_turn(without), filtered=True) < 0.2
+
+
 def reference_rows(f: SafetyFilter, x):
     """The rows straight from the definitions: full kernel sums at every barrier point, ``c_k =
     grad h B_k``, ``d_k = alpha (level - h_k) - grad h . a_k``; a rear point only while its rim

@@ -109,7 +109,7 @@ def test_a_footprint_model_reads_the_whole_rim_and_says_so():
         barrier=barrier,
     )
     doc = model.to_json_dict()
-    assert doc["barrier"]["kind"] == "footprint" and len(doc["barrier"]["anchors"]) == 16
+    assert doc["barrier"]["kind"] == "footprint" and len(doc["barrier"]["anchors"]) == 24
     assert doc["heading"] == "rad-ccw-from-x"
     state = np.array([[0.0, 0.0, np.pi / 2]])  # the dip is beside the chair, not ahead
     rim = chair.body_points(state, np.zeros((8, 2)))[0] + barrier.rims[:8]

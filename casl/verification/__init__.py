@@ -8,7 +8,7 @@ of the box ``u_min <= u <= u_max`` meeting every row of :meth:`casl.SafetyFilter
 
     g_k(x, u) = grad h(p_k) . w_k(x, u) + alpha (h(p_k) - level) >= 0,
 
-the rim carried ahead always, a rim point of the footprint only while it lies behind the heading and
+the rims carried ahead (to the look-ahead point and halfway) always, a rim point of the footprint only while it lies behind the heading and
 reversing would lower ``h`` there (``casl.filter``). :func:`verify` covers the world's floor by a
 grid of cells ``cell x cell`` over ``(x, y)`` and ``headings`` cells over the heading, and gives
 each cell a status:
@@ -22,7 +22,7 @@ each cell a status:
   the top level, inherited by the children (the choice is a guess; the proof is not). Rows of
   learned points need no bound for ``u = 0`` or, on the footprint's rim, for ``v >= 0``: on
   ``S`` their ``h >= level``, and the filter keeps such a row only where ``grad h . heading >
-  0``. So a cell whose rim carried ahead has ``min h >= level`` is certified by ``u = 0`` (the
+  0``. So a cell whose rims carried ahead have ``min h >= level`` is certified by ``u = 0`` (the
   chair can stop);
 * ``violated``: at the cell's centre, in ``S``, no bounded input meets the rows: the rows from
   the nodes' Taylor data, each relaxed by its error bound (a rear row whose use is in doubt
