@@ -57,35 +57,14 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
-from pydantic import BaseModel, ConfigDict, Field
 
 from casl.barrier import BarrierPoints
 from casl.dynamics import ControlAffine, Unicycle
 from casl.errors import InvalidConfig
+from casl.filter.config import FilterConfig
 from casl.kernel import Array
 from casl.local_kernel import FootprintPoints, LocalKernel
 from casl.model import SafetyModel
-
-
-class FilterConfig(BaseModel):
-    """The assist's settings. Defaults: the measured best on the bundled worlds (``docs/worlds.md``).
-
-    ``alpha``: class-K gain [1/s], how fast ``h`` may fall toward ``level``; ``level``: the level
-    set kept invariant at every barrier point; ``turn_weight``: the cost of a change of turn rate
-    [per rad/s] against a change of speed [per m/s] (unicycle), small so that a driver aimed at an
-    obstacle is steered round it rather than stopped in front of it."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
-
-    alpha: float = Field(default=2.0, gt=0, description="class-K gain [1/s]")
-    level: float = Field(default=0.4, description="keep h >= level at every barrier point")
-    turn_weight: float = Field(default=0.02, gt=0, description="unicycle: weight of omega vs v")
-
-    def weights(self, dynamics: ControlAffine) -> tuple[float, ...]:
-        """``W``'s diagonal for ``dynamics``: ``(1, turn_weight)`` for the unicycle, ones otherwise."""
-        if isinstance(dynamics, Unicycle):
-            return (1.0, self.turn_weight)
-        return (1.0,) * dynamics.control_dim
 
 
 @dataclass(frozen=True)
