@@ -30,20 +30,19 @@ calls (:mod:`casl.local_kernel`), and the rows are then solved as Python floats 
 
 from __future__ import annotations
 
-import bisect
 import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from casl.barrier import BarrierPoints
 from casl.dynamics import ControlAffine, Unicycle
 from casl.errors import InvalidConfig
 from casl.filter.config import FilterConfig
 from casl.filter.qp import _solve2, _solve_polygon, _solve_rows
+from casl.filter.sectors import _HeadingSectors
 from casl.kernel import Array
-from casl.local_kernel import FootprintPoints, LocalKernel
+from casl.local_kernel import LocalKernel
 from casl.model import SafetyModel
 
 # isort: split
@@ -243,7 +242,7 @@ class SafetyFilter:
             h += bias
             if h < low:
                 low = h
-            if rear and not c0 > 0.0:  # a rear point guards reversing only (module docstring)
+            if rear and not c0 > 0.0:  # a rear point guards reversing only (casl.filter.sectors)
                 continue
             rows.append((c0, c1, alpha_level - alpha * h))
         return rows, low
@@ -303,51 +302,6 @@ class SafetyFilter:
             c, d, self.u_min, self.u_max, zero, self._inverse_weights, self._sqrt_w
         )
         return ok
-
-
-class _HeadingSectors:
-    """The unicycle's barrier points as rim offsets and look-ahead distances, for each heading.
-
-    A point with ``rear`` set is used only while its rim lies behind the heading (``rim . (cos,
-    sin) < 0``). That set changes only where the heading crosses a rim's angle plus or minus a
-    right angle, so one table per interval between those angles is built once and looked up with
-    a bisection at each step (on a crossing itself, the interval after it)."""
-
-    def __init__(self, points: BarrierPoints, kernel: LocalKernel):
-        if np.any(points.anchors[:, 1] != 0):
-            raise InvalidConfig(
-                "the unicycle's barrier anchors must lie on its axis (forward only)"
-            )
-        self._rims, self._ahead, self._rear = points.rims, points.anchors[:, 0], points.rear_flags
-        angle = np.arctan2(self._rims[self._rear, 1], self._rims[self._rear, 0])
-        cuts = np.unique(
-            np.round(np.concatenate([angle + np.pi / 2, angle - np.pi / 2]) % (2 * np.pi), 12)
-        )
-        self._cuts = cuts.tolist()
-        edges = [*self._cuts, (self._cuts[0] if self._cuts else 0.0) + 2 * np.pi]
-        starts = [edges[-1] - 2 * np.pi, *self._cuts]  # interval i runs from starts[i] to edges[i]
-        self._tables = [
-            self._table(0.5 * (lo + hi), kernel) for lo, hi in zip(starts, edges, strict=True)
-        ]
-
-    def _table(self, th: float, kernel: LocalKernel) -> _Sector:
-        use = ~self._rear | (self._rims @ (math.cos(th), math.sin(th)) < 0.0)
-        return _Sector(
-            kernel.footprint(self._ahead[use], self._rims[use]), self._rear[use].tolist()
-        )
-
-    def at(self, th: float) -> _Sector:
-        """The points in use at heading ``th``."""
-        return self._tables[bisect.bisect_right(self._cuts, th % (2 * math.pi)) % len(self._tables)]
-
-
-@dataclass(frozen=True, eq=False)
-class _Sector:
-    """The barrier points in use over one interval of headings, laid out for the kernel
-    (:meth:`casl.local_kernel.LocalKernel.footprint_rows`), and which of them are rear points."""
-
-    points: FootprintPoints
-    rear_list: list[bool]
 
 
 def _check_match(model: SafetyModel, dynamics: ControlAffine) -> None:

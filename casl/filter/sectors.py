@@ -1,0 +1,64 @@
+"""The unicycle's barrier points in use at each heading, as tables built once per interval of
+headings (:class:`_HeadingSectors`), so that a filter step finds its points by one bisection.
+
+A rear point (:class:`casl.barrier.BarrierPoints`' ``rear``) guards reversing only: the filter
+uses it only while its rim lies behind the heading, the half where reversing could take it into
+lower ``h``.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from casl.barrier import BarrierPoints
+from casl.errors import InvalidConfig
+from casl.local_kernel import FootprintPoints, LocalKernel
+
+
+class _HeadingSectors:
+    """The unicycle's barrier points as rim offsets and look-ahead distances, for each heading.
+
+    A point with ``rear`` set is used only while its rim lies behind the heading (``rim . (cos,
+    sin) < 0``). That set changes only where the heading crosses a rim's angle plus or minus a
+    right angle, so one table per interval between those angles is built once and looked up with
+    a bisection at each step (on a crossing itself, the interval after it)."""
+
+    def __init__(self, points: BarrierPoints, kernel: LocalKernel):
+        if np.any(points.anchors[:, 1] != 0):
+            raise InvalidConfig(
+                "the unicycle's barrier anchors must lie on its axis (forward only)"
+            )
+        self._rims, self._ahead, self._rear = points.rims, points.anchors[:, 0], points.rear_flags
+        angle = np.arctan2(self._rims[self._rear, 1], self._rims[self._rear, 0])
+        cuts = np.unique(
+            np.round(np.concatenate([angle + np.pi / 2, angle - np.pi / 2]) % (2 * np.pi), 12)
+        )
+        self._cuts = cuts.tolist()
+        edges = [*self._cuts, (self._cuts[0] if self._cuts else 0.0) + 2 * np.pi]
+        starts = [edges[-1] - 2 * np.pi, *self._cuts]  # interval i runs from starts[i] to edges[i]
+        self._tables = [
+            self._table(0.5 * (lo + hi), kernel) for lo, hi in zip(starts, edges, strict=True)
+        ]
+
+    def _table(self, th: float, kernel: LocalKernel) -> _Sector:
+        use = ~self._rear | (self._rims @ (math.cos(th), math.sin(th)) < 0.0)
+        return _Sector(
+            kernel.footprint(self._ahead[use], self._rims[use]), self._rear[use].tolist()
+        )
+
+    def at(self, th: float) -> _Sector:
+        """The points in use at heading ``th``."""
+        return self._tables[bisect.bisect_right(self._cuts, th % (2 * math.pi)) % len(self._tables)]
+
+
+@dataclass(frozen=True, eq=False)
+class _Sector:
+    """The barrier points in use over one interval of headings, laid out for the kernel
+    (:meth:`casl.local_kernel.LocalKernel.footprint_rows`), and which of them are rear points."""
+
+    points: FootprintPoints
+    rear_list: list[bool]
