@@ -17,7 +17,7 @@ Then:
   one that meets every row is the solution (one or two rows, mostly: neighbouring rim points
   give nearly the same row);
 * **no bounded input meets every row** (``feasible`` False): the input returned is the one of the
-  box whose worst row falls shortest in ``h``'s own unit (for one row, the box corner maximising
+  box whose worst row falls shortest in the rows' own unit (for one row, the box corner maximising
   ``c . u``; with several, the best of the candidates of the rows that proved it infeasible, the
   box's corners and its slowest inputs, each scored on every row, the slowest of those within a
   thousandth of the best), with the remaining ``violation``. Inputs with

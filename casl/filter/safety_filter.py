@@ -1,0 +1,280 @@
+"""The assist, :class:`SafetyFilter`: builds each step's rows ``c_k . u >= d_k`` from ``h`` and
+``grad h`` at the model's barrier points and solves them (:mod:`casl.filter.qp`).
+
+``filter(x, u_nominal, u_min=..., u_max=...)`` narrows the box for one call, e.g. to what the
+wheelchair's acceleration limits allow this step (:meth:`casl.Simulator.input_bounds`).
+
+A step takes tens of microseconds, and on arrays this small a numpy call's fixed cost (about a
+microsecond) outweighs its arithmetic: ``h`` and ``grad h`` at the points come from a handful of
+calls (:mod:`casl.local_kernel`), and the rows are then solved as Python floats (an operation
+~30 ns), first checking whether the clipped nominal already meets them all.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from casl.dynamics import ControlAffine, Unicycle
+from casl.errors import InvalidConfig
+from casl.filter.config import FilterConfig
+from casl.filter.problem import FilterProblem, FilterResult
+from casl.filter.qp import _solve2, _solve_polygon, _solve_rows
+from casl.filter.sectors import _HeadingSectors
+from casl.kernel import Array
+from casl.local_kernel import LocalKernel
+from casl.model import SafetyModel
+
+
+class SafetyFilter:
+    """The assist: ``u = argmin |u - u_nominal|_W^2`` s.t. the barrier condition at every barrier
+    point and the input box (:mod:`casl.filter`).
+
+    ``SafetyFilter(model)`` builds it from the model's own dynamics and :class:`FilterConfig`'s
+    defaults. ``dynamics``: the robot's dynamics (must match the model's, parameters included);
+    ``config``: the settings; ``alpha``, ``level``, ``weights`` (per-input cost weights, e.g.
+    ``(1, 0.02)``), ``u_min``/``u_max`` (the input box, default the dynamics'): overrides.
+    """
+
+    def __init__(
+        self,
+        model: SafetyModel,
+        dynamics: ControlAffine | None = None,
+        *,
+        config: FilterConfig | None = None,
+        alpha: float | None = None,
+        u_min: ArrayLike | None = None,
+        u_max: ArrayLike | None = None,
+        level: float | None = None,
+        weights: ArrayLike | None = None,
+    ):
+        dynamics = dynamics if dynamics is not None else model.dynamics_model()
+        _check_match(model, dynamics)
+        cfg = config or FilterConfig()
+        alpha = cfg.alpha if alpha is None else alpha
+        level = cfg.level if level is None else level
+        if not (math.isfinite(alpha) and alpha > 0):
+            raise InvalidConfig(f"alpha must be a positive number, got {alpha}")
+        if not math.isfinite(level):
+            raise InvalidConfig(f"level must be a finite number, got {level}")
+        m = dynamics.control_dim
+        self.model = model
+        self.dynamics = dynamics
+        self.config = cfg
+        self.alpha = float(alpha)
+        self.level = float(level)
+        self.u_min = (
+            dynamics.u_min.copy() if u_min is None else np.asarray(u_min, dtype=float).reshape(m)
+        )
+        self.u_max = (
+            dynamics.u_max.copy() if u_max is None else np.asarray(u_max, dtype=float).reshape(m)
+        )
+        if np.any(self.u_min > self.u_max):
+            raise InvalidConfig("u_min must not exceed u_max")
+        self.weights = np.asarray(
+            cfg.weights(dynamics) if weights is None else weights, dtype=float
+        ).reshape(m)
+        if not np.all(self.weights > 0):
+            raise InvalidConfig("weights must be positive")
+        if len(model.points) > 1 and m != 2:
+            raise InvalidConfig("several barrier points need a two-input robot")
+        self._inverse_weights = (1.0 / self.weights).tolist()
+        self._sqrt_w = np.sqrt(self.weights)
+        self._w2 = (self._sqrt_w * self._sqrt_w).tolist()
+        self._u_shape = (m,)
+        self._box_lists = self.u_min.tolist(), self.u_max.tolist()
+        self._anchors = np.ascontiguousarray(model.points.anchors)
+        self._rims = np.ascontiguousarray(model.points.rims)
+        self._bias = float(model.bias)
+        self._alpha_level = self.alpha * self.level
+        reach = float(np.max(np.hypot(*self._anchors.T) + np.hypot(*self._rims.T)))
+        self._kernel = LocalKernel(model, reach=reach)
+        self._sectors = (
+            _HeadingSectors(model.points, self._kernel) if isinstance(dynamics, Unicycle) else None
+        )
+
+    def build(
+        self,
+        x: ArrayLike,
+        u_nominal: ArrayLike,
+        *,
+        u_min: ArrayLike | None = None,
+        u_max: ArrayLike | None = None,
+    ) -> FilterProblem:
+        """The QP of one step at state ``x`` ``(n,)`` for ``u_nominal`` ``(m,)``."""
+        c, d, h = self._constraints(x)
+        lo, hi = self._box(u_min, u_max)
+        return FilterProblem(
+            c=c,
+            d=d,
+            u_min=np.array(lo),
+            u_max=np.array(hi),
+            u_nominal=np.asarray(u_nominal, dtype=float).reshape(self.dynamics.control_dim),
+            weights=self.weights,
+            h=h,
+        )
+
+    def filter(
+        self,
+        x: ArrayLike,
+        u_nominal: ArrayLike,
+        *,
+        u_min: ArrayLike | None = None,
+        u_max: ArrayLike | None = None,
+    ) -> FilterResult:
+        """The safe input closest to ``u_nominal`` at state ``x`` (:mod:`casl.filter`)."""
+        lo, hi = self._box(u_min, u_max)
+        nominal = np.asarray(u_nominal, dtype=float)
+        if nominal.shape != self._u_shape:
+            nominal = nominal.reshape(self._u_shape)
+        if self._sectors is not None:  # the hot path: rows as Python floats, solved as such
+            u, violation, active, feasible, h = self._footprint_step(x, lo, hi, nominal.tolist())
+        else:
+            c, d, h = self._constraints(x)
+            u, violation, active, feasible = _solve_rows(
+                c, d, np.array(lo), np.array(hi), nominal, self._inverse_weights, self._sqrt_w
+            )
+        return FilterResult(np.array(u), nominal, h, active, feasible, violation)
+
+    def barrier_condition(self, x: ArrayLike, u: ArrayLike) -> float:
+        """``min_k grad h(p_k) . (a_k + B_k u) + alpha (h(p_k) - level)``: ``>= 0`` when ``u`` is
+        safe at ``x``."""
+        c, d, _ = self._constraints(x)
+        return float(np.min(c @ np.asarray(u, dtype=float).reshape(self._u_shape) - d))
+
+    def _box(
+        self, u_min: ArrayLike | None, u_max: ArrayLike | None
+    ) -> tuple[list[float], list[float]]:
+        """The filter's box narrowed to ``[u_min, u_max]`` for one call, as Python floats."""
+        lo, hi = self._box_lists
+        if u_min is None and u_max is None:
+            return lo, hi
+        if u_min is not None:
+            lo = [a if a > b else b for a, b in zip(lo, self._bound(u_min), strict=True)]
+        if u_max is not None:
+            hi = [a if a < b else b for a, b in zip(hi, self._bound(u_max), strict=True)]
+        if not all([a <= b for a, b in zip(lo, hi, strict=True)]):
+            raise InvalidConfig(f"empty input box: u_min {lo} exceeds u_max {hi}")
+        return lo, hi
+
+    def _bound(self, value: ArrayLike) -> list[float]:
+        """One bound as ``m`` Python floats (a scalar is every input's)."""
+        if type(value) is np.ndarray and value.shape == self._u_shape and value.dtype == float:
+            return value.tolist()
+        v = np.asarray(value, dtype=float)
+        if v.shape == self._u_shape:
+            return v.tolist()
+        if v.shape == ():
+            return [float(v)] * self._u_shape[0]
+        raise InvalidConfig(f"u_min and u_max must have {self._u_shape[0]} entries")
+
+    def _footprint_table(self, x: ArrayLike) -> tuple[list[list[float]], list[bool]]:
+        """``(grad h . (cos, sin), l_k grad h . (-sin, cos), h - bias)`` at each barrier point in
+        use at the unicycle's state ``x`` (in closed form: ``a = 0``, ``B_k = [[cos, -l_k sin],
+        [sin, l_k cos]]``, so these are ``c_k``), and which of the points are rear points."""
+        if type(x) is np.ndarray and x.shape == (3,):
+            px, py, th = x.tolist()
+        else:
+            px, py, th = np.asarray(x, dtype=float).reshape(3).tolist()
+        assert self._sectors is not None
+        sector = self._sectors.at(th)
+        rows = self._kernel.footprint_rows(sector.points, px, py, math.cos(th), math.sin(th))
+        return rows.tolist(), sector.rear_list
+
+    def _footprint_rows(self, x: ArrayLike) -> tuple[list[tuple[float, float, float]], float]:
+        """The unicycle's rows ``(c_k0, c_k1, d_k)`` of ``C u >= d`` at state ``x`` as Python
+        floats, and the least ``h`` over the barrier points in use."""
+        table, rear_list = self._footprint_table(x)
+        bias, alpha, alpha_level = self._bias, self.alpha, self._alpha_level
+        rows = []
+        low = math.inf
+        for (c0, c1, h), rear in zip(table, rear_list, strict=True):
+            h += bias
+            if h < low:
+                low = h
+            if rear and not c0 > 0.0:  # a rear point guards reversing only (casl.filter.sectors)
+                continue
+            rows.append((c0, c1, alpha_level - alpha * h))
+        return rows, low
+
+    def _footprint_step(
+        self, x: ArrayLike, lo: list[float], hi: list[float], un: list[float]
+    ) -> tuple[list[float], float, bool, bool, float]:
+        """:meth:`_footprint_rows` and :func:`casl.filter.qp._solve_two` in one pass over the rows:
+        each row is made, kept only if some box input violates it, and checked at the clipped
+        nominal."""
+        table, rear_list = self._footprint_table(x)
+        bias, alpha, alpha_level = self._bias, self.alpha, self._alpha_level
+        (l0, l1), (h0, h1), (n0, n1) = lo, hi, un
+        u0 = l0 if n0 < l0 else h0 if n0 > h0 else n0
+        u1 = l1 if n1 < l1 else h1 if n1 > h1 else n1
+        binding = []
+        low = math.inf
+        meets = True
+        for (c0, c1, h), rear in zip(table, rear_list, strict=True):
+            h += bias
+            if h < low:
+                low = h
+            if rear and not c0 > 0.0:  # as in _footprint_rows
+                continue
+            d = alpha_level - alpha * h
+            if (c0 * l0 if c0 >= 0 else c0 * h0) + (c1 * l1 if c1 >= 0 else c1 * h1) < d:
+                binding.append((c0, c1, d))
+                if meets and c0 * u0 + c1 * u1 - d < 0.0:
+                    meets = False
+        if meets:  # rows that no box input violates are met at the clipped nominal too
+            return [u0, u1], 0.0, False, True, low
+        if len(binding) == 1:
+            a0, a1, di = binding[0]
+            u, g, active, feasible = _solve2([a0, a1], di, lo, hi, un, self._inverse_weights)
+            return u, max(0.0, di - g), active, feasible, low
+        return (*_solve_polygon(binding, lo, hi, un, self._w2), low)
+
+    def _constraints(self, x: ArrayLike) -> tuple[Array, Array, float]:
+        """``(C (K, m), d (K,), least h)`` of the half-planes ``C u >= d`` at state ``x``."""
+        if self._sectors is not None:
+            rows, low = self._footprint_rows(x)
+            table = np.array(rows, dtype=float).reshape(-1, 3)
+            return table[:, :2].copy(), table[:, 2].copy(), low
+        x = np.asarray(x, dtype=float)
+        points = self.dynamics.body_points(x, self._anchors) + self._rims
+        a, b = self.dynamics.body_rates(x, self._anchors)
+        hg = self._kernel.evaluate(np.ascontiguousarray(points.T), float(x[0]), float(x[1]))
+        h, g = hg[0], hg[1:].T
+        c = np.einsum("kp,kpm->km", g, b)
+        return c, self.alpha * (self.level - h) - np.einsum("kp,kp->k", g, a), float(h.min())
+
+    def feasible(self, x: ArrayLike) -> bool:
+        """Whether some input of the box meets every row of the barrier condition at state ``x``
+        (what :func:`casl.verify` certifies over whole cells)."""
+        c, d, _ = self._constraints(x)
+        zero = np.minimum(np.maximum(0.0, self.u_min), self.u_max)
+        *_, ok = _solve_rows(
+            c, d, self.u_min, self.u_max, zero, self._inverse_weights, self._sqrt_w
+        )
+        return ok
+
+
+def _check_match(model: SafetyModel, dynamics: ControlAffine) -> None:
+    """A model learned for other dynamics, another look-ahead or footprint is refused: its ``h``
+    would be read at the wrong points."""
+    if dynamics.name != model.dynamics:
+        raise InvalidConfig(
+            f"the model was learned for {model.dynamics!r} dynamics, not {dynamics.name!r}"
+        )
+    if not isinstance(dynamics, Unicycle):
+        return
+    ahead = float(np.max(model.points.anchors[:, 0]))
+    if not math.isclose(ahead, dynamics.lookahead, rel_tol=1e-6):
+        raise InvalidConfig(
+            f"the model's h lives on a look-ahead point {ahead:g} m ahead; the dynamics use {dynamics.lookahead:g} m"
+        )
+    if model.input == "footprint" and not math.isclose(
+        model.points.radius, dynamics.radius, rel_tol=1e-6
+    ):
+        raise InvalidConfig(
+            f"the model keeps h >= 0 on a footprint of radius {model.points.radius:g} m; this chair's "
+            f"footprint is {dynamics.radius:g} m"
+        )
