@@ -63,9 +63,12 @@ TARGETS = {  # world: (max collisions, min goal) of the reckless driver with the
     "office": (0.05, 0.90),
     "lobby": (0.05, 0.90),
 }
-FORMER_EVALUATION = FilterConfig(alpha=2.0, level=0.5, turn_weight=0.02)
-FORMER_APP = dict(alpha=1.0, level=0.0, weights=(1.0, 1.0))
-BEFORE_FRONTIER = FilterConfig(level=0.5)  # the default assist until the frontier was on
+# The former assists had one class-K gain above and below the level (recovery = alpha).
+FORMER_EVALUATION = FilterConfig(alpha=2.0, recovery=2.0, level=0.5, turn_weight=0.02)
+FORMER_APP = dict(
+    filter_config=FilterConfig(alpha=1.0, recovery=1.0), alpha=1.0, level=0.0, weights=(1.0, 1.0)
+)
+BEFORE_FRONTIER = FilterConfig(level=0.5, recovery=2.0)  # the default until the frontier was on
 
 
 class CvxpyFilter:

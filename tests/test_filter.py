@@ -174,6 +174,12 @@ def test_the_two_input_solver_agrees_with_the_general_one(c, d, box, u_nominal, 
     assert g2 == pytest.approx(g, rel=1e-12, abs=1e-12)
 
 
+def phi(f: SafetyFilter, s):
+    """The filter's extended class-K function: ``alpha s`` at or above the level, ``recovery s``
+    below it."""
+    return np.where(np.asarray(s) >= 0, f.alpha * np.asarray(s), f.recovery * np.asarray(s))
+
+
 def test_unicycle_scalar_path_matches_the_generic_dynamics_contract():
     f = SafetyFilter(MODEL, UNICYCLE, alpha=1.7)
     rng = np.random.default_rng(1)
@@ -185,7 +191,7 @@ def test_unicycle_scalar_path_matches_the_generic_dynamics_contract():
             x, [0.0, 0.0]
         )  # only the centres near the chair count (1.6e-8 |theta| cut)
         np.testing.assert_allclose(problem.c[0], grad @ b, rtol=1e-7, atol=1e-7)
-        assert problem.d[0] == pytest.approx(1.7 * (f.level - h) - grad @ a, rel=1e-7, abs=1e-7)
+        assert problem.d[0] == pytest.approx(-phi(f, h - f.level) - grad @ a, rel=1e-7, abs=1e-7)
         assert problem.h == pytest.approx(h, rel=1e-7, abs=1e-7)
 
 
@@ -201,7 +207,7 @@ def test_footprint_rows_are_the_barrier_condition_at_each_point_in_use():
             pts1 = FOOTPRINT.barrier_points(UNICYCLE.step(x, u, eps)[None])[0]
             rates = (FOOTPRINT.h(pts1) - FOOTPRINT.h(pts0)) / eps
             rows = set(np.round(c @ u - d, 4))
-            conditions = np.round(rates + 1.3 * (FOOTPRINT.h(pts0) - 0.2), 4)
+            conditions = np.round(rates + phi(f, FOOTPRINT.h(pts0) - 0.2), 4)
             assert rows <= set(conditions) | {
                 r for r in rows if any(abs(r - v) < 2e-4 for v in conditions)
             }
@@ -248,8 +254,10 @@ def test_a_filter_that_cannot_tell_which_way_is_safe_stops():
         dynamics="unicycle",
         dynamics_params={"lookahead": 0.3},
     )
-    result = SafetyFilter(flat, UNICYCLE, alpha=1.0, level=0.0).filter([1.0, 1.0, 0.0], [1.2, 0.5])
-    assert not result.feasible and result.violation == pytest.approx(1.0)
+    f = SafetyFilter(flat, UNICYCLE, alpha=1.0, level=0.0)
+    result = f.filter([1.0, 1.0, 0.0], [1.2, 0.5])
+    # h = -1, below the level 0: the row asks hdot >= recovery (0 - h), which nothing meets
+    assert not result.feasible and result.violation == pytest.approx(f.recovery * 1.0)
     np.testing.assert_array_equal(result.u, [0.0, 0.0])
 
 
@@ -268,7 +276,7 @@ def test_a_positive_level_keeps_the_chair_further_inside_the_safe_set():
     result = strict.filter(x, [1.2, 0.0])
     assert strict.barrier_condition(x, result.u) >= -1e-9
     problem = strict.build(x, [1.2, 0.0])
-    assert problem.d[0] == pytest.approx(1.0 * (0.5 - problem.h))
+    assert problem.d[0] == pytest.approx(-phi(strict, problem.h - 0.5))
     assert np.hypot(*(result.u - [1.2, 0.0])) >= np.hypot(*(plain.u - [1.2, 0.0]))
 
 
@@ -279,6 +287,8 @@ def test_filter_refuses_mismatched_models_and_empty_boxes():
         SafetyFilter(MODEL, Unicycle(lookahead=0.5))
     with pytest.raises(InvalidConfig, match="alpha"):
         SafetyFilter(MODEL, UNICYCLE, alpha=0.0)
+    with pytest.raises(InvalidConfig, match="recovery"):
+        SafetyFilter(MODEL, UNICYCLE, recovery=-1.0)
     with pytest.raises(InvalidConfig, match="empty input box"):
         SafetyFilter(MODEL, UNICYCLE).filter([1, 1, 0], [0, 0], u_min=[1.3, 0.0])
     with pytest.raises(InvalidConfig, match=r"footprint of radius 0\.35"):
@@ -290,7 +300,7 @@ def test_filter_refuses_mismatched_models_and_empty_boxes():
 def test_the_default_assist_is_the_filter_config_defaults():
     f = SafetyFilter(FOOTPRINT)
     defaults = FilterConfig()
-    assert (f.alpha, f.level) == (defaults.alpha, defaults.level)
+    assert (f.alpha, f.recovery, f.level) == (defaults.alpha, defaults.recovery, defaults.level)
     assert f.weights.tolist() == [1.0, defaults.turn_weight]
     assert f.dynamics.params() == FOOTPRINT.dynamics_model().params()
     custom = SafetyFilter(FOOTPRINT, config=FilterConfig(alpha=0.5, level=0.1, turn_weight=0.3))
@@ -309,6 +319,37 @@ def wall_model(x_wall: float) -> SafetyModel:
         dynamics="unicycle",
         barrier=BarrierPoints.footprint(UNICYCLE, 8),
     )
+
+
+def test_above_the_level_the_recovery_gain_changes_no_row():
+    """``recovery`` only sets how fast ``h`` must climb back at a point below the level: where
+    every point in use is above it, the rows are those of a linear class-K function."""
+    model = wall_model(0.9)
+    gentle, linear = SafetyFilter(model, UNICYCLE), SafetyFilter(model, UNICYCLE, recovery=2.0)
+    rng = np.random.default_rng(3)
+    checked = 0
+    for x in np.column_stack(
+        [rng.uniform(-2.0, 0.5, 200), rng.uniform(-1, 1, 200), rng.uniform(-3, 3, 200)]
+    ):
+        (c1, d1, h1), (c2, d2, _) = gentle._constraints(x), linear._constraints(x)
+        np.testing.assert_array_equal(c1, c2)
+        if h1 >= gentle.level:
+            np.testing.assert_array_equal(d1, d2)
+            checked += 1
+        else:  # below the level the demand is the gentler one
+            assert np.all(d1 <= d2) and np.any(d1 < d2)
+    assert 20 < checked < 200
+
+
+def test_facing_a_wall_with_the_ring_ahead_below_the_level_the_chair_backs_off_as_asked():
+    """The chair 0.9 m from a wall, facing it: its footprint is safe but the ring carried ahead
+    lies below the level. Climbing back at ``alpha`` would need more than the box's reversing
+    speed; at ``recovery`` some bounded input meets every row, and the filter backs the chair
+    off rather than falling back to its least-violating input."""
+    model, x = wall_model(0.9), np.array([0.0, 0.0, 0.0])
+    assert SafetyFilter(model, UNICYCLE, recovery=2.0).feasible(x) is False
+    result = SafetyFilter(model, UNICYCLE).filter(x, [1.2, 0.0])
+    assert result.feasible and result.violation == 0.0 and -0.5 <= result.u[0] < 0.0
 
 
 def test_turning_on_the_spot_moves_no_part_of_the_footprint():
@@ -394,7 +435,7 @@ def reference_rows(f: SafetyFilter, x):
     a, b = model.points.rates(dyn, x)
     h, grad = model.h(pts), model.grad(pts)
     c = np.einsum("kp,kpm->km", grad, b)
-    d = f.alpha * (f.level - h) - np.einsum("kp,kp->k", grad, a)
+    d = -phi(f, h - f.level) - np.einsum("kp,kp->k", grad, a)
     behind = model.points.rims @ (math.cos(x[2]), math.sin(x[2])) < 0.0
     rear = model.points.rear_flags
     keep = ~rear | (behind & (c[:, 0] > 0.0))

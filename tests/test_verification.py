@@ -31,10 +31,11 @@ def half_world() -> casl.World:
     )
 
 
-def half_model(width: float = 0.1) -> casl.SafetyModel:
+def half_model(width: float = 0.07) -> casl.SafetyModel:
     """``h`` about 1 for ``x < 0`` (a lattice of narrow centres), falling within a few widths to
     a flat -1 beyond: a chair near the edge heading +x has its look-ahead rim on the flat part,
-    where no input raises ``h``: a known violation. ``S`` is about ``x < -0.35``."""
+    where no input raises ``h`` at the rate even the filter's gentler ``recovery`` asks: a known
+    violation. ``S`` is about ``x < -0.42`` at the default width."""
     g = np.arange(-1.8, 1e-9, width)
     centres = np.stack(np.meshgrid(g, np.arange(-1.8, 1.8 + 1e-9, width)), -1).reshape(-1, 2)
     unit = casl.SafetyModel(
@@ -162,7 +163,7 @@ def test_a_known_violation_is_reported_violated_there(half):
     """Heading +x just inside the edge, the look-ahead rim is on the flat part of h (-1): no input
     raises it, whatever the speed or turn."""
     model, _, v = half
-    x = np.array([-0.4, 0.03, 0.1])
+    x = np.array([-0.5, 0.03, 0.1])
     assert _in_s(model, x[None], v.level)[0]
     assert not casl.SafetyFilter(model).feasible(x)
     cell = _leaf_of(v, x[None])[0]
@@ -277,7 +278,7 @@ def test_a_model_of_other_dynamics_is_refused():
 
 def test_a_cell_too_small_is_refused_with_the_memory_it_would_need():
     with pytest.raises(InvalidConfig, match=r"would need about [\d,]+ MB"):
-        verify(half_model(), casl.World.load("paper"), VerifyConfig(cell=0.002))
+        verify(half_model(0.1), casl.World.load("paper"), VerifyConfig(cell=0.002))  # reaches paper
 
 
 def test_min_cell_larger_than_cell_is_refused():
@@ -312,7 +313,7 @@ def test_cli_bad_cell_is_one_line_and_exit_2(tmp_path):
 def test_cli_refuses_a_grid_too_large_with_its_size(tmp_path, capsys):
     from casl.cli import main
 
-    half_model().save(tmp_path / "m.json")
+    half_model(0.1).save(tmp_path / "m.json")  # its lattice reaches the floor of paper
     assert main(["verify", str(tmp_path / "m.json"), "--world", "paper", "--cell", "0.002"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "MB" in err

@@ -4,8 +4,8 @@ Two drivers, each without and with the assist on the model: a reckless driver fl
 goal from random starts, and a repeat driver aimed from each failed run's start at the place it
 crashed. Prints collision, repeat-collision and goal rates, time to goal, clearance, the
 shared-control figures and the filter's latency (a table, or JSON with ``--json``). The assist is
-``casl.SafetyFilter(model)``, the app's, unless ``--alpha``, ``--level`` or ``--turn-weight``
-change it. See :mod:`casl.evaluation`.
+``casl.SafetyFilter(model)``, the app's, unless ``--alpha``, ``--recovery``, ``--level`` or
+``--turn-weight`` change it. See :mod:`casl.evaluation`.
 """
 
 from __future__ import annotations
@@ -47,6 +47,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--alpha", type=float, help=f"class-K gain of the assist (default {_DEFAULTS.alpha:g})"
     )
+    p.add_argument(
+        "--recovery",
+        type=float,
+        help=f"class-K gain below the level: how fast h must climb back (default {_DEFAULTS.recovery:g})",
+    )
     p.add_argument("--level", type=float, help=f"keep h >= LEVEL (default {_DEFAULTS.level:g})")
     p.add_argument(
         "--turn-weight",
@@ -72,6 +77,7 @@ def run(args: argparse.Namespace) -> int:
         k: v
         for k, v in {
             "alpha": args.alpha,
+            "recovery": args.recovery,
             "level": args.level,
             "turn_weight": args.turn_weight,
         }.items()

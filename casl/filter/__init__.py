@@ -3,7 +3,7 @@
 For a state ``x`` and the user's command ``u_nominal`` the filter returns
 
     u = argmin |u - u_nominal|_W^2
-        subject to  grad h(p_k) . (a_k(x) + B_k(x) u) + alpha (h(p_k) - level) >= 0   for every k,
+        subject to  grad h(p_k) . (a_k(x) + B_k(x) u) + phi(h(p_k) - level) >= 0   for every k,
                     u_min <= u <= u_max
 
 with ``p_k`` the model's barrier points at ``x`` (:attr:`casl.SafetyModel.body`: the rim of the
@@ -11,8 +11,13 @@ wheelchair's footprint for a ``casl.model/v2`` fit, one look-ahead point for a `
 ``pdot_k = a_k + B_k u`` from :meth:`casl.ControlAffine.body_rates`. For the unicycle both ``v``
 and ``omega`` move every rim point, so the filter can brake *and* steer. ``W = diag(weights)``.
 The kept set is ``{h >= level}`` at every barrier point, so the whole chair stays in it.
+``phi(s) = alpha s`` for ``s >= 0`` and ``recovery s`` below (an extended class-K function,
+:class:`FilterConfig`): in the kept set ``h`` may fall toward the level at the rate ``alpha``; at
+a point already below it, ``h`` must climb back at the gentler rate ``recovery``, which some
+bounded input meets in far more of the states outside the kept set (measured:
+``docs/worlds.md``).
 
-Each row is a half-plane ``c_k . u >= d_k`` (``c_k = B_k' grad h``, ``d_k = alpha (level - h_k) -
+Each row is a half-plane ``c_k . u >= d_k`` (``c_k = B_k' grad h``, ``d_k = -phi(h_k - level) -
 grad h . a_k``), and the rows are solved exactly, without a solver (:mod:`casl.filter.qp`).
 
 The modules, each building on those before it: ``config`` (:class:`FilterConfig`, the assist's

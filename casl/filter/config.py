@@ -12,14 +12,24 @@ from casl.dynamics import ControlAffine, Unicycle
 class FilterConfig(BaseModel):
     """The assist's settings. Defaults: the measured best on the bundled worlds (``docs/worlds.md``).
 
-    ``alpha``: class-K gain [1/s], how fast ``h`` may fall toward ``level``; ``level``: the level
-    set kept invariant at every barrier point; ``turn_weight``: the cost of a change of turn rate
+    ``alpha``: class-K gain [1/s], how fast ``h`` may fall toward ``level``; ``recovery``: the gain
+    below the level [1/s], how fast ``h`` must climb back at a barrier point that is below it (the
+    condition is ``hdot >= -phi(h - level)`` with the extended class-K function ``phi(s) = alpha s``
+    for ``s >= 0``, ``recovery s`` below: inside the kept set only ``alpha`` matters; outside it,
+    a gentler demand is one some input can meet far more often, so the assist still makes the
+    least change there instead of falling back); ``level``: the level set kept invariant at every
+    barrier point; ``turn_weight``: the cost of a change of turn rate
     [per rad/s] against a change of speed [per m/s] (unicycle), small so that a driver aimed at an
     obstacle is steered round it rather than stopped in front of it."""
 
     model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
     alpha: float = Field(default=2.0, gt=0, description="class-K gain [1/s]")
+    recovery: float = Field(
+        default=0.5,
+        gt=0,
+        description="class-K gain below the level [1/s]: how fast h must climb back",
+    )
     level: float = Field(default=0.4, description="keep h >= level at every barrier point")
     turn_weight: float = Field(default=0.02, gt=0, description="unicycle: weight of omega vs v")
 

@@ -34,7 +34,7 @@ class SafetyFilter:
 
     ``SafetyFilter(model)`` builds it from the model's own dynamics and :class:`FilterConfig`'s
     defaults. ``dynamics``: the robot's dynamics (must match the model's, parameters included);
-    ``config``: the settings; ``alpha``, ``level``, ``weights`` (per-input cost weights, e.g.
+    ``config``: the settings; ``alpha``, ``recovery``, ``level``, ``weights`` (per-input cost weights, e.g.
     ``(1, 0.02)``), ``u_min``/``u_max`` (the input box, default the dynamics'): overrides.
     """
 
@@ -45,6 +45,7 @@ class SafetyFilter:
         *,
         config: FilterConfig | None = None,
         alpha: float | None = None,
+        recovery: float | None = None,
         u_min: ArrayLike | None = None,
         u_max: ArrayLike | None = None,
         level: float | None = None,
@@ -54,9 +55,11 @@ class SafetyFilter:
         _check_match(model, dynamics)
         cfg = config or FilterConfig()
         alpha = cfg.alpha if alpha is None else alpha
+        recovery = cfg.recovery if recovery is None else recovery
         level = cfg.level if level is None else level
-        if not (math.isfinite(alpha) and alpha > 0):
-            raise InvalidConfig(f"alpha must be a positive number, got {alpha}")
+        for name, gain in (("alpha", alpha), ("recovery", recovery)):
+            if not (math.isfinite(gain) and gain > 0):
+                raise InvalidConfig(f"{name} must be a positive number, got {gain}")
         if not math.isfinite(level):
             raise InvalidConfig(f"level must be a finite number, got {level}")
         m = dynamics.control_dim
@@ -64,6 +67,7 @@ class SafetyFilter:
         self.dynamics = dynamics
         self.config = cfg
         self.alpha = float(alpha)
+        self.recovery = float(recovery)
         self.level = float(level)
         self.u_min = (
             dynamics.u_min.copy() if u_min is None else np.asarray(u_min, dtype=float).reshape(m)
@@ -139,7 +143,7 @@ class SafetyFilter:
         return FilterResult(np.array(u), nominal, h, active, feasible, violation)
 
     def barrier_condition(self, x: ArrayLike, u: ArrayLike) -> float:
-        """``min_k grad h(p_k) . (a_k + B_k u) + alpha (h(p_k) - level)``: ``>= 0`` when ``u`` is
+        """``min_k grad h(p_k) . (a_k + B_k u) + phi(h(p_k) - level)``: ``>= 0`` when ``u`` is
         safe at ``x``."""
         c, d, _ = self._constraints(x)
         return float(np.min(c @ np.asarray(u, dtype=float).reshape(self._u_shape) - d))
@@ -188,6 +192,7 @@ class SafetyFilter:
         floats, and the least ``h`` over the barrier points in use."""
         table, rear_list = self._footprint_table(x)
         bias, alpha, alpha_level = self._bias, self.alpha, self._alpha_level
+        level, recovery = self.level, self.recovery
         rows = []
         low = math.inf
         for (c0, c1, h), rear in zip(table, rear_list, strict=True):
@@ -196,7 +201,7 @@ class SafetyFilter:
                 low = h
             if rear and not c0 > 0.0:  # a rear point guards reversing only (casl.filter.sectors)
                 continue
-            rows.append((c0, c1, alpha_level - alpha * h))
+            rows.append((c0, c1, alpha_level - alpha * h if h >= level else recovery * (level - h)))
         return rows, low
 
     def _footprint_step(
@@ -207,6 +212,7 @@ class SafetyFilter:
         nominal."""
         table, rear_list = self._footprint_table(x)
         bias, alpha, alpha_level = self._bias, self.alpha, self._alpha_level
+        level, recovery = self.level, self.recovery
         (l0, l1), (h0, h1), (n0, n1) = lo, hi, un
         u0 = l0 if n0 < l0 else h0 if n0 > h0 else n0
         u1 = l1 if n1 < l1 else h1 if n1 > h1 else n1
@@ -219,7 +225,7 @@ class SafetyFilter:
                 low = h
             if rear and not c0 > 0.0:  # as in _footprint_rows
                 continue
-            d = alpha_level - alpha * h
+            d = alpha_level - alpha * h if h >= level else recovery * (level - h)
             if (c0 * l0 if c0 >= 0 else c0 * h0) + (c1 * l1 if c1 >= 0 else c1 * h1) < d:
                 binding.append((c0, c1, d))
                 if meets and c0 * u0 + c1 * u1 - d < 0.0:
@@ -244,7 +250,8 @@ class SafetyFilter:
         hg = self._kernel.evaluate(np.ascontiguousarray(points.T), float(x[0]), float(x[1]))
         h, g = hg[0], hg[1:].T
         c = np.einsum("kp,kpm->km", g, b)
-        return c, self.alpha * (self.level - h) - np.einsum("kp,kp->k", g, a), float(h.min())
+        gain = np.where(h >= self.level, self.alpha, self.recovery)
+        return c, gain * (self.level - h) - np.einsum("kp,kp->k", g, a), float(h.min())
 
     def feasible(self, x: ArrayLike) -> bool:
         """Whether some input of the box meets every row of the barrier condition at state ``x``

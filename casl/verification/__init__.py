@@ -6,7 +6,9 @@ The assist is ``casl.SafetyFilter(model)``: with ``p_k(x)`` the barrier points o
 every *learned* point ``k}`` (the chair's footprint in the learned safe set), it asks for an input
 of the box ``u_min <= u <= u_max`` meeting every row of :meth:`casl.SafetyFilter.barrier_condition`
 
-    g_k(x, u) = grad h(p_k) . w_k(x, u) + alpha (h(p_k) - level) >= 0,
+    g_k(x, u) = grad h(p_k) . w_k(x, u) + phi(h(p_k) - level) >= 0,
+
+(``phi(s) = alpha s`` above the level, ``recovery s`` below: :class:`casl.FilterConfig`)
 
 the rims carried ahead (to the look-ahead point and halfway) always, a rim point of the footprint only while it lies behind the heading and
 reversing would lower ``h`` there (``casl.filter``). :func:`verify` covers the world's floor by a
@@ -125,6 +127,7 @@ def verify(
         pts,
         _candidates(flt.u_min, flt.u_max),
         _tail(model),
+        flt.recovery,
     )
     xmin, xmax, ymin, ymax = world.bounds
     s = cfg.cell
@@ -146,6 +149,7 @@ def verify(
         false_safe_area=area,
         regions=regions,
         alpha=a.alpha,
+        recovery=flt.recovery,
         level=a.level,
         u_min=tuple(a.u_min.tolist()),
         u_max=tuple(a.u_max.tolist()),

@@ -36,6 +36,20 @@ class _Assist:
     pts: _Points
     candidates: Array  # (U, 2)
     tail: float = 0.0  # >= |h - the filter's h| and |grad h - the filter's|: its cut-off sums
+    recovery: float | None = None  # the gain below the level (None: alpha, a linear class-K)
+
+    @property
+    def gains(self) -> tuple[float, ...]:
+        """The slopes of ``phi``: ``alpha`` above the level, ``recovery`` below (one if equal)."""
+        if self.recovery is None or self.recovery == self.alpha:
+            return (self.alpha,)
+        return (self.alpha, self.recovery)
+
+    def phi(self, s: Array) -> Array:
+        """The filter's extended class-K function ``phi(s)``: ``alpha s`` for ``s >= 0``, else
+        ``recovery s`` (:class:`casl.FilterConfig`)."""
+        below = self.alpha if self.recovery is None else self.recovery
+        return np.where(s >= 0, self.alpha * s, below * s)
 
 
 def _candidates(u_min: Array, u_max: Array) -> Array:

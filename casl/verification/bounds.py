@@ -164,8 +164,24 @@ def _h_range(c: _Cells, a: _Assist) -> tuple[Array, Array]:
 
 
 def _row_bounds(c: _Cells, a: _Assist, u: Array, hlo: Array) -> tuple[Array, Array]:
+    """A lower bound ``(n, K, m)`` of each row ``g_k(x, u) = grad h(p_k) . w_k + phi(h(p_k) -
+    level)`` over each cell, and the rows' values at the centre state (:func:`_linear_row_bounds`
+    for each slope of ``phi``). ``phi`` is the larger of its two linear pieces where ``recovery <
+    alpha`` (the smaller where it is larger), so the larger (smaller) of their bounds bounds it."""
+    gains = a.gains
+    bound, value = _linear_row_bounds(c, a, u, hlo, gains[0])
+    if len(gains) == 1:
+        return bound, value
+    other, other_value = _linear_row_bounds(c, a, u, hlo, gains[1])
+    pick = np.maximum if gains[1] < gains[0] else np.minimum
+    return pick(bound, other), pick(value, other_value)
+
+
+def _linear_row_bounds(
+    c: _Cells, a: _Assist, u: Array, hlo: Array, gain: float
+) -> tuple[Array, Array]:
     """A lower bound ``(n, K, m)`` of each row ``g_k(x, u) = grad h(p_k) . w_k + alpha (h(p_k) -
-    level)`` over each cell, for each cell's inputs ``u (n, m, 2)``, and the rows' values at the
+    level)`` with ``alpha = gain`` over each cell, for each cell's inputs ``u (n, m, 2)``, and the rows' values at the
     centre state (without the node's Taylor errors: a guess). Second order in the cell's
     size: the row's value and state gradient at the centre are linear in ``u`` (exact but for
     the node's Taylor errors), its state second derivative along the cell is at most
@@ -178,7 +194,7 @@ def _row_bounds(c: _Cells, a: _Assist, u: Array, hlo: Array) -> tuple[Array, Arr
     centre value less the gradient's reach and half that curvature. Or, of first order,
     ``grad h(p0) . w(theta0) - (M rho + |grad h(p0)| r_theta) |Du| + alpha (min h - level)``
     with ``hlo (n, K)`` bounding ``h`` below over the points' boxes: the larger of the two."""
-    al, ell = a.alpha, a.pts.ahead  # (K,)
+    al, ell = gain, a.pts.ahead  # (K,)
     v, om = u[..., 0], u[..., 1]  # (n, m)
     du = np.hypot(v[:, None, :], ell[None, :, None] * om[:, None, :])  # (n, K, m)
     # Affine in (v, omega): the value, d/dx, d/dy, d/dheading of the row at the centre.
@@ -224,7 +240,7 @@ def _screen(c: _Cells, a: _Assist) -> Array:
     value = (
         c.ge.astype(np.float32)[..., None] * u[:, 0]
         + (ell * c.gp).astype(np.float32)[..., None] * u[:, 1]
-        + (a.alpha * (c.hc - a.level)).astype(np.float32)[..., None]
+        + a.phi(c.hc - a.level).astype(np.float32)[..., None]
     )
     du = np.hypot(u[:, 0], ell[:, None] * u[:, 1])  # (K, U)
     spread = (c.t * c.rho**2 + 2 * c.m * c.r_xy * c.r_th + c.g * c.r_th**2).astype(np.float32)

@@ -135,7 +135,7 @@ def _violated(c: _Cells, a: _Assist) -> NDArray[np.bool_]:
     in_s = (c.hc[:, p.learned] - c.eh[:, p.learned] >= a.level).all(axis=1)
     rows = np.stack([c.ge, p.ahead * c.gp], axis=-1)  # (n, K, 2)
     reach = np.max(np.abs(np.stack([a.u_min, a.u_max])), axis=0)
-    d = a.alpha * (a.level - c.hc) - a.alpha * c.eh - c.eg * (reach[0] + p.ahead * reach[1]) - 1e-7
+    d = -a.phi(c.hc + c.eh - a.level) - c.eg * (reach[0] + p.ahead * reach[1]) - 1e-7
     behind = (
         p.rims[None, :, 0] * np.cos(c.theta)[:, None]
         + p.rims[None, :, 1] * np.sin(c.theta)[:, None]

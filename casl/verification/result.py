@@ -57,6 +57,7 @@ class Verification:
     floor_mask: NDArray[np.bool_]  # (nx, ny) false-safe floor at the finest cell, from (xmin, ymin)
     origin: tuple[float, float]
     margins: Margins | None = None
+    recovery: float | None = None  # the filter's gain below the level (None: alpha)
 
     @property
     def volume(self) -> Array:
@@ -89,6 +90,7 @@ class Verification:
             "first_violation": self.witness[v[0]].tolist() if len(v) else None,
             "assist": {
                 "alpha": self.alpha,
+                "recovery": self.alpha if self.recovery is None else self.recovery,
                 "level": self.level,
                 "u_min": list(self.u_min),
                 "u_max": list(self.u_max),

@@ -32,7 +32,7 @@ def _rows(
     )
     behind = p.rims @ heading.T < 0.0  # (K, N)
     used: NDArray[np.bool_] = np.asarray(~p.rear[None, :] | (behind.T & (c[..., 0] > 0.0)))
-    return c, a.alpha * (a.level - h), used, h
+    return c, -a.phi(h - a.level), used, h
 
 
 def feasible_rows(
