@@ -379,7 +379,10 @@ def test_floor_bounds_hold_over_every_square(rng):
 
 
 @pytest.mark.parametrize("side, dth", [(0.05, 2 * np.pi / 16), (0.0125, 2 * np.pi / 64)])
-def test_each_rows_bound_holds_at_every_state_of_its_cell(side, dth, rng):
+@pytest.mark.parametrize("recovery", [None, 0.5, 3.0], ids=["linear", "gentler", "steeper"])
+def test_each_rows_bound_holds_at_every_state_of_its_cell(side, dth, recovery, rng):
+    """The rows' bounds hold for one class-K gain, and for the filter's two (a gentler or a
+    steeper one below the level than ``alpha`` above it)."""
     from casl import verification as V
 
     model = random_model(rng)
@@ -389,7 +392,9 @@ def test_each_rows_bound_holds_at_every_state_of_its_cell(side, dth, rng):
         bp.anchors[:, 0].copy(), bp.rims.copy(), bp.learned.copy(), bp.rear_flags.copy()
     )
     u = V._candidates(flt.u_min, flt.u_max)
-    a = V._Assist(flt.alpha, flt.level, flt.u_min, flt.u_max, pts, u, V._tail(model))
+    a = V._Assist(
+        flt.alpha, flt.level, flt.u_min, flt.u_max, pts, u, V._tail(model), recovery=recovery
+    )
     floor = V._Floor(model, np.array([-2.0, -2.0]), np.array([2.0, 2.0]), 0.0125)
     pack = V._Pack(floor, (floor.f + side) / np.sqrt(2) + pts.ahead.max() * dth / 2)
     n = 300

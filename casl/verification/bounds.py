@@ -165,23 +165,27 @@ def _h_range(c: _Cells, a: _Assist) -> tuple[Array, Array]:
 
 def _row_bounds(c: _Cells, a: _Assist, u: Array, hlo: Array) -> tuple[Array, Array]:
     """A lower bound ``(n, K, m)`` of each row ``g_k(x, u) = grad h(p_k) . w_k + phi(h(p_k) -
-    level)`` over each cell, and the rows' values at the centre state (:func:`_linear_row_bounds`
-    for each slope of ``phi``). ``phi`` is the larger of its two linear pieces where ``recovery <
-    alpha`` (the smaller where it is larger), so the larger (smaller) of their bounds bounds it."""
+    level)`` over each cell, and the rows' values at the centre state (:func:`_linear_row_bounds`).
+    Where ``recovery < alpha``, ``phi`` is the larger of its two linear pieces, so each piece
+    bounds it below everywhere: each cell and point takes the piece of its centre's side of the
+    level (exact there, and the tighter one nearby). Where ``recovery > alpha``, ``phi`` is the
+    smaller, and the smaller of the two pieces' bounds bounds it."""
     gains = a.gains
-    bound, value = _linear_row_bounds(c, a, u, hlo, gains[0])
     if len(gains) == 1:
-        return bound, value
-    other, other_value = _linear_row_bounds(c, a, u, hlo, gains[1])
-    pick = np.maximum if gains[1] < gains[0] else np.minimum
-    return pick(bound, other), pick(value, other_value)
+        return _linear_row_bounds(c, a, u, hlo, gains[0])
+    alpha, recovery = gains
+    if recovery < alpha:
+        return _linear_row_bounds(c, a, u, hlo, np.where(c.hc >= a.level, alpha, recovery))
+    bound, value = _linear_row_bounds(c, a, u, hlo, alpha)
+    other, other_value = _linear_row_bounds(c, a, u, hlo, recovery)
+    return np.minimum(bound, other), np.minimum(value, other_value)
 
 
 def _linear_row_bounds(
-    c: _Cells, a: _Assist, u: Array, hlo: Array, gain: float
+    c: _Cells, a: _Assist, u: Array, hlo: Array, gain: float | Array
 ) -> tuple[Array, Array]:
     """A lower bound ``(n, K, m)`` of each row ``g_k(x, u) = grad h(p_k) . w_k + alpha (h(p_k) -
-    level)`` with ``alpha = gain`` over each cell, for each cell's inputs ``u (n, m, 2)``, and the rows' values at the
+    level)`` with ``alpha = gain`` (a number, or one per cell and point ``(n, K)``) over each cell, for each cell's inputs ``u (n, m, 2)``, and the rows' values at the
     centre state (without the node's Taylor errors: a guess). Second order in the cell's
     size: the row's value and state gradient at the centre are linear in ``u`` (exact but for
     the node's Taylor errors), its state second derivative along the cell is at most
