@@ -17,6 +17,7 @@ import os
 import threading
 from collections.abc import Callable, Hashable
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from typing import Any
 
@@ -131,6 +132,13 @@ class VerifyService:
                 drawing, error = self._run(request), None
             except CaslError as exc:
                 drawing, error = None, str(exc)
+            except BrokenProcessPool:
+                if self._closed:  # close() ended the verifying process on purpose
+                    with self._cond:
+                        self._running = None
+                        self._cond.notify_all()
+                    return
+                drawing, error = None, "the verifying process crashed; it has been restarted"
             except Exception as exc:  # a bug must not end the only verify thread
                 if self._closed:  # close() ended the verifying process on purpose
                     with self._cond:
@@ -160,7 +168,14 @@ class VerifyService:
                     initializer=_lowest_priority,
                 )
             pool = self._pool
-        return pool.submit(compute, *docs).result()
+        try:
+            return pool.submit(compute, *docs).result()
+        except BrokenProcessPool:  # the process died (killed, out of memory): a new one next time
+            with self._cond:
+                if self._pool is pool:
+                    self._pool = None
+            stop_pool(pool)
+            raise
 
 
 def _lowest_priority() -> None:

@@ -53,3 +53,27 @@ def test_the_service_verifies_in_the_background_and_reports_failures():
         assert service.wait_idle(10)
     finally:
         service.close()
+
+
+def test_a_verifying_process_that_dies_is_reported_and_the_next_request_gets_a_new_one():
+    import os
+    import queue
+    import signal
+
+    service = VerifyService(processes=True, config=CONFIG)
+    got: queue.Queue[tuple[object, object]] = queue.Queue()
+    try:
+        service.submit("tab", half_model(), half_world(), lambda d, e: got.put((d, e)))
+        drawing, error = got.get(timeout=120)  # the process started and verified once
+        assert drawing is not None and error is None
+        assert service._pool is not None
+        (pid,) = list(service._pool._processes)
+        os.kill(pid, signal.SIGKILL)  # the verifying process this test started dies
+        service.submit("tab", half_model(), half_world(), lambda d, e: got.put((d, e)))
+        drawing, error = got.get(timeout=120)
+        assert drawing is None and "crashed" in str(error)
+        service.submit("tab", half_model(), half_world(), lambda d, e: got.put((d, e)))
+        drawing, error = got.get(timeout=120)
+        assert drawing is not None and error is None
+    finally:
+        service.close()
