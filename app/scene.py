@@ -45,7 +45,7 @@ _LAYER_NODES = {
     "uncertainty": ("/safety/uncertainty",),
     "verify": ("/safety/verify",),
 }
-# Uncertainty would hide the heat map under it; a verification takes 1-15 s of a core, so it
+# Uncertainty would hide the heat map under it; a verification takes 5-26 s of a core, so it
 # runs only while its layer is on (app.panels.layers).
 HIDDEN_AT_FIRST = ("uncertainty", "verify")
 
