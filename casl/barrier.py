@@ -28,7 +28,7 @@ Kinds, for the round wheelchair (:meth:`BarrierPoints.footprint`, the default of
   carried ahead never covered (a car's inner rear wheel cutting a corner); this disc covers that
   side (``omega l / 2`` still steers it) and, with the other two, the floor the chair sweeps on
   its way to the look-ahead point. Without it, the side of a chair turning round the end of a
-  partition touched it on a world nobody tuned on (measured: ``docs/worlds.md``).
+  partition touched it (the test world ``office``, measured: ``docs/worlds.md``).
 
 The ``casl.model/v1`` kinds are one point: ``lookahead`` (the point ``l`` ahead, turning with the
 chair) and ``position`` (the position itself, for the single integrator).
