@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from app.pools import stop_pool
+from app.pools import exit_with_parent, stop_pool
 from casl import render
 from casl.demonstrations import Dataset
 from casl.errors import CaslError
@@ -185,19 +185,6 @@ def compute(
         draw_time=time.perf_counter() - t0,
         suggestions=suggestions_for(dataset, result),
     )
-
-
-def _exit_with_parent(parent: int) -> None:
-    """In the solver process: exit when the server process is gone (even after a SIGKILL, which
-    leaves no chance to shut the pool down), instead of lingering as an orphan."""
-
-    def watch() -> None:
-        while True:
-            time.sleep(1.0)
-            if os.getppid() != parent:
-                os._exit(0)
-
-    threading.Thread(target=watch, name="casl-fit-parent-watch", daemon=True).start()
 
 
 def _warm_up() -> bool:
@@ -369,7 +356,7 @@ class FitService:
                 self._pool = ProcessPoolExecutor(
                     max_workers=1,
                     mp_context=multiprocessing.get_context("spawn"),
-                    initializer=_exit_with_parent,
+                    initializer=exit_with_parent,
                     initargs=(os.getpid(),),
                 )
             return self._pool

@@ -1,9 +1,26 @@
-"""Stopping the app's solver processes (the fit's and the verification's) without a hang or a
-traceback at exit."""
+"""The app's solver processes (the fit's and the verification's): each exits when the server is
+gone, and stopping them leaves no hang or traceback at exit."""
 
 from __future__ import annotations
 
+import os
+import threading
+import time
 from concurrent.futures import ProcessPoolExecutor
+
+
+def exit_with_parent(parent: int) -> None:
+    """In a solver process (a pool's initializer): exit when the server process ``parent`` is gone
+    (even after a SIGKILL, which leaves no chance to shut the pool down), instead of lingering
+    as an orphan that holds a core."""
+
+    def watch() -> None:
+        while True:
+            time.sleep(1.0)
+            if os.getppid() != parent:
+                os._exit(0)
+
+    threading.Thread(target=watch, name="casl-parent-watch", daemon=True).start()
 
 
 def stop_pool(pool: ProcessPoolExecutor, timeout: float = 5.0) -> None:
@@ -21,4 +38,4 @@ def stop_pool(pool: ProcessPoolExecutor, timeout: float = 5.0) -> None:
         manager.join(timeout)
 
 
-__all__ = ["stop_pool"]
+__all__ = ["exit_with_parent", "stop_pool"]

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from app.pools import stop_pool
+from app.pools import exit_with_parent, stop_pool
 from casl.errors import CaslError
 from casl.model import SafetyModel
 from casl.verification import VerifyConfig, verify
@@ -165,7 +165,8 @@ class VerifyService:
                 self._pool = ProcessPoolExecutor(
                     max_workers=1,
                     mp_context=multiprocessing.get_context("spawn"),
-                    initializer=_lowest_priority,
+                    initializer=_verify_process,
+                    initargs=(os.getpid(),),
                 )
             pool = self._pool
         try:
@@ -178,12 +179,14 @@ class VerifyService:
             raise
 
 
-def _lowest_priority() -> None:
-    """In the verify process: yield the CPU to the server, its driving loop and the fits."""
+def _verify_process(parent: int) -> None:
+    """In the verify process: yield the CPU to the server, its driving loop and the fits, and
+    exit when the server is gone."""
     try:
         os.nice(19)
     except OSError:  # not allowed here: run at the normal priority
         pass
+    exit_with_parent(parent)
 
 
 __all__ = ["COLORS", "VerifyDrawing", "VerifyService", "compute"]

@@ -3,9 +3,14 @@
 from __future__ import annotations
 
 import multiprocessing
+import os
+import subprocess
+import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+
+import pytest
 
 from app.pools import stop_pool
 
@@ -30,3 +35,72 @@ def test_stopping_a_pool_in_the_middle_of_a_job_ends_its_processes_and_manager_t
     assert not manager.is_alive()  # what the interpreter's exit hook would race with
     assert all(p.exitcode is not None for p in processes)
     assert running.done() and queued.done()  # ended with the process: nobody waited for them
+
+
+SERVER = {
+    # A server in miniature: the service starts its solver process with one job, says the
+    # process's pid, and waits to be killed.
+    "fit": """
+import sys, threading, time
+from app.fitting import FitJob, FitService
+from casl.drivers import scripted_dataset
+from casl.learner import FitConfig
+from casl.world import World
+
+if __name__ == "__main__":
+    world = World.load("paper")
+    job = FitJob(scripted_dataset(world, n_runs=4, seed=0), FitConfig(**world.fit), world.bounds)
+    service, done = FitService(debounce=0.0), threading.Event()
+    service.submit("k", lambda: job, lambda outcome: done.set())
+    done.wait(300)
+    print(list(service._pool._processes)[0], flush=True)
+    time.sleep(600)
+""",
+    "verify": """
+import threading, time
+from app.verifying import VerifyService
+from tests.test_app_verifying import CONFIG
+from tests.test_verification import half_model, half_world
+
+if __name__ == "__main__":
+    service, done = VerifyService(config=CONFIG), threading.Event()
+    service.submit("k", half_model(), half_world(), lambda drawing, error: done.set())
+    done.wait(300)
+    print(list(service._pool._processes)[0], flush=True)
+    time.sleep(600)
+""",
+}
+
+
+def _gone(pid: int) -> bool:
+    """The process has exited (no longer listed, or a zombie nobody has reaped yet)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(") ")[-1].startswith("Z")
+    except OSError:
+        return True
+
+
+@pytest.mark.parametrize("service", sorted(SERVER))
+def test_a_solver_process_exits_when_the_server_is_killed(service, tmp_path):
+    """A SIGKILL leaves the server no chance to stop its pools; their processes must not live
+    on as orphans holding a core."""
+    script = tmp_path / "server.py"
+    script.write_text(SERVER[service])
+    root = Path(__file__).resolve().parents[1]
+    server = subprocess.Popen(
+        [sys.executable, str(script)],
+        cwd=root,
+        stdout=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(root)},
+    )
+    try:
+        worker = int(server.stdout.readline())  # the solver process ran its first job
+        assert not _gone(worker)
+    finally:
+        server.kill()
+        server.wait(30)
+    deadline = time.monotonic() + 30
+    while not _gone(worker) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert _gone(worker)
