@@ -132,21 +132,18 @@ class VerifyService:
                 drawing, error = self._run(request), None
             except CaslError as exc:
                 drawing, error = None, str(exc)
-            except BrokenProcessPool:
+            except Exception as exc:  # a bug or a dead process must not end the only verify thread
                 if self._closed:  # close() ended the verifying process on purpose
                     with self._cond:
                         self._running = None
                         self._cond.notify_all()
                     return
-                drawing, error = None, "the verifying process crashed; it has been restarted"
-            except Exception as exc:  # a bug must not end the only verify thread
-                if self._closed:  # close() ended the verifying process on purpose
-                    with self._cond:
-                        self._running = None
-                        self._cond.notify_all()
-                    return
-                log.exception("verification of %r failed", key)
-                drawing, error = None, f"unexpected {type(exc).__name__}: {exc}"
+                if isinstance(exc, BrokenProcessPool):
+                    error = "the verifying process crashed; it has been restarted"
+                else:
+                    log.exception("verification of %r failed", key)
+                    error = f"unexpected {type(exc).__name__}: {exc}"
+                drawing = None
             try:
                 request.on_done(drawing, error)
             except Exception:
