@@ -34,7 +34,7 @@ from casl.errors import CaslError, InvalidConfig
 from casl.learner import credit_of, fit_config_for
 from casl.model import SafetyModel
 from casl.rewards import Answer, compare_in_order
-from casl.storage import ProfileStore, StoredRun
+from casl.storage import ProfileStore, Ranking, StoredRun
 from casl.world import World
 
 log = logging.getLogger(__name__)
@@ -167,19 +167,7 @@ class ProfileHub:
 
     def ratings(self) -> tuple[dict[int, int], int]:
         """The user's ratings (all worlds) and the rating they are comfortable from (1: all)."""
-        ranking = self.store.ranking()
-        if ranking.kind == "ratings":
-            return dict(ranking.ratings), int(ranking.comfortable_from or 1)
-        if ranking.kind == "order":  # by the CLI or a comparison: spread the groups over 1..5
-            n = len(ranking.order)
-            ratings = {}
-            levels = [1 + round(4 * index / (n - 1)) if n > 1 else 5 for index in range(n)]
-            for level, group in zip(levels, ranking.order, strict=True):
-                for run_id in group:
-                    ratings[run_id] = level
-            split = ranking.comfortable_from or 0  # the first comfortable group's level
-            return ratings, (levels[split] if 0 < split < n else 1)
-        return {}, 1
+        return _ratings_of(self.store.ranking())
 
     # -- changes --------------------------------------------------------------------------
 
@@ -221,9 +209,10 @@ class ProfileHub:
         if rating not in RATINGS:
             raise InvalidConfig(f"a rating is one of {RATINGS}, got {rating!r}")
         with self._write_lock:
-            ratings, comfortable = self.ratings()
-            if self.store.ranking().kind == "order":
-                groups, close = self._order()
+            ranking = self.store.ranking()
+            ratings, comfortable = _ratings_of(ranking)
+            if ranking.kind == "order":
+                groups, close = _order_of(ranking)
                 groups = _rated_in_order(groups, ratings, run_id, rating)
                 close = (close - {run_id}) | ({run_id} if rating < comfortable else set())
                 self.store.set_ranking(groups, _first_comfortable(groups, close))
@@ -245,7 +234,7 @@ class ProfileHub:
         order (:func:`casl.rewards.compare_in_order`; ``about the same`` is a tie), recorded in
         the ranking history; groups entirely below the comfort threshold stay too close."""
         with self._write_lock:
-            groups, close = self._order()
+            groups, close = _order_of(self.store.ranking())
             ranked = {r for g in groups for r in g}
             for run_id in (a, b):
                 if run_id not in ranked:
@@ -253,18 +242,6 @@ class ProfileHub:
             order = compare_in_order(groups, a, b, answer)
             self.store.set_ranking(order, _first_comfortable(order, close))
         self._changed(world)
-
-    def _order(self) -> tuple[list[list[int]], set[int]]:
-        """The ranking in force as groups, least safe first, and the runs too close: the order
-        itself if it is one (so a second answer keeps the first), else the ratings' levels."""
-        ranking = self.store.ranking()
-        if ranking.kind == "order":
-            groups = [list(g) for g in ranking.order]
-            return groups, {r for g in groups[: ranking.comfortable_from or 0] for r in g}
-        ratings, comfortable = self.ratings()
-        levels = sorted(set(ratings.values()))
-        groups = [[r for r, v in ratings.items() if v == level] for level in levels]
-        return groups, {r for r, v in ratings.items() if v < comfortable}
 
     def end_session(self, storage_session: int) -> None:
         """Mark a storage session ended (a failure is logged: it only dates the session)."""
@@ -452,6 +429,35 @@ class ProfileHub:
                 on_outcome(outcome)
 
         self.fits.submit(key, load, done, started)
+
+
+def _ratings_of(ranking: Ranking) -> tuple[dict[int, int], int]:
+    """The ratings of ``ranking`` as the Rank panel shows them, and the rating the user is
+    comfortable from (1: all): an order's groups spread over 1..5."""
+    if ranking.kind == "ratings":
+        return dict(ranking.ratings), int(ranking.comfortable_from or 1)
+    if ranking.kind == "order":  # by the CLI or a comparison: spread the groups over 1..5
+        n = len(ranking.order)
+        ratings = {}
+        levels = [1 + round(4 * index / (n - 1)) if n > 1 else 5 for index in range(n)]
+        for level, group in zip(levels, ranking.order, strict=True):
+            for run_id in group:
+                ratings[run_id] = level
+        split = ranking.comfortable_from or 0  # the first comfortable group's level
+        return ratings, (levels[split] if 0 < split < n else 1)
+    return {}, 1
+
+
+def _order_of(ranking: Ranking) -> tuple[list[list[int]], set[int]]:
+    """``ranking`` as groups, least safe first, and the runs too close: the order itself if it is
+    one (so a second answer keeps the first), else the ratings' levels."""
+    if ranking.kind == "order":
+        groups = [list(g) for g in ranking.order]
+        return groups, {r for g in groups[: ranking.comfortable_from or 0] for r in g}
+    ratings, comfortable = _ratings_of(ranking)
+    levels = sorted(set(ratings.values()))
+    groups = [[r for r, v in ratings.items() if v == level] for level in levels]
+    return groups, {r for r, v in ratings.items() if v < comfortable}
 
 
 def _first_comfortable(groups: list[list[int]], close: set[int]) -> int:
