@@ -45,8 +45,8 @@ _LAYER_NODES = {
     "uncertainty": ("/safety/uncertainty",),
     "verify": ("/safety/verify",),
 }
-# Uncertainty would hide the heat map under it; a verification takes 5-26 s of a core, so it
-# runs only while its layer is on (app.panels.layers).
+# Uncertainty would hide the heat map under it; a verification takes 3-19 s of both cores, so
+# it runs only while its layer is on (app.panels.layers).
 HIDDEN_AT_FIRST = ("uncertainty", "verify")
 
 OBSTACLE_HEIGHT = 0.45

@@ -11,8 +11,10 @@ point (``barrier="lookahead"``, the fit before the whole-chair issue) and *after
 :func:`casl.verify` at the default grid for ``casl.SafetyFilter(model)``, and its training data's
 margins are read (:func:`casl.margins`).
 
-*verify s* is the wall-clock time (``Verification.seconds``), *cpu s* this process's CPU time
-(less sensitive to other work on a shared machine). The figures of the implementation before
+*verify s* is the wall-clock time (``Verification.seconds``) with ``VerifyConfig()``'s threads
+(one per core), *cpu s* this process's CPU time (less sensitive to other work on a shared
+machine), and *1 thread s* the wall-clock time of the same verification on one thread, run
+right after it in the same process (the baseline of the threads' speed-up; same cells). The figures of the implementation before
 issue 12's speed-up (per-cell distance matrices, 20-59 s) are quoted in ``docs/verify.md``.
 
 Targets (issue 12): <= 2 s per bundled world at the default cell size; certified share of
@@ -59,6 +61,8 @@ def one(
     cpu = time.process_time()
     v = casl.verify(model, world, cfg, dataset=dataset)
     cpu = time.process_time() - cpu
+    alone = casl.verify(model, world, cfg.model_copy(update={"threads": 1}), dataset=dataset)
+    assert np.array_equal(alone.status, v.status), "threads changed the cells"
     s = v.summary()
     return {
         "world": world.name,
@@ -66,6 +70,8 @@ def one(
         "fit_s": fit_s,
         "verify_s": v.seconds,
         "verify_cpu_s": cpu,
+        "verify_1_thread_s": alone.seconds,
+        "threads": cfg.workers,
         "certified_share": s["certified_share"],
         "violated_share": s["violated_share"],
         "unknown_share": s["unknown_share"],
@@ -91,8 +97,10 @@ def main() -> None:
     args = parser.parse_args()
     cfg = VerifyConfig(cell=args.cell)
     rows = []
+    print(f"verify on {cfg.workers} threads (VerifyConfig().threads: one per core, at most 4)")
     print(
-        f"{'world':10} {'barrier':10} {'verify s':>8} {'cpu s':>6} {'certified':>9} {'violated':>8} "
+        f"{'world':10} {'barrier':10} {'verify s':>8} {'cpu s':>6} {'1 thread s':>10} "
+        f"{'certified':>9} {'violated':>8} "
         f"{'unknown':>8} {'false-safe m2':>13} {'near contacts':>13}  "
         "worst margins (safe / condition / contact)"
     )
@@ -109,6 +117,7 @@ def main() -> None:
             )
             print(
                 f"{r['world']:10} {barrier:10} {r['verify_s']:8.1f} {r['verify_cpu_s']:6.1f} "
+                f"{r['verify_1_thread_s']:10.1f} "
                 f"{100 * r['certified_share']:8.1f}% {100 * r['violated_share']:7.1f}% "
                 f"{100 * r['unknown_share']:7.1f}% {r['false_safe_area_m2']:13.3f} "
                 f"{r['false_safe_near_contacts_m2']:13.3f}  {worst}",

@@ -196,6 +196,22 @@ def test_the_shares_of_the_set_add_up_to_one(half):
     assert np.isclose(total, 1.0)
 
 
+def test_the_cells_are_the_same_on_one_thread_or_several(refined, monkeypatch):
+    """Threads share out the chunks of cells of each level; each chunk's cells come out as on
+    one thread, whichever thread ends first."""
+    import casl.verification.bisection as bisection
+
+    monkeypatch.setattr(bisection, "CHUNK", 256)  # many chunks, so the threads interleave
+    model, world, _ = refined
+    cfg = VerifyConfig(cell=0.1, headings=8, min_cell=0.025)
+    one, three = (verify(model, world, cfg.model_copy(update={"threads": n})) for n in (1, 3))
+    assert len(one.status) > 4 * 256
+    for name in ("lo", "hi", "status", "false_safe", "witness"):
+        np.testing.assert_array_equal(getattr(one, name), getattr(three, name))
+    assert one.margins is not None and three.margins is not None
+    assert one.margins.summary() == three.margins.summary()
+
+
 def test_json_document_has_cells_and_summary(half):
     _, _, v = half
     doc = json.loads(json.dumps(v.to_json_dict()))

@@ -1,4 +1,4 @@
-"""``casl verify MODEL.json --world NAME [--cell 0.05] [--json]``: where the assist on the model can
+"""``casl verify MODEL.json --world NAME [--cell 0.05] [--threads N] [--json]``: where the assist on the model can
 keep its promise, and where ``h`` says safe but the chair would touch something.
 
 Prints the certified share of ``{h >= level}``, the false-safe area and where it is, and (with
@@ -43,6 +43,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=_DEFAULTS.headings,
         help=f"heading cells (default {_DEFAULTS.headings})",
     )
+    p.add_argument(
+        "--threads",
+        type=positive_count,
+        help="threads deciding the cells (default one per core, at most 4; the result is the same)",
+    )
     p.add_argument("--dataset", help="the training dataset, to report its margins too")
     p.add_argument("--json", action="store_true", help="print the casl.verification/v1 JSON")
     p.set_defaults(func=run)
@@ -50,7 +55,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     try:
-        config = VerifyConfig(cell=args.cell, min_cell=args.min_cell, headings=args.headings)
+        config = VerifyConfig(
+            cell=args.cell, min_cell=args.min_cell, headings=args.headings, threads=args.threads
+        )
     except ValidationError as exc:
         err = first_error(exc)
         name = "--" + str(err.loc[0]).replace("_", "-") if err.loc else "option"

@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -132,11 +133,14 @@ def verify(
     xmin, xmax, ymin, ymax = world.bounds
     s = cfg.cell
     pad = reach + 2 * s
-    floor = _Floor(
-        model, np.array([xmin - pad, ymin - pad]), np.array([xmax + pad, ymax + pad]), cfg.floor
-    )
-    a = dataclasses.replace(a, tail=a.tail + 3 * floor.tail)  # the nodes' values are sums too
-    lo, size, status, witness = _bisect(floor, a, cfg, world)
+    with ThreadPoolExecutor(cfg.workers) as pool:
+        training = pool.submit(margins, model, dataset)  # independent of the cells: beside them
+        floor = _Floor(
+            model, np.array([xmin - pad, ymin - pad]), np.array([xmax + pad, ymax + pad]), cfg.floor
+        )
+        a = dataclasses.replace(a, tail=a.tail + 3 * floor.tail)  # the nodes' values are sums too
+        lo, size, status, witness = _bisect(floor, a, cfg, world, pool)
+        data_margins = training.result()
     fs_mask, fs_flags = _false_safe(world, floor, a, cfg, dyn.radius, lo, size)
     regions, area = _regions(fs_mask, xmin, ymin, s / 2**cfg.levels)
     return Verification(
@@ -157,7 +161,7 @@ def verify(
         seconds=time.perf_counter() - t_start,
         floor_mask=fs_mask,
         origin=(float(xmin), float(ymin)),
-        margins=margins(model, dataset),
+        margins=data_margins,
     )
 
 

@@ -5,6 +5,7 @@ status decided level by level, the undecided bisected in ``x``, ``y`` and headin
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from numpy.typing import NDArray
@@ -22,11 +23,11 @@ CHUNK = 2048  # cells evaluated together (bounds the working memory)
 
 
 def _bisect(
-    floor: _Floor, a: _Assist, cfg: VerifyConfig, world: World
+    floor: _Floor, a: _Assist, cfg: VerifyConfig, world: World, pool: ThreadPoolExecutor
 ) -> tuple[Array, Array, NDArray[np.int8], Array]:
     """The leaves of the bisection of ``world``'s floor by ``cfg``'s grid: lower corners ``(N,
     3)``, sides ``(N, 3)``, statuses ``(N,)`` and witnesses ``(N, 3)`` (NaN but for violated
-    cells)."""
+    cells). The heading sectors' bounds and each level's chunks of cells run on ``pool``."""
     pts = a.pts
     xmin, xmax, ymin, ymax = world.bounds
     s = cfg.cell
@@ -57,28 +58,18 @@ def _bisect(
     # The squares' bounds of h over the top cells' boxes, one heading sector at a time; the
     # children's boxes lie in their parent's, so they inherit them.
     hsq = np.empty((len(todo), len(pts.ahead)))
-    for t in range(nt):
-        hsq[t::nt] = _square_range(floor, pts, todo[t::nt], s, dth)
+    sectors = range(nt)
+    ranges = pool.map(lambda t: _square_range(floor, pts, todo[t::nt], s, dth), sectors)
+    for t, bounds in zip(sectors, ranges, strict=True):
+        hsq[t::nt] = bounds
     for level in range(cfg.levels + 1):
         if not len(todo):
             break
         reach_l = (floor.f + side) / math.sqrt(2) + float(pts.ahead.max()) * width / 2
         pack = _Pack(floor, reach_l, base)
         base = pack.fields
-        st = np.full(len(todo), UNKNOWN, np.int8)
-        witness = np.full((len(todo), 3), np.nan)
-        chosen = np.zeros((len(todo), TRIES), np.int64)
-        for part in _chunks(len(todo), CHUNK):
-            st[part], witness[part], chosen[part], hsq[part] = _decide(
-                pack,
-                a,
-                todo[part],
-                side,
-                width,
-                None if best is None else best[part],
-                HEADING_SPLITS if level < cfg.levels else 0,
-                hsq[part],
-            )
+        depth = HEADING_SPLITS if level < cfg.levels else 0
+        st, witness, chosen, hsq = _decide_all(pool, pack, a, todo, side, width, best, depth, hsq)
         last = level == cfg.levels
         done = st != UNKNOWN if not last else np.ones(len(todo), bool)
         leaves_lo.append(todo[done])
@@ -96,6 +87,34 @@ def _bisect(
     lev = np.concatenate(leaves_level)
     size = np.column_stack([s / 2.0**lev, s / 2.0**lev, dth / 2.0**lev])
     return lo, size, np.concatenate(leaves_status), np.concatenate(leaves_witness)
+
+
+def _decide_all(
+    pool: ThreadPoolExecutor,
+    pack: _Pack,
+    a: _Assist,
+    todo: Array,
+    side: float,
+    width: float,
+    best: NDArray[np.int64] | None,
+    depth: int,
+    hsq: Array,
+) -> tuple[NDArray[np.int8], Array, NDArray[np.int64], Array]:
+    """:func:`_decide` on the cells ``todo`` of one level, ``CHUNK`` at a time on ``pool``'s
+    threads: each chunk reads only its own rows, so the outcome is that of one thread."""
+    st = np.full(len(todo), UNKNOWN, np.int8)
+    witness = np.full((len(todo), 3), np.nan)
+    chosen = np.zeros((len(todo), TRIES), np.int64)
+    tight = np.empty_like(hsq)
+
+    def decide(part: slice) -> tuple[NDArray[np.int8], Array, NDArray[np.int64], Array]:
+        inherited = None if best is None else best[part]
+        return _decide(pack, a, todo[part], side, width, inherited, depth, hsq[part])
+
+    parts = _chunks(len(todo), CHUNK)
+    for part, decided in zip(parts, pool.map(decide, parts), strict=True):
+        st[part], witness[part], chosen[part], tight[part] = decided
+    return st, witness, chosen, tight
 
 
 def _outside_squares(floor: _Floor, a: _Assist, xy: Array, s: float) -> NDArray[np.bool_]:

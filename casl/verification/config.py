@@ -4,6 +4,7 @@ the four statuses of a cell and the JSON document's format."""
 from __future__ import annotations
 
 import math
+import os
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -12,12 +13,16 @@ VERIFICATION_FORMAT = "casl.verification/v1"
 Status = Literal["certified", "violated", "unknown", "outside"]
 STATUSES: tuple[Status, ...] = ("certified", "violated", "unknown", "outside")
 CERTIFIED, VIOLATED, UNKNOWN, OUTSIDE = range(4)
+MAX_THREADS = 4  # beyond this the cells' chunks are too few to share out evenly
 
 
 class VerifyConfig(BaseModel):
     """The grid of :func:`casl.verify`. ``cell``: side of the top cells over ``(x, y)`` [m];
     ``min_cell``: the smallest side bisection goes to (default ``cell / 4``); ``headings``: cells
-    over the heading at the top level; ``memory_mb``: refuse a grid needing more."""
+    over the heading at the top level; ``memory_mb``: refuse a grid needing more; ``threads``:
+    how many threads decide the cells (numpy releases the interpreter's lock inside its array
+    operations, so two threads on two cores take about 0.6 of one thread's time; ``None``: one
+    per core, at most :data:`MAX_THREADS`). The result does not depend on it."""
 
     model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
@@ -27,6 +32,9 @@ class VerifyConfig(BaseModel):
     )
     headings: int = Field(default=16, ge=1, le=720, description="heading cells at the top level")
     memory_mb: float = Field(default=1500.0, gt=0, description="refuse grids needing more [MB]")
+    threads: int | None = Field(
+        default=None, ge=1, le=64, description="threads deciding the cells; None: one per core"
+    )
 
     @model_validator(mode="after")
     def _refinement(self) -> VerifyConfig:
@@ -38,6 +46,13 @@ class VerifyConfig(BaseModel):
     def floor(self) -> float:
         """The floor grid's step [m]: a quarter of the cell (half of it when not bisected)."""
         return self.cell / 2 ** min(self.levels + 1, 2)
+
+    @property
+    def workers(self) -> int:
+        """The threads that decide the cells: ``threads``, or one per core up to ``MAX_THREADS``."""
+        if self.threads is not None:
+            return self.threads
+        return max(1, min(MAX_THREADS, len(os.sched_getaffinity(0))))
 
     @property
     def levels(self) -> int:
