@@ -156,4 +156,11 @@ def _violated(c: _Cells, a: _Assist) -> NDArray[np.bool_]:
     cc = pick(rows, order[..., None], axis=1)
     dd = pick(d, order, axis=1)
     uu = pick(need, order, axis=1)
-    return np.asarray(in_s & ~feasible_rows(cc, dd, uu, a.u_min, a.u_max))
+    # A candidate input meeting every row proves a cell feasible; the exact test (which would
+    # find it too) is left for the cells of S that no candidate shows feasible.
+    slack = np.einsum("nkm,um->nuk", cc, a.candidates) - dd[:, None, :]  # (n, U, k)
+    shown = np.all((slack >= 0.0) | ~uu[:, None, :], axis=2).any(axis=1)
+    test = np.flatnonzero(in_s & ~shown)
+    out = np.zeros(len(d), bool)
+    out[test] = ~feasible_rows(cc[test], dd[test], uu[test], a.u_min, a.u_max)
+    return out
