@@ -20,8 +20,8 @@ each cell a status:
 * ``certified``: every state of the cell that lies in ``S`` admits a bounded input meeting every
   row. Proved for one input ``u`` of a small candidate set over the whole cell (or over each of
   its two heading halves), with a lower bound of each row over the cell, never a sample
-  (:mod:`casl.verification.bounds`). The candidates bounded are the three best by a screen at
-  the top level, inherited by the children (the choice is a guess; the proof is not). Rows of
+  (:mod:`casl.verification.bounds`). The candidates bounded are the three best by a screen of
+  each cell (its heading halves keep its choice; the choice is a guess, the proof is not). Rows of
   learned points need no bound for ``u = 0`` or, on the footprint's rim, for ``v >= 0``: on
   ``S`` their ``h >= level``, and the filter keeps such a row only where ``grad h . heading >
   0``. So a cell whose rims carried ahead have ``min h >= level`` is certified by ``u = 0`` (the

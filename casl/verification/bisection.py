@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 
 from casl.kernel import Array
 from casl.verification.assist import _Assist, _learned
-from casl.verification.classify import TRIES, _decide
+from casl.verification.classify import _decide
 from casl.verification.config import OUTSIDE, UNKNOWN, VerifyConfig
 from casl.verification.floor import _Floor, _Pack, _square_range
 from casl.verification.grid import _split
@@ -54,7 +54,6 @@ def _bisect(
     )
     side, width = s, dth
     base = None
-    best: NDArray[np.int64] | None = None
     # The squares' bounds of h over the top cells' boxes, one heading sector at a time; the
     # children's boxes lie in their parent's, so they inherit them.
     hsq = np.empty((len(todo), len(pts.ahead)))
@@ -69,7 +68,7 @@ def _bisect(
         pack = _Pack(floor, reach_l, base)
         base = pack.fields
         depth = HEADING_SPLITS if level < cfg.levels else 0
-        st, witness, chosen, hsq = _decide_all(pool, pack, a, todo, side, width, best, depth, hsq)
+        st, witness, hsq = _decide_all(pool, pack, a, todo, side, width, depth, hsq)
         last = level == cfg.levels
         done = st != UNKNOWN if not last else np.ones(len(todo), bool)
         leaves_lo.append(todo[done])
@@ -79,7 +78,6 @@ def _bisect(
         if last:
             break
         todo = _split(todo[~done], side, width)
-        best = np.repeat(chosen[~done], 8, axis=0)
         hsq = np.repeat(hsq[~done], 8, axis=0)
         side, width = side / 2, width / 2
 
@@ -96,25 +94,24 @@ def _decide_all(
     todo: Array,
     side: float,
     width: float,
-    best: NDArray[np.int64] | None,
     depth: int,
     hsq: Array,
-) -> tuple[NDArray[np.int8], Array, NDArray[np.int64], Array]:
+) -> tuple[NDArray[np.int8], Array, Array]:
     """:func:`_decide` on the cells ``todo`` of one level, ``CHUNK`` at a time on ``pool``'s
-    threads: each chunk reads only its own rows, so the outcome is that of one thread."""
+    threads: each chunk reads only its own rows, so the outcome is that of one thread. Each cell
+    screens the candidate inputs afresh (a parent's best candidates are often not its
+    children's: inherited, they left 4 points more of doorway's ``S`` unknown)."""
     st = np.full(len(todo), UNKNOWN, np.int8)
     witness = np.full((len(todo), 3), np.nan)
-    chosen = np.zeros((len(todo), TRIES), np.int64)
     tight = np.empty_like(hsq)
 
     def decide(part: slice) -> tuple[NDArray[np.int8], Array, NDArray[np.int64], Array]:
-        inherited = None if best is None else best[part]
-        return _decide(pack, a, todo[part], side, width, inherited, depth, hsq[part])
+        return _decide(pack, a, todo[part], side, width, None, depth, hsq[part])
 
     parts = _chunks(len(todo), CHUNK)
     for part, decided in zip(parts, pool.map(decide, parts), strict=True):
-        st[part], witness[part], chosen[part], tight[part] = decided
-    return st, witness, chosen, tight
+        st[part], witness[part], _, tight[part] = decided
+    return st, witness, tight
 
 
 def _outside_squares(floor: _Floor, a: _Assist, xy: Array, s: float) -> NDArray[np.bool_]:

@@ -74,9 +74,10 @@ def _classify(
     """``outside``, ``certified``, ``violated`` or ``unknown`` for each cell (the package
     docstring, :mod:`casl.verification`), the witness of each violated one (its centre state;
     NaN for the others) and the candidates bounded, ``(n, TRIES)`` indices into
-    ``a.candidates``: ``best``'s (a parent's), or without it the best by :func:`_screen`; and the
-    tightest bounds of ``h`` over the points' boxes (:func:`_square_range`'s kind, ``(n, K)``),
-    of ``hsq`` (a parent's, or the squares') and the cell's own."""
+    ``a.candidates``: ``best``'s (the whole cell's, for its heading halves), or without it the
+    best by :func:`_screen`; and the tightest bounds of ``h`` over the points' boxes
+    (:func:`_square_range`'s kind, ``(n, K)``), of ``hsq`` (a parent's, or the squares') and
+    the cell's own."""
     p = a.pts
     status = np.full(len(lo), UNKNOWN, np.int8)
     witness = np.full((len(lo), 3), np.nan)
