@@ -272,12 +272,16 @@ def test_sigkill_during_imports_leaves_each_import_whole_or_absent(
         child = ctx.Process(target=_import_until_killed, args=(path, base, f"r{round_}", send))
         child.start()
         assert receive.poll(20) and receive.recv() == "ready"
-        time.sleep(random.uniform(0.002, 0.06))
+        messages = []
+        if round_ % 3 == 0:  # one import committed first, however slow the machine is
+            while not any(what == "commit" for what, _ in messages):
+                assert receive.poll(60), "the child committed no import"
+                messages.append(receive.recv())
+        time.sleep(random.uniform(0.002, 0.06))  # where in the next import the kill lands
         os.kill(child.pid, signal.SIGKILL)
         child.join()
         assert child.exitcode == -signal.SIGKILL
         kills += 1
-        messages = []
         while receive.poll():
             messages.append(receive.recv())
         committed[f"r{round_}"] = [batch for what, batch in messages if what == "commit"]

@@ -465,3 +465,16 @@ def test_without_the_dataset_the_recorded_contacts_margins_are_reported(paper_fi
     assert np.allclose(m.values["contact"], -model.h(np.array(contacts)))
     assert m.worst["contact"] is not None
     assert m.worst["contact"].margin == pytest.approx(m.values["contact"].min())
+
+
+def test_threads_default_to_the_cores_where_no_affinity_is_known(monkeypatch):
+    """macOS and Windows have no ``os.sched_getaffinity``: the default is the machine's cores,
+    at most four; ``threads`` given is taken as it is."""
+    import os
+
+    monkeypatch.delattr(os, "sched_getaffinity", raising=False)
+    monkeypatch.setattr(os, "cpu_count", lambda: 16)
+    assert VerifyConfig().workers == 4
+    monkeypatch.setattr(os, "cpu_count", lambda: None)
+    assert VerifyConfig().workers == 1
+    assert VerifyConfig(threads=6).workers == 6

@@ -52,10 +52,17 @@ class VerifyConfig(BaseModel):
         """The threads that decide the cells: ``threads``, or one per core up to ``MAX_THREADS``."""
         if self.threads is not None:
             return self.threads
-        return max(1, min(MAX_THREADS, len(os.sched_getaffinity(0))))
+        return max(1, min(MAX_THREADS, _cores()))
 
     @property
     def levels(self) -> int:
         """How many bisections from ``cell`` down to ``min_cell``."""
         smallest = self.min_cell if self.min_cell is not None else self.cell / 4
         return max(0, math.ceil(math.log2(self.cell / smallest) - 1e-9))
+
+
+def _cores() -> int:
+    """The cores this process may run on (all the machine's where that is not known)."""
+    if hasattr(os, "sched_getaffinity"):  # Linux: the affinity mask a container or taskset sets
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
