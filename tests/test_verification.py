@@ -394,6 +394,26 @@ def test_floor_bounds_hold_over_every_square(rng):
     assert np.allclose(floor.hessian[a, b], hess0.reshape(-1, 4)[:, [0, 1, 3]])
 
 
+def test_a_gaussians_fourth_derivative_is_within_its_bound_and_the_bound_is_reached():
+    """``FOURTH exp(-s^2 / 4)`` bounds the fourth directional derivative of ``exp(-|z|^2 / 2)``
+    at distance ``s`` along every direction (by finite differences, not the Hermite formula the
+    bound is derived from), and is reached within a thousandth (the constant is not loose)."""
+    from casl.verification import FOURTH
+
+    s = np.linspace(0.0, 7.0, 701)
+    angles = np.linspace(0.0, np.pi, 361)
+    u = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    step = 1e-2
+    weights = np.array([-1 / 6, 2, -13 / 2, 28 / 3, -13 / 2, 2, -1 / 6])  # 4th derivative, O(h^4)
+    offsets = np.arange(-3, 4) * step
+    z = np.stack([s, np.zeros_like(s)], axis=1)  # the Gaussian is round: one ray is enough
+    pts = z[:, None, None, :] + offsets[None, None, :, None] * u[None, :, None, :]
+    fourth = np.exp(-(pts**2).sum(axis=-1) / 2) @ weights / step**4  # (s, direction)
+    ratio = np.abs(fourth).max(axis=1) / np.exp(-(s**2) / 4)
+    assert ratio.max() <= FOURTH
+    assert ratio.max() >= FOURTH * 0.999
+
+
 @pytest.mark.parametrize("side, dth", [(0.05, 2 * np.pi / 16), (0.0125, 2 * np.pi / 64)])
 @pytest.mark.parametrize("recovery", [None, 0.5, 3.0], ids=["linear", "gentler", "steeper"])
 def test_each_rows_bound_holds_at_every_state_of_its_cell(side, dth, recovery, rng):

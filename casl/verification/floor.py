@@ -5,9 +5,12 @@ node's square, and what cells read of them (:func:`_square_range`, :class:`_Pack
 and its derivatives up to the third at every node of a grid of step ``f`` (a quarter of the cell)
 are a few matrix products per tile of the grid, over the centres within 8 widths of the tile (the
 rest bounded: ``tail``). Over the node's square ``||D^3 h|| <= ||D^3 h(node)||_F + Q f / sqrt 2``
-with ``Q`` a bound of the fourth derivative, ``||D^4 phi_i|| <= (s^4 + 6 s^2 + 3) exp(-s^2 / 2) /
-sigma_i^4 <= 16.77 exp(-s^2 / 4) / sigma_i^4`` (``s = r / sigma_i``, ``r`` the least distance from
-the square to ``c_i``), summed with ``|theta_i|`` (separable again); then ``||Hess h|| <= ||Hess
+with ``Q`` a bound of the fourth derivative. Of one Gaussian, at ``z = (p - c_i) / sigma_i``
+(``|z| = s``), the fourth derivative along a unit ``u`` is ``He_4(u . z) exp(-s^2 / 2) /
+sigma_i^4`` (``He_4(t) = t^4 - 6 t^2 + 3``), and a symmetric tensor's norm is its largest value on
+one unit vector, so ``||D^4 phi_i|| = max_{|t| <= s} |He_4(t)| exp(-s^2 / 2) / sigma_i^4 <= 3.74
+exp(-r^2 / 4 sigma_i^2) / sigma_i^4`` at every point of the square, ``r`` the least distance from
+the square to ``c_i``; summed with ``|theta_i|`` (separable again); then ``||Hess h|| <= ||Hess
 h(node)|| + ||D^3 h|| f / sqrt 2``, and ``h`` is bounded from its value, gradient and that Hessian
 bound. ``M`` and ``T`` of a level are running maxima over the squares a cell's points can reach;
 ``h`` over a top cell's boxes is also bounded by the extremes of the squares covering them (running
@@ -29,7 +32,7 @@ from casl.model import SafetyModel
 from casl.verification.assist import _Points
 from casl.verification.grid import _angle_range
 
-FOURTH = 16.77  # >= sup_s (s^4 + 6 s^2 + 3) exp(-s^2 / 4) = 16.761...
+FOURTH = 3.74  # >= sup_s max_{|t| <= s} |He_4(t)| exp(-s^2 / 4) = 3.7399 (at s = 3.42)
 NEAR, FAR = 8.0, 12.0  # [widths] centres the floor's values and its fourth-derivative bound sum
 TILE = 32  # floor nodes per side of a tile (each summed over the centres near it)
 
