@@ -14,8 +14,9 @@ margins are read (:func:`casl.margins`).
 *verify s* is the wall-clock time (``Verification.seconds``) with ``VerifyConfig()``'s threads
 (one per core), *cpu s* this process's CPU time (less sensitive to other work on a shared
 machine), and *1 thread s* the wall-clock time of the same verification on one thread, run
-right after it in the same process (the baseline of the threads' speed-up; same cells). The figures of the implementation before
-issue 12's speed-up (per-cell distance matrices, 20-59 s) are quoted in ``docs/verify.md``.
+right after it in the same process (the baseline of the threads' speed-up; same cells). The
+figures of the implementation before issue 12's speed-up (per-cell distance matrices, 20-59 s)
+are quoted in ``docs/verify.md``.
 
 Targets (issue 12): <= 2 s per bundled world at the default cell size; certified share of
 ``{h >= level}`` >= 95 % on paper and doorway (cluttered reported); false-safe area reported for

@@ -1,5 +1,5 @@
-"""``casl verify MODEL.json --world NAME [--cell 0.05] [--threads N] [--json]``: where the assist on the model can
-keep its promise, and where ``h`` says safe but the chair would touch something.
+"""``casl verify MODEL.json --world NAME [--cell 0.05] [--threads N] [--json]``: where the assist
+on the model can keep its promise, and where ``h`` says safe but the chair would touch something.
 
 Prints the certified share of ``{h >= level}``, the false-safe area and where it is, and (with
 ``--dataset``) the worst margins of the training data; ``--json`` prints the

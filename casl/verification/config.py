@@ -13,7 +13,7 @@ VERIFICATION_FORMAT = "casl.verification/v1"
 Status = Literal["certified", "violated", "unknown", "outside"]
 STATUSES: tuple[Status, ...] = ("certified", "violated", "unknown", "outside")
 CERTIFIED, VIOLATED, UNKNOWN, OUTSIDE = range(4)
-MAX_THREADS = 4  # beyond this the cells' chunks are too few to share out evenly
+MAX_THREADS = 4  # more gain little (the threads share the memory bus) and take a shared machine
 
 
 class VerifyConfig(BaseModel):
