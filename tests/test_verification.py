@@ -161,9 +161,10 @@ def test_every_false_safe_state_lies_in_a_flagged_cell(half, rng):
 
 def test_a_known_violation_is_reported_violated_there(half):
     """Heading +x just inside the edge, the look-ahead rim is on the flat part of h (-1): no input
-    raises it, whatever the speed or turn."""
+    raises it, whatever the speed or turn. (At -0.5 the state is infeasible too, but the climb
+    the default recovery asks there, 0.25 (level - h), is within the centre's error bounds.)"""
     model, _, v = half
-    x = np.array([-0.5, 0.03, 0.1])
+    x = np.array([-0.44, 0.03, 0.1])
     assert _in_s(model, x[None], v.level)[0]
     assert not casl.SafetyFilter(model).feasible(x)
     cell = _leaf_of(v, x[None])[0]

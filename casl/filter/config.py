@@ -26,7 +26,7 @@ class FilterConfig(BaseModel):
 
     alpha: float = Field(default=2.0, gt=0, description="class-K gain [1/s]")
     recovery: float = Field(
-        default=0.5,
+        default=0.25,
         gt=0,
         description="class-K gain below the level [1/s]: how fast h must climb back",
     )
