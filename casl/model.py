@@ -4,9 +4,8 @@
 ``h >= 0`` the safe set. The assist keeps it above its level at the robot's *barrier points*
 (:class:`casl.barrier.BarrierPoints`, ``barrier`` in the file): for a fit of the wheelchair, the rim
 of its round footprint and the same rim carried to the look-ahead point and halfway to it, so the
-whole chair stays
-in the learned safe set whatever its heading; for a ``casl.model/v1`` file, the one look-ahead
-point (unicycle) or the position (single integrator). The safety of a state is the least ``h``
+whole chair stays in the learned safe set whatever its heading; for a ``casl.model/v1`` file, the
+one look-ahead point (unicycle) or the position (single integrator). The safety of a state is the least ``h``
 over its learned barrier points (:meth:`SafetyModel.h_states`).
 
 Everything needed to evaluate ``h`` is in the file; the fit's configuration, status, timings and

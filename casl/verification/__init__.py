@@ -10,10 +10,10 @@ of the box ``u_min <= u <= u_max`` meeting every row of :meth:`casl.SafetyFilter
 
 (``phi(s) = alpha s`` above the level, ``recovery s`` below: :class:`casl.FilterConfig`)
 
-the rims carried ahead (to the look-ahead point and halfway) always, a rim point of the footprint only while it lies behind the heading and
-reversing would lower ``h`` there (``casl.filter``). :func:`verify` covers the world's floor by a
-grid of cells ``cell x cell`` over ``(x, y)`` and ``headings`` cells over the heading, and gives
-each cell a status:
+the rims carried ahead (to the look-ahead point and halfway) always, a rim point of the footprint
+only while it lies behind the heading and reversing would lower ``h`` there (``casl.filter``).
+:func:`verify` covers the world's floor by a grid of cells ``cell x cell`` over ``(x, y)`` and
+``headings`` cells over the heading, and gives each cell a status:
 
 * ``outside``: no state of the cell is in ``S`` (an upper bound of ``h`` at some learned point,
   over the whole cell, is below ``level``);

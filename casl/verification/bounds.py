@@ -185,8 +185,9 @@ def _linear_row_bounds(
     c: _Cells, a: _Assist, u: Array, hlo: Array, gain: float | Array
 ) -> tuple[Array, Array]:
     """A lower bound ``(n, K, m)`` of each row ``g_k(x, u) = grad h(p_k) . w_k + alpha (h(p_k) -
-    level)`` with ``alpha = gain`` (a number, or one per cell and point ``(n, K)``) over each cell, for each cell's inputs ``u (n, m, 2)``, and the rows' values at the
-    centre state (without the node's Taylor errors: a guess). Second order in the cell's
+    level)`` with ``alpha = gain`` (a number, or one per cell and point ``(n, K)``) over each
+    cell, for each cell's inputs ``u (n, m, 2)``, and the rows' values at the centre state
+    (without the node's Taylor errors: a guess). Second order in the cell's
     size: the row's value and state gradient at the centre are linear in ``u`` (exact but for
     the node's Taylor errors), its state second derivative along the cell is at most
 
