@@ -8,9 +8,10 @@ from casl.cli import main
 from casl.drivers import scripted_dataset
 from casl.errors import InvalidConfig
 from casl.evaluation import evaluate, failures_in, failures_of, random_starts, reckless_command
+from casl.filter import SafetyFilter
 from casl.learner import fit
 from casl.model import SafetyModel
-from casl.sim import WheelchairConfig
+from casl.sim import Simulator, WheelchairConfig
 from casl.world import World
 
 
@@ -75,6 +76,21 @@ def test_filter_on_a_model_learned_from_scripted_runs_prevents_repeat_collisions
     assert report.filtered.min_clearance >= 0.0
     assert 0 < report.filtered.mean_intervention
     assert "collisions" in report.format()
+
+
+def test_the_assist_lets_the_chair_into_the_goal_the_runs_reached_at_the_apps_speed():
+    """At the app's default top speed (0.6 of the fastest) the assisted chair reaches doorway's
+    goal; it used to stop 0.1 m short of it, and reached it only flat out, too fast to brake."""
+    world = World.load("doorway")
+    model = fit(scripted_dataset(world, n_runs=12, seed=0)).model
+    sim = Simulator(world, WheelchairConfig(), time_limit=30.0)
+    assist = SafetyFilter(model)
+    sim.reset(1)  # (1, 3), facing the door and the goal behind it
+    while not sim.done:
+        lo, hi = sim.input_bounds()
+        asked = np.array([0.6 * 1.2, 0.0])
+        sim.step(assist.filter(sim.state, asked, u_min=lo, u_max=hi).u)
+    assert sim.outcome == "goal"
 
 
 def test_cli_prints_the_report_as_json(tmp_path, capsys):

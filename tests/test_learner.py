@@ -465,6 +465,33 @@ def test_a_long_thin_strip_between_runs_keeps_its_frontier_like_a_partition_wall
     assert np.count_nonzero(_between(far, 4.0, 0.45)) >= 10
 
 
+def _straight_success(outcome: str | None) -> casl.Dataset:
+    t = np.linspace(0, 3, 31)
+    states = np.column_stack([t, np.zeros_like(t), np.zeros_like(t)])  # along x at 1 m/s
+    controls = np.column_stack([np.ones_like(t), np.zeros_like(t)])
+    run = casl.Demonstration(
+        id="s", label="semisafe", reward=0.6, states=states, controls=controls, outcome=outcome
+    )
+    return casl.Dataset(dynamics="unicycle", dt=0.1, demonstrations=[run])
+
+
+def test_a_run_that_reached_the_goal_vouches_for_the_floor_the_assist_reads_ahead_of_its_end():
+    """The filter keeps h >= level on the footprint carried ahead; at the last sample of a run
+    that reached the goal that disc lies beyond where the chair went, and without these rows the
+    assist held the chair short of the goal (doorway: 0.1 m)."""
+    cfg = casl.FitConfig(sigma=0.3)
+    reached = casl.fit(_straight_success("goal"), cfg)
+    stopped = casl.fit(_straight_success("stopped"), cfg)
+    points = reached.model.points
+    end = np.array([[3.0, 0.0, 0.0]])
+    ahead = points.points(reached.model.dynamics_model(), end)[0][~points.learned]
+    assert ahead[:, 0].max() == pytest.approx(3.0 + 0.3 + 0.35)
+    assert reached.model.h(ahead).min() >= 0.6 - 1e-6  # the run's reward floor
+    level = casl.FilterConfig().level
+    assert stopped.model.h(ahead).min() < level  # a run the person stopped vouches for no more
+    assert casl.SafetyFilter(reached.model).filter(end[0], [0.5, 0.0]).u[0] == pytest.approx(0.5)
+
+
 def test_no_frontier_ahead_of_where_a_run_ended():
     far = _frontier_of(_line(0.0, 0, np.linspace(0.0, 4.0, 81)))  # ends at (4, 0)
     ahead = np.hypot(far[:, 0] - 4.0, far[:, 1]) < 0.4

@@ -48,7 +48,8 @@ Choices the paper leaves open, each a :class:`~casl.learner.config.FitConfig` fi
   slivers between runs that passed on both sides (a closing of the covered floor fills them; they
   became spurious obstacles in the middle of driven floor), and the floor ahead of where a run
   ended (a person stops there because the task is done; the assist must let the chair reach the
-  same goal). ``frontier_width < 1`` puts a narrow centre on every frontier point, so ``h`` can
+  same goal). For the same reason a run that reached the goal vouches, at its last sample, for the
+  footprint carried ahead, where the assist reads ``h`` (:func:`casl.learner.rows.goal_ends`). ``frontier_width < 1`` puts a narrow centre on every frontier point, so ``h`` can
   fall from a close pass to the frontier within a fraction of a width: the doorway's frame
   lies that close to the runs on both sides of the door (measured: ``docs/worlds.md``).
 """
@@ -80,6 +81,7 @@ from casl.learner.rows import (
     Samples,
     collect,
     contacts,
+    goal_ends,
     merge_bounds,
     merge_dynamics,
 )
@@ -245,7 +247,7 @@ def build_program(
             "the dataset has no demonstrations to learn from", field="demonstrations"
         )
     barrier = Barrier.of(dataset, cfg)
-    successes = collect(dataset, barrier, ("safe", "semisafe"))
+    successes = collect(dataset, barrier, ("safe", "semisafe")).concat(goal_ends(dataset, barrier))
     failures = collect(dataset, barrier, ("failure",), leading_only=True)
     contact_points, contact_rewards = contacts(dataset, barrier)
     everything = np.vstack([successes.points, failures.points, contact_points])

@@ -3,7 +3,10 @@
 Where ``h`` is read on a sample of state ``x``: at the learned barrier points
 (:class:`casl.barrier.BarrierPoints`, the rim of the footprint for the wheelchair):
 
-* samples of **successful** runs give every such point: the whole chair was there, safely;
+* samples of **successful** runs give every such point: the whole chair was there, safely; the
+  last sample of one that reached the goal also gives the points the filter reads ahead of the
+  chair (the footprint carried ahead, :func:`goal_ends`): the person stopped because the task
+  was done, and the assist must let the chair go where they went;
 * samples of **failed** runs give their *leading* points only, those on the half of the footprint
   facing the direction of travel (all of them for a single point): a chair that runs into
   something touches it with the part of its rim that moves toward it, and the trailing half
@@ -92,6 +95,15 @@ class Samples:
     def __len__(self) -> int:
         return len(self.reward)
 
+    def concat(self, other: Samples) -> Samples:
+        """These samples followed by ``other``'s (of the same runs)."""
+        return Samples(
+            *(
+                np.concatenate([getattr(self, f), getattr(other, f)])
+                for f in ("points", "velocity", "reward", "run", "sample", "time_share")
+            )
+        )
+
 
 def collect(
     dataset: Dataset, barrier: Barrier, labels: tuple[Label, ...], *, leading_only: bool = False
@@ -119,6 +131,37 @@ def collect(
         run=per_point(run, k)[keep],
         sample=per_point(sample, k)[keep],
         time_share=per_point((sample + 1) / np.repeat(counts, counts), k)[keep],
+    )
+
+
+def goal_ends(dataset: Dataset, barrier: Barrier) -> Samples:
+    """The floor just ahead of where each successful run reached the goal: the barrier points the
+    filter reads and the fit does not learn from (the footprint carried ahead), at the run's last
+    sample, with the run's reward.
+
+    The person stopped there because the task was done, not because the floor ahead is unsafe.
+    The assist keeps ``h >= level`` on the footprint carried ahead, so without these the chair
+    could not go where the runs went: on ``doorway`` it stopped 0.1 m short of the goal, and
+    reached it only when driven too fast to brake (``docs/worlds.md``)."""
+    ahead = ~barrier.points.learned
+    demos = [d for d in dataset.demonstrations if d.label in ("safe", "semisafe")]
+    ended = [i for i, d in enumerate(demos) if d.outcome == "goal"]
+    if not ahead.any() or not ended:
+        return Samples.empty()
+    anchors, rims = barrier.points.anchors[ahead], barrier.points.rims[ahead]
+    states = np.array([demos[i].states[-1] for i in ended])
+    controls = np.array([demos[i].controls[-1] for i in ended])
+    k = len(anchors)
+    points = barrier.dynamics.body_points(states, anchors) + rims
+    velocity = barrier.dynamics.body_velocity(states, controls, anchors)
+    last = np.array([len(demos[i]) - 1 for i in ended])
+    return Samples(
+        points=points.reshape(-1, 2),
+        velocity=velocity.reshape(-1, 2),
+        reward=np.repeat([demos[i].reward for i in ended], k),
+        run=np.repeat(ended, k).astype(np.int64),
+        sample=np.repeat(last, k).astype(np.int64),
+        time_share=np.ones(len(ended) * k),
     )
 
 
