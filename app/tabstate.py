@@ -108,6 +108,7 @@ class AssistInfo:
     ready: bool
     corrected: int
     assisted: int
+    top_speed: float | None = None  # [m/s] the assist's (casl.FilterConfig.braking)
 
 
 class TabState:
@@ -318,6 +319,7 @@ class TabState:
                 self._filter is not None,
                 self._corrected_steps,
                 self._assist_steps,
+                self._filter.top_speed if self._filter is not None else None,
             )
 
     # -- replay ---------------------------------------------------------------------------

@@ -13,8 +13,10 @@ driver flat out for the goal and the repeat driver aimed at each crash, each wit
 assist. In the same process, two baselines on the same runs and starts: the look-ahead point
 alone (``barrier="lookahead"``, the ``casl.model/v1`` fit) with the evaluation's former assist
 (alpha 2, level 0.5, turn weight 0.02), and with the app's former assist (alpha 1, level 0, unit
-weights), and the footprint fitted without the frontier and filtered at level 0.5 (the
-defaults before the frontier). ``tests/data/worlds/hallway.json`` was made as a world nobody
+weights), the footprint fitted without the frontier and filtered at level 0.5 (the defaults
+before the frontier), and the default fit filtered without the assist's top speed (``braking``
+None, the default before it: flat out, this driver reached some goals only by overshooting,
+too fast for the assist to brake; ``bench/keys.py``). ``tests/data/worlds/hallway.json`` was made as a world nobody
 tuned on; the frontier was chosen because the assist failed there, so ``office.json`` and
 ``lobby.json``, made afterwards and never tuned on, are the untuned worlds now (``office``'s goal
 lies behind a partition, where a driver that only heads for the goal cannot go; ``lobby``'s is in
@@ -63,12 +65,17 @@ TARGETS = {  # world: (max collisions, min goal) of the reckless driver with the
     "office": (0.05, 0.90),
     "lobby": (0.05, 0.90),
 }
-# The former assists had one class-K gain above and below the level (recovery = alpha).
-FORMER_EVALUATION = FilterConfig(alpha=2.0, recovery=2.0, level=0.5, turn_weight=0.02)
+# The former assists had one class-K gain above and below the level (recovery = alpha), and no
+# top speed of their own (braking None).
+FORMER_EVALUATION = FilterConfig(alpha=2.0, recovery=2.0, level=0.5, turn_weight=0.02, braking=None)
 FORMER_APP = dict(
-    filter_config=FilterConfig(alpha=1.0, recovery=1.0), alpha=1.0, level=0.0, weights=(1.0, 1.0)
+    filter_config=FilterConfig(alpha=1.0, recovery=1.0, braking=None),
+    alpha=1.0,
+    level=0.0,
+    weights=(1.0, 1.0),
 )
-BEFORE_FRONTIER = FilterConfig(level=0.5, recovery=2.0)  # the default until the frontier was on
+BEFORE_FRONTIER = FilterConfig(level=0.5, recovery=2.0, braking=None)  # until the frontier was on
+NO_TOP_SPEED = FilterConfig(braking=None)  # the default until the assist had a top speed
 
 
 class CvxpyFilter:
@@ -228,6 +235,9 @@ def world_rows(
     if episodes > 0:  # --episodes 0: the latency alone
         row["footprint"] = evaluate(result.model, world, episodes=episodes, seed=seed)
         row["latency"]["closed_loop"] = closed_loop(row["footprint"])
+        row["footprint, no top speed"] = evaluate(
+            result.model, world, episodes=episodes, seed=seed, filter_config=NO_TOP_SPEED
+        )
         row["footprint, no frontier, level 0.5"] = evaluate(
             no_frontier.model, world, episodes=episodes, seed=seed, filter_config=BEFORE_FRONTIER
         )
@@ -296,6 +306,7 @@ def main() -> None:
                 k
                 for k in (
                     "footprint",
+                    "footprint, no top speed",
                     "footprint, no frontier, level 0.5",
                     "lookahead, former evaluation assist",
                     "lookahead, former app assist",

@@ -317,6 +317,7 @@ class EvaluationReport:
     filtered: ConditionSummary  # the reckless driver, assisted
     repeat: DriverReport | None = None  # None: the model was shown no failure
     shown_contacts: list[tuple[float, float]] = field(default_factory=list)
+    top_speed: float | None = None  # [m/s] the assist's (casl.FilterConfig.braking); None: none
 
     def to_json_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -363,6 +364,7 @@ class EvaluationReport:
         head = (
             f"{self.world}: seed {self.seed}; assist alpha {self.alpha:g}, level {self.level:g}, "
             f"weights {', '.join(f'{w:g}' for w in self.weights)}"
+            + (f", top speed {self.top_speed:.2f} m/s" if self.top_speed is not None else "")
         )
         sections = [
             (f"reckless driver, {self.episodes} episodes", rows(self.unfiltered, self.filtered))
@@ -444,6 +446,7 @@ def evaluate(
         filtered=ConditionSummary.of(guarded, plain),
         repeat=repeat,
         shown_contacts=[(float(x), float(y)) for x, y in shown],
+        top_speed=safety_filter.top_speed,
     )
 
 

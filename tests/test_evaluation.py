@@ -8,7 +8,7 @@ from casl.cli import main
 from casl.drivers import scripted_dataset
 from casl.errors import InvalidConfig
 from casl.evaluation import evaluate, failures_in, failures_of, random_starts, reckless_command
-from casl.filter import SafetyFilter
+from casl.filter import FilterConfig, SafetyFilter
 from casl.learner import fit
 from casl.model import SafetyModel
 from casl.sim import Simulator, WheelchairConfig
@@ -53,11 +53,14 @@ def test_random_starts_are_reproducible_and_clear_of_everything():
     assert np.all(world.obstacle_distance(points, 0.35) >= 0.05)
 
 
-def test_a_model_that_sees_no_danger_changes_nothing():
-    report = evaluate(constant_model(10.0), World.load("paper"), episodes=6, seed=1)
+def test_a_model_that_sees_no_danger_changes_nothing_but_the_top_speed():
+    world, unlimited = World.load("paper"), FilterConfig(braking=None)
+    report = evaluate(constant_model(10.0), world, episodes=6, seed=1, filter_config=unlimited)
     assert report.filtered.mean_intervention == 0.0 and report.filtered.infeasible_rate == 0.0
     assert report.filtered.collision_rate == report.unfiltered.collision_rate > 0
     assert report.filtered.latency_p99_us is not None and report.unfiltered.latency_p99_us is None
+    limited = evaluate(constant_model(10.0), world, episodes=6, seed=1).filtered
+    assert limited.corrected_share == 0.0 and limited.mean_intervention > 0  # 1.2 -> 0.95 m/s
 
 
 def test_a_model_that_sees_danger_everywhere_stops_the_chair_and_says_the_filter_was_infeasible():
@@ -78,19 +81,57 @@ def test_filter_on_a_model_learned_from_scripted_runs_prevents_repeat_collisions
     assert "collisions" in report.format()
 
 
-def test_the_assist_lets_the_chair_into_the_goal_the_runs_reached_at_the_apps_speed():
+@pytest.fixture(scope="module")
+def doorway_model():
+    return fit(scripted_dataset(World.load("doorway"), n_runs=12, seed=0)).model
+
+
+def test_the_assist_lets_the_chair_into_the_goal_the_runs_reached_at_the_apps_speed(doorway_model):
     """At the app's default top speed (0.6 of the fastest) the assisted chair reaches doorway's
     goal; it used to stop 0.1 m short of it, and reached it only flat out, too fast to brake."""
     world = World.load("doorway")
-    model = fit(scripted_dataset(world, n_runs=12, seed=0)).model
     sim = Simulator(world, WheelchairConfig(), time_limit=30.0)
-    assist = SafetyFilter(model)
+    assist = SafetyFilter(doorway_model)
     sim.reset(1)  # (1, 3), facing the door and the goal behind it
     while not sim.done:
         lo, hi = sim.input_bounds()
         asked = np.array([0.6 * 1.2, 0.0])
         sim.step(assist.filter(sim.state, asked, u_min=lo, u_max=hi).u)
     assert sim.outcome == "goal"
+
+
+# A person on the keys at the top of the speed slider (speed, turn; from t seconds): forward-right
+# into the middle of doorway's room, forward, forward-left, reverse, a sharp right, forward.
+KEYS = [(0.0, (1.2, -0.6)), (1.92, (1.2, 0.0)), (3.58, (1.2, 0.6)), (5.48, (1.2, 0.0))]
+KEYS += [(7.26, (-0.5, 0.0)), (9.62, (1.2, -1.2)), (11.78, (1.2, 0.0))]
+
+
+def _drive_keys(model, config):
+    """The chair's footprint's least h over the run, and how far it moved after its first 3 s."""
+    world, points = World.load("doorway"), model.points
+    assist = SafetyFilter(model, config=config)
+    sim = Simulator(world, WheelchairConfig(), time_limit=14.0)
+    sim.reset(1)
+    rim, path = [], []
+    while not sim.done:
+        asked = [command for t, command in KEYS if t <= sim.t + 1e-9][-1]
+        lo, hi = sim.input_bounds()
+        footprint = points.points(model.dynamics_model(), sim.state[None])[0][points.learned]
+        rim.append(model.h(footprint).min())
+        path.append(sim.state[:2].copy())
+        sim.step(assist.filter(sim.state, np.array(asked), u_min=lo, u_max=hi).u)
+    after = np.array(path)[int(3.0 / sim.dt) :]
+    return min(rim), float(np.sum(np.hypot(*np.diff(after, axis=0).T)))
+
+
+def test_flat_out_the_assist_brakes_in_time_and_never_freezes_the_chair(doorway_model):
+    """Driven at 1.2 m/s the chair could not stop within the 0.3 m the assist reads ahead: its
+    footprint ran into the learned unsafe set, where no input met the rows, and it stood still
+    for good whatever the person pressed. The assist's top speed is what it can brake from."""
+    low, moved = _drive_keys(doorway_model, FilterConfig(braking=None))
+    assert low < 0.05 and moved < 0.01  # the failure, as it was
+    low, moved = _drive_keys(doorway_model, FilterConfig())
+    assert low > 0.15 and moved > 2.0
 
 
 def test_cli_prints_the_report_as_json(tmp_path, capsys):
@@ -113,6 +154,18 @@ def test_cli_prints_the_report_as_json(tmp_path, capsys):
         "latency_median_us",
         "latency_p99_us",
     }
+
+
+def test_cli_reports_the_assists_top_speed_and_braking_none_lifts_it(tmp_path, capsys):
+    path = tmp_path / "model.json"
+    constant_model(10.0).save(path)
+    args = ["evaluate", str(path), "--world", "paper", "--episodes", "1", "--json"]
+    assert main(args) == 0
+    assert json.loads(capsys.readouterr().out)["top_speed"] == pytest.approx(math.sqrt(0.9))
+    assert main([*args, "--braking", "none"]) == 0
+    assert json.loads(capsys.readouterr().out)["top_speed"] is None
+    assert main([*args, "--braking", "-1"]) == 2
+    assert "--braking" in capsys.readouterr().err
 
 
 def test_cli_refuses_a_model_of_the_wrong_dynamics(tmp_path, capsys):

@@ -93,7 +93,7 @@ def test_feasible_filtered_input_meets_the_constraint_and_the_bounds(x, u_nomina
 @given(states, commands, alphas)
 def test_safe_nominal_comes_back_unchanged(x, u_nominal, alpha):
     f = SafetyFilter(MODEL, UNICYCLE, alpha=alpha)
-    in_box = np.all(u_nominal >= UNICYCLE.u_min) and np.all(u_nominal <= UNICYCLE.u_max)
+    in_box = np.all(u_nominal >= f.u_min) and np.all(u_nominal <= f.u_max)  # the assist's box
     assume(in_box and f.barrier_condition(x, u_nominal) >= 0)
     result = f.filter(x, u_nominal)
     assert not result.active and result.feasible and result.violation == 0.0
@@ -371,8 +371,26 @@ def test_reversing_into_a_wall_is_braked_and_driving_away_is_not():
     x = np.array([0.0, 0.0, 0.0])
     back = f.filter(x, [-0.5, 0.0])
     assert back.active and back.u[0] > -0.5
-    ahead = f.filter(x, [1.2, 0.0])
-    assert not ahead.active and ahead.u == pytest.approx([1.2, 0.0])
+    ahead = f.filter(x, [0.9, 0.0])  # below the top speed
+    assert not ahead.active and ahead.u == pytest.approx([0.9, 0.0])
+
+
+def test_the_assist_drives_no_faster_than_the_chair_can_stop_within_its_lookahead():
+    f = SafetyFilter(wall_model(-5.0))  # the wall far behind: nothing to brake for
+    top = math.sqrt(2 * 1.5 * 0.3)  # the chair's 1.5 m/s^2 and its 0.3 m look-ahead
+    assert f.top_speed == pytest.approx(top) and f.u_max[0] == pytest.approx(top)
+    assert f.filter([0.0, 0.0, 0.0], [1.2, 0.0]).u == pytest.approx([top, 0.0])
+    unlimited = SafetyFilter(wall_model(-5.0), config=FilterConfig(braking=None))
+    assert unlimited.top_speed is None and unlimited.u_max[0] == 1.2
+    assert SafetyFilter(wall_model(-5.0), config=FilterConfig(braking=6.0)).u_max[0] == 1.2
+
+
+def test_a_chair_still_faster_than_the_top_speed_slows_down_as_fast_as_it_can():
+    f = SafetyFilter(wall_model(-5.0))
+    slowing = f.filter([0.0, 0.0, 0.0], [1.2, 0.0], u_min=[1.17, -1.5], u_max=[1.2, 1.5])
+    assert slowing.u == pytest.approx([1.17, 0.0])
+    with pytest.raises(InvalidConfig, match="empty input box"):
+        f.filter([0.0, 0.0, 0.0], [1.2, 0.0], u_min=[1.3, -1.5], u_max=[1.4, 1.5])
 
 
 def post_inside_a_turn(points: BarrierPoints) -> SafetyModel:

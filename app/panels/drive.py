@@ -17,6 +17,7 @@ from app.scene import JOYSTICK_RADIUS
 from app.tabstate import Mode
 from app.text import md
 from app.viser_compat import HotkeyKey
+from casl.filter import FilterConfig
 
 if TYPE_CHECKING:
     from app.panels.tab import Tab
@@ -71,7 +72,7 @@ class DrivePanel:
                 hint="fraction of the chair's fastest speed",
             )
             self.gui_assist = gui.add_checkbox(
-                "Safety assist", False, hint="filter every command through the learned h"
+                "Safety assist", False, hint=_assist_hint(session.config.dynamics())
             )
             self.gui_assist_status = gui.add_markdown("Safety assist: off")
             gui.add_markdown(
@@ -267,6 +268,11 @@ class DrivePanel:
                 f"{result.u[0]:.2f} m/s, turn {result.u_nominal[1]:.2f} → {result.u[1]:.2f} rad/s "
                 f"(h = {result.h:.2f})"
             )
+        elif _at_top_speed(result, info.top_speed):
+            text = (
+                f"Safety assist: on, at its top speed {info.top_speed:.2f} m/s, the fastest the "
+                f"chair can stop from within what it reads ahead (h = {result.h:.2f})"
+            )
         else:
             text = f"Safety assist: on, not correcting (h = {result.h:.2f})"
         if on and assisted:
@@ -286,3 +292,18 @@ class DrivePanel:
         asked = dynamics.step(x, np.broadcast_to(result.u_nominal, (len(t), 2)), t)
         applied = dynamics.step(x, np.broadcast_to(result.u, (len(t), 2)), t)
         s.scene.draw_correction(asked, applied)
+
+
+def _at_top_speed(result: Any, top: float | None) -> bool:
+    """The assist holds the chair at its top speed: asked faster, it applies that speed."""
+    return top is not None and result.u_nominal[0] > top and abs(result.u[0] - top) <= 1e-6
+
+
+def _assist_hint(dynamics: Any) -> str:
+    top = FilterConfig().top_speed(dynamics)
+    speed = (
+        f"; at most {top:.2f} m/s, what the chair can stop from within its look-ahead"
+        if top
+        else ""
+    )
+    return f"filter every command through the learned h{speed}"

@@ -4,8 +4,8 @@ Two drivers, each without and with the assist on the model: a reckless driver fl
 goal from random starts, and a repeat driver aimed from each failed run's start at the place it
 crashed. Prints collision, repeat-collision and goal rates, time to goal, clearance, the
 shared-control figures and the filter's latency (a table, or JSON with ``--json``). The assist is
-``casl.SafetyFilter(model)``, the app's, unless ``--alpha``, ``--recovery``, ``--level`` or
-``--turn-weight`` change it. See :mod:`casl.evaluation`.
+``casl.SafetyFilter(model)``, the app's, unless ``--alpha``, ``--recovery``, ``--level``,
+``--turn-weight`` or ``--braking`` change it. See :mod:`casl.evaluation`.
 """
 
 from __future__ import annotations
@@ -59,9 +59,26 @@ def register(sub: argparse._SubParsersAction) -> None:
         help=f"cost of turn-rate changes relative to speed changes (default {_DEFAULTS.turn_weight:g})",
     )
     p.add_argument(
+        "--braking",
+        type=_braking,
+        default=_DEFAULTS.braking,
+        help="the chair's braking [m/s^2]: the assist's top speed is sqrt(2 BRAKING lookahead); "
+        f"'none': no such limit (default {_DEFAULTS.braking:g})",
+    )
+    p.add_argument(
         "--time-limit", type=float, default=60.0, help="seconds per episode (default 60)"
     )
     p.set_defaults(func=run)
+
+
+def _braking(text: str) -> float | None:
+    """``--braking``: a deceleration [m/s^2], or ``none``."""
+    if text.strip().lower() == "none":
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or 'none', got {text!r}") from None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -83,6 +100,7 @@ def run(args: argparse.Namespace) -> int:
         }.items()
         if v is not None
     }
+    overrides["braking"] = args.braking
     try:
         filter_config = FilterConfig(**overrides)
     except ValidationError as exc:

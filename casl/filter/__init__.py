@@ -17,6 +17,11 @@ a point already below it, ``h`` must climb back at the gentler rate ``recovery``
 bounded input meets in far more of the states outside the kept set (measured:
 ``docs/worlds.md``).
 
+The unicycle's top speed is at most ``sqrt(2 braking lookahead)`` (:class:`FilterConfig`): the
+filter reads ``h`` no farther ahead than the look-ahead, and from faster the chair cannot stop
+within it (flat out, an assisted chair ran deep into the learned unsafe set and stopped there
+for good; measured: ``docs/worlds.md``).
+
 Each row is a half-plane ``c_k . u >= d_k`` (``c_k = B_k' grad h``, ``d_k = -phi(h_k - level) -
 grad h . a_k``), and the rows are solved exactly, without a solver (:mod:`casl.filter.qp`).
 

@@ -4,9 +4,15 @@ app uses and ``casl evaluate`` reports."""
 
 from __future__ import annotations
 
+import math
+
 from pydantic import BaseModel, ConfigDict, Field
 
 from casl.dynamics import ControlAffine, Unicycle
+from casl.sim import WheelchairConfig
+
+CHAIR_BRAKING = WheelchairConfig.model_fields["accel"].default  # [m/s^2] the simulated chair's
+# acceleration limit, which bounds its braking
 
 
 class FilterConfig(BaseModel):
@@ -20,7 +26,10 @@ class FilterConfig(BaseModel):
     least change there instead of falling back); ``level``: the level set kept invariant at every
     barrier point; ``turn_weight``: the cost of a change of turn rate
     [per rad/s] against a change of speed [per m/s] (unicycle), small so that a driver aimed at an
-    obstacle is steered round it rather than stopped in front of it."""
+    obstacle is steered round it rather than stopped in front of it; ``braking``: the chair's
+    braking [m/s^2] (unicycle): the assist drives no faster than the chair can stop from within
+    its look-ahead, ``sqrt(2 braking lookahead)`` (0.95 m/s for the simulated chair, 1.5 m/s^2
+    and 0.3 m), since it reads ``h`` no farther ahead; ``None``: no such limit."""
 
     model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
@@ -32,9 +41,21 @@ class FilterConfig(BaseModel):
     )
     level: float = Field(default=0.4, description="keep h >= level at every barrier point")
     turn_weight: float = Field(default=0.02, gt=0, description="unicycle: weight of omega vs v")
+    braking: float | None = Field(
+        default=CHAIR_BRAKING,
+        gt=0,
+        description="unicycle: the chair's braking [m/s^2]; top speed sqrt(2 braking lookahead)",
+    )
 
     def weights(self, dynamics: ControlAffine) -> tuple[float, ...]:
         """``W``'s diagonal for ``dynamics``: ``(1, turn_weight)`` for the unicycle, ones otherwise."""
         if isinstance(dynamics, Unicycle):
             return (1.0, self.turn_weight)
         return (1.0,) * dynamics.control_dim
+
+    def top_speed(self, dynamics: ControlAffine) -> float | None:
+        """The fastest forward speed the assist allows [m/s] (class docstring); ``None``: the
+        dynamics' own."""
+        if not isinstance(dynamics, Unicycle) or self.braking is None:
+            return None
+        return math.sqrt(2.0 * self.braking * dynamics.lookahead)

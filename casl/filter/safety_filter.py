@@ -35,7 +35,8 @@ class SafetyFilter:
     ``SafetyFilter(model)`` builds it from the model's own dynamics and :class:`FilterConfig`'s
     defaults. ``dynamics``: the robot's dynamics (must match the model's, parameters included);
     ``config``: the settings; ``alpha``, ``recovery``, ``level``, ``weights`` (per-input cost weights, e.g.
-    ``(1, 0.02)``), ``u_min``/``u_max`` (the input box, default the dynamics'): overrides.
+    ``(1, 0.02)``), ``u_min``/``u_max`` (the input box, default the dynamics'): overrides. The
+    box's top speed is at most :meth:`FilterConfig.top_speed` (``top_speed``).
     """
 
     def __init__(
@@ -77,6 +78,10 @@ class SafetyFilter:
         )
         if np.any(self.u_min > self.u_max):
             raise InvalidConfig("u_min must not exceed u_max")
+        self.top_speed = cfg.top_speed(dynamics)
+        self._fastest = float(self.u_max[0])  # the box's own, above the top speed
+        if self.top_speed is not None:  # no faster than it can stop within its look-ahead
+            self.u_max[0] = max(min(self.u_max[0], self.top_speed), self.u_min[0])
         self.weights = np.asarray(
             cfg.weights(dynamics) if weights is None else weights, dtype=float
         ).reshape(m)
@@ -159,6 +164,8 @@ class SafetyFilter:
             lo = [a if a > b else b for a, b in zip(lo, self._bound(u_min), strict=True)]
         if u_max is not None:
             hi = [a if a < b else b for a, b in zip(hi, self._bound(u_max), strict=True)]
+        if lo[0] > hi[0] and self.top_speed is not None and lo[0] <= self._fastest:
+            hi = [lo[0], *hi[1:]]  # a chair still faster than the top speed slows down at most this
         if not all([a <= b for a, b in zip(lo, hi, strict=True)]):
             raise InvalidConfig(f"empty input box: u_min {lo} exceeds u_max {hi}")
         return lo, hi
