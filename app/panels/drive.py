@@ -17,6 +17,7 @@ from app.scene import JOYSTICK_RADIUS
 from app.tabstate import Mode
 from app.text import md
 from app.viser_compat import HotkeyKey
+from casl.dynamics import ControlAffine
 from casl.filter import FilterConfig
 
 if TYPE_CHECKING:
@@ -299,7 +300,8 @@ def _at_top_speed(result: Any, top: float | None) -> bool:
     return top is not None and result.u_nominal[0] > top and abs(result.u[0] - top) <= 1e-6
 
 
-def _assist_hint(dynamics: Any) -> str:
+def _assist_hint(dynamics: ControlAffine) -> str:
+    """The *Safety assist* switch's hint, with the assist's top speed."""
     top = FilterConfig().top_speed(dynamics)
     speed = (
         f"; at most {top:.2f} m/s, what the chair can stop from within its look-ahead"

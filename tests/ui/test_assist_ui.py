@@ -3,17 +3,20 @@ Safety assist on does not crash again, and the chair still moves."""
 
 from __future__ import annotations
 
+import math
 import re
 
 import numpy as np
 import pytest
 from playwright.sync_api import Page
 from uihelpers import (
+    choose,
     expect_text,
     field,
     hold,
     load_examples,
     open_profile,
+    row,
     session_of,
     unique,
     wait_for,
@@ -77,3 +80,33 @@ def test_a_repeat_of_a_crash_with_the_assist_on_does_not_crash(page: Page, casl_
     expect_text(
         page, re.compile(rf"{100 * figures['corrected_share']:.0f}% · {figures['agreement']:.2f}")
     )
+
+
+def test_flat_out_the_assist_holds_the_chair_at_its_top_speed_and_says_so(
+    page: Page, casl_app: CaslApp
+):
+    name = unique("Top")
+    open_profile(page, name)
+    load_examples(page)
+    session = session_of(casl_app, name)
+    choose(page, "Start pose", "5")  # from start 5 of the paper world the goal is straight ahead
+    speed = row(page, "Top speed").locator("input").last
+    speed.fill("1")
+    speed.press("Enter")
+    wait_for(lambda: session.state.speed_fraction == 1.0, what="the top speed")
+    field(page, "Safety assist").check()
+    expect_text(page, re.compile(r"Safety assist: on"))
+    top = session.state.assist_info().top_speed
+    assert top == pytest.approx(math.sqrt(2 * session.config.accel * session.config.lookahead))
+    page.get_by_role("button", name="Start run").click()
+    expect_text(page, re.compile(r"^Recording"))
+    sim = session.state.sim
+    readout = page.get_by_text(re.compile(rf"at its top speed {top:.2f} m/s"))
+    fastest = []
+
+    def at_top_speed() -> bool:
+        fastest.append(float(sim.velocity[0]))
+        return abs(fastest[-1] - top) < 1e-6 and readout.count() > 0
+
+    hold(page, "Forward", at_top_speed, timeout=60, what="the chair at its top speed, said")
+    assert max(fastest) <= top + 1e-9  # asked for 1.2 m/s
