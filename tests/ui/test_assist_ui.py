@@ -1,5 +1,6 @@
 """The assist's promise in the browser: after a crash, the same drive from the same start with
-Safety assist on does not crash again, and the chair still moves."""
+Safety assist on does not crash again, and the chair still moves: into the goal the runs reached,
+and, asked for more, at the assist's top speed."""
 
 from __future__ import annotations
 
@@ -23,6 +24,7 @@ from uihelpers import (
 )
 
 from app.server import CaslApp
+from app.tabstate import Mode
 
 pytestmark = pytest.mark.ui
 
@@ -110,3 +112,28 @@ def test_flat_out_the_assist_holds_the_chair_at_its_top_speed_and_says_so(
 
     hold(page, "Forward", at_top_speed, timeout=60, what="the chair at its top speed, said")
     assert max(fastest) <= top + 1e-9  # asked for 1.2 m/s
+
+
+def test_at_the_apps_speed_the_assist_lets_the_chair_into_the_goal_the_runs_reached(
+    page: Page, casl_app: CaslApp
+):
+    """doorway's example runs end in its goal; the assisted chair used to stop 0.1 m short."""
+    name = unique("Goal")
+    open_profile(page, name)
+    choose(page, "World", "doorway")
+    session = session_of(casl_app, name)
+    wait_for(
+        lambda: session.world.name == "doorway" and session.state.mode is Mode.IDLE,
+        what="the world switch",
+    )
+    load_examples(page)
+    field(page, "Safety assist").check()
+    expect_text(page, re.compile(r"Safety assist: on"))
+    wait_for(lambda: session.state.assist_info().ready, timeout=60, what="the assist's model")
+    choose(page, "Start pose", "2")  # (1, 3), facing the door with the goal behind it
+    page.get_by_role("button", name="Start run").click()
+    expect_text(page, re.compile(r"^Recording"))
+    sim = session.state.sim
+    hold(page, "Forward", lambda: sim.done, timeout=90, what="the end of the run")
+    assert sim.outcome == "goal"
+    expect_text(page, re.compile(r"Run 13 stored: success \(goal reached\)"))
