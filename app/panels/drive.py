@@ -14,11 +14,11 @@ import viser
 from app.drive import Direction
 from app.runs import StoredVerdict
 from app.scene import JOYSTICK_RADIUS
-from app.tabstate import Mode
+from app.tabstate import AssistInfo, Mode
 from app.text import md
 from app.viser_compat import HotkeyKey
 from casl.dynamics import ControlAffine
-from casl.filter import FilterConfig
+from casl.filter import FilterConfig, FilterResult
 
 if TYPE_CHECKING:
     from app.panels.tab import Tab
@@ -255,30 +255,7 @@ class DrivePanel:
         self.gui_start_pose.value = "1"
 
     def show_assist(self, result: Any) -> None:
-        info = self.session.state.assist_info()
-        on, note, corrected, assisted = info.on, info.note, info.corrected, info.assisted
-        if not on:
-            text = "Safety assist: off"
-        elif not info.ready:
-            text = f"Safety assist: on, waiting ({md(note)})"
-        elif result is None:
-            text = "Safety assist: on"
-        elif result.active:
-            text = (
-                f"Safety assist: **correcting** speed {result.u_nominal[0]:.2f} → "
-                f"{result.u[0]:.2f} m/s, turn {result.u_nominal[1]:.2f} → {result.u[1]:.2f} rad/s "
-                f"(h = {result.h:.2f})"
-            )
-        elif _at_top_speed(result, info.top_speed):
-            text = (
-                f"Safety assist: on, at its top speed {info.top_speed:.2f} m/s, the fastest the "
-                f"chair can stop from within what it reads ahead (h = {result.h:.2f})"
-            )
-        else:
-            text = f"Safety assist: on, not correcting (h = {result.h:.2f})"
-        if on and assisted:
-            text += f" · corrected {100 * corrected / assisted:.0f}% of this run"
-        self.gui_assist_status.content = text
+        self.gui_assist_status.content = assist_readout(self.session.state.assist_info(), result)
 
     def show_correction(self, pose: np.ndarray | None, result: Any) -> None:
         """While the assist is on: the next 1.5 s under the asked and the applied command (the
@@ -295,7 +272,7 @@ class DrivePanel:
         s.scene.draw_correction(asked, applied)
 
 
-def _at_top_speed(result: Any, top: float | None) -> bool:
+def _at_top_speed(result: FilterResult, top: float | None) -> bool:
     """The assist holds the chair at its top speed: asked faster, it applies that speed."""
     return top is not None and result.u_nominal[0] > top and abs(result.u[0] - top) <= 1e-6
 
@@ -309,3 +286,30 @@ def _assist_hint(dynamics: ControlAffine) -> str:
         else ""
     )
     return f"filter every command through the learned h{speed}"
+
+
+def assist_readout(info: AssistInfo, result: FilterResult | None) -> str:
+    """The *Safety assist* readout for the assist's state and its last step's ``result``."""
+    if not info.on:
+        text = "Safety assist: off"
+    elif not info.ready:
+        text = f"Safety assist: on, waiting ({md(info.note)})"
+    elif result is None:
+        text = "Safety assist: on"
+    elif result.active:
+        doing = "**correcting**" if result.feasible else "**no safe input** here, least unsafe:"
+        text = (
+            f"Safety assist: {doing} speed {result.u_nominal[0]:.2f} → "
+            f"{result.u[0]:.2f} m/s, turn {result.u_nominal[1]:.2f} → {result.u[1]:.2f} rad/s "
+            f"(h = {result.h:.2f})"
+        )
+    elif _at_top_speed(result, info.top_speed):
+        text = (
+            f"Safety assist: on, at its top speed {info.top_speed:.2f} m/s, the fastest the "
+            f"chair can stop from within what it reads ahead (h = {result.h:.2f})"
+        )
+    else:
+        text = f"Safety assist: on, not correcting (h = {result.h:.2f})"
+    if info.on and info.assisted:
+        text += f" · corrected {100 * info.corrected / info.assisted:.0f}% of this run"
+    return text
