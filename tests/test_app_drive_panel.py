@@ -4,10 +4,14 @@ its last step, without a browser."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from app.panels.drive import assist_readout
-from app.tabstate import AssistInfo
-from casl.filter import FilterResult
+from app.tabstate import AssistInfo, TabState
+from casl.drivers import scripted_dataset
+from casl.filter import FilterResult, SafetyFilter
+from casl.learner import fit
+from casl.world import World
 
 ON = AssistInfo(on=True, note="ready", ready=True, corrected=1, assisted=4, top_speed=0.95)
 
@@ -40,3 +44,23 @@ def test_off_and_waiting_say_so():
     assert assist_readout(off, None) == "Safety assist: off"
     waiting = AssistInfo(on=True, note="no model yet", ready=False, corrected=0, assisted=0)
     assert assist_readout(waiting, None) == "Safety assist: on, waiting (no model yet)"
+
+
+def test_a_tab_driven_flat_out_with_the_assist_is_held_at_its_top_speed_and_told_so():
+    world = World.load("paper")
+    model = fit(scripted_dataset(world, n_runs=12, seed=0)).model
+    state = TabState()
+    state.change_world(world)
+    state.set_start(4)  # start 5: the goal straight ahead
+    state.speed_fraction = 1.0  # asks for 1.2 m/s
+    state.set_filter(SafetyFilter(model, state.config.dynamics()), "ready")
+    state.set_assist(True)
+    assert state.start_run() is None
+    readouts, fastest = set(), 0.0
+    while (report := state.step((1.0, 0.0), trail=False)) is not None and report.ended is None:
+        fastest = max(fastest, float(state.sim.velocity[0]))
+        readouts.add(assist_readout(state.assist_info(), report.filter_result).split(" (h")[0])
+    top = state.assist_info().top_speed
+    assert top is not None and fastest == pytest.approx(top, abs=1e-9)
+    held = f"Safety assist: on, at its top speed {top:.2f} m/s, the fastest the chair can stop"
+    assert held + " from within what it reads ahead" in readouts

@@ -84,9 +84,7 @@ def test_a_repeat_of_a_crash_with_the_assist_on_does_not_crash(page: Page, casl_
     )
 
 
-def test_flat_out_the_assist_holds_the_chair_at_its_top_speed_and_says_so(
-    page: Page, casl_app: CaslApp
-):
+def test_flat_out_the_assist_holds_the_chair_to_its_top_speed(page: Page, casl_app: CaslApp):
     name = unique("Top")
     open_profile(page, name)
     load_examples(page)
@@ -98,20 +96,15 @@ def test_flat_out_the_assist_holds_the_chair_at_its_top_speed_and_says_so(
     wait_for(lambda: session.state.speed_fraction == 1.0, what="the top speed")
     field(page, "Safety assist").check()
     expect_text(page, re.compile(r"Safety assist: on"))
+    wait_for(lambda: session.state.assist_info().ready, timeout=60, what="the assist's model")
     top = session.state.assist_info().top_speed
     assert top == pytest.approx(math.sqrt(2 * session.config.accel * session.config.lookahead))
     page.get_by_role("button", name="Start run").click()
     expect_text(page, re.compile(r"^Recording"))
     sim = session.state.sim
-    readout = page.get_by_text(re.compile(rf"at its top speed {top:.2f} m/s"))
-    fastest = []
-
-    def at_top_speed() -> bool:
-        fastest.append(float(sim.velocity[0]))
-        return abs(fastest[-1] - top) < 1e-6 and readout.count() > 0
-
-    hold(page, "Forward", at_top_speed, timeout=60, what="the chair at its top speed, said")
-    assert max(fastest) <= top + 1e-9  # asked for 1.2 m/s
+    hold(page, "Forward", lambda: sim.done, timeout=90, what="the end of the run")
+    applied_fastest = float(np.max(sim.trajectory()[1][:, 0]))
+    assert sim.outcome == "goal" and applied_fastest <= top + 1e-9  # asked for 1.2 m/s
 
 
 def test_at_the_apps_speed_the_assist_lets_the_chair_into_the_goal_the_runs_reached(
