@@ -47,10 +47,10 @@ import argparse
 import json
 import math
 import time
-from pathlib import Path
 
 import cvxpy as cp
 import numpy as np
+from bench_worlds import DRIVEN_WORLDS
 
 import casl
 from casl.evaluation import EvaluationReport, evaluate
@@ -259,18 +259,7 @@ def pct(v: float | None) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument(
-        "--worlds",
-        nargs="*",
-        default=[
-            "paper",
-            "doorway",
-            "cluttered",
-            str(Path(__file__).resolve().parents[1] / "tests/data/worlds/hallway.json"),
-            str(Path(__file__).resolve().parents[1] / "tests/data/worlds/office.json"),
-            str(Path(__file__).resolve().parents[1] / "tests/data/worlds/lobby.json"),
-        ],
-    )
+    parser.add_argument("--worlds", nargs="*", default=DRIVEN_WORLDS)
     parser.add_argument("--runs", type=int, default=12)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--episodes", type=int, default=50)

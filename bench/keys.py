@@ -10,9 +10,9 @@ its top speed (``FilterConfig(braking=None)``, the default before it). The drive
 pressing keys at random: each key (forward, forward-left, forward-right, left, right, reverse,
 forward three times as often as each of the others) is held for 0.3-2.5 s, then the next, from
 every start of the world, ``--episodes`` episodes per start. A key maps to a command as the app
-maps it (speed: the *Top speed* slider's fraction of the chair's fastest; turn: 0.8 of the
-fastest), through the app's 50 Hz loop and the chair's acceleration limits
-(:meth:`casl.Simulator.input_bounds`). Both assists see the same key presses.
+maps it, through the app's own tab (:class:`app.tabstate.TabState`: speed the *Top speed*
+slider's fraction of the chair's fastest, turn 0.8 of the fastest, its 50 Hz step and the
+chair's acceleration limits). Both assists see the same key presses.
 
 Per world, slider setting and assist: collisions (and how many of them lie within 0.5 m of a
 contact the model was shown: repeats), goals reached, *frozen* episodes (the chair stood still for
@@ -27,17 +27,16 @@ from __future__ import annotations
 
 import argparse
 import math
-from pathlib import Path
 
 import numpy as np
+from bench_worlds import DRIVEN_WORLDS
 
 import casl
+from app.tabstate import TabState
 from casl.evaluation import REPEAT_RADIUS, failures_of
 from casl.filter import FilterConfig, SafetyFilter
-from casl.sim import Simulator, WheelchairConfig
+from casl.sim import WheelchairConfig
 
-TURN_FRACTION = 0.8  # of the fastest turn at full deflection, as the app (app/tabstate.py)
-DT = 0.02  # [s] the app's loop
 FROZEN = 5.0  # [s] standing still while asked to move, with no safe input: frozen
 KEYS = [(1, 0), (1, 1), (1, -1), (0, 1), (0, -1), (-1, 0), (1, 0), (1, 0)]
 
@@ -45,28 +44,32 @@ KEYS = [(1, 0), (1, 1), (1, -1), (0, 1), (0, -1), (-1, 0), (1, 0), (1, 0)]
 def episode(
     world: casl.World, model: casl.SafetyModel, assist: SafetyFilter, start: int, keys, fraction
 ):
-    """One episode of ``keys`` (``(duration, (speed, turn))`` pairs, repeated) from ``start``."""
-    cfg = WheelchairConfig()
-    sim = Simulator(world, cfg, dt=DT, time_limit=sum(d for d, _ in keys))
-    sim.reset(start)
+    """One episode of ``keys`` (``(duration, (speed, turn))`` pairs, in turn) from ``start``,
+    through the app's own tab (:class:`app.tabstate.TabState`: its key-to-command mapping, its
+    loop's step and the assist within the chair's input bounds)."""
+    state = TabState(time_limit=sum(d for d, _ in keys))
+    state.change_world(world)
+    state.set_start(start)
+    state.speed_fraction = fraction
+    state.set_filter(assist, "ready")
+    state.set_assist(True)
+    state.start_run()
+    sim = state.sim
+    assert sim is not None
     points, dynamics = model.points, model.dynamics_model()
     schedule = np.cumsum([d for d, _ in keys])
     rim_h, infeasible, still, frozen = [], 0, 0.0, False
     while not sim.done:
-        speed, turn = keys[min(int(np.searchsorted(schedule, sim.t, side="right")), len(keys) - 1)][
-            1
-        ]
-        v = speed * fraction * (cfg.v_max if speed >= 0 else -cfg.v_min)
-        omega = turn * TURN_FRACTION * (cfg.omega_max if turn >= 0 else -cfg.omega_min)
-        lo, hi = sim.input_bounds()
-        result = assist.filter(sim.state, np.array([v, omega]), u_min=lo, u_max=hi)
+        command = keys[min(int(np.searchsorted(schedule, sim.t, side="right")), len(keys) - 1)][1]
         footprint = points.points(dynamics, sim.state[None])[0][points.learned]
         rim_h.append(float(model.h(footprint).min()))
-        infeasible += not result.feasible
-        stuck = not result.feasible and abs(sim.velocity[0]) < 0.01 and (v, omega) != (0, 0)
-        still = still + DT if stuck else 0.0
+        moving = abs(sim.velocity[0]) >= 0.01
+        report = state.step(command, trail=False)
+        assert report is not None and report.filter_result is not None
+        feasible = report.filter_result.feasible
+        infeasible += not feasible
+        still = still + sim.dt if not feasible and not moving and command != (0, 0) else 0.0
         frozen |= still >= FROZEN
-        sim.step(result.u)
     return sim, np.array(rim_h), infeasible, frozen
 
 
@@ -122,19 +125,7 @@ def world_rows(name: str, speeds, episodes: int, seed: int, time_limit: float) -
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    here = Path(__file__).resolve().parents[1] / "tests/data/worlds"
-    parser.add_argument(
-        "--worlds",
-        nargs="*",
-        default=[
-            "paper",
-            "doorway",
-            "cluttered",
-            str(here / "hallway.json"),
-            str(here / "office.json"),
-            str(here / "lobby.json"),
-        ],
-    )
+    parser.add_argument("--worlds", nargs="*", default=DRIVEN_WORLDS)
     parser.add_argument("--speeds", nargs="*", type=float, default=[0.6, 1.0])
     parser.add_argument("--episodes", type=int, default=10, help="episodes per start")
     parser.add_argument("--seed", type=int, default=0)
