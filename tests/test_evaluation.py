@@ -125,11 +125,12 @@ def _drive_keys(model, config):
 
 
 def test_flat_out_the_assist_brakes_in_time_and_never_freezes_the_chair(doorway_model):
-    """Driven at 1.2 m/s the chair could not stop within the 0.3 m the assist reads ahead: its
-    footprint ran into the learned unsafe set, where no input met the rows, and it stood still
-    for good whatever the person pressed. The assist's top speed is what it can brake from."""
-    low, moved = _drive_keys(doorway_model, FilterConfig(braking=None))
-    assert low < 0.05 and moved < 0.01  # the failure, as it was
+    """Driven at 1.2 m/s the chair cannot stop within the 0.3 m the assist reads ahead: without
+    the top speed its footprint runs into the learned unsafe set (on the doorway model of the
+    time, fitted with narrow frontier centres, it then stood still for good, no input meeting the
+    rows, whatever the person pressed). The assist's top speed is what it can brake from."""
+    low, _ = _drive_keys(doorway_model, FilterConfig(braking=None))
+    assert low < 0.0  # the failure: the footprint inside {h < 0}
     low, moved = _drive_keys(doorway_model, FilterConfig())
     assert low > 0.15 and moved > 2.0
 
