@@ -403,6 +403,18 @@ def test_the_frontier_keeps_a_wall_end_beside_close_passes_out_of_the_assists_le
     assert default.model.h(corner)[0] < level
 
 
+def test_frontier_width_puts_a_narrow_centre_on_every_frontier_point():
+    # No bundled world asks for them now (doorway did: docs/worlds.md); the option stays.
+    world = casl.World.load(HALLWAY)
+    runs = casl.scripted_dataset(world, n_runs=12, seed=0)
+    plain = casl.fit(runs)
+    narrow = casl.fit(runs, casl.fit_config_for(runs, world, {"frontier_width": 0.4}).config)
+    far = narrow.program.frontier_points
+    assert len(far) > 0 and len(narrow.model.theta) == len(plain.model.theta) + len(far)
+    np.testing.assert_allclose(narrow.model.centers[-len(far) :], far)
+    np.testing.assert_allclose(narrow.model.kernel_widths[-len(far) :], 0.4 * plain.model.sigma)
+
+
 def _line(y: float, run: int, xs: np.ndarray) -> Samples:
     n = len(xs)
     return Samples(
