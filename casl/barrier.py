@@ -16,7 +16,9 @@ Kinds, for the round wheelchair (:meth:`BarrierPoints.footprint`, the default of
   Their rates hold ``v`` only, so the filter uses them (``rear``) only where reversing would take
   them into lower ``h``, on the half behind the heading: driving forward, a rear point moves over
   floor the chair covers now (keeping them for forward motion pinned the chair wherever ``h`` is
-  flat near the level). They stop the chair reversing into something;
+  flat near the level). They stop the chair reversing into something; below the level a rear
+  row forbids reversing and asks for no climb (asked to climb, a rim whose gradient lay across
+  the heading needed more speed than the chair has, and the filter held it still for good);
 * **the footprint carried ahead**: the same disc around the look-ahead point ``l`` ahead of the
   axle. Turning moves it sideways (``omega l``), so the filter can steer as well as brake, and it
   sees a wall ``l`` before the chair reaches it. Driving forward, the chair's front half goes

@@ -7,12 +7,19 @@ import pytest
 from casl.cli import main
 from casl.drivers import scripted_dataset
 from casl.errors import InvalidConfig
-from casl.evaluation import evaluate, failures_in, failures_of, random_starts, reckless_command
+from casl.evaluation import (
+    evaluate,
+    failures_in,
+    failures_of,
+    random_starts,
+    reckless_command,
+    run_episode,
+)
 from casl.filter import FilterConfig, SafetyFilter
 from casl.learner import fit
 from casl.model import SafetyModel
 from casl.sim import Simulator, WheelchairConfig
-from casl.world import World
+from casl.world import Pose, World
 
 
 def constant_model(value):
@@ -133,6 +140,16 @@ def test_flat_out_the_assist_brakes_in_time_and_never_freezes_the_chair(doorway_
     assert low < 0.0  # the failure: the footprint inside {h < 0}
     low, moved = _drive_keys(doorway_model, FilterConfig())
     assert low > 0.15 and moved > 2.0
+
+
+def test_a_chair_started_with_its_side_on_floor_the_fit_calls_unsafe_drives_out(doorway_model):
+    """Beside doorway's start 1 the chair's left rim lies at h -0.5, on floor no run covered. Its
+    row asked h to climb there faster than any input can (the gradient lies across the heading),
+    and the filter's fallback held the chair at the start for the whole episode. A rim point of
+    the footprint guards reversing only: below the level it forbids backing, and asks no climb."""
+    sim = Simulator(World.load("doorway"), WheelchairConfig(), dt=0.02, time_limit=30.0)
+    start = Pose(x=1.0177643, y=3.2655622, heading=-0.0490708)  # a random start (seed 0, #14)
+    assert run_episode(sim, start, safety_filter=SafetyFilter(doorway_model)).outcome == "goal"
 
 
 def test_cli_prints_the_report_as_json(tmp_path, capsys):

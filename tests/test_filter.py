@@ -196,8 +196,10 @@ def test_unicycle_scalar_path_matches_the_generic_dynamics_contract():
 
 
 def test_footprint_rows_are_the_barrier_condition_at_each_point_in_use():
-    """Finite differences of h at the rim points along the unicycle's motion give the rows."""
+    """Finite differences of h at the rim points along the unicycle's motion give the rows (a
+    rear point's condition below the level is ``hdot >= 0``: it guards reversing only)."""
     f = SafetyFilter(FOOTPRINT, UNICYCLE, alpha=1.3, level=0.2)
+    rear = FOOTPRINT.points.rear_flags
     rng = np.random.default_rng(2)
     for x in rng.uniform([0, 0, -3], [4, 4, 3], (30, 3)):
         c, d, _ = f._constraints(x)
@@ -207,7 +209,8 @@ def test_footprint_rows_are_the_barrier_condition_at_each_point_in_use():
             pts1 = FOOTPRINT.barrier_points(UNICYCLE.step(x, u, eps)[None])[0]
             rates = (FOOTPRINT.h(pts1) - FOOTPRINT.h(pts0)) / eps
             rows = set(np.round(c @ u - d, 4))
-            conditions = np.round(rates + phi(f, FOOTPRINT.h(pts0) - 0.2), 4)
+            gain = phi(f, FOOTPRINT.h(pts0) - 0.2)
+            conditions = np.round(rates + np.where(rear, np.maximum(gain, 0.0), gain), 4)
             assert rows <= set(conditions) | {
                 r for r in rows if any(abs(r - v) < 2e-4 for v in conditions)
             }
@@ -259,6 +262,30 @@ def test_a_filter_that_cannot_tell_which_way_is_safe_stops():
     # h = -1, below the level 0: the row asks hdot >= recovery (0 - h), which nothing meets
     assert not result.feasible and result.violation == pytest.approx(f.recovery * 1.0)
     np.testing.assert_array_equal(result.u, [0.0, 0.0])
+
+
+def test_a_rear_point_below_the_level_forbids_reversing_and_pushes_nothing():
+    """The footprint's rim guards reversing only (casl.barrier). Behind the chair, in h < 0, it
+    keeps the chair from backing into that floor but does not drive it forward: asked to make h
+    climb there, a rim whose gradient lay across the heading needed more speed than the chair
+    has, and the filter held the chair still for good (doorway, docs/worlds.md)."""
+    x0 = 2.0
+    model = SafetyModel(
+        sigma=0.1,
+        centers=[[x0 - UNICYCLE.radius - 0.02, 0.0]],  # just behind the rim at the back
+        theta=[-3.0],
+        bias=2.0,
+        dynamics="unicycle",
+        barrier=BarrierPoints.footprint(UNICYCLE, 8),
+    )
+    f = SafetyFilter(model)
+    x = np.array([x0, 0.0, 0.0])
+    still = f.filter(x, [0.0, 0.0])
+    assert still.h < 0.0 and still.feasible and not still.active
+    np.testing.assert_array_equal(still.u, [0.0, 0.0])
+    back = f.filter(x, [-0.3, 0.0])
+    assert back.active and back.u[0] == pytest.approx(0.0, abs=1e-12)
+    np.testing.assert_array_equal(f.filter(x, [0.5, 0.2]).u, [0.5, 0.2])
 
 
 def test_nominal_outside_the_box_is_clipped_without_counting_as_an_intervention():
@@ -327,7 +354,7 @@ def test_above_the_level_the_recovery_gain_changes_no_row():
     model = wall_model(0.9)
     gentle, linear = SafetyFilter(model, UNICYCLE), SafetyFilter(model, UNICYCLE, recovery=2.0)
     rng = np.random.default_rng(3)
-    checked = 0
+    checked = gentler = 0
     for x in np.column_stack(
         [rng.uniform(-2.0, 0.5, 200), rng.uniform(-1, 1, 200), rng.uniform(-3, 3, 200)]
     ):
@@ -336,9 +363,10 @@ def test_above_the_level_the_recovery_gain_changes_no_row():
         if h1 >= gentle.level:
             np.testing.assert_array_equal(d1, d2)
             checked += 1
-        else:  # below the level the demand is the gentler one
-            assert np.all(d1 <= d2) and np.any(d1 < d2)
-    assert 20 < checked < 200
+        else:  # below the level every row asking a climb asks a gentler one (a rear row asks none)
+            assert np.all(d1 <= d2) and np.all((d1 < d2) == (d2 > 0.0))
+            gentler += bool(np.any(d1 < d2))
+    assert 20 < checked < 200 and gentler > 20
 
 
 def test_facing_a_wall_with_the_ring_ahead_below_the_level_the_chair_backs_off_as_asked():
@@ -457,6 +485,7 @@ def reference_rows(f: SafetyFilter, x):
     behind = model.points.rims @ (math.cos(x[2]), math.sin(x[2])) < 0.0
     rear = model.points.rear_flags
     keep = ~rear | (behind & (c[:, 0] > 0.0))
+    d = np.where(rear, np.minimum(d, 0.0), d)  # below the level a rear row forbids reversing only
     return c[keep], d[keep], float(h[~rear | behind].min())
 
 

@@ -208,7 +208,10 @@ class SafetyFilter:
                 low = h
             if rear and not c0 > 0.0:  # a rear point guards reversing only (casl.filter.sectors)
                 continue
-            rows.append((c0, c1, alpha_level - alpha * h if h >= level else recovery * (level - h)))
+            d = alpha_level - alpha * h if h >= level else recovery * (level - h)
+            if rear and d > 0.0:  # below the level it forbids reversing; it asks for no climb
+                d = 0.0
+            rows.append((c0, c1, d))
         return rows, low
 
     def _footprint_step(
@@ -233,6 +236,8 @@ class SafetyFilter:
             if rear and not c0 > 0.0:  # as in _footprint_rows
                 continue
             d = alpha_level - alpha * h if h >= level else recovery * (level - h)
+            if rear and d > 0.0:
+                d = 0.0
             if (c0 * l0 if c0 >= 0 else c0 * h0) + (c1 * l1 if c1 >= 0 else c1 * h1) < d:
                 binding.append((c0, c1, d))
                 if meets and c0 * u0 + c1 * u1 - d < 0.0:
