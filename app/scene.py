@@ -45,7 +45,7 @@ _LAYER_NODES = {
     "uncertainty": ("/safety/uncertainty",),
     "verify": ("/safety/verify",),
 }
-# Uncertainty would hide the heat map under it; a verification takes 3-15 s of both cores, so
+# Uncertainty would hide the heat map under it; a verification takes 3-13 s of both cores, so
 # it runs only while its layer is on (app.panels.layers).
 HIDDEN_AT_FIRST = ("uncertainty", "verify")
 
