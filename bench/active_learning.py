@@ -23,6 +23,9 @@ assist's repeat-collision rate (:func:`casl.evaluation.evaluate`'s repeat driver
 seeds) and ``active_learning.md`` (the table) in ``--out``.
 
     PYTHONPATH=. python3 bench/active_learning.py --seeds 5 --runs 20 --out /tmp/al
+
+Cases already in ``--out``'s ``active_learning.json`` are kept and not run again (an interrupted
+bench resumes); it says so when it starts.
 """
 
 from __future__ import annotations
@@ -356,6 +359,12 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     store = out / "active_learning.json"
     cases: list[dict[str, Any]] = json.loads(store.read_text()) if store.exists() else []
+    if cases and not args.plot_only:  # a resumed bench reports cases of whatever code ran them
+        print(
+            f"resuming: {len(cases)} cases already in {store} are kept, not re-run "
+            "(another --out, or delete the file, to run them all)",
+            flush=True,
+        )
     if not args.plot_only:
         done = {(c["world"], c["seed"], c["arm"]) for c in cases}
         for seed in range(args.seeds):
