@@ -51,8 +51,9 @@ Choices the paper leaves open, each a :class:`~casl.learner.config.FitConfig` fi
   same goal). For the same reason a run that reached the goal vouches, at its last sample, for the
   footprint carried ahead, where the assist reads ``h`` (:func:`casl.learner.rows.goal_ends`).
   ``frontier_width < 1`` puts a narrow centre on every frontier point, so ``h`` can fall from a
-  close pass to the frontier within a fraction of a width: the doorway's frame lies that close to
-  the runs on both sides of the door (measured: ``docs/worlds.md``).
+  close pass to the frontier within a fraction of a width (``doorway``'s frame lies that close to
+  the runs on both sides of the door; its fit asked for them until the door stayed open without,
+  and they kept ``casl verify`` from certifying the frame: ``docs/worlds.md``).
 """
 
 from __future__ import annotations
