@@ -92,6 +92,8 @@ def test_serve_refuses_a_port_in_use_instead_of_moving_to_the_next(tmp_path):
         ["simulate", "paper", "--runs", "0", "-o", "{out}/d.json"],
         ["simulate", "paper", "--seed", "-2", "-o", "{out}/d.json"],
         ["simulate", "no-such-world", "-o", "{out}/d.json"],
+        ["simulate", "-o", "{out}/d.json"],
+        ["simulate", "paper", "--world", "doorway", "-o", "{out}/d.json"],
         ["nonsense"],
     ],
 )
@@ -115,6 +117,12 @@ def chain(tmp_path_factory) -> Path:
     assert done.returncode == 0, done.stderr
     assert "8 runs in 'paper'" in done.stdout
     return where
+
+
+def test_simulate_takes_the_world_as_world_too_as_the_other_commands_name_it(chain):
+    done = casl("simulate", "--world", "paper", "--runs", "8", "-o", "w.json", cwd=chain)
+    assert done.returncode == 0, done.stderr
+    assert (chain / "w.json").read_bytes() == (chain / "d.json").read_bytes()
 
 
 @pytest.mark.parametrize(

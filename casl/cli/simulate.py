@@ -1,5 +1,5 @@
-"""``casl simulate WORLD --runs N --seed S -o DATASET.json``: a wheelchair dataset from the
-scripted drivers (:func:`casl.drivers.scripted_dataset`), written as ``casl.dataset/v1``.
+"""``casl simulate WORLD --runs N --seed S -o DATASET.json`` (or ``--world WORLD``, as the
+other commands name it): a wheelchair dataset from the scripted drivers (:func:`casl.drivers.scripted_dataset`), written as ``casl.dataset/v1``.
 
 The runs are driven by the simulated chair in a bundled world (or a world file), some careful and
 some reckless, so the file has successes and failures to fit: ``casl fit DATASET.json -o
@@ -21,7 +21,16 @@ def register(sub: argparse._SubParsersAction) -> None:
         "simulate", help="drive scripted runs in a world and write them as a dataset"
     )
     p.add_argument(
-        "world", metavar="WORLD", help="a bundled world name (paper, doorway, ...) or a world file"
+        "world",
+        metavar="WORLD",
+        nargs="?",
+        help="a bundled world name (paper, doorway, ...) or a world file",
+    )
+    p.add_argument(
+        "--world",
+        dest="world_option",
+        metavar="WORLD",
+        help="the same, as evaluate, suggest and verify name it (give one of the two)",
     )
     p.add_argument("--runs", type=positive_count, default=12, help="runs to drive (default 12)")
     p.add_argument("--seed", type=seed, default=0, help="seed of the drivers' choices (default 0)")
@@ -32,11 +41,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="DATASET.json",
         help="where to write the casl.dataset/v1 file",
     )
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, parser=p)
 
 
 def run(args: argparse.Namespace) -> int:
-    world = World.load(args.world)
+    world = World.load(_world_name(args))
     dataset = scripted_dataset(world, n_runs=args.runs, seed=args.seed)
     dataset.save(args.output)
     n_fail = len(dataset.failures)
@@ -45,3 +54,15 @@ def run(args: argparse.Namespace) -> int:
         f"{n_fail} failures) -> {args.output}"
     )
     return 0
+
+
+def _world_name(args: argparse.Namespace) -> str:
+    """The world given as ``WORLD`` or ``--world``: one of them, or both the same."""
+    named = {n for n in (args.world, args.world_option) if n is not None}
+    if len(named) != 1:
+        args.parser.error(
+            "give the world once, as WORLD or --world"
+            if named
+            else "the following arguments are required: WORLD (or --world)"
+        )
+    return named.pop()
