@@ -11,10 +11,11 @@ Three kinds of :class:`Suggestion`, each with a reason in words and a score in `
   footprint clearance ``fc`` and ``k(g)`` the runs that came within ``sigma``
   (:meth:`casl.Uncertainty.covering`): the runs that teach are those that pass close to
   something where ``h`` is near 0 and uncertain (:mod:`casl.uncertainty`), or where nobody went
-  yet; floor many runs agree on teaches nothing more, however close to 0 its ``h`` is. Targets at least 1.5 m apart; the start is 1.5-3 m away,
-  on free floor (footprint clear by 0.1 m) at least 1 m outside the goal, with a straight clear
-  line to the target (not through the goal) if there is one, preferring floor the person has driven safely (the footprint's ``h >= 0``); its heading
-  faces the target.
+  yet; floor many runs agree on teaches nothing more, however close to 0 its ``h`` is. Targets
+  at least 1.5 m apart; the start is 2.5-4 m away, on free floor (footprint clear by 0.1 m) at
+  least 1 m outside the goal, with a straight clear line to the target (not through the goal) if
+  there is one, preferring floor no run has been near (the way to the target teaches too: the
+  map is wrong wherever nobody has driven); its heading faces the target.
 * **compare**: two successful runs whose rewards are about equal and that passed the same floor
   (share of each one's points within ``sigma`` of the other's): "which felt safer?", answers
   A / B / about the same. The score is ``overlap * exp(-|r_a - r_b| / (0.15 span))``.
@@ -28,7 +29,7 @@ the drive suggestions come from the world alone (near obstacles, ``h`` unknown) 
 from __future__ import annotations
 
 import math
-from collections.abc import Collection, Sequence
+from collections.abc import Callable, Collection, Sequence
 from typing import Any, Literal
 
 import numpy as np
@@ -41,7 +42,6 @@ from casl.demonstrations import Dataset
 from casl.errors import CaslError, InvalidConfig, NoSuggestion, WorldMismatch
 from casl.kernel import Array
 from casl.learner import FitResult, fit, fit_config_for
-from casl.model import SafetyModel
 from casl.sim import WheelchairConfig
 from casl.uncertainty import Measure, uncertainty_of
 from casl.world import Pose, World
@@ -57,7 +57,7 @@ _STEP = 0.25  # [m] target grid
 _CELL = 0.1  # [m] reachability grid
 _APART = 1.5  # [m] between two drive targets
 _NEAR = 0.6  # [m] footprint clearance scale of near(g)
-_START = (1.5, 3.0)  # [m] start distance from the target
+_START = (2.5, 4.0)  # [m] start distance from the target (a longer way over new floor)
 _TARGET_GAP = 0.2  # [m] a target's footprint clearance: close, never scraping (crashes cost)
 _GOAL_GAP = 1.0  # [m] a start is this much farther from the goal than its edge
 
@@ -230,6 +230,7 @@ def _drives(
     if not len(g):
         return []
     near = np.exp(-np.maximum(near_fc, 0.0) / _NEAR)
+    covering: Callable[[Array], Array] | None = None
     if result is None:
         h = np.zeros(len(g))
         u = np.ones(len(g))
@@ -237,7 +238,8 @@ def _drives(
     else:
         h = result.model.h(g)
         coverage = uncertainty_of(result, dataset, measure="coverage")
-        runs = coverage.covering(g)
+        covering = coverage.covering
+        runs = covering(g)
         chosen_u = (
             coverage if measure == "coverage" else uncertainty_of(result, dataset, measure=measure)
         )
@@ -257,14 +259,13 @@ def _drives(
     goal, goal_r = np.asarray(world.goal.center), world.goal.radius
     # starts on free floor, away from the goal (a run that starts there ends at once)
     free = cells[reach & (cell_fc > 0.1) & (np.hypot(*(cells - goal).T) > goal_r + _GOAL_GAP)]
-    model = result.model if result is not None else None
     for i in np.argsort(-score, kind="stable"):
         if len(out) == k:
             break
         target = g[i]
         if any(math.dist(target, c) < _APART for c in chosen):
             continue
-        start = _start_for(world, target, free, model, radius)
+        start = _start_for(world, target, free, covering, radius)
         if start is None:
             continue
         chosen.append(target)
@@ -307,13 +308,6 @@ def _ambiguous(result: FitResult, g: Array) -> tuple[Array, Array]:
     return out, blame
 
 
-def _h_footprint(model: SafetyModel, states: Array) -> Array:
-    """The least ``h`` over the learned barrier points of states ``(k, 3)`` (``h_states``,
-    without reading ``h`` at the points it does not learn from)."""
-    pts = model.barrier_points(states)[:, model.points.learned]
-    return np.asarray(model.h(pts.reshape(-1, 2)).reshape(pts.shape[:-1]).min(axis=1))
-
-
 def _through_goal(world: World, a: Array, b: Array) -> NDArray[np.bool_]:
     """Whether straight lines from each ``a (k, 2)`` to ``b (2,)`` cross the goal disc (the run
     would end there, short of the target)."""
@@ -327,8 +321,15 @@ def _through_goal(world: World, a: Array, b: Array) -> NDArray[np.bool_]:
 
 
 def _start_for(
-    world: World, target: Array, free: Array, model: SafetyModel | None, radius: float
+    world: World,
+    target: Array,
+    free: Array,
+    covering: Callable[[Array], Array] | None,
+    radius: float,
 ) -> Pose | None:
+    """A start ``_START`` from ``target`` on ``free`` floor, facing it: a clear straight line
+    first, then floor no run came within ``sigma`` of (``covering``: how many did; ``None``
+    before any fit), then about 3 m away."""
     d = np.hypot(*(free - target).T)
     ring = (d >= _START[0]) & (d <= _START[1])
     if not ring.any():
@@ -336,18 +337,15 @@ def _start_for(
         if not ring.any():
             return None
     cand, dc = free[ring], d[ring]
-    if len(cand) > 120:  # every k-th: enough to choose from, and cheap to read h at
+    if len(cand) > 120:  # every k-th: enough to choose from, and cheap to score
         pick = np.arange(0, len(cand), len(cand) // 120 + 1)
         cand, dc = cand[pick], dc[pick]
-    toward = np.arctan2(target[1] - cand[:, 1], target[0] - cand[:, 0])
-    hc = (  # the safety of the whole footprint there, facing the target
-        _h_footprint(model, np.column_stack([cand, toward]))
-        if model is not None
-        else np.zeros(len(cand))
-    )
     line = _clear_line(world, cand, target, radius) & ~_through_goal(world, cand, target)
-    # prefer a clear straight line, then floor driven safely (h >= 0), then about 2 m away
-    rank = line * 4.0 + (hc >= 0) * 2.0 + np.clip(hc, -1, 1) * 0.5 - np.abs(dc - 2.0) * 0.1
+    # Fresh floor rather than floor driven safely (the choice before): from 1.5-3 m on driven
+    # floor, paper's suggested runs needed 20 to match 20 random ones near the runs; from
+    # 2.5-4 m on fresh floor, 10 (docs/suggest.md).
+    fresh = np.exp(-covering(cand)) if covering is not None else np.zeros(len(cand))
+    rank = line * 4.0 + fresh * 2.0 - np.abs(dc - 3.0) * 0.1
     best = cand[int(np.argmax(rank))]
     heading = math.atan2(target[1] - best[1], target[0] - best[0])
     return Pose(x=round(float(best[0]), 3), y=round(float(best[1]), 3), heading=round(heading, 4))
