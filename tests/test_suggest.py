@@ -59,6 +59,20 @@ def test_drive_targets_are_fresh_floor_or_floor_that_rests_on_few_runs(case):
         assert ("No run has been here yet" in s.reason) == (runs == 0)
 
 
+def test_drive_starts_lie_2_5_to_4_m_from_the_target_on_floor_no_run_came_near(case):
+    """The way to the target teaches too (the map is wrong wherever nobody has driven): each
+    start is on floor no run came within sigma of, where the worlds have such floor in reach."""
+    world, data, result = case
+    counted = casl.uncertainty_of(result, data, measure="coverage")
+    found = casl.suggest(data, world, k=3, result=result, kinds=["drive"])
+    assert found
+    for s in found:
+        assert s.start is not None and s.target is not None
+        start = [s.start.x, s.start.y]
+        assert 2.5 - 0.1 <= math.dist(start, s.target.center) <= 4.0 + 0.1  # the start grid's cell
+        assert counted.covering([start])[0] == 0, s.reason
+
+
 def test_the_same_seed_gives_the_same_suggestions(case):
     world, data, result = case
     a = casl.suggest(data, world, k=3, seed=4, result=result)
