@@ -15,7 +15,8 @@ Three kinds of :class:`Suggestion`, each with a reason in words and a score in `
   at least 1.5 m apart; the start is 2.5-4 m away, on free floor (footprint clear by 0.1 m) at
   least 1 m outside the goal, with a straight clear line to the target (not through the goal) if
   there is one, preferring floor no run has been near (the way to the target teaches too: the
-  map is wrong wherever nobody has driven); its heading faces the target.
+  map is wrong wherever nobody has driven), then 0.3 m round the footprint; its heading faces
+  the target.
 * **compare**: two successful runs whose rewards are about equal and that passed the same floor
   (share of each one's points within ``sigma`` of the other's): "which felt safer?", answers
   A / B / about the same. The score is ``overlap * exp(-|r_a - r_b| / (0.15 span))``.
@@ -60,6 +61,7 @@ _NEAR = 0.6  # [m] footprint clearance scale of near(g)
 _START = (2.5, 4.0)  # [m] start distance from the target (a longer way over new floor)
 _TARGET_GAP = 0.2  # [m] a target's footprint clearance: close, never scraping (crashes cost)
 _GOAL_GAP = 1.0  # [m] a start is this much farther from the goal than its edge
+_START_ROOM = 0.3  # [m] footprint clearance a start prefers: room round the chair to set off
 
 
 class Region(BaseModel):
@@ -258,14 +260,15 @@ def _drives(
     chosen: list[Array] = []
     goal, goal_r = np.asarray(world.goal.center), world.goal.radius
     # starts on free floor, away from the goal (a run that starts there ends at once)
-    free = cells[reach & (cell_fc > 0.1) & (np.hypot(*(cells - goal).T) > goal_r + _GOAL_GAP)]
+    starts = reach & (cell_fc > 0.1) & (np.hypot(*(cells - goal).T) > goal_r + _GOAL_GAP)
+    free, free_fc = cells[starts], cell_fc[starts]
     for i in np.argsort(-score, kind="stable"):
         if len(out) == k:
             break
         target = g[i]
         if any(math.dist(target, c) < _APART for c in chosen):
             continue
-        start = _start_for(world, target, free, covering, radius)
+        start = _start_for(world, target, free, free_fc, covering, radius)
         if start is None:
             continue
         chosen.append(target)
@@ -324,28 +327,30 @@ def _start_for(
     world: World,
     target: Array,
     free: Array,
+    free_fc: Array,
     covering: Callable[[Array], Array] | None,
     radius: float,
 ) -> Pose | None:
-    """A start ``_START`` from ``target`` on ``free`` floor, facing it: a clear straight line
-    first, then floor no run came within ``sigma`` of (``covering``: how many did; ``None``
-    before any fit), then about 3 m away."""
+    """A start ``_START`` from ``target`` on ``free`` floor (its footprint clearances
+    ``free_fc``), facing it: a clear straight line first, then floor no run came within
+    ``sigma`` of (``covering``: how many did; ``None`` before any fit), then ``_START_ROOM`` to
+    spare, then about 3 m away."""
     d = np.hypot(*(free - target).T)
     ring = (d >= _START[0]) & (d <= _START[1])
     if not ring.any():
         ring = d >= 0.8
         if not ring.any():
             return None
-    cand, dc = free[ring], d[ring]
+    cand, dc, room = free[ring], d[ring], free_fc[ring]
     if len(cand) > 120:  # every k-th: enough to choose from, and cheap to score
         pick = np.arange(0, len(cand), len(cand) // 120 + 1)
-        cand, dc = cand[pick], dc[pick]
+        cand, dc, room = cand[pick], dc[pick], room[pick]
     line = _clear_line(world, cand, target, radius) & ~_through_goal(world, cand, target)
     # Fresh floor rather than floor driven safely (the choice before): from 1.5-3 m on driven
     # floor, paper's suggested runs needed 20 to match 20 random ones near the runs; from
-    # 2.5-4 m on fresh floor, 10 (docs/suggest.md).
+    # 2.5-4 m on fresh floor with room to set off, 10 (docs/suggest.md).
     fresh = np.exp(-covering(cand)) if covering is not None else np.zeros(len(cand))
-    rank = line * 4.0 + fresh * 2.0 - np.abs(dc - 3.0) * 0.1
+    rank = line * 4.0 + fresh * 2.0 + (room >= _START_ROOM) * 1.0 - np.abs(dc - 3.0) * 0.1
     best = cand[int(np.argmax(rank))]
     heading = math.atan2(target[1] - best[1], target[0] - best[0])
     return Pose(x=round(float(best[0]), 3), y=round(float(best[1]), 3), heading=round(heading, 4))

@@ -59,9 +59,10 @@ def test_drive_targets_are_fresh_floor_or_floor_that_rests_on_few_runs(case):
         assert ("No run has been here yet" in s.reason) == (runs == 0)
 
 
-def test_drive_starts_lie_2_5_to_4_m_from_the_target_on_floor_no_run_came_near(case):
+def test_drive_starts_lie_2_5_to_4_m_from_the_target_on_fresh_floor_with_room_to_set_off(case):
     """The way to the target teaches too (the map is wrong wherever nobody has driven): each
-    start is on floor no run came within sigma of, where the worlds have such floor in reach."""
+    start is on floor no run came within sigma of, with 0.3 m round the footprint, where the
+    worlds have such floor in reach."""
     world, data, result = case
     counted = casl.uncertainty_of(result, data, measure="coverage")
     found = casl.suggest(data, world, k=3, result=result, kinds=["drive"])
@@ -71,6 +72,7 @@ def test_drive_starts_lie_2_5_to_4_m_from_the_target_on_floor_no_run_came_near(c
         start = [s.start.x, s.start.y]
         assert 2.5 - 0.1 <= math.dist(start, s.target.center) <= 4.0 + 0.1  # the start grid's cell
         assert counted.covering([start])[0] == 0, s.reason
+        assert world.obstacle_distance([start], RADIUS)[0] >= 0.3
 
 
 def test_the_same_seed_gives_the_same_suggestions(case):
