@@ -1,5 +1,6 @@
 """``casl simulate WORLD --runs N --seed S -o DATASET.json`` (or ``--world WORLD``, as the
-other commands name it): a wheelchair dataset from the scripted drivers (:func:`casl.drivers.scripted_dataset`), written as ``casl.dataset/v1``.
+other commands name it): a wheelchair dataset from the scripted drivers
+(:func:`casl.drivers.scripted_dataset`), written as ``casl.dataset/v1``.
 
 The runs are driven by the simulated chair in a bundled world (or a world file), some careful and
 some reckless, so the file has successes and failures to fit: ``casl fit DATASET.json -o
