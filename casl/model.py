@@ -31,6 +31,10 @@ from casl.kernel import Array, rbf_features
 MODEL_FORMAT = "casl.model/v2"
 MODEL_FORMAT_V1 = "casl.model/v1"
 FORMULA = "h(p) = sum_i theta_i exp(-|p - c_i|^2 / (2 sigma_i^2)) + bias"
+# Kernel entries (points x centres) evaluated at once by h and grad: a dense (k, c) matrix of all
+# the training samples' footprint points was 27 M entries on cluttered (over 200 MB for each of
+# its temporaries), and in blocks of this size the same sum takes about half the time.
+BLOCK_ENTRIES = 1 << 18
 
 
 @dataclass(frozen=True, eq=False)
@@ -111,13 +115,26 @@ class SafetyModel:
     def h(self, points: ArrayLike) -> Array:
         """``h`` at floor points ``(k, 2)``: ``(k,)``."""
         p = np.atleast_2d(np.asarray(points, dtype=float))
-        return rbf_features(p, self.centers, self.kernel_widths) @ self.theta + self.bias
+        out = np.empty(len(p))
+        for rows in self._blocks(len(p)):
+            phi = rbf_features(p[rows], self.centers, self.kernel_widths)
+            out[rows] = phi @ self.theta + self.bias
+        return out
 
     def grad(self, points: ArrayLike) -> Array:
         """``grad h`` at floor points ``(k, 2)``: ``(k, 2)``."""
         p = np.atleast_2d(np.asarray(points, dtype=float))
-        w = rbf_features(p, self.centers, self.kernel_widths) * (self.theta / self.kernel_widths**2)
-        return w @ self.centers - w.sum(axis=1, keepdims=True) * p
+        out = np.empty((len(p), 2))
+        scale = self.theta / self.kernel_widths**2
+        for rows in self._blocks(len(p)):
+            w = rbf_features(p[rows], self.centers, self.kernel_widths) * scale
+            out[rows] = w @ self.centers - w.sum(axis=1, keepdims=True) * p[rows]
+        return out
+
+    def _blocks(self, k: int) -> list[slice]:
+        """``k`` points in blocks of about ``BLOCK_ENTRIES`` kernel entries each."""
+        size = max(1, BLOCK_ENTRIES // max(1, len(self.centers)))
+        return [slice(i, min(i + size, k)) for i in range(0, k, size)] or [slice(0, 0)]
 
     def h_and_grad(self, point: ArrayLike) -> tuple[float, Array]:
         """``h`` and ``grad h`` at one floor point ``(2,)``, sharing the kernel evaluation."""

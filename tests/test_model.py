@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 import casl
 from casl.barrier import BarrierPoints
 from casl.errors import InvalidModel
+from casl.kernel import rbf_features
 
 
 def _model(seed: int, n: int = 20) -> casl.SafetyModel:
@@ -36,6 +37,23 @@ def test_gradient_matches_finite_difference(seed, x, y):
     h1, g1 = model.h_and_grad(p[0])
     assert h1 == pytest.approx(model.h(p)[0])
     np.testing.assert_allclose(g1, model.grad(p)[0], atol=1e-12)
+
+
+def test_h_and_grad_of_many_points_are_summed_in_blocks_and_equal_the_dense_sum(monkeypatch):
+    """Bounded memory: more points than one block holds give the same values as one kernel
+    matrix, across the blocks' seams; none gives empty arrays."""
+    import casl.model
+
+    monkeypatch.setattr(casl.model, "BLOCK_ENTRIES", 7 * 20)  # 7 points per block
+    model = _model(3)
+    p = np.random.default_rng(1).uniform(-0.5, 1.5, (50, 2))
+    phi = rbf_features(p, model.centers, model.sigma)
+    np.testing.assert_allclose(model.h(p), phi @ model.theta + model.bias, rtol=0, atol=1e-12)
+    w = phi * model.theta / model.sigma**2
+    dense = w @ model.centers - w.sum(axis=1, keepdims=True) * p
+    np.testing.assert_allclose(model.grad(p), dense, rtol=0, atol=1e-12)
+    assert model._blocks(50)[-1] == slice(49, 50)
+    assert model.h(np.zeros((0, 2))).shape == (0,) and model.grad(np.zeros((0, 2))).shape == (0, 2)
 
 
 def test_file_alone_evaluates_h(tmp_path, paper_fit):
