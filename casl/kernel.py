@@ -28,6 +28,12 @@ from scipy.spatial import cKDTree
 Array = NDArray[np.float64]
 
 
+def row_blocks(n: int, size: int) -> list[slice]:
+    """``n`` rows in consecutive blocks of at most ``size``: kernel matrices a block of points at
+    a time, in bounded memory."""
+    return [slice(i, min(i + size, n)) for i in range(0, n, size)]
+
+
 def _sq_dist(p: Array, centers: Array) -> Array:
     return (
         np.sum(p * p, axis=1)[:, None]

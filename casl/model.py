@@ -26,7 +26,7 @@ from casl.barrier import BarrierKind, BarrierPoints
 from casl.dynamics import DYNAMICS, HEADING_CONVENTION, ControlAffine, make_dynamics
 from casl.errors import InvalidModel, first_error
 from casl.files import read_json, write_json
-from casl.kernel import Array, rbf_features
+from casl.kernel import Array, rbf_features, row_blocks
 
 MODEL_FORMAT = "casl.model/v2"
 MODEL_FORMAT_V1 = "casl.model/v1"
@@ -133,8 +133,7 @@ class SafetyModel:
 
     def _blocks(self, k: int) -> list[slice]:
         """``k`` points in blocks of about ``BLOCK_ENTRIES`` kernel entries each."""
-        size = max(1, BLOCK_ENTRIES // max(1, len(self.centers)))
-        return [slice(i, min(i + size, k)) for i in range(0, k, size)] or [slice(0, 0)]
+        return row_blocks(k, max(1, BLOCK_ENTRIES // max(1, len(self.centers))))
 
     def h_and_grad(self, point: ArrayLike) -> tuple[float, Array]:
         """``h`` and ``grad h`` at one floor point ``(2,)``, sharing the kernel evaluation."""

@@ -10,7 +10,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 from numpy.typing import NDArray
 
-from casl.kernel import Array
+from casl.kernel import Array, row_blocks
 from casl.verification.assist import _Assist, _learned
 from casl.verification.classify import _decide
 from casl.verification.config import OUTSIDE, UNKNOWN, VerifyConfig
@@ -108,7 +108,7 @@ def _decide_all(
     def decide(part: slice) -> tuple[NDArray[np.int8], Array, NDArray[np.int64], Array]:
         return _decide(pack, a, todo[part], side, width, None, depth, hsq[part])
 
-    parts = _chunks(len(todo), CHUNK)
+    parts = row_blocks(len(todo), CHUNK)
     for part, decided in zip(parts, pool.map(decide, parts), strict=True):
         st[part], witness[part], _, tight[part] = decided
     return st, witness, tight
@@ -123,7 +123,3 @@ def _outside_squares(floor: _Floor, a: _Assist, xy: Array, s: float) -> NDArray[
         hhi = _square_range(floor, learned, flat, s, 2 * np.pi)
         return np.asarray((hhi < a.level).any(axis=1))
     return np.zeros(len(xy), bool)
-
-
-def _chunks(n: int, size: int) -> list[slice]:
-    return [slice(i, min(i + size, n)) for i in range(0, n, size)]
