@@ -262,9 +262,12 @@ def _penalties(a: _Assist, lo: Array, dth: float) -> tuple[Array, Array]:
     stops = (u[:, 0] == 0) & (u[:, 1] == 0)
     rim_row = (p.ahead == 0) & p.rear
     exempt = p.learned[:, None] & (stops[None, :] | (rim_row[:, None] & (u[:, 0] >= 0)[None, :]))
-    rim_angle = np.arctan2(p.rims[:, 1], p.rims[:, 0])
-    lowest, _ = _angle_range(lo[:, 2:3], lo[:, 2:3] + dth, rim_angle)  # type: ignore[arg-type]
-    never = rim_row & (lowest >= 0)
+    never = np.zeros((len(lo), len(p.ahead)), bool)
+    rims = np.flatnonzero(rim_row)  # only their headings matter: the cosines of those alone
+    if len(rims):
+        angle = np.arctan2(p.rims[rims, 1], p.rims[rims, 0])
+        lowest, _ = _angle_range(lo[:, 2:3], lo[:, 2:3] + dth, angle)
+        never[:, rims] = lowest >= 0
     inf = np.float32(np.inf)
     return np.where(exempt, inf, np.float32(0)), np.where(never, inf, np.float32(0))
 

@@ -11,8 +11,8 @@ from casl.kernel import Array
 def _angle_range(t0: Array, t1: Array, phase: float) -> tuple[Array, Array]:
     """``min`` and ``max`` of ``cos(t - phase)`` over ``[t0, t1]``."""
     a0, a1 = t0 - phase, t1 - phase
-    lo = np.minimum(np.cos(a0), np.cos(a1))
-    hi = np.maximum(np.cos(a0), np.cos(a1))
+    c0, c1 = np.cos(a0), np.cos(a1)
+    lo, hi = np.minimum(c0, c1), np.maximum(c0, c1)
     two_pi = 2 * np.pi
     top = two_pi * np.floor(a1 / two_pi) >= a0  # some 2 pi n inside
     bottom = two_pi * np.floor((a1 - np.pi) / two_pi) + np.pi >= a0
