@@ -237,19 +237,33 @@ def _linear_row_bounds(
     return np.maximum(bound, first), value
 
 
-def _screen(c: _Cells, a: _Assist) -> Array:
-    """Each candidate's rows at the centre state less their curvature, ``(n, K, U)`` in single
-    precision: which candidates to bound (:func:`_row_bounds`). A guess, not a bound."""
+# A row that needs no bound, lifted past every row's value in the screen's product: finite, as BLAS
+# may multiply an inf by the zeros it pads with (0 inf = NaN).
+_LIFT = np.float32(1e30)
+
+
+def _screen(c: _Cells, a: _Assist, by_input: Array, by_cell: Array) -> Array:
+    """Each candidate's least row over the points at the centre state less its curvature, with
+    the rows that need no bound lifted (``by_input (K, U)``, ``by_cell (n, K)``: :func:`_penalties`),
+    ``(n, U)`` in single precision: which candidates to bound (:func:`_row_bounds`). A guess, not
+    a bound. One product per point: ``(ge, l gp, phi, spread, by_cell, 1) . (v, omega, 1, -|Du| /
+    2, 1, by_input)``."""
     u = a.candidates.astype(np.float32)
     ell = a.pts.ahead.astype(np.float32)
-    value = (
-        c.ge.astype(np.float32)[..., None] * u[:, 0]
-        + (ell * c.gp).astype(np.float32)[..., None] * u[:, 1]
-        + a.phi(c.hc - a.level).astype(np.float32)[..., None]
-    )
-    du = np.hypot(u[:, 0], ell[:, None] * u[:, 1])  # (K, U)
-    spread = (c.t * c.rho**2 + 2 * c.m * c.r_xy * c.r_th + c.g * c.r_th**2).astype(np.float32)
-    return np.asarray(value - spread[..., None] * du / 2)
+    n, k = c.hc.shape
+    terms = np.empty((k, n, 6), np.float32)  # per point, the cells' coefficients
+    terms[..., 0] = c.ge.T
+    terms[..., 1] = (a.pts.ahead * c.gp).T
+    terms[..., 2] = a.phi(c.hc - a.level).T
+    terms[..., 3] = (c.t * c.rho**2 + 2 * c.m * c.r_xy * c.r_th + c.g * c.r_th**2).T
+    terms[..., 4] = np.minimum(by_cell.T, _LIFT)
+    terms[..., 5] = 1.0
+    inputs = np.empty((k, 6, len(u)), np.float32)  # per point, what multiplies them
+    inputs[:, 0], inputs[:, 1], inputs[:, 2] = u[:, 0], u[:, 1], 1.0
+    inputs[:, 3] = np.hypot(u[:, 0], ell[:, None] * u[:, 1]) / -2  # (K, U)
+    inputs[:, 4] = 1.0
+    inputs[:, 5] = np.minimum(by_input, _LIFT)
+    return np.asarray(np.matmul(terms, inputs).min(axis=0))
 
 
 def _penalties(a: _Assist, lo: Array, dth: float) -> tuple[Array, Array]:

@@ -109,10 +109,8 @@ def _classify(
     sub = _expand(pack, a, lo[band], side, dth)
     by_input, by_cell = _penalties(a, lo[band], dth)  # (K, U), (n, K)
     if screen:
-        guess = _screen(sub, a)
-        guess += by_input
-        guess += by_cell[..., None]
-        best[band] = np.argpartition(-guess.min(axis=1), TRIES - 1, axis=1)[:, :TRIES]
+        guess = _screen(sub, a, by_input, by_cell)
+        best[band] = np.argpartition(-guess, TRIES - 1, axis=1)[:, :TRIES]
     tries = best[band]
     bound, value = _row_bounds(sub, a, a.candidates[tries], hlo)  # (n, K, m)
     free = by_input.T[tries].transpose(0, 2, 1) + by_cell[..., None]
