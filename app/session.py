@@ -17,10 +17,11 @@ from app.drive import DriveInput
 from app.panels.drive import HOTKEYS
 from app.panels.login import DEFAULT_WORLD, RESUME_KEY, LoginPanel
 from app.panels.main import MainScreen
+from app.panels.rank import in_fit
 from app.profiles import ProfileHub
 from app.runs import StoredVerdict, hand_over
 from app.scene import HALO_IDLE, SceneView
-from app.tabstate import DT, EndedRun, Mode, TabState
+from app.tabstate import ASSIST_READY, DT, NO_SAFE_RUN, EndedRun, Mode, TabState
 from app.ticks import TRAIL_EVERY, show_tick
 from casl.errors import CaslError
 from casl.filter import SafetyFilter
@@ -243,9 +244,12 @@ class Session:
         new_filter, note = None, "no model yet"
         if product is not None:
             try:
-                new_filter, note = SafetyFilter(product.model, self.config.dynamics()), "ready"
+                new_filter = SafetyFilter(product.model, self.config.dynamics())
             except CaslError as exc:
                 note = f"unavailable: {exc}"
+            else:
+                ended_well = any(in_fit(r) and not r.failed for r in view.runs)
+                note = ASSIST_READY if ended_well else NO_SAFE_RUN
         self.state.set_filter(new_filter, note)
         self.screen.drive.show_assist(None)
         self.screen.layers.verify(self.app.verifier, product)

@@ -101,10 +101,19 @@ class TickReport:
     generation: int = 0  # of the state when the tick made this report
 
 
+ASSIST_READY = "ready"  # AssistInfo.note of an assist with nothing to add
+# ... of one whose fit has no run that ended well: h has seen no safe floor, so it is below the
+# level wherever the chair is and the assist can only hold it there (or least unsafe).
+NO_SAFE_RUN = (
+    "no run in the fit has reached the goal or been rated yet, so h knows no safe floor and the "
+    "assist will hold the chair: record a run that reaches the goal"
+)
+
+
 @dataclass(frozen=True)
 class AssistInfo:
     on: bool
-    note: str
+    note: str  # ASSIST_READY, NO_SAFE_RUN, or why there is no filter
     ready: bool
     corrected: int
     assisted: int

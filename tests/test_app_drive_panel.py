@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from app.panels.drive import assist_readout
-from app.tabstate import AssistInfo, TabState
+from app.tabstate import NO_SAFE_RUN, AssistInfo, TabState
 from casl.drivers import scripted_dataset
 from casl.filter import FilterResult, SafetyFilter
 from casl.learner import fit
@@ -64,3 +64,11 @@ def test_a_tab_driven_flat_out_with_the_assist_is_held_at_its_top_speed_and_told
     assert top is not None and fastest == pytest.approx(top, abs=1e-9)
     held = f"Safety assist: on, at its top speed {top:.2f} m/s, the fastest the chair can stop"
     assert held + " from within what it reads ahead" in readouts
+
+
+def test_with_no_run_that_ended_well_in_the_fit_the_readout_says_the_assist_will_hold_the_chair():
+    info = AssistInfo(on=True, note=NO_SAFE_RUN, ready=True, corrected=3, assisted=3)
+    held = assist_readout(info, step([0.5, 0.0], [0.0, 0.0], active=True, feasible=False, h=-0.4))
+    assert held.startswith("Safety assist: **no safe input** here")
+    assert held.endswith("· corrected 100% of this run · " + NO_SAFE_RUN)
+    assert assist_readout(ON, None) == "Safety assist: on · corrected 25% of this run"  # ready

@@ -14,7 +14,7 @@ import viser
 from app.drive import Direction
 from app.runs import StoredVerdict
 from app.scene import JOYSTICK_RADIUS
-from app.tabstate import AssistInfo, Mode
+from app.tabstate import ASSIST_READY, AssistInfo, Mode
 from app.text import md
 from app.viser_compat import HotkeyKey
 from casl.dynamics import ControlAffine
@@ -312,4 +312,6 @@ def assist_readout(info: AssistInfo, result: FilterResult | None) -> str:
         text = f"Safety assist: on, not correcting (h = {result.h:.2f})"
     if info.on and info.assisted:
         text += f" · corrected {100 * info.corrected / info.assisted:.0f}% of this run"
+    if info.on and info.ready and info.note != ASSIST_READY:
+        text += f" · {md(info.note)}"
     return text

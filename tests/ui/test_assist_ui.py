@@ -24,7 +24,7 @@ from uihelpers import (
 )
 
 from app.server import CaslApp
-from app.tabstate import Mode
+from app.tabstate import NO_SAFE_RUN, Mode
 
 pytestmark = pytest.mark.ui
 
@@ -130,3 +130,21 @@ def test_at_the_apps_speed_the_assist_lets_the_chair_into_the_goal_the_runs_reac
     hold(page, "Forward", lambda: sim.done, timeout=90, what="the end of the run")
     assert sim.outcome == "goal"
     expect_text(page, re.compile(r"Run 13 stored: success \(goal reached\)"))
+
+
+def test_after_only_crashes_the_assist_says_it_will_hold_the_chair_and_why(
+    page: Page, casl_app: CaslApp
+):
+    """A new user's first runs all crash: h has seen no safe floor, so the assist can only hold
+    the chair; the readout says so instead of leaving the user to wonder why nothing moves."""
+    name = unique("Crashes")
+    open_profile(page, name)
+    session = session_of(casl_app, name)
+    page.get_by_role("button", name="Start run").click()
+    expect_text(page, re.compile(r"^Recording"))
+    hold(page, "Forward", lambda: session.state.sim.done, timeout=60, what="the crash")
+    expect_text(page, re.compile(r"Run 1 stored: failure \(collision\)"))
+    field(page, "Safety assist").check()
+    wait_for(lambda: session.state.assist_info().ready, timeout=60, what="the assist's model")
+    assert session.state.assist_info().note == NO_SAFE_RUN
+    expect_text(page, "h knows no safe floor and the assist will hold the chair")
