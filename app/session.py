@@ -17,7 +17,7 @@ from app.drive import DriveInput
 from app.panels.drive import HOTKEYS
 from app.panels.login import DEFAULT_WORLD, RESUME_KEY, LoginPanel
 from app.panels.main import MainScreen
-from app.panels.rank import in_fit
+from app.panels.rank import any_ended_well
 from app.profiles import ProfileHub
 from app.runs import StoredVerdict, hand_over
 from app.scene import HALO_IDLE, SceneView
@@ -245,11 +245,9 @@ class Session:
         if product is not None:
             try:
                 new_filter = SafetyFilter(product.model, self.config.dynamics())
+                note = ASSIST_READY if any_ended_well(view.runs) else NO_SAFE_RUN
             except CaslError as exc:
                 note = f"unavailable: {exc}"
-            else:
-                ended_well = any(in_fit(r) and not r.failed for r in view.runs)
-                note = ASSIST_READY if ended_well else NO_SAFE_RUN
         self.state.set_filter(new_filter, note)
         self.screen.drive.show_assist(None)
         self.screen.layers.verify(self.app.verifier, product)

@@ -55,6 +55,12 @@ def in_fit(run: RunView) -> bool:
     return run.label != "unused"
 
 
+def any_ended_well(runs: list[RunView]) -> bool:
+    """Whether some run in the fit did not fail (it reached the goal, or was rated after a stop):
+    without one, ``h`` has seen no safe floor."""
+    return any(in_fit(r) and not r.failed for r in runs)
+
+
 def choice_label(run: RunView, rating: int | None) -> str:
     felt = f", rated {rating}" if rating is not None else ", not rated"
     stopped = ", stopped" if outcome_of(run) == "stopped" else ""
