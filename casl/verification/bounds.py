@@ -117,7 +117,7 @@ def _expand(pack: _Pack, a: _Assist, lo: Array, side: float, dth: float) -> _Cel
         eH=third * np.sqrt(d2) + a.tail,
         m=m,
         t=r[_T],
-        g=np.hypot(gx, gy) + eg + m * rho,
+        g=np.sqrt(gx * gx + gy * gy) + eg + m * rho,
         rho=rho,
         r_xy=side / math.sqrt(2),
         r_th=dth / 2,
@@ -138,7 +138,7 @@ def _h_bounds(pack: _Pack, a: _Assist, lo: Array, side: float, dth: float) -> tu
     eh = r[_THIRD] * d2 * np.sqrt(d2) / 6 + a.tail
     ell = p.ahead
     rho = side / math.sqrt(2) + ell * dth / 2
-    g = np.hypot(gx, gy) + eg + r[_M] * rho
+    g = np.sqrt(gx * gx + gy * gy) + eg + r[_M] * rho
     r_th, half = dth / 2, side / 2
     spread = (
         eh
@@ -200,18 +200,27 @@ def _linear_row_bounds(
     ``grad h(p0) . w(theta0) - (M rho + |grad h(p0)| r_theta) |Du| + alpha (min h - level)``
     with ``hlo (n, K)`` bounding ``h`` below over the points' boxes: the larger of the two."""
     al, ell = gain, a.pts.ahead  # (K,)
+    n, k = c.hc.shape
     v, om = u[..., 0], u[..., 1]  # (n, m)
-    du = np.hypot(v[:, None, :], ell[None, :, None] * om[:, None, :])  # (n, K, m)
-    # Affine in (v, omega): the value, d/dx, d/dy, d/dheading of the row at the centre.
-    v, om = v[:, None, :], om[:, None, :]
-
-    def affine(cv: Array, co: Array, c1: Array) -> Array:
-        return np.asarray(cv[..., None] * v + co[..., None] * om + c1[..., None])
-
-    value = affine(c.ge, ell * c.gp, al * (c.hc - a.level))
-    ddx = affine(c.hex_, ell * c.hpx, al * c.gx)
-    ddy = affine(c.hey, ell * c.hpy, al * c.gy)
-    ddt = affine(ell * c.hep + c.gp, ell * ell * c.hpp - ell * c.ge, al * ell * c.gp)
+    du = (ell * ell)[None, :, None] * (om * om)[:, None, :]  # |Du|^2, then |Du| (n, K, m)
+    du += (v * v)[:, None, :]
+    np.sqrt(du, out=du)
+    # Affine in (v, omega): the value, d/dx, d/dy, d/dheading of the row at the centre, their
+    # coefficients of (v, omega, 1) taken to each cell's inputs by one product per cell.
+    coef = np.empty((n, 4, k, 3))
+    for q, terms in enumerate(
+        (
+            (c.ge, ell * c.gp, al * (c.hc - a.level)),
+            (c.hex_, ell * c.hpx, al * c.gx),
+            (c.hey, ell * c.hpy, al * c.gy),
+            (ell * c.hep + c.gp, ell * ell * c.hpp - ell * c.ge, al * ell * c.gp),
+        )
+    ):
+        for j, term in enumerate(terms):
+            coef[:, q, :, j] = term
+    inputs = np.stack([v, om, np.ones_like(v)], axis=1)  # (n, 3, m)
+    rows = np.matmul(coef.reshape(n, 4 * k, 3), inputs).reshape(n, 4, k, -1)
+    value, ddx, ddy, ddt = rows.transpose(1, 0, 2, 3)
     # Errors of the node's Taylor data, and the curvature, each E0 + E1 |Du|.
     e1 = (
         c.eg
@@ -225,16 +234,14 @@ def _linear_row_bounds(
         + ell * c.eg * c.r_th
         + (c.m * c.rho**2 + c.g * ell * c.r_th**2) / 2
     )
-    bound = (
-        value
-        - c.half * (np.abs(ddx) + np.abs(ddy))
-        - c.r_th * np.abs(ddt)
-        - e1[..., None] * du
-        - e0[..., None]
-    )
-    slope = c.eg + c.m * c.rho + (np.hypot(c.gx, c.gy) + c.eg) * c.r_th
-    first = value + (al * (hlo - c.hc))[..., None] - slope[..., None] * du
-    return np.maximum(bound, first), value
+    bound = value - c.half * (np.abs(ddx) + np.abs(ddy))
+    bound -= c.r_th * np.abs(ddt)
+    bound -= e1[..., None] * du
+    bound -= e0[..., None]
+    slope = c.eg + c.m * c.rho + (np.sqrt(c.gx * c.gx + c.gy * c.gy) + c.eg) * c.r_th
+    first = value + (al * (hlo - c.hc))[..., None]
+    first -= slope[..., None] * du
+    return np.maximum(bound, first, out=bound), value
 
 
 # A row that needs no bound, lifted past every row's value in the screen's product: finite, as BLAS
