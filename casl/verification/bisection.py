@@ -14,7 +14,7 @@ from casl.kernel import Array, row_blocks
 from casl.verification.assist import _Assist, _learned
 from casl.verification.classify import _decide
 from casl.verification.config import OUTSIDE, UNKNOWN, VerifyConfig
-from casl.verification.floor import _Floor, _Pack, _square_range
+from casl.verification.floor import Extremes, _Floor, _Pack, _square_range
 from casl.verification.grid import _split
 from casl.world import World
 
@@ -35,7 +35,8 @@ def _bisect(
     dth = 2 * np.pi / nt
     gi, gj = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
     xy = np.column_stack([xmin + s * gi.ravel(), ymin + s * gj.ravel()])
-    out2d = _outside_squares(floor, a, xy, s)
+    extremes: Extremes = {}  # the floor's running extremes, shared by the top cells' sectors
+    out2d = _outside_squares(floor, a, xy, s, extremes)
 
     leaves_lo: list[Array] = []
     leaves_level: list[NDArray[np.int64]] = []
@@ -58,9 +59,10 @@ def _bisect(
     # children's boxes lie in their parent's, so they inherit them.
     hsq = np.empty((len(todo), len(pts.ahead)))
     sectors = range(nt)
-    ranges = pool.map(lambda t: _square_range(floor, pts, todo[t::nt], s, dth), sectors)
+    ranges = pool.map(lambda t: _square_range(floor, pts, todo[t::nt], s, dth, extremes), sectors)
     for t, bounds in zip(sectors, ranges, strict=True):
         hsq[t::nt] = bounds
+    extremes.clear()  # the levels read none of them: their memory goes before the cells'
     for level in range(cfg.levels + 1):
         if not len(todo):
             break
@@ -114,12 +116,14 @@ def _decide_all(
     return st, witness, tight
 
 
-def _outside_squares(floor: _Floor, a: _Assist, xy: Array, s: float) -> NDArray[np.bool_]:
+def _outside_squares(
+    floor: _Floor, a: _Assist, xy: Array, s: float, extremes: Extremes
+) -> NDArray[np.bool_]:
     """Which top squares (lower corners ``xy``, side ``s``) are outside ``S`` at every heading,
     found once for all of them where ``S`` has no heading (no learned point turns with it)."""
     learned = _learned(a.pts)
     if not np.any(learned.ahead):  # S has no heading: find the cells outside it once
         flat = np.column_stack([xy, np.full(len(xy), -np.pi)])
-        hhi = _square_range(floor, learned, flat, s, 2 * np.pi)
+        hhi = _square_range(floor, learned, flat, s, 2 * np.pi, extremes)
         return np.asarray((hhi < a.level).any(axis=1))
     return np.zeros(len(xy), bool)

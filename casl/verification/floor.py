@@ -122,13 +122,26 @@ def _tail_of(theta: Array, widths: Array) -> float:
     return float(near + far)
 
 
-def _square_range(floor: _Floor, pts: _Points, lo: Array, side: float, dth: float) -> Array:
+Extremes = dict[tuple[int, int, bool], Array]  # running extremes by (window, learned)
+
+
+def _square_range(
+    floor: _Floor,
+    pts: _Points,
+    lo: Array,
+    side: float,
+    dth: float,
+    extremes: Extremes | None = None,
+) -> Array:
     """For cells ``lo (n, 3)`` of one heading sector on a grid of whole squares: over each
     point's box, the largest ``h`` of a learned point (what puts a cell outside ``S``) and the
     least of the others (what lets the chair stop), ``(n, K)``, from the floor's squares (each
     square's own bounds, tight where the derivative bounds over a whole box are not). Running
     extremes of each window size once (``scipy.ndimage``), read at each box's first square;
-    windows are the widest of each point, so they cover every box."""
+    windows are the widest of each point, so they cover every box. ``extremes``: the running
+    extremes of ``floor`` already computed, shared by callers (the heading sectors' cells share
+    most of their windows: on paper 16 of 76 are distinct); threads may both compute one, the
+    same array."""
     ahead = pts.ahead[None, :]
     if np.any(pts.ahead):
         cmin, cmax = _angle_range(lo[:, 2], lo[:, 2] + dth, 0.0)
@@ -142,7 +155,7 @@ def _square_range(floor: _Floor, pts: _Points, lo: Array, side: float, dth: floa
     wa = (floor.index(lo[:, :1] + side + ax1 + pts.rims[:, 0], 0, side=1) - a0).max(axis=0) + 1
     wb = (floor.index(lo[:, 1:2] + side + ay1 + pts.rims[:, 1], 1, side=1) - b0).max(axis=0) + 1
     out = np.empty(a0.shape)
-    cache: dict[tuple[int, int, bool], Array] = {}
+    cache: Extremes = {} if extremes is None else extremes
     for k in range(a0.shape[1]):
         key = (int(wa[k]), int(wb[k]), bool(pts.learned[k]))
         if key not in cache:
