@@ -438,7 +438,8 @@ def test_each_rows_bound_holds_at_every_state_of_its_cell(side, dth, recovery, r
     lo = np.column_stack([rng.uniform(-0.8, 0.8, (n, 2)), rng.uniform(-np.pi, np.pi - dth, n)])
     c = V._expand(pack, a, lo, side, dth)
     hlo, hhi = V._h_range(c, a)
-    bound, _ = V._row_bounds(c, a, np.broadcast_to(u, (n, *u.shape)), hlo)  # (n, K, U)
+    bound, _ = V._row_bounds(c, a, np.broadcast_to(u, (n, *u.shape)), hlo)  # (n, U, K)
+    bound = bound.transpose(0, 2, 1)
     states = lo[:, None] + rng.random((n, 20, 3)) * np.array([side, side, dth])
     cc, d, _, h = V._rows(model, a, states.reshape(-1, 3))  # every row, used or not
     value = np.einsum("nkm,um->nku", cc, u) - d[..., None]  # (n * 20, K, U)

@@ -164,7 +164,7 @@ def _h_range(c: _Cells, a: _Assist) -> tuple[Array, Array]:
 
 
 def _row_bounds(c: _Cells, a: _Assist, u: Array, hlo: Array) -> tuple[Array, Array]:
-    """A lower bound ``(n, K, m)`` of each row ``g_k(x, u) = grad h(p_k) . w_k + phi(h(p_k) -
+    """A lower bound ``(n, m, K)`` of each row ``g_k(x, u) = grad h(p_k) . w_k + phi(h(p_k) -
     level)`` over each cell, and the rows' values at the centre state (:func:`_linear_row_bounds`).
     Where ``recovery < alpha``, ``phi`` is the larger of its two linear pieces, so each piece
     bounds it below everywhere: each cell and point takes the piece of its centre's side of the
@@ -184,12 +184,13 @@ def _row_bounds(c: _Cells, a: _Assist, u: Array, hlo: Array) -> tuple[Array, Arr
 def _linear_row_bounds(
     c: _Cells, a: _Assist, u: Array, hlo: Array, gain: float | Array
 ) -> tuple[Array, Array]:
-    """A lower bound ``(n, K, m)`` of each row ``g_k(x, u) = grad h(p_k) . w_k + alpha (h(p_k) -
+    """A lower bound ``(n, m, K)`` of each row ``g_k(x, u) = grad h(p_k) . w_k + alpha (h(p_k) -
     level)`` with ``alpha = gain`` (a number, or one per cell and point ``(n, K)``) over each
     cell, for each cell's inputs ``u (n, m, 2)``, and the rows' values at the centre state
-    (without the node's Taylor errors: a guess). Second order in the cell's
-    size: the row's value and state gradient at the centre are linear in ``u`` (exact but for
-    the node's Taylor errors), its state second derivative along the cell is at most
+    (without the node's Taylor errors: a guess); input by input, so that the reductions over
+    the points run along contiguous memory. Second order in the cell's size: the row's value
+    and state gradient at the centre are linear in ``u`` (exact but for the node's Taylor
+    errors), its state second derivative along the cell is at most
 
         (T |Du| + alpha M) rho^2 + 2 M |Du| r_xy r_theta + (3 M l |Du| + G |Du| + alpha G l)
         r_theta^2
@@ -202,12 +203,12 @@ def _linear_row_bounds(
     al, ell = gain, a.pts.ahead  # (K,)
     n, k = c.hc.shape
     v, om = u[..., 0], u[..., 1]  # (n, m)
-    du = (ell * ell)[None, :, None] * (om * om)[:, None, :]  # |Du|^2, then |Du| (n, K, m)
-    du += (v * v)[:, None, :]
+    du = (ell * ell)[None, None, :] * (om * om)[:, :, None]  # |Du|^2, then |Du| (n, m, K)
+    du += (v * v)[:, :, None]
     np.sqrt(du, out=du)
     # Affine in (v, omega): the value, d/dx, d/dy, d/dheading of the row at the centre, their
     # coefficients of (v, omega, 1) taken to each cell's inputs by one product per cell.
-    coef = np.empty((n, 4, k, 3))
+    coef = np.empty((n, 3, 4, k))
     for q, terms in enumerate(
         (
             (c.ge, ell * c.gp, al * (c.hc - a.level)),
@@ -217,10 +218,10 @@ def _linear_row_bounds(
         )
     ):
         for j, term in enumerate(terms):
-            coef[:, q, :, j] = term
-    inputs = np.stack([v, om, np.ones_like(v)], axis=1)  # (n, 3, m)
-    rows = np.matmul(coef.reshape(n, 4 * k, 3), inputs).reshape(n, 4, k, -1)
-    value, ddx, ddy, ddt = rows.transpose(1, 0, 2, 3)
+            coef[:, j, q] = term
+    inputs = np.stack([v, om, np.ones_like(v)], axis=2)  # (n, m, 3)
+    rows = np.matmul(inputs, coef.reshape(n, 3, 4 * k)).reshape(n, -1, 4, k)
+    value, ddx, ddy, ddt = rows.transpose(2, 0, 1, 3)  # each (n, m, K)
     # Errors of the node's Taylor data, and the curvature, each E0 + E1 |Du|.
     e1 = (
         c.eg
@@ -236,11 +237,11 @@ def _linear_row_bounds(
     )
     bound = value - c.half * (np.abs(ddx) + np.abs(ddy))
     bound -= c.r_th * np.abs(ddt)
-    bound -= e1[..., None] * du
-    bound -= e0[..., None]
+    bound -= e1[:, None, :] * du
+    bound -= e0[:, None, :]
     slope = c.eg + c.m * c.rho + (np.sqrt(c.gx * c.gx + c.gy * c.gy) + c.eg) * c.r_th
-    first = value + (al * (hlo - c.hc))[..., None]
-    first -= slope[..., None] * du
+    first = value + (al * (hlo - c.hc))[:, None, :]
+    first -= slope[:, None, :] * du
     return np.maximum(bound, first, out=bound), value
 
 
@@ -251,10 +252,10 @@ _LIFT = np.float32(1e30)
 
 def _screen(c: _Cells, a: _Assist, by_input: Array, by_cell: Array) -> Array:
     """Each candidate's least row over the points at the centre state less its curvature, with
-    the rows that need no bound lifted (``by_input (K, U)``, ``by_cell (n, K)``: :func:`_penalties`),
-    ``(n, U)`` in single precision: which candidates to bound (:func:`_row_bounds`). A guess, not
-    a bound. One product per point: ``(ge, l gp, phi, spread, by_cell, 1) . (v, omega, 1, -|Du| /
-    2, 1, by_input)``."""
+    the rows that need no bound lifted (``by_input (K, U)``, ``by_cell (n, K)``:
+    :func:`_penalties`), ``(n, U)`` in single precision: which candidates to bound
+    (:func:`_row_bounds`). A guess, not a bound. One product per point: ``(ge, l gp, phi, spread,
+    by_cell, 1) . (v, omega, 1, -|Du| / 2, 1, by_input)``."""
     u = a.candidates.astype(np.float32)
     ell = a.pts.ahead.astype(np.float32)
     n, k = c.hc.shape

@@ -112,12 +112,14 @@ def _classify(
         guess = _screen(sub, a, by_input, by_cell)
         best[band] = np.argpartition(-guess, TRIES - 1, axis=1)[:, :TRIES]
     tries = best[band]
-    bound, value = _row_bounds(sub, a, a.candidates[tries], hlo)  # (n, K, m)
-    free = by_input.T[tries].transpose(0, 2, 1) + by_cell[..., None]
-    ok = ((bound + free).min(axis=1) >= 0).any(axis=1)
+    bound, value = _row_bounds(sub, a, a.candidates[tries], hlo)  # (n, m, K)
+    free = (by_input.T[tries] + by_cell[:, None, :]).astype(float)
+    bound += free  # the arrays are this call's own: lifted in place
+    value += free
+    ok = (bound.min(axis=2) >= 0).any(axis=1)
     status[band[ok]] = CERTIFIED
     # Look for a violation at the centres of the others where no tried input meets the rows.
-    others = np.flatnonzero(~ok & ~((value + free).min(axis=1) >= 0).any(axis=1))
+    others = np.flatnonzero(~ok & ~(value.min(axis=2) >= 0).any(axis=1))
     if len(others):
         cells = band[others]
         bad = _violated(_take(sub, others), a)
