@@ -159,8 +159,9 @@ def _violated(c: _Cells, a: _Assist) -> NDArray[np.bool_]:
     uu = pick(need, order, axis=1)
     # A candidate input meeting every row proves a cell feasible; the exact test (which would
     # find it too) is left for the cells of S that no candidate shows feasible.
-    slack = np.einsum("nkm,um->nuk", cc, a.candidates) - dd[:, None, :]  # (n, U, k)
-    shown = np.all((slack >= 0.0) | ~uu[:, None, :], axis=2).any(axis=1)
+    n = len(cc)
+    slack = (cc.reshape(-1, 2) @ a.candidates.T).reshape(n, k, -1) - dd[..., None]  # (n, k, U)
+    shown = np.all((slack >= 0.0) | ~uu[..., None], axis=1).any(axis=1)
     test = np.flatnonzero(in_s & ~shown)
     out = np.zeros(len(d), bool)
     out[test] = ~feasible_rows(cc[test], dd[test], uu[test], a.u_min, a.u_max)

@@ -68,6 +68,6 @@ def feasible_rows(
         (pts >= u_min - span) & (pts <= u_max + span), axis=-1
     )
     pts = np.minimum(np.maximum(np.nan_to_num(pts), u_min), u_max)
-    slack = np.einsum("nkm,npm->npk", cc, pts) - dd[:, None, :]  # (N, P, K)
+    slack = np.matmul(pts, cc.transpose(0, 2, 1)) - dd[:, None, :]  # (N, P, K)
     ok = np.all(slack >= -tol[:, None, :], axis=-1) & inside
     return ok.any(axis=1)
