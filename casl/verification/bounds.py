@@ -87,7 +87,7 @@ def _expand(pack: _Pack, a: _Assist, lo: Array, side: float, dth: float) -> _Cel
     derivative): ``h(p) = h_n + g_n . d + d H_n d / 2 +- T_n |d|^3 / 6``, ``grad h(p) = g_n + H_n
     d +- T_n |d|^2 / 2``, ``Hess h(p) = H_n +- T_n |d|``."""
     p = a.pts
-    theta, cos, sin, dx, dy, r = _at_nodes(pack, a, lo, side, dth, len(pack.fields))  # (10, n, K)
+    theta, cos, sin, dx, dy, r = _at_nodes(pack, a, lo, side, dth, len(pack.fields))  # (9, n, K)
     hxx, hxy, hyy = r[_HXX], r[_HXY], r[_HYY]
     gx = r[_GX] + hxx * dx + hxy * dy
     gy = r[_GY] + hxy * dx + hyy * dy
@@ -129,7 +129,7 @@ def _h_bounds(pack: _Pack, a: _Assist, lo: Array, side: float, dth: float) -> tu
     """:func:`_h_range` of :func:`_expand`'s cells, computing only what it needs (the test of
     every cell for ``outside`` and stopping)."""
     p = a.pts
-    _, cos, sin, dx, dy, r = _at_nodes(pack, a, lo, side, dth, _M + 1)  # (9, n, K)
+    _, cos, sin, dx, dy, r = _at_nodes(pack, a, lo, side, dth, _M + 1)  # (8, n, K)
     gx = r[_GX] + r[_HXX] * dx + r[_HXY] * dy
     gy = r[_GY] + r[_HXY] * dx + r[_HYY] * dy
     hc = r[_H] + (r[_GX] + gx) * (dx / 2) + (r[_GY] + gy) * (dy / 2)

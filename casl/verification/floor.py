@@ -176,26 +176,24 @@ def _running(arr: Array, window: tuple[int, int], op: Any) -> Array:
 
 
 # Columns of :class:`_Pack`'s rows.
-_H, _GX, _GY, _HXX, _HXY, _HYY, _THIRD, _HESS, _M, _T = range(10)
+_H, _GX, _GY, _HXX, _HXY, _HYY, _THIRD, _M, _T = range(9)
 
 
 class _Pack:
-    """The floor's node values of one level, field by field ``(10, nodes)`` for one gather per
-    (cell, point): ``h``, ``grad h``, ``Hess h`` (xx, xy, yy) at the node, ``||D^3 h||`` and
-    ``||Hess h||`` over the node's square, and the largest ``||Hess h||`` (``M``) and ``||D^3
-    h||`` (``T``) over the squares within ``reach`` of the node (sliding maxima: every barrier
-    point of a cell of this level lies within ``reach`` of the node its centre's point is taken
-    at)."""
+    """The floor's node values of one level, field by field ``(9, nodes)`` for one gather per
+    (cell, point): ``h``, ``grad h``, ``Hess h`` (xx, xy, yy) at the node, ``||D^3 h||`` over the
+    node's square, and the largest ``||Hess h||`` (``M``) and ``||D^3 h||`` (``T``) over the
+    squares within ``reach`` of the node (sliding maxima: every barrier point of a cell of this
+    level lies within ``reach`` of the node its centre's point is taken at)."""
 
     def __init__(self, floor: _Floor, reach: float, base: Array | None = None):
         w = 2 * math.ceil(reach / floor.f + 0.5) + 1
-        self.fields = np.empty((10, floor.h.size)) if base is None else base
+        self.fields = np.empty((9, floor.h.size)) if base is None else base
         if base is None:
             self.fields[_H] = floor.h.ravel()
             self.fields[_GX : _GY + 1] = floor.grad.reshape(-1, 2).T
             self.fields[_HXX : _HYY + 1] = floor.hessian.reshape(-1, 3).T
             self.fields[_THIRD] = floor.third.ravel()
-            self.fields[_HESS] = floor.hess.ravel()
         self.fields[_M] = ndimage.maximum_filter(floor.hess, size=w, mode="nearest").ravel()
         self.fields[_T] = ndimage.maximum_filter(floor.third, size=w, mode="nearest").ravel()
         self.floor = floor
