@@ -125,30 +125,6 @@ def _expand(pack: _Pack, a: _Assist, lo: Array, side: float, dth: float) -> _Cel
     )
 
 
-def _h_bounds(pack: _Pack, a: _Assist, lo: Array, side: float, dth: float) -> tuple[Array, Array]:
-    """:func:`_h_range` of :func:`_expand`'s cells, computing only what it needs (the test of
-    every cell for ``outside`` and stopping)."""
-    p = a.pts
-    _, cos, sin, dx, dy, r = _at_nodes(pack, a, lo, side, dth, _M + 1)  # (8, n, K)
-    gx = r[_GX] + r[_HXX] * dx + r[_HXY] * dy
-    gy = r[_GY] + r[_HXY] * dx + r[_HYY] * dy
-    hc = r[_H] + (r[_GX] + gx) * (dx / 2) + (r[_GY] + gy) * (dy / 2)
-    d2 = dx * dx + dy * dy
-    eg = r[_THIRD] * d2 / 2 + a.tail
-    eh = r[_THIRD] * d2 * np.sqrt(d2) / 6 + a.tail
-    ell = p.ahead
-    rho = side / math.sqrt(2) + ell * dth / 2
-    g = np.sqrt(gx * gx + gy * gy) + eg + r[_M] * rho
-    r_th, half = dth / 2, side / 2
-    spread = (
-        eh
-        + (np.abs(gx) + np.abs(gy) + 2 * eg) * half
-        + ell * (np.abs(gy * cos - gx * sin) + eg) * r_th
-        + (r[_M] * rho**2 + g * ell * r_th**2) / 2
-    )
-    return hc - spread, hc + spread
-
-
 def _h_range(c: _Cells, a: _Assist) -> tuple[Array, Array]:
     """Lower and upper bounds ``(n, K)`` of ``h`` at each barrier point over each cell: ``h(p(x))``
     has state gradient ``(grad h, l grad h . left)`` and a second derivative along the cell of at

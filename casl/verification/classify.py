@@ -11,7 +11,7 @@ from casl.verification.assist import _Assist
 from casl.verification.bounds import (
     _Cells,
     _expand,
-    _h_bounds,
+    _h_range,
     _penalties,
     _row_bounds,
     _screen,
@@ -93,7 +93,9 @@ def _classify(
     rest = np.flatnonzero(status == UNKNOWN)
     if not len(rest):
         return status, witness, best, tight
-    hlo, hhi = _h_bounds(pack, a, lo[rest], side, dth)
+    # Nearly nine in ten of these go on to be bounded (the band): their Taylor data serves both.
+    taylor = _expand(pack, a, lo[rest], side, dth)
+    hlo, hhi = _h_range(taylor, a)
     hhi = np.where(p.learned, np.minimum(hhi, tight[rest]), hhi)
     hlo = np.where(p.learned, hlo, np.maximum(hlo, tight[rest]))
     tight = tight.copy()
@@ -106,7 +108,7 @@ def _classify(
     band, hlo = rest[keep], hlo[keep]
     if not len(band):
         return status, witness, best, tight
-    sub = _expand(pack, a, lo[band], side, dth)
+    sub = taylor if len(band) == len(rest) else _take(taylor, np.flatnonzero(keep))
     by_input, by_cell = _penalties(a, lo[band], dth)  # (K, U), (n, K)
     if screen:
         guess = _screen(sub, a, by_input, by_cell)
