@@ -61,12 +61,11 @@ class _Cells:
 
 
 def _at_nodes(
-    pack: _Pack, a: _Assist, lo: Array, side: float, dth: float, fields: int
+    pack: _Pack, a: _Assist, lo: Array, side: float, dth: float
 ) -> tuple[Array, Array, Array, Array, Array, Array]:
     """For the centre state of each cell (lower corners ``lo (n, 3)``, sides ``side`` and
     ``dth``): its heading, ``cos`` and ``sin`` ``(n, 1)``, each barrier point's offset ``(dx,
-    dy)`` from its nearest floor node ``(n, K)``, and the first ``fields`` rows of that node's
-    Taylor data ``(fields, n, K)``."""
+    dy)`` from its nearest floor node ``(n, K)``, and that node's Taylor data ``(9, n, K)``."""
     floor, p = pack.floor, a.pts
     theta = lo[:, 2] + dth / 2
     cos, sin = np.cos(theta)[:, None], np.sin(theta)[:, None]
@@ -76,7 +75,7 @@ def _at_nodes(
     ib = np.floor((py - floor.y0) / floor.f + 0.5).astype(np.int64)
     dx = px - (floor.x0 + floor.f * ia)
     dy = py - (floor.y0 + floor.f * ib)
-    r = np.take(pack.fields[:fields], ia * floor.shape[1] + ib, axis=1)
+    r = np.take(pack.fields, ia * floor.shape[1] + ib, axis=1)
     return theta, cos, sin, dx, dy, r
 
 
@@ -87,7 +86,7 @@ def _expand(pack: _Pack, a: _Assist, lo: Array, side: float, dth: float) -> _Cel
     derivative): ``h(p) = h_n + g_n . d + d H_n d / 2 +- T_n |d|^3 / 6``, ``grad h(p) = g_n + H_n
     d +- T_n |d|^2 / 2``, ``Hess h(p) = H_n +- T_n |d|``."""
     p = a.pts
-    theta, cos, sin, dx, dy, r = _at_nodes(pack, a, lo, side, dth, len(pack.fields))  # (9, n, K)
+    theta, cos, sin, dx, dy, r = _at_nodes(pack, a, lo, side, dth)  # (9, n, K)
     hxx, hxy, hyy = r[_HXX], r[_HXY], r[_HYY]
     gx = r[_GX] + hxx * dx + hxy * dy
     gy = r[_GY] + hxy * dx + hyy * dy
