@@ -27,9 +27,12 @@ runs (their samples moved up to 0.3 m, any heading) and commands uniform over th
 (harder than driving: random headings and the whole box give more binding rows and infeasible
 steps, and each step lands in another part of the floor). Each step is timed once; on a shared
 machine its p99 holds the machine's interruptions too, so the p99 of each state's best of three
-timings is given beside it (the data's own tail). The baseline computes the same rows (one per
-barrier point in use, with the filter's own code) and solves the same QP with cvxpy + Clarabel,
-built once with ``cp.Parameter`` and re-solved each step: the ratio counts only the solve's cost.
+timings is given beside it (the data's own tail). The step is the compiled one
+(:mod:`casl.filter.compiled`) where the installation has it; the same filter with its step in
+Python (the fallback and reference) is timed in turns with it on the same states, and the ratio
+of the two printed. The baseline computes the same rows (one per barrier point in use, with the
+filter's Python code) and solves the same QP with cvxpy + Clarabel, built once with
+``cp.Parameter`` and re-solved each step: the ratio counts mostly the solve's cost.
 The ratio is taken on the first ``--baseline-steps`` states, timed with both filters in turns of
 25 steps (so that the machine's load, which changes over a run, weighs on both alike).
 Closed loop: the filter steps of :func:`casl.evaluation.evaluate` (the assisted episodes of both
@@ -151,6 +154,12 @@ def latency(model: SafetyModel, dataset: casl.Dataset, steps: int, baseline_step
         ours.filter, reference.filter, xs[:baseline_steps], us[:baseline_steps]
     )
     best_of_3 = np.min([time_steps(ours.filter, xs, us) for _ in range(3)], axis=0)
+    # The same filter with its step in Python (casl.filter.compiled's fallback and reference),
+    # timed in turns with the compiled one on the same states.
+    python = SafetyFilter(model)
+    python._compiled = None
+    time_steps(python.filter, xs[:500], us[:500])  # warm-up
+    t_compiled, t_python = time_pairs(ours.filter, python.filter, xs, us)
     worst = 0.0
     for x, u in zip(xs[:200], us[:200], strict=True):
         mine, theirs = ours.filter(x, u), reference.filter(x, u)
@@ -162,6 +171,10 @@ def latency(model: SafetyModel, dataset: casl.Dataset, steps: int, baseline_step
         "median_us": float(np.median(t_ours)),
         "p99_us": float(np.percentile(t_ours, 99)),
         "p99_best_of_3_us": float(np.percentile(best_of_3, 99)),
+        "compiled": ours.compiled,
+        "python_median_us": float(np.median(t_python)),
+        "python_p99_us": float(np.percentile(t_python, 99)),
+        "python_ratio_median": float(np.median(t_python) / np.median(t_compiled)),
         "cvxpy_median_us": float(np.median(t_ref)),
         "cvxpy_p99_us": float(np.percentile(t_ref, 99)),
         # the same states, the two timed in turn (time_pairs)
@@ -315,6 +328,9 @@ def main() -> None:
             print(
                 f"  filter step at {lat['centres']} centres, {lat['barrier_points']} barrier points: median {lat['median_us']:.1f} us, "
                 f"p99 {lat['p99_us']:.1f} us (best of 3 per state: {lat['p99_best_of_3_us']:.1f} us); "
+                f"{'compiled' if lat['compiled'] else 'NOT COMPILED'}; in Python: median "
+                f"{lat['python_median_us']:.1f} us ({lat['python_ratio_median']:.1f}x), p99 "
+                f"{lat['python_p99_us']:.1f} us; "
                 f"cvxpy median {lat['cvxpy_median_us']:.0f} us ({lat['ratio_median']:.0f}x), "
                 f"p99 {lat['cvxpy_p99_us']:.0f} us ({lat['ratio_p99']:.0f}x); max |du| vs cvxpy {lat['max_abs_diff_vs_cvxpy']:.1e}"
             )

@@ -87,6 +87,13 @@ class LocalKernel:
         out[0] += self.bias
         return out
 
+    def lattice_parts(self) -> list[tuple[float | int | Array, ...]] | None:
+        """Each lattice's numbers for the compiled step (:mod:`casl.filter.compiled`), or
+        ``None`` if some centres lie on no lattice (summed directly, in Python only)."""
+        if self._rest is not None:
+            return None
+        return [lattice.parts() for lattice in self._lattices]
+
     def footprint(self, ahead: Array, rims: Array) -> FootprintPoints:
         """The points ``(x, y) + ahead_k (cos, sin) + rims_k`` laid out for :meth:`footprint_rows`."""
         k = len(ahead)
@@ -148,6 +155,24 @@ class _Lattice:
         padded[..., 2] = ys[None, :] * padded[..., 0]
         self._padded = padded.reshape(nx + 2 * n, 3 * (ny + 2 * n))
         self._last = (nx + n, ny + n)  # the last window start (padded index) that holds a node
+
+    def parts(self) -> tuple[float | int | Array, ...]:
+        """``(x0, y0, step, k, 1 / sigma^2, off, n, last x, last y, rows, cols, padded grid)``:
+        what :mod:`casl.filter._step` reads of this lattice."""
+        rows, cols = self._padded.shape
+        return (
+            self._x0,
+            self._y0,
+            self._step,
+            self._k,
+            self._inv_s2,
+            self._off,
+            self._n,
+            *self._last,
+            rows,
+            cols,
+            self._padded,
+        )
 
     @classmethod
     def of(cls, centres: Array, theta: Array, sigma: float, *, reach: float) -> _Lattice | None:

@@ -19,6 +19,7 @@ from numpy.typing import ArrayLike
 
 from casl.dynamics import ControlAffine, Unicycle
 from casl.errors import InvalidConfig
+from casl.filter.compiled import compiled_step
 from casl.filter.config import FilterConfig
 from casl.filter.problem import FilterProblem, FilterResult
 from casl.filter.qp import _solve2, _solve_polygon, _solve_rows
@@ -103,6 +104,26 @@ class SafetyFilter:
         self._sectors = (
             _HeadingSectors(model.points, self._kernel) if isinstance(dynamics, Unicycle) else None
         )
+        self._compiled = (
+            compiled_step(
+                self._kernel,
+                self._sectors,
+                bias=self._bias,
+                alpha=self.alpha,
+                level=self.level,
+                recovery=self.recovery,
+                w2=self._w2,
+                inverse_weights=self._inverse_weights,
+            )
+            if self._sectors is not None
+            else None
+        )
+
+    @property
+    def compiled(self) -> bool:
+        """Whether :meth:`filter` runs the compiled step (:mod:`casl.filter.compiled`): a
+        unicycle on a lattice model, in an installation built with it."""
+        return self._compiled is not None
 
     def build(
         self,
@@ -138,7 +159,14 @@ class SafetyFilter:
         nominal = np.asarray(u_nominal, dtype=float)
         if nominal.shape != self._u_shape:
             nominal = nominal.reshape(self._u_shape)
-        if self._sectors is not None:  # the hot path: rows as Python floats, solved as such
+        if self._compiled is not None:  # the hot path, compiled: the same step in one call
+            px, py, th = _state3(x)
+            n0, n1 = nominal.tolist()
+            u0, u1, violation, active, feasible, h = self._compiled.step(
+                px, py, th, lo[0], lo[1], hi[0], hi[1], n0, n1
+            )
+            return FilterResult(np.array((u0, u1)), nominal, h, active, feasible, violation)
+        if self._sectors is not None:  # rows as Python floats, solved as such
             u, violation, active, feasible, h = self._footprint_step(x, lo, hi, nominal.tolist())
         else:
             c, d, h = self._constraints(x)
@@ -185,10 +213,7 @@ class SafetyFilter:
         """``(grad h . (cos, sin), l_k grad h . (-sin, cos), h - bias)`` at each barrier point in
         use at the unicycle's state ``x`` (in closed form: ``a = 0``, ``B_k = [[cos, -l_k sin],
         [sin, l_k cos]]``, so these are ``c_k``), and which of the points are rear points."""
-        if type(x) is np.ndarray and x.shape == (3,):
-            px, py, th = x.tolist()
-        else:
-            px, py, th = np.asarray(x, dtype=float).reshape(3).tolist()
+        px, py, th = _state3(x)
         assert self._sectors is not None
         sector = self._sectors.at(th)
         rows = self._kernel.footprint_rows(sector.points, px, py, math.cos(th), math.sin(th))
@@ -274,6 +299,13 @@ class SafetyFilter:
             c, d, self.u_min, self.u_max, zero, self._inverse_weights, self._sqrt_w
         )
         return ok
+
+
+def _state3(x: ArrayLike) -> list[float]:
+    """The unicycle's state ``(x, y, heading)`` as Python floats."""
+    if type(x) is np.ndarray and x.shape == (3,):
+        return x.tolist()
+    return np.asarray(x, dtype=float).reshape(3).tolist()
 
 
 def _check_match(model: SafetyModel, dynamics: ControlAffine) -> None:

@@ -16,6 +16,7 @@ import numpy as np
 
 from casl.barrier import BarrierPoints
 from casl.errors import InvalidConfig
+from casl.kernel import Array
 from casl.local_kernel import FootprintPoints, LocalKernel
 
 
@@ -49,6 +50,21 @@ class _HeadingSectors:
         return _Sector(
             kernel.footprint(self._ahead[use], self._rims[use]), self._rear[use].tolist()
         )
+
+    def parts(self) -> tuple[list[tuple[int, Array, Array, Array, bytes]], list[float]]:
+        """Each sector's ``(K, ahead, rims x, rims y, rear flags)`` and the cuts between them:
+        what :mod:`casl.filter._step` reads."""
+        sectors = [
+            (
+                len(t.points.ahead),
+                np.ascontiguousarray(t.points.ahead, dtype=np.float64),
+                np.ascontiguousarray(t.points.rims[:, 0], dtype=np.float64),
+                np.ascontiguousarray(t.points.rims[:, 1], dtype=np.float64),
+                bytes(bytearray(t.rear_list)),
+            )
+            for t in self._tables
+        ]
+        return sectors, list(self._cuts)
 
     def at(self, th: float) -> _Sector:
         """The points in use at heading ``th``."""

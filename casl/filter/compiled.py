@@ -1,0 +1,58 @@
+"""The unicycle filter's step compiled (:mod:`casl.filter._step`, plain C on the CPython API),
+when the package was built with it: the same rows and the same exact QP as
+:meth:`casl.SafetyFilter._footprint_step`, operation for operation, in one call.
+
+A step in Python spends about 13 us in six numpy calls for ``h`` and ``grad h`` at the barrier
+points and up to tens of microseconds solving the rows as Python floats; compiled, the whole
+step takes a few microseconds (``bench/filter_latency.py``). Python's step stays the reference
+and the fallback: where the extension was not built (no C compiler), or for a model whose
+centres lie on no lattice, :func:`compiled_step` gives ``None`` and the filter runs in Python.
+The two agree to rounding (``tests/test_filter_compiled.py``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from casl.filter.sectors import _HeadingSectors
+from casl.local_kernel import LocalKernel
+
+try:
+    from casl.filter import _step
+except ImportError:  # built without a C compiler: the Python step
+    _step = None  # type: ignore[assignment]
+
+AVAILABLE = _step is not None  # whether this installation has the compiled step
+
+
+def compiled_step(
+    kernel: LocalKernel,
+    sectors: _HeadingSectors,
+    *,
+    bias: float,
+    alpha: float,
+    level: float,
+    recovery: float,
+    w2: list[float],
+    inverse_weights: list[float],
+) -> Any | None:
+    """The compiled step for this filter's kernel, points and settings, or ``None`` where there
+    is none (module docstring). ``w2``: the polygon's weights; ``inverse_weights``: one row's."""
+    lattices = kernel.lattice_parts()
+    if _step is None or lattices is None:
+        return None
+    tables, cuts = sectors.parts()
+    return _step.Step(
+        lattices,
+        tables,
+        cuts,
+        bias,
+        alpha,
+        alpha * level,
+        level,
+        recovery,
+        w2[0],
+        w2[1],
+        inverse_weights[0],
+        inverse_weights[1],
+    )

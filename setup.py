@@ -1,0 +1,16 @@
+"""The compiled filter step (casl/filter/_step.c): optional, so that a machine without a C
+compiler still installs casl, with the filter's step in Python (casl.filter.compiled)."""
+
+from setuptools import Extension, setup
+
+setup(
+    ext_modules=[
+        Extension(
+            "casl.filter._step",
+            sources=["casl/filter/_step.c"],
+            # the same arithmetic as the Python step: no fused multiply-adds, no reordering
+            extra_compile_args=["-O3", "-ffp-contract=off", "-fno-fast-math"],
+            optional=True,
+        )
+    ]
+)

@@ -1,0 +1,162 @@
+"""The compiled filter step (casl.filter._step) against the Python step it stands in for."""
+
+import math
+
+import numpy as np
+import pytest
+
+import casl
+from casl.barrier import BarrierPoints
+from casl.dynamics import Unicycle
+from casl.filter import SafetyFilter, compiled
+from casl.kernel import lattice_centers
+from casl.model import SafetyModel
+
+UNICYCLE = Unicycle()
+
+
+def lattice_model(seed=0, sigma=0.3):
+    """Centres on the learner's lattice over a random walk, random weights: the compiled path."""
+    rng = np.random.default_rng(seed)
+    walk = np.cumsum(rng.normal(0.0, 0.12, (300, 2)), axis=0) + 2.0
+    centres = lattice_centers(walk, sigma)
+    return SafetyModel(
+        sigma=sigma,
+        centers=centres,
+        theta=rng.normal(0.0, 1.5, len(centres)),
+        bias=0.3,
+        dynamics="unicycle",
+        barrier=BarrierPoints.footprint(UNICYCLE, 8),
+    )
+
+
+@pytest.fixture(scope="module")
+def fitted():
+    """The default fit of a bundled world's scripted runs: the model the app's assist reads."""
+    world = casl.World.load("doorway")
+    return casl.fit(casl.scripted_dataset(world, n_runs=12, seed=0)).model
+
+
+def python_twin(f: SafetyFilter) -> SafetyFilter:
+    """The same filter with its step in Python (the reference the compiled step stands in for)."""
+    twin = SafetyFilter(f.model, config=f.config)
+    twin._compiled = None
+    return twin
+
+
+def random_steps(model, n, seed):
+    """States over the centres and a metre beyond, any heading (some beyond +-pi), and commands
+    over the whole box (more rows bind and more steps are infeasible than while driving)."""
+    rng = np.random.default_rng(seed)
+    lo, hi = model.centers.min(axis=0) - 1.0, model.centers.max(axis=0) + 1.0
+    f = SafetyFilter(model)
+    xs = np.column_stack([rng.uniform(lo, hi, (n, 2)), rng.uniform(-7.0, 7.0, n)])
+    us = rng.uniform(f.u_min, f.u_max, (n, 2))
+    return xs, us
+
+
+def test_the_installed_package_has_the_compiled_step(fitted):
+    """`pip install` builds casl/filter/_step.c; without it the filter falls back to Python and
+    is several times slower, so an installation that lost it must not pass unnoticed."""
+    assert compiled.AVAILABLE
+    assert SafetyFilter(fitted).compiled
+    assert SafetyFilter(lattice_model()).compiled
+
+
+@pytest.mark.parametrize("which", ["lattice", "fitted"])
+def test_the_compiled_rows_equal_the_python_rows_to_rounding(which, fitted):
+    model = lattice_model() if which == "lattice" else fitted
+    f = SafetyFilter(model)
+    py = python_twin(f)
+    xs, _ = random_steps(model, 400, seed=1)
+    for x in xs:
+        rows = np.array(f._compiled.rows(*x.tolist())).reshape(-1, 3)
+        table, _ = py._footprint_table(x)
+        np.testing.assert_allclose(rows, np.array(table), rtol=1e-11, atol=1e-11)
+
+
+@pytest.mark.parametrize("which", ["lattice", "fitted"])
+def test_the_compiled_qp_is_the_python_qp_on_the_same_rows(which, fitted, monkeypatch):
+    """Fed the compiled step's rows, the Python step returns the same input, violation and flags
+    bit for bit: the exact QP is ported operation for operation, infeasible steps included."""
+    model = lattice_model() if which == "lattice" else fitted
+    f = SafetyFilter(model)
+    py = python_twin(f)
+    lo, hi = f._box_lists
+    xs, us = random_steps(model, 1500, seed=2)
+    kinds = {"met": 0, "moved": 0, "infeasible": 0}
+    for x, u in zip(xs, us, strict=True):
+        rows = np.array(f._compiled.rows(*x.tolist())).reshape(-1, 3).tolist()
+        rear = py._sectors.at(float(x[2])).rear_list
+        monkeypatch.setattr(py, "_footprint_table", lambda _x, r=rows, q=rear: (r, q))
+        u_py, violation, active, feasible, low = py._footprint_step(x, lo, hi, u.tolist())
+        u0, u1, c_violation, c_active, c_feasible, c_low = f._compiled.step(
+            *x.tolist(), lo[0], lo[1], hi[0], hi[1], *u.tolist()
+        )
+        assert (u0, u1, c_violation, c_active, c_feasible, c_low) == (
+            u_py[0],
+            u_py[1],
+            violation,
+            active,
+            feasible,
+            low,
+        )
+        kinds["met" if not active else "infeasible" if not feasible else "moved"] += 1
+    assert min(kinds.values()) > 20, kinds  # every branch was reached
+
+
+@pytest.mark.parametrize("which", ["lattice", "fitted"])
+def test_the_compiled_and_python_filters_agree_on_random_states_and_boxes(which, fitted):
+    """Feasible steps agree to rounding; an infeasible step may pick another of the near-equal
+    least-violating inputs (qp._least_violating keeps those within a thousandth), with the same
+    violation to that thousandth."""
+    model = lattice_model() if which == "lattice" else fitted
+    f = SafetyFilter(model)
+    py = python_twin(f)
+    rng = np.random.default_rng(3)
+    xs, us = random_steps(model, 1000, seed=3)
+    for i, (x, u) in enumerate(zip(xs, us, strict=True)):
+        box = (None, None) if i % 2 else np.sort(rng.uniform(f.u_min, f.u_max, (2, 2)), axis=0)
+        a = f.filter(x, u, u_min=box[0], u_max=box[1])
+        b = py.filter(x, u, u_min=box[0], u_max=box[1])
+        assert (a.active, a.feasible) == (b.active, b.feasible)
+        assert a.h == pytest.approx(b.h, abs=1e-12)
+        if a.feasible:
+            np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-9)
+        else:
+            assert a.violation == pytest.approx(b.violation, abs=1e-3 * (1 + b.violation))
+
+
+def test_a_model_off_any_lattice_filters_in_python():
+    """Centres the learner did not place (here scattered by hand) are summed directly, which only
+    the Python step does."""
+    rng = np.random.default_rng(0)
+    model = SafetyModel(
+        sigma=0.4,
+        centers=rng.uniform(0.0, 4.0, (40, 2)),
+        theta=rng.normal(0.0, 1.0, 40),
+        bias=0.5,
+        dynamics="unicycle",
+        barrier=BarrierPoints.footprint(UNICYCLE, 8),
+    )
+    f = SafetyFilter(model)
+    assert not f.compiled
+    assert f.filter(np.array([2.0, 2.0, 0.3]), np.array([0.5, 0.2])).u.shape == (2,)
+
+
+def test_a_state_that_is_not_finite_is_refused_by_the_compiled_step():
+    f = SafetyFilter(lattice_model())
+    for bad in ([math.nan, 2.0, 0.0], [2.0, math.inf, 0.0], [2.0, 2.0, math.nan]):
+        with pytest.raises(ValueError, match="finite"):
+            f.filter(np.array(bad), np.array([0.5, 0.0]))
+
+
+def test_a_state_far_off_the_lattice_sees_no_centre():
+    """Far from every centre the window holds no node: h is the bias at every point, as in
+    Python, and no cast of a huge coordinate goes wrong."""
+    model = lattice_model()
+    f = SafetyFilter(model)
+    for x in ([1e9, -1e9, 0.2], [1e300, 3.0, -2.0], [-50.0, 2.0, 1.0]):
+        result = f.filter(np.array(x), np.array([0.5, 0.1]))
+        assert result.h == pytest.approx(model.bias)
+        assert result.h == python_twin(f).filter(np.array(x), np.array([0.5, 0.1])).h
