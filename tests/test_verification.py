@@ -371,10 +371,30 @@ def _derivatives(model: casl.SafetyModel, p: np.ndarray) -> tuple[np.ndarray, ..
     return model.h(p), hess, third
 
 
-def test_floor_bounds_hold_over_every_square(rng):
+def lattice_model(rng: np.random.Generator) -> casl.SafetyModel:
+    """Two widths, each on its own lattice as the learner places them
+    (:func:`casl.kernel.lattice_centers`): the floor sums every centre by products."""
+    from casl.kernel import lattice_centers
+
+    walk = rng.uniform(-0.8, 0.8, (30, 2))
+    wide, narrow = lattice_centers(walk, 0.3), lattice_centers(walk[:4], 0.12)
+    widths = np.concatenate([np.full(len(wide), 0.3), np.full(len(narrow), 0.12)])
+    return casl.SafetyModel(
+        sigma=0.3,
+        centers=np.vstack([wide, narrow]),
+        theta=rng.normal(0, 1, len(widths)),
+        bias=0.2,
+        dynamics="unicycle",
+        widths=widths,
+        barrier=BarrierPoints.footprint(casl.Unicycle()),
+    )
+
+
+@pytest.mark.parametrize("centres", ["scattered", "lattice"])
+def test_floor_bounds_hold_over_every_square(rng, centres):
     from casl.verification import _Floor
 
-    model = random_model(rng)
+    model = random_model(rng) if centres == "scattered" else lattice_model(rng)
     f = 0.025
     floor = _Floor(model, np.array([-1.2, -1.2]), np.array([1.2, 1.2]), f)
     a = rng.integers(0, floor.shape[0], 3000)
@@ -393,6 +413,28 @@ def test_floor_bounds_hold_over_every_square(rng):
     assert np.allclose(floor.h[a, b], h0)
     assert np.allclose(floor.grad[a, b], model.grad(node))
     assert np.allclose(floor.hessian[a, b], hess0.reshape(-1, 4)[:, [0, 1, 3]])
+    # Scattered centres are summed by tiles, those near each (the rest bounded by the tail);
+    # the lattices' by products over every centre, with nothing left out.
+    assert (floor.tail > 0) == (centres == "scattered")
+
+
+def test_the_floors_sums_over_the_lattices_equal_its_sums_by_tiles(rng, monkeypatch):
+    """Both ways give the same values to rounding, and the products' bounds are the tighter,
+    by the tiles' tail."""
+    import casl.verification.floor as floors
+
+    model = lattice_model(rng)
+    lo, hi, f = np.array([-1.5, -1.5]), np.array([1.5, 1.5]), 0.02
+    products = floors._Floor(model, lo, hi, f)
+    monkeypatch.setattr(floors, "_tensor_sums", lambda *args: None)
+    tiles = floors._Floor(model, lo, hi, f)
+    assert products.tail == 0 < tiles.tail
+    for field in ("h", "grad", "hessian"):
+        np.testing.assert_allclose(getattr(products, field), getattr(tiles, field), atol=1e-10)
+    for field in ("third", "hess"):
+        gap = getattr(tiles, field) - getattr(products, field)
+        assert np.all(gap >= -1e-10) and np.all(gap <= 2 * tiles.tail + 1e-6)
+    assert np.all(products.hlo >= tiles.hlo - 1e-10) and np.all(products.hhi <= tiles.hhi + 1e-10)
 
 
 def test_a_gaussians_fourth_derivative_is_within_its_bound_and_the_bound_is_reached():

@@ -3,8 +3,9 @@ node's square, and what cells read of them (:func:`_square_range`, :class:`_Pack
 
 ``h = sum_i theta_i exp(-|p - c_i|^2 / 2 sigma_i^2) + b`` is separable in ``x`` and ``y``, so ``h``
 and its derivatives up to the third at every node of a grid of step ``f`` (a quarter of the cell)
-are a few matrix products per tile of the grid, over the centres within 8 widths of the tile (the
-rest bounded: ``tail``). Over the node's square ``||D^3 h|| <= ||D^3 h(node)||_F + Q f / sqrt 2``
+are matrix products: where each width's centres lie on a lattice (the learner's), two small
+products per term over every centre (:func:`_tensor_sums`); elsewhere a few per tile of the grid,
+over the centres within 8 widths of the tile (the rest bounded: ``tail``, :func:`_tiled_sums`). Over the node's square ``||D^3 h|| <= ||D^3 h(node)||_F + Q f / sqrt 2``
 with ``Q`` a bound of the fourth derivative. Of one Gaussian, at ``z = (p - c_i) / sigma_i``
 (``|z| = s``), the fourth derivative along a unit ``u`` is ``He_4(u . z) exp(-s^2 / 2) /
 sigma_i^4`` (``He_4(t) = t^4 - 6 t^2 + 3``), and a symmetric tensor's norm is its largest value on
@@ -50,36 +51,59 @@ class _Floor:
         self.gx = self.x0 + f * np.arange(nx)
         self.gy = self.y0 + f * np.arange(ny)
         c, th, sg = model.centers, model.theta, model.kernel_widths
-        s2 = sg * sg
-        # Tiles of the grid, each from the centres within NEAR (FAR for the fourth derivative's
-        # slower bound) widths of it; the rest add less than ``tail`` to any value or bound.
-        fx, fy = _factors(self.gx, c, th, s2, f, 0), _factors(self.gy, c, th, s2, f, 1)
-        out = np.zeros((11, nx, ny))
-        near, far = NEAR * float(sg.max()), FAR * float(sg.max())
-        for i0 in range(0, nx, TILE):
-            i1 = min(i0 + TILE, nx)
-            ox = np.maximum(self.gx[i0] - c[:, 0], c[:, 0] - self.gx[i1 - 1])
-            for j0 in range(0, ny, TILE):
-                j1 = min(j0 + TILE, ny)
-                oy = np.maximum(self.gy[j0] - c[:, 1], c[:, 1] - self.gy[j1 - 1])
-                m = np.flatnonzero((ox <= near) & (oy <= near))
-                xs = [x[i0:i1, m] for x in fx[:4]]
-                ys = [y[j0:j1, m].T for y in fy[:4]]
-                for k, (p, q) in enumerate(_TERMS):
-                    out[k, i0:i1, j0:j1] = xs[p] @ ys[q]
-                m = np.flatnonzero((ox <= far) & (oy <= far))
-                out[10, i0:i1, j0:j1] = fx[4][i0:i1, m] @ fy[4][j0:j1, m].T
-        h = out[0] + model.bias
-        hx, hy, hxx, hyy, hxy, hxxx, hxxy, hxyy, hyyy = out[1:10]
-        tail = _tail_of(th, sg)
-        h_t = out[10] + tail  # the fourth derivative's bound over the square
+        out = _tensor_sums(self.gx, self.gy, c, th, sg, f)
+        tail = 0.0  # every centre summed
+        if out is None:
+            out = _tiled_sums(self.gx, self.gy, c, th, sg, f)
+            tail = _tail_of(th, sg)
+        # In place on the sums' own arrays, which are large (every node of the floor): the
+        # gradient and Hessian stay views of them, field by field for the pack (_Pack).
+        h = out[0]
+        h += model.bias
+        hx, hy, hxx, hxy, hyy, hxxx, hxxy, hxyy, hyyy = out[1:10]
         reach = f / math.sqrt(2)  # node to the square's corners
-        third = np.sqrt(hxxx**2 + 3 * hxxy**2 + 3 * hxyy**2 + hyyy**2) + h_t * reach + 2 * tail
-        hess = np.abs(hxx + hyy) / 2 + np.hypot((hxx - hyy) / 2, hxy) + third * reach + 2 * tail
-        slope = (np.abs(hx) + np.abs(hy)) * f / 2 + hess * f * f / 4 + tail
+        # ||D^3 h|| <= sqrt(hxxx^2 + 3 hxxy^2 + 3 hxyy^2 + hyyy^2) + h_t reach + 2 tail over the
+        # square, with h_t = out[10] + tail bounding the fourth derivative there
+        third = np.multiply(hxxx, hxxx)
+        part = np.multiply(hxxy, hxxy)
+        part *= 3
+        third += part
+        np.multiply(hxyy, hxyy, out=part)
+        part *= 3
+        third += part
+        np.multiply(hyyy, hyyy, out=part)
+        third += part
+        np.sqrt(third, out=third)
+        h_t = out[10]
+        h_t += tail
+        h_t *= reach
+        third += h_t
+        third += 2 * tail
+        # ||Hess h|| <= |hxx + hyy| / 2 + hypot((hxx - hyy) / 2, hxy) + ||D^3 h|| reach + 2 tail
+        hess = np.add(hxx, hyy)
+        np.abs(hess, out=hess)
+        hess /= 2
+        np.subtract(hxx, hyy, out=part)
+        part /= 2
+        np.hypot(part, hxy, out=part)
+        hess += part
+        np.multiply(third, reach, out=part)
+        hess += part
+        hess += 2 * tail
+        # |h - h(node)| <= (|hx| + |hy|) f / 2 + ||Hess h|| f^2 / 4 + tail over the square
+        slope = np.abs(hx)
+        np.abs(hy, out=part)
+        slope += part
+        slope *= f
+        slope /= 2
+        np.multiply(hess, f, out=part)
+        part *= f
+        part /= 4
+        slope += part
+        slope += tail
         self.h = h
-        self.grad = np.stack([hx, hy], axis=-1)
-        self.hessian = np.stack([hxx, hxy, hyy], axis=-1)  # at the node
+        self.grad = np.moveaxis(out[1:3], 0, -1)  # (nx, ny, 2)
+        self.hessian = np.moveaxis(out[3:6], 0, -1)  # (nx, ny, 3): xx, xy, yy at the node
         self.third = third  # >= ||D^3 h|| over the square
         self.hlo, self.hhi, self.hess = h - slope, h + slope, hess
         self.shape = h.shape
@@ -90,6 +114,70 @@ class _Floor:
         reaches past every barrier point of a state on the floor, so no index falls off it."""
         o = self.x0 if axis == 0 else self.y0
         return np.floor((x - o) / self.f + (0.5 + side * 1e-7)).astype(np.int64)
+
+
+def _tiled_sums(gx: Array, gy: Array, c: Array, th: Array, sg: Array, f: float) -> Array:
+    """``h - b``, its derivatives (:data:`_TERMS`) and the fourth derivative's bound ``(11, nx,
+    ny)`` at the nodes ``gx`` x ``gy``, by tiles of the grid, each from the centres within
+    ``NEAR`` (``FAR`` for the fourth derivative's slower bound) widths of it; the rest add less
+    than :func:`_tail_of` to any value or bound."""
+    s2 = sg * sg
+    nx, ny = len(gx), len(gy)
+    fx, fy = _factors(gx, c, th, s2, f, 0), _factors(gy, c, th, s2, f, 1)
+    out = np.zeros((11, nx, ny))
+    near, far = NEAR * float(sg.max()), FAR * float(sg.max())
+    for i0 in range(0, nx, TILE):
+        i1 = min(i0 + TILE, nx)
+        ox = np.maximum(gx[i0] - c[:, 0], c[:, 0] - gx[i1 - 1])
+        for j0 in range(0, ny, TILE):
+            j1 = min(j0 + TILE, ny)
+            oy = np.maximum(gy[j0] - c[:, 1], c[:, 1] - gy[j1 - 1])
+            m = np.flatnonzero((ox <= near) & (oy <= near))
+            xs = [x[i0:i1, m] for x in fx[:4]]
+            ys = [y[j0:j1, m].T for y in fy[:4]]
+            for k, (p, q) in enumerate(_TERMS):
+                out[k, i0:i1, j0:j1] = xs[p] @ ys[q]
+            m = np.flatnonzero((ox <= far) & (oy <= far))
+            out[10, i0:i1, j0:j1] = fx[4][i0:i1, m] @ fy[4][j0:j1, m].T
+    return out
+
+
+def _tensor_sums(gx: Array, gy: Array, c: Array, th: Array, sg: Array, f: float) -> Array | None:
+    """What :func:`_tiled_sums` gives, summed over every centre, where the centres of each width
+    lie on a tensor grid (columns ``X_a``, rows ``Y_b``, as the learner's lattices do): there ``h
+    - b = E_x Theta E_y'`` with ``E_x[i, a] = exp(-(x_i - X_a)^2 / 2 sigma^2)`` and ``Theta[a, b]``
+    the weight of the centre at ``(X_a, Y_b)`` (0 where there is none), and each derivative
+    likewise with the factors' derivatives: two small products per term instead of one per tile
+    with hundreds of centres, and no centre left out. ``None`` where that costs more for some
+    width (scattered centres: their grid has as many columns and rows as centres)."""
+    out = np.empty((11, len(gx), len(gy)))
+    for n_group, sigma in enumerate(np.unique(sg).tolist()):
+        group = np.flatnonzero(sg == sigma)
+        xs, ia = np.unique(c[group, 0], return_inverse=True)
+        ys, ib = np.unique(c[group, 1], return_inverse=True)
+        # Any centres lie on the grid of their own coordinates; it pays where the two products
+        # (x then y) cost less than summing each node over the width's centres, as the
+        # learner's lattices do (a few dozen columns and rows for hundreds of centres).
+        if len(xs) * len(ys) / len(gy) + len(ys) > len(group):
+            return None
+        if len(np.unique(ia * len(ys) + ib)) != len(group):  # two centres at one place
+            return None
+        theta = np.zeros((len(xs), len(ys)))
+        theta[ia, ib] = th[group]
+        s2 = sigma * sigma
+        # the factors at unit weight (the fourth derivative's bound with its FOURTH / sigma^4);
+        # the weights are the middle matrix
+        ones = np.ones(len(xs))
+        fx = _factors(gx, xs[:, None], ones, np.full(len(xs), s2), f, 0)
+        fy = _factors(gy, np.stack([ys, ys], axis=1), ys, np.full(len(ys), s2), f, 1)
+        left = [x @ theta for x in fx[:4]]  # (nx, rows) each
+        terms = [(left[p], fy[q]) for p, q in _TERMS] + [(fx[4] @ np.abs(theta), fy[4])]
+        for k, (a, b) in enumerate(terms):
+            if n_group == 0:
+                np.matmul(a, b.T, out=out[k])
+            else:
+                out[k] += a @ b.T
+    return out
 
 
 def _factors(g: Array, c: Array, th: Array, s2: Array, f: float, axis: int) -> list[Array]:
@@ -105,7 +193,7 @@ def _factors(g: Array, c: Array, th: Array, s2: Array, f: float, axis: int) -> l
 
 
 # Which x and y factors (of :func:`_factors`) make h and each derivative: (x order, y order).
-_TERMS = ((0, 0), (1, 0), (0, 1), (2, 0), (0, 2), (1, 1), (3, 0), (2, 1), (1, 2), (0, 3))
+_TERMS = ((0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2), (3, 0), (2, 1), (1, 2), (0, 3))
 
 
 def _tail_of(theta: Array, widths: Array) -> float:
@@ -191,8 +279,8 @@ class _Pack:
         self.fields = np.empty((9, floor.h.size)) if base is None else base
         if base is None:
             self.fields[_H] = floor.h.ravel()
-            self.fields[_GX : _GY + 1] = floor.grad.reshape(-1, 2).T
-            self.fields[_HXX : _HYY + 1] = floor.hessian.reshape(-1, 3).T
+            self.fields[_GX : _GY + 1] = np.moveaxis(floor.grad, -1, 0).reshape(2, -1)
+            self.fields[_HXX : _HYY + 1] = np.moveaxis(floor.hessian, -1, 0).reshape(3, -1)
             self.fields[_THIRD] = floor.third.ravel()
         self.fields[_M] = ndimage.maximum_filter(floor.hess, size=w, mode="nearest").ravel()
         self.fields[_T] = ndimage.maximum_filter(floor.third, size=w, mode="nearest").ravel()
