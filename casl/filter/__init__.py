@@ -23,12 +23,14 @@ within it (flat out, an assisted chair ran deep into the learned unsafe set and 
 for good; measured: ``docs/worlds.md``).
 
 Each row is a half-plane ``c_k . u >= d_k`` (``c_k = B_k' grad h``, ``d_k = -phi(h_k - level) -
-grad h . a_k``), and the rows are solved exactly, without a solver (:mod:`casl.filter.qp`).
+grad h . a_k``), and the rows are solved exactly, without a solver (:mod:`casl.filter.qp`). For
+the unicycle on a lattice model the whole step runs compiled where the installation has it
+(:mod:`casl.filter.compiled`; :attr:`SafetyFilter.compiled`), the same step as in Python.
 
 The modules, each building on those before it: ``config`` (:class:`FilterConfig`, the assist's
 settings), ``qp`` (the exact small-QP solvers, which know nothing of ``h``), ``problem``
 (:class:`FilterProblem`, :class:`FilterResult`, :func:`solve`), ``sectors`` (the unicycle's
-barrier points in use at each heading) and ``safety_filter`` (:class:`SafetyFilter`, which builds
+barrier points in use at each heading), ``compiled`` (the step in C) and ``safety_filter`` (:class:`SafetyFilter`, which builds
 each step's rows and solves them).
 """
 

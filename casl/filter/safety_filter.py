@@ -4,10 +4,13 @@
 ``filter(x, u_nominal, u_min=..., u_max=...)`` narrows the box for one call, e.g. to what the
 wheelchair's acceleration limits allow this step (:meth:`casl.Simulator.input_bounds`).
 
-A step takes tens of microseconds, and on arrays this small a numpy call's fixed cost (about a
+For the unicycle on a lattice model the step is one call into the compiled step
+(:mod:`casl.filter.compiled`, a few microseconds) where the installation has it. Otherwise it
+takes tens of microseconds, and on arrays this small a numpy call's fixed cost (about a
 microsecond) outweighs its arithmetic: ``h`` and ``grad h`` at the points come from a handful of
 calls (:mod:`casl.local_kernel`), and the rows are then solved as Python floats (an operation
-~30 ns), first checking whether the clipped nominal already meets them all.
+~30 ns), first checking whether the clipped nominal already meets them all. The two are the same
+step (``tests/test_filter_compiled.py``).
 """
 
 from __future__ import annotations
