@@ -1,6 +1,8 @@
 """The compiled filter step (casl.filter._step) against the Python step it stands in for."""
 
+import copy
 import math
+import pickle
 
 import numpy as np
 import pytest
@@ -160,3 +162,21 @@ def test_a_state_far_off_the_lattice_sees_no_centre():
         result = f.filter(np.array(x), np.array([0.5, 0.1]))
         assert result.h == pytest.approx(model.bias)
         assert result.h == python_twin(f).filter(np.array(x), np.array([0.5, 0.1])).h
+
+
+def test_a_filter_pickles_and_copies_with_its_compiled_step():
+    """The compiled step's C memory does not pickle; a filter sent to another process, or copied,
+    builds it again and filters the same."""
+    f = SafetyFilter(lattice_model())
+    x, u = np.array([2.1, 1.9, 0.4]), np.array([0.9, -0.3])
+    for other in (pickle.loads(pickle.dumps(f)), copy.deepcopy(f)):
+        assert other.compiled
+        a, b = f.filter(x, u), other.filter(x, u)
+        assert (a.u.tolist(), a.h, a.active, a.feasible) == (
+            b.u.tolist(),
+            b.h,
+            b.active,
+            b.feasible,
+        )
+    python = python_twin(f)
+    assert not pickle.loads(pickle.dumps(python)).compiled

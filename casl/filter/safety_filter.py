@@ -16,6 +16,7 @@ step (``tests/test_filter_compiled.py``).
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -107,20 +108,32 @@ class SafetyFilter:
         self._sectors = (
             _HeadingSectors(model.points, self._kernel) if isinstance(dynamics, Unicycle) else None
         )
-        self._compiled = (
-            compiled_step(
-                self._kernel,
-                self._sectors,
-                bias=self._bias,
-                alpha=self.alpha,
-                level=self.level,
-                recovery=self.recovery,
-                w2=self._w2,
-                inverse_weights=self._inverse_weights,
-            )
-            if self._sectors is not None
-            else None
+        self._compiled = self._compile()
+
+    def _compile(self) -> Any | None:
+        """The compiled step for this filter (:mod:`casl.filter.compiled`), or ``None``."""
+        if self._sectors is None:
+            return None
+        return compiled_step(
+            self._kernel,
+            self._sectors,
+            bias=self._bias,
+            alpha=self.alpha,
+            level=self.level,
+            recovery=self.recovery,
+            w2=self._w2,
+            inverse_weights=self._inverse_weights,
         )
+
+    def __getstate__(self) -> dict[str, Any]:
+        # The compiled step holds C memory, which does not pickle: it is built again on loading.
+        state = self.__dict__.copy()
+        state["_compiled"] = self._compiled is not None
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._compiled = self._compile() if state["_compiled"] else None
 
     @property
     def compiled(self) -> bool:
