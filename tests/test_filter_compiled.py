@@ -180,3 +180,18 @@ def test_a_filter_pickles_and_copies_with_its_compiled_step():
         )
     python = python_twin(f)
     assert not pickle.loads(pickle.dumps(python)).compiled
+
+
+def test_a_compiled_step_that_refuses_the_model_leaves_the_filter_in_python(monkeypatch):
+    """A stale build (another constructor) or arrays it cannot read: a warning, and the same
+    filter in Python, never a filter that fails to build."""
+
+    class Stale:
+        def Step(self, *args):
+            raise TypeError("function takes exactly 11 arguments (12 given)")
+
+    monkeypatch.setattr(compiled, "_step", Stale())
+    with pytest.warns(RuntimeWarning, match="filtering in Python"):
+        f = SafetyFilter(lattice_model())
+    assert not f.compiled
+    assert f.filter(np.array([2.0, 2.0, 0.3]), np.array([0.5, 0.2])).u.shape == (2,)

@@ -12,6 +12,7 @@ The two agree to rounding (``tests/test_filter_compiled.py``).
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 from casl.filter.sectors import _HeadingSectors
@@ -42,17 +43,25 @@ def compiled_step(
     if _step is None or lattices is None:
         return None
     tables, cuts = sectors.parts()
-    return _step.Step(
-        lattices,
-        tables,
-        cuts,
-        bias,
-        alpha,
-        alpha * level,
-        level,
-        recovery,
-        w2[0],
-        w2[1],
-        inverse_weights[0],
-        inverse_weights[1],
-    )
+    try:
+        return _step.Step(
+            lattices,
+            tables,
+            cuts,
+            bias,
+            alpha,
+            alpha * level,
+            level,
+            recovery,
+            w2[0],
+            w2[1],
+            inverse_weights[0],
+            inverse_weights[1],
+        )
+    except (TypeError, ValueError) as error:  # a stale build, or arrays it cannot read as they are
+        warnings.warn(
+            f"the compiled filter step refused this model ({error}); filtering in Python",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        return None
