@@ -17,19 +17,36 @@ from casl.model import SafetyModel
 UNICYCLE = Unicycle()
 
 
-def lattice_model(seed=0, sigma=0.3):
-    """Centres on the learner's lattice over a random walk, random weights: the compiled path."""
+def lattice_model(seed=0, sigma=0.3, *, lookahead_only=False):
+    """Centres on the learner's lattice over a random walk, random weights: the compiled path;
+    ``h`` on the footprint (``casl.model/v2``) or on the one look-ahead point (``v1``)."""
     rng = np.random.default_rng(seed)
     walk = np.cumsum(rng.normal(0.0, 0.12, (300, 2)), axis=0) + 2.0
     centres = lattice_centers(walk, sigma)
+    points = (
+        {"dynamics_params": {"lookahead": 0.3}}
+        if lookahead_only
+        else {"barrier": BarrierPoints.footprint(UNICYCLE, 8)}
+    )
     return SafetyModel(
         sigma=sigma,
         centers=centres,
         theta=rng.normal(0.0, 1.5, len(centres)),
         bias=0.3,
         dynamics="unicycle",
-        barrier=BarrierPoints.footprint(UNICYCLE, 8),
+        **points,
     )
+
+
+MODELS = ["lattice", "look-ahead", "fitted"]
+
+
+def model_of(which, fitted):
+    return {
+        "lattice": lattice_model,
+        "look-ahead": lambda: lattice_model(lookahead_only=True),
+        "fitted": lambda: fitted,
+    }[which]()
 
 
 @pytest.fixture(scope="module")
@@ -63,11 +80,12 @@ def test_the_installed_package_has_the_compiled_step(fitted):
     assert compiled.AVAILABLE
     assert SafetyFilter(fitted).compiled
     assert SafetyFilter(lattice_model()).compiled
+    assert SafetyFilter(lattice_model(lookahead_only=True)).compiled
 
 
-@pytest.mark.parametrize("which", ["lattice", "fitted"])
+@pytest.mark.parametrize("which", MODELS)
 def test_the_compiled_rows_equal_the_python_rows_to_rounding(which, fitted):
-    model = lattice_model() if which == "lattice" else fitted
+    model = model_of(which, fitted)
     f = SafetyFilter(model)
     py = python_twin(f)
     xs, _ = random_steps(model, 400, seed=1)
@@ -77,11 +95,11 @@ def test_the_compiled_rows_equal_the_python_rows_to_rounding(which, fitted):
         np.testing.assert_allclose(rows, np.array(table), rtol=1e-11, atol=1e-11)
 
 
-@pytest.mark.parametrize("which", ["lattice", "fitted"])
+@pytest.mark.parametrize("which", MODELS)
 def test_the_compiled_qp_is_the_python_qp_on_the_same_rows(which, fitted, monkeypatch):
     """Fed the compiled step's rows, the Python step returns the same input, violation and flags
     bit for bit: the exact QP is ported operation for operation, infeasible steps included."""
-    model = lattice_model() if which == "lattice" else fitted
+    model = model_of(which, fitted)
     f = SafetyFilter(model)
     py = python_twin(f)
     lo, hi = f._box_lists
@@ -107,12 +125,12 @@ def test_the_compiled_qp_is_the_python_qp_on_the_same_rows(which, fitted, monkey
     assert min(kinds.values()) > 20, kinds  # every branch was reached
 
 
-@pytest.mark.parametrize("which", ["lattice", "fitted"])
+@pytest.mark.parametrize("which", MODELS)
 def test_the_compiled_and_python_filters_agree_on_random_states_and_boxes(which, fitted):
     """Feasible steps agree to rounding; an infeasible step may pick another of the near-equal
     least-violating inputs (qp._least_violating keeps those within a thousandth), with the same
     violation to that thousandth."""
-    model = lattice_model() if which == "lattice" else fitted
+    model = model_of(which, fitted)
     f = SafetyFilter(model)
     py = python_twin(f)
     rng = np.random.default_rng(3)
