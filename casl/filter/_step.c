@@ -625,21 +625,29 @@ static const Sector *fill_table(Step *self, double x, double y, double th) {
     return S;
 }
 
-/* rows(x, y, heading) -> (c0, c1, h - bias, ...) of every point in use (tests). */
-static PyObject *step_rows(Step *self, PyObject *const *args, Py_ssize_t nargs) {
-    if (nargs != 3) {
-        PyErr_SetString(PyExc_TypeError, "rows(x, y, heading)");
-        return NULL;
+/* The call's `want` numbers into v, a state (x, y, heading) first, which must be finite; -1 with
+ * the exception set if they are not that. */
+static int read_args(PyObject *const *args, Py_ssize_t nargs, Py_ssize_t want, double *v,
+                     const char *usage) {
+    if (nargs != want) {
+        PyErr_SetString(PyExc_TypeError, usage);
+        return -1;
     }
-    double v[3];
-    for (int p = 0; p < 3; p++) {
+    for (Py_ssize_t p = 0; p < want; p++) {
         v[p] = PyFloat_AsDouble(args[p]);
-        if (v[p] == -1.0 && PyErr_Occurred()) return NULL;
+        if (v[p] == -1.0 && PyErr_Occurred()) return -1;
     }
     if (!(isfinite(v[0]) && isfinite(v[1]) && isfinite(v[2]))) {
         PyErr_SetString(PyExc_ValueError, "the state must be finite");
-        return NULL;
+        return -1;
     }
+    return 0;
+}
+
+/* rows(x, y, heading) -> (c0, c1, h - bias, ...) of every point in use (tests). */
+static PyObject *step_rows(Step *self, PyObject *const *args, Py_ssize_t nargs) {
+    double v[3];
+    if (read_args(args, nargs, 3, v, "rows(x, y, heading)") < 0) return NULL;
     const Sector *S = fill_table(self, v[0], v[1], v[2]);
     PyObject *out = PyTuple_New(3 * S->k);
     if (out == NULL) return NULL;
@@ -657,19 +665,9 @@ static PyObject *step_rows(Step *self, PyObject *const *args, Py_ssize_t nargs) 
 /* step(x, y, heading, l0, l1, h0, h1, n0, n1) -> (u0, u1, violation, active, feasible, low):
  * SafetyFilter._footprint_step. */
 static PyObject *step_step(Step *self, PyObject *const *args, Py_ssize_t nargs) {
-    if (nargs != 9) {
-        PyErr_SetString(PyExc_TypeError, "step(x, y, heading, l0, l1, h0, h1, n0, n1)");
-        return NULL;
-    }
     double v[9];
-    for (int p = 0; p < 9; p++) {
-        v[p] = PyFloat_AsDouble(args[p]);
-        if (v[p] == -1.0 && PyErr_Occurred()) return NULL;
-    }
-    if (!(isfinite(v[0]) && isfinite(v[1]) && isfinite(v[2]))) {
-        PyErr_SetString(PyExc_ValueError, "the state must be finite");
+    if (read_args(args, nargs, 9, v, "step(x, y, heading, l0, l1, h0, h1, n0, n1)") < 0)
         return NULL;
-    }
     double l0 = v[3], l1 = v[4], h0 = v[5], h1 = v[6], n0 = v[7], n1 = v[8];
     const Sector *S = fill_table(self, v[0], v[1], v[2]);
     double bias = self->bias, alpha = self->alpha, alpha_level = self->alpha_level;
