@@ -213,3 +213,11 @@ def test_a_compiled_step_that_refuses_the_model_leaves_the_filter_in_python(monk
         f = SafetyFilter(lattice_model())
     assert not f.compiled
     assert f.filter(np.array([2.0, 2.0, 0.3]), np.array([0.5, 0.2])).u.shape == (2,)
+
+
+def test_a_step_that_was_never_built_refuses_to_run():
+    from casl.filter import _step
+
+    bare = _step.Step.__new__(_step.Step)
+    with pytest.raises(RuntimeError, match="not built"):
+        bare.step(1.0, 2.0, 0.0, 0.0, -1.0, 1.0, 1.0, 0.5, 0.0)

@@ -280,7 +280,8 @@ static One solve2(double c0, double c1, double d, double l0, double l1, double h
     for (int p = 0; p < nb; p++) {
         lam = breaks[p];
         double a0 = n0 + lam * e0, a1 = n1 + lam * e1;
-        double phi = c0 * (a0 < l0 ? l0 : a0 > h0 ? h0 : a0) + c1 * (a1 < l1 ? l1 : a1 > h1 ? h1 : a1);
+        double phi = c0 * (a0 < l0 ? l0 : a0 > h0 ? h0 : a0) +
+                     c1 * (a1 < l1 ? l1 : a1 > h1 ? h1 : a1);
         if (phi >= d) {
             lam = lam_prev + (d - phi_prev) * (lam - lam_prev) / (phi - phi_prev);
             crossed = 1;
@@ -362,7 +363,8 @@ static int cand_order(const void *pa, const void *pb) {
 }
 
 /* qp._least_violating: of the candidates, the box's corners and its slowest inputs, the one whose
- * worst row falls shortest; of those within a thousandth of it, the slowest (the first on a tie). */
+ * worst row falls shortest; of those within a thousandth of it, the slowest (the first on a
+ * tie). */
 static Solved least_violating(const Row *rows, int nr, const Cand *cands, int nc, double l0,
                               double l1, double h0, double h1) {
     double still0 = l0 > 0 ? l0 : h0 < 0 ? h0 : 0.0;
@@ -436,7 +438,8 @@ static Solved solve_polygon(Step *self, const Row *rows, int nr, double l0, doub
             if (fabs(det) > 1e-12) {
                 double c0 = (dj * a1 - di * b1) / det, c1 = (b0 * di - a0 * dj) / det;
                 if (l0 - 1e-9 <= c0 && c0 <= h0 + 1e-9 && l1 - 1e-9 <= c1 && c1 <= h1 + 1e-9)
-                    fresh[nn++] = (Cand){1, j, k, pymin(pymax(c0, l0), h0), pymin(pymax(c1, l1), h1)};
+                    fresh[nn++] =
+                        (Cand){1, j, k, pymin(pymax(c0, l0), h0), pymin(pymax(c1, l1), h1)};
             }
         }
         int kept = 0;
@@ -625,6 +628,15 @@ static const Sector *fill_table(Step *self, double x, double y, double th) {
     return S;
 }
 
+/* 1 with the exception set if __init__ never succeeded (Step.__new__ alone, or a failed init). */
+static int not_built(const Step *self) {
+    if (self->sec == NULL || self->n_sec < 1 || self->rows == NULL || self->meeting == NULL) {
+        PyErr_SetString(PyExc_RuntimeError, "this Step was not built");
+        return 1;
+    }
+    return 0;
+}
+
 /* The call's `want` numbers into v, a state (x, y, heading) first, which must be finite; -1 with
  * the exception set if they are not that. */
 static int read_args(PyObject *const *args, Py_ssize_t nargs, Py_ssize_t want, double *v,
@@ -647,7 +659,7 @@ static int read_args(PyObject *const *args, Py_ssize_t nargs, Py_ssize_t want, d
 /* rows(x, y, heading) -> (c0, c1, h - bias, ...) of every point in use (tests). */
 static PyObject *step_rows(Step *self, PyObject *const *args, Py_ssize_t nargs) {
     double v[3];
-    if (read_args(args, nargs, 3, v, "rows(x, y, heading)") < 0) return NULL;
+    if (not_built(self) || read_args(args, nargs, 3, v, "rows(x, y, heading)") < 0) return NULL;
     const Sector *S = fill_table(self, v[0], v[1], v[2]);
     PyObject *out = PyTuple_New(3 * S->k);
     if (out == NULL) return NULL;
@@ -666,8 +678,8 @@ static PyObject *step_rows(Step *self, PyObject *const *args, Py_ssize_t nargs) 
  * SafetyFilter._footprint_step. */
 static PyObject *step_step(Step *self, PyObject *const *args, Py_ssize_t nargs) {
     double v[9];
-    if (read_args(args, nargs, 9, v, "step(x, y, heading, l0, l1, h0, h1, n0, n1)") < 0)
-        return NULL;
+    const char *usage = "step(x, y, heading, l0, l1, h0, h1, n0, n1)";
+    if (not_built(self) || read_args(args, nargs, 9, v, usage) < 0) return NULL;
     double l0 = v[3], l1 = v[4], h0 = v[5], h1 = v[6], n0 = v[7], n1 = v[8];
     const Sector *S = fill_table(self, v[0], v[1], v[2]);
     double bias = self->bias, alpha = self->alpha, alpha_level = self->alpha_level;
