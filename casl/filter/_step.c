@@ -7,7 +7,7 @@
  * casl.filter.qp._solve2 / _solve_polygon / _least_violating on them, operation for operation and
  * in the same order, so that both give the same input to rounding (tests/test_filter_compiled.py).
  * Only the window sums differ in form: each point's factors e_i = exp(k (s i - q)^2) come from a
- * recurrence outward from the node nearest q (three exponentials per point and axis instead of n;
+ * recurrence outward from the node nearest q (two exponentials per point and axis instead of n;
  * each factor falls monotonically there, so nothing overflows and the far ones underflow to 0).
  *
  * Plain C and the CPython API only (no numpy headers): the model's arrays are copied in once.

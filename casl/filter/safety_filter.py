@@ -133,7 +133,7 @@ class SafetyFilter:
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
-        self._compiled = self._compile() if state["_compiled"] else None
+        self._compiled = self._compile() if state.get("_compiled") else None
 
     @property
     def compiled(self) -> bool:
