@@ -318,6 +318,7 @@ class EvaluationReport:
     repeat: DriverReport | None = None  # None: the model was shown no failure
     shown_contacts: list[tuple[float, float]] = field(default_factory=list)
     top_speed: float | None = None  # [m/s] the assist's (casl.FilterConfig.braking); None: none
+    compiled: bool = False  # the assist's step ran compiled (casl.filter.compiled), as timed
 
     def to_json_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -365,6 +366,7 @@ class EvaluationReport:
             f"{self.world}: seed {self.seed}; assist alpha {self.alpha:g}, level {self.level:g}, "
             f"weights {', '.join(f'{w:g}' for w in self.weights)}"
             + (f", top speed {self.top_speed:.2f} m/s" if self.top_speed is not None else "")
+            + (", its step compiled" if self.compiled else ", its step in Python")
         )
         sections = [
             (f"reckless driver, {self.episodes} episodes", rows(self.unfiltered, self.filtered))
@@ -447,6 +449,7 @@ def evaluate(
         repeat=repeat,
         shown_contacts=[(float(x), float(y)) for x, y in shown],
         top_speed=safety_filter.top_speed,
+        compiled=safety_filter.compiled,
     )
 
 

@@ -186,6 +186,17 @@ def test_cli_reports_the_assists_top_speed_and_braking_none_lifts_it(tmp_path, c
     assert "--braking" in capsys.readouterr().err
 
 
+def test_the_report_says_whether_the_assists_step_ran_compiled(tmp_path, capsys):
+    """Its latency figures depend on it (casl.filter.compiled): the JSON and the table say so."""
+    path = tmp_path / "model.json"
+    constant_model(10.0).save(path)
+    args = ["evaluate", str(path), "--world", "paper", "--episodes", "1"]
+    assert main([*args, "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["compiled"] is True
+    assert main(args) == 0
+    assert "its step compiled" in capsys.readouterr().out.splitlines()[0]
+
+
 def test_cli_refuses_a_model_of_the_wrong_dynamics(tmp_path, capsys):
     path = tmp_path / "model.json"
     SafetyModel(sigma=1.0, centers=[[0.0, 0.0]], theta=[0.0], bias=1.0).save(path)
