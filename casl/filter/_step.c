@@ -19,6 +19,10 @@
 #include <stdlib.h>
 #include <string.h>
 
+#ifndef M_PI /* not in strict C: the double Python's math.pi is */
+#define M_PI 3.14159265358979323846
+#endif
+
 typedef struct {
     double x0, y0, step, k, inv_s2;
     double c1, c2; /* exp(k step^2) and its square (factors) */
