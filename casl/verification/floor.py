@@ -5,8 +5,9 @@ node's square, and what cells read of them (:func:`_square_range`, :class:`_Pack
 and its derivatives up to the third at every node of a grid of step ``f`` (a quarter of the cell)
 are matrix products: where each width's centres lie on a lattice (the learner's), two small
 products per term over every centre (:func:`_tensor_sums`); elsewhere a few per tile of the grid,
-over the centres within 8 widths of the tile (the rest bounded: ``tail``, :func:`_tiled_sums`). Over the node's square ``||D^3 h|| <= ||D^3 h(node)||_F + Q f / sqrt 2``
-with ``Q`` a bound of the fourth derivative. Of one Gaussian, at ``z = (p - c_i) / sigma_i``
+over the centres within 8 widths of the tile (the rest bounded: ``tail``, :func:`_tiled_sums`).
+Over the node's square ``||D^3 h|| <= ||D^3 h(node)||_F + Q f / sqrt 2`` with ``Q`` a bound of
+the fourth derivative. Of one Gaussian, at ``z = (p - c_i) / sigma_i``
 (``|z| = s``), the fourth derivative along a unit ``u`` is ``He_4(u . z) exp(-s^2 / 2) /
 sigma_i^4`` (``He_4(t) = t^4 - 6 t^2 + 3``), and a symmetric tensor's norm is its largest value on
 one unit vector, so ``||D^4 phi_i|| = max_{|t| <= s} |He_4(t)| exp(-s^2 / 2) / sigma_i^4 <= 3.74
@@ -123,7 +124,7 @@ def _tiled_sums(gx: Array, gy: Array, c: Array, th: Array, sg: Array, f: float) 
     than :func:`_tail_of` to any value or bound."""
     s2 = sg * sg
     nx, ny = len(gx), len(gy)
-    fx, fy = _factors(gx, c, th, s2, f, 0), _factors(gy, c, th, s2, f, 1)
+    fx, fy = _factors(gx, c[:, 0], s2, f, th), _factors(gy, c[:, 1], s2, f)
     out = np.zeros((11, nx, ny))
     near, far = NEAR * float(sg.max()), FAR * float(sg.max())
     for i0 in range(0, nx, TILE):
@@ -165,13 +166,11 @@ def _tensor_sums(gx: Array, gy: Array, c: Array, th: Array, sg: Array, f: float)
         theta = np.zeros((len(xs), len(ys)))
         theta[ia, ib] = th[group]
         s2 = sigma * sigma
-        # the factors at unit weight (the fourth derivative's bound with its FOURTH / sigma^4);
-        # the weights are the middle matrix
-        ones = np.ones(len(xs))
-        fx = _factors(gx, xs[:, None], ones, np.full(len(xs), s2), f, 0)
-        fy = _factors(gy, np.stack([ys, ys], axis=1), ys, np.full(len(ys), s2), f, 1)
+        # the factors of the columns and of the rows; the weights are the middle matrix
+        fx, fy = _factors(gx, xs, s2, f), _factors(gy, ys, s2, f)
         left = [x @ theta for x in fx[:4]]  # (nx, rows) each
-        terms = [(left[p], fy[q]) for p, q in _TERMS] + [(fx[4] @ np.abs(theta), fy[4])]
+        bound = fx[4] @ (np.abs(theta) * (FOURTH / (s2 * s2)))
+        terms = [(left[p], fy[q]) for p, q in _TERMS] + [(bound, fy[4])]
         for k, (a, b) in enumerate(terms):
             if n_group == 0:
                 np.matmul(a, b.T, out=out[k])
@@ -180,14 +179,18 @@ def _tensor_sums(gx: Array, gy: Array, c: Array, th: Array, sg: Array, f: float)
     return out
 
 
-def _factors(g: Array, c: Array, th: Array, s2: Array, f: float, axis: int) -> list[Array]:
-    """The one-axis factors of ``h``'s terms and their derivatives at the coordinates ``g`` (one
-    column per centre): ``exp(-d^2 / 2 sigma^2)`` (times ``theta`` along x), its first, second
-    and third derivatives' factors, and the fourth derivative bound's ``exp(-s^2 / 4)`` factor."""
-    d = c[None, :, axis] - g[:, None]
+def _factors(
+    g: Array, x: Array, s2: Array | float, f: float, th: Array | None = None
+) -> list[Array]:
+    """The one-axis factors of ``h``'s terms and their derivatives at the coordinates ``g``, one
+    column per centre coordinate ``x``: ``exp(-d^2 / 2 sigma^2)``, its first, second and third
+    derivatives' factors, and the fourth derivative bound's ``exp(-s^2 / 4)`` factor; with the
+    weights ``th`` (one axis of each centre carries them) times ``theta``, and the bound's times
+    ``|theta| FOURTH / sigma^4``."""
+    d = x[None, :] - g[:, None]
     e = np.exp(d * d / (-2 * s2))
     far = np.exp(np.maximum(np.abs(d) - f / 2, 0) ** 2 / (-4 * s2))
-    if axis == 0:
+    if th is not None:
         e, far = e * th, far * (np.abs(th) * FOURTH / (s2 * s2))
     return [e, e * d / s2, e * (d * d / s2 - 1) / s2, e * (d**3 / s2 - 3 * d) / (s2 * s2), far]
 
