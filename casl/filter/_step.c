@@ -68,6 +68,7 @@ typedef struct {
     double *ex, *ey, *acc; /* (GROUP, nmax), (GROUP, nmax), (GROUP, 3 nmax) */
     Row *rows, *work;
     double *slacks;
+    double *scores; /* (cap + 7): each least-violating candidate's worst row */
     Cand *found, *fresh;
     Meeting *meeting;
     int cap; /* candidates found at most: kmax singles + kmax (kmax - 1) / 2 crossings */
@@ -370,31 +371,29 @@ static int cand_order(const void *pa, const void *pb) {
  * worst row falls shortest; of those within a thousandth of it, the slowest (the first on a
  * tie). */
 static Solved least_violating(const Row *rows, int nr, const Cand *cands, int nc, double l0,
-                              double l1, double h0, double h1) {
+                              double l1, double h0, double h1, double *scores) {
     double still0 = l0 > 0 ? l0 : h0 < 0 ? h0 : 0.0;
     double still1 = l1 > 0 ? l1 : h1 < 0 ? h1 : 0.0;
     double box[7][2] = {{l0, l1}, {l0, h1}, {h0, l1}, {h0, h1},
                         {still0, still1}, {still0, l1}, {still0, h1}};
     int np_ = nc + 7;
     double top = -INFINITY;
-    int first = 1;
-    /* scores are recomputed in the second pass: they are pure functions of the inputs */
     for (int p = 0; p < np_; p++) {
         double u0 = p < nc ? cands[p].u0 : box[p - nc][0];
         double u1 = p < nc ? cands[p].u1 : box[p - nc][1];
-        double s = worst(rows, nr, u0, u1);
-        if (first || s > top) top = s, first = 0;
+        scores[p] = worst(rows, nr, u0, u1);
+        if (p == 0 || scores[p] > top) top = scores[p];
     }
     double cut = top - 1e-3 * (1 + fabs(top));
-    double b0 = 0.0, b1 = 0.0, speed = INFINITY;
+    double speed = INFINITY;
+    int best = 0;
     for (int p = 0; p < np_; p++) {
         double u0 = p < nc ? cands[p].u0 : box[p - nc][0];
-        double u1 = p < nc ? cands[p].u1 : box[p - nc][1];
-        if (worst(rows, nr, u0, u1) >= cut && fabs(u0) < speed) {
-            b0 = u0, b1 = u1, speed = fabs(u0);
-        }
+        if (scores[p] >= cut && fabs(u0) < speed) best = p, speed = fabs(u0);
     }
-    double v = -worst(rows, nr, b0, b1);
+    double b0 = best < nc ? cands[best].u0 : box[best - nc][0];
+    double b1 = best < nc ? cands[best].u1 : box[best - nc][1];
+    double v = -scores[best];
     return (Solved){b0, b1, v > 0.0 ? v : 0.0, 1, 0};
 }
 
@@ -475,7 +474,7 @@ static Solved solve_polygon(Step *self, const Row *rows, int nr, double l0, doub
         v0 = meeting[best].u0, v1 = meeting[best].u1;
     }
     qsort(found, (size_t)nf, sizeof(Cand), cand_order);
-    return least_violating(rows, nr, found, nf, l0, l1, h0, h1);
+    return least_violating(rows, nr, found, nf, l0, l1, h0, h1, self->scores);
 }
 
 /* ---------------------------------------------------------------------------------------------
@@ -500,6 +499,7 @@ static void step_dealloc(Step *self) {
     PyMem_Free(self->rows);
     PyMem_Free(self->work);
     PyMem_Free(self->slacks);
+    PyMem_Free(self->scores);
     PyMem_Free(self->found);
     PyMem_Free(self->fresh);
     PyMem_Free(self->meeting);
@@ -613,10 +613,11 @@ static int step_init(Step *self, PyObject *args, PyObject *kwds) {
     self->work = PyMem_Calloc((size_t)K, sizeof(Row));
     self->slacks = PyMem_Calloc((size_t)K, sizeof(double));
     self->found = PyMem_Calloc((size_t)self->cap, sizeof(Cand));
+    self->scores = PyMem_Calloc((size_t)self->cap + 7, sizeof(double));
     self->fresh = PyMem_Calloc((size_t)K + 1, sizeof(Cand));
     self->meeting = PyMem_Calloc((size_t)self->cap, sizeof(Meeting));
     if (!self->table || !self->ex || !self->ey || !self->acc || !self->rows || !self->work ||
-        !self->slacks || !self->found || !self->fresh || !self->meeting) {
+        !self->slacks || !self->scores || !self->found || !self->fresh || !self->meeting) {
         PyErr_NoMemory();
         return -1;
     }

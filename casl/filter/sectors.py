@@ -60,7 +60,7 @@ class _HeadingSectors:
                 np.ascontiguousarray(t.points.ahead, dtype=np.float64),
                 np.ascontiguousarray(t.points.rims[:, 0], dtype=np.float64),
                 np.ascontiguousarray(t.points.rims[:, 1], dtype=np.float64),
-                bytes(bytearray(t.rear_list)),
+                bytes(t.rear_list),
             )
             for t in self._tables
         ]
