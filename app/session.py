@@ -225,7 +225,6 @@ class Session:
             return
         view = self.hub.view(world)
         assert self.screen is not None
-        self.screen.gui_status.content = self.screen.rank.status_line(view)
         if what == "runs":
             self.scene.draw_runs(view.runs)
             ratings, comfortable = self.hub.ratings()
@@ -236,6 +235,8 @@ class Session:
             self._show_model(view)
             self.screen.rank.show_question(view)
             self.screen.suggest.model_changed(view)
+        # last, so a status that names a fit means its drawing is already on the floor
+        self.screen.gui_status.content = self.screen.rank.status_line(view)
 
     def _show_model(self, view: Any) -> None:
         assert self.screen is not None

@@ -34,7 +34,10 @@ def suggested(page: Page, app: CaslApp, prefix: str) -> Session:
     load_examples(page)
     page.get_by_role("button", name="Suggest next run").click()
     session = session_of(app, name)
-    wait_for(lambda: session.scene.has_node("/suggestion/chair"), what="the ghost chair")
+    wait_for(
+        lambda: all(session.scene.has_node(p) for p in ("/suggestion/chair", "/suggestion/target")),
+        what="the ghost chair and its target",  # drawn one after the other
+    )
     return session
 
 
