@@ -1,5 +1,6 @@
-"""The compiled filter step (casl/filter/_step.c): optional, so that a machine without a C
-compiler still installs casl, with the filter's step in Python (casl.filter.compiled)."""
+"""The compiled filter step (casl/filter/_step.c) and the verification's per-cell arithmetic
+(casl/verification/_cells.c): optional, so that a machine without a C compiler still installs
+casl, with both in Python (casl.filter.compiled, casl.verification.compiled)."""
 
 from setuptools import Extension, setup
 
@@ -11,6 +12,12 @@ setup(
             # the same arithmetic as the Python step: no fused multiply-adds, no reordering
             extra_compile_args=["-O3", "-ffp-contract=off", "-fno-fast-math"],
             optional=True,
-        )
+        ),
+        Extension(
+            "casl.verification._cells",
+            sources=["casl/verification/_cells.c"],
+            extra_compile_args=["-O3", "-ffp-contract=off", "-fno-fast-math"],
+            optional=True,
+        ),
     ]
 )

@@ -7,6 +7,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from casl.kernel import Array
+from casl.verification import compiled
 from casl.verification.assist import _Assist
 from casl.verification.bounds import (
     _Cells,
@@ -94,8 +95,12 @@ def _classify(
     if not len(rest):
         return status, witness, best, tight
     # Nearly nine in ten of these go on to be bounded (the band): their Taylor data serves both.
-    taylor = _expand(pack, a, lo[rest], side, dth)
-    hlo, hhi = _h_range(taylor, a)
+    data = None  # the compiled cells' own array
+    if compiled.AVAILABLE:
+        taylor, hlo, hhi, data = compiled.expand(pack, a, lo[rest], side, dth)
+    else:
+        taylor = _expand(pack, a, lo[rest], side, dth)
+        hlo, hhi = _h_range(taylor, a)
     hhi = np.where(p.learned, np.minimum(hhi, tight[rest]), hhi)
     hlo = np.where(p.learned, hlo, np.maximum(hlo, tight[rest]))
     tight = tight.copy()
@@ -108,23 +113,29 @@ def _classify(
     band, hlo = rest[keep], hlo[keep]
     if not len(band):
         return status, witness, best, tight
-    sub = taylor if len(band) == len(rest) else _take(taylor, np.flatnonzero(keep))
+    rows = np.flatnonzero(keep)  # the band's rows of taylor
+    whole = len(band) == len(rest)
     by_input, by_cell = _penalties(a, lo[band], dth)  # (K, U), (n, K)
     if screen:
-        guess = _screen(sub, a, by_input, by_cell)
+        guess = _screen(taylor, a, by_input, by_cell, None if whole else rows)
         best[band] = np.argpartition(-guess, TRIES - 1, axis=1)[:, :TRIES]
     tries = best[band]
-    bound, value = _row_bounds(sub, a, a.candidates[tries], hlo)  # (n, m, K)
-    free = (by_input.T[tries] + by_cell[:, None, :]).astype(float)
-    bound += free  # the arrays are this call's own: lifted in place
-    value += free
-    ok = (bound.min(axis=2) >= 0).any(axis=1)
+    if data is not None:
+        ok, near = compiled.bounded(data, rows, a, tries, hlo, by_input, by_cell, side, dth)
+    else:
+        sub = taylor if whole else _take(taylor, rows)
+        bound, value = _row_bounds(sub, a, a.candidates[tries], hlo)  # (n, m, K)
+        free = (by_input.T[tries] + by_cell[:, None, :]).astype(float)
+        bound += free  # the arrays are this call's own: lifted in place
+        value += free
+        ok = (bound.min(axis=2) >= 0).any(axis=1)
+        near = (value.min(axis=2) >= 0).any(axis=1)
     status[band[ok]] = CERTIFIED
     # Look for a violation at the centres of the others where no tried input meets the rows.
-    others = np.flatnonzero(~ok & ~(value.min(axis=2) >= 0).any(axis=1))
+    others = np.flatnonzero(~ok & ~near)
     if len(others):
         cells = band[others]
-        bad = _violated(_take(sub, others), a)
+        bad = _violated(_take(taylor, rows[others]), a)
         status[cells[bad]] = VIOLATED
         witness[cells[bad]] = lo[cells[bad]] + np.array([side / 2, side / 2, dth / 2])
     return status, witness, best, tight

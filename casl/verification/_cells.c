@@ -1,0 +1,293 @@
+/* The verification's per-cell arithmetic compiled: the Taylor data of h at each barrier point of
+ * each cell's centre state (casl.verification.bounds._expand and _h_range), and whether some tried
+ * input's row bounds hold at every point (_row_bounds, reduced over the points and the inputs).
+ * casl/verification/compiled.py calls it.
+ *
+ * The same formulas as the numpy code, operation for operation and in the same order (built with
+ * no fused multiply-adds), so the two agree to rounding (tests/test_verification_compiled.py):
+ * the numpy code stays the reference and the fallback of an install without a C compiler. The
+ * point of this file is memory, not arithmetic: numpy makes a temporary array of every cell and
+ * point for each of the ~150 operations; here each (cell, point) is done in registers, and the
+ * (cells, inputs, points) bounds are never stored, only their verdict.
+ *
+ * Plain C on the CPython API and the buffer protocol (no numpy headers). The arrays are the
+ * caller's, C-contiguous float64 (the screen's float32, indices int64); the interpreter's lock
+ * is released during the loops, so the verification's threads run them side by side.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <stdint.h>
+
+/* The fields of the output of expand, (N_OUT, n, K), in casl/verification/compiled.py's order. */
+enum {
+    HC, GE, GP, GX, GY, HEP, HPP, HEX, HEY, HPX, HPY, EH, EG, EHH, MM, TT, GG, HLO, HHI, N_OUT
+};
+/* The floor pack's fields, (9, nodes): casl.verification.floor._H ... _T. */
+enum { F_H, F_GX, F_GY, F_HXX, F_HXY, F_HYY, F_THIRD, F_M, F_T, N_FIELDS };
+
+static int sized(const Py_buffer *b, Py_ssize_t items, Py_ssize_t itemsize, const char *what) {
+    if (b->len != items * itemsize) {
+        PyErr_Format(PyExc_ValueError, "%s: %zd bytes, expected %zd", what, b->len,
+                     items * itemsize);
+        return 0;
+    }
+    return 1;
+}
+
+/* np.maximum / np.minimum: NaN wins. */
+static inline double nan_max(double a, double b) {
+    if (a != a || b != b) return NAN;
+    return a > b ? a : b;
+}
+static inline double nan_min(double a, double b) {
+    if (a != a || b != b) return NAN;
+    return a < b ? a : b;
+}
+
+/* expand(fields, cols, x0, y0, f, lo, cos, sin, side, dth, ahead, rims, tail, out): the Taylor
+ * data of every (cell, point) into out. Raises IndexError for a point off the floor's grid. */
+static PyObject *cells_expand(PyObject *self, PyObject *args) {
+    Py_buffer fields, lo, cs, sn, ahead, rims, out;
+    Py_ssize_t cols;
+    double x0, y0, f, side, dth, tail;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*nddd" "y*y*y*dd" "y*y*dw*", &fields, &cols, &x0, &y0, &f, &lo,
+                          &cs, &sn, &side, &dth, &ahead, &rims, &tail, &out))
+        return NULL;
+    PyObject *result = NULL;
+    const Py_ssize_t n = lo.len / (3 * (Py_ssize_t)sizeof(double));
+    const Py_ssize_t k = ahead.len / (Py_ssize_t)sizeof(double);
+    const Py_ssize_t nodes = fields.len / (N_FIELDS * (Py_ssize_t)sizeof(double));
+    if (cols <= 0 || nodes % cols != 0) {
+        PyErr_SetString(PyExc_ValueError, "fields: not a whole number of grid rows");
+        goto done;
+    }
+    if (!sized(&fields, N_FIELDS * nodes, sizeof(double), "fields") ||
+        !sized(&lo, 3 * n, sizeof(double), "lo") || !sized(&cs, n, sizeof(double), "cos") ||
+        !sized(&sn, n, sizeof(double), "sin") || !sized(&rims, 2 * k, sizeof(double), "rims") ||
+        !sized(&out, (Py_ssize_t)N_OUT * n * k, sizeof(double), "out"))
+        goto done;
+    const Py_ssize_t rows = nodes / cols;
+    const double *F = fields.buf, *L = lo.buf, *C = cs.buf, *S = sn.buf, *A = ahead.buf;
+    const double *R = rims.buf;
+    double *O = out.buf;
+    const Py_ssize_t nk = n * k;
+    const double half = side / 2, r_th = dth / 2;
+    int off_grid = 0;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t i = 0; i < n && !off_grid; i++) {
+        const double c = C[i], s = S[i];
+        const double cx = L[3 * i] + side / 2, cy = L[3 * i + 1] + side / 2;
+        for (Py_ssize_t j = 0; j < k; j++) {
+            const double ell = A[j];
+            const double px = cx + ell * c + R[2 * j], py = cy + ell * s + R[2 * j + 1];
+            const double fa = floor((px - x0) / f + 0.5), fb = floor((py - y0) / f + 0.5);
+            if (!(fa >= 0 && fa < (double)rows && fb >= 0 && fb < (double)cols)) {
+                off_grid = 1;
+                break;
+            }
+            const Py_ssize_t ia = (Py_ssize_t)fa, ib = (Py_ssize_t)fb;
+            const double dx = px - (x0 + f * (double)ia), dy = py - (y0 + f * (double)ib);
+            const Py_ssize_t node = ia * cols + ib;
+            const double h = F[F_H * nodes + node], gx0 = F[F_GX * nodes + node];
+            const double gy0 = F[F_GY * nodes + node], hxx = F[F_HXX * nodes + node];
+            const double hxy = F[F_HXY * nodes + node], hyy = F[F_HYY * nodes + node];
+            const double third = F[F_THIRD * nodes + node], m = F[F_M * nodes + node];
+            const double gx = gx0 + hxx * dx + hxy * dy;
+            const double gy = gy0 + hxy * dx + hyy * dy;
+            const double hc = h + (gx0 + gx) * (dx / 2) + (gy0 + gy) * (dy / 2);
+            const double d2 = dx * dx + dy * dy;
+            const double hex = hxx * c + hxy * s, hey = hxy * c + hyy * s;
+            const double hpx = hxy * c - hxx * s, hpy = hyy * c - hxy * s;
+            const double eg = third * d2 / 2 + tail;
+            const double rho = side / sqrt(2.0) + ell * dth / 2;
+            const double gp = gy * c - gx * s;
+            const double eh = third * d2 * sqrt(d2) / 6 + tail;
+            const double g = sqrt(gx * gx + gy * gy) + eg + m * rho;
+            const Py_ssize_t at = i * k + j;
+            O[HC * nk + at] = hc;
+            O[GE * nk + at] = gx * c + gy * s;
+            O[GP * nk + at] = gp;
+            O[GX * nk + at] = gx;
+            O[GY * nk + at] = gy;
+            O[HEP * nk + at] = hpx * c + hpy * s;
+            O[HPP * nk + at] = hpy * c - hpx * s;
+            O[HEX * nk + at] = hex;
+            O[HEY * nk + at] = hey;
+            O[HPX * nk + at] = hpx;
+            O[HPY * nk + at] = hpy;
+            O[EH * nk + at] = eh;
+            O[EG * nk + at] = eg;
+            O[EHH * nk + at] = third * sqrt(d2) + tail;
+            O[MM * nk + at] = m;
+            O[TT * nk + at] = F[F_T * nodes + node];
+            O[GG * nk + at] = g;
+            /* _h_range */
+            const double spread = eh + (fabs(gx) + fabs(gy) + 2 * eg) * half +
+                                  ell * (fabs(gp) + eg) * r_th +
+                                  (m * (rho * rho) + g * ell * (r_th * r_th)) / 2;
+            O[HLO * nk + at] = hc - spread;
+            O[HHI * nk + at] = hc + spread;
+        }
+    }
+    Py_END_ALLOW_THREADS
+    if (off_grid) {
+        PyErr_SetString(PyExc_IndexError, "a barrier point lies off the floor's grid");
+        goto done;
+    }
+    result = Py_NewRef(Py_None);
+done:
+    PyBuffer_Release(&fields);
+    PyBuffer_Release(&lo);
+    PyBuffer_Release(&cs);
+    PyBuffer_Release(&sn);
+    PyBuffer_Release(&ahead);
+    PyBuffer_Release(&rims);
+    PyBuffer_Release(&out);
+    return result;
+}
+
+/* bounded(cells, n, rows, hlo, tries, candidates, by_input, by_cell, ahead, level, alpha,
+ * recovery, mode, side, dth, ok, near): for each band cell b (rows[b] its row of cells), whether
+ * some tried input's row bounds are >= 0 at every point (ok[b]), and whether some tried input's
+ * rows at the centre are (near[b]). mode: 0 one gain (alpha), 1 the gain of the centre's side of
+ * the level, 2 the smaller of the two gains' bounds. */
+static PyObject *cells_bounded(PyObject *self, PyObject *args) {
+    Py_buffer cells, rowsb, hlob, triesb, candb, byib, bycb, aheadb, okb, nearb;
+    Py_ssize_t n;
+    double level, alpha, recovery, side, dth;
+    int mode;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*ny*y*y*y*y*y*y*dddiddw*w*", &cells, &n, &rowsb, &hlob,
+                          &triesb, &candb, &byib, &bycb, &aheadb, &level, &alpha, &recovery,
+                          &mode, &side, &dth, &okb, &nearb))
+        return NULL;
+    PyObject *result = NULL;
+    const Py_ssize_t k = aheadb.len / (Py_ssize_t)sizeof(double);
+    const Py_ssize_t nb = rowsb.len / (Py_ssize_t)sizeof(int64_t);
+    const Py_ssize_t m = nb ? triesb.len / ((Py_ssize_t)sizeof(int64_t) * nb) : 0;
+    const Py_ssize_t u = candb.len / (2 * (Py_ssize_t)sizeof(double));
+    if (!sized(&cells, (Py_ssize_t)N_OUT * n * k, sizeof(double), "cells") ||
+        !sized(&hlob, nb * k, sizeof(double), "hlo") ||
+        !sized(&triesb, nb * m, sizeof(int64_t), "tries") ||
+        !sized(&byib, k * u, sizeof(float), "by_input") ||
+        !sized(&bycb, nb * k, sizeof(float), "by_cell") || !sized(&okb, nb, 1, "ok") ||
+        !sized(&nearb, nb, 1, "near"))
+        goto done;
+    if (mode < 0 || mode > 2) {
+        PyErr_SetString(PyExc_ValueError, "mode: 0, 1 or 2");
+        goto done;
+    }
+    const double *X = cells.buf, *HL = hlob.buf, *U = candb.buf, *A = aheadb.buf;
+    const int64_t *RW = rowsb.buf, *TR = triesb.buf;
+    const float *BI = byib.buf, *BC = bycb.buf;
+    unsigned char *OK = okb.buf, *NEAR = nearb.buf;
+    int bad_index = 0;
+    for (Py_ssize_t b = 0; b < nb; b++) {
+        if (RW[b] < 0 || RW[b] >= n) bad_index = 1;
+        for (Py_ssize_t t = 0; t < m; t++)
+            if (TR[b * m + t] < 0 || TR[b * m + t] >= u) bad_index = 1;
+    }
+    if (bad_index) {
+        PyErr_SetString(PyExc_IndexError, "rows or tries out of range");
+        goto done;
+    }
+    const Py_ssize_t nk = n * k;
+    const double half = side / 2, r_xy = side / sqrt(2.0), r_th = dth / 2;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t b = 0; b < nb; b++) {
+        const Py_ssize_t i = (Py_ssize_t)RW[b];
+        unsigned char any_ok = 0, any_near = 0;
+        for (Py_ssize_t t = 0; t < m && !(any_ok && any_near); t++) {
+            const Py_ssize_t cand = (Py_ssize_t)TR[b * m + t];
+            const double v = U[2 * cand], om = U[2 * cand + 1];
+            int all_ok = 1, all_near = 1;
+            for (Py_ssize_t j = 0; j < k && (all_ok || all_near); j++) {
+                const Py_ssize_t at = i * k + j;
+                const double ell = A[j];
+                const double hc = X[HC * nk + at], ge = X[GE * nk + at], gp = X[GP * nk + at];
+                const double gx = X[GX * nk + at], gy = X[GY * nk + at];
+                const double hep = X[HEP * nk + at], hpp = X[HPP * nk + at];
+                const double hex = X[HEX * nk + at], hey = X[HEY * nk + at];
+                const double hpx = X[HPX * nk + at], hpy = X[HPY * nk + at];
+                const double eh = X[EH * nk + at], eg = X[EG * nk + at], eH = X[EHH * nk + at];
+                const double mm = X[MM * nk + at], tt = X[TT * nk + at], g = X[GG * nk + at];
+                const double hlo = HL[b * k + j];
+                const double rho = side / sqrt(2.0) + ell * dth / 2;
+                const double du = sqrt(ell * ell * (om * om) + v * v);
+                double bound = 0.0, value = 0.0;
+                const int pieces = mode == 2 ? 2 : 1;
+                for (int piece = 0; piece < pieces; piece++) {
+                    double al = alpha;
+                    if (mode == 1) al = hc >= level ? alpha : recovery;
+                    if (mode == 2 && piece == 1) al = recovery;
+                    const double val = v * ge + om * (ell * gp) + al * (hc - level);
+                    const double ddx = v * hex + om * (ell * hpx) + al * gx;
+                    const double ddy = v * hey + om * (ell * hpy) + al * gy;
+                    const double ddt =
+                        v * (ell * hep + gp) + om * (ell * ell * hpp - ell * ge) + al * ell * gp;
+                    const double e1 =
+                        eg + 2 * half * eH + (ell * eH + eg) * r_th +
+                        (tt * (rho * rho) + 2 * mm * r_xy * r_th +
+                         (3 * mm * ell + g) * (r_th * r_th)) /
+                            2;
+                    const double e0 = al * (eh + 2 * half * eg + ell * eg * r_th +
+                                            (mm * (rho * rho) + g * ell * (r_th * r_th)) / 2);
+                    double bd = val - half * (fabs(ddx) + fabs(ddy));
+                    bd -= r_th * fabs(ddt);
+                    bd -= e1 * du;
+                    bd -= e0;
+                    const double slope = eg + mm * rho + (sqrt(gx * gx + gy * gy) + eg) * r_th;
+                    double first = val + al * (hlo - hc);
+                    first -= slope * du;
+                    bd = nan_max(bd, first);
+                    if (piece == 0) {
+                        bound = bd;
+                        value = val;
+                    } else {
+                        bound = nan_min(bound, bd);
+                        value = nan_min(value, val);
+                    }
+                }
+                const double free = (double)(BI[j * u + cand] + BC[b * k + j]);
+                if (!(bound + free >= 0)) all_ok = 0;
+                if (!(value + free >= 0)) all_near = 0;
+            }
+            any_ok |= (unsigned char)all_ok;
+            any_near |= (unsigned char)all_near;
+        }
+        OK[b] = any_ok;
+        NEAR[b] = any_near;
+    }
+    Py_END_ALLOW_THREADS
+    result = Py_NewRef(Py_None);
+done:
+    PyBuffer_Release(&cells);
+    PyBuffer_Release(&rowsb);
+    PyBuffer_Release(&hlob);
+    PyBuffer_Release(&triesb);
+    PyBuffer_Release(&candb);
+    PyBuffer_Release(&byib);
+    PyBuffer_Release(&bycb);
+    PyBuffer_Release(&aheadb);
+    PyBuffer_Release(&okb);
+    PyBuffer_Release(&nearb);
+    return result;
+}
+
+static PyMethodDef methods[] = {
+    {"expand", cells_expand, METH_VARARGS,
+     "The Taylor data and h's range at every (cell, point) (bounds._expand, _h_range)."},
+    {"bounded", cells_bounded, METH_VARARGS,
+     "Per band cell: some tried input's row bounds >= 0 at every point; its rows' values >= 0."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "_cells",
+    "The verification's per-cell arithmetic compiled (casl/verification/_cells.c).", -1, methods,
+    NULL, NULL, NULL, NULL,
+};
+
+PyMODINIT_FUNC PyInit__cells(void) { return PyModule_Create(&module); }

@@ -1,0 +1,42 @@
+"""Types of the verification's compiled cells (casl/verification/_cells.c; called by
+casl.verification.compiled)."""
+
+from typing import Any
+
+def expand(
+    fields: Any,
+    cols: int,
+    x0: float,
+    y0: float,
+    f: float,
+    lo: Any,
+    cos: Any,
+    sin: Any,
+    side: float,
+    dth: float,
+    ahead: Any,
+    rims: Any,
+    tail: float,
+    out: Any,
+    /,
+) -> None: ...
+def bounded(
+    cells: Any,
+    n: int,
+    rows: Any,
+    hlo: Any,
+    tries: Any,
+    candidates: Any,
+    by_input: Any,
+    by_cell: Any,
+    ahead: Any,
+    level: float,
+    alpha: float,
+    recovery: float,
+    mode: int,
+    side: float,
+    dth: float,
+    ok: Any,
+    near: Any,
+    /,
+) -> None: ...

@@ -1,0 +1,125 @@
+"""The verification's per-cell arithmetic compiled (:mod:`casl.verification._cells`, plain C on
+the CPython API), when the package was built with it: the cells' Taylor data with the range of
+``h`` (:func:`casl.verification.bounds._expand`, :func:`~casl.verification.bounds._h_range`) and
+the verdict of the tried inputs' row bounds (:func:`~casl.verification.bounds._row_bounds`,
+reduced over the points and inputs as :func:`casl.verification.classify._classify` reduces them).
+
+Why: numpy makes a temporary array of every cell and barrier point for each of the ~150
+operations of these bounds, and the (cells, inputs, points) bounds are only ever reduced to two
+flags per cell; in C each (cell, point) stays in registers. The formulas are the same, in the same
+order and with no fused multiply-adds, so the two agree to rounding
+(``tests/test_verification_compiled.py``). The numpy code stays the reference and the fallback
+of an install without a C compiler (:data:`AVAILABLE`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from casl.kernel import Array
+from casl.verification.assist import _Assist
+from casl.verification.bounds import _Cells
+from casl.verification.floor import _Pack
+
+try:
+    from casl.verification import _cells
+except ImportError:  # built without a C compiler: the numpy code
+    _cells = None  # type: ignore[assignment]
+
+AVAILABLE = _cells is not None  # whether this installation has the compiled cells
+
+# The (n, K) fields of _Cells in the order _cells.expand writes them; then h's range, low and high.
+FIELDS = (
+    "hc", "ge", "gp", "gx", "gy", "hep", "hpp", "hex_", "hey", "hpx", "hpy",
+    "eh", "eg", "eH", "m", "t", "g",
+)  # fmt: skip
+
+
+def expand(
+    pack: _Pack, a: _Assist, lo: Array, side: float, dth: float
+) -> tuple[_Cells, Array, Array, Array]:
+    """``_expand(pack, a, lo, side, dth)``, and ``_h_range`` of it (low, high), in one compiled
+    pass; and the array the cells' fields view, ``(len(FIELDS) + 2, n, K)``, for
+    :func:`bounded`."""
+    assert _cells is not None
+    floor, p = pack.floor, a.pts
+    lo = np.ascontiguousarray(lo, dtype=float)
+    theta = lo[:, 2] + dth / 2
+    n, k = len(lo), len(p.ahead)
+    out = np.empty((len(FIELDS) + 2, n, k))
+    _cells.expand(
+        pack.fields,
+        floor.shape[1],
+        floor.x0,
+        floor.y0,
+        floor.f,
+        lo,
+        np.cos(
+            theta
+        ),  # numpy's, as _expand's (its SIMD sine may differ from libm's in the last bit)
+        np.sin(theta),
+        side,
+        dth,
+        np.ascontiguousarray(p.ahead, dtype=float),
+        np.ascontiguousarray(p.rims, dtype=float),
+        a.tail,
+        out,
+    )
+    cells = _Cells(
+        theta=theta,
+        **dict(zip(FIELDS, out, strict=False)),
+        rho=side / math.sqrt(2) + p.ahead * dth / 2,
+        r_xy=side / math.sqrt(2),
+        r_th=dth / 2,
+        half=side / 2,
+    )
+    return cells, out[-2], out[-1], out
+
+
+def bounded(
+    data: Array,
+    rows: NDArray[np.int64],
+    a: _Assist,
+    tries: NDArray[np.int64],
+    hlo: Array,
+    by_input: Array,
+    by_cell: Array,
+    side: float,
+    dth: float,
+) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """For the cells ``rows`` of :func:`expand`'s ``data`` (the band; sides ``side``, ``dth``),
+    with their ``tries (nb, m)`` indices into ``a.candidates``, ``h``'s lower bounds ``hlo (nb,
+    K)`` and the rows needing no bound (``by_input (K, U)``, ``by_cell (nb, K)``,
+    :func:`casl.verification.bounds._penalties`):
+    whether some tried input's row bounds are ``>= 0`` at every point (the cell is certified),
+    and whether some tried input's rows are at the centre state (no violation is sought there)."""
+    assert _cells is not None
+    gains = a.gains
+    mode = 0 if len(gains) == 1 else 1 if gains[1] < gains[0] else 2
+    recovery = gains[-1]
+    nb = len(rows)
+    ok = np.zeros(nb, np.uint8)
+    near = np.zeros(nb, np.uint8)
+    _cells.bounded(
+        data,
+        data.shape[1],
+        np.ascontiguousarray(rows, dtype=np.int64),
+        np.ascontiguousarray(hlo, dtype=float),
+        np.ascontiguousarray(tries, dtype=np.int64),
+        np.ascontiguousarray(a.candidates, dtype=float),
+        np.ascontiguousarray(by_input, dtype=np.float32),
+        np.ascontiguousarray(by_cell, dtype=np.float32),
+        np.ascontiguousarray(a.pts.ahead, dtype=float),
+        a.level,
+        gains[0],
+        recovery,
+        mode,
+        side,
+        dth,
+        ok,
+        near,
+    )
+    return ok.view(bool), near.view(bool)

@@ -1,0 +1,140 @@
+"""The verification's compiled cells (casl.verification._cells) against the numpy bounds they
+stand in for: the same Taylor data, the same verdicts, the same statuses."""
+
+import numpy as np
+import pytest
+from test_verification import CONFIG, half_model, half_world, random_model
+
+import casl
+from casl import verification as V
+from casl.verification import bounds, compiled
+from casl.verification.assist import _candidates
+
+SIDES = [(0.05, 2 * np.pi / 16), (0.0125, 2 * np.pi / 64)]
+
+
+def assist_of(model: casl.SafetyModel, recovery: float | None) -> V._Assist:
+    flt = casl.SafetyFilter(model)
+    bp = model.points
+    pts = V._Points(
+        bp.anchors[:, 0].copy(), bp.rims.copy(), bp.learned.copy(), bp.rear_flags.copy()
+    )
+    u = _candidates(flt.u_min, flt.u_max)
+    return V._Assist(
+        flt.alpha, flt.level, flt.u_min, flt.u_max, pts, u, V._tail(model), recovery=recovery
+    )
+
+
+def cells_of(rng, side, dth, recovery=None, n=400, model=None):
+    """Random cells over a model's floor: ``random_model``'s (mixed signs, no structure) or, given,
+    ``model``'s, in ``x < 0`` (where ``half_model`` is safe, so the rows hold in places)."""
+    x_max = 0.8 if model is None else 0.0
+    model = random_model(rng) if model is None else model
+    a = assist_of(model, recovery)
+    floor = V._Floor(model, np.array([-2.0, -2.0]), np.array([2.0, 2.0]), 0.0125)
+    pack = V._Pack(floor, (floor.f + side) / np.sqrt(2) + a.pts.ahead.max() * dth / 2)
+    lo = np.column_stack(
+        [
+            rng.uniform(-0.8 - (x_max == 0.0) * 0.2, x_max, n),
+            rng.uniform(-0.8, 0.8, n),
+            rng.uniform(-np.pi, np.pi - dth, n),
+        ]
+    )
+    return a, pack, lo
+
+
+def test_the_installed_package_has_the_compiled_cells():
+    """`pip install` builds casl/verification/_cells.c; without it `casl verify` falls back to
+    numpy and takes twice as long, so an installation that lost it must not pass unnoticed."""
+    assert compiled.AVAILABLE
+
+
+@pytest.mark.parametrize("side, dth", SIDES)
+def test_the_compiled_taylor_data_and_range_of_h_equal_numpys(side, dth, rng):
+    a, pack, lo = cells_of(rng, side, dth)
+    want = bounds._expand(pack, a, lo, side, dth)
+    want_lo, want_hi = bounds._h_range(want, a)
+    got, got_lo, got_hi, _ = compiled.expand(pack, a, lo, side, dth)
+    for name in compiled.FIELDS:
+        np.testing.assert_allclose(getattr(got, name), getattr(want, name), rtol=1e-13, atol=0)
+    np.testing.assert_array_equal(got.theta, want.theta)
+    np.testing.assert_allclose(got.rho, want.rho, rtol=1e-15)
+    assert (got.r_xy, got.r_th, got.half) == (want.r_xy, want.r_th, want.half)
+    np.testing.assert_allclose(got_lo, want_lo, rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(got_hi, want_hi, rtol=1e-13, atol=1e-15)
+
+
+@pytest.mark.parametrize("side, dth", SIDES)
+@pytest.mark.parametrize("recovery", [None, 0.5, 3.0], ids=["linear", "gentler", "steeper"])
+@pytest.mark.parametrize("which", ["random", "half"])
+def test_the_compiled_verdicts_equal_numpys_reduction_of_the_row_bounds(
+    side, dth, recovery, which, rng
+):
+    """For a band of cells, each with the screen's two best inputs and a random one (some rows
+    exempt, by candidate and by cell): certified by the bounds, and met at the centre, exactly
+    where numpy's arrays say so; on ``half_model``, both verdicts both ways (not vacuous)."""
+    model = half_model(0.25) if which == "half" else None
+    a, pack, lo = cells_of(rng, side, dth, recovery, model=model)
+    c, hlo, _, data = compiled.expand(pack, a, lo, side, dth)
+    rows = np.flatnonzero(rng.random(len(lo)) < 0.7)  # a band: some cells of the expansion
+    sub = bounds._take(c, rows)
+    by_input, by_cell = bounds._penalties(a, lo[rows], dth)
+    guess = bounds._screen(sub, a, by_input, by_cell)
+    tries = np.column_stack(
+        [
+            np.argpartition(-guess, 1, axis=1)[:, :2],
+            rng.integers(0, len(a.candidates), len(rows)),
+        ]
+    )
+    got_ok, got_near = compiled.bounded(
+        data, rows, a, tries, hlo[rows], by_input, by_cell, side, dth
+    )
+    bound, value = bounds._row_bounds(sub, a, a.candidates[tries], hlo[rows])
+    free = (by_input.T[tries] + by_cell[:, None, :]).astype(float)
+    ok = ((bound + free).min(axis=2) >= 0).any(axis=1)
+    near = ((value + free).min(axis=2) >= 0).any(axis=1)
+    np.testing.assert_array_equal(got_ok, ok)
+    np.testing.assert_array_equal(got_near, near)
+    if which == "half":
+        assert 0 < ok.sum() < len(rows) and 0 < near.sum() < len(rows)
+
+
+@pytest.mark.parametrize(
+    "width, cfg",
+    [(0.07, CONFIG), (0.25, V.VerifyConfig(cell=0.1, headings=8, min_cell=0.025))],
+    ids=["violated", "refined"],
+)
+def test_every_cell_has_the_same_status_with_and_without_the_compiled_cells(
+    width, cfg, monkeypatch
+):
+    model, world = half_model(width), half_world()
+    fast = V.verify(model, world, cfg)
+    monkeypatch.setattr(compiled, "AVAILABLE", False)
+    slow = V.verify(model, world, cfg)
+    np.testing.assert_array_equal(fast.lo, slow.lo)
+    np.testing.assert_array_equal(fast.status, slow.status)
+    np.testing.assert_array_equal(fast.witness, slow.witness)
+    assert len(np.unique(fast.status)) >= 3  # certified, outside and violated or unknown
+
+
+def test_a_barrier_point_off_the_floors_grid_is_an_index_error(rng):
+    side, dth = SIDES[0]
+    a, pack, lo = cells_of(rng, side, dth, n=5)
+    lo[3, :2] = (9.0, 0.0)  # the floor spans -2 .. 2 m
+    with pytest.raises(IndexError, match="off the floor"):
+        compiled.expand(pack, a, lo, side, dth)
+
+
+def test_mismatched_arrays_are_refused_not_read_past_their_end(rng):
+    side, dth = SIDES[0]
+    a, pack, lo = cells_of(rng, side, dth, n=8)
+    _, hlo, _, data = compiled.expand(pack, a, lo, side, dth)
+    rows = np.arange(8)
+    tries = np.zeros((8, 3), np.int64)
+    by_input, by_cell = bounds._penalties(a, lo, dth)
+    with pytest.raises(ValueError, match="hlo"):
+        compiled.bounded(data, rows, a, tries, hlo[:4], by_input, by_cell, side, dth)
+    with pytest.raises(IndexError, match="out of range"):
+        compiled.bounded(data, rows + 8, a, tries, hlo, by_input, by_cell, side, dth)
+    with pytest.raises(IndexError, match="out of range"):
+        compiled.bounded(data, rows, a, tries + 99, hlo, by_input, by_cell, side, dth)
