@@ -99,6 +99,54 @@ def test_the_compiled_verdicts_equal_numpys_reduction_of_the_row_bounds(
         assert 0 < ok.sum() < len(rows) and 0 < near.sum() < len(rows)
 
 
+@pytest.mark.parametrize("side, dth", SIDES)
+@pytest.mark.parametrize("recovery", [None, 0.5, 3.0], ids=["linear", "gentler", "steeper"])
+@pytest.mark.parametrize("most", [8, 3])
+def test_the_compiled_violation_search_equals_numpys(side, dth, recovery, most, rng, monkeypatch):
+    """On ``half_model(0.07)``'s floor, where the rim ahead meets a cliff no input climbs fast
+    enough: the cells proved violated are numpy's, some and not all of them with the full search
+    (not vacuous); with the search cut to three rows as well."""
+    from casl.verification import classify
+
+    monkeypatch.setattr(classify, "VIOLATION_ROWS", most)
+    a, pack, lo = cells_of(rng, side, dth, recovery, n=600, model=half_model(0.07))
+    lo[:, 0] = rng.uniform(-0.8, -0.2, len(lo))  # about S's edge, x = -0.42
+    c, _, _, data = compiled.expand(pack, a, lo, side, dth)
+    rows = np.flatnonzero(rng.random(len(lo)) < 0.8)
+    got = compiled.violated(data, rows, c, a, most)
+    want = classify._violated(bounds._take(c, rows), a)
+    np.testing.assert_array_equal(got, want)
+    assert want.sum() < len(rows)
+    if most == 8:  # with three rows and the gentler recovery, none is proved on this floor
+        assert want.any()
+
+
+def test_the_compiled_exact_feasibility_test_equals_numpys(rng):
+    """Random rows through random points of the box, some unused: feasible exactly where
+    ``rows.feasible_rows`` says, including thin polygons that no candidate input lies in."""
+    from casl.verification.rows import feasible_rows
+
+    u_min, u_max = np.array([-0.5, -1.5]), np.array([1.2, 1.5])
+    n, k = 4000, 6
+    angle = rng.uniform(0, 2 * np.pi, (n, k))
+    c = np.stack([np.cos(angle), np.sin(angle)], axis=-1)
+    through = u_min + rng.random((n, k, 2)) * (u_max - u_min)
+    d = np.einsum("nkj,nkj->nk", c, through) + rng.normal(0.0, 0.05, (n, k))
+    used = rng.random((n, k)) < 0.8
+    want = feasible_rows(c, d, used, u_min, u_max)
+    np.testing.assert_array_equal(compiled.feasible_rows(c, d, used, u_min, u_max), want)
+    candidates = _candidates(u_min, u_max)
+    met = np.all(((c @ candidates.T) - d[..., None] >= 0) | ~used[..., None], axis=1).any(axis=1)
+    assert 0 < want.sum() < n and np.any(want & ~met)  # feasible where no candidate shows it
+
+
+def test_the_violation_search_refuses_more_rows_than_it_holds(rng):
+    a, pack, lo = cells_of(rng, *SIDES[0], n=4)
+    c, _, _, data = compiled.expand(pack, a, lo, *SIDES[0])
+    with pytest.raises(ValueError, match="most"):
+        compiled.violated(data, np.arange(4), c, a, 9)
+
+
 @pytest.mark.parametrize(
     "width, cfg",
     [(0.07, CONFIG), (0.25, V.VerifyConfig(cell=0.1, headings=8, min_cell=0.025))],

@@ -276,11 +276,213 @@ done:
     return result;
 }
 
+enum { MOST_ROWS = 8 }; /* the most rows a violation is sought with (classify.VIOLATION_ROWS) */
+
+/* rows.feasible_rows for one state: whether some u of the box meets c_r . u >= d_r for each of
+ * the n rows. Exact: a non-empty polygon has a vertex where two lines (box edges or rows) cross,
+ * so some such crossing, inside the box, meets every row (to feasible_rows' tolerances). */
+static int feasible(const double (*c)[2], const double *d, int n, const double *lo,
+                    const double *hi) {
+    double pts[4 + 4 * MOST_ROWS + MOST_ROWS * (MOST_ROWS - 1) / 2][2];
+    int np_ = 0;
+    for (int a = 0; a < 2; a++)
+        for (int b = 0; b < 2; b++) {
+            pts[np_][0] = a ? hi[0] : lo[0];
+            pts[np_][1] = b ? hi[1] : lo[1];
+            np_++;
+        }
+    for (int axis = 0; axis < 2; axis++)
+        for (int end = 0; end < 2; end++) {
+            const double bound = end ? hi[axis] : lo[axis];
+            for (int r = 0; r < n; r++) {
+                pts[np_][axis] = bound;
+                pts[np_][1 - axis] = (d[r] - c[r][axis] * bound) / c[r][1 - axis];
+                np_++;
+            }
+        }
+    for (int i = 0; i < n; i++)
+        for (int j = i + 1; j < n; j++) {
+            const double det = c[i][0] * c[j][1] - c[i][1] * c[j][0];
+            pts[np_][0] = (d[i] * c[j][1] - d[j] * c[i][1]) / det;
+            pts[np_][1] = (c[i][0] * d[j] - c[j][0] * d[i]) / det;
+            np_++;
+        }
+    const double span0 = fabs(hi[0] - lo[0]) * 1e-9 + 1e-12;
+    const double span1 = fabs(hi[1] - lo[1]) * 1e-9 + 1e-12;
+    for (int q = 0; q < np_; q++) {
+        const double u0 = pts[q][0], u1 = pts[q][1];
+        if (!(isfinite(u0) && isfinite(u1))) continue;
+        if (!(u0 >= lo[0] - span0 && u0 <= hi[0] + span0 && u1 >= lo[1] - span1 &&
+              u1 <= hi[1] + span1))
+            continue;
+        const double v0 = fmin(fmax(u0, lo[0]), hi[0]), v1 = fmin(fmax(u1, lo[1]), hi[1]);
+        int meets = 1;
+        for (int r = 0; r < n && meets; r++)
+            meets = v0 * c[r][0] + v1 * c[r][1] - d[r] >= -(1e-9 * (1.0 + fabs(d[r])));
+        if (meets) return 1;
+    }
+    return 0;
+}
+
+/* violated(cells, n, rows, cos, sin, ahead, rims, learned, rear, u_min, u_max, candidates, level,
+ * alpha, recovery, most, out): classify._violated at the cells rows of cells (their centre states'
+ * heading cos, sin): out[b] = 1 where the centre is provably in S and no input of the box meets
+ * its rows, each relaxed by its Taylor error (a rear row whose use is in doubt dropped), of which
+ * the `most` (<= MOST_ROWS) tightest (a relaxation: fewer rows, still infeasible, is a proof). */
+static PyObject *cells_violated(PyObject *self, PyObject *args) {
+    Py_buffer cells, rowsb, cb, sb, aheadb, rimsb, learnedb, rearb, ulob, uhib, candb, outb;
+    Py_ssize_t n;
+    double level, alpha, recovery;
+    int most;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*ny*y*y*y*y*y*y*y*y*y*dddiw*", &cells, &n, &rowsb, &cb, &sb,
+                          &aheadb, &rimsb, &learnedb, &rearb, &ulob, &uhib, &candb, &level,
+                          &alpha, &recovery, &most, &outb))
+        return NULL;
+    PyObject *result = NULL;
+    if (most < 1 || most > MOST_ROWS) {
+        PyErr_Format(PyExc_ValueError, "most: 1 to %d rows", MOST_ROWS);
+        goto done;
+    }
+    const Py_ssize_t k = aheadb.len / (Py_ssize_t)sizeof(double);
+    const Py_ssize_t nb = rowsb.len / (Py_ssize_t)sizeof(int64_t);
+    const Py_ssize_t u = candb.len / (2 * (Py_ssize_t)sizeof(double));
+    if (!sized(&cells, (Py_ssize_t)N_OUT * n * k, sizeof(double), "cells") ||
+        !sized(&cb, nb, sizeof(double), "cos") || !sized(&sb, nb, sizeof(double), "sin") ||
+        !sized(&rimsb, 2 * k, sizeof(double), "rims") || !sized(&learnedb, k, 1, "learned") ||
+        !sized(&rearb, k, 1, "rear") || !sized(&ulob, 2, sizeof(double), "u_min") ||
+        !sized(&uhib, 2, sizeof(double), "u_max") || !sized(&outb, nb, 1, "out"))
+        goto done;
+    const int64_t *RW = rowsb.buf;
+    for (Py_ssize_t b = 0; b < nb; b++)
+        if (RW[b] < 0 || RW[b] >= n) {
+            PyErr_SetString(PyExc_IndexError, "rows out of range");
+            goto done;
+        }
+    const double *X = cells.buf, *C = cb.buf, *S = sb.buf, *A = aheadb.buf, *R = rimsb.buf;
+    const double *LO = ulob.buf, *HI = uhib.buf, *U = candb.buf;
+    const unsigned char *LEARNED = learnedb.buf, *REAR = rearb.buf;
+    unsigned char *OUT = outb.buf;
+    const Py_ssize_t nk = n * k;
+    const double reach0 = fmax(fabs(LO[0]), fabs(HI[0])), reach1 = fmax(fabs(LO[1]), fabs(HI[1]));
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t b = 0; b < nb; b++) {
+        const Py_ssize_t i = (Py_ssize_t)RW[b];
+        int in_s = 1, count = 0;
+        double sc[MOST_ROWS][2], sd[MOST_ROWS], slack[MOST_ROWS];
+        for (Py_ssize_t j = 0; j < k; j++) {
+            const Py_ssize_t at = i * k + j;
+            const double hc = X[HC * nk + at], eh = X[EH * nk + at], eg = X[EG * nk + at];
+            const double ge = X[GE * nk + at], c1 = A[j] * X[GP * nk + at];
+            if (LEARNED[j] && !(hc - eh >= level)) in_s = 0;
+            const double s_ = hc + eh - level;
+            const double phi = s_ >= 0 ? alpha * s_ : recovery * s_;
+            const double d = -phi - eg * (reach0 + A[j] * reach1) - 1e-7;
+            const double behind = R[2 * j] * C[b] + R[2 * j + 1] * S[b];
+            const int used = !REAR[j] || (behind < -1e-9 && ge > eg);
+            const double worst = fmin(ge * LO[0], ge * HI[0]) + fmin(c1 * LO[1], c1 * HI[1]);
+            if (!(used && worst < d)) continue;
+            /* keep the `most` of least slack (ties: the earlier row), sorted */
+            const double sl = worst - d;
+            int at_ = count;
+            while (at_ > 0 && slack[at_ - 1] > sl) at_--;
+            if (at_ >= most) continue;
+            const int last = count < most ? count : most - 1;
+            for (int q = last; q > at_; q--) {
+                slack[q] = slack[q - 1];
+                sd[q] = sd[q - 1];
+                sc[q][0] = sc[q - 1][0];
+                sc[q][1] = sc[q - 1][1];
+            }
+            slack[at_] = sl;
+            sd[at_] = d;
+            sc[at_][0] = ge;
+            sc[at_][1] = c1;
+            if (count < most) count++;
+        }
+        int bad = 0;
+        if (in_s && count > 0) {
+            int shown = 0; /* a candidate meeting every row: feasible, no exact test needed */
+            for (Py_ssize_t q = 0; q < u && !shown; q++) {
+                int meets = 1;
+                for (int r = 0; r < count && meets; r++)
+                    meets = sc[r][0] * U[2 * q] + sc[r][1] * U[2 * q + 1] - sd[r] >= 0.0;
+                shown = meets;
+            }
+            bad = !shown && !feasible((const double (*)[2])sc, sd, count, LO, HI);
+        }
+        OUT[b] = (unsigned char)bad;
+    }
+    Py_END_ALLOW_THREADS
+    result = Py_NewRef(Py_None);
+done:
+    PyBuffer_Release(&cells);
+    PyBuffer_Release(&rowsb);
+    PyBuffer_Release(&cb);
+    PyBuffer_Release(&sb);
+    PyBuffer_Release(&aheadb);
+    PyBuffer_Release(&rimsb);
+    PyBuffer_Release(&learnedb);
+    PyBuffer_Release(&rearb);
+    PyBuffer_Release(&ulob);
+    PyBuffer_Release(&uhib);
+    PyBuffer_Release(&candb);
+    PyBuffer_Release(&outb);
+    return result;
+}
+
+/* feasible_rows(c, d, used, u_min, u_max, out): rows.feasible_rows for n states of k <= MOST_ROWS
+ * rows each (c (n, k, 2), d and used (n, k)), as the violation search tests them. */
+static PyObject *cells_feasible_rows(PyObject *self, PyObject *args) {
+    Py_buffer cb, db, usedb, ulob, uhib, outb;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*y*w*", &cb, &db, &usedb, &ulob, &uhib, &outb))
+        return NULL;
+    PyObject *result = NULL;
+    const Py_ssize_t n = outb.len, k = n ? db.len / ((Py_ssize_t)sizeof(double) * n) : 0;
+    if (!sized(&cb, 2 * n * k, sizeof(double), "c") || !sized(&db, n * k, sizeof(double), "d") ||
+        !sized(&usedb, n * k, 1, "used") || !sized(&ulob, 2, sizeof(double), "u_min") ||
+        !sized(&uhib, 2, sizeof(double), "u_max"))
+        goto done;
+    if (k > MOST_ROWS) {
+        PyErr_Format(PyExc_ValueError, "at most %d rows per state", MOST_ROWS);
+        goto done;
+    }
+    const double *C = cb.buf, *D = db.buf;
+    const unsigned char *USED = usedb.buf;
+    unsigned char *OUT = outb.buf;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        double c[MOST_ROWS][2], d[MOST_ROWS];
+        int m = 0;
+        for (Py_ssize_t r = 0; r < k; r++)
+            if (USED[i * k + r]) {
+                c[m][0] = C[2 * (i * k + r)];
+                c[m][1] = C[2 * (i * k + r) + 1];
+                d[m] = D[i * k + r];
+                m++;
+            }
+        OUT[i] = (unsigned char)feasible((const double (*)[2])c, d, m, ulob.buf, uhib.buf);
+    }
+    result = Py_NewRef(Py_None);
+done:
+    PyBuffer_Release(&cb);
+    PyBuffer_Release(&db);
+    PyBuffer_Release(&usedb);
+    PyBuffer_Release(&ulob);
+    PyBuffer_Release(&uhib);
+    PyBuffer_Release(&outb);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"expand", cells_expand, METH_VARARGS,
      "The Taylor data and h's range at every (cell, point) (bounds._expand, _h_range)."},
     {"bounded", cells_bounded, METH_VARARGS,
      "Per band cell: some tried input's row bounds >= 0 at every point; its rows' values >= 0."},
+    {"violated", cells_violated, METH_VARARGS,
+     "Per cell: its centre state provably in S with no bounded input meeting its rows."},
+    {"feasible_rows", cells_feasible_rows, METH_VARARGS,
+     "Per state: some input of the box meets every used row (rows.feasible_rows)."},
     {NULL, NULL, 0, NULL},
 };
 

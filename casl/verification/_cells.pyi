@@ -40,3 +40,24 @@ def bounded(
     near: Any,
     /,
 ) -> None: ...
+def violated(
+    cells: Any,
+    n: int,
+    rows: Any,
+    cos: Any,
+    sin: Any,
+    ahead: Any,
+    rims: Any,
+    learned: Any,
+    rear: Any,
+    u_min: Any,
+    u_max: Any,
+    candidates: Any,
+    level: float,
+    alpha: float,
+    recovery: float,
+    most: int,
+    out: Any,
+    /,
+) -> None: ...
+def feasible_rows(c: Any, d: Any, used: Any, u_min: Any, u_max: Any, out: Any, /) -> None: ...

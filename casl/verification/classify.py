@@ -135,7 +135,10 @@ def _classify(
     others = np.flatnonzero(~ok & ~near)
     if len(others):
         cells = band[others]
-        bad = _violated(_take(taylor, rows[others]), a)
+        if data is not None:
+            bad = compiled.violated(data, rows[others], taylor, a, VIOLATION_ROWS)
+        else:
+            bad = _violated(_take(taylor, rows[others]), a)
         status[cells[bad]] = VIOLATED
         witness[cells[bad]] = lo[cells[bad]] + np.array([side / 2, side / 2, dth / 2])
     return status, witness, best, tight

@@ -123,3 +123,54 @@ def bounded(
         near,
     )
     return ok.view(bool), near.view(bool)
+
+
+def violated(
+    data: Array, rows: NDArray[np.int64], c: _Cells, a: _Assist, most: int
+) -> NDArray[np.bool_]:
+    """``_violated`` at the cells ``rows`` of :func:`expand`'s ``data`` and cells ``c``: whether
+    each centre state is provably in ``S`` with no bounded input meeting the filter's rows (of
+    which the ``most`` tightest, at most 8)."""
+    assert _cells is not None
+    p = a.pts
+    theta = c.theta[rows]
+    gains = a.gains
+    out = np.zeros(len(rows), np.uint8)
+    _cells.violated(
+        data,
+        data.shape[1],
+        np.ascontiguousarray(rows, dtype=np.int64),
+        np.cos(theta),  # numpy's, as _violated's
+        np.sin(theta),
+        np.ascontiguousarray(p.ahead, dtype=float),
+        np.ascontiguousarray(p.rims, dtype=float),
+        np.ascontiguousarray(p.learned, dtype=np.uint8),
+        np.ascontiguousarray(p.rear, dtype=np.uint8),
+        np.ascontiguousarray(a.u_min, dtype=float),
+        np.ascontiguousarray(a.u_max, dtype=float),
+        np.ascontiguousarray(a.candidates, dtype=float),
+        a.level,
+        gains[0],
+        gains[-1],
+        most,
+        out,
+    )
+    return out.view(bool)
+
+
+def feasible_rows(
+    c: Array, d: Array, used: NDArray[np.bool_], u_min: Array, u_max: Array
+) -> NDArray[np.bool_]:
+    """:func:`casl.verification.rows.feasible_rows` as the compiled violation search computes it
+    (at most 8 rows per state): what the tests hold it to."""
+    assert _cells is not None
+    out = np.zeros(len(d), np.uint8)
+    _cells.feasible_rows(
+        np.ascontiguousarray(c, dtype=float),
+        np.ascontiguousarray(d, dtype=float),
+        np.ascontiguousarray(used, dtype=np.uint8),
+        np.ascontiguousarray(u_min, dtype=float),
+        np.ascontiguousarray(u_max, dtype=float),
+        out,
+    )
+    return out.view(bool)
