@@ -16,7 +16,8 @@ setup(
         Extension(
             "casl.verification._cells",
             sources=["casl/verification/_cells.c"],
-            extra_compile_args=["-O3", "-ffp-contract=off", "-fno-fast-math"],
+            # no errno from sqrt (its arguments are never negative): the points' loop vectorises
+            extra_compile_args=["-O3", "-ffp-contract=off", "-fno-fast-math", "-fno-math-errno"],
             optional=True,
         ),
     ]

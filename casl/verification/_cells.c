@@ -45,6 +45,70 @@ static inline double nan_min(double a, double b) {
     return a < b ? a : b;
 }
 
+/* Where the compiler can pick the widest vectors at run time (GCC or clang on x86-64 Linux), the
+ * points' arithmetic has an AVX2 version beside the baseline one: the same operations on each
+ * element, so the same values bit for bit, four points per instruction. */
+#if defined(__GNUC__) && defined(__x86_64__) && defined(__linux__)
+#define WIDEST __attribute__((target_clones("avx2", "default")))
+#else
+#define WIDEST
+#endif
+
+/* The Taylor data of one cell's k points (cos, sin: its heading's) from their nodes (node[j], at
+ * offsets dx[j], dy[j]); O: the cell's first point of field 0, the fields nk apart. */
+WIDEST static void cell_points(const double *restrict F, Py_ssize_t nodes,
+                               const Py_ssize_t *restrict node, const double *restrict dx_,
+                               const double *restrict dy_, const double *restrict A, Py_ssize_t k,
+                               double c, double s, double side, double dth, double tail,
+                               double *restrict O, Py_ssize_t nk) {
+    const double half = side / 2, r_th = dth / 2;
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC ivdep /* the fields' stores never overlap (nk >= k): vectorise without alias checks */
+#endif
+    for (Py_ssize_t j = 0; j < k; j++) {
+        const double ell = A[j], dx = dx_[j], dy = dy_[j];
+        const Py_ssize_t at = node[j];
+        const double h = F[F_H * nodes + at], gx0 = F[F_GX * nodes + at];
+        const double gy0 = F[F_GY * nodes + at], hxx = F[F_HXX * nodes + at];
+        const double hxy = F[F_HXY * nodes + at], hyy = F[F_HYY * nodes + at];
+        const double third = F[F_THIRD * nodes + at], m = F[F_M * nodes + at];
+        const double gx = gx0 + hxx * dx + hxy * dy;
+        const double gy = gy0 + hxy * dx + hyy * dy;
+        const double hc = h + (gx0 + gx) * (dx / 2) + (gy0 + gy) * (dy / 2);
+        const double d2 = dx * dx + dy * dy;
+        const double hex = hxx * c + hxy * s, hey = hxy * c + hyy * s;
+        const double hpx = hxy * c - hxx * s, hpy = hyy * c - hxy * s;
+        const double eg = third * d2 / 2 + tail;
+        const double rho = side / sqrt(2.0) + ell * dth / 2;
+        const double gp = gy * c - gx * s;
+        const double eh = third * d2 * sqrt(d2) / 6 + tail;
+        const double g = sqrt(gx * gx + gy * gy) + eg + m * rho;
+        O[HC * nk + j] = hc;
+        O[GE * nk + j] = gx * c + gy * s;
+        O[GP * nk + j] = gp;
+        O[GX * nk + j] = gx;
+        O[GY * nk + j] = gy;
+        O[HEP * nk + j] = hpx * c + hpy * s;
+        O[HPP * nk + j] = hpy * c - hpx * s;
+        O[HEX * nk + j] = hex;
+        O[HEY * nk + j] = hey;
+        O[HPX * nk + j] = hpx;
+        O[HPY * nk + j] = hpy;
+        O[EH * nk + j] = eh;
+        O[EG * nk + j] = eg;
+        O[EHH * nk + j] = third * sqrt(d2) + tail;
+        O[MM * nk + j] = m;
+        O[TT * nk + j] = F[F_T * nodes + at];
+        O[GG * nk + j] = g;
+        /* _h_range */
+        const double spread = eh + (fabs(gx) + fabs(gy) + 2 * eg) * half +
+                              ell * (fabs(gp) + eg) * r_th +
+                              (m * (rho * rho) + g * ell * (r_th * r_th)) / 2;
+        O[HLO * nk + j] = hc - spread;
+        O[HHI * nk + j] = hc + spread;
+    }
+}
+
 /* expand(fields, cols, x0, y0, f, lo, cos, sin, side, dth, ahead, rims, tail, out): the Taylor
  * data of every (cell, point) into out. Raises IndexError for a point off the floor's grid. */
 static PyObject *cells_expand(PyObject *self, PyObject *args) {
@@ -73,8 +137,14 @@ static PyObject *cells_expand(PyObject *self, PyObject *args) {
     const double *R = rims.buf;
     double *O = out.buf;
     const Py_ssize_t nk = n * k;
-    const double half = side / 2, r_th = dth / 2;
     int off_grid = 0;
+    /* per point of a cell: its node, and its offset from it */
+    Py_ssize_t *node = PyMem_Malloc(k * (sizeof(Py_ssize_t) + 2 * sizeof(double)) + 1);
+    if (node == NULL) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    double *dxs = (double *)(node + k), *dys = dxs + k;
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t i = 0; i < n && !off_grid; i++) {
         const double c = C[i], s = S[i];
@@ -88,50 +158,15 @@ static PyObject *cells_expand(PyObject *self, PyObject *args) {
                 break;
             }
             const Py_ssize_t ia = (Py_ssize_t)fa, ib = (Py_ssize_t)fb;
-            const double dx = px - (x0 + f * (double)ia), dy = py - (y0 + f * (double)ib);
-            const Py_ssize_t node = ia * cols + ib;
-            const double h = F[F_H * nodes + node], gx0 = F[F_GX * nodes + node];
-            const double gy0 = F[F_GY * nodes + node], hxx = F[F_HXX * nodes + node];
-            const double hxy = F[F_HXY * nodes + node], hyy = F[F_HYY * nodes + node];
-            const double third = F[F_THIRD * nodes + node], m = F[F_M * nodes + node];
-            const double gx = gx0 + hxx * dx + hxy * dy;
-            const double gy = gy0 + hxy * dx + hyy * dy;
-            const double hc = h + (gx0 + gx) * (dx / 2) + (gy0 + gy) * (dy / 2);
-            const double d2 = dx * dx + dy * dy;
-            const double hex = hxx * c + hxy * s, hey = hxy * c + hyy * s;
-            const double hpx = hxy * c - hxx * s, hpy = hyy * c - hxy * s;
-            const double eg = third * d2 / 2 + tail;
-            const double rho = side / sqrt(2.0) + ell * dth / 2;
-            const double gp = gy * c - gx * s;
-            const double eh = third * d2 * sqrt(d2) / 6 + tail;
-            const double g = sqrt(gx * gx + gy * gy) + eg + m * rho;
-            const Py_ssize_t at = i * k + j;
-            O[HC * nk + at] = hc;
-            O[GE * nk + at] = gx * c + gy * s;
-            O[GP * nk + at] = gp;
-            O[GX * nk + at] = gx;
-            O[GY * nk + at] = gy;
-            O[HEP * nk + at] = hpx * c + hpy * s;
-            O[HPP * nk + at] = hpy * c - hpx * s;
-            O[HEX * nk + at] = hex;
-            O[HEY * nk + at] = hey;
-            O[HPX * nk + at] = hpx;
-            O[HPY * nk + at] = hpy;
-            O[EH * nk + at] = eh;
-            O[EG * nk + at] = eg;
-            O[EHH * nk + at] = third * sqrt(d2) + tail;
-            O[MM * nk + at] = m;
-            O[TT * nk + at] = F[F_T * nodes + node];
-            O[GG * nk + at] = g;
-            /* _h_range */
-            const double spread = eh + (fabs(gx) + fabs(gy) + 2 * eg) * half +
-                                  ell * (fabs(gp) + eg) * r_th +
-                                  (m * (rho * rho) + g * ell * (r_th * r_th)) / 2;
-            O[HLO * nk + at] = hc - spread;
-            O[HHI * nk + at] = hc + spread;
+            dxs[j] = px - (x0 + f * (double)ia);
+            dys[j] = py - (y0 + f * (double)ib);
+            node[j] = ia * cols + ib;
         }
+        if (!off_grid)
+            cell_points(F, nodes, node, dxs, dys, A, k, c, s, side, dth, tail, O + i * k, nk);
     }
     Py_END_ALLOW_THREADS
+    PyMem_Free(node);
     if (off_grid) {
         PyErr_SetString(PyExc_IndexError, "a barrier point lies off the floor's grid");
         goto done;

@@ -107,12 +107,13 @@ def _decide_all(
     witness = np.full((len(todo), 3), np.nan)
     tight = np.empty_like(hsq)
 
-    def decide(part: slice) -> tuple[NDArray[np.int8], Array, NDArray[np.int64], Array]:
-        return _decide(pack, a, todo[part], side, width, None, depth, hsq[part])
+    def decide(part: slice) -> None:  # each thread stores its own chunk's outcome
+        st[part], witness[part], _, tight[part] = _decide(
+            pack, a, todo[part], side, width, None, depth, hsq[part]
+        )
 
-    parts = row_blocks(len(todo), CHUNK)
-    for part, decided in zip(parts, pool.map(decide, parts), strict=True):
-        st[part], witness[part], _, tight[part] = decided
+    for _ in pool.map(decide, row_blocks(len(todo), CHUNK)):
+        pass  # waits for every chunk, and raises what a chunk raised
     return st, witness, tight
 
 

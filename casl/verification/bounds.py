@@ -270,8 +270,10 @@ def _penalties(a: _Assist, lo: Array, dth: float) -> tuple[Array, Array]:
     rims = np.flatnonzero(rim_row)  # only their headings matter: the cosines of those alone
     if len(rims):
         angle = np.arctan2(p.rims[rims, 1], p.rims[rims, 0])
-        lowest, _ = _angle_range(lo[:, 2:3], lo[:, 2:3] + dth, angle)
-        never[:, rims] = lowest >= 0
+        # once per distinct heading: a level's cells share a few dozen
+        t0, cell = np.unique(lo[:, 2], return_inverse=True)
+        lowest, _ = _angle_range(t0[:, None], t0[:, None] + dth, angle)
+        never[:, rims] = lowest[cell] >= 0
     inf = np.float32(np.inf)
     return np.where(exempt, inf, np.float32(0)), np.where(never, inf, np.float32(0))
 
