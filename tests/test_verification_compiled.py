@@ -50,11 +50,11 @@ def test_the_installed_package_has_the_compiled_cells():
 
 
 @pytest.mark.parametrize("side, dth", SIDES)
-def test_the_compiled_taylor_data_and_range_of_h_equal_numpys(side, dth, rng):
+def test_the_compiled_taylor_data_range_of_h_and_screen_equal_numpys(side, dth, rng):
     a, pack, lo = cells_of(rng, side, dth)
     want = bounds._expand(pack, a, lo, side, dth)
     want_lo, want_hi = bounds._h_range(want, a)
-    got, got_lo, got_hi, _ = compiled.expand(pack, a, lo, side, dth)
+    got, got_lo, got_hi, _, terms = compiled.expand(pack, a, lo, side, dth)
     for name in compiled.FIELDS:
         np.testing.assert_allclose(getattr(got, name), getattr(want, name), rtol=1e-13, atol=0)
     np.testing.assert_array_equal(got.theta, want.theta)
@@ -62,6 +62,17 @@ def test_the_compiled_taylor_data_and_range_of_h_equal_numpys(side, dth, rng):
     assert (got.r_xy, got.r_th, got.half) == (want.r_xy, want.r_th, want.half)
     np.testing.assert_allclose(got_lo, want_lo, rtol=1e-13, atol=1e-15)
     np.testing.assert_allclose(got_hi, want_hi, rtol=1e-13, atol=1e-15)
+    # the screen from the compiled terms: the same guesses, bit for bit, for every cell or some
+    by_input, by_cell = bounds._penalties(a, lo, dth)
+    np.testing.assert_array_equal(
+        bounds._screen(got, a, by_input, by_cell, terms=terms.copy()),
+        bounds._screen(want, a, by_input, by_cell),
+    )
+    rows = np.arange(0, len(lo), 3)
+    np.testing.assert_array_equal(
+        bounds._screen(got, a, by_input, by_cell[rows], rows, terms),
+        bounds._screen(want, a, by_input, by_cell[rows], rows),
+    )
 
 
 @pytest.mark.parametrize("side, dth", SIDES)
@@ -75,7 +86,7 @@ def test_the_compiled_verdicts_equal_numpys_reduction_of_the_row_bounds(
     where numpy's arrays say so; on ``half_model``, both verdicts both ways (not vacuous)."""
     model = half_model(0.25) if which == "half" else None
     a, pack, lo = cells_of(rng, side, dth, recovery, model=model)
-    c, hlo, _, data = compiled.expand(pack, a, lo, side, dth)
+    c, hlo, _, data, _ = compiled.expand(pack, a, lo, side, dth)
     rows = np.flatnonzero(rng.random(len(lo)) < 0.7)  # a band: some cells of the expansion
     sub = bounds._take(c, rows)
     by_input, by_cell = bounds._penalties(a, lo[rows], dth)
@@ -111,7 +122,7 @@ def test_the_compiled_violation_search_equals_numpys(side, dth, recovery, most, 
     monkeypatch.setattr(classify, "VIOLATION_ROWS", most)
     a, pack, lo = cells_of(rng, side, dth, recovery, n=600, model=half_model(0.07))
     lo[:, 0] = rng.uniform(-0.8, -0.2, len(lo))  # about S's edge, x = -0.42
-    c, _, _, data = compiled.expand(pack, a, lo, side, dth)
+    c, _, _, data, _ = compiled.expand(pack, a, lo, side, dth)
     rows = np.flatnonzero(rng.random(len(lo)) < 0.8)
     got = compiled.violated(data, rows, c, a, most)
     want = classify._violated(bounds._take(c, rows), a)
@@ -142,7 +153,7 @@ def test_the_compiled_exact_feasibility_test_equals_numpys(rng):
 
 def test_the_violation_search_refuses_more_rows_than_it_holds(rng):
     a, pack, lo = cells_of(rng, *SIDES[0], n=4)
-    c, _, _, data = compiled.expand(pack, a, lo, *SIDES[0])
+    c, _, _, data, _ = compiled.expand(pack, a, lo, *SIDES[0])
     with pytest.raises(ValueError, match="most"):
         compiled.violated(data, np.arange(4), c, a, 9)
 
@@ -176,7 +187,7 @@ def test_a_barrier_point_off_the_floors_grid_is_an_index_error(rng):
 def test_mismatched_arrays_are_refused_not_read_past_their_end(rng):
     side, dth = SIDES[0]
     a, pack, lo = cells_of(rng, side, dth, n=8)
-    _, hlo, _, data = compiled.expand(pack, a, lo, side, dth)
+    _, hlo, _, data, _ = compiled.expand(pack, a, lo, side, dth)
     rows = np.arange(8)
     tries = np.zeros((8, 3), np.int64)
     by_input, by_cell = bounds._penalties(a, lo, dth)

@@ -19,6 +19,7 @@
 #include <math.h>
 #include <stdint.h>
 
+enum { SCREEN_TERMS = 6 }; /* bounds._screen's coefficients per (point, cell) */
 /* The fields of the output of expand, (N_OUT, n, K), in casl/verification/compiled.py's order. */
 enum {
     HC, GE, GP, GX, GY, HEP, HPP, HEX, HEY, HPX, HPY, EH, EG, EHH, MM, TT, GG, HLO, HHI, N_OUT
@@ -109,15 +110,19 @@ WIDEST static void cell_points(const double *restrict F, Py_ssize_t nodes,
     }
 }
 
-/* expand(fields, cols, x0, y0, f, lo, cos, sin, side, dth, ahead, rims, tail, out): the Taylor
- * data of every (cell, point) into out. Raises IndexError for a point off the floor's grid. */
+/* expand(fields, cols, x0, y0, f, lo, cos, sin, side, dth, ahead, rims, tail, out, level, alpha,
+ * below, terms): the Taylor data of every (cell, point) into out, and into terms (K, n, 6),
+ * float32, the screen's coefficients but column 4 (phi: alpha above the level, below under it). Raises IndexError for a point off the floor's grid. */
 static PyObject *cells_expand(PyObject *self, PyObject *args) {
     Py_buffer fields, lo, cs, sn, ahead, rims, out;
     Py_ssize_t cols;
     double x0, y0, f, side, dth, tail;
     (void)self;
-    if (!PyArg_ParseTuple(args, "y*nddd" "y*y*y*dd" "y*y*dw*", &fields, &cols, &x0, &y0, &f, &lo,
-                          &cs, &sn, &side, &dth, &ahead, &rims, &tail, &out))
+    Py_buffer terms;
+    double level, alpha, below;
+    if (!PyArg_ParseTuple(args, "y*nddd" "y*y*y*dd" "y*y*dw*" "dddw*", &fields, &cols, &x0, &y0, &f,
+                          &lo, &cs, &sn, &side, &dth, &ahead, &rims, &tail, &out, &level, &alpha,
+                          &below, &terms))
         return NULL;
     PyObject *result = NULL;
     const Py_ssize_t n = lo.len / (3 * (Py_ssize_t)sizeof(double));
@@ -130,9 +135,12 @@ static PyObject *cells_expand(PyObject *self, PyObject *args) {
     if (!sized(&fields, N_FIELDS * nodes, sizeof(double), "fields") ||
         !sized(&lo, 3 * n, sizeof(double), "lo") || !sized(&cs, n, sizeof(double), "cos") ||
         !sized(&sn, n, sizeof(double), "sin") || !sized(&rims, 2 * k, sizeof(double), "rims") ||
-        !sized(&out, (Py_ssize_t)N_OUT * n * k, sizeof(double), "out"))
+        !sized(&out, (Py_ssize_t)N_OUT * n * k, sizeof(double), "out") ||
+        !sized(&terms, SCREEN_TERMS * k * n, sizeof(float), "terms"))
         goto done;
     const Py_ssize_t rows = nodes / cols;
+    float *T = terms.buf;
+    const double r_xy = side / sqrt(2.0), r_th = dth / 2;
     const double *F = fields.buf, *L = lo.buf, *C = cs.buf, *S = sn.buf, *A = ahead.buf;
     const double *R = rims.buf;
     double *O = out.buf;
@@ -162,8 +170,20 @@ static PyObject *cells_expand(PyObject *self, PyObject *args) {
             dys[j] = py - (y0 + f * (double)ib);
             node[j] = ia * cols + ib;
         }
-        if (!off_grid)
-            cell_points(F, nodes, node, dxs, dys, A, k, c, s, side, dth, tail, O + i * k, nk);
+        if (off_grid) break;
+        double *o = O + i * k;
+        cell_points(F, nodes, node, dxs, dys, A, k, c, s, side, dth, tail, o, nk);
+        /* bounds._screen's terms but the cell's exemptions (column 4, the caller's) */
+        for (Py_ssize_t j = 0; j < k; j++) {
+            float *t = T + (j * n + i) * SCREEN_TERMS;
+            const double rho = side / sqrt(2.0) + A[j] * dth / 2, sl = o[HC * nk + j] - level;
+            t[0] = (float)o[GE * nk + j];
+            t[1] = (float)(A[j] * o[GP * nk + j]);
+            t[2] = (float)(sl >= 0 ? alpha * sl : below * sl);
+            t[3] = (float)(o[TT * nk + j] * (rho * rho) + 2 * o[MM * nk + j] * r_xy * r_th +
+                           o[GG * nk + j] * (r_th * r_th));
+            t[5] = 1.0f;
+        }
     }
     Py_END_ALLOW_THREADS
     PyMem_Free(node);
@@ -180,6 +200,7 @@ done:
     PyBuffer_Release(&ahead);
     PyBuffer_Release(&rims);
     PyBuffer_Release(&out);
+    PyBuffer_Release(&terms);
     return result;
 }
 

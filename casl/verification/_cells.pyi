@@ -18,6 +18,10 @@ def expand(
     rims: Any,
     tail: float,
     out: Any,
+    level: float,
+    alpha: float,
+    below: float,
+    terms: Any,
     /,
 ) -> None: ...
 def bounded(

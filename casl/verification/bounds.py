@@ -226,28 +226,38 @@ _LIFT = np.float32(1e30)
 
 
 def _screen(
-    c: _Cells, a: _Assist, by_input: Array, by_cell: Array, rows: NDArray[np.int64] | None = None
+    c: _Cells,
+    a: _Assist,
+    by_input: Array,
+    by_cell: Array,
+    rows: NDArray[np.int64] | None = None,
+    terms: NDArray[np.float32] | None = None,
 ) -> Array:
     """Each candidate's least row over the points at the centre state less its curvature, with
     the rows that need no bound lifted (``by_input (K, U)``, ``by_cell (n, K)``:
     :func:`_penalties`), ``(n, U)`` in single precision: which candidates to bound
     (:func:`_row_bounds`). A guess, not a bound. One product per point: ``(ge, l gp, phi, spread,
     by_cell, 1) . (v, omega, 1, -|Du| / 2, 1, by_input)``. Of the cells ``rows`` of ``c`` if
-    given (reading only the fields it needs)."""
+    given (reading only the fields it needs). ``terms``: the cells' coefficients ``(K, n, 6)``
+    already computed, but ``by_cell`` (:func:`casl.verification.compiled.expand`'s)."""
 
     def of(x: Array) -> Array:
         return x if rows is None else x[rows]
 
     u = a.candidates.astype(np.float32)
     ell = a.pts.ahead.astype(np.float32)
-    n, k = of(c.hc).shape
-    terms = np.empty((k, n, 6), np.float32)  # per point, the cells' coefficients
-    terms[..., 0] = of(c.ge).T
-    terms[..., 1] = (a.pts.ahead * of(c.gp)).T
-    terms[..., 2] = a.phi(of(c.hc) - a.level).T
-    terms[..., 3] = (of(c.t) * c.rho**2 + 2 * of(c.m) * c.r_xy * c.r_th + of(c.g) * c.r_th**2).T
+    if terms is not None:
+        terms = terms if rows is None else terms[:, rows]
+    else:
+        n, k = of(c.hc).shape
+        terms = np.empty((k, n, 6), np.float32)  # per point, the cells' coefficients
+        terms[..., 0] = of(c.ge).T
+        terms[..., 1] = (a.pts.ahead * of(c.gp)).T
+        terms[..., 2] = a.phi(of(c.hc) - a.level).T
+        terms[..., 3] = (of(c.t) * c.rho**2 + 2 * of(c.m) * c.r_xy * c.r_th + of(c.g) * c.r_th**2).T
+        terms[..., 5] = 1.0
     terms[..., 4] = np.minimum(by_cell.T, _LIFT)
-    terms[..., 5] = 1.0
+    k = len(ell)
     inputs = np.empty((k, 6, len(u)), np.float32)  # per point, what multiplies them
     inputs[:, 0], inputs[:, 1], inputs[:, 2] = u[:, 0], u[:, 1], 1.0
     inputs[:, 3] = np.hypot(u[:, 0], ell[:, None] * u[:, 1]) / -2  # (K, U)

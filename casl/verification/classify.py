@@ -95,9 +95,9 @@ def _classify(
     if not len(rest):
         return status, witness, best, tight
     # Nearly nine in ten of these go on to be bounded (the band): their Taylor data serves both.
-    data = None  # the compiled cells' own array
+    data = terms = None  # the compiled cells' own array, and the screen's terms
     if compiled.AVAILABLE:
-        taylor, hlo, hhi, data = compiled.expand(pack, a, lo[rest], side, dth)
+        taylor, hlo, hhi, data, terms = compiled.expand(pack, a, lo[rest], side, dth)
     else:
         taylor = _expand(pack, a, lo[rest], side, dth)
         hlo, hhi = _h_range(taylor, a)
@@ -117,7 +117,7 @@ def _classify(
     whole = len(band) == len(rest)
     by_input, by_cell = _penalties(a, lo[band], dth)  # (K, U), (n, K)
     if screen:
-        guess = _screen(taylor, a, by_input, by_cell, None if whole else rows)
+        guess = _screen(taylor, a, by_input, by_cell, None if whole else rows, terms)
         best[band] = np.argpartition(-guess, TRIES - 1, axis=1)[:, :TRIES]
     tries = best[band]
     if data is not None:

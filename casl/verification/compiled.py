@@ -40,16 +40,19 @@ FIELDS = (
 
 def expand(
     pack: _Pack, a: _Assist, lo: Array, side: float, dth: float
-) -> tuple[_Cells, Array, Array, Array]:
+) -> tuple[_Cells, Array, Array, Array, NDArray[np.float32]]:
     """``_expand(pack, a, lo, side, dth)``, and ``_h_range`` of it (low, high), in one compiled
-    pass; and the array the cells' fields view, ``(len(FIELDS) + 2, n, K)``, for
-    :func:`bounded`."""
+    pass; the array the cells' fields view, ``(len(FIELDS) + 2, n, K)``, for :func:`bounded`;
+    and the screen's terms ``(K, n, 6)`` (:func:`casl.verification.bounds._screen`'s, but
+    column 4, the cells' exemptions, which the caller fills)."""
     assert _cells is not None
     floor, p = pack.floor, a.pts
     lo = np.ascontiguousarray(lo, dtype=float)
     theta = lo[:, 2] + dth / 2
     n, k = len(lo), len(p.ahead)
     out = np.empty((len(FIELDS) + 2, n, k))
+    terms = np.empty((k, n, 6), np.float32)
+    gains = a.gains
     _cells.expand(
         pack.fields,
         floor.shape[1],
@@ -67,6 +70,10 @@ def expand(
         np.ascontiguousarray(p.rims, dtype=float),
         a.tail,
         out,
+        a.level,
+        gains[0],
+        gains[-1],
+        terms,
     )
     cells = _Cells(
         theta=theta,
@@ -76,7 +83,7 @@ def expand(
         r_th=dth / 2,
         half=side / 2,
     )
-    return cells, out[-2], out[-1], out
+    return cells, out[-2], out[-1], out, terms
 
 
 def bounded(
