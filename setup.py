@@ -16,8 +16,15 @@ setup(
         Extension(
             "casl.verification._cells",
             sources=["casl/verification/_cells.c"],
-            # no errno from sqrt (its arguments are never negative): the points' loop vectorises
-            extra_compile_args=["-O3", "-ffp-contract=off", "-fno-fast-math", "-fno-math-errno"],
+            # Vectorised loops with the same values: no errno from sqrt (its arguments are never
+            # negative) and no floating-point traps assumed (selects for the loops' branches).
+            extra_compile_args=[
+                "-O3",
+                "-ffp-contract=off",
+                "-fno-fast-math",
+                "-fno-math-errno",
+                "-fno-trapping-math",
+            ],
             optional=True,
         ),
     ]

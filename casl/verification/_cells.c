@@ -204,6 +204,99 @@ done:
     return result;
 }
 
+/* np.maximum / np.minimum as selects (NaN wins), so that loops using them vectorise. */
+static inline double sel_max(double a, double b) { return a != a ? a : (b != b ? b : (a > b ? a : b)); }
+static inline double sel_min(double a, double b) { return a != a ? a : (b != b ? b : (a < b ? a : b)); }
+
+/* One row's lower bound over a cell and its centre value, for one gain al (bounds.
+ * _linear_row_bounds at one point; the point's fields as named there). */
+static inline void linear_row(double al, double v, double om, double ell, double level,
+                              double half, double r_th, double hc, double ge, double gp,
+                              double gx, double gy, double hep, double hpp, double hex,
+                              double hey, double hpx, double hpy, double eh, double eg, double mm,
+                              double g, double hlo, double rho, double du, double e1,
+                              double slope, double *bound, double *value) {
+    const double val = v * ge + om * (ell * gp) + al * (hc - level);
+    const double ddx = v * hex + om * (ell * hpx) + al * gx;
+    const double ddy = v * hey + om * (ell * hpy) + al * gy;
+    const double ddt = v * (ell * hep + gp) + om * (ell * ell * hpp - ell * ge) + al * ell * gp;
+    const double e0 =
+        al * (eh + 2 * half * eg + ell * eg * r_th + (mm * (rho * rho) + g * ell * (r_th * r_th)) / 2);
+    double bd = val - half * (fabs(ddx) + fabs(ddy));
+    bd -= r_th * fabs(ddt);
+    bd -= e1 * du;
+    bd -= e0;
+    double first = val + al * (hlo - hc);
+    first -= slope * du;
+    *bound = sel_max(bd, first);
+    *value = val;
+}
+
+/* One input's rows (v, om) at one cell's k points (X: its first point of field 0, fields nk
+ * apart; hl: h's lower bounds there): each row's lower bound over the cell into bound, its
+ * centre value into value, both lifted by the exemptions (bi: the input's column of by_input,
+ * rows u apart; bc: the cell's by_cell). Mode as in bounded; `two` says mode 2, a constant in
+ * each of the loops it is inlined in, so both vectorise. */
+static inline void input_rows_of(const double *restrict X, Py_ssize_t nk, Py_ssize_t k,
+                                 const double *restrict A, const double *restrict hl, double v,
+                                 double om, int mode, const int two, double level, double alpha,
+                                 double recovery, double side, double dth,
+                                 const float *restrict bi, Py_ssize_t u,
+                                 const float *restrict bc, double *restrict bound,
+                                 double *restrict value) {
+    const double half = side / 2, r_xy = side / sqrt(2.0), r_th = dth / 2;
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC ivdep
+#endif
+    for (Py_ssize_t j = 0; j < k; j++) {
+        const double ell = A[j];
+        const double hc = X[HC * nk + j], ge = X[GE * nk + j], gp = X[GP * nk + j];
+        const double gx = X[GX * nk + j], gy = X[GY * nk + j];
+        const double hep = X[HEP * nk + j], hpp = X[HPP * nk + j];
+        const double hex = X[HEX * nk + j], hey = X[HEY * nk + j];
+        const double hpx = X[HPX * nk + j], hpy = X[HPY * nk + j];
+        const double eh = X[EH * nk + j], eg = X[EG * nk + j], eH = X[EHH * nk + j];
+        const double mm = X[MM * nk + j], tt = X[TT * nk + j], g = X[GG * nk + j];
+        const double hlo = hl[j];
+        const double rho = side / sqrt(2.0) + ell * dth / 2;
+        const double du = sqrt(ell * ell * (om * om) + v * v);
+        const double e1 = eg + 2 * half * eH + (ell * eH + eg) * r_th +
+                          (tt * (rho * rho) + 2 * mm * r_xy * r_th +
+                           (3 * mm * ell + g) * (r_th * r_th)) /
+                              2;
+        const double slope = eg + mm * rho + (sqrt(gx * gx + gy * gy) + eg) * r_th;
+        /* the gain of the first (or only) piece: alpha, or in mode 1 the centre's side's */
+        const double al = mode == 1 ? (hc >= level ? alpha : recovery) : alpha;
+        double bd, val;
+        linear_row(al, v, om, ell, level, half, r_th, hc, ge, gp, gx, gy, hep, hpp, hex, hey, hpx,
+                   hpy, eh, eg, mm, g, hlo, rho, du, e1, slope, &bd, &val);
+        if (two) { /* the smaller of the two gains' bounds */
+            double bd2, val2;
+            linear_row(recovery, v, om, ell, level, half, r_th, hc, ge, gp, gx, gy, hep, hpp, hex,
+                       hey, hpx, hpy, eh, eg, mm, g, hlo, rho, du, e1, slope, &bd2, &val2);
+            bd = sel_min(bd, bd2);
+            val = sel_min(val, val2);
+        }
+        const double free = (double)(bi[j * u] + bc[j]);
+        bound[j] = bd + free;
+        value[j] = val + free;
+    }
+}
+
+WIDEST static void input_rows(const double *restrict X, Py_ssize_t nk, Py_ssize_t k,
+                              const double *restrict A, const double *restrict hl, double v,
+                              double om, int mode, double level, double alpha, double recovery,
+                              double side, double dth, const float *restrict bi, Py_ssize_t u,
+                              const float *restrict bc, double *restrict bound,
+                              double *restrict value) {
+    if (mode == 2)
+        input_rows_of(X, nk, k, A, hl, v, om, mode, 1, level, alpha, recovery, side, dth, bi, u,
+                      bc, bound, value);
+    else
+        input_rows_of(X, nk, k, A, hl, v, om, mode, 0, level, alpha, recovery, side, dth, bi, u,
+                      bc, bound, value);
+}
+
 /* bounded(cells, n, rows, hlo, tries, candidates, by_input, by_cell, ahead, level, alpha,
  * recovery, mode, side, dth, ok, near): for each band cell b (rows[b] its row of cells), whether
  * some tried input's row bounds are >= 0 at every point (ok[b]), and whether some tried input's
@@ -250,65 +343,23 @@ static PyObject *cells_bounded(PyObject *self, PyObject *args) {
         goto done;
     }
     const Py_ssize_t nk = n * k;
-    const double half = side / 2, r_xy = side / sqrt(2.0), r_th = dth / 2;
+    double *lifted = PyMem_Malloc(2 * k * sizeof(double) + 1); /* one input's rows: bound, value */
+    if (lifted == NULL) {
+        PyErr_NoMemory();
+        goto done;
+    }
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t b = 0; b < nb; b++) {
         const Py_ssize_t i = (Py_ssize_t)RW[b];
         unsigned char any_ok = 0, any_near = 0;
         for (Py_ssize_t t = 0; t < m && !(any_ok && any_near); t++) {
             const Py_ssize_t cand = (Py_ssize_t)TR[b * m + t];
-            const double v = U[2 * cand], om = U[2 * cand + 1];
+            input_rows(X + i * k, nk, k, A, HL + b * k, U[2 * cand], U[2 * cand + 1], mode, level,
+                       alpha, recovery, side, dth, BI + cand, u, BC + b * k, lifted, lifted + k);
             int all_ok = 1, all_near = 1;
-            for (Py_ssize_t j = 0; j < k && (all_ok || all_near); j++) {
-                const Py_ssize_t at = i * k + j;
-                const double ell = A[j];
-                const double hc = X[HC * nk + at], ge = X[GE * nk + at], gp = X[GP * nk + at];
-                const double gx = X[GX * nk + at], gy = X[GY * nk + at];
-                const double hep = X[HEP * nk + at], hpp = X[HPP * nk + at];
-                const double hex = X[HEX * nk + at], hey = X[HEY * nk + at];
-                const double hpx = X[HPX * nk + at], hpy = X[HPY * nk + at];
-                const double eh = X[EH * nk + at], eg = X[EG * nk + at], eH = X[EHH * nk + at];
-                const double mm = X[MM * nk + at], tt = X[TT * nk + at], g = X[GG * nk + at];
-                const double hlo = HL[b * k + j];
-                const double rho = side / sqrt(2.0) + ell * dth / 2;
-                const double du = sqrt(ell * ell * (om * om) + v * v);
-                double bound = 0.0, value = 0.0;
-                const int pieces = mode == 2 ? 2 : 1;
-                for (int piece = 0; piece < pieces; piece++) {
-                    double al = alpha;
-                    if (mode == 1) al = hc >= level ? alpha : recovery;
-                    if (mode == 2 && piece == 1) al = recovery;
-                    const double val = v * ge + om * (ell * gp) + al * (hc - level);
-                    const double ddx = v * hex + om * (ell * hpx) + al * gx;
-                    const double ddy = v * hey + om * (ell * hpy) + al * gy;
-                    const double ddt =
-                        v * (ell * hep + gp) + om * (ell * ell * hpp - ell * ge) + al * ell * gp;
-                    const double e1 =
-                        eg + 2 * half * eH + (ell * eH + eg) * r_th +
-                        (tt * (rho * rho) + 2 * mm * r_xy * r_th +
-                         (3 * mm * ell + g) * (r_th * r_th)) /
-                            2;
-                    const double e0 = al * (eh + 2 * half * eg + ell * eg * r_th +
-                                            (mm * (rho * rho) + g * ell * (r_th * r_th)) / 2);
-                    double bd = val - half * (fabs(ddx) + fabs(ddy));
-                    bd -= r_th * fabs(ddt);
-                    bd -= e1 * du;
-                    bd -= e0;
-                    const double slope = eg + mm * rho + (sqrt(gx * gx + gy * gy) + eg) * r_th;
-                    double first = val + al * (hlo - hc);
-                    first -= slope * du;
-                    bd = nan_max(bd, first);
-                    if (piece == 0) {
-                        bound = bd;
-                        value = val;
-                    } else {
-                        bound = nan_min(bound, bd);
-                        value = nan_min(value, val);
-                    }
-                }
-                const double free = (double)(BI[j * u + cand] + BC[b * k + j]);
-                if (!(bound + free >= 0)) all_ok = 0;
-                if (!(value + free >= 0)) all_near = 0;
+            for (Py_ssize_t j = 0; j < k; j++) {
+                all_ok &= lifted[j] >= 0;
+                all_near &= lifted[k + j] >= 0;
             }
             any_ok |= (unsigned char)all_ok;
             any_near |= (unsigned char)all_near;
@@ -317,6 +368,7 @@ static PyObject *cells_bounded(PyObject *self, PyObject *args) {
         NEAR[b] = any_near;
     }
     Py_END_ALLOW_THREADS
+    PyMem_Free(lifted);
     result = Py_NewRef(Py_None);
 done:
     PyBuffer_Release(&cells);
