@@ -111,7 +111,7 @@ WIDEST static void cell_points(const double *restrict F, Py_ssize_t nodes,
 }
 
 /* expand(fields, cols, x0, y0, f, lo, cos, sin, side, dth, ahead, rims, tail, out, level, alpha,
- * below, terms): the Taylor data of every (cell, point) into out, and into terms (K, n, 6),
+ * below, terms): the Taylor data of every (cell, point) into out, and into terms (n, K, 6),
  * float32, the screen's coefficients but column 4 (phi: alpha above the level, below under it). Raises IndexError for a point off the floor's grid. */
 static PyObject *cells_expand(PyObject *self, PyObject *args) {
     Py_buffer fields, lo, cs, sn, ahead, rims, out;
@@ -136,7 +136,7 @@ static PyObject *cells_expand(PyObject *self, PyObject *args) {
         !sized(&lo, 3 * n, sizeof(double), "lo") || !sized(&cs, n, sizeof(double), "cos") ||
         !sized(&sn, n, sizeof(double), "sin") || !sized(&rims, 2 * k, sizeof(double), "rims") ||
         !sized(&out, (Py_ssize_t)N_OUT * n * k, sizeof(double), "out") ||
-        !sized(&terms, SCREEN_TERMS * k * n, sizeof(float), "terms"))
+        !sized(&terms, n * k * SCREEN_TERMS, sizeof(float), "terms"))
         goto done;
     const Py_ssize_t rows = nodes / cols;
     float *T = terms.buf;
@@ -175,7 +175,7 @@ static PyObject *cells_expand(PyObject *self, PyObject *args) {
         cell_points(F, nodes, node, dxs, dys, A, k, c, s, side, dth, tail, o, nk);
         /* bounds._screen's terms but the cell's exemptions (column 4, the caller's) */
         for (Py_ssize_t j = 0; j < k; j++) {
-            float *t = T + (j * n + i) * SCREEN_TERMS;
+            float *t = T + (i * k + j) * SCREEN_TERMS;
             const double rho = side / sqrt(2.0) + A[j] * dth / 2, sl = o[HC * nk + j] - level;
             t[0] = (float)o[GE * nk + j];
             t[1] = (float)(A[j] * o[GP * nk + j]);

@@ -238,7 +238,7 @@ def _screen(
     :func:`_penalties`), ``(n, U)`` in single precision: which candidates to bound
     (:func:`_row_bounds`). A guess, not a bound. One product per point: ``(ge, l gp, phi, spread,
     by_cell, 1) . (v, omega, 1, -|Du| / 2, 1, by_input)``. Of the cells ``rows`` of ``c`` if
-    given (reading only the fields it needs). ``terms``: the cells' coefficients ``(K, n, 6)``
+    given (reading only the fields it needs). ``terms``: the cells' coefficients ``(n, K, 6)``
     already computed, but ``by_cell`` (:func:`casl.verification.compiled.expand`'s)."""
 
     def of(x: Array) -> Array:
@@ -246,8 +246,10 @@ def _screen(
 
     u = a.candidates.astype(np.float32)
     ell = a.pts.ahead.astype(np.float32)
-    if terms is not None:
-        terms = terms if rows is None else terms[:, rows]
+    if terms is not None:  # cell by cell: the product reads them point by point, in place
+        part = terms if rows is None else terms[rows]
+        part[..., 4] = np.minimum(by_cell, _LIFT)
+        terms = part.transpose(1, 0, 2)
     else:
         n, k = of(c.hc).shape
         terms = np.empty((k, n, 6), np.float32)  # per point, the cells' coefficients
@@ -255,8 +257,8 @@ def _screen(
         terms[..., 1] = (a.pts.ahead * of(c.gp)).T
         terms[..., 2] = a.phi(of(c.hc) - a.level).T
         terms[..., 3] = (of(c.t) * c.rho**2 + 2 * of(c.m) * c.r_xy * c.r_th + of(c.g) * c.r_th**2).T
+        terms[..., 4] = np.minimum(by_cell.T, _LIFT)
         terms[..., 5] = 1.0
-    terms[..., 4] = np.minimum(by_cell.T, _LIFT)
     k = len(ell)
     inputs = np.empty((k, 6, len(u)), np.float32)  # per point, what multiplies them
     inputs[:, 0], inputs[:, 1], inputs[:, 2] = u[:, 0], u[:, 1], 1.0

@@ -43,15 +43,15 @@ def expand(
 ) -> tuple[_Cells, Array, Array, Array, NDArray[np.float32]]:
     """``_expand(pack, a, lo, side, dth)``, and ``_h_range`` of it (low, high), in one compiled
     pass; the array the cells' fields view, ``(len(FIELDS) + 2, n, K)``, for :func:`bounded`;
-    and the screen's terms ``(K, n, 6)`` (:func:`casl.verification.bounds._screen`'s, but
-    column 4, the cells' exemptions, which the caller fills)."""
+    and the screen's terms ``(n, K, 6)`` (:func:`casl.verification.bounds._screen`'s, cell by
+    cell, but column 4, the cells' exemptions, which the caller fills)."""
     assert _cells is not None
     floor, p = pack.floor, a.pts
     lo = np.ascontiguousarray(lo, dtype=float)
     theta = lo[:, 2] + dth / 2
     n, k = len(lo), len(p.ahead)
     out = np.empty((len(FIELDS) + 2, n, k))
-    terms = np.empty((k, n, 6), np.float32)
+    terms = np.empty((n, k, 6), np.float32)
     gains = a.gains
     _cells.expand(
         pack.fields,
