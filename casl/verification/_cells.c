@@ -17,6 +17,7 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <math.h>
+#include <limits.h>
 #include <stdint.h>
 
 enum { SCREEN_TERMS = 6 }; /* bounds._screen's coefficients per (point, cell) */
@@ -58,7 +59,7 @@ static inline double nan_min(double a, double b) {
 /* The Taylor data of one cell's k points (cos, sin: its heading's) from their nodes (node[j], at
  * offsets dx[j], dy[j]); O: the cell's first point of field 0, the fields nk apart. */
 WIDEST static void cell_points(const double *restrict F, Py_ssize_t nodes,
-                               const Py_ssize_t *restrict node, const double *restrict dx_,
+                               const int *restrict node, const double *restrict dx_,
                                const double *restrict dy_, const double *restrict A, Py_ssize_t k,
                                double c, double s, double side, double dth, double tail,
                                double *restrict O, Py_ssize_t nk) {
@@ -68,7 +69,7 @@ WIDEST static void cell_points(const double *restrict F, Py_ssize_t nodes,
 #endif
     for (Py_ssize_t j = 0; j < k; j++) {
         const double ell = A[j], dx = dx_[j], dy = dy_[j];
-        const Py_ssize_t at = node[j];
+        const Py_ssize_t at = (Py_ssize_t)node[j];
         const double h = F[F_H * nodes + at], gx0 = F[F_GX * nodes + at];
         const double gy0 = F[F_GY * nodes + at], hxx = F[F_HXX * nodes + at];
         const double hxy = F[F_HXY * nodes + at], hyy = F[F_HYY * nodes + at];
@@ -110,6 +111,28 @@ WIDEST static void cell_points(const double *restrict F, Py_ssize_t nodes,
     }
 }
 
+/* Each of a cell's k points (centre cx, cy; heading cos c, sin s): its nearest floor node, as
+ * node = a cols + b (int: the floor has fewer than 2^31 nodes), and its offset from it; 1 if a
+ * point lies off the grid (its node then clamped to 0, so nothing reads out of bounds). */
+WIDEST static int cell_nodes(double cx, double cy, double c, double s, const double *restrict A,
+                             const double *restrict R, Py_ssize_t k, double x0, double y0,
+                             double f, double rows, int cols, int *restrict node,
+                             double *restrict dx, double *restrict dy) {
+    int off = 0;
+    for (Py_ssize_t j = 0; j < k; j++) {
+        const double ell = A[j];
+        const double px = cx + ell * c + R[2 * j], py = cy + ell * s + R[2 * j + 1];
+        const double fa = floor((px - x0) / f + 0.5), fb = floor((py - y0) / f + 0.5);
+        const int in = (fa >= 0) & (fa < rows) & (fb >= 0) & (fb < (double)cols);
+        off |= !in;
+        const int ia = (int)(in ? fa : 0.0), ib = (int)(in ? fb : 0.0);
+        dx[j] = px - (x0 + f * (double)ia);
+        dy[j] = py - (y0 + f * (double)ib);
+        node[j] = ia * cols + ib;
+    }
+    return off;
+}
+
 /* expand(fields, cols, x0, y0, f, lo, cos, sin, side, dth, ahead, rims, tail, out, level, alpha,
  * below, terms): the Taylor data of every (cell, point) into out, and into terms (n, K, 6),
  * float32, the screen's coefficients but column 4 (phi: alpha above the level, below under it). Raises IndexError for a point off the floor's grid. */
@@ -146,30 +169,28 @@ static PyObject *cells_expand(PyObject *self, PyObject *args) {
     double *O = out.buf;
     const Py_ssize_t nk = n * k;
     int off_grid = 0;
+    if (nodes > INT_MAX) {
+        PyErr_SetString(PyExc_ValueError, "fields: more than 2^31 nodes");
+        goto done;
+    }
     /* per point of a cell: its node, and its offset from it */
-    Py_ssize_t *node = PyMem_Malloc(k * (sizeof(Py_ssize_t) + 2 * sizeof(double)) + 1);
+    int *node = PyMem_Malloc(k * (sizeof(int) + 2 * sizeof(double)) + 1);
     if (node == NULL) {
         PyErr_NoMemory();
         goto done;
     }
-    double *dxs = (double *)(node + k), *dys = dxs + k;
+    double *dxs = (double *)PyMem_Malloc(2 * k * sizeof(double) + 1), *dys = dxs + k;
+    if (dxs == NULL) {
+        PyMem_Free(node);
+        PyErr_NoMemory();
+        goto done;
+    }
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t i = 0; i < n && !off_grid; i++) {
         const double c = C[i], s = S[i];
         const double cx = L[3 * i] + side / 2, cy = L[3 * i + 1] + side / 2;
-        for (Py_ssize_t j = 0; j < k; j++) {
-            const double ell = A[j];
-            const double px = cx + ell * c + R[2 * j], py = cy + ell * s + R[2 * j + 1];
-            const double fa = floor((px - x0) / f + 0.5), fb = floor((py - y0) / f + 0.5);
-            if (!(fa >= 0 && fa < (double)rows && fb >= 0 && fb < (double)cols)) {
-                off_grid = 1;
-                break;
-            }
-            const Py_ssize_t ia = (Py_ssize_t)fa, ib = (Py_ssize_t)fb;
-            dxs[j] = px - (x0 + f * (double)ia);
-            dys[j] = py - (y0 + f * (double)ib);
-            node[j] = ia * cols + ib;
-        }
+        off_grid = cell_nodes(cx, cy, c, s, A, R, k, x0, y0, f, (double)rows, (int)cols, node, dxs,
+                              dys);
         if (off_grid) break;
         double *o = O + i * k;
         cell_points(F, nodes, node, dxs, dys, A, k, c, s, side, dth, tail, o, nk);
@@ -187,6 +208,7 @@ static PyObject *cells_expand(PyObject *self, PyObject *args) {
     }
     Py_END_ALLOW_THREADS
     PyMem_Free(node);
+    PyMem_Free(dxs);
     if (off_grid) {
         PyErr_SetString(PyExc_IndexError, "a barrier point lies off the floor's grid");
         goto done;
