@@ -61,7 +61,7 @@ from casl.verification.assist import _Assist, _candidates, _Points, _tail
 from casl.verification.bisection import _bisect
 from casl.verification.checks import _check, _memory
 from casl.verification.config import STATUSES, VERIFICATION_FORMAT, VerifyConfig
-from casl.verification.false_safe import _false_safe, _regions
+from casl.verification.false_safe import _false_safe, _flagged, _regions
 from casl.verification.floor import _Floor
 from casl.verification.margins import Margins, Worst, margins
 from casl.verification.result import Region, Verification
@@ -139,9 +139,10 @@ def verify(
             model, np.array([xmin - pad, ymin - pad]), np.array([xmax + pad, ymax + pad]), cfg.floor
         )
         a = dataclasses.replace(a, tail=a.tail + 3 * floor.tail)  # the nodes' values are sums too
+        flagged = pool.submit(_flagged, world, floor, a, cfg, dyn.radius)  # needs no leaf
         lo, size, status, witness = _bisect(floor, a, cfg, world, pool)
         data_margins = training.result()
-    fs_mask, fs_flags = _false_safe(world, floor, a, cfg, dyn.radius, lo, size)
+        fs_mask, fs_flags = _false_safe(world, cfg, a, flagged.result(), lo, size)
     regions, area = _regions(fs_mask, xmin, ymin, s / 2**cfg.levels)
     return Verification(
         world=world.name,

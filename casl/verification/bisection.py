@@ -14,7 +14,7 @@ from casl.kernel import Array, row_blocks
 from casl.verification.assist import _Assist, _learned
 from casl.verification.classify import _decide
 from casl.verification.config import OUTSIDE, UNKNOWN, VerifyConfig
-from casl.verification.floor import Extremes, _Floor, _Pack, _square_range
+from casl.verification.floor import Extremes, _Floor, _maxima, _Pack, _square_range
 from casl.verification.grid import _split
 from casl.world import World
 
@@ -55,6 +55,14 @@ def _bisect(
     )
     side, width = s, dth
     base = None
+
+    def reach_of(level: int) -> float:  # how far a cell's points lie from its centre's node
+        return (floor.f + s / 2**level) / math.sqrt(2) + float(pts.ahead.max()) * dth / 2**level / 2
+
+    # every level's sliding maxima, computed beside the heading sectors' bounds
+    maxima = {
+        level: pool.submit(_maxima, floor, reach_of(level)) for level in range(cfg.levels + 1)
+    }
     # The squares' bounds of h over the top cells' boxes, one heading sector at a time; the
     # children's boxes lie in their parent's, so they inherit them.
     hsq = np.empty((len(todo), len(pts.ahead)))
@@ -66,8 +74,7 @@ def _bisect(
     for level in range(cfg.levels + 1):
         if not len(todo):
             break
-        reach_l = (floor.f + side) / math.sqrt(2) + float(pts.ahead.max()) * width / 2
-        pack = _Pack(floor, reach_l, base)
+        pack = _Pack(floor, reach_of(level), base, maxima.pop(level).result())
         base = pack.fields
         depth = HEADING_SPLITS if level < cfg.levels else 0
         st, witness, hsq = _decide_all(pool, pack, a, todo, side, width, depth, hsq)

@@ -27,32 +27,36 @@ from casl.world import World
 
 def _false_safe(
     world: World,
-    floor: _Floor,
-    a: _Assist,
     cfg: VerifyConfig,
-    radius: float,
+    a: _Assist,
+    mask: NDArray[np.bool_],
     lo: Array,
     size: Array,
 ) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
     """The false-safe floor on the finest grid ``(nx 2^L, ny 2^L)``, and the flag of each leaf
-    (lower corners ``lo``, sides ``size``)."""
-    turning = bool(np.any(_learned(a.pts).ahead != 0))
-    mask = _flagged(world, floor, a, cfg, radius, turning)
+    (lower corners ``lo``, sides ``size``), from the flagged finest cells (:func:`_flagged`:
+    they need no leaf, so they are found beside the bisection)."""
+    turning = _turning(a)
     return np.asarray(mask.any(axis=2)), _leaf_flags(mask, world, cfg, turning, lo, size)
 
 
+def _turning(a: _Assist) -> bool:
+    """Whether some learned point turns with the heading (a look-ahead point)."""
+    return bool(np.any(_learned(a.pts).ahead != 0))
+
+
 def _flagged(
-    world: World, floor: _Floor, a: _Assist, cfg: VerifyConfig, radius: float, turning: bool
+    world: World, floor: _Floor, a: _Assist, cfg: VerifyConfig, radius: float
 ) -> NDArray[np.bool_]:
     """The flagged finest cells ``(nx 2^L, ny 2^L, nt 2^L)`` (one heading when no learned point
-    turns with it, ``turning`` false).
+    turns with it, :func:`_turning` false).
 
     A cell may be false-safe when it is not provably outside and the footprint's clearance may be
     below the radius somewhere in it. Bisected to ``min_cell``; with learned points that turn with
     the heading (a look-ahead point) over the headings too."""
     xmin, xmax, ymin, ymax = world.bounds
     s, levels, nt = cfg.cell, cfg.levels, cfg.headings
-    learned = _learned(a.pts)
+    learned, turning = _learned(a.pts), _turning(a)
     nth = nt if turning else 1
     dth = 2 * np.pi / nth
     nx, ny = math.ceil((xmax - xmin) / s), math.ceil((ymax - ymin) / s)

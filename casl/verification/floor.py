@@ -277,14 +277,25 @@ class _Pack:
     squares within ``reach`` of the node (sliding maxima: every barrier point of a cell of this
     level lies within ``reach`` of the node its centre's point is taken at)."""
 
-    def __init__(self, floor: _Floor, reach: float, base: Array | None = None):
-        w = 2 * math.ceil(reach / floor.f + 0.5) + 1
+    def __init__(
+        self,
+        floor: _Floor,
+        reach: float,
+        base: Array | None = None,
+        maxima: tuple[Array, Array] | None = None,
+    ):
         self.fields = np.empty((9, floor.h.size)) if base is None else base
         if base is None:
             self.fields[_H] = floor.h.ravel()
             self.fields[_GX : _GY + 1] = np.moveaxis(floor.grad, -1, 0).reshape(2, -1)
             self.fields[_HXX : _HYY + 1] = np.moveaxis(floor.hessian, -1, 0).reshape(3, -1)
             self.fields[_THIRD] = floor.third.ravel()
-        self.fields[_M] = ndimage.maximum_filter(floor.hess, size=w, mode="nearest").ravel()
-        self.fields[_T] = ndimage.maximum_filter(floor.third, size=w, mode="nearest").ravel()
+        self.fields[_M], self.fields[_T] = _maxima(floor, reach) if maxima is None else maxima
         self.floor = floor
+
+
+def _maxima(floor: _Floor, reach: float) -> tuple[Array, Array]:
+    """:class:`_Pack`'s ``M`` and ``T`` fields for ``reach`` (computed ahead, beside other work)."""
+    w = 2 * math.ceil(reach / floor.f + 0.5) + 1
+    hess = ndimage.maximum_filter(floor.hess, size=w, mode="nearest").ravel()
+    return hess, ndimage.maximum_filter(floor.third, size=w, mode="nearest").ravel()
