@@ -75,6 +75,32 @@ def test_the_compiled_taylor_data_range_of_h_and_screen_equal_numpys(side, dth, 
     )
 
 
+def test_the_compiled_narrowing_by_the_squares_bounds_equals_numpys(rng):
+    """h's range at the points narrowed by a parent's bounds (upper at learned points, lower
+    elsewhere), the parent's rows replaced, and each cell outside, stopped or in the band as
+    numpy's arrays say: all three verdicts occur."""
+    side, dth = SIDES[0]
+    a, pack, lo = cells_of(rng, side, dth, model=half_model(0.25), n=600)
+    _, hlo, hhi, data, _ = compiled.expand(pack, a, lo, side, dth)
+    rest = np.sort(rng.choice(900, len(lo), replace=False))  # cell i is row rest[i] of tight
+    tight = np.where(a.pts.learned, np.inf, -np.inf) * np.ones((900, 1))
+    tight[rest] = np.where(a.pts.learned, hhi, hlo) + rng.normal(0.0, 0.3, hlo.shape)
+    learned = a.pts.learned
+    want_hi = np.where(learned, np.minimum(hhi, tight[rest]), hhi)
+    want_lo = np.where(learned, hlo, np.maximum(hlo, tight[rest]))
+    want_tight = tight.copy()
+    want_tight[rest] = np.where(learned, want_hi, want_lo)
+    outside = (want_hi[:, learned] < a.level).any(axis=1)
+    stop = ~outside & (want_lo[:, ~learned] >= a.level).all(axis=1)
+    got_outside, got_stop = compiled.tighten(data, tight, rest, a)
+    np.testing.assert_array_equal(hhi, want_hi)  # in place, on expand's arrays
+    np.testing.assert_array_equal(hlo, want_lo)
+    np.testing.assert_array_equal(tight, want_tight)
+    np.testing.assert_array_equal(got_outside, outside)
+    np.testing.assert_array_equal(got_stop, stop)
+    assert outside.any() and stop.any() and (~outside & ~stop).any()
+
+
 @pytest.mark.parametrize("side, dth", SIDES)
 @pytest.mark.parametrize("recovery", [None, 0.5, 3.0], ids=["linear", "gentler", "steeper"])
 @pytest.mark.parametrize("which", ["random", "half"])

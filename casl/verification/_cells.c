@@ -604,6 +604,65 @@ done:
     return result;
 }
 
+/* tighten(cells, n, tight, rest, learned, level, verdict): classify._classify's use of the
+ * squares' bounds: h's range at each point of cell i (cells' HLO, HHI, updated in place) narrowed
+ * by the row rest[i] of tight (N, K): the upper bound at a learned point, the lower elsewhere;
+ * that row then set to the narrowed bound it holds. verdict[i]: 1 outside (some learned point's
+ * h below the level over the whole cell), 2 stopping serves (every other point's h at least the
+ * level), else 0 (the band). */
+static PyObject *cells_tighten(PyObject *self, PyObject *args) {
+    Py_buffer cells, tightb, restb, learnedb, verdictb;
+    Py_ssize_t n;
+    double level;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "w*nw*y*y*dw*", &cells, &n, &tightb, &restb, &learnedb, &level,
+                          &verdictb))
+        return NULL;
+    PyObject *result = NULL;
+    const Py_ssize_t k = learnedb.len;
+    const Py_ssize_t rows = k ? tightb.len / ((Py_ssize_t)sizeof(double) * k) : 0;
+    if (!sized(&cells, (Py_ssize_t)N_OUT * n * k, sizeof(double), "cells") ||
+        !sized(&tightb, rows * k, sizeof(double), "tight") ||
+        !sized(&restb, n, sizeof(int64_t), "rest") || !sized(&verdictb, n, 1, "verdict"))
+        goto done;
+    const int64_t *RS = restb.buf;
+    for (Py_ssize_t i = 0; i < n; i++)
+        if (RS[i] < 0 || RS[i] >= rows) {
+            PyErr_SetString(PyExc_IndexError, "rest out of range");
+            goto done;
+        }
+    double *X = cells.buf, *TI = tightb.buf;
+    const unsigned char *LEARNED = learnedb.buf;
+    unsigned char *V = verdictb.buf;
+    const Py_ssize_t nk = n * k;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t i = 0; i < n; i++) {
+        double *lo = X + HLO * nk + i * k, *hi = X + HHI * nk + i * k, *t = TI + RS[i] * k;
+        int outside = 0, stop = 1;
+        for (Py_ssize_t j = 0; j < k; j++) {
+            if (LEARNED[j]) {
+                hi[j] = sel_min(hi[j], t[j]);
+                t[j] = hi[j];
+                outside |= hi[j] < level;
+            } else {
+                lo[j] = sel_max(lo[j], t[j]);
+                t[j] = lo[j];
+                stop &= lo[j] >= level;
+            }
+        }
+        V[i] = (unsigned char)(outside ? 1 : stop ? 2 : 0);
+    }
+    Py_END_ALLOW_THREADS
+    result = Py_NewRef(Py_None);
+done:
+    PyBuffer_Release(&cells);
+    PyBuffer_Release(&tightb);
+    PyBuffer_Release(&restb);
+    PyBuffer_Release(&learnedb);
+    PyBuffer_Release(&verdictb);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"expand", cells_expand, METH_VARARGS,
      "The Taylor data and h's range at every (cell, point) (bounds._expand, _h_range)."},
@@ -611,6 +670,8 @@ static PyMethodDef methods[] = {
      "Per band cell: some tried input's row bounds >= 0 at every point; its rows' values >= 0."},
     {"violated", cells_violated, METH_VARARGS,
      "Per cell: its centre state provably in S with no bounded input meeting its rows."},
+    {"tighten", cells_tighten, METH_VARARGS,
+     "Per cell: h's range narrowed by the squares' bounds; outside, stopping serves, or the band."},
     {"feasible_rows", cells_feasible_rows, METH_VARARGS,
      "Per state: some input of the box meets every used row (rows.feasible_rows)."},
     {NULL, NULL, 0, NULL},

@@ -96,17 +96,18 @@ def _classify(
         return status, witness, best, tight
     # Nearly nine in ten of these go on to be bounded (the band): their Taylor data serves both.
     data = terms = None  # the compiled cells' own array, and the screen's terms
+    tight = np.array(tight)  # this call's own: narrowed below
     if compiled.AVAILABLE:
         taylor, hlo, hhi, data, terms = compiled.expand(pack, a, lo[rest], side, dth)
+        outside, stop = compiled.tighten(data, tight, rest, a)  # hlo, hhi narrowed in place
     else:
         taylor = _expand(pack, a, lo[rest], side, dth)
         hlo, hhi = _h_range(taylor, a)
-    hhi = np.where(p.learned, np.minimum(hhi, tight[rest]), hhi)
-    hlo = np.where(p.learned, hlo, np.maximum(hlo, tight[rest]))
-    tight = tight.copy()
-    tight[rest] = np.where(p.learned, hhi, hlo)
-    outside = (hhi[:, p.learned] < a.level).any(axis=1)
-    stop = ~outside & (hlo[:, ~p.learned] >= a.level).all(axis=1)
+        hhi = np.where(p.learned, np.minimum(hhi, tight[rest]), hhi)
+        hlo = np.where(p.learned, hlo, np.maximum(hlo, tight[rest]))
+        tight[rest] = np.where(p.learned, hhi, hlo)
+        outside = np.asarray((hhi[:, p.learned] < a.level).any(axis=1))
+        stop = ~outside & (hlo[:, ~p.learned] >= a.level).all(axis=1)
     status[rest[outside]] = OUTSIDE
     status[rest[stop]] = CERTIFIED
     keep = ~outside & ~stop

@@ -86,6 +86,28 @@ def expand(
     return cells, out[-2], out[-1], out, terms
 
 
+def tighten(
+    data: Array, tight: Array, rest: NDArray[np.int64], a: _Assist
+) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """:func:`expand`'s range of ``h`` (in ``data``, in place) narrowed by the rows ``rest`` of
+    ``tight`` (the squares' or a parent's bounds, ``(N, K)``, which take the narrowed bounds),
+    as :func:`casl.verification.classify._classify` narrows them; and which cells are outside
+    ``S`` and which ones stopping serves."""
+    assert _cells is not None
+    assert tight.flags.c_contiguous and tight.dtype == np.float64
+    verdict = np.zeros(len(rest), np.uint8)
+    _cells.tighten(
+        data,
+        data.shape[1],
+        tight,
+        np.ascontiguousarray(rest, dtype=np.int64),
+        np.ascontiguousarray(a.pts.learned, dtype=np.uint8),
+        a.level,
+        verdict,
+    )
+    return verdict == 1, verdict == 2
+
+
 def bounded(
     data: Array,
     rows: NDArray[np.int64],
