@@ -71,13 +71,14 @@ def _bisect(
     for t, bounds in zip(sectors, ranges, strict=True):
         hsq[t::nt] = bounds
     extremes.clear()  # the levels read none of them: their memory goes before the cells'
+    per = 1
     for level in range(cfg.levels + 1):
         if not len(todo):
             break
         pack = _Pack(floor, reach_of(level), base, maxima.pop(level).result())
         base = pack.fields
         depth = HEADING_SPLITS if level < cfg.levels else 0
-        st, witness, hsq = _decide_all(pool, pack, a, todo, side, width, depth, hsq)
+        st, witness, hsq = _decide_all(pool, pack, a, todo, side, width, depth, hsq, per)
         last = level == cfg.levels
         done = st != UNKNOWN if not last else np.ones(len(todo), bool)
         leaves_lo.append(todo[done])
@@ -87,7 +88,7 @@ def _bisect(
         if last:
             break
         todo = _split(todo[~done], side, width)
-        hsq = np.repeat(hsq[~done], 8, axis=0)
+        hsq, per = hsq[~done], 8  # the children read their parent's
         side, width = side / 2, width / 2
 
     lo = np.concatenate(leaves_lo)
@@ -105,18 +106,22 @@ def _decide_all(
     width: float,
     depth: int,
     hsq: Array,
+    per: int = 1,
 ) -> tuple[NDArray[np.int8], Array, Array]:
     """:func:`_decide` on the cells ``todo`` of one level, ``CHUNK`` at a time on ``pool``'s
     threads: each chunk reads only its own rows, so the outcome is that of one thread. Each cell
     screens the candidate inputs afresh (a parent's best candidates are often not its
-    children's: inherited, they left 4 points more of doorway's ``S`` unknown)."""
+    children's: inherited, they left 4 points more of doorway's ``S`` unknown). ``hsq``: each
+    cell's bounds of ``h``, or with ``per`` > 1 its parent's (cells ``per i`` to ``per (i + 1)``
+    are the children of row ``i``: :func:`_split`'s order)."""
     st = np.full(len(todo), UNKNOWN, np.int8)
     witness = np.full((len(todo), 3), np.nan)
-    tight = np.empty_like(hsq)
+    tight = np.empty((len(todo), hsq.shape[1]))
 
     def decide(part: slice) -> None:  # each thread stores its own chunk's outcome
+        own = hsq[part] if per == 1 else hsq[np.arange(part.start, part.stop) // per]
         st[part], witness[part], _, tight[part] = _decide(
-            pack, a, todo[part], side, width, None, depth, hsq[part]
+            pack, a, todo[part], side, width, None, depth, own
         )
 
     for _ in pool.map(decide, row_blocks(len(todo), CHUNK)):
