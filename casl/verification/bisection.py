@@ -93,7 +93,8 @@ def _bisect(
 
     lo = np.concatenate(leaves_lo)
     lev = np.concatenate(leaves_level)
-    size = np.column_stack([s / 2.0**lev, s / 2.0**lev, dth / 2.0**lev])
+    sizes = np.array([[s, s, dth]]) / 2.0 ** np.arange(cfg.levels + 1)[:, None]  # by level
+    size = sizes[lev]
     return lo, size, np.concatenate(leaves_status), np.concatenate(leaves_witness)
 
 
