@@ -264,6 +264,33 @@ def test_margins_report_every_sample_and_the_worst_of_each_kind(paper_data, pape
     assert m.worst["safe"] is not None and m.worst["safe"].run in ids
 
 
+def test_margins_evaluate_h_by_the_lattice_as_the_model_does(rng, monkeypatch):
+    """Where each width's centres lie on a grid (two widths of lattices here), the margins' h
+    by the grid's factors equals ``model.h`` to rounding; scattered centres take ``model.h``."""
+    from casl.kernel import lattice_centers
+    from casl.verification.margins import _h
+
+    walk = np.cumsum(rng.normal(0.0, 0.12, (300, 2)), axis=0)
+    wide, narrow = lattice_centers(walk, 0.3), lattice_centers(walk[:80], 0.1)
+    centres = np.concatenate([wide, narrow])
+    lattice = casl.SafetyModel(
+        sigma=0.3,
+        centers=centres,
+        theta=rng.normal(0.0, 2.0, len(centres)),
+        bias=0.3,
+        dynamics="unicycle",
+        widths=np.r_[np.full(len(wide), 0.3), np.full(len(narrow), 0.1)],
+    )
+    points = walk + rng.normal(0.0, 0.5, walk.shape)
+    want = lattice.h(points)
+    with monkeypatch.context() as patch:  # the lattice's own sums, not the dense one
+        patch.setattr(casl.SafetyModel, "h", lambda *_: pytest.fail("the dense h was used"))
+        got = _h(lattice, points)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-11)
+    scattered = random_model(rng)
+    assert np.array_equal(_h(scattered, points), scattered.h(points))
+
+
 # ---- bad input -------------------------------------------------------------------------------
 
 

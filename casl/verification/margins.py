@@ -8,8 +8,37 @@ from typing import Any
 
 import numpy as np
 
-from casl.kernel import Array
+from casl.kernel import Array, row_blocks
 from casl.model import SafetyModel
+
+POINTS_PER_BLOCK = 16384  # points whose factors are held at once (bounded memory)
+
+
+def _h(model: SafetyModel, points: Array) -> Array:
+    """``model.h(points)``, by the lattice where each width's centres lie on a grid of columns
+    ``X_a`` and rows ``Y_b`` (the learner's lattices): ``h(p) - b = sum_b (e_x(p) Theta)_b
+    e_y(p)_b`` with ``e_x(p)_a = exp(-(p_x - X_a)^2 / 2 sigma^2)``, one exponential per column
+    and row rather than per centre (a 20-run dataset has some 10^5 points to evaluate). Equal to
+    ``model.h`` to rounding; ``model.h`` itself where some width's centres are scattered."""
+    p = np.asarray(points, float).reshape(-1, 2)
+    c, th, widths = model.centers, model.theta, model.kernel_widths
+    parts = []
+    for sigma in np.unique(widths).tolist():
+        group = np.flatnonzero(widths == sigma)
+        xs, ia = np.unique(c[group, 0], return_inverse=True)
+        ys, ib = np.unique(c[group, 1], return_inverse=True)
+        if len(xs) * len(ys) > 4 * len(group) or len(np.unique(ia * len(ys) + ib)) < len(group):
+            return model.h(p)  # scattered (or two centres at one place): the dense sum
+        theta = np.zeros((len(xs), len(ys)))
+        theta[ia, ib] = th[group]
+        parts.append((xs, ys, theta, -2.0 * sigma * sigma))
+    out = np.full(len(p), float(model.bias))
+    for rows in row_blocks(len(p), POINTS_PER_BLOCK):
+        x, y = p[rows, :1], p[rows, 1:]
+        for xs, ys, theta, k in parts:
+            ex, ey = np.exp((x - xs) ** 2 / k), np.exp((y - ys) ** 2 / k)
+            out[rows] += np.einsum("nb,nb->n", ex @ theta, ey)
+    return out
 
 
 @dataclass(frozen=True)
@@ -71,7 +100,7 @@ def margins(model: SafetyModel, dataset: Any = None) -> Margins:
             if len(f.get("contact") or []) == 2
         ]
         points = np.array([f["contact"] for f in failures], float).reshape(-1, 2)
-        margin = -model.h(points) if len(points) else np.zeros(0)
+        margin = -_h(model, points) if len(points) else np.zeros(0)
         i = int(np.argmin(margin)) if len(margin) else -1
         worst_contact = (
             None
@@ -103,17 +132,19 @@ def margins(model: SafetyModel, dataset: Any = None) -> Margins:
 
     for label in ("safe", "semisafe"):
         s = collect(dataset, barrier, (label,))
-        record(label, model.h(s.points) - s.reward if len(s) else np.zeros(0), label, s)
+        record(label, _h(model, s.points) - s.reward if len(s) else np.zeros(0), label, s)
     s = collect(dataset, barrier, ("semisafe",))
     cond = (
-        np.einsum("kp,kp->k", model.grad(s.points), s.velocity) + alpha * model.h(s.points) - gamma
+        np.einsum("kp,kp->k", model.grad(s.points), s.velocity)
+        + alpha * _h(model, s.points)
+        - gamma
         if len(s)
         else np.zeros(0)
     )
     record("condition", cond, "semisafe", s)
     points, _ = contacts(dataset, barrier)
     failed = dataset.failures
-    contact = -model.h(points) if len(points) else np.zeros(0)
+    contact = -_h(model, points) if len(points) else np.zeros(0)
     values["contact"] = contact
     if len(contact):
         i = int(np.argmin(contact))
