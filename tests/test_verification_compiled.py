@@ -45,7 +45,8 @@ def cells_of(rng, side, dth, recovery=None, n=400, model=None):
 
 def test_the_installed_package_has_the_compiled_cells():
     """`pip install` builds casl/verification/_cells.c; without it `casl verify` falls back to
-    numpy and takes twice as long, so an installation that lost it must not pass unnoticed."""
+    numpy and takes two to four times as long, so an installation that lost it must not pass
+    unnoticed."""
     assert compiled.AVAILABLE
 
 
