@@ -1,10 +1,16 @@
-/* The verification's per-cell arithmetic compiled: the Taylor data of h at each barrier point of
- * each cell's centre state (casl.verification.bounds._expand and _h_range), and whether some tried
- * input's row bounds hold at every point (_row_bounds, reduced over the points and the inputs).
- * casl/verification/compiled.py calls it.
+/* The verification's per-cell arithmetic compiled (casl/verification/compiled.py calls it):
+ * - expand: the Taylor data and range of h at each barrier point of each cell's centre state
+ *   (casl.verification.bounds._expand, _h_range) and the screen's coefficients (bounds._screen);
+ * - tighten: that range narrowed by the squares' bounds, and the outside / stopping verdicts
+ *   (classify._classify);
+ * - bounded: whether some tried input's row bounds hold at every point (bounds._row_bounds,
+ *   reduced over the points and the inputs);
+ * - violated: the violation search with its exact vertex test (classify._violated,
+ *   rows.feasible_rows; feasible_rows alone for the tests).
  *
  * The same formulas as the numpy code, operation for operation and in the same order (built with
- * no fused multiply-adds), so the two agree to rounding (tests/test_verification_compiled.py):
+ * no fused multiply-adds; the loops vectorised with the same operations on each element), so the
+ * two agree to rounding and give every cell the same status (tests/test_verification_compiled.py):
  * the numpy code stays the reference and the fallback of an install without a C compiler. The
  * point of this file is memory, not arithmetic: numpy makes a temporary array of every cell and
  * point for each of the ~150 operations; here each (cell, point) is done in registers, and the

@@ -1,8 +1,11 @@
 """The verification's per-cell arithmetic compiled (:mod:`casl.verification._cells`, plain C on
 the CPython API), when the package was built with it: the cells' Taylor data with the range of
 ``h`` (:func:`casl.verification.bounds._expand`, :func:`~casl.verification.bounds._h_range`) and
-the verdict of the tried inputs' row bounds (:func:`~casl.verification.bounds._row_bounds`,
-reduced over the points and inputs as :func:`casl.verification.classify._classify` reduces them).
+the screen's coefficients (:func:`expand`); that range narrowed by the squares' bounds
+(:func:`tighten`); the verdict of the tried inputs' row bounds
+(:func:`~casl.verification.bounds._row_bounds`, reduced over the points and inputs as
+:func:`casl.verification.classify._classify` reduces them: :func:`bounded`); and the violation
+search (:func:`casl.verification.classify._violated`: :func:`violated`).
 
 Why: numpy makes a temporary array of every cell and barrier point for each of the ~150
 operations of these bounds, and the (cells, inputs, points) bounds are only ever reduced to two

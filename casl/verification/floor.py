@@ -275,7 +275,9 @@ class _Pack:
     (cell, point): ``h``, ``grad h``, ``Hess h`` (xx, xy, yy) at the node, ``||D^3 h||`` over the
     node's square, and the largest ``||Hess h||`` (``M``) and ``||D^3 h||`` (``T``) over the
     squares within ``reach`` of the node (sliding maxima: every barrier point of a cell of this
-    level lies within ``reach`` of the node its centre's point is taken at)."""
+    level lies within ``reach`` of the node its centre's point is taken at). ``base``: the pack of
+    the level before, whose fields this one takes over; ``maxima``: ``M`` and ``T`` computed
+    ahead (:func:`_maxima`)."""
 
     def __init__(
         self,
