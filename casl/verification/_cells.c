@@ -43,14 +43,12 @@ static int sized(const Py_buffer *b, Py_ssize_t items, Py_ssize_t itemsize, cons
     return 1;
 }
 
-/* np.maximum / np.minimum: NaN wins. */
-static inline double nan_max(double a, double b) {
-    if (a != a || b != b) return NAN;
-    return a > b ? a : b;
+/* np.maximum / np.minimum (NaN wins) as selects, so that the loops using them vectorise. */
+static inline double sel_max(double a, double b) {
+    return a != a ? a : (b != b ? b : (a > b ? a : b));
 }
-static inline double nan_min(double a, double b) {
-    if (a != a || b != b) return NAN;
-    return a < b ? a : b;
+static inline double sel_min(double a, double b) {
+    return a != a ? a : (b != b ? b : (a < b ? a : b));
 }
 
 /* Where the compiler can pick the widest vectors at run time (GCC or clang on x86-64 Linux), the
@@ -141,7 +139,8 @@ WIDEST static int cell_nodes(double cx, double cy, double c, double s, const dou
 
 /* expand(fields, cols, x0, y0, f, lo, cos, sin, side, dth, ahead, rims, tail, out, level, alpha,
  * below, terms): the Taylor data of every (cell, point) into out, and into terms (n, K, 6),
- * float32, the screen's coefficients but column 4 (phi: alpha above the level, below under it). Raises IndexError for a point off the floor's grid. */
+ * float32, the screen's coefficients but column 4 (phi: alpha above the level, below under it).
+ * Raises IndexError for a point off the floor's grid. */
 static PyObject *cells_expand(PyObject *self, PyObject *args) {
     Py_buffer fields, lo, cs, sn, ahead, rims, out;
     Py_ssize_t cols;
@@ -232,10 +231,6 @@ done:
     return result;
 }
 
-/* np.maximum / np.minimum as selects (NaN wins), so that loops using them vectorise. */
-static inline double sel_max(double a, double b) { return a != a ? a : (b != b ? b : (a > b ? a : b)); }
-static inline double sel_min(double a, double b) { return a != a ? a : (b != b ? b : (a < b ? a : b)); }
-
 /* One row's lower bound over a cell and its centre value, for one gain al (bounds.
  * _linear_row_bounds at one point; the point's fields as named there). */
 static inline void linear_row(double al, double v, double om, double ell, double level,
@@ -248,8 +243,8 @@ static inline void linear_row(double al, double v, double om, double ell, double
     const double ddx = v * hex + om * (ell * hpx) + al * gx;
     const double ddy = v * hey + om * (ell * hpy) + al * gy;
     const double ddt = v * (ell * hep + gp) + om * (ell * ell * hpp - ell * ge) + al * ell * gp;
-    const double e0 =
-        al * (eh + 2 * half * eg + ell * eg * r_th + (mm * (rho * rho) + g * ell * (r_th * r_th)) / 2);
+    const double e0 = al * (eh + 2 * half * eg + ell * eg * r_th +
+                            (mm * (rho * rho) + g * ell * (r_th * r_th)) / 2);
     double bd = val - half * (fabs(ddx) + fabs(ddy));
     bd -= r_th * fabs(ddt);
     bd -= e1 * du;
