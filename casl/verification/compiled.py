@@ -56,6 +56,8 @@ def expand(
     out = np.empty((len(FIELDS) + 2, n, k))
     terms = np.empty((n, k, 6), np.float32)
     gains = a.gains
+    # numpy's cosines, as _expand's (its SIMD sine may differ from libm's in the last bit)
+    cos, sin = np.cos(theta), np.sin(theta)
     _cells.expand(
         pack.fields,
         floor.shape[1],
@@ -63,10 +65,8 @@ def expand(
         floor.y0,
         floor.f,
         lo,
-        np.cos(
-            theta
-        ),  # numpy's, as _expand's (its SIMD sine may differ from libm's in the last bit)
-        np.sin(theta),
+        cos,
+        sin,
         side,
         dth,
         np.ascontiguousarray(p.ahead, dtype=float),
@@ -80,7 +80,7 @@ def expand(
     )
     cells = _Cells(
         theta=theta,
-        **dict(zip(FIELDS, out, strict=False)),
+        **dict(zip(FIELDS, out[: len(FIELDS)], strict=True)),
         rho=side / math.sqrt(2) + p.ahead * dth / 2,
         r_xy=side / math.sqrt(2),
         r_th=dth / 2,
