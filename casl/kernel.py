@@ -148,6 +148,28 @@ def lattice_centers(
     return grid[near]
 
 
+def tensor_grids(
+    centers: Array, theta: Array, widths: Array
+) -> list[tuple[float, Array, Array, Array]] | None:
+    """Each width's centres on the grid of their own coordinates, as the learner's lattices lie:
+    ``(sigma, X, Y, Theta)`` with the distinct columns ``X``, rows ``Y`` and ``Theta[a, b]`` the
+    weight of the centre at ``(X_a, Y_b)`` (0 where there is none), so that the width's part of
+    ``h`` is ``e_x Theta e_y'`` with one exponential per column and row. ``None`` if two centres
+    of one width share a place. Whether the grid is worth it (scattered centres make it as wide
+    as they are many) is the caller's to judge."""
+    grids = []
+    for sigma in np.unique(widths).tolist():
+        group = np.flatnonzero(widths == sigma)
+        xs, ia = np.unique(centers[group, 0], return_inverse=True)
+        ys, ib = np.unique(centers[group, 1], return_inverse=True)
+        if len(np.unique(ia * len(ys) + ib)) != len(group):
+            return None
+        grid = np.zeros((len(xs), len(ys)))
+        grid[ia, ib] = theta[group]
+        grids.append((sigma, xs, ys, grid))
+    return grids
+
+
 def _near_any(grid: Array, points: Array, radius: float, step: float) -> NDArray[np.bool_]:
     """Which grid nodes lie within ``radius + step`` of the node nearest some point: the
     occupied nodes dilated by a disc (:func:`scipy.ndimage.binary_dilation`)."""

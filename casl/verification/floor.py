@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-from casl.kernel import Array
+from casl.kernel import Array, tensor_grids
 from casl.model import SafetyModel
 from casl.verification.assist import _Points
 from casl.verification.grid import _angle_range
@@ -151,20 +151,19 @@ def _tensor_sums(gx: Array, gy: Array, c: Array, th: Array, sg: Array, f: float)
     likewise with the factors' derivatives: two small products per term instead of one per tile
     with hundreds of centres, and no centre left out. ``None`` where that costs more for some
     width (scattered centres: their grid has as many columns and rows as centres)."""
+    grids = tensor_grids(c, th, sg)
+    if grids is None:  # two centres at one place
+        return None
+    # Any centres lie on the grid of their own coordinates; it pays where the two products (x
+    # then y) cost less than summing each node over the width's centres, as the learner's
+    # lattices do (a few dozen columns and rows for hundreds of centres).
+    if any(
+        len(xs) * len(ys) / len(gy) + len(ys) > np.count_nonzero(sg == sigma)
+        for sigma, xs, ys, _ in grids
+    ):
+        return None
     out = np.empty((11, len(gx), len(gy)))
-    for n_group, sigma in enumerate(np.unique(sg).tolist()):
-        group = np.flatnonzero(sg == sigma)
-        xs, ia = np.unique(c[group, 0], return_inverse=True)
-        ys, ib = np.unique(c[group, 1], return_inverse=True)
-        # Any centres lie on the grid of their own coordinates; it pays where the two products
-        # (x then y) cost less than summing each node over the width's centres, as the
-        # learner's lattices do (a few dozen columns and rows for hundreds of centres).
-        if len(xs) * len(ys) / len(gy) + len(ys) > len(group):
-            return None
-        if len(np.unique(ia * len(ys) + ib)) != len(group):  # two centres at one place
-            return None
-        theta = np.zeros((len(xs), len(ys)))
-        theta[ia, ib] = th[group]
+    for n_group, (sigma, xs, ys, theta) in enumerate(grids):
         s2 = sigma * sigma
         # the factors of the columns and of the rows; the weights are the middle matrix
         fx, fy = _factors(gx, xs, s2, f), _factors(gy, ys, s2, f)

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from casl.kernel import Array, row_blocks
+from casl.kernel import Array, row_blocks, tensor_grids
 from casl.model import SafetyModel
 
 POINTS_PER_BLOCK = 16384  # points whose factors are held at once (bounded memory)
@@ -21,21 +21,17 @@ def _h(model: SafetyModel, points: Array) -> Array:
     and row rather than per centre (a 20-run dataset has some 10^5 points to evaluate). Equal to
     ``model.h`` to rounding; ``model.h`` itself where some width's centres are scattered."""
     p = np.asarray(points, float).reshape(-1, 2)
-    c, th, widths = model.centers, model.theta, model.kernel_widths
-    parts = []
-    for sigma in np.unique(widths).tolist():
-        group = np.flatnonzero(widths == sigma)
-        xs, ia = np.unique(c[group, 0], return_inverse=True)
-        ys, ib = np.unique(c[group, 1], return_inverse=True)
-        if len(xs) * len(ys) > 4 * len(group) or len(np.unique(ia * len(ys) + ib)) < len(group):
-            return model.h(p)  # scattered (or two centres at one place): the dense sum
-        theta = np.zeros((len(xs), len(ys)))
-        theta[ia, ib] = th[group]
-        parts.append((xs, ys, theta, -2.0 * sigma * sigma))
+    widths = model.kernel_widths
+    grids = tensor_grids(model.centers, model.theta, widths)
+    if grids is None or any(
+        len(xs) * len(ys) > 4 * np.count_nonzero(widths == sigma) for sigma, xs, ys, _ in grids
+    ):
+        return model.h(p)  # scattered (or two centres at one place): the dense sum
     out = np.full(len(p), float(model.bias))
     for rows in row_blocks(len(p), POINTS_PER_BLOCK):
         x, y = p[rows, :1], p[rows, 1:]
-        for xs, ys, theta, k in parts:
+        for sigma, xs, ys, theta in grids:
+            k = -2.0 * sigma * sigma
             ex, ey = np.exp((x - xs) ** 2 / k), np.exp((y - ys) ** 2 / k)
             out[rows] += np.einsum("nb,nb->n", ex @ theta, ey)
     return out
