@@ -64,9 +64,10 @@ def test_the_compiled_taylor_data_range_of_h_and_screen_equal_numpys(side, dth, 
     np.testing.assert_allclose(got_lo, want_lo, rtol=1e-13, atol=1e-15)
     np.testing.assert_allclose(got_hi, want_hi, rtol=1e-13, atol=1e-15)
     # the screen from the compiled terms: the same guesses, bit for bit, for every cell or some
+    np.testing.assert_array_equal(terms, bounds._screen_terms(want, a))
     by_input, by_cell = bounds._penalties(a, lo, dth)
     np.testing.assert_array_equal(
-        bounds._screen(got, a, by_input, by_cell, terms=terms.copy()),
+        bounds._screen(got, a, by_input, by_cell, terms=terms),
         bounds._screen(want, a, by_input, by_cell),
     )
     rows = np.arange(0, len(lo), 3)
@@ -74,6 +75,44 @@ def test_the_compiled_taylor_data_range_of_h_and_screen_equal_numpys(side, dth, 
         bounds._screen(got, a, by_input, by_cell[rows], rows, terms),
         bounds._screen(want, a, by_input, by_cell[rows], rows),
     )
+
+
+@pytest.mark.parametrize("side, dth", SIDES)
+@pytest.mark.parametrize("structured", [False, True])
+def test_the_compiled_screen_picks_numpys_candidates_ties_included(side, dth, structured, rng):
+    """The m best candidates by the screen, ties to the lower index, as numpy's stable sort picks
+    them: the same for every cell, where ties at the cut do occur (the candidates' grid is
+    symmetric) and with NaN guesses (last), for one to eight candidates."""
+    model = half_model(0.25) if structured else None
+    a, pack, lo = cells_of(rng, side, dth, model=model, n=1500)
+    cells, _, _, _, terms = compiled.expand(pack, a, lo, side, dth)
+    terms[rng.choice(len(lo), 20), 0, 0] = np.nan  # a NaN guess for the inputs moving the chair
+    by_input, by_cell = bounds._penalties(a, lo, dth)
+    rows = np.sort(rng.choice(len(lo), 900, replace=False))
+    guess = bounds._screen(cells, a, by_input, by_cell[rows], rows, terms)
+    assert np.isnan(guess).any()
+    ranked = -np.sort(-guess, axis=1)
+    assert np.any(ranked[:, 2] == ranked[:, 3])  # a tie at the cut: the rule is exercised
+    for m in (1, 3, 8):
+        np.testing.assert_array_equal(
+            compiled.screen(terms, rows, a, by_input, by_cell[rows], m), bounds._best(guess, m)
+        )
+
+
+def test_the_best_candidates_break_ties_by_the_lower_index_and_put_nan_last():
+    guess = np.array([[1.0, 3.0, 3.0, np.nan, 2.0, 3.0]], np.float32)
+    np.testing.assert_array_equal(bounds._best(guess, 4), [[1, 2, 5, 4]])
+
+
+def test_the_compiled_screen_refuses_rows_past_the_cells_and_too_many_candidates(rng):
+    side, dth = SIDES[0]
+    a, pack, lo = cells_of(rng, side, dth, n=10)
+    _, _, _, _, terms = compiled.expand(pack, a, lo, side, dth)
+    by_input, by_cell = bounds._penalties(a, lo, dth)
+    with pytest.raises(IndexError):
+        compiled.screen(terms, np.array([10]), a, by_input, by_cell[:1], 3)
+    with pytest.raises(ValueError, match="candidates"):
+        compiled.screen(terms, np.arange(10), a, by_input, by_cell, 9)
 
 
 def test_the_compiled_narrowing_by_the_squares_bounds_equals_numpys(rng):

@@ -3,6 +3,8 @@
  *   (casl.verification.bounds._expand, _h_range) and the screen's coefficients (bounds._screen);
  * - tighten: that range narrowed by the squares' bounds, and the outside / stopping verdicts
  *   (classify._classify);
+ * - screen: each cell's best candidate inputs by the single-precision screen (bounds._screen,
+ *   bounds._best);
  * - bounded: whether some tried input's row bounds hold at every point (bounds._row_bounds,
  *   reduced over the points and the inputs);
  * - violated: the violation search with its exact vertex test (classify._violated,
@@ -26,7 +28,8 @@
 #include <limits.h>
 #include <stdint.h>
 
-enum { SCREEN_TERMS = 6 }; /* bounds._screen's coefficients per (point, cell) */
+enum { SCREEN_TERMS = 4 }; /* bounds._screen's coefficients per (cell, point) */
+enum { MOST_TRIES = 8 };    /* the most candidates screen keeps per cell (classify.TRIES) */
 /* The fields of the output of expand, (N_OUT, n, K), in casl/verification/compiled.py's order. */
 enum {
     HC, GE, GP, GX, GY, HEP, HPP, HEX, HEY, HPX, HPY, EH, EG, EHH, MM, TT, GG, HLO, HHI, N_OUT
@@ -138,8 +141,8 @@ WIDEST static int cell_nodes(double cx, double cy, double c, double s, const dou
 }
 
 /* expand(fields, cols, x0, y0, f, lo, cos, sin, side, dth, ahead, rims, tail, out, level, alpha,
- * below, terms): the Taylor data of every (cell, point) into out, and into terms (n, K, 6),
- * float32, the screen's coefficients but column 4 (phi: alpha above the level, below under it).
+ * below, terms): the Taylor data of every (cell, point) into out, and into terms (n, K, 4),
+ * float32, the screen's coefficients (phi: alpha above the level, below under it).
  * Raises IndexError for a point off the floor's grid. */
 static PyObject *cells_expand(PyObject *self, PyObject *args) {
     Py_buffer fields, lo, cs, sn, ahead, rims, out;
@@ -199,7 +202,7 @@ static PyObject *cells_expand(PyObject *self, PyObject *args) {
         if (off_grid) break;
         double *o = O + i * k;
         cell_points(F, nodes, node, dxs, dys, A, k, c, s, side, dth, tail, o, nk);
-        /* bounds._screen's terms but the cell's exemptions (column 4, the caller's) */
+        /* bounds._screen's terms */
         for (Py_ssize_t j = 0; j < k; j++) {
             float *t = T + (i * k + j) * SCREEN_TERMS;
             const double rho = side / sqrt(2.0) + A[j] * dth / 2, sl = o[HC * nk + j] - level;
@@ -208,7 +211,6 @@ static PyObject *cells_expand(PyObject *self, PyObject *args) {
             t[2] = (float)(sl >= 0 ? alpha * sl : below * sl);
             t[3] = (float)(o[TT * nk + j] * (rho * rho) + 2 * o[MM * nk + j] * r_xy * r_th +
                            o[GG * nk + j] * (r_th * r_th));
-            t[5] = 1.0f;
         }
     }
     Py_END_ALLOW_THREADS
@@ -228,6 +230,115 @@ done:
     PyBuffer_Release(&rims);
     PyBuffer_Release(&out);
     PyBuffer_Release(&terms);
+    return result;
+}
+
+/* np.minimum in single precision (NaN wins), as a select. */
+static inline float sel_minf(float a, float b) {
+    return a != a ? a : (b != b ? b : (a < b ? a : b));
+}
+
+/* One cell's guess of each of the u candidates (bounds._screen for one cell): over its k points
+ * (terms t, 4 per point; exempt: the cell's exemptions), the least of t0 v + t1 omega + t3 spread
+ * + (t2 + exempt) + lift, in single precision and in that order. */
+WIDEST static void screen_cell(const float *restrict t, const float *restrict exempt, Py_ssize_t k,
+                               const float *restrict v, const float *restrict om,
+                               const float *restrict spread, const float *restrict lift,
+                               Py_ssize_t u, float *restrict guess) {
+    for (Py_ssize_t q = 0; q < u; q++) guess[q] = INFINITY;
+    for (Py_ssize_t j = 0; j < k; j++) {
+        const float t0 = t[SCREEN_TERMS * j], t1 = t[SCREEN_TERMS * j + 1];
+        const float t3 = t[SCREEN_TERMS * j + 3];
+        const float base = t[SCREEN_TERMS * j + 2] + exempt[j]; /* phi, exempted or not */
+        const float *sp = spread + j * u, *lf = lift + j * u;
+        for (Py_ssize_t q = 0; q < u; q++) {
+            float g = t0 * v[q];
+            g = g + t1 * om[q];
+            g = g + t3 * sp[q];
+            g = g + base;
+            g = g + lf[q];
+            guess[q] = sel_minf(guess[q], g);
+        }
+    }
+}
+
+/* The m candidates of largest guess, ties to the lower index and NaN last: what numpy's stable
+ * argsort of -guess puts first (bounds._best). */
+static void best_of(const float *guess, Py_ssize_t u, int64_t *best, Py_ssize_t m) {
+    Py_ssize_t kept = 0;
+    float value[MOST_TRIES];
+    for (Py_ssize_t q = 0; q < u; q++) {
+        const float g = guess[q];
+        Py_ssize_t at = kept; /* after every kept guess not worse than g */
+        while (at > 0 && (g == g) && (value[at - 1] != value[at - 1] || value[at - 1] < g)) at--;
+        if (at >= m) continue;
+        for (Py_ssize_t r = (kept < m ? kept : m - 1); r > at; r--) {
+            value[r] = value[r - 1];
+            best[r] = best[r - 1];
+        }
+        value[at] = g;
+        best[at] = (int64_t)q;
+        if (kept < m) kept++;
+    }
+}
+
+/* screen(terms, n, rows, exempt, v, omega, spread, lift, best): for the cells rows of expand's
+ * terms (n, K, 4), with their exemptions exempt (nb, K), the candidates' inputs v, omega (U,) and
+ * the points' spread and lift (K, U), all float32: each cell's m best candidates into best (nb,
+ * m), int64 (bounds._screen, then bounds._best). */
+static PyObject *cells_screen(PyObject *self, PyObject *args) {
+    Py_buffer termsb, rowsb, exemptb, vb, omb, spreadb, liftb, bestb;
+    Py_ssize_t n;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*ny*y*y*y*y*y*w*", &termsb, &n, &rowsb, &exemptb, &vb, &omb,
+                          &spreadb, &liftb, &bestb))
+        return NULL;
+    PyObject *result = NULL;
+    const Py_ssize_t u = vb.len / (Py_ssize_t)sizeof(float);
+    const Py_ssize_t nb = rowsb.len / (Py_ssize_t)sizeof(int64_t);
+    const Py_ssize_t k = u ? spreadb.len / ((Py_ssize_t)sizeof(float) * u) : 0;
+    const Py_ssize_t m = nb ? bestb.len / ((Py_ssize_t)sizeof(int64_t) * nb) : 0;
+    if (!sized(&termsb, n * k * SCREEN_TERMS, sizeof(float), "terms") ||
+        !sized(&exemptb, nb * k, sizeof(float), "exempt") ||
+        !sized(&omb, u, sizeof(float), "omega") || !sized(&liftb, k * u, sizeof(float), "lift") ||
+        !sized(&bestb, nb * m, sizeof(int64_t), "best"))
+        goto done;
+    if (nb && (m < 1 || m > MOST_TRIES || m > u)) {
+        PyErr_Format(PyExc_ValueError, "best: 1 to %d candidates, at most the %zd given",
+                     MOST_TRIES, u);
+        goto done;
+    }
+    const int64_t *RW = rowsb.buf;
+    for (Py_ssize_t b = 0; b < nb; b++)
+        if (RW[b] < 0 || RW[b] >= n) {
+            PyErr_SetString(PyExc_IndexError, "rows out of range");
+            goto done;
+        }
+    float *guess = PyMem_Malloc(u * sizeof(float) + 1);
+    if (guess == NULL) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    const float *T = termsb.buf, *E = exemptb.buf, *V = vb.buf, *OM = omb.buf;
+    const float *SP = spreadb.buf, *LF = liftb.buf;
+    int64_t *BEST = bestb.buf;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t b = 0; b < nb; b++) {
+        screen_cell(T + RW[b] * k * SCREEN_TERMS, E + b * k, k, V, OM, SP, LF, u, guess);
+        best_of(guess, u, BEST + b * m, m);
+    }
+    Py_END_ALLOW_THREADS
+    PyMem_Free(guess);
+    result = Py_NewRef(Py_None);
+done:
+    PyBuffer_Release(&termsb);
+    PyBuffer_Release(&rowsb);
+    PyBuffer_Release(&exemptb);
+    PyBuffer_Release(&vb);
+    PyBuffer_Release(&omb);
+    PyBuffer_Release(&spreadb);
+    PyBuffer_Release(&liftb);
+    PyBuffer_Release(&bestb);
     return result;
 }
 
@@ -667,6 +778,8 @@ done:
 static PyMethodDef methods[] = {
     {"expand", cells_expand, METH_VARARGS,
      "The Taylor data and h's range at every (cell, point) (bounds._expand, _h_range)."},
+    {"screen", cells_screen, METH_VARARGS,
+     "Per band cell: the candidates of largest guess (bounds._screen, bounds._best)."},
     {"bounded", cells_bounded, METH_VARARGS,
      "Per band cell: some tried input's row bounds >= 0 at every point; its rows' values >= 0."},
     {"violated", cells_violated, METH_VARARGS,

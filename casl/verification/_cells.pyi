@@ -24,6 +24,18 @@ def expand(
     terms: Any,
     /,
 ) -> None: ...
+def screen(
+    terms: Any,
+    n: int,
+    rows: Any,
+    exempt: Any,
+    v: Any,
+    omega: Any,
+    spread: Any,
+    lift: Any,
+    best: Any,
+    /,
+) -> None: ...
 def bounded(
     cells: Any,
     n: int,

@@ -220,11 +220,6 @@ def _linear_row_bounds(
     return np.maximum(bound, first, out=bound), value
 
 
-# A row that needs no bound, lifted past every row's value in the screen's product: finite, as BLAS
-# may multiply an inf by the zeros it pads with (0 inf = NaN).
-_LIFT = np.float32(1e30)
-
-
 def _screen(
     c: _Cells,
     a: _Assist,
@@ -232,40 +227,70 @@ def _screen(
     by_cell: Array,
     rows: NDArray[np.int64] | None = None,
     terms: NDArray[np.float32] | None = None,
-) -> Array:
+) -> NDArray[np.float32]:
     """Each candidate's least row over the points at the centre state less its curvature, with
     the rows that need no bound lifted (``by_input (K, U)``, ``by_cell (n, K)``:
     :func:`_penalties`), ``(n, U)`` in single precision: which candidates to bound
-    (:func:`_row_bounds`). A guess, not a bound. One product per point: ``(ge, l gp, phi, spread,
-    by_cell, 1) . (v, omega, 1, -|Du| / 2, 1, by_input)``. Of the cells ``rows`` of ``c`` if
-    given (reading only the fields it needs). ``terms``: the cells' coefficients ``(n, K, 6)``
-    already computed, but ``by_cell`` (:func:`casl.verification.compiled.expand`'s)."""
+    (:func:`_best`, :func:`_row_bounds`). A guess, not a bound. Per point, ``ge v + l gp omega +
+    spread (-|Du| / 2) + (phi + by_cell) + by_input`` in that order, one elementwise operation
+    at a time (as the compiled screen computes it, so the two choose the same candidates). Of the
+    cells ``rows`` of ``c`` if given. ``terms``: the cells' coefficients ``(n, K, 4)`` already
+    computed (:func:`_screen_terms`; :func:`casl.verification.compiled.expand`'s)."""
+    if terms is None:
+        terms = _screen_terms(c, a, rows)
+    elif rows is not None:
+        terms = terms[rows]
+    v, omega, spread, lift = _screen_inputs(a, by_input)
+    n = len(terms)
+    guess = np.full((n, len(v)), np.inf, np.float32)
+    g, part = np.empty_like(guess), np.empty_like(guess)
+    for k in range(terms.shape[1]):  # point by point: (n, U) arrays that stay in the cache
+        t = terms[:, k]
+        np.multiply(t[:, :1], v, out=g)
+        g += np.multiply(t[:, 1:2], omega, out=part)
+        g += np.multiply(t[:, 3:4], spread[k], out=part)
+        g += (t[:, 2] + by_cell[:, k])[:, None]
+        g += lift[k]
+        np.minimum(guess, g, out=guess)
+    return guess
+
+
+def _screen_terms(
+    c: _Cells, a: _Assist, rows: NDArray[np.int64] | None = None
+) -> NDArray[np.float32]:
+    """The screen's coefficients of each cell and point ``(n, K, 4)``, single precision: ``ge``,
+    ``l gp``, ``phi(h - level)`` and the curvature's spread ``T rho^2 + 2 M r_xy r_th + G
+    r_th^2`` (of the cells ``rows`` if given)."""
 
     def of(x: Array) -> Array:
         return x if rows is None else x[rows]
 
+    terms = np.empty((*of(c.hc).shape, 4), np.float32)
+    terms[..., 0] = of(c.ge)
+    terms[..., 1] = a.pts.ahead * of(c.gp)
+    terms[..., 2] = a.phi(of(c.hc) - a.level)
+    terms[..., 3] = of(c.t) * c.rho**2 + 2 * of(c.m) * c.r_xy * c.r_th + of(c.g) * c.r_th**2
+    return terms
+
+
+def _screen_inputs(a: _Assist, by_input: Array) -> tuple[NDArray[np.float32], ...]:
+    """What the screen multiplies each point's terms by, single precision: the candidates' ``v``
+    and ``omega`` ``(U,)``, ``-|Du| / 2`` per point ``(K, U)`` and ``by_input`` ``(K, U)``."""
     u = a.candidates.astype(np.float32)
     ell = a.pts.ahead.astype(np.float32)
-    if terms is not None:  # cell by cell: the product reads them point by point, in place
-        part = terms if rows is None else terms[rows]
-        part[..., 4] = np.minimum(by_cell, _LIFT)
-        terms = part.transpose(1, 0, 2)
-    else:
-        n, k = of(c.hc).shape
-        terms = np.empty((k, n, 6), np.float32)  # per point, the cells' coefficients
-        terms[..., 0] = of(c.ge).T
-        terms[..., 1] = (a.pts.ahead * of(c.gp)).T
-        terms[..., 2] = a.phi(of(c.hc) - a.level).T
-        terms[..., 3] = (of(c.t) * c.rho**2 + 2 * of(c.m) * c.r_xy * c.r_th + of(c.g) * c.r_th**2).T
-        terms[..., 4] = np.minimum(by_cell.T, _LIFT)
-        terms[..., 5] = 1.0
-    k = len(ell)
-    inputs = np.empty((k, 6, len(u)), np.float32)  # per point, what multiplies them
-    inputs[:, 0], inputs[:, 1], inputs[:, 2] = u[:, 0], u[:, 1], 1.0
-    inputs[:, 3] = np.hypot(u[:, 0], ell[:, None] * u[:, 1]) / -2  # (K, U)
-    inputs[:, 4] = 1.0
-    inputs[:, 5] = np.minimum(by_input, _LIFT)
-    return np.asarray(np.matmul(terms, inputs).min(axis=0))
+    spread = np.hypot(u[:, 0], ell[:, None] * u[:, 1]) / np.float32(-2)
+    return (
+        np.ascontiguousarray(u[:, 0]),
+        np.ascontiguousarray(u[:, 1]),
+        spread,
+        np.ascontiguousarray(by_input, dtype=np.float32),
+    )
+
+
+def _best(guess: NDArray[np.float32], m: int) -> NDArray[np.int64]:
+    """The ``m`` candidates of largest guess per cell ``(n, m)``, ties to the lower index (NaN
+    last): a rule the compiled screen follows too."""
+    return np.argsort(-guess, axis=1, kind="stable")[:, :m]
 
 
 def _penalties(a: _Assist, lo: Array, dth: float) -> tuple[Array, Array]:

@@ -10,6 +10,7 @@ from casl.kernel import Array
 from casl.verification import compiled
 from casl.verification.assist import _Assist
 from casl.verification.bounds import (
+    _best,
     _Cells,
     _expand,
     _h_range,
@@ -117,9 +118,10 @@ def _classify(
     rows = np.flatnonzero(keep)  # the band's rows of taylor
     whole = len(band) == len(rest)
     by_input, by_cell = _penalties(a, lo[band], dth)  # (K, U), (n, K)
-    if screen:
-        guess = _screen(taylor, a, by_input, by_cell, None if whole else rows, terms)
-        best[band] = np.argpartition(-guess, TRIES - 1, axis=1)[:, :TRIES]
+    if screen and terms is not None:
+        best[band] = compiled.screen(terms, rows, a, by_input, by_cell, TRIES)
+    elif screen:
+        best[band] = _best(_screen(taylor, a, by_input, by_cell, None if whole else rows), TRIES)
     tries = best[band]
     if data is not None:
         ok, near = compiled.bounded(data, rows, a, tries, hlo, by_input, by_cell, side, dth)

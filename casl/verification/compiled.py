@@ -2,7 +2,8 @@
 the CPython API), when the package was built with it: the cells' Taylor data with the range of
 ``h`` (:func:`casl.verification.bounds._expand`, :func:`~casl.verification.bounds._h_range`) and
 the screen's coefficients (:func:`expand`); that range narrowed by the squares' bounds
-(:func:`tighten`); the verdict of the tried inputs' row bounds
+(:func:`tighten`); the candidates the screen picks (:func:`~casl.verification.bounds._screen`,
+:func:`~casl.verification.bounds._best`: :func:`screen`); the verdict of the tried inputs' row bounds
 (:func:`~casl.verification.bounds._row_bounds`, reduced over the points and inputs as
 :func:`casl.verification.classify._classify` reduces them: :func:`bounded`); and the violation
 search (:func:`casl.verification.classify._violated`: :func:`violated`).
@@ -24,7 +25,7 @@ from numpy.typing import NDArray
 
 from casl.kernel import Array
 from casl.verification.assist import _Assist
-from casl.verification.bounds import _Cells
+from casl.verification.bounds import _Cells, _screen_inputs
 from casl.verification.floor import _Pack
 
 try:
@@ -46,15 +47,14 @@ def expand(
 ) -> tuple[_Cells, Array, Array, Array, NDArray[np.float32]]:
     """``_expand(pack, a, lo, side, dth)``, and ``_h_range`` of it (low, high), in one compiled
     pass; the array the cells' fields view, ``(len(FIELDS) + 2, n, K)``, for :func:`bounded`;
-    and the screen's terms ``(n, K, 6)`` (:func:`casl.verification.bounds._screen`'s, cell by
-    cell, but column 4, the cells' exemptions, which the caller fills)."""
+    and the screen's terms ``(n, K, 4)`` (:func:`casl.verification.bounds._screen_terms`)."""
     assert _cells is not None
     floor, p = pack.floor, a.pts
     lo = np.ascontiguousarray(lo, dtype=float)
     theta = lo[:, 2] + dth / 2
     n, k = len(lo), len(p.ahead)
     out = np.empty((len(FIELDS) + 2, n, k))
-    terms = np.empty((n, k, 6), np.float32)
+    terms = np.empty((n, k, 4), np.float32)
     gains = a.gains
     # numpy's cosines, as _expand's (its SIMD sine may differ from libm's in the last bit)
     cos, sin = np.cos(theta), np.sin(theta)
@@ -109,6 +109,35 @@ def tighten(
         verdict,
     )
     return verdict == 1, verdict == 2
+
+
+def screen(
+    terms: NDArray[np.float32],
+    rows: NDArray[np.int64],
+    a: _Assist,
+    by_input: Array,
+    by_cell: Array,
+    m: int,
+) -> NDArray[np.int64]:
+    """``_best(_screen(...), m)`` of the cells ``rows`` of :func:`expand`'s ``terms`` (the band),
+    with the rows needing no bound ``by_input (K, U)`` and ``by_cell (nb, K)``
+    (:func:`casl.verification.bounds._penalties`): each cell's ``m`` best candidates ``(nb, m)``,
+    indices into ``a.candidates``."""
+    assert _cells is not None
+    v, omega, spread, lift = _screen_inputs(a, by_input)
+    best = np.empty((len(rows), m), np.int64)
+    _cells.screen(
+        terms,
+        len(terms),
+        np.ascontiguousarray(rows, dtype=np.int64),
+        np.ascontiguousarray(by_cell, dtype=np.float32),
+        v,
+        omega,
+        np.ascontiguousarray(spread),
+        lift,
+        best,
+    )
+    return best
 
 
 def bounded(
