@@ -224,6 +224,85 @@ def test_the_violation_search_refuses_more_rows_than_it_holds(rng):
         compiled.violated(data, np.arange(4), c, a, 9)
 
 
+@pytest.mark.parametrize("side, dth", SIDES)
+@pytest.mark.parametrize("recovery", [None, 0.5, 3.0], ids=["linear", "gentler", "steeper"])
+@pytest.mark.parametrize("screen", [True, False], ids=["screened", "given"])
+def test_the_compiled_cells_classified_start_to_end_equal_numpys_steps(
+    side, dth, recovery, screen, rng
+):
+    """``compiled.classify`` (each cell from its Taylor data to its violation search in one pass)
+    against numpy's steps (``classify._band``) on cells about ``half_model(0.07)``'s cliff, some
+    rows of ``tight`` narrowing them: the same statuses, all four of them, the same candidates
+    (screened, or the given ones kept) and the same narrowed bounds."""
+    from casl.verification import classify
+
+    a, pack, lo = cells_of(rng, side, dth, recovery, n=800, model=half_model(0.07))
+    lo[:, 0] = rng.uniform(-0.9, -0.1, len(lo))  # about S's edge, x = -0.42
+    rest = np.sort(rng.choice(1000, len(lo), replace=False))  # cell i is row rest[i] of tight
+    tight = np.where(a.pts.learned, np.inf, -np.inf) * np.ones((1000, 1))
+    _, hlo, hhi, _, _ = compiled.expand(pack, a, lo, side, dth)
+    narrowed = rng.random(len(lo)) < 0.3
+    tight[rest[narrowed]] = (np.where(a.pts.learned, hhi, hlo) + rng.normal(0.0, 0.05, hlo.shape))[
+        narrowed
+    ]
+    given = rng.integers(0, len(a.candidates), (len(lo), classify.TRIES))
+    # numpy's steps on the cells rest of a level of 1000 (the others settled by the squares)
+    status = np.full(1000, V.UNKNOWN, np.int8)
+    best = np.zeros((1000, classify.TRIES), np.int64)
+    best[rest] = 0 if screen else given
+    want_tight = tight.copy()
+    full = np.zeros((1000, 3))
+    full[rest] = lo
+    classify._band(pack, a, full, side, dth, rest, status, screen, best, want_tight)
+    by_input, by_cell = bounds._penalties(a, lo, dth)
+    got, got_best = compiled.classify(
+        pack,
+        a,
+        lo,
+        side,
+        dth,
+        tight,
+        rest,
+        by_input,
+        by_cell,
+        None if screen else given,
+        classify.TRIES,
+        classify.VIOLATION_ROWS,
+    )
+    np.testing.assert_array_equal(got, status[rest])
+    np.testing.assert_array_equal(got_best, best[rest])
+    np.testing.assert_array_equal(tight, want_tight)
+    assert set(np.unique(got)) == {V.CERTIFIED, V.VIOLATED, V.UNKNOWN, V.OUTSIDE}
+
+
+def test_the_compiled_classification_refuses_bad_rows_and_a_point_off_the_floor(rng):
+    from casl.verification import classify
+
+    side, dth = SIDES[0]
+    a, pack, lo = cells_of(rng, side, dth, n=6)
+    tight = np.zeros((6, len(a.pts.ahead)))
+    by_input, by_cell = bounds._penalties(a, lo, dth)
+
+    def run(lo, rest, best=None, tries=classify.TRIES):
+        return compiled.classify(
+            pack, a, lo, side, dth, tight, rest, by_input, by_cell, best, tries, 8
+        )
+
+    with pytest.raises(IndexError, match="out of range"):
+        run(lo, np.arange(6) + 1)
+    with pytest.raises(IndexError, match="out of range"):
+        run(lo, np.arange(6), np.full((6, 3), len(a.candidates)))
+    with pytest.raises(ValueError, match="tries"):
+        run(lo, np.arange(6), tries=9)
+    with pytest.raises(ValueError, match="by_cell"):
+        compiled.classify(
+            pack, a, lo, side, dth, tight, np.arange(6), by_input, by_cell[:3], None, 3, 8
+        )
+    lo[3, :2] = (9.0, 0.0)  # the floor spans -2 .. 2 m
+    with pytest.raises(IndexError, match="off the floor"):
+        run(lo, np.arange(6))
+
+
 @pytest.mark.parametrize(
     "width, cfg",
     [(0.07, CONFIG), (0.25, V.VerifyConfig(cell=0.1, headings=8, min_cell=0.025))],

@@ -8,15 +8,18 @@
  * - bounded: whether some tried input's row bounds hold at every point (bounds._row_bounds,
  *   reduced over the points and the inputs);
  * - violated: the violation search with its exact vertex test (classify._violated,
- *   rows.feasible_rows; feasible_rows alone for the tests).
+ *   rows.feasible_rows; feasible_rows alone for the tests);
+ * - classify: all of them on one cell at a time (classify._band's steps), what the verification
+ *   runs; the steps alone are what the tests hold to numpy one by one.
  *
  * The same formulas as the numpy code, operation for operation and in the same order (built with
  * no fused multiply-adds; the loops vectorised with the same operations on each element), so the
  * two agree to rounding and give every cell the same status (tests/test_verification_compiled.py):
  * the numpy code stays the reference and the fallback of an install without a C compiler. The
  * point of this file is memory, not arithmetic: numpy makes a temporary array of every cell and
- * point for each of the ~150 operations; here each (cell, point) is done in registers, and the
- * (cells, inputs, points) bounds are never stored, only their verdict.
+ * point for each of the ~150 operations; here each (cell, point) is done in registers, each
+ * cell's data stays in the cache from its expansion to its status, and the (cells, inputs,
+ * points) bounds are never stored, only their verdict.
  *
  * Plain C on the CPython API and the buffer protocol (no numpy headers). The arrays are the
  * caller's, C-contiguous float64 (the screen's float32, indices int64); the interpreter's lock
@@ -140,6 +143,22 @@ WIDEST static int cell_nodes(double cx, double cy, double c, double s, const dou
     return off;
 }
 
+/* bounds._screen_terms of one cell's k points (O: its first point of field 0, fields nk apart)
+ * into t (k, 4). */
+static void cell_terms(const double *restrict O, Py_ssize_t nk, const double *restrict A,
+                       Py_ssize_t k, double side, double dth, double level, double alpha,
+                       double below, float *restrict t) {
+    const double r_xy = side / sqrt(2.0), r_th = dth / 2;
+    for (Py_ssize_t j = 0; j < k; j++, t += SCREEN_TERMS) {
+        const double rho = side / sqrt(2.0) + A[j] * dth / 2, sl = O[HC * nk + j] - level;
+        t[0] = (float)O[GE * nk + j];
+        t[1] = (float)(A[j] * O[GP * nk + j]);
+        t[2] = (float)(sl >= 0 ? alpha * sl : below * sl);
+        t[3] = (float)(O[TT * nk + j] * (rho * rho) + 2 * O[MM * nk + j] * r_xy * r_th +
+                       O[GG * nk + j] * (r_th * r_th));
+    }
+}
+
 /* expand(fields, cols, x0, y0, f, lo, cos, sin, side, dth, ahead, rims, tail, out, level, alpha,
  * below, terms): the Taylor data of every (cell, point) into out, and into terms (n, K, 4),
  * float32, the screen's coefficients (phi: alpha above the level, below under it).
@@ -171,7 +190,6 @@ static PyObject *cells_expand(PyObject *self, PyObject *args) {
         goto done;
     const Py_ssize_t rows = nodes / cols;
     float *T = terms.buf;
-    const double r_xy = side / sqrt(2.0), r_th = dth / 2;
     const double *F = fields.buf, *L = lo.buf, *C = cs.buf, *S = sn.buf, *A = ahead.buf;
     const double *R = rims.buf;
     double *O = out.buf;
@@ -202,16 +220,7 @@ static PyObject *cells_expand(PyObject *self, PyObject *args) {
         if (off_grid) break;
         double *o = O + i * k;
         cell_points(F, nodes, node, dxs, dys, A, k, c, s, side, dth, tail, o, nk);
-        /* bounds._screen's terms */
-        for (Py_ssize_t j = 0; j < k; j++) {
-            float *t = T + (i * k + j) * SCREEN_TERMS;
-            const double rho = side / sqrt(2.0) + A[j] * dth / 2, sl = o[HC * nk + j] - level;
-            t[0] = (float)o[GE * nk + j];
-            t[1] = (float)(A[j] * o[GP * nk + j]);
-            t[2] = (float)(sl >= 0 ? alpha * sl : below * sl);
-            t[3] = (float)(o[TT * nk + j] * (rho * rho) + 2 * o[MM * nk + j] * r_xy * r_th +
-                           o[GG * nk + j] * (r_th * r_th));
-        }
+        cell_terms(o, nk, A, k, side, dth, level, alpha, below, T + i * k * SCREEN_TERMS);
     }
     Py_END_ALLOW_THREADS
     PyMem_Free(node);
@@ -431,6 +440,33 @@ WIDEST static void input_rows(const double *restrict X, Py_ssize_t nk, Py_ssize_
                       bc, bound, value);
 }
 
+/* One cell's tried inputs (tries, m of them): whether some input's row bounds are >= 0 at
+ * every point (ok), and whether some input's rows at the centre are (near). X, nk, hl, bc: the
+ * cell's, as input_rows reads them; lifted: room for 2 k doubles. */
+static void tried_inputs(const double *restrict X, Py_ssize_t nk, Py_ssize_t k,
+                         const double *restrict A, const double *restrict hl,
+                         const int64_t *restrict tries, Py_ssize_t m, const double *restrict U,
+                         int mode, double level, double alpha, double recovery, double side,
+                         double dth, const float *restrict bi, Py_ssize_t u,
+                         const float *restrict bc, double *restrict lifted,
+                         unsigned char *ok, unsigned char *near) {
+    unsigned char any_ok = 0, any_near = 0;
+    for (Py_ssize_t t = 0; t < m && !(any_ok && any_near); t++) {
+        const Py_ssize_t cand = (Py_ssize_t)tries[t];
+        input_rows(X, nk, k, A, hl, U[2 * cand], U[2 * cand + 1], mode, level, alpha, recovery,
+                   side, dth, bi + cand, u, bc, lifted, lifted + k);
+        int all_ok = 1, all_near = 1;
+        for (Py_ssize_t j = 0; j < k; j++) {
+            all_ok &= lifted[j] >= 0;
+            all_near &= lifted[k + j] >= 0;
+        }
+        any_ok |= (unsigned char)all_ok;
+        any_near |= (unsigned char)all_near;
+    }
+    *ok = any_ok;
+    *near = any_near;
+}
+
 /* bounded(cells, n, rows, hlo, tries, candidates, by_input, by_cell, ahead, level, alpha,
  * recovery, mode, side, dth, ok, near): for each band cell b (rows[b] its row of cells), whether
  * some tried input's row bounds are >= 0 at every point (ok[b]), and whether some tried input's
@@ -485,21 +521,8 @@ static PyObject *cells_bounded(PyObject *self, PyObject *args) {
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t b = 0; b < nb; b++) {
         const Py_ssize_t i = (Py_ssize_t)RW[b];
-        unsigned char any_ok = 0, any_near = 0;
-        for (Py_ssize_t t = 0; t < m && !(any_ok && any_near); t++) {
-            const Py_ssize_t cand = (Py_ssize_t)TR[b * m + t];
-            input_rows(X + i * k, nk, k, A, HL + b * k, U[2 * cand], U[2 * cand + 1], mode, level,
-                       alpha, recovery, side, dth, BI + cand, u, BC + b * k, lifted, lifted + k);
-            int all_ok = 1, all_near = 1;
-            for (Py_ssize_t j = 0; j < k; j++) {
-                all_ok &= lifted[j] >= 0;
-                all_near &= lifted[k + j] >= 0;
-            }
-            any_ok |= (unsigned char)all_ok;
-            any_near |= (unsigned char)all_near;
-        }
-        OK[b] = any_ok;
-        NEAR[b] = any_near;
+        tried_inputs(X + i * k, nk, k, A, HL + b * k, TR + b * m, m, U, mode, level, alpha,
+                     recovery, side, dth, BI, u, BC + b * k, lifted, OK + b, NEAR + b);
     }
     Py_END_ALLOW_THREADS
     PyMem_Free(lifted);
@@ -566,6 +589,61 @@ static int feasible(const double (*c)[2], const double *d, int n, const double *
     return 0;
 }
 
+/* classify._violated at one cell (X: its first point of field 0, fields nk apart; c, s: its
+ * centre's heading): 1 where its centre is provably in S and no input of the box meets its `most`
+ * tightest rows, each relaxed by its Taylor error. */
+static int violated_cell(const double *restrict X, Py_ssize_t nk, Py_ssize_t k, double c,
+                         double s, const double *restrict A, const double *restrict R,
+                         const unsigned char *restrict LEARNED, const unsigned char *restrict REAR,
+                         const double *restrict LO, const double *restrict HI,
+                         const double *restrict U, Py_ssize_t u, double level, double alpha,
+                         double recovery, int most) {
+    const double reach0 = fmax(fabs(LO[0]), fabs(HI[0])), reach1 = fmax(fabs(LO[1]), fabs(HI[1]));
+    int in_s = 1, count = 0;
+    double sc[MOST_ROWS][2], sd[MOST_ROWS], slack[MOST_ROWS];
+    for (Py_ssize_t j = 0; j < k; j++) {
+        const double hc = X[HC * nk + j], eh = X[EH * nk + j], eg = X[EG * nk + j];
+        const double ge = X[GE * nk + j], c1 = A[j] * X[GP * nk + j];
+        if (LEARNED[j] && !(hc - eh >= level)) in_s = 0;
+        const double s_ = hc + eh - level;
+        const double phi = s_ >= 0 ? alpha * s_ : recovery * s_;
+        const double d = -phi - eg * (reach0 + A[j] * reach1) - 1e-7;
+        const double behind = R[2 * j] * c + R[2 * j + 1] * s;
+        const int used = !REAR[j] || (behind < -1e-9 && ge > eg);
+        const double worst = fmin(ge * LO[0], ge * HI[0]) + fmin(c1 * LO[1], c1 * HI[1]);
+        if (!(used && worst < d)) continue;
+        /* keep the `most` of least slack (ties: the earlier row), sorted */
+        const double sl = worst - d;
+        int at_ = count;
+        while (at_ > 0 && slack[at_ - 1] > sl) at_--;
+        if (at_ >= most) continue;
+        const int last = count < most ? count : most - 1;
+        for (int q = last; q > at_; q--) {
+            slack[q] = slack[q - 1];
+            sd[q] = sd[q - 1];
+            sc[q][0] = sc[q - 1][0];
+            sc[q][1] = sc[q - 1][1];
+        }
+        slack[at_] = sl;
+        sd[at_] = d;
+        sc[at_][0] = ge;
+        sc[at_][1] = c1;
+        if (count < most) count++;
+    }
+    int bad = 0;
+    if (in_s && count > 0) {
+        int shown = 0; /* a candidate meeting every row: feasible, no exact test needed */
+        for (Py_ssize_t q = 0; q < u && !shown; q++) {
+            int meets = 1;
+            for (int r = 0; r < count && meets; r++)
+                meets = sc[r][0] * U[2 * q] + sc[r][1] * U[2 * q + 1] - sd[r] >= 0.0;
+            shown = meets;
+        }
+        bad = !shown && !feasible((const double (*)[2])sc, sd, count, LO, HI);
+    }
+    return bad;
+}
+
 /* violated(cells, n, rows, cos, sin, ahead, rims, learned, rear, u_min, u_max, candidates, level,
  * alpha, recovery, most, out): classify._violated at the cells rows of cells (their centre states'
  * heading cos, sin): out[b] = 1 where the centre is provably in S and no input of the box meets
@@ -606,55 +684,10 @@ static PyObject *cells_violated(PyObject *self, PyObject *args) {
     const unsigned char *LEARNED = learnedb.buf, *REAR = rearb.buf;
     unsigned char *OUT = outb.buf;
     const Py_ssize_t nk = n * k;
-    const double reach0 = fmax(fabs(LO[0]), fabs(HI[0])), reach1 = fmax(fabs(LO[1]), fabs(HI[1]));
     Py_BEGIN_ALLOW_THREADS
-    for (Py_ssize_t b = 0; b < nb; b++) {
-        const Py_ssize_t i = (Py_ssize_t)RW[b];
-        int in_s = 1, count = 0;
-        double sc[MOST_ROWS][2], sd[MOST_ROWS], slack[MOST_ROWS];
-        for (Py_ssize_t j = 0; j < k; j++) {
-            const Py_ssize_t at = i * k + j;
-            const double hc = X[HC * nk + at], eh = X[EH * nk + at], eg = X[EG * nk + at];
-            const double ge = X[GE * nk + at], c1 = A[j] * X[GP * nk + at];
-            if (LEARNED[j] && !(hc - eh >= level)) in_s = 0;
-            const double s_ = hc + eh - level;
-            const double phi = s_ >= 0 ? alpha * s_ : recovery * s_;
-            const double d = -phi - eg * (reach0 + A[j] * reach1) - 1e-7;
-            const double behind = R[2 * j] * C[b] + R[2 * j + 1] * S[b];
-            const int used = !REAR[j] || (behind < -1e-9 && ge > eg);
-            const double worst = fmin(ge * LO[0], ge * HI[0]) + fmin(c1 * LO[1], c1 * HI[1]);
-            if (!(used && worst < d)) continue;
-            /* keep the `most` of least slack (ties: the earlier row), sorted */
-            const double sl = worst - d;
-            int at_ = count;
-            while (at_ > 0 && slack[at_ - 1] > sl) at_--;
-            if (at_ >= most) continue;
-            const int last = count < most ? count : most - 1;
-            for (int q = last; q > at_; q--) {
-                slack[q] = slack[q - 1];
-                sd[q] = sd[q - 1];
-                sc[q][0] = sc[q - 1][0];
-                sc[q][1] = sc[q - 1][1];
-            }
-            slack[at_] = sl;
-            sd[at_] = d;
-            sc[at_][0] = ge;
-            sc[at_][1] = c1;
-            if (count < most) count++;
-        }
-        int bad = 0;
-        if (in_s && count > 0) {
-            int shown = 0; /* a candidate meeting every row: feasible, no exact test needed */
-            for (Py_ssize_t q = 0; q < u && !shown; q++) {
-                int meets = 1;
-                for (int r = 0; r < count && meets; r++)
-                    meets = sc[r][0] * U[2 * q] + sc[r][1] * U[2 * q + 1] - sd[r] >= 0.0;
-                shown = meets;
-            }
-            bad = !shown && !feasible((const double (*)[2])sc, sd, count, LO, HI);
-        }
-        OUT[b] = (unsigned char)bad;
-    }
+    for (Py_ssize_t b = 0; b < nb; b++)
+        OUT[b] = (unsigned char)violated_cell(X + RW[b] * k, nk, k, C[b], S[b], A, R, LEARNED,
+                                              REAR, LO, HI, U, u, level, alpha, recovery, most);
     Py_END_ALLOW_THREADS
     result = Py_NewRef(Py_None);
 done:
@@ -716,6 +749,25 @@ done:
     return result;
 }
 
+/* One cell's range of h (lo, hi at its k points) narrowed by its row t of the squares' bounds
+ * (which takes the narrowed bounds): 1 outside, 2 stopping serves, else 0 (tighten's verdict). */
+static int tighten_cell(double *restrict lo, double *restrict hi, double *restrict t,
+                        const unsigned char *restrict LEARNED, Py_ssize_t k, double level) {
+    int outside = 0, stop = 1;
+    for (Py_ssize_t j = 0; j < k; j++) {
+        if (LEARNED[j]) {
+            hi[j] = sel_min(hi[j], t[j]);
+            t[j] = hi[j];
+            outside |= hi[j] < level;
+        } else {
+            lo[j] = sel_max(lo[j], t[j]);
+            t[j] = lo[j];
+            stop &= lo[j] >= level;
+        }
+    }
+    return outside ? 1 : stop ? 2 : 0;
+}
+
 /* tighten(cells, n, tight, rest, learned, level, verdict): classify._classify's use of the
  * squares' bounds: h's range at each point of cell i (cells' HLO, HHI, updated in place) narrowed
  * by the row rest[i] of tight (N, K): the upper bound at a learned point, the lower elsewhere;
@@ -748,22 +800,9 @@ static PyObject *cells_tighten(PyObject *self, PyObject *args) {
     unsigned char *V = verdictb.buf;
     const Py_ssize_t nk = n * k;
     Py_BEGIN_ALLOW_THREADS
-    for (Py_ssize_t i = 0; i < n; i++) {
-        double *lo = X + HLO * nk + i * k, *hi = X + HHI * nk + i * k, *t = TI + RS[i] * k;
-        int outside = 0, stop = 1;
-        for (Py_ssize_t j = 0; j < k; j++) {
-            if (LEARNED[j]) {
-                hi[j] = sel_min(hi[j], t[j]);
-                t[j] = hi[j];
-                outside |= hi[j] < level;
-            } else {
-                lo[j] = sel_max(lo[j], t[j]);
-                t[j] = lo[j];
-                stop &= lo[j] >= level;
-            }
-        }
-        V[i] = (unsigned char)(outside ? 1 : stop ? 2 : 0);
-    }
+    for (Py_ssize_t i = 0; i < n; i++)
+        V[i] = (unsigned char)tighten_cell(X + HLO * nk + i * k, X + HHI * nk + i * k, TI + RS[i] * k,
+                                           LEARNED, k, level);
     Py_END_ALLOW_THREADS
     result = Py_NewRef(Py_None);
 done:
@@ -775,7 +814,154 @@ done:
     return result;
 }
 
+/* The statuses classify writes: casl.verification.config's CERTIFIED ... OUTSIDE, in its order
+ * (compiled.py maps them through its own names). */
+enum { S_CERTIFIED, S_VIOLATED, S_UNKNOWN, S_OUTSIDE };
+
+/* classify(fields, cols, x0, y0, f, lo, cos, sin, side, dth, ahead, rims, learned, rear, tail,
+ * level, alpha, recovery, mode, tight, rest, candidates, u_min, u_max, v, omega, spread,
+ * by_input, by_cell, best, screen, most, status): classify._classify's cells past the squares'
+ * bounds, each from start to end while its data stays in the cache: expand, tighten (tight's row
+ * rest[i] narrowed), then for the band the screen (screen = 1: best[i] written; 0: read), the
+ * tried inputs' bounds (bounded) and, where no tried input's rows hold even at the centre, the
+ * violation search (violated). status[i]: S_CERTIFIED ... S_OUTSIDE. The same functions as the
+ * separate steps, on one cell's data at a time. Raises IndexError for a point off the floor. */
+static PyObject *cells_classify(PyObject *self, PyObject *args) {
+    Py_buffer fields, lob, cb, sb, aheadb, rimsb, learnedb, rearb, tightb, restb, candb, ulob, uhib;
+    Py_buffer vb, omb, spreadb, byib, bycb, bestb, statusb;
+    Py_ssize_t cols;
+    double x0, y0, f, side, dth, tail, level, alpha, recovery;
+    int mode, screen, most;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*nddd" "y*y*y*dd" "y*y*y*y*d" "dddi" "w*y*" "y*y*y*"
+                          "y*y*y*y*y*w*ii" "w*", &fields, &cols, &x0, &y0, &f, &lob, &cb, &sb,
+                          &side, &dth, &aheadb, &rimsb, &learnedb, &rearb, &tail, &level, &alpha,
+                          &recovery, &mode, &tightb, &restb, &candb, &ulob, &uhib, &vb, &omb,
+                          &spreadb, &byib, &bycb, &bestb, &screen, &most, &statusb))
+        return NULL;
+    PyObject *result = NULL;
+    const Py_ssize_t n = lob.len / (3 * (Py_ssize_t)sizeof(double));
+    const Py_ssize_t k = aheadb.len / (Py_ssize_t)sizeof(double);
+    const Py_ssize_t u = candb.len / (2 * (Py_ssize_t)sizeof(double));
+    const Py_ssize_t nodes = fields.len / (N_FIELDS * (Py_ssize_t)sizeof(double));
+    const Py_ssize_t rows = k ? tightb.len / ((Py_ssize_t)sizeof(double) * k) : 0;
+    const Py_ssize_t m = n ? bestb.len / ((Py_ssize_t)sizeof(int64_t) * n) : 0;
+    if (cols <= 0 || nodes % cols != 0 || nodes > INT_MAX) {
+        PyErr_SetString(PyExc_ValueError, "fields: not a whole number of grid rows, < 2^31 nodes");
+        goto done;
+    }
+    if (!sized(&fields, N_FIELDS * nodes, sizeof(double), "fields") ||
+        !sized(&cb, n, sizeof(double), "cos") || !sized(&sb, n, sizeof(double), "sin") ||
+        !sized(&rimsb, 2 * k, sizeof(double), "rims") || !sized(&learnedb, k, 1, "learned") ||
+        !sized(&rearb, k, 1, "rear") || !sized(&tightb, rows * k, sizeof(double), "tight") ||
+        !sized(&restb, n, sizeof(int64_t), "rest") ||
+        !sized(&ulob, 2, sizeof(double), "u_min") || !sized(&uhib, 2, sizeof(double), "u_max") ||
+        !sized(&vb, u, sizeof(float), "v") || !sized(&omb, u, sizeof(float), "omega") ||
+        !sized(&spreadb, k * u, sizeof(float), "spread") ||
+        !sized(&byib, k * u, sizeof(float), "by_input") ||
+        !sized(&bycb, n * k, sizeof(float), "by_cell") ||
+        !sized(&bestb, n * m, sizeof(int64_t), "best") || !sized(&statusb, n, 1, "status"))
+        goto done;
+    if (mode < 0 || mode > 2 || most < 1 || most > MOST_ROWS ||
+        (n && (m < 1 || m > MOST_TRIES || m > u))) {
+        PyErr_Format(PyExc_ValueError, "mode 0 to 2, most 1 to %d rows, 1 to %d tries of %zd",
+                     MOST_ROWS, MOST_TRIES, u);
+        goto done;
+    }
+    const int64_t *RS = restb.buf;
+    int64_t *BEST = bestb.buf;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        int bad = RS[i] < 0 || RS[i] >= rows;
+        for (Py_ssize_t t = 0; t < m && !screen; t++) bad |= BEST[i * m + t] < 0 || BEST[i * m + t] >= u;
+        if (bad) {
+            PyErr_SetString(PyExc_IndexError, "rest or best out of range");
+            goto done;
+        }
+    }
+    /* one cell's scratch: its Taylor data (N_OUT fields of k points), its points' nodes and
+     * offsets, its screen's terms and guesses, one input's rows */
+    const size_t doubles = (size_t)(N_OUT * k + 2 * k + 2 * k), floats = (size_t)(k * SCREEN_TERMS + u);
+    double *O = PyMem_Malloc(doubles * sizeof(double) + floats * sizeof(float) + k * sizeof(int) + 1);
+    if (O == NULL) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    double *dxs = O + N_OUT * k, *dys = dxs + k, *lifted = dys + k;
+    float *terms = (float *)(lifted + 2 * k), *guess = terms + k * SCREEN_TERMS;
+    int *node = (int *)(guess + u);
+    const double *F = fields.buf, *L = lob.buf, *C = cb.buf, *S = sb.buf, *A = aheadb.buf;
+    const double *R = rimsb.buf, *U = candb.buf, *LO = ulob.buf, *HI = uhib.buf;
+    const unsigned char *LEARNED = learnedb.buf, *REAR = rearb.buf;
+    const float *V = vb.buf, *OM = omb.buf, *SP = spreadb.buf, *BI = byib.buf, *BC = bycb.buf;
+    double *TI = tightb.buf;
+    unsigned char *ST = statusb.buf;
+    const Py_ssize_t grid_rows = nodes / cols;
+    int off_grid = 0;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t i = 0; i < n; i++) {
+        const double c = C[i], s_ = S[i];
+        const double cx = L[3 * i] + side / 2, cy = L[3 * i + 1] + side / 2;
+        off_grid = cell_nodes(cx, cy, c, s_, A, R, k, x0, y0, f, (double)grid_rows, (int)cols,
+                              node, dxs, dys);
+        if (off_grid) break;
+        cell_points(F, nodes, node, dxs, dys, A, k, c, s_, side, dth, tail, O, k);
+        const int verdict = tighten_cell(O + HLO * k, O + HHI * k, TI + RS[i] * k, LEARNED, k, level);
+        if (verdict) {
+            ST[i] = verdict == 1 ? S_OUTSIDE : S_CERTIFIED;
+            continue;
+        }
+        const float *bc = BC + i * k;
+        int64_t *tries = BEST + i * m;
+        if (screen) {
+            cell_terms(O, k, A, k, side, dth, level, alpha, recovery, terms);
+            screen_cell(terms, bc, k, V, OM, SP, BI, u, guess);
+            best_of(guess, u, tries, m);
+        }
+        unsigned char ok, near;
+        tried_inputs(O, k, k, A, O + HLO * k, tries, m, U, mode, level, alpha, recovery, side, dth,
+                     BI, u, bc, lifted, &ok, &near);
+        if (ok)
+            ST[i] = S_CERTIFIED;
+        else if (!near && violated_cell(O, k, k, c, s_, A, R, LEARNED, REAR, LO, HI, U, u, level,
+                                        alpha, recovery, most))
+            ST[i] = S_VIOLATED;
+        else
+            ST[i] = S_UNKNOWN;
+    }
+    Py_END_ALLOW_THREADS
+    PyMem_Free(O);
+    if (off_grid) {
+        PyErr_SetString(PyExc_IndexError, "a barrier point lies off the floor's grid");
+        goto done;
+    }
+    result = Py_NewRef(Py_None);
+done:
+    PyBuffer_Release(&fields);
+    PyBuffer_Release(&lob);
+    PyBuffer_Release(&cb);
+    PyBuffer_Release(&sb);
+    PyBuffer_Release(&aheadb);
+    PyBuffer_Release(&rimsb);
+    PyBuffer_Release(&learnedb);
+    PyBuffer_Release(&rearb);
+    PyBuffer_Release(&tightb);
+    PyBuffer_Release(&restb);
+    PyBuffer_Release(&candb);
+    PyBuffer_Release(&ulob);
+    PyBuffer_Release(&uhib);
+    PyBuffer_Release(&vb);
+    PyBuffer_Release(&omb);
+    PyBuffer_Release(&spreadb);
+    PyBuffer_Release(&byib);
+    PyBuffer_Release(&bycb);
+    PyBuffer_Release(&bestb);
+    PyBuffer_Release(&statusb);
+    return result;
+}
+
 static PyMethodDef methods[] = {
+    {"classify", cells_classify, METH_VARARGS,
+     "Per cell past the squares' bounds: its status, from expand to the violation search."},
     {"expand", cells_expand, METH_VARARGS,
      "The Taylor data and h's range at every (cell, point) (bounds._expand, _h_range)."},
     {"screen", cells_screen, METH_VARARGS,

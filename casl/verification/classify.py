@@ -95,56 +95,81 @@ def _classify(
     rest = np.flatnonzero(status == UNKNOWN)
     if not len(rest):
         return status, witness, best, tight
-    # Nearly nine in ten of these go on to be bounded (the band): their Taylor data serves both.
-    data = terms = None  # the compiled cells' own array, and the screen's terms
     tight = np.array(tight)  # this call's own: narrowed below
-    if compiled.AVAILABLE:
-        taylor, hlo, hhi, data, terms = compiled.expand(pack, a, lo[rest], side, dth)
-        outside, stop = compiled.tighten(data, tight, rest, a)  # hlo, hhi narrowed in place
+    if compiled.AVAILABLE:  # each cell start to end in C, by the steps of _band
+        by_input, by_cell = _penalties(a, lo[rest], dth)
+        status[rest], best[rest] = compiled.classify(
+            pack,
+            a,
+            lo[rest],
+            side,
+            dth,
+            tight,
+            rest,
+            by_input,
+            by_cell,
+            None if screen else best[rest],
+            TRIES,
+            VIOLATION_ROWS,
+        )
     else:
-        taylor = _expand(pack, a, lo[rest], side, dth)
-        hlo, hhi = _h_range(taylor, a)
-        hhi = np.where(p.learned, np.minimum(hhi, tight[rest]), hhi)
-        hlo = np.where(p.learned, hlo, np.maximum(hlo, tight[rest]))
-        tight[rest] = np.where(p.learned, hhi, hlo)
-        outside = np.asarray((hhi[:, p.learned] < a.level).any(axis=1))
-        stop = ~outside & (hlo[:, ~p.learned] >= a.level).all(axis=1)
+        _band(pack, a, lo, side, dth, rest, status, screen, best, tight)
+    bad = np.flatnonzero(status == VIOLATED)
+    witness[bad] = lo[bad] + np.array([side / 2, side / 2, dth / 2])
+    return status, witness, best, tight
+
+
+def _band(
+    pack: _Pack,
+    a: _Assist,
+    lo: Array,
+    side: float,
+    dth: float,
+    rest: NDArray[np.int64],
+    status: NDArray[np.int8],
+    screen: bool,
+    best: NDArray[np.int64],
+    tight: Array,
+) -> None:
+    """:func:`_classify` of the cells ``rest`` that the squares' bounds leave open, in numpy (the
+    reference the compiled cells are held to): their Taylor data and range of ``h``, narrowed by
+    ``tight``'s rows (which take the narrowed bounds); outside, or certified by stopping; for the
+    rest (the band), the candidates screened into ``best`` (if ``screen``; else its own), their rows
+    bounded, and a violation sought where no tried input's rows hold even at the centre.
+    ``status``, ``best`` and ``tight`` are written in place."""
+    p = a.pts
+    taylor = _expand(pack, a, lo[rest], side, dth)
+    hlo, hhi = _h_range(taylor, a)
+    hhi = np.where(p.learned, np.minimum(hhi, tight[rest]), hhi)
+    hlo = np.where(p.learned, hlo, np.maximum(hlo, tight[rest]))
+    tight[rest] = np.where(p.learned, hhi, hlo)
+    outside = np.asarray((hhi[:, p.learned] < a.level).any(axis=1))
+    stop = ~outside & (hlo[:, ~p.learned] >= a.level).all(axis=1)
     status[rest[outside]] = OUTSIDE
     status[rest[stop]] = CERTIFIED
     keep = ~outside & ~stop
     band, hlo = rest[keep], hlo[keep]
     if not len(band):
-        return status, witness, best, tight
+        return
     rows = np.flatnonzero(keep)  # the band's rows of taylor
     whole = len(band) == len(rest)
     by_input, by_cell = _penalties(a, lo[band], dth)  # (K, U), (n, K)
-    if screen and terms is not None:
-        best[band] = compiled.screen(terms, rows, a, by_input, by_cell, TRIES)
-    elif screen:
+    if screen:
         best[band] = _best(_screen(taylor, a, by_input, by_cell, None if whole else rows), TRIES)
     tries = best[band]
-    if data is not None:
-        ok, near = compiled.bounded(data, rows, a, tries, hlo, by_input, by_cell, side, dth)
-    else:
-        sub = taylor if whole else _take(taylor, rows)
-        bound, value = _row_bounds(sub, a, a.candidates[tries], hlo)  # (n, m, K)
-        free = (by_input.T[tries] + by_cell[:, None, :]).astype(float)
-        bound += free  # the arrays are this call's own: lifted in place
-        value += free
-        ok = (bound.min(axis=2) >= 0).any(axis=1)
-        near = (value.min(axis=2) >= 0).any(axis=1)
+    sub = taylor if whole else _take(taylor, rows)
+    bound, value = _row_bounds(sub, a, a.candidates[tries], hlo)  # (n, m, K)
+    free = (by_input.T[tries] + by_cell[:, None, :]).astype(float)
+    bound += free  # the arrays are this call's own: lifted in place
+    value += free
+    ok = (bound.min(axis=2) >= 0).any(axis=1)
+    near = (value.min(axis=2) >= 0).any(axis=1)
     status[band[ok]] = CERTIFIED
     # Look for a violation at the centres of the others where no tried input meets the rows.
     others = np.flatnonzero(~ok & ~near)
     if len(others):
-        cells = band[others]
-        if data is not None:
-            bad = compiled.violated(data, rows[others], taylor, a, VIOLATION_ROWS)
-        else:
-            bad = _violated(_take(taylor, rows[others]), a)
-        status[cells[bad]] = VIOLATED
-        witness[cells[bad]] = lo[cells[bad]] + np.array([side / 2, side / 2, dth / 2])
-    return status, witness, best, tight
+        bad = _violated(_take(taylor, rows[others]), a)
+        status[band[others][bad]] = VIOLATED
 
 
 def _violated(c: _Cells, a: _Assist) -> NDArray[np.bool_]:

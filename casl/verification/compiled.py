@@ -1,19 +1,23 @@
 """The verification's per-cell arithmetic compiled (:mod:`casl.verification._cells`, plain C on
-the CPython API), when the package was built with it: the cells' Taylor data with the range of
-``h`` (:func:`casl.verification.bounds._expand`, :func:`~casl.verification.bounds._h_range`) and
-the screen's coefficients (:func:`expand`); that range narrowed by the squares' bounds
+the CPython API), when the package was built with it. The steps, one function each (what the
+tests hold to numpy, step by step): the cells' Taylor data with the range of ``h``
+(:func:`casl.verification.bounds._expand`, :func:`~casl.verification.bounds._h_range`) and the
+screen's coefficients (:func:`expand`); that range narrowed by the squares' bounds
 (:func:`tighten`); the candidates the screen picks (:func:`~casl.verification.bounds._screen`,
-:func:`~casl.verification.bounds._best`: :func:`screen`); the verdict of the tried inputs' row bounds
-(:func:`~casl.verification.bounds._row_bounds`, reduced over the points and inputs as
-:func:`casl.verification.classify._classify` reduces them: :func:`bounded`); and the violation
-search (:func:`casl.verification.classify._violated`: :func:`violated`).
+:func:`~casl.verification.bounds._best`: :func:`screen`); the verdict of the tried inputs' row
+bounds (:func:`~casl.verification.bounds._row_bounds`, reduced over the points and inputs as
+:func:`casl.verification.classify._band` reduces them: :func:`bounded`); and the violation search
+(:func:`casl.verification.classify._violated`: :func:`violated`). What the verification runs,
+:func:`classify`, is all of them on one cell at a time (``classify._band``'s steps).
 
 Why: numpy makes a temporary array of every cell and barrier point for each of the ~150
 operations of these bounds, and the (cells, inputs, points) bounds are only ever reduced to two
-flags per cell; in C each (cell, point) stays in registers. The formulas are the same, in the same
-order and with no fused multiply-adds, so the two agree to rounding
-(``tests/test_verification_compiled.py``). The numpy code stays the reference and the fallback
-of an install without a C compiler (:data:`AVAILABLE`).
+flags per cell; in C each (cell, point) stays in registers, and each cell's Taylor data (3.6 kB)
+in the cache from its expansion to its status, where the steps one at a time wrote a chunk's
+(7 MB) to memory and read it back four times. The formulas are the same, in the same order and
+with no fused multiply-adds, so the two agree to rounding (``tests/test_verification_compiled.py``).
+The numpy code stays the reference and the fallback of an install without a C compiler
+(:data:`AVAILABLE`).
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ from numpy.typing import NDArray
 from casl.kernel import Array
 from casl.verification.assist import _Assist
 from casl.verification.bounds import _Cells, _screen_inputs
+from casl.verification.config import CERTIFIED, OUTSIDE, UNKNOWN, VIOLATED
 from casl.verification.floor import _Pack
 
 try:
@@ -40,6 +45,81 @@ FIELDS = (
     "hc", "ge", "gp", "gx", "gy", "hep", "hpp", "hex_", "hey", "hpx", "hpy",
     "eh", "eg", "eH", "m", "t", "g",
 )  # fmt: skip
+
+
+def classify(
+    pack: _Pack,
+    a: _Assist,
+    lo: Array,
+    side: float,
+    dth: float,
+    tight: Array,
+    rest: NDArray[np.int64],
+    by_input: Array,
+    by_cell: Array,
+    best: NDArray[np.int64] | None,
+    tries: int,
+    most: int,
+) -> tuple[NDArray[np.int8], NDArray[np.int64]]:
+    """:func:`casl.verification.classify._classify` for the cells ``lo`` that the squares' bounds
+    leave open (the rows ``rest`` of ``tight``, narrowed in place), each cell done start to end
+    in one pass: :func:`expand`, :func:`tighten`, :func:`screen` (unless its ``best`` candidates
+    are given), :func:`bounded` and :func:`violated`, the same compiled functions on one cell's
+    data at a time, which stays in the cache. The rows needing no bound: ``by_input (K, U)``,
+    ``by_cell (n, K)`` (:func:`casl.verification.bounds._penalties`). Each cell's status
+    (``casl.verification.config``'s) and its ``tries`` candidates ``(n, tries)`` (zeros where it
+    left the band before the screen)."""
+    assert _cells is not None
+    assert tight.flags.c_contiguous and tight.dtype == np.float64
+    floor, p = pack.floor, a.pts
+    lo = np.ascontiguousarray(lo, dtype=float)
+    theta = lo[:, 2] + dth / 2
+    gains = a.gains
+    mode = 0 if len(gains) == 1 else 1 if gains[1] < gains[0] else 2
+    v, omega, spread, lift = _screen_inputs(a, by_input)
+    screened = best is None
+    best = np.zeros((len(lo), tries), np.int64) if best is None else np.array(best, np.int64)
+    code = np.empty(len(lo), np.uint8)
+    _cells.classify(
+        pack.fields,
+        floor.shape[1],
+        floor.x0,
+        floor.y0,
+        floor.f,
+        lo,
+        np.cos(theta),  # numpy's, as _expand's and _violated's
+        np.sin(theta),
+        side,
+        dth,
+        np.ascontiguousarray(p.ahead, dtype=float),
+        np.ascontiguousarray(p.rims, dtype=float),
+        np.ascontiguousarray(p.learned, dtype=np.uint8),
+        np.ascontiguousarray(p.rear, dtype=np.uint8),
+        a.tail,
+        a.level,
+        gains[0],
+        gains[-1],
+        mode,
+        tight,
+        np.ascontiguousarray(rest, dtype=np.int64),
+        np.ascontiguousarray(a.candidates, dtype=float),
+        np.ascontiguousarray(a.u_min, dtype=float),
+        np.ascontiguousarray(a.u_max, dtype=float),
+        v,
+        omega,
+        np.ascontiguousarray(spread),
+        lift,
+        np.ascontiguousarray(by_cell, dtype=np.float32),
+        best,
+        int(screened),
+        most,
+        code,
+    )
+    return _STATUS_OF_CODE[code], best
+
+
+# _cells.classify's status codes (S_CERTIFIED ... S_OUTSIDE) as casl.verification.config's
+_STATUS_OF_CODE = np.array([CERTIFIED, VIOLATED, UNKNOWN, OUTSIDE], np.int8)
 
 
 def expand(
