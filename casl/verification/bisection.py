@@ -78,8 +78,8 @@ def _bisect(
         pack = _Pack(floor, reach_of(level), base, maxima.pop(level).result())
         base = pack.fields
         depth = HEADING_SPLITS if level < cfg.levels else 0
-        st, witness, hsq = _decide_all(pool, pack, a, todo, side, width, depth, hsq, per)
         last = level == cfg.levels
+        st, witness, hsq = _decide_all(pool, pack, a, todo, side, width, depth, hsq, per, not last)
         done = st != UNKNOWN if not last else np.ones(len(todo), bool)
         leaves_lo.append(todo[done])
         leaves_status.append(st[done])
@@ -108,22 +108,27 @@ def _decide_all(
     depth: int,
     hsq: Array,
     per: int = 1,
+    bounds: bool = True,
 ) -> tuple[NDArray[np.int8], Array, Array]:
     """:func:`_decide` on the cells ``todo`` of one level, ``CHUNK`` at a time on ``pool``'s
     threads: each chunk reads only its own rows, so the outcome is that of one thread. Each cell
     screens the candidate inputs afresh (a parent's best candidates are often not its
     children's: inherited, they left 4 points more of doorway's ``S`` unknown). ``hsq``: each
     cell's bounds of ``h``, or with ``per`` > 1 its parent's (cells ``per i`` to ``per (i + 1)``
-    are the children of row ``i``: :func:`_split`'s order)."""
+    are the children of row ``i``: :func:`_split`'s order). Returned with the statuses and
+    witnesses: each cell's narrowed bounds of ``h`` for its children, if ``bounds`` (the last
+    level has none: its cells' would take 100 MB on cluttered, an empty array instead)."""
     st = np.full(len(todo), UNKNOWN, np.int8)
     witness = np.full((len(todo), 3), np.nan)
-    tight = np.empty((len(todo), hsq.shape[1]))
+    tight = np.empty((len(todo) if bounds else 0, hsq.shape[1]))
 
     def decide(part: slice) -> None:  # each thread stores its own chunk's outcome
         own = hsq[part] if per == 1 else hsq[np.arange(part.start, part.stop) // per]
-        st[part], witness[part], _, tight[part] = _decide(
+        st[part], witness[part], _, narrowed = _decide(
             pack, a, todo[part], side, width, None, depth, own
         )
+        if bounds:
+            tight[part] = narrowed
 
     for _ in pool.map(decide, row_blocks(len(todo), CHUNK)):
         pass  # waits for every chunk, and raises what a chunk raised
