@@ -19,7 +19,7 @@ from scipy import ndimage
 from casl.kernel import Array
 from casl.verification.assist import _Assist, _learned
 from casl.verification.config import VerifyConfig
-from casl.verification.floor import _Floor, _square_range
+from casl.verification.floor import Extremes, _Floor, _square_range
 from casl.verification.grid import _split
 from casl.verification.result import Region
 from casl.world import World
@@ -67,22 +67,23 @@ def _flagged(
         [xmin + s * gi.ravel(), ymin + s * gj.ravel(), -np.pi + dth * gt.ravel()]
     )
     side, width = s, dth
+    extremes: Extremes = {}  # the floor's running extremes, shared by every level's sectors
     for level in range(levels + 1):
         if not len(todo):
             break
+        # The footprint's test first (a few cells, by the obstacles and edges), then h's bound
+        # for those alone.
+        near = todo[_near(world, todo[:, :2] + side / 2, side / math.sqrt(2), radius)]
         if turning:  # the boxes turn with each cell's heading: one sector at a time
-            hhi = np.empty((len(todo), len(learned.ahead)))
-            sector = np.floor((todo[:, 2] + np.pi) / width + 0.5).astype(np.int64)
+            hhi = np.empty((len(near), len(learned.ahead)))
+            sector = np.floor((near[:, 2] + np.pi) / width + 0.5).astype(np.int64)
             order = np.argsort(sector, kind="stable")
             cuts = np.flatnonzero(np.diff(sector[order])) + 1
             for group in np.split(order, cuts):
-                hhi[group] = _square_range(floor, learned, todo[group], side, width)
+                hhi[group] = _square_range(floor, learned, near[group], side, width, extremes)
         else:
-            hhi = _square_range(floor, learned, todo, side, width)
-        maybe_in = (hhi >= a.level).all(axis=1)
-        centre = todo[:, :2] + side / 2
-        near = world.clearance(centre) - side / math.sqrt(2) < radius
-        flagged = todo[maybe_in & near]
+            hhi = _square_range(floor, learned, near, side, width, extremes)
+        flagged = near[(hhi >= a.level).all(axis=1)]
         if level == levels:
             step = s / fine
             i = np.floor((flagged[:, 0] - xmin) / step + 0.5).astype(np.int64)
@@ -101,6 +102,17 @@ def _flagged(
     return mask
 
 
+def _near(world: World, centre: Array, reach: float, radius: float) -> NDArray[np.bool_]:
+    """Whether a footprint of ``radius`` within ``reach`` of each centre ``(n, 2)`` may overlap an
+    obstacle or leave the floor (``World.clearance`` is 1-Lipschitz), computed once per run of
+    equal centres (a cell's headings follow one another, and share its centre)."""
+    if not len(centre):
+        return np.zeros(0, bool)
+    starts = np.flatnonzero(np.concatenate([[True], np.any(centre[1:] != centre[:-1], axis=1)]))
+    runs = np.diff(np.append(starts, len(centre)))
+    return np.repeat(world.clearance(centre[starts]) - reach < radius, runs)
+
+
 def _leaf_flags(
     mask: NDArray[np.bool_],
     world: World,
@@ -115,16 +127,18 @@ def _leaf_flags(
     s, fine = cfg.cell, 2**cfg.levels
     dth = 2 * np.pi / (cfg.headings if turning else 1)
     flags = np.zeros(len(lo), bool)
+    if not mask.any():  # no flagged cell: no flagged leaf
+        return flags
     step = s / fine
     block = np.round(size[:, 0] / step).astype(np.int64)
+    by_block = {1: mask}  # mask reduced by blocks of n finest cells a side (n a power of two)
     for n in np.unique(block).tolist():
         sel = block == n
         nk = n if turning else 1
-        reduced: NDArray[np.bool_] = np.asarray(
-            mask.reshape(mask.shape[0] // n, n, mask.shape[1] // n, n, mask.shape[2] // nk, nk).any(
-                axis=(1, 3, 5)
-            )
-        )
+        while n not in by_block:
+            half = max(by_block)
+            by_block[2 * half] = _coarser(by_block[half], turning)
+        reduced = by_block[n]
         i = np.floor((lo[sel, 0] - xmin) / (n * step) + 0.5).astype(np.int64)
         j = np.floor((lo[sel, 1] - ymin) / (n * step) + 0.5).astype(np.int64)
         k = (
@@ -135,6 +149,13 @@ def _leaf_flags(
         )
         flags[sel] = reduced[i, j, k]
     return flags
+
+
+def _coarser(mask: NDArray[np.bool_], turning: bool) -> NDArray[np.bool_]:
+    """``mask`` reduced by blocks of two cells a side (over the headings too if ``turning``):
+    a block is flagged if any of its cells is."""
+    out = mask[0::2, 0::2] | mask[1::2, 0::2] | mask[0::2, 1::2] | mask[1::2, 1::2]
+    return out[:, :, 0::2] | out[:, :, 1::2] if turning else out
 
 
 def _regions(
