@@ -303,6 +303,55 @@ def test_the_compiled_classification_refuses_bad_rows_and_a_point_off_the_floor(
         run(lo, np.arange(6))
 
 
+def test_the_compiled_windows_equal_the_running_extremes_read_at_their_starts(rng):
+    """Over random windows of the floor's squares, 1 to 14 a side, some running past its last
+    row or column: the largest ``hhi`` (learned points) or least ``hlo`` (the others) of each,
+    as ``floor._running``'s extremes of the whole floor read at the window's start."""
+    from casl.verification import floor as fl
+
+    side, dth = SIDES[0]
+    _, pack, _ = cells_of(rng, side, dth, model=half_model(0.25))
+    floor = pack.floor
+    rows, cols = floor.shape
+    k, n = 12, 500
+    wa, wb = rng.integers(1, 15, k), rng.integers(1, 15, k)
+    learned = np.arange(k) % 2 == 0
+    a0 = rng.integers(0, rows, (n, k))
+    b0 = rng.integers(0, cols, (n, k))
+    a0[:50], b0[50:100] = rows - 3, cols - 1  # windows past the floor's edge
+    want = np.empty((n, k))
+    for j in range(k):
+        arr, op = (floor.hhi, max) if learned[j] else (floor.hlo, min)
+        want[:, j] = fl._running(arr, (int(wa[j]), int(wb[j])), op)[a0[:, j], b0[:, j]]
+    np.testing.assert_array_equal(compiled.windows(floor, a0, b0, wa, wb, learned), want)
+
+
+def test_the_squares_range_is_the_same_with_and_without_the_compiled_windows(rng, monkeypatch):
+    from casl.verification import floor as fl
+
+    side, dth = SIDES[0]
+    a, pack, lo = cells_of(rng, side, dth, model=half_model(0.25))
+    lo[:, 2] = -np.pi + 3 * dth  # one heading sector
+    fast = fl._square_range(pack.floor, a.pts, lo, side, dth)
+    monkeypatch.setattr(compiled, "AVAILABLE", False)
+    np.testing.assert_array_equal(fast, fl._square_range(pack.floor, a.pts, lo, side, dth))
+
+
+def test_the_compiled_windows_refuse_a_start_off_the_floor(rng):
+    side, dth = SIDES[0]
+    _, pack, _ = cells_of(rng, side, dth, n=4)
+    rows, _ = pack.floor.shape
+    start = np.zeros((3, 2), np.int64)
+    ones = np.ones(2, np.int64)
+    learned = np.array([True, False])
+    with pytest.raises(IndexError, match="off the floor"):
+        compiled.windows(pack.floor, start + rows, start, ones, ones, learned)
+    with pytest.raises(IndexError, match="off the floor"):
+        compiled.windows(pack.floor, start, start - 1, ones, ones, learned)
+    with pytest.raises(ValueError, match="one square"):
+        compiled.windows(pack.floor, start, start, ones * 0, ones, learned)
+
+
 @pytest.mark.parametrize(
     "width, cfg",
     [(0.07, CONFIG), (0.25, V.VerifyConfig(cell=0.1, headings=8, min_cell=0.025))],

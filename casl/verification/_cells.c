@@ -10,7 +10,9 @@
  * - violated: the violation search with its exact vertex test (classify._violated,
  *   rows.feasible_rows; feasible_rows alone for the tests);
  * - classify: all of them on one cell at a time (classify._band's steps), what the verification
- *   runs; the steps alone are what the tests hold to numpy one by one.
+ *   runs; the steps alone are what the tests hold to numpy one by one;
+ * - windows: the extremes of h's bounds over the floor's squares a top cell's boxes cover
+ *   (floor._square_range).
  *
  * The same formulas as the numpy code, operation for operation and in the same order (built with
  * no fused multiply-adds; the loops vectorised with the same operations on each element), so the
@@ -814,6 +816,79 @@ done:
     return result;
 }
 
+/* windows(hlo, hhi, rows, a0, b0, wa, wb, learned, out): floor._square_range's reading of the
+ * floor's squares: for each cell i and point k, over the squares [a0, a0 + wa[k]) x [b0, b0 +
+ * wb[k]) (a0 = a0[i, k], b0 likewise; past the floor's last row or column its edge, as
+ * scipy.ndimage's "nearest" mode repeats it), the largest hhi at a learned point, else the least
+ * hlo, into out[i, k]. hlo, hhi: (rows, cols), float64. Exact (extremes round nothing), so the
+ * same values as the running extremes floor._running computes for the whole floor, without them. */
+static PyObject *cells_windows(PyObject *self, PyObject *args) {
+    Py_buffer hlob, hhib, a0b, b0b, wab, wbb, learnedb, outb;
+    Py_ssize_t rows;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*y*ny*y*y*y*y*w*", &hlob, &hhib, &rows, &a0b, &b0b, &wab, &wbb,
+                          &learnedb, &outb))
+        return NULL;
+    PyObject *result = NULL;
+    const Py_ssize_t k = learnedb.len;
+    const Py_ssize_t nodes = hlob.len / (Py_ssize_t)sizeof(double);
+    const Py_ssize_t n = k ? a0b.len / ((Py_ssize_t)sizeof(int64_t) * k) : 0;
+    if (rows <= 0 || nodes % rows != 0) {
+        PyErr_SetString(PyExc_ValueError, "hlo: not a whole number of rows");
+        goto done;
+    }
+    const Py_ssize_t cols = nodes / rows;
+    if (!sized(&hhib, nodes, sizeof(double), "hhi") ||
+        !sized(&a0b, n * k, sizeof(int64_t), "a0") || !sized(&b0b, n * k, sizeof(int64_t), "b0") ||
+        !sized(&wab, k, sizeof(int64_t), "wa") || !sized(&wbb, k, sizeof(int64_t), "wb") ||
+        !sized(&outb, n * k, sizeof(double), "out"))
+        goto done;
+    const int64_t *A0 = a0b.buf, *B0 = b0b.buf, *WA = wab.buf, *WB = wbb.buf;
+    for (Py_ssize_t j = 0; j < k; j++)
+        if (WA[j] < 1 || WB[j] < 1) {
+            PyErr_SetString(PyExc_ValueError, "windows: at least one square a side");
+            goto done;
+        }
+    for (Py_ssize_t q = 0; q < n * k; q++)
+        if (A0[q] < 0 || A0[q] >= rows || B0[q] < 0 || B0[q] >= cols) {
+            PyErr_SetString(PyExc_IndexError, "a window starts off the floor");
+            goto done;
+        }
+    const double *LO = hlob.buf, *HI = hhib.buf;
+    const unsigned char *LEARNED = learnedb.buf;
+    double *OUT = outb.buf;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t i = 0; i < n; i++)
+        for (Py_ssize_t j = 0; j < k; j++) {
+            const Py_ssize_t a = A0[i * k + j], b = B0[i * k + j];
+            const Py_ssize_t a1 = a + WA[j] < rows ? a + WA[j] : rows;
+            const Py_ssize_t b1 = b + WB[j] < cols ? b + WB[j] : cols;
+            double best;
+            if (LEARNED[j]) {
+                best = -INFINITY;
+                for (Py_ssize_t r = a; r < a1; r++)
+                    for (Py_ssize_t c = b; c < b1; c++) best = HI[r * cols + c] > best ? HI[r * cols + c] : best;
+            } else {
+                best = INFINITY;
+                for (Py_ssize_t r = a; r < a1; r++)
+                    for (Py_ssize_t c = b; c < b1; c++) best = LO[r * cols + c] < best ? LO[r * cols + c] : best;
+            }
+            OUT[i * k + j] = best;
+        }
+    Py_END_ALLOW_THREADS
+    result = Py_NewRef(Py_None);
+done:
+    PyBuffer_Release(&hlob);
+    PyBuffer_Release(&hhib);
+    PyBuffer_Release(&a0b);
+    PyBuffer_Release(&b0b);
+    PyBuffer_Release(&wab);
+    PyBuffer_Release(&wbb);
+    PyBuffer_Release(&learnedb);
+    PyBuffer_Release(&outb);
+    return result;
+}
+
 /* The statuses classify writes: casl.verification.config's CERTIFIED ... OUTSIDE, in its order
  * (compiled.py maps them through its own names). */
 enum { S_CERTIFIED, S_VIOLATED, S_UNKNOWN, S_OUTSIDE };
@@ -960,6 +1035,8 @@ done:
 }
 
 static PyMethodDef methods[] = {
+    {"windows", cells_windows, METH_VARARGS,
+     "Per cell and point: the extreme of the floor's square bounds over its window of squares."},
     {"classify", cells_classify, METH_VARARGS,
      "Per cell past the squares' bounds: its status, from expand to the violation search."},
     {"expand", cells_expand, METH_VARARGS,

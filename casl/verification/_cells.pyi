@@ -3,6 +3,18 @@ casl.verification.compiled)."""
 
 from typing import Any
 
+def windows(
+    hlo: Any,
+    hhi: Any,
+    rows: int,
+    a0: Any,
+    b0: Any,
+    wa: Any,
+    wb: Any,
+    learned: Any,
+    out: Any,
+    /,
+) -> None: ...
 def classify(
     fields: Any,
     cols: int,

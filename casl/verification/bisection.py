@@ -39,7 +39,7 @@ def _bisect(
     out2d = _outside_squares(floor, a, xy, s, extremes)
 
     leaves_lo: list[Array] = []
-    leaves_level: list[NDArray[np.int64]] = []
+    leaves_level: list[tuple[int, int]] = []  # (level, how many leaves) of each part
     leaves_status: list[NDArray[np.int8]] = []
     leaves_witness: list[Array] = []
     outside = np.column_stack(
@@ -47,7 +47,7 @@ def _bisect(
     )
     leaves_lo.append(outside)
     leaves_status.append(np.full(len(outside), OUTSIDE, np.int8))
-    leaves_level.append(np.zeros(len(outside), np.int64))
+    leaves_level.append((0, len(outside)))
     leaves_witness.append(np.full((len(outside), 3), np.nan))
     inside = xy[~out2d]
     todo = np.column_stack(
@@ -83,7 +83,7 @@ def _bisect(
         done = st != UNKNOWN if not last else np.ones(len(todo), bool)
         leaves_lo.append(todo[done])
         leaves_status.append(st[done])
-        leaves_level.append(np.full(int(done.sum()), level, np.int64))
+        leaves_level.append((level, int(done.sum())))
         leaves_witness.append(witness[done])
         if last:
             break
@@ -92,9 +92,9 @@ def _bisect(
         side, width = side / 2, width / 2
 
     lo = np.concatenate(leaves_lo)
-    lev = np.concatenate(leaves_level)
     sizes = np.array([[s, s, dth]]) / 2.0 ** np.arange(cfg.levels + 1)[:, None]  # by level
-    size = sizes[lev]
+    levels, counts = zip(*leaves_level, strict=True)
+    size = np.repeat(sizes[list(levels)], counts, axis=0)
     return lo, size, np.concatenate(leaves_status), np.concatenate(leaves_witness)
 
 

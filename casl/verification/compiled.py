@@ -8,7 +8,8 @@ screen's coefficients (:func:`expand`); that range narrowed by the squares' boun
 bounds (:func:`~casl.verification.bounds._row_bounds`, reduced over the points and inputs as
 :func:`casl.verification.classify._band` reduces them: :func:`bounded`); and the violation search
 (:func:`casl.verification.classify._violated`: :func:`violated`). What the verification runs,
-:func:`classify`, is all of them on one cell at a time (``classify._band``'s steps).
+:func:`classify`, is all of them on one cell at a time (``classify._band``'s steps); and the
+squares' extremes over a top cell's boxes (:func:`windows`).
 
 Why: numpy makes a temporary array of every cell and barrier point for each of the ~150
 operations of these bounds, and the (cells, inputs, points) bounds are only ever reduced to two
@@ -31,7 +32,7 @@ from casl.kernel import Array
 from casl.verification.assist import _Assist
 from casl.verification.bounds import _Cells, _screen_inputs
 from casl.verification.config import CERTIFIED, OUTSIDE, UNKNOWN, VIOLATED
-from casl.verification.floor import _Pack
+from casl.verification.floor import _Floor, _Pack
 
 try:
     from casl.verification import _cells
@@ -120,6 +121,35 @@ def classify(
 
 # _cells.classify's status codes (S_CERTIFIED ... S_OUTSIDE) as casl.verification.config's
 _STATUS_OF_CODE = np.array([CERTIFIED, VIOLATED, UNKNOWN, OUTSIDE], np.int8)
+
+
+def windows(
+    floor: _Floor,
+    a0: NDArray[np.int64],
+    b0: NDArray[np.int64],
+    wa: NDArray[np.int64],
+    wb: NDArray[np.int64],
+    learned: NDArray[np.bool_],
+) -> Array:
+    """:func:`casl.verification.floor._square_range`'s reading of the floor: over the squares
+    ``[a0, a0 + wa) x [b0, b0 + wb)`` of each cell and point (``(n, K)`` starts, ``(K,)``
+    widths), the largest ``floor.hhi`` at a learned point, else the least ``floor.hlo``, ``(n,
+    K)``; the same values as the running extremes of the whole floor read there, without
+    computing them."""
+    assert _cells is not None
+    out = np.empty(a0.shape)
+    _cells.windows(
+        np.ascontiguousarray(floor.hlo, dtype=float),
+        np.ascontiguousarray(floor.hhi, dtype=float),
+        floor.shape[0],
+        np.ascontiguousarray(a0, dtype=np.int64),
+        np.ascontiguousarray(b0, dtype=np.int64),
+        np.ascontiguousarray(wa, dtype=np.int64),
+        np.ascontiguousarray(wb, dtype=np.int64),
+        np.ascontiguousarray(learned, dtype=np.uint8),
+        out,
+    )
+    return out
 
 
 def expand(

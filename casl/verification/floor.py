@@ -244,6 +244,10 @@ def _square_range(
     b0 = floor.index(lo[:, 1:2] + ay0 + pts.rims[:, 1], 1, side=-1)
     wa = (floor.index(lo[:, :1] + side + ax1 + pts.rims[:, 0], 0, side=1) - a0).max(axis=0) + 1
     wb = (floor.index(lo[:, 1:2] + side + ay1 + pts.rims[:, 1], 1, side=1) - b0).max(axis=0) + 1
+    from casl.verification import compiled  # (it imports this module)
+
+    if compiled.AVAILABLE:  # each window read off the squares: no running extremes
+        return compiled.windows(floor, a0, b0, wa, wb, pts.learned)
     out = np.empty(a0.shape)
     cache: Extremes = {} if extremes is None else extremes
     for k in range(a0.shape[1]):
