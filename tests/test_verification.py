@@ -347,6 +347,24 @@ def test_cli_prints_the_summary_and_the_json(tmp_path, capsys):
     assert json.loads(capsys.readouterr().out)["format"] == "casl.verification/v1"
 
 
+def test_cli_ends_quietly_when_its_reader_stops_early(tmp_path):
+    """``casl verify --json | head``: the reader closes the pipe after a few bytes of a 1 MB
+    document; the command stops with a closed pipe's exit code (141) and says nothing on stderr
+    (no traceback, no error line)."""
+    half_model().save(tmp_path / "m.json")
+    half_world().save(tmp_path / "w.json")
+    argv = [sys.executable, "-m", "casl", "verify", str(tmp_path / "m.json")]
+    argv += ["--world", str(tmp_path / "w.json"), "--cell", "0.05", "--min-cell", "0.05"]
+    argv += ["--headings", "8", "--json"]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout is not None and proc.stderr is not None
+    assert proc.stdout.read(16).startswith(b'{"format"')  # more than a pipe holds is on its way
+    proc.stdout.close()
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 141, err
+    assert err == ""
+
+
 def test_cli_bad_cell_is_one_line_and_exit_2(tmp_path):
     half_model().save(tmp_path / "m.json")
     argv = [sys.executable, "-m", "casl", "verify", str(tmp_path / "m.json"), "--world", "paper"]

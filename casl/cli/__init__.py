@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 from importlib.metadata import entry_points
@@ -56,10 +57,27 @@ def _version() -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    try:
+        return _run(argv)
+    except BrokenPipeError:  # the reader stopped early (`casl ... | head`): stop quietly
+        _silence_stdout()
+        return 141  # as a command the pipe's SIGPIPE ended (128 + 13)
+
+
+def _silence_stdout() -> None:
+    """Point stdout at the null device: the interpreter flushes it once more at exit, which on a
+    closed pipe would fail again (Python's documented way to end on EPIPE)."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+
+
+def _run(argv: Sequence[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
+    except BrokenPipeError:
+        raise
     except CaslError as exc:
         print(f"casl {args.command}: error: {exc}", file=sys.stderr)
         return 2
