@@ -327,14 +327,20 @@ def test_the_compiled_windows_equal_the_running_extremes_read_at_their_starts(rn
 
 
 def test_the_squares_range_is_the_same_with_and_without_the_compiled_windows(rng, monkeypatch):
+    """Every point's box of the cells of one heading sector: its first square and span (``starts``)
+    and the extremes over it (``windows``) give numpy's bounds; no cell, no bound (the false-safe
+    search may find no cell by an obstacle at some level)."""
     from casl.verification import floor as fl
 
     side, dth = SIDES[0]
     a, pack, lo = cells_of(rng, side, dth, model=half_model(0.25))
     lo[:, 2] = -np.pi + 3 * dth  # one heading sector
     fast = fl._square_range(pack.floor, a.pts, lo, side, dth)
+    none = fl._square_range(pack.floor, a.pts, lo[:0], side, dth)
     monkeypatch.setattr(compiled, "AVAILABLE", False)
     np.testing.assert_array_equal(fast, fl._square_range(pack.floor, a.pts, lo, side, dth))
+    assert none.shape == fl._square_range(pack.floor, a.pts, lo[:0], side, dth).shape
+    assert none.shape == (0, len(a.pts.ahead))
 
 
 def test_the_compiled_windows_refuse_a_start_off_the_floor(rng):

@@ -11,8 +11,8 @@
  *   rows.feasible_rows; feasible_rows alone for the tests);
  * - classify: all of them on one cell at a time (classify._band's steps), what the verification
  *   runs; the steps alone are what the tests hold to numpy one by one;
- * - windows: the extremes of h's bounds over the floor's squares a top cell's boxes cover
- *   (floor._square_range).
+ * - starts, windows: the floor's squares a top cell's boxes cover, and the extremes of h's
+ *   bounds over them (floor._square_range).
  *
  * The same formulas as the numpy code, operation for operation and in the same order (built with
  * no fused multiply-adds; the loops vectorised with the same operations on each element), so the
@@ -816,6 +816,81 @@ done:
     return result;
 }
 
+/* floor._Floor.index: the square holding coordinate x of an axis starting at o, rounded outward
+ * by `out` (-1 down, +1 up). */
+static inline double square_of(double x, double o, double f, double out) {
+    return floor((x - o) / f + (0.5 + out * 1e-7));
+}
+
+/* starts(lo, cmin, cmax, smin, smax, side, ahead, rims, x0, y0, f, rows, cols, a0, b0, wa, wb):
+ * floor._square_range's windows for the cells lo (n, 3) of one heading sector (cmin ... smax:
+ * the range of each cell's heading's cosine and sine): each point's box [lo + ahead (cmin, smin)
+ * + rim, lo + side + ahead (cmax, smax) + rim], as the first square it touches (a0, b0: (n, K),
+ * int64) and the most squares any cell's box spans, per point (wa, wb: (K,)). The same
+ * operations as numpy's, in its order. Raises IndexError for a box starting off the floor. */
+static PyObject *cells_starts(PyObject *self, PyObject *args) {
+    Py_buffer lob, cminb, cmaxb, sminb, smaxb, aheadb, rimsb, a0b, b0b, wab, wbb;
+    double side, x0, y0, f;
+    Py_ssize_t rows, cols;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*y*dy*y*dddnnw*w*w*w*", &lob, &cminb, &cmaxb, &sminb,
+                          &smaxb, &side, &aheadb, &rimsb, &x0, &y0, &f, &rows, &cols, &a0b, &b0b,
+                          &wab, &wbb))
+        return NULL;
+    PyObject *result = NULL;
+    const Py_ssize_t n = lob.len / (3 * (Py_ssize_t)sizeof(double));
+    const Py_ssize_t k = aheadb.len / (Py_ssize_t)sizeof(double);
+    if (!sized(&cminb, n, sizeof(double), "cmin") || !sized(&cmaxb, n, sizeof(double), "cmax") ||
+        !sized(&sminb, n, sizeof(double), "smin") || !sized(&smaxb, n, sizeof(double), "smax") ||
+        !sized(&rimsb, 2 * k, sizeof(double), "rims") ||
+        !sized(&a0b, n * k, sizeof(int64_t), "a0") || !sized(&b0b, n * k, sizeof(int64_t), "b0") ||
+        !sized(&wab, k, sizeof(int64_t), "wa") || !sized(&wbb, k, sizeof(int64_t), "wb"))
+        goto done;
+    const double *L = lob.buf, *CMIN = cminb.buf, *CMAX = cmaxb.buf, *SMIN = sminb.buf;
+    const double *SMAX = smaxb.buf, *A = aheadb.buf, *R = rimsb.buf;
+    int64_t *A0 = a0b.buf, *B0 = b0b.buf, *WA = wab.buf, *WB = wbb.buf;
+    int off = 0;
+    for (Py_ssize_t j = 0; j < k; j++) WA[j] = WB[j] = 0;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t i = 0; i < n; i++)
+        for (Py_ssize_t j = 0; j < k; j++) {
+            const double x = L[3 * i], y = L[3 * i + 1];
+            const double a = square_of(x + A[j] * CMIN[i] + R[2 * j], x0, f, -1);
+            const double b = square_of(y + A[j] * SMIN[i] + R[2 * j + 1], y0, f, -1);
+            const double a1 = square_of(x + side + A[j] * CMAX[i] + R[2 * j], x0, f, 1);
+            const double b1 = square_of(y + side + A[j] * SMAX[i] + R[2 * j + 1], y0, f, 1);
+            off |= !(a >= 0 && a < (double)rows && b >= 0 && b < (double)cols);
+            A0[i * k + j] = (int64_t)a;
+            B0[i * k + j] = (int64_t)b;
+            const int64_t da = (int64_t)a1 - (int64_t)a, db = (int64_t)b1 - (int64_t)b;
+            WA[j] = da > WA[j] ? da : WA[j];
+            WB[j] = db > WB[j] ? db : WB[j];
+        }
+    Py_END_ALLOW_THREADS
+    if (off) {
+        PyErr_SetString(PyExc_IndexError, "a window starts off the floor");
+        goto done;
+    }
+    for (Py_ssize_t j = 0; j < k && n; j++) {
+        WA[j] += 1;
+        WB[j] += 1;
+    }
+    result = Py_NewRef(Py_None);
+done:
+    PyBuffer_Release(&lob);
+    PyBuffer_Release(&cminb);
+    PyBuffer_Release(&cmaxb);
+    PyBuffer_Release(&sminb);
+    PyBuffer_Release(&smaxb);
+    PyBuffer_Release(&aheadb);
+    PyBuffer_Release(&rimsb);
+    PyBuffer_Release(&a0b);
+    PyBuffer_Release(&b0b);
+    PyBuffer_Release(&wab);
+    PyBuffer_Release(&wbb);
+    return result;
+}
+
 /* windows(hlo, hhi, rows, a0, b0, wa, wb, learned, out): floor._square_range's reading of the
  * floor's squares: for each cell i and point k, over the squares [a0, a0 + wa[k]) x [b0, b0 +
  * wb[k]) (a0 = a0[i, k], b0 likewise; past the floor's last row or column its edge, as
@@ -867,11 +942,13 @@ static PyObject *cells_windows(PyObject *self, PyObject *args) {
             if (LEARNED[j]) {
                 best = -INFINITY;
                 for (Py_ssize_t r = a; r < a1; r++)
-                    for (Py_ssize_t c = b; c < b1; c++) best = HI[r * cols + c] > best ? HI[r * cols + c] : best;
+                    for (Py_ssize_t c = b; c < b1; c++)
+                        best = HI[r * cols + c] > best ? HI[r * cols + c] : best;
             } else {
                 best = INFINITY;
                 for (Py_ssize_t r = a; r < a1; r++)
-                    for (Py_ssize_t c = b; c < b1; c++) best = LO[r * cols + c] < best ? LO[r * cols + c] : best;
+                    for (Py_ssize_t c = b; c < b1; c++)
+                        best = LO[r * cols + c] < best ? LO[r * cols + c] : best;
             }
             OUT[i * k + j] = best;
         }
@@ -1035,6 +1112,8 @@ done:
 }
 
 static PyMethodDef methods[] = {
+    {"starts", cells_starts, METH_VARARGS,
+     "Per cell and point of a heading sector: its box's first floor square; per point its span."},
     {"windows", cells_windows, METH_VARARGS,
      "Per cell and point: the extreme of the floor's square bounds over its window of squares."},
     {"classify", cells_classify, METH_VARARGS,

@@ -3,6 +3,26 @@ casl.verification.compiled)."""
 
 from typing import Any
 
+def starts(
+    lo: Any,
+    cmin: Any,
+    cmax: Any,
+    smin: Any,
+    smax: Any,
+    side: float,
+    ahead: Any,
+    rims: Any,
+    x0: float,
+    y0: float,
+    f: float,
+    rows: int,
+    cols: int,
+    a0: Any,
+    b0: Any,
+    wa: Any,
+    wb: Any,
+    /,
+) -> None: ...
 def windows(
     hlo: Any,
     hhi: Any,

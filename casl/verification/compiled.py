@@ -9,7 +9,7 @@ bounds (:func:`~casl.verification.bounds._row_bounds`, reduced over the points a
 :func:`casl.verification.classify._band` reduces them: :func:`bounded`); and the violation search
 (:func:`casl.verification.classify._violated`: :func:`violated`). What the verification runs,
 :func:`classify`, is all of them on one cell at a time (``classify._band``'s steps); and the
-squares' extremes over a top cell's boxes (:func:`windows`).
+squares' extremes over a top cell's boxes (:func:`starts`, :func:`windows`).
 
 Why: numpy makes a temporary array of every cell and barrier point for each of the ~150
 operations of these bounds, and the (cells, inputs, points) bounds are only ever reduced to two
@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from casl.kernel import Array
-from casl.verification.assist import _Assist
+from casl.verification.assist import _Assist, _Points
 from casl.verification.bounds import _Cells, _screen_inputs
 from casl.verification.config import CERTIFIED, OUTSIDE, UNKNOWN, VIOLATED
 from casl.verification.floor import _Floor, _Pack
@@ -121,6 +121,46 @@ def classify(
 
 # _cells.classify's status codes (S_CERTIFIED ... S_OUTSIDE) as casl.verification.config's
 _STATUS_OF_CODE = np.array([CERTIFIED, VIOLATED, UNKNOWN, OUTSIDE], np.int8)
+
+
+def starts(
+    floor: _Floor,
+    pts: _Points,
+    lo: Array,
+    side: float,
+    cos: tuple[Array, Array],
+    sin: tuple[Array, Array],
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
+    """:func:`casl.verification.floor._square_range`'s windows for the cells ``lo (n, 3)`` of
+    one heading sector (``cos``, ``sin``: the range of each cell's heading's cosine and sine,
+    ``(n,)`` each): the first floor square of each point's box ``(n, K)`` in ``x`` and in
+    ``y``, and per point the most squares a cell's box spans ``(K,)``, in ``x`` and in ``y``."""
+    assert _cells is not None
+    n, k = len(lo), len(pts.ahead)
+    a0, b0 = np.empty((n, k), np.int64), np.empty((n, k), np.int64)
+    wa, wb = np.empty(k, np.int64), np.empty(k, np.int64)
+    rows, cols = floor.shape
+    cmin, cmax, smin, smax = (np.ascontiguousarray(c, dtype=float) for c in (*cos, *sin))
+    _cells.starts(
+        np.ascontiguousarray(lo, dtype=float),
+        cmin,
+        cmax,
+        smin,
+        smax,
+        side,
+        np.ascontiguousarray(pts.ahead, dtype=float),
+        np.ascontiguousarray(pts.rims, dtype=float),
+        floor.x0,
+        floor.y0,
+        floor.f,
+        rows,
+        cols,
+        a0,
+        b0,
+        wa,
+        wb,
+    )
+    return a0, b0, wa, wb
 
 
 def windows(

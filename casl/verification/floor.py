@@ -232,22 +232,25 @@ def _square_range(
     extremes of ``floor`` already computed, shared by callers (the heading sectors' cells share
     most of their windows: on paper 16 of 76 are distinct); threads may both compute one, the
     same array."""
+    from casl.verification import compiled  # (it imports this module)
+
+    if not len(lo):
+        return np.empty((0, len(pts.ahead)))
     ahead = pts.ahead[None, :]
     if np.any(pts.ahead):
         cmin, cmax = _angle_range(lo[:, 2], lo[:, 2] + dth, 0.0)
         smin, smax = _angle_range(lo[:, 2], lo[:, 2] + dth, np.pi / 2)
-        ax0, ax1 = ahead * cmin[:, None], ahead * cmax[:, None]
-        ay0, ay1 = ahead * smin[:, None], ahead * smax[:, None]
     else:
-        ax0 = ax1 = ay0 = ay1 = np.zeros((1, len(pts.ahead)))
+        cmin = cmax = smin = smax = np.zeros(len(lo))
+    if compiled.AVAILABLE:  # the same windows, each read off the squares: no running extremes
+        a0, b0, wa, wb = compiled.starts(floor, pts, lo, side, (cmin, cmax), (smin, smax))
+        return compiled.windows(floor, a0, b0, wa, wb, pts.learned)
+    ax0, ax1 = ahead * cmin[:, None], ahead * cmax[:, None]
+    ay0, ay1 = ahead * smin[:, None], ahead * smax[:, None]
     a0 = floor.index(lo[:, :1] + ax0 + pts.rims[:, 0], 0, side=-1)
     b0 = floor.index(lo[:, 1:2] + ay0 + pts.rims[:, 1], 1, side=-1)
     wa = (floor.index(lo[:, :1] + side + ax1 + pts.rims[:, 0], 0, side=1) - a0).max(axis=0) + 1
     wb = (floor.index(lo[:, 1:2] + side + ay1 + pts.rims[:, 1], 1, side=1) - b0).max(axis=0) + 1
-    from casl.verification import compiled  # (it imports this module)
-
-    if compiled.AVAILABLE:  # each window read off the squares: no running extremes
-        return compiled.windows(floor, a0, b0, wa, wb, pts.learned)
     out = np.empty(a0.shape)
     cache: Extremes = {} if extremes is None else extremes
     for k in range(a0.shape[1]):
