@@ -228,7 +228,9 @@ def _square_range(
     least of the others (what lets the chair stop), ``(n, K)``, from the floor's squares (each
     square's own bounds, tight where the derivative bounds over a whole box are not). Running
     extremes of each window size once (``scipy.ndimage``), read at each box's first square;
-    windows are the widest of each point, so they cover every box. ``extremes``: the running
+    windows are the widest of each point, so they cover every box (with the compiled cells, each
+    window's extreme read off its squares, :func:`casl.verification.compiled.windows`: the same
+    values, and no array of the whole floor per window size). ``extremes``: the running
     extremes of ``floor`` already computed, shared by callers (the heading sectors' cells share
     most of their windows: on paper 16 of 76 are distinct); threads may both compute one, the
     same array."""
