@@ -72,9 +72,7 @@ def classify(
     left the band before the screen)."""
     assert _cells is not None
     assert tight.flags.c_contiguous and tight.dtype == np.float64
-    floor, p = pack.floor, a.pts
-    lo = np.ascontiguousarray(lo, dtype=float)
-    theta = lo[:, 2] + dth / 2
+    p = a.pts
     gains = a.gains
     mode = 0 if len(gains) == 1 else 1 if gains[1] < gains[0] else 2
     v, omega, spread, lift = _screen_inputs(a, by_input)
@@ -82,18 +80,7 @@ def classify(
     best = np.zeros((len(lo), tries), np.int64) if best is None else np.array(best, np.int64)
     code = np.empty(len(lo), np.uint8)
     _cells.classify(
-        pack.fields,
-        floor.shape[1],
-        floor.x0,
-        floor.y0,
-        floor.f,
-        lo,
-        np.cos(theta),  # numpy's, as _expand's and _violated's
-        np.sin(theta),
-        side,
-        dth,
-        np.ascontiguousarray(p.ahead, dtype=float),
-        np.ascontiguousarray(p.rims, dtype=float),
+        *_cells_on_floor(pack, a, lo, side, dth),
         np.ascontiguousarray(p.learned, dtype=np.uint8),
         np.ascontiguousarray(p.rear, dtype=np.uint8),
         a.tail,
@@ -192,6 +179,34 @@ def windows(
     return out
 
 
+# the arguments _cells_on_floor gives, in _cells.c's order (typed, so that mypy checks each call)
+_OnFloor = tuple[Array, int, float, float, float, Array, Array, Array, float, float, Array, Array]
+
+
+def _cells_on_floor(pack: _Pack, a: _Assist, lo: Array, side: float, dth: float) -> _OnFloor:
+    """The arguments :func:`expand` and :func:`classify` begin with: the floor pack (its fields,
+    columns, origin and step), the cells (lower corners, their middle heading's cosine and sine,
+    sides) and the barrier points (look-ahead, rims). numpy's cosines, as ``_expand``'s (its SIMD
+    sine may differ from libm's in the last bit)."""
+    floor, p = pack.floor, a.pts
+    lo = np.ascontiguousarray(lo, dtype=float)
+    theta = lo[:, 2] + dth / 2
+    return (
+        pack.fields,
+        floor.shape[1],
+        floor.x0,
+        floor.y0,
+        floor.f,
+        lo,
+        np.cos(theta),
+        np.sin(theta),
+        side,
+        dth,
+        np.ascontiguousarray(p.ahead, dtype=float),
+        np.ascontiguousarray(p.rims, dtype=float),
+    )
+
+
 def expand(
     pack: _Pack, a: _Assist, lo: Array, side: float, dth: float
 ) -> tuple[_Cells, Array, Array, Array, NDArray[np.float32]]:
@@ -199,37 +214,16 @@ def expand(
     pass; the array the cells' fields view, ``(len(FIELDS) + 2, n, K)``, for :func:`bounded`;
     and the screen's terms ``(n, K, 4)`` (:func:`casl.verification.bounds._screen_terms`)."""
     assert _cells is not None
-    floor, p = pack.floor, a.pts
-    lo = np.ascontiguousarray(lo, dtype=float)
-    theta = lo[:, 2] + dth / 2
+    p = a.pts
     n, k = len(lo), len(p.ahead)
     out = np.empty((len(FIELDS) + 2, n, k))
     terms = np.empty((n, k, 4), np.float32)
     gains = a.gains
-    # numpy's cosines, as _expand's (its SIMD sine may differ from libm's in the last bit)
-    cos, sin = np.cos(theta), np.sin(theta)
     _cells.expand(
-        pack.fields,
-        floor.shape[1],
-        floor.x0,
-        floor.y0,
-        floor.f,
-        lo,
-        cos,
-        sin,
-        side,
-        dth,
-        np.ascontiguousarray(p.ahead, dtype=float),
-        np.ascontiguousarray(p.rims, dtype=float),
-        a.tail,
-        out,
-        a.level,
-        gains[0],
-        gains[-1],
-        terms,
+        *_cells_on_floor(pack, a, lo, side, dth), a.tail, out, a.level, gains[0], gains[-1], terms
     )
     cells = _Cells(
-        theta=theta,
+        theta=lo[:, 2] + dth / 2,
         **dict(zip(FIELDS, out[: len(FIELDS)], strict=True)),
         rho=side / math.sqrt(2) + p.ahead * dth / 2,
         r_xy=side / math.sqrt(2),
