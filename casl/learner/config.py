@@ -105,6 +105,34 @@ class FitConfig(BaseModel):
         default=2.5, gt=0, le=10, description="narrow centres this near a contact / their width"
     )
     max_centers: int = Field(default=5000, ge=1, description="refuse to build a larger program")
+    space: Literal["floor", "margins"] = Field(
+        default="floor",
+        description="floor: h on floor positions, the paper's program; margins: h over the "
+        "clearance at the chair's rim, a margin that carries to any world (casl.margin_model)",
+    )
+    margin_width: float = Field(
+        default=0.05, gt=0, le=1, description="margins: RBF width in clearance [m]"
+    )
+    margin_low: float = Field(
+        default=-0.1, lt=0, ge=-1, description="margins: clearance [m] below which h is constant"
+    )
+    margin_cap: float | None = Field(
+        default=None,
+        gt=0,
+        le=10,
+        description="margins: clearance [m] beyond which more room changes nothing; None: the "
+        "most any successful run kept, at most 3 m",
+    )
+    margin_monotone: bool = Field(
+        default=True, description="margins: more room is never less safe (h_m' >= 0)"
+    )
+    floor_width: float = Field(
+        default=0.1,
+        ge=0.05,
+        le=1,
+        description="margins: lattice width [m] of h drawn on a world's floor (for the assist): "
+        "0.1 keeps its level sets within 2 cm of the margin's, 0.15 within 5 cm",
+    )
 
 
 DYNAMICS_DEFAULTS: dict[str, dict[str, Any]] = {

@@ -2,27 +2,44 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
 from casl.demonstrations import Dataset
 from casl.learner.config import FitConfig, fit_config_for
+from casl.learner.margins import MarginProgram, build_margin_program, combine
 from casl.learner.program import SafetyProgram, build_program
 from casl.learner.result import CreditAssignment, FitResult
 from casl.learner.rows import Barrier, Samples, collect, contacts
 from casl.learner.solver import Solution, solve
+from casl.margin_model import MarginModel
 from casl.model import SafetyModel
+from casl.world import World
 
 
-def fit(dataset: Dataset, config: FitConfig | None = None) -> FitResult:
+def fit(
+    dataset: Dataset | Sequence[Dataset],
+    config: FitConfig | None = None,
+    *,
+    worlds: Mapping[str, World] | Sequence[World] | None = None,
+) -> FitResult:
     """Fit ``h`` to ``dataset`` and assign the blame of its failures (:mod:`casl.learner.program`).
 
     Without ``config``, the settings :func:`fit_config_for` chooses for the dataset (its world's,
     else its dynamics' defaults): the same as ``casl fit`` and the app. If some contact comes out
     at ``h >= 0`` (evidence too close for one width), the program is built again with narrow
-    centres around those contacts and solved once more."""
+    centres around those contacts and solved once more.
+
+    With ``space="margins"`` (:mod:`casl.learner.margins`), ``h`` is learned over the clearance
+    at the chair's rim, each run read in the world it names (bundled, or given in ``worlds``);
+    ``dataset`` may then be several datasets, e.g. one per world."""
+    if not isinstance(dataset, Dataset):
+        dataset = combine(list(dataset))
     cfg = config if config is not None else fit_config_for(dataset).config
+    if cfg.space == "margins":
+        return fit_margins(dataset, cfg, worlds=worlds)
     program = build_program(dataset, cfg)
     result = result_of(program, solve(program), dataset)
     missed = ~result.credit.contacts_blamed
@@ -30,6 +47,79 @@ def fit(dataset: Dataset, config: FitConfig | None = None) -> FitResult:
         program = build_program(dataset, cfg, refine_at=program.contact_points[missed])
         result = result_of(program, solve(program), dataset)
     return result
+
+
+def fit_margins(
+    dataset: Dataset,
+    config: FitConfig,
+    *,
+    worlds: Mapping[str, World] | Sequence[World] | None = None,
+) -> FitResult:
+    """The margins fit (:mod:`casl.learner.margins`): a :class:`casl.margin_model.MarginModel`."""
+    program = build_margin_program(dataset, config, worlds=worlds)
+    solution = solve(program)  # type: ignore[arg-type]
+    z = solution.z
+    c = program.n_theta
+    bias = program.bias if program.bias is not None else float(z[c])
+    fit_info = _fit_info(program, solution)  # type: ignore[arg-type]
+    fit_info["worlds"] = list(program.world_names)
+    model = MarginModel(
+        centers=program.centers,
+        theta=z[:c],
+        width=program.width,
+        bias=bias,
+        low=program.low,
+        cap=program.cap,
+        dynamics=dataset.dynamics,
+        dynamics_params=dataset.dynamics_params,
+        barrier=program.barrier.points,
+        worlds=program.world_names,
+        floor_width=config.floor_width,
+        info={"fit": fit_info, "evidence": _margin_evidence(program, dataset)},
+    )
+    slack = z[len(z) - program.n_xi :]
+    point_slack = (
+        slack[program.failure_rows.row_of_sample] if len(program.failures) else np.zeros(0)
+    )
+    credit = _margin_blame(program, dataset, model, point_slack)
+    return FitResult(model=model, credit=credit, config=config, program=program, solution=solution)
+
+
+def _margin_evidence(program: MarginProgram, dataset: Dataset) -> dict[str, Any]:
+    failed = dataset.failures
+    names = program.world_names
+    return {
+        "failures": [
+            {
+                "id": d.id,
+                "world": names[int(program.contact_world[i])],
+                "start": d.states[0].tolist(),
+                "contact": program.contact_points[i].tolist(),
+            }
+            for i, d in enumerate(failed)
+        ]
+    }
+
+
+def _margin_blame(
+    program: MarginProgram, dataset: Dataset, model: MarginModel, point_slack: np.ndarray
+) -> CreditAssignment:
+    """The blame of each failure sample: ``h`` at its leading rim, in its own world."""
+    f = program.failures
+    names = program.world_names
+    h_points = np.zeros(len(f))
+    world = program.failure_world
+    for w in np.unique(world).tolist():
+        m = world == w
+        h_points[m] = model.h(program.worlds[w], f.points[m])
+    contact_h = np.zeros(len(program.contact_points))
+    for w in np.unique(program.contact_world).tolist():
+        m = program.contact_world == w
+        contact_h[m] = model.h(program.worlds[w], program.contact_points[m])
+    run_worlds = tuple(names[int(w)] for w in program.contact_world)
+    return _pick_least(
+        f, h_points, point_slack, dataset, program.contact_points, contact_h, run_worlds
+    )
 
 
 def result_of(program: SafetyProgram, solution: Solution, dataset: Dataset) -> FitResult:
@@ -113,8 +203,22 @@ def _blame(
     model: SafetyModel,
     contact_points: np.ndarray,
 ) -> CreditAssignment:
-    ids = tuple(d.id for d in dataset.failures)
     contact_h = model.h(contact_points) if len(contact_points) else np.zeros(0)
+    h_points = model.h(f.points) if len(f) else np.zeros(0)
+    return _pick_least(f, h_points, point_slack, dataset, contact_points, contact_h, ())
+
+
+def _pick_least(
+    f: Samples,
+    h_points: np.ndarray,
+    point_slack: np.ndarray,
+    dataset: Dataset,
+    contact_points: np.ndarray,
+    contact_h: np.ndarray,
+    run_worlds: tuple[str | None, ...],
+) -> CreditAssignment:
+    """One entry per failure sample: its leading point of least ``h``."""
+    ids = tuple(d.id for d in dataset.failures)
     if len(f) == 0:
         empty = np.zeros(0)
         return CreditAssignment(
@@ -126,9 +230,8 @@ def _blame(
             empty,
             contact_points,
             contact_h,
+            run_worlds,
         )
-    h_points = model.h(f.points)
-    # One entry per sample: its leading point of least h.
     key = f.run * (int(f.sample.max()) + 1) + f.sample
     order = np.lexsort((h_points, key))
     first = np.ones(len(order), dtype=bool)
@@ -143,7 +246,8 @@ def _blame(
         h=h_points[pick],
         contact_points=contact_points,
         contact_h=contact_h,
+        worlds=run_worlds,
     )
 
 
-__all__ = ["credit_of", "fit", "result_of"]
+__all__ = ["credit_of", "fit", "fit_margins", "result_of"]

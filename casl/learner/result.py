@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from casl.kernel import Array
 from casl.learner.config import FitConfig
+from casl.learner.margins import MarginProgram
 from casl.learner.program import SafetyProgram
 from casl.learner.solver import Solution
+from casl.margin_model import MarginModel, on_floor
 from casl.model import SafetyModel
 
 
@@ -29,6 +32,20 @@ class CreditAssignment:
     h: Array  # least h over the sample's leading points
     contact_points: Array  # (f, 2) one per failed run
     contact_h: Array  # (f,)
+    worlds: tuple[str | None, ...] = ()  # the world of each failed run (margins fits), or ()
+
+    def in_world(self, world: str) -> NDArray[np.bool_]:
+        """Mask of the samples of failed runs driven in ``world`` (all, if no run names one)."""
+        if not self.worlds:
+            return np.ones(len(self.h), dtype=bool)
+        runs = np.array([w == world for w in self.worlds], dtype=bool)
+        return runs[self.demonstration] if len(self.demonstration) else np.zeros(0, bool)
+
+    def contacts_in_world(self, world: str) -> NDArray[np.bool_]:
+        """Mask of the failed runs (contacts) driven in ``world`` (all, if no run names one)."""
+        if not self.worlds:
+            return np.ones(len(self.contact_h), dtype=bool)
+        return np.array([w == world for w in self.worlds], dtype=bool)
 
     @property
     def blamed(self) -> NDArray[np.bool_]:
@@ -41,7 +58,9 @@ class CreditAssignment:
 
     @property
     def contacts_blamed(self) -> NDArray[np.bool_]:
-        """Whether each failed run's contact came out unsafe (``h < 0``): always, by design."""
+        """Whether each failed run's contact came out unsafe (``h < 0``). The contact's exact
+        penalty makes it so wherever some ``h`` can; :attr:`FitResult.contacts_missed` lists
+        the runs where none could."""
         return self.contact_h < 0
 
     def of(self, demonstration_id: str) -> NDArray[np.bool_]:
@@ -61,11 +80,19 @@ class CreditAssignment:
 class FitResult:
     """A fitted model, its credit assignment, and the program and solution it came from."""
 
-    model: SafetyModel
+    model: SafetyModel | MarginModel
     credit: CreditAssignment
     config: FitConfig
-    program: SafetyProgram
+    program: SafetyProgram | MarginProgram
     solution: Solution
+
+    @property
+    def contacts_missed(self) -> tuple[str, ...]:
+        """Failed runs whose contact still came out at ``h >= 0``."""
+        c = self.credit
+        return tuple(
+            i for i, ok in zip(c.demonstration_ids, c.contacts_blamed, strict=True) if not ok
+        )
 
     @property
     def status(self) -> str:
@@ -107,6 +134,11 @@ class FitResult:
     @property
     def n_centers(self) -> int:
         return int(self.model.centers.shape[0])
+
+    def floor_model(self, world: Any | None = None) -> SafetyModel:
+        """The positional model on ``world``'s floor (:func:`casl.margin_model.on_floor`): the
+        model itself for a floor fit."""
+        return on_floor(self.model, world)
 
 
 __all__ = ["CreditAssignment", "FitResult"]
