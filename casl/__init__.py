@@ -37,7 +37,8 @@ from casl.errors import (
 )
 from casl.filter import FilterConfig, FilterResult, SafetyFilter
 from casl.learner import CreditAssignment, FitConfig, FitResult, credit_of, fit, fit_config_for
-from casl.model import SafetyModel, load_model
+from casl.margin_model import MarginModel, load_model
+from casl.model import SafetyModel
 from casl.rewards import (
     RewardConfig,
     RunReward,
@@ -72,6 +73,7 @@ __all__ = [
     "InvalidModel",
     "InvalidProfileName",
     "InvalidWorld",
+    "MarginModel",
     "Margins",
     "NoSuggestion",
     "PaperScenario",

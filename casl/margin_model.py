@@ -47,7 +47,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from casl.barrier import BarrierPoints
 from casl.dynamics import HEADING_CONVENTION, ControlAffine, make_dynamics
 from casl.errors import InvalidConfig, InvalidModel, first_error
-from casl.files import write_json
+from casl.files import read_json, write_json
 from casl.kernel import Array
 from casl.model import SafetyModel
 
@@ -380,9 +380,27 @@ def on_floor(model: AnyModel, world: Any | None) -> SafetyModel:
     return model.for_world(world)
 
 
+def load_model(path: str | Path) -> AnyModel:
+    """Read and validate a model file of any version: ``casl.model/v3`` (a
+    :class:`MarginModel`), ``v2`` or ``v1`` (a positional :class:`casl.SafetyModel`)."""
+    data = read_json(path, kind="model", error=InvalidModel)
+    if isinstance(data, dict) and data.get("format") == MARGIN_FORMAT:
+        return MarginModel.from_json_dict(data)
+    return SafetyModel.from_json_dict(data)
+
+
+def model_from_json_dict(data: Any) -> AnyModel:
+    """:func:`load_model` for a parsed document."""
+    if isinstance(data, dict) and data.get("format") == MARGIN_FORMAT:
+        return MarginModel.from_json_dict(data)
+    return SafetyModel.from_json_dict(data)
+
+
 __all__ = [
     "MARGIN_FORMAT",
     "AnyModel",
+    "load_model",
+    "model_from_json_dict",
     "MarginModel",
     "clearance_and_gradient",
     "on_floor",

@@ -188,9 +188,15 @@ class SafetyModel:
         if not isinstance(data, dict):
             raise InvalidModel("a casl model must be a JSON object")
         fmt = data.get("format")
+        if fmt == "casl.model/v3":
+            raise InvalidModel(
+                "a casl.model/v3 file is a margins model (h over the clearance): read it with "
+                "casl.load_model, and draw it on a world's floor with MarginModel.for_world"
+            )
         if fmt not in (MODEL_FORMAT, MODEL_FORMAT_V1):
             raise InvalidModel(
-                f"field 'format' must be {MODEL_FORMAT!r} (or {MODEL_FORMAT_V1!r}), got {fmt!r}"
+                f"field 'format' must be {MODEL_FORMAT!r} (or {MODEL_FORMAT_V1!r}, or "
+                f"'casl.model/v3' for a margins model), got {fmt!r}"
             )
         schema = _ModelFileV2 if fmt == MODEL_FORMAT else _ModelFileV1
         try:
@@ -312,5 +318,6 @@ def _build(
 
 
 def load_model(path: str | Path) -> SafetyModel:
-    """Read and validate a ``casl.model/v2`` (or ``v1``) JSON file."""
+    """Read and validate a positional ``casl.model/v2`` (or ``v1``) JSON file
+    (:func:`casl.load_model` reads every version, the margins' ``v3`` too)."""
     return SafetyModel.from_json_dict(read_json(path, kind="model", error=InvalidModel))

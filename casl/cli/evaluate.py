@@ -19,7 +19,7 @@ from casl.demonstrations import load_dataset
 from casl.errors import InvalidConfig, first_error
 from casl.evaluation import evaluate, failures_in
 from casl.filter import FilterConfig
-from casl.model import load_model
+from casl.margin_model import load_model, on_floor
 from casl.world import World
 
 _DEFAULTS = FilterConfig()
@@ -107,8 +107,8 @@ def run(args: argparse.Namespace) -> int:
         err = first_error(exc)
         name = "--" + str(err.loc[0]).replace("_", "-") if err.loc else "option"
         raise InvalidConfig(f"{name}: {err.message}") from None
-    model = load_model(args.model)
     world = World.load(args.world)
+    model = on_floor(load_model(args.model), world)  # a margins model: on this world's floor
     failures = None
     if args.dataset is not None:
         failures = failures_in(load_dataset(args.dataset), model)

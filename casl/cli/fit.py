@@ -1,23 +1,38 @@
-"""``casl fit DATASET.json -o MODEL.json``: fit h to a dataset file and write the model file.
+"""``casl fit DATASET.json [MORE.json ...] -o MODEL.json``: fit h to dataset files and write the
+model file.
 
 The settings are :func:`casl.learner.fit_config_for`'s, the same as the app's: options given,
 else the dataset's world's recommendation (``--world``, or the bundled world the dataset names),
-else the defaults of its dynamics. The first line printed says which were used and why."""
+else the defaults of its dynamics. The first line printed says which were used and why.
+
+Several files (say, one per world a person drove) are fitted as one profile: with ``--space
+margins`` (``h`` over the clearance at the chair's rim, :mod:`casl.learner.margins`), each run is
+read in its own world, and the model (``casl.model/v3``) carries to any world."""
 
 from __future__ import annotations
 
 import argparse
+import sys
 
 from casl.cli.options import add_fit_options, fit_overrides
-from casl.demonstrations import load_dataset
+from casl.demonstrations import Dataset, load_dataset
 from casl.errors import InvalidConfig
-from casl.learner import fit, fit_config_for
+from casl.learner import FitResult, fit, fit_config_for
+from casl.learner.margins import combine, run_world
+from casl.margin_model import MarginModel
+from casl.world import World
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("fit", help="fit a safety model to a dataset file (or a stored profile)")
-    p.add_argument("dataset", nargs="?", help="a casl.dataset/v1 JSON file")
-    p.add_argument("-o", "--output", help="where to write the casl.model/v1 JSON file")
+    p = sub.add_parser("fit", help="fit a safety model to dataset files (or a stored profile)")
+    p.add_argument(
+        "dataset",
+        nargs="*",
+        help="casl.dataset/v1 JSON files (several: one profile's runs in several worlds)",
+    )
+    p.add_argument(
+        "-o", "--output", help="where to write the model JSON file (casl.model/v2, or v3)"
+    )
     p.add_argument("--profile", help="fit the runs stored for this profile and store the model")
     p.add_argument(
         "--db", help="SQLite database (with --profile); default: $CASL_DB or the user data dir"
@@ -25,7 +40,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--world",
         help="the world the runs were driven in (a bundled name or a world file): its recommended "
-        "settings; with --profile, fit only that world's runs",
+        "settings, and the world of runs that name none; with --profile, fit only that world's runs",
     )
     add_fit_options(p)
     p.set_defaults(func=run)
@@ -36,18 +51,51 @@ def run(args: argparse.Namespace) -> int:
     if args.profile is not None:
         from casl.cli.store import fit_profile  # the storage commands own the database side
 
+        if args.dataset:
+            raise InvalidConfig("give DATASET.json files or --profile NAME, not both")
         return fit_profile(args, overrides)
-    if args.dataset is None or args.output is None:
+    if not args.dataset or args.output is None:
         raise InvalidConfig("give DATASET.json and -o MODEL.json, or --profile NAME")
-    dataset = load_dataset(args.dataset)
-    chosen = fit_config_for(dataset, args.world, overrides)
+    world = World.load(args.world) if args.world is not None else None
+    datasets = [_with_world(load_dataset(path), world) for path in args.dataset]
+    dataset = combine(datasets)
+    chosen = fit_config_for(dataset, world if len(datasets) == 1 else None, overrides)
+    if len(datasets) > 1 and chosen.config.space != "margins":
+        raise InvalidConfig(
+            "several dataset files make one profile across worlds, which only a margins fit "
+            "can learn (h over the clearance): add --space margins, or fit one file"
+        )
     print(f"settings: {chosen.describe()}")
-    result = fit(dataset, chosen.config)
+    result = fit(dataset, chosen.config, worlds=[world] if world is not None else None)
     result.model.save(args.output)
+    print(_summary(result, args.output))
+    missed = result.contacts_missed
+    if missed:
+        print(
+            f"warning: {len(missed)} failed run(s) still end at h >= 0 at their contact: "
+            + ", ".join(missed),
+            file=sys.stderr,
+        )
+    return 0
+
+
+def _with_world(dataset: Dataset, world: World | None) -> Dataset:
+    """The dataset, its runs that name no world set to ``--world``'s."""
+    if world is None or all(run_world(d, dataset) for d in dataset.demonstrations):
+        return dataset
+    return dataset.model_copy(update={"world": world.name})  # type: ignore[call-arg]
+
+
+def _summary(result: FitResult, output: str) -> str:
     blamed = int(result.credit.blamed.sum())
-    print(
+    line = (
         f"{result.status}: {result.n_samples} samples, {result.n_centers} centres, "
         f"{blamed}/{result.credit.h.size} failure samples blamed, "
-        f"build {result.build_time * 1e3:.0f} ms, solve {result.solve_time * 1e3:.0f} ms -> {args.output}"
+        f"build {result.build_time * 1e3:.0f} ms, solve {result.solve_time * 1e3:.0f} ms -> {output}"
     )
-    return 0
+    model = result.model
+    if isinstance(model, MarginModel):
+        margin = model.clearance_at(0.0)
+        said = "none found" if margin is None else f"{margin:.2f} m"
+        line += f"\nmargin (h = 0 at a clearance of): {said}; {model.describe_origin()}"
+    return line

@@ -33,6 +33,12 @@ def add_fit_options(parser: argparse.ArgumentParser) -> None:
         help="unicycle: keep h >= 0 on the footprint's rim (default) or one look-ahead point",
     )
     group.add_argument("--footprint-points", dest="footprint_points", type=int)
+    group.add_argument(
+        "--space",
+        choices=["floor", "margins"],
+        help="unicycle: h on the floor (the paper's program) or over the clearance at the "
+        "chair's rim, a margin that carries to any world",
+    )
 
 
 def fit_overrides(args: argparse.Namespace) -> dict[str, Any]:

@@ -15,7 +15,7 @@ from pydantic import ValidationError
 
 from casl.cli.arguments import positive_count
 from casl.errors import InvalidConfig, first_error
-from casl.model import load_model
+from casl.margin_model import load_model, on_floor
 from casl.verification import VerifyConfig, verify
 from casl.world import World
 
@@ -62,8 +62,8 @@ def run(args: argparse.Namespace) -> int:
         err = first_error(exc)
         name = "--" + str(err.loc[0]).replace("_", "-") if err.loc else "option"
         raise InvalidConfig(f"{name}: {err.message}") from None
-    model = load_model(args.model)
     world = World.load(args.world)
+    model = on_floor(load_model(args.model), world)  # a margins model: on this world's floor
     dataset = None
     if args.dataset is not None:
         from casl.demonstrations import load_dataset

@@ -30,7 +30,9 @@ from casl.filter.qp import _solve2, _solve_polygon, _solve_rows
 from casl.filter.sectors import _HeadingSectors
 from casl.kernel import Array
 from casl.local_kernel import LocalKernel
+from casl.margin_model import AnyModel, on_floor
 from casl.model import SafetyModel
+from casl.world import World
 
 
 class SafetyFilter:
@@ -38,7 +40,9 @@ class SafetyFilter:
     point and the input box (:mod:`casl.filter`).
 
     ``SafetyFilter(model)`` builds it from the model's own dynamics and :class:`FilterConfig`'s
-    defaults. ``dynamics``: the robot's dynamics (must match the model's, parameters included);
+    defaults. ``world``: the world the chair is in, which a margins model
+    (:class:`casl.margin_model.MarginModel`) needs to read ``h`` from its geometry
+    (``SafetyFilter(model, world=world)``; a positional model ignores it). ``dynamics``: the robot's dynamics (must match the model's, parameters included);
     ``config``: the settings; ``alpha``, ``recovery``, ``level``, ``weights`` (per-input cost weights, e.g.
     ``(1, 0.02)``), ``u_min``/``u_max`` (the input box, default the dynamics'): overrides. The
     box's top speed is at most :meth:`FilterConfig.top_speed` (``top_speed``).
@@ -46,9 +50,10 @@ class SafetyFilter:
 
     def __init__(
         self,
-        model: SafetyModel,
+        model: AnyModel,
         dynamics: ControlAffine | None = None,
         *,
+        world: World | None = None,
         config: FilterConfig | None = None,
         alpha: float | None = None,
         recovery: float | None = None,
@@ -57,6 +62,8 @@ class SafetyFilter:
         level: float | None = None,
         weights: ArrayLike | None = None,
     ):
+        self.world = world
+        model = on_floor(model, world)  # a margins model: h drawn on this world's floor
         dynamics = dynamics if dynamics is not None else model.dynamics_model()
         _check_match(model, dynamics)
         cfg = config or FilterConfig()
