@@ -62,6 +62,7 @@ STYLE_PARAMS: dict[Style, DriverStyle] = {
 _GRID = 0.05  # [m] planning grid
 _PURSUIT = 0.4  # [m] pure-pursuit look-ahead distance
 _SLOW = (0.3, 2.0)  # near obstacles a driver slows to 0.3 m/s + 2/s x footprint clearance
+START_ZONE = 0.5  # [m] a rated run is judged from this far from its start on
 _TIME_LIMIT = 180.0  # [s] a scripted run that takes longer is a planning bug
 
 
@@ -239,20 +240,24 @@ def scripted_runs(
         style = styles[i % len(styles)]
         start_index = (i // len(styles) + i % len(styles)) % len(world.starts)
         rng = np.random.default_rng([seed, i])
-        runs.append(_one_run(sim, world, style, start_index, rng, run_id=f"{style}-{i:03d}"))
+        runs.append(
+            _one_run(
+                sim, world, style, STYLE_PARAMS[style], start_index, rng, run_id=f"{style}-{i:03d}"
+            )
+        )
     return runs
 
 
 def _one_run(
     sim: Simulator,
     world: World,
-    style: Style,
+    style: str,
+    params: DriverStyle,
     start_index: int,
     rng: np.random.Generator,
     *,
     run_id: str,
 ) -> Demonstration:
-    params = STYLE_PARAMS[style]
     radius = sim.config.radius
     for attempt in range(20):
         start = world.starts[start_index]
@@ -327,14 +332,98 @@ def scripted_dataset(
     )
 
 
+def person_dataset(
+    world: World,
+    margin: float,
+    *,
+    n_runs: int = 12,
+    seed: int = 0,
+    config: WheelchairConfig | None = None,
+) -> Dataset:
+    """The runs of a simulated person whose margin is ``margin`` [m], rated by it
+    (:func:`rated_by_margin`): of every four runs, two keep a little more room than the margin
+    (routes planned for 1.1-1.8 times it), one slips closer (0.3-0.8 times it) and one crashes
+    (the ``crashing`` style). The person drives at 0.6-0.9 m/s; starts cycle through the world's.
+    The benchmark of margins carried to new worlds (``bench/transfer.py``) and its tests use it."""
+    if not 0 < margin <= 2:
+        raise InvalidConfig(f"margin must lie in (0, 2] m, got {margin}")
+    kinds: list[tuple[str, DriverStyle]] = [
+        ("comfortable", DriverStyle(margin=(1.1 * margin, 1.8 * margin), speed=(0.6, 0.9))),
+        ("close", DriverStyle(margin=(0.3 * margin, 0.8 * margin), speed=(0.6, 0.9))),
+        ("comfortable", DriverStyle(margin=(1.1 * margin, 1.8 * margin), speed=(0.6, 0.9))),
+        ("crashing", STYLE_PARAMS["crashing"]),
+    ]
+    cfg = config or WheelchairConfig()
+    sim = Simulator(world, cfg, dt=0.05, time_limit=_TIME_LIMIT)
+    runs = []
+    for i in range(n_runs):
+        name, params = kinds[i % len(kinds)]
+        start_index = (i // len(kinds) + i % len(kinds)) % len(world.starts)
+        rng = np.random.default_rng([seed, i, 7])
+        runs.append(_one_run(sim, world, name, params, start_index, rng, run_id=f"{name}-{i:03d}"))
+    dataset = Dataset.model_validate(
+        {
+            "dynamics": "unicycle",
+            "dynamics_params": cfg.dynamics().params(),
+            "dt": 0.05,
+            "demonstrations": runs,
+            "world": world.name,
+            "seed": seed,
+            "person_margin": margin,
+        }
+    )
+    return rated_by_margin(dataset, world, margin)
+
+
+def closest_approach(
+    world: World, demo: Demonstration, radius: float, *, after: float = 0.0
+) -> float:
+    """The least footprint clearance [m] of a run: how close the chair's rim came to anything,
+    once it was ``after`` [m] from where it started (the start is where it was put)."""
+    xy = demo.states[:, :2]
+    away = np.hypot(*(xy - xy[0]).T) >= after
+    return float(np.min(world.obstacle_distance(xy[away] if away.any() else xy, radius)))
+
+
+def rated_by_margin(
+    dataset: Dataset,
+    world: World,
+    margin: float,
+    *,
+    too_close: float = 0.1,
+    comfortable: float = 1.5,
+) -> Dataset:
+    """The runs as a simulated person with a known ``margin`` [m] rates them: a successful run
+    whose chair came closer than ``margin`` to anything (once ``START_ZONE`` from its start,
+    where the app put it) felt too close (``semisafe``, reward
+    ``too_close``), any other felt comfortable (``safe``, ``comfortable``); failures keep theirs.
+
+    So the person's ratings, not the run's geometry alone, set where their ``h`` rises: the
+    benchmark of margins that carry to new worlds (``bench/transfer.py``) and its tests."""
+    if not (0 <= too_close < comfortable):
+        raise InvalidConfig("too_close must lie in [0, comfortable)")
+    radius = float(dataset.dynamics_model().params().get("radius", 0.35))
+    demos = []
+    for d in dataset.demonstrations:
+        if d.label != "failure":
+            close = closest_approach(world, d, radius, after=START_ZONE) < margin
+            label, reward = ("semisafe", too_close) if close else ("safe", comfortable)
+            d = d.model_copy(update={"label": label, "reward": reward})
+        demos.append(d)
+    return dataset.model_copy(update={"demonstrations": demos})
+
+
 __all__ = [
     "STYLES",
     "STYLE_PARAMS",
     "DriverStyle",
     "Style",
+    "closest_approach",
     "follow",
+    "person_dataset",
     "plan_route",
     "pursuit_command",
+    "rated_by_margin",
     "scripted_dataset",
     "scripted_runs",
 ]

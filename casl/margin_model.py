@@ -399,9 +399,9 @@ def model_from_json_dict(data: Any) -> AnyModel:
 __all__ = [
     "MARGIN_FORMAT",
     "AnyModel",
-    "load_model",
-    "model_from_json_dict",
     "MarginModel",
     "clearance_and_gradient",
+    "load_model",
+    "model_from_json_dict",
     "on_floor",
 ]

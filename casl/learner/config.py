@@ -126,6 +126,18 @@ class FitConfig(BaseModel):
     margin_monotone: bool = Field(
         default=True, description="margins: more room is never less safe (h_m' >= 0)"
     )
+    margin_start_zone: float = Field(
+        default=0.5,
+        ge=0,
+        le=5,
+        description="margins: a successful run vouches for the clearance it kept from this far "
+        "[m] from its start on (where the chair was put is no clearance the person chose)",
+    )
+    margin_too_close: bool = Field(
+        default=True,
+        description="margins: a semisafe run (rated too close) felt too close at its closest "
+        "approach: h there at most its reward, softly (at C), so ratings set the margin",
+    )
     floor_width: float = Field(
         default=0.1,
         ge=0.05,
@@ -143,6 +155,11 @@ DYNAMICS_DEFAULTS: dict[str, dict[str, Any]] = {
     # footprint's rim gives eight points a sample.
     "unicycle": {"sigma": 0.3, "unexplored": "pessimistic", "merge": 0.5, "frontier": 0.5},
 }
+
+
+# A fit over the clearance (space="margins", casl.learner.margins): the barrier condition would
+# assert on every run rated too close that its approach was admissible, which the rating denies.
+MARGINS_DEFAULTS: dict[str, Any] = {"dynamics_on": "none"}
 
 
 @dataclass(frozen=True)
@@ -191,6 +208,12 @@ def fit_config_for(
     for key, value in (overrides or {}).items():
         if value is not None:
             values[key], sources[key] = value, "option"
+    if values.get("space") == "margins":
+        for key, value in MARGINS_DEFAULTS.items():
+            if sources.get(key) not in ("option",) and not str(sources.get(key, "")).startswith(
+                "world"
+            ):
+                values[key], sources[key] = value, "margins default"
     try:
         config = FitConfig(**values)
     except ValidationError as exc:
@@ -203,4 +226,4 @@ def fit_config_for(
     return ChosenConfig(config, sources)
 
 
-__all__ = ["DYNAMICS_DEFAULTS", "ChosenConfig", "FitConfig", "fit_config_for"]
+__all__ = ["DYNAMICS_DEFAULTS", "MARGINS_DEFAULTS", "ChosenConfig", "FitConfig", "fit_config_for"]

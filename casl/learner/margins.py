@@ -9,7 +9,18 @@ and stays linear in ``theta``; only where it is read changes:
                 h_m'(s_k) sdot_k + alpha h_m(s_k) >= gamma_dyn    semisafe runs (sdot = grad d . pdot)
                 h_m(s_j) <= r_f + xi_j,  xi_j >= 0     leading rim of failed runs
                 h_m(s_c) <= r_f + xi_c,  xi_c >= 0     each failed run's contact
+                h_m(s_b) <= r_b + xi_b,  xi_b >= 0     (margin_too_close) where each semisafe
+                                                        run came closest to anything
                 h_m'(s_g) >= 0                          (margin_monotone) more room is never less safe
+
+A run the person rated too close (``semisafe``) is, as the paper has it, safe: ``h >= r_b``
+along it. It also says where it felt too close: at its closest approach ``h`` is at most
+``r_b``, so the level sets between ``r_b`` and the safe runs' rewards (where the assist holds
+the chair) lie between the clearances the person called too close and those they were
+comfortable at. Without that upper bound the ramp from the crash to the comfortable clearances
+is the norm's alone, and every person with the same crashes got the same margin. The barrier
+condition (``dynamics_on``) is off by default here: on a run rated too close it would assert
+that its approach was admissible, which is what the rating denies.
 
 Each run is read in its own world (its ``world`` field, or its dataset's), so one fit takes a
 person's runs from every world they drove. Credit assignment is the paper's: a failed run's
@@ -42,7 +53,6 @@ from casl.learner.rows import (
     Samples,
     collect,
     contacts,
-    goal_ends,
     merge_bounds,
     merge_dynamics,
 )
@@ -104,6 +114,7 @@ class MarginProgram:
     contact_points: Array
     contact_rewards: Array
     contact_world: NDArray[np.int64]
+    closest: Array  # (b,) clearance where each semisafe run came closest (margin_too_close)
     n_samples: int
     build_time: float
 
@@ -117,7 +128,7 @@ class MarginProgram:
 
     @property
     def n_xi(self) -> int:
-        return len(self.failure_rows) + len(self.contact_points)
+        return len(self.failure_rows) + len(self.contact_points) + len(self.closest)
 
     @property
     def n_constraints(self) -> int:
@@ -219,6 +230,28 @@ def sense(
     return Sensed(samples, s, sdot, world)
 
 
+def _away_from_start(samples: Samples, demos: Sequence[Demonstration], zone: float) -> Samples:
+    """The samples taken once their run's chair was ``zone`` [m] from where it started."""
+    if zone <= 0 or len(samples) == 0:
+        return samples
+    away = [np.hypot(*(d.states[:, :2] - d.states[0, :2]).T) >= zone for d in demos]
+    offsets = np.cumsum([0] + [len(a) for a in away[:-1]])
+    flat = np.concatenate(away)
+    return samples.where(flat[offsets[samples.run] + samples.sample])
+
+
+def _closest(ok: Sensed, demos: Sequence[Demonstration]) -> tuple[Array, Array]:
+    """``(s, r_b)`` of each semisafe run among ``demos`` (the successful runs ``ok`` was read
+    from, in order): its least clearance over samples and rim points, and its reward."""
+    semi = np.array([d.label == "semisafe" for d in demos], dtype=bool)
+    if not semi.any() or len(ok.s) == 0:
+        return np.zeros(0), np.zeros(0)
+    least = np.full(len(demos), np.inf)
+    np.minimum.at(least, ok.floor.run, ok.s)
+    runs = np.flatnonzero(semi & np.isfinite(least))
+    return least[runs], np.array([demos[i].reward for i in runs])
+
+
 def build_margin_program(
     dataset: Dataset,
     config: FitConfig,
@@ -248,7 +281,13 @@ def build_margin_program(
         return np.array([index[run_world(d, dataset) or ""] for d in demos], dtype=np.int64)
 
     successful: tuple[Label, ...] = ("safe", "semisafe")
-    floor_ok = collect(dataset, barrier, successful).concat(goal_ends(dataset, barrier))
+    # No goal ends (casl.learner.rows.goal_ends): the floor ahead of where a run stopped is no
+    # clearance the person kept, and in clearance the goal needs no vouching of its own.
+    floor_ok = _away_from_start(
+        collect(dataset, barrier, successful),
+        [d for d in dataset.demonstrations if d.label in successful],
+        cfg.margin_start_zone,
+    )
     low = cfg.margin_low
     raw = sense(floor_ok, worlds_of(successful), world_list, low, None)
     cap = cfg.margin_cap
@@ -260,6 +299,11 @@ def build_margin_program(
     floor_failed = collect(dataset, barrier, ("failure",), leading_only=True)
     failed_worlds = worlds_of(("failure",))
     failed = sense(floor_failed, failed_worlds, world_list, low, cap)
+    close_s, close_reward = _closest(
+        ok, [d for d in dataset.demonstrations if d.label in successful]
+    )
+    if not cfg.margin_too_close:
+        close_s, close_reward = close_s[:0], close_reward[:0]
     contact_points, contact_rewards = contacts(dataset, barrier)
     contact_world = failed_worlds
     contact_s = np.zeros(len(contact_points))
@@ -286,8 +330,8 @@ def build_margin_program(
     dynamics_rows = merge_dynamics(dyn.as_rows_input(), cell)
     grid = np.linspace(low, cap, max(2, int(np.ceil((cap - low) / w * MONOTONE_PER_WIDTH)) + 1))
 
-    c, m, f = len(centers), len(upper), len(contact_points)
-    n_xi = m + f
+    c, m, f, nc = len(centers), len(upper), len(contact_points), len(close_s)
+    n_xi = m + f + nc
     fixed_bias = None
     if cfg.unexplored != "fitted":
         fixed_bias = cfg.unexplored_margin * (1.0 if cfg.unexplored == "optimistic" else -1.0)
@@ -305,14 +349,16 @@ def build_margin_program(
         else sp.csr_matrix((0, c))
     )
     mono = sp.csr_matrix(-_dpsi(grid, centers, w)) if cfg.margin_monotone else sp.csr_matrix((0, c))
-    slack_upper = sp.hstack([-sp.eye(m), sp.csr_matrix((m, f))])
-    slack_contact = sp.hstack([sp.csr_matrix((f, m)), -sp.eye(f)])
+    slack_upper = sp.hstack([-sp.eye(m), sp.csr_matrix((m, f + nc))])
+    slack_contact = sp.hstack([sp.csr_matrix((f, m)), -sp.eye(f), sp.csr_matrix((f, nc))])
+    slack_close = sp.hstack([sp.csr_matrix((nc, m + f)), -sp.eye(nc)])
     blocks = [
         (-psi(lower.points[:, 0]), -1.0, None, -(lower.reward - b0)),
         (-lie, -cfg.alpha, None, -(cfg.gamma_dyn - cfg.alpha * b0) * np.ones(lie.shape[0])),
         (mono, 0.0, None, np.zeros(mono.shape[0])),
         (psi(upper.points[:, 0]), 1.0, slack_upper, upper.reward - b0),
         (psi(contact_s), 1.0, slack_contact, contact_rewards - b0),
+        (psi(close_s), 1.0, slack_close, close_reward - b0),
         (sp.csr_matrix((n_xi, c)), 0.0, -sp.eye(n_xi), np.zeros(n_xi)),
     ]
     rows, rhs = [], []
@@ -328,7 +374,9 @@ def build_margin_program(
     gram = _psi(centers, centers, w) + 1e-8 * np.eye(c)
     gram_block = gram if cfg.norm == "rkhs" else np.eye(c)
     P = sp.block_diag([2.0 * sp.csc_matrix(gram_block), sp.csc_matrix((nb + n_xi, nb + n_xi))])
-    weights = np.concatenate([cfg.C * upper.weight, np.full(f, cfg.C * cfg.contact_penalty)])
+    weights = np.concatenate(
+        [cfg.C * upper.weight, np.full(f, cfg.C * cfg.contact_penalty), np.full(nc, cfg.C)]
+    )
     return MarginProgram(
         P=sp.triu(P, format="csc"),
         q=np.concatenate([np.zeros(c + nb), weights]),
@@ -351,6 +399,7 @@ def build_margin_program(
         contact_points=contact_points,
         contact_rewards=contact_rewards,
         contact_world=contact_world,
+        closest=close_s,
         n_samples=sum(len(d) for d in dataset.demonstrations),
         build_time=time.perf_counter() - t0,
     )
