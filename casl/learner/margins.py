@@ -60,7 +60,9 @@ from casl.margin_model import _dpsi, _psi, clearance_and_gradient
 from casl.world import World, list_worlds
 
 CAP_LIMIT = 3.0  # [m] the default cap never exceeds this: beyond, a room is open floor
-MONOTONE_PER_WIDTH = 4  # monotonicity checked this many times per width of clearance
+MONOTONE_PER_WIDTH = (
+    8  # monotonicity checked this many times per width of clearance (4 let h dip by 1e-3)
+)
 
 
 @dataclass(frozen=True)

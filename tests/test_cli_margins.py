@@ -1,0 +1,53 @@
+"""``casl fit A.json B.json --space margins``: one profile's runs in several worlds as one
+margins model, which ``casl evaluate`` and ``casl verify`` read in any world."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+import casl
+from casl.cli import main
+
+
+@pytest.fixture(scope="module")
+def two_worlds(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("margins")
+    paths = []
+    for name, seed in (("paper", 0), ("doorway", 1)):
+        path = folder / f"{name}.json"
+        casl.scripted_dataset(casl.World.load(name), n_runs=4, seed=seed).save(path)
+        paths.append(str(path))
+    return folder, paths
+
+
+def test_fit_of_two_worlds_writes_one_v3_model_naming_both(two_worlds, capsys):
+    folder, paths = two_worlds
+    out = folder / "m.json"
+    assert main(["fit", *paths, "-o", str(out), "--space", "margins"]) == 0
+    printed = capsys.readouterr().out
+    assert "space=margins (option)" in printed and "dynamics_on=none (margins default)" in printed
+    assert "from your runs in doorway and paper" in printed
+    doc = json.loads(out.read_text())
+    assert doc["format"] == "casl.model/v3" and doc["worlds"] == ["doorway", "paper"]
+    assert {f["world"] for f in doc["evidence"]["failures"]} == {"doorway", "paper"}
+
+
+def test_several_files_without_margins_are_refused_with_the_fix(two_worlds, capsys):
+    folder, paths = two_worlds
+    assert main(["fit", *paths, "-o", str(folder / "x.json")]) == 2
+    assert "add --space margins" in capsys.readouterr().err
+    assert not (folder / "x.json").exists()
+
+
+def test_evaluate_reads_a_margins_model_in_a_world_it_never_saw(two_worlds, capsys):
+    folder, paths = two_worlds
+    out = folder / "m2.json"
+    assert main(["fit", *paths, "-o", str(out), "--space", "margins"]) == 0
+    capsys.readouterr()
+    args = ["evaluate", str(out), "--world", "cluttered", "--episodes", "2", "--json"]
+    assert main([*args, "--repeat-episodes", "0", "--time-limit", "20"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["world"] == "cluttered"
+    assert report["filtered"]["collision_rate"] == 0.0 and report["shown_contacts"] == []
