@@ -178,7 +178,7 @@ def test_the_v3_file_round_trips_and_older_files_still_load(
     floor.model.save(tmp_path / "v2.json")
     assert isinstance(casl.load_model(tmp_path / "v2.json"), casl.SafetyModel)
     assert on_floor(floor.model, None) is floor.model
-    with pytest.raises(InvalidModel, match="casl.load_model"):
+    with pytest.raises(InvalidModel, match=r"casl\.load_model"):
         casl.SafetyModel.from_json_dict(doc)
     doc["features"]["cap"] = doc["features"]["low"] - 1
     with pytest.raises(InvalidModel, match="low must be below cap"):
@@ -196,7 +196,7 @@ def test_runs_that_name_no_world_are_refused_by_name() -> None:
     dataset = casl.Dataset.model_validate(
         {"dynamics": "unicycle", "dt": 0.1, "demonstrations": [demo]}
     )
-    with pytest.raises(InvalidDemonstration, match="r1.*names no world"):
+    with pytest.raises(InvalidDemonstration, match=r"r1.*names no world"):
         casl.fit(dataset, margins(dataset))
 
 
