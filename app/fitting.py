@@ -34,8 +34,9 @@ import numpy as np
 from app.pools import exit_with_parent, stop_pool
 from casl import render
 from casl.demonstrations import Dataset
-from casl.errors import CaslError
+from casl.errors import CaslError, InvalidConfig
 from casl.learner import CreditAssignment, FitConfig, FitResult, fit
+from casl.margin_model import MarginModel
 from casl.model import SafetyModel
 from casl.suggest import SUGGEST_MEASURE, Suggestion, suggest
 from casl.uncertainty import uncertainty_of
@@ -165,8 +166,13 @@ def barrier_points(model: SafetyModel, states: list[np.ndarray]) -> np.ndarray:
 def compute(
     dataset: Dataset, config: FitConfig, bounds: tuple[float, float, float, float]
 ) -> FitProduct:
-    """Fit ``h`` to ``dataset`` and draw it (runs in the solver process; raises on failure)."""
+    """Fit ``h`` to ``dataset`` and draw it (runs in the solver process; raises on failure).
+
+    A margins fit (``config.space == "margins"``) reads the runs of every world they name and
+    is drawn on the floor of the world the dataset names (``world``, the tab's)."""
     result = fit(dataset, config)
+    if isinstance(result.model, MarginModel):
+        return _margins_product(result, dataset, bounds)
     t0 = time.perf_counter()
     drawing = draw_model(
         result.model,
@@ -184,6 +190,39 @@ def compute(
         fit_time=result.build_time + result.solve_time,
         draw_time=time.perf_counter() - t0,
         suggestions=suggestions_for(dataset, result),
+    )
+
+
+def _margins_product(
+    result: FitResult, dataset: Dataset, bounds: tuple[float, float, float, float]
+) -> FitProduct:
+    """A margins model drawn on the tab's world: the floor model the assist reads, the blame of
+    this world's failed runs; no unexplored hatching (the clearance is known everywhere)."""
+    t0 = time.perf_counter()
+    name = (dataset.model_extra or {}).get("world")
+    if not isinstance(name, str) or name not in list_worlds():
+        raise InvalidConfig(f"a margins model is drawn on a bundled world, not {name!r}")
+    world = World.load(name)
+    floor = result.floor_model(world)
+    credit = result.credit
+    here = credit.in_world(world.name)
+    drawing = draw_model(
+        floor,
+        bounds,
+        [d.label for d in dataset.demonstrations],
+        [d.reward for d in dataset.demonstrations],
+    )
+    drawing = replace(
+        drawing,
+        blamed=credit.points[credit.blamed & here],
+        exonerated=credit.points[credit.exonerated & here],
+    )
+    return FitProduct(
+        result=result,
+        model=floor,
+        drawing=drawing,
+        fit_time=result.build_time + result.solve_time,
+        draw_time=time.perf_counter() - t0,
     )
 
 

@@ -32,6 +32,7 @@ from app.fitting import (
 from casl.demonstrations import Dataset
 from casl.errors import CaslError, InvalidConfig
 from casl.learner import credit_of, fit_config_for
+from casl.margin_model import AnyModel, MarginModel, on_floor
 from casl.model import SafetyModel
 from casl.rewards import Answer, compare_in_order
 from casl.storage import ProfileStore, Ranking, StoredRun
@@ -40,6 +41,7 @@ from casl.world import World
 log = logging.getLogger(__name__)
 
 RATINGS = (1, 2, 3, 4, 5)
+_WHEELCHAIR = Dataset.model_validate({"dynamics": "unicycle", "dt": 0.02})  # for the settings rule
 
 
 class Subscriber(Protocol):
@@ -307,28 +309,48 @@ class ProfileHub:
     def _changed(self, world: World) -> None:
         self.reload(world.name)
         self._notify(world.name, "runs")
+        if self.margins(world):  # the profile's margins changed: every world's h is stale
+            with self._lock:
+                for name, view in self._worlds.items():
+                    if name != world.name and not view.fitting:
+                        view.product = None
         self.request_fit(world)
 
     # -- models ---------------------------------------------------------------------------
 
+    def margins(self, world: World) -> bool:
+        """Whether ``h`` here is the profile's margins (learned from the runs in every world,
+        ``space="margins"``) rather than a model of this floor's runs."""
+        return fit_config_for(_WHEELCHAIR, world).config.space == "margins"
+
     def ensure_model(self, world: World) -> None:
-        """On opening a world: draw the stored model of exactly these runs, or refit."""
+        """On opening a world: draw the stored model of exactly these runs, or refit. With the
+        profile's margins, a world it never drove has ``h`` from its runs elsewhere."""
         view = self.view(world.name)
-        if view.product is not None or view.fitting or not view.runs:
+        margins = self.margins(world)
+        if view.product is not None or view.fitting:
             return
-        ids = {r.id for r in view.runs}
+        if margins:
+            ids = set(self.store.dataset_with_run_ids()[1])
+        else:
+            ids = {r.id for r in view.runs}
+        if not ids:
+            return
         stored = self._stored_model(ids)
         if stored is None:
             self.request_fit(world)
             return
         model, info = stored
-        product = self._draw(model, world, view, self.store.dataset(world.name))
+        floor = on_floor(model, world)
+        if isinstance(model, MarginModel):
+            info += f", {model.describe_origin()}"
+        product = self._draw(floor, world, view, self.store.dataset(world.name), hatch=not margins)
         with self._lock:
             view.product = product
             view.status = f"stored model ({info})"
         self._notify(world.name, "model")
 
-    def _stored_model(self, run_ids: set[int]) -> tuple[SafetyModel, str] | None:
+    def _stored_model(self, run_ids: set[int]) -> tuple[AnyModel, str] | None:
         for stored in reversed(self.store.models()):
             if set(stored.run_ids) == run_ids:
                 return self.store.model(
@@ -337,7 +359,9 @@ class ProfileHub:
         return None
 
     @staticmethod
-    def _draw(model: SafetyModel, world: World, view: WorldView, dataset: Dataset) -> FitProduct:
+    def _draw(
+        model: SafetyModel, world: World, view: WorldView, dataset: Dataset, *, hatch: bool = True
+    ) -> FitProduct:
         t0 = time.perf_counter()
         fitted = [r for r in view.runs if r.label != "unused"]
         drawing = draw_model(
@@ -345,9 +369,9 @@ class ProfileHub:
             world.bounds,
             [r.label for r in fitted],
             [r.reward for r in fitted],
-            samples=barrier_points(model, [r.states for r in fitted]),
+            samples=barrier_points(model, [r.states for r in fitted]) if hatch else None,
         )
-        if dataset.demonstrations:
+        if dataset.demonstrations and hatch:
             drawing = replace(drawing, uncertainty=draw_uncertainty(model, dataset, world.bounds))
         if any(r.failed for r in view.runs):  # credit of a stored model: what it puts in {h < 0}
             credit = credit_of(model, dataset)
@@ -364,11 +388,10 @@ class ProfileHub:
         key = (self.id, world.name)
 
         def load() -> FitJob | None:
-            dataset = self.store.dataset(world.name)
+            margins = self.margins(world)
+            dataset, run_ids = self.store.dataset_with_run_ids(None if margins else world.name)
             if not dataset.demonstrations:
                 return None
-            names = {d.id for d in dataset.demonstrations}
-            run_ids = tuple(r.id for r in self.store.runs(world.name) if r.name in names)
             named = Dataset.model_validate(  # the world's name rides along, for the suggestions
                 {
                     **dataset.model_dump(exclude={"demonstrations"}),
@@ -411,6 +434,8 @@ class ProfileHub:
                         f"fit {view.n_fits} in {product.fit_time:.2f} s: {n_samples} "
                         f"samples, {result.n_centers if result else 0} centres"
                     )
+                    if result is not None and isinstance(result.model, MarginModel):
+                        view.status += f", h {result.model.describe_origin()}"
                 self._notify(world.name, "model")
             elif outcome.error is not None:
                 with self._lock:

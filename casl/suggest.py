@@ -43,6 +43,7 @@ from casl.demonstrations import Dataset
 from casl.errors import CaslError, InvalidConfig, NoSuggestion, WorldMismatch
 from casl.kernel import Array
 from casl.learner import FitResult, fit, fit_config_for
+from casl.margin_model import MarginModel
 from casl.sim import WheelchairConfig
 from casl.uncertainty import Measure, uncertainty_of
 from casl.world import Pose, World
@@ -135,9 +136,14 @@ def suggest(
     r = radius if radius is not None else float(dataset.dynamics_params.get("radius", 0))
     r = r or WheelchairConfig().radius
     why_not = ""
+    if result is not None and isinstance(result.model, MarginModel):
+        result = None  # suggestions read where the floor's h is unsure: fitted below
     if result is None and dataset.demonstrations:
         try:
-            result = fit(dataset, fit_config_for(dataset, world).config)
+            # What to drive next is where this floor's own h is unsure, so the suggestions
+            # read a floor fit even for a profile whose h is its margins (docs/margins.md).
+            config = fit_config_for(dataset, world).config.model_copy(update={"space": "floor"})
+            result = fit(dataset, config)
         except CaslError as exc:
             why_not = f"the map could not be fitted ({exc})"
     elif result is None:

@@ -53,6 +53,7 @@ def run(args: argparse.Namespace) -> int:
 
         if args.dataset:
             raise InvalidConfig("give DATASET.json files or --profile NAME, not both")
+        args.dataset = None  # fit_profile's own check reads None as "no file"
         return fit_profile(args, overrides)
     if not args.dataset or args.output is None:
         raise InvalidConfig("give DATASET.json and -o MODEL.json, or --profile NAME")

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Any
 from sqlite_utils import Database
 
 from casl.errors import InvalidConfig
+from casl.margin_model import AnyModel, MarginModel, model_from_json_dict
 from casl.model import SafetyModel
 from casl.storage.checks import finite_or_none, int64, to_json
 from casl.storage.records import StoredModel, model_from_row
@@ -23,7 +24,7 @@ COLUMNS = (
 )
 
 
-def model_record(result: FitResult | SafetyModel) -> tuple[SafetyModel, dict[str, Any]]:
+def model_record(result: FitResult | AnyModel) -> tuple[AnyModel, dict[str, Any]]:
     """The model of a fit (or a bare model) and the ``status``, ``config``, ``build_time``,
     ``solve_time``, ``n_samples`` and ``metrics`` to store beside it."""
     from casl.learner import FitResult
@@ -41,7 +42,7 @@ def model_record(result: FitResult | SafetyModel) -> tuple[SafetyModel, dict[str
                 **result.credit.summary(),
             },
         }
-    if isinstance(result, SafetyModel):
+    if isinstance(result, SafetyModel | MarginModel):
         info = result.info.get("fit", {}) if isinstance(result.info.get("fit"), dict) else {}
         timings = info.get("timings", {}) if isinstance(info.get("timings"), dict) else {}
         return result, {
@@ -52,11 +53,11 @@ def model_record(result: FitResult | SafetyModel) -> tuple[SafetyModel, dict[str
             "n_samples": info.get("samples") if isinstance(info.get("samples"), int) else None,
             "metrics": {},
         }
-    raise InvalidConfig("save_model takes a casl.FitResult or a casl.SafetyModel")
+    raise InvalidConfig("save_model takes a casl.FitResult, a casl.SafetyModel or a casl.MarginModel")
 
 
 def values(
-    result: FitResult | SafetyModel,
+    result: FitResult | AnyModel,
     run_ids: Sequence[int] | None,
     metrics: Mapping[str, Any] | None,
     world: str | None = None,
@@ -99,7 +100,7 @@ def listed(db: Database, profile_id: int) -> list[StoredModel]:
 
 def load(
     db: Database, profile_id: int, model_id: int | None = None, *, world: str | None = None
-) -> SafetyModel | None:
+) -> AnyModel | None:
     """Model ``model_id`` of the profile (None: its latest, of ``world`` if given), or None if
     there is none."""
     if model_id is None and world is not None:
@@ -119,4 +120,4 @@ def load(
             [model_id, profile_id],
         )
     rows = list(db.query(sql, params))
-    return SafetyModel.from_json_dict(json.loads(rows[0]["parameters"])) if rows else None
+    return model_from_json_dict(json.loads(rows[0]["parameters"])) if rows else None

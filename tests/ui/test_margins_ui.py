@@ -1,0 +1,55 @@
+"""One profile across worlds (issue 25): a profile with runs in paper and doorway opens cluttered,
+which it never drove. The floor shows h from the first moment and says whose runs it comes from,
+and with the assist on, a drive straight ahead among cluttered's obstacles keeps moving and never
+collides."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+from playwright.sync_api import Page
+from uihelpers import choose, expect_text, field, hold, open_profile, session_of, unique, wait_for
+
+import casl
+from app.server import CaslApp
+from casl.drivers import person_dataset
+
+pytestmark = pytest.mark.ui
+
+
+def test_a_world_never_driven_has_h_and_an_assist_from_the_profiles_margins(
+    page: Page, casl_app: CaslApp, shot
+):
+    name = unique("Margins")
+    open_profile(page, name)
+    expect_text(page, re.compile(r"Runs: 0 "))
+    session = session_of(casl_app, name)
+    for world in ("paper", "doorway"):
+        runs = person_dataset(casl.World.load(world), 0.3, n_runs=8, seed=1)
+        session.hub.store.import_dataset(runs, source="test: a person with a 0.3 m margin")
+    choose(page, "World", "cluttered")
+    expect_text(page, re.compile(r"Runs: 0 "))  # nothing driven here
+    wait_for(
+        lambda: session.hub.view("cluttered").product is not None,
+        timeout=90,
+        what="h on cluttered's floor from the runs in paper and doorway",
+    )
+    expect_text(page, re.compile(r"h from your runs in doorway and paper"), timeout=30_000)
+    product = session.hub.view("cluttered").product
+    assert product.drawing.zero.size > 0  # h = 0 is drawn round cluttered's obstacles
+    shot(page, "margins-cluttered")
+
+    field(page, "Safety assist").check()
+    expect_text(page, re.compile(r"Safety assist: on"))
+    page.get_by_role("button", name="Start run").click()
+    expect_text(page, re.compile(r"^Recording"))
+    sim = session.state.sim
+    start = sim.state.copy()
+    hold(page, "Forward", lambda: sim.done or sim.t >= 25.0, timeout=120, what="25 s of Forward")
+    assert sim.outcome != "collision" and sim.min_clearance >= 0.0
+    assert np.hypot(*(sim.state[:2] - start[:2])) >= 1.5  # the assist let the chair drive on
+    if not sim.done:
+        page.get_by_role("button", name="Stop run").click()
+    expect_text(page, re.compile(r"Run 1 stored"))
