@@ -234,7 +234,8 @@ class FitService:
     """Debounced background refits (see the module docstring).
 
     ``processes=False`` runs :func:`compute` in the worker thread itself (tests, or a platform
-    without ``spawn``).
+    without ``spawn``). ``clock``: the time of requests and fits [s] (a test passes one it steps
+    by hand, as :class:`app.drive.DriveInput` allows); waits still time out in real seconds.
     """
 
     def __init__(
@@ -246,8 +247,10 @@ class FitService:
         compute_fn: Callable[
             [Dataset, FitConfig, tuple[float, float, float, float]], FitProduct
         ] = compute,
+        clock: Callable[[], float] = time.monotonic,
     ):
         self.debounce = float(debounce)
+        self._clock = clock  # [s] when requests come and fits start (a test's clock steps)
         self.max_delay = float(max_delay)
         self._compute = compute_fn
         self._processes = processes
@@ -274,7 +277,7 @@ class FitService:
     ) -> None:
         """Ask for a fit of ``key``: at once if ``key`` has been quiet for ``debounce``, else
         with the requests within ``debounce`` of each other as one (module docstring)."""
-        now = time.monotonic()
+        now = self._clock()
         with self._cond:
             if self._closed:
                 return
@@ -366,7 +369,7 @@ class FitService:
             while not self._closed:
                 if self._pending:
                     key, item = min(self._pending.items(), key=lambda kv: (kv[1].due, kv[1].order))
-                    wait = item.due - time.monotonic()
+                    wait = item.due - self._clock()
                     if wait <= 0:
                         del self._pending[key]
                         self._running = key
@@ -400,7 +403,7 @@ class FitService:
         try:
             job = item.load()
             if job is None:
-                return FitOutcome(key, None, None, None, item.first, time.monotonic())
+                return FitOutcome(key, None, None, None, item.first, self._clock())
             if item.on_start is not None:
                 item.on_start()
             if self._processes:
@@ -408,7 +411,7 @@ class FitService:
             else:
                 product = self._compute(job.dataset, job.config, job.bounds)
             self.fits += 1
-            return FitOutcome(key, job, product, None, item.first, time.monotonic())
+            return FitOutcome(key, job, product, None, item.first, self._clock())
         except CaslError as exc:
             message = str(exc)
         except BrokenProcessPool:
@@ -420,7 +423,7 @@ class FitService:
             log.exception("fit of %r failed", key)
             message = f"unexpected {type(exc).__name__}: {exc}"
         self.failures += 1
-        return FitOutcome(key, job, None, message, item.first, time.monotonic())
+        return FitOutcome(key, job, None, message, item.first, self._clock())
 
     def _in_process(self, job: FitJob) -> FitProduct:
         try:

@@ -3,8 +3,9 @@ app.profiles: the shared profile state the tabs draw; app.text: escaping for vis
 
 from __future__ import annotations
 
+import os
 import threading
-import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -47,9 +48,12 @@ def test_compute_fits_and_draws_the_floor(examples, world):
     assert d.image.dtype == np.uint8 and d.image.shape[2] == 3
     assert len(d.zero) > 0  # the obstacle is cut out by h = 0
     assert len(d.blamed) + len(d.exonerated) == sum(len(x) for x in examples.failures)
-    assert len(d.blamed) > 0
-    # blamed samples lie in {h < 0}, exonerated ones do not
-    assert np.all(product.model.h(d.blamed) < 0) and np.all(product.model.h(d.exonerated) >= 0)
+    assert len(d.blamed) > 0 and len(d.exonerated) > 0
+    # the markers are this fit's own credit assignment, sample for sample
+    assert product.result is not None
+    credit = product.result.credit
+    np.testing.assert_array_equal(d.blamed, credit.points[credit.blamed])
+    np.testing.assert_array_equal(d.exonerated, credit.points[credit.exonerated])
 
 
 def test_draw_model_marks_the_comfort_level_only_with_semisafe_runs(examples, world):
@@ -60,17 +64,39 @@ def test_draw_model_marks_the_comfort_level_only_with_semisafe_runs(examples, wo
     assert split.comfort_level == pytest.approx(1.0)
 
 
+class FakeClock:
+    """A clock the test steps by hand (``FitService(clock=...)``). It counts its reads, so that
+    a test can wait until the fit thread has looked at the time twice since a step: it has then
+    either started a fit or gone back to waiting (each wait times out and reads the time again)."""
+
+    def __init__(self) -> None:
+        self.now = 0.0
+        self.reads = 0
+        self._cond = threading.Condition()
+
+    def __call__(self) -> float:
+        with self._cond:
+            self.reads += 1
+            self._cond.notify_all()
+            return self.now
+
+    def settled(self, since: int, timeout: float = 30.0) -> None:
+        with self._cond:
+            assert self._cond.wait_for(lambda: self.reads >= since + 2, timeout)
+
+
 def test_a_request_after_a_quiet_spell_fits_at_once_and_the_rest_of_its_burst_once_more(
     examples, world
 ):
+    clock = FakeClock()
     seen, starts = [], []
 
     def fake_compute(dataset, config, bounds):
         seen.append(dataset)
-        starts.append(time.monotonic())
+        starts.append(clock.now)
         return compute(dataset, config, bounds)
 
-    service = FitService(debounce=0.5, processes=False, compute_fn=fake_compute)
+    service = FitService(debounce=0.5, processes=False, compute_fn=fake_compute, clock=clock)
     done = Recorder()
     started = threading.Event()
     jobs = [
@@ -82,41 +108,50 @@ def test_a_request_after_a_quiet_spell_fits_at_once_and_the_rest_of_its_burst_on
         for i in range(5)
     ]
     try:
-        t0 = time.monotonic()
         service.submit("k", lambda: jobs[0], done, on_start=started.set)
         assert started.wait(30)
-        burst = time.monotonic()
-        for job in jobs[1:]:  # a burst while the first fits
+        for job in jobs[1:]:  # a burst while the first fits, at the same time on the clock
             service.submit("k", lambda job=job: job, done)
+        assert done.event.wait(60)
+        clock.settled(clock.reads)
+        assert starts == [0.0]  # the burst waits out the debounce, however long the first took
+        clock.now = 0.5
         assert service.wait_idle(30)
     finally:
         service.close()
     # The first request did not wait out the debounce; the four after it became one fit of the last.
     assert [len(d.demonstrations) for d in seen] == [4, 8]
     assert len(done.outcomes) == 2 and all(o.error is None for o in done.outcomes)
-    assert starts[0] - t0 < 0.5 <= starts[1] - burst
+    assert starts == [0.0, 0.5]
 
 
 def test_a_stream_of_requests_is_not_postponed_past_max_delay(examples, world):
-    started = []
+    clock = FakeClock()
+    starts: list[float] = []
 
     def timed(*args):
-        started.append(time.monotonic())
+        starts.append(clock.now)
         return compute(*args)
 
-    service = FitService(debounce=0.15, max_delay=0.4, processes=False, compute_fn=timed)
+    service = FitService(
+        debounce=0.15, max_delay=0.4, processes=False, compute_fn=timed, clock=clock
+    )
     done = Recorder()
     job = FitJob(examples, FitConfig(**world.fit), world.bounds)
     try:
-        t0 = time.monotonic()
-        while time.monotonic() - t0 < 1.0:  # a request every 50 ms: each would re-arm the debounce
+        service.submit("k", lambda: job, done)  # quiet so far: fitted at once
+        assert done.event.wait(60)
+        for i in range(1, 21):  # then a request every 50 ms: each would re-arm the debounce
+            clock.now = round(0.05 * i, 9)
             service.submit("k", lambda: job, done)
-            time.sleep(0.05)
+            clock.settled(clock.reads)
+            if len(starts) == 2:
+                break
         assert service.wait_idle(30)
     finally:
         service.close()
-    assert started and started[0] - t0 < 0.4 + 0.15
-    assert 1 < len(started) < 10  # batched, and the last request still got its fit
+    # The stream's first request came at 0.05: its fit started max_delay after it, mid-stream.
+    assert starts == [0.0, pytest.approx(0.05 + 0.4)]
 
 
 def test_a_failed_fit_is_reported_and_the_service_keeps_working(examples, world):
@@ -183,16 +218,24 @@ def test_nothing_to_fit_is_not_an_error():
     assert done.outcomes[0].product is None and done.outcomes[0].error is None
 
 
-def test_fits_run_in_a_separate_process(examples, world):
-    service = FitService(debounce=0.0, processes=True)
+def _compute_noting_the_process(dataset, config, bounds):
+    """:func:`compute`, leaving the id of the process it ran in where the test can read it."""
+    Path(os.environ["CASL_TEST_FIT_PID"]).write_text(str(os.getpid()))
+    return compute(dataset, config, bounds)
+
+
+def test_fits_run_in_a_separate_process(examples, world, tmp_path, monkeypatch):
+    where = tmp_path / "pid"
+    monkeypatch.setenv("CASL_TEST_FIT_PID", str(where))  # the solver process inherits it
+    service = FitService(debounce=0.0, processes=True, compute_fn=_compute_noting_the_process)
     done = Recorder()
     try:
         service.submit("k", lambda: FitJob(examples, FitConfig(**world.fit), world.bounds), done)
         assert service.wait_idle(120)
-        assert service._pool is not None  # the solver process exists
     finally:
         service.close()
     assert done.outcomes[0].product is not None, done.outcomes[0].error
+    assert int(where.read_text()) != os.getpid()  # fitted in the solver process, not here
 
 
 # ---- the shared profile state -------------------------------------------------------------

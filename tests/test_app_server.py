@@ -7,9 +7,10 @@ import re
 import subprocess
 import sys
 import time
+from collections import deque
 from pathlib import Path
+from types import SimpleNamespace
 
-import numpy as np
 import pytest
 
 import app
@@ -80,10 +81,18 @@ def test_a_stalled_tick_counts_as_missed_deadlines_and_the_loop_goes_on(running)
     recorder = _Recorder(stall_at=3, stall=5 * DT)
     _with_recorder(running, recorder, n_ticks=10)
     assert len(recorder.ks) >= 10
-    stats = running.tick_stats()
-    late = np.array(running.tick_lateness)[: int(stats["ticks"])]
-    assert stats["missed"] >= before + 1
-    assert stats["missed"] == np.sum(late * 1e3 > DT * 1e3)
+    assert running.tick_stats()["missed"] >= before + 1
+    stalled = recorder.ks[2]  # the tick that slept: the one after it started late
+    assert running.tick_lateness[stalled + 1] > DT
+
+
+def test_a_tick_is_missed_when_it_starts_more_than_one_period_late():
+    """``missed`` counts the ticks that started more than ``DT`` after their time, no others."""
+    timings = SimpleNamespace(
+        tick_durations=deque([0.001] * 5),
+        tick_lateness=deque([0.0, 0.5 * DT, 0.99 * DT, 1.01 * DT, 4 * DT]),
+    )
+    assert CaslApp.tick_stats(timings)["missed"] == 2  # type: ignore[arg-type]
 
 
 def test_resume_tokens_are_random_and_forgettable(running):

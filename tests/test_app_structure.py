@@ -26,8 +26,30 @@ def test_a_panel_neither_imports_the_session_nor_touches_private_state(path: Pat
             assert owner == "self", f"{path.name} reaches into {owner}.{node.attr}"
 
 
+WIRING_IMPORTS = {"casl.errors", "casl.filter", "casl.storage", "casl.world"}
+
+
 def test_the_session_is_wiring_only():
-    assert len((APP / "session.py").read_text().splitlines()) < 300
+    """The session imports no maths (no numpy, no learner, no kernel: only the library's errors,
+    filter, storage and worlds) and computes nothing: no arithmetic but counters and the
+    tick's stagger."""
+    tree = ast.parse((APP / "session.py").read_text())
+    imported = {
+        node.module if isinstance(node, ast.ImportFrom) else alias.name
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Import | ast.ImportFrom)
+        for alias in node.names
+    }
+    library = {m for m in imported if m and m.split(".")[0] in ("casl", "numpy", "math", "scipy")}
+    assert library <= WIRING_IMPORTS, sorted(library - WIRING_IMPORTS)
+    arithmetic = sorted(
+        ast.unparse(node)
+        for node in ast.walk(tree)
+        if isinstance(node, ast.BinOp | ast.AugAssign)
+        and not isinstance(node.op, ast.BitOr)  # ``X | None`` annotations
+        and not ast.unparse(node).endswith("+= 1")  # counters
+    )
+    assert arithmetic == ["k % TRAIL_EVERY", "k += self.id"]
 
 
 def test_the_safety_filter_and_the_fit_config_are_built_in_one_place_each():

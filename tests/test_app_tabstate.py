@@ -150,21 +150,24 @@ def test_replay_reports_progress_and_ends_idle(state: TabState):
     assert state.start_replay(states, 0.02, 4) == "finish the run being recorded first"
 
 
-def race(seed: int) -> tuple[TabState, list[object], list[BaseException]]:
+def race(seed: int) -> tuple[TabState, list[object], list[object], list[BaseException]]:
     """A user thread (start, stop, change world at random) against an I/O thread that keeps
-    finishing saves; returns the state, the runs handed back and any exception raised."""
+    finishing saves; returns the state, the simulators of the runs started, the runs handed
+    back and any exception raised."""
     s = TabState()
     s.change_world(PAPER)
     ended: list[object] = []
     errors: list[BaseException] = []
     rng = np.random.default_rng(seed)
+    started: list[object] = []  # the simulator of each run that started
 
     def user() -> None:
         try:
             for i in range(60):
                 choice = rng.integers(4)
                 if choice == 0:
-                    s.start_run()
+                    if s.start_run() is None:
+                        started.append(s.sim)
                     s.step((1.0, 0.0), trail=False)
                     continue
                 got = s.stop_run() if choice == 1 else s.change_world(DOORWAY if i % 2 else PAPER)
@@ -185,17 +188,19 @@ def race(seed: int) -> tuple[TabState, list[object], list[BaseException]]:
         t.start()
     for t in threads:
         t.join(10)
-    return s, ended, errors
+    return s, started, ended, errors
 
 
 @pytest.mark.parametrize("seed", range(20))
 def test_storing_on_the_io_thread_while_the_user_changes_world_leaves_a_usable_tab(seed: int):
     """Whatever the interleaving: no transition is illegal, each ended run is handed back once,
     and the tab ends idle with its controls usable."""
-    s, ended, errors = race(seed)
+    s, started, ended, errors = race(seed)
     assert not errors
-    assert len({id(e) for e in ended}) == len(ended)
-    s.stop_run()
+    last = s.stop_run()  # the run still being recorded, if any
+    ended = ended + ([last] if last is not None else [])
+    assert started  # the race did record runs
+    assert [e.sim for e in ended] == started  # type: ignore[attr-defined]
     s.saved()
     assert s.mode is Mode.IDLE and s.start_run() is None
 
@@ -212,14 +217,32 @@ def test_the_mode_is_read_under_the_lock(state: TabState):
     """Another thread (the fit's, the I/O thread's) reading the mode waits for a transition in
     progress instead of seeing a half-made change (the old mode string was read unlocked)."""
     seen: list[Mode] = []
-    with state.lock:
+    lock = _WatchedLock()
+    state.lock = lock  # type: ignore[assignment]
+    with lock:
         reader = threading.Thread(target=lambda: seen.append(state.mode))
         reader.start()
-        reader.join(0.2)
-        assert reader.is_alive() and not seen  # blocked on the lock
+        assert lock.waiting.wait(10)  # the reader asked for the lock while it was held
+        assert not seen
         state._go(Mode.RECORDING)  # a transition, as start_run makes it
-    reader.join(5)
+    reader.join(10)
     assert seen == [Mode.RECORDING]
+
+
+class _WatchedLock:
+    """A lock that says when another thread starts waiting for it (no timed guess)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self.waiting = threading.Event()
+
+    def __enter__(self) -> None:
+        if not self._lock.acquire(blocking=False):
+            self.waiting.set()
+            self._lock.acquire()
+
+    def __exit__(self, *exc: object) -> None:
+        self._lock.release()
 
 
 def test_a_tick_report_made_before_a_transition_is_stale(state: TabState):

@@ -101,9 +101,10 @@ def test_bad_input_is_one_line_exit_2_and_leaves_nothing(tmp_path, argv):
     model = tmp_path / "m.json"
     model.write_text("{}")
     out = tmp_path / "out"
-    done = casl(*(a.format(model=model, out=out) for a in argv))
+    done = casl(*(a.format(model=model, out=out) for a in argv), cwd=tmp_path)
     assert_one_line_exit_2(done, "error:")
-    assert not out.exists()
+    # nothing anywhere: neither the output asked for nor a file in the folder it ran in
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.json"]
 
 
 # ---- files --------------------------------------------------------------------------------
@@ -157,7 +158,14 @@ def test_simulate_fit_evaluate_import_chain(chain):
         "evaluate", "m.json", "--world", "paper", "--episodes", "5", "--json", cwd=chain
     )
     assert evaluation.returncode == 0, evaluation.stderr
-    assert json.loads(evaluation.stdout)
+    report = json.loads(evaluation.stdout)
+    assert (report["world"], report["episodes"]) == ("paper", 5)
+    for side in ("unfiltered", "filtered"):  # the same 5 episodes, with and without the assist
+        assert report[side]["episodes"] == 5 and report[side]["filtered"] == (side == "filtered")
+        rates = [report[side][k] for k in ("collision_rate", "goal_rate", "timeout_rate")]
+        assert all(0 <= r <= 1 for r in rates) and sum(rates) == pytest.approx(1.0)
+    assert report["filtered"]["collision_rate"] <= report["unfiltered"]["collision_rate"]
+    assert report["filtered"]["mean_intervention"] > 0  # the assist did act
     create = casl("profiles", "create", "P", "--db", "x.db", cwd=chain)
     assert create.returncode == 0, create.stderr
     imported = casl("import", "d.json", "--profile", "P", "--db", "x.db", cwd=chain)
@@ -187,6 +195,29 @@ def test_a_pin_comes_from_stdin_when_it_is_not_a_terminal(chain, tmp_path):
 # ---- serve: start and stop ----------------------------------------------------------------
 
 
+def _wait_for(condition, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.05)
+    return True
+
+
+def _solver_started(pid: int) -> bool:
+    """Whether ``pid`` has a child process spawned by multiprocessing other than its resource
+    tracker: the fit service's solver process (Linux: read from /proc)."""
+    for children in Path(f"/proc/{pid}/task").glob("*/children"):
+        for child in children.read_text().split():
+            try:
+                cmdline = Path(f"/proc/{child}/cmdline").read_bytes()
+            except OSError:  # gone meanwhile
+                continue
+            if b"multiprocessing" in cmdline and b"resource_tracker" not in cmdline:
+                return True
+    return False
+
+
 @pytest.mark.slow
 def test_serve_stops_cleanly_on_sigterm(tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "CASL_DB"}
@@ -205,7 +236,8 @@ def test_serve_stops_cleanly_on_sigterm(tmp_path):
             line = proc.stdout.readline()
             assert line or proc.poll() is None, proc.stderr.read() if proc.stderr else ""
         assert "CASL is running at" in line
-        time.sleep(1.0)  # let the solver process start, as it does on a real start
+        # SIGTERM once the solver process has started, as it does on a real start
+        assert _wait_for(lambda: _solver_started(proc.pid), 60), "no solver process"
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=30)
     finally:

@@ -267,6 +267,36 @@ def test_a_contact_beside_a_safe_pass_is_blamed_with_narrow_centres_there():
         ) <= 0.3 * cfg.sigma * (cfg.fine_reach + 2)
 
 
+def test_a_contact_the_first_program_keeps_safe_is_fitted_again_and_blamed():
+    """Directly: a glancing contact 2 cm from a successful pass, which one width at 0.3 m puts
+    at ``h > 0`` (checked first: the plain program misses it), comes out blamed from
+    :func:`casl.fit` with narrow centres, and the pass beside it stays safe."""
+    t = np.linspace(0, 3, 31)
+    runs = [
+        casl.Demonstration(
+            id=name,
+            label=label,
+            reward=reward,
+            states=np.column_stack([t, np.full_like(t, y), np.zeros_like(t)]),
+            controls=np.column_stack([np.ones_like(t), np.zeros_like(t)]),
+            metadata=metadata,
+        )
+        for name, label, reward, y, metadata in (
+            ("s", "safe", 1.0, 0.0, {}),
+            ("f", "failure", -0.5, 0.72, {"contact": [1.5, 0.37]}),
+        )
+    ]
+    ds = casl.Dataset(dynamics="unicycle", dt=0.1, demonstrations=runs)
+    cfg = casl.FitConfig(sigma=0.3)
+    plain = casl.learner.fitting.result_of(p := build_program(ds, cfg), casl.learner.solve(p), ds)
+    assert not plain.credit.contacts_blamed.any()  # the case refinement is for
+    result = casl.fit(ds, cfg)
+    assert result.credit.contacts_blamed.all()
+    assert result.model.h([[1.5, 0.37]])[0] < 0
+    assert np.any(result.model.kernel_widths < cfg.sigma)
+    assert np.all(result.model.h(runs[0].states[:, :2]) >= 0)
+
+
 def test_empty_dataset_is_a_clear_error():
     with pytest.raises(InvalidDemonstration, match="no demonstrations"):
         casl.fit(casl.Dataset(dt=0.1))

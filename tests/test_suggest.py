@@ -138,7 +138,11 @@ def test_a_suggestion_after_a_refit_reuses_that_fit(monkeypatch):
 
 @pytest.mark.parametrize(
     "styles, n_runs, why",
-    [((), 0, "no runs yet"), (("careful",), 1, ""), (("crashing",), 2, "")],
+    [
+        ((), 0, "no runs yet"),
+        (("careful",), 1, "No run has been here yet"),
+        (("crashing",), 2, "The map is unsure here"),
+    ],
 )
 def test_few_or_only_failed_runs_still_give_drive_suggestions_that_say_why(styles, n_runs, why):
     world = casl.World.load("paper")
@@ -148,6 +152,7 @@ def test_few_or_only_failed_runs_still_give_drive_suggestions_that_say_why(style
     assert why in drives(found)[0].reason
     for s in drives(found):
         assert world.obstacle_distance([[s.start.x, s.start.y]], RADIUS)[0] > 0
+        assert f"Start at ({s.start.x:.1f}, {s.start.y:.1f})" in s.reason  # says where to go
 
 
 def test_compare_or_rate_alone_without_runs_says_why_it_cannot():

@@ -190,11 +190,18 @@ def test_the_cells_tile_the_floor_and_the_headings(half):
     assert np.isclose(v.volume.sum(), (xmax - xmin) * (ymax - ymin) * 2 * np.pi)
 
 
-def test_the_shares_of_the_set_add_up_to_one(half):
-    _, _, v = half
-    total = v.share("certified") + v.share("violated") + v.share("unknown")
-    assert 0 < v.share("certified") < 1
-    assert np.isclose(total, 1.0)
+def test_the_cells_tile_the_state_space_and_the_shares_leave_the_outside_out(refined):
+    """The leaves cover the world's floor times every heading, each point once (their volumes add
+    up to it), and a share is of the floor not ``outside``: obstacles' cells count in neither."""
+    _, world, v = refined
+    x0, x1, y0, y1 = world.bounds
+    np.testing.assert_allclose(v.volume.sum(), (x1 - x0) * (y1 - y0) * 2 * np.pi, rtol=1e-9)
+    assert np.all(v.hi > v.lo)
+    inside = v.volume[v.status != OUTSIDE].sum()
+    certified = v.volume[v.status == CERTIFIED].sum()
+    assert 0 < inside < v.volume.sum()  # the obstacle's cells are outside
+    assert v.share("certified") == pytest.approx(certified / inside)
+    assert v.share("certified") > certified / v.volume.sum()
 
 
 def test_the_cells_are_the_same_on_one_thread_or_several(refined, monkeypatch):
