@@ -51,6 +51,10 @@ class InvalidConfig(CaslError, ValueError):
     """A configuration value is out of its documented range."""
 
 
+class BackendUnavailable(InvalidConfig):
+    """A backend was asked for that this installation does not have (:mod:`casl.backends`)."""
+
+
 class FitError(CaslError, RuntimeError):
     """The safety program could not be solved to a usable model; the message says why and what to try."""
 

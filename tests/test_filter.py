@@ -230,9 +230,12 @@ def test_single_integrator_is_steered_away_from_the_unsafe_blob():
 def test_unicycle_heading_for_the_blob_is_slowed_or_turned():
     f = SafetyFilter(MODEL, UNICYCLE)
     x = np.array([0.9, 2.0, 0.0])
-    result = f.filter(x, [1.2, 0.0])
+    flat_out = np.array([f.u_max[0], 0.0])  # the fastest the box allows, straight at the blob
+    assert f.barrier_condition(x, flat_out) < 0  # unfiltered, it breaks the condition
+    result = f.filter(x, flat_out)
     assert result.active and result.feasible
-    assert result.u[0] < 1.2 or abs(result.u[1]) > 0
+    assert result.u[0] < flat_out[0] - 1e-3 or abs(result.u[1]) > 1e-3
+    assert f.barrier_condition(x, result.u) >= -1e-9
 
 
 def test_infeasible_step_returns_the_least_violating_input_and_says_so():
@@ -394,13 +397,28 @@ def test_turning_on_the_spot_moves_no_part_of_the_footprint():
     assert toward.active and toward.feasible and toward.u[1] > -1.5
 
 
-def test_reversing_into_a_wall_is_braked_and_driving_away_is_not():
-    f = SafetyFilter(wall_model(-0.75), UNICYCLE, level=0.3)  # the wall behind, facing +x
+@pytest.mark.parametrize("backend", ["auto", "python"])
+def test_reversing_into_a_wall_is_braked_and_driving_away_is_not(backend):
+    """Each step, compiled where there is one and in Python: the rear rows guard reversing."""
+    f = SafetyFilter(wall_model(-0.75), UNICYCLE, level=0.3, backend=backend)  # the wall behind
     x = np.array([0.0, 0.0, 0.0])
     back = f.filter(x, [-0.5, 0.0])
     assert back.active and back.u[0] > -0.5
     ahead = f.filter(x, [0.9, 0.0])  # below the top speed
     assert not ahead.active and ahead.u == pytest.approx([0.9, 0.0])
+
+
+@pytest.mark.parametrize("backend", ["auto", "python"])
+def test_a_rear_point_alone_brakes_reversing_toward_a_wall_behind(backend):
+    """A metre from the wall only the rear rim is near it: the carried-ahead points see h above
+    the level and allow reversing at 0.5 m/s, the rear row alone brakes it (to about 0.14)."""
+    f = SafetyFilter(wall_model(-0.75), UNICYCLE, level=0.3, backend=backend)
+    x = np.array([0.25, 0.0, 0.0])
+    table, rear = f._footprint_table(x)
+    front = [row for row, is_rear in zip(table, rear, strict=True) if not is_rear]
+    assert all(c0 * -0.5 >= f.alpha * (f.level - h - f.model.bias) for c0, _, h in front)
+    back = f.filter(x, [-0.5, 0.0])
+    assert back.active and -0.2 < back.u[0] < -0.1
 
 
 def test_the_assist_drives_no_faster_than_the_chair_can_stop_within_its_lookahead():
@@ -411,6 +429,19 @@ def test_the_assist_drives_no_faster_than_the_chair_can_stop_within_its_lookahea
     unlimited = SafetyFilter(wall_model(-5.0), config=FilterConfig(braking=None))
     assert unlimited.top_speed is None and unlimited.u_max[0] == 1.2
     assert SafetyFilter(wall_model(-5.0), config=FilterConfig(braking=6.0)).u_max[0] == 1.2
+
+
+def test_flat_out_anywhere_the_filtered_speed_stays_at_or_below_the_top_speed():
+    """The fit's own model, states anywhere on its floor and any heading, the stick flat out:
+    never faster than the chair can stop within its look-ahead, in either backend."""
+    rng = np.random.default_rng(3)
+    for backend in ("auto", "python"):
+        f = SafetyFilter(FOOTPRINT, backend=backend)
+        assert f.top_speed is not None and f.top_speed < 1.2
+        xs = np.column_stack([rng.uniform(-1.0, 5.0, (200, 2)), rng.uniform(-np.pi, np.pi, 200)])
+        speeds = [f.filter(x, [1.2, 0.0]).u[0] for x in xs]
+        assert max(speeds) <= f.top_speed + 1e-12
+        assert max(speeds) == pytest.approx(f.top_speed)  # free floor: at the top speed
 
 
 def test_a_chair_still_faster_than_the_top_speed_slows_down_as_fast_as_it_can():

@@ -8,13 +8,19 @@ import numpy as np
 import pytest
 
 import casl
+from casl.backends import PUREPYTHON
 from casl.barrier import BarrierPoints
 from casl.dynamics import Unicycle
-from casl.filter import SafetyFilter, compiled
+from casl.errors import BackendUnavailable
+from casl.filter import SafetyFilter, available_backends, compiled
 from casl.kernel import lattice_centers
 from casl.model import SafetyModel
 
 UNICYCLE = Unicycle()
+needs_compiled = pytest.mark.skipif(
+    not compiled.AVAILABLE,
+    reason="no compiled filter step here (CASL_PUREPYTHON=1, or built without a C compiler)",
+)
 
 
 def lattice_model(seed=0, sigma=0.3, *, lookahead_only=False):
@@ -58,9 +64,7 @@ def fitted():
 
 def python_twin(f: SafetyFilter) -> SafetyFilter:
     """The same filter with its step in Python (the reference the compiled step stands in for)."""
-    twin = SafetyFilter(f.model, config=f.config)
-    twin._compiled = None
-    return twin
+    return SafetyFilter(f.model, config=f.config, backend="python")
 
 
 def random_steps(model, n, seed):
@@ -74,6 +78,7 @@ def random_steps(model, n, seed):
     return xs, us
 
 
+@pytest.mark.skipif(PUREPYTHON, reason="CASL_PUREPYTHON=1: pure Python on purpose")
 def test_the_installed_package_has_the_compiled_step(fitted):
     """`pip install` builds casl/filter/_step.c; without it the filter falls back to Python and
     is several times slower, so an installation that lost it must not pass unnoticed."""
@@ -83,6 +88,7 @@ def test_the_installed_package_has_the_compiled_step(fitted):
     assert SafetyFilter(lattice_model(lookahead_only=True)).compiled
 
 
+@needs_compiled
 @pytest.mark.parametrize("which", MODELS)
 def test_the_compiled_rows_equal_the_python_rows_to_rounding(which, fitted):
     model = model_of(which, fitted)
@@ -95,6 +101,7 @@ def test_the_compiled_rows_equal_the_python_rows_to_rounding(which, fitted):
         np.testing.assert_allclose(rows, np.array(table), rtol=1e-11, atol=1e-11)
 
 
+@needs_compiled
 @pytest.mark.parametrize("which", MODELS)
 def test_the_compiled_qp_is_the_python_qp_on_the_same_rows(which, fitted, monkeypatch):
     """Fed the compiled step's rows, the Python step returns the same input, violation and flags
@@ -125,6 +132,7 @@ def test_the_compiled_qp_is_the_python_qp_on_the_same_rows(which, fitted, monkey
     assert min(kinds.values()) > 20, kinds  # every branch was reached
 
 
+@needs_compiled
 @pytest.mark.parametrize("which", MODELS)
 def test_the_compiled_and_python_filters_agree_on_random_states_and_boxes(which, fitted):
     """Feasible steps agree to rounding; an infeasible step may pick another of the near-equal
@@ -164,6 +172,7 @@ def test_a_model_off_any_lattice_filters_in_python():
     assert f.filter(np.array([2.0, 2.0, 0.3]), np.array([0.5, 0.2])).u.shape == (2,)
 
 
+@needs_compiled
 def test_a_state_that_is_not_finite_is_refused_by_the_compiled_step():
     f = SafetyFilter(lattice_model())
     for bad in ([math.nan, 2.0, 0.0], [2.0, math.inf, 0.0], [2.0, 2.0, math.nan]):
@@ -182,6 +191,7 @@ def test_a_state_far_off_the_lattice_sees_no_centre():
         assert result.h == python_twin(f).filter(np.array(x), np.array([0.5, 0.1])).h
 
 
+@needs_compiled
 def test_a_filter_pickles_and_copies_with_its_compiled_step():
     """The compiled step's C memory does not pickle; a filter sent to another process, or copied,
     builds it again and filters the same."""
@@ -215,9 +225,32 @@ def test_a_compiled_step_that_refuses_the_model_leaves_the_filter_in_python(monk
     assert f.filter(np.array([2.0, 2.0, 0.3]), np.array([0.5, 0.2])).u.shape == (2,)
 
 
+@needs_compiled
 def test_a_step_that_was_never_built_refuses_to_run():
     from casl.filter import _step
 
     bare = _step.Step.__new__(_step.Step)
     with pytest.raises(RuntimeError, match="not built"):
         bare.step(1.0, 2.0, 0.0, 0.0, -1.0, 1.0, 1.0, 0.5, 0.0)
+
+
+def test_the_backend_is_chosen_by_name_and_a_missing_one_is_refused(monkeypatch):
+    model = lattice_model()
+    assert not SafetyFilter(model, backend="python").compiled
+    assert SafetyFilter(model).compiled == ("compiled" in available_backends())
+    with pytest.raises(BackendUnavailable, match="backend must be one of"):
+        SafetyFilter(model, backend="fast")  # type: ignore[arg-type]
+    monkeypatch.setattr(compiled, "_step", None)  # an installation built without it
+    with pytest.raises(BackendUnavailable, match="not available"):
+        SafetyFilter(model, backend="compiled")
+    assert not SafetyFilter(model).compiled  # auto: Python
+
+
+@needs_compiled
+def test_asking_for_the_compiled_step_where_the_model_has_none_is_refused():
+    off_lattice = SafetyModel(
+        sigma=0.4, centers=[[0.0, 0.0], [0.37, 1.1]], theta=[1.0, -1.0], bias=0.5,
+        dynamics="unicycle",
+    )  # fmt: skip
+    with pytest.raises(BackendUnavailable, match="lattice"):
+        SafetyFilter(off_lattice, backend="compiled")

@@ -34,6 +34,7 @@ barrier points in use at each heading), ``compiled`` (the step in C) and ``safet
 each step's rows and solves them).
 """
 
+from casl.filter.compiled import BACKENDS as _BACKENDS
 from casl.filter.config import FilterConfig
 from casl.filter.problem import FilterProblem, FilterResult, solve
 from casl.filter.safety_filter import SafetyFilter
@@ -44,4 +45,18 @@ from casl.filter.qp import _best_candidate as _best_candidate
 from casl.filter.qp import _solve as _solve
 from casl.filter.qp import _solve2 as _solve2
 
-__all__ = ["FilterConfig", "FilterProblem", "FilterResult", "SafetyFilter", "solve"]
+
+def available_backends() -> tuple[str, ...]:
+    """The filter steps this installation has: ``("compiled", "python")`` or ``("python",)``
+    (``SafetyFilter(backend=...)``; :mod:`casl.backends`)."""
+    return _BACKENDS
+
+
+__all__ = [
+    "FilterConfig",
+    "FilterProblem",
+    "FilterResult",
+    "SafetyFilter",
+    "available_backends",
+    "solve",
+]

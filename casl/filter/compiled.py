@@ -5,8 +5,9 @@ when the package was built with it: the same rows and the same exact QP as
 A step in Python spends about 13 us in six numpy calls for ``h`` and ``grad h`` at the barrier
 points and up to tens of microseconds solving the rows as Python floats; compiled, the whole
 step takes a few microseconds (``bench/filter_latency.py``). Python's step stays the reference
-and the fallback: where the extension was not built (no C compiler), or for a model whose
-centres lie on no lattice, :func:`compiled_step` gives ``None`` and the filter runs in Python.
+and the fallback: where the extension was not built (no C compiler), with ``CASL_PUREPYTHON=1``
+(:mod:`casl.backends`), for ``SafetyFilter(backend="python")``, or for a model whose centres lie
+on no lattice, :func:`compiled_step` gives ``None`` and the filter runs in Python.
 The two agree to rounding (``tests/test_filter_compiled.py``).
 """
 
@@ -15,15 +16,25 @@ from __future__ import annotations
 import warnings
 from typing import Any
 
+from casl.backends import PUREPYTHON, available
 from casl.filter.sectors import _HeadingSectors
 from casl.local_kernel import LocalKernel
 
-try:
-    from casl.filter import _step
-except ImportError:  # built without a C compiler: the Python step
-    _step = None  # type: ignore[assignment]
+if PUREPYTHON:  # CASL_PUREPYTHON=1: the Python step, the extension not even imported
+    _step = None
+else:
+    try:
+        from casl.filter import _step
+    except ImportError:  # built without a C compiler: the Python step
+        _step = None  # type: ignore[assignment]
 
 AVAILABLE = _step is not None  # whether this installation has the compiled step
+BACKENDS = available(AVAILABLE)  # what ``SafetyFilter(backend=...)`` can name here
+
+
+def has_step() -> bool:
+    """Whether the compiled step is here, read when asked (a test may stand in another)."""
+    return _step is not None
 
 
 def compiled_step(

@@ -21,9 +21,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from casl.backends import Backend, use_compiled
 from casl.dynamics import ControlAffine, Unicycle
-from casl.errors import InvalidConfig
-from casl.filter.compiled import compiled_step
+from casl.errors import BackendUnavailable, InvalidConfig
+from casl.filter.compiled import compiled_step, has_step
 from casl.filter.config import FilterConfig
 from casl.filter.problem import FilterProblem, FilterResult
 from casl.filter.qp import _solve2, _solve_polygon, _solve_rows
@@ -41,7 +42,9 @@ class SafetyFilter:
     defaults. ``dynamics``: the robot's dynamics (must match the model's, parameters included);
     ``config``: the settings; ``alpha``, ``recovery``, ``level``, ``weights`` (per-input cost weights, e.g.
     ``(1, 0.02)``), ``u_min``/``u_max`` (the input box, default the dynamics'): overrides. The
-    box's top speed is at most :meth:`FilterConfig.top_speed` (``top_speed``).
+    box's top speed is at most :meth:`FilterConfig.top_speed` (``top_speed``). ``backend``:
+    ``"auto"`` (the compiled step where there is one), ``"compiled"`` (raise
+    :class:`~casl.errors.BackendUnavailable` where not) or ``"python"`` (:mod:`casl.backends`).
     """
 
     def __init__(
@@ -56,7 +59,10 @@ class SafetyFilter:
         u_max: ArrayLike | None = None,
         level: float | None = None,
         weights: ArrayLike | None = None,
+        backend: Backend = "auto",
     ):
+        self._use_compiled = use_compiled(backend, has_step(), "filter step")
+        self.backend = backend
         dynamics = dynamics if dynamics is not None else model.dynamics_model()
         _check_match(model, dynamics)
         cfg = config or FilterConfig()
@@ -109,10 +115,14 @@ class SafetyFilter:
             _HeadingSectors(model.points, self._kernel) if isinstance(dynamics, Unicycle) else None
         )
         self._compiled = self._compile()
+        if backend == "compiled" and self._compiled is None:
+            raise BackendUnavailable(
+                "the compiled filter step needs a unicycle on a lattice model; use 'auto'"
+            )
 
     def _compile(self) -> Any | None:
         """The compiled step for this filter (:mod:`casl.filter.compiled`), or ``None``."""
-        if self._sectors is None:
+        if self._sectors is None or not self._use_compiled:
             return None
         return compiled_step(
             self._kernel,
