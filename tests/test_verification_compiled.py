@@ -7,10 +7,15 @@ from test_verification import CONFIG, half_model, half_world, random_model
 
 import casl
 from casl import verification as V
-from casl.verification import bounds, compiled
+from casl.backends import PUREPYTHON
+from casl.verification import backend, bounds, compiled
 from casl.verification.assist import _candidates
 
 SIDES = [(0.05, 2 * np.pi / 16), (0.0125, 2 * np.pi / 64)]
+needs_compiled = pytest.mark.skipif(
+    not compiled.AVAILABLE,
+    reason="no compiled cells here (CASL_PUREPYTHON=1, or built without a C compiler)",
+)
 
 
 def assist_of(model: casl.SafetyModel, recovery: float | None) -> V._Assist:
@@ -43,6 +48,7 @@ def cells_of(rng, side, dth, recovery=None, n=400, model=None):
     return a, pack, lo
 
 
+@pytest.mark.skipif(PUREPYTHON, reason="CASL_PUREPYTHON=1: pure Python on purpose")
 def test_the_installed_package_has_the_compiled_cells():
     """`pip install` builds casl/verification/_cells.c; without it `casl verify` falls back to
     numpy and takes two to four times as long, so an installation that lost it must not pass
@@ -50,6 +56,7 @@ def test_the_installed_package_has_the_compiled_cells():
     assert compiled.AVAILABLE
 
 
+@needs_compiled
 @pytest.mark.parametrize("side, dth", SIDES)
 def test_the_compiled_taylor_data_range_of_h_and_screen_equal_numpys(side, dth, rng):
     a, pack, lo = cells_of(rng, side, dth)
@@ -77,6 +84,7 @@ def test_the_compiled_taylor_data_range_of_h_and_screen_equal_numpys(side, dth, 
     )
 
 
+@needs_compiled
 @pytest.mark.parametrize("side, dth", SIDES)
 @pytest.mark.parametrize("structured", [False, True])
 def test_the_compiled_screen_picks_numpys_candidates_ties_included(side, dth, structured, rng):
@@ -104,6 +112,7 @@ def test_the_best_candidates_break_ties_by_the_lower_index_and_put_nan_last():
     np.testing.assert_array_equal(bounds._best(guess, 4), [[1, 2, 5, 4]])
 
 
+@needs_compiled
 def test_the_compiled_screen_refuses_rows_past_the_cells_and_too_many_candidates(rng):
     side, dth = SIDES[0]
     a, pack, lo = cells_of(rng, side, dth, n=10)
@@ -115,6 +124,7 @@ def test_the_compiled_screen_refuses_rows_past_the_cells_and_too_many_candidates
         compiled.screen(terms, np.arange(10), a, by_input, by_cell, 9)
 
 
+@needs_compiled
 def test_the_compiled_narrowing_by_the_squares_bounds_equals_numpys(rng):
     """h's range at the points narrowed by a parent's bounds (upper at learned points, lower
     elsewhere), the parent's rows replaced, and each cell outside, stopped or in the band as
@@ -141,6 +151,7 @@ def test_the_compiled_narrowing_by_the_squares_bounds_equals_numpys(rng):
     assert outside.any() and stop.any() and (~outside & ~stop).any()
 
 
+@needs_compiled
 @pytest.mark.parametrize("side, dth", SIDES)
 @pytest.mark.parametrize("recovery", [None, 0.5, 3.0], ids=["linear", "gentler", "steeper"])
 @pytest.mark.parametrize("which", ["random", "half"])
@@ -176,6 +187,7 @@ def test_the_compiled_verdicts_equal_numpys_reduction_of_the_row_bounds(
         assert 0 < ok.sum() < len(rows) and 0 < near.sum() < len(rows)
 
 
+@needs_compiled
 @pytest.mark.parametrize("side, dth", SIDES)
 @pytest.mark.parametrize("recovery", [None, 0.5, 3.0], ids=["linear", "gentler", "steeper"])
 @pytest.mark.parametrize("most", [8, 3])
@@ -198,6 +210,7 @@ def test_the_compiled_violation_search_equals_numpys(side, dth, recovery, most, 
         assert want.any()
 
 
+@needs_compiled
 def test_the_compiled_exact_feasibility_test_equals_numpys(rng):
     """Random rows through random points of the box, some unused: feasible exactly where
     ``rows.feasible_rows`` says, including thin polygons that no candidate input lies in."""
@@ -217,6 +230,7 @@ def test_the_compiled_exact_feasibility_test_equals_numpys(rng):
     assert 0 < want.sum() < n and np.any(want & ~met)  # feasible where no candidate shows it
 
 
+@needs_compiled
 def test_the_violation_search_refuses_more_rows_than_it_holds(rng):
     a, pack, lo = cells_of(rng, *SIDES[0], n=4)
     c, _, _, data, _ = compiled.expand(pack, a, lo, *SIDES[0])
@@ -224,6 +238,7 @@ def test_the_violation_search_refuses_more_rows_than_it_holds(rng):
         compiled.violated(data, np.arange(4), c, a, 9)
 
 
+@needs_compiled
 @pytest.mark.parametrize("side, dth", SIDES)
 @pytest.mark.parametrize("recovery", [None, 0.5, 3.0], ids=["linear", "gentler", "steeper"])
 @pytest.mark.parametrize("screen", [True, False], ids=["screened", "given"])
@@ -275,6 +290,7 @@ def test_the_compiled_cells_classified_start_to_end_equal_numpys_steps(
     assert set(np.unique(got)) == {V.CERTIFIED, V.VIOLATED, V.UNKNOWN, V.OUTSIDE}
 
 
+@needs_compiled
 def test_the_compiled_classification_refuses_bad_rows_and_a_point_off_the_floor(rng):
     from casl.verification import classify
 
@@ -303,6 +319,7 @@ def test_the_compiled_classification_refuses_bad_rows_and_a_point_off_the_floor(
         run(lo, np.arange(6))
 
 
+@needs_compiled
 def test_the_compiled_windows_equal_the_running_extremes_read_at_their_starts(rng):
     """Over random windows of the floor's squares, 1 to 14 a side, some running past its last
     row or column: the largest ``hhi`` (learned points) or least ``hlo`` (the others) of each,
@@ -326,7 +343,8 @@ def test_the_compiled_windows_equal_the_running_extremes_read_at_their_starts(rn
     np.testing.assert_array_equal(compiled.windows(floor, a0, b0, wa, wb, learned), want)
 
 
-def test_the_squares_range_is_the_same_with_and_without_the_compiled_windows(rng, monkeypatch):
+@needs_compiled
+def test_the_squares_range_is_the_same_with_and_without_the_compiled_windows(rng):
     """Every point's box of the cells of one heading sector: its first square and span (``starts``)
     and the extremes over it (``windows``) give numpy's bounds; no cell, no bound (the false-safe
     search may find no cell by an obstacle at some level)."""
@@ -335,14 +353,15 @@ def test_the_squares_range_is_the_same_with_and_without_the_compiled_windows(rng
     side, dth = SIDES[0]
     a, pack, lo = cells_of(rng, side, dth, model=half_model(0.25))
     lo[:, 2] = -np.pi + 3 * dth  # one heading sector
-    fast = fl._square_range(pack.floor, a.pts, lo, side, dth)
-    none = fl._square_range(pack.floor, a.pts, lo[:0], side, dth)
-    monkeypatch.setattr(compiled, "AVAILABLE", False)
+    pack.floor.compiled = True
+    fast = backend.square_range(pack.floor, a.pts, lo, side, dth)
+    none = backend.square_range(pack.floor, a.pts, lo[:0], side, dth)
     np.testing.assert_array_equal(fast, fl._square_range(pack.floor, a.pts, lo, side, dth))
     assert none.shape == fl._square_range(pack.floor, a.pts, lo[:0], side, dth).shape
     assert none.shape == (0, len(a.pts.ahead))
 
 
+@needs_compiled
 def test_the_compiled_windows_refuse_a_start_off_the_floor(rng):
     side, dth = SIDES[0]
     _, pack, _ = cells_of(rng, side, dth, n=4)
@@ -358,24 +377,23 @@ def test_the_compiled_windows_refuse_a_start_off_the_floor(rng):
         compiled.windows(pack.floor, start, start, ones * 0, ones, learned)
 
 
+@needs_compiled
 @pytest.mark.parametrize(
     "width, cfg",
     [(0.07, CONFIG), (0.25, V.VerifyConfig(cell=0.1, headings=8, min_cell=0.025))],
     ids=["violated", "refined"],
 )
-def test_every_cell_has_the_same_status_with_and_without_the_compiled_cells(
-    width, cfg, monkeypatch
-):
+def test_every_cell_has_the_same_status_with_and_without_the_compiled_cells(width, cfg):
     model, world = half_model(width), half_world()
-    fast = V.verify(model, world, cfg)
-    monkeypatch.setattr(compiled, "AVAILABLE", False)
-    slow = V.verify(model, world, cfg)
+    fast = V.verify(model, world, cfg.model_copy(update={"backend": "compiled"}))
+    slow = V.verify(model, world, cfg.model_copy(update={"backend": "python"}))
     np.testing.assert_array_equal(fast.lo, slow.lo)
     np.testing.assert_array_equal(fast.status, slow.status)
     np.testing.assert_array_equal(fast.witness, slow.witness)
     assert len(np.unique(fast.status)) >= 3  # certified, outside and violated or unknown
 
 
+@needs_compiled
 def test_a_barrier_point_off_the_floors_grid_is_an_index_error(rng):
     side, dth = SIDES[0]
     a, pack, lo = cells_of(rng, side, dth, n=5)
@@ -384,6 +402,7 @@ def test_a_barrier_point_off_the_floors_grid_is_an_index_error(rng):
         compiled.expand(pack, a, lo, side, dth)
 
 
+@needs_compiled
 def test_mismatched_arrays_are_refused_not_read_past_their_end(rng):
     side, dth = SIDES[0]
     a, pack, lo = cells_of(rng, side, dth, n=8)
@@ -397,3 +416,14 @@ def test_mismatched_arrays_are_refused_not_read_past_their_end(rng):
         compiled.bounded(data, rows + 8, a, tries, hlo, by_input, by_cell, side, dth)
     with pytest.raises(IndexError, match="out of range"):
         compiled.bounded(data, rows, a, tries + 99, hlo, by_input, by_cell, side, dth)
+
+
+def test_the_backend_is_chosen_by_name_and_a_missing_one_is_refused(monkeypatch):
+    assert V.available_backends() == (("compiled", "python") if compiled.AVAILABLE else ("python",))
+    assert not backend.chosen("python")
+    assert backend.chosen("auto") == compiled.AVAILABLE
+    monkeypatch.setattr(compiled, "AVAILABLE", False)  # an installation built without them
+    with pytest.raises(casl.errors.BackendUnavailable, match="not available"):
+        V.verify(half_model(0.25), half_world(), CONFIG.model_copy(update={"backend": "compiled"}))
+    with pytest.raises(ValueError, match="backend"):
+        V.VerifyConfig(backend="fast")  # type: ignore[arg-type]

@@ -58,6 +58,8 @@ from casl.errors import InvalidConfig
 from casl.filter import FilterConfig, SafetyFilter
 from casl.model import SafetyModel
 from casl.verification.assist import _Assist, _candidates, _Points, _tail
+from casl.verification.backend import BACKENDS as _BACKENDS
+from casl.verification.backend import chosen
 from casl.verification.bisection import _bisect
 from casl.verification.checks import _check, _memory
 from casl.verification.config import STATUSES, VERIFICATION_FORMAT, VerifyConfig
@@ -107,6 +109,7 @@ def verify(
     (without it, those of the contacts the model file records)."""
     t_start = time.perf_counter()
     cfg = config or VerifyConfig()
+    in_c = chosen(cfg.backend)  # compiled cells or numpy's (casl.verification.backend)
     dyn = _check(model, world)
     flt = SafetyFilter(model, config=filter_config)
     bp = model.points
@@ -136,7 +139,11 @@ def verify(
     with ThreadPoolExecutor(cfg.workers) as pool:
         training = pool.submit(margins, model, dataset)  # independent of the cells: beside them
         floor = _Floor(
-            model, np.array([xmin - pad, ymin - pad]), np.array([xmax + pad, ymax + pad]), cfg.floor
+            model,
+            np.array([xmin - pad, ymin - pad]),
+            np.array([xmax + pad, ymax + pad]),
+            cfg.floor,
+            compiled=in_c,
         )
         a = dataclasses.replace(a, tail=a.tail + 3 * floor.tail)  # the nodes' values are sums too
         flagged = pool.submit(_flagged, world, floor, a, cfg, dyn.radius)  # needs no leaf
@@ -166,6 +173,12 @@ def verify(
     )
 
 
+def available_backends() -> tuple[str, ...]:
+    """The cells' implementations this installation has: ``("compiled", "python")`` or
+    ``("python",)`` (``VerifyConfig(backend=...)``; :mod:`casl.backends`)."""
+    return _BACKENDS
+
+
 __all__ = [
     "STATUSES",
     "VERIFICATION_FORMAT",
@@ -174,6 +187,7 @@ __all__ = [
     "Verification",
     "VerifyConfig",
     "Worst",
+    "available_backends",
     "feasible_rows",
     "margins",
     "verify",

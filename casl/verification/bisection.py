@@ -12,9 +12,10 @@ from numpy.typing import NDArray
 
 from casl.kernel import Array, row_blocks
 from casl.verification.assist import _Assist, _learned
+from casl.verification.backend import square_range
 from casl.verification.classify import _decide
 from casl.verification.config import OUTSIDE, UNKNOWN, VerifyConfig
-from casl.verification.floor import Extremes, _Floor, _maxima, _Pack, _square_range
+from casl.verification.floor import Extremes, _Floor, _maxima, _Pack
 from casl.verification.grid import _split
 from casl.world import World
 
@@ -67,7 +68,7 @@ def _bisect(
     # children's boxes lie in their parent's, so they inherit them.
     hsq = np.empty((len(todo), len(pts.ahead)))
     sectors = range(nt)
-    ranges = pool.map(lambda t: _square_range(floor, pts, todo[t::nt], s, dth, extremes), sectors)
+    ranges = pool.map(lambda t: square_range(floor, pts, todo[t::nt], s, dth, extremes), sectors)
     for t, bounds in zip(sectors, ranges, strict=True):
         hsq[t::nt] = bounds
     extremes.clear()  # the levels read none of them: their memory goes before the cells'
@@ -143,6 +144,6 @@ def _outside_squares(
     learned = _learned(a.pts)
     if not np.any(learned.ahead):  # S has no heading: find the cells outside it once
         flat = np.column_stack([xy, np.full(len(xy), -np.pi)])
-        hhi = _square_range(floor, learned, flat, s, 2 * np.pi, extremes)
+        hhi = square_range(floor, learned, flat, s, 2 * np.pi, extremes)
         return np.asarray((hhi < a.level).any(axis=1))
     return np.zeros(len(xy), bool)

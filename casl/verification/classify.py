@@ -9,6 +9,7 @@ from numpy.typing import NDArray
 from casl.kernel import Array
 from casl.verification import compiled
 from casl.verification.assist import _Assist
+from casl.verification.backend import compiled_cells
 from casl.verification.bounds import (
     _best,
     _Cells,
@@ -96,7 +97,7 @@ def _classify(
     if not len(rest):
         return status, witness, best, tight
     tight = np.array(tight)  # this call's own: narrowed below
-    if compiled.AVAILABLE:  # each cell start to end in C, by the steps of _band
+    if compiled_cells(pack):  # each cell start to end in C, by the steps of _band
         by_input, by_cell = _penalties(a, lo[rest], dth)
         status[rest], best[rest] = compiled.classify(
             pack,

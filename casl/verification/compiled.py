@@ -17,8 +17,8 @@ flags per cell; in C each (cell, point) stays in registers, and each cell's Tayl
 in the cache from its expansion to its status, where the steps one at a time wrote a chunk's
 (7 MB) to memory and read it back four times. The formulas are the same, in the same order and
 with no fused multiply-adds, so the two agree to rounding (``tests/test_verification_compiled.py``).
-The numpy code stays the reference and the fallback of an install without a C compiler
-(:data:`AVAILABLE`).
+The numpy code stays the reference and the fallback of an install without a C compiler or with
+``CASL_PUREPYTHON=1`` (:data:`AVAILABLE`); :mod:`casl.verification.backend` chooses between them.
 """
 
 from __future__ import annotations
@@ -28,18 +28,23 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from casl.backends import PUREPYTHON, available
 from casl.kernel import Array
 from casl.verification.assist import _Assist, _Points
 from casl.verification.bounds import _Cells, _screen_inputs
 from casl.verification.config import CERTIFIED, OUTSIDE, UNKNOWN, VIOLATED
 from casl.verification.floor import _Floor, _Pack
 
-try:
-    from casl.verification import _cells
-except ImportError:  # built without a C compiler: the numpy code
-    _cells = None  # type: ignore[assignment]
+if PUREPYTHON:  # CASL_PUREPYTHON=1: numpy's cells, the extension not even imported
+    _cells = None
+else:
+    try:
+        from casl.verification import _cells
+    except ImportError:  # built without a C compiler: the numpy code
+        _cells = None  # type: ignore[assignment]
 
 AVAILABLE = _cells is not None  # whether this installation has the compiled cells
+BACKENDS = available(AVAILABLE)  # what ``VerifyConfig(backend=...)`` can name here
 
 # The (n, K) fields of _Cells in the order _cells.expand writes them; then h's range, low and high.
 FIELDS = (

@@ -22,7 +22,8 @@ class VerifyConfig(BaseModel):
     over the heading at the top level; ``memory_mb``: refuse a grid needing more; ``threads``:
     how many threads decide the cells (numpy releases the interpreter's lock inside its array
     operations, so two threads on two cores take about 0.6 of one thread's time; ``None``: one
-    per core, at most :data:`MAX_THREADS`). The result does not depend on it."""
+    per core, at most :data:`MAX_THREADS`). The result does not depend on it. ``backend``: the
+    cells' arithmetic compiled or in numpy (:mod:`casl.backends`); the same cells to rounding."""
 
     model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
@@ -34,6 +35,9 @@ class VerifyConfig(BaseModel):
     memory_mb: float = Field(default=1500.0, gt=0, description="refuse grids needing more [MB]")
     threads: int | None = Field(
         default=None, ge=1, le=64, description="threads deciding the cells; None: one per core"
+    )
+    backend: Literal["auto", "compiled", "python"] = Field(
+        default="auto", description="the cells in C or numpy (casl.backends); auto: C if built"
     )
 
     @model_validator(mode="after")

@@ -18,8 +18,9 @@ from scipy import ndimage
 
 from casl.kernel import Array
 from casl.verification.assist import _Assist, _learned
+from casl.verification.backend import square_range
 from casl.verification.config import VerifyConfig
-from casl.verification.floor import Extremes, _Floor, _square_range
+from casl.verification.floor import Extremes, _Floor
 from casl.verification.grid import _split
 from casl.verification.result import Region
 from casl.world import World
@@ -80,9 +81,9 @@ def _flagged(
             order = np.argsort(sector, kind="stable")
             cuts = np.flatnonzero(np.diff(sector[order])) + 1
             for group in np.split(order, cuts):
-                hhi[group] = _square_range(floor, learned, near[group], side, width, extremes)
+                hhi[group] = square_range(floor, learned, near[group], side, width, extremes)
         else:
-            hhi = _square_range(floor, learned, near, side, width, extremes)
+            hhi = square_range(floor, learned, near, side, width, extremes)
         flagged = near[(hhi >= a.level).all(axis=1)]
         if level == levels:
             step = s / fine

@@ -44,7 +44,10 @@ class _Floor:
     bounds ``hlo <= h <= hhi`` and ``||Hess h|| <= hess`` (module docstring). Arrays ``[a, b]``:
     node ``(x0 + a f, y0 + b f)``."""
 
-    def __init__(self, model: SafetyModel, lo: Array, hi: Array, f: float):
+    def __init__(
+        self, model: SafetyModel, lo: Array, hi: Array, f: float, *, compiled: bool = False
+    ):
+        self.compiled = compiled  # the cells read it in C (casl.verification.backend chose)
         self.f = f
         self.x0, self.y0 = float(lo[0]), float(lo[1])
         nx = math.ceil((hi[0] - lo[0]) / f) + 1
@@ -228,25 +231,16 @@ def _square_range(
     least of the others (what lets the chair stop), ``(n, K)``, from the floor's squares (each
     square's own bounds, tight where the derivative bounds over a whole box are not). Running
     extremes of each window size once (``scipy.ndimage``), read at each box's first square;
-    windows are the widest of each point, so they cover every box (with the compiled cells, each
-    window's extreme read off its squares, :func:`casl.verification.compiled.windows`: the same
-    values, and no array of the whole floor per window size). ``extremes``: the running
+    windows are the widest of each point, so they cover every box (the compiled backend reads
+    each window's extreme off its squares instead, :func:`casl.verification.backend.square_range`:
+    the same values, and no array of the whole floor per window size). ``extremes``: the running
     extremes of ``floor`` already computed, shared by callers (the heading sectors' cells share
     most of their windows: on paper 16 of 76 are distinct); threads may both compute one, the
     same array."""
-    from casl.verification import compiled  # (it imports this module)
-
     if not len(lo):
         return np.empty((0, len(pts.ahead)))
     ahead = pts.ahead[None, :]
-    if np.any(pts.ahead):
-        cmin, cmax = _angle_range(lo[:, 2], lo[:, 2] + dth, 0.0)
-        smin, smax = _angle_range(lo[:, 2], lo[:, 2] + dth, np.pi / 2)
-    else:
-        cmin = cmax = smin = smax = np.zeros(len(lo))
-    if compiled.AVAILABLE:  # the same windows, each read off the squares: no running extremes
-        a0, b0, wa, wb = compiled.starts(floor, pts, lo, side, (cmin, cmax), (smin, smax))
-        return compiled.windows(floor, a0, b0, wa, wb, pts.learned)
+    (cmin, cmax), (smin, smax) = _heading_ranges(pts, lo, dth)
     ax0, ax1 = ahead * cmin[:, None], ahead * cmax[:, None]
     ay0, ay1 = ahead * smin[:, None], ahead * smax[:, None]
     a0 = floor.index(lo[:, :1] + ax0 + pts.rims[:, 0], 0, side=-1)
@@ -262,6 +256,17 @@ def _square_range(
             cache[key] = _running(arr, key[:2], op)
         out[:, k] = cache[key][a0[:, k], b0[:, k]]
     return out
+
+
+def _heading_ranges(pts: _Points, lo: Array, dth: float) -> tuple[tuple[Array, Array], ...]:
+    """The ranges of ``cos`` and ``sin`` over each cell's headings ``[lo_th, lo_th + dth]`` (zeros
+    where no point is ahead of the axle: the boxes do not turn)."""
+    if np.any(pts.ahead):
+        cos = _angle_range(lo[:, 2], lo[:, 2] + dth, 0.0)
+        sin = _angle_range(lo[:, 2], lo[:, 2] + dth, np.pi / 2)
+        return cos, sin
+    zero = np.zeros(len(lo))
+    return (zero, zero), (zero, zero)
 
 
 def _running(arr: Array, window: tuple[int, int], op: Any) -> Array:
