@@ -31,7 +31,7 @@ from numpy.typing import ArrayLike
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from casl.demonstrations import Demonstration, Label
-from casl.dynamics import Unicycle
+from casl.dynamics import CHAIR_ACCEL, Unicycle
 from casl.errors import InvalidConfig, InvalidDemonstration, SimulationDone
 from casl.kernel import Array
 from casl.rewards import clearance_reward
@@ -51,7 +51,7 @@ class WheelchairConfig(BaseModel):
     v_max: float = Field(default=1.2, gt=0, description="fastest forward speed [m/s]")
     omega_min: float = Field(default=-1.5, lt=0, description="fastest clockwise turn [rad/s]")
     omega_max: float = Field(default=1.5, gt=0, description="fastest anticlockwise turn [rad/s]")
-    accel: float = Field(default=1.5, gt=0, description="|dv/dt| limit [m/s^2]")
+    accel: float = Field(default=CHAIR_ACCEL, gt=0, description="|dv/dt| limit [m/s^2]")
     omega_accel: float = Field(default=5.0, gt=0, description="|d omega/dt| limit [rad/s^2]")
     lookahead: float = Field(default=0.3, gt=0, description="barrier point ahead of the axle [m]")
 

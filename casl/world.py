@@ -9,7 +9,8 @@ start poses and a round goal region. Obstacles are discriminated by ``"kind"``:
 
 A start is a pose ``{"x", "y", "heading"}`` (heading in rad from the +x axis); the goal is
 ``{"center", "radius"}``. ``fit`` holds recommended :class:`casl.FitConfig` overrides for models
-learned in this world (e.g. a ``sigma`` suited to metres). Example::
+learned in this world (e.g. a ``sigma`` suited to metres), kept as data: the world knows nothing
+of the learner, and :func:`casl.fit_config_for` validates them where they are used. Example::
 
     {"format": "casl.world/v1", "name": "paper", "title": "One round obstacle",
      "bounds": [0, 8, 0, 8],
@@ -158,20 +159,6 @@ class World(BaseModel):
         xmin, xmax, ymin, ymax = value
         if not (xmin < xmax and ymin < ymax):
             raise ValueError("must be [xmin, xmax, ymin, ymax] with xmin < xmax and ymin < ymax")
-        return value
-
-    @field_validator("fit")
-    @classmethod
-    def _fit_overrides(cls, value: dict[str, Any]) -> dict[str, Any]:
-        from casl.learner import FitConfig  # the learner is only needed to check the overrides
-
-        try:
-            FitConfig(**value)
-        except ValidationError as exc:
-            err = first_error(exc)
-            raise ValueError(
-                f"{err.where}: {err.message} (keys are casl.FitConfig fields)"
-            ) from None
         return value
 
     def model_post_init(self, context: Any, /) -> None:

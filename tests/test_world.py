@@ -1,5 +1,6 @@
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -165,8 +166,6 @@ def test_save_and_load_round_trip(tmp_path):
         ({"starts": []}, "starts"),
         ({"starts": [{"x": 5.0, "y": 3.0}]}, "starts[0]"),
         ({"goal": {"center": [9, 5]}}, "goal.radius"),
-        ({"fit": {"sigmaa": 0.3}}, "fit"),
-        ({"fit": {"sigma": -0.3}}, "fit"),
         ({"format": "casl.world/v0"}, "format"),
         ({"colour": "red"}, "colour"),
     ],
@@ -209,3 +208,34 @@ def test_bundled_worlds_are_package_data_of_casl():
     package = Path(casl.__file__).resolve().parent
     assert Path(str(WORLDS_DIR)).resolve() == package / "worlds"
     assert all((WORLDS_DIR / f"{name}.json").is_file() for name in list_worlds())
+
+
+@pytest.mark.parametrize(
+    ("fit", "message"),
+    [({"sigmaa": 0.3}, "sigmaa (world bad)"), ({"sigma": -0.3}, "sigma (world bad)")],
+)
+def test_a_worlds_fit_block_is_data_checked_where_the_fit_config_is_chosen(fit, message):
+    """The world loads (it knows nothing of the learner); :func:`casl.fit_config_for` refuses the
+    overrides, naming the key and the world."""
+    import casl
+
+    data = {
+        "format": "casl.world/v1",
+        "name": "bad",
+        "bounds": [0.0, 10.0, 0.0, 6.0],
+        "starts": [{"x": 1.0, "y": 1.0}],
+        "goal": {"center": [9.0, 5.0], "radius": 0.5},
+        "fit": fit,
+    }
+    world = World.from_json_dict(data)
+    assert world.fit == fit
+    with pytest.raises(casl.InvalidConfig, match=re.escape(message)):
+        casl.fit_config_for(None, world)
+
+
+@pytest.mark.parametrize("name", list_worlds())
+def test_every_bundled_worlds_fit_block_is_a_valid_fit_config(name):
+    import casl
+
+    chosen = casl.fit_config_for(None, name)
+    assert all(getattr(chosen.config, k) == v for k, v in World.load(name).fit.items())

@@ -9,7 +9,7 @@ from pydantic import ValidationError
 
 from casl.dynamics.base import ControlAffine
 from casl.dynamics.single_integrator import SingleIntegrator, SingleIntegratorParams
-from casl.dynamics.unicycle import HEADING_CONVENTION, Unicycle, UnicycleParams
+from casl.dynamics.unicycle import CHAIR_ACCEL, HEADING_CONVENTION, Unicycle, UnicycleParams
 from casl.errors import first_error
 
 DYNAMICS: dict[str, type[ControlAffine]] = {
@@ -55,6 +55,7 @@ def same_dynamics(a: ControlAffine, b: ControlAffine) -> bool:
 
 
 __all__ = [
+    "CHAIR_ACCEL",
     "DYNAMICS",
     "HEADING_CONVENTION",
     "ControlAffine",

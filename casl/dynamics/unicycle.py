@@ -25,6 +25,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from casl.dynamics.base import Array, ControlAffine
 
 HEADING_CONVENTION = "rad-ccw-from-x"  # heading in radians, anticlockwise from the +x axis
+CHAIR_ACCEL = 1.5  # [m/s^2] the simulated wheelchair's |dv/dt| limit, which bounds its braking
 
 
 class UnicycleParams(BaseModel):

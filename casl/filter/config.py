@@ -8,11 +8,9 @@ import math
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from casl.dynamics import ControlAffine, Unicycle
-from casl.sim import WheelchairConfig
+from casl.dynamics import CHAIR_ACCEL, ControlAffine, Unicycle
 
-CHAIR_BRAKING = WheelchairConfig.model_fields["accel"].default  # [m/s^2] the simulated chair's
-# acceleration limit, which bounds its braking
+CHAIR_BRAKING = CHAIR_ACCEL  # [m/s^2] the simulated chair's acceleration limit bounds its braking
 
 
 class FilterConfig(BaseModel):

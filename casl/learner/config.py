@@ -141,7 +141,7 @@ def fit_config_for(
     the dynamics' defaults > :class:`FitConfig`. ``world`` defaults to the bundled world the
     dataset names, if any; a name that is no bundled world is ignored there, but refused when
     passed explicitly."""
-    from casl.world import World, list_worlds  # the world module imports this one
+    from casl.world import World, list_worlds  # loaded when a world is named, not at import
 
     sources: dict[str, str] = {}
     values: dict[str, Any] = {}
@@ -171,7 +171,8 @@ def fit_config_for(
         where = {"option": f"--{name.replace('_', '-')}"}.get(
             sources.get(name, ""), f"{name} ({sources.get(name, 'option')})"
         )
-        raise InvalidConfig(f"{where}: {err.message}") from None
+        hint = " (a world's fit keys are casl.FitConfig fields)" if "world" in where else ""
+        raise InvalidConfig(f"{where}: {err.message}{hint}") from None
     return ChosenConfig(config, sources)
 
 
