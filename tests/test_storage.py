@@ -803,13 +803,12 @@ def test_sessions_give_their_world_to_their_runs(store: Store, rng: np.random.Ge
     assert session["ended"] is not None and session["n_runs"] == 1
 
 
-def test_fit_stores_a_model_that_evaluates_like_the_fitted_one(
-    store: Store, paper_data: casl.Dataset
-):
+def test_a_stored_fit_evaluates_like_the_fitted_one(store: Store, paper_data: casl.Dataset):
     p = store.open_profile(store.create_profile("vic").name)
     p.import_dataset(paper_data)
-    result, stored = p.fit()
     dataset, run_ids = p.dataset_with_run_ids()
+    result = casl.fit(dataset)  # storage stores: the caller fits (the CLI, the app)
+    stored = p.save_model(result, run_ids=run_ids)
     assert stored.run_ids == run_ids == tuple(r.id for r in p.runs())
     assert [d.id for d in dataset.demonstrations] == [r.name for r in p.runs()]
     assert stored.status == result.status and stored.n_centers == result.n_centers

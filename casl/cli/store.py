@@ -24,7 +24,7 @@ from typing import Any
 
 from casl.demonstrations import load_dataset
 from casl.errors import InvalidConfig, StorageError
-from casl.learner import fit_config_for
+from casl.learner import fit, fit_config_for
 from casl.storage import ProfileStore, Store, default_db_path
 
 PIN_ENV = "CASL_PIN"
@@ -255,10 +255,11 @@ def fit_profile(args: argparse.Namespace, overrides: dict[str, Any]) -> int:
     with _store(args) as store:
         profile = _open(store, args.profile)
         world = getattr(args, "world", None)
-        dataset, _ = profile.dataset_with_run_ids(world)
+        dataset, run_ids = profile.dataset_with_run_ids(world)
         chosen = fit_config_for(dataset, world, overrides)
         print(f"settings: {chosen.describe()}")
-        result, stored = profile.fit(chosen.config, world=world)
+        result = fit(dataset, chosen.config)  # storage stores; the command fits
+        stored = profile.save_model(result, run_ids=run_ids, world=world)
         if getattr(args, "output", None):
             result.model.save(args.output)
         blamed = int(result.credit.blamed.sum())

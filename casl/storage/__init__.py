@@ -30,7 +30,6 @@ Public API (everything raises :class:`casl.CaslError` subclasses, see :mod:`casl
     profile.import_dataset(dataset, *, source=None) -> list[StoredRun]   # all or nothing
     profile.export_dataset(path=None, *, world=None, rewards=None) -> casl.Dataset
     profile.save_model(result_or_model, *, run_ids=None, metrics=None) -> StoredModel
-    profile.fit(config=None, *, world=None, rewards=None) -> tuple[FitResult, StoredModel]
     profile.latest_model() -> SafetyModel | None;  profile.model(model_id);  profile.models()
     profile.export_model(path) -> SafetyModel
     profile.set_pin(pin)                                # None removes it

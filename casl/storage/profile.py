@@ -41,7 +41,7 @@ from casl.storage.records import (
 from casl.storage.runs import decode_run, dynamics_clash, dynamics_difference, run_record
 
 if TYPE_CHECKING:
-    from casl.learner import FitConfig, FitResult
+    from casl.learner import FitResult
     from casl.storage.store import Store
 
 opened = object()  # only Store.open_profile makes ProfileStore handles
@@ -57,7 +57,10 @@ class ProfileStore:
     def __init__(self, store: Store, profile_id: int, name: str, *, _opened: object = None):
         if _opened is not opened:
             raise TypeError("a ProfileStore comes from Store.open_profile(name, pin)")
-        self._store = store
+        # What a profile needs of its store, through the store's public surface only: the
+        # connections (one per thread; writes take turns) and its clock.
+        self._connections = store.connections
+        self._now = store.now
         self.id = profile_id
         self.name = name
 
@@ -87,27 +90,27 @@ class ProfileStore:
     def start_session(self, world: str) -> int:
         """A new driving session in ``world``; returns its id."""
         world = token(world, "world")
-        with self._store._write() as db:
+        with self._connections.write() as db:
             self._alive(db)
             cursor = db.execute(
                 "INSERT INTO sessions (profile_id, world, started) VALUES (?, ?, ?)",
-                [self.id, world, self._store.now()],
+                [self.id, world, self._now()],
             )
             return inserted_id(cursor)
 
     def end_session(self, session_id: int) -> None:
         """Mark a session ended (again: no change)."""
-        with self._store._write() as db:
+        with self._connections.write() as db:
             self._session(db, session_id)
             db.execute(
                 "UPDATE sessions SET ended = coalesce(ended, ?) WHERE id = ? AND profile_id = ?",
-                [self._store.now(), session_id, self.id],
+                [self._now(), session_id, self.id],
             )
 
     def sessions(self) -> list[dict[str, Any]]:
         """``{"id", "world", "started", "ended", "n_runs"}`` of every session, oldest first."""
         return list(
-            self._store._db().query(
+            self._connections.db().query(
                 "SELECT s.id, s.world, s.started, s.ended, (SELECT count(*) FROM demonstrations d "
                 "WHERE d.session_id = s.id AND d.profile_id = s.profile_id) AS n_runs "
                 "FROM sessions s WHERE s.profile_id = ? ORDER BY s.id",
@@ -146,7 +149,7 @@ class ProfileStore:
         ``world`` defaults to the session's; ``clearance`` is the run's minimum distance to the
         obstacles [m]; ``dynamics`` defaults to the one model whose dimensions match.
         """
-        with self._store._write() as db:
+        with self._connections.write() as db:
             record = self._prepare(
                 db,
                 run,
@@ -190,7 +193,7 @@ class ProfileStore:
                     field="world",
                 )
             record["world"] = session["world"]
-        record["created"] = self._store.now()
+        record["created"] = self._now()
         return record
 
     def _insert(self, db: Database, record: dict[str, Any]) -> StoredRun:
@@ -263,7 +266,7 @@ class ProfileStore:
         return run_from_row(rows[0])
 
     def run(self, run_id: int) -> StoredRun:
-        return self._run(self._store._db(), run_id)
+        return self._run(self._connections.db(), run_id)
 
     def runs(self, world: str | None = None) -> list[StoredRun]:
         """This profile's runs (optionally of one world), oldest first, without samples."""
@@ -272,13 +275,13 @@ class ProfileStore:
         if world is not None:
             sql += " AND world = ?"
             params.append(token(world, "world"))
-        return [run_from_row(r) for r in self._store._db().query(sql + " ORDER BY id", params)]
+        return [run_from_row(r) for r in self._connections.db().query(sql + " ORDER BY id", params)]
 
     def samples(self, run_id: int) -> tuple[np.ndarray, np.ndarray]:
         """``(states (k, n), controls (k, m))`` of one run, read-only float64 arrays."""
         rid = int64(run_id, "run id")
         rows = list(
-            self._store._db().query(
+            self._connections.db().query(
                 "SELECT d.name, d.n_samples, d.state_dim, d.control_dim, s.states, s.controls "
                 "FROM demonstrations d JOIN samples s ON s.demonstration_id = d.id "
                 "WHERE d.id = ? AND d.profile_id = ?",
@@ -294,7 +297,7 @@ class ProfileStore:
         order, and the ranking history records the deletion (kind ``deleted``, entries
         ``{"run", "name", "world", "outcome", "rating", "rank"}``)."""
         rid = int64(run_id, "run id")
-        with self._store._write() as db:
+        with self._connections.write() as db:
             profile = self._alive(db)
             run = self._run(db, rid)
             db.execute("DELETE FROM demonstrations WHERE id = ? AND profile_id = ?", [rid, self.id])
@@ -303,7 +306,7 @@ class ProfileStore:
                 "VALUES (?, ?, 'deleted', ?, ?)",
                 [
                     self.id,
-                    self._store.now(),
+                    self._now(),
                     json.dumps(
                         {
                             "run": rid,
@@ -327,27 +330,27 @@ class ProfileStore:
         felt equal. Groups before index ``comfortable_from`` are semisafe (None or 0: all safe).
         Runs left out are placed by clearance (:mod:`casl.storage.labels`). Replaces ratings."""
         groups, comfortable_from = rankings.order_groups(order, comfortable_from)
-        with self._store._write() as db:
+        with self._connections.write() as db:
             self._alive(db)
             it = iter(rankings.rankable(db, self.id, self.name, [i for g in groups for i in g]))
             groups = [[next(it) for _ in g] for g in groups]
             pairs = [(index, rid) for index, g in enumerate(groups) for rid in g]
             rankings.replace(
-                db, self.id, self._store.now(), "order", groups, comfortable_from, "rank", pairs
+                db, self.id, self._now(), "order", groups, comfortable_from, "rank", pairs
             )
 
     def set_ratings(self, ratings: Mapping[int, int], comfortable_from: int) -> None:
         """Ratings of successful runs (higher = felt safer, equal = tie); runs rated below
         ``comfortable_from`` are semisafe. Runs left out are placed by clearance. Replaces the order."""
         values, threshold = rankings.rating_values(ratings, comfortable_from)
-        with self._store._write() as db:
+        with self._connections.write() as db:
             self._alive(db)
             rankings.rankable(db, self.id, self.name, list(values))
             entries = {str(k): v for k, v in values.items()}
             rankings.replace(
                 db,
                 self.id,
-                self._store.now(),
+                self._now(),
                 "ratings",
                 entries,
                 threshold,
@@ -357,16 +360,16 @@ class ProfileStore:
 
     def clear_ranking(self) -> None:
         """Forget the ranking (kept in the history); runs fall back to the default order."""
-        with self._store._write() as db:
+        with self._connections.write() as db:
             self._alive(db)
-            rankings.replace(db, self.id, self._store.now(), "cleared", [], None)
+            rankings.replace(db, self.id, self._now(), "cleared", [], None)
 
     def ranking(self) -> Ranking:
-        with self._store._read() as db:
+        with self._connections.read() as db:
             return rankings.read(db, self.id, self._alive(db))
 
     def ranking_history(self) -> list[RankingChange]:
-        return rankings.history(self._store._db(), self.id)
+        return rankings.history(self._connections.db(), self.id)
 
     # datasets
     def dataset(self, world: str | None = None, *, rewards: RewardConfig | None = None) -> Dataset:
@@ -388,7 +391,7 @@ class ProfileStore:
         if world is not None:
             sql += " AND d.world = ?"
             params.append(token(world, "world"))
-        with self._store._read() as db:
+        with self._connections.read() as db:
             profile = self._alive(db)
             rows = list(db.query(sql + " ORDER BY d.id", params))
             in_force = rankings.read(db, self.id, profile)
@@ -408,7 +411,7 @@ class ProfileStore:
             raise InvalidConfig("source must be text of at most 1000 characters")
         names = [d.id for d in dataset.demonstrations]
         default_world = (dataset.model_extra or {}).get("world")
-        with self._store._write() as db:
+        with self._connections.write() as db:
             profile = self._alive(db)
             keep_rank = profile["ranking_kind"] is None
             clash = [n for n in names if self._name_taken(db, n)]
@@ -422,7 +425,7 @@ class ProfileStore:
             import_id = inserted_id(
                 db.execute(
                     "INSERT INTO imports (profile_id, created, source, n_runs) VALUES (?, ?, ?, ?)",
-                    [self.id, self._store.now(), source, len(names)],
+                    [self.id, self._now(), source, len(names)],
                 )
             )
             return [
@@ -474,36 +477,18 @@ class ProfileStore:
         row = stored_models.values(
             result, run_ids, metrics, None if world is None else token(world, "world")
         )
-        created = self._store.now()
-        with self._store._write() as db:
+        created = self._now()
+        with self._connections.write() as db:
             self._alive(db)
             return stored_models.insert(db, self.id, created, row)
 
-    def fit(
-        self,
-        config: FitConfig | None = None,
-        *,
-        world: str | None = None,
-        rewards: RewardConfig | None = None,
-    ) -> tuple[FitResult, StoredModel]:
-        """Fit ``h`` to :meth:`dataset` and store the model with the ids of the runs it saw.
-        Without ``config``, the settings :func:`casl.learner.fit_config_for` chooses (the app's).
-        Raises :class:`casl.FitError` (nothing stored) if the program fails."""
-        from casl.learner import fit, fit_config_for
-
-        dataset, run_ids = self.dataset_with_run_ids(world, rewards=rewards)
-        result = fit(
-            dataset, config if config is not None else fit_config_for(dataset, world).config
-        )
-        return result, self.save_model(result, run_ids=run_ids, world=world)
-
     def models(self) -> list[StoredModel]:
         """Every stored model of this profile, oldest first (without parameters)."""
-        return stored_models.listed(self._store._db(), self.id)
+        return stored_models.listed(self._connections.db(), self.id)
 
     def model(self, model_id: int) -> SafetyModel:
         mid = int64(model_id, "model id")
-        model = stored_models.load(self._store._db(), self.id, mid)
+        model = stored_models.load(self._connections.db(), self.id, mid)
         if model is None:
             raise StorageError(f"profile {self.name!r} has no model {mid}")
         return model
@@ -526,13 +511,13 @@ class ProfileStore:
     def latest_model(self, world: str | None = None) -> SafetyModel | None:
         """The newest stored model, or the newest fitted to ``world``'s runs; None if none."""
         return stored_models.load(
-            self._store._db(), self.id, world=None if world is None else token(world, "world")
+            self._connections.db(), self.id, world=None if world is None else token(world, "world")
         )
 
     # PIN
     def set_pin(self, pin: str | None) -> None:
         """Set, change (or with None remove) this profile's PIN; resets the lockout counters."""
         pin_hash = pins.new_pin_hash(pin)
-        with self._store._write() as db:
+        with self._connections.write() as db:
             self._alive(db)
             pins.set_pin_hash(db, self.id, pin_hash)

@@ -129,6 +129,12 @@ class Store:
             raise
 
     # connections and transactions (casl.storage.connection)
+    @property
+    def connections(self) -> Connections:
+        """This store's per-thread connections and their write and read transactions (what a
+        :class:`ProfileStore` reads and writes through)."""
+        return self._connections
+
     def _db(self) -> Database:
         return self._connections.db()
 
