@@ -15,23 +15,22 @@ and storage session, so the reloaded tab comes back to them without asking for t
 from __future__ import annotations
 
 import logging
-import secrets
 import signal
 import sys
 import threading
 import time
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import viser
 
-from app.cli import check_bindable
+from app.binding import check_bindable
 from app.fitting import FitService
 from app.profiles import ProfileHub
 from app.session import DT, Session
+from app.tokens import ResumeTokens
 from app.verifying import VerifyService
 from app.viser_compat import refuse_share_tunnel
 from casl.errors import CaslError, InvalidConfig
@@ -41,18 +40,8 @@ from casl.verification import VerifyConfig
 log = logging.getLogger(__name__)
 
 LOOPBACK = frozenset({"127.0.0.1", "localhost", "::1"})
-RESUME_SECONDS = 12 * 3600.0  # a token brings a reloaded tab back for this long after last use
 IDLE_SESSION_SECONDS = 15 * 60.0  # end a storage session this long after its last tab closed
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)  # main() stops cleanly on either
-
-
-@dataclass
-class _Resume:
-    profile_id: int
-    world: str
-    storage_session: int | None
-    last_seen: float
-    note: str | None = None  # told to the tab that comes back with this token
 
 
 class CaslApp:
@@ -79,7 +68,7 @@ class CaslApp:
         self._lock = threading.Lock()
         self.sessions: dict[int, Session] = {}
         self._hubs: dict[int, ProfileHub] = {}
-        self._tokens: dict[str, _Resume] = {}
+        self.tokens = ResumeTokens()
         self.tick_durations: deque[float] = deque(maxlen=30_000)  # [s] work per tick
         self.tick_lateness: deque[float] = deque(maxlen=30_000)  # [s] start after schedule
         self.ticks = 0
@@ -152,75 +141,47 @@ class CaslApp:
             return hub
 
     def new_token(self) -> str:
-        return secrets.token_urlsafe(32)
+        return self.tokens.new()
 
     def remember(
         self, token: str, hub: ProfileHub, world: str, storage_session: int | None
     ) -> None:
-        with self._lock:
-            old = self._tokens.get(token)
-            self._tokens[token] = _Resume(
-                hub.id,
-                world,
-                storage_session,
-                time.monotonic(),
-                old.note if old is not None else None,
-            )
+        self.tokens.remember(token, hub.id, world, storage_session)
 
     def touch(self, token: str) -> None:
-        with self._lock:
-            if token in self._tokens:
-                self._tokens[token].last_seen = time.monotonic()
+        self.tokens.touch(token)
 
     def resume(self, token: str) -> tuple[ProfileHub, str, int | None] | None:
         """The profile, world and storage session a token stands for, if it is still valid."""
+        entry = self.tokens.valid(token)
+        if entry is None:
+            return None
         with self._lock:
-            entry = self._tokens.get(token)
-            if entry is None or time.monotonic() - entry.last_seen > RESUME_SECONDS:
-                return None
             hub = self._hubs.get(entry.profile_id)
-            if hub is None:
-                return None
-            entry.last_seen = time.monotonic()
-            return hub, entry.world, entry.storage_session
+        return None if hub is None else (hub, entry.world, entry.storage_session)
 
     def leave_note(self, token: str, note: str) -> None:
         """Tell the tab that comes back with ``token`` (e.g. of a discarded run): now, if it is
         already back (a reload connects before the old tab disconnects), else when it resumes."""
         with self._lock:
             back = [s for s in self.sessions.values() if s.token == token]
-            if token in self._tokens and not back:
-                self._tokens[token].note = note
+        if not back:
+            self.tokens.leave_note(token, note)
         for session in back:
             session.notify("While you were away", note, keep=True)
 
     def take_note(self, token: str) -> str | None:
-        with self._lock:
-            entry = self._tokens.get(token)
-            if entry is None:
-                return None
-            note, entry.note = entry.note, None
-            return note
+        return self.tokens.take_note(token)
 
     def forget(self, token: str) -> None:
-        with self._lock:
-            self._tokens.pop(token, None)
+        self.tokens.forget(token)
 
     def _janitor(self) -> None:
         """End the storage sessions no tab has used for a while; drop stale tokens."""
-        now = time.monotonic()
         with self._lock:
             live = {s.token for s in self.sessions.values() if s.token}
-            stale = [
-                (t, e)
-                for t, e in self._tokens.items()
-                if t not in live and now - e.last_seen > IDLE_SESSION_SECONDS
-            ]
-            expired = [t for t, e in self._tokens.items() if now - e.last_seen > RESUME_SECONDS]
-            for t in expired:
-                self._tokens.pop(t, None)
             hubs = dict(self._hubs)
-        for _token, entry in stale:
+        for entry in self.tokens.sweep(live, IDLE_SESSION_SECONDS):
             hub = hubs.get(entry.profile_id)
             if hub is not None and entry.storage_session is not None:
                 try:

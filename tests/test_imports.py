@@ -1,0 +1,142 @@
+"""The import graph of casl/ and app/, built from the source's ``import`` lines: no circle.
+
+Every ``import`` and ``from ... import`` counts, at module level or inside a function (a circle
+hidden in a function is still a circle); only the imports under ``if TYPE_CHECKING:`` do not
+(they never run). ``from package import name`` is an edge to ``package.name`` where that is a
+module (a compiled one included), else to the package."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("casl", "app")
+
+
+def module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _type_checking(node: ast.If) -> bool:
+    test = node.test
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"
+    )
+
+
+def imported(tree: ast.AST, module: str, is_package: bool, modules: set[str]) -> set[str]:
+    """The names imported by ``tree`` (``module``'s) as modules where they are among ``modules``
+    (``from X import y``: ``X.y`` if that is a module, else ``X``); TYPE_CHECKING blocks left
+    out."""
+    names: set[str] = set()
+
+    def visit(node: ast.AST) -> None:
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, ast.If) and _type_checking(child):
+                for other in child.orelse:
+                    visit_one(other)
+                continue
+            visit_one(child)
+
+    def visit_one(node: ast.AST) -> None:
+        if isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:  # relative: from the package this module is in
+                base = module.split(".") if is_package else module.split(".")[:-1]
+                base = base[: len(base) - (node.level - 1)]
+                source = ".".join([*base, *([node.module] if node.module else [])])
+            else:
+                source = node.module or ""
+            for alias in node.names:
+                sub = f"{source}.{alias.name}"
+                names.add(sub if sub in modules else source)
+        visit(node)
+
+    visit(tree)
+    return names
+
+
+def import_graph(appended: dict[str, str] | None = None) -> dict[str, set[str]]:
+    """Each module of casl/ and app/ -> the modules of casl/ and app/ it imports (``appended``:
+    source text added to some modules, for the test that this one can fail). A compiled module
+    (a ``.pyi`` stub beside it) imports nothing of ours."""
+    sources = {module_name(p): p for pkg in PACKAGES for p in (ROOT / pkg).rglob("*.py")}
+    compiled = {module_name(p) for pkg in PACKAGES for p in (ROOT / pkg).rglob("*.pyi")}
+    graph: dict[str, set[str]] = {}
+    for module, path in sources.items():
+        text = path.read_text() + (appended or {}).get(module, "")
+        names = imported(
+            ast.parse(text), module, path.name == "__init__.py", set(sources) | compiled
+        )
+        targets: set[str] = set()
+        for name in names - compiled:
+            while name and name not in sources:
+                name = name.rpartition(".")[0]
+            if name and name != module:
+                targets.add(name)
+        graph[module] = targets
+    return graph
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan), and self-loops."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    found: list[list[str]] = []
+
+    def connect(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                connect(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                found.append(sorted(component))
+
+    for v in sorted(graph):
+        if v not in index:
+            connect(v)
+    return found
+
+
+def test_the_import_graph_of_casl_and_app_has_no_circle():
+    graph = import_graph()
+    assert len(graph) > 100 and "casl.filter.safety_filter" in graph
+    assert cycles(graph) == []
+
+
+@pytest.mark.parametrize(
+    "source",
+    [
+        "\ndef f():\n    import casl.sim\n",  # inside a function: a circle all the same
+        "\nfrom casl.sim import Simulator\n",
+        "\nfrom casl import sim\n",
+    ],
+)
+def test_a_circle_is_found_at_module_level_or_inside_a_function(source):
+    """The test above can fail: casl.errors importing casl.sim (which imports it) is a circle
+    wherever the import line stands; under ``if TYPE_CHECKING:`` it is none."""
+    assert any(
+        {"casl.errors", "casl.sim"} <= set(c) for c in cycles(import_graph({"casl.errors": source}))
+    )
+    guarded = "\nif TYPE_CHECKING:\n    import casl.sim\n"
+    assert cycles(import_graph({"casl.errors": guarded})) == []
