@@ -29,7 +29,7 @@ from casl.storage import ProfileStore, Store
 from casl.world import World, list_worlds
 
 if TYPE_CHECKING:
-    from app.server import CaslApp
+    from app.host import SessionHost
 
 log = logging.getLogger(__name__)
 
@@ -37,7 +37,7 @@ log = logging.getLogger(__name__)
 class Session:
     """One tab (see the module docstring); implements :class:`app.panels.tab.Tab`."""
 
-    def __init__(self, app: CaslApp, client: viser.ClientHandle):
+    def __init__(self, app: SessionHost, client: viser.ClientHandle):
         self.app = app
         self.store: Store = app.store
         self.shared: bool = app.shared  # served beyond loopback
@@ -123,10 +123,14 @@ class Session:
         self.login.remove()
         self.hub = hub
         world_name = world_name if world_name in list_worlds() else DEFAULT_WORLD
-        self.screen = MainScreen(self, hub.name, world_name)  # the dropdown starts on it
-        self.screen.wire(lambda name: self._set_world(name, None), self._logout)
-        hub.subscribe(self.id, self)
-        self._set_world(world_name, storage_session)
+        # The browser gets the screen in one message, wired and with its world open: a control
+        # it showed before its callback was registered (or before the world was set) dropped
+        # the click (a UI test's "Load example runs" stayed at "Runs: 0").
+        with self.client.atomic():
+            self.screen = MainScreen(self, hub.name, world_name)  # the dropdown starts on it
+            self.screen.wire(lambda name: self._set_world(name, None), self._logout)
+            hub.subscribe(self.id, self)
+            self._set_world(world_name, storage_session)
 
     def _logout(self) -> None:
         with self._actions:

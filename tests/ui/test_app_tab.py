@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import re
-import time
 from pathlib import Path
 
 import numpy as np
@@ -79,19 +78,21 @@ def test_a_stopped_run_is_neither_success_nor_failure_until_rated(
     page: Page, casl_app: CaslApp, shot
 ):
     _, session = start_recording(page, casl_app, "Stopper")
-    t0 = time.monotonic()
     expect_text(page, re.compile("waiting for your first command"))
     ticks_pass(casl_app, 50)  # a second standing still at the start: not part of the run
     assert session.state.sim.t == 0.0
+    k0 = casl_app.ticks  # the app's own clock from here (no wall-clock rate)
     drive_a_little(page, session, 0.5)
     page.get_by_role("button", name="Stop run").click()
-    wall = time.monotonic() - t0
+    k1 = casl_app.ticks
     expect_text(page, re.compile(r"Run 1 stored: stopped by you after \d\.\d s\. Not in the fit"))
     expect_text(page, re.compile(r"Runs: 1 \(0 failed, 0 successful, 1 stopped, not in the fit\)"))
     expect_text(page, "not in fit")
     run = session.hub.store.runs("paper")[0]
     assert run.outcome == "stopped" and session.hub.store.dataset("paper").demonstrations == []
-    assert (run.n_samples - 1) * 0.02 < wall - 0.9  # the clock started with the first command
+    # the run's clock started with the first command: its samples are the ticks since, give or
+    # take the stop's way to the server (25 ticks), not the 50 or more stood still before
+    assert run.n_samples - 1 <= (k1 - k0) + 25
     row(page, "Felt safety").get_by_role("button", name="4", exact=True).click()
     expect_text(page, re.compile(r"Runs: 1 \(0 failed, 1 successful\)"))
     expect_text(page, re.compile(r"model: fit \d+ in"))

@@ -111,18 +111,9 @@ def choose(page: Page, label: str, option: str) -> None:
 
 def load_examples(page: Page) -> None:
     open_folder(page, "Files", "Load example runs")
-    loaded = page.get_by_text(re.compile(r"Runs: 12 ")).first
-    # On a loaded two-core machine a click on the freshly opened screen is sometimes never acted
-    # on (the status stays at "Runs: 0"; seen before this helper changed too, cause not found).
-    # A second click is harmless: examples only fill an empty world.
-    for _ in range(3):
-        page.get_by_role("button", name="Load example runs").click()
-        try:
-            expect(loaded).to_be_visible(timeout=TIMEOUT_MS)
-            break
-        except AssertionError:
-            continue
-    expect(loaded).to_be_visible()
+    # One click: the screen reaches the browser wired (app.session's _enter), so none is lost.
+    page.get_by_role("button", name="Load example runs").click()
+    expect(page.get_by_text(re.compile(r"Runs: 12 ")).first).to_be_visible(timeout=TIMEOUT_MS)
     expect_text(page, re.compile(r"model: fit \d+ in"), timeout=2 * TIMEOUT_MS)
 
 
