@@ -9,121 +9,128 @@ person out of ``{h < 0}`` with a real-time control-barrier safety filter.
     >>> result = casl.fit(dataset, casl.FitConfig())
     >>> result.model.h([[0.5, 0.4]])[0] < 0   # the obstacle's centre, never visited
     True
+
+The public names load lazily (:data:`_LAZY`, read by the module's ``__getattr__``): ``import casl``
+imports no submodule, and each name imports its own module on first use, so that a script that
+only filters never loads the modelling layer (cvxpy) and ``import casl`` takes milliseconds.
 """
 
-from casl.demonstrations import Dataset, Demonstration, load_dataset
-from casl.drivers import scripted_dataset, scripted_runs
-from casl.dynamics import ControlAffine, SingleIntegrator, Unicycle, make_dynamics
-from casl.errors import (
-    CaslError,
-    FitError,
-    InvalidConfig,
-    InvalidDemonstration,
-    InvalidFile,
-    InvalidModel,
-    InvalidProfileName,
-    InvalidWorld,
-    NoSuggestion,
-    PinRequired,
-    ProfileExists,
-    ProfileLocked,
-    ProfileNotFound,
-    RunNotFound,
-    SessionNotFound,
-    SimulationDone,
-    StorageError,
-    WorldMismatch,
-    WrongPin,
-)
-from casl.filter import FilterConfig, FilterResult, SafetyFilter
-from casl.learner import CreditAssignment, FitConfig, FitResult, credit_of, fit, fit_config_for
-from casl.model import SafetyModel, load_model
-from casl.rewards import (
-    RewardConfig,
-    RunReward,
-    clearance_reward,
-    ranking_rewards,
-    rewards_from_ratings,
-)
-from casl.scenarios import PaperScenario, paper_dataset
-from casl.sim import Simulator, StepResult, WheelchairConfig
-from casl.storage import ProfileInfo, ProfileStore, Store, StoredModel, StoredRun, default_db_path
-from casl.suggest import Region, Suggestion, suggest
-from casl.uncertainty import Uncertainty, uncertainty, uncertainty_of
-from casl.verification import Margins, Verification, VerifyConfig, margins, verify
-from casl.world import Pose, World, list_worlds
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import sys
+import types
+from typing import Any
 
 __version__ = "0.1.0"
 
-__all__ = [
-    "CaslError",
-    "ControlAffine",
-    "CreditAssignment",
-    "Dataset",
-    "Demonstration",
-    "FilterConfig",
-    "FilterResult",
-    "FitConfig",
-    "FitError",
-    "FitResult",
-    "InvalidConfig",
-    "InvalidDemonstration",
-    "InvalidFile",
-    "InvalidModel",
-    "InvalidProfileName",
-    "InvalidWorld",
-    "Margins",
-    "NoSuggestion",
-    "PaperScenario",
-    "PinRequired",
-    "Pose",
-    "ProfileExists",
-    "ProfileInfo",
-    "ProfileLocked",
-    "ProfileNotFound",
-    "ProfileStore",
-    "Region",
-    "RewardConfig",
-    "RunNotFound",
-    "RunReward",
-    "SafetyFilter",
-    "SafetyModel",
-    "SessionNotFound",
-    "SimulationDone",
-    "Simulator",
-    "SingleIntegrator",
-    "StepResult",
-    "StorageError",
-    "Store",
-    "StoredModel",
-    "StoredRun",
-    "Suggestion",
-    "Uncertainty",
-    "Unicycle",
-    "Verification",
-    "VerifyConfig",
-    "WheelchairConfig",
-    "World",
-    "WorldMismatch",
-    "WrongPin",
-    "__version__",
-    "clearance_reward",
-    "credit_of",
-    "default_db_path",
-    "fit",
-    "fit_config_for",
-    "list_worlds",
-    "load_dataset",
-    "load_model",
-    "make_dynamics",
-    "margins",
-    "paper_dataset",
-    "ranking_rewards",
-    "rewards_from_ratings",
-    "scripted_dataset",
-    "scripted_runs",
-    "suggest",
-    "uncertainty",
-    "uncertainty_of",
-    "verify",
-]
+# name -> the module that defines it; one line per public name (add yours where it sorts)
+_LAZY: dict[str, str] = {
+    "Dataset": "casl.demonstrations",
+    "Demonstration": "casl.demonstrations",
+    "load_dataset": "casl.demonstrations",
+    "scripted_dataset": "casl.drivers",
+    "scripted_runs": "casl.drivers",
+    "ControlAffine": "casl.dynamics",
+    "SingleIntegrator": "casl.dynamics",
+    "Unicycle": "casl.dynamics",
+    "make_dynamics": "casl.dynamics",
+    "BackendUnavailable": "casl.errors",
+    "CaslError": "casl.errors",
+    "FitError": "casl.errors",
+    "InvalidConfig": "casl.errors",
+    "InvalidDemonstration": "casl.errors",
+    "InvalidFile": "casl.errors",
+    "InvalidModel": "casl.errors",
+    "InvalidProfileName": "casl.errors",
+    "InvalidWorld": "casl.errors",
+    "NoSuggestion": "casl.errors",
+    "PinRequired": "casl.errors",
+    "ProfileExists": "casl.errors",
+    "ProfileLocked": "casl.errors",
+    "ProfileNotFound": "casl.errors",
+    "RunNotFound": "casl.errors",
+    "SessionNotFound": "casl.errors",
+    "SimulationDone": "casl.errors",
+    "StorageError": "casl.errors",
+    "WorldMismatch": "casl.errors",
+    "WrongPin": "casl.errors",
+    "FilterConfig": "casl.filter",
+    "FilterResult": "casl.filter",
+    "SafetyFilter": "casl.filter",
+    "CreditAssignment": "casl.learner",
+    "FitConfig": "casl.learner",
+    "FitResult": "casl.learner",
+    "credit_of": "casl.learner",
+    "fit": "casl.learner",
+    "fit_config_for": "casl.learner",
+    "SafetyModel": "casl.model",
+    "load_model": "casl.model",
+    "RewardConfig": "casl.rewards",
+    "RunReward": "casl.rewards",
+    "clearance_reward": "casl.rewards",
+    "ranking_rewards": "casl.rewards",
+    "rewards_from_ratings": "casl.rewards",
+    "PaperScenario": "casl.scenarios",
+    "paper_dataset": "casl.scenarios",
+    "Simulator": "casl.sim",
+    "StepResult": "casl.sim",
+    "WheelchairConfig": "casl.sim",
+    "ProfileInfo": "casl.storage",
+    "ProfileStore": "casl.storage",
+    "Store": "casl.storage",
+    "StoredModel": "casl.storage",
+    "StoredRun": "casl.storage",
+    "default_db_path": "casl.storage",
+    "Region": "casl.suggest",
+    "Suggestion": "casl.suggest",
+    "suggest": "casl.suggest",
+    "Uncertainty": "casl.uncertainty",
+    "uncertainty": "casl.uncertainty",
+    "uncertainty_of": "casl.uncertainty",
+    "Margins": "casl.verification",
+    "Verification": "casl.verification",
+    "VerifyConfig": "casl.verification",
+    "margins": "casl.verification",
+    "verify": "casl.verification",
+    "Pose": "casl.world",
+    "World": "casl.world",
+    "list_worlds": "casl.world",
+}
+
+__all__ = sorted([*_LAZY, "__version__"])
+
+
+def __getattr__(name: str) -> Any:
+    """Import the module of a public name on first use (and keep the name here)."""
+    module = _LAZY.get(name)
+    if module is None:  # a submodule read as an attribute (``casl.learner.fit``) loads too
+        if name.startswith("__") or importlib.util.find_spec(f"{__name__}.{name}") is None:
+            raise AttributeError(f"module 'casl' has no attribute {name!r}")
+        return importlib.import_module(f"{__name__}.{name}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})
+
+
+class _Package(types.ModuleType):
+    """``casl`` itself. A submodule named as one of its public names (``casl.suggest``,
+    ``casl.uncertainty``) is set on the package by the import system when it loads; the public
+    name stays the function, as it was when this module imported them all."""
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if (
+            isinstance(value, types.ModuleType)
+            and _LAZY.get(name) == value.__name__
+            and hasattr(value, name)
+        ):
+            value = getattr(value, name)
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package

@@ -8,9 +8,13 @@ module (a compiled one included), else to the package."""
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
+
+import casl
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("casl", "app")
@@ -140,3 +144,51 @@ def test_a_circle_is_found_at_module_level_or_inside_a_function(source):
     )
     guarded = "\nif TYPE_CHECKING:\n    import casl.sim\n"
     assert cycles(import_graph({"casl.errors": guarded})) == []
+
+
+def _modules_after(code: str) -> set[str]:
+    """The modules loaded in a fresh interpreter after running ``code``."""
+    done = subprocess.run(
+        [sys.executable, "-c", f"{code}\nimport sys\nprint(' '.join(sys.modules))"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return set(done.stdout.split())
+
+
+def test_import_casl_loads_none_of_its_modules():
+    """``import casl`` is the package alone (each public name loads its module on first use)."""
+    loaded = _modules_after("import casl")
+    assert {m for m in loaded if m.startswith("casl.")} == set()
+    assert "numpy" not in loaded and "cvxpy" not in loaded
+
+
+def test_a_script_that_filters_never_imports_the_modelling_layer(tmp_path):
+    model = tmp_path / "m.json"
+    casl.SafetyModel(
+        sigma=0.5, centers=[[0.0, 0.0]], theta=[-1.0], bias=0.5, dynamics="unicycle"
+    ).save(model)
+    loaded = _modules_after(
+        "import casl\n"
+        f"f = casl.SafetyFilter(casl.load_model({str(model)!r}))\n"
+        "f.filter([1.0, 0.0, 3.1], [0.5, 0.0])"
+    )
+    assert "casl.filter.safety_filter" in loaded
+    assert "cvxpy" not in loaded and "casl.learner" not in loaded
+
+
+@pytest.mark.parametrize("name", casl.__all__)
+def test_every_public_name_is_there_on_first_use(name):
+    value = getattr(casl, name)
+    assert value is not None and name in dir(casl)
+    if name != "__version__":
+        assert getattr(value, "__name__", name) == name  # the object, not a module of that name
+
+
+def test_a_name_that_is_not_public_is_an_attribute_error_and_a_submodule_loads():
+    with pytest.raises(AttributeError, match="no attribute 'nonesuch'"):
+        casl.nonesuch  # noqa: B018
+    loaded = _modules_after("import casl\nassert casl.metrics.evaluate_fit")
+    assert "casl.metrics" in loaded
