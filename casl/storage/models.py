@@ -53,7 +53,9 @@ def model_record(result: FitResult | AnyModel) -> tuple[AnyModel, dict[str, Any]
             "n_samples": info.get("samples") if isinstance(info.get("samples"), int) else None,
             "metrics": {},
         }
-    raise InvalidConfig("save_model takes a casl.FitResult, a casl.SafetyModel or a casl.MarginModel")
+    raise InvalidConfig(
+        "save_model takes a casl.FitResult, a casl.SafetyModel or a casl.MarginModel"
+    )
 
 
 def values(
