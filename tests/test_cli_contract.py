@@ -11,12 +11,14 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 import pytest
 
 CASL = [sys.executable, "-m", "casl"]
+ROOT = Path(__file__).resolve().parents[1]  # this checkout's casl, wherever a test runs from
 
 
 def casl(
@@ -27,6 +29,9 @@ def casl(
     timeout: float = 60.0,
 ) -> subprocess.CompletedProcess[str]:
     full_env = {k: v for k, v in os.environ.items() if k not in ("CASL_PIN", "CASL_DB")}
+    full_env["PYTHONPATH"] = os.pathsep.join(
+        p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p
+    )
     full_env.update(env or {})
     return subprocess.run(
         [*CASL, *argv],
@@ -132,6 +137,38 @@ def test_output_errors_name_the_users_path(chain, output, message):
     done = casl("fit", "d.json", "-o", output, cwd=chain)
     assert_one_line_exit_2(done, repr(output), message)
     assert ".tmp" not in done.stderr
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["fit", "d.json", "-o", "nodir/m.json"],
+        ["simulate", "paper", "--runs", "400", "-o", "nodir/d.json"],
+        ["paper", "--out", "d.json/out"],
+        ["export", "--profile", "P", "-o", "nodir/e.json", "--db", "nodir.db"],
+    ],
+)
+def test_an_output_path_that_cannot_be_written_fails_before_the_work(chain, argv):
+    done = casl(*argv, cwd=chain, timeout=30)
+    assert_one_line_exit_2(done, "cannot write")
+    assert done.stdout == ""  # not even the settings line: nothing was read or fitted
+    assert ".tmp" not in done.stderr
+
+
+def test_an_output_symlink_or_fifo_is_written_through_not_replaced(chain, tmp_path):
+    (tmp_path / "link.json").symlink_to("real.json")
+    fifo = tmp_path / "pipe.json"
+    os.mkfifo(fifo)
+    got: list[str] = []
+    reader = threading.Thread(target=lambda: got.append(fifo.read_text()))
+    reader.start()
+    for target in ("link.json", "pipe.json"):
+        done = casl("fit", str(chain / "d.json"), "-o", target, cwd=tmp_path)
+        assert done.returncode == 0, done.stderr
+    reader.join(timeout=30)
+    assert (tmp_path / "link.json").is_symlink() and fifo.is_fifo()
+    assert json.loads((tmp_path / "real.json").read_text())["format"] == "casl.model/v2"
+    assert json.loads(got[0])["format"] == "casl.model/v2"
 
 
 def test_listing_a_database_in_a_missing_folder_is_refused_and_creates_nothing(tmp_path):

@@ -11,6 +11,7 @@ import argparse
 from casl.cli.options import add_fit_options, fit_overrides
 from casl.demonstrations import load_dataset
 from casl.errors import InvalidConfig
+from casl.files import check_writable
 from casl.learner import fit, fit_config_for
 
 
@@ -39,6 +40,7 @@ def run(args: argparse.Namespace) -> int:
         return fit_profile(args, overrides)
     if args.dataset is None or args.output is None:
         raise InvalidConfig("give DATASET.json and -o MODEL.json, or --profile NAME")
+    check_writable(args.output)  # before the work: a path it cannot write fails now
     dataset = load_dataset(args.dataset)
     chosen = fit_config_for(dataset, args.world, overrides)
     print(f"settings: {chosen.describe()}")

@@ -14,6 +14,7 @@ from casl.cli.arguments import count, seed
 from casl.cli.options import add_fit_options, fit_overrides
 from casl.errors import InvalidConfig
 from casl.figures import plot_fit
+from casl.files import check_folder_writable, write_atomically
 from casl.learner import fit, fit_config_for
 from casl.metrics import evaluate_fit
 from casl.scenarios import PaperScenario, paper_dataset
@@ -38,6 +39,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise InvalidConfig(f"--out {args.out!r} is a file, not a folder")
+    check_folder_writable(out)  # before the work: a folder it cannot write fails now
     scenario = PaperScenario()
     dataset = paper_dataset(n_success=args.successes, n_failure=args.failures, seed=args.seed)
     result = fit(dataset, config)
@@ -55,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)  # only now: a refused or failed run leaves no folder
     dataset.save(out / "dataset.json")
     result.model.save(out / "model.json")
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    write_atomically(out / "metrics.json", json.dumps(metrics, indent=2))
     cx, cy = scenario.obstacle_center
     plot_fit(
         result,

@@ -14,6 +14,7 @@ import argparse
 
 from casl.cli.arguments import positive_count, seed
 from casl.drivers import scripted_dataset
+from casl.files import check_writable
 from casl.world import World
 
 
@@ -47,6 +48,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     world = World.load(_world_name(args))
+    check_writable(args.output)  # before driving: a path it cannot write fails now
     dataset = scripted_dataset(world, n_runs=args.runs, seed=args.seed)
     dataset.save(args.output)
     n_fail = len(dataset.failures)

@@ -24,6 +24,7 @@ from typing import Any
 
 from casl.demonstrations import load_dataset
 from casl.errors import InvalidConfig, StorageError
+from casl.files import check_writable
 from casl.learner import fit_config_for
 from casl.storage import ProfileStore, Store, default_db_path
 
@@ -230,6 +231,7 @@ def _check_world(profile: ProfileStore, world: str) -> None:
 
 
 def run_export(args: argparse.Namespace) -> int:
+    check_writable(args.output)
     with _store(args) as store:
         profile = _open(store, args.profile)
         if args.world is not None and not args.model:
@@ -252,6 +254,8 @@ def fit_profile(args: argparse.Namespace, overrides: dict[str, Any]) -> int:
     store the model, and print what was used and one line of results."""
     if getattr(args, "dataset", None) is not None:
         raise InvalidConfig("give a DATASET file or --profile NAME, not both")
+    if getattr(args, "output", None):
+        check_writable(args.output)
     with _store(args) as store:
         profile = _open(store, args.profile)
         world = getattr(args, "world", None)
