@@ -76,6 +76,9 @@ def test_fit_says_which_settings_it_used_and_takes_the_worlds(tmp_path, capsys):
     assert casl.load_model(model).info["fit"]["config"] == casl.fit_config_for(
         casl.load_dataset(data)
     ).config.model_dump(mode="json")
+    unnamed = json.loads(data.read_text())
+    del unnamed["world"]  # a dataset naming no world takes --world's settings
+    data.write_text(json.dumps(unnamed))
     assert main(["fit", str(data), "-o", str(model), "--sigma", "0.4", "--world", "doorway"]) == 0
     settings = capsys.readouterr().out.splitlines()[0]
     assert "sigma=0.4 (option)" in settings and "(world doorway)" in settings

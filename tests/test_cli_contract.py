@@ -124,6 +124,77 @@ def chain(tmp_path_factory) -> Path:
     return where
 
 
+@pytest.fixture(scope="module")
+def fitted(chain) -> Path:
+    """``chain`` with ``m.json`` fitted to ``d.json``, ``door_model.json`` learned in doorway
+    and ``mars.json``, ``d.json`` naming a world nobody bundled."""
+    for argv in (
+        ["fit", "d.json", "-o", "m.json"],
+        ["simulate", "doorway", "--runs", "4", "-o", "door.json"],
+        ["fit", "door.json", "-o", "door_model.json"],
+    ):
+        done = casl(*argv, cwd=chain)
+        assert done.returncode == 0, done.stderr
+    doc = json.loads((chain / "d.json").read_text())
+    (chain / "mars.json").write_text(json.dumps({**doc, "world": "mars"}))
+    return chain
+
+
+# The table of bad inputs: each is one line on stderr naming the bound or the mismatch, exit 2.
+BAD_INPUTS = [
+    (["fit", "d.json", "-o", "x.json", "--sigma", "1e-9"], "give sigma of at least 0.005"),
+    (["fit", "d.json", "-o", "x.json", "--sigma", "1e-5"], "more than the 2,000,000 a fit can"),
+    (["fit", "d.json", "-o", "x.json", "--sigma", "1e200"], "give sigma of at most"),
+    (["fit", "d.json", "-o", "x.json", "--sigma", "1e308"], "over 100 x the runs' extent"),
+    (["fit", "d.json", "-o", "x.json", "--C", "1e8"], "less than or equal to 1000000 (beyond"),
+    (["fit", "d.json", "-o", "x.json", "--alpha", "1e308"], "--alpha"),
+    (["fit", "d.json", "-o", "x.json", "--merge", "1e-300"], "--merge: should be 0"),
+    (["fit", "d.json", "-o", "x.json", "--world", "doorway"], "in world 'paper', not 'doorway'"),
+    (["fit", "mars.json", "-o", "x.json"], "world 'mars' (the dataset's): no world called"),
+    (["fit", "d.json", "-o", "x.json", "--world", "mars"], "world 'mars': no world called"),
+    (["simulate", "paper", "--runs", "1000000000000", "-o", "x.json"], "from 1 to 10,000"),
+    (["paper", "--out", "out", "--successes", "100000"], "from 0 to 1,000 (the paper has"),
+    (["evaluate", "m.json", "--world", "paper", "--level", "1e9"], "argument --level"),
+    (["evaluate", "m.json", "--world", "paper", "--level", "-1"], "h < 0 is where the model"),
+    (["evaluate", "m.json", "--world", "paper", "--level", "1000"], "no floor of world 'paper'"),
+    (["evaluate", "m.json", "--world", "paper", "--episodes", "10000000"], "from 1 to 10,000"),
+    (["evaluate", "m.json", "--world", "paper", "--time-limit", "1e9"], "an hour of driving"),
+    (["evaluate", "m.json", "--world", "paper", "--alpha", "1e308"], "argument --alpha"),
+    (["evaluate", "door_model.json", "--world", "paper"], "learned in world 'doorway', not"),
+    (["verify", "m.json", "--world", "paper", "--cell", "100"], "half the smaller side"),
+    (["verify", "door_model.json", "--world", "paper"], "learned in world 'doorway', not"),
+    (["suggest", "d.json", "--world", "paper", "-k", "1000"], "from 1 to 100 (each is read"),
+]
+
+
+@pytest.mark.parametrize(("argv", "message"), BAD_INPUTS, ids=[" ".join(a) for a, _ in BAD_INPUTS])
+def test_the_table_of_bad_inputs_each_one_line_naming_the_bound_exit_2(fitted, argv, message):
+    done = casl(*argv, cwd=fitted, timeout=60)
+    assert_one_line_exit_2(done, message)
+    assert not (fitted / "x.json").exists() and not (fitted / "out").exists()
+
+
+def test_a_width_wider_than_the_runs_is_fitted_with_a_warning_that_it_is_useless(fitted):
+    done = casl("fit", "d.json", "-o", "wide.json", "--sigma", "100", cwd=fitted)
+    assert done.returncode == 0, done.stderr
+    assert "warning: sigma 100 is wider than the runs' extent" in done.stderr
+
+
+def test_the_paper_without_failures_says_there_was_nothing_to_blame(tmp_path):
+    done = casl("paper", "--out", str(tmp_path / "p"), "--failures", "0", "--successes", "3")
+    assert done.returncode == 0, done.stderr
+    assert "no failed runs, no contacts to blame" in done.stdout and "100 %" not in done.stdout
+
+
+def test_ctrl_c_while_a_command_imports_is_one_line_and_exit_130(tmp_path):
+    fake = tmp_path / "fake" / "matplotlib"  # casl paper's figure imports it
+    fake.mkdir(parents=True)
+    (fake / "__init__.py").write_text("raise KeyboardInterrupt\n")
+    done = casl("paper", "--out", str(tmp_path / "p"), env={"PYTHONPATH": f"{fake.parent}:{ROOT}"})
+    assert done.returncode == 130, done.stderr
+    assert done.stderr == "casl: interrupted (paper)\n"
+
+
 def test_simulate_takes_the_world_as_world_too_as_the_other_commands_name_it(chain):
     done = casl("simulate", "--world", "paper", "--runs", "8", "-o", "w.json", cwd=chain)
     assert done.returncode == 0, done.stderr

@@ -47,7 +47,7 @@ def test_suggest_json_is_the_documented_format_and_the_librarys_result(dataset_f
     [
         (["--world", "paper"], "driven in world 'doorway', not 'paper'"),
         (["--world", "nowhere"], "nowhere"),
-        (["--world", "doorway", "-k", "0"], "must be a whole number >= 1"),
+        (["--world", "doorway", "-k", "0"], "must be a whole number from 1 to 100"),
     ],
 )
 def test_bad_input_is_one_line_on_stderr_and_exit_2(dataset_file, capsys, argv, message):

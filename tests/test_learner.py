@@ -312,7 +312,10 @@ def test_one_rule_chooses_the_settings(paper_data):
         chosen.sources["sigma"] == "world paper" and chosen.sources["merge"] == "unicycle default"
     )
     unknown = scripted.model_copy(update={"world": "my-kitchen"})
-    assert casl.fit_config_for(unknown).sources["sigma"] == "unicycle default"
+    with pytest.raises(casl.InvalidConfig, match=r"world 'my-kitchen'.*no world called"):
+        casl.fit_config_for(unknown)  # refused as `--world my-kitchen` is, not ignored
+    with pytest.raises(casl.WorldMismatch, match="driven in world 'paper', not 'doorway'"):
+        casl.fit_config_for(scripted, "doorway")
     assert casl.fit_config_for(scripted, overrides={"sigma": 0.4}).config.sigma == 0.4
     assert casl.fit_config_for(paper_data).config == casl.FitConfig()
     with pytest.raises(casl.InvalidConfig, match="--sigma"):

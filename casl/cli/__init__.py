@@ -62,6 +62,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:  # the reader stopped early (`casl ... | head`): stop quietly
         _silence_stdout()
         return 141  # as a command the pipe's SIGPIPE ended (128 + 13)
+    except KeyboardInterrupt:  # Ctrl-C anywhere, the imports and the parsing included
+        print(f"casl: interrupted{_command_of(argv)}", file=sys.stderr)
+        return 130  # as a command SIGINT ended (128 + 2)
+
+
+def _command_of(argv: Sequence[str] | None) -> str:
+    """`` (fit)``: the sub-command the user typed, for the interrupted line."""
+    words = [a for a in (sys.argv[1:] if argv is None else argv) if not a.startswith("-")]
+    return f" ({words[0]})" if words else ""
 
 
 def _silence_stdout() -> None:
@@ -87,8 +96,6 @@ def _run(argv: Sequence[str] | None) -> int:
             file=sys.stderr,
         )
         return 2
-    except KeyboardInterrupt:
-        return 130
 
 
 if __name__ == "__main__":

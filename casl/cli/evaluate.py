@@ -12,17 +12,22 @@ from __future__ import annotations
 
 import argparse
 
+import numpy as np
 from pydantic import ValidationError
 
-from casl.cli.arguments import seed
+from casl.cli.arguments import number, seed, whole
 from casl.demonstrations import load_dataset
 from casl.errors import InvalidConfig, first_error
 from casl.evaluation import evaluate, failures_in
 from casl.filter import FilterConfig
-from casl.model import load_model
+from casl.model import SafetyModel, load_model
+from casl.verification.checks import check_learned_in
 from casl.world import World
 
 _DEFAULTS = FilterConfig()
+MAX_EPISODES = 10_000
+_EPISODES_WHY = "each is up to --time-limit of driving, four conditions: 10,000 take hours"
+_GAIN = number(0.0, 1e3, "1/s: beyond, h may fall faster than one 10 ms step resolves", above=True)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -32,11 +37,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--world", required=True, help="a bundled world name (paper, doorway, ...) or a world file"
     )
     p.add_argument(
-        "--episodes", type=int, default=100, help="reckless episodes per condition (default 100)"
+        "--episodes",
+        type=whole(1, MAX_EPISODES, _EPISODES_WHY),
+        default=100,
+        help="reckless episodes per condition (default 100)",
     )
     p.add_argument(
         "--repeat-episodes",
-        type=int,
+        type=whole(0, MAX_EPISODES, _EPISODES_WHY),
         help="repeat-driver episodes per condition (default: --episodes)",
     )
     p.add_argument(
@@ -45,17 +53,28 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=seed, default=0, help="seed of the random starts (default 0)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.add_argument(
-        "--alpha", type=float, help=f"class-K gain of the assist (default {_DEFAULTS.alpha:g})"
+        "--alpha",
+        type=_GAIN,
+        help=f"class-K gain of the assist (default {_DEFAULTS.alpha:g})",
     )
     p.add_argument(
         "--recovery",
-        type=float,
+        type=_GAIN,
         help=f"class-K gain below the level: how fast h must climb back (default {_DEFAULTS.recovery:g})",
     )
-    p.add_argument("--level", type=float, help=f"keep h >= LEVEL (default {_DEFAULTS.level:g})")
+    p.add_argument(
+        "--level",
+        type=number(
+            0.0, 1e6, "h < 0 is where the model says unsafe: a lower level lets the chair in"
+        ),
+        help=f"keep h >= LEVEL, at least 0 and below the model's highest h on the floor "
+        f"(default {_DEFAULTS.level:g})",
+    )
     p.add_argument(
         "--turn-weight",
-        type=float,
+        type=number(
+            0.0, 1e3, "a turn a thousand times dearer than speed is never changed", above=True
+        ),
         help=f"cost of turn-rate changes relative to speed changes (default {_DEFAULTS.turn_weight:g})",
     )
     p.add_argument(
@@ -66,7 +85,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         f"'none': no such limit (default {_DEFAULTS.braking:g})",
     )
     p.add_argument(
-        "--time-limit", type=float, default=60.0, help="seconds per episode (default 60)"
+        "--time-limit",
+        type=number(0.0, 3600.0, "an hour of driving for one episode", above=True),
+        default=60.0,
+        help="seconds per episode (default 60)",
     )
     p.set_defaults(func=run)
 
@@ -76,20 +98,25 @@ def _braking(text: str) -> float | None:
     if text.strip().lower() == "none":
         return None
     try:
-        return float(text)
+        float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a number or 'none', got {text!r}") from None
+    return number(0.0, 100.0, "10 g: no wheelchair brakes harder", above=True)(text)
+
+
+def _check_level(model: SafetyModel, world: World, level: float) -> None:
+    """Refuse a level no floor reaches: the assist would hold the chair still everywhere."""
+    xmin, xmax, ymin, ymax = world.bounds
+    gx, gy = np.meshgrid(np.linspace(xmin, xmax, 120), np.linspace(ymin, ymax, 120))
+    highest = float(np.max(model.h(np.column_stack([gx.ravel(), gy.ravel()]))))
+    if level >= highest:
+        raise InvalidConfig(
+            f"--level {level:g}: no floor of world {world.name!r} has h that high (at most "
+            f"{highest:.2f}), so the assist would hold the chair still everywhere"
+        )
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.episodes < 1:
-        raise InvalidConfig(f"--episodes must be at least 1, got {args.episodes}")
-    if args.repeat_episodes is not None and args.repeat_episodes < 0:
-        raise InvalidConfig(f"--repeat-episodes must not be negative, got {args.repeat_episodes}")
-    if args.seed < 0:
-        raise InvalidConfig(f"--seed must be a non-negative integer, got {args.seed}")
-    if not args.time_limit > 0:
-        raise InvalidConfig(f"--time-limit must be positive, got {args.time_limit}")
     overrides = {
         k: v
         for k, v in {
@@ -109,6 +136,8 @@ def run(args: argparse.Namespace) -> int:
         raise InvalidConfig(f"{name}: {err.message}") from None
     model = load_model(args.model)
     world = World.load(args.world)
+    check_learned_in(model, world)  # as verify refuses a model of another world
+    _check_level(model, world, filter_config.level)
     failures = None
     if args.dataset is not None:
         failures = failures_in(load_dataset(args.dataset), model)

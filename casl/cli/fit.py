@@ -7,8 +7,9 @@ else the defaults of its dynamics. The first line printed says which were used a
 from __future__ import annotations
 
 import argparse
+import sys
 
-from casl.cli.options import add_fit_options, fit_overrides
+from casl.cli.options import add_fit_options, fit_overrides, fit_warnings
 from casl.demonstrations import load_dataset
 from casl.errors import InvalidConfig
 from casl.files import check_writable
@@ -46,6 +47,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"settings: {chosen.describe()}")
     result = fit(dataset, chosen.config)
     result.model.save(args.output)
+    for line in fit_warnings(result, dataset):
+        print(line, file=sys.stderr)
     blamed = int(result.credit.blamed.sum())
     print(
         f"{result.status}: {result.n_samples} samples, {result.n_centers} centres, "

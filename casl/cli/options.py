@@ -5,7 +5,10 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from casl.learner import FitConfig
+import numpy as np
+
+from casl.demonstrations import Dataset
+from casl.learner import FitConfig, FitResult
 
 
 def add_fit_options(parser: argparse.ArgumentParser) -> None:
@@ -33,6 +36,22 @@ def add_fit_options(parser: argparse.ArgumentParser) -> None:
         help="unicycle: keep h >= 0 on the footprint's rim (default) or one look-ahead point",
     )
     group.add_argument("--footprint-points", dest="footprint_points", type=int)
+
+
+def fit_warnings(result: FitResult, dataset: Dataset) -> list[str]:
+    """Lines to print on stderr about a fit that succeeded but cannot be what was meant: a width
+    wider than all the runs, with which ``h`` hardly varies over the floor they drove."""
+    xy = np.concatenate([d.states[:, :2] for d in dataset.demonstrations])
+    extent = float(np.max(np.ptp(xy, axis=0)))
+    sigma = result.model.sigma
+    if sigma <= extent:
+        return []
+    blamed = f"{int(result.credit.blamed.sum())}/{result.credit.h.size} failure samples blamed"
+    return [
+        f"warning: sigma {sigma:g} is wider than the runs' extent {extent:.3g}: h hardly varies "
+        f"over the floor they drove, so this fit cannot tell safe places from unsafe ones "
+        f"({blamed}); give a sigma below {extent:.3g}"
+    ]
 
 
 def fit_overrides(args: argparse.Namespace) -> dict[str, Any]:

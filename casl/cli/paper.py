@@ -10,7 +10,7 @@ import argparse
 import json
 from pathlib import Path
 
-from casl.cli.arguments import count, seed
+from casl.cli.arguments import seed, whole
 from casl.cli.options import add_fit_options, fit_overrides
 from casl.errors import InvalidConfig
 from casl.figures import plot_fit
@@ -19,6 +19,8 @@ from casl.learner import fit, fit_config_for
 from casl.metrics import evaluate_fit
 from casl.scenarios import PaperScenario, paper_dataset
 
+MAX_RUNS = 1000
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -26,10 +28,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--out", required=True, help="directory to write into (created if missing)")
     p.add_argument("--seed", type=seed, default=0, help="scenario seed (default 0)")
-    p.add_argument("--successes", type=count, default=8, help="successful runs (default 8)")
-    p.add_argument("--failures", type=count, default=6, help="failed runs (default 6)")
+    runs = whole(0, MAX_RUNS, "the paper has 8 and 6; a thousand already take minutes to fit")
+    p.add_argument("--successes", type=runs, default=8, help="successful runs (default 8)")
+    p.add_argument("--failures", type=runs, default=6, help="failed runs (default 6)")
     add_fit_options(p)
     p.set_defaults(func=run)
+
+
+def _blamed(quality: dict[str, float]) -> str:
+    """The share of contacts blamed, or that there were none (no failed runs, nothing to blame)."""
+    if "contacts_blamed" not in quality:
+        return "no failed runs, no contacts to blame"
+    return f"contacts blamed {quality['contacts_blamed']:.0%}"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -70,6 +80,6 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"{result.status} in {(result.build_time + result.solve_time) * 1e3:.0f} ms: "
         f"IoU {quality['iou']:.2f}, obstacle covered {quality['obstacle_covered']:.0%}, "
-        f"contacts blamed {quality.get('contacts_blamed', 1.0):.0%} -> {out}/"
+        f"{_blamed(quality)} -> {out}/"
     )
     return 0

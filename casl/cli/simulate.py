@@ -12,10 +12,12 @@ from __future__ import annotations
 
 import argparse
 
-from casl.cli.arguments import positive_count, seed
+from casl.cli.arguments import seed, whole
 from casl.drivers import scripted_dataset
 from casl.files import check_writable
 from casl.world import World
+
+MAX_RUNS = 10_000
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -34,7 +36,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="WORLD",
         help="the same, as evaluate, suggest and verify name it (give one of the two)",
     )
-    p.add_argument("--runs", type=positive_count, default=12, help="runs to drive (default 12)")
+    p.add_argument(
+        "--runs",
+        type=whole(1, MAX_RUNS, "about 0.1 s of driving a run: 10,000 take a quarter of an hour"),
+        default=12,
+        help=f"runs to drive, 1 to {MAX_RUNS:,} (default 12)",
+    )
     p.add_argument("--seed", type=seed, default=0, help="seed of the drivers' choices (default 0)")
     p.add_argument(
         "-o",

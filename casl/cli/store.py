@@ -22,6 +22,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from casl.cli.options import fit_warnings
 from casl.demonstrations import load_dataset
 from casl.errors import InvalidConfig, StorageError
 from casl.files import check_writable
@@ -265,6 +266,8 @@ def fit_profile(args: argparse.Namespace, overrides: dict[str, Any]) -> int:
         result, stored = profile.fit(chosen.config, world=world)
         if getattr(args, "output", None):
             result.model.save(args.output)
+        for line in fit_warnings(result, dataset):
+            print(line, file=sys.stderr)
         blamed = int(result.credit.blamed.sum())
         target = f" -> {args.output}" if getattr(args, "output", None) else ""
         print(

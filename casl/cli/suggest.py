@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from casl.cli.arguments import positive_count, seed
+from casl.cli.arguments import seed, whole
 from casl.demonstrations import load_dataset
 from casl.suggest import Suggestion, suggest, suggestions_json
 from casl.world import World
@@ -24,7 +24,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         required=True,
         help="the world the runs were driven in (a bundled name or a file)",
     )
-    p.add_argument("-k", type=positive_count, default=3, help="how many suggestions (default 3)")
+    p.add_argument(
+        "-k",
+        type=whole(1, 100, "each is read by a person; the app shows three"),
+        default=3,
+        help="how many suggestions, 1 to 100 (default 3)",
+    )
     p.add_argument("--seed", type=seed, default=0, help="seed of the choice (default 0)")
     p.add_argument("--json", action="store_true", help="print casl.suggestions/v1 JSON")
     p.set_defaults(func=run)

@@ -17,9 +17,9 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from casl.errors import InvalidConfig, InvalidWorld, first_error
+from casl.errors import InvalidConfig, InvalidWorld, WorldMismatch, first_error
 
 if TYPE_CHECKING:
     from casl.demonstrations import Dataset
@@ -33,10 +33,16 @@ class FitConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
-    C: float = Field(default=1.0, gt=0, description="penalty on the failure slack")
-    gamma_dyn: float = Field(default=0.1, ge=0, description="margin of the barrier condition")
+    # The upper bounds are what the solver can resolve: h is of the rewards' size (about 1), so
+    # a slack penalty beyond 1e6 x the norm's weight (x contact_penalty at a contact) leaves the
+    # norm below Clarabel's tolerances (C = 1e8 is reported infeasible), and a margin or gain
+    # beyond 1e3 asks h to climb more than a thousand times its own size per second.
+    C: float = Field(default=1.0, gt=0, le=1e6, description="penalty on the failure slack")
+    gamma_dyn: float = Field(
+        default=0.1, ge=0, le=1e3, description="margin of the barrier condition"
+    )
     alpha: float = Field(
-        default=1.0, gt=0, description="class-K gain of the barrier condition [1/s]"
+        default=1.0, gt=0, le=1e3, description="class-K gain of the barrier condition [1/s]"
     )
     sigma: float | None = Field(default=None, gt=0, description="RBF width; None: from the data")
     sigma_fraction: float = Field(
@@ -55,6 +61,16 @@ class FitConfig(BaseModel):
     merge: float = Field(
         default=0.25, ge=0, le=2, description="merge cell side / sigma; 0: a row per sample"
     )
+
+    @field_validator("merge")
+    @classmethod
+    def _merge_is_zero_or_a_cell(cls, value: float) -> float:
+        """A cell below 1e-3 sigma merges nothing that 0 would not keep apart, and its cell keys
+        (position / cell) overflow the 64-bit integers they are counted in."""
+        if 0 < value < 1e-3:
+            raise ValueError("should be 0 (a row per sample) or at least 0.001")
+        return value
+
     norm: Literal["rkhs", "l2"] = Field(default="rkhs", description="theta' K theta, or |theta|^2")
     dynamics_on: Literal["semisafe", "successful", "none"] = Field(
         default="semisafe", description="which samples get the barrier-condition constraint"
@@ -117,6 +133,13 @@ DYNAMICS_DEFAULTS: dict[str, dict[str, Any]] = {
 }
 
 
+UPPER_BOUND_REASONS: dict[str, str] = {
+    "C": "beyond, the slack's weight drowns the norm below the solver's tolerances",
+    "gamma_dyn": "h is of the rewards' size, about 1; no h climbs a thousand times that a second",
+    "alpha": "a gain beyond 1e3 /s asks h to recover within a millisecond, below any sample step",
+}
+
+
 @dataclass(frozen=True)
 class ChosenConfig:
     """The settings :func:`fit_config_for` chose, and where each came from."""
@@ -139,8 +162,8 @@ def fit_config_for(
 ) -> ChosenConfig:
     """The fit settings for ``dataset`` (module docstring): ``overrides`` > the world's ``fit`` >
     the dynamics' defaults > :class:`FitConfig`. ``world`` defaults to the bundled world the
-    dataset names, if any; a name that is no bundled world is ignored there, but refused when
-    passed explicitly."""
+    dataset names, if any; a name that is no bundled world is refused there as when passed, and
+    so is a world other than the one the dataset names (:class:`casl.WorldMismatch`)."""
     from casl.world import World, list_worlds  # the world module imports this one
 
     sources: dict[str, str] = {}
@@ -148,15 +171,25 @@ def fit_config_for(
     dynamics = dataset.dynamics if dataset is not None else None
     for key, value in DYNAMICS_DEFAULTS.get(dynamics or "", {}).items():
         values[key], sources[key] = value, f"{dynamics} default"
-    if world is None and dataset is not None:
-        named = (dataset.model_extra or {}).get("world")
-        if isinstance(named, str) and named in list_worlds():
-            world = named
+    named = (dataset.model_extra or {}).get("world") if dataset is not None else None
+    named = named if isinstance(named, str) else None
+    if world is None and named is not None:
+        if named not in list_worlds():  # refused as a --world of that name is
+            raise InvalidConfig(
+                f"world {named!r} (the dataset's): no world called {named!r}; bundled worlds: "
+                f"{', '.join(list_worlds())}; give its world file (--world FILE)"
+            )
+        world = named
     if isinstance(world, str):
         try:
             world = World.load(world)
         except InvalidWorld as exc:
             raise InvalidConfig(f"world {world!r}: {exc}") from None
+    if world is not None and named is not None and named != world.name:
+        raise WorldMismatch(
+            f"the dataset's runs were driven in world {named!r}, not {world.name!r}; "
+            f"pass --world {named}"
+        )
     if world is not None:
         for key, value in world.fit.items():
             values[key], sources[key] = value, f"world {world.name}"
@@ -171,7 +204,8 @@ def fit_config_for(
         where = {"option": f"--{name.replace('_', '-')}"}.get(
             sources.get(name, ""), f"{name} ({sources.get(name, 'option')})"
         )
-        raise InvalidConfig(f"{where}: {err.message}") from None
+        why = UPPER_BOUND_REASONS.get(name) if err.kind.startswith("less_than") else None
+        raise InvalidConfig(f"{where}: {err.message}" + (f" ({why})" if why else "")) from None
     return ChosenConfig(config, sources)
 
 

@@ -47,7 +47,11 @@ def result_of(program: SafetyProgram, solution: Solution, dataset: Dataset) -> F
         dynamics_params=dataset.dynamics_params,
         widths=program.widths,
         barrier=program.barrier.points,
-        info={"fit": _fit_info(program, solution), "evidence": _evidence(program, dataset)},
+        info={
+            "fit": _fit_info(program, solution),
+            "evidence": _evidence(program, dataset),
+            **_world_of(dataset),
+        },
     )
     slack = z[len(z) - program.n_xi :]
     return FitResult(
@@ -70,6 +74,13 @@ def _fit_info(program: SafetyProgram, solution: Solution) -> dict[str, Any]:
         "centers": program.n_theta,
         "constraints": program.n_constraints,
     }
+
+
+def _world_of(dataset: Dataset) -> dict[str, str]:
+    """``{"world": name}`` of the world the dataset names, which verify and evaluate hold a model
+    to; nothing if it names none."""
+    named = (dataset.model_extra or {}).get("world")
+    return {"world": named} if isinstance(named, str) else {}
 
 
 def _evidence(program: SafetyProgram, dataset: Dataset) -> dict[str, Any]:

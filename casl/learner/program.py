@@ -58,6 +58,7 @@ Choices the paper leaves open, each a :class:`~casl.learner.config.FitConfig` fi
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -142,6 +143,44 @@ def choose_sigma(points: Array, cfg: FitConfig) -> float:
             field="states",
         )
     return suggest_sigma(points, fraction=cfg.sigma_fraction)
+
+
+LATTICE_NODES = 2_000_000  # the bounding box's lattice, before the nodes far from data go
+
+
+def check_width(points: Array, sigma: float, cfg: FitConfig) -> None:
+    """Refuse a width the program cannot hold, before anything is allocated: so narrow that the
+    lattice over the runs' bounding box exceeds :data:`LATTICE_NODES` nodes (400 x the default
+    ``max_centers``: tens of GiB at ``sigma = 1e-9`` m), or so wide (over 100 x the runs'
+    extent) that every kernel value over the data is within 5e-5 of 1: the centres are one
+    function, and the program is ill-posed."""
+    if not len(points):
+        return
+    extent = float(np.max(np.ptp(points, axis=0)))
+    if extent > 0 and sigma > 100 * extent:
+        raise FitError(
+            f"sigma {sigma:.3g} is over 100 x the runs' extent {extent:.3g}: every kernel value "
+            "over the data would be within 5e-5 of 1, so h could not vary; give sigma of at most "
+            f"{100 * extent:.3g}",
+            status="too_wide",
+        )
+    per_side = np.floor(np.ptp(points, axis=0) / (cfg.center_spacing * sigma))
+    nodes = float(np.prod(per_side + 2 * np.floor(cfg.center_margin / cfg.center_spacing) + 1))
+    if not nodes <= LATTICE_NODES:
+        side = LATTICE_NODES**0.5 - 2 * cfg.center_margin / cfg.center_spacing - 1
+        least = _round_up(extent / (cfg.center_spacing * side))
+        raise FitError(
+            f"sigma {sigma:.3g} is too narrow for runs spanning {extent:.3g}: its lattice of "
+            f"centres would have {nodes:.3g} nodes, more than the {LATTICE_NODES:,} a fit can "
+            f"hold; give sigma of at least {least:.2g}",
+            status="too_large",
+        )
+
+
+def _round_up(value: float) -> float:
+    """``value`` rounded up to two significant digits (a bound to quote that still holds)."""
+    scale = 10.0 ** (math.floor(math.log10(value)) - 1)
+    return math.ceil(value / scale) * scale
 
 
 def _features(points: Array, centers: Array, widths: Array) -> sp.csr_matrix:
@@ -254,6 +293,7 @@ def build_program(
     contact_points, contact_rewards = contacts(dataset, barrier)
     everything = np.vstack([successes.points, failures.points, contact_points])
     sigma = choose_sigma(everything, cfg)
+    check_width(everything, sigma, cfg)
     refine = (
         np.zeros((0, 2)) if refine_at is None else np.asarray(refine_at, dtype=float).reshape(-1, 2)
     )

@@ -80,7 +80,9 @@ def dataset(rows: Sequence[Mapping[str, Any]], ranking: Ranking, cfg: RewardConf
     """The runs of ``rows`` (every ``demonstrations`` column plus ``states`` and ``controls``, in id
     order) as one :class:`casl.Dataset`: the dynamics they share, the commonest ``dt`` (runs with
     another keep their own), ``world``/``clearance``/``assist`` as extra fields, ``rank`` from the
-    ranking, labels and rewards from :func:`labels`."""
+    ranking, labels and rewards from :func:`labels`; the runs' one world, if they share one, as
+    the dataset's top-level ``world`` too, as a file of them names it (so :func:`casl.fit_config_for`
+    chooses the same settings for the profile and for its export)."""
     if not rows:
         return Dataset(dt=0.1, demonstrations=[])
     first = rows[0]
@@ -120,9 +122,12 @@ def dataset(rows: Sequence[Mapping[str, Any]], ranking: Ranking, cfg: RewardConf
                 **extras,
             )
         )
+    worlds = {r["world"] for r in rows}
+    named = {"world": next(iter(worlds))} if len(worlds) == 1 and None not in worlds else {}
     return Dataset(
         dynamics=first["dynamics"],
         dynamics_params=json.loads(first["dynamics_params"]),
         dt=dt,
         demonstrations=demos,
+        **named,
     )

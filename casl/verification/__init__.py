@@ -59,7 +59,7 @@ from casl.filter import FilterConfig, SafetyFilter
 from casl.model import SafetyModel
 from casl.verification.assist import _Assist, _candidates, _Points, _tail
 from casl.verification.bisection import _bisect
-from casl.verification.checks import _check, _memory
+from casl.verification.checks import _check, _memory, check_cell
 from casl.verification.config import STATUSES, VERIFICATION_FORMAT, VerifyConfig
 from casl.verification.false_safe import _false_safe, _flagged, _regions
 from casl.verification.floor import _Floor
@@ -108,6 +108,7 @@ def verify(
     t_start = time.perf_counter()
     cfg = config or VerifyConfig()
     dyn = _check(model, world)
+    check_cell(world, cfg)
     flt = SafetyFilter(model, config=filter_config)
     bp = model.points
     if np.any(bp.anchors[:, 1] != 0) or np.any(bp.anchors[:, 0] < 0):

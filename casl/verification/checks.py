@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 from casl.dynamics import Unicycle
-from casl.errors import InvalidConfig
+from casl.errors import InvalidConfig, WorldMismatch
 from casl.model import SafetyModel
 from casl.verification.config import VerifyConfig
 from casl.world import World
@@ -21,8 +21,14 @@ EVIDENCE_TOLERANCE = (
 )
 
 
-def _check(model: SafetyModel, world: World) -> Unicycle:
-    """The model must be the wheelchair's and have been learned in this world."""
+def check_learned_in(model: SafetyModel, world: World) -> Unicycle:
+    """The model must be the wheelchair's and have been learned in this world (``casl verify``
+    and ``casl evaluate`` refuse another world in the same words)."""
+    named = model.info.get("world")
+    if isinstance(named, str) and named != world.name:
+        raise WorldMismatch(
+            f"the model was learned in world {named!r}, not {world.name!r}; pass --world {named}"
+        )
     dyn = model.dynamics_model()
     if not isinstance(dyn, Unicycle):
         raise InvalidConfig(
@@ -54,6 +60,23 @@ def _check(model: SafetyModel, world: World) -> Unicycle:
                 f"{world.name!r}: it was learned in another world"
             )
     return dyn
+
+
+_check = check_learned_in
+
+
+def check_cell(world: World, cfg: VerifyConfig) -> None:
+    """A top cell at most half the floor's smaller side: a larger one covers the room in one or
+    two cells, so it can neither certify nor locate anything (``--cell 100`` reported a
+    false-safe area of 625 m^2 in an 8 m room)."""
+    xmin, xmax, ymin, ymax = world.bounds
+    most = min(xmax - xmin, ymax - ymin) / 2
+    if cfg.cell > most:
+        raise InvalidConfig(
+            f"--cell {cfg.cell:g} m exceeds half the smaller side of world {world.name!r}'s floor "
+            f"({most:g} m): such a cell cannot say where anything is; give a cell of at most "
+            f"{most:g} m"
+        )
 
 
 def _memory(world: World, cfg: VerifyConfig, reach: float) -> tuple[int, float]:
