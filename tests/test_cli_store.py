@@ -7,6 +7,7 @@ import json
 import sqlite3
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import casl
@@ -215,3 +216,27 @@ def test_the_dataset_and_the_profile_exclude_each_other(db: Path, capsys, paper_
     run(capsys, "profiles", "create", "ida", "--db", str(db))
     code, _, err = run(capsys, "fit", str(paper_file), "--profile", "ida", "--db", str(db))
     assert code == 2 and "not both" in err
+
+
+def test_a_profile_and_its_export_fit_the_same_model_with_its_worlds_settings(
+    db: Path, capsys, tmp_path: Path
+):
+    runs = tmp_path / "door.json"
+    casl.scripted_dataset(casl.World.load("doorway"), n_runs=4, seed=0).save(runs)
+    assert run(capsys, "profiles", "create", "dora", "--db", str(db))[0] == 0
+    assert run(capsys, "import", str(runs), "--profile", "dora", "--db", str(db))[0] == 0
+    code, from_profile, err = run(
+        capsys, "fit", "--profile", "dora", "--db", str(db), "-o", str(tmp_path / "p.json")
+    )
+    assert code == 0, err
+    exported = tmp_path / "e.json"
+    assert run(capsys, "export", "--profile", "dora", "-o", str(exported), "--db", str(db))[0] == 0
+    assert json.loads(exported.read_text())["world"] == "doorway"  # the export keeps it
+    code, from_file, err = run(capsys, "fit", str(exported), "-o", str(tmp_path / "f.json"))
+    assert code == 0, err
+    settings = from_profile.splitlines()[0]
+    assert settings == from_file.splitlines()[0] and "(world doorway)" in settings
+    a, b = casl.load_model(tmp_path / "p.json"), casl.load_model(tmp_path / "f.json")
+    assert a.sigma == b.sigma == 0.25
+    np.testing.assert_allclose(a.centers, b.centers)
+    np.testing.assert_allclose(a.theta, b.theta, atol=1e-9)
