@@ -25,7 +25,7 @@ the benchmarks and the app's demo data use. The same ``seed`` gives the same run
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -223,10 +223,12 @@ def scripted_runs(
     styles: Sequence[Style] = STYLES,
     config: WheelchairConfig | None = None,
     dt: float = 0.05,
+    progress: Callable[[int, int], None] | None = None,
 ) -> list[Demonstration]:
     """``n_runs`` runs cycling through ``styles`` (and, every ``len(styles)`` runs, the world's
     starts), each a :class:`casl.Demonstration` of the unicycle with outcome, clearance, reward
-    and label; ``metadata`` holds the style, the start and the route's parameters."""
+    and label; ``metadata`` holds the style, the start and the route's parameters.
+    ``progress(done, n_runs)`` is called after each run (the CLI's bar)."""
     if n_runs < 0:
         raise InvalidConfig(f"n_runs must be >= 0, got {n_runs}")
     unknown = [s for s in styles if s not in STYLE_PARAMS]
@@ -240,6 +242,8 @@ def scripted_runs(
         start_index = (i // len(styles) + i % len(styles)) % len(world.starts)
         rng = np.random.default_rng([seed, i])
         runs.append(_one_run(sim, world, style, start_index, rng, run_id=f"{style}-{i:03d}"))
+        if progress is not None:
+            progress(i + 1, n_runs)
     return runs
 
 
@@ -311,10 +315,13 @@ def scripted_dataset(
     seed: int = 0,
     styles: Sequence[Style] = STYLES,
     config: WheelchairConfig | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> Dataset:
     """:func:`scripted_runs` as a unicycle ``casl.dataset/v1`` dataset (the chair's dynamics)."""
     cfg = config or WheelchairConfig()
-    runs = scripted_runs(world, n_runs=n_runs, seed=seed, styles=styles, config=cfg)
+    runs = scripted_runs(
+        world, n_runs=n_runs, seed=seed, styles=styles, config=cfg, progress=progress
+    )
     return Dataset.model_validate(
         {
             "dynamics": "unicycle",

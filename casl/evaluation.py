@@ -27,7 +27,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -402,11 +402,13 @@ def evaluate(
     time_limit: float = 60.0,
     failures: Sequence[Failure] | None = None,
     repeat_episodes: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> EvaluationReport:
     """Drive ``episodes`` reckless episodes and ``repeat_episodes`` (default: as many) repeats of
     the failures (default: the model's evidence) without and with the assist (module
     docstring). ``filter_config`` (and ``alpha``, ``level``, ``weights`` overrides) set the
-    :class:`casl.SafetyFilter`; by default it is the app's assist."""
+    :class:`casl.SafetyFilter`; by default it is the app's assist. ``progress(done, total)`` is
+    called after each episode (the CLI's bar)."""
     if episodes < 1:
         raise InvalidConfig(f"episodes must be at least 1, got {episodes}")
     if seed < 0:
@@ -420,16 +422,26 @@ def evaluate(
     shown = np.array([f.contact for f in shown_failures]).reshape(-1, 2)
     rng = np.random.default_rng(seed)
     starts = random_starts(world, episodes, rng, radius=cfg.radius)
-    plain = [run_episode(sim, s, shown=shown) for s in starts]
-    guarded = [run_episode(sim, s, safety_filter=safety_filter, shown=shown) for s in starts]
-    repeat = None
     n = repeat_episodes if repeat_episodes is not None else episodes
-    if len(shown_failures) and n > 0:
+    n = n if len(shown_failures) else 0
+    done, total = 0, 2 * episodes + 2 * n
+
+    def tick(result: EpisodeResult) -> EpisodeResult:
+        nonlocal done
+        done += 1
+        if progress is not None:
+            progress(done, total)
+        return result
+
+    plain = [tick(run_episode(sim, s, shown=shown)) for s in starts]
+    guarded = [tick(run_episode(sim, s, safety_filter=safety_filter, shown=shown)) for s in starts]
+    repeat = None
+    if n > 0:
         repeats = repeat_starts(world, shown_failures, n, rng, radius=cfg.radius)
         sim_repeat = Simulator(world, cfg, dt=dt, time_limit=min(time_limit, 20.0))
-        a = [run_episode(sim_repeat, s, target=t, shown=shown) for s, t in repeats]
+        a = [tick(run_episode(sim_repeat, s, target=t, shown=shown)) for s, t in repeats]
         b = [
-            run_episode(sim_repeat, s, target=t, safety_filter=safety_filter, shown=shown)
+            tick(run_episode(sim_repeat, s, target=t, safety_filter=safety_filter, shown=shown))
             for s, t in repeats
         ]
         repeat = DriverReport(

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import json
 import os
+import pty
+import select
 import signal
 import socket
 import subprocess
@@ -193,6 +195,43 @@ def test_ctrl_c_while_a_command_imports_is_one_line_and_exit_130(tmp_path):
     done = casl("paper", "--out", str(tmp_path / "p"), env={"PYTHONPATH": f"{fake.parent}:{ROOT}"})
     assert done.returncode == 130, done.stderr
     assert done.stderr == "casl: interrupted (paper)\n"
+
+
+def _stderr_on_a_terminal(argv: list[str], cwd: Path) -> tuple[int, str]:
+    """Run ``casl ARGV`` with stderr on a pseudo-terminal, as a person at a terminal sees it."""
+    master, slave = pty.openpty()
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    try:
+        done = subprocess.run(
+            [*CASL, *argv], cwd=cwd, stdout=subprocess.PIPE, stderr=slave, env=env, timeout=120
+        )
+        os.close(slave)
+        seen = b""
+        while select.select([master], [], [], 0)[0]:
+            try:
+                chunk = os.read(master, 65536)
+            except OSError:  # the terminal's far end closed: everything was read
+                break
+            if not chunk:
+                break
+            seen += chunk
+    finally:
+        os.close(master)
+    return done.returncode, seen.decode()
+
+
+@pytest.mark.parametrize("command", ["simulate", "evaluate"])
+def test_long_work_shows_a_bar_on_a_terminal_but_not_in_a_pipe_or_with_quiet(fitted, command):
+    argv = {
+        "simulate": ["simulate", "paper", "--runs", "3", "-o", "bar.json"],
+        "evaluate": ["evaluate", "m.json", "--world", "paper", "--episodes", "2"],
+    }[command]
+    code, terminal = _stderr_on_a_terminal(argv, fitted)
+    assert code == 0 and "] 1/" in terminal and "\r" in terminal, terminal
+    code, quiet = _stderr_on_a_terminal([*argv, "--quiet"], fitted)
+    assert code == 0 and quiet == ""
+    piped = casl(*argv, cwd=fitted)
+    assert piped.returncode == 0 and piped.stderr == ""
 
 
 def test_simulate_takes_the_world_as_world_too_as_the_other_commands_name_it(chain):

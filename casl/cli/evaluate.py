@@ -16,6 +16,7 @@ import numpy as np
 from pydantic import ValidationError
 
 from casl.cli.arguments import number, seed, whole
+from casl.cli.progress import Progress, add_quiet
 from casl.demonstrations import load_dataset
 from casl.errors import InvalidConfig, first_error
 from casl.evaluation import evaluate, failures_in
@@ -90,6 +91,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=60.0,
         help="seconds per episode (default 60)",
     )
+    add_quiet(p)
     p.set_defaults(func=run)
 
 
@@ -141,15 +143,17 @@ def run(args: argparse.Namespace) -> int:
     failures = None
     if args.dataset is not None:
         failures = failures_in(load_dataset(args.dataset), model)
-    report = evaluate(
-        model,
-        world,
-        episodes=args.episodes,
-        seed=args.seed,
-        filter_config=filter_config,
-        time_limit=args.time_limit,
-        failures=failures,
-        repeat_episodes=args.repeat_episodes,
-    )
+    with Progress("episodes", quiet=args.quiet) as progress:
+        report = evaluate(
+            model,
+            world,
+            episodes=args.episodes,
+            seed=args.seed,
+            filter_config=filter_config,
+            time_limit=args.time_limit,
+            failures=failures,
+            repeat_episodes=args.repeat_episodes,
+            progress=progress,
+        )
     print(report.to_json() if args.json else report.format())
     return 0

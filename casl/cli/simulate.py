@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 
 from casl.cli.arguments import seed, whole
+from casl.cli.progress import Progress, add_quiet
 from casl.drivers import scripted_dataset
 from casl.files import check_writable
 from casl.world import World
@@ -50,13 +51,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="DATASET.json",
         help="where to write the casl.dataset/v1 file",
     )
+    add_quiet(p)
     p.set_defaults(func=run, parser=p)
 
 
 def run(args: argparse.Namespace) -> int:
     world = World.load(_world_name(args))
     check_writable(args.output)  # before driving: a path it cannot write fails now
-    dataset = scripted_dataset(world, n_runs=args.runs, seed=args.seed)
+    with Progress("driving", quiet=args.quiet) as progress:
+        dataset = scripted_dataset(world, n_runs=args.runs, seed=args.seed, progress=progress)
     dataset.save(args.output)
     n_fail = len(dataset.failures)
     print(
