@@ -240,3 +240,18 @@ def test_a_profile_and_its_export_fit_the_same_model_with_its_worlds_settings(
     assert a.sigma == b.sigma == 0.25
     np.testing.assert_allclose(a.centers, b.centers)
     np.testing.assert_allclose(a.theta, b.theta, atol=1e-9)
+
+
+@pytest.mark.parametrize("first", ["wheelchair", "world-less"])
+def test_runs_without_a_world_of_another_model_are_refused_so_the_profile_stays_fittable(
+    db: Path, capsys, tmp_path: Path, paper_file: Path, first: str
+):
+    chair = tmp_path / "chair.json"
+    casl.scripted_dataset(casl.World.load("paper"), n_runs=3, seed=0).save(chair)
+    files = [chair, paper_file] if first == "wheelchair" else [paper_file, chair]
+    assert run(capsys, "profiles", "create", "P", "--db", str(db))[0] == 0
+    assert run(capsys, "import", str(files[0]), "--profile", "P", "--db", str(db))[0] == 0
+    code, _, err = run(capsys, "import", str(files[1]), "--profile", "P", "--db", str(db))
+    assert code == 2 and "runs without a world are fitted and exported only with all" in err
+    code, out, err = run(capsys, "fit", "--profile", "P", "--db", str(db))
+    assert code == 0 and "optimal" in out, err

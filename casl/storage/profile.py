@@ -225,13 +225,18 @@ class ProfileStore:
 
     def _check_dynamics(self, db: Database, record: Mapping[str, Any]) -> None:
         """Refuse a run driven with another model (or parameters) than the runs already in its
-        world: such a world could no longer be loaded, fitted or exported."""
+        world: such a world could no longer be loaded, fitted or exported. Runs without a world
+        are fitted and exported only with all of the profile's runs (no ``--world`` picks them),
+        so they must share the model of every run, and every run theirs: else the profile could
+        no longer be fitted or exported as a whole."""
         world = record["world"]
-        rows = list(
+        where_sql = "" if world is None else " AND (world = ? OR world IS NULL)"
+        rows = list(  # one row per world and model: the runs of one are alike
             db.query(
-                "SELECT name, dynamics, dynamics_params FROM demonstrations "
-                "WHERE profile_id = ? AND world IS ? ORDER BY id LIMIT 50",
-                [self.id, world],
+                "SELECT min(name) AS name, world, dynamics, dynamics_params FROM demonstrations "
+                f"WHERE profile_id = ?{where_sql} GROUP BY world, dynamics, dynamics_params "
+                "ORDER BY world IS NOT ?, min(id)",
+                [self.id, *([] if world is None else [world]), world],
             )
         )
         clash = dynamics_clash(rows, record["dynamics"], record["dynamics_params"])
@@ -242,6 +247,15 @@ class ProfileStore:
             (record["dynamics"], record["dynamics_params"]),
             (clash["dynamics"], clash["dynamics_params"]),
         )
+        if clash["world"] != world:
+            raise InvalidDemonstration(
+                f"was driven with {differ} as run {clash['name']!r} of profile {self.name!r}; "
+                "runs without a world are fitted and exported only with all of a profile's runs, "
+                "so they must share one model with every run: nothing was stored (give the "
+                "dataset a `world`, or use another profile)",
+                demonstration=record["name"],
+                field="dynamics_params",
+            )
         raise InvalidDemonstration(
             f"was driven with {differ} as the runs in {where} of profile {self.name!r} were (e.g. "
             f"{clash['name']!r}); the runs of one world share one model, so nothing was stored "
