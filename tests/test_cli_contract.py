@@ -7,16 +7,20 @@ from __future__ import annotations
 
 import json
 import os
+import pty
+import select
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 import pytest
 
 CASL = [sys.executable, "-m", "casl"]
+ROOT = Path(__file__).resolve().parents[1]  # this checkout's casl, wherever a test runs from
 
 
 def casl(
@@ -27,6 +31,9 @@ def casl(
     timeout: float = 60.0,
 ) -> subprocess.CompletedProcess[str]:
     full_env = {k: v for k, v in os.environ.items() if k not in ("CASL_PIN", "CASL_DB")}
+    full_env["PYTHONPATH"] = os.pathsep.join(
+        p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p
+    )
     full_env.update(env or {})
     return subprocess.run(
         [*CASL, *argv],
@@ -120,6 +127,114 @@ def chain(tmp_path_factory) -> Path:
     return where
 
 
+@pytest.fixture(scope="module")
+def fitted(chain) -> Path:
+    """``chain`` with ``m.json`` fitted to ``d.json``, ``door_model.json`` learned in doorway
+    and ``mars.json``, ``d.json`` naming a world nobody bundled."""
+    for argv in (
+        ["fit", "d.json", "-o", "m.json"],
+        ["simulate", "doorway", "--runs", "4", "-o", "door.json"],
+        ["fit", "door.json", "-o", "door_model.json"],
+    ):
+        done = casl(*argv, cwd=chain)
+        assert done.returncode == 0, done.stderr
+    doc = json.loads((chain / "d.json").read_text())
+    (chain / "mars.json").write_text(json.dumps({**doc, "world": "mars"}))
+    return chain
+
+
+# The table of bad inputs: each is one line on stderr naming the bound or the mismatch, exit 2.
+BAD_INPUTS = [
+    (["fit", "d.json", "-o", "x.json", "--sigma", "1e-9"], "give sigma of at least 0.005"),
+    (["fit", "d.json", "-o", "x.json", "--sigma", "1e-5"], "more than the 2,000,000 a fit can"),
+    (["fit", "d.json", "-o", "x.json", "--sigma", "1e200"], "give sigma of at most"),
+    (["fit", "d.json", "-o", "x.json", "--sigma", "1e308"], "over 100 x the runs' extent"),
+    (["fit", "d.json", "-o", "x.json", "--C", "1e8"], "less than or equal to 1000000 (beyond"),
+    (["fit", "d.json", "-o", "x.json", "--alpha", "1e308"], "--alpha"),
+    (["fit", "d.json", "-o", "x.json", "--merge", "1e-300"], "--merge: should be 0"),
+    (["fit", "d.json", "-o", "x.json", "--world", "doorway"], "in world 'paper', not 'doorway'"),
+    (["fit", "mars.json", "-o", "x.json"], "world 'mars' (the dataset's): no world called"),
+    (["fit", "d.json", "-o", "x.json", "--world", "mars"], "world 'mars': no world called"),
+    (["simulate", "paper", "--runs", "1000000000000", "-o", "x.json"], "from 1 to 10,000"),
+    (["paper", "--out", "out", "--successes", "100000"], "from 0 to 1,000 (the paper has"),
+    (["evaluate", "m.json", "--world", "paper", "--level", "1e9"], "argument --level"),
+    (["evaluate", "m.json", "--world", "paper", "--level", "-1"], "h < 0 is where the model"),
+    (["evaluate", "m.json", "--world", "paper", "--level", "1000"], "no floor of world 'paper'"),
+    (["evaluate", "m.json", "--world", "paper", "--episodes", "10000000"], "from 1 to 10,000"),
+    (["evaluate", "m.json", "--world", "paper", "--time-limit", "1e9"], "an hour of driving"),
+    (["evaluate", "m.json", "--world", "paper", "--alpha", "1e308"], "argument --alpha"),
+    (["evaluate", "door_model.json", "--world", "paper"], "learned in world 'doorway', not"),
+    (["verify", "m.json", "--world", "paper", "--cell", "100"], "half the smaller side"),
+    (["verify", "door_model.json", "--world", "paper"], "learned in world 'doorway', not"),
+    (["suggest", "d.json", "--world", "paper", "-k", "1000"], "from 1 to 100 (each is read"),
+]
+
+
+@pytest.mark.parametrize(("argv", "message"), BAD_INPUTS, ids=[" ".join(a) for a, _ in BAD_INPUTS])
+def test_the_table_of_bad_inputs_each_one_line_naming_the_bound_exit_2(fitted, argv, message):
+    done = casl(*argv, cwd=fitted, timeout=60)
+    assert_one_line_exit_2(done, message)
+    assert not (fitted / "x.json").exists() and not (fitted / "out").exists()
+
+
+def test_a_width_wider_than_the_runs_is_fitted_with_a_warning_that_it_is_useless(fitted):
+    done = casl("fit", "d.json", "-o", "wide.json", "--sigma", "100", cwd=fitted)
+    assert done.returncode == 0, done.stderr
+    assert "warning: sigma 100 is wider than the runs' extent" in done.stderr
+
+
+def test_the_paper_without_failures_says_there_was_nothing_to_blame(tmp_path):
+    done = casl("paper", "--out", str(tmp_path / "p"), "--failures", "0", "--successes", "3")
+    assert done.returncode == 0, done.stderr
+    assert "no failed runs, no contacts to blame" in done.stdout and "100 %" not in done.stdout
+
+
+def test_ctrl_c_while_a_command_imports_is_one_line_and_exit_130(tmp_path):
+    fake = tmp_path / "fake" / "matplotlib"  # casl paper's figure imports it
+    fake.mkdir(parents=True)
+    (fake / "__init__.py").write_text("raise KeyboardInterrupt\n")
+    done = casl("paper", "--out", str(tmp_path / "p"), env={"PYTHONPATH": f"{fake.parent}:{ROOT}"})
+    assert done.returncode == 130, done.stderr
+    assert done.stderr == "casl: interrupted (paper)\n"
+
+
+def _stderr_on_a_terminal(argv: list[str], cwd: Path) -> tuple[int, str]:
+    """Run ``casl ARGV`` with stderr on a pseudo-terminal, as a person at a terminal sees it."""
+    master, slave = pty.openpty()
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    try:
+        done = subprocess.run(
+            [*CASL, *argv], cwd=cwd, stdout=subprocess.PIPE, stderr=slave, env=env, timeout=120
+        )
+        os.close(slave)
+        seen = b""
+        while select.select([master], [], [], 0)[0]:
+            try:
+                chunk = os.read(master, 65536)
+            except OSError:  # the terminal's far end closed: everything was read
+                break
+            if not chunk:
+                break
+            seen += chunk
+    finally:
+        os.close(master)
+    return done.returncode, seen.decode()
+
+
+@pytest.mark.parametrize("command", ["simulate", "evaluate"])
+def test_long_work_shows_a_bar_on_a_terminal_but_not_in_a_pipe_or_with_quiet(fitted, command):
+    argv = {
+        "simulate": ["simulate", "paper", "--runs", "3", "-o", "bar.json"],
+        "evaluate": ["evaluate", "m.json", "--world", "paper", "--episodes", "2"],
+    }[command]
+    code, terminal = _stderr_on_a_terminal(argv, fitted)
+    assert code == 0 and "] 1/" in terminal and "\r" in terminal, terminal
+    code, quiet = _stderr_on_a_terminal([*argv, "--quiet"], fitted)
+    assert code == 0 and quiet == ""
+    piped = casl(*argv, cwd=fitted)
+    assert piped.returncode == 0 and piped.stderr == ""
+
+
 def test_simulate_takes_the_world_as_world_too_as_the_other_commands_name_it(chain):
     done = casl("simulate", "--world", "paper", "--runs", "8", "-o", "w.json", cwd=chain)
     assert done.returncode == 0, done.stderr
@@ -133,6 +248,38 @@ def test_output_errors_name_the_users_path(chain, output, message):
     done = casl("fit", "d.json", "-o", output, cwd=chain)
     assert_one_line_exit_2(done, repr(output), message)
     assert ".tmp" not in done.stderr
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["fit", "d.json", "-o", "nodir/m.json"],
+        ["simulate", "paper", "--runs", "400", "-o", "nodir/d.json"],
+        ["paper", "--out", "d.json/out"],
+        ["export", "--profile", "P", "-o", "nodir/e.json", "--db", "nodir.db"],
+    ],
+)
+def test_an_output_path_that_cannot_be_written_fails_before_the_work(chain, argv):
+    done = casl(*argv, cwd=chain, timeout=30)
+    assert_one_line_exit_2(done, "cannot write")
+    assert done.stdout == ""  # not even the settings line: nothing was read or fitted
+    assert ".tmp" not in done.stderr
+
+
+def test_an_output_symlink_or_fifo_is_written_through_not_replaced(chain, tmp_path):
+    (tmp_path / "link.json").symlink_to("real.json")
+    fifo = tmp_path / "pipe.json"
+    os.mkfifo(fifo)
+    got: list[str] = []
+    reader = threading.Thread(target=lambda: got.append(fifo.read_text()))
+    reader.start()
+    for target in ("link.json", "pipe.json"):
+        done = casl("fit", str(chain / "d.json"), "-o", target, cwd=tmp_path)
+        assert done.returncode == 0, done.stderr
+    reader.join(timeout=30)
+    assert (tmp_path / "link.json").is_symlink() and fifo.is_fifo()
+    assert json.loads((tmp_path / "real.json").read_text())["format"] == "casl.model/v2"
+    assert json.loads(got[0])["format"] == "casl.model/v2"
 
 
 def test_listing_a_database_in_a_missing_folder_is_refused_and_creates_nothing(tmp_path):

@@ -14,9 +14,10 @@ from __future__ import annotations
 import argparse
 import sys
 
-from casl.cli.options import add_fit_options, fit_overrides
+from casl.cli.options import add_fit_options, fit_overrides, fit_warnings
 from casl.demonstrations import Dataset, load_dataset
-from casl.errors import InvalidConfig
+from casl.errors import InvalidConfig, InvalidWorld
+from casl.files import check_writable
 from casl.learner import FitResult, fit, fit_config_for
 from casl.learner.margins import combine, run_world
 from casl.margin_model import MarginModel
@@ -57,7 +58,8 @@ def run(args: argparse.Namespace) -> int:
         return fit_profile(args, overrides)
     if not args.dataset or args.output is None:
         raise InvalidConfig("give DATASET.json and -o MODEL.json, or --profile NAME")
-    world = World.load(args.world) if args.world is not None else None
+    check_writable(args.output)  # before the work: a path it cannot write fails now
+    world = _world(args.world)
     datasets = [_with_world(load_dataset(path), world) for path in args.dataset]
     dataset = combine(datasets)
     chosen = fit_config_for(dataset, world if len(datasets) == 1 else None, overrides)
@@ -69,6 +71,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"settings: {chosen.describe()}")
     result = fit(dataset, chosen.config, worlds=[world] if world is not None else None)
     result.model.save(args.output)
+    for line in fit_warnings(result, dataset):
+        print(line, file=sys.stderr)
     print(_summary(result, args.output))
     missed = result.contacts_missed
     if missed:
@@ -78,6 +82,16 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     return 0
+
+
+def _world(name: str | None) -> World | None:
+    """``--world``: a bundled name or a world file, refused in :func:`fit_config_for`'s words."""
+    if name is None:
+        return None
+    try:
+        return World.load(name)
+    except InvalidWorld as exc:
+        raise InvalidConfig(f"world {name!r}: {exc}") from None
 
 
 def _with_world(dataset: Dataset, world: World | None) -> Dataset:

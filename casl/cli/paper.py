@@ -10,13 +10,16 @@ import argparse
 import json
 from pathlib import Path
 
-from casl.cli.arguments import count, seed
+from casl.cli.arguments import seed, whole
 from casl.cli.options import add_fit_options, fit_overrides
 from casl.errors import InvalidConfig
 from casl.figures import plot_fit
+from casl.files import check_folder_writable, write_atomically
 from casl.learner import fit, fit_config_for
 from casl.metrics import evaluate_fit
 from casl.scenarios import PaperScenario, paper_dataset
+
+MAX_RUNS = 1000
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -25,10 +28,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--out", required=True, help="directory to write into (created if missing)")
     p.add_argument("--seed", type=seed, default=0, help="scenario seed (default 0)")
-    p.add_argument("--successes", type=count, default=8, help="successful runs (default 8)")
-    p.add_argument("--failures", type=count, default=6, help="failed runs (default 6)")
+    runs = whole(0, MAX_RUNS, "the paper has 8 and 6; a thousand already take minutes to fit")
+    p.add_argument("--successes", type=runs, default=8, help="successful runs (default 8)")
+    p.add_argument("--failures", type=runs, default=6, help="failed runs (default 6)")
     add_fit_options(p)
     p.set_defaults(func=run)
+
+
+def _blamed(quality: dict[str, float]) -> str:
+    """The share of contacts blamed, or that there were none (no failed runs, nothing to blame)."""
+    if "contacts_blamed" not in quality:
+        return "no failed runs, no contacts to blame"
+    return f"contacts blamed {quality['contacts_blamed']:.0%}"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -38,6 +49,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise InvalidConfig(f"--out {args.out!r} is a file, not a folder")
+    check_folder_writable(out)  # before the work: a folder it cannot write fails now
     scenario = PaperScenario()
     dataset = paper_dataset(n_success=args.successes, n_failure=args.failures, seed=args.seed)
     result = fit(dataset, config)
@@ -55,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)  # only now: a refused or failed run leaves no folder
     dataset.save(out / "dataset.json")
     result.model.save(out / "model.json")
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    write_atomically(out / "metrics.json", json.dumps(metrics, indent=2))
     cx, cy = scenario.obstacle_center
     plot_fit(
         result,
@@ -68,6 +80,6 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"{result.status} in {(result.build_time + result.solve_time) * 1e3:.0f} ms: "
         f"IoU {quality['iou']:.2f}, obstacle covered {quality['obstacle_covered']:.0%}, "
-        f"contacts blamed {quality.get('contacts_blamed', 1.0):.0%} -> {out}/"
+        f"{_blamed(quality)} -> {out}/"
     )
     return 0

@@ -12,9 +12,13 @@ from __future__ import annotations
 
 import argparse
 
-from casl.cli.arguments import positive_count, seed
+from casl.cli.arguments import seed, whole
+from casl.cli.progress import Progress, add_quiet
 from casl.drivers import scripted_dataset
+from casl.files import check_writable
 from casl.world import World
+
+MAX_RUNS = 10_000
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -33,7 +37,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="WORLD",
         help="the same, as evaluate, suggest and verify name it (give one of the two)",
     )
-    p.add_argument("--runs", type=positive_count, default=12, help="runs to drive (default 12)")
+    p.add_argument(
+        "--runs",
+        type=whole(1, MAX_RUNS, "about 0.1 s of driving a run: 10,000 take a quarter of an hour"),
+        default=12,
+        help=f"runs to drive, 1 to {MAX_RUNS:,} (default 12)",
+    )
     p.add_argument("--seed", type=seed, default=0, help="seed of the drivers' choices (default 0)")
     p.add_argument(
         "-o",
@@ -42,12 +51,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="DATASET.json",
         help="where to write the casl.dataset/v1 file",
     )
+    add_quiet(p)
     p.set_defaults(func=run, parser=p)
 
 
 def run(args: argparse.Namespace) -> int:
     world = World.load(_world_name(args))
-    dataset = scripted_dataset(world, n_runs=args.runs, seed=args.seed)
+    check_writable(args.output)  # before driving: a path it cannot write fails now
+    with Progress("driving", quiet=args.quiet) as progress:
+        dataset = scripted_dataset(world, n_runs=args.runs, seed=args.seed, progress=progress)
     dataset.save(args.output)
     n_fail = len(dataset.failures)
     print(

@@ -61,7 +61,7 @@ from casl.verification.assist import _Assist, _candidates, _Points, _tail
 from casl.verification.backend import BACKENDS as _BACKENDS
 from casl.verification.backend import chosen
 from casl.verification.bisection import _bisect
-from casl.verification.checks import _check, _memory
+from casl.verification.checks import _check, _memory, check_cell
 from casl.verification.config import STATUSES, VERIFICATION_FORMAT, VerifyConfig
 from casl.verification.false_safe import _false_safe, _flagged, _regions
 from casl.verification.floor import _Floor
@@ -111,6 +111,7 @@ def verify(
     cfg = config or VerifyConfig()
     in_c = chosen(cfg.backend)  # compiled cells or numpy's (casl.verification.backend)
     dyn = _check(model, world)
+    check_cell(world, cfg)
     flt = SafetyFilter(model, config=filter_config)
     bp = model.points
     if np.any(bp.anchors[:, 1] != 0) or np.any(bp.anchors[:, 0] < 0):
