@@ -319,8 +319,13 @@ class ProfileHub:
     # -- models ---------------------------------------------------------------------------
 
     def margins(self, world: World) -> bool:
-        """Whether ``h`` here is the profile's margins (learned from the runs in every world,
-        ``space="margins"``) rather than a model of this floor's runs."""
+        """Whether ``h`` here is the profile's margins, learned from its runs in every world
+        (``space="margins"``, docs/margins.md), rather than a model of this floor's runs: once
+        the profile has runs in another world than this one (the settings rule's for runs of
+        several worlds, and the only ``h`` a world never driven can have)."""
+        worlds = {r.world for r in self.store.runs()} - {None}
+        if worlds and worlds != {world.name}:
+            return True
         return fit_config_for(_WHEELCHAIR, world).config.space == "margins"
 
     def ensure_model(self, world: World) -> None:
@@ -399,9 +404,8 @@ class ProfileHub:
                     "demonstrations": dataset.demonstrations,
                 }
             )
-            return FitJob(
-                named, fit_config_for(dataset, world).config, world.bounds, context=run_ids
-            )
+            chosen = fit_config_for(dataset, world, {"space": "margins"} if margins else None)
+            return FitJob(named, chosen.config, world.bounds, context=run_ids)
 
         def started() -> None:
             with self._lock:

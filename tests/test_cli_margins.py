@@ -34,10 +34,13 @@ def test_fit_of_two_worlds_writes_one_v3_model_naming_both(two_worlds, capsys):
     assert {f["world"] for f in doc["evidence"]["failures"]} == {"doorway", "paper"}
 
 
-def test_several_files_without_margins_are_refused_with_the_fix(two_worlds, capsys):
+def test_files_of_several_worlds_are_fitted_as_margins_unless_a_floor_is_forced(two_worlds, capsys):
     folder, paths = two_worlds
-    assert main(["fit", *paths, "-o", str(folder / "x.json")]) == 2
-    assert "add --space margins" in capsys.readouterr().err
+    assert main(["fit", *paths, "-o", str(folder / "auto.json")]) == 0
+    assert "space=margins (runs in several worlds)" in capsys.readouterr().out
+    assert json.loads((folder / "auto.json").read_text())["format"] == "casl.model/v3"
+    assert main(["fit", *paths, "-o", str(folder / "x.json"), "--space", "floor"]) == 2
+    assert "drop --space floor" in capsys.readouterr().err
     assert not (folder / "x.json").exists()
 
 

@@ -19,6 +19,7 @@ from casl.demonstrations import Dataset, load_dataset
 from casl.errors import InvalidConfig, InvalidWorld
 from casl.files import check_writable
 from casl.learner import FitResult, fit, fit_config_for
+from casl.learner.config import run_worlds
 from casl.learner.margins import combine, run_world
 from casl.margin_model import MarginModel
 from casl.world import World
@@ -63,10 +64,11 @@ def run(args: argparse.Namespace) -> int:
     datasets = [_with_world(load_dataset(path), world) for path in args.dataset]
     dataset = combine(datasets)
     chosen = fit_config_for(dataset, world if len(datasets) == 1 else None, overrides)
-    if len(datasets) > 1 and chosen.config.space != "margins":
+    if len(run_worlds(dataset)) > 1 and chosen.config.space != "margins":
         raise InvalidConfig(
-            "several dataset files make one profile across worlds, which only a margins fit "
-            "can learn (h over the clearance): add --space margins, or fit one file"
+            "several dataset files of different worlds make one profile across worlds, which "
+            "only a margins fit can learn (h over the clearance): drop --space floor, or fit "
+            "one file"
         )
     print(f"settings: {chosen.describe()}")
     result = fit(dataset, chosen.config, worlds=[world] if world is not None else None)

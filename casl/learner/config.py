@@ -8,7 +8,8 @@ paper scenario and rooms measured in metres.
 --profile`` and the app use, in this order: options given explicitly; the ``fit`` block of the
 world the dataset was driven in (a bundled world, named by the dataset's ``world`` field or
 passed); the defaults of the dataset's dynamics (:data:`DYNAMICS_DEFAULTS`); :class:`FitConfig`'s
-own.
+own. Wheelchair runs that name several worlds are fitted as the person's margins
+(``space="margins"``, ``docs/margins.md``), with :data:`MARGINS_DEFAULTS`.
 """
 
 from __future__ import annotations
@@ -205,9 +206,11 @@ def fit_config_for(
     overrides: Mapping[str, Any] | None = None,
 ) -> ChosenConfig:
     """The fit settings for ``dataset`` (module docstring): ``overrides`` > the world's ``fit`` >
-    the dynamics' defaults > :class:`FitConfig`. ``world`` defaults to the bundled world the
-    dataset names, if any; a name that is no bundled world is refused there as when passed, and
-    so is a world other than the one the dataset names (:class:`casl.WorldMismatch`)."""
+        the dynamics' defaults > :class:`FitConfig`. The runs of one person in several worlds (the
+    wheelchair's) are fitted as their margins (``space="margins"``, :mod:`casl.learner.margins`):
+    a floor's coordinates say nothing of another floor's. ``world`` defaults to the bundled world the
+        dataset names, if any; a name that is no bundled world is refused there as when passed, and
+        so is a world other than the one the dataset names (:class:`casl.WorldMismatch`)."""
     from casl.world import World, list_worlds  # loaded when a world is named, not at import
 
     sources: dict[str, str] = {}
@@ -217,6 +220,10 @@ def fit_config_for(
         values[key], sources[key] = value, f"{dynamics} default"
     named = (dataset.model_extra or {}).get("world") if dataset is not None else None
     named = named if isinstance(named, str) else None
+    several = len(run_worlds(dataset)) > 1 if dataset is not None else False
+    if several and dynamics == "unicycle":  # one person's runs in several rooms: their margins
+        values["space"], sources["space"] = "margins", "runs in several worlds"
+    margins = (overrides or {}).get("space", values.get("space")) == "margins"
     if world is None and named is not None:
         if named not in list_worlds():  # refused as a --world of that name is
             raise InvalidConfig(
@@ -229,7 +236,7 @@ def fit_config_for(
             world = World.load(world)
         except InvalidWorld as exc:
             raise InvalidConfig(f"world {world!r}: {exc}") from None
-    if world is not None and named is not None and named != world.name:
+    if world is not None and named is not None and named != world.name and not margins:
         raise WorldMismatch(
             f"the dataset's runs were driven in world {named!r}, not {world.name!r}; "
             f"pass --world {named}"
@@ -262,4 +269,22 @@ def fit_config_for(
     return ChosenConfig(config, sources)
 
 
-__all__ = ["DYNAMICS_DEFAULTS", "MARGINS_DEFAULTS", "ChosenConfig", "FitConfig", "fit_config_for"]
+def run_worlds(dataset: Dataset) -> set[str]:
+    """The worlds the dataset's runs name (each run's ``world``, else the dataset's)."""
+    default = (dataset.model_extra or {}).get("world")
+    found = set()
+    for d in dataset.demonstrations:
+        name = (d.model_extra or {}).get("world") or default
+        if isinstance(name, str):
+            found.add(name)
+    return found
+
+
+__all__ = [
+    "DYNAMICS_DEFAULTS",
+    "MARGINS_DEFAULTS",
+    "ChosenConfig",
+    "FitConfig",
+    "fit_config_for",
+    "run_worlds",
+]
