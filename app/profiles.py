@@ -33,13 +33,12 @@ from casl.demonstrations import Dataset
 from casl.errors import CaslError, InvalidConfig
 from casl.learner import credit_of, fit_config_for
 from casl.model import SafetyModel
-from casl.rewards import Answer, compare_in_order
-from casl.storage import ProfileStore, Ranking, StoredRun
+from casl.rewards import RATINGS, Answer, compare_in_order
+from casl.storage import ProfileStore, StoredRun
+from casl.storage.ranking import fine_order, first_comfortable, order_of, shown_ratings
 from casl.world import World
 
 log = logging.getLogger(__name__)
-
-RATINGS = (1, 2, 3, 4, 5)
 
 
 class Subscriber(Protocol):
@@ -167,7 +166,7 @@ class ProfileHub:
 
     def ratings(self) -> tuple[dict[int, int], int]:
         """The user's ratings (all worlds) and the rating they are comfortable from (1: all)."""
-        return _ratings_of(self.store.ranking())
+        return shown_ratings(self.store.ranking())
 
     # -- changes --------------------------------------------------------------------------
 
@@ -203,44 +202,46 @@ class ProfileHub:
         return stored
 
     def rate(self, world: World, run_id: int, rating: int) -> None:
-        """Rate one run. While an order is in force (a comparison's, or the CLI's), the run moves
-        within it to the place of that rating and every other run keeps its finer place;
-        otherwise the rating joins the others."""
+        """Rate one run as :meth:`casl.storage.ProfileStore.rate` does (``casl runs rate`` too)."""
         if rating not in RATINGS:
             raise InvalidConfig(f"a rating is one of {RATINGS}, got {rating!r}")
         with self._write_lock:
-            ranking = self.store.ranking()
-            ratings, comfortable = _ratings_of(ranking)
-            if ranking.kind == "order":
-                groups, close = _order_of(ranking)
-                groups = _rated_in_order(groups, ratings, run_id, rating)
-                close = (close - {run_id}) | ({run_id} if rating < comfortable else set())
-                self.store.set_ranking(groups, _first_comfortable(groups, close))
-            else:
-                ratings[run_id] = rating
-                self.store.set_ratings(ratings, comfortable)
+            self.store.rate(run_id, rating)
         self._changed(world)
 
     def set_comfortable_from(self, world: World, rating: int) -> None:
         if rating not in RATINGS:
             raise InvalidConfig(f"the comfort threshold is one of {RATINGS}, got {rating!r}")
         with self._write_lock:
-            ratings, _ = self.ratings()
-            self.store.set_ratings(ratings, rating)
+            ranking = self.store.ranking()
+            ratings, _ = shown_ratings(ranking)
+            self.store.set_ratings(ratings, rating, order=fine_order(ranking))
         self._changed(world)
 
     def compare(self, world: World, a: int, b: int, answer: Answer) -> None:
-        """The answer to "which felt safer, run ``a`` or run ``b``?" enters the ranking as an
-        order (:func:`casl.rewards.compare_in_order`; ``about the same`` is a tie), recorded in
-        the ranking history; groups entirely below the comfort threshold stay too close."""
+        """The answer to "which felt safer, run ``a`` or run ``b``?" (:func:`casl.rewards.
+        compare_in_order`; ``about the same`` is a tie), recorded in the ranking history. With
+        ratings in force it orders runs within their rating (their rewards move by less than a
+        quarter step, :func:`casl.rating_rewards`); a script's order changes as an order, groups
+        entirely below the comfort threshold staying too close."""
         with self._write_lock:
-            groups, close = _order_of(self.store.ranking())
-            ranked = {r for g in groups for r in g}
+            ranking = self.store.ranking()
+            ratings, comfortable = shown_ratings(ranking)
             for run_id in (a, b):
-                if run_id not in ranked:
+                if run_id not in ratings:
                     raise InvalidConfig(f"rate run {run_id} first: only rated runs are compared")
-            order = compare_in_order(groups, a, b, answer)
-            self.store.set_ranking(order, _first_comfortable(order, close))
+            if ranking.kind == "order":
+                groups, close = order_of(ranking)
+                order = compare_in_order(groups, a, b, answer)
+                self.store.set_ranking(order, first_comfortable(order, close))
+            elif ratings[a] != ratings[b]:
+                raise InvalidConfig(
+                    f"runs {a} and {b} are rated {ratings[a]} and {ratings[b]}: the ratings say "
+                    "which felt safer already (change a rating instead)"
+                )
+            else:
+                order = compare_in_order([list(g) for g in ranking.order], a, b, answer)
+                self.store.set_ratings(ratings, comfortable, order=order)
         self._changed(world)
 
     def end_session(self, storage_session: int) -> None:
@@ -429,60 +430,6 @@ class ProfileHub:
                 on_outcome(outcome)
 
         self.fits.submit(key, load, done, started)
-
-
-def _ratings_of(ranking: Ranking) -> tuple[dict[int, int], int]:
-    """The ratings of ``ranking`` as the Rank panel shows them, and the rating the user is
-    comfortable from (1: all): an order's groups spread over 1..5."""
-    if ranking.kind == "ratings":
-        return dict(ranking.ratings), int(ranking.comfortable_from or 1)
-    if ranking.kind == "order":  # by the CLI or a comparison: spread the groups over 1..5
-        n = len(ranking.order)
-        ratings = {}
-        levels = [1 + round(4 * index / (n - 1)) if n > 1 else 5 for index in range(n)]
-        for level, group in zip(levels, ranking.order, strict=True):
-            for run_id in group:
-                ratings[run_id] = level
-        split = ranking.comfortable_from or 0  # the first comfortable group's level
-        return ratings, (levels[split] if 0 < split < n else 1)
-    return {}, 1
-
-
-def _order_of(ranking: Ranking) -> tuple[list[list[int]], set[int]]:
-    """``ranking`` as groups, least safe first, and the runs too close: the order itself if it is
-    one (so a second answer keeps the first), else the ratings' levels."""
-    if ranking.kind == "order":
-        groups = [list(g) for g in ranking.order]
-        return groups, {r for g in groups[: ranking.comfortable_from or 0] for r in g}
-    ratings, comfortable = _ratings_of(ranking)
-    levels = sorted(set(ratings.values()))
-    groups = [[r for r, v in ratings.items() if v == level] for level in levels]
-    return groups, {r for r, v in ratings.items() if v < comfortable}
-
-
-def _first_comfortable(groups: list[list[int]], close: set[int]) -> int:
-    """The index of the first group not entirely too close (groups below it are semisafe)."""
-    return next((i for i, g in enumerate(groups) if not set(g) <= close), len(groups))
-
-
-def _rated_in_order(
-    groups: list[list[int]], shown: dict[int, int], run_id: int, rating: int
-) -> list[list[int]]:
-    """``groups`` (least safe first) with ``run_id`` moved to where ``rating`` is shown: into the
-    first group shown at that rating, else into a group of its own after those shown below it.
-    ``shown``: each ranked run's rating as the Rank panel shows it. Every other run keeps its
-    place; a rating the run already shows changes nothing."""
-    if shown.get(run_id) == rating:
-        return groups
-    level = {i: shown[g[0]] for i, g in enumerate(groups) if g}
-    rest = [[r for r in g if r != run_id] for g in groups]
-    same = [i for i, v in level.items() if v == rating]
-    if same:
-        rest[same[0]].append(run_id)
-    else:
-        below = [i for i, v in level.items() if v < rating]
-        rest.insert(max(below) + 1 if below else 0, [run_id])
-    return [g for g in rest if g]
 
 
 __all__ = ["RATINGS", "ProfileHub", "RunView", "Subscriber", "WorldView"]

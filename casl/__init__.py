@@ -43,6 +43,7 @@ from casl.rewards import (
     RunReward,
     clearance_reward,
     ranking_rewards,
+    rating_rewards,
     rewards_from_ratings,
 )
 from casl.scenarios import PaperScenario, paper_dataset
@@ -119,6 +120,7 @@ __all__ = [
     "margins",
     "paper_dataset",
     "ranking_rewards",
+    "rating_rewards",
     "rewards_from_ratings",
     "scripted_dataset",
     "scripted_runs",

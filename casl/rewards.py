@@ -1,6 +1,6 @@
 """Where a run's one safety reward comes from.
 
-Two rules, both keeping the paper's contract ``r_f < 0 <= r_b < r_s``:
+Three rules, all keeping the paper's contract ``r_f < 0 <= r_b < r_s``:
 
 * :func:`clearance_reward` - the paper's rule for scripted data: a successful run's reward is
   ``scale`` (5) times its minimum clearance to the obstacles; every failure gets ``r_f`` (-0.5).
@@ -11,6 +11,15 @@ Two rules, both keeping the paper's contract ``r_f < 0 <= r_b < r_s``:
   order becomes the order of ``h``'s level sets. :func:`partial_ranking_rewards` first places the
   successful runs the user left out of the ranking, by their minimum clearance.
   :func:`compare_in_order` applies the answer to "which felt safer?" to a ranking (ties allowed).
+  This ordinal rule is for scripts and research: a lone rated run takes the top reward whatever its
+  rating, so it is not what the app uses.
+* :func:`rating_rewards` - the app's rule (and ``casl runs rate``'s): a rating is an absolute
+  statement. Rating ``k`` of 1..5 ("far too close" .. "relaxed", :data:`RATING_WORDS`) gets the
+  fixed reward ``r_low + (r_high - r_low) (k - 1) / 4``; a successful run nobody rated counts as a
+  3 (:data:`UNRATED_AS`), so nothing rated 1 or 2 ends above it; runs rated below ``too_close_below``
+  (default 3: the words of 1 and 2 say "too close") are ``semisafe``. Answers to "which felt
+  safer?" between runs of one rating spread them within a quarter step of its reward, never past
+  another rating's.
 """
 
 from __future__ import annotations
@@ -27,6 +36,11 @@ from casl.demonstrations import Label
 from casl.errors import InvalidConfig
 
 T = TypeVar("T")
+
+RATINGS = (1, 2, 3, 4, 5)
+RATING_WORDS = {1: "far too close", 2: "too close", 3: "all right", 4: "comfortable", 5: "relaxed"}
+TOO_CLOSE_BELOW = 3  # the default threshold: ratings 1 and 2 read "too close"
+UNRATED_AS = 3  # a successful run nobody rated counts as this rating
 
 
 class RewardConfig(BaseModel):
@@ -119,6 +133,57 @@ def rewards_from_ratings(
     groups = [[run for run, r in ratings.items() if r == level] for level in levels]
     split = sum(1 for level in levels if level < comfortable_from)
     return ranking_rewards(groups, failures, comfortable_from=split, config=config)
+
+
+def rating_reward(rating: int, config: RewardConfig | None = None) -> float:
+    """The fixed reward of ``rating`` (1..5): ``r_low`` for a 1 up to ``r_high`` for a 5."""
+    cfg = config or RewardConfig()
+    if rating not in RATINGS:
+        raise InvalidConfig(f"a rating is one of {RATINGS}, got {rating!r}")
+    return cfg.r_low + (cfg.r_high - cfg.r_low) * (rating - 1) / (len(RATINGS) - 1)
+
+
+def rating_rewards(
+    ratings: Mapping[str, int],
+    unrated: Sequence[str] = (),
+    failures: Sequence[str] = (),
+    *,
+    too_close_below: int = TOO_CLOSE_BELOW,
+    order: Sequence[Sequence[str]] = (),
+    config: RewardConfig | None = None,
+) -> dict[str, RunReward]:
+    """The app's rule (module docstring): rated runs get their rating's fixed reward, ``unrated``
+    successful runs that of a :data:`UNRATED_AS`, ``failures`` ``r_f``; a run rated (or counted)
+    below ``too_close_below`` (1: nothing is too close) is ``semisafe``.
+
+    ``order`` (groups of rated run ids, least safe first, from "which felt safer?" answers) spreads
+    the runs of one rating evenly over their reward +- a quarter of a rating step, in its order;
+    rated runs it leaves out keep the rating's reward."""
+    cfg = config or RewardConfig()
+    if too_close_below not in RATINGS:
+        raise InvalidConfig(
+            f"too_close_below is one of {RATINGS} (1: nothing is too close), got {too_close_below!r}"
+        )
+    seen: set[str] = set()
+    for run_id in [*failures, *unrated, *ratings]:
+        if run_id in seen:
+            raise InvalidConfig(f"run {run_id!r} appears twice")
+        seen.add(run_id)
+    quarter = (rating_reward(2, cfg) - rating_reward(1, cfg)) / 4
+    offset: dict[str, float] = {}
+    for level in set(ratings.values()):
+        groups = [[i for i in g if ratings.get(i) == level] for g in order]
+        groups = [g for g in groups if g]
+        for index, group in enumerate(groups):
+            share = 2 * index / (len(groups) - 1) - 1 if len(groups) > 1 else 0.0
+            offset.update(dict.fromkeys(group, quarter * share))
+    out = {run_id: RunReward("failure", cfg.r_f) for run_id in failures}
+    for run_id, rating in [*((i, UNRATED_AS) for i in unrated), *ratings.items()]:
+        label: Label = "semisafe" if rating < too_close_below else "safe"
+        out[run_id] = RunReward(
+            label, round(rating_reward(rating, cfg) + offset.get(run_id, 0.0), 9)
+        )
+    return out
 
 
 def partial_ranking_rewards(

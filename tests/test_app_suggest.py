@@ -70,46 +70,48 @@ def hub(tmp_path, world):
     store.close()
 
 
-def test_a_compare_answer_enters_the_ranking_with_ties_and_keeps_the_threshold(hub, world):
+def test_a_compare_answer_orders_runs_within_their_rating_and_keeps_the_threshold(hub, world):
     hub.load_examples(world, scripted_dataset(world, n_runs=6, seed=2))
     ok = [r.id for r in hub.view("paper").runs if not r.failed]
     a, b, c = ok[:3]
     hub.rate(world, a, 2)
     hub.rate(world, b, 4)
-    hub.rate(world, c, 5)
+    hub.rate(world, c, 4)
     hub.set_comfortable_from(world, 3)  # a is too close
-    hub.compare(world, c, b, "about the same")
+    hub.compare(world, c, b, "A")  # c felt safer than b, both rated 4
     ranking = hub.store.ranking()
-    assert ranking.kind == "order" and ranking.order == ((a,), (b, c))
-    assert ranking.comfortable_from == 1 and hub.ratings()[1] > 2  # a alone is still too close
-    assert hub.store.ranking_history()[-1].kind == "order"
+    assert ranking.kind == "ratings" and ranking.ratings == {a: 2, b: 4, c: 4}
+    assert ranking.order == ((a,), (b,), (c,)) and ranking.comfortable_from == 3
+    assert hub.store.ranking_history()[-1].entries["order"] == [[a], [b], [c]]
     labels = {r.id: (r.label, r.reward) for r in hub.view("paper").runs}
-    assert labels[a][0] == "semisafe" and labels[b] == labels[c]
-    hub.compare(world, a, b, "A")  # a felt safer after all
-    assert hub.store.ranking().order == ((b, c), (a,))
+    assert labels[a] == ("semisafe", pytest.approx(0.45))
+    assert labels[b] == ("safe", pytest.approx(1.15 - 0.0875))  # within a quarter step of a 4
+    assert labels[c] == ("safe", pytest.approx(1.15 + 0.0875))
+    hub.compare(world, b, c, "about the same")
+    assert hub.store.ranking().order == ((a,), (b, c))
+    with pytest.raises(InvalidConfig, match="rated 2 and 4"):
+        hub.compare(world, a, b, "A")  # the ratings say it already
     with pytest.raises(InvalidConfig, match="rate run"):
         hub.compare(world, a, ok[3], "B")
     assert hub.fits.wait_idle(60)
 
 
-def test_a_second_answer_and_a_new_rating_keep_the_finer_order_of_the_first_answer(hub, world):
+def test_a_new_rating_keeps_the_answers_order_and_lands_at_its_ratings_own_reward(hub, world):
     hub.load_examples(world, scripted_dataset(world, n_runs=10, seed=2))
     r1, r2, r3, r4, r5, r6 = [r.id for r in hub.view("paper").runs if not r.failed][:6]
     for run, rating in ((r1, 1), (r2, 2), (r3, 3), (r4, 4), (r5, 5), (r6, 3)):
         hub.rate(world, run, rating)
-    hub.set_comfortable_from(world, 3)  # r1 and r2 are too close
-    hub.compare(world, r6, r3, "A")  # six groups now: r3 and r6 both show a rating of 3
+    hub.compare(world, r6, r3, "A")
 
     def groups():
         return [set(g) for g in hub.store.ranking().order]
 
     assert groups() == [{r1}, {r2}, {r3}, {r6}, {r4}, {r5}]
-    hub.rate(world, r1, 2)  # r1 joins r2; nothing else moves (spread ratings would tie r3, r6)
-    ranking = hub.store.ranking()
-    assert ranking.kind == "order" and groups() == [{r1, r2}, {r3}, {r6}, {r4}, {r5}]
-    assert ranking.comfortable_from == 1  # r1 and r2 still too close
-    hub.compare(world, r4, r5, "about the same")  # the first answer, r6 above r3, stays
-    assert groups() == [{r1, r2}, {r3}, {r6}, {r4, r5}]
-    hub.rate(world, r3, 5)
-    assert groups() == [{r1, r2}, {r6}, {r4, r5, r3}]
+    hub.rate(world, r1, 3)  # between r3 and r6: nothing said it is safer or less safe than them
+    assert groups() == [{r2}, {r3}, {r1}, {r6}, {r4}, {r5}]
+    reward = {r.id: r.reward for r in hub.view("paper").runs}
+    assert reward[r1] == pytest.approx(0.8) and reward[r3] < reward[r1] < reward[r6]
+    hub.rate(world, r5, 3)  # joins the middle group, r1's
+    assert groups() == [{r2}, {r3}, {r1, r5}, {r6}, {r4}]
+    assert hub.store.ranking().comfortable_from == 3  # the default threshold, kept
     assert hub.fits.wait_idle(60)

@@ -7,6 +7,7 @@ import json
 import sqlite3
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import casl
@@ -63,7 +64,9 @@ def test_import_export_and_fit_a_profile(db: Path, capsys, paper_file: Path, tmp
     assert code == 0 and "imported 14 runs" in out
     out_file = tmp_path / "back.json"
     assert run(capsys, "export", "--profile", "dan", "-o", str(out_file), "--db", str(db))[0] == 0
-    assert json.loads(out_file.read_text()) == json.loads(paper_file.read_text())
+    back = json.loads(out_file.read_text())
+    assert [d.pop("number") for d in back["demonstrations"]] == list(range(1, 15))  # "Run 1"...
+    assert back == json.loads(paper_file.read_text())
 
     code, _, err = run(
         capsys,
@@ -215,3 +218,37 @@ def test_the_dataset_and_the_profile_exclude_each_other(db: Path, capsys, paper_
     run(capsys, "profiles", "create", "ida", "--db", str(db))
     code, _, err = run(capsys, "fit", str(paper_file), "--profile", "ida", "--db", str(db))
     assert code == 2 and "not both" in err
+
+
+def test_runs_rate_uses_the_apps_rule_and_export_carries_its_labels(
+    db: Path, capsys, tmp_path: Path, rng: np.random.Generator
+):
+    run(capsys, "profiles", "create", "ivy", "--db", str(db))
+    with casl.Store(db) as store:
+        p = store.open_profile("ivy")
+        first, *_, sixth = (
+            p.add_run(
+                (rng.normal(size=(5, 3)), rng.normal(size=(5, 2))),
+                outcome="goal",
+                dt=0.1,
+                world="paper",
+                clearance=c,
+            )
+            for c in (0.1, 0.2, 0.3, 0.4, 0.5, 0.6)
+        )
+    code, out, err = run(
+        capsys, "runs", "rate", str(first.id), "2", "--profile", "ivy", "--db", str(db)
+    )
+    assert code == 0, err
+    assert "Run 1 in world 'paper'" in out and "too close" in out and "reward 0.45" in out
+    out_file = tmp_path / "ivy.json"
+    assert run(capsys, "export", "--profile", "ivy", "-o", str(out_file), "--db", str(db))[0] == 0
+    runs = {d["id"]: d for d in json.loads(out_file.read_text())["demonstrations"]}
+    assert (runs[first.name]["label"], runs[first.name]["reward"]) == ("semisafe", 0.45)
+    assert (runs[sixth.name]["label"], runs[sixth.name]["reward"]) == ("safe", 0.8)  # unrated: a 3
+    assert runs[first.name]["number"] == 1 and runs[sixth.name]["number"] == 6
+    code, out, _ = run(capsys, "runs", "list", "--profile", "ivy", "--db", str(db))
+    assert "Run 6" in out.splitlines()[-1]
+    with pytest.raises(SystemExit) as exit_:
+        main(["runs", "rate", str(first.id), "7", "--profile", "ivy", "--db", str(db)])
+    assert exit_.value.code == 2 and "invalid choice" in capsys.readouterr().err

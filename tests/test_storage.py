@@ -200,7 +200,9 @@ def same_data(a: casl.Dataset, b: casl.Dataset) -> None:
         assert x.states.tobytes() == y.states.tobytes()
         assert x.controls.tobytes() == y.controls.tobytes()
         assert a.dt_of(x) == b.dt_of(y)
-        assert x.model_extra == y.model_extra
+        extra = dict(x.model_extra or {})
+        assert extra.pop("number") >= 1  # the app's run number, added on the way out
+        assert extra == {k: v for k, v in (y.model_extra or {}).items() if k != "number"}
 
 
 @settings(
@@ -221,9 +223,10 @@ def test_paper_dataset_file_round_trips_exactly(
     profile = store.open_profile(store.create_profile("paper").name)
     profile.import_dataset(paper_data)
     profile.export_dataset(tmp_path / "out.json")
-    assert json.loads((tmp_path / "out.json").read_text()) == json.loads(
-        json.dumps(paper_data.to_json_dict())
-    )
+    out = json.loads((tmp_path / "out.json").read_text())
+    numbers = [d.pop("number") for d in out["demonstrations"]]  # the app's "Run 1", ...
+    assert numbers == list(range(1, len(paper_data.demonstrations) + 1))
+    assert out == json.loads(json.dumps(paper_data.to_json_dict()))
 
 
 # --- crashes ----------------------------------------------------------------------------------
@@ -723,13 +726,15 @@ def test_ranking_orders_rewards_and_the_threshold_makes_semisafe(
         p.set_ranking([runs[0].id], comfortable_from=2)
 
 
-def test_unranked_runs_are_placed_by_minimum_clearance(store: Store, rng: np.random.Generator):
+def test_runs_left_out_of_a_scripts_order_are_placed_by_minimum_clearance(
+    store: Store, rng: np.random.Generator
+):
     p = store.open_profile(store.create_profile("pat").name)
     low, high = (p.add_run(arrays(rng), outcome="goal", dt=0.1, clearance=c) for c in (0.1, 0.9))
     assert labels(p) == {
-        low.name: ("safe", 0.1),
-        high.name: ("safe", 1.5),
-    }  # no ranking: by clearance
+        low.name: ("safe", 0.8),
+        high.name: ("safe", 0.8),
+    }  # no ranking: the app's rule counts every unrated run as a 3
     p.set_ranking([low.id, high.id], comfortable_from=1)
     middle = p.add_run(arrays(rng), outcome="goal", dt=0.1, clearance=0.5)
     unknown = p.add_run(arrays(rng), outcome="goal", dt=0.1)
@@ -943,3 +948,18 @@ def test_deleting_a_run_is_recorded_in_the_ranking_history(store, rng):
     assert profile.ranking().ratings == {a.id: 5}
     with pytest.raises(RunNotFound):
         profile.delete_run(b.id)
+
+
+def test_rating_a_run_too_close_keeps_it_below_the_unrated_runs(store, rng):
+    p = store.open_profile(store.create_profile("zed").name)
+    runs = [p.add_run(arrays(rng), outcome="goal", dt=0.1, world="paper") for _ in range(6)]
+    p.rate(runs[0].id, 2)  # "too close"; the threshold is left alone
+    got = labels(p)
+    assert got[runs[0].name] == ("semisafe", pytest.approx(0.45))  # not up to the top reward
+    assert all(got[r.name] == ("safe", pytest.approx(0.8)) for r in runs[1:])  # unrated: a 3
+    assert p.ranking().comfortable_from == 3
+    p.rate(runs[5].id, 5)
+    assert labels(p)[runs[5].name] == ("safe", pytest.approx(1.5))
+    assert [d.number for d in p.dataset().demonstrations] == [1, 2, 3, 4, 5, 6]
+    with pytest.raises(InvalidConfig, match="a rating is one of"):
+        p.rate(runs[1].id, 0)

@@ -1,5 +1,6 @@
 """The storage commands: ``casl profiles list | create NAME [--pin] | delete NAME``,
 ``casl import FILE --profile NAME``, ``casl runs list | delete RUN_ID --profile NAME``,
+``casl runs rate RUN RATING --profile NAME`` (the app's rule, :func:`casl.rating_rewards`),
 ``casl export --profile NAME -o FILE [--model] [--world W]``, and the
 database side of ``casl fit --profile NAME``.
 
@@ -25,6 +26,7 @@ from typing import Any
 from casl.demonstrations import load_dataset
 from casl.errors import InvalidConfig, StorageError
 from casl.learner import fit_config_for
+from casl.rewards import RATING_WORDS, RATINGS
 from casl.storage import ProfileStore, Store, default_db_path
 
 PIN_ENV = "CASL_PIN"
@@ -74,6 +76,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--profile", required=True, metavar="NAME")
     _add_db(p)
     p.set_defaults(func=run_runs_delete)
+    p = run_actions.add_parser(
+        "rate",
+        help="rate one successful or stopped run 1..5 as the app does "
+        "(1 far too close, 2 too close, 3 all right, 4 comfortable, 5 relaxed)",
+    )
+    p.add_argument("run_id", type=int, metavar="RUN", help="the id shown by `casl runs list`")
+    p.add_argument("rating", type=int, choices=RATINGS, metavar="RATING", help="1..5")
+    p.add_argument("--profile", required=True, metavar="NAME")
+    _add_db(p)
+    p.set_defaults(func=run_runs_rate)
 
     p = sub.add_parser("export", help="export a profile's runs (casl.dataset/v1) or latest model")
     p.add_argument("--profile", required=True, metavar="NAME")
@@ -194,13 +206,41 @@ def run_runs_list(args: argparse.Namespace) -> int:
         if not runs:
             print(f"profile {profile.name!r} has no runs{_in_world(args.world)}")
             return 0
-        print(f"{'ID':>5}  {'WORLD':<12}  {'OUTCOME':<10}  {'SAMPLES':>7}  RATING  NAME")
+        numbers = _app_numbers(profile)
+        print(
+            f"{'ID':>5}  {'WORLD':<12}  {'OUTCOME':<10}  {'SAMPLES':>7}  RATING  NAME  IN THE APP"
+        )
         for r in runs:
             rating = "-" if r.rating is None else str(r.rating)
             print(
                 f"{r.id:>5}  {r.world or '-':<12}  {r.outcome or '-':<10}  {r.n_samples:>7}  "
-                f"{rating:>6}  {r.name}"
+                f"{rating:>6}  {r.name}  Run {numbers[r.id]}"
             )
+    return 0
+
+
+def _app_numbers(profile: ProfileStore) -> dict[int, int]:
+    """Each run's number in the app ("Run 1" is the first run of its world)."""
+    seen: dict[str | None, int] = {}
+    out = {}
+    for r in profile.runs():
+        seen[r.world] = seen.get(r.world, 0) + 1
+        out[r.id] = seen[r.world]
+    return out
+
+
+def run_runs_rate(args: argparse.Namespace) -> int:
+    with _store(args) as store:
+        profile = _open(store, args.profile)
+        profile.rate(args.run_id, args.rating)
+        run = profile.run(args.run_id)
+        demo = next(d for d in profile.dataset(run.world).demonstrations if d.id == run.name)
+        too_close = " (too close for you)" if demo.label == "semisafe" else ""
+        print(
+            f"rated run {run.id} (Run {_app_numbers(profile)[run.id]}{_in_world(run.world)}) "
+            f"{args.rating}, {RATING_WORDS[args.rating]}: reward {demo.reward:.2f}, "
+            f"{demo.label}{too_close}"
+        )
     return 0
 
 

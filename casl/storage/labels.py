@@ -2,10 +2,13 @@
 
 1. *No ranking set and every successful run carries its own reward* (an imported dataset): every run
    keeps the label and reward it came with; a failure without one gets ``r_f``.
-2. *Otherwise* :func:`casl.rewards.partial_ranking_rewards`: failures get ``r_f``; successful runs
-   are ordered by the user's ranking or ratings, and a successful run the user has not ranked is
-   placed by its minimum clearance. With no ranking at all every successful run is ordered by
-   clearance and ``safe``.
+2. *Ratings, or no ranking at all* (the app, ``casl runs rate``): :func:`casl.rewards.rating_rewards`,
+   the app's rule. A rating is an absolute statement with a fixed reward; a successful run nobody
+   rated counts as a 3; failures get ``r_f``; runs rated below the threshold (default 3) are
+   ``semisafe``.
+3. *An order set by a script* (:meth:`ProfileStore.set_ranking`): the ordinal rule,
+   :func:`casl.rewards.partial_ranking_rewards`: successful runs are ordered by the ranking, and a
+   successful run it leaves out is placed by its minimum clearance.
 
 Before either, :func:`in_fit` leaves out the stopped runs nobody rated: they are stored and shown,
 not fitted.
@@ -20,11 +23,20 @@ from typing import Any
 
 from casl.demonstrations import Dataset, Demonstration, Label
 from casl.errors import InvalidDemonstration
-from casl.rewards import RewardConfig, partial_ranking_rewards
+from casl.rewards import TOO_CLOSE_BELOW, RewardConfig, partial_ranking_rewards, rating_rewards
 from casl.storage.records import Ranking
 from casl.storage.runs import decode_run, dynamics_clash
 
 STOPPED = "stopped"
+
+
+def number(rows: Sequence[dict[str, Any]]) -> None:
+    """Give each row (every run of its world, in id order) the ``number`` the app shows it by,
+    "Run 1" for the first run of its world."""
+    seen: Counter[str | None] = Counter()
+    for r in rows:
+        seen[r["world"]] += 1
+        r["number"] = seen[r["world"]]
 
 
 def in_fit(rows: Sequence[Mapping[str, Any]], ranking: Ranking) -> list[Mapping[str, Any]]:
@@ -57,12 +69,19 @@ def labels(
             for r in rows
         }
     present = {r["id"] for r in successes}
+    if ranking.kind != "order":
+        rated = {str(i): v for i, v in ranking.ratings.items() if i in present}
+        given = rating_rewards(
+            rated,
+            [str(i) for i in sorted(present) if str(i) not in rated],
+            [str(r["id"]) for r in rows if r["failed"]],
+            too_close_below=ranking.comfortable_from or TOO_CLOSE_BELOW,
+            order=[[str(i) for i in g] for g in ranking.order],
+            config=cfg,
+        )
+        return {r["id"]: (given[str(r["id"])].label, given[str(r["id"])].reward) for r in rows}
     groups = [[i for i in g if i in present] for g in ranking.order]
-    if ranking.kind == "ratings":
-        levels = sorted({ranking.ratings[g[0]] for g in groups if g})
-        split = sum(1 for level in levels if level < (ranking.comfortable_from or 0))
-    else:
-        split = ranking.comfortable_from or 0
+    split = ranking.comfortable_from or 0
     kept = [
         (index < split, g) for index, g in enumerate(groups) if g
     ]  # a deleted run empties a group
@@ -79,8 +98,9 @@ def labels(
 def dataset(rows: Sequence[Mapping[str, Any]], ranking: Ranking, cfg: RewardConfig) -> Dataset:
     """The runs of ``rows`` (every ``demonstrations`` column plus ``states`` and ``controls``, in id
     order) as one :class:`casl.Dataset`: the dynamics they share, the commonest ``dt`` (runs with
-    another keep their own), ``world``/``clearance``/``assist`` as extra fields, ``rank`` from the
-    ranking, labels and rewards from :func:`labels`."""
+    another keep their own), ``world``/``clearance``/``assist`` and the app's run ``number``
+    (:func:`number`) as extra fields, ``rank`` from the ranking, labels and rewards from
+    :func:`labels`."""
     if not rows:
         return Dataset(dt=0.1, demonstrations=[])
     first = rows[0]
@@ -100,8 +120,8 @@ def dataset(rows: Sequence[Mapping[str, Any]], ranking: Ranking, cfg: RewardConf
     for r in rows:
         label, reward = given[r["id"]]
         extras = json.loads(r["extra"])
-        for key in ("world", "clearance"):
-            if r[key] is not None:
+        for key in ("world", "clearance", "number"):
+            if r.get(key) is not None:
                 extras[key] = r[key]
         if r["assist"] is not None:
             extras["assist"] = bool(r["assist"])

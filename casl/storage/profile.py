@@ -336,14 +336,28 @@ class ProfileStore:
                 db, self.id, self._store.now(), "order", groups, comfortable_from, "rank", pairs
             )
 
-    def set_ratings(self, ratings: Mapping[int, int], comfortable_from: int) -> None:
-        """Ratings of successful runs (higher = felt safer, equal = tie); runs rated below
-        ``comfortable_from`` are semisafe. Runs left out are placed by clearance. Replaces the order."""
+    def set_ratings(
+        self,
+        ratings: Mapping[int, int],
+        comfortable_from: int,
+        *,
+        order: Sequence[Sequence[int]] | None = None,
+    ) -> None:
+        """Ratings of successful runs (1..5 in the app: higher = felt safer, each a fixed reward,
+        :func:`casl.rating_rewards`); runs rated below ``comfortable_from`` are semisafe. ``order``
+        (groups of rated run ids, least safe first: the answers to "which felt safer?") orders the
+        runs that share a rating. Replaces the order; the history keeps ``{id: rating}``, or with
+        an ``order`` ``{"ratings": {id: rating}, "order": groups}``."""
         values, threshold = rankings.rating_values(ratings, comfortable_from)
+        groups = [] if order is None else rankings.order_groups(order, None)[0]
         with self._store._write() as db:
             self._alive(db)
             rankings.rankable(db, self.id, self.name, list(values))
-            entries = {str(k): v for k, v in values.items()}
+            entries: dict[str, Any] = {str(k): v for k, v in values.items()}
+            if order is not None:
+                groups = [[int(i) for i in g if int(i) in values] for g in groups]
+                groups = [g for g in groups if g]
+                entries = {"ratings": entries, "order": groups}
             rankings.replace(
                 db,
                 self.id,
@@ -353,6 +367,27 @@ class ProfileStore:
                 threshold,
                 "rating",
                 [(v, k) for k, v in values.items()],
+            )
+            db.conn.executemany(
+                "UPDATE demonstrations SET rank = ? WHERE id = ? AND profile_id = ?",
+                [(index, rid, self.id) for index, g in enumerate(groups) for rid in g],
+            )
+
+    def rate(self, run_id: int, rating: int) -> None:
+        """Rate one successful run 1..5 the way the app does (:func:`casl.storage.ranking.rated`):
+        with ratings in force (or none) the rating joins them, keeping the threshold (default
+        :data:`casl.rewards.TOO_CLOSE_BELOW`) and the order of the answers to "which felt safer?";
+        while an order set by :meth:`set_ranking` is in force the run moves within it."""
+        with self._store._read() as db:
+            profile = self._alive(db)
+            rankings.rankable(db, self.id, self.name, [run_id])
+            in_force = rankings.read(db, self.id, profile)
+        change = rankings.rated(in_force, int(run_id), rating)
+        if change.kind == "order":
+            self.set_ranking(change.order, change.comfortable_from)
+        else:
+            self.set_ratings(
+                change.ratings, int(change.comfortable_from or 1), order=change.order or None
             )
 
     def clear_ranking(self) -> None:
@@ -392,6 +427,7 @@ class ProfileStore:
             profile = self._alive(db)
             rows = list(db.query(sql + " ORDER BY d.id", params))
             in_force = rankings.read(db, self.id, profile)
+        labels.number(rows)
         fitted = labels.in_fit(rows, in_force)
         return labels.dataset(fitted, in_force, cfg), tuple(r["id"] for r in fitted)
 
