@@ -82,18 +82,26 @@ def draw_model(
     credit: CreditAssignment | None = None,
     *,
     samples: np.ndarray | None = None,
+    failures: np.ndarray | None = None,
     resolution: float = HEAT_RESOLUTION,
 ) -> FloorDrawing:
     """The heat map, the h = 0 contour, the user's levels and the credit markers of ``model``.
     ``samples (k, 2)``: the barrier points the model was fitted to; the floor farther than
-    ``render.UNEXPLORED_SIGMAS`` sigma from all of them is hatched grey (unexplored)."""
+    ``render.UNEXPLORED_SIGMAS`` sigma from all of them is hatched grey (unexplored).
+    ``failures (f, 2)``: those of the failed runs. ``h < 0`` that far from every failure was
+    taught by nothing (the model's prior for empty space pulls ``h`` down beside a clean run): it
+    is hatched too, "no evidence here", and solid red is left to what a failure taught."""
     xs, ys = render.floor_grid(bounds, resolution)
     H = render.rbf_grid(model.centers, model.theta, model.kernel_widths, model.bias, xs, ys)
     levels = render.user_levels(labels, rewards)
     scale = max([*levels.levels, levels.comfort or 0.0, 0.2])
     image = render.colorize(H, unsafe_scale=0.5, safe_scale=scale)
     if samples is not None:
-        explored = render.explored_mask(xs, ys, samples, render.UNEXPLORED_SIGMAS * model.sigma)
+        reach = render.UNEXPLORED_SIGMAS * model.sigma
+        explored = render.explored_mask(xs, ys, samples, reach)
+        if failures is not None:
+            taught = render.explored_mask(xs, ys, failures, reach)
+            explored &= (H >= 0) | taught
         image = render.shade_unexplored(image, explored)
     zero = render.contour_segments(H, xs, ys, 0.0)
     comfort = (
@@ -175,6 +183,7 @@ def compute(
         [d.reward for d in dataset.demonstrations],
         result.credit,
         samples=barrier_points(result.model, [d.states for d in dataset.demonstrations]),
+        failures=barrier_points(result.model, [d.states for d in dataset.failures]),
     )
     drawing = replace(drawing, uncertainty=draw_uncertainty(result, dataset, bounds))
     return FitProduct(

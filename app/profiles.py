@@ -347,6 +347,7 @@ class ProfileHub:
             [r.label for r in fitted],
             [r.reward for r in fitted],
             samples=barrier_points(model, [r.states for r in fitted]),
+            failures=barrier_points(model, [r.states for r in fitted if r.failed]),
         )
         if dataset.demonstrations:
             drawing = replace(drawing, uncertainty=draw_uncertainty(model, dataset, world.bounds))

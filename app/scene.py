@@ -22,6 +22,7 @@ import viser
 
 from app.fitting import FloorDrawing
 from app.profiles import RunView
+from app.verifying import COLORS as VERIFY_RGBA
 from app.verifying import VerifyDrawing
 from casl import render
 from casl.world import Circle, Rectangle, Wall, World
@@ -52,7 +53,7 @@ HIDDEN_AT_FIRST = ("uncertainty", "verify")
 OBSTACLE_HEIGHT = 0.45
 # failed runs are drawn above their blamed / exonerated dots, so the black line shows through them
 Z_HEAT, Z_UNCERTAINTY, Z_CONTOUR, Z_CREDIT, Z_RUNS = 0.004, 0.008, 0.02, 0.025, 0.035
-GHOST_COLOR, TARGET_COLOR = (120, 40, 170), (120, 40, 170)  # the suggested run
+GHOST_COLOR, TARGET_COLOR = (150, 110, 40), (150, 110, 40)  # the suggested run: olive
 Z_VERIFY = 0.012  # the Verify layer: over the heat map, under the contours
 Z_ASSIST = 0.32  # above the chair's body, so the predicted paths show from above
 HALO_IDLE, HALO_ASSIST, HALO_CORRECTING, HALO_CRASH, HALO_GOAL = (
@@ -63,19 +64,36 @@ HALO_IDLE, HALO_ASSIST, HALO_CORRECTING, HALO_CRASH, HALO_GOAL = (
     (40, 170, 70),
 )
 JOYSTICK_RADIUS = 0.6  # [m] full deflection of the drag joystick
-LEGEND_ROW = 0.42  # [m] between the rows of the legend below the floor
-# (kind, colour, words): the legend of every colour, line and dot drawn on the floor
+LEGEND_ROW = 0.36  # [m] between the rows of the legend below the floor
+LEGEND_COLUMNS = 3
+VERIFY_COLORS = {  # as app.verifying draws them
+    name: (int(c[0]), int(c[1]), int(c[2]))
+    for name, c in zip(("unknown", "violated", "false-safe"), VERIFY_RGBA[1:], strict=True)
+}
+ASKED_COLOR, APPLIED_COLOR, TRAIL_COLOR = (110, 110, 110), (245, 140, 20), (245, 140, 20)
+# (kind, colour, words): the one legend of everything that can appear on the floor, layers off or
+# on. Entries of different meanings look different: the h = 0 line is thick and solid, a failed
+# run thin and dashed; the ghost chair is olive, the uncertainty tint violet.
 LEGEND: tuple[tuple[str, tuple[int, int, int], str], ...] = (
-    ("box", render.UNSAFE_DARK, "learned unsafe (h < 0)"),
-    ("box", render.SAFE_DARK, "learned safe (h > 0)"),
-    ("hatch", (0, 0, 0), "unexplored: no run within 2σ"),
+    ("box", render.UNSAFE_DARK, "unsafe: a crash taught it"),
+    ("box", render.SAFE_DARK, "safe: your runs taught it"),
+    ("hatch", (0, 0, 0), "hatched: no evidence here"),
     ("line", (20, 20, 20), "thick black: h = 0"),
-    ("line", (30, 80, 200), 'blue: "too close" level'),
-    ("ramp", (0, 0, 0), "runs: low → high reward"),
-    ("line", render.FAILURE_COLOR, "thin black: a failed run"),
-    ("dot", (220, 20, 60), "blamed moment"),
-    ("dot", (255, 255, 255), "exonerated moment"),
+    ("line", (30, 80, 200), 'blue: your "too close"'),
+    ("ramp", (0, 0, 0), "runs: close → relaxed"),
+    ("dashed", render.FAILURE_COLOR, "dashed: a crashed run"),
+    ("dot", (220, 20, 60), "red dot: blamed moment"),
+    ("dot", (255, 255, 255), "white dot: not blamed"),
+    ("tint", (120, 40, 170), "violet: unsure, low → high"),
+    ("ghost", (150, 110, 40), "olive: suggested run"),
+    ("chair", (40, 40, 40), "chair: arrowhead = front"),
+    ("trail", TRAIL_COLOR, "orange: the run now"),
+    ("paths", APPLIED_COLOR, "grey/orange: asked/assist"),
+    ("box", VERIFY_COLORS["violated"], "Verify: violated"),
+    ("box", VERIFY_COLORS["unknown"], "Verify: unknown"),
+    ("box", VERIFY_COLORS["false-safe"], "Verify: false-safe"),
 )
+LEGEND_ROWS = -(-len(LEGEND) // LEGEND_COLUMNS)
 
 
 def arrowhead(length: float, width: float) -> tuple[np.ndarray, np.ndarray]:
@@ -258,83 +276,139 @@ class SceneView:
 
     def draw_legend(self, world: World) -> None:
         """The legend of the floor, on the floor's own plane just below it (so it is always in
-        view with the floor, and scales with it): three rows of three swatches and words."""
+        view with the floor, and scales with it): rows of three swatches, each with its words,
+        sent in one message so the words come with their swatches."""
         xmin, xmax, ymin, _ = world.bounds
-        col = (xmax - xmin) / 3
-        s = self.scene
+        col = (xmax - xmin) / LEGEND_COLUMNS
         self.legend = []
-        for i, (kind, color, text) in enumerate(LEGEND):
-            x = xmin + 0.15 + col * (i % 3)
-            y = ymin - LEGEND_ROW * (0.8 + i // 3)
-            name = f"/world/legend/{i}"
-            if kind == "box":
+        with self.client.atomic():
+            for i, (kind, color, text) in enumerate(LEGEND):
+                x = xmin + 0.15 + col * (i % LEGEND_COLUMNS)
+                y = ymin - LEGEND_ROW * (0.8 + i // LEGEND_COLUMNS)
+                self._swatch(f"/world/legend/{i}", kind, color, (x, y))
+                self.legend.append(
+                    self.scene.add_label(
+                        f"/world/legend/words/{i}",
+                        text,
+                        position=(x + 0.25, y, 0.0),
+                        font_size_mode="scene",
+                        font_scene_height=0.18,
+                        anchor="center-left",
+                    )
+                )
+
+    def _swatch(
+        self, name: str, kind: str, color: tuple[int, int, int], at: tuple[float, float]
+    ) -> None:
+        """One legend swatch of ``kind`` centred at ``at`` on the floor plane."""
+        s = self.scene
+        x, y = at
+        flat = {"cast_shadow": False, "receive_shadow": False}
+        if kind == "box":
+            s.add_box(
+                name, color=color, dimensions=(0.32, 0.22, 0.01), position=(x, y, 0.0), **flat
+            )
+        elif kind in ("hatch", "tint"):
+            if kind == "hatch":
+                image = render.shade_unexplored(
+                    np.full((16, 24, 3), 250, np.uint8), np.zeros((16, 24), bool), stripe=4
+                )
+            else:  # the uncertainty's scale: clear (sure) to strong violet (unsure)
+                ramp = np.linspace(0.0, 1.0, 24)[None, :, None]
+                image = np.round(250 - (250 - np.array(color)) * ramp * 0.86).astype(np.uint8)
+                image = np.ascontiguousarray(np.broadcast_to(image, (16, 24, 3)))
+            s.add_image(name, image, 0.32, 0.22, format="png", position=(x, y, 0.0), **flat)
+        elif kind in ("line", "trail"):
+            width = 0.07 if kind == "line" else 0.045
+            s.add_box(
+                name, color=color, dimensions=(0.36, width, 0.01), position=(x, y, 0.0), **flat
+            )
+        elif kind == "dashed":
+            xs = np.array([-0.18, -0.1, -0.04, 0.04, 0.1, 0.18])
+            seg = np.stack(
+                [
+                    np.column_stack([xs[0::2], np.zeros(3), np.zeros(3)]),
+                    np.column_stack([xs[1::2], np.zeros(3), np.zeros(3)]),
+                ],
+                axis=1,
+            )
+            s.add_line_segments(
+                name,
+                seg.astype(np.float32),
+                color,
+                thickness=0.03,
+                thickness_units="world",
+                position=(x, y, 0.0),
+            )
+        elif kind == "paths":
+            for k, (dy, c) in enumerate(((0.05, ASKED_COLOR), (-0.05, color))):
                 s.add_box(
-                    name,
-                    color=color,
-                    dimensions=(0.32, 0.22, 0.01),
-                    position=(x, y, 0.0),
-                    cast_shadow=False,
+                    f"{name}/{k}",
+                    color=c,
+                    dimensions=(0.36, 0.04, 0.01),
+                    position=(x, y + dy, 0.0),
+                    **flat,
                 )
-            elif kind == "hatch":
-                s.add_image(
-                    name,
-                    render.shade_unexplored(
-                        np.full((16, 24, 3), 250, np.uint8), np.zeros((16, 24), bool), stripe=4
-                    ),
-                    0.32,
-                    0.22,
-                    format="png",
-                    position=(x, y, 0.0),
-                    cast_shadow=False,
-                    receive_shadow=False,
-                )
-            elif kind == "line":
-                s.add_box(
-                    name,
-                    color=color,
-                    dimensions=(0.36, 0.06, 0.01),
-                    position=(x, y, 0.0),
-                    cast_shadow=False,
-                )
-            elif kind == "ramp":
-                ts = np.linspace(0.0, 1.0, 7)
-                colors = render.reward_colors(ts)
-                pts = np.column_stack([-0.18 + 0.36 * ts, np.zeros(7), np.zeros(7)])
-                seg = np.stack([pts[:-1], pts[1:]], axis=1).astype(np.float32)
+        elif kind == "ramp":
+            ts = np.linspace(0.0, 1.0, 7)
+            colors = render.reward_colors(ts)
+            pts = np.column_stack([-0.18 + 0.36 * ts, np.zeros(7), np.zeros(7)])
+            seg = np.stack([pts[:-1], pts[1:]], axis=1).astype(np.float32)
+            s.add_line_segments(
+                name,
+                seg,
+                np.stack([colors[:-1], colors[1:]], axis=1),
+                thickness=0.06,
+                thickness_units="world",
+                position=(x, y, 0.0),
+            )
+        elif kind in ("ghost", "chair"):  # a disc with its arrowhead, as drawn on the floor
+            body, opacity = ((235, 235, 228), None) if kind == "chair" else (color, 0.45)
+            s.add_cylinder(
+                name,
+                radius=0.13,
+                height=0.01,
+                color=body,
+                opacity=opacity,
+                position=(x - 0.04, y, 0.0),
+                **flat,
+            )
+            tip, faces = arrowhead(0.12, 0.16)
+            s.add_mesh_simple(
+                f"{name}/front",
+                tip,
+                faces,
+                color=color if kind == "ghost" else (40, 40, 40),
+                side="double",
+                position=(0.05, 0.0, 0.01),
+                **flat,
+            )
+            if kind == "ghost":  # and the target ring
+                angle = np.linspace(0.0, 2.0 * np.pi, 17)
+                ring = np.column_stack([0.16 + 0.06 * np.cos(angle), 0.06 * np.sin(angle)])
                 s.add_line_segments(
-                    name,
-                    seg,
-                    np.stack([colors[:-1], colors[1:]], axis=1),
-                    thickness=0.06,
+                    f"{name}/ring",
+                    render.polyline_segments(ring, 0.01),
+                    color,
+                    thickness=0.025,
                     thickness_units="world",
-                    position=(x, y, 0.0),
                 )
-            else:  # a dot, ringed in grey so that a white one shows on a white page
-                s.add_cylinder(
-                    name,
-                    radius=0.11,
-                    height=0.01,
-                    color=(110, 110, 110),
-                    position=(x, y, 0.0),
-                    cast_shadow=False,
-                )
-                s.add_cylinder(
-                    f"{name}/dot",
-                    radius=0.08,
-                    height=0.012,
-                    color=color,
-                    position=(0.0, 0.0, 0.001),
-                    cast_shadow=False,
-                )
-            self.legend.append(
-                s.add_label(
-                    f"/world/legend/words/{i}",
-                    text,
-                    position=(x + 0.25, y, 0.0),
-                    font_size_mode="scene",
-                    font_scene_height=0.2,
-                    anchor="center-left",
-                )
+        else:  # a dot, ringed in grey so that a white one shows on a white page
+            s.add_cylinder(
+                name,
+                radius=0.11,
+                height=0.01,
+                color=(110, 110, 110),
+                position=(x, y, 0.0),
+                cast_shadow=False,
+            )
+            s.add_cylinder(
+                f"{name}/dot",
+                radius=0.08,
+                height=0.012,
+                color=color,
+                position=(0.0, 0.0, 0.001),
+                cast_shadow=False,
             )
 
     def frame_camera(self, world: World) -> None:
@@ -342,7 +416,7 @@ class SceneView:
         below), +y up, leaving room on the right for the control panel."""
         xmin, xmax, ymin, ymax = world.bounds
         xmax += 2 * JOYSTICK_RADIUS + 0.6
-        ymin -= LEGEND_ROW * 3.4
+        ymin -= LEGEND_ROW * (LEGEND_ROWS + 0.4)
         w, d = xmax - xmin, ymax - ymin
         height = max(
             d * 1.15 / (2 * math.tan(math.radians(37.5))),
@@ -513,6 +587,8 @@ class SceneView:
         for run, color in zip(runs, colors, strict=True):
             path = render.decimate(run.states[:, :2], 0.08)
             seg = render.polyline_segments(path, Z_RUNS)
+            if run.failed:  # dashed, so that it does not read as the thick, solid h = 0 line
+                seg = seg[::2]
             segments.append(seg)
             seg_colors.append(np.broadcast_to(color, (len(seg), 2, 3)))
         self._lines(
@@ -520,7 +596,7 @@ class SceneView:
         )
 
     def draw_trail(
-        self, points: np.ndarray | None, color: tuple[int, int, int] = (245, 140, 20)
+        self, points: np.ndarray | None, color: tuple[int, int, int] = TRAIL_COLOR
     ) -> None:
         """The run being driven or replayed (None: remove it)."""
         if points is None or len(points) < 2:
@@ -533,8 +609,8 @@ class SceneView:
         """Where the chair would go in the next 1.5 s under the command asked (grey) and under
         the command the safety assist applies (orange); None removes them."""
         for path, points, color in (
-            ("/assist/asked", asked, (110, 110, 110)),
-            ("/assist/applied", applied, (245, 140, 20)),
+            ("/assist/asked", asked, ASKED_COLOR),
+            ("/assist/applied", applied, APPLIED_COLOR),
         ):
             if points is None or len(points) < 2:
                 self._replace(path, None)

@@ -31,9 +31,11 @@ from casl.world import World
 
 log = logging.getLogger(__name__)
 
-# RGBA of the raster codes of :meth:`casl.Verification.floor_raster` (0: nothing, transparent)
+# RGBA of the raster codes of :meth:`casl.Verification.floor_raster` (0: nothing, transparent):
+# unknown amber, violated dark wine (not the heat map's red: a different meaning), false-safe
+# magenta
 COLORS = np.array(
-    [(0, 0, 0, 0), (240, 170, 30, 150), (205, 25, 25, 210), (190, 0, 190, 230)], dtype=np.uint8
+    [(0, 0, 0, 0), (240, 170, 30, 150), (110, 0, 50, 210), (190, 0, 190, 230)], dtype=np.uint8
 )
 
 

@@ -1,7 +1,8 @@
 """The one place the app touches viser's private API, with the version range it was checked on.
 
-viser has no public way to refuse a share tunnel (only to hide its button) and exports the hotkey
-type only from its private ``_messages`` module. Both are used here and nowhere else in ``app/``,
+viser has no public way to refuse a share tunnel (only to hide its button), exports the hotkey
+type only from its private ``_messages`` module, and has no switch for the upload button's own
+"File uploaded successfully." toast. All three are here and nowhere else in ``app/``,
 so a viser upgrade that moves them breaks this module, loudly and at import, instead of the panels.
 
 Checked on viser 1.1.0 and 1.1.1: ``HotkeyKey`` and ``ShareUrlRequest`` live in
@@ -58,4 +59,46 @@ def share_tunnel_refused(server: viser.ViserServer) -> bool:
     return handlers is not None and _messages.ShareUrlRequest not in handlers
 
 
-__all__ = ["VISER_MIN", "VISER_VERSION", "HotkeyKey", "refuse_share_tunnel", "share_tunnel_refused"]
+UPLOAD_TOAST = "File uploaded successfully."
+_CLOSE_UPLOAD_TOASTS = """(() => {
+  if (window.__caslUploadToasts) return;
+  window.__caslUploadToasts = true;
+  const close = () => {
+    for (const el of document.querySelectorAll('[role="alert"]')) {
+      if (!el.textContent.includes(%s) || el.dataset.caslClosed) continue;
+      el.dataset.caslClosed = "1";
+      el.style.display = "none";
+      const button = el.querySelector("button");
+      if (button) button.click();
+    }
+  };
+  new MutationObserver(close).observe(document.body, {childList: true, subtree: true});
+})();"""
+
+
+def hide_upload_toasts(client: viser.ClientHandle) -> bool:
+    """Close viser's own upload toast in this tab whenever it appears: it only says the bytes
+    arrived, and beside a refusal it contradicts it; the app's own notice says what became of the
+    file. Checked on viser 1.1.1 (the toast is a Mantine notification, ``role="alert"``, sent by
+    the client itself; ``RunJavascriptMessage`` runs a script in the tab). True when sent."""
+    import json
+
+    try:
+        client._websock_connection.queue_message(
+            _messages.RunJavascriptMessage(source=_CLOSE_UPLOAD_TOASTS % json.dumps(UPLOAD_TOAST))
+        )
+    except AttributeError:
+        log.warning("could not hide viser's upload toast; it shows beside the app's verdict")
+        return False
+    return True
+
+
+__all__ = [
+    "UPLOAD_TOAST",
+    "VISER_MIN",
+    "VISER_VERSION",
+    "HotkeyKey",
+    "hide_upload_toasts",
+    "refuse_share_tunnel",
+    "share_tunnel_refused",
+]

@@ -17,9 +17,11 @@ Three kinds of :class:`Suggestion`, each with a reason in words and a score in `
   there is one, preferring floor no run has been near (the way to the target teaches too: the
   map is wrong wherever nobody has driven), then 0.3 m round the footprint; its heading faces
   the target.
-* **compare**: two successful runs whose rewards are about equal and that passed the same floor
-  (share of each one's points within ``sigma`` of the other's): "which felt safer?", answers
-  A / B / about the same. The score is ``overlap * exp(-|r_a - r_b| / (0.15 span))``.
+* **compare**: two successful runs whose rewards are about equal (``|r_a - r_b| <= 0.15 span``,
+  ``span`` the range of the successful runs' rewards: farther apart, the ratings already say which
+  felt safer) and that passed the same floor (share of each one's points within ``sigma`` of the
+  other's): "which felt safer?", answers A / B / about the same. The score is
+  ``overlap * exp(-|r_a - r_b| / (0.15 span))``.
 * **rate**: a successful run the person has not rated (``rank`` is None) on which ``h`` rests on its
   bound (``h - r < 0.05`` over a share of its points, the score): its rating moves ``h`` there.
 
@@ -58,6 +60,7 @@ _STEP = 0.25  # [m] target grid
 _CELL = 0.1  # [m] reachability grid
 _APART = 1.5  # [m] between two drive targets
 _NEAR = 0.6  # [m] footprint clearance scale of near(g)
+_CLOSE = 0.15  # rewards within this share of their range are "close": an answer can order them
 _START = (2.5, 4.0)  # [m] start distance from the target (a longer way over new floor)
 _TARGET_GAP = 0.2  # [m] a target's footprint clearance: close, never scraping (crashes cost)
 _GOAL_GAP = 1.0  # [m] a start is this much farther from the goal than its edge
@@ -438,11 +441,13 @@ def _compares(
     overlap = (share + share.T) / 2
     rewards = np.array([d.reward for d in runs])
     span = max(float(np.ptp(rewards)), 1e-6)
-    close = np.exp(-np.abs(rewards[:, None] - rewards[None, :]) / (0.15 * span))
+    close = np.exp(-np.abs(rewards[:, None] - rewards[None, :]) / (_CLOSE * span))
     out = []
     for i, j in zip(*np.triu_indices(len(runs), 1), strict=True):
         a, b = runs[i], runs[j]
         if overlap[i, j] <= 0 or frozenset((a.id, b.id)) in answered:
+            continue
+        if abs(a.reward - b.reward) > _CLOSE * span:  # the ratings tell them apart already
             continue
         out.append(
             Suggestion(

@@ -9,12 +9,13 @@ import time
 import numpy as np
 import pytest
 
-from app.fitting import FitJob, FitOutcome, FitService, compute, draw_model
+from app.fitting import HEAT_RESOLUTION, FitJob, FitOutcome, FitService, compute, draw_model
 from app.profiles import ProfileHub
 from app.text import md
+from casl import render
 from casl.drivers import scripted_dataset
 from casl.errors import FitError, InvalidConfig
-from casl.learner import FitConfig
+from casl.learner import FitConfig, fit_config_for
 from casl.storage import Store
 from casl.world import World
 
@@ -50,6 +51,22 @@ def test_compute_fits_and_draws_the_floor(examples, world):
     assert len(d.blamed) > 0
     # blamed samples lie in {h < 0}, exonerated ones do not
     assert np.all(product.model.h(d.blamed) < 0) and np.all(product.model.h(d.exonerated) >= 0)
+
+
+def test_a_clean_first_run_gets_no_red_band_the_prior_is_hatched_not_learned(examples, world):
+    """One run that reached the goal, no crash: h < 0 beside its corridor is the prior for empty
+    space, drawn hatched ("no evidence here"), not solid red ("learned unsafe")."""
+    one = examples.with_demonstrations(examples.successes[:1])
+    product = compute(one, fit_config_for(one, world).config, world.bounds)  # the app's settings
+    image = product.drawing.image
+    red = (image[..., 0] > 150) & (image[..., 1] < 90) & (image[..., 2] < 90)
+    assert not red.any()
+    m = product.model
+    xs, ys = render.floor_grid(world.bounds, HEAT_RESOLUTION)
+    H = render.rbf_grid(m.centers, m.theta, m.kernel_widths, m.bias, xs, ys)
+    assert (H < 0).mean() > 0.05  # the prior does pull h below 0 somewhere: it is hatched there
+    crashed = compute(examples, FitConfig(**world.fit), world.bounds).drawing.image
+    assert ((crashed[..., 0] > 150) & (crashed[..., 1] < 90)).any()  # a crash still shows red
 
 
 def test_draw_model_marks_the_comfort_level_only_with_semisafe_runs(examples, world):

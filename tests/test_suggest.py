@@ -101,6 +101,7 @@ def test_compare_asks_about_two_runs_of_close_rewards_that_share_floor_once(case
         assert s.question == QUESTION and s.answers == ANSWERS and a != b
         assert not data.demonstrations[[d.id for d in data.demonstrations].index(a)].is_failure
         assert s.score <= math.exp(-abs(rewards[a] - rewards[b]) / (0.15 * span)) + 1e-6
+        assert abs(rewards[a] - rewards[b]) <= 0.15 * span  # never two runs the ratings part
     best = asked[0].runs
     again = casl.suggest(data, world, k=50, result=result, kinds=["compare"], answered=[best])
     assert best not in [s.runs for s in again] and len(again) == len(asked) - 1

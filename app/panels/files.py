@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import html
 import json
+from collections import Counter
 from typing import TYPE_CHECKING, Any
 
 import viser
 
+from app.viser_compat import hide_upload_toasts
 from casl.demonstrations import Dataset
 from casl.errors import CaslError, InvalidConfig, InvalidFile
 
@@ -30,6 +32,7 @@ class FilesPanel:
             )
             self.gui_upload_status = gui.add_html("")
             self.gui_examples = gui.add_button("Load example runs", icon=viser.Icon.WAND)
+        hide_upload_toasts(session.client)  # the verdict below and the notice replace it
 
     def handles(self) -> list[Any]:
         return [self.folder]
@@ -87,15 +90,14 @@ class FilesPanel:
             except (UnicodeDecodeError, json.JSONDecodeError) as exc:
                 raise InvalidFile(f"not a JSON file ({exc})") from None
             dataset = Dataset.from_json_dict(data)
-            n = s.hub.import_dataset(s.world, dataset, source=name)
+            s.hub.import_dataset(s.world, dataset, source=name)
         except CaslError as exc:
-            # viser's own "File uploaded successfully." toast cannot be turned off: it only says
-            # the bytes arrived. Our verdict is a red notification and a red line here.
+            # viser's own "File uploaded successfully." toast is closed (hide_upload_toasts):
+            # it only says the bytes arrived. Our verdict is a red notification and a red line.
             s.notify(f"Upload refused: nothing imported from {name}", str(exc), error=True)
             self._upload_verdict(False, f"Upload refused: nothing imported from {name}. {exc}")
             return
-        others = len(dataset.demonstrations) - n
-        where = f" ({others} of them for other worlds)" if others else ""
+        where = _other_worlds(dataset, s.world.name)
         s.notify("Dataset imported", f"{len(dataset.demonstrations)} runs from {name}{where}.")
         self._upload_verdict(
             True, f"Imported {len(dataset.demonstrations)} runs from {name}{where}."
@@ -128,3 +130,19 @@ class FilesPanel:
         finally:
             self.gui_examples.disabled = False
         s.notify("Example runs loaded", f"{n} runs of scripted drivers (careful to crashing).")
+
+
+def _other_worlds(dataset: Dataset, shown: str) -> str:
+    """`` (6 of them for world 'cluttered', 2 for 'corridor')`` for the runs of an import that
+    belong to worlds other than the one shown (as :meth:`ProfileHub.import_dataset` places them),
+    else ``""``."""
+    default = str((dataset.model_extra or {}).get("world") or shown)
+    counts = Counter(
+        str((d.model_extra or {}).get("world") or default) for d in dataset.demonstrations
+    )
+    others = [(w, k) for w, k in sorted(counts.items()) if w != shown]
+    if not others:
+        return ""
+    (first, k), rest = others[0], others[1:]
+    parts = [f"{k} of them for world {first!r}", *(f"{j} for {w!r}" for w, j in rest)]
+    return f" ({', '.join(parts)}; pick the world to see them)"

@@ -1,5 +1,5 @@
-"""The *Layers* folder: show or hide each layer, with the legend in words (the legend that is
-always in view lies on the floor, below it: :meth:`app.scene.SceneView.draw_legend`)."""
+"""The *Layers* folder: show or hide each layer. The one legend lies on the floor, below it, and
+always in view (:meth:`app.scene.SceneView.draw_legend`); this folder points to it."""
 
 from __future__ import annotations
 
@@ -15,39 +15,9 @@ if TYPE_CHECKING:
     from app.panels.tab import Tab
 
 
-def _swatch(css: str) -> str:
-    return (
-        f'<span style="display:inline-block;width:0.9em;height:0.9em;vertical-align:-0.1em;'
-        f'margin:0 3px 0 8px;border:1px solid #888;{css}"></span>'
-    )
-
-
-HATCH = "background:repeating-linear-gradient(135deg,#78786f 0 2px,#b2b2ae 2px 6px);"
 LEGEND = (
-    '<div style="font-size:0.78em;line-height:1.6">'
-    f"{_swatch('background:#c42a26;')}learned unsafe (h &lt; 0)"
-    f"{_swatch('background:#faf9f5;')}h = 0"
-    f"{_swatch('background:#228276;')}safe"
-    f"{_swatch(HATCH)}unexplored: no run within 2σ"
-    "<br>"
-    f"{_swatch('background:#141414;height:0.25em;')}h = 0 line"
-    f'{_swatch("background:#1e50c8;height:0.25em;")}your "too close" level'
-    f"{_swatch('background:#191919;height:0.25em;')}failed run"
-    f"{_swatch('background:linear-gradient(90deg,#ec8418,#203ee0);height:0.25em;')}runs, low → high reward"
-    f"{_swatch('background:#dc143c;border-radius:50%;')}blamed moment"
-    f"{_swatch('background:#fff;border-radius:50%;')}exonerated moment"
-    f"{_swatch('background:#3c96e6;border-radius:50%;')}chair (black bar and dot: its front)"
-    f"{_swatch('background:#7828aa;opacity:0.6;')}uncertainty of h; suggested start and target"
-    "</div>"
-)
-
-
-VERIFY_LEGEND = (
-    '<div style="font-size:0.78em;line-height:1.6">Verify: '
-    f"{_swatch('background:#cd1919;')}violated"
-    f"{_swatch('background:#f0aa1e;')}unknown"
-    f"{_swatch('background:#be00be;')}false-safe (h says safe, the chair would touch)"
-    "</div>"
+    '<div style="font-size:0.78em;line-height:1.4">The legend of everything the floor can show '
+    "lies on the floor, below it.</div>"
 )
 VERIFY_EMPTY = "**Verify:** no model yet"
 VERIFY_OFF = "**Verify:** turn the layer on to check the model shown (it takes a while)"
@@ -64,7 +34,6 @@ class LayersPanel:
                 for layer in LAYERS
             }
             self.gui_legend = gui.add_html(LEGEND)
-            self.gui_verify_legend = gui.add_html(VERIFY_LEGEND)
             self.gui_verify = gui.add_markdown(VERIFY_EMPTY)
         self._service: VerifyService | None = None
         self._product: FitProduct | None = None

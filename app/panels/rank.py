@@ -1,4 +1,5 @@
-"""The *Rank* folder: the runs table, rating a run, the "too close" threshold, deleting a run."""
+"""The *Rank* folder: the runs table, rating a run, the "too close" threshold, the compare
+question, deleting a run (after a confirmation)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import viser
 
 from app.profiles import RATINGS, RunView, WorldView
 from app.text import md
+from casl.rewards import RATING_WORDS
 from casl.storage import StoredRun
 from casl.suggest import ANSWERS, QUESTION
 
@@ -21,11 +23,11 @@ CHIP = (
 )
 ON = CHIP + "background:#228276;color:#fff;"
 OFF = CHIP + "background:#e4e6e8;color:#8a8f96;font-weight:400;"
-NONE_MEANS = (
-    " <i>every rated run counts as safe, however low its rating; its reward follows its "
-    "rating and clearance</i>"
-)
+NONE_MEANS = " <i>nothing counts as too close: a rating only says how much at ease you were</i>"
+SCALE = ", ".join(f"{k} = {w}" for k, w in RATING_WORDS.items())
+LABEL_WORDS = {"semisafe": "too close", "safe": "safe", "failure": "failed"}
 CELL = "padding:1px 7px;white-space:nowrap;text-align:left;"
+CONFIRM = ("Yes, delete", "Keep it")
 
 
 def fmt(x: float | None, unit: str = "", digits: int = 2) -> str:
@@ -84,23 +86,28 @@ class RankPanel:
         self._ratings: dict[int, int] = {}
         self._comfortable = 1
         self.question: tuple[int, int] | None = None  # run ids (A, B) of the compare question
+        self._numbers: dict[int, int] = {}  # run id -> "Run N" of the question's runs
         self.folder: Any = gui.add_folder("Rank", order=5)
         with self.folder:
             self.gui_rate_run: Any = gui.add_dropdown("Rate run", ["no successful run yet"])
             self.gui_rating = gui.add_button_group(
                 "Felt safety",
                 [str(r) for r in RATINGS],
-                hint="1 = far too close for me, 5 = relaxed",
+                hint=f"{SCALE}. Each rating means the same whatever else you rated.",
             )
             self.gui_comfort: Any = gui.add_button_group(
                 "Too close for me below",
                 ["none", *[str(r) for r in RATINGS[1:]]],
-                hint="runs rated below this felt too close (semisafe)",
+                hint="runs rated below this felt too close to you (3 unless you change it: 1 and "
+                "2); none: nothing felt too close (the fit labels them semisafe)",
             )
             self.gui_selected = gui.add_html("")
             self.gui_question = gui.add_markdown("", visible=False)
             self.gui_answer: Any = gui.add_button_group(
-                QUESTION, list(ANSWERS), visible=False, hint="your answer enters the ranking"
+                QUESTION,
+                list(ANSWERS),
+                visible=False,
+                hint="your answer orders the two runs within their rating",
             )
             self.gui_runs = gui.add_html("No runs yet.")
             self.gui_delete_run: Any = gui.add_dropdown("Run to delete", ["no run yet"])
@@ -108,8 +115,13 @@ class RankPanel:
                 "Delete run",
                 icon=viser.Icon.TRASH,
                 color="red",
-                hint="removes the run and its samples; the model refits",
+                hint="asks first; then removes the run and its samples, and the model refits",
             )
+            self.gui_confirm_text = gui.add_markdown("", visible=False)
+            self.gui_confirm: Any = gui.add_button_group(
+                "Delete it?", list(CONFIRM), visible=False, hint="a deleted run cannot be restored"
+            )
+        self.pending: int | None = None  # the run id *Delete run* asked about
 
     def handles(self) -> list[Any]:
         return [self.folder]
@@ -120,6 +132,7 @@ class RankPanel:
         on(self.gui_comfort, self._comfort_clicked, kind="on_click")
         on(self.gui_rate_run, lambda _: self._show_selected())
         on(self.gui_delete, lambda _: self._delete_clicked(), kind="on_click")
+        on(self.gui_confirm, self._confirm_clicked, kind="on_click")
         on(self.gui_answer, self._answer_clicked, kind="on_click")
 
     @staticmethod
@@ -144,7 +157,8 @@ class RankPanel:
         rows = []
         for r in reversed(view.runs):
             rating = ratings.get(r.id)
-            reward = f"{r.reward:.2f} {r.label}" if in_fit(r) else "not in fit"
+            words = LABEL_WORDS.get(r.label, r.label)
+            reward = f"{r.reward:.2f} {words}" if in_fit(r) else "not in fit"
             cells = [
                 str(r.number),
                 outcome_of(r),
@@ -222,14 +236,18 @@ class RankPanel:
 
     def show_question(self, view: WorldView) -> None:
         """The best compare question of the latest fit (:func:`casl.suggest`) between two runs of
-        this world the user has rated; hidden when there is none."""
+        this world the person gave the same rating (elsewhere the ratings answer it already);
+        hidden when there is none."""
         by_name = {r.run.name: r for r in view.runs}
         product = view.product
+        rated = self._ratings
         asked = next(
             (
                 q
                 for q in (product.suggestions if product else ())
-                if q.kind == "compare" and all(n in by_name for n in q.runs)
+                if q.kind == "compare"
+                and all(n in by_name and by_name[n].id in rated for n in q.runs)
+                and len({rated[by_name[n].id] for n in q.runs}) == 1
             ),
             None,
         )
@@ -239,9 +257,12 @@ class RankPanel:
             return
         a, b = (by_name[n] for n in asked.runs)
         self.question = (a.id, b.id)
+        self._numbers = {a.id: a.number, b.id: b.number}
+        rating = rated[a.id]
         self.gui_question.content = (
-            f"**Compare:** A = Run {a.number} ({a.duration:.1f} s), B = Run {b.number} "
-            f"({b.duration:.1f} s). {md(asked.reason)}"
+            f"**Compare:** you rated Run {a.number} and Run {b.number} both {rating} "
+            f"({RATING_WORDS[rating]}), and they passed the same floor. Which felt safer? "
+            f"A = Run {a.number} ({a.duration:.1f} s), B = Run {b.number} ({b.duration:.1f} s)."
         )
         self.gui_question.visible = self.gui_answer.visible = True
 
@@ -253,7 +274,12 @@ class RankPanel:
             return
         a, b = self.question
         s.hub.compare(s.world, a, b, value)  # type: ignore[arg-type]
-        s.notify("Answer recorded", f"{value}: the ranking changed; the model refits.")
+        na, nb = (f"Run {self._numbers.get(i, '?')}" for i in (a, b))
+        said = {
+            "A": f"{na} felt safer than {nb}",
+            "B": f"{nb} felt safer than {na}",
+        }.get(value, f"{na} and {nb} felt about the same")
+        s.notify("Answer recorded", f"{said}; the model refits.")
 
     def _comfort_clicked(self, value: str) -> None:
         s = self.session
@@ -261,12 +287,30 @@ class RankPanel:
         s.hub.set_comfortable_from(s.world, 1 if value == "none" else int(value))
 
     def _delete_clicked(self) -> None:
+        """Ask first: the run picked in *Run to delete* is named, and nothing goes until *Yes,
+        delete*."""
         s = self.session
-        assert s.hub is not None and s.world is not None
         label = str(self.gui_delete_run.value)
         run_id = self.delete_choices.get(label)
         if run_id is None:
             s.notify("Nothing to delete", "This world has no runs.", error=True)
+            return
+        self.pending = run_id
+        self.gui_confirm_text.content = (
+            f"**Delete {md(label)}?** Its samples go too, and the model refits without it."
+        )
+        self.gui_confirm_text.visible = self.gui_confirm.visible = True
+
+    def _confirm_clicked(self, value: str) -> None:
+        s = self.session
+        assert s.hub is not None and s.world is not None
+        run_id, self.pending = self.pending, None
+        self.gui_confirm_text.visible = self.gui_confirm.visible = False
+        if value != CONFIRM[0] or run_id is None:
+            return
+        label = next((lab for lab, rid in self.delete_choices.items() if rid == run_id), None)
+        if label is None:
+            s.notify("Nothing deleted", "That run is gone already.", error=True)
             return
         s.hub.delete_run(s.world, run_id)
         s.notify("Run deleted", f"{label} was deleted; the model refits without it.")

@@ -4,11 +4,12 @@ with its target, and why (:func:`casl.suggest`, computed in the fit process afte
 
 from __future__ import annotations
 
+import html
+import re
 from typing import TYPE_CHECKING, Any
 
 import viser
 
-from app.text import md
 from casl.suggest import Suggestion, suggest
 from casl.world import Pose
 
@@ -17,6 +18,37 @@ if TYPE_CHECKING:
     from app.profiles import WorldView
 
 WAITING = "Working out what to drive next (after the refit)…"
+# Why a drive is suggested, in plain words, by how casl.suggest's reason begins (the reason itself,
+# with h, its coordinates and the score, stays in the tooltip).
+WHY = (
+    (
+        "Nothing is learned yet",
+        "Nothing is learned yet: a run that passes close to something teaches the most.",
+    ),
+    (
+        "A failed run passed here",
+        "A run crashed near here, and the map cannot tell yet what was to blame.",
+    ),
+    (
+        "No run has been here yet",
+        "No run has been here yet: a run past it shows how close to it you are comfortable.",
+    ),
+    ("The map is least sure", "The map is least sure of this part of the floor."),
+    ("The map is unsure", "The map is unsure here: few runs passed this way."),
+)
+_CLEARANCE = re.compile(r"(\d+\.\d+) m from the nearest obstacle")
+
+
+def plain_reason(suggestion: Suggestion) -> str:
+    """What the *Suggest* folder says of a drive suggestion: why, and what to do, without h, sigma,
+    scores or coordinates (the ghost chair and the ring show where)."""
+    why = next((say for head, say in WHY if suggestion.reason.startswith(head)), "")
+    gap = _CLEARANCE.search(suggestion.reason)
+    near = f", passing about {gap.group(1)} m from the nearest obstacle" if gap else ""
+    return (
+        f"{why} Start at the ghost chair (it faces the way to go) and drive through the ring"
+        f"{near}; then rate how it felt."
+    ).strip()
 
 
 class SuggestPanel:
@@ -33,7 +65,7 @@ class SuggestPanel:
                 icon=viser.Icon.BULB,
                 hint="where a run would teach the map the most; press again for another",
             )
-            self.gui_reason = gui.add_markdown("")
+            self.gui_reason = gui.add_html("")
             self.gui_here = gui.add_button(
                 "Start from here",
                 icon=viser.Icon.MAP_PIN,
@@ -64,7 +96,7 @@ class SuggestPanel:
             self.show(suggest(empty, s.world, k=1, kinds=["drive"])[0])
             return
         self._waiting = True  # a stored model carries no suggestions: refit
-        self.gui_reason.content = WAITING
+        self.gui_reason.content = _para(WAITING)
         if not view.fitting:
             s.hub.request_fit(s.world)
 
@@ -79,7 +111,7 @@ class SuggestPanel:
                 self._next = 1
             elif view.error is not None:
                 self._waiting = False
-                self.gui_reason.content = f"No suggestion: {md(view.error)}"
+                self.gui_reason.content = _para(f"No suggestion: {view.error}")
 
     @staticmethod
     def _drives(view: WorldView) -> list[Suggestion]:
@@ -93,7 +125,9 @@ class SuggestPanel:
         self.session.scene.draw_suggestion(
             (start.x, start.y, start.heading), (*target.center, target.radius)
         )
-        self.gui_reason.content = f"{md(suggestion.reason)} *(score {suggestion.score:.2f})*"
+        self.gui_reason.content = _para(
+            plain_reason(suggestion), f"{suggestion.reason} (score {suggestion.score:.2f})"
+        )
         self.gui_here.disabled = False
 
     def start_here_clicked(self) -> None:
@@ -119,3 +153,9 @@ class SuggestPanel:
         self.gui_reason.content = ""
         self.gui_here.disabled = True
         self.session.scene.draw_suggestion(None, None)
+
+
+def _para(text: str, tooltip: str | None = None) -> str:
+    """``text`` as the folder's paragraph; ``tooltip`` (the library's full reason) on hover."""
+    title = f' title="{html.escape(tooltip)}"' if tooltip else ""
+    return f'<div style="font-size:0.85em;line-height:1.35"{title}>{html.escape(text)}</div>'

@@ -76,14 +76,14 @@ def test_the_rating_and_threshold_show_as_selected(wide: Page, casl_app: CaslApp
     load_examples(wide)
     expect_text(wide, re.compile("not rated"))
     selected = wide.locator(SELECTED)
-    expect(selected).to_have_count(1)  # only the threshold: none
-    expect(selected.first).to_have_text("none")
-    expect_text(wide, re.compile("every rated run counts as safe"))
+    expect(selected).to_have_count(1)  # only the threshold: 3, as the scale's words say
+    expect(selected.first).to_have_text("3")
     row(wide, "Felt safety").get_by_role("button", name="4", exact=True).click()
     expect(selected).to_have_count(2)
     expect(selected.nth(0)).to_have_text("4")
-    row(wide, "Too close for me below").get_by_role("button", name="3", exact=True).click()
-    expect(selected.nth(1)).to_have_text("3")
+    row(wide, "Too close for me below").get_by_role("button", name="none", exact=True).click()
+    expect(selected.nth(1)).to_have_text("none")
+    expect_text(wide, re.compile("nothing counts as too close"))
     shot(wide, "rating-selected")
 
 

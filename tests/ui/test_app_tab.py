@@ -98,7 +98,9 @@ def test_a_stopped_run_is_neither_success_nor_failure_until_rated(
     shot(page, "stopped-run-rated")
 
 
-def test_delete_run_removes_it_everywhere_and_in_the_history(page: Page, casl_app: CaslApp):
+def test_delete_run_asks_first_then_removes_it_everywhere_and_in_the_history(
+    page: Page, casl_app: CaslApp
+):
     name = unique("Deleter")
     open_profile(page, name)
     load_examples(page)
@@ -110,6 +112,12 @@ def test_delete_run_removes_it_everywhere_and_in_the_history(page: Page, casl_ap
         next(label for label in session.screen.rank.delete_choices if label.startswith("Run 12 ")),
     )
     page.get_by_role("button", name="Delete run").click()
+    expect_text(page, re.compile(r"Delete Run 12 .*\?"))  # asks first; nothing gone yet
+    row(page, "Delete it?").get_by_role("button", name="Keep it", exact=True).click()
+    expect(row(page, "Delete it?")).to_be_hidden()
+    assert len(session.hub.store.runs("paper")) == 12
+    page.get_by_role("button", name="Delete run").click()
+    row(page, "Delete it?").get_by_role("button", name="Yes, delete", exact=True).click()
     expect_text(page, "Run deleted")
     expect_text(page, re.compile(r"Runs: 11 "))
     assert [r.id for r in session.hub.store.runs("paper")][-1] != newest.id
