@@ -116,8 +116,8 @@ def test_notices_fade_errors_stay_and_a_refused_upload_shows_no_success_toast(
     page.locator("input[type=file]").set_input_files(bad)
     refused = page.get_by_text("Upload refused: nothing imported from other.json").first
     expect(refused).to_be_visible()
-    toast = page.get_by_text(UPLOAD_TOAST)
-    wait_for(lambda: toast.count() == 0 or not toast.first.is_visible(), what="no success toast")
+    toast = page.get_by_text(UPLOAD_TOAST)  # viser shows it before the server's verdict comes
+    assert toast.count() == 0 or not toast.first.is_visible()
     shot(page, "upload-refused-no-toast")
     open_folder(page, "Files", "Load example runs")
     page.get_by_role("button", name="Load example runs").click()
