@@ -68,13 +68,20 @@ def hand_over(
         )
     if tab.screen is not None:
         tab.screen.drive.buttons_saving()
-    tab.app.io.submit(store_run, tab, ended, hub, storage_session)
+    tab.app.io.submit(store_run, tab, ended, hub, storage_session, because)
 
 
-def store_run(tab: RunSink, ended: EndedRun, hub: ProfileHub, storage_session: int | None) -> None:
+def store_run(
+    tab: RunSink,
+    ended: EndedRun,
+    hub: ProfileHub,
+    storage_session: int | None,
+    because: str | None = None,
+) -> None:
     """On the I/O thread: store the run that ended (in the world, profile and storage session it
     was driven in, even if the tab has moved on), then tell the tab. The tab always hears back,
-    so that its buttons are freed whatever happened."""
+    so that its buttons are freed whatever happened. ``because``: why the app stopped it (a world
+    change, a profile switch), said instead of "stopped by you"."""
     sim, world = ended.sim, ended.world.name
     try:
         outcome = sim.outcome or ("timeout" if sim.done else ended.reason)
@@ -105,7 +112,10 @@ def store_run(tab: RunSink, ended: EndedRun, hub: ProfileHub, storage_session: i
             )
             view = hub.view(world)
             number = next((r.number for r in view.runs if r.id == stored.id), len(view.runs))
-            text = f"Run {number} stored: {VERDICTS.get(outcome, outcome)} after {sim.t:.1f} s."
+            said = VERDICTS.get(outcome, outcome)
+            if outcome == "stopped" and because is not None:
+                said = f"stopped because {because}"
+            text = f"Run {number} stored: {said} after {sim.t:.1f} s."
             if outcome == "stopped":
                 text += " Not in the fit unless you rate it under **Rank**."
             elif not stored.failed:

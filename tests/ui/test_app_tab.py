@@ -47,7 +47,9 @@ def test_a_world_change_while_recording_stores_the_run_and_frees_the_controls(
     expect(page.get_by_role("button", name="Discard run")).to_be_disabled()
     runs = casl_app.store.open_profile(name).runs()
     assert [(r.world, r.outcome) for r in runs] == [("paper", "stopped")]
-    expect_text(page, re.compile(r"^In world paper: Run 1 stored: stopped by you"))
+    expect_text(  # why it stopped: not "stopped by you"
+        page, re.compile(r"^In world paper: Run 1 stored: stopped because you changed the world")
+    )
     page.get_by_role("button", name="Start run").click()  # the old code jammed here
     expect_text(page, re.compile(r"^Recording: waiting for your first command"))
     assert session.state.mode is Mode.RECORDING and session.world.name == "doorway"
