@@ -72,6 +72,7 @@ _LAZY: dict[str, str] = {
     "RunReward": "casl.rewards",
     "clearance_reward": "casl.rewards",
     "ranking_rewards": "casl.rewards",
+    "rating_rewards": "casl.rewards",
     "rewards_from_ratings": "casl.rewards",
     "PaperScenario": "casl.scenarios",
     "paper_dataset": "casl.scenarios",

@@ -46,7 +46,9 @@ def test_a_world_change_while_recording_stores_the_run_and_frees_the_controls(
     expect(page.get_by_role("button", name="Discard run")).to_be_disabled()
     runs = casl_app.store.open_profile(name).runs()
     assert [(r.world, r.outcome) for r in runs] == [("paper", "stopped")]
-    expect_text(page, re.compile(r"^In world paper: Run 1 stored: stopped by you"))
+    expect_text(  # why it stopped: not "stopped by you"
+        page, re.compile(r"^In world paper: Run 1 stored: stopped because you changed the world")
+    )
     page.get_by_role("button", name="Start run").click()  # the old code jammed here
     expect_text(page, re.compile(r"^Recording: waiting for your first command"))
     assert session.state.mode is Mode.RECORDING and session.world.name == "doorway"
@@ -99,7 +101,9 @@ def test_a_stopped_run_is_neither_success_nor_failure_until_rated(
     shot(page, "stopped-run-rated")
 
 
-def test_delete_run_removes_it_everywhere_and_in_the_history(page: Page, casl_app: CaslApp):
+def test_delete_run_asks_first_then_removes_it_everywhere_and_in_the_history(
+    page: Page, casl_app: CaslApp
+):
     name = unique("Deleter")
     open_profile(page, name)
     load_examples(page)
@@ -111,6 +115,12 @@ def test_delete_run_removes_it_everywhere_and_in_the_history(page: Page, casl_ap
         next(label for label in session.screen.rank.delete_choices if label.startswith("Run 12 ")),
     )
     page.get_by_role("button", name="Delete run").click()
+    expect_text(page, re.compile(r"Delete Run 12 .*\?"))  # asks first; nothing gone yet
+    row(page, "Delete it?").get_by_role("button", name="Keep it", exact=True).click()
+    expect(row(page, "Delete it?")).to_be_hidden()
+    assert len(session.hub.store.runs("paper")) == 12
+    page.get_by_role("button", name="Delete run").click()
+    row(page, "Delete it?").get_by_role("button", name="Yes, delete", exact=True).click()
     expect_text(page, "Run deleted")
     expect_text(page, re.compile(r"Runs: 11 "))
     assert [r.id for r in session.hub.store.runs("paper")][-1] != newest.id
