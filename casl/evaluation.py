@@ -156,7 +156,7 @@ class EpisodeResult:
 
     start: Pose
     filtered: bool
-    outcome: str | None  # "collision", "goal", or None (time limit)
+    outcome: str | None  # "collision", "goal" or "timeout" (the time limit)
     time: float  # [s] simulated
     min_clearance: float  # [m] footprint clearance, worst moment
     contact: tuple[float, float] | None  # where it touched something
@@ -276,7 +276,7 @@ class ConditionSummary:
             collision_rate=sum(e.outcome == "collision" for e in episodes) / n,
             repeat_collision_rate=sum(e.repeat for e in episodes) / n,
             goal_rate=sum(e.outcome == "goal" for e in episodes) / n,
-            timeout_rate=sum(e.outcome is None for e in episodes) / n,
+            timeout_rate=sum(e.outcome == "timeout" for e in episodes) / n,
             time_to_goal_mean=float(np.mean(goal_times)) if goal_times else None,
             time_to_goal_median=float(np.median(goal_times)) if goal_times else None,
             min_clearance=float(min(e.min_clearance for e in episodes)),

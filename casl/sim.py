@@ -12,7 +12,9 @@ State ``x = (x, y, heading)`` [m, m, rad], input ``u = (v, omega)`` [m/s, rad/s]
    the step is cut at the first contact, found by bisection on the arc: the run ends *on* the
    boundary (clearance in ``[0, 1e-9]`` m), never inside, the chair stops and ``outcome`` is
    ``"collision"``;
-4. otherwise, a centre inside the goal disc ends the run with ``outcome == "goal"``.
+4. otherwise, a centre inside the goal disc ends the run with ``outcome == "goal"``;
+5. otherwise, a run that has lasted ``time_limit`` simulated seconds ends with ``outcome ==
+   "timeout"``: it reached neither the goal nor an obstacle (no success, no failure).
 
 A run over (``done``) refuses further steps with :class:`casl.SimulationDone` until ``reset()``.
 :meth:`Simulator.to_demonstration` turns the run into a :class:`casl.Demonstration` of the unicycle
@@ -90,8 +92,8 @@ class StepResult:
 class Simulator:
     """Fixed-step wheelchair simulation in ``world`` (see the module docstring).
 
-    ``dt``: integration step [s]; ``time_limit``: end the run (``outcome`` None) after this many
-    simulated seconds, or never if None.
+    ``dt``: integration step [s]; ``time_limit``: end the run (``outcome == "timeout"``) after
+    this many simulated seconds, or never if None.
     """
 
     def __init__(
@@ -138,7 +140,6 @@ class Simulator:
         self._u = np.zeros(2)
         self._t = 0.0
         self._outcome: str | None = None
-        self._timed_out = False
         self._contact: Array | None = None
         self._states = [x.copy()]
         self._controls: list[Array] = []
@@ -163,12 +164,12 @@ class Simulator:
 
     @property
     def outcome(self) -> str | None:
-        """``"collision"``, ``"goal"``, or None while driving (and after a time-out)."""
+        """``"collision"``, ``"goal"``, ``"timeout"`` (the time limit), or None while driving."""
         return self._outcome
 
     @property
     def done(self) -> bool:
-        return self._outcome is not None or self._timed_out
+        return self._outcome is not None
 
     @property
     def clearance(self) -> float:
@@ -196,9 +197,7 @@ class Simulator:
     def step(self, u_command: ArrayLike) -> StepResult:
         """Apply ``u_command = (v, omega)`` for one step ``dt`` (see the module docstring)."""
         if self.done:
-            raise SimulationDone(
-                f"the run is over ({self._outcome or 'time limit'}); call reset() to drive again"
-            )
+            raise SimulationDone(f"the run is over ({self._outcome}); call reset() to drive again")
         command = np.asarray(u_command, dtype=float).reshape(2)
         if not np.all(np.isfinite(command)):
             raise InvalidConfig(f"u_command must be finite, got {command.tolist()}")
@@ -235,7 +234,7 @@ class Simulator:
             if reached:
                 self._outcome = "goal"
             elif self.time_limit is not None and self._t >= self.time_limit - 1e-9:
-                self._timed_out = True
+                self._outcome = "timeout"
         return StepResult(
             state=x1.copy(),
             u_applied=u.copy(),
@@ -334,7 +333,7 @@ class Simulator:
             states=states,
             controls=controls,
             dt=self.dt,
-            outcome=self._outcome or ("timeout" if self._timed_out else None),
+            outcome=self._outcome,
             metadata=info,
         )
 

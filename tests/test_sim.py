@@ -116,10 +116,17 @@ def test_reaching_the_goal_ends_the_run():
     assert sim.t == 0.0 and not sim.done and sim.outcome is None
 
 
-def test_time_limit_ends_the_run_without_an_outcome():
+def test_time_limit_ends_the_run_as_timed_out_not_as_a_success():
     sim = Simulator(make_world(), time_limit=1.0)
     results = drive(sim, (0.0, 1.0))
-    assert len(results) == 50 and sim.done and sim.outcome is None
+    assert len(results) == 50 and sim.done and results[-1].done and sim.outcome == "timeout"
+    assert not results[-1].reached_goal and not results[-1].collided
+    with pytest.raises(SimulationDone, match=r"\(timeout\)"):
+        sim.step((0.0, 1.0))
+    demo = sim.to_demonstration("held")
+    assert demo.outcome == "timeout" and demo.metadata["duration"] == pytest.approx(1.0)
+    sim.reset()
+    assert sim.outcome is None and not sim.done
 
 
 def test_start_inside_an_obstacle_is_refused():

@@ -101,6 +101,7 @@ def test_reopening_applies_no_migration_twice(tmp_path: Path):
         "m001_initial",
         "m002_model_world",
         "m003_history_of_deletions",
+        "m004_timed_out_runs",
     ]
 
 
@@ -920,6 +921,68 @@ def test_stopped_runs_enter_the_fit_only_once_rated(store, rng):
     profile.set_ratings({stopped.id: 2, goal.id: 4}, 3)
     labelled = {d.id: d.label for d in profile.dataset("paper").demonstrations}
     assert labelled == {goal.name: "safe", stopped.name: "semisafe", crash.name: "failure"}
+
+
+def test_a_timed_out_run_is_kept_but_enters_the_fit_only_once_rated(store, rng):
+    store.create_profile("tim")
+    profile = store.open_profile("tim")
+    goal = profile.add_run(arrays(rng), outcome="goal", dt=0.1, world="paper", clearance=0.5)
+    held = profile.add_run(arrays(rng), outcome="timeout", dt=0.1, world="paper", clearance=0.9)
+    assert not held.failed and [r.outcome for r in profile.runs("paper")] == ["goal", "timeout"]
+    dataset, run_ids = profile.dataset_with_run_ids("paper")
+    assert [d.id for d in dataset.demonstrations] == [goal.name] and held.id not in run_ids
+    assert [d.id for d in profile.export_dataset(world="paper").demonstrations] == [goal.name]
+    profile.set_ratings({held.id: 2, goal.id: 4}, 3)
+    labelled = {d.id: (d.label, d.outcome) for d in profile.dataset("paper").demonstrations}
+    assert labelled == {goal.name: ("safe", "goal"), held.name: ("semisafe", "timeout")}
+
+
+def _a_database_before_timed_out_runs(path: Path, rows: list[tuple[str | None, int, float]]):
+    """A file at m003 with one run per ``(outcome, n_samples, dt)`` (a recorded run: no label)."""
+    from sqlite_utils import Database
+    from sqlite_utils.migrations import Migrations
+
+    from casl.storage.schema import m001_initial, m002_model_world, m003_history_of_deletions
+
+    old = Migrations("casl")
+    for step in (m001_initial, m002_model_world, m003_history_of_deletions):
+        old()(step)
+    db = Database(path)
+    old.apply(db)
+    db.execute("INSERT INTO profiles (name, name_key, created) VALUES ('old', 'old', 'then')")
+    for i, (outcome, n, dt) in enumerate(rows):
+        db.execute(
+            "INSERT INTO demonstrations (profile_id, name, world, dynamics, outcome, failed, dt, "
+            "n_samples, state_dim, control_dim, created) VALUES (1, ?, 'paper', 'unicycle', ?, "
+            "?, ?, ?, 3, 2, 'then')",
+            [f"run-{i}", outcome, int(outcome == "collision"), dt, n],
+        )
+        samples = np.zeros((n, 3)).astype("<f8").tobytes(), np.zeros((n, 2)).astype("<f8").tobytes()
+        db.execute("INSERT INTO samples VALUES (?, ?, ?)", [i + 1, *samples])
+    db.conn.commit()
+    db.close()
+
+
+def test_runs_that_lasted_the_apps_whole_time_limit_are_migrated_to_timed_out(tmp_path: Path):
+    path = tmp_path / "old.db"
+    limit = 9001  # samples of a run held for 180 s at 50 Hz (the app's limit and step)
+    _a_database_before_timed_out_runs(
+        path,
+        [
+            ("stopped", limit, 0.02),  # ended by the limit, stored as stopped
+            (None, 1801, 0.1),  # ended by the limit, no outcome
+            ("timeout", limit, 0.02),  # already right
+            ("stopped", limit - 2, 0.02),  # stopped by the driver 0.04 s before the limit
+            ("goal", limit, 0.02),  # reached the goal at the last step: a success
+            ("collision", limit, 0.02),  # a failure stays one
+        ],
+    )
+    with Store(path) as s:
+        profile = s.open_profile("old")
+        outcomes = [r.outcome for r in profile.runs()]
+        assert outcomes == ["timeout", "timeout", "timeout", "stopped", "goal", "collision"]
+        fitted = [d.id for d in profile.dataset("paper").demonstrations]
+        assert fitted == ["run-4", "run-5"]  # the goal and the crash; held and stopped runs wait
 
 
 def test_deleting_a_run_is_recorded_in_the_ranking_history(store, rng):

@@ -73,7 +73,9 @@ the database, so they survive restarts; a right PIN resets them.
    from" threshold. With no ranking at all every successful run is ordered by clearance and ``safe``.
 
 A run is a failure if it was given the label ``failure`` or, recorded without a label, its outcome is
-one of :data:`FAILURE_OUTCOMES` (``collision``, ``failure``).
+one of :data:`FAILURE_OUTCOMES` (``collision``, ``failure``). A run whose outcome is one of
+:data:`FIT_ONCE_RATED` (``stopped``, ``timeout``: it reached neither the goal nor an obstacle) is
+stored and listed, and enters the fit only once rated or ranked.
 
 **Modules.** :mod:`~casl.storage.store` (:class:`Store`, the file, profile names),
 :mod:`~casl.storage.profile` (:class:`ProfileStore`), :mod:`~casl.storage.schema` (the migrations),
@@ -91,7 +93,7 @@ from casl.storage.pins import PIN_MAX as PIN_MAX
 from casl.storage.pins import PIN_MIN as PIN_MIN
 from casl.storage.profile import ProfileStore
 from casl.storage.records import ProfileInfo, Ranking, RankingChange, StoredModel, StoredRun
-from casl.storage.runs import FAILURE_OUTCOMES
+from casl.storage.runs import FAILURE_OUTCOMES, FIT_ONCE_RATED
 from casl.storage.schema import m001_initial as m001_initial
 from casl.storage.schema import m002_model_world as m002_model_world
 from casl.storage.schema import migrations as migrations
@@ -101,6 +103,7 @@ from casl.storage.store import Store, default_db_path, validate_profile_name
 
 __all__ = [
     "FAILURE_OUTCOMES",
+    "FIT_ONCE_RATED",
     "LOCKOUT_SECONDS",
     "MAX_PIN_ATTEMPTS",
     "ProfileInfo",

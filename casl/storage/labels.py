@@ -7,8 +7,8 @@
    placed by its minimum clearance. With no ranking at all every successful run is ordered by
    clearance and ``safe``.
 
-Before either, :func:`in_fit` leaves out the stopped runs nobody rated: they are stored and shown,
-not fitted.
+Before either, :func:`in_fit` leaves out the stopped and timed-out runs nobody rated: they are
+stored and shown, not fitted.
 """
 
 from __future__ import annotations
@@ -22,22 +22,21 @@ from casl.demonstrations import Dataset, Demonstration, Label
 from casl.errors import InvalidDemonstration
 from casl.rewards import RewardConfig, partial_ranking_rewards
 from casl.storage.records import Ranking
-from casl.storage.runs import decode_run, dynamics_clash
-
-STOPPED = "stopped"
+from casl.storage.runs import FIT_ONCE_RATED, decode_run, dynamics_clash
 
 
 def in_fit(rows: Sequence[Mapping[str, Any]], ranking: Ranking) -> list[Mapping[str, Any]]:
-    """``rows`` without the stopped runs nobody has ranked or rated. A run the driver stopped
+    """``rows`` without the stopped or timed-out runs (:data:`FIT_ONCE_RATED`) nobody has ranked
+    or rated. A run the driver stopped, or that the time limit ended (held for minutes, say),
     reached neither the goal nor an obstacle: it is no evidence of safety (it may have stopped
     just short of a wall) nor of danger. It enters the fit once the user rates or ranks it, as a
-    successful run at that place; a stopped run imported with its own reward keeps it."""
+    successful run at that place; such a run imported with its own reward keeps it."""
     ranked = {i for g in ranking.order for i in g}
     return [
         r
         for r in rows
         if not (
-            r["outcome"] == STOPPED
+            r["outcome"] in FIT_ONCE_RATED
             and not r["failed"]
             and r["reward"] is None
             and r["id"] not in ranked

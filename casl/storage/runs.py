@@ -19,6 +19,10 @@ from casl.errors import InvalidConfig, InvalidDemonstration, StorageError
 from casl.storage.checks import finite_or_none, int64, printable, short, to_json, token
 
 FAILURE_OUTCOMES = frozenset({"collision", "failure"})
+# Runs that reached neither the goal nor an obstacle: stopped by the driver, or ended by the
+# simulator's time limit (``casl.Simulator``'s ``timeout``). No success, no failure: they enter
+# the fit only once rated (:func:`casl.storage.labels.in_fit`).
+FIT_ONCE_RATED = frozenset({"stopped", "timeout"})
 _F8 = np.dtype("<f8")
 
 

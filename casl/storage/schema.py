@@ -129,3 +129,24 @@ def m003_history_of_deletions(db: Database) -> None:
         "CREATE INDEX ranking_history_profile ON ranking_history(profile_id, id)",
     ):
         db.execute(sql)
+
+
+# The app's run time limit when m004 shipped (app.tabstate.RUN_TIME_LIMIT) [s]. A migration never
+# changes: a later limit needs a migration of its own.
+M004_TIME_LIMIT_S = 180.0
+
+
+@migrations()
+def m004_timed_out_runs(db: Database) -> None:
+    """A run that ended by the time limit has its own outcome, ``timeout``: it reached neither the
+    goal nor an obstacle, so it is no success (it enters the fit only once rated, as a stopped run
+    does) and no failure. The app has stored such runs as ``timeout``, which the fit used to take
+    for successes; a run that lasted the app's whole limit but says ``stopped`` or nothing gets
+    it too. Recognised by its duration, ``(n_samples - 1) dt`` at the limit (to half a step); a
+    run with a label of its own (an imported one) or a failure keeps what it has."""
+    db.execute(
+        "UPDATE demonstrations SET outcome = 'timeout' "
+        "WHERE failed = 0 AND label IS NULL AND (outcome IS NULL OR outcome = 'stopped') "
+        "AND (n_samples - 1) * dt >= ? - dt / 2",
+        [M004_TIME_LIMIT_S],
+    )
