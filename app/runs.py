@@ -9,13 +9,14 @@ from typing import Any, Protocol
 from app.profiles import ProfileHub
 from app.tabstate import EndedRun
 from casl.errors import CaslError
+from casl.storage import FIT_ONCE_RATED
 
 log = logging.getLogger(__name__)
 
 VERDICTS = {
     "collision": "failure (collision)",
     "goal": "success (goal reached)",
-    "timeout": "time limit reached",
+    "timeout": "timed out",
     "stopped": "stopped by you",
 }
 
@@ -77,7 +78,7 @@ def store_run(tab: RunSink, ended: EndedRun, hub: ProfileHub, storage_session: i
     so that its buttons are freed whatever happened."""
     sim, world = ended.sim, ended.world.name
     try:
-        outcome = sim.outcome or ("timeout" if sim.done else ended.reason)
+        outcome = sim.outcome or ended.reason
         states, controls = sim.trajectory()
         if len(states) < 2:
             verdict = StoredVerdict(world, "Nothing stored: the chair never moved.")
@@ -106,7 +107,7 @@ def store_run(tab: RunSink, ended: EndedRun, hub: ProfileHub, storage_session: i
             view = hub.view(world)
             number = next((r.number for r in view.runs if r.id == stored.id), len(view.runs))
             text = f"Run {number} stored: {VERDICTS.get(outcome, outcome)} after {sim.t:.1f} s."
-            if outcome == "stopped":
+            if outcome in FIT_ONCE_RATED:
                 text += " Not in the fit unless you rate it under **Rank**."
             elif not stored.failed:
                 text += " How safe did it feel? Rate it under **Rank**."

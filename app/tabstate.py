@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from app.readout import ASSIST_READY, NO_SAFE_RUN, AssistInfo, ExecutedStep
 from casl.filter import SafetyFilter
 from casl.shared_control import SharedControlFigures, SharedControlTally
 from casl.sim import Simulator, WheelchairConfig
@@ -69,7 +70,8 @@ class IllegalTransition(RuntimeError):
 @dataclass(frozen=True)
 class EndedRun:
     """A run that ended, as it was when it ended (the tab may change world or close before the
-    I/O thread stores it). ``reason`` is its outcome unless the simulator says otherwise."""
+    I/O thread stores it). ``reason``: how it ended, the simulator's outcome (``goal``,
+    ``collision``, ``timeout``) or ``stopped`` (by the person, a world change, a logout)."""
 
     sim: Simulator
     reason: str
@@ -88,10 +90,11 @@ class TickReport:
 
     mode: Mode
     pose: np.ndarray | None = None
-    halo: str = "idle"  # idle, assist, correcting, crash, goal, replay
+    halo: str = "idle"  # idle, assist, correcting, crash, goal, timeout, replay
     trail: np.ndarray | None = None
     ended: EndedRun | None = None
     filter_result: Any = None
+    executed: ExecutedStep | None = None  # the step the chair executed, for the assist readout
     t: float = 0.0  # [s] of the run, or of the replay
     duration: float = 0.0  # [s] of the replayed run
     clearance: float = 0.0
@@ -99,25 +102,6 @@ class TickReport:
     replay_finished: bool = False
     number: int = 0  # of the replayed run
     generation: int = 0  # of the state when the tick made this report
-
-
-ASSIST_READY = "ready"  # AssistInfo.note of an assist with nothing to add
-# ... of one whose fit has no run that ended well: h has seen no safe floor, so it is below the
-# level wherever the chair is and the assist can only hold it there (or least unsafe).
-NO_SAFE_RUN = (
-    "no run in the fit has reached the goal or been rated yet, so h knows no safe floor and the "
-    "assist will hold the chair: record a run that reaches the goal"
-)
-
-
-@dataclass(frozen=True)
-class AssistInfo:
-    on: bool
-    note: str  # ASSIST_READY, NO_SAFE_RUN, or why there is no filter
-    ready: bool
-    corrected: int
-    assisted: int
-    top_speed: float | None = None  # [m/s] the assist's (casl.FilterConfig.braking)
 
 
 class TabState:
@@ -148,10 +132,7 @@ class TabState:
         self._assist = False
         self._filter: SafetyFilter | None = None
         self._filter_note = "no model yet"
-        self._steps = self._assist_steps = self._corrected_steps = 0
-        self._shared = SharedControlTally()
-        self._moved = False
-        self._last_filter: Any = None
+        self._reset_counts()
         self._replay: np.ndarray | None = None
         self._replay_index = 0.0
         self._replay_step = 1.0
@@ -177,6 +158,14 @@ class TabState:
             raise IllegalTransition(f"{self._mode.name} -> {to.name} is not a transition of a tab")
         self._mode = to
         self._generation += 1
+
+    def _reset_counts(self) -> None:
+        """A new run, or no run: nothing driven, nothing corrected (call with the lock held)."""
+        self._steps = self._assist_steps = self._corrected_steps = 0
+        self._shared = SharedControlTally()
+        self._moved = False
+        self._last_filter: Any = None
+        self._last_cut: float | None = None  # [s] run time of the assist's last cut
 
     def _end_run(self, reason: str) -> EndedRun:
         assert self.sim is not None and self.world is not None
@@ -211,6 +200,7 @@ class TabState:
             self._filter = None
             self._filter_note = "no model yet"
             self._replay = None
+            self._reset_counts()  # the ended run keeps its own counts
             self._go(Mode.SAVING if self._mode is Mode.SAVING else Mode.IDLE)
             return ended
 
@@ -221,6 +211,7 @@ class TabState:
                 return None
             ended = self._end_run("stopped") if self._mode is Mode.RECORDING else None
             self._replay = None
+            self._reset_counts()
             self._go(Mode.LOGIN)
             self.world = None
             return ended
@@ -279,10 +270,7 @@ class TabState:
             sim.reset(self._start_here if self._start_here is not None else self.start_index)
             self.sim = sim
             self._replay = None
-            self._steps = self._assist_steps = self._corrected_steps = 0
-            self._shared = SharedControlTally()
-            self._moved = False
-            self._last_filter = None
+            self._reset_counts()
             self._go(Mode.RECORDING)
             return None
 
@@ -329,6 +317,8 @@ class TabState:
                 self._corrected_steps,
                 self._assist_steps,
                 self._filter.top_speed if self._filter is not None else None,
+                self._filter.level if self._filter is not None else None,
+                self._mode is Mode.RECORDING,
             )
 
     # -- replay ---------------------------------------------------------------------------
@@ -380,7 +370,7 @@ class TabState:
         cfg = self.config
         v = speed * self.speed_fraction * (cfg.v_max if speed >= 0 else -cfg.v_min)
         w = turn * TURN_FRACTION * (cfg.omega_max if turn >= 0 else -cfg.omega_min)
-        u = np.array([v, w])
+        u = asked = np.array([v, w])
         halo, result = "idle", None
         if self._assist and self._filter is not None:
             lo, hi = sim.input_bounds()
@@ -393,10 +383,21 @@ class TabState:
             halo = "correcting" if result.active else "assist"
         step = sim.step(u)
         self._steps += 1
+        if result is not None and result.active:
+            self._last_cut = step.t
+        executed = ExecutedStep(
+            asked=(float(asked[0]), float(asked[1])),
+            done=(float(step.u_applied[0]), float(step.u_applied[1])),
+            result=result,
+            since_cut=None if self._last_cut is None else step.t - self._last_cut,
+            ended=sim.outcome,
+            # way_out: the never-trap assist's way out in words, once casl.filter names one
+        )
         ended = None
         if step.done:
-            ended = self._end_run("stopped")
-            halo = "crash" if step.collided else "goal"
+            assert sim.outcome is not None
+            ended = self._end_run(sim.outcome)  # goal, collision or timeout
+            halo = {"collision": "crash", "goal": "goal"}.get(sim.outcome, "timeout")
         path = sim.trajectory()[0] if trail or ended is not None else None
         return TickReport(
             Mode.RECORDING,
@@ -405,6 +406,7 @@ class TabState:
             trail=path,
             ended=ended,
             filter_result=self._last_filter if self._assist else None,
+            executed=executed,
             t=sim.t,
             clearance=sim.clearance,
         )
@@ -449,7 +451,9 @@ class TabState:
 
 
 __all__ = [
+    "ASSIST_READY",
     "DT",
+    "NO_SAFE_RUN",
     "RUN_TIME_LIMIT",
     "TRANSITIONS",
     "AssistInfo",

@@ -17,6 +17,7 @@ HALOS = {
     "correcting": HALO_CORRECTING,
     "crash": HALO_CRASH,
     "goal": HALO_GOAL,
+    "timeout": HALO_IDLE,  # the time limit: neither a goal nor a crash
     "replay": HALO_ASSIST,
 }
 if TYPE_CHECKING:
@@ -58,9 +59,10 @@ def show_tick(
                     if r.waiting
                     else f"Recording: {r.t:.1f} s, clearance {max(r.clearance, 0.0):.2f} m"
                 )
-            if r.filter_result is not None:
-                drive.show_assist(r.filter_result)
-                drive.show_correction(r.pose, r.filter_result)
+            if r.executed is not None:  # the readout of the step the chair executed
+                drive.show_assist(r.executed)
+                if r.executed.result is not None:  # the paths asked and applied, while driving
+                    drive.show_correction(r.pose if r.ended is None else None, r.executed.result)
     return sent
 
 

@@ -12,13 +12,13 @@ import numpy as np
 import viser
 
 from app.drive import Direction
+from app.readout import ExecutedStep, assist_readout
 from app.runs import StoredVerdict
 from app.scene import JOYSTICK_RADIUS
-from app.tabstate import ASSIST_READY, AssistInfo, Mode
-from app.text import md
+from app.tabstate import Mode
 from app.viser_compat import HotkeyKey
 from casl.dynamics import ControlAffine
-from casl.filter import FilterConfig, FilterResult
+from casl.filter import FilterConfig
 
 if TYPE_CHECKING:
     from app.panels.tab import Tab
@@ -126,6 +126,7 @@ class DrivePanel:
         s.place_at_start()
         self.buttons_recording()
         self.say(WAITING)
+        self.show_assist(None)  # a new run: nothing asked, done or corrected yet
 
     def discard_run(self) -> None:
         s = self.session
@@ -135,6 +136,7 @@ class DrivePanel:
         s.place_at_start()
         self.buttons_idle()
         self.say("Run discarded: nothing stored.")
+        self.show_assist(None)
 
     def show_stored(self, verdict: StoredVerdict, *, idle: bool) -> None:
         """What became of the run that ended; the buttons are free again once the tab is idle."""
@@ -254,8 +256,10 @@ class DrivePanel:
         self.gui_start_pose.options = [str(i + 1) for i in range(n)]
         self.gui_start_pose.value = "1"
 
-    def show_assist(self, result: Any) -> None:
-        self.gui_assist_status.content = assist_readout(self.session.state.assist_info(), result)
+    def show_assist(self, step: ExecutedStep | None) -> None:
+        """The *Safety assist* readout for the chair's last executed ``step`` (None: no step of
+        a run being driven, e.g. a new run, a world change, the assist switched)."""
+        self.gui_assist_status.content = assist_readout(self.session.state.assist_info(), step)
 
     def show_correction(self, pose: np.ndarray | None, result: Any) -> None:
         """While the assist is on: the next 1.5 s under the asked and the applied command (the
@@ -272,11 +276,6 @@ class DrivePanel:
         s.scene.draw_correction(asked, applied)
 
 
-def _at_top_speed(result: FilterResult, top: float | None) -> bool:
-    """The assist holds the chair at its top speed: asked faster, it applies that speed."""
-    return top is not None and result.u_nominal[0] > top and abs(result.u[0] - top) <= 1e-6
-
-
 def _assist_hint(dynamics: ControlAffine) -> str:
     """The *Safety assist* switch's hint, with the assist's top speed."""
     top = FilterConfig().top_speed(dynamics)
@@ -286,32 +285,3 @@ def _assist_hint(dynamics: ControlAffine) -> str:
         else ""
     )
     return f"filter every command through the learned h{speed}"
-
-
-def assist_readout(info: AssistInfo, result: FilterResult | None) -> str:
-    """The *Safety assist* readout for the assist's state and its last step's ``result``."""
-    if not info.on:
-        text = "Safety assist: off"
-    elif not info.ready:
-        text = f"Safety assist: on, waiting ({md(info.note)})"
-    elif result is None:
-        text = "Safety assist: on"
-    elif result.active:
-        doing = "**correcting**" if result.feasible else "**no safe input** here, least unsafe:"
-        text = (
-            f"Safety assist: {doing} speed {result.u_nominal[0]:.2f} → "
-            f"{result.u[0]:.2f} m/s, turn {result.u_nominal[1]:.2f} → {result.u[1]:.2f} rad/s "
-            f"(h = {result.h:.2f})"
-        )
-    elif _at_top_speed(result, info.top_speed):
-        text = (
-            f"Safety assist: on, at its top speed {info.top_speed:.2f} m/s, the fastest the "
-            f"chair can stop from within what it reads ahead (h = {result.h:.2f})"
-        )
-    else:
-        text = f"Safety assist: on, not correcting (h = {result.h:.2f})"
-    if info.on and info.assisted:
-        text += f" · corrected {100 * info.corrected / info.assisted:.0f}% of this run"
-    if info.on and info.ready and info.note != ASSIST_READY:
-        text += f" · {md(info.note)}"
-    return text

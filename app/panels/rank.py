@@ -45,13 +45,20 @@ def refill(dropdown: Any, old: dict[str, int], new: dict[str, int], empty: str) 
     return new
 
 
+# Stored outcomes the table names in other words (the others as they are: goal, stopped).
+OUTCOME_WORDS = {"timeout": "timed out"}
+
+
 def outcome_of(run: RunView) -> str:
-    """How the table and the status name a run: failed, goal, stopped, timeout."""
-    return "failed" if run.failed else (run.run.outcome or "success")
+    """How the table and the status name a run: failed, goal, stopped, timed out."""
+    if run.failed:
+        return "failed"
+    outcome = run.run.outcome or "success"
+    return OUTCOME_WORDS.get(outcome, outcome)
 
 
 def in_fit(run: RunView) -> bool:
-    """A stopped run enters the fit only once rated (see docs/app.md, "Stopped runs")."""
+    """A stopped or timed-out run enters the fit only once rated (docs/app.md, "Stopped runs")."""
     return run.label != "unused"
 
 
@@ -63,7 +70,8 @@ def any_ended_well(runs: list[RunView]) -> bool:
 
 def choice_label(run: RunView, rating: int | None) -> str:
     felt = f", rated {rating}" if rating is not None else ", not rated"
-    stopped = ", stopped" if outcome_of(run) == "stopped" else ""
+    ended = outcome_of(run)
+    stopped = f", {ended}" if ended in ("stopped", "timed out") else ""
     return f"Run {run.number} ({run.duration:.1f} s{stopped}{felt})"
 
 
@@ -124,10 +132,13 @@ class RankPanel:
 
     @staticmethod
     def status_line(view: WorldView) -> str:
-        """``Runs: N (F failed, S successful[, T stopped, not in the fit]) · model: ...``."""
+        """``Runs: N (F failed, S successful[, T stopped][, U timed out], not in the fit) · model:
+        ...``: a stopped or timed-out run nobody rated is not in the fit."""
         failed = view.n_failed
-        unused = sum(not in_fit(r) for r in view.runs)
-        stopped = f", {unused} stopped, not in the fit" if unused else ""
+        waiting = [outcome_of(r) for r in view.runs if not in_fit(r)]
+        unused = len(waiting)
+        counts = [f"{waiting.count(w)} {w}" for w in dict.fromkeys(waiting)]
+        stopped = f", {', '.join(counts)}, not in the fit" if unused else ""
         fitting = " · **fitting…**" if view.fitting else ""
         latency = (
             f" · shown {view.last_latency:.2f} s after the change" if view.last_latency else ""

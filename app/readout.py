@@ -1,0 +1,141 @@
+"""The *Safety assist* readout: what the person asked, what the chair did in the step it executed,
+and why, in plain words.
+
+Pure: an :class:`AssistInfo` (the assist's state) and an :class:`ExecutedStep` (one step of the
+chair) in, one line of markdown out; no viser, no lock, so every wording is testable without a
+browser. The rules it keeps:
+
+- it is computed from the step the chair executed (``done`` is what the simulator applied), so it
+  never says "not correcting" while what was done differs from what was asked;
+- a command the assist cut a moment ago, which the chair is still getting back up to (it
+  accelerates at a bounded rate), is still "correcting";
+- once the run has ended it says nothing about correcting, and the share of corrected steps is
+  that of the run being recorded only (a new run or a world change starts from none).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from app.text import md
+from casl.filter import FilterResult
+
+TOLERANCE = 0.005  # [m/s], [rad/s]: the smallest difference the readout's two decimals show
+RECENT_CUT = 0.5  # [s]: a chair still behind the command this soon after a cut is being corrected
+
+ASSIST_READY = "ready"  # AssistInfo.note of an assist with nothing to add
+# ... of one whose fit has no run that ended well: h has seen no safe floor, so it is below the
+# level wherever the chair is and the assist can only hold it there (or least unsafe).
+NO_SAFE_RUN = (
+    "no run in the fit has reached the goal or been rated yet, so h knows no safe floor and the "
+    "assist will hold the chair: record a run that reaches the goal"
+)
+
+
+@dataclass(frozen=True)
+class AssistInfo:
+    """The assist's state, as the readout needs it."""
+
+    on: bool
+    note: str  # ASSIST_READY, NO_SAFE_RUN, or why there is no filter
+    ready: bool
+    corrected: int  # steps of the run being recorded that the assist cut
+    assisted: int  # steps of the run being recorded that went through the assist
+    top_speed: float | None = None  # [m/s] the assist's (casl.FilterConfig.braking)
+    level: float | None = None  # the level of h the assist keeps (casl.FilterConfig.level)
+    recording: bool = False  # a run is being recorded (else the counts are of no run)
+
+
+@dataclass(frozen=True)
+class ExecutedStep:
+    """One step the chair executed: ``asked`` is the person's command ``(v [m/s], omega
+    [rad/s])`` before any limit, ``done`` what the simulator applied; ``result`` the assist's
+    step (None: the assist is off or has no model); ``since_cut`` [s] since the assist last cut
+    a command in this run (None: not yet); ``ended`` the run's outcome if this step ended it."""
+
+    asked: tuple[float, float]
+    done: tuple[float, float]
+    result: FilterResult | None = None
+    since_cut: float | None = None
+    ended: str | None = None
+    # Hook for the never-trap assist: a way out in plain words ("turn left to get out") when the
+    # filter names one. Nothing fills it yet; the readout shows it whenever it is set.
+    way_out: str | None = None
+
+
+def assist_readout(info: AssistInfo, step: ExecutedStep | None) -> str:
+    """The *Safety assist* readout for the assist's state and the chair's last ``step`` (None: no
+    step of this run yet, or nothing to say about one)."""
+    if not info.on:
+        return "Safety assist: off"
+    if not info.ready:
+        return f"Safety assist: on, waiting ({md(info.note)})"
+    driving = step is not None and step.ended is None and step.result is not None
+    text = _step_text(info, step) if driving and step is not None else "Safety assist: on"
+    if driving and info.recording and info.assisted:
+        text += f" · corrected {100 * info.corrected / info.assisted:.0f}% of this run"
+    if info.note != ASSIST_READY:
+        text += f" · {md(info.note)}"
+    return text
+
+
+def _step_text(info: AssistInfo, step: ExecutedStep) -> str:
+    """What the assist did in ``step`` (which has a filter result and did not end the run)."""
+    r = step.result
+    assert r is not None
+    (av, aw), (dv, dw) = step.asked, step.done
+    numbers = f"asked speed {av:.2f} m/s, turn {aw:.2f} rad/s; done {dv:.2f} m/s, {dw:.2f} rad/s"
+    h = f"h = {r.h:.2f}"
+    same = abs(av - dv) <= TOLERANCE and abs(aw - dw) <= TOLERANCE
+    behind = abs(dv) < abs(av) - TOLERANCE or abs(dw) < abs(aw) - TOLERANCE
+    way_out = f" · {md(step.way_out)}" if step.way_out else ""
+    if r.active and not r.feasible:
+        return (
+            f"Safety assist: **no safe input** here · {numbers} · every input takes the chair "
+            f"closer than your runs say is safe: it does what takes it least close ({h}){way_out}"
+        )
+    if r.active:
+        return f"Safety assist: **correcting** · {numbers} · {_why_cut(r.h, info.level)}{way_out}"
+    if behind and step.since_cut is not None and step.since_cut <= RECENT_CUT:
+        return (
+            f"Safety assist: **correcting** · {numbers} · the chair is getting back up to what "
+            f"you ask after the assist cut it ({h}){way_out}"
+        )
+    if _at_top_speed(step, info.top_speed):
+        return (
+            f"Safety assist: on, at its top speed {info.top_speed:.2f} m/s, the fastest the "
+            f"chair can stop from within what it reads ahead · {numbers} ({h})"
+        )
+    if same:
+        return f"Safety assist: on, not correcting · {numbers} ({h})"
+    if behind:
+        return f"Safety assist: on · {numbers} · the chair is getting up to what you ask ({h})"
+    return f"Safety assist: on · {numbers} · the chair is slowing to what you ask ({h})"
+
+
+def _why_cut(h: float, level: float | None) -> str:
+    """Why a feasible cut: the chair above the assist's level or already below it."""
+    if level is None or h >= level:
+        kept = f"; the assist keeps h at {level:.2f} or more" if level is not None else ""
+        return (
+            f"as asked, the chair would get closer than your runs say is safe (h = {h:.2f}{kept})"
+        )
+    return (
+        f"the chair is closer than your runs say is safe (h = {h:.2f}, under the assist's level "
+        f"{level:.2f}): it lets through only what takes it no closer"
+    )
+
+
+def _at_top_speed(step: ExecutedStep, top: float | None) -> bool:
+    """The assist holds the chair at its top speed: asked faster, it applies that speed."""
+    return top is not None and step.asked[0] > top and abs(step.done[0] - top) <= 1e-6
+
+
+__all__ = [
+    "ASSIST_READY",
+    "NO_SAFE_RUN",
+    "RECENT_CUT",
+    "AssistInfo",
+    "ExecutedStep",
+    "assist_readout",
+]
