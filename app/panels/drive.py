@@ -90,7 +90,7 @@ class DrivePanel:
         s = self.session
         on = s.on_user
         on(self.gui_start, lambda _: self.start_run(), kind="on_click")
-        on(self.gui_stop, lambda _: s.save(s.state.stop_run(), None), kind="on_click")
+        on(self.gui_stop, lambda _: self.stop_run(), kind="on_click")
         on(self.gui_discard, lambda _: self.discard_run(), kind="on_click")
         on(self.gui_start_pose, lambda v: self._start_pose(int(v) - 1))
         on(self.gui_speed, lambda v: setattr(s.state, "speed_fraction", float(v)))
@@ -127,6 +127,14 @@ class DrivePanel:
         self.buttons_recording()
         self.say(WAITING)
         self.show_assist(None)  # a new run: nothing asked, done or corrected yet
+
+    def stop_run(self) -> None:
+        s = self.session
+        ended = s.state.stop_run()
+        if ended is None:
+            return
+        s.save(ended, None)
+        self.show_assist(None)  # the run is over: nothing more about correcting
 
     def discard_run(self) -> None:
         s = self.session
@@ -258,8 +266,11 @@ class DrivePanel:
 
     def show_assist(self, step: ExecutedStep | None) -> None:
         """The *Safety assist* readout for the chair's last executed ``step`` (None: no step of
-        a run being driven, e.g. a new run, a world change, the assist switched)."""
-        self.gui_assist_status.content = assist_readout(self.session.state.assist_info(), step)
+        a run being driven, e.g. a new run, a world change, the assist switched); under the view
+        lock, so a stale tick cannot overwrite what an action showed after its transition."""
+        state = self.session.state
+        with state.view_lock:
+            self.gui_assist_status.content = assist_readout(state.assist_info(), step)
 
     def show_correction(self, pose: np.ndarray | None, result: Any) -> None:
         """While the assist is on: the next 1.5 s under the asked and the applied command (the
