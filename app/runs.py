@@ -9,13 +9,14 @@ from typing import Any, Protocol
 from app.profiles import ProfileHub
 from app.tabstate import EndedRun
 from casl.errors import CaslError
+from casl.storage import FIT_ONCE_RATED
 
 log = logging.getLogger(__name__)
 
 VERDICTS = {
     "collision": "failure (collision)",
     "goal": "success (goal reached)",
-    "timeout": "time limit reached",
+    "timeout": "timed out",
     "stopped": "stopped by you",
 }
 
@@ -84,7 +85,7 @@ def store_run(
     change, a profile switch), said instead of "stopped by you"."""
     sim, world = ended.sim, ended.world.name
     try:
-        outcome = sim.outcome or ("timeout" if sim.done else ended.reason)
+        outcome = sim.outcome or ended.reason
         states, controls = sim.trajectory()
         if len(states) < 2:
             verdict = StoredVerdict(world, "Nothing stored: the chair never moved.")
@@ -116,7 +117,7 @@ def store_run(
             if outcome == "stopped" and because is not None:
                 said = f"stopped because {because}"
             text = f"Run {number} stored: {said} after {sim.t:.1f} s."
-            if outcome == "stopped":
+            if outcome in FIT_ONCE_RATED:
                 text += " Not in the fit unless you rate it under **Rank**."
             elif not stored.failed:
                 text += " How safe did it feel? Rate it under **Rank**."
