@@ -367,7 +367,8 @@ def person_dataset(
         name, params = kinds[i % len(kinds)]
         start_index = (i // len(kinds) + i % len(kinds)) % len(world.starts)
         rng = np.random.default_rng([seed, i, 7])
-        runs.append(_one_run(sim, world, name, params, start_index, rng, run_id=f"{name}-{i:03d}"))
+        run_id = f"{world.name}-{name}-{i:03d}"  # one profile holds runs of several worlds
+        runs.append(_one_run(sim, world, name, params, start_index, rng, run_id=run_id))
     dataset = Dataset.model_validate(
         {
             "dynamics": "unicycle",

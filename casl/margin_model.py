@@ -123,6 +123,18 @@ class MarginModel:
         object.__setattr__(self, "_floors", {})
         object.__setattr__(self, "_floors_lock", threading.Lock())
 
+    def __getstate__(self) -> dict[str, Any]:
+        # A lock does not pickle (a fit runs in the app's solver process): the floors drawn
+        # so far go along, the lock is made anew.
+        state = self.__dict__.copy()
+        state.pop("_floors_lock", None)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        for key, value in state.items():
+            object.__setattr__(self, key, value)
+        object.__setattr__(self, "_floors_lock", threading.Lock())
+
     # ---- h over the clearance ---------------------------------------------------------------
 
     @property

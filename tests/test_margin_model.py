@@ -185,6 +185,18 @@ def test_the_v3_file_round_trips_and_older_files_still_load(
         MarginModel.from_json_dict(doc)
 
 
+def test_a_margins_model_pickles_with_its_floors(fitted: casl.FitResult, doorway: casl.World):
+    """The app's fit runs in a solver process: its result crosses back pickled."""
+    import pickle
+
+    model = fitted.model
+    assert isinstance(model, MarginModel)
+    floor = model.for_world(doorway)
+    back = pickle.loads(pickle.dumps(fitted))
+    np.testing.assert_array_equal(back.model.for_world(doorway).theta, floor.theta)
+    np.testing.assert_array_equal(back.model.h_margin([0.1, 0.5]), model.h_margin([0.1, 0.5]))
+
+
 def test_runs_that_name_no_world_are_refused_by_name() -> None:
     demo = {
         "id": "r1",
