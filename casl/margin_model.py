@@ -42,14 +42,14 @@ from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from casl.barrier import BarrierPoints
 from casl.dynamics import HEADING_CONVENTION, ControlAffine, make_dynamics
-from casl.errors import InvalidConfig, InvalidModel, first_error
+from casl.errors import InvalidConfig, InvalidModel
 from casl.files import read_json, write_json
 from casl.kernel import Array
-from casl.model import SafetyModel
+from casl.model import SafetyModel, validate_model_file
 
 MARGIN_FORMAT = "casl.model/v3"
 MARGIN_FORMULA = (
@@ -276,14 +276,7 @@ class MarginModel:
     @classmethod
     def from_json_dict(cls, data: Any) -> MarginModel:
         """Validate a parsed ``casl.model/v3`` document."""
-        try:
-            doc = _MarginFile.model_validate(data)
-        except ValidationError as exc:
-            err = first_error(exc)
-            where = err.where or "document"
-            if err.kind == "missing":
-                raise InvalidModel(f"missing field {where!r}") from None
-            raise InvalidModel(f"field {where!r}: {err.message}") from None
+        doc = validate_model_file(_MarginFile, data)
         extra = {k: v for k, v in data.items() if k not in _MarginFile.model_fields}
         return cls(
             centers=np.array(doc.centers, dtype=float),

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -199,15 +199,24 @@ class SafetyModel:
                 f"'casl.model/v3' for a margins model), got {fmt!r}"
             )
         schema = _ModelFileV2 if fmt == MODEL_FORMAT else _ModelFileV1
-        try:
-            doc = schema.model_validate(data)
-        except ValidationError as exc:
-            err = first_error(exc)
-            where = err.where or "document"
-            if err.kind == "missing":
-                raise InvalidModel(f"missing field {where!r}") from None
-            raise InvalidModel(f"field {where!r}: {err.message}") from None
+        doc = validate_model_file(schema, data)
         return doc.to_model({k: v for k, v in data.items() if k not in schema.model_fields})
+
+
+S = TypeVar("S", bound=BaseModel)
+
+
+def validate_model_file(schema: type[S], data: Any) -> S:
+    """``schema.model_validate(data)``, its first error said as an :class:`InvalidModel` that
+    names the field (every model file version reads the same)."""
+    try:
+        return schema.model_validate(data)
+    except ValidationError as exc:
+        err = first_error(exc)
+        where = err.where or "document"
+        if err.kind == "missing":
+            raise InvalidModel(f"missing field {where!r}") from None
+        raise InvalidModel(f"field {where!r}: {err.message}") from None
 
 
 _FILE = ConfigDict(extra="allow", frozen=True, allow_inf_nan=False)

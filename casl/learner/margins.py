@@ -47,6 +47,7 @@ from casl.demonstrations import Dataset, Demonstration, Label
 from casl.errors import InvalidConfig, InvalidDemonstration, InvalidWorld
 from casl.kernel import Array
 from casl.learner.config import FitConfig
+from casl.learner.program import stack_blocks
 from casl.learner.rows import (
     Barrier,
     Rows,
@@ -363,15 +364,7 @@ def build_margin_program(
         (psi(close_s), 1.0, slack_close, close_reward - b0),
         (sp.csr_matrix((n_xi, c)), 0.0, -sp.eye(n_xi), np.zeros(n_xi)),
     ]
-    rows, rhs = [], []
-    for kernel, bias_coef, slack, bound in blocks:
-        n = kernel.shape[0]
-        parts = [kernel]
-        if fixed_bias is None:
-            parts.append(sp.csr_matrix(np.full((n, 1), bias_coef)))
-        parts.append(slack if slack is not None else sp.csr_matrix((n, n_xi)))
-        rows.append(sp.hstack(parts))
-        rhs.append(bound)
+    A, b = stack_blocks(blocks, fixed_bias is None, n_xi)
     nb = 0 if fixed_bias is not None else 1
     gram = _psi(centers, centers, w) + 1e-8 * np.eye(c)
     gram_block = gram if cfg.norm == "rkhs" else np.eye(c)
@@ -382,8 +375,8 @@ def build_margin_program(
     return MarginProgram(
         P=sp.triu(P, format="csc"),
         q=np.concatenate([np.zeros(c + nb), weights]),
-        A=sp.vstack(rows, format="csc"),
-        b=np.concatenate(rhs),
+        A=A,
+        b=b,
         config=cfg,
         barrier=barrier,
         centers=centers,

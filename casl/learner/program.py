@@ -276,6 +276,24 @@ def _gaps(explored: NDArray[np.bool_], shape: tuple[int, ...], cells: int) -> ND
     return (closed & ~mask & small[holes]).ravel()
 
 
+Block = tuple[sp.spmatrix, float, "sp.spmatrix | None", Array]
+
+
+def stack_blocks(blocks: list[Block], free_bias: bool, n_xi: int) -> tuple[sp.csc_matrix, Array]:
+    """``A z <= b`` from blocks of rows ``kernel part + bias_coef * bias + slack part <= rhs``
+    (a block without slack gets zeros there; the bias column only when it is a variable)."""
+    rows, rhs = [], []
+    for kernel, bias_coef, slack, bound in blocks:
+        n = kernel.shape[0]
+        parts = [kernel]
+        if free_bias:
+            parts.append(sp.csr_matrix(np.full((n, 1), bias_coef)))
+        parts.append(slack if slack is not None else sp.csr_matrix((n, n_xi)))
+        rows.append(sp.hstack(parts))
+        rhs.append(bound)
+    return sp.vstack(rows, format="csc"), np.concatenate(rhs)
+
+
 def build_program(
     dataset: Dataset, config: FitConfig | None = None, *, refine_at: Array | None = None
 ) -> SafetyProgram:
@@ -347,15 +365,7 @@ def build_program(
         ),
         (sp.csr_matrix((n_xi, c)), 0.0, -sp.eye(n_xi), np.zeros(n_xi)),
     ]
-    rows, rhs = [], []
-    for kernel, bias_coef, slack, bound in blocks:
-        n = kernel.shape[0]
-        parts = [kernel]
-        if fixed_bias is None:
-            parts.append(sp.csr_matrix(np.full((n, 1), bias_coef)))
-        parts.append(slack if slack is not None else sp.csr_matrix((n, n_xi)))
-        rows.append(sp.hstack(parts))
-        rhs.append(bound)
+    A, b = stack_blocks(blocks, fixed_bias is None, n_xi)
     nb = 0 if fixed_bias is not None else 1
     gram = _definite_gram(centers, widths) if cfg.norm == "rkhs" else sp.eye(c)
     P = sp.block_diag([2.0 * gram, sp.csc_matrix((nb + n_xi, nb + n_xi))], format="csc")
@@ -365,8 +375,8 @@ def build_program(
     return SafetyProgram(
         P=sp.triu(P, format="csc"),
         q=np.concatenate([np.zeros(c + nb), slack_weights]),
-        A=sp.vstack(rows, format="csc"),
-        b=np.concatenate(rhs),
+        A=A,
+        b=b,
         config=cfg,
         barrier=barrier,
         centers=centers,
@@ -385,4 +395,4 @@ def build_program(
     )
 
 
-__all__ = ["NEGLIGIBLE", "SafetyProgram", "build_program", "choose_sigma"]
+__all__ = ["NEGLIGIBLE", "SafetyProgram", "build_program", "choose_sigma", "stack_blocks"]
