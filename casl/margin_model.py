@@ -227,6 +227,7 @@ class MarginModel:
                 "world": world.name,
                 "learned_from": list(self.worlds),
                 "margin": self.clearance_at(0.0),
+                "highest": float(self.h_margin(self.cap)[0]),  # h with the most room
             },
         }
         return SafetyModel(

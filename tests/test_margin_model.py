@@ -185,6 +185,22 @@ def test_the_v3_file_round_trips_and_older_files_still_load(
         MarginModel.from_json_dict(doc)
 
 
+def test_a_person_who_found_every_run_too_close_is_not_held_in_open_floor(doorway: casl.World):
+    """Every doorway run passes the door closer than 0.5 m: all rated too close, so h stays
+    below the assist's level everywhere; the level then comes down to what h reaches."""
+    runs = person_dataset(doorway, 0.5, n_runs=8)
+    assert all(d.label != "safe" for d in runs.demonstrations)
+    model = casl.fit(runs, margins(runs)).model
+    assert isinstance(model, MarginModel)
+    paper = casl.World.load("paper")
+    assist = casl.SafetyFilter(model, world=paper)
+    highest = float(model.h_margin(model.cap)[0])
+    assert highest < casl.FilterConfig().level and assist.level == pytest.approx(0.5 * highest)
+    open_floor = np.array([4.0, 6.0, 0.0])  # 1.6 m from the obstacle, 2 m from the walls
+    result = assist.filter(open_floor, [0.5, 0.0])
+    assert result.u[0] == pytest.approx(0.5) and not result.active
+
+
 def test_a_margins_model_pickles_with_its_floors(fitted: casl.FitResult, doorway: casl.World):
     """The app's fit runs in a solver process: its result crosses back pickled."""
     import pickle

@@ -76,6 +76,7 @@ class SafetyFilter:
         alpha = cfg.alpha if alpha is None else alpha
         recovery = cfg.recovery if recovery is None else recovery
         level = cfg.level if level is None else level
+        level = _reachable_level(model, level)
         for name, gain in (("alpha", alpha), ("recovery", recovery)):
             if not (math.isfinite(gain) and gain > 0):
                 raise InvalidConfig(f"{name} must be a positive number, got {gain}")
@@ -332,6 +333,16 @@ class SafetyFilter:
             c, d, self.u_min, self.u_max, zero, self._inverse_weights, self._sqrt_w
         )
         return ok
+
+
+def _reachable_level(model: SafetyModel, level: float) -> float:
+    """``level``, but for a margins model at most half its ``h`` with the most room: a person
+    who rated every run too close has ``h`` below the level everywhere, and a level above all
+    of ``h`` would hold the chair wherever it is (docs/margins.md)."""
+    highest = (model.info.get("margins") or {}).get("highest")
+    if isinstance(highest, int | float) and math.isfinite(highest) and highest > 0:
+        return min(level, 0.5 * float(highest))
+    return level
 
 
 def _state3(x: ArrayLike) -> list[float]:

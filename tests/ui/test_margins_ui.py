@@ -20,7 +20,7 @@ pytestmark = pytest.mark.ui
 
 
 def test_a_world_never_driven_has_h_and_an_assist_from_the_profiles_margins(
-    page: Page, casl_app: CaslApp, shot
+    page: Page, casl_app: CaslApp
 ):
     name = unique("Margins")
     open_profile(page, name)
@@ -39,7 +39,6 @@ def test_a_world_never_driven_has_h_and_an_assist_from_the_profiles_margins(
     expect_text(page, re.compile(r"h from your runs in doorway and paper"), timeout=30_000)
     product = session.hub.view("cluttered").product
     assert product.drawing.zero.size > 0  # h = 0 is drawn round cluttered's obstacles
-    shot(page, "margins-cluttered")
 
     field(page, "Safety assist").check()
     expect_text(page, re.compile(r"Safety assist: on"))
