@@ -16,6 +16,8 @@ from __future__ import annotations
 import argparse
 import errno
 import socket
+import sys
+from pathlib import Path
 
 from casl.errors import InvalidConfig
 
@@ -81,6 +83,25 @@ def check_bindable(host: str, port: int) -> None:
             raise InvalidConfig(f"cannot listen on {host}:{port}: {exc.strerror}") from None
 
 
+def announce_new_database(db: str | None) -> None:
+    """Say so on start when the database does not exist yet, so a mistyped ``--db`` is seen at
+    once: the server makes a new, empty one there (and its folders)."""
+    from casl.storage import default_db_path
+
+    path = Path(db).expanduser() if db else default_db_path()
+    if path.exists():
+        return
+    missing = path.parent
+    while not missing.parent.exists() and missing != missing.parent:
+        missing = missing.parent
+    folder = f" and the folder {str(missing)!r}" if not path.parent.exists() else ""
+    print(
+        f"casl serve: no database at {str(path)!r} yet: making a new, empty one{folder}",
+        file=sys.stderr,
+        flush=True,
+    )
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     """The ``casl.commands`` entry point: add ``serve`` to the ``casl`` command line."""
     p = sub.add_parser("serve", help="serve the web app: drive, record, rank and watch h refit")
@@ -90,6 +111,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     check_bindable(args.host, args.port)
+    announce_new_database(args.db)
     from app.server import main  # here, not at import: building the parser stays quick
 
     main(host=args.host, port=args.port, db=args.db)

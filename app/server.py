@@ -120,7 +120,7 @@ class CaslApp:
 
     @property
     def url(self) -> str:
-        return f"http://{self.server.get_host()}:{self.port}"
+        return http_url(self.server.get_host(), self.port)
 
     def _connect(self, client: viser.ClientHandle) -> None:
         session = Session(self, client)
@@ -295,6 +295,11 @@ class CaslApp:
         self.close()
 
 
+def http_url(host: str, port: int) -> str:
+    """The address to open: an IPv6 host in brackets (``http://[::1]:8080``), as URLs need."""
+    return f"http://[{host}]:{port}" if ":" in host else f"http://{host}:{port}"
+
+
 def main(host: str = "127.0.0.1", port: int = 8080, db: str | Path | None = None) -> None:
     """Serve the app until Ctrl-C or SIGTERM (``casl serve`` and ``python -m app``), then stop
     cleanly: the tabs, the server, the solver process and the database are closed in order."""
@@ -319,4 +324,4 @@ def main(host: str = "127.0.0.1", port: int = 8080, db: str | Path | None = None
             signal.signal(sig, handler)
 
 
-__all__ = ["CaslApp", "main"]
+__all__ = ["CaslApp", "http_url", "main"]

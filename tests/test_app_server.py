@@ -162,3 +162,25 @@ def test_viser_version_check_reads_release_numbers():
     assert viser_compat._parse("1.0.27") == (1, 0, 27)
     assert viser_compat._parse("1.1.0rc1") == (1, 1, 0)
     assert viser_compat.VISER_MIN <= viser_compat.VISER_VERSION
+
+
+@pytest.mark.parametrize(
+    ("host", "url"),
+    [("127.0.0.1", "http://127.0.0.1:8080"), ("::1", "http://[::1]:8080")],
+)
+def test_the_address_printed_on_start_can_be_opened(host, url):
+    from app.server import http_url
+
+    assert http_url(host, 8080) == url
+
+
+def test_serve_says_on_start_that_it_makes_a_new_database(tmp_path, capsys):
+    from app.cli import announce_new_database
+
+    announce_new_database(str(tmp_path / "typo" / "x.db"))
+    err = capsys.readouterr().err
+    assert "no database at" in err and "making a new, empty one" in err
+    assert f"the folder {str(tmp_path / 'typo')!r}" in err and not (tmp_path / "typo").exists()
+    (tmp_path / "x.db").write_bytes(b"")
+    announce_new_database(str(tmp_path / "x.db"))
+    assert capsys.readouterr().err == ""

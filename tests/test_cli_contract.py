@@ -326,8 +326,10 @@ def test_a_pin_comes_from_stdin_when_it_is_not_a_terminal(chain, tmp_path):
         "export", "--profile", "Q", "-o", str(tmp_path / "e.json"), "--db", db, stdin="1111\n"
     )
     assert_one_line_exit_2(wrong, "wrong PIN")
-    assert_one_line_exit_2(casl("profiles", "delete", "Q", "--db", db), "stdin", "CASL_PIN")
-    by_env = casl("profiles", "delete", "Q", "--db", db, env={"CASL_PIN": "2468"})
+    assert_one_line_exit_2(
+        casl("profiles", "delete", "Q", "--yes", "--db", db), "stdin", "CASL_PIN"
+    )
+    by_env = casl("profiles", "delete", "Q", "--yes", "--db", db, env={"CASL_PIN": "2468"})
     assert by_env.returncode == 0 and "deleted profile 'Q'" in by_env.stdout, by_env.stderr
 
 

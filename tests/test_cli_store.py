@@ -47,7 +47,7 @@ def test_create_list_delete_profiles(db: Path, capsys):
     assert run(capsys, "profiles", "create", "bob", "--db", str(db))[0] == 0
     code, out, _ = run(capsys, "profiles", "list", "--db", str(db))
     assert code == 0 and [line.split()[0] for line in out.splitlines()] == ["NAME", "alice", "bob"]
-    assert run(capsys, "profiles", "delete", "alice", "--db", str(db))[0] == 0
+    assert run(capsys, "profiles", "delete", "alice", "--yes", "--db", str(db))[0] == 0
     code, out, _ = run(capsys, "profiles", "list", "--db", str(db))
     assert "alice" not in out and "bob" in out
 
@@ -110,7 +110,7 @@ def test_pin_from_casl_pin_and_refusals(
     assert run(capsys, "profiles", "create", "eva", "--pin", "--db", str(db))[0] == 0
     assert run(capsys, "import", str(paper_file), "--profile", "eva", "--db", str(db))[0] == 0
     monkeypatch.setenv("CASL_PIN", "0000")
-    code, _, err = run(capsys, "profiles", "delete", "eva", "--db", str(db))
+    code, _, err = run(capsys, "profiles", "delete", "eva", "--yes", "--db", str(db))
     assert code == 2 and err.startswith("casl profiles: error: wrong PIN") and err.count("\n") == 1
     monkeypatch.delenv("CASL_PIN")
     code, _, err = run(capsys, "export", "--profile", "eva", "-o", "x.json", "--db", str(db))
@@ -255,3 +255,49 @@ def test_runs_without_a_world_of_another_model_are_refused_so_the_profile_stays_
     assert code == 2 and "runs without a world are fitted and exported only with all" in err
     code, out, err = run(capsys, "fit", "--profile", "P", "--db", str(db))
     assert code == 0 and "optimal" in out, err
+
+
+def test_a_database_on_read_only_media_is_listed_and_exported_and_changes_are_refused(
+    db: Path, capsys, paper_file: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+):
+    assert run(capsys, "profiles", "create", "P", "--db", str(db))[0] == 0
+    assert run(capsys, "import", str(paper_file), "--profile", "P", "--db", str(db))[0] == 0
+    connect = sqlite3.connect
+
+    def on_read_only_media(database, *args, uri=False, **kwargs):  # as SQLite fails there
+        if not uri or "mode=ro" not in str(database):
+            raise sqlite3.OperationalError("unable to open database file")
+        return connect(database, *args, uri=uri, **kwargs)
+
+    monkeypatch.setattr("casl.storage.connection.sqlite3.connect", on_read_only_media)
+    monkeypatch.setattr("casl.cli.store.os.access", lambda *args, **kwargs: False)
+    code, out, err = run(capsys, "profiles", "list", "--db", str(db))
+    assert code == 0 and out.splitlines()[1].split()[:2] == ["P", "14"], err
+    assert run(capsys, "runs", "list", "--profile", "P", "--db", str(db))[0] == 0
+    code, out, err = run(
+        capsys, "export", "--profile", "P", "-o", str(tmp_path / "e.json"), "--db", str(db)
+    )
+    assert code == 0 and len(casl.load_dataset(tmp_path / "e.json").demonstrations) == 14, err
+    code, _, err = run(capsys, "import", str(paper_file), "--profile", "P", "--db", str(db))
+    assert code == 2 and "it is read-only" in err
+
+
+def test_a_store_opened_read_only_reads_and_refuses_every_change(db: Path, paper_data):
+    with casl.Store(db) as store:
+        store.create_profile("P")
+        store.open_profile("P").import_dataset(paper_data)
+    with casl.Store(db, read_only=True) as store:
+        profile = store.open_profile("P")
+        assert len(profile.runs()) == 14
+        with pytest.raises(casl.StorageError, match="opened read-only"):
+            store.create_profile("Q")
+
+
+def test_deleting_a_profile_needs_yes_when_nobody_can_be_asked(db: Path, capsys, paper_file: Path):
+    assert run(capsys, "profiles", "create", "P", "--db", str(db))[0] == 0
+    assert run(capsys, "import", str(paper_file), "--profile", "P", "--db", str(db))[0] == 0
+    code, _, err = run(capsys, "profiles", "delete", "P", "--db", str(db))
+    assert code == 2 and "profile 'P' with its 14 runs and 0 models cannot be undone" in err
+    assert "give --yes" in err and casl.Store(db).profile_info("P").n_runs == 14
+    code, out, _ = run(capsys, "profiles", "delete", "P", "--yes", "--db", str(db))
+    assert code == 0 and "with 14 runs and 0 models" in out

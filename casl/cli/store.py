@@ -49,6 +49,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run_create)
     p = actions.add_parser("delete", help="delete a profile and all its runs and models")
     p.add_argument("name", metavar="NAME")
+    p.add_argument(
+        "--yes", action="store_true", help="do not ask (needed when stdin is not a terminal)"
+    )
     _add_db(p)
     p.set_defaults(func=run_delete)
 
@@ -98,8 +101,10 @@ def _db_path(args: argparse.Namespace) -> Path:
     return Path(args.db).expanduser() if args.db else default_db_path()
 
 
-def _store(args: argparse.Namespace, *, create: bool = False) -> Store:
-    """The database of ``--db``; unless ``create``, one that exists already (nothing is made)."""
+def _store(args: argparse.Namespace, *, create: bool = False, read: bool = False) -> Store:
+    """The database of ``--db``; unless ``create``, one that exists already (nothing is made).
+    ``read``: the command only reads, so a file it cannot write (read-only media, no permission)
+    is opened read-only instead of refused."""
     path = _db_path(args)
     if not create:
         if not path.parent.is_dir():
@@ -110,6 +115,13 @@ def _store(args: argparse.Namespace, *, create: bool = False) -> Store:
             raise StorageError(
                 f"no database at {str(path)!r}; `casl profiles create NAME` makes one"
             )
+    if path.is_file() and not (os.access(path, os.W_OK) and os.access(path.parent, os.W_OK)):
+        if read:
+            return Store(path, read_only=True)
+        raise StorageError(
+            f"cannot change {str(path)!r}: it is read-only (read-only media or no permission); "
+            "`casl profiles list`, `casl runs list` and `casl export` can still read it"
+        )
     return Store(path)
 
 
@@ -143,7 +155,7 @@ def run_list(args: argparse.Namespace) -> int:
             f"no profiles in {path} (no database yet); create one with `casl profiles create NAME`"
         )
         return 0
-    with _store(args) as store:
+    with _store(args, read=True) as store:
         profiles = store.list_profiles()
         if not profiles:
             print(f"no profiles in {store.path}; create one with `casl profiles create NAME`")
@@ -174,10 +186,31 @@ def run_create(args: argparse.Namespace) -> int:
 def run_delete(args: argparse.Namespace) -> int:
     with _store(args) as store:
         info = store.profile_info(args.name)
+        _confirm_delete(info.name, info.n_runs, info.n_models, yes=args.yes)
         pin = _ask_pin(f"PIN of {info.name}: ") if info.has_pin else None
         store.delete_profile(info.name, pin)
-        print(f"deleted profile {info.name!r} with {info.n_runs} runs and {info.n_models} models")
+        print(
+            f"deleted profile {info.name!r} with {_count(info.n_runs, 'run')} and "
+            f"{_count(info.n_models, 'model')}"
+        )
     return 0
+
+
+def _confirm_delete(name: str, n_runs: int, n_models: int, *, yes: bool) -> None:
+    """Deleting a profile cannot be undone: ``--yes``, or a ``y`` typed on the terminal."""
+    what = f"profile {name!r} with its {_count(n_runs, 'run')} and {_count(n_models, 'model')}"
+    if yes:
+        return
+    if not sys.stdin.isatty():
+        raise InvalidConfig(f"deleting {what} cannot be undone: give --yes to delete it")
+    answer = input(f"delete {what}? This cannot be undone [y/N] ")
+    if answer.strip().lower() not in ("y", "yes"):
+        raise InvalidConfig(f"kept {what}")
+
+
+def _count(n: int, noun: str) -> str:
+    """``1 run``, ``2 runs``."""
+    return f"{n} {noun}{'' if n == 1 else 's'}"
 
 
 def run_import(args: argparse.Namespace) -> int:
@@ -190,7 +223,7 @@ def run_import(args: argparse.Namespace) -> int:
 
 
 def run_runs_list(args: argparse.Namespace) -> int:
-    with _store(args) as store:
+    with _store(args, read=True) as store:
         profile = _open(store, args.profile)
         runs = profile.runs(args.world)
         if not runs:
@@ -233,7 +266,7 @@ def _check_world(profile: ProfileStore, world: str) -> None:
 
 def run_export(args: argparse.Namespace) -> int:
     check_writable(args.output)
-    with _store(args) as store:
+    with _store(args, read=True) as store:
         profile = _open(store, args.profile)
         if args.world is not None and not args.model:
             _check_world(profile, args.world)

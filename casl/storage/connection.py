@@ -19,10 +19,21 @@ from sqlite_utils import Database
 from casl.errors import StorageError
 
 
-def connect(path: Path, *, busy_timeout: float, synchronous: str) -> sqlite3.Connection:
+def connect(
+    path: Path, *, busy_timeout: float, synchronous: str, read_only: bool = False
+) -> sqlite3.Connection:
     """A connection to ``path`` in autocommit mode (transactions are opened by hand), with the
-    store's pragmas; ``busy_timeout`` in seconds; ``synchronous``: ``"FULL"`` or ``"NORMAL"``."""
+    store's pragmas; ``busy_timeout`` in seconds; ``synchronous``: ``"FULL"`` or ``"NORMAL"``.
+    ``read_only``: for a file on read-only media (or without write permission), opened
+    ``immutable``: SQLite then neither writes nor needs the WAL's shared-memory file beside it
+    (which it could not make there)."""
     try:
+        if read_only:
+            uri = f"{path.resolve().as_uri()}?mode=ro&immutable=1"
+            conn = sqlite3.connect(uri, uri=True, isolation_level=None, check_same_thread=False)
+            conn.execute("PRAGMA query_only=ON")
+            conn.execute("PRAGMA foreign_keys=ON")
+            return conn
         conn = sqlite3.connect(
             path, timeout=busy_timeout, isolation_level=None, check_same_thread=False
         )
@@ -38,8 +49,11 @@ def connect(path: Path, *, busy_timeout: float, synchronous: str) -> sqlite3.Con
 class Connections:
     """The connections of every thread to one file (each thread opens its own on first use)."""
 
-    def __init__(self, path: Path, *, busy_timeout: float, synchronous: str):
+    def __init__(
+        self, path: Path, *, busy_timeout: float, synchronous: str, read_only: bool = False
+    ):
         self.path = path
+        self.read_only = read_only
         self.busy_timeout = busy_timeout
         self.synchronous = synchronous
         self._local = threading.local()
@@ -55,7 +69,12 @@ class Connections:
             return db
         if self._closed:
             raise StorageError("the store is closed")
-        conn = connect(self.path, busy_timeout=self.busy_timeout, synchronous=self.synchronous)
+        conn = connect(
+            self.path,
+            busy_timeout=self.busy_timeout,
+            synchronous=self.synchronous,
+            read_only=self.read_only,
+        )
         db = Database(conn)
         self._local.db = db
         self._local.depth = 0
@@ -66,6 +85,11 @@ class Connections:
     @contextlib.contextmanager
     def write(self) -> Iterator[Database]:
         """One write transaction (nested calls become savepoints of the outer one)."""
+        if self.read_only:
+            raise StorageError(
+                f"{str(self.path)!r} is opened read-only (read-only media or no write "
+                "permission): nothing can be changed in it"
+            )
         db = self.db()
         if self._local.depth:
             self._local.depth += 1

@@ -18,6 +18,7 @@ from sqlite_utils import Database
 from casl.errors import (
     InvalidConfig,
     InvalidProfileName,
+    PinRequired,
     ProfileExists,
     ProfileLocked,
     ProfileNotFound,
@@ -87,7 +88,9 @@ class Store:
     ``clock``: seconds since the epoch, for timestamps and PIN lockouts (tests inject a fake one).
     ``power_safe``: ``synchronous=FULL``, a commit survives a power cut (one fsync per write, 0.3 to
     4 ms here); False: ``NORMAL``, still atomic and safe against a killed process, but a power cut
-    may lose the last commits.
+    may lose the last commits. ``read_only``: a file on read-only media or without write
+    permission, opened for reading only (listing, exporting, fitting into a file); every change
+    raises :class:`casl.StorageError`, and its schema must be current (no migration can run).
     """
 
     _INFO_SQL = """SELECT p.id, p.name, p.pin_hash IS NOT NULL AS has_pin, p.created, p.locked_until,
@@ -101,16 +104,22 @@ class Store:
         clock: Callable[[], float] = time.time,
         busy_timeout: float = BUSY_TIMEOUT_S,
         power_safe: bool = True,
+        read_only: bool = False,
     ):
         if path is not None and str(path) in ("", ":memory:"):
             raise InvalidConfig("the store needs a file: each thread opens its own connection")
         self.path = Path(path).expanduser() if path is not None else default_db_path()
         self.clock = clock
+        self.read_only = read_only
         self._connections = Connections(
             self.path,
             busy_timeout=float(busy_timeout),
             synchronous="FULL" if power_safe else "NORMAL",
+            read_only=read_only,
         )
+        if read_only:
+            self._check_current()
+            return
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -127,6 +136,22 @@ class Store:
         except BaseException:
             self.close()
             raise
+
+    def _check_current(self) -> None:
+        """A store opened read-only cannot migrate: its schema must be this version's already."""
+        if not self.path.is_file():
+            raise StorageError(f"no database at {str(self.path)!r}")
+        try:
+            pending = migrations.pending(self._db())
+        except sqlite3.DatabaseError as exc:
+            self.close()
+            raise StorageError(f"{str(self.path)!r} is not a usable casl database: {exc}") from exc
+        if pending:
+            self.close()
+            raise StorageError(
+                f"{str(self.path)!r} is read-only and from an older casl (it needs "
+                f"{pending[0].name}): copy it somewhere writable to upgrade it"
+            )
 
     # connections and transactions (casl.storage.connection)
     def _db(self) -> Database:
@@ -198,6 +223,8 @@ class Store:
         """The profile row if ``pin`` opens it (and delete it), in one transaction that commits the
         wrong-PIN counters even when it refuses."""
         name = validate_profile_name(name)
+        if self.read_only and not delete:
+            return self._checked_read_only(name, pin)
         failure: StorageError | None = None
         with self._write() as db:
             rows = list(db.query("SELECT * FROM profiles WHERE name_key = ?", [_name_key(name)]))
@@ -213,6 +240,25 @@ class Store:
                     db.execute("DELETE FROM profiles WHERE id = ?", [row["id"]])
         if failure is not None:
             raise failure
+        return row
+
+    def _checked_read_only(self, name: str, pin: str | None) -> dict[str, Any]:
+        """:meth:`_checked` where nothing can be written: the PIN is checked, a wrong one is not
+        counted (the file cannot take the count; whoever can read it can read its data anyway)."""
+        with self._read() as db:
+            rows = list(db.query("SELECT * FROM profiles WHERE name_key = ?", [_name_key(name)]))
+        if not rows:
+            raise _not_found(name)
+        row = rows[0]
+        now = self.clock()
+        if row["pin_hash"] is None:
+            return row
+        if row["locked_until"] is not None and row["locked_until"] > now:
+            raise ProfileLocked(row["name"], row["locked_until"], now)
+        if pin is None:
+            raise PinRequired(f"profile {row['name']!r} needs its PIN")
+        if len(pin) > pins.PIN_MAX or not pins.pin_matches(pin, row["pin_hash"]):
+            raise WrongPin(f"wrong PIN for profile {row['name']!r}")
         return row
 
     def open_profile(self, name: str, pin: str | None = None) -> ProfileStore:
