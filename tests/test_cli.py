@@ -112,3 +112,65 @@ def test_a_dataset_with_an_unknown_dynamics_parameter_is_one_line(tmp_path, caps
         and err.count("\n") == 1
         and "Traceback" not in err
     )
+
+
+# `casl --help` and a usage error must answer at once: the command line's own modules import no
+# numerical or storage library. Run with `casl` as a bare namespace (its __init__ not run), so
+# this holds for casl.cli whatever the package's own __init__ imports.
+_CLI_ONLY = """
+import sys, types
+package = types.ModuleType("casl")
+package.__path__ = [sys.argv[1]]
+sys.modules["casl"] = package
+import casl.cli
+try:
+    casl.cli.main(sys.argv[2:])
+except SystemExit:
+    pass
+heavy = {"numpy", "scipy", "pydantic", "cvxpy", "matplotlib", "sqlite_utils", "viser", "clarabel"}
+print(sorted({m.split(".")[0] for m in sys.modules} & heavy))
+"""
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["--help"],
+        ["fit", "--help"],
+        ["fit", "d.json", "--sigma", "x"],
+        ["evaluate", "--help"],
+        ["verify", "m.json"],
+        ["simulate", "paper", "--runs", "0", "-o", "d.json"],
+        ["profiles", "list", "--help"],
+        ["suggest", "--help"],
+        ["paper", "--help"],
+        ["serve", "--port", "99999"],
+    ],
+)
+def test_help_and_usage_errors_import_no_heavy_library(argv, tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    package = Path(casl.__file__).parent
+    done = subprocess.run(
+        [sys.executable, "-c", _CLI_ONLY, str(package), *argv],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env={"PYTHONPATH": str(package.parent), "PATH": "/usr/bin:/bin"},
+        timeout=60,
+        check=False,
+    )
+    assert done.stdout.splitlines()[-1] == "[]", (done.stdout, done.stderr)
+
+
+def test_the_help_texts_defaults_are_the_librarys():
+    from casl.cli import evaluate, verify
+
+    assert vars(evaluate._DEFAULTS) == casl.FilterConfig().model_dump(
+        include=set(vars(evaluate._DEFAULTS))
+    )
+    assert vars(verify._DEFAULTS) == casl.VerifyConfig().model_dump(
+        include=set(vars(verify._DEFAULTS))
+    )

@@ -17,7 +17,6 @@ import importlib
 import os
 import sys
 from collections.abc import Sequence
-from importlib.metadata import entry_points
 from typing import NoReturn
 
 from casl.errors import CaslError
@@ -33,9 +32,13 @@ class OneLineParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The parser of every sub-command. Their modules import nothing heavy at the top (each
+    ``run`` imports the library it needs), so ``--help`` and a usage error answer at once; the
+    ``casl.commands`` entry points are looked up (tens of ms) only when ``argv`` names no
+    built-in command."""
     parser = OneLineParser(prog="casl", description="Credit Assignment Safety Learning")
-    parser.add_argument("--version", action="version", version=_version())
+    parser.add_argument("--version", action=_Version, nargs=0, help="print the version and exit")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMAND_MODULES:
         try:
@@ -45,15 +48,27 @@ def build_parser() -> argparse.ArgumentParser:
                 raise
             continue  # a command not built yet
         module.register(sub)
+    words = [a for a in (sys.argv[1:] if argv is None else argv) if not a.startswith("-")]
+    if words and words[0] in sub.choices:
+        return parser
+    from importlib.metadata import entry_points
+
     for entry in sorted(entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
         entry.load()(sub)
     return parser
 
 
-def _version() -> str:
-    from casl import __version__
+class _Version(argparse.Action):
+    """``--version``, read only when asked (the package's metadata, not an import of casl)."""
 
-    return f"casl {__version__}"
+    def __call__(self, parser: argparse.ArgumentParser, *_: object) -> None:
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:
+            number = version("casl")
+        except PackageNotFoundError:
+            from casl import __version__ as number
+        parser.exit(0, f"casl {number}\n")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -81,7 +96,7 @@ def _silence_stdout() -> None:
 
 
 def _run(argv: Sequence[str] | None) -> int:
-    parser = build_parser()
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)

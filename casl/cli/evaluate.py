@@ -11,21 +11,20 @@ shared-control figures and the filter's latency (a table, or JSON with ``--json`
 from __future__ import annotations
 
 import argparse
-
-import numpy as np
-from pydantic import ValidationError
+from types import SimpleNamespace
+from typing import TYPE_CHECKING
 
 from casl.cli.arguments import number, seed, whole
 from casl.cli.progress import Progress, add_quiet
-from casl.demonstrations import load_dataset
 from casl.errors import InvalidConfig, first_error
-from casl.evaluation import evaluate, failures_in
-from casl.filter import FilterConfig
-from casl.model import SafetyModel, load_model
-from casl.verification.checks import check_learned_in
-from casl.world import World
 
-_DEFAULTS = FilterConfig()
+if TYPE_CHECKING:
+    from casl.model import SafetyModel
+    from casl.world import World
+
+# casl.FilterConfig()'s, written out so that `casl evaluate --help` imports nothing heavy
+# (tests/test_cli.py holds them to the library's)
+_DEFAULTS = SimpleNamespace(alpha=2.0, recovery=0.25, level=0.4, turn_weight=0.02, braking=1.5)
 MAX_EPISODES = 10_000
 _EPISODES_WHY = "each is up to --time-limit of driving, four conditions: 10,000 take hours"
 _GAIN = number(0.0, 1e3, "1/s: beyond, h may fall faster than one 10 ms step resolves", above=True)
@@ -108,6 +107,8 @@ def _braking(text: str) -> float | None:
 
 def _check_level(model: SafetyModel, world: World, level: float) -> None:
     """Refuse a level no floor reaches: the assist would hold the chair still everywhere."""
+    import numpy as np
+
     xmin, xmax, ymin, ymax = world.bounds
     gx, gy = np.meshgrid(np.linspace(xmin, xmax, 120), np.linspace(ymin, ymax, 120))
     highest = float(np.max(model.h(np.column_stack([gx.ravel(), gy.ravel()]))))
@@ -119,6 +120,15 @@ def _check_level(model: SafetyModel, world: World, level: float) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pydantic import ValidationError
+
+    from casl.demonstrations import load_dataset
+    from casl.evaluation import evaluate, failures_in
+    from casl.filter import FilterConfig
+    from casl.model import load_model
+    from casl.verification.checks import check_learned_in
+    from casl.world import World
+
     overrides = {
         k: v
         for k, v in {

@@ -10,10 +10,7 @@ import argparse
 import sys
 
 from casl.cli.options import add_fit_options, fit_overrides, fit_warnings
-from casl.demonstrations import load_dataset
 from casl.errors import InvalidConfig
-from casl.files import check_writable
-from casl.learner import fit, fit_config_for
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -34,6 +31,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from casl.demonstrations import load_dataset  # here: `casl fit --help` stays quick
+    from casl.files import check_writable
+    from casl.learner import fit, fit_config_for
+
     overrides = fit_overrides(args)
     if args.profile is not None:
         from casl.cli.store import fit_profile  # the storage commands own the database side

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import argparse
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
-from casl.demonstrations import Dataset
-from casl.learner import FitConfig, FitResult
+if TYPE_CHECKING:
+    from casl.demonstrations import Dataset
+    from casl.learner import FitResult
 
 
 def add_fit_options(parser: argparse.ArgumentParser) -> None:
@@ -41,6 +40,8 @@ def add_fit_options(parser: argparse.ArgumentParser) -> None:
 def fit_warnings(result: FitResult, dataset: Dataset) -> list[str]:
     """Lines to print on stderr about a fit that succeeded but cannot be what was meant: a width
     wider than all the runs, with which ``h`` hardly varies over the floor they drove."""
+    import numpy as np
+
     xy = np.concatenate([d.states[:, :2] for d in dataset.demonstrations])
     extent = float(np.max(np.ptp(xy, axis=0)))
     sigma = result.model.sigma
@@ -57,6 +58,8 @@ def fit_warnings(result: FitResult, dataset: Dataset) -> list[str]:
 def fit_overrides(args: argparse.Namespace) -> dict[str, Any]:
     """The :class:`FitConfig` fields the options set (for :func:`casl.learner.fit_config_for`,
     which validates them and names a bad one)."""
+    from casl.learner import FitConfig
+
     return {
         name: getattr(args, name)
         for name in FitConfig.model_fields

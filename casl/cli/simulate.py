@@ -14,9 +14,6 @@ import argparse
 
 from casl.cli.arguments import seed, whole
 from casl.cli.progress import Progress, add_quiet
-from casl.drivers import scripted_dataset
-from casl.files import check_writable
-from casl.world import World
 
 MAX_RUNS = 10_000
 
@@ -56,6 +53,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from casl.drivers import scripted_dataset  # here: `casl simulate --help` stays quick
+    from casl.files import check_writable
+    from casl.world import World
+
     world = World.load(_world_name(args))
     check_writable(args.output)  # before driving: a path it cannot write fails now
     with Progress("driving", quiet=args.quiet) as progress:

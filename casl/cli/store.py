@@ -20,14 +20,13 @@ import getpass
 import os
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from casl.cli.options import fit_warnings
-from casl.demonstrations import load_dataset
 from casl.errors import InvalidConfig, StorageError
-from casl.files import check_writable
-from casl.learner import fit_config_for
-from casl.storage import ProfileStore, Store, default_db_path
+
+if TYPE_CHECKING:
+    from casl.storage import ProfileStore, Store
 
 PIN_ENV = "CASL_PIN"
 
@@ -93,11 +92,16 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _add_db(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "--db", metavar="PATH", help=f"SQLite database (default: $CASL_DB or {default_db_path()})"
+        "--db",
+        metavar="PATH",
+        help="SQLite database (default: $CASL_DB, else casl.db in the user data directory, "
+        "~/.local/share/casl/)",
     )
 
 
 def _db_path(args: argparse.Namespace) -> Path:
+    from casl.storage import default_db_path  # here: the storage commands' --help stays quick
+
     return Path(args.db).expanduser() if args.db else default_db_path()
 
 
@@ -105,6 +109,8 @@ def _store(args: argparse.Namespace, *, create: bool = False, read: bool = False
     """The database of ``--db``; unless ``create``, one that exists already (nothing is made).
     ``read``: the command only reads, so a file it cannot write (read-only media, no permission)
     is opened read-only instead of refused."""
+    from casl.storage import Store
+
     path = _db_path(args)
     if not create:
         if not path.parent.is_dir():
@@ -214,6 +220,8 @@ def _count(n: int, noun: str) -> str:
 
 
 def run_import(args: argparse.Namespace) -> int:
+    from casl.demonstrations import load_dataset
+
     dataset = load_dataset(args.file)  # a bad file fails here, before the database is opened
     with _store(args) as store:
         profile = _open(store, args.profile)
@@ -265,6 +273,8 @@ def _check_world(profile: ProfileStore, world: str) -> None:
 
 
 def run_export(args: argparse.Namespace) -> int:
+    from casl.files import check_writable
+
     check_writable(args.output)
     with _store(args, read=True) as store:
         profile = _open(store, args.profile)
@@ -286,6 +296,9 @@ def fit_profile(args: argparse.Namespace, overrides: dict[str, Any]) -> int:
     """``casl fit --profile NAME [--world W] [--db PATH] [-o MODEL.json]``: fit the profile's
     stored runs (rewards from its ranking) with the app's settings (:func:`fit_config_for`),
     store the model, and print what was used and one line of results."""
+    from casl.files import check_writable
+    from casl.learner import fit_config_for
+
     if getattr(args, "dataset", None) is not None:
         raise InvalidConfig("give a DATASET file or --profile NAME, not both")
     if getattr(args, "output", None):

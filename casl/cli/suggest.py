@@ -9,11 +9,12 @@ from __future__ import annotations
 
 import argparse
 import json
+from typing import TYPE_CHECKING
 
 from casl.cli.arguments import seed, whole
-from casl.demonstrations import load_dataset
-from casl.suggest import Suggestion, suggest, suggestions_json
-from casl.world import World
+
+if TYPE_CHECKING:
+    from casl.suggest import Suggestion
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -54,6 +55,10 @@ def describe(s: Suggestion) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from casl.demonstrations import load_dataset  # here: `casl suggest --help` stays quick
+    from casl.suggest import suggest, suggestions_json
+    from casl.world import World
+
     world = World.load(args.world)
     dataset = load_dataset(args.dataset)
     found = suggest(dataset, world, k=args.k, seed=args.seed)

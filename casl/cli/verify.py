@@ -10,16 +10,14 @@ from __future__ import annotations
 
 import argparse
 import json
-
-from pydantic import ValidationError
+from types import SimpleNamespace
 
 from casl.cli.arguments import positive_count
 from casl.errors import InvalidConfig, first_error
-from casl.model import load_model
-from casl.verification import VerifyConfig, verify
-from casl.world import World
 
-_DEFAULTS = VerifyConfig()
+# casl.VerifyConfig()'s, written out so that `casl verify --help` imports nothing heavy
+# (tests/test_cli.py holds them to the library's)
+_DEFAULTS = SimpleNamespace(cell=0.05, headings=16)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -54,6 +52,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pydantic import ValidationError
+
+    from casl.model import load_model
+    from casl.verification import VerifyConfig, verify
+    from casl.world import World
+
     try:
         config = VerifyConfig(
             cell=args.cell, min_cell=args.min_cell, headings=args.headings, threads=args.threads
