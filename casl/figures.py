@@ -4,11 +4,15 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from casl.demonstrations import Dataset
 from casl.learner import FitResult
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 
 def plot_fit(
@@ -24,6 +28,26 @@ def plot_fit(
     """Write a PNG: ``h`` as a heat map, ``h = 0`` thick, other levels thin, runs coloured by reward,
     blamed failure samples (x) apart from exonerated ones (o), true circular ``obstacles`` (cx, cy, r)
     outlined."""
+    import matplotlib.pyplot as plt
+
+    fig = fit_figure(
+        result, dataset, bounds=bounds, obstacles=obstacles, title=title, resolution=resolution
+    )
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def fit_figure(
+    result: FitResult,
+    dataset: Dataset,
+    *,
+    bounds: tuple[float, float, float, float],
+    obstacles: Sequence[tuple[float, float, float]] = (),
+    title: str = "Learned safety value function h(x)",
+    resolution: int = 300,
+) -> Figure:
+    """:func:`plot_fit`'s figure, not yet written (the caller closes it). The title is the
+    figure's, over the plot and both colour bars, so a long one is not cut at the edges."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -82,8 +106,7 @@ def plot_fit(
     ax.set_xlim(xmin, xmax)
     ax.set_ylim(ymin, ymax)
     ax.set_aspect("equal")
-    ax.set_title(title)
+    fig.suptitle(title, fontsize=11)
     ax.legend(loc="lower right", fontsize=7)
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    return fig

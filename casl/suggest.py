@@ -407,7 +407,9 @@ def _run_points(result: FitResult, dataset: Dataset) -> dict[str, Array]:
     }
 
 
-def _covers(pts: dict[str, Array], sigma: float) -> tuple[dict[str, Array], Array]:
+def _covers(
+    pts: dict[str, Array], sigma: float
+) -> tuple[dict[str, NDArray[np.int64]], NDArray[np.bool_]]:
     """For each run, the cells (of a ``sigma / 2`` grid) of its points, and for every run which
     cells lie within ``sigma`` of one of its points: ``(runs, ny, nx)`` (a dilation per run)."""
     every = np.vstack(list(pts.values()))

@@ -174,3 +174,11 @@ def test_the_help_texts_defaults_are_the_librarys():
     assert vars(verify._DEFAULTS) == casl.VerifyConfig().model_dump(
         include=set(vars(verify._DEFAULTS))
     )
+
+
+def test_counts_of_one_are_singular(tmp_path, capsys):
+    out = tmp_path / "one.json"
+    assert main(["simulate", "paper", "--runs", "1", "-o", str(out)]) == 0
+    said = capsys.readouterr().out
+    assert said.startswith("1 run in 'paper' (") and "1 runs" not in said
+    assert "1 successes" not in said and "1 failures" not in said

@@ -16,7 +16,7 @@ from casl.errors import InvalidConfig
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("fit", help="fit a safety model to a dataset file (or a stored profile)")
     p.add_argument("dataset", nargs="?", help="a casl.dataset/v1 JSON file")
-    p.add_argument("-o", "--output", help="where to write the casl.model/v1 JSON file")
+    p.add_argument("-o", "--output", help="where to write the casl.model/v2 JSON file")
     p.add_argument("--profile", help="fit the runs stored for this profile and store the model")
     p.add_argument(
         "--db", help="SQLite database (with --profile); default: $CASL_DB or the user data dir"

@@ -14,6 +14,7 @@ import argparse
 
 from casl.cli.arguments import seed, whole
 from casl.cli.progress import Progress, add_quiet
+from casl.cli.words import counted
 
 MAX_RUNS = 10_000
 
@@ -62,10 +63,11 @@ def run(args: argparse.Namespace) -> int:
     with Progress("driving", quiet=args.quiet) as progress:
         dataset = scripted_dataset(world, n_runs=args.runs, seed=args.seed, progress=progress)
     dataset.save(args.output)
-    n_fail = len(dataset.failures)
+    runs = counted(len(dataset.demonstrations), "run")
+    successes = counted(len(dataset.successes), "success", "successes")
     print(
-        f"{len(dataset.demonstrations)} runs in {world.name!r} ({len(dataset.successes)} successes, "
-        f"{n_fail} failures) -> {args.output}"
+        f"{runs} in {world.name!r} ({successes}, {counted(len(dataset.failures), 'failure')}) "
+        f"-> {args.output}"
     )
     return 0
 

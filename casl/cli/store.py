@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from casl.cli.options import fit_warnings
+from casl.cli.words import counted
 from casl.errors import InvalidConfig, StorageError
 
 if TYPE_CHECKING:
@@ -82,7 +83,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("export", help="export a profile's runs (casl.dataset/v1) or latest model")
     p.add_argument("--profile", required=True, metavar="NAME")
     p.add_argument("-o", "--output", required=True, metavar="FILE")
-    p.add_argument("--model", action="store_true", help="export the latest model (casl.model/v1)")
+    p.add_argument("--model", action="store_true", help="export the latest model (casl.model/v2)")
     p.add_argument(
         "--world", help="only the runs (or, with --model, the latest model) of this world"
     )
@@ -196,15 +197,15 @@ def run_delete(args: argparse.Namespace) -> int:
         pin = _ask_pin(f"PIN of {info.name}: ") if info.has_pin else None
         store.delete_profile(info.name, pin)
         print(
-            f"deleted profile {info.name!r} with {_count(info.n_runs, 'run')} and "
-            f"{_count(info.n_models, 'model')}"
+            f"deleted profile {info.name!r} with {counted(info.n_runs, 'run')} and "
+            f"{counted(info.n_models, 'model')}"
         )
     return 0
 
 
 def _confirm_delete(name: str, n_runs: int, n_models: int, *, yes: bool) -> None:
     """Deleting a profile cannot be undone: ``--yes``, or a ``y`` typed on the terminal."""
-    what = f"profile {name!r} with its {_count(n_runs, 'run')} and {_count(n_models, 'model')}"
+    what = f"profile {name!r} with its {counted(n_runs, 'run')} and {counted(n_models, 'model')}"
     if yes:
         return
     if not sys.stdin.isatty():
@@ -214,11 +215,6 @@ def _confirm_delete(name: str, n_runs: int, n_models: int, *, yes: bool) -> None
         raise InvalidConfig(f"kept {what}")
 
 
-def _count(n: int, noun: str) -> str:
-    """``1 run``, ``2 runs``."""
-    return f"{n} {noun}{'' if n == 1 else 's'}"
-
-
 def run_import(args: argparse.Namespace) -> int:
     from casl.demonstrations import load_dataset
 
@@ -226,7 +222,9 @@ def run_import(args: argparse.Namespace) -> int:
     with _store(args) as store:
         profile = _open(store, args.profile)
         runs = profile.import_dataset(dataset, source=os.path.basename(args.file))
-        print(f"imported {len(runs)} runs from {args.file} into profile {profile.name!r}")
+        print(
+            f"imported {counted(len(runs), 'run')} from {args.file} into profile {profile.name!r}"
+        )
     return 0
 
 
@@ -288,7 +286,9 @@ def run_export(args: argparse.Namespace) -> int:
             )
             return 0
         dataset = profile.export_dataset(args.output, world=args.world)
-        print(f"wrote {len(dataset.demonstrations)} runs of {profile.name!r} to {args.output}")
+        print(
+            f"wrote {counted(len(dataset.demonstrations), 'run')} of {profile.name!r} to {args.output}"
+        )
     return 0
 
 
@@ -317,7 +317,7 @@ def fit_profile(args: argparse.Namespace, overrides: dict[str, Any]) -> int:
         blamed = int(result.credit.blamed.sum())
         target = f" -> {args.output}" if getattr(args, "output", None) else ""
         print(
-            f"{result.status}: {result.n_samples} samples of {len(stored.run_ids)} runs, "
+            f"{result.status}: {result.n_samples} samples of {counted(len(stored.run_ids), 'run')}, "
             f"{result.n_centers} centres, {blamed}/{result.credit.h.size} failure samples blamed, "
             f"build {result.build_time * 1e3:.0f} ms, solve {result.solve_time * 1e3:.0f} ms; "
             f"stored as model {stored.id} of profile {profile.name!r}{target}"

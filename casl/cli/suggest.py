@@ -12,6 +12,7 @@ import json
 from typing import TYPE_CHECKING
 
 from casl.cli.arguments import seed, whole
+from casl.cli.words import counted
 
 if TYPE_CHECKING:
     from casl.suggest import Suggestion
@@ -68,7 +69,10 @@ def run(args: argparse.Namespace) -> int:
         )
         print(json.dumps(doc, indent=1))
         return 0
-    print(f"{len(found)} suggestions for {len(dataset.demonstrations)} runs in {world.name!r}:")
+    print(
+        f"{counted(len(found), 'suggestion')} for {counted(len(dataset.demonstrations), 'run')} "
+        f"in {world.name!r}:"
+    )
     for s in found:
         print(describe(s))
     return 0

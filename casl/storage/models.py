@@ -1,4 +1,4 @@
-"""Fitted models as ``models`` rows: the whole ``casl.model/v1`` document in ``parameters``, the
+"""Fitted models as ``models`` rows: the whole ``casl.model/v2`` document in ``parameters``, the
 fit's status, config, timings and metrics beside it, and the ids of the runs it was fitted to."""
 
 from __future__ import annotations

@@ -525,7 +525,7 @@ class ProfileStore:
     def export_model(
         self, path: str | os.PathLike[str], *, world: str | None = None
     ) -> SafetyModel:
-        """Write the latest model (of ``world``, if given) as ``casl.model/v1`` to ``path``
+        """Write the latest model (of ``world``, if given) as ``casl.model/v2`` to ``path``
         (atomically); StorageError if there is none."""
         model = self.latest_model(world)
         if model is None:
