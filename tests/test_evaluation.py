@@ -182,8 +182,9 @@ def test_cli_reports_the_assists_top_speed_and_braking_none_lifts_it(tmp_path, c
     assert json.loads(capsys.readouterr().out)["top_speed"] == pytest.approx(math.sqrt(0.9))
     assert main([*args, "--braking", "none"]) == 0
     assert json.loads(capsys.readouterr().out)["top_speed"] is None
-    assert main([*args, "--braking", "-1"]) == 2
-    assert "--braking" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as usage:  # refused while parsing, before any work
+        main([*args, "--braking", "-1"])
+    assert usage.value.code == 2 and "argument --braking" in capsys.readouterr().err
 
 
 def test_the_report_says_whether_the_assists_step_ran_compiled(tmp_path, capsys):
