@@ -301,3 +301,23 @@ def test_deleting_a_profile_needs_yes_when_nobody_can_be_asked(db: Path, capsys,
     assert "give --yes" in err and casl.Store(db).profile_info("P").n_runs == 14
     code, out, _ = run(capsys, "profiles", "delete", "P", "--yes", "--db", str(db))
     assert code == 0 and "with 14 runs and 0 models" in out
+
+
+def test_runs_of_a_world_nobody_bundled_are_fitted_with_its_world_file(
+    db: Path, capsys, tmp_path: Path
+):
+    world = casl.World.load("paper").to_json_dict()
+    world["name"] = "mars"
+    world_file = tmp_path / "mars_world.json"
+    world_file.write_text(json.dumps(world))
+    runs = casl.scripted_dataset(casl.World.load("paper"), n_runs=3, seed=0)
+    runs_file = tmp_path / "mars.json"
+    runs_file.write_text(json.dumps({**runs.to_json_dict(), "world": "mars"}))
+    assert run(capsys, "profiles", "create", "M", "--db", str(db))[0] == 0
+    assert run(capsys, "import", str(runs_file), "--profile", "M", "--db", str(db))[0] == 0
+    code, _, err = run(capsys, "fit", "--profile", "M", "--db", str(db))
+    assert code == 2 and "world 'mars' (the dataset's): no world called 'mars'" in err
+    code, out, err = run(
+        capsys, "fit", "--profile", "M", "--db", str(db), "--world", str(world_file)
+    )
+    assert code == 0 and "(world mars)" in out and "3 runs" in out, err

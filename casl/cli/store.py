@@ -292,6 +292,18 @@ def run_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _world_option(given: str | None) -> tuple[str | None, Any]:
+    """``--world`` of ``fit --profile``: the name its runs are stored under, and what
+    :func:`fit_config_for` takes. A world file is loaded, so its runs are found by the world's
+    name (a dataset naming a world nobody bundled is fitted with ``--world FILE``)."""
+    if given is None or not Path(given).is_file():
+        return given, given
+    from casl.world import World
+
+    loaded = World.load(given)
+    return loaded.name, loaded
+
+
 def fit_profile(args: argparse.Namespace, overrides: dict[str, Any]) -> int:
     """``casl fit --profile NAME [--world W] [--db PATH] [-o MODEL.json]``: fit the profile's
     stored runs (rewards from its ranking) with the app's settings (:func:`fit_config_for`),
@@ -305,9 +317,9 @@ def fit_profile(args: argparse.Namespace, overrides: dict[str, Any]) -> int:
         check_writable(args.output)
     with _store(args) as store:
         profile = _open(store, args.profile)
-        world = getattr(args, "world", None)
+        world, settings_of = _world_option(getattr(args, "world", None))
         dataset, _ = profile.dataset_with_run_ids(world)
-        chosen = fit_config_for(dataset, world, overrides)
+        chosen = fit_config_for(dataset, settings_of, overrides)
         print(f"settings: {chosen.describe()}")
         result, stored = profile.fit(chosen.config, world=world)
         if getattr(args, "output", None):
