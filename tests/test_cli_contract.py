@@ -165,6 +165,8 @@ BAD_INPUTS = [
     (["evaluate", "door_model.json", "--world", "paper"], "learned in world 'doorway', not"),
     (["verify", "m.json", "--world", "paper", "--cell", "100"], "half the smaller side"),
     (["verify", "door_model.json", "--world", "paper"], "learned in world 'doorway', not"),
+    (["verify", "m.json", "--world", "paper", "--min-cell", "1e-9"], "below cell / 16"),
+    (["verify", "m.json", "--world", "paper", "--min-cell", "1"], "--min-cell: min_cell 1"),
     (["suggest", "d.json", "--world", "paper", "-k", "1000"], "from 1 to 100 (each is read"),
 ]
 

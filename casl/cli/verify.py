@@ -18,6 +18,7 @@ from casl.errors import InvalidConfig, first_error
 # casl.VerifyConfig()'s, written out so that `casl verify --help` imports nothing heavy
 # (tests/test_cli.py holds them to the library's)
 _DEFAULTS = SimpleNamespace(cell=0.05, headings=16)
+FINEST_SPLIT = 16  # --min-cell at least cell / 16: four halvings beyond the default's two
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -33,7 +34,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         help=f"cell side [m] (default {_DEFAULTS.cell:g})",
     )
     p.add_argument(
-        "--min-cell", type=float, help="smallest cell side after bisection [m] (default cell / 4)"
+        "--min-cell",
+        type=float,
+        help=f"smallest cell side after bisection [m], at least cell / {FINEST_SPLIT} "
+        "(default cell / 4)",
     )
     p.add_argument(
         "--headings",
@@ -64,8 +68,16 @@ def run(args: argparse.Namespace) -> int:
         )
     except ValidationError as exc:
         err = first_error(exc)
-        name = "--" + str(err.loc[0]).replace("_", "-") if err.loc else "option"
+        name = "--" + str(err.loc[0]).replace("_", "-") if err.loc else "--min-cell"
         raise InvalidConfig(f"{name}: {err.message}") from None
+    finest = config.cell / FINEST_SPLIT
+    if config.min_cell is not None and config.min_cell < finest:
+        raise InvalidConfig(
+            f"--min-cell {config.min_cell:g} m is below cell / {FINEST_SPLIT} ({finest:g} m): "
+            "each halving can multiply the undecided cells by eight (x, y and heading), so each "
+            "level deeper can cost eight times the one before (cell / 10 already took three "
+            "times as long as the default cell / 4)"
+        )
     model = load_model(args.model)
     world = World.load(args.world)
     dataset = None
