@@ -166,6 +166,8 @@ BAD_INPUTS = [
     (["evaluate", "door_model.json", "--world", "paper"], "learned in world 'doorway', not"),
     (["verify", "m.json", "--world", "paper", "--cell", "100"], "half the smaller side"),
     (["verify", "door_model.json", "--world", "paper"], "learned in world 'doorway', not"),
+    (["verify", "m.json", "--world", "paper", "--min-cell", "1e-9"], "below cell / 16"),
+    (["verify", "m.json", "--world", "paper", "--min-cell", "1"], "--min-cell: min_cell 1"),
     (["suggest", "d.json", "--world", "paper", "-k", "1000"], "from 1 to 100 (each is read"),
 ]
 
@@ -334,8 +336,10 @@ def test_a_pin_comes_from_stdin_when_it_is_not_a_terminal(chain, tmp_path):
         "export", "--profile", "Q", "-o", str(tmp_path / "e.json"), "--db", db, stdin="1111\n"
     )
     assert_one_line_exit_2(wrong, "wrong PIN")
-    assert_one_line_exit_2(casl("profiles", "delete", "Q", "--db", db), "stdin", "CASL_PIN")
-    by_env = casl("profiles", "delete", "Q", "--db", db, env={"CASL_PIN": "2468"})
+    assert_one_line_exit_2(
+        casl("profiles", "delete", "Q", "--yes", "--db", db), "stdin", "CASL_PIN"
+    )
+    by_env = casl("profiles", "delete", "Q", "--yes", "--db", db, env={"CASL_PIN": "2468"})
     assert by_env.returncode == 0 and "deleted profile 'Q'" in by_env.stdout, by_env.stderr
 
 

@@ -13,16 +13,15 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import TYPE_CHECKING
 
 from casl.cli.options import add_fit_options, fit_overrides, fit_warnings
-from casl.demonstrations import Dataset, load_dataset
-from casl.errors import InvalidConfig, InvalidWorld
-from casl.files import check_writable
-from casl.learner import FitResult, fit, fit_config_for
-from casl.learner.config import run_worlds
-from casl.learner.margins import combine, run_world
-from casl.margin_model import MarginModel
-from casl.world import World
+from casl.errors import InvalidConfig
+
+if TYPE_CHECKING:
+    from casl.demonstrations import Dataset
+    from casl.learner import FitResult
+    from casl.world import World
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -49,6 +48,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from casl.demonstrations import load_dataset  # here: `casl fit --help` stays quick
+    from casl.files import check_writable
+    from casl.learner import fit, fit_config_for
+    from casl.learner.config import run_worlds
+    from casl.learner.margins import combine
+
     overrides = fit_overrides(args)
     if args.profile is not None:
         from casl.cli.store import fit_profile  # the storage commands own the database side
@@ -88,6 +93,9 @@ def run(args: argparse.Namespace) -> int:
 
 def _world(name: str | None) -> World | None:
     """``--world``: a bundled name or a world file, refused in :func:`fit_config_for`'s words."""
+    from casl.errors import InvalidWorld
+    from casl.world import World
+
     if name is None:
         return None
     try:
@@ -98,6 +106,8 @@ def _world(name: str | None) -> World | None:
 
 def _with_world(dataset: Dataset, world: World | None) -> Dataset:
     """The dataset, its runs that name no world set to ``--world``'s."""
+    from casl.learner.margins import run_world
+
     if world is None or all(run_world(d, dataset) for d in dataset.demonstrations):
         return dataset
     return dataset.model_copy(update={"world": world.name})  # type: ignore[call-arg]
@@ -110,6 +120,8 @@ def _summary(result: FitResult, output: str) -> str:
         f"{blamed}/{result.credit.h.size} failure samples blamed, "
         f"build {result.build_time * 1e3:.0f} ms, solve {result.solve_time * 1e3:.0f} ms -> {output}"
     )
+    from casl.margin_model import MarginModel
+
     model = result.model
     if isinstance(model, MarginModel):
         margin = model.clearance_at(0.0)

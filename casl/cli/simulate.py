@@ -14,9 +14,7 @@ import argparse
 
 from casl.cli.arguments import seed, whole
 from casl.cli.progress import Progress, add_quiet
-from casl.drivers import scripted_dataset
-from casl.files import check_writable
-from casl.world import World
+from casl.cli.words import counted
 
 MAX_RUNS = 10_000
 
@@ -56,15 +54,20 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from casl.drivers import scripted_dataset  # here: `casl simulate --help` stays quick
+    from casl.files import check_writable
+    from casl.world import World
+
     world = World.load(_world_name(args))
     check_writable(args.output)  # before driving: a path it cannot write fails now
     with Progress("driving", quiet=args.quiet) as progress:
         dataset = scripted_dataset(world, n_runs=args.runs, seed=args.seed, progress=progress)
     dataset.save(args.output)
-    n_fail = len(dataset.failures)
+    runs = counted(len(dataset.demonstrations), "run")
+    successes = counted(len(dataset.successes), "success", "successes")
     print(
-        f"{len(dataset.demonstrations)} runs in {world.name!r} ({len(dataset.successes)} successes, "
-        f"{n_fail} failures) -> {args.output}"
+        f"{runs} in {world.name!r} ({successes}, {counted(len(dataset.failures), 'failure')}) "
+        f"-> {args.output}"
     )
     return 0
 

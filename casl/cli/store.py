@@ -21,15 +21,14 @@ import getpass
 import os
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from casl.cli.options import fit_warnings
-from casl.demonstrations import load_dataset
+from casl.cli.words import counted
 from casl.errors import InvalidConfig, StorageError
-from casl.files import check_writable
-from casl.learner import fit, fit_config_for
-from casl.rewards import RATING_WORDS, RATINGS
-from casl.storage import ProfileStore, Store, default_db_path
+
+if TYPE_CHECKING:
+    from casl.storage import ProfileStore, Store
 
 PIN_ENV = "CASL_PIN"
 
@@ -51,6 +50,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run_create)
     p = actions.add_parser("delete", help="delete a profile and all its runs and models")
     p.add_argument("name", metavar="NAME")
+    p.add_argument(
+        "--yes", action="store_true", help="do not ask (needed when stdin is not a terminal)"
+    )
     _add_db(p)
     p.set_defaults(func=run_delete)
 
@@ -84,7 +86,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "(1 far too close, 2 too close, 3 all right, 4 comfortable, 5 relaxed)",
     )
     p.add_argument("run_id", type=int, metavar="RUN", help="the id shown by `casl runs list`")
-    p.add_argument("rating", type=int, choices=RATINGS, metavar="RATING", help="1..5")
+    # casl.rewards.RATINGS, not imported here: building the parser loads no numpy
+    p.add_argument("rating", type=int, choices=(1, 2, 3, 4, 5), metavar="RATING", help="1..5")
     p.add_argument("--profile", required=True, metavar="NAME")
     _add_db(p)
     p.set_defaults(func=run_runs_rate)
@@ -92,7 +95,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("export", help="export a profile's runs (casl.dataset/v1) or latest model")
     p.add_argument("--profile", required=True, metavar="NAME")
     p.add_argument("-o", "--output", required=True, metavar="FILE")
-    p.add_argument("--model", action="store_true", help="export the latest model (casl.model/v1)")
+    p.add_argument("--model", action="store_true", help="export the latest model (casl.model/v2)")
     p.add_argument(
         "--world", help="only the runs (or, with --model, the latest model) of this world"
     )
@@ -102,16 +105,25 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _add_db(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "--db", metavar="PATH", help=f"SQLite database (default: $CASL_DB or {default_db_path()})"
+        "--db",
+        metavar="PATH",
+        help="SQLite database (default: $CASL_DB, else casl.db in the user data directory, "
+        "~/.local/share/casl/)",
     )
 
 
 def _db_path(args: argparse.Namespace) -> Path:
+    from casl.storage import default_db_path  # here: the storage commands' --help stays quick
+
     return Path(args.db).expanduser() if args.db else default_db_path()
 
 
-def _store(args: argparse.Namespace, *, create: bool = False) -> Store:
-    """The database of ``--db``; unless ``create``, one that exists already (nothing is made)."""
+def _store(args: argparse.Namespace, *, create: bool = False, read: bool = False) -> Store:
+    """The database of ``--db``; unless ``create``, one that exists already (nothing is made).
+    ``read``: the command only reads, so a file it cannot write (read-only media, no permission)
+    is opened read-only instead of refused."""
+    from casl.storage import Store
+
     path = _db_path(args)
     if not create:
         if not path.parent.is_dir():
@@ -122,6 +134,13 @@ def _store(args: argparse.Namespace, *, create: bool = False) -> Store:
             raise StorageError(
                 f"no database at {str(path)!r}; `casl profiles create NAME` makes one"
             )
+    if path.is_file() and not (os.access(path, os.W_OK) and os.access(path.parent, os.W_OK)):
+        if read:
+            return Store(path, read_only=True)
+        raise StorageError(
+            f"cannot change {str(path)!r}: it is read-only (read-only media or no permission); "
+            "`casl profiles list`, `casl runs list` and `casl export` can still read it"
+        )
     return Store(path)
 
 
@@ -155,7 +174,7 @@ def run_list(args: argparse.Namespace) -> int:
             f"no profiles in {path} (no database yet); create one with `casl profiles create NAME`"
         )
         return 0
-    with _store(args) as store:
+    with _store(args, read=True) as store:
         profiles = store.list_profiles()
         if not profiles:
             print(f"no profiles in {store.path}; create one with `casl profiles create NAME`")
@@ -186,23 +205,43 @@ def run_create(args: argparse.Namespace) -> int:
 def run_delete(args: argparse.Namespace) -> int:
     with _store(args) as store:
         info = store.profile_info(args.name)
+        _confirm_delete(info.name, info.n_runs, info.n_models, yes=args.yes)
         pin = _ask_pin(f"PIN of {info.name}: ") if info.has_pin else None
         store.delete_profile(info.name, pin)
-        print(f"deleted profile {info.name!r} with {info.n_runs} runs and {info.n_models} models")
+        print(
+            f"deleted profile {info.name!r} with {counted(info.n_runs, 'run')} and "
+            f"{counted(info.n_models, 'model')}"
+        )
     return 0
 
 
+def _confirm_delete(name: str, n_runs: int, n_models: int, *, yes: bool) -> None:
+    """Deleting a profile cannot be undone: ``--yes``, or a ``y`` typed on the terminal."""
+    what = f"profile {name!r} with its {counted(n_runs, 'run')} and {counted(n_models, 'model')}"
+    if yes:
+        return
+    if not sys.stdin.isatty():
+        raise InvalidConfig(f"deleting {what} cannot be undone: give --yes to delete it")
+    answer = input(f"delete {what}? This cannot be undone [y/N] ")
+    if answer.strip().lower() not in ("y", "yes"):
+        raise InvalidConfig(f"kept {what}")
+
+
 def run_import(args: argparse.Namespace) -> int:
+    from casl.demonstrations import load_dataset
+
     dataset = load_dataset(args.file)  # a bad file fails here, before the database is opened
     with _store(args) as store:
         profile = _open(store, args.profile)
         runs = profile.import_dataset(dataset, source=os.path.basename(args.file))
-        print(f"imported {len(runs)} runs from {args.file} into profile {profile.name!r}")
+        print(
+            f"imported {counted(len(runs), 'run')} from {args.file} into profile {profile.name!r}"
+        )
     return 0
 
 
 def run_runs_list(args: argparse.Namespace) -> int:
-    with _store(args) as store:
+    with _store(args, read=True) as store:
         profile = _open(store, args.profile)
         runs = profile.runs(args.world)
         if not runs:
@@ -232,6 +271,8 @@ def _app_numbers(profile: ProfileStore) -> dict[int, int]:
 
 
 def run_runs_rate(args: argparse.Namespace) -> int:
+    from casl.rewards import RATING_WORDS
+
     with _store(args) as store:
         profile = _open(store, args.profile)
         profile.rate(args.run_id, args.rating)
@@ -272,8 +313,10 @@ def _check_world(profile: ProfileStore, world: str) -> None:
 
 
 def run_export(args: argparse.Namespace) -> int:
+    from casl.files import check_writable
+
     check_writable(args.output)
-    with _store(args) as store:
+    with _store(args, read=True) as store:
         profile = _open(store, args.profile)
         if args.world is not None and not args.model:
             _check_world(profile, args.world)
@@ -285,23 +328,40 @@ def run_export(args: argparse.Namespace) -> int:
             )
             return 0
         dataset = profile.export_dataset(args.output, world=args.world)
-        print(f"wrote {len(dataset.demonstrations)} runs of {profile.name!r} to {args.output}")
+        print(
+            f"wrote {counted(len(dataset.demonstrations), 'run')} of {profile.name!r} to {args.output}"
+        )
     return 0
+
+
+def _world_option(given: str | None) -> tuple[str | None, Any]:
+    """``--world`` of ``fit --profile``: the name its runs are stored under, and what
+    :func:`fit_config_for` takes. A world file is loaded, so its runs are found by the world's
+    name (a dataset naming a world nobody bundled is fitted with ``--world FILE``)."""
+    if given is None or not Path(given).is_file():
+        return given, given
+    from casl.world import World
+
+    loaded = World.load(given)
+    return loaded.name, loaded
 
 
 def fit_profile(args: argparse.Namespace, overrides: dict[str, Any]) -> int:
     """``casl fit --profile NAME [--world W] [--db PATH] [-o MODEL.json]``: fit the profile's
     stored runs (rewards from its ranking) with the app's settings (:func:`fit_config_for`),
     store the model, and print what was used and one line of results."""
+    from casl.files import check_writable
+    from casl.learner import fit, fit_config_for
+
     if getattr(args, "dataset", None) is not None:
         raise InvalidConfig("give a DATASET file or --profile NAME, not both")
     if getattr(args, "output", None):
         check_writable(args.output)
     with _store(args) as store:
         profile = _open(store, args.profile)
-        world = getattr(args, "world", None)
+        world, settings_of = _world_option(getattr(args, "world", None))
         dataset, run_ids = profile.dataset_with_run_ids(world)
-        chosen = fit_config_for(dataset, world, overrides)
+        chosen = fit_config_for(dataset, settings_of, overrides)
         print(f"settings: {chosen.describe()}")
         result = fit(dataset, chosen.config)  # storage stores; the command fits
         stored = profile.save_model(result, run_ids=run_ids, world=world)
@@ -312,7 +372,7 @@ def fit_profile(args: argparse.Namespace, overrides: dict[str, Any]) -> int:
         blamed = int(result.credit.blamed.sum())
         target = f" -> {args.output}" if getattr(args, "output", None) else ""
         print(
-            f"{result.status}: {result.n_samples} samples of {len(stored.run_ids)} runs, "
+            f"{result.status}: {result.n_samples} samples of {counted(len(stored.run_ids), 'run')}, "
             f"{result.n_centers} centres, {blamed}/{result.credit.h.size} failure samples blamed, "
             f"build {result.build_time * 1e3:.0f} ms, solve {result.solve_time * 1e3:.0f} ms; "
             f"stored as model {stored.id} of profile {profile.name!r}{target}"

@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import argparse
 import json
+from typing import TYPE_CHECKING
 
 from casl.cli.arguments import seed, whole
-from casl.demonstrations import load_dataset
-from casl.suggest import Suggestion, suggest, suggestions_json
-from casl.world import World
+from casl.cli.words import counted
+
+if TYPE_CHECKING:
+    from casl.suggest import Suggestion
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -54,6 +56,10 @@ def describe(s: Suggestion) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from casl.demonstrations import load_dataset  # here: `casl suggest --help` stays quick
+    from casl.suggest import suggest, suggestions_json
+    from casl.world import World
+
     world = World.load(args.world)
     dataset = load_dataset(args.dataset)
     found = suggest(dataset, world, k=args.k, seed=args.seed)
@@ -63,7 +69,10 @@ def run(args: argparse.Namespace) -> int:
         )
         print(json.dumps(doc, indent=1))
         return 0
-    print(f"{len(found)} suggestions for {len(dataset.demonstrations)} runs in {world.name!r}:")
+    print(
+        f"{counted(len(found), 'suggestion')} for {counted(len(dataset.demonstrations), 'run')} "
+        f"in {world.name!r}:"
+    )
     for s in found:
         print(describe(s))
     return 0

@@ -395,7 +395,7 @@ class ProfileStore:
         with ratings in force (or none) the rating joins them, keeping the threshold (default
         :data:`casl.rewards.TOO_CLOSE_BELOW`) and the order of the answers to "which felt safer?";
         while an order set by :meth:`set_ranking` is in force the run moves within it."""
-        with self._store._read() as db:
+        with self._connections.read() as db:
             profile = self._alive(db)
             rankings.rankable(db, self.id, self.name, [run_id])
             in_force = rankings.read(db, self.id, profile)
@@ -546,7 +546,7 @@ class ProfileStore:
     def export_model(
         self, path: str | os.PathLike[str], *, world: str | None = None
     ) -> SafetyModel:
-        """Write the latest model (of ``world``, if given) as ``casl.model/v1`` to ``path``
+        """Write the latest model (of ``world``, if given) as ``casl.model/v2`` to ``path``
         (atomically); StorageError if there is none."""
         model = self.latest_model(world)
         if model is None:
