@@ -215,12 +215,11 @@ def _margins_product(
     floor = result.floor_model(world)
     credit = result.credit
     here = credit.in_world(world.name)
-    drawing = draw_model(
-        floor,
-        bounds,
-        [d.label for d in dataset.demonstrations],
-        [d.reward for d in dataset.demonstrations],
-    )
+    # A level at h's plateau (the most room's h: a comfortable run's reward, often) has no
+    # edge to draw, only the floor lattice's ripples: such levels are left out.
+    plateau = 0.9 * float(floor.info["margins"]["highest"])
+    shown = [d for d in dataset.demonstrations if d.reward < plateau]
+    drawing = draw_model(floor, bounds, [d.label for d in shown], [d.reward for d in shown])
     drawing = replace(
         drawing,
         blamed=credit.points[credit.blamed & here],
