@@ -71,11 +71,28 @@ def test_a_model_that_sees_no_danger_changes_nothing_but_the_top_speed():
 
 
 def test_a_model_that_sees_danger_everywhere_stops_the_chair_and_says_the_filter_was_infeasible():
-    report = evaluate(constant_model(-1.0), World.load("paper"), episodes=3, seed=1, time_limit=3.0)
+    """Asked to climb back where h is below the level everywhere (FilterConfig below_level
+    "climb"), the assist can meet nothing and stops the chair."""
+    climb = FilterConfig(below_level="climb")
+    report = evaluate(
+        constant_model(-1.0),
+        World.load("paper"),
+        episodes=3,
+        seed=1,
+        time_limit=3.0,
+        filter_config=climb,
+    )
     assert report.filtered.collision_rate == 0.0 and report.filtered.goal_rate == 0.0
     assert report.filtered.timeout_rate == 1.0
     assert report.filtered.infeasible_rate > 0.9
     assert report.filtered.mean_intervention > 0
+
+
+def test_where_h_is_flat_below_the_level_the_holding_assist_lets_the_chair_drive():
+    """The default ("hold": below the level h may not fall) on a flat h: no input makes it
+    worse, so every command goes through and no step is infeasible."""
+    report = evaluate(constant_model(-1.0), World.load("paper"), episodes=3, seed=1, time_limit=3.0)
+    assert report.filtered.infeasible_rate == 0.0 and report.filtered.corrected_share == 0.0
 
 
 def test_filter_on_a_model_learned_from_scripted_runs_prevents_repeat_collisions(paper_model):

@@ -18,6 +18,7 @@ from casl.filter import (
     _solve2,
     solve,
 )
+from casl.filter.config import HOLD_SLACK
 from casl.model import SafetyModel
 
 
@@ -34,6 +35,7 @@ def blob_model(dynamics="unicycle", *, depth=3.0, seed=0):
 
 MODEL = blob_model()  # h on the one look-ahead point (casl.model/v1)
 UNICYCLE = Unicycle()
+CLIMB = FilterConfig(below_level="climb")  # the former rule below the level, kept as an option
 
 
 def footprint_blob(*, depth=3.0, seed=0):
@@ -103,7 +105,7 @@ def test_safe_nominal_comes_back_unchanged(x, u_nominal, alpha):
 @settings(max_examples=80, deadline=None)
 @given(states, commands, boxes, alphas, st.sampled_from([(1.0, 1.0), (1.0, 0.2), (3.0, 0.5)]))
 def test_closed_form_agrees_with_a_clarabel_qp(x, u_nominal, box, alpha, weights):
-    f = SafetyFilter(MODEL, UNICYCLE, alpha=alpha, weights=weights)
+    f = SafetyFilter(MODEL, UNICYCLE, config=CLIMB, alpha=alpha, weights=weights)
     problem = f.build(x, u_nominal, u_min=box[0], u_max=box[1])
     result = solve(problem)
     np.testing.assert_array_equal(result.u, f.filter(x, u_nominal, u_min=box[0], u_max=box[1]).u)
@@ -132,7 +134,7 @@ def test_closed_form_agrees_with_a_clarabel_qp(x, u_nominal, box, alpha, weights
 @given(states, commands, boxes, alphas, st.sampled_from([(1.0, 1.0), (1.0, 0.02), (3.0, 0.5)]))
 def test_several_rows_agree_with_a_clarabel_qp(x, u_nominal, box, alpha, weights):
     """The footprint's rows (one per barrier point in use) against the same QP in Clarabel."""
-    f = SafetyFilter(FOOTPRINT, UNICYCLE, alpha=alpha, weights=weights, level=0.3)
+    f = SafetyFilter(FOOTPRINT, UNICYCLE, config=CLIMB, alpha=alpha, weights=weights, level=0.3)
     problem = f.build(x, u_nominal, u_min=box[0], u_max=box[1])
     result = solve(problem)
     np.testing.assert_array_equal(result.u, f.filter(x, u_nominal, u_min=box[0], u_max=box[1]).u)
@@ -175,9 +177,13 @@ def test_the_two_input_solver_agrees_with_the_general_one(c, d, box, u_nominal, 
 
 
 def phi(f: SafetyFilter, s):
-    """The filter's extended class-K function: ``alpha s`` at or above the level, ``recovery s``
-    below it."""
-    return np.where(np.asarray(s) >= 0, f.alpha * np.asarray(s), f.recovery * np.asarray(s))
+    """The filter's extended class-K function at one barrier point: ``alpha s`` at or above the
+    level; below it ``recovery s`` ("climb") or nothing ("hold": the level is taken down to the
+    point's own ``h``, less HOLD_SLACK)."""
+    s = np.asarray(s)
+    if f.below_level == "hold":  # and h may fall at a rounding-sized rate (HOLD_SLACK)
+        return f.alpha * np.maximum(s, 0.0) + HOLD_SLACK
+    return np.where(s >= 0, f.alpha * s, f.recovery * s)
 
 
 def test_unicycle_scalar_path_matches_the_generic_dynamics_contract():
@@ -195,10 +201,14 @@ def test_unicycle_scalar_path_matches_the_generic_dynamics_contract():
         assert problem.h == pytest.approx(h, rel=1e-7, abs=1e-7)
 
 
-def test_footprint_rows_are_the_barrier_condition_at_each_point_in_use():
+@pytest.mark.parametrize("below", ["hold", "climb"])
+def test_footprint_rows_are_the_barrier_condition_at_each_point_in_use(below):
     """Finite differences of h at the rim points along the unicycle's motion give the rows (a
-    rear point's condition below the level is ``hdot >= 0``: it guards reversing only)."""
-    f = SafetyFilter(FOOTPRINT, UNICYCLE, alpha=1.3, level=0.2)
+    rear point's condition below the level is ``hdot >= 0``: it guards reversing only; holding,
+    every point's is)."""
+    f = SafetyFilter(
+        FOOTPRINT, UNICYCLE, config=FilterConfig(below_level=below), alpha=1.3, level=0.2
+    )
     rear = FOOTPRINT.points.rear_flags
     rng = np.random.default_rng(2)
     for x in rng.uniform([0, 0, -3], [4, 4, 3], (30, 3)):
@@ -248,7 +258,7 @@ def test_infeasible_step_returns_the_least_violating_input_and_says_so():
     np.testing.assert_array_equal(result.u, corner)
 
 
-def test_a_filter_that_cannot_tell_which_way_is_safe_stops():
+def test_a_climbing_filter_that_cannot_tell_which_way_is_safe_stops():
     flat = SafetyModel(
         sigma=1.0,
         centers=[[0.0, 0.0]],
@@ -257,11 +267,15 @@ def test_a_filter_that_cannot_tell_which_way_is_safe_stops():
         dynamics="unicycle",
         dynamics_params={"lookahead": 0.3},
     )
-    f = SafetyFilter(flat, UNICYCLE, alpha=1.0, level=0.0)
+    f = SafetyFilter(flat, UNICYCLE, config=CLIMB, alpha=1.0, level=0.0)
     result = f.filter([1.0, 1.0, 0.0], [1.2, 0.5])
     # h = -1, below the level 0: the row asks hdot >= recovery (0 - h), which nothing meets
     assert not result.feasible and result.violation == pytest.approx(f.recovery * 1.0)
     np.testing.assert_array_equal(result.u, [0.0, 0.0])
+    # holding, it asks only that h falls no further, which no input makes it do here
+    holding = SafetyFilter(flat, UNICYCLE, alpha=1.0, level=0.0)
+    held = holding.filter([1.0, 1.0, 0.0], [1.2, 0.5])
+    assert held.feasible and not held.active and held.u.tolist() == [holding.top_speed, 0.5]
 
 
 def test_a_rear_point_below_the_level_forbids_reversing_and_pushes_nothing():
@@ -284,7 +298,7 @@ def test_a_rear_point_below_the_level_forbids_reversing_and_pushes_nothing():
     assert still.h < 0.0 and still.feasible and not still.active
     np.testing.assert_array_equal(still.u, [0.0, 0.0])
     back = f.filter(x, [-0.3, 0.0])
-    assert back.active and back.u[0] == pytest.approx(0.0, abs=1e-12)
+    assert back.active and back.u[0] == pytest.approx(0.0, abs=1e-6)  # HOLD_SLACK
     np.testing.assert_array_equal(f.filter(x, [0.5, 0.2]).u, [0.5, 0.2])
 
 
@@ -352,7 +366,8 @@ def test_above_the_level_the_recovery_gain_changes_no_row():
     """``recovery`` only sets how fast ``h`` must climb back at a point below the level: where
     every point in use is above it, the rows are those of a linear class-K function."""
     model = wall_model(0.9)
-    gentle, linear = SafetyFilter(model, UNICYCLE), SafetyFilter(model, UNICYCLE, recovery=2.0)
+    gentle = SafetyFilter(model, UNICYCLE, config=CLIMB)
+    linear = SafetyFilter(model, UNICYCLE, config=CLIMB, recovery=2.0)
     rng = np.random.default_rng(3)
     checked = gentler = 0
     for x in np.column_stack(
@@ -375,15 +390,16 @@ def test_facing_a_wall_with_the_ring_ahead_below_the_level_the_chair_backs_off_a
     speed; at ``recovery`` some bounded input meets every row, and the filter backs the chair
     off rather than falling back to its least-violating input."""
     model, x = wall_model(0.9), np.array([0.0, 0.0, 0.0])
-    assert SafetyFilter(model, UNICYCLE, recovery=2.0).feasible(x) is False
-    result = SafetyFilter(model, UNICYCLE).filter(x, [1.2, 0.0])
+    assert SafetyFilter(model, UNICYCLE, config=CLIMB, recovery=2.0).feasible(x) is False
+    result = SafetyFilter(model, UNICYCLE, config=CLIMB).filter(x, [1.2, 0.0])
     assert result.feasible and result.violation == 0.0 and -0.5 <= result.u[0] < 0.0
 
 
 def test_turning_on_the_spot_moves_no_part_of_the_footprint():
     """A round chair turning moves none of its body: the rows of its rim hold no omega; only the
-    rim carried ahead turns with the chair (toward a wall: slowed; away from it: free)."""
-    f = SafetyFilter(wall_model(0.9), UNICYCLE, level=0.3)  # a wall right of the chair
+    rim carried ahead turns with the chair (climbing: toward a wall slowed, away from it free;
+    holding, never blocked: test_turning_in_place_is_never_blocked)."""
+    f = SafetyFilter(wall_model(0.9), UNICYCLE, config=CLIMB, level=0.3)  # a wall to the right
     x = np.array([0.0, 0.0, np.pi / 2])  # facing +y
     _, b = FOOTPRINT.points.rates(UNICYCLE, x)
     learned = FOOTPRINT.points.learned
@@ -472,21 +488,24 @@ def test_the_chairs_inner_side_stays_in_the_kept_set_round_a_post_inside_a_turn(
     assert lowest_h_on_the_chair_turning_left(post_inside_a_turn(without), filtered=True) < 0.2
 
 
-def reference_rows(f: SafetyFilter, x):
+def reference_rows(f: SafetyFilter, x, *, rears=False):
     """The rows straight from the definitions: full kernel sums at every barrier point, ``c_k =
-    grad h B_k``, ``d_k = alpha (level - h_k) - grad h . a_k``; a rear point only while its rim
-    is behind the heading and the row bounds reversing (``c_k0 > 0``)."""
+    grad h B_k``, ``d_k = -phi(h_k - level) - grad h . a_k`` (:func:`phi`); a rear point only
+    while its rim is behind the heading and the row bounds reversing (``c_k0 > 0``). ``rears``:
+    also which rows are rear points'."""
     model, dyn = f.model, f.dynamics
     pts = model.barrier_points(x[None])[0]
     a, b = model.points.rates(dyn, x)
     h, grad = model.h(pts), model.grad(pts)
     c = np.einsum("kp,kpm->km", grad, b)
-    d = -phi(f, h - f.level) - np.einsum("kp,kp->k", grad, a)
     behind = model.points.rims @ (math.cos(x[2]), math.sin(x[2])) < 0.0
     rear = model.points.rear_flags
     keep = ~rear | (behind & (c[:, 0] > 0.0))
-    d = np.where(rear, np.minimum(d, 0.0), d)  # below the level a rear row forbids reversing only
-    return c[keep], d[keep], float(h[~rear | behind].min())
+    d = -phi(f, h - f.level) - np.einsum("kp,kp->k", grad, a)
+    if f.below_level == "climb":
+        d = np.where(rear, np.minimum(d, 0.0), d)  # below the level a rear row forbids reversing
+    low = float(h[~rear | behind].min())
+    return (c[keep], d[keep], low, rear[keep]) if rears else (c[keep], d[keep], low)
 
 
 def lattice_footprint_model(seed=0):
@@ -520,11 +539,30 @@ def enumerated_optimum(c, d, lo, hi, u, weights):
     return None if best is None else np.array(best)
 
 
+def union_optimum(f, x, u, lo, hi):
+    """The reference optimum of the filter at ``x`` for ``u`` in the box: with "climb", the QP on
+    every row; with "hold", the cheaper of that and the QP on the rear rows alone over the inputs
+    that do not drive forward (``v <= min(hi, 0)``), the first on a tie. ``(u or None, rows of the
+    answer's set)``."""
+    c, d, _, rear = reference_rows(f, x, rears=True)
+    best = enumerated_optimum(c, d, lo, hi, u, f.weights)
+    if f.below_level == "climb" or lo[0] > min(hi[0], 0.0):
+        return best, (c, d)
+    top = np.array([min(hi[0], 0.0), hi[1]])
+    back = enumerated_optimum(c[rear], d[rear], lo, top, u, f.weights)
+    if back is not None and (
+        best is None or f.weights @ (back - u) ** 2 < f.weights @ (best - u) ** 2 - 1e-12
+    ):
+        return back, (c[rear], d[rear])
+    return best, (c, d)
+
+
+@pytest.mark.parametrize("below", ["hold", "climb"])
 @pytest.mark.parametrize("model", [lattice_footprint_model(), FOOTPRINT], ids=["lattice", "blob"])
-def test_the_filter_equals_a_straightforward_reference_on_random_states(model):
+def test_the_filter_equals_a_straightforward_reference_on_random_states(model, below):
     """The fast step (window sums, rows and solve in Python floats) against rows from the full
     sums, solved by enumeration, on random states, commands and boxes; a Clarabel QP on some."""
-    f = SafetyFilter(model)
+    f = SafetyFilter(model, config=FilterConfig(below_level=below))
     rng = np.random.default_rng(5)
     lo_c, hi_c = model.centers.min(axis=0) - 0.5, model.centers.max(axis=0) + 0.5
     active = infeasible = 0
@@ -537,7 +575,7 @@ def test_the_filter_equals_a_straightforward_reference_on_random_states(model):
         lo = f.u_min if box[0] is None else box[0]
         hi = f.u_max if box[1] is None else box[1]
         assert result.h == pytest.approx(h, abs=1e-7)
-        best = enumerated_optimum(c, d, lo, hi, u, f.weights)
+        best, (c_in, d_in) = union_optimum(f, x, u, lo, hi)
         assert result.feasible == (best is not None)
         if best is not None:
             np.testing.assert_allclose(result.u, best, rtol=0, atol=1e-6)
@@ -546,8 +584,8 @@ def test_the_filter_equals_a_straightforward_reference_on_random_states(model):
         active += result.active
         infeasible += not result.feasible
         if i % 10 == 0 and result.feasible:
-            status, u_qp = clarabel_qp(FilterProblem(c, d, lo, hi, u, f.weights, h))
-            if status == cp.OPTIMAL:
+            status, u_qp = clarabel_qp(FilterProblem(c_in, d_in, lo, hi, u, f.weights, h))
+            if status == cp.OPTIMAL and np.all(c @ u_qp - d >= -1e-7):
                 cost = float(f.weights @ (result.u - u) ** 2)
                 assert cost <= float(f.weights @ (u_qp - u) ** 2) + 1e-6
     assert active > 30 and infeasible > 3  # the draws reach the rows and the infeasible steps
@@ -595,3 +633,59 @@ def test_with_no_safe_input_the_worst_row_falls_shortest_in_its_own_unit():
     assert not result.feasible
     assert result.u[0] == pytest.approx(-0.3)
     assert result.violation == pytest.approx(0.23)
+
+
+# ---- below the level: do not make it worse, let it get better (FilterConfig.below_level) -----
+
+footprint_states = st.tuples(
+    st.floats(0.5, 3.5), st.floats(0.5, 3.5), st.floats(-math.pi, math.pi)
+).map(np.array)
+
+
+@settings(max_examples=150, deadline=None)
+@given(footprint_states, st.floats(-1.5, 1.5), st.sampled_from([FOOTPRINT, MODEL]))
+def test_turning_in_place_is_never_blocked(x, omega, model):
+    """A round chair turning in place moves no part of itself nearer anything, so the assist
+    passes any turn on the spot, in the blob (h < 0) and beside it alike."""
+    f = SafetyFilter(model)
+    result = f.filter(x, [0.0, omega])
+    assert not result.active and result.feasible
+    assert result.u.tolist() == [0.0, omega]
+
+
+@settings(max_examples=100, deadline=None)
+@given(footprint_states, commands, boxes)
+def test_below_the_level_the_least_h_never_falls_and_a_safe_input_is_unchanged(x, u, box):
+    """Holding: the filtered input meets the rows of the set it lies in (every row, or the rear
+    rows for an input that does not drive forward), so at first order the least ``h`` of the
+    points in use does not fall where it is below the level; standing still is always allowed;
+    an input that meets them comes back unchanged."""
+    f = SafetyFilter(FOOTPRINT, config=FilterConfig(braking=None))  # the box is the drawn one
+    c, d, _, rear = f._constraints_rear(x)  # its own rows (the reference's: the test above)
+    assert np.all(d < 0.0)  # u = 0 meets every row: there is always an input
+    result = f.filter(x, u, u_min=box[0], u_max=box[1])
+    assert np.all(result.u >= box[0]) and np.all(result.u <= box[1])
+    if box[0][0] <= 0.0 <= box[1][0] and box[0][1] <= 0.0 <= box[1][1]:
+        assert result.feasible  # zero is in the box, and zero meets every row
+    if result.feasible:  # to the solver's rounding (a box that only just reaches the set)
+        assert f.barrier_condition(x, result.u) >= -1e-7
+        rows = (c[rear], d[rear]) if result.u[0] <= 0.0 else (c, d)
+        assert np.all(rows[0] @ result.u - rows[1] >= -1e-6)
+    clipped = np.clip(u, box[0], box[1])
+    if f.barrier_condition(x, clipped) >= 1e-9:
+        assert not result.active and result.u.tolist() == clipped.tolist()
+
+
+def test_from_inside_the_red_the_chair_drives_out_and_is_not_held():
+    """The chair inside the blob (h < 0 at its whole rim): driving out of it is let through as
+    asked, driving further in is not cut to zero but steered or slowed toward the way that keeps
+    the least h, and turning on the spot is free; climbing, every input fell short there."""
+    f = SafetyFilter(FOOTPRINT)
+    x = np.array([2.0, 1.6, -math.pi / 2])  # below the blob's middle, facing away from it
+    assert f.filter(x, [0.0, 0.0]).h < 0.0
+    out = f.filter(x, [0.6, 0.0])
+    assert out.feasible and not out.active and out.u.tolist() == [0.6, 0.0]
+    inward = f.filter(np.array([2.0, 1.6, math.pi / 2]), [0.6, 0.0])
+    assert inward.feasible and inward.active and 0.0 < inward.u[0] < 0.6
+    climbing = SafetyFilter(FOOTPRINT, config=CLIMB).filter(np.array([2.0, 2.0, 0.0]), [0.6, 0.0])
+    assert not climbing.feasible

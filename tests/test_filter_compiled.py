@@ -10,7 +10,7 @@ import pytest
 import casl
 from casl.barrier import BarrierPoints
 from casl.dynamics import Unicycle
-from casl.filter import SafetyFilter, compiled
+from casl.filter import FilterConfig, SafetyFilter, compiled
 from casl.kernel import lattice_centers
 from casl.model import SafetyModel
 
@@ -95,17 +95,24 @@ def test_the_compiled_rows_equal_the_python_rows_to_rounding(which, fitted):
         np.testing.assert_allclose(rows, np.array(table), rtol=1e-11, atol=1e-11)
 
 
+@pytest.mark.parametrize("below", ["hold", "climb"])
 @pytest.mark.parametrize("which", MODELS)
-def test_the_compiled_qp_is_the_python_qp_on_the_same_rows(which, fitted, monkeypatch):
+def test_the_compiled_qp_is_the_python_qp_on_the_same_rows(which, below, fitted, monkeypatch):
     """Fed the compiled step's rows, the Python step returns the same input, violation and flags
-    bit for bit: the exact QP is ported operation for operation, infeasible steps included."""
+    bit for bit: the exact QP is ported operation for operation, infeasible steps included, under
+    either rule below the level (``FilterConfig.below_level``; with "hold", the inputs that do not
+    drive forward under the rear rows only, too)."""
     model = model_of(which, fitted)
-    f = SafetyFilter(model)
+    f = SafetyFilter(model, config=FilterConfig(below_level=below))
     py = python_twin(f)
-    lo, hi = f._box_lists
+    rng = np.random.default_rng(5)
     xs, us = random_steps(model, 1500, seed=2)
     kinds = {"met": 0, "moved": 0, "infeasible": 0}
-    for x, u in zip(xs, us, strict=True):
+    if below == "hold":
+        kinds["not forward"] = 0
+    for i, (x, u) in enumerate(zip(xs, us, strict=True)):
+        lo, hi = f._box_lists if i % 2 else np.sort(rng.uniform(f.u_min, f.u_max, (2, 2)), 0)
+        lo, hi = list(lo), list(hi)
         rows = np.array(f._compiled.rows(*x.tolist())).reshape(-1, 3).tolist()
         rear = py._sectors.at(float(x[2])).rear_list
         monkeypatch.setattr(py, "_footprint_table", lambda _x, r=rows, q=rear: (r, q))
@@ -122,6 +129,8 @@ def test_the_compiled_qp_is_the_python_qp_on_the_same_rows(which, fitted, monkey
             low,
         )
         kinds["met" if not active else "infeasible" if not feasible else "moved"] += 1
+        if below == "hold" and active and feasible and u0 <= 0.0 < u[0]:
+            kinds["not forward"] += 1
     assert min(kinds.values()) > 20, kinds  # every branch was reached
 
 

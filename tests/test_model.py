@@ -105,7 +105,8 @@ def test_a_v1_unicycle_file_still_reads_the_lookahead_point():
 def test_a_v1_model_filters_as_before():
     """The v1 assist: one constraint on the look-ahead point, grad h . B u + alpha h >= 0."""
     model = casl.SafetyModel.from_json_dict(V1_UNICYCLE)
-    f = casl.SafetyFilter(model, alpha=1.0, level=0.0, weights=(1.0, 1.0))
+    climb = casl.FilterConfig(below_level="climb")  # its row below the level as it was, too
+    f = casl.SafetyFilter(model, config=climb, alpha=1.0, level=0.0, weights=(1.0, 1.0))
     x = np.array([-1.2, 0.4, 0.1])
     ell, th = 0.4, x[2]
     p = x[:2] + ell * np.array([np.cos(th), np.sin(th)])

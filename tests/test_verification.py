@@ -17,6 +17,10 @@ from casl.verification import CERTIFIED, OUTSIDE, VIOLATED, Verification, Verify
 
 CONFIG = VerifyConfig(cell=0.05, headings=8, min_cell=0.05)
 
+# verify certifies the rows of the former rule below the level, ``recovery (level - h)`` (the
+# default, "hold", asks only that h not fall there, which standing still always meets)
+CLIMB = casl.FilterConfig(below_level="climb")
+
 
 def half_world() -> casl.World:
     """A 3 m floor with one round obstacle where ``h`` says safe (false-safe floor)."""
@@ -166,19 +170,20 @@ def test_a_known_violation_is_reported_violated_there(half):
     model, _, v = half
     x = np.array([-0.44, 0.03, 0.1])
     assert _in_s(model, x[None], v.level)[0]
-    assert not casl.SafetyFilter(model).feasible(x)
+    climbing = casl.SafetyFilter(model, config=CLIMB)
+    assert not climbing.feasible(x)
     cell = _leaf_of(v, x[None])[0]
     assert v.status[cell] == VIOLATED
     witness = v.witness[cell]
     assert np.all(v.lo[cell] <= witness) and np.all(witness <= v.hi[cell])
-    assert not casl.SafetyFilter(model).feasible(witness)
+    assert not climbing.feasible(witness)
 
 
 def test_violated_cells_witnesses_are_infeasible_states_of_the_set(half):
     model, _, v = half
     bad = np.flatnonzero(v.status == VIOLATED)
     assert len(bad) > 0
-    f = casl.SafetyFilter(model)
+    f = casl.SafetyFilter(model, config=CLIMB)
     w = v.witness[bad]
     assert np.all(_in_s(model, w, v.level))
     assert not any(f.feasible(x) for x in w[:200])

@@ -11,11 +11,14 @@ wheelchair's footprint for a ``casl.model/v2`` fit, one look-ahead point for a `
 ``pdot_k = a_k + B_k u`` from :meth:`casl.ControlAffine.body_rates`. For the unicycle both ``v``
 and ``omega`` move every rim point, so the filter can brake *and* steer. ``W = diag(weights)``.
 The kept set is ``{h >= level}`` at every barrier point, so the whole chair stays in it.
-``phi(s) = alpha s`` for ``s >= 0`` and ``recovery s`` below (an extended class-K function,
-:class:`FilterConfig`): in the kept set ``h`` may fall toward the level at the rate ``alpha``; at
-a point already below it, ``h`` must climb back at the gentler rate ``recovery``, which some
-bounded input meets in far more of the states outside the kept set (measured:
-``docs/worlds.md``).
+``phi(s) = alpha s`` for ``s >= 0``: in the kept set ``h`` may fall toward the level at the rate
+``alpha``. At a point already below it (:class:`FilterConfig` ``below_level``, default
+``"hold"``) ``h`` may not fall and may rise ("do not make it worse, let it get better"), so
+standing still always meets every row and a command is projected onto what is allowed, not cut
+to zero; an input that does not drive forward is bound by the rear points only, so turning in
+place is never blocked; ``"climb"``, the former rule, asked ``h`` to climb back at
+``recovery (level - h)``, which from a start in red no bounded input met (measured:
+``docs/worlds.md``). :func:`way_out` names the move the assist lets through, in plain words.
 
 The unicycle's top speed is at most ``sqrt(2 braking lookahead)`` (:class:`FilterConfig`): the
 filter reads ``h`` no farther ahead than the look-ahead, and from faster the chair cannot stop
@@ -30,13 +33,15 @@ the unicycle on a lattice model the whole step runs compiled where the installat
 The modules, each building on those before it: ``config`` (:class:`FilterConfig`, the assist's
 settings), ``qp`` (the exact small-QP solvers, which know nothing of ``h``), ``problem``
 (:class:`FilterProblem`, :class:`FilterResult`, :func:`solve`), ``sectors`` (the unicycle's
-barrier points in use at each heading), ``compiled`` (the step in C) and ``safety_filter`` (:class:`SafetyFilter`, which builds
+barrier points in use at each heading), ``compiled`` (the step in C), ``way_out`` (:func:`way_out`: the move the assist lets through,
+in plain words, for a readout) and ``safety_filter`` (:class:`SafetyFilter`, which builds
 each step's rows and solves them).
 """
 
 from casl.filter.config import FilterConfig
 from casl.filter.problem import FilterProblem, FilterResult, solve
 from casl.filter.safety_filter import SafetyFilter
+from casl.filter.way_out import WayOut, way_out
 
 # isort: split
 # The solvers the tests read, re-exported (``X as X``) so that every import of them keeps working.
@@ -44,4 +49,12 @@ from casl.filter.qp import _best_candidate as _best_candidate
 from casl.filter.qp import _solve as _solve
 from casl.filter.qp import _solve2 as _solve2
 
-__all__ = ["FilterConfig", "FilterProblem", "FilterResult", "SafetyFilter", "solve"]
+__all__ = [
+    "FilterConfig",
+    "FilterProblem",
+    "FilterResult",
+    "SafetyFilter",
+    "WayOut",
+    "solve",
+    "way_out",
+]

@@ -19,6 +19,8 @@
 #include <stdlib.h>
 #include <string.h>
 
+#define HOLD_SLACK 1e-6 /* casl.filter.config.HOLD_SLACK */
+
 #ifndef M_PI /* not in strict C: the double Python's math.pi is */
 #define M_PI 3.14159265358979323846
 #endif
@@ -61,12 +63,14 @@ typedef struct {
     int n_cuts;
     double *cuts;
     double bias, alpha, alpha_level, level, recovery;
+    int hold;        /* FilterConfig.below_level == "hold" */
+    int has_rear;    /* some sector has a rear point (SafetyFilter._has_rear) */
     double w0, w1;   /* the polygon's weights (SafetyFilter._w2) */
     double iw0, iw1; /* one row's inverse weights (SafetyFilter._inverse_weights) */
     int kmax, nmax;
     double *table;   /* (kmax, 3): c0, c1, h - bias */
     double *ex, *ey, *acc; /* (GROUP, nmax), (GROUP, nmax), (GROUP, 3 nmax) */
-    Row *rows, *work;
+    Row *rows, *work, *behind; /* behind: the rear points' rows among rows */
     double *slacks;
     double *scores; /* (cap + 7): each least-violating candidate's worst row */
     Cand *found, *fresh;
@@ -295,10 +299,7 @@ static One solve2(double c0, double c1, double d, double l0, double l1, double h
         lam_prev = lam;
         phi_prev = phi;
     }
-    if (!crossed) {
-        out = (One){b0, b1, g_best, 1, 1};
-        return out;
-    }
+    if (!crossed) lam = nb ? breaks[nb - 1] : 0.0; /* rounding: the last break, as qp._solve2 */
     double a0 = n0 + lam * e0, a1 = n1 + lam * e1;
     u0 = a0 < l0 ? l0 : a0 > h0 ? h0 : a0;
     u1 = a1 < l1 ? l1 : a1 > h1 ? h1 : a1;
@@ -498,6 +499,7 @@ static void step_dealloc(Step *self) {
     PyMem_Free(self->acc);
     PyMem_Free(self->rows);
     PyMem_Free(self->work);
+    PyMem_Free(self->behind);
     PyMem_Free(self->slacks);
     PyMem_Free(self->scores);
     PyMem_Free(self->found);
@@ -529,19 +531,20 @@ static void *copy_buffer(PyObject *obj, const char *format, Py_ssize_t count, co
 
 static int step_init(Step *self, PyObject *args, PyObject *kwds) {
     PyObject *lattices, *sectors, *cuts;
-    double params[9];
+    double params[10];
     static char *names[] = {"lattices", "sectors", "cuts", "bias", "alpha", "alpha_level",
-                            "level", "recovery", "w0", "w1", "iw0", "iw1", NULL};
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOddddddddd", names, &lattices, &sectors, &cuts,
-                                     &params[0], &params[1], &params[2], &params[3], &params[4],
-                                     &params[5], &params[6], &params[7], &params[8]))
+                            "level", "recovery", "hold", "w0", "w1", "iw0", "iw1", NULL};
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOdddddddddd", names, &lattices, &sectors,
+                                     &cuts, &params[0], &params[1], &params[2], &params[3],
+                                     &params[4], &params[9], &params[5], &params[6], &params[7],
+                                     &params[8]))
         return -1;
     if (self->lat != NULL) {
         PyErr_SetString(PyExc_RuntimeError, "a Step is built once");
         return -1;
     }
     self->bias = params[0], self->alpha = params[1], self->alpha_level = params[2];
-    self->level = params[3], self->recovery = params[4];
+    self->level = params[3], self->recovery = params[4], self->hold = params[9] != 0.0;
     self->w0 = params[5], self->w1 = params[6], self->iw0 = params[7], self->iw1 = params[8];
     if (!PyList_Check(lattices) || !PyList_Check(sectors) || !PyList_Check(cuts)) {
         PyErr_SetString(PyExc_TypeError, "lattices, sectors and cuts are lists");
@@ -602,6 +605,8 @@ static int step_init(Step *self, PyObject *args, PyObject *kwds) {
         S->rear = S->ry ? copy_buffer(rear, "B", S->k, "rear") : NULL;
         if (S->rear == NULL) return -1;
         if (S->k > self->kmax) self->kmax = S->k;
+        for (int q = 0; q < S->k; q++)
+            if (S->rear[q]) self->has_rear = 1;
     }
     int K = self->kmax, n = self->nmax;
     self->cap = K + K * (K - 1) / 2 + 1;
@@ -611,12 +616,14 @@ static int step_init(Step *self, PyObject *args, PyObject *kwds) {
     self->acc = PyMem_Calloc((size_t)(GROUP * 3 * n), sizeof(double));
     self->rows = PyMem_Calloc((size_t)K, sizeof(Row));
     self->work = PyMem_Calloc((size_t)K, sizeof(Row));
+    self->behind = PyMem_Calloc((size_t)K, sizeof(Row));
     self->slacks = PyMem_Calloc((size_t)K, sizeof(double));
     self->found = PyMem_Calloc((size_t)self->cap, sizeof(Cand));
     self->scores = PyMem_Calloc((size_t)self->cap + 7, sizeof(double));
     self->fresh = PyMem_Calloc((size_t)K + 1, sizeof(Cand));
     self->meeting = PyMem_Calloc((size_t)self->cap, sizeof(Meeting));
     if (!self->table || !self->ex || !self->ey || !self->acc || !self->rows || !self->work ||
+        !self->behind ||
         !self->slacks || !self->scores || !self->found || !self->fresh || !self->meeting) {
         PyErr_NoMemory();
         return -1;
@@ -679,6 +686,23 @@ static PyObject *step_rows(Step *self, PyObject *const *args, Py_ssize_t nargs) 
     return out;
 }
 
+/* SafetyFilter._solve_binding: the QP on rows that bind somewhere in the box. */
+static Solved solve_binding(Step *self, const Row *rows, int nr, double l0, double l1, double h0,
+                            double h1, double n0, double n1) {
+    if (nr == 0) {
+        double u0 = n0 < l0 ? l0 : n0 > h0 ? h0 : n0;
+        double u1 = n1 < l1 ? l1 : n1 > h1 ? h1 : n1;
+        return (Solved){u0, u1, 0.0, 0, 1};
+    }
+    if (nr == 1) {
+        One o = solve2(rows[0].c0, rows[0].c1, rows[0].d, l0, l1, h0, h1, n0, n1, self->iw0,
+                       self->iw1);
+        double short_ = rows[0].d - o.g;
+        return (Solved){o.u0, o.u1, short_ > 0.0 ? short_ : 0.0, o.active, o.feasible};
+    }
+    return solve_polygon(self, rows, nr, l0, l1, h0, h1, n0, n1);
+}
+
 /* step(x, y, heading, l0, l1, h0, h1, n0, n1) -> (u0, u1, violation, active, feasible, low):
  * SafetyFilter._footprint_step. */
 static PyObject *step_step(Step *self, PyObject *const *args, Py_ssize_t nargs) {
@@ -689,34 +713,56 @@ static PyObject *step_step(Step *self, PyObject *const *args, Py_ssize_t nargs) 
     const Sector *S = fill_table(self, v[0], v[1], v[2]);
     double bias = self->bias, alpha = self->alpha, alpha_level = self->alpha_level;
     double level = self->level, recovery = self->recovery;
+    int hold = self->hold;
     double u0 = n0 < l0 ? l0 : n0 > h0 ? h0 : n0;
     double u1 = n1 < l1 ? l1 : n1 > h1 ? h1 : n1;
     double low = INFINITY;
-    int nr = 0, meets = 1;
-    Row *rows = self->rows;
+    int nr = 0, nb = 0, meets = 1, meets_behind = 1;
+    Row *rows = self->rows, *behind = self->behind;
     for (int p = 0; p < S->k; p++) {
         double c0 = self->table[3 * p], c1 = self->table[3 * p + 1], h = self->table[3 * p + 2];
         int rear = S->rear[p];
         h += bias;
         if (h < low) low = h;
         if (rear && !(c0 > 0.0)) continue; /* a rear point guards reversing only */
-        double d = h >= level ? alpha_level - alpha * h : recovery * (level - h);
-        if (rear && d > 0.0) d = 0.0;
+        double d;
+        if (hold) {
+            d = (h >= level ? alpha_level - alpha * h : 0.0) - HOLD_SLACK;
+        } else {
+            d = h >= level ? alpha_level - alpha * h : recovery * (level - h);
+            if (rear && d > 0.0) d = 0.0;
+        }
         if ((c0 >= 0 ? c0 * l0 : c0 * h0) + (c1 >= 0 ? c1 * l1 : c1 * h1) < d) {
             rows[nr++] = (Row){c0, c1, d};
-            if (meets && c0 * u0 + c1 * u1 - d < 0.0) meets = 0;
+            int ok = c0 * u0 + c1 * u1 - d >= 0.0;
+            if (!ok) meets = 0;
+            if (rear) {
+                behind[nb++] = (Row){c0, c1, d};
+                if (!ok) meets_behind = 0;
+            }
         }
     }
     Solved out;
-    if (meets) {
+    int has_rear = self->has_rear;
+    if (meets || (hold && meets_behind && (has_rear ? u0 <= 0.0 : u0 == 0.0))) {
         out = (Solved){u0, u1, 0.0, 0, 1};
-    } else if (nr == 1) {
-        One o = solve2(rows[0].c0, rows[0].c1, rows[0].d, l0, l1, h0, h1, n0, n1, self->iw0,
-                       self->iw1);
-        double short_ = rows[0].d - o.g;
-        out = (Solved){o.u0, o.u1, short_ > 0.0 ? short_ : 0.0, o.active, o.feasible};
     } else {
-        out = solve_polygon(self, rows, nr, l0, l1, h0, h1, n0, n1);
+        out = solve_binding(self, rows, nr, l0, l1, h0, h1, n0, n1);
+        /* or the inputs that do not drive forward: v <= 0 under the rear rows, or, with no rear
+         * points, v = 0 under no row */
+        double still = h0 < 0.0 ? h0 : 0.0;
+        double slowest = has_rear ? l0 : still;
+        if (hold && l0 <= still && (has_rear || still == 0.0)) {
+            Solved b = solve_binding(self, behind, nb, slowest, l1, still, h1, n0, n1);
+            double w0 = self->w0, w1 = self->w1;
+            if (b.feasible &&
+                (!out.feasible || w0 * (b.u0 - n0) * (b.u0 - n0) + w1 * (b.u1 - n1) * (b.u1 - n1) <
+                                      w0 * (out.u0 - n0) * (out.u0 - n0) +
+                                          w1 * (out.u1 - n1) * (out.u1 - n1))) {
+                out = b;
+                out.active = 1, out.feasible = 1;
+            }
+        }
     }
     return Py_BuildValue("(dddOOd)", out.u0, out.u1, out.violation,
                          out.active ? Py_True : Py_False, out.feasible ? Py_True : Py_False, low);

@@ -14,6 +14,7 @@ class Step:
         alpha_level: float,
         level: float,
         recovery: float,
+        hold: float,
         w0: float,
         w1: float,
         iw0: float,

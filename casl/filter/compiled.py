@@ -34,6 +34,7 @@ def compiled_step(
     alpha: float,
     level: float,
     recovery: float,
+    hold: bool,
     w2: list[float],
     inverse_weights: list[float],
 ) -> Any | None:
@@ -53,6 +54,7 @@ def compiled_step(
             alpha * level,
             level,
             recovery,
+            float(hold),
             w2[0],
             w2[1],
             inverse_weights[0],

@@ -5,12 +5,17 @@ app uses and ``casl evaluate`` reports."""
 from __future__ import annotations
 
 import math
+from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from casl.dynamics import ControlAffine, Unicycle
 from casl.sim import WheelchairConfig
 
+# [1/s] with below_level="hold", how fast h may fall at the worst point: a rounding-sized rate,
+# so that a row of h almost flat (floor far from every run, gradient ~1e-9) forbids nothing,
+# where "hdot >= 0" exactly cut half of all inputs along the rounding's direction.
+HOLD_SLACK = 1e-6
 CHAIR_BRAKING = WheelchairConfig.model_fields["accel"].default  # [m/s^2] the simulated chair's
 # acceleration limit, which bounds its braking
 
@@ -18,7 +23,8 @@ CHAIR_BRAKING = WheelchairConfig.model_fields["accel"].default  # [m/s^2] the si
 class FilterConfig(BaseModel):
     """The assist's settings. Defaults: the measured best on the bundled worlds (``docs/worlds.md``).
 
-    ``alpha``: class-K gain [1/s], how fast ``h`` may fall toward ``level``; ``recovery``: the gain
+    ``alpha``: class-K gain [1/s], how fast ``h`` may fall toward ``level``; ``recovery`` (with
+    ``below_level="climb"`` only): the gain
     below the level [1/s], how fast ``h`` must climb back at a barrier point that is below it (the
     condition is ``hdot >= -phi(h - level)`` with the extended class-K function ``phi(s) = alpha s``
     for ``s >= 0``, ``recovery s`` below: inside the kept set only ``alpha`` matters; outside it,
@@ -29,7 +35,18 @@ class FilterConfig(BaseModel):
     obstacle is steered round it rather than stopped in front of it; ``braking``: the chair's
     braking [m/s^2] (unicycle): the assist drives no faster than the chair can stop from within
     its look-ahead, ``sqrt(2 braking lookahead)`` (0.95 m/s for the simulated chair, 1.5 m/s^2
-    and 0.3 m), since it reads ``h`` no farther ahead; ``None``: no such limit."""
+    and 0.3 m), since it reads ``h`` no farther ahead; ``None``: no such limit.
+
+    ``below_level``: what the assist asks at a barrier point already below the level.
+    ``"hold"`` (the default): do not make it worse and let it get better. Such a point's ``h``
+    may not fall (``hdot >= -HOLD_SLACK``, a rounding-sized rate) and may rise, so ``u = 0``
+    always meets every row and the person's command is projected onto what is allowed rather
+    than cut to zero; and the points carried ahead do not bind an input that does not drive
+    forward (``v <= 0``: turning in place moves no part of the round chair, reversing is guarded
+    by the rear points; with no rear points, ``v = 0`` only), so turning in place is never
+    blocked. ``"climb"``: the former rule, ``h`` must climb back at ``recovery (level - h)``,
+    which from a start in red or a chair pinned at a wall no bounded input may meet: the chair
+    was held where it stood (issue 26; measured in ``docs/worlds.md``)."""
 
     model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
@@ -37,7 +54,11 @@ class FilterConfig(BaseModel):
     recovery: float = Field(
         default=0.25,
         gt=0,
-        description="class-K gain below the level [1/s]: how fast h must climb back",
+        description="class-K gain below the level [1/s]: how fast h must climb back (climb only)",
+    )
+    below_level: Literal["hold", "climb"] = Field(
+        default="hold",
+        description="below the level: hold (do not make it worse) or climb at the recovery rate",
     )
     level: float = Field(default=0.4, description="keep h >= level at every barrier point")
     turn_weight: float = Field(default=0.02, gt=0, description="unicycle: weight of omega vs v")

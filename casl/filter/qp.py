@@ -272,8 +272,10 @@ def _solve(
             lam = lam_prev + (d - phi_prev) * (lam - lam_prev) / (phi - phi_prev)
             break
         lam_prev, phi_prev = lam, phi
-    else:  # unreachable in exact arithmetic (phi at the last break is g_best >= d): rounding
-        return best, g_best, True, True
+    else:  # phi at the last break is g_best >= d in exact arithmetic; rounding: take that break
+        # (the inputs that c moves at their bound, the others at the nominal's: not ``best``,
+        # which sets an input c does not see to zero and would stop a turn on the spot)
+        lam = breaks[-1] if breaks else 0.0
     u = [min(max(un[i] + lam * e[i], lo[i]), hi[i]) for i in range(m)]
     return u, sum(c[i] * u[i] for i in range(m)), True, True
 
@@ -313,8 +315,8 @@ def _solve2(
             lam = lam_prev + (d - phi_prev) * (lam - lam_prev) / (phi - phi_prev)
             break
         lam_prev, phi_prev = lam, phi
-    else:  # unreachable in exact arithmetic (phi at the last break is g_best >= d): rounding
-        return [b0, b1], g_best, True, True
+    else:  # rounding: the last break, as in _solve
+        lam = breaks[-1] if breaks else 0.0
     a0, a1 = n0 + lam * e0, n1 + lam * e1
     u0 = l0 if a0 < l0 else h0 if a0 > h0 else a0
     u1 = l1 if a1 < l1 else h1 if a1 > h1 else a1

@@ -24,10 +24,11 @@ from numpy.typing import ArrayLike
 from casl.dynamics import ControlAffine, Unicycle
 from casl.errors import InvalidConfig
 from casl.filter.compiled import compiled_step
-from casl.filter.config import FilterConfig
+from casl.filter.config import HOLD_SLACK, FilterConfig
 from casl.filter.problem import FilterProblem, FilterResult
 from casl.filter.qp import _solve2, _solve_polygon, _solve_rows
 from casl.filter.sectors import _HeadingSectors
+from casl.filter.way_out import WayOut, way_out
 from casl.kernel import Array
 from casl.local_kernel import LocalKernel
 from casl.model import SafetyModel
@@ -75,6 +76,9 @@ class SafetyFilter:
         self.alpha = float(alpha)
         self.recovery = float(recovery)
         self.level = float(level)
+        self.below_level = cfg.below_level
+        self._hold = cfg.below_level == "hold"
+        self._has_rear = bool(np.any(model.points.rear_flags))
         self.u_min = (
             dynamics.u_min.copy() if u_min is None else np.asarray(u_min, dtype=float).reshape(m)
         )
@@ -121,6 +125,7 @@ class SafetyFilter:
             alpha=self.alpha,
             level=self.level,
             recovery=self.recovery,
+            hold=self._hold,
             w2=self._w2,
             inverse_weights=self._inverse_weights,
         )
@@ -192,10 +197,16 @@ class SafetyFilter:
         return FilterResult(np.array(u), nominal, h, active, feasible, violation)
 
     def barrier_condition(self, x: ArrayLike, u: ArrayLike) -> float:
-        """``min_k grad h(p_k) . (a_k + B_k u) + phi(h(p_k) - level)``: ``>= 0`` when ``u`` is
-        safe at ``x``."""
-        c, d, _ = self._constraints(x)
-        return float(np.min(c @ np.asarray(u, dtype=float).reshape(self._u_shape) - d))
+        """``min_k c_k . u - d_k`` over the rows that bind ``u``: ``>= 0`` when ``u`` is safe at
+        ``x``. With ``below_level="hold"`` an input that does not drive forward is bound by the
+        rear rows only (``v <= 0``; with no rear points, ``v = 0`` by no row: :class:`FilterConfig`);
+        ``inf`` if no row binds it."""
+        c, d, _, rear = self._constraints_rear(x)
+        u = np.asarray(u, dtype=float).reshape(self._u_shape)
+        if self._hold and self._sectors is not None:
+            if u[0] <= 0.0 if self._has_rear else u[0] == 0.0:
+                c, d = c[rear], d[rear]
+        return float(np.min(c @ u - d)) if len(d) else math.inf
 
     def _box(
         self, u_min: ArrayLike | None, u_max: ArrayLike | None
@@ -235,13 +246,15 @@ class SafetyFilter:
         rows = self._kernel.footprint_rows(sector.points, px, py, math.cos(th), math.sin(th))
         return rows.tolist(), sector.rear_list
 
-    def _footprint_rows(self, x: ArrayLike) -> tuple[list[tuple[float, float, float]], float]:
+    def _footprint_rows(
+        self, x: ArrayLike
+    ) -> tuple[list[tuple[float, float, float]], float, list[bool]]:
         """The unicycle's rows ``(c_k0, c_k1, d_k)`` of ``C u >= d`` at state ``x`` as Python
-        floats, and the least ``h`` over the barrier points in use."""
+        floats, the least ``h`` over the barrier points, and which rows are rear points'."""
         table, rear_list = self._footprint_table(x)
         bias, alpha, alpha_level = self._bias, self.alpha, self._alpha_level
-        level, recovery = self.level, self.recovery
-        rows = []
+        level, recovery, hold = self.level, self.recovery, self._hold
+        rows, rears = [], []
         low = math.inf
         for (c0, c1, h), rear in zip(table, rear_list, strict=True):
             h += bias
@@ -249,62 +262,120 @@ class SafetyFilter:
                 low = h
             if rear and not c0 > 0.0:  # a rear point guards reversing only (casl.filter.sectors)
                 continue
-            d = alpha_level - alpha * h if h >= level else recovery * (level - h)
-            if rear and d > 0.0:  # below the level it forbids reversing; it asks for no climb
-                d = 0.0
+            if hold:
+                d = (alpha_level - alpha * h if h >= level else 0.0) - HOLD_SLACK
+            else:
+                d = alpha_level - alpha * h if h >= level else recovery * (level - h)
+                if rear and d > 0.0:  # below the level it forbids reversing; it asks no climb
+                    d = 0.0
             rows.append((c0, c1, d))
-        return rows, low
+            rears.append(rear)
+        return rows, low, rears
 
     def _footprint_step(
         self, x: ArrayLike, lo: list[float], hi: list[float], un: list[float]
     ) -> tuple[list[float], float, bool, bool, float]:
         """:meth:`_footprint_rows` and :func:`casl.filter.qp._solve_two` in one pass over the rows:
         each row is made, kept only if some box input violates it, and checked at the clipped
-        nominal."""
+        nominal. With ``below_level="hold"`` the input is the nearest of two sets: every row, or
+        ``v <= 0`` and the rear rows only (:class:`FilterConfig`)."""
         table, rear_list = self._footprint_table(x)
         bias, alpha, alpha_level = self._bias, self.alpha, self._alpha_level
-        level, recovery = self.level, self.recovery
+        level, recovery, hold = self.level, self.recovery, self._hold
         (l0, l1), (h0, h1), (n0, n1) = lo, hi, un
         u0 = l0 if n0 < l0 else h0 if n0 > h0 else n0
         u1 = l1 if n1 < l1 else h1 if n1 > h1 else n1
-        binding = []
+        binding, behind = [], []
+        meets = meets_behind = True
         low = math.inf
-        meets = True
         for (c0, c1, h), rear in zip(table, rear_list, strict=True):
             h += bias
             if h < low:
                 low = h
             if rear and not c0 > 0.0:  # as in _footprint_rows
                 continue
-            d = alpha_level - alpha * h if h >= level else recovery * (level - h)
-            if rear and d > 0.0:
-                d = 0.0
+            if hold:
+                d = (alpha_level - alpha * h if h >= level else 0.0) - HOLD_SLACK
+            else:
+                d = alpha_level - alpha * h if h >= level else recovery * (level - h)
+                if rear and d > 0.0:
+                    d = 0.0
             if (c0 * l0 if c0 >= 0 else c0 * h0) + (c1 * l1 if c1 >= 0 else c1 * h1) < d:
                 binding.append((c0, c1, d))
-                if meets and c0 * u0 + c1 * u1 - d < 0.0:
+                ok = c0 * u0 + c1 * u1 - d >= 0.0
+                if not ok:
                     meets = False
-        if meets:  # rows that no box input violates are met at the clipped nominal too
-            return [u0, u1], 0.0, False, True, low
-        if len(binding) == 1:
-            a0, a1, di = binding[0]
+                if rear:
+                    behind.append((c0, c1, d))
+                    if not ok:
+                        meets_behind = False
+        if meets or (hold and meets_behind and (u0 <= 0.0 if self._has_rear else u0 == 0.0)):
+            return [u0, u1], 0.0, False, True, low  # rows no box input violates are met too
+        u, violation, active, feasible = self._solve_binding(binding, lo, hi, un)
+        # or the inputs that do not drive forward: v <= 0 under the rear rows, or, with no rear
+        # points (h on one look-ahead point), v = 0 (turning in place) under no row
+        still = h0 if h0 < 0.0 else 0.0
+        slowest = l0 if self._has_rear else still
+        if hold and l0 <= still and (self._has_rear or still == 0.0):
+            back = [slowest, l1], [still, h1]
+            v, v_violation, _, v_feasible = self._solve_binding(behind, *back, un)
+            w0, w1 = self._w2
+            if v_feasible and (
+                not feasible
+                or w0 * (v[0] - n0) * (v[0] - n0) + w1 * (v[1] - n1) * (v[1] - n1)
+                < w0 * (u[0] - n0) * (u[0] - n0) + w1 * (u[1] - n1) * (u[1] - n1)
+            ):
+                return v, v_violation, True, True, low
+        return u, violation, active, feasible, low
+
+    def _solve_binding(
+        self,
+        rows: list[tuple[float, float, float]],
+        lo: list[float],
+        hi: list[float],
+        un: list[float],
+    ) -> tuple[list[float], float, bool, bool]:
+        """The QP on rows that bind somewhere in the box (:mod:`casl.filter.qp`)."""
+        if not rows:
+            (l0, l1), (h0, h1), (n0, n1) = lo, hi, un
+            u0 = l0 if n0 < l0 else h0 if n0 > h0 else n0
+            u1 = l1 if n1 < l1 else h1 if n1 > h1 else n1
+            return [u0, u1], 0.0, False, True
+        if len(rows) == 1:
+            a0, a1, di = rows[0]
             u, g, active, feasible = _solve2([a0, a1], di, lo, hi, un, self._inverse_weights)
-            return u, max(0.0, di - g), active, feasible, low
-        return (*_solve_polygon(binding, lo, hi, un, self._w2), low)
+            return u, max(0.0, di - g), active, feasible
+        return _solve_polygon(rows, lo, hi, un, self._w2)
 
     def _constraints(self, x: ArrayLike) -> tuple[Array, Array, float]:
         """``(C (K, m), d (K,), least h)`` of the half-planes ``C u >= d`` at state ``x``."""
+        c, d, h, _ = self._constraints_rear(x)
+        return c, d, h
+
+    def _constraints_rear(self, x: ArrayLike) -> tuple[Array, Array, float, Array]:
+        """:meth:`_constraints` and which rows are rear points' (``(K,)`` bools)."""
         if self._sectors is not None:
-            rows, low = self._footprint_rows(x)
+            rows, low, rears = self._footprint_rows(x)
             table = np.array(rows, dtype=float).reshape(-1, 3)
-            return table[:, :2].copy(), table[:, 2].copy(), low
+            return table[:, :2].copy(), table[:, 2].copy(), low, np.array(rears, dtype=bool)
         x = np.asarray(x, dtype=float)
         points = self.dynamics.body_points(x, self._anchors) + self._rims
         a, b = self.dynamics.body_rates(x, self._anchors)
         hg = self._kernel.evaluate(np.ascontiguousarray(points.T), float(x[0]), float(x[1]))
         h, g = hg[0], hg[1:].T
         c = np.einsum("kp,kpm->km", g, b)
-        gain = np.where(h >= self.level, self.alpha, self.recovery)
-        return c, gain * (self.level - h) - np.einsum("kp,kp->k", g, a), float(h.min())
+        drift = np.einsum("kp,kp->k", g, a)
+        if self._hold:
+            d = self.alpha * np.minimum(self.level - h, 0.0) - HOLD_SLACK - drift
+        else:
+            gain = np.where(h >= self.level, self.alpha, self.recovery)
+            d = gain * (self.level - h) - drift
+        return c, d, float(h.min()), np.zeros(len(h), dtype=bool)
+
+    def way_out(self, x: ArrayLike) -> WayOut | None:
+        """The move this assist lets through from state ``x``, in plain words ("turn left to get
+        out"): :func:`casl.filter.way_out.way_out`."""
+        return way_out(self, x)
 
     def feasible(self, x: ArrayLike) -> bool:
         """Whether some input of the box meets every row of the barrier condition at state ``x``
