@@ -1,7 +1,8 @@
 """A person-like driver on the app's keys, and what the assist does for them (issue 26, item 5).
 
-    python bench/person.py [--worlds paper doorway ...] [--episodes 1] [--seed 0]
-                           [--time-limit 90] [--no-failed-starts]
+    PYTHONPATH=. python3 bench/person.py [--worlds paper doorway ...] [--episodes 1] [--seed 0]
+                           [--time-limit 90] [--no-failed-starts] [--below-level hold|climb]
+                           [--runs 12] [--data-seeds 0 1 2]
 
 The driver drives the way people drive the app, through the app's own code for it:
 
@@ -62,7 +63,7 @@ from app.drive import DriveInput
 from app.tabstate import TabState
 from casl.drivers import plan_route
 from casl.evaluation import REPEAT_RADIUS, failures_of
-from casl.filter import SafetyFilter
+from casl.filter import FilterConfig, SafetyFilter
 from casl.world import Pose
 
 Outcome = Literal["goal", "collision", "held", "timeout"]
@@ -402,13 +403,23 @@ def format_row(r: Row) -> str:
 
 
 def world_episodes(
-    name: str, *, episodes: int, seed: int, time_limit: float, failed: bool = True
+    name: str,
+    *,
+    episodes: int,
+    seed: int,
+    time_limit: float,
+    failed: bool = True,
+    runs: int = 12,
+    data_seed: int = 0,
+    config: FilterConfig | None = None,
 ) -> tuple[list[Episode], list[Episode]]:
-    """The person on world ``name`` without and with the assist of the default fit."""
+    """The person on world ``name`` without and with the assist of the default fit of
+    ``casl.scripted_dataset(world, n_runs=runs, seed=data_seed)`` (``config``: the assist's
+    settings, its defaults if None)."""
     world = casl.World.load(name)
-    dataset = casl.scripted_dataset(world, n_runs=12, seed=0)
+    dataset = casl.scripted_dataset(world, n_runs=runs, seed=data_seed)
     model = casl.fit(dataset).model
-    assist = SafetyFilter(model)
+    assist = SafetyFilter(model, config=config)
     starts: list[int | Pose] = list(range(len(world.starts)))
     if failed:
         starts += failed_starts(dataset)
@@ -431,20 +442,35 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--time-limit", type=float, default=90.0, help="seconds per episode")
     parser.add_argument("--no-failed-starts", action="store_true", help="world starts only")
+    parser.add_argument(
+        "--below-level",
+        choices=["hold", "climb"],
+        default=None,
+        help="the assist's rule below its level (FilterConfig.below_level; default its default)",
+    )
+    parser.add_argument("--runs", type=int, default=12, help="scripted runs in each fit")
+    parser.add_argument(
+        "--data-seeds", nargs="*", type=int, default=[0], help="a fit per scripted dataset seed"
+    )
     args = parser.parse_args()
     if not (math.isfinite(args.time_limit) and args.time_limit > 0) or args.episodes < 1:
         parser.error("--time-limit must be a positive number of seconds, --episodes at least 1")
     print(HEADER)
     total = {"n": 0, "goals": 0, "held": 0, "collisions": 0, "repeats": 0}
-    for name in args.worlds:
+    for name, data_seed in ((n, s) for n in args.worlds for s in args.data_seeds):
         off, on = world_episodes(
             name,
             episodes=args.episodes,
             seed=args.seed,
             time_limit=args.time_limit,
             failed=not args.no_failed_starts,
+            runs=args.runs,
+            data_seed=data_seed,
+            config=FilterConfig(below_level=args.below_level) if args.below_level else None,
         )
         label = casl.World.load(name).name
+        if len(args.data_seeds) > 1:
+            label = f"{label}/{data_seed}"
         print(format_row(report(label, "off", off)), flush=True)
         row = report(label, "on", on, off)
         print(format_row(row), flush=True)
