@@ -2,7 +2,7 @@
 
     PYTHONPATH=. python3 bench/person.py [--worlds paper doorway ...] [--episodes 1] [--seed 0]
                            [--time-limit 90] [--no-failed-starts] [--below-level hold|climb]
-                           [--runs 12] [--data-seeds 0 1 2]
+                           [--runs 12] [--data-seeds 0 1 2] [--pinned 6]
 
 The driver drives the way people drive the app, through the app's own code for it:
 
@@ -327,6 +327,28 @@ def failed_starts(dataset: casl.Dataset) -> list[Pose]:
     return out
 
 
+def pinned_starts(world: casl.World, n: int, seed: int, radius: float = 0.35) -> list[Pose]:
+    """``n`` poses of a chair pinned at a surface (an obstacle, a wall end, the floor's edge):
+    footprint clearance 0.02-0.10 m, facing the nearest surface give or take 60 degrees, where
+    the assist used to hold the chair (issue 26)."""
+    rng = np.random.default_rng([seed, 26])
+    xmin, xmax, ymin, ymax = world.bounds
+    out: list[Pose] = []
+    for _ in range(n * 2000):
+        if len(out) == n:
+            break
+        p = rng.uniform([xmin, ymin], [xmax, ymax])
+        c = float(world.obstacle_distance([p], radius)[0])
+        if not 0.02 <= c <= 0.10 or world.in_goal([p])[0]:
+            continue
+        eps = 1e-4
+        probe = p + np.array([[eps, 0], [-eps, 0], [0, eps], [0, -eps]])
+        d = world.obstacle_distance(probe, radius)
+        toward = math.atan2(-(d[2] - d[3]), -(d[0] - d[1]))
+        out.append(Pose(x=float(p[0]), y=float(p[1]), heading=toward + rng.uniform(-1.05, 1.05)))
+    return out
+
+
 def mark_repeats(episodes: Sequence[Episode], shown: np.ndarray) -> None:
     """Set ``repeat`` on each collision within REPEAT_RADIUS of a contact in ``shown`` (k, 2)."""
     shown = np.asarray(shown, dtype=float).reshape(-1, 2)
@@ -412,10 +434,11 @@ def world_episodes(
     runs: int = 12,
     data_seed: int = 0,
     config: FilterConfig | None = None,
+    pinned: int = 0,
 ) -> tuple[list[Episode], list[Episode]]:
     """The person on world ``name`` without and with the assist of the default fit of
     ``casl.scripted_dataset(world, n_runs=runs, seed=data_seed)`` (``config``: the assist's
-    settings, its defaults if None)."""
+    settings, its defaults if None; ``pinned``: also that many :func:`pinned_starts`)."""
     world = casl.World.load(name)
     dataset = casl.scripted_dataset(world, n_runs=runs, seed=data_seed)
     model = casl.fit(dataset).model
@@ -423,6 +446,7 @@ def world_episodes(
     starts: list[int | Pose] = list(range(len(world.starts)))
     if failed:
         starts += failed_starts(dataset)
+    starts += pinned_starts(world, pinned, data_seed)
     off, on = [], []
     for i, start in enumerate(starts):
         for e in range(episodes):
@@ -448,6 +472,9 @@ def main() -> None:
         default=None,
         help="the assist's rule below its level (FilterConfig.below_level; default its default)",
     )
+    parser.add_argument(
+        "--pinned", type=int, default=0, help="also this many starts pinned at a surface per world"
+    )
     parser.add_argument("--runs", type=int, default=12, help="scripted runs in each fit")
     parser.add_argument(
         "--data-seeds", nargs="*", type=int, default=[0], help="a fit per scripted dataset seed"
@@ -467,6 +494,7 @@ def main() -> None:
             runs=args.runs,
             data_seed=data_seed,
             config=FilterConfig(below_level=args.below_level) if args.below_level else None,
+            pinned=args.pinned,
         )
         label = casl.World.load(name).name
         if len(args.data_seeds) > 1:

@@ -124,6 +124,36 @@ def test_the_assist_lets_the_chair_into_the_goal_the_runs_reached_at_the_apps_sp
     assert sim.outcome == "goal"
 
 
+@pytest.mark.parametrize("below", ["hold", "climb"])
+@pytest.mark.parametrize("fraction", [0.6, 1.0])
+def test_four_left_taps_then_forward_at_the_doorway_touch_no_door_frame(
+    doorway_model, below, fraction
+):
+    """Issue 26: from doorway's start 2 (the app numbers from 1: index 1, facing the door) the
+    person tapped Left 4 times and held Forward, with the assist on. The keys as the app maps them
+    (a J tap latches a turn of 0.8 of the fastest for 0.15 s; I: forward at the Top speed slider's
+    0.6 of the fastest, or flat out), in the app's 50 Hz step: the chair goes through the door
+    without touching either frame."""
+    world = World.load("doorway")
+    cfg = WheelchairConfig()
+    sim = Simulator(world, cfg, dt=0.02, time_limit=40.0)
+    assist = SafetyFilter(doorway_model, config=FilterConfig(below_level=below))
+    sim.reset(1)
+    taps = [0.3 * i for i in range(4)]  # a tap every 0.3 s
+    while not sim.done:
+        t = sim.t
+        turning = any(start <= t + 1e-9 < start + 0.15 for start in taps)
+        if turning:
+            asked = np.array([0.0, 0.8 * cfg.omega_max])
+        elif t < 1.2:
+            asked = np.zeros(2)
+        else:
+            asked = np.array([fraction * cfg.v_max, 0.0])
+        lo, hi = sim.input_bounds()
+        sim.step(assist.filter(sim.state, asked, u_min=lo, u_max=hi).u)
+    assert sim.outcome == "goal" and sim.min_clearance > 0.0
+
+
 # A person on the keys at the top of the speed slider (speed, turn; from t seconds): forward-right
 # into the middle of doorway's room, forward, forward-left, reverse, a sharp right, forward.
 KEYS = [(0.0, (1.2, -0.6)), (1.92, (1.2, 0.0)), (3.58, (1.2, 0.6)), (5.48, (1.2, 0.0))]

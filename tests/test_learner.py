@@ -509,3 +509,33 @@ def test_no_frontier_ahead_of_where_a_run_ended():
     ahead = np.hypot(far[:, 0] - 4.0, far[:, 1]) < 0.4
     behind = np.hypot(far[:, 0] - 0.0, far[:, 1]) < 0.4  # where it started: no goal there
     assert not np.any(ahead & (far[:, 0] > 4.0)) and np.any(behind & (far[:, 0] < 0.0))
+
+
+def test_a_contact_made_with_the_assist_on_is_blamed_like_any_other():
+    """Issue 26: a run that touched the doorway's wall with the assist correcting (here the
+    former rule below the level, whose least-violating input crept into the wall) is a failure
+    like any other: the fit puts its contact below zero and blames its last moments exactly as it
+    does the same run recorded without the assist."""
+    world = casl.World.load("doorway")
+    dataset = casl.scripted_dataset(world, n_runs=12, seed=0)
+    assist = casl.SafetyFilter(
+        casl.fit(dataset).model, config=casl.FilterConfig(below_level="climb")
+    )
+    sim = casl.Simulator(world, time_limit=20.0)
+    sim.reset((3.515, 1.195, -0.964))  # 6 cm from the lower wall's face, facing it
+    corrected = 0
+    while not sim.done:
+        lo, hi = sim.input_bounds()
+        result = assist.filter(sim.state, [0.72, 0.0], u_min=lo, u_max=hi)
+        corrected += result.active
+        sim.step(result.u)
+    assert sim.outcome == "collision" and corrected > 10  # touched with the assist correcting
+    blamed = {}
+    for flag in (True, None):
+        run = sim.to_demonstration("touched", **({"assist": True} if flag else {}))
+        data = dataset.model_copy(update={"demonstrations": [*dataset.demonstrations, run]})
+        fit = casl.fit(data)
+        assert fit.model.h([run.metadata["contact"]])[0] < 0.0
+        blamed[flag] = fit.credit.blamed[fit.credit.of("touched")]
+        assert blamed[flag][-1]
+    np.testing.assert_array_equal(blamed[True], blamed[None])
