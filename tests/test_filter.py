@@ -196,24 +196,36 @@ def test_unicycle_scalar_path_matches_the_generic_dynamics_contract():
 
 
 def test_footprint_rows_are_the_barrier_condition_at_each_point_in_use():
-    """Finite differences of h at the rim points along the unicycle's motion give the rows (a
-    rear point's condition below the level is ``hdot >= 0``: it guards reversing only)."""
+    """Finite differences of h at the rim points along the unicycle's motion give the rows, one
+    per point in use, none missing (a rear point is in use while its rim is behind the heading
+    and reversing moves it toward lower h; below the level its condition is ``hdot >= 0``)."""
     f = SafetyFilter(FOOTPRINT, UNICYCLE, alpha=1.3, level=0.2)
     rear = FOOTPRINT.points.rear_flags
+    rims = FOOTPRINT.points.rims
     rng = np.random.default_rng(2)
+    eps = 1e-6
+    checked = 0
+
+    def rates(x, u):
+        pts0 = FOOTPRINT.barrier_points(x[None])[0]
+        pts1 = FOOTPRINT.barrier_points(UNICYCLE.step(x, u, eps)[None])[0]
+        return (FOOTPRINT.h(pts1) - FOOTPRINT.h(pts0)) / eps, FOOTPRINT.h(pts0)
+
     for x in rng.uniform([0, 0, -3], [4, 4, 3], (30, 3)):
+        forward, h = rates(x, [1.0, 0.0])  # c_k0 of every point
+        behind = rims @ (np.cos(x[2]), np.sin(x[2])) < 0
+        if np.any(rear & behind & (np.abs(forward) < 1e-3)):
+            continue  # a rear row on the edge of being kept: finite differences cannot tell
+        kept = ~rear | (behind & (forward > 0))
         c, d, _ = f._constraints(x)
+        assert len(d) == int(kept.sum())  # every point in use has its row, no other has one
+        gain = phi(f, h - 0.2)
         for u in ([0.0, 1.0], [1.0, 0.0], [-0.4, 0.7]):
-            eps = 1e-6
-            pts0 = FOOTPRINT.barrier_points(x[None])[0]
-            pts1 = FOOTPRINT.barrier_points(UNICYCLE.step(x, u, eps)[None])[0]
-            rates = (FOOTPRINT.h(pts1) - FOOTPRINT.h(pts0)) / eps
-            rows = set(np.round(c @ u - d, 4))
-            gain = phi(f, FOOTPRINT.h(pts0) - 0.2)
-            conditions = np.round(rates + np.where(rear, np.maximum(gain, 0.0), gain), 4)
-            assert rows <= set(conditions) | {
-                r for r in rows if any(abs(r - v) < 2e-4 for v in conditions)
-            }
+            moved, _ = rates(x, u)
+            conditions = np.sort((moved + np.where(rear, np.maximum(gain, 0.0), gain))[kept])
+            np.testing.assert_allclose(np.sort(c @ u - d), conditions, atol=2e-4)
+        checked += 1
+    assert checked >= 20
 
 
 def test_single_integrator_is_steered_away_from_the_unsafe_blob():
