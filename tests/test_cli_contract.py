@@ -17,6 +17,7 @@ from pathlib import Path
 import pytest
 
 CASL = [sys.executable, "-m", "casl"]
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def casl(
@@ -27,6 +28,10 @@ def casl(
     timeout: float = 60.0,
 ) -> subprocess.CompletedProcess[str]:
     full_env = {k: v for k, v in os.environ.items() if k not in ("CASL_PIN", "CASL_DB")}
+    # this source tree's casl, whatever the folder it runs in (not another checkout's install)
+    full_env["PYTHONPATH"] = os.pathsep.join(
+        filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])
+    )
     full_env.update(env or {})
     return subprocess.run(
         [*CASL, *argv],

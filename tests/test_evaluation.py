@@ -15,7 +15,7 @@ from casl.evaluation import (
     reckless_command,
     run_episode,
 )
-from casl.filter import FilterConfig, SafetyFilter
+from casl.filter import FilterConfig, SafetyFilter, available_backends
 from casl.learner import fit
 from casl.model import SafetyModel
 from casl.sim import Simulator, WheelchairConfig
@@ -191,10 +191,12 @@ def test_the_report_says_whether_the_assists_step_ran_compiled(tmp_path, capsys)
     path = tmp_path / "model.json"
     constant_model(10.0).save(path)
     args = ["evaluate", str(path), "--world", "paper", "--episodes", "1"]
+    compiled = "compiled" in available_backends()  # not with CASL_PUREPYTHON=1
     assert main([*args, "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["compiled"] is True
+    assert json.loads(capsys.readouterr().out)["compiled"] is compiled
     assert main(args) == 0
-    assert "its step compiled" in capsys.readouterr().out.splitlines()[0]
+    said = "its step compiled" if compiled else "its step in Python"
+    assert said in capsys.readouterr().out.splitlines()[0]
 
 
 def test_cli_refuses_a_model_of_the_wrong_dynamics(tmp_path, capsys):

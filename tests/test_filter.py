@@ -392,7 +392,9 @@ def test_facing_a_wall_with_the_ring_ahead_below_the_level_the_chair_backs_off_a
     model, x = wall_model(0.9), np.array([0.0, 0.0, 0.0])
     assert SafetyFilter(model, UNICYCLE, recovery=2.0).feasible(x) is False
     result = SafetyFilter(model, UNICYCLE).filter(x, [1.2, 0.0])
-    assert result.feasible and result.violation == 0.0 and -0.5 <= result.u[0] < 0.0
+    # feasible: no violation, to rounding (the Python step's slack is a difference of floats)
+    assert result.feasible and result.violation == pytest.approx(0.0, abs=1e-12)
+    assert -0.5 <= result.u[0] < 0.0
 
 
 def test_turning_on_the_spot_moves_no_part_of_the_footprint():
