@@ -156,8 +156,7 @@ def latency(model: SafetyModel, dataset: casl.Dataset, steps: int, baseline_step
     best_of_3 = np.min([time_steps(ours.filter, xs, us) for _ in range(3)], axis=0)
     # The same filter with its step in Python (casl.filter.compiled's fallback and reference),
     # timed in turns with the compiled one on the same states.
-    python = SafetyFilter(model)
-    python._compiled = None
+    python = SafetyFilter(model, backend="python")
     time_steps(python.filter, xs[:500], us[:500])  # warm-up
     t_compiled, t_python = time_pairs(ours.filter, python.filter, xs, us)
     worst = 0.0
