@@ -14,19 +14,19 @@ The two agree to rounding (``tests/test_filter_compiled.py``).
 from __future__ import annotations
 
 import warnings
+from types import ModuleType
 from typing import Any
 
 from casl.backends import PUREPYTHON, available
 from casl.filter.sectors import _HeadingSectors
 from casl.local_kernel import LocalKernel
 
-if PUREPYTHON:  # CASL_PUREPYTHON=1: the Python step, the extension not even imported
-    _step = None
-else:
+_step: ModuleType | None = None  # CASL_PUREPYTHON=1: the Python step, the extension not imported
+if not PUREPYTHON:
     try:
         from casl.filter import _step
     except ImportError:  # built without a C compiler: the Python step
-        _step = None  # type: ignore[assignment]
+        pass
 
 AVAILABLE = _step is not None  # whether this installation has the compiled step
 BACKENDS = available(AVAILABLE)  # what ``SafetyFilter(backend=...)`` can name here

@@ -24,6 +24,7 @@ The numpy code stays the reference and the fallback of an install without a C co
 from __future__ import annotations
 
 import math
+from types import ModuleType
 
 import numpy as np
 from numpy.typing import NDArray
@@ -35,13 +36,12 @@ from casl.verification.bounds import _Cells, _screen_inputs
 from casl.verification.config import CERTIFIED, OUTSIDE, UNKNOWN, VIOLATED
 from casl.verification.floor import _Floor, _Pack
 
-if PUREPYTHON:  # CASL_PUREPYTHON=1: numpy's cells, the extension not even imported
-    _cells = None
-else:
+_cells: ModuleType | None = None  # CASL_PUREPYTHON=1: numpy's cells, the extension not imported
+if not PUREPYTHON:
     try:
         from casl.verification import _cells
     except ImportError:  # built without a C compiler: the numpy code
-        _cells = None  # type: ignore[assignment]
+        pass
 
 AVAILABLE = _cells is not None  # whether this installation has the compiled cells
 BACKENDS = available(AVAILABLE)  # what ``VerifyConfig(backend=...)`` can name here
