@@ -45,11 +45,18 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/test_learner.py",),
     ),
     Mutation(
-        "Python rear rows dropped",
+        "Python rear rows dropped from the step",
         "casl/filter/safety_filter.py",
         "if rear and not c0 > 0.0:  # as in _footprint_rows",
         "if rear:",
         ("tests/test_filter.py", "tests/test_filter_compiled.py"),
+    ),
+    Mutation(
+        "Python rear rows dropped from the built rows",
+        "casl/filter/safety_filter.py",
+        "if rear and not c0 > 0.0:  # a rear point guards reversing only (casl.filter.sectors)",
+        "if rear:",
+        ("tests/test_filter.py", "tests/test_verification.py"),
     ),
     Mutation(
         "top speed removed",
@@ -59,7 +66,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/test_filter.py", "tests/test_evaluation.py"),
     ),
     Mutation(
-        "contacts not blamed (contact rows off)",
+        "every contact reported blamed",
         "casl/learner/result.py",
         "return self.contact_h < 0",
         "return self.contact_h <= np.inf",
