@@ -297,6 +297,23 @@ def test_a_contact_the_first_program_keeps_safe_is_fitted_again_and_blamed():
     assert np.all(result.model.h(runs[0].states[:, :2]) >= 0)
 
 
+def test_a_model_that_calls_a_contact_safe_is_reported_so(paper_fit, paper_data):
+    """The blame is read off the model, not assumed: shifted up until every contact is safe, the
+    fitted model blames none (nor any failure sample), and the summary says so."""
+    fitted = paper_fit.model
+    credit = casl.credit_of(fitted, paper_data)
+    assert credit.contacts_blamed.all() and credit.contact_h.size > 0
+    lifted = casl.SafetyModel.from_json_dict(
+        {
+            **fitted.to_json_dict(),
+            "bias": fitted.bias + 1.0 - min(credit.h.min(), credit.contact_h.min()),
+        }
+    )
+    safe = casl.credit_of(lifted, paper_data)
+    assert not safe.contacts_blamed.any() and not safe.blamed.any()
+    assert safe.summary()["contacts_blamed"] == 0 and safe.summary()["blamed"] == 0
+
+
 def test_empty_dataset_is_a_clear_error():
     with pytest.raises(InvalidDemonstration, match="no demonstrations"):
         casl.fit(casl.Dataset(dt=0.1))
