@@ -210,20 +210,31 @@ def test_footprint_rows_are_the_barrier_condition_at_each_point_in_use(below):
         FOOTPRINT, UNICYCLE, config=FilterConfig(below_level=below), alpha=1.3, level=0.2
     )
     rear = FOOTPRINT.points.rear_flags
+    rims = FOOTPRINT.points.rims
     rng = np.random.default_rng(2)
+    eps = 1e-6
+    checked = 0
+
+    def rates(x, u):
+        pts0 = FOOTPRINT.barrier_points(x[None])[0]
+        pts1 = FOOTPRINT.barrier_points(UNICYCLE.step(x, u, eps)[None])[0]
+        return (FOOTPRINT.h(pts1) - FOOTPRINT.h(pts0)) / eps, FOOTPRINT.h(pts0)
+
     for x in rng.uniform([0, 0, -3], [4, 4, 3], (30, 3)):
+        forward, h = rates(x, [1.0, 0.0])  # c_k0 of every point
+        behind = rims @ (np.cos(x[2]), np.sin(x[2])) < 0
+        if np.any(rear & behind & (np.abs(forward) < 1e-3)):
+            continue  # a rear row on the edge of being kept: finite differences cannot tell
+        kept = ~rear | (behind & (forward > 0))
         c, d, _ = f._constraints(x)
+        assert len(d) == int(kept.sum())  # every point in use has its row, no other has one
+        gain = phi(f, h - 0.2)
         for u in ([0.0, 1.0], [1.0, 0.0], [-0.4, 0.7]):
-            eps = 1e-6
-            pts0 = FOOTPRINT.barrier_points(x[None])[0]
-            pts1 = FOOTPRINT.barrier_points(UNICYCLE.step(x, u, eps)[None])[0]
-            rates = (FOOTPRINT.h(pts1) - FOOTPRINT.h(pts0)) / eps
-            rows = set(np.round(c @ u - d, 4))
-            gain = phi(f, FOOTPRINT.h(pts0) - 0.2)
-            conditions = np.round(rates + np.where(rear, np.maximum(gain, 0.0), gain), 4)
-            assert rows <= set(conditions) | {
-                r for r in rows if any(abs(r - v) < 2e-4 for v in conditions)
-            }
+            moved, _ = rates(x, u)
+            conditions = np.sort((moved + np.where(rear, np.maximum(gain, 0.0), gain))[kept])
+            np.testing.assert_allclose(np.sort(c @ u - d), conditions, atol=2e-4)
+        checked += 1
+    assert checked >= 20
 
 
 def test_single_integrator_is_steered_away_from_the_unsafe_blob():
@@ -395,7 +406,9 @@ def test_facing_a_wall_with_the_ring_ahead_below_the_level_the_chair_backs_off_a
     model, x = wall_model(0.9), np.array([0.0, 0.0, 0.0])
     assert SafetyFilter(model, UNICYCLE, config=CLIMB, recovery=2.0).feasible(x) is False
     result = SafetyFilter(model, UNICYCLE, config=CLIMB).filter(x, [1.2, 0.0])
-    assert result.feasible and result.violation == 0.0 and -0.5 <= result.u[0] < 0.0
+    # feasible: no violation, to rounding (the Python step's slack is a difference of floats)
+    assert result.feasible and result.violation == pytest.approx(0.0, abs=1e-12)
+    assert -0.5 <= result.u[0] < 0.0
 
 
 def test_turning_on_the_spot_moves_no_part_of_the_footprint():
