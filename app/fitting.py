@@ -62,6 +62,8 @@ class FloorDrawing:
     comfort_level: float | None
     level_values: tuple[float, ...]
     uncertainty: np.ndarray | None = None  # (ny, nx, 4) uint8 RGBA, row 0 = largest y
+    flipped: np.ndarray | None = None  # (k, 2, 2) outline of the floor whose sign of h the refit
+    # changed (None: no previous model to compare with)
 
 
 @dataclass(frozen=True)
@@ -122,6 +124,25 @@ def draw_model(
         comfort_level=levels.comfort,
         level_values=levels.levels,
     )
+
+
+FLIP_RESOLUTION = 0.08  # [m] the grid the sign flips of a refit are found on
+
+
+def sign_flips(
+    old: SafetyModel,
+    new: SafetyModel,
+    bounds: tuple[float, float, float, float],
+    *,
+    resolution: float = FLIP_RESOLUTION,
+) -> np.ndarray:
+    """``(k, 2, 2)`` segments outlining the floor where ``h`` changed sign from ``old`` to
+    ``new`` (safe became unsafe or the reverse): what a refit changed, however far from the run
+    that caused it."""
+    xs, ys = render.floor_grid(bounds, resolution)
+    before = render.rbf_grid(old.centers, old.theta, old.kernel_widths, old.bias, xs, ys) >= 0
+    after = render.rbf_grid(new.centers, new.theta, new.kernel_widths, new.bias, xs, ys) >= 0
+    return render.contour_segments((before != after).astype(float), xs, ys, 0.5)
 
 
 def draw_uncertainty(

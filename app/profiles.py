@@ -28,6 +28,7 @@ from app.fitting import (
     barrier_points,
     draw_model,
     draw_uncertainty,
+    sign_flips,
 )
 from casl.demonstrations import Dataset
 from casl.errors import CaslError, InvalidConfig
@@ -403,6 +404,11 @@ class ProfileHub:
                     )
                 except CaslError as exc:
                     log.warning("could not store the model of %s: %s", self.name, exc)
+                with self._lock:
+                    previous = view.product
+                if previous is not None:  # outline what the refit turned over
+                    flips = sign_flips(previous.model, product.model, world.bounds)
+                    product = replace(product, drawing=replace(product.drawing, flipped=flips))
                 with self._lock:
                     view.product = product
                     view.error = None

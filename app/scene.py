@@ -5,7 +5,8 @@ Everything is added to ``client.scene`` (never the server-wide scene), under fix
 plane), ``/safety/zero`` (h = 0, thick), ``/safety/comfort`` and ``/safety/levels`` (the user's
 levels, thinner), ``/runs/all`` (stored runs coloured by reward), ``/runs/live`` (the run being
 driven or replayed), ``/credit/blamed`` and ``/credit/exonerated`` (failure samples),
-``/safety/uncertainty`` (how unsure h is, hidden at first), ``/suggestion/chair`` and
+``/safety/uncertainty`` (how unsure h is, hidden at first), ``/safety/flipped`` (for a few
+seconds after a refit, the outline of the floor whose sign of h it changed), ``/suggestion/chair`` and
 ``/suggestion/target`` (the suggested run's ghost chair and target), ``/chair`` and
 ``/joystick``. Layers keep their visibility across redraws. This module only sends what
 :mod:`casl.render` and the library computed.
@@ -65,6 +66,7 @@ HALO_IDLE, HALO_ASSIST, HALO_CORRECTING, HALO_CRASH, HALO_GOAL = (
 )
 JOYSTICK_RADIUS = 0.6  # [m] full deflection of the drag joystick
 LEGEND_ROW = 0.36  # [m] between the rows of the legend below the floor
+FLIP_COLOR, FLIP_SECONDS = (250, 200, 0), 4.0  # the outline of what a refit turned over
 LEGEND_COLUMNS = 3
 VERIFY_COLORS = {  # as app.verifying draws them
     name: (int(c[0]), int(c[1]), int(c[2]))
@@ -84,6 +86,7 @@ LEGEND: tuple[tuple[str, tuple[int, int, int], str], ...] = (
     ("dashed", render.FAILURE_COLOR, "dashed: a crashed run"),
     ("dot", (220, 20, 60), "red dot: blamed moment"),
     ("dot", (255, 255, 255), "white dot: not blamed"),
+    ("line", FLIP_COLOR, "yellow: changed just now"),
     ("tint", (120, 40, 170), "violet: unsure, low → high"),
     ("ghost", (150, 110, 40), "olive: suggested run"),
     ("chair", (40, 40, 40), "chair: arrowhead = front"),
@@ -519,6 +522,7 @@ class SceneView:
             ):
                 for path in paths:
                     self._replace(path, None)
+            self._replace("/safety/flipped", None)
             return
         with self.client.atomic():
             self._floor_image("/safety/heat", "heat", drawing.image, drawing.bounds, Z_HEAT)
@@ -541,6 +545,25 @@ class SceneView:
             )
             self._points("/credit/blamed", drawing.blamed, (220, 20, 60), 0.09)
             self._points("/credit/exonerated", drawing.exonerated, (255, 255, 255), 0.07)
+            self._flash_flips(drawing.flipped)
+
+    def _flash_flips(self, segments: np.ndarray | None) -> None:
+        """Outline for :data:`FLIP_SECONDS` the floor whose sign of h the last refit changed."""
+        if segments is None or len(segments) == 0:
+            self._replace("/safety/flipped", None)
+            return
+        self._lines("/safety/flipped", render.lift(segments, Z_CONTOUR + 0.004), FLIP_COLOR, 0.05)
+        shown = self.node("/safety/flipped")
+
+        def fade() -> None:
+            with self._lock:
+                still = self._nodes.get("/safety/flipped") is shown
+            if still:
+                self._replace("/safety/flipped", None)
+
+        timer = threading.Timer(FLIP_SECONDS, fade)
+        timer.daemon = True
+        timer.start()
 
     def draw_verify(self, drawing: VerifyDrawing | None) -> None:
         """The *Verify* layer: violated, unknown and false-safe floor (None: remove it)."""

@@ -9,7 +9,16 @@ import time
 import numpy as np
 import pytest
 
-from app.fitting import HEAT_RESOLUTION, FitJob, FitOutcome, FitService, compute, draw_model
+from app.fitting import (
+    FLIP_RESOLUTION,
+    HEAT_RESOLUTION,
+    FitJob,
+    FitOutcome,
+    FitService,
+    compute,
+    draw_model,
+    sign_flips,
+)
 from app.profiles import ProfileHub
 from app.text import md
 from casl import render
@@ -67,6 +76,48 @@ def test_a_clean_first_run_gets_no_red_band_the_prior_is_hatched_not_learned(exa
     assert (H < 0).mean() > 0.05  # the prior does pull h below 0 somewhere: it is hatched there
     crashed = compute(examples, FitConfig(**world.fit), world.bounds).drawing.image
     assert ((crashed[..., 0] > 150) & (crashed[..., 1] < 90)).any()  # a crash still shows red
+
+
+def test_sign_flips_outline_what_a_refit_turned_over_and_nothing_else(examples, world):
+    config = fit_config_for(examples, world).config
+    before = compute(
+        examples.with_demonstrations(examples.demonstrations[:-3]), config, world.bounds
+    )
+    after = compute(examples, config, world.bounds)
+    assert len(sign_flips(after.model, after.model, world.bounds)) == 0
+    flips = sign_flips(before.model, after.model, world.bounds)
+    assert len(flips) > 0
+    xs, ys = render.floor_grid(world.bounds, FLIP_RESOLUTION)  # the heat map's h, coarser
+
+    def safe(m):
+        return render.rbf_grid(m.centers, m.theta, m.kernel_widths, m.bias, xs, ys) >= 0
+
+    gx, gy = np.meshgrid(xs, ys)
+    turned = np.column_stack([gx.ravel(), gy.ravel()])[
+        (safe(before.model) != safe(after.model)).ravel()
+    ]
+    mid = flips.mean(axis=1)  # each segment's middle lies beside floor whose sign flipped
+    gap = np.hypot(*(mid[:, None, :] - turned[None]).transpose(2, 0, 1)).min(axis=1)
+    assert gap.max() <= FLIP_RESOLUTION
+
+
+def test_a_refit_outlines_the_sign_flips_of_the_model_it_replaces(tmp_path, world):
+    store = Store(tmp_path / "casl.db")
+    store.create_profile("flo")
+    service = FitService(debounce=0.05, processes=False)
+    hub = ProfileHub(store.open_profile("flo"), service)
+    try:
+        runs = scripted_dataset(world, n_runs=8, seed=1)
+        hub.load_examples(world, runs)
+        assert service.wait_idle(120)
+        assert hub.view("paper").product.drawing.flipped is None  # nothing to compare with
+        first = next(r for r in hub.view("paper").runs if not r.failed)
+        hub.rate(world, first.id, 1)
+        assert service.wait_idle(120)
+        assert hub.view("paper").product.drawing.flipped is not None
+    finally:
+        service.close()
+        store.close()
 
 
 def test_draw_model_marks_the_comfort_level_only_with_semisafe_runs(examples, world):
