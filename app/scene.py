@@ -65,6 +65,7 @@ HALO_IDLE, HALO_ASSIST, HALO_CORRECTING, HALO_CRASH, HALO_GOAL = (
     (40, 170, 70),
 )
 JOYSTICK_RADIUS = 0.6  # [m] full deflection of the drag joystick
+PANEL_PX = 420  # [px] the control panel's width, right of the floor, with its margin
 LEGEND_ROW = 0.36  # [m] between the rows of the legend below the floor
 FLIP_COLOR, FLIP_SECONDS = (250, 200, 0), 4.0  # the outline of what a refit turned over
 LEGEND_COLUMNS = 3
@@ -416,18 +417,26 @@ class SceneView:
 
     def frame_camera(self, world: World) -> None:
         """Look straight down on the whole floor (with the joystick on its right and the legend
-        below), +y up, leaving room on the right for the control panel."""
+        below), +y up, in the part of the window left of the control panel
+        (:data:`PANEL_PX` wide): at 1024 px the puck stays clear of the panel. Uses the window's
+        size and field of view as the browser reported them (else a 1400 x 900 window's)."""
         xmin, xmax, ymin, ymax = world.bounds
         xmax += 2 * JOYSTICK_RADIUS + 0.6
         ymin -= LEGEND_ROW * (LEGEND_ROWS + 0.4)
         w, d = xmax - xmin, ymax - ymin
-        height = max(
-            d * 1.15 / (2 * math.tan(math.radians(37.5))),
-            w * 1.6 / (2 * math.tan(math.radians(47.0))),
-        )
-        cx = (xmin + xmax) / 2 + 0.17 * w
-        cy = (ymin + ymax) / 2
         cam = self.client.camera
+        try:  # viser asserts the browser has reported its camera
+            width, height_px, fov = float(cam.image_width), float(cam.image_height), float(cam.fov)
+        except (AssertionError, TypeError):
+            width, height_px, fov = 0.0, 0.0, 0.0
+        if width <= 0 or height_px <= 0 or fov <= 0:
+            width, height_px, fov = 1400.0, 900.0, math.radians(75.0)
+        t_v = math.tan(fov / 2)
+        t_h = t_v * width / height_px
+        usable = max(0.35, (width - PANEL_PX) / width)  # the share of the width left of the panel
+        height = max(d * 1.1 / (2 * t_v), w * 1.06 / (2 * usable * t_h))
+        cx = (xmin + xmax) / 2 + height * t_h * (1 - usable)
+        cy = (ymin + ymax) / 2
         cam.up_direction = (0.0, 1.0, 0.0)
         cam.position = (cx, cy, height)
         cam.look_at = (cx, cy, 0.0)

@@ -117,3 +117,21 @@ def test_replay_shows_its_progress_in_its_own_folder(wide: Page, casl_app: CaslA
     expect(progress.first).to_be_visible()
     shot(wide, "replay-progress")
     expect_text(wide, re.compile(r"Replay of run 4 finished \(2\.\d s\)\."))
+
+
+def test_at_1024_by_700_the_puck_and_the_legend_stay_clear_of_the_panel(new_page, casl_app, shot):
+    narrow = new_page(1024, 700)
+    name = unique("Narrow")
+    open_profile(narrow, name)
+    expect_text(narrow, re.compile(r"Runs: 0 "))
+    session = session_of(casl_app, name)
+    framed = session.scene.camera_position
+    camera = session.client.camera
+    wait_for(lambda: np.allclose(camera.position, framed, atol=0.1), what="the top-down camera")
+    panel = narrow.get_by_text(re.compile(r"^Profile:")).first.bounding_box()
+    puck = screen_point(session, tuple(session.scene.joystick.position))
+    assert puck[0] + 60 < panel["x"]  # the whole puck (0.6 m) left of the panel
+    for node in session.scene.legend:
+        x, y = screen_point(session, tuple(node.position))
+        assert 0 <= x < panel["x"] and 0 <= y <= 700
+    shot(narrow, "narrow-1024x700")
