@@ -141,13 +141,17 @@ class RankPanel:
         failed = view.n_failed
         unused = sum(not in_fit(r) for r in view.runs)
         stopped = f", {unused} stopped, not in the fit" if unused else ""
-        fitting = " · **fitting…**" if view.fitting else ""
-        latency = (
-            f" · shown {view.last_latency:.2f} s after the change" if view.last_latency else ""
-        )
+        # "fitting…" takes the place of the latency, so the line does not grow by a line (and
+        # move the pad under the pointer) while a fit runs
+        if view.fitting:
+            latency = " · **fitting…**"
+        elif view.last_latency:
+            latency = f" · shown {view.last_latency:.2f} s after the change"
+        else:
+            latency = ""
         return (
             f"Runs: {len(view.runs)} ({failed} failed, {len(view.runs) - failed - unused} "
-            f"successful{stopped}) · model: {md(view.status)}{latency}{fitting}"
+            f"successful{stopped}) · model: {md(view.status)}{latency}"
         )
 
     def show(self, view: WorldView, ratings: dict[int, int], comfortable: int) -> None:
