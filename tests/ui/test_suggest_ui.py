@@ -106,10 +106,10 @@ def test_a_compare_answer_changes_the_ranking_and_refits(page: Page, casl_app: C
     def a_above_b() -> bool:
         ranking = hub.store.ranking()
         where = {i: g for g, group in enumerate(ranking.order) for i in group}
-        return ranking.kind == "order" and where.get(a, -1) > where.get(b, 99)
+        return ranking.kind == "ratings" and where.get(a, -1) > where.get(b, 99)
 
-    wait_for(a_above_b, what="A ranked above B")
-    assert hub.store.ranking_history()[-1].kind == "order"
+    wait_for(a_above_b, what="A ranked above B")  # within their rating: both stay 3
+    assert hub.store.ranking_history()[-1].kind == "ratings" and hub.ratings()[0][a] == 3
     wait_for(lambda: hub.view("paper").n_fits > fits, timeout=30, what="the refit")
     dataset = hub.store.dataset("paper")
     reward = {d.id: d.reward for d in dataset.demonstrations}
