@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 from playwright.sync_api import Page, expect
 from uihelpers import (
-    expect_text,
     field,
     load_examples,
     open_folder,
@@ -55,7 +54,10 @@ def test_the_ghost_chair_appears_at_the_suggestion_and_start_from_here_puts_the_
     np.testing.assert_allclose(
         np.hypot(*(ring - shown.target.center).T), shown.target.radius, atol=1e-3
     )
-    expect_text(page, re.compile(r"Start at \(\d\.\d, \d\.\d\) and drive through"))
+    reason = page.get_by_text(re.compile(r"Start at the ghost chair .* drive through the ring"))
+    expect(reason.first).to_be_visible()  # plain words; the library's reason in the tooltip
+    assert re.search(r"\(\d\.\d, \d\.\d\)", reason.first.get_attribute("title") or "")
+    assert not re.search(r"\(\d\.\d, \d\.\d\)|score", reason.first.inner_text())
     shot(page, "suggest-ghost-chair")
     assert session.scene.node("/safety/uncertainty").visible is False  # off at first
     open_folder(page, "Layers", "Uncertainty")
