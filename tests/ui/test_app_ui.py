@@ -125,15 +125,15 @@ def test_ranking_refits_and_redraws_h(page: Page, casl_app: CaslApp):
     after = session.hub.view("paper")
     assert after.product is not before
     assert after.last_latency is not None and after.last_latency < 5.0
-    # ... another one 2, and say that below 3 is too close: that run becomes semisafe
+    # ... another one 2: below 3 (the default, clicked again) is too close, so it is "too close"
     options = [o for o in session.screen.rank.choices if "not rated" in o]
     choose(page, "Rate run", options[-1])
     row(page, "Felt safety").get_by_role("button", name="2", exact=True).click()
     expect(field(page, "Rate run")).to_have_value(re.compile(r"rated 2\)$"))
     row(page, "Too close for me below").get_by_role("button", name="3", exact=True).click()
-    # the runs table (not the threshold's tooltip, which also says "semisafe")
+    # the runs table, in plain words, at a 2's fixed reward
     expect(
-        page.locator("td").filter(has_text=re.compile(r"^\d\.\d\d semisafe$")).first
+        page.locator("td").filter(has_text=re.compile(r"^0\.45 too close$")).first
     ).to_be_visible()
     ratings, comfortable = session.hub.ratings()
     assert sorted(ratings.values()) == [2, 5] and comfortable == 3
