@@ -61,8 +61,6 @@ def share_tunnel_refused(server: viser.ViserServer) -> bool:
 
 UPLOAD_TOAST = "File uploaded successfully."
 _CLOSE_UPLOAD_TOASTS = """(() => {
-  if (window.__caslUploadToasts) return;
-  window.__caslUploadToasts = true;
   const close = () => {
     for (const el of document.querySelectorAll('[role="alert"]')) {
       if (!el.textContent.includes(%s) || el.dataset.caslClosed) continue;
@@ -72,14 +70,17 @@ _CLOSE_UPLOAD_TOASTS = """(() => {
       if (button) button.click();
     }
   };
-  new MutationObserver(close).observe(document.body, {childList: true, subtree: true});
+  close();
+  const watch = new MutationObserver(close);
+  watch.observe(document.body, {childList: true, subtree: true});
+  setTimeout(() => watch.disconnect(), 3000);
 })();"""
 
 
 def hide_upload_toasts(client: viser.ClientHandle) -> bool:
-    """Close viser's own upload toast in this tab whenever it appears: it only says the bytes
-    arrived, and beside a refusal it contradicts it; the app's own notice says what became of the
-    file. Checked on viser 1.1.1 (the toast is a Mantine notification, ``role="alert"``, sent by
+    """Close viser's own upload toast in this tab (shown, or shown within 3 s): it only says the
+    bytes arrived, and beside a refusal it contradicts it; the app's own notice says what became
+    of the file. Call it when an upload arrives (the toast shows as the last bytes go out). Checked on viser 1.1.1 (the toast is a Mantine notification, ``role="alert"``, sent by
     the client itself; ``RunJavascriptMessage`` runs a script in the tab). True when sent."""
     import json
 

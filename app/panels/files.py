@@ -32,7 +32,6 @@ class FilesPanel:
             )
             self.gui_upload_status = gui.add_html("")
             self.gui_examples = gui.add_button("Load example runs", icon=viser.Icon.WAND)
-        hide_upload_toasts(session.client)  # the verdict below and the notice replace it
 
     def handles(self) -> list[Any]:
         return [self.folder]
@@ -77,6 +76,7 @@ class FilesPanel:
     def upload_dataset(self, uploaded: Any) -> None:
         s = self.session
         assert s.hub is not None and s.world is not None
+        hide_upload_toasts(s.client)  # the verdict below and the notice replace it
         name = str(getattr(uploaded, "name", "upload"))[:200]
         content = getattr(uploaded, "content", b"")
         try:
