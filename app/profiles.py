@@ -28,6 +28,7 @@ from app.fitting import (
     barrier_points,
     draw_model,
     draw_uncertainty,
+    sign_flips,
 )
 from casl.demonstrations import Dataset
 from casl.errors import CaslError, InvalidConfig
@@ -41,7 +42,6 @@ from casl.world import World
 
 log = logging.getLogger(__name__)
 
-_WHEELCHAIR = Dataset.model_validate({"dynamics": "unicycle", "dt": 0.02})  # for the settings rule
 
 
 class Subscriber(Protocol):
@@ -326,9 +326,7 @@ class ProfileHub:
         the profile has runs in another world than this one (the settings rule's for runs of
         several worlds, and the only ``h`` a world never driven can have)."""
         worlds = {r.world for r in self.store.runs()} - {None}
-        if worlds and worlds != {world.name}:
-            return True
-        return fit_config_for(_WHEELCHAIR, world).config.space == "margins"
+        return bool(worlds) and worlds != {world.name}
 
     def ensure_model(self, world: World) -> None:
         """On opening a world: draw the stored model of exactly these runs, or refit. With the
@@ -431,6 +429,11 @@ class ProfileHub:
                     )
                 except CaslError as exc:
                     log.warning("could not store the model of %s: %s", self.name, exc)
+                with self._lock:
+                    previous = view.product
+                if previous is not None:  # outline what the refit turned over
+                    flips = sign_flips(previous.model, product.model, world.bounds)
+                    product = replace(product, drawing=replace(product.drawing, flipped=flips))
                 with self._lock:
                     view.product = product
                     view.error = None

@@ -5,7 +5,8 @@ Everything is added to ``client.scene`` (never the server-wide scene), under fix
 plane), ``/safety/zero`` (h = 0, thick), ``/safety/comfort`` and ``/safety/levels`` (the user's
 levels, thinner), ``/runs/all`` (stored runs coloured by reward), ``/runs/live`` (the run being
 driven or replayed), ``/credit/blamed`` and ``/credit/exonerated`` (failure samples),
-``/safety/uncertainty`` (how unsure h is, hidden at first), ``/suggestion/chair`` and
+``/safety/uncertainty`` (how unsure h is, hidden at first), ``/safety/flipped`` (for a few
+seconds after a refit, the outline of the floor whose sign of h it changed), ``/suggestion/chair`` and
 ``/suggestion/target`` (the suggested run's ghost chair and target), ``/chair`` and
 ``/joystick``. Layers keep their visibility across redraws. This module only sends what
 :mod:`casl.render` and the library computed.
@@ -64,7 +65,9 @@ HALO_IDLE, HALO_ASSIST, HALO_CORRECTING, HALO_CRASH, HALO_GOAL = (
     (40, 170, 70),
 )
 JOYSTICK_RADIUS = 0.6  # [m] full deflection of the drag joystick
+PANEL_PX = 420  # [px] the control panel's width, right of the floor, with its margin
 LEGEND_ROW = 0.36  # [m] between the rows of the legend below the floor
+FLIP_COLOR, FLIP_SECONDS = (250, 200, 0), 4.0  # the outline of what a refit turned over
 LEGEND_COLUMNS = 3
 VERIFY_COLORS = {  # as app.verifying draws them
     name: (int(c[0]), int(c[1]), int(c[2]))
@@ -84,6 +87,7 @@ LEGEND: tuple[tuple[str, tuple[int, int, int], str], ...] = (
     ("dashed", render.FAILURE_COLOR, "dashed: a crashed run"),
     ("dot", (220, 20, 60), "red dot: blamed moment"),
     ("dot", (255, 255, 255), "white dot: not blamed"),
+    ("line", FLIP_COLOR, "yellow: changed just now"),
     ("tint", (120, 40, 170), "violet: unsure, low → high"),
     ("ghost", (150, 110, 40), "olive: suggested run"),
     ("chair", (40, 40, 40), "chair: arrowhead = front"),
@@ -413,18 +417,26 @@ class SceneView:
 
     def frame_camera(self, world: World) -> None:
         """Look straight down on the whole floor (with the joystick on its right and the legend
-        below), +y up, leaving room on the right for the control panel."""
+        below), +y up, in the part of the window left of the control panel
+        (:data:`PANEL_PX` wide): at 1024 px the puck stays clear of the panel. Uses the window's
+        size and field of view as the browser reported them (else a 1400 x 900 window's)."""
         xmin, xmax, ymin, ymax = world.bounds
         xmax += 2 * JOYSTICK_RADIUS + 0.6
         ymin -= LEGEND_ROW * (LEGEND_ROWS + 0.4)
         w, d = xmax - xmin, ymax - ymin
-        height = max(
-            d * 1.15 / (2 * math.tan(math.radians(37.5))),
-            w * 1.6 / (2 * math.tan(math.radians(47.0))),
-        )
-        cx = (xmin + xmax) / 2 + 0.17 * w
-        cy = (ymin + ymax) / 2
         cam = self.client.camera
+        try:  # viser asserts the browser has reported its camera
+            width, height_px, fov = float(cam.image_width), float(cam.image_height), float(cam.fov)
+        except (AssertionError, TypeError):
+            width, height_px, fov = 0.0, 0.0, 0.0
+        if width <= 0 or height_px <= 0 or fov <= 0:
+            width, height_px, fov = 1400.0, 900.0, math.radians(75.0)
+        t_v = math.tan(fov / 2)
+        t_h = t_v * width / height_px
+        usable = max(0.35, (width - PANEL_PX) / width)  # the share of the width left of the panel
+        height = max(d * 1.1 / (2 * t_v), w * 1.06 / (2 * usable * t_h))
+        cx = (xmin + xmax) / 2 + height * t_h * (1 - usable)
+        cy = (ymin + ymax) / 2
         cam.up_direction = (0.0, 1.0, 0.0)
         cam.position = (cx, cy, height)
         cam.look_at = (cx, cy, 0.0)
@@ -519,6 +531,7 @@ class SceneView:
             ):
                 for path in paths:
                     self._replace(path, None)
+            self._replace("/safety/flipped", None)
             return
         with self.client.atomic():
             self._floor_image("/safety/heat", "heat", drawing.image, drawing.bounds, Z_HEAT)
@@ -541,6 +554,25 @@ class SceneView:
             )
             self._points("/credit/blamed", drawing.blamed, (220, 20, 60), 0.09)
             self._points("/credit/exonerated", drawing.exonerated, (255, 255, 255), 0.07)
+            self._flash_flips(drawing.flipped)
+
+    def _flash_flips(self, segments: np.ndarray | None) -> None:
+        """Outline for :data:`FLIP_SECONDS` the floor whose sign of h the last refit changed."""
+        if segments is None or len(segments) == 0:
+            self._replace("/safety/flipped", None)
+            return
+        self._lines("/safety/flipped", render.lift(segments, Z_CONTOUR + 0.004), FLIP_COLOR, 0.05)
+        shown = self.node("/safety/flipped")
+
+        def fade() -> None:
+            with self._lock:
+                still = self._nodes.get("/safety/flipped") is shown
+            if still:
+                self._replace("/safety/flipped", None)
+
+        timer = threading.Timer(FLIP_SECONDS, fade)
+        timer.daemon = True
+        timer.start()
 
     def draw_verify(self, drawing: VerifyDrawing | None) -> None:
         """The *Verify* layer: violated, unknown and false-safe floor (None: remove it)."""

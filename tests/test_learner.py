@@ -448,7 +448,7 @@ def test_the_frontier_keeps_a_wall_end_beside_close_passes_out_of_the_assists_le
     corner = np.array([[4.9, 4.2]])
     without = casl.fit(runs, casl.fit_config_for(runs, world, {"frontier": 0.0}).config)
     assert without.model.h(corner)[0] > level  # what let the assisted chair clip the wall
-    default = casl.fit(runs)  # the chair's defaults: an unknown world's dataset
+    default = casl.fit(runs, casl.fit_config_for(runs, world).config)  # the chair's defaults
     assert default.config.frontier == 0.5 and len(default.program.frontier_points) > 0
     assert default.model.h(corner)[0] < level
 
@@ -457,7 +457,7 @@ def test_frontier_width_puts_a_narrow_centre_on_every_frontier_point():
     # No bundled world asks for them now (doorway did: docs/worlds.md); the option stays.
     world = casl.World.load(HALLWAY)
     runs = casl.scripted_dataset(world, n_runs=12, seed=0)
-    plain = casl.fit(runs)
+    plain = casl.fit(runs, casl.fit_config_for(runs, world).config)
     narrow = casl.fit(runs, casl.fit_config_for(runs, world, {"frontier_width": 0.4}).config)
     far = narrow.program.frontier_points
     assert len(far) > 0 and len(narrow.model.theta) == len(plain.model.theta) + len(far)

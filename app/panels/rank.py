@@ -152,13 +152,17 @@ class RankPanel:
         unused = len(waiting)
         counts = [f"{waiting.count(w)} {w}" for w in dict.fromkeys(waiting)]
         stopped = f", {', '.join(counts)}, not in the fit" if unused else ""
-        fitting = " · **fitting…**" if view.fitting else ""
-        latency = (
-            f" · shown {view.last_latency:.2f} s after the change" if view.last_latency else ""
-        )
+        # "fitting…" takes the place of the latency, so the line does not grow by a line (and
+        # move the pad under the pointer) while a fit runs
+        if view.fitting:
+            latency = " · **fitting…**"
+        elif view.last_latency:
+            latency = f" · shown {view.last_latency:.2f} s after the change"
+        else:
+            latency = ""
         return (
             f"Runs: {len(view.runs)} ({failed} failed, {len(view.runs) - failed - unused} "
-            f"successful{stopped}) · model: {md(view.status)}{latency}{fitting}"
+            f"successful{stopped}) · model: {md(view.status)}{latency}"
         )
 
     def show(self, view: WorldView, ratings: dict[int, int], comfortable: int) -> None:

@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 from playwright.sync_api import Page, expect
 from uihelpers import (
-    expect_text,
     field,
     load_examples,
     open_folder,
@@ -55,7 +54,10 @@ def test_the_ghost_chair_appears_at_the_suggestion_and_start_from_here_puts_the_
     np.testing.assert_allclose(
         np.hypot(*(ring - shown.target.center).T), shown.target.radius, atol=1e-3
     )
-    expect_text(page, re.compile(r"Start at \(\d\.\d, \d\.\d\) and drive through"))
+    reason = page.get_by_text(re.compile(r"Start at the ghost chair .* drive through the ring"))
+    expect(reason.first).to_be_visible()  # plain words; the library's reason in the tooltip
+    assert re.search(r"\(\d\.\d, \d\.\d\)", reason.first.get_attribute("title") or "")
+    assert not re.search(r"\(\d\.\d, \d\.\d\)|score", reason.first.inner_text())
     shot(page, "suggest-ghost-chair")
     assert session.scene.node("/safety/uncertainty").visible is False  # off at first
     open_folder(page, "Layers", "Uncertainty")
@@ -106,10 +108,10 @@ def test_a_compare_answer_changes_the_ranking_and_refits(page: Page, casl_app: C
     def a_above_b() -> bool:
         ranking = hub.store.ranking()
         where = {i: g for g, group in enumerate(ranking.order) for i in group}
-        return ranking.kind == "order" and where.get(a, -1) > where.get(b, 99)
+        return ranking.kind == "ratings" and where.get(a, -1) > where.get(b, 99)
 
-    wait_for(a_above_b, what="A ranked above B")
-    assert hub.store.ranking_history()[-1].kind == "order"
+    wait_for(a_above_b, what="A ranked above B")  # within their rating: both stay 3
+    assert hub.store.ranking_history()[-1].kind == "ratings" and hub.ratings()[0][a] == 3
     wait_for(lambda: hub.view("paper").n_fits > fits, timeout=30, what="the refit")
     dataset = hub.store.dataset("paper")
     reward = {d.id: d.reward for d in dataset.demonstrations}
