@@ -43,7 +43,6 @@ from casl.world import World
 log = logging.getLogger(__name__)
 
 
-
 class Subscriber(Protocol):
     def profile_changed(self, world: str, what: str) -> None:
         """``what``: ``"runs"`` (runs, labels, rewards), ``"model"`` (a new drawing) or ``"status"``."""
@@ -323,10 +322,10 @@ class ProfileHub:
     def margins(self, world: World) -> bool:
         """Whether ``h`` here is the profile's margins, learned from its runs in every world
         (``space="margins"``, docs/margins.md), rather than a model of this floor's runs: once
-        the profile has runs in another world than this one (the settings rule's for runs of
-        several worlds, and the only ``h`` a world never driven can have)."""
+        the profile has runs in more than one world (the settings rule's for runs of several
+        worlds); then a world it never drove has ``h`` from the first moment too."""
         worlds = {r.world for r in self.store.runs()} - {None}
-        return bool(worlds) and worlds != {world.name}
+        return len(worlds) > 1
 
     def ensure_model(self, world: World) -> None:
         """On opening a world: draw the stored model of exactly these runs, or refit. With the

@@ -250,7 +250,9 @@ class Session:
         if product is not None:
             try:
                 new_filter = SafetyFilter(product.model, self.config.dynamics())
-                note = ASSIST_READY if any_ended_well(view.runs) else NO_SAFE_RUN
+                # h from the profile's margins rests on its runs in other worlds too
+                margins = "margins" in product.model.info
+                note = ASSIST_READY if margins or any_ended_well(view.runs) else NO_SAFE_RUN
             except CaslError as exc:
                 note = f"unavailable: {exc}"
         self.state.set_filter(new_filter, note)
