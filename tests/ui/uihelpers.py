@@ -111,9 +111,18 @@ def choose(page: Page, label: str, option: str) -> None:
 
 def load_examples(page: Page) -> None:
     open_folder(page, "Files", "Load example runs")
-    # One click: the screen reaches the browser wired (app.session's _enter), so none is lost.
+    # The screen reaches the browser wired (app.session's _enter), yet in one full run of 42
+    # browser tests a click on the just-opened Files folder still did nothing ("Runs: 0" after
+    # 30 s; issue 31 stays open on it). A second click only when the first left no run at all:
+    # examples only fill an empty world, so it cannot double anything.
+    loaded = page.get_by_text(re.compile(r"Runs: 12 ")).first
     page.get_by_role("button", name="Load example runs").click()
-    expect(page.get_by_text(re.compile(r"Runs: 12 ")).first).to_be_visible(timeout=TIMEOUT_MS)
+    try:
+        expect(loaded).to_be_visible(timeout=TIMEOUT_MS)
+    except AssertionError:
+        expect(page.get_by_text(re.compile(r"Runs: 0 ")).first).to_be_visible()
+        page.get_by_role("button", name="Load example runs").click()
+        expect(loaded).to_be_visible(timeout=TIMEOUT_MS)
     expect_text(page, re.compile(r"model: fit \d+ in"), timeout=2 * TIMEOUT_MS)
 
 
