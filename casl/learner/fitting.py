@@ -75,7 +75,7 @@ def fit_margins(
         barrier=program.barrier.points,
         worlds=program.world_names,
         floor_width=config.floor_width,
-        info={"fit": fit_info, "evidence": _margin_evidence(program, dataset)},
+        info={"fit": fit_info, "evidence": _evidence(program, dataset, program.world_names)},
     )
     slack = z[len(z) - program.n_xi :]
     point_slack = (
@@ -85,41 +85,29 @@ def fit_margins(
     return FitResult(model=model, credit=credit, config=config, program=program, solution=solution)
 
 
-def _margin_evidence(program: MarginProgram, dataset: Dataset) -> dict[str, Any]:
-    failed = dataset.failures
-    names = program.world_names
-    return {
-        "failures": [
-            {
-                "id": d.id,
-                "world": names[int(program.contact_world[i])],
-                "start": d.states[0].tolist(),
-                "contact": program.contact_points[i].tolist(),
-            }
-            for i, d in enumerate(failed)
-        ]
-    }
-
-
 def _margin_blame(
     program: MarginProgram, dataset: Dataset, model: MarginModel, point_slack: np.ndarray
 ) -> CreditAssignment:
     """The blame of each failure sample: ``h`` at its leading rim, in its own world."""
     f = program.failures
     names = program.world_names
-    h_points = np.zeros(len(f))
-    world = program.failure_world
-    for w in np.unique(world).tolist():
-        m = world == w
-        h_points[m] = model.h(program.worlds[w], f.points[m])
-    contact_h = np.zeros(len(program.contact_points))
-    for w in np.unique(program.contact_world).tolist():
-        m = program.contact_world == w
-        contact_h[m] = model.h(program.worlds[w], program.contact_points[m])
+    h_points = _h_in_worlds(model, program.worlds, program.failure_world, f.points)
+    contact_h = _h_in_worlds(model, program.worlds, program.contact_world, program.contact_points)
     run_worlds = tuple(names[int(w)] for w in program.contact_world)
     return _pick_least(
         f, h_points, point_slack, dataset, program.contact_points, contact_h, run_worlds
     )
+
+
+def _h_in_worlds(
+    model: MarginModel, worlds: Sequence[World], world: np.ndarray, points: np.ndarray
+) -> np.ndarray:
+    """``h`` at floor points ``(k, 2)``, each in the world ``worlds[world[i]]`` it lies in."""
+    out = np.zeros(len(points))
+    for w in np.unique(world).tolist():
+        m = world == w
+        out[m] = model.h(worlds[w], points[m])
+    return out
 
 
 def result_of(program: SafetyProgram, solution: Solution, dataset: Dataset) -> FitResult:
@@ -173,20 +161,24 @@ def _world_of(dataset: Dataset) -> dict[str, str]:
     return {"world": named} if isinstance(named, str) else {}
 
 
-def _evidence(program: SafetyProgram, dataset: Dataset) -> dict[str, Any]:
+def _evidence(
+    program: SafetyProgram | MarginProgram,
+    dataset: Dataset,
+    world_names: tuple[str, ...] | None = None,
+) -> dict[str, Any]:
     """Where each failed run started and where it touched something: what the assist is asked
-    never to repeat (:mod:`casl.evaluation`'s repeat driver reads it from the model file)."""
+    never to repeat (:mod:`casl.evaluation`'s repeat driver reads it from the model file); with
+    ``world_names`` (a margins fit) the world of each, so a floor drawn of it aims at its own."""
     failed = dataset.failures
-    return {
-        "failures": [
-            {
-                "id": d.id,
-                "start": d.states[0].tolist(),
-                "contact": program.contact_points[i].tolist(),
-            }
-            for i, d in enumerate(failed)
-        ]
-    }
+    out = []
+    for i, d in enumerate(failed):
+        entry: dict[str, Any] = {"id": d.id}
+        if world_names is not None:
+            entry["world"] = world_names[int(program.contact_world[i])]  # type: ignore[union-attr]
+        entry["start"] = d.states[0].tolist()
+        entry["contact"] = program.contact_points[i].tolist()
+        out.append(entry)
+    return {"failures": out}
 
 
 def _credit(
