@@ -310,22 +310,22 @@ class ProfileHub:
     def _changed(self, world: World) -> None:
         self.reload(world.name)
         self._notify(world.name, "runs")
-        if self.margins(world):  # the profile's margins changed: every world's h is stale
-            with self._lock:
-                for name, view in self._worlds.items():
-                    if name != world.name and not view.fitting:
-                        view.product = None
+        with self._lock:  # every other world's h is the profile's margins, which just changed
+            for name, view in self._worlds.items():
+                if name != world.name and not view.fitting:
+                    view.product = None
         self.request_fit(world)
 
     # -- models ---------------------------------------------------------------------------
 
     def margins(self, world: World) -> bool:
         """Whether ``h`` here is the profile's margins, learned from its runs in every world
-        (``space="margins"``, docs/margins.md), rather than a model of this floor's runs: once
-        the profile has runs in more than one world (the settings rule's for runs of several
-        worlds); then a world it never drove has ``h`` from the first moment too."""
+        (``space="margins"``, docs/margins.md), rather than a model of this floor's runs: when
+        the profile has runs in another world. So a world never driven has ``h`` from the first
+        moment, and once runs span worlds every world reads the one model of them all (the
+        settings rule's for runs of several worlds). A profile's only world keeps its floor fit."""
         worlds = {r.world for r in self.store.runs()} - {None}
-        return len(worlds) > 1
+        return bool(worlds - {world.name})
 
     def ensure_model(self, world: World) -> None:
         """On opening a world: draw the stored model of exactly these runs, or refit. With the
@@ -340,7 +340,7 @@ class ProfileHub:
             ids = {r.id for r in view.runs}
         if not ids:
             return
-        stored = self._stored_model(ids)
+        stored = self._stored_model(ids, "margins" if margins else "floor")
         if stored is None:
             self.request_fit(world)
             return
@@ -354,9 +354,11 @@ class ProfileHub:
             view.status = f"stored model ({info})"
         self._notify(world.name, "model")
 
-    def _stored_model(self, run_ids: set[int]) -> tuple[AnyModel, str] | None:
+    def _stored_model(self, run_ids: set[int], space: str) -> tuple[AnyModel, str] | None:
+        """The latest stored model of exactly ``run_ids`` in ``space``: the same runs have a
+        floor model in their own world and a margins model where the profile never drove."""
         for stored in reversed(self.store.models()):
-            if set(stored.run_ids) == run_ids:
+            if set(stored.run_ids) == run_ids and stored.config.get("space", "floor") == space:
                 return self.store.model(
                     stored.id
                 ), f"{stored.n_samples or 0} samples, {stored.n_centers} centres"

@@ -382,6 +382,29 @@ def test_a_stored_model_of_the_same_runs_is_drawn_without_a_refit(hub, world, tm
     assert hub.fits.idle()
 
 
+def test_a_world_never_driven_gets_the_profiles_margins_and_its_runs_world_keeps_its_floor(
+    hub, world
+):
+    hub.load_examples(world, scripted_dataset(world, n_runs=6, seed=2))
+    assert hub.fits.wait_idle(60)
+    assert "margins" not in hub.view("paper").product.model.info  # its own world: the floor fit
+    doorway = World.load("doorway")
+    hub.ensure_model(doorway)  # the same runs' stored floor model is paper's, not doorway's
+    assert hub.fits.wait_idle(120)
+    product = hub.view("doorway").product
+    assert product is not None and product.model.info["margins"]["learned_from"] == ["paper"]
+    assert "h from your runs in paper" in hub.view("doorway").status
+    assert product.drawing.zero.size > 0  # h = 0 round doorway's walls, from paper's runs
+
+    hub.load_examples(doorway, scripted_dataset(doorway, n_runs=4, seed=2))
+    assert hub.fits.wait_idle(120)
+    assert hub.view("paper").product is None  # paper's h is the margins of both worlds now
+    hub.ensure_model(world)
+    assert hub.fits.wait_idle(120)
+    learned = hub.view("paper").product.model.info["margins"]["learned_from"]
+    assert sorted(learned) == ["doorway", "paper"]
+
+
 def test_importing_non_wheelchair_data_is_refused(hub, world, paper_data):
     with pytest.raises(InvalidConfig, match="unicycle"):
         hub.import_dataset(world, paper_data, source="paper")

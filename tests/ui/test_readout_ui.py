@@ -1,6 +1,7 @@
 """The *Safety assist* readout in the browser: while the assist cuts Forward it shows what was
-asked and what the chair did in a step it executed; a world change starts it afresh; and a run
-the time limit ends is shown as timed out, not as a success."""
+asked and what the chair did in a step it executed; a world change starts it afresh (in a world
+never driven, on the profile's margins); and a run the time limit ends is shown as timed out,
+not as a success."""
 
 from __future__ import annotations
 
@@ -128,9 +129,12 @@ def test_the_readout_shows_the_step_the_assist_cut_and_starts_afresh_in_a_new_wo
         lambda: session.world.name == "doorway" and session.state.mode is Mode.IDLE,
         what="the world switch",
     )
-    expect_text(page, re.compile(r"^Safety assist: on, waiting \(no model yet\)$"))
+    # doorway was never driven: h there is the profile's margins, from its runs in paper
+    wait_for(lambda: session.state.assist_info().ready, timeout=90, what="doorway's margins")
+    expect_text(page, re.compile(r"h from your runs in paper"))
+    expect_text(page, re.compile(r"^Safety assist: on$"))
     ticks_pass(casl_app, 30)  # no late tick of the old run writes over it
-    assert readout(page) == "Safety assist: on, waiting (no model yet)"
+    assert readout(page) == "Safety assist: on"
     choose_slowly(page, "World", "paper")
     wait_for(lambda: session.state.assist_info().ready, timeout=60, what="paper's model again")
     expect_text(page, re.compile(r"^Safety assist: on$"))  # nothing of the last run carried
