@@ -2,6 +2,7 @@
 
     python bench/transfer.py [--margins 0.15 0.3 0.5] [--worlds paper doorway cluttered]
                              [--runs 12] [--seeds 1] [--time-limit 90] [--part A B]
+                             [--below-level hold|climb] [--level 0.4]
 
 **Persons.** A simulated person has a known margin (0.15, 0.3 or 0.5 m of footprint
 clearance): :func:`casl.drivers.person_dataset` drives their runs (two of every four keep a
@@ -23,6 +24,10 @@ of the assisted chair against the person's margin.
 (their runs were bent by a random cost field) from every start and every failed run's start, with
 the margins ``h`` of all their runs, and with the positional ``h`` of that world's runs,
 pessimistic (the wheelchair's default) and optimistic, on the same runs.
+
+``--below-level`` and ``--level`` set the margins assist's :class:`casl.FilterConfig` (its
+defaults otherwise): with ``--level 0.05`` (below the too-close runs' reward, so the door they
+passed is above it) doorway still held 7 of 8 episodes of the 0.3 m person and one collided.
 
 The issue's targets are printed beside the figures, "NOT MET" where they are not.
 """
@@ -97,6 +102,13 @@ def show(row: dict) -> str:
     )
 
 
+def filter_config(args: argparse.Namespace) -> casl.FilterConfig:
+    """The margins assist's settings: the defaults, with ``--below-level`` and ``--level`` if
+    given."""
+    chosen = {"below_level": args.below_level, "level": args.level}
+    return casl.FilterConfig(**{k: v for k, v in chosen.items() if v is not None})
+
+
 def part_a(args: argparse.Namespace) -> list[dict]:
     rows = []
     for margin in args.margins:
@@ -109,7 +121,7 @@ def part_a(args: argparse.Namespace) -> list[dict]:
             t0 = time.perf_counter()
             result = casl.fit(train, margins_config(train[0]))
             model = result.model
-            assist = casl.SafetyFilter(model, world=world)
+            assist = casl.SafetyFilter(model, world=world, config=filter_config(args))
             fit_s = time.perf_counter() - t0
             style = PersonStyle(margin=margin)
             starts = list(range(len(world.starts)))
@@ -148,7 +160,9 @@ def part_b(args: argparse.Namespace) -> list[dict]:
             style = PersonStyle(margin=margin)
             print(f"margin {margin:.2f} m, {name}, routes never driven:", flush=True)
             assists = {
-                "margins h (all worlds' runs)": casl.SafetyFilter(everything, world=world),
+                "margins h (all worlds' runs)": casl.SafetyFilter(
+                    everything, world=world, config=filter_config(args)
+                ),
                 "positional h, pessimistic": casl.SafetyFilter(
                     casl.fit(ds, floor_config(ds, "pessimistic")).model
                 ),
@@ -233,6 +247,15 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=1, help="episodes per start")
     parser.add_argument("--time-limit", type=float, default=90.0)
     parser.add_argument("--part", nargs="*", default=["A", "B"], choices=["A", "B"])
+    parser.add_argument(
+        "--below-level",
+        choices=["hold", "climb"],
+        default=None,
+        help="the margins assist's FilterConfig.below_level (default: FilterConfig's)",
+    )
+    parser.add_argument(
+        "--level", type=float, default=None, help="the margins assist's FilterConfig.level"
+    )
     args = parser.parse_args()
     rows = []
     if "A" in args.part:
