@@ -36,6 +36,7 @@ from casl import render
 from casl.demonstrations import Dataset
 from casl.errors import CaslError, InvalidConfig
 from casl.learner import CreditAssignment, FitConfig, FitResult, fit
+from casl.learner.margins import run_world
 from casl.margin_model import MarginModel
 from casl.model import SafetyModel
 from casl.suggest import SUGGEST_MEASURE, Suggestion, suggest
@@ -246,12 +247,27 @@ def _margins_product(
         blamed=credit.points[credit.blamed & here],
         exonerated=credit.points[credit.exonerated & here],
     )
+    draw_time = time.perf_counter() - t0
     return FitProduct(
         result=result,
         model=floor,
         drawing=drawing,
         fit_time=result.build_time + result.solve_time,
-        draw_time=time.perf_counter() - t0,
+        draw_time=draw_time,
+        suggestions=suggestions_for(runs_in(dataset, world.name), result),
+    )
+
+
+def runs_in(dataset: Dataset, name: str) -> Dataset:
+    """The runs of ``dataset`` driven in world ``name``, as a dataset naming that world: what to
+    drive next there is read from them (:func:`casl.suggest` fits that floor's own ``h``)."""
+    here = [d for d in dataset.demonstrations if run_world(d, dataset) == name]
+    return Dataset.model_validate(
+        {
+            **dataset.model_dump(exclude={"demonstrations", "worlds"}),
+            "world": name,
+            "demonstrations": here,
+        }
     )
 
 

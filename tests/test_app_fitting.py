@@ -395,14 +395,21 @@ def test_a_world_never_driven_gets_the_profiles_margins_and_its_runs_world_keeps
     assert product is not None and product.model.info["margins"]["learned_from"] == ["paper"]
     assert "h from your runs in paper" in hub.view("doorway").status
     assert product.drawing.zero.size > 0  # h = 0 round doorway's walls, from paper's runs
+    drives = [x for x in product.suggestions if x.kind == "drive"]  # Suggest next run answers
+    xmin, xmax, ymin, ymax = doorway.bounds
+    assert drives and all(xmin < x.start.x < xmax and ymin < x.start.y < ymax for x in drives)
 
     hub.load_examples(doorway, scripted_dataset(doorway, n_runs=4, seed=2))
     assert hub.fits.wait_idle(120)
     assert hub.view("paper").product is None  # paper's h is the margins of both worlds now
     hub.ensure_model(world)
     assert hub.fits.wait_idle(120)
-    learned = hub.view("paper").product.model.info["margins"]["learned_from"]
-    assert sorted(learned) == ["doorway", "paper"]
+    margins = hub.view("paper").product  # the margins doorway stored, drawn on paper's floor
+    assert sorted(margins.model.info["margins"]["learned_from"]) == ["doorway", "paper"]
+    assert hub.view("paper").status.startswith("stored model")
+    hub.request_fit(world)  # as Suggest next run does: a stored model carries no suggestions
+    assert hub.fits.wait_idle(120)
+    assert any(x.kind == "drive" for x in hub.view("paper").product.suggestions)
 
 
 def test_importing_non_wheelchair_data_is_refused(hub, world, paper_data):
