@@ -33,7 +33,8 @@ Kinds, for the round wheelchair (:meth:`BarrierPoints.footprint`, the default of
   partition touched it (the test world ``office``, measured: ``docs/worlds.md``).
 
 The ``casl.model/v1`` kinds are one point: ``lookahead`` (the point ``l`` ahead, turning with the
-chair) and ``position`` (the position itself, for the single integrator).
+chair) and ``position`` (the dynamics' own barrier point ``p(x)``: the position itself for the
+single integrator, in ``R^n``; anchors and rims then have ``d = point_dim`` coordinates).
 """
 
 from __future__ import annotations
@@ -52,7 +53,7 @@ BarrierKind = Literal["position", "lookahead", "footprint"]
 
 @dataclass(frozen=True, eq=False)
 class BarrierPoints:
-    """``K`` barrier points: body-frame ``anchors (K, 2)``, world-frame ``rims (K, 2)``, which of
+    """``K`` barrier points: body-frame ``anchors (K, d)``, world-frame ``rims (K, d)``, which of
     them the fit learns from (``learned (K,)``), and which the filter uses only while their rim lies
     behind the heading (``rear (K,)``)."""
 
@@ -64,7 +65,7 @@ class BarrierPoints:
 
     def __post_init__(self) -> None:
         for name in ("anchors", "rims"):
-            a = np.asarray(getattr(self, name), dtype=float).reshape(-1, 2)
+            a = np.atleast_2d(np.asarray(getattr(self, name), dtype=float))
             a.setflags(write=False)
             object.__setattr__(self, name, a)
         learned = np.asarray(self.learned, dtype=bool).reshape(-1)
@@ -80,6 +81,7 @@ class BarrierPoints:
         if (
             not (len(self.anchors) == len(self.rims) == len(learned) == len(rear) >= 1)
             or not learned.any()
+            or self.anchors.shape[1] != self.rims.shape[1]
         ):
             raise ValueError(
                 "barrier points need one anchor, rim, learned and rear flag each, one learned at least"
@@ -90,9 +92,15 @@ class BarrierPoints:
     def __len__(self) -> int:
         return len(self.anchors)
 
+    @property
+    def dim(self) -> int:
+        """``d``: the coordinates of each point."""
+        return int(self.anchors.shape[1])
+
     @classmethod
-    def position(cls) -> BarrierPoints:
-        return cls("position", np.zeros((1, 2)), np.zeros((1, 2)), np.ones(1, bool))
+    def position(cls, dim: int = 2) -> BarrierPoints:
+        """The dynamics' own barrier point, in ``dim`` coordinates."""
+        return cls("position", np.zeros((1, dim)), np.zeros((1, dim)), np.ones(1, bool))
 
     @classmethod
     def lookahead(cls, dynamics: Unicycle) -> BarrierPoints:
@@ -116,7 +124,7 @@ class BarrierPoints:
         """The ``casl.model/v1`` convention: the dynamics' one default point."""
         if isinstance(dynamics, Unicycle):
             return cls.lookahead(dynamics)
-        return cls.position()
+        return cls.position(dynamics.point_dim)
 
     def only_learned(self) -> BarrierPoints:
         """The points the fit reads."""
@@ -133,18 +141,18 @@ class BarrierPoints:
     @property
     def radius(self) -> float:
         """The rim's radius (0 for one point)."""
-        return float(np.max(np.hypot(*self.rims.T)))
+        return float(np.max(np.linalg.norm(self.rims, axis=1)))
 
     def points(self, dynamics: ControlAffine, states: Array) -> Array:
-        """The points at states ``(..., n)``: ``(..., K, 2)``."""
+        """The points at states ``(..., n)``: ``(..., K, d)``."""
         return dynamics.body_points(states, self.anchors) + self.rims
 
     def rates(self, dynamics: ControlAffine, states: Array) -> tuple[Array, Array]:
-        """``(a, B)`` with ``pdot_k = a_k + B_k u``: ``(..., K, 2)``, ``(..., K, 2, m)``."""
+        """``(a, B)`` with ``pdot_k = a_k + B_k u``: ``(..., K, d)``, ``(..., K, d, m)``."""
         return dynamics.body_rates(states, self.anchors)
 
     def velocity(self, dynamics: ControlAffine, states: Array, controls: Array) -> Array:
-        """``pdot_k`` under the controls: ``(..., K, 2)``."""
+        """``pdot_k`` under the controls: ``(..., K, d)``."""
         return dynamics.body_velocity(states, controls, self.anchors)
 
     def leading(self, states: Array, controls: Array) -> NDArray[np.bool_]:
@@ -152,7 +160,7 @@ class BarrierPoints:
 
         A point leads when its rim offset has no component against the axle's velocity: the
         half of the footprint that moves into new floor."""
-        if len(self) == 1 or states.shape[1] < 3:
+        if len(self) == 1 or self.kind != "footprint":
             return np.ones((len(states), len(self)), dtype=bool)
         sign = np.where(controls[:, :1] < 0, -1.0, 1.0)
         heading = sign * np.column_stack([np.cos(states[:, 2]), np.sin(states[:, 2])])  # (k, 2)
@@ -160,9 +168,9 @@ class BarrierPoints:
         return along >= -1e-9 * max(self.radius, 1e-12)
 
     def foremost(self, dynamics: ControlAffine, state: Array, control: Array) -> Array:
-        """The point farthest along the direction of travel at one sample: ``(2,)``."""
+        """The point farthest along the direction of travel at one sample: ``(d,)``."""
         pts = self.points(dynamics, state[None])[0]
-        if len(self) == 1 or state.shape[0] < 3:
+        if len(self) == 1 or self.kind != "footprint":
             return pts[0]
         sign = -1.0 if control[0] < 0 else 1.0
         heading = sign * np.array([np.cos(state[2]), np.sin(state[2])])

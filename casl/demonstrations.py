@@ -4,7 +4,16 @@ A demonstration is one run: ``states: (k, n)`` and ``controls: (k, m)`` sampled 
 seconds, one ``label`` (``safe``, ``semisafe`` or ``failure``) and one safety ``reward`` for every
 sample of it. The data contract of the paper: ``r_f < 0`` for failures, ``0 <= r_b < r_s`` for
 semisafe and safe runs. Validation rejects anything else with a message naming the demonstration
-and the field, so a bad run never reaches the learner.
+and the field, so a bad run never reaches the learner: always a :class:`casl.CaslError`
+(:class:`~casl.errors.InvalidDemonstration`, :class:`~casl.errors.InvalidFile`), whether the
+dataset is built in memory, read from a file or imported (:mod:`casl.importers`).
+
+Research data names labels differently: ``unsafe`` is read as ``failure`` and ``daring`` as
+``semisafe`` (:data:`LABEL_ALIASES`; the importers say so). Controls may be left out: the dataset
+then takes them from finite differences of the states (:meth:`casl.ControlAffine.
+controls_from_states`) and marks the run's ``metadata["controls"]`` so. The default fit reads
+controls only on semisafe runs (their barrier condition) and to tell the leading points of a
+wheelchair's failed run.
 """
 
 from __future__ import annotations
@@ -26,12 +35,14 @@ from pydantic import (
 )
 
 from casl.dynamics import DYNAMICS, ControlAffine, make_dynamics
-from casl.errors import InvalidDemonstration, InvalidFile, first_error
+from casl.errors import CaslError, InvalidDemonstration, InvalidFile, first_error
 from casl.files import read_json, write_json
 
 DATASET_FORMAT: Literal["casl.dataset/v1"] = "casl.dataset/v1"
 Label = Literal["safe", "semisafe", "failure"]
 SUCCESS_LABELS: tuple[Label, ...] = ("safe", "semisafe")
+LABEL_ALIASES: dict[str, Label] = {"unsafe": "failure", "daring": "semisafe"}
+FINITE_DIFFERENCES = "finite differences of the states"  # metadata["controls"] of such a run
 
 Samples = Annotated[
     np.ndarray,
@@ -39,8 +50,10 @@ Samples = Annotated[
 ]
 
 
-def _as_samples(value: Any, info: ValidationInfo) -> np.ndarray:
+def _as_samples(value: Any, info: ValidationInfo) -> np.ndarray | None:
     demo = info.data.get("id")
+    if value is None and info.field_name == "controls":
+        return None
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError, OverflowError) as exc:
@@ -73,13 +86,25 @@ class Demonstration(BaseModel):
     label: Label
     reward: float
     states: Samples
-    controls: Samples
+    controls: Samples = None  # type: ignore[assignment]  # None: the dataset fills them in
     dt: float | None = Field(default=None, description="sample period [s]; the dataset's if None")
     rank: int | None = Field(default=None, description="the user's rank among successful runs")
     outcome: str | None = None
     metadata: dict[str, Any] = Field(default_factory=dict)
 
     _check_states = field_validator("states", "controls", mode="before")(_as_samples)
+
+    def __init__(self, **data: Any):
+        try:
+            super().__init__(**data)
+        except ValidationError as exc:
+            raise _as_casl_error(exc, {"demonstrations": [data]}, prefix=()) from None
+
+    @field_validator("label", mode="before")
+    @classmethod
+    def _alias(cls, value: Any) -> Any:
+        """``unsafe`` -> ``failure``, ``daring`` -> ``semisafe`` (:data:`LABEL_ALIASES`)."""
+        return LABEL_ALIASES.get(value, value) if isinstance(value, str) else value
 
     @field_validator("reward", "dt")
     @classmethod
@@ -98,7 +123,7 @@ class Demonstration(BaseModel):
         k = self.states.shape[0]
         if k < 2:
             raise bad(f"needs at least 2 samples, got {k}", "states")
-        if self.controls.shape[0] != k:
+        if self.controls is not None and self.controls.shape[0] != k:
             raise bad(f"has {self.controls.shape[0]} controls for {k} states", "controls")
         if self.dt is not None and self.dt <= 0:
             raise bad(f"must be positive, got {self.dt}", "dt")
@@ -130,6 +155,12 @@ class Dataset(BaseModel):
     dt: float = Field(gt=0, allow_inf_nan=False, description="default sample period [s]")
     demonstrations: list[Demonstration] = Field(default_factory=list)
 
+    def __init__(self, **data: Any):
+        try:
+            super().__init__(**data)
+        except ValidationError as exc:
+            raise _as_casl_error(exc, data) from None
+
     @field_validator("dynamics")
     @classmethod
     def _known_dynamics(cls, value: str) -> str:
@@ -139,7 +170,10 @@ class Dataset(BaseModel):
 
     @model_validator(mode="after")
     def _check_dataset(self) -> Dataset:
-        model = self.dynamics_model()
+        try:
+            model = self.dynamics_model()
+        except ValueError as exc:  # bad dynamics_params: InvalidConfig
+            raise InvalidDemonstration(str(exc), field="dynamics_params") from None
         seen: set[str] = set()
         for demo in self.demonstrations:
             if demo.id in seen:
@@ -152,6 +186,8 @@ class Dataset(BaseModel):
                     demonstration=demo.id,
                     field="states",
                 )
+            if demo.controls is None:
+                continue
             if demo.controls.shape[1] != model.control_dim:
                 raise InvalidDemonstration(
                     f"controls have {demo.controls.shape[1]} columns; {self.dynamics} needs "
@@ -170,11 +206,25 @@ class Dataset(BaseModel):
                         demonstration=demo.id,
                         field="reward",
                     )
+        if any(d.controls is None for d in self.demonstrations):
+            filled = [self._with_controls(d, model) for d in self.demonstrations]
+            object.__setattr__(self, "demonstrations", filled)  # frozen: set once, here
         return self
 
+    def _with_controls(self, demo: Demonstration, model: ControlAffine) -> Demonstration:
+        """``demo``, its controls from finite differences of its states if it has none."""
+        if demo.controls is not None:
+            return demo
+        controls = model.controls_from_states(demo.states, self.dt_of(demo))
+        controls.setflags(write=False)
+        metadata = {**demo.metadata, "controls": FINITE_DIFFERENCES}
+        return demo.model_copy(update={"controls": controls, "metadata": metadata})
+
     def dynamics_model(self) -> ControlAffine:
-        """The dynamics object the runs were recorded with."""
-        return make_dynamics(self.dynamics, **self.dynamics_params)
+        """The dynamics object the runs were recorded with (a model of any dimension, the
+        single integrator's, takes it from the runs' state columns)."""
+        cols = self.demonstrations[0].states.shape[1] if self.demonstrations else None
+        return make_dynamics(self.dynamics, state_dim=cols, **self.dynamics_params)
 
     def dt_of(self, demo: Demonstration) -> float:
         """The sample period of ``demo`` [s]."""
@@ -216,11 +266,16 @@ class Dataset(BaseModel):
             raise _as_casl_error(exc, data) from None
 
 
-def _as_casl_error(exc: ValidationError, data: dict[str, Any]) -> Exception:
-    """The first pydantic error, said in casl's words (demonstration id and field)."""
+def _as_casl_error(
+    exc: ValidationError, data: dict[str, Any], prefix: tuple[str | int, ...] | None = None
+) -> Exception:
+    """The first pydantic error, said in casl's words (demonstration id and field); ``prefix``
+    ``()`` for a lone demonstration's errors (read as the first of ``data``'s)."""
     err = first_error(exc)
     loc, message = err.loc, err.message
-    if isinstance(err.cause, InvalidDemonstration):
+    if prefix is not None:
+        loc = ("demonstrations", 0, *loc)
+    if isinstance(err.cause, CaslError):  # said in casl's words already (a nested __init__)
         return err.cause
     if len(loc) >= 2 and loc[0] == "demonstrations" and isinstance(loc[1], int):
         demos = data.get("demonstrations") or []

@@ -10,6 +10,7 @@ import numpy as np
 
 from casl.demonstrations import Dataset
 from casl.learner import FitResult
+from casl.model import SafetyModel
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -55,6 +56,8 @@ def fit_figure(
     from matplotlib.colors import TwoSlopeNorm
 
     model = result.model
+    if isinstance(model, SafetyModel):
+        model.require_planar("the fit's figure")
     xmin, xmax, ymin, ymax = bounds
     gx, gy = np.meshgrid(np.linspace(xmin, xmax, resolution), np.linspace(ymin, ymax, resolution))
     h = model.h(np.column_stack([gx.ravel(), gy.ravel()])).reshape(gx.shape)
@@ -72,7 +75,7 @@ def fit_figure(
     cmap = plt.get_cmap("viridis")
     lo, hi = float(rewards.min()), float(rewards.max())
     for demo in dataset.demonstrations:
-        p = demo.states[:, :2]  # where the robot was
+        p = dataset.dynamics_model().barrier_map(demo.states)  # where the robot was (planar)
         colour = cmap((demo.reward - lo) / (hi - lo) if hi > lo else 0.5)
         ax.plot(p[:, 0], p[:, 1], color=colour, lw=1.2, ls="--" if demo.is_failure else "-")
     credit = result.credit

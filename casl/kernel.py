@@ -46,7 +46,7 @@ Widths = float | Array  # one sigma, or one per centre (c,)
 
 
 def rbf_features(points: ArrayLike, centers: ArrayLike, sigma: Widths) -> Array:
-    """``phi_i(p_k)``: ``(k, c)`` for points ``(k, 2)`` and centres ``(c, 2)``."""
+    """``phi_i(p_k)``: ``(k, c)`` for points ``(k, d)`` and centres ``(c, d)``."""
     p = np.atleast_2d(np.asarray(points, dtype=float))
     c = np.asarray(centers, dtype=float)
     s = np.asarray(sigma, dtype=float)
@@ -86,8 +86,8 @@ def rbf_features_sparse(
 ) -> sp.csr_matrix:
     """:func:`rbf_features` with the entries below ``floor`` left out, built sparse: ``(k, c)``.
     The same matrix as thresholding the dense one, at a cost that grows with the pairs kept."""
-    p = np.atleast_2d(np.asarray(points, dtype=float)).reshape(-1, 2)
-    c = np.asarray(centers, dtype=float).reshape(-1, 2)
+    c = np.atleast_2d(np.asarray(centers, dtype=float))
+    p = np.atleast_2d(np.asarray(points, dtype=float)).reshape(-1, c.shape[1])
     s = np.broadcast_to(np.asarray(sigma, dtype=float), (len(c),))
     if len(p) == 0 or len(c) == 0:
         return sp.csr_matrix((len(p), len(c)))
@@ -146,6 +146,20 @@ def lattice_centers(
     grid = np.stack(np.meshgrid(gx, gy, indexing="xy"), axis=-1).reshape(-1, 2)
     near = _near_any(grid, p, reach * sigma, step)
     return grid[near]
+
+
+def occupied_centers(points: ArrayLike, sigma: float, *, spacing: float = 1.0) -> Array:
+    """The centre of every cell of a lattice of step ``spacing * sigma`` that holds a point:
+    ``(c, d)``, in any dimension ``d``.
+
+    Beyond the plane a bounding-box lattice grows as ``(extent / sigma)^d`` and its dilation by
+    a ball of ``reach`` widths holds thousands of nodes per sample (about 9,500 in 6-D), so there
+    the centres lie only where data is: at most one per point, whatever ``d``. Cells are those of
+    the lattice through the origin, so the same data always gives the same centres."""
+    p = np.atleast_2d(np.asarray(points, dtype=float))
+    step = spacing * sigma
+    cells = np.unique(np.floor(p / step).astype(np.int64), axis=0)
+    return (cells + 0.5) * step
 
 
 def tensor_grids(

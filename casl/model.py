@@ -56,7 +56,18 @@ class SafetyModel:
     barrier: BarrierPoints | None = None
 
     def __post_init__(self) -> None:
-        centers = np.asarray(self.centers, dtype=float).reshape(-1, 2)
+        try:
+            dyn = make_dynamics(self.dynamics, **self.dynamics_params)
+        except ValueError as exc:
+            raise InvalidModel(str(exc)) from None
+        dim = dyn.point_dim
+        centers = np.asarray(self.centers, dtype=float)
+        if centers.size and (centers.ndim != 2 or centers.shape[1] != dim):
+            raise InvalidModel(
+                f"centers must have {dim} coordinates each ({dyn.name} with "
+                f"{dyn.state_dim} states reads h in {dim}-D), got shape {centers.shape}"
+            )
+        centers = centers.reshape(-1, dim)
         theta = np.asarray(self.theta, dtype=float).reshape(-1)
         if centers.shape[0] != theta.shape[0]:
             raise InvalidModel(f"{centers.shape[0]} centers but {theta.shape[0]} theta values")
@@ -73,13 +84,11 @@ class SafetyModel:
             np.all(np.isfinite(centers)) and np.all(np.isfinite(theta)) and np.isfinite(self.bias)
         ):
             raise InvalidModel("centers, theta and bias must be finite numbers")
-        try:
-            dyn = make_dynamics(self.dynamics, **self.dynamics_params)
-        except ValueError as exc:
-            raise InvalidModel(str(exc)) from None
         barrier = self.barrier or BarrierPoints.default_for(dyn)
         if dyn.name != "unicycle" and barrier.kind != "position":
             raise InvalidModel(f"{dyn.name} has no heading: its only barrier point is the position")
+        if barrier.dim != dim:
+            raise InvalidModel(f"barrier points have {barrier.dim} coordinates; h is {dim}-D here")
         for a in (centers, theta, widths):
             a.setflags(write=False)
         object.__setattr__(self, "centers", centers)
@@ -112,9 +121,14 @@ class SafetyModel:
         """The dynamics (with their parameters) ``h`` was learned for."""
         return self._dynamics  # type: ignore[attr-defined]
 
+    @property
+    def dim(self) -> int:
+        """``d``: the coordinates of a point ``h`` is read at (2: the floor)."""
+        return int(self.centers.shape[1])
+
     def h(self, points: ArrayLike) -> Array:
-        """``h`` at floor points ``(k, 2)``: ``(k,)``."""
-        p = np.atleast_2d(np.asarray(points, dtype=float))
+        """``h`` at points ``(k, d)`` (floor points ``(k, 2)`` for a planar robot): ``(k,)``."""
+        p = self._points(points)
         out = np.empty(len(p))
         for rows in self._blocks(len(p)):
             phi = rbf_features(p[rows], self.centers, self.kernel_widths)
@@ -122,29 +136,48 @@ class SafetyModel:
         return out
 
     def grad(self, points: ArrayLike) -> Array:
-        """``grad h`` at floor points ``(k, 2)``: ``(k, 2)``."""
-        p = np.atleast_2d(np.asarray(points, dtype=float))
-        out = np.empty((len(p), 2))
+        """``grad h`` at points ``(k, d)``: ``(k, d)``."""
+        p = self._points(points)
+        out = np.empty((len(p), self.dim))
         scale = self.theta / self.kernel_widths**2
         for rows in self._blocks(len(p)):
             w = rbf_features(p[rows], self.centers, self.kernel_widths) * scale
             out[rows] = w @ self.centers - w.sum(axis=1, keepdims=True) * p[rows]
         return out
 
+    def require_planar(self, what: str) -> None:
+        """Refuse (:class:`InvalidModel`) to do ``what`` with an ``h`` that is not on the floor:
+        verification and the floor's drawing are planar."""
+        if self.dim != 2:
+            raise InvalidModel(
+                f"{what} is planar (h on a floor); this model's h is {self.dim}-D "
+                f"({self.dynamics} with {self.dim} coordinates): use casl view MODEL"
+            )
+
+    def _points(self, points: ArrayLike) -> Array:
+        """``points`` as ``(k, d)``; a point of another dimension is refused, never cut."""
+        p = np.atleast_2d(np.asarray(points, dtype=float))
+        if p.shape[-1] != self.dim:
+            raise InvalidModel(
+                f"h is read at points of {self.dim} coordinates ({self.dynamics}); got "
+                f"{p.shape[-1]} (states go to h_states)"
+            )
+        return p
+
     def _blocks(self, k: int) -> list[slice]:
         """``k`` points in blocks of about ``BLOCK_ENTRIES`` kernel entries each."""
         return row_blocks(k, max(1, BLOCK_ENTRIES // max(1, len(self.centers))))
 
     def h_and_grad(self, point: ArrayLike) -> tuple[float, Array]:
-        """``h`` and ``grad h`` at one floor point ``(2,)``, sharing the kernel evaluation."""
-        p = np.asarray(point, dtype=float).reshape(2)
+        """``h`` and ``grad h`` at one point ``(d,)``, sharing the kernel evaluation."""
+        p = self._points(point)[0]
         d = self.centers - p
         s2 = self.kernel_widths**2
         w = np.exp(np.einsum("ij,ij->i", d, d) / (-2.0 * s2)) * self.theta
         return float(w.sum() + self.bias), (w / s2) @ d
 
     def barrier_points(self, states: ArrayLike) -> Array:
-        """Every barrier point of states ``(k, n)``: ``(k, K, 2)``."""
+        """Every barrier point of states ``(k, n)``: ``(k, K, d)``."""
         return self.points.points(
             self.dynamics_model(), np.atleast_2d(np.asarray(states, dtype=float))
         )
@@ -152,7 +185,7 @@ class SafetyModel:
     def h_barrier(self, states: ArrayLike) -> Array:
         """``h`` at every barrier point of states ``(k, n)``: ``(k, K)``."""
         pts = self.barrier_points(states)
-        return self.h(pts.reshape(-1, 2)).reshape(pts.shape[:-1])
+        return self.h(pts.reshape(-1, self.dim)).reshape(pts.shape[:-1])
 
     def h_states(self, states: ArrayLike) -> Array:
         """The safety of states ``(k, n)``: the least ``h`` over their learned barrier points (for
@@ -230,7 +263,7 @@ class _ModelFileCommon(BaseModel):
     dynamics: str = "single_integrator"
     dynamics_params: dict[str, Any] = Field(default_factory=dict)
     sigma: float = Field(gt=0)
-    centers: list[tuple[float, float]]
+    centers: list[list[float]]
     theta: list[float]
     bias: float
 
@@ -242,6 +275,8 @@ class _ModelFileCommon(BaseModel):
             )
         if len(self.centers) != len(self.theta):
             raise ValueError(f"{len(self.centers)} centers but {len(self.theta)} theta values")
+        if len({len(c) for c in self.centers}) > 1:
+            raise ValueError("every centre must have the same number of coordinates")
         return self
 
 
@@ -261,8 +296,8 @@ class _ModelFileV1(_ModelFileCommon):
 class _Barrier(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
     kind: BarrierKind
-    anchors: list[tuple[float, float]] = Field(min_length=1)
-    rims: list[tuple[float, float]] = Field(min_length=1)
+    anchors: list[list[float]] = Field(min_length=1)
+    rims: list[list[float]] = Field(min_length=1)
     learned: list[bool] = Field(min_length=1)
     rear: list[bool] | None = None
 
@@ -315,7 +350,7 @@ def _build(
 ) -> SafetyModel:
     return SafetyModel(
         sigma=doc.sigma,
-        centers=np.array(doc.centers, dtype=float).reshape(-1, 2),
+        centers=np.array(doc.centers, dtype=float),
         theta=np.array(doc.theta, dtype=float),
         bias=doc.bias,
         dynamics=doc.dynamics,

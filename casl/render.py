@@ -95,7 +95,10 @@ def rbf_grid(
     + bias`` (:class:`casl.SafetyModel`), exactly and fast: the Gaussian separates in ``x`` and
     ``y``, so ``H = (E_y * theta) E_x' + bias`` with ``E_x[j, c] = exp(-(xs_j - c_x)^2 / (2
     sigma^2))``: one matrix product instead of a kernel row per grid point."""
-    c = np.asarray(centers, dtype=float).reshape(-1, 2)
+    c = np.asarray(centers, dtype=float)
+    if c.size and (c.ndim != 2 or c.shape[1] != 2):
+        raise InvalidConfig(f"the floor's drawing is planar: centres (c, 2), got shape {c.shape}")
+    c = c.reshape(-1, 2)
     t = np.asarray(theta, dtype=float).reshape(-1)
     xs = np.asarray(xs, dtype=float).reshape(-1)
     ys = np.asarray(ys, dtype=float).reshape(-1)

@@ -62,7 +62,8 @@ def test_extra_fields_are_kept():
         ({"dt": -0.1}, "dt", "must be positive"),
         ({"label": "failure", "reward": 0.0}, "reward", "negative reward"),
         ({"label": "safe", "reward": -0.1}, "reward", "reward >= 0"),
-        ({"states": [[0.0, 0.0, 1.0], [0.1, 0.0, 1.0], [0.2, 0.1, 1.0]]}, "states", "needs 2"),
+        # 3-D states make a 3-D single integrator (issue 28): its 2-column controls are refused
+        ({"states": [[0.0, 0.0, 1.0], [0.1, 0.0, 1.0], [0.2, 0.1, 1.0]]}, "controls", "needs 3"),
         ({"states": "abc"}, "states", "list"),
         ({"states": [[0, 0], [1]], "controls": [[0, 0], [0, 0]]}, "states", "equal-length"),
     ],

@@ -733,3 +733,38 @@ def test_from_inside_the_red_the_chair_drives_out_and_is_not_held():
     assert inward.feasible and inward.active and 0.0 < inward.u[0] < 0.6
     climbing = SafetyFilter(FOOTPRINT, config=CLIMB).filter(np.array([2.0, 2.0, 0.0]), [0.6, 0.0])
     assert not climbing.feasible
+
+
+def blob_model_nd(d, *, seed=0):
+    """``blob_model``'s shape in ``R^d``: h < 0 round (2, ..., 2), ripples elsewhere."""
+    rng = np.random.default_rng(seed)
+    centers = np.vstack([np.full((1, d), 2.0), rng.uniform(0.0, 4.0, (80, d))])
+    theta = np.concatenate([[-3.0], rng.normal(0.0, 0.3, 80)])
+    params = {"u_min": [-1.0] * d, "u_max": [1.0] * d}
+    return SafetyModel(sigma=0.6, centers=centers, theta=theta, bias=0.5, dynamics_params=params)
+
+
+@pytest.mark.parametrize("d", [3, 6])
+def test_n_dimensional_single_integrator_filter_agrees_with_a_clarabel_qp(d):
+    model = blob_model_nd(d)
+    f = SafetyFilter(model)
+    rng = np.random.default_rng(d)
+    active = 0
+    for _ in range(40):
+        x = 2.0 + rng.uniform(-1.2, 1.2, d)
+        nominal = rng.uniform(-1.5, 1.5, d)
+        result = f.filter(x, nominal)
+        problem = f.build(x, nominal)
+        status, u = clarabel_qp(problem)
+        if result.feasible:
+            assert status == "optimal"
+            np.testing.assert_allclose(result.u, u, atol=1e-4)
+            assert f.barrier_condition(x, result.u) >= -1e-7
+        active += result.active
+    assert active >= 5  # the blob binds on some of the draws, so the rows were exercised
+
+
+def test_n_dimensional_filter_refuses_a_state_of_another_dimension():
+    f = SafetyFilter(blob_model_nd(3))
+    with pytest.raises(InvalidConfig, match="3 entries"):
+        f.filter(np.zeros(2), np.zeros(3))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from casl.kernel import (
     lattice_centers,
@@ -60,3 +61,14 @@ def test_sparse_features_are_the_dense_ones_without_the_entries_below_the_floor(
     np.testing.assert_allclose(sparse.toarray(), np.where(dense >= 1e-5, dense, 0.0), atol=1e-14)
     assert sparse.nnz == np.count_nonzero(dense >= 1e-5) < dense.size
     assert rbf_features_sparse(np.zeros((0, 2)), centers, widths, floor=1e-5).shape == (0, 60)
+
+
+@pytest.mark.parametrize("d", [3, 6])
+def test_occupied_centers_are_one_per_occupied_cell_in_any_dimension(d, rng):
+    from casl.kernel import occupied_centers
+
+    points = rng.random((400, d))
+    centres = occupied_centers(points, 0.25)
+    cells = {tuple(c) for c in np.floor(points / 0.25).astype(int).tolist()}
+    assert len(centres) == len(cells) <= len(points)  # never a bounding-box lattice
+    assert {tuple(c) for c in np.floor(centres / 0.25).astype(int).tolist()} == cells

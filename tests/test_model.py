@@ -207,3 +207,57 @@ def test_bad_model_files_are_refused(tmp_path, doc, message):
     path.write_text(json.dumps(doc))
     with pytest.raises(InvalidModel, match=message):
         casl.load_model(path)
+
+
+def _model_nd(seed: int, d: int, n: int = 30) -> casl.SafetyModel:
+    rng = np.random.default_rng(seed)
+    return casl.SafetyModel(
+        sigma=0.3,
+        centers=rng.random((n, d)),
+        theta=rng.normal(size=n),
+        bias=0.1,
+        dynamics_params={"u_min": [-1.0] * d, "u_max": [1.0] * d},
+    )
+
+
+@pytest.mark.parametrize("d", [3, 6])
+def test_n_dimensional_gradient_matches_finite_difference(d, rng):
+    model = _model_nd(1, d)
+    p = rng.random((4, d))
+    eps = 1e-6
+    numeric = np.stack(
+        [(model.h(p + eps * e) - model.h(p - eps * e)) / (2 * eps) for e in np.eye(d)], axis=1
+    )
+    np.testing.assert_allclose(model.grad(p), numeric, atol=1e-6)
+    h, g = model.h_and_grad(p[0])
+    assert h == pytest.approx(model.h(p[:1])[0]) and g.shape == (d,)
+    np.testing.assert_allclose(model.h_states(p), model.h(p))  # the state is the point
+
+
+def test_n_dimensional_model_file_round_trips(tmp_path):
+    model = _model_nd(2, 3)
+    model.save(tmp_path / "m.json")
+    back = casl.load_model(tmp_path / "m.json")
+    assert back.dim == 3 and back.dynamics_model().state_dim == 3
+    p = np.random.default_rng(0).random((5, 3))
+    np.testing.assert_array_equal(back.h(p), model.h(p))
+
+
+def test_points_of_another_dimension_are_refused_not_cut():
+    model = _model_nd(3, 3)
+    with pytest.raises(InvalidModel, match="3 coordinates"):
+        model.h(np.zeros((2, 2)))
+    with pytest.raises(InvalidModel, match="3 coordinates"):
+        casl.SafetyModel(
+            sigma=0.3,
+            centers=np.zeros((4, 2)),
+            theta=np.zeros(4),
+            bias=0.0,
+            dynamics_params={"u_min": [-1.0] * 3, "u_max": [1.0] * 3},
+        )
+
+
+def test_planar_tools_refuse_a_three_dimensional_model():
+    model = _model_nd(4, 3)
+    with pytest.raises(InvalidModel, match="verification is planar"):
+        casl.verify(model, casl.World.load("paper"))

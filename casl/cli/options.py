@@ -52,7 +52,8 @@ def fit_warnings(result: FitResult, dataset: Dataset) -> list[str]:
 
     if not isinstance(result.model, SafetyModel):  # a margins model has no floor width
         return []
-    xy = np.concatenate([d.states[:, :2] for d in dataset.demonstrations])
+    dyn = dataset.dynamics_model()  # where h is read: its barrier point, in d coordinates
+    xy = np.concatenate([dyn.barrier_map(d.states) for d in dataset.demonstrations])
     extent = float(np.max(np.ptp(xy, axis=0)))
     sigma = result.model.sigma
     if sigma <= extent:

@@ -10,7 +10,7 @@ from pydantic import ValidationError
 from casl.dynamics.base import ControlAffine
 from casl.dynamics.single_integrator import SingleIntegrator, SingleIntegratorParams
 from casl.dynamics.unicycle import CHAIR_ACCEL, HEADING_CONVENTION, Unicycle, UnicycleParams
-from casl.errors import first_error
+from casl.errors import InvalidConfig, first_error
 
 DYNAMICS: dict[str, type[ControlAffine]] = {
     SingleIntegrator.name: SingleIntegrator,
@@ -18,12 +18,21 @@ DYNAMICS: dict[str, type[ControlAffine]] = {
 }
 
 
+def register(cls: type[ControlAffine]) -> type[ControlAffine]:
+    """Make dynamics ``cls`` known by its ``name`` to datasets, model files and the learner
+    (``docs/dynamics.md``); usable as a class decorator."""
+    if not isinstance(cls, type) or not issubclass(cls, ControlAffine):
+        raise InvalidConfig(f"{cls!r} is not a casl.ControlAffine subclass")
+    DYNAMICS[cls.name] = cls
+    return cls
+
+
 def dynamics_class(name: str) -> type[ControlAffine]:
     try:
         return DYNAMICS[name]
     except KeyError:
         known = ", ".join(sorted(DYNAMICS))
-        raise ValueError(f"unknown dynamics {name!r}; expected one of: {known}") from None
+        raise InvalidConfig(f"unknown dynamics {name!r}; expected one of: {known}") from None
 
 
 def validate_params(name: str, params: Mapping[str, Any]) -> dict[str, Any]:
@@ -37,16 +46,21 @@ def validate_params(name: str, params: Mapping[str, Any]) -> dict[str, Any]:
         key = err.where or "dynamics_params"
         if err.kind == "extra_forbidden":
             known = ", ".join(cls.Params.model_fields)
-            raise ValueError(
+            raise InvalidConfig(
                 f"{name} has no parameter {key!r}; its parameters are: {known}"
             ) from None
-        raise ValueError(f"{name} parameter {key!r}: {err.message}") from None
+        raise InvalidConfig(f"{name} parameter {key!r}: {err.message}") from None
     return checked.model_dump()
 
 
-def make_dynamics(name: str, **params: Any) -> ControlAffine:
-    """The dynamics model called ``name`` (``single_integrator`` or ``unicycle``)."""
-    return dynamics_class(name)(**validate_params(name, params))
+def make_dynamics(name: str, *, state_dim: int | None = None, **params: Any) -> ControlAffine:
+    """The dynamics model called ``name`` (``single_integrator``, ``unicycle`` or one
+    registered); ``state_dim``: the runs' state columns, which give a model of any dimension
+    (the single integrator) its default bounds when ``params`` give none."""
+    cls = dynamics_class(name)
+    if state_dim is not None:
+        params = {**cls.params_for_states(state_dim), **params}
+    return cls(**validate_params(name, params))
 
 
 def same_dynamics(a: ControlAffine, b: ControlAffine) -> bool:
@@ -65,6 +79,7 @@ __all__ = [
     "UnicycleParams",
     "dynamics_class",
     "make_dynamics",
+    "register",
     "same_dynamics",
     "validate_params",
 ]

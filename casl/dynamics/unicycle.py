@@ -23,6 +23,7 @@ from numpy.typing import ArrayLike
 from pydantic import BaseModel, ConfigDict, Field
 
 from casl.dynamics.base import Array, ControlAffine
+from casl.errors import InvalidConfig
 
 HEADING_CONVENTION = "rad-ccw-from-x"  # heading in radians, anticlockwise from the +x axis
 CHAIR_ACCEL = 1.5  # [m/s^2] the simulated wheelchair's |dv/dt| limit, which bounds its braking
@@ -45,6 +46,8 @@ class Unicycle(ControlAffine):
     name = "unicycle"
     state_dim = 3
     control_dim = 2
+    state_names = ("x", "y", "heading")
+    control_names = ("v", "omega")
     Params = UnicycleParams
 
     def __init__(
@@ -57,9 +60,9 @@ class Unicycle(ControlAffine):
     ):
         super().__init__(u_min, u_max)
         if not lookahead > 0:
-            raise ValueError("unicycle: lookahead must be positive (the filter could not steer)")
+            raise InvalidConfig("unicycle: lookahead must be positive (the filter could not steer)")
         if not radius > 0:
-            raise ValueError("unicycle: radius (the footprint's) must be positive")
+            raise InvalidConfig("unicycle: radius (the footprint's) must be positive")
         self.lookahead = float(lookahead)
         self.radius = float(radius)
 
@@ -71,6 +74,21 @@ class Unicycle(ControlAffine):
         """``n`` body-frame points evenly on the footprint's rim, the first straight ahead: ``(n, 2)``."""
         angle = 2.0 * np.pi * np.arange(n) / n
         return self.radius * np.column_stack([np.cos(angle), np.sin(angle)])
+
+    def barrier_map(self, x: ArrayLike) -> Array:
+        """The axle ``(x, y)`` (the footprint's centre; the points themselves are
+        :meth:`body_points`')."""
+        return np.asarray(x, dtype=float)[..., :2].copy()
+
+    def barrier_jacobian(self, x: ArrayLike) -> Array:
+        x = np.asarray(x, dtype=float)
+        return np.broadcast_to(np.eye(2, 3), (*x.shape[:-1], 2, 3)).copy()
+
+    def _state_rates(self, x: Array, dt: float) -> Array:
+        """Forward differences, the heading's unwrapped (a step across +-pi is a small turn)."""
+        unwrapped = x.copy()
+        unwrapped[:, 2] = np.unwrap(x[:, 2])
+        return super()._state_rates(unwrapped, dt)
 
     def f(self, x: ArrayLike) -> Array:
         return np.zeros_like(np.asarray(x, dtype=float))

@@ -121,10 +121,17 @@ class SafetyFilter:
         self._rims = np.ascontiguousarray(model.points.rims)
         self._bias = float(model.bias)
         self._alpha_level = self.alpha * self.level
-        reach = float(np.max(np.hypot(*self._anchors.T) + np.hypot(*self._rims.T)))
-        self._kernel = LocalKernel(model, reach=reach)
+        # beyond the plane (the n-D single integrator) h and its gradient come from the model's
+        # own sums at the one barrier point: the local kernel's lattice windows are planar
+        self._planar = model.dim == 2
+        reach = float(
+            np.max(np.linalg.norm(self._anchors, axis=1) + np.linalg.norm(self._rims, axis=1))
+        )
+        self._kernel = LocalKernel(model, reach=reach) if self._planar else None
         self._sectors = (
-            _HeadingSectors(model.points, self._kernel) if isinstance(dynamics, Unicycle) else None
+            _HeadingSectors(model.points, self._kernel)
+            if isinstance(dynamics, Unicycle) and self._kernel is not None
+            else None
         )
         self._compiled = self._compile()
         if backend == "compiled" and self._compiled is None:
@@ -136,6 +143,7 @@ class SafetyFilter:
         """The compiled step for this filter (:mod:`casl.filter.compiled`), or ``None``."""
         if self._sectors is None or not self._use_compiled:
             return None
+        assert self._kernel is not None  # sectors exist only with the planar kernel
         return compiled_step(
             self._kernel,
             self._sectors,
@@ -261,6 +269,7 @@ class SafetyFilter:
         px, py, th = _state3(x)
         assert self._sectors is not None
         sector = self._sectors.at(th)
+        assert self._kernel is not None
         rows = self._kernel.footprint_rows(sector.points, px, py, math.cos(th), math.sin(th))
         return rows.tolist(), sector.rear_list
 
@@ -377,10 +386,18 @@ class SafetyFilter:
             table = np.array(rows, dtype=float).reshape(-1, 3)
             return table[:, :2].copy(), table[:, 2].copy(), low, np.array(rears, dtype=bool)
         x = np.asarray(x, dtype=float)
+        if x.shape != (self.dynamics.state_dim,):
+            raise InvalidConfig(
+                f"the state must have {self.dynamics.state_dim} entries "
+                f"({self.dynamics.name}), got shape {x.shape}"
+            )
         points = self.dynamics.body_points(x, self._anchors) + self._rims
         a, b = self.dynamics.body_rates(x, self._anchors)
-        hg = self._kernel.evaluate(np.ascontiguousarray(points.T), float(x[0]), float(x[1]))
-        h, g = hg[0], hg[1:].T
+        if self._kernel is None:
+            h, g = self.model.h(points), self.model.grad(points)
+        else:
+            hg = self._kernel.evaluate(np.ascontiguousarray(points.T), float(x[0]), float(x[1]))
+            h, g = hg[0], hg[1:].T
         c = np.einsum("kp,kpm->km", g, b)
         drift = np.einsum("kp,kp->k", g, a)
         if self._hold:

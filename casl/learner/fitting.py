@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -41,11 +42,16 @@ def fit(
     if cfg.space == "margins":
         return fit_margins(dataset, cfg, worlds=worlds)
     program = build_program(dataset, cfg)
-    result = result_of(program, solve(program), dataset)
+    solution = solve(program)
+    result = result_of(program, solution, dataset)
     missed = ~result.credit.contacts_blamed
     if np.any(missed) and cfg.fine_width < 1:
-        program = build_program(dataset, cfg, refine_at=program.contact_points[missed])
-        result = result_of(program, solve(program), dataset)
+        again = build_program(dataset, cfg, refine_at=program.contact_points[missed])
+        second = solve(again)
+        # the timings are the whole fit's: both builds and both solves
+        again = replace(again, build_time=program.build_time + again.build_time)
+        second = replace(second, solve_time=solution.solve_time + second.solve_time)
+        result = result_of(again, second, dataset, solves=2)
     return result
 
 
@@ -110,8 +116,13 @@ def _h_in_worlds(
     return out
 
 
-def result_of(program: SafetyProgram, solution: Solution, dataset: Dataset) -> FitResult:
-    """The :class:`FitResult` of a solved program (the variables ``z = (theta, [bias], xi)``)."""
+def result_of(
+    program: SafetyProgram, solution: Solution, dataset: Dataset, *, solves: int = 1
+) -> FitResult:
+    """The :class:`FitResult` of a solved program (the variables ``z = (theta, [bias], xi)``);
+    ``solves``: how many programs the fit solved (2 with the narrow-centre refit), in the
+    model file's ``fit``. Failed runs whose contact still ends at ``h >= 0`` are listed there
+    (``contacts_missed``) as in :attr:`FitResult.contacts_missed`."""
     z = solution.z
     c = program.n_theta
     bias = program.bias if program.bias is not None else float(z[c])
@@ -122,7 +133,7 @@ def result_of(program: SafetyProgram, solution: Solution, dataset: Dataset) -> F
         theta=z[:c],
         bias=bias,
         dynamics=dataset.dynamics,
-        dynamics_params=dataset.dynamics_params,
+        dynamics_params=program.barrier.dynamics.params(),
         widths=program.widths,
         barrier=program.barrier.points,
         info={
@@ -132,13 +143,16 @@ def result_of(program: SafetyProgram, solution: Solution, dataset: Dataset) -> F
         },
     )
     slack = z[len(z) - program.n_xi :]
-    return FitResult(
+    result = FitResult(
         model=model,
         credit=_credit(program, dataset, model, slack),
         config=cfg,
         program=program,
         solution=solution,
     )
+    model.info["fit"]["solves"] = solves
+    model.info["fit"]["contacts_missed"] = list(result.contacts_missed)
+    return result
 
 
 def _fit_info(program: SafetyProgram, solution: Solution) -> dict[str, Any]:
@@ -228,7 +242,7 @@ def _pick_least(
             ids,
             np.zeros(0, np.int64),
             np.zeros(0, np.int64),
-            np.zeros((0, 2)),
+            np.zeros((0, f.points.shape[1])),
             empty,
             empty,
             contact_points,

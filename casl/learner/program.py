@@ -69,10 +69,11 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from casl.demonstrations import Dataset, Label
-from casl.errors import FitError, InvalidDemonstration
+from casl.errors import FitError, InvalidConfig, InvalidDemonstration
 from casl.kernel import (
     Array,
     lattice_centers,
+    occupied_centers,
     rbf_features_sparse,
     rbf_pairs,
     suggest_sigma,
@@ -157,6 +158,14 @@ def check_width(points: Array, sigma: float, cfg: FitConfig) -> None:
     if not len(points):
         return
     extent = float(np.max(np.ptp(points, axis=0)))
+    if points.shape[1] != 2:  # centres in occupied cells only: at most one per point
+        if extent > 0 and sigma > 100 * extent:
+            raise FitError(
+                f"sigma {sigma:.3g} is over 100 x the runs' extent {extent:.3g}: h could not "
+                f"vary; give sigma of at most {100 * extent:.3g}",
+                status="too_wide",
+            )
+        return
     if extent > 0 and sigma > 100 * extent:
         raise FitError(
             f"sigma {sigma:.3g} is over 100 x the runs' extent {extent:.3g}: every kernel value "
@@ -223,6 +232,8 @@ def _definite_gram(centers: Array, widths: Array) -> sp.csr_matrix:
 
 
 def _centres(points: Array, close: Array, sigma: float, cfg: FitConfig) -> tuple[Array, Array]:
+    if points.shape[1] != 2:
+        return _centres_nd(points, close, sigma, cfg)
     main = lattice_centers(
         points, sigma, spacing=cfg.center_spacing, margin=cfg.center_margin, reach=cfg.center_reach
     )
@@ -236,6 +247,21 @@ def _centres(points: Array, close: Array, sigma: float, cfg: FitConfig) -> tuple
     return centres, np.concatenate([np.full(len(main), sigma), np.full(len(fine), fine_sigma)])
 
 
+def _centres_nd(points: Array, close: Array, sigma: float, cfg: FitConfig) -> tuple[Array, Array]:
+    """Beyond the plane: centres in the occupied cells of side ``center_spacing x sigma``
+    (:func:`casl.kernel.occupied_centers`), and narrow ones in the occupied cells of side
+    ``fine_width x sigma`` among the points within ``fine_reach`` narrow widths of a contact
+    to refine (the contact's own cell always)."""
+    main = occupied_centers(points, sigma, spacing=cfg.center_spacing)
+    if len(close) == 0 or cfg.fine_width >= 1:
+        return main, np.full(len(main), sigma)
+    fine_sigma = cfg.fine_width * sigma
+    near = cKDTree(close).query(points, distance_upper_bound=cfg.fine_reach * fine_sigma)[0]
+    fine = occupied_centers(np.vstack([close, points[np.isfinite(near)]]), fine_sigma)
+    centres = np.vstack([main, fine])
+    return centres, np.concatenate([np.full(len(main), sigma), np.full(len(fine), fine_sigma)])
+
+
 def frontier(successes: Samples, centers: Array, sigma: float, cfg: FitConfig) -> Array:
     """Floor points between ``frontier`` and ``frontier + 1.5 merge`` widths from the nearest
     point a successful run covered, on a grid of ``merge x sigma`` over the centres' extent;
@@ -243,7 +269,12 @@ def frontier(successes: Samples, centers: Array, sigma: float, cfg: FitConfig) -
     the task is done, not because the floor beyond is unsafe, and the assist must let the chair
     reach the same goal."""
     if cfg.unexplored != "pessimistic" or cfg.frontier <= 0 or len(successes) == 0:
-        return np.zeros((0, 2))
+        return np.zeros((0, centers.shape[1]))
+    if centers.shape[1] != 2:
+        raise InvalidConfig(
+            f"frontier={cfg.frontier:g} is a band on the floor (2-D); h here is "
+            f"{centers.shape[1]}-D: use frontier=0"
+        )
     step = max(cfg.merge, 0.25) * sigma
     lo, hi = centers.min(axis=0), centers.max(axis=0)
     gx, gy = np.meshgrid(np.arange(lo[0], hi[0] + step, step), np.arange(lo[1], hi[1] + step, step))
@@ -298,7 +329,7 @@ def build_program(
     dataset: Dataset, config: FitConfig | None = None, *, refine_at: Array | None = None
 ) -> SafetyProgram:
     """Assemble the program of the module docstring as sparse matrices (no loop over samples);
-    ``refine_at``: points ``(r, 2)`` to put narrow centres around (see :func:`casl.fit`)."""
+    ``refine_at``: points ``(r, d)`` to put narrow centres around (see :func:`casl.fit`)."""
     cfg = config or FitConfig()
     t0 = time.perf_counter()
     if not dataset.demonstrations:
@@ -312,8 +343,11 @@ def build_program(
     everything = np.vstack([successes.points, failures.points, contact_points])
     sigma = choose_sigma(everything, cfg)
     check_width(everything, sigma, cfg)
+    dim = everything.shape[1]
     refine = (
-        np.zeros((0, 2)) if refine_at is None else np.asarray(refine_at, dtype=float).reshape(-1, 2)
+        np.zeros((0, dim))
+        if refine_at is None
+        else np.asarray(refine_at, dtype=float).reshape(-1, dim)
     )
     centers, widths = _centres(everything, refine, sigma, cfg)
     if len(centers) > cfg.max_centers:

@@ -12,17 +12,26 @@ Where ``h`` is read on a sample of state ``x``: at the learned barrier points
   something touches it with the part of its rim that moves toward it, and the trailing half
   passes over floor the chair has just covered;
 * each failed run has one **contact**: the point where it touched something. A run that recorded
-  it (``metadata["contact"]``, as the simulator and a chair with a bumper do) gives it; otherwise
-  it is the foremost leading point of the last sample (the last point itself for a single point).
+  it (``metadata["contact"]``, as the simulator, a chair with a bumper or an arm's force sensor
+  do) gives it, for every dynamics; otherwise it is the foremost leading point of the last
+  sample (the last point itself for a single point).
 
 Merging (sampling-rate invariance): rows are one per occupied cell of side ``merge * sigma`` and
-class, with the tightest reward in the cell; a failure cell's slack is weighted by the failed
-runs that crossed it, each counted once, with its largest time-to-end factor ``(p + 1) (t /
-T)^p``. The same runs recorded at 50 Hz or 10 Hz give the same program.
+class (cells of ``d`` dimensions for points in ``R^d``), with the tightest reward in the cell; a
+failure cell's slack is weighted by the failed runs that crossed it, each counted once, with its
+largest time-to-end factor ``(p + 1) (t / T)^p``. The same runs recorded at 50 Hz or 10 Hz give
+the same program.
+
+By design, a merged lower bound ``h >= r_s`` holds at its cell's *mean point*, not at each of its
+samples: a sample lies within ``merge * sigma * sqrt(d) / 2`` of that mean, where ``h`` may dip
+below its reward (measured on the paper scenario: 8-12 % of safe samples below their reward,
+none below ``h = 0``). The bound that matters to the assist, ``h >= 0`` on safe samples, is what
+the tests check; ``merge=0`` gives one row per sample and the bound at every sample.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,6 +40,7 @@ from numpy.typing import NDArray
 from casl.barrier import BarrierPoints
 from casl.demonstrations import Dataset, Demonstration, Label
 from casl.dynamics import ControlAffine, Unicycle
+from casl.errors import InvalidDemonstration
 from casl.kernel import Array
 from casl.learner.config import FitConfig
 
@@ -55,10 +65,19 @@ class Barrier:
         return self.points.only_learned()
 
     def contact(self, demo: Demonstration) -> Array:
-        """Where failed run ``demo`` touched something (module docstring): ``(2,)``."""
+        """Where failed run ``demo`` touched something (module docstring): ``(d,)``."""
         recorded = demo.metadata.get("contact")
-        if recorded is not None and self.points.kind == "footprint":
-            return np.asarray(recorded, dtype=float).reshape(2)
+        # the look-ahead point is not where a chair's rim touches: there, the foremost point
+        if recorded is not None and self.points.kind in ("footprint", "position"):
+            point = np.asarray(recorded, dtype=float).reshape(-1)
+            if point.shape != (self.points.dim,) or not np.all(np.isfinite(point)):
+                raise InvalidDemonstration(
+                    f"metadata.contact must be {self.points.dim} finite numbers, a point where "
+                    f"h is read; got {recorded!r}",
+                    demonstration=demo.id,
+                    field="metadata.contact",
+                )
+            return point
         moving = demo.controls[np.abs(demo.controls[:, 0]) > 1e-9]
         last_control = moving[-1] if len(moving) else demo.controls[-1]
         return self.learned.foremost(self.dynamics, demo.states[-1], last_control)
@@ -68,18 +87,23 @@ class Barrier:
 class Samples:
     """Barrier points of some runs' samples, flattened, with their velocities and bookkeeping."""
 
-    points: Array  # (k, 2)
-    velocity: Array  # (k, 2) pdot of the point under the recorded control
+    points: Array  # (k, d)
+    velocity: Array  # (k, d) pdot of the point under the recorded control
     reward: Array  # (k,)
     run: NDArray[np.int64]  # index of the run among those collected
     sample: NDArray[np.int64]  # index of the sample within its run
     time_share: Array  # (sample + 1) / n within its run
 
     @classmethod
-    def empty(cls) -> Samples:
+    def empty(cls, dim: int = 2) -> Samples:
         z = np.zeros(0)
         return cls(
-            np.zeros((0, 2)), np.zeros((0, 2)), z, np.zeros(0, np.int64), np.zeros(0, np.int64), z
+            np.zeros((0, dim)),
+            np.zeros((0, dim)),
+            z,
+            np.zeros(0, np.int64),
+            np.zeros(0, np.int64),
+            z,
         )
 
     def where(self, mask: NDArray[np.bool_]) -> Samples:
@@ -110,8 +134,9 @@ def collect(
 ) -> Samples:
     """The barrier points of every sample of the runs labelled ``labels`` (module docstring)."""
     demos = [d for d in dataset.demonstrations if d.label in labels]
+    dim = barrier.points.dim
     if not demos:
-        return Samples.empty()
+        return Samples.empty(dim)
     states = np.concatenate([d.states for d in demos])
     controls = np.concatenate([d.controls for d in demos])
     counts = np.array([len(d) for d in demos])
@@ -125,8 +150,8 @@ def collect(
     keep = keep.reshape(-1)
     per_point = np.repeat  # every per-sample quantity, once per barrier point
     return Samples(
-        points=learned.points(barrier.dynamics, states).reshape(-1, 2)[keep],
-        velocity=learned.velocity(barrier.dynamics, states, controls).reshape(-1, 2)[keep],
+        points=learned.points(barrier.dynamics, states).reshape(-1, dim)[keep],
+        velocity=learned.velocity(barrier.dynamics, states, controls).reshape(-1, dim)[keep],
         reward=per_point(np.repeat([d.reward for d in demos], counts), k)[keep],
         run=per_point(run, k)[keep],
         sample=per_point(sample, k)[keep],
@@ -147,7 +172,7 @@ def goal_ends(dataset: Dataset, barrier: Barrier) -> Samples:
     demos = [d for d in dataset.demonstrations if d.label in ("safe", "semisafe")]
     ended = [i for i, d in enumerate(demos) if d.outcome == "goal"]
     if not ahead.any() or not ended:
-        return Samples.empty()
+        return Samples.empty(barrier.points.dim)
     anchors, rims = barrier.points.anchors[ahead], barrier.points.rims[ahead]
     states = np.array([demos[i].states[-1] for i in ended])
     controls = np.array([demos[i].controls[-1] for i in ended])
@@ -156,8 +181,8 @@ def goal_ends(dataset: Dataset, barrier: Barrier) -> Samples:
     velocity = barrier.dynamics.body_velocity(states, controls, anchors)
     last = np.array([len(demos[i]) - 1 for i in ended])
     return Samples(
-        points=points.reshape(-1, 2),
-        velocity=velocity.reshape(-1, 2),
+        points=points.reshape(-1, barrier.points.dim),
+        velocity=velocity.reshape(-1, barrier.points.dim),
         reward=np.repeat([demos[i].reward for i in ended], k),
         run=np.repeat(ended, k).astype(np.int64),
         sample=np.repeat(last, k).astype(np.int64),
@@ -183,6 +208,8 @@ def _codes(keys: NDArray[np.int64]) -> NDArray[np.int64]:
     """One integer per row of ``keys (k, j)``, equal exactly when the rows are (a mixed radix:
     ``np.unique`` on rows sorts views of the rows, several times slower)."""
     keys = keys - keys.min(axis=0)
+    if math.prod(int(c) + 1 for c in keys.max(axis=0)) >= 2**62:  # many dimensions: no radix
+        return np.unique(keys, axis=0, return_inverse=True)[1].reshape(-1).astype(np.int64)
     code = np.zeros(len(keys), dtype=np.int64)
     for column in keys.T:
         code = code * (int(column.max()) + 1) + column
@@ -224,13 +251,23 @@ def merge_bounds(s: Samples, cell: float, *, upper: bool, time_weight: float = 0
     return Rows(_mean_by(row, m, s.points), reward, _mean_by(row, m, s.velocity), weight, row)
 
 
+def direction_bins(velocity: Array) -> NDArray[np.int64]:
+    """A direction class per velocity ``(k, d)``: on the plane its octant; in ``R^d`` the
+    dominant axis and its sign (``2 d`` classes)."""
+    if velocity.shape[1] == 2:
+        heading = np.arctan2(velocity[:, 1], velocity[:, 0])
+        return np.floor((heading + np.pi) / (np.pi / 4)).astype(np.int64) % 8
+    axis = np.argmax(np.abs(velocity), axis=1)
+    sign = velocity[np.arange(len(velocity)), axis] > 0
+    return (2 * axis + sign).astype(np.int64)
+
+
 def merge_dynamics(s: Samples, cell: float) -> Rows:
-    """Barrier-condition rows, one per cell and direction octant, so that crossing runs keep theirs."""
+    """Barrier-condition rows, one per cell and direction class, so that crossing runs keep theirs."""
     s = s.where(np.linalg.norm(s.velocity, axis=1) > 1e-12)
     if cell <= 0 or len(s) == 0:
         return Rows(s.points, s.reward, s.velocity, np.ones(len(s)), np.arange(len(s)))
-    heading = np.arctan2(s.velocity[:, 1], s.velocity[:, 0])
-    octant = np.floor((heading + np.pi) / (np.pi / 4)).astype(np.int64) % 8
+    octant = direction_bins(s.velocity)
     row, m = _group(np.column_stack([np.floor(s.points / cell).astype(np.int64), octant]))
     return Rows(
         _mean_by(row, m, s.points), np.zeros(m), _mean_by(row, m, s.velocity), np.ones(m), row
@@ -238,10 +275,10 @@ def merge_dynamics(s: Samples, cell: float) -> Rows:
 
 
 def contacts(dataset: Dataset, barrier: Barrier) -> tuple[Array, Array]:
-    """``(points (f, 2), rewards (f,))``: the contact of every failed run, in dataset order."""
+    """``(points (f, d), rewards (f,))``: the contact of every failed run, in dataset order."""
     failed = dataset.failures
     if not failed:
-        return np.zeros((0, 2)), np.zeros(0)
+        return np.zeros((0, barrier.points.dim)), np.zeros(0)
     return np.array([barrier.contact(d) for d in failed]), np.array([d.reward for d in failed])
 
 

@@ -30,6 +30,8 @@ def check_learned_in(model: SafetyModel, world: World) -> Unicycle:
             f"the model was learned in world {named!r}, not {world.name!r}; pass --world {named}"
         )
     dyn = model.dynamics_model()
+    if isinstance(model, SafetyModel):
+        model.require_planar("verification")
     if not isinstance(dyn, Unicycle):
         raise InvalidConfig(
             f"the worlds are driven by the wheelchair (unicycle dynamics); this model was learned "
