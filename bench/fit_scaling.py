@@ -1,6 +1,12 @@
-"""Fit time and peak memory against dataset size, beside the paper's program written plainly.
+"""Fit time and peak memory against dataset size, beside the paper's program written plainly,
+and against the dimension of the states.
 
     python bench/fit_scaling.py [--sizes 500 2000 10000 50000] [--baseline-timeout 60]
+                                [--dims 3 4 6 8]
+
+By dimension: the arm scenario (``casl.arm_dataset``: about 1.7k samples of an end-effector
+reaching round a ball in 3-D) and the same runs with more coordinates (``dim``), fitted with
+``casl fit``'s defaults; targets 3-D <= 1 s and 6-D <= 5 s, said MET or NOT MET.
 
 Every size runs in a fresh process so that peak memory (ru_maxrss, which counts the solver's own
 allocations too) belongs to that fit alone. The baseline puts one RBF centre on every sample and
@@ -111,6 +117,54 @@ def _naive(samples: int, queue) -> None:
     )
 
 
+DIM_TARGETS = {3: 1.0, 6: 5.0}  # [s] the fit of about 1.7k samples (issue 28)
+
+
+def _by_dim(dim: int, queue) -> None:
+    import casl
+
+    ds = casl.arm_dataset(seed=0, dim=dim)
+    t0 = time.perf_counter()
+    result = casl.fit(ds)
+    total = time.perf_counter() - t0
+    queue.put(
+        {
+            "samples": result.n_samples,
+            "centers": result.n_centers,
+            "build": result.build_time,
+            "solve": result.solve_time,
+            "total": total,
+            "status": result.status,
+            "missed": len(result.contacts_missed),
+            "solves": result.model.info["fit"]["solves"],
+            "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        }
+    )
+
+
+def by_dimension(dims: list[int]) -> None:
+    header = (
+        f"{'dim':>3} {'samples':>8} {'centres':>7} {'solves':>6} {'build s':>8} {'solve s':>8} "
+        f"{'total s':>8} {'peak MB':>8} {'missed':>6} {'status':>8}  target"
+    )
+    print(header)
+    print("-" * len(header))
+    for dim in dims:
+        r = _run(_by_dim, dim, 600)
+        if r is None:
+            print(f"{dim:>3} fit did not finish in 600 s")
+            continue
+        target = DIM_TARGETS.get(dim)
+        said = ""
+        if target is not None:
+            said = f"<= {target:g} s: " + ("MET" if r["total"] <= target else "NOT MET")
+        print(
+            f"{dim:>3} {r['samples']:>8} {r['centers']:>7} {r['solves']:>6} {r['build']:8.3f} "
+            f"{r['solve']:8.3f} {r['total']:8.3f} {r['peak_mb']:8.0f} {r['missed']:>6} "
+            f"{r['status'][:8]:>8}  {said}"
+        )
+
+
 def _run(target, samples: int, timeout: float):
     ctx = mp.get_context("spawn")
     queue = ctx.Queue()
@@ -128,7 +182,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[500, 2000, 10000, 50000])
     parser.add_argument("--baseline-timeout", type=float, default=60.0)
+    parser.add_argument("--dims", type=int, nargs="*", default=[3, 4, 6, 8])
     args = parser.parse_args()
+    if args.dims:
+        by_dimension(args.dims)
+        print()
     header = (
         f"{'samples':>8} {'centres':>7} {'rows':>6} {'build s':>8} {'solve s':>8} {'total s':>8} "
         f"{'peak MB':>8} {'IoU':>5} {'status':>8} | {'naive s':>8} {'naive MB':>8} {'naive status':>16} {'speed-up':>8}"

@@ -20,8 +20,15 @@ Clearance = Callable[[Array], Array]
 
 
 def _learned_points(model: SafetyModel, states: np.ndarray) -> np.ndarray:
-    """The points of ``states`` the fit read: ``(k * K, 2)``."""
-    return model.barrier_points(states)[:, model.points.learned].reshape(-1, 2)
+    """The points of ``states`` the fit read: ``(k * K, d)``."""
+    return model.barrier_points(states)[:, model.points.learned].reshape(-1, model.dim)
+
+
+def _points_of(model: SafetyModel, dataset: Dataset, labels: tuple[str, ...]) -> Array:
+    demos = [d for d in dataset.demonstrations if d.label in labels]
+    if not demos:
+        return np.zeros((0, model.dim))
+    return np.concatenate([_learned_points(model, d.states) for d in demos])
 
 
 def _min_distance(points: Array, to: Array) -> Array:
@@ -37,29 +44,38 @@ def evaluate_fit(
     dataset: Dataset,
     clearance: Clearance,
     *,
-    bounds: tuple[float, float, float, float],
+    bounds: tuple[float, ...],
     resolution: int = 200,
     near_obstacle: float = 0.03,
     on_path: float = 0.03,
     far_from_obstacle: float = 0.1,
     near_data: float = 0.1,
+    shared_within: float = 0.02,
 ) -> dict[str, float]:
-    """Credit-assignment and safe-set figures of the issue's targets (fractions in [0, 1]).
+    """Credit-assignment and safe-set figures of the issues' targets (fractions in [0, 1]).
 
-    ``bounds`` = (xmin, xmax, ymin, ymax) of the evaluation grid; distances in the data's units.
-    """
+    ``bounds`` = (xmin, xmax, ymin, ymax[, zmin, zmax, ...]) of the evaluation grid, one pair per
+    coordinate of ``h`` (``resolution`` points a side); distances in the data's units.
+    ``shared_with_safe_exonerated``: of the failure samples that a safe-labelled run passed
+    within ``shared_within``, the fraction kept at ``h >= 0``."""
     model = result.model
+    assert isinstance(model, SafetyModel)
     credit = result.credit
     metrics: dict[str, float] = {}
     if credit.contact_h.size:
         metrics["contacts_blamed"] = float(np.mean(credit.contacts_blamed))
-    success_points = (
-        np.concatenate([_learned_points(model, d.states) for d in dataset.successes])
-        if dataset.successes
-        else np.zeros((0, 2))
-    )
+    success_points = _points_of(model, dataset, ("safe", "semisafe"))
     if len(success_points):
         metrics["success_samples_safe"] = float(np.mean(model.h(success_points) >= 0))
+    for label in ("safe", "semisafe"):
+        points = _points_of(model, dataset, (label,))
+        if len(points):
+            metrics[f"{label}_samples_safe"] = float(np.mean(model.h(points) >= 0))
+    safe_points = _points_of(model, dataset, ("safe",))
+    if credit.h.size and len(safe_points):
+        shared_safe = _min_distance(credit.points, safe_points) <= shared_within
+        if np.any(shared_safe):
+            metrics["shared_with_safe_exonerated"] = float(np.mean(credit.exonerated[shared_safe]))
     if credit.h.size:
         fail_clear = clearance(credit.points)
         near = fail_clear <= near_obstacle
@@ -71,9 +87,10 @@ def evaluate_fit(
         if np.any(shared):
             metrics["on_safe_path_exonerated"] = float(np.mean(credit.exonerated[shared]))
         metrics["failure_samples"] = float(credit.h.size)
-    xmin, xmax, ymin, ymax = bounds
-    gx, gy = np.meshgrid(np.linspace(xmin, xmax, resolution), np.linspace(ymin, ymax, resolution))
-    grid = np.column_stack([gx.ravel(), gy.ravel()])
+    axes = [
+        np.linspace(lo, hi, resolution) for lo, hi in zip(bounds[::2], bounds[1::2], strict=True)
+    ]
+    grid = np.column_stack([g.ravel() for g in np.meshgrid(*axes)])
     unsafe = model.h(grid) < 0
     inside = clearance(grid) < 0
     if np.any(inside):

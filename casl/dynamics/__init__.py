@@ -18,7 +18,7 @@ DYNAMICS: dict[str, type[ControlAffine]] = {
 }
 
 
-def register(cls: type[ControlAffine]) -> type[ControlAffine]:
+def register_dynamics(cls: type[ControlAffine]) -> type[ControlAffine]:
     """Make dynamics ``cls`` known by its ``name`` to datasets, model files and the learner
     (``docs/dynamics.md``); usable as a class decorator."""
     if not isinstance(cls, type) or not issubclass(cls, ControlAffine):
@@ -79,7 +79,7 @@ __all__ = [
     "UnicycleParams",
     "dynamics_class",
     "make_dynamics",
-    "register",
+    "register_dynamics",
     "same_dynamics",
     "validate_params",
 ]

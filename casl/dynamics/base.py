@@ -21,7 +21,7 @@ only ever see the points, ``a`` and ``B``, so they work unchanged for every mode
 Adding a dynamics (``docs/dynamics.md``): a subclass with ``name``, ``state_dim``, ``control_dim``,
 ``state_names``, ``control_names``, a pydantic ``Params`` model of its keyword parameters, ``f``,
 ``g``, ``point_dim`` and ``barrier_map`` / ``barrier_jacobian``, registered in
-:data:`casl.dynamics.DYNAMICS` (or passed to :func:`casl.dynamics.register`).
+:data:`casl.dynamics.DYNAMICS` (or passed to :func:`casl.register_dynamics`).
 
 Each model's keyword parameters are a pydantic model (``Params``), so a dataset or model file
 with an unknown or malformed parameter is refused with its name, never a ``TypeError``.
