@@ -104,6 +104,11 @@ class Demonstration(BaseModel):
     @classmethod
     def _alias(cls, value: Any) -> Any:
         """``unsafe`` -> ``failure``, ``daring`` -> ``semisafe`` (:data:`LABEL_ALIASES`)."""
+        if isinstance(value, str) and value not in (*SUCCESS_LABELS, "failure", *LABEL_ALIASES):
+            raise ValueError(
+                f"must be 'safe', 'semisafe' or 'failure' (or 'unsafe', 'daring', read as "
+                f"failure and semisafe), got {value!r}"
+            )
         return LABEL_ALIASES.get(value, value) if isinstance(value, str) else value
 
     @field_validator("reward", "dt")
@@ -237,6 +242,16 @@ class Dataset(BaseModel):
     @property
     def successes(self) -> list[Demonstration]:
         return [d for d in self.demonstrations if not d.is_failure]
+
+    @classmethod
+    def from_arrays(cls, states: Any, labels: Any, **options: Any) -> Dataset:
+        """Runs from flat per-sample arrays, ``states (k, n)`` and ``labels`` (one per sample),
+        with optional ``run``, ``t``, ``rewards``, ``controls``, ``dt``, ``dynamics``: the
+        rules of :func:`casl.importers.from_arrays`, whose notes (aliases read, rewards or
+        controls filled in, how runs were split) the dataset keeps in its ``imported`` field."""
+        from casl.importers import from_arrays  # importers build datasets: no import circle
+
+        return from_arrays(states, labels, **options).dataset
 
     def with_demonstrations(self, demonstrations: list[Demonstration]) -> Dataset:
         """A copy holding ``demonstrations`` instead (validated again)."""

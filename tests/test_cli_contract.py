@@ -101,6 +101,9 @@ def test_serve_refuses_a_port_in_use_instead_of_moving_to_the_next(tmp_path):
         ["simulate", "no-such-world", "-o", "{out}/d.json"],
         ["simulate", "-o", "{out}/d.json"],
         ["simulate", "paper", "--world", "doorway", "-o", "{out}/d.json"],
+        ["dataset", "from-csv", "{out}/missing.csv", "-o", "{out}/d.json"],
+        ["dataset", "from-csv", "{model}", "-o", "{out}/d.json", "--dt", "0"],
+        ["dataset", "from-csv", "{model}", "-o", "{out}/d.json"],
         ["nonsense"],
     ],
 )

@@ -119,3 +119,45 @@ def test_missing_file_says_so(tmp_path):
 def test_samples_are_read_only(paper_data):
     with pytest.raises(ValueError):
         paper_data.demonstrations[0].states[0, 0] = 5.0
+
+
+@pytest.mark.parametrize(
+    "build",
+    [
+        lambda: casl.Dataset(dt=0.1, demonstrations=[{"id": "r", "label": "safe", "reward": 1.0}]),
+        lambda: casl.Dataset(dt=-1.0),
+        lambda: casl.Dataset(dt=0.1, dynamics="bicycle"),
+        lambda: casl.Dataset(dt=0.1, dynamics_params={"u_min": [-1, -1, -1]}),
+        lambda: casl.Demonstration(id="r", label="safe", reward=-1.0, states=np.zeros((3, 2))),
+        lambda: casl.Demonstration(id="r", label="crashed", reward=-1.0, states=np.zeros((3, 2))),
+    ],
+)
+def test_every_way_of_building_a_bad_dataset_raises_a_casl_error(build):
+    from pydantic import ValidationError
+
+    with pytest.raises(casl.CaslError) as info:
+        build()
+    assert not isinstance(info.value, ValidationError)  # casl's words, not pydantic's
+
+
+def test_research_label_aliases_are_read_as_casl_labels():
+    ds = casl.Dataset(
+        dt=0.1,
+        demonstrations=[
+            {"id": "a", "label": "unsafe", "reward": -0.5, "states": [[0, 0], [0.1, 0]]},
+            {"id": "b", "label": "daring", "reward": 0.1, "states": [[0, 1], [0.1, 1]]},
+        ],
+    )
+    assert [d.label for d in ds.demonstrations] == ["failure", "semisafe"]
+
+
+def test_controls_left_out_come_from_finite_differences_and_say_so():
+    states = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.05], [0.3, 0.1, 0.05]])
+    ds = casl.Dataset(
+        dt=0.1, demonstrations=[{"id": "a", "label": "safe", "reward": 1.0, "states": states}]
+    )
+    demo = ds.demonstrations[0]
+    np.testing.assert_allclose(demo.controls, [[1.0, 0.0, 0.5], [2.0, 1.0, 0.0], [2.0, 1.0, 0.0]])
+    assert demo.metadata["controls"] == "finite differences of the states"
+    again = casl.Dataset.from_json_dict(ds.to_json_dict())  # written out explicitly
+    np.testing.assert_array_equal(again.demonstrations[0].controls, demo.controls)

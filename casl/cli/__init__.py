@@ -21,7 +21,16 @@ from typing import NoReturn
 
 from casl.errors import CaslError
 
-COMMAND_MODULES = ("fit", "paper", "evaluate", "simulate", "store", "suggest", "verify")
+COMMAND_MODULES = (
+    "fit",
+    "paper",
+    "evaluate",
+    "simulate",
+    "store",
+    "suggest",
+    "verify",
+    "dataset",
+)
 ENTRY_POINT_GROUP = "casl.commands"
 
 
