@@ -24,9 +24,11 @@ the same program.
 
 By design, a merged lower bound ``h >= r_s`` holds at its cell's *mean point*, not at each of its
 samples: a sample lies within ``merge * sigma * sqrt(d) / 2`` of that mean, where ``h`` may dip
-below its reward (measured on the paper scenario: 8-12 % of safe samples below their reward,
-none below ``h = 0``). The bound that matters to the assist, ``h >= 0`` on safe samples, is what
-the tests check; ``merge=0`` gives one row per sample and the bound at every sample.
+below its reward (measured on the paper scenario, seeds 0-3: 2-6 % of the successful runs'
+samples below their reward, by at most 0.034 for rewards of 0.1-1.5, none below ``h = 0``;
+the arm scenario 4 %). The bound that matters to the assist, ``h >= 0`` on successful samples,
+is what the tests check; ``merge=0`` gives one row per sample and the bound at every sample
+(to within the 1e-3 of the kernel entries the program leaves out).
 """
 
 from __future__ import annotations
