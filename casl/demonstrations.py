@@ -9,7 +9,7 @@ and the field, so a bad run never reaches the learner: always a :class:`casl.Cas
 dataset is built in memory, read from a file or imported (:mod:`casl.importers`).
 
 Research data names labels differently: ``unsafe`` is read as ``failure`` and ``daring`` as
-``semisafe`` (:data:`LABEL_ALIASES`; the importers say so). Controls may be left out: the dataset
+``semisafe`` (:data:`casl.recorded.LABEL_ALIASES`; the importers say so). Controls may be left out: the dataset
 then takes them from finite differences of the states (:meth:`casl.ControlAffine.
 controls_from_states`) and marks the run's ``metadata["controls"]`` so. The default fit reads
 controls only on semisafe runs (their barrier condition) and to tell the leading points of a
@@ -37,11 +37,11 @@ from pydantic import (
 from casl.dynamics import DYNAMICS, ControlAffine, make_dynamics
 from casl.errors import CaslError, InvalidDemonstration, InvalidFile, first_error
 from casl.files import read_json, write_json
+from casl.recorded import LABEL_ALIASES, runs_from_arrays
 
 DATASET_FORMAT: Literal["casl.dataset/v1"] = "casl.dataset/v1"
 Label = Literal["safe", "semisafe", "failure"]
 SUCCESS_LABELS: tuple[Label, ...] = ("safe", "semisafe")
-LABEL_ALIASES: dict[str, Label] = {"unsafe": "failure", "daring": "semisafe"}
 FINITE_DIFFERENCES = "finite differences of the states"  # metadata["controls"] of such a run
 
 Samples = Annotated[
@@ -247,11 +247,10 @@ class Dataset(BaseModel):
     def from_arrays(cls, states: Any, labels: Any, **options: Any) -> Dataset:
         """Runs from flat per-sample arrays, ``states (k, n)`` and ``labels`` (one per sample),
         with optional ``run``, ``t``, ``rewards``, ``controls``, ``dt``, ``dynamics``: the
-        rules of :func:`casl.importers.from_arrays`, whose notes (aliases read, rewards or
-        controls filled in, how runs were split) the dataset keeps in its ``imported`` field."""
-        from casl.importers import from_arrays  # importers build datasets: no import circle
-
-        return from_arrays(states, labels, **options).dataset
+        rules of :mod:`casl.importers` (:func:`casl.recorded.runs_from_arrays`), whose notes
+        (aliases read, rewards or controls filled in, how runs were split) the dataset keeps in
+        its ``imported`` field."""
+        return cls(**runs_from_arrays(states, labels, **options))
 
     def with_demonstrations(self, demonstrations: list[Demonstration]) -> Dataset:
         """A copy holding ``demonstrations`` instead (validated again)."""
