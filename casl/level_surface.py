@@ -107,7 +107,9 @@ def run_segments(model: SafetyModel, dataset: Dataset) -> tuple[Array, Array]:
     return np.concatenate(segments), np.concatenate(colors).astype(np.uint8)
 
 
-def blame_points(model: SafetyModel, dataset: Dataset) -> tuple[Array, Array, Array]:
+def blame_points(
+    model: SafetyModel, dataset: Dataset
+) -> tuple[Array, NDArray[np.uint8], NDArray[np.bool_]]:
     """The failure samples ``(k, 3)`` with their colours (red blamed, blue exonerated) and the
     blamed mask, as the model reads them (:func:`casl.credit_of`)."""
     from casl.learner import credit_of

@@ -167,8 +167,9 @@ def _runs_by_gaps(
         rule = f"no 'run' column: a new run where the label changes or t steps back or by more than {gap:g} x its median step"
     else:
         dist = np.linalg.norm(np.diff(x, axis=0), axis=1)
-        typical = float(np.median(dist))
-        cut |= dist > gap * typical
+        moving = dist[dist > 0]  # a robot at rest for a while must not make every step a gap
+        typical = float(np.median(moving)) if len(moving) else 0.0
+        cut |= (dist > gap * typical) if typical > 0 else np.zeros_like(cut)
         rule = f"no 'run' or 't' column: a new run where the label changes or the state jumps more than {gap:g} x the median step ({typical:.3g})"
     return [0, *(np.flatnonzero(cut) + 1).tolist(), k], rule
 

@@ -112,3 +112,12 @@ def test_bad_csv_files_are_casl_errors_naming_the_place(tmp_path, text, message)
 def test_mismatched_arrays_are_refused():
     with pytest.raises(InvalidFile, match="3 labels for 4 samples"):
         from_arrays(np.zeros((4, 2)), ["safe"] * 3, dt=0.1)
+
+
+def test_a_robot_at_rest_for_a_while_is_one_run_not_many():
+    rest = np.zeros((30, 3))
+    moving = np.linspace(0.0, 0.3, 30)[:, None] * np.ones(3)
+    elsewhere = moving + 2.0  # the next run starts far from where this one ended
+    states = np.vstack([rest, moving, elsewhere])
+    imported = from_arrays(states, ["safe"] * len(states), dt=0.1)
+    assert [len(d) for d in imported.dataset.demonstrations] == [60, 30]
