@@ -78,6 +78,19 @@ class SingleIntegrator(ControlAffine):
             np.eye(self.state_dim), (*x.shape[:-1], self.state_dim, self.state_dim)
         )
 
+    def body_points(self, x: ArrayLike, offsets: ArrayLike) -> Array:
+        """The base class's ``p(x) + o`` without its Jacobian products (the filter's hot path)."""
+        o = np.asarray(offsets, dtype=float).reshape(-1, self.state_dim)
+        return np.asarray(x, dtype=float)[..., None, :] + o
+
+    def body_rates(self, x: ArrayLike, offsets: ArrayLike) -> tuple[Array, Array]:
+        """``a = 0``, ``B = I`` at every point: ``J f`` and ``J g`` with ``J = I``, written out."""
+        x = np.asarray(x, dtype=float)
+        n = self.state_dim
+        k = np.asarray(offsets, dtype=float).reshape(-1, n).shape[0]
+        lead = (*x.shape[:-1], k)
+        return np.zeros((*lead, n)), np.broadcast_to(np.eye(n), (*lead, n, n)).copy()
+
     def f(self, x: ArrayLike) -> Array:
         return np.zeros_like(np.asarray(x, dtype=float))
 
