@@ -7,12 +7,26 @@ Clarabel call), :mod:`~casl.learner.result` (model, credit, timings, residuals),
 :mod:`~casl.learner.cvxpy_form` (the same program as a cvxpy problem, to extend).
 """
 
+from typing import Any
+
 from casl.learner.config import DYNAMICS_DEFAULTS, ChosenConfig, FitConfig, fit_config_for
-from casl.learner.cvxpy_form import CvxpyProgram, cvxpy_program
 from casl.learner.fitting import credit_of, fit, result_of
 from casl.learner.program import SafetyProgram, build_program
 from casl.learner.result import CreditAssignment, FitResult
 from casl.learner.solver import Solution, solve
+
+_CVXPY = ("CvxpyProgram", "cvxpy_program")  # cvxpy takes about a second to import: on first use
+
+
+def __getattr__(name: str) -> Any:
+    """``cvxpy_program`` and ``CvxpyProgram`` import cvxpy when first asked for, so a fit
+    (Clarabel directly) does not wait for it."""
+    if name in _CVXPY:
+        from casl.learner import cvxpy_form
+
+        return getattr(cvxpy_form, name)
+    raise AttributeError(f"module 'casl.learner' has no attribute {name!r}")
+
 
 __all__ = [
     "DYNAMICS_DEFAULTS",
