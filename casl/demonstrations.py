@@ -100,6 +100,18 @@ class Demonstration(BaseModel):
         except ValidationError as exc:
             raise _as_casl_error(exc, {"demonstrations": [data]}, prefix=()) from None
 
+    @model_validator(mode="before")
+    @classmethod
+    def _keep_given_label(cls, data: Any) -> Any:
+        """An aliased label is kept as given in ``metadata["label"]``, so what was read as what
+        can be said (:meth:`Dataset.notes`)."""
+        if isinstance(data, dict) and data.get("label") in LABEL_ALIASES:
+            metadata = data.get("metadata")
+            metadata = dict(metadata) if isinstance(metadata, dict) else {}
+            metadata.setdefault("label", data["label"])
+            data = {**data, "metadata": metadata}
+        return data
+
     @field_validator("label", mode="before")
     @classmethod
     def _alias(cls, value: Any) -> Any:
@@ -224,6 +236,20 @@ class Dataset(BaseModel):
         controls.setflags(write=False)
         metadata = {**demo.metadata, "controls": FINITE_DIFFERENCES}
         return demo.model_copy(update={"controls": controls, "metadata": metadata})
+
+    def notes(self) -> list[str]:
+        """What validation read for the user (to say, as ``casl fit`` does): label aliases and
+        controls taken from finite differences, with how many runs each."""
+        out = []
+        given = [d.metadata.get("label") for d in self.demonstrations]
+        for alias, label in LABEL_ALIASES.items():
+            n = given.count(alias)
+            if n:
+                out.append(f"{n} run(s) labelled {alias!r} read as {label!r}")
+        n = sum(d.metadata.get("controls") == FINITE_DIFFERENCES for d in self.demonstrations)
+        if n:
+            out.append(f"{n} run(s) without controls: taken from {FINITE_DIFFERENCES}")
+        return out
 
     def dynamics_model(self) -> ControlAffine:
         """The dynamics object the runs were recorded with (a model of any dimension, the

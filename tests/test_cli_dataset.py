@@ -37,3 +37,20 @@ def test_a_refused_csv_writes_nothing(tmp_path, capsys):
     assert main(["dataset", "from-csv", str(src), "-o", str(out)]) == 2
     assert "give dt" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_fit_says_which_labels_it_read_as_what_and_where_controls_came_from(tmp_path, capsys):
+    t = np.linspace(0.0, 1.0, 11)
+    runs = [
+        {"id": "a", "label": "safe", "reward": 1.0, "states": np.column_stack([t, 0 * t])},
+        {"id": "b", "label": "daring", "reward": 0.2, "states": np.column_stack([t, 0 * t + 0.3])},
+        {"id": "c", "label": "unsafe", "reward": -0.5, "states": np.column_stack([t, 0 * t + 0.6])},
+    ]
+    doc = {"format": "casl.dataset/v1", "dt": 0.1, "demonstrations": runs}
+    src, out = tmp_path / "d.json", tmp_path / "m.json"
+    src.write_text(json.dumps(doc, default=lambda a: a.tolist()))
+    assert main(["fit", str(src), "-o", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "1 run(s) labelled 'unsafe' read as 'failure'" in err
+    assert "1 run(s) labelled 'daring' read as 'semisafe'" in err
+    assert "3 run(s) without controls: taken from finite differences of the states" in err

@@ -67,6 +67,9 @@ def run(args: argparse.Namespace) -> int:
     check_writable(args.output)  # before the work: a path it cannot write fails now
     world = _world(args.world)
     datasets = [_with_world(load_dataset(path), world) for path in args.dataset]
+    for path, each in zip(args.dataset, datasets, strict=True):
+        for note in each.notes():  # what the files said another way (label aliases, ...)
+            print(f"note: {path}: {note}", file=sys.stderr)
     dataset = combine(datasets)
     chosen = fit_config_for(dataset, world if len(datasets) == 1 else None, overrides)
     if len(run_worlds(dataset)) > 1 and chosen.config.space != "margins":
