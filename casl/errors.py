@@ -3,13 +3,14 @@ validation error in casl's words.
 
 The errors the library raises on purpose derive from :class:`CaslError` and from the built-in
 exception they refine, so callers can catch either. The app turns them into messages for the user;
-the CLI into one line and exit code 2. What does not derive from it:
+the CLI into one line and exit code 2. Every way data comes in raises one: a :class:`casl.Dataset`
+or :class:`casl.Demonstration` built in memory, :func:`casl.load_dataset`, the importers
+(:mod:`casl.importers`), a dynamics built with bad bounds or parameters
+(:class:`InvalidConfig`, also a :class:`ValueError`), a model file. What does not derive from it:
 
 * :class:`pydantic.ValidationError` (a :class:`ValueError`) from building a configuration model
   directly (``FitConfig(C=-1)``, ``WheelchairConfig(...)``, ``RewardConfig(...)``); the file
   loaders and the CLI translate it into :class:`InvalidFile` / :class:`InvalidConfig`;
-* :class:`ValueError` from the dynamics constructors (``Unicycle(lookahead=0)``) and
-  :func:`casl.dynamics.make_dynamics` of an unknown name;
 * :class:`OSError` from writing a file (its message names the path) and programming errors
   (:class:`TypeError` for a ``ProfileStore`` not made by ``Store.open_profile``).
 """
