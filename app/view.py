@@ -16,8 +16,6 @@ import threading
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from app.binding import check_bindable
 from app.cli import port_number
 
@@ -35,6 +33,7 @@ class ModelView:
         host: str,
         port: int,
     ):
+        import numpy as np
         import viser
 
         import casl
@@ -96,6 +95,8 @@ class ModelView:
 
     def _aim(self, client: Any) -> None:
         """Each tab's camera on the data, from above and in front, z up."""
+        import numpy as np
+
         cam = client.camera
         cam.up_direction = (0.0, 0.0, 1.0)
         cam.position = tuple((self._centre + self._extent * np.array([0.5, -0.75, 0.45])).tolist())
