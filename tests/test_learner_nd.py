@@ -88,3 +88,12 @@ def test_the_same_reach_in_more_dimensions_still_blames_every_contact(d):
     assert np.mean(result.model.h_states(successes) >= 0) >= 0.99
     wrist = data.failures[0].states[-1, 3:]  # the ball, where the wrist was at a contact
     assert result.model.h([[*ARM.obstacle_center, *wrist]])[0] < 0
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3, 7])
+def test_the_arm_targets_hold_on_other_seeds(seed):
+    data = arm_dataset(seed=seed)
+    m = _metrics(casl.fit(data), data)
+    assert m["contacts_blamed"] == 1.0
+    assert m["safe_samples_safe"] >= 0.99 and m["semisafe_samples_safe"] >= 0.95
+    assert m["shared_with_safe_exonerated"] >= 0.8
