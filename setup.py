@@ -1,5 +1,6 @@
 """The compiled filter step (casl/filter/_step.c) and the verification's per-cell arithmetic
-(casl/verification/_cells.c). Both have a Python twin (casl.filter.compiled,
+(casl/verification/_cells_core.c, plain C, behind the Cython module casl/verification/_cells.pyx,
+whose typed memoryviews check the arrays it is given). Both have a Python twin (casl.filter.compiled,
 casl.verification.compiled), but a build that fails does not fall back to it silently: without a C
 compiler, install with ``CASL_PUREPYTHON=1`` (no extension is built, and casl runs the Python
 paths; casl.backends), as msgpack does."""
@@ -19,7 +20,8 @@ EXTENSIONS = [
     ),
     Extension(
         "casl.verification._cells",
-        sources=["casl/verification/_cells.c"],
+        sources=["casl/verification/_cells.pyx", "casl/verification/_cells_core.c"],
+        depends=["casl/verification/_cells_core.h"],
         # Vectorised loops with the same values: no errno from sqrt (its arguments are never
         # negative) and no floating-point traps assumed (selects for the loops' branches).
         extra_compile_args=[
@@ -32,4 +34,16 @@ EXTENSIONS = [
     ),
 ]
 
-setup(ext_modules=[] if PUREPYTHON else EXTENSIONS)
+
+
+def extensions() -> list[Extension]:
+    """The extensions to build: none for ``CASL_PUREPYTHON=1`` (then Cython is not needed), else
+    both, the Cython module translated to C (pyproject.toml's build requirements bring Cython)."""
+    if PUREPYTHON:
+        return []
+    from Cython.Build import cythonize
+
+    return cythonize(EXTENSIONS, compiler_directives={"language_level": "3"})
+
+
+setup(ext_modules=extensions())

@@ -1,7 +1,11 @@
-"""Types of the verification's compiled cells (casl/verification/_cells.c; called by
-casl.verification.compiled)."""
+"""Types of the verification's compiled cells (casl/verification/_cells.pyx over _cells_core.c;
+called by casl.verification.compiled)."""
 
 from typing import Any
+
+FIELDS: tuple[str, ...]  # the fields of expand's output, in _cells_core.h's order
+MOST_TRIES: int
+MOST_ROWS: int
 
 def starts(
     lo: Any,
@@ -26,7 +30,6 @@ def starts(
 def windows(
     hlo: Any,
     hhi: Any,
-    rows: int,
     a0: Any,
     b0: Any,
     wa: Any,
@@ -94,7 +97,6 @@ def expand(
 ) -> None: ...
 def screen(
     terms: Any,
-    n: int,
     rows: Any,
     exempt: Any,
     v: Any,
@@ -106,7 +108,6 @@ def screen(
 ) -> None: ...
 def bounded(
     cells: Any,
-    n: int,
     rows: Any,
     hlo: Any,
     tries: Any,
@@ -126,7 +127,6 @@ def bounded(
 ) -> None: ...
 def violated(
     cells: Any,
-    n: int,
     rows: Any,
     cos: Any,
     sin: Any,
@@ -146,5 +146,5 @@ def violated(
 ) -> None: ...
 def feasible_rows(c: Any, d: Any, used: Any, u_min: Any, u_max: Any, out: Any, /) -> None: ...
 def tighten(
-    cells: Any, n: int, tight: Any, rest: Any, learned: Any, level: float, verdict: Any, /
+    cells: Any, tight: Any, rest: Any, learned: Any, level: float, verdict: Any, /
 ) -> None: ...

@@ -1,5 +1,6 @@
-"""The verification's per-cell arithmetic compiled (:mod:`casl.verification._cells`, plain C on
-the CPython API), when the package was built with it. The steps, one function each (what the
+"""The verification's per-cell arithmetic compiled (:mod:`casl.verification._cells`: plain C in
+``_cells_core.c``, its arrays checked by the Cython module ``_cells.pyx``), when the package was
+built with it. The steps, one function each (what the
 tests hold to numpy, step by step): the cells' Taylor data with the range of ``h``
 (:func:`casl.verification.bounds._expand`, :func:`~casl.verification.bounds._h_range`) and the
 screen's coefficients (:func:`expand`); that range narrowed by the squares' bounds
@@ -46,11 +47,11 @@ if not PUREPYTHON:
 AVAILABLE = _cells is not None  # whether this installation has the compiled cells
 BACKENDS = available(AVAILABLE)  # what ``VerifyConfig(backend=...)`` can name here
 
-# The (n, K) fields of _Cells in the order _cells.expand writes them; then h's range, low and high.
-FIELDS = (
-    "hc", "ge", "gp", "gx", "gy", "hep", "hpp", "hex_", "hey", "hpx", "hpy",
-    "eh", "eg", "eH", "m", "t", "g",
-)  # fmt: skip
+# The fields of expand's output (_cells_core.h's order, the one place it is written): the (n, K)
+# fields of _Cells by name, then h's range; none without the compiled cells.
+LAYOUT: tuple[str, ...] = _cells.FIELDS if _cells is not None else ()
+_RANGE = ("hlo", "hhi")
+FIELDS = tuple(name for name in LAYOUT if name not in _RANGE)
 
 
 def classify(
@@ -173,7 +174,6 @@ def windows(
     _cells.windows(
         np.ascontiguousarray(floor.hlo, dtype=float),
         np.ascontiguousarray(floor.hhi, dtype=float),
-        floor.shape[0],
         np.ascontiguousarray(a0, dtype=np.int64),
         np.ascontiguousarray(b0, dtype=np.int64),
         np.ascontiguousarray(wa, dtype=np.int64),
@@ -184,7 +184,7 @@ def windows(
     return out
 
 
-# the arguments _cells_on_floor gives, in _cells.c's order (typed, so that mypy checks each call)
+# the arguments _cells_on_floor gives, in _cells.pyx's order (typed, so that mypy checks each call)
 _OnFloor = tuple[Array, int, float, float, float, Array, Array, Array, float, float, Array, Array]
 
 
@@ -216,12 +216,12 @@ def expand(
     pack: _Pack, a: _Assist, lo: Array, side: float, dth: float
 ) -> tuple[_Cells, Array, Array, Array, NDArray[np.float32]]:
     """``_expand(pack, a, lo, side, dth)``, and ``_h_range`` of it (low, high), in one compiled
-    pass; the array the cells' fields view, ``(len(FIELDS) + 2, n, K)``, for :func:`bounded`;
+    pass; the array the cells' fields view, ``(len(LAYOUT), n, K)``, for :func:`bounded`;
     and the screen's terms ``(n, K, 4)`` (:func:`casl.verification.bounds._screen_terms`)."""
     assert _cells is not None
     p = a.pts
     n, k = len(lo), len(p.ahead)
-    out = np.empty((len(FIELDS) + 2, n, k))
+    out = np.empty((len(LAYOUT), n, k))
     terms = np.empty((n, k, 4), np.float32)
     gains = a.gains
     _cells.expand(
@@ -229,13 +229,14 @@ def expand(
     )
     cells = _Cells(
         theta=lo[:, 2] + dth / 2,
-        **dict(zip(FIELDS, out[: len(FIELDS)], strict=True)),
+        **{name: out[LAYOUT.index(name)] for name in FIELDS},
         rho=side / math.sqrt(2) + p.ahead * dth / 2,
         r_xy=side / math.sqrt(2),
         r_th=dth / 2,
         half=side / 2,
     )
-    return cells, out[-2], out[-1], out, terms
+    hlo, hhi = (out[LAYOUT.index(name)] for name in _RANGE)
+    return cells, hlo, hhi, out, terms
 
 
 def tighten(
@@ -250,7 +251,6 @@ def tighten(
     verdict = np.zeros(len(rest), np.uint8)
     _cells.tighten(
         data,
-        data.shape[1],
         tight,
         np.ascontiguousarray(rest, dtype=np.int64),
         np.ascontiguousarray(a.pts.learned, dtype=np.uint8),
@@ -277,7 +277,6 @@ def screen(
     best = np.empty((len(rows), m), np.int64)
     _cells.screen(
         terms,
-        len(terms),
         np.ascontiguousarray(rows, dtype=np.int64),
         np.ascontiguousarray(by_cell, dtype=np.float32),
         v,
@@ -315,7 +314,6 @@ def bounded(
     near = np.zeros(nb, np.uint8)
     _cells.bounded(
         data,
-        data.shape[1],
         np.ascontiguousarray(rows, dtype=np.int64),
         np.ascontiguousarray(hlo, dtype=float),
         np.ascontiguousarray(tries, dtype=np.int64),
@@ -348,7 +346,6 @@ def violated(
     out = np.zeros(len(rows), np.uint8)
     _cells.violated(
         data,
-        data.shape[1],
         np.ascontiguousarray(rows, dtype=np.int64),
         np.cos(theta),  # numpy's, as _violated's
         np.sin(theta),

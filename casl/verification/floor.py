@@ -279,7 +279,7 @@ def _running(arr: Array, window: tuple[int, int], op: Any) -> Array:
     return out
 
 
-# Columns of :class:`_Pack`'s rows.
+# Rows of :class:`_Pack`'s fields: the one place of their order (_cells.pyx reads them by name).
 _H, _GX, _GY, _HXX, _HXY, _HYY, _THIRD, _M, _T = range(9)
 
 
