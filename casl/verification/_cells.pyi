@@ -69,10 +69,9 @@ def classify(
     by_input: Any,
     by_cell: Any,
     best: Any,
-    screen: int,
+    screen: bool,
     most: int,
     status: Any,
-    /,
 ) -> None: ...
 def expand(
     fields: Any,
@@ -93,7 +92,6 @@ def expand(
     alpha: float,
     below: float,
     terms: Any,
-    /,
 ) -> None: ...
 def screen(
     terms: Any,

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 from types import ModuleType
+from typing import TypedDict
 
 import numpy as np
 from numpy.typing import NDArray
@@ -86,28 +87,28 @@ def classify(
     best = np.zeros((len(lo), tries), np.int64) if best is None else np.array(best, np.int64)
     code = np.empty(len(lo), np.uint8)
     _cells.classify(
-        *_cells_on_floor(pack, a, lo, side, dth),
-        np.ascontiguousarray(p.learned, dtype=np.uint8),
-        np.ascontiguousarray(p.rear, dtype=np.uint8),
-        a.tail,
-        a.level,
-        gains[0],
-        gains[-1],
-        mode,
-        tight,
-        np.ascontiguousarray(rest, dtype=np.int64),
-        np.ascontiguousarray(a.candidates, dtype=float),
-        np.ascontiguousarray(a.u_min, dtype=float),
-        np.ascontiguousarray(a.u_max, dtype=float),
-        v,
-        omega,
-        np.ascontiguousarray(spread),
-        lift,
-        np.ascontiguousarray(by_cell, dtype=np.float32),
-        best,
-        int(screened),
-        most,
-        code,
+        **_cells_on_floor(pack, a, lo, side, dth),
+        learned=np.ascontiguousarray(p.learned, dtype=np.uint8),
+        rear=np.ascontiguousarray(p.rear, dtype=np.uint8),
+        tail=a.tail,
+        level=a.level,
+        alpha=gains[0],
+        recovery=gains[-1],
+        mode=mode,
+        tight=tight,
+        rest=np.ascontiguousarray(rest, dtype=np.int64),
+        candidates=np.ascontiguousarray(a.candidates, dtype=float),
+        u_min=np.ascontiguousarray(a.u_min, dtype=float),
+        u_max=np.ascontiguousarray(a.u_max, dtype=float),
+        v=v,
+        omega=omega,
+        spread=np.ascontiguousarray(spread),
+        by_input=lift,
+        by_cell=np.ascontiguousarray(by_cell, dtype=np.float32),
+        best=best,
+        screen=screened,
+        most=most,
+        status=code,
     )
     return _STATUS_OF_CODE[code], best
 
@@ -184,8 +185,22 @@ def windows(
     return out
 
 
-# the arguments _cells_on_floor gives, in _cells.pyx's order (typed, so that mypy checks each call)
-_OnFloor = tuple[Array, int, float, float, float, Array, Array, Array, float, float, Array, Array]
+class _OnFloor(TypedDict):
+    """The keyword arguments :func:`_cells_on_floor` gives (typed, so that mypy checks each
+    call)."""
+
+    fields: Array
+    cols: int
+    x0: float
+    y0: float
+    f: float
+    lo: Array
+    cos: Array
+    sin: Array
+    side: float
+    dth: float
+    ahead: Array
+    rims: Array
 
 
 def _cells_on_floor(pack: _Pack, a: _Assist, lo: Array, side: float, dth: float) -> _OnFloor:
@@ -196,19 +211,19 @@ def _cells_on_floor(pack: _Pack, a: _Assist, lo: Array, side: float, dth: float)
     floor, p = pack.floor, a.pts
     lo = np.ascontiguousarray(lo, dtype=float)
     theta = lo[:, 2] + dth / 2
-    return (
-        pack.fields,
-        floor.shape[1],
-        floor.x0,
-        floor.y0,
-        floor.f,
-        lo,
-        np.cos(theta),
-        np.sin(theta),
-        side,
-        dth,
-        np.ascontiguousarray(p.ahead, dtype=float),
-        np.ascontiguousarray(p.rims, dtype=float),
+    return _OnFloor(
+        fields=pack.fields,
+        cols=floor.shape[1],
+        x0=floor.x0,
+        y0=floor.y0,
+        f=floor.f,
+        lo=lo,
+        cos=np.cos(theta),
+        sin=np.sin(theta),
+        side=side,
+        dth=dth,
+        ahead=np.ascontiguousarray(p.ahead, dtype=float),
+        rims=np.ascontiguousarray(p.rims, dtype=float),
     )
 
 
@@ -225,7 +240,13 @@ def expand(
     terms = np.empty((n, k, 4), np.float32)
     gains = a.gains
     _cells.expand(
-        *_cells_on_floor(pack, a, lo, side, dth), a.tail, out, a.level, gains[0], gains[-1], terms
+        **_cells_on_floor(pack, a, lo, side, dth),
+        tail=a.tail,
+        out=out,
+        level=a.level,
+        alpha=gains[0],
+        below=gains[-1],
+        terms=terms,
     )
     cells = _Cells(
         theta=lo[:, 2] + dth / 2,
