@@ -165,6 +165,7 @@ cdef cells_floor _floor(const double[:, ::1] fields, Py_ssize_t cols, double x0,
 cdef cells_points _points(const double[::1] ahead, const double[:, ::1] rims,
                           const unsigned char[::1] learned,
                           const unsigned char[::1] rear) except *:
+    """The barrier points (``learned``, ``rear``: None where the step reads no flags)."""
     cdef Py_ssize_t k = ahead.shape[0]
     _size(rims.shape[0], k, "rims")
     _size(rims.shape[1], 2, "rims")
@@ -181,6 +182,7 @@ cdef cells_points _points(const double[::1] ahead, const double[:, ::1] rims,
 cdef cells_rule _rule(double level, double alpha, double recovery, int mode,
                       const double[::1] u_min, const double[::1] u_max,
                       const double[:, ::1] candidates) except *:
+    """The filter's rule (``u_min``, ``u_max``: None where the step reads no box)."""
     if mode < 0 or mode > 2:
         raise ValueError("mode: 0, 1 or 2")
     cdef cells_rule r
