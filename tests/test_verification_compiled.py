@@ -50,9 +50,9 @@ def cells_of(rng, side, dth, recovery=None, n=400, model=None):
 
 @pytest.mark.skipif(PUREPYTHON, reason="CASL_PUREPYTHON=1: pure Python on purpose")
 def test_the_installed_package_has_the_compiled_cells():
-    """`pip install` builds casl/verification/_cells.c; without it `casl verify` falls back to
-    numpy and takes two to four times as long, so an installation that lost it must not pass
-    unnoticed."""
+    """`pip install` builds casl/verification/_cells.pyx and _cells_core.c; without them `casl
+    verify` falls back to numpy and takes two to four times as long, so an installation that lost
+    them must not pass unnoticed."""
     assert compiled.AVAILABLE
 
 

@@ -5,6 +5,10 @@ from typing import Any
 
 FIELDS: tuple[str, ...]  # the fields of expand's output, in _cells_core.h's order
 MOST_TRIES: int
+CERTIFIED: int  # classify's status codes
+VIOLATED: int
+UNKNOWN: int
+OUTSIDE: int
 MOST_ROWS: int
 
 def starts(

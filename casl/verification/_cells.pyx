@@ -18,6 +18,10 @@ cdef extern from "_cells_core.h" nogil:
         CELLS_OK
         CELLS_OFF_GRID
         CELLS_NO_MEMORY
+        CELLS_CERTIFIED
+        CELLS_VIOLATED
+        CELLS_UNKNOWN
+        CELLS_OUTSIDE
     const char *cells_field_names[]
 
     ctypedef struct cells_floor:
@@ -88,6 +92,9 @@ cdef extern from "_cells_core.h" nogil:
 # (hlo, hhi). Read from _cells_core.h, where the order is written once.
 FIELDS = tuple(cells_field_names[i].decode() for i in range(CELLS_N_OUT))
 MOST_TRIES = CELLS_MOST_TRIES
+# classify's status codes (compiled.py maps them to casl.verification.config's by these names)
+CERTIFIED, VIOLATED = CELLS_CERTIFIED, CELLS_VIOLATED
+UNKNOWN, OUTSIDE = CELLS_UNKNOWN, CELLS_OUTSIDE
 MOST_ROWS = CELLS_MOST_ROWS
 
 

@@ -28,7 +28,7 @@ enum { CELLS_MOST_TRIES = 8 };   /* the most candidates screen keeps per cell (c
 enum { CELLS_MOST_ROWS = 8 };    /* the most rows a violation is sought with (VIOLATION_ROWS) */
 /* What the functions that can fail return. */
 enum { CELLS_OK = 0, CELLS_OFF_GRID = 1, CELLS_NO_MEMORY = -1 };
-/* The statuses classify writes: casl.verification.config's CERTIFIED ... OUTSIDE, in its order. */
+/* The statuses classify writes (compiled.py maps them to casl.verification.config's by name). */
 enum { CELLS_CERTIFIED, CELLS_VIOLATED, CELLS_UNKNOWN, CELLS_OUTSIDE };
 
 /* The floor pack (casl.verification.floor._Pack): each field's row of nodes (node = a cols + b

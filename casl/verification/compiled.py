@@ -113,8 +113,16 @@ def classify(
     return _STATUS_OF_CODE[code], best
 
 
-# _cells.classify's status codes (S_CERTIFIED ... S_OUTSIDE) as casl.verification.config's
-_STATUS_OF_CODE = np.array([CERTIFIED, VIOLATED, UNKNOWN, OUTSIDE], np.int8)
+# _cells.classify's status codes (_cells_core.h's) as casl.verification.config's, by name
+_STATUS_OF_CODE = np.zeros(4, np.int8)
+if _cells is not None:
+    for _code, _status in (
+        (_cells.CERTIFIED, CERTIFIED),
+        (_cells.VIOLATED, VIOLATED),
+        (_cells.UNKNOWN, UNKNOWN),
+        (_cells.OUTSIDE, OUTSIDE),
+    ):
+        _STATUS_OF_CODE[_code] = _status
 
 
 def starts(
