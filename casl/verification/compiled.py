@@ -1,11 +1,12 @@
 """The verification's per-cell arithmetic compiled (:mod:`casl.verification._cells`: plain C in
 ``_cells_core.c``, its arrays checked by the Cython module ``_cells.pyx``), when the package was
-built with it. The steps, one function each (what the tests hold to numpy, step by step): the
-cells' Taylor data with the range of ``h`` (:func:`casl.verification.bounds._expand`,
+built with it. The steps, one function each (what the tests hold to numpy, step by step): the cells'
+Taylor data with the range of ``h`` (:func:`casl.verification.bounds._expand`,
 :func:`~casl.verification.bounds._h_range`) and the screen's coefficients (:func:`expand`); that
-range narrowed by the squares' bounds (:func:`tighten`); the candidates the screen picks (:func:`~casl.verification.bounds._screen`,
-:func:`~casl.verification.bounds._best`: :func:`screen`); the verdict of the tried inputs' row
-bounds (:func:`~casl.verification.bounds._row_bounds`, reduced over the points and inputs as
+range narrowed by the squares' bounds (:func:`tighten`); the candidates the screen picks
+(:func:`~casl.verification.bounds._screen`, :func:`~casl.verification.bounds._best`:
+:func:`screen`); the verdict of the tried inputs' row bounds
+(:func:`~casl.verification.bounds._row_bounds`, reduced over the points and inputs as
 :func:`casl.verification.classify._band` reduces them: :func:`bounded`); and the violation search
 (:func:`casl.verification.classify._violated`: :func:`violated`). What the verification runs,
 :func:`classify`, is all of them on one cell at a time (``classify._band``'s steps); and the
