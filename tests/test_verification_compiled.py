@@ -85,6 +85,29 @@ def test_the_compiled_taylor_data_range_of_h_and_screen_equal_numpys(side, dth, 
 
 
 @needs_compiled
+def test_the_compiled_cells_read_the_floor_packs_rows_by_floors_names(rng, monkeypatch):
+    """The pack's order of fields is written once, in casl.verification.floor (``_H`` ... ``_T``):
+    with its rows put in another order and those names moved with them, the compiled Taylor data
+    stay the same, bit for bit; and the fields of expand's output are _Cells' by name."""
+    from casl.verification import floor as fl
+
+    side, dth = SIDES[0]
+    a, pack, lo = cells_of(rng, side, dth, model=half_model(0.25))
+    names = ["_H", "_GX", "_GY", "_HXX", "_HXY", "_HYY", "_THIRD", "_M", "_T"]
+    want = compiled.expand(pack, a, lo, side, dth)[3]
+    order = rng.permutation(len(names))  # field i goes to row order[i]
+    moved = np.empty_like(pack.fields)
+    for i, name in enumerate(names):
+        moved[order[i]] = pack.fields[getattr(fl, name)]
+        monkeypatch.setattr(fl, name, int(order[i]))
+    pack.fields = moved
+    np.testing.assert_array_equal(compiled.expand(pack, a, lo, side, dth)[3], want)
+    assert set(compiled.FIELDS) | {"theta", "rho", "r_xy", "r_th", "half"} == set(
+        bounds._Cells.__dataclass_fields__
+    )
+
+
+@needs_compiled
 @pytest.mark.parametrize("side, dth", SIDES)
 @pytest.mark.parametrize("structured", [False, True])
 def test_the_compiled_screen_picks_numpys_candidates_ties_included(side, dth, structured, rng):
