@@ -50,9 +50,9 @@ def cells_of(rng, side, dth, recovery=None, n=400, model=None):
 
 @pytest.mark.skipif(PUREPYTHON, reason="CASL_PUREPYTHON=1: pure Python on purpose")
 def test_the_installed_package_has_the_compiled_cells():
-    """`pip install` builds casl/verification/_cells.c; without it `casl verify` falls back to
-    numpy and takes two to four times as long, so an installation that lost it must not pass
-    unnoticed."""
+    """`pip install` builds casl/verification/_cells.pyx and _cells_core.c; without them `casl
+    verify` falls back to numpy and takes two to four times as long, so an installation that lost
+    them must not pass unnoticed."""
     assert compiled.AVAILABLE
 
 
@@ -81,6 +81,29 @@ def test_the_compiled_taylor_data_range_of_h_and_screen_equal_numpys(side, dth, 
     np.testing.assert_array_equal(
         bounds._screen(got, a, by_input, by_cell[rows], rows, terms),
         bounds._screen(want, a, by_input, by_cell[rows], rows),
+    )
+
+
+@needs_compiled
+def test_the_compiled_cells_read_the_floor_packs_rows_by_floors_names(rng, monkeypatch):
+    """The pack's order of fields is written once, in casl.verification.floor (``_H`` ... ``_T``):
+    with its rows put in another order and those names moved with them, the compiled Taylor data
+    stay the same, bit for bit; and the fields of expand's output are _Cells' by name."""
+    from casl.verification import floor as fl
+
+    side, dth = SIDES[0]
+    a, pack, lo = cells_of(rng, side, dth, model=half_model(0.25))
+    names = ["_H", "_GX", "_GY", "_HXX", "_HXY", "_HYY", "_THIRD", "_M", "_T"]
+    want = compiled.expand(pack, a, lo, side, dth)[3]
+    order = rng.permutation(len(names))  # field i goes to row order[i]
+    moved = np.empty_like(pack.fields)
+    for i, name in enumerate(names):
+        moved[order[i]] = pack.fields[getattr(fl, name)]
+        monkeypatch.setattr(fl, name, int(order[i]))
+    pack.fields = moved
+    np.testing.assert_array_equal(compiled.expand(pack, a, lo, side, dth)[3], want)
+    assert set(compiled.FIELDS) | {"theta", "rho", "r_xy", "r_th", "half"} == set(
+        bounds._Cells.__dataclass_fields__
     )
 
 

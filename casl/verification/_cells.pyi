@@ -1,7 +1,15 @@
-"""Types of the verification's compiled cells (casl/verification/_cells.c; called by
-casl.verification.compiled)."""
+"""Types of the verification's compiled cells (casl/verification/_cells.pyx over _cells_core.c;
+called by casl.verification.compiled)."""
 
 from typing import Any
+
+FIELDS: tuple[str, ...]  # the fields of expand's output, in _cells_core.h's order
+MOST_TRIES: int
+CERTIFIED: int  # classify's status codes
+VIOLATED: int
+UNKNOWN: int
+OUTSIDE: int
+MOST_ROWS: int
 
 def starts(
     lo: Any,
@@ -26,7 +34,6 @@ def starts(
 def windows(
     hlo: Any,
     hhi: Any,
-    rows: int,
     a0: Any,
     b0: Any,
     wa: Any,
@@ -66,10 +73,9 @@ def classify(
     by_input: Any,
     by_cell: Any,
     best: Any,
-    screen: int,
+    screen: bool,
     most: int,
     status: Any,
-    /,
 ) -> None: ...
 def expand(
     fields: Any,
@@ -90,11 +96,9 @@ def expand(
     alpha: float,
     below: float,
     terms: Any,
-    /,
 ) -> None: ...
 def screen(
     terms: Any,
-    n: int,
     rows: Any,
     exempt: Any,
     v: Any,
@@ -106,7 +110,6 @@ def screen(
 ) -> None: ...
 def bounded(
     cells: Any,
-    n: int,
     rows: Any,
     hlo: Any,
     tries: Any,
@@ -126,7 +129,6 @@ def bounded(
 ) -> None: ...
 def violated(
     cells: Any,
-    n: int,
     rows: Any,
     cos: Any,
     sin: Any,
@@ -146,5 +148,5 @@ def violated(
 ) -> None: ...
 def feasible_rows(c: Any, d: Any, used: Any, u_min: Any, u_max: Any, out: Any, /) -> None: ...
 def tighten(
-    cells: Any, n: int, tight: Any, rest: Any, learned: Any, level: float, verdict: Any, /
+    cells: Any, tight: Any, rest: Any, learned: Any, level: float, verdict: Any, /
 ) -> None: ...

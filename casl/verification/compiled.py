@@ -1,11 +1,12 @@
-"""The verification's per-cell arithmetic compiled (:mod:`casl.verification._cells`, plain C on
-the CPython API), when the package was built with it. The steps, one function each (what the
-tests hold to numpy, step by step): the cells' Taylor data with the range of ``h``
-(:func:`casl.verification.bounds._expand`, :func:`~casl.verification.bounds._h_range`) and the
-screen's coefficients (:func:`expand`); that range narrowed by the squares' bounds
-(:func:`tighten`); the candidates the screen picks (:func:`~casl.verification.bounds._screen`,
-:func:`~casl.verification.bounds._best`: :func:`screen`); the verdict of the tried inputs' row
-bounds (:func:`~casl.verification.bounds._row_bounds`, reduced over the points and inputs as
+"""The verification's per-cell arithmetic compiled (:mod:`casl.verification._cells`: plain C in
+``_cells_core.c``, its arrays checked by the Cython module ``_cells.pyx``), when the package was
+built with it. The steps, one function each (what the tests hold to numpy, step by step): the cells'
+Taylor data with the range of ``h`` (:func:`casl.verification.bounds._expand`,
+:func:`~casl.verification.bounds._h_range`) and the screen's coefficients (:func:`expand`); that
+range narrowed by the squares' bounds (:func:`tighten`); the candidates the screen picks
+(:func:`~casl.verification.bounds._screen`, :func:`~casl.verification.bounds._best`:
+:func:`screen`); the verdict of the tried inputs' row bounds
+(:func:`~casl.verification.bounds._row_bounds`, reduced over the points and inputs as
 :func:`casl.verification.classify._band` reduces them: :func:`bounded`); and the violation search
 (:func:`casl.verification.classify._violated`: :func:`violated`). What the verification runs,
 :func:`classify`, is all of them on one cell at a time (``classify._band``'s steps); and the
@@ -25,6 +26,7 @@ from __future__ import annotations
 
 import math
 from types import ModuleType
+from typing import TypedDict
 
 import numpy as np
 from numpy.typing import NDArray
@@ -46,11 +48,11 @@ if not PUREPYTHON:
 AVAILABLE = _cells is not None  # whether this installation has the compiled cells
 BACKENDS = available(AVAILABLE)  # what ``VerifyConfig(backend=...)`` can name here
 
-# The (n, K) fields of _Cells in the order _cells.expand writes them; then h's range, low and high.
-FIELDS = (
-    "hc", "ge", "gp", "gx", "gy", "hep", "hpp", "hex_", "hey", "hpx", "hpy",
-    "eh", "eg", "eH", "m", "t", "g",
-)  # fmt: skip
+# The fields of expand's output (_cells_core.h's order, the one place it is written): the (n, K)
+# fields of _Cells by name, then h's range; none without the compiled cells.
+LAYOUT: tuple[str, ...] = _cells.FIELDS if _cells is not None else ()
+_RANGE = ("hlo", "hhi")
+FIELDS = tuple(name for name in LAYOUT if name not in _RANGE)
 
 
 def classify(
@@ -85,34 +87,42 @@ def classify(
     best = np.zeros((len(lo), tries), np.int64) if best is None else np.array(best, np.int64)
     code = np.empty(len(lo), np.uint8)
     _cells.classify(
-        *_cells_on_floor(pack, a, lo, side, dth),
-        np.ascontiguousarray(p.learned, dtype=np.uint8),
-        np.ascontiguousarray(p.rear, dtype=np.uint8),
-        a.tail,
-        a.level,
-        gains[0],
-        gains[-1],
-        mode,
-        tight,
-        np.ascontiguousarray(rest, dtype=np.int64),
-        np.ascontiguousarray(a.candidates, dtype=float),
-        np.ascontiguousarray(a.u_min, dtype=float),
-        np.ascontiguousarray(a.u_max, dtype=float),
-        v,
-        omega,
-        np.ascontiguousarray(spread),
-        lift,
-        np.ascontiguousarray(by_cell, dtype=np.float32),
-        best,
-        int(screened),
-        most,
-        code,
+        **_cells_on_floor(pack, a, lo, side, dth),
+        learned=np.ascontiguousarray(p.learned, dtype=np.uint8),
+        rear=np.ascontiguousarray(p.rear, dtype=np.uint8),
+        tail=a.tail,
+        level=a.level,
+        alpha=gains[0],
+        recovery=gains[-1],
+        mode=mode,
+        tight=tight,
+        rest=np.ascontiguousarray(rest, dtype=np.int64),
+        candidates=np.ascontiguousarray(a.candidates, dtype=float),
+        u_min=np.ascontiguousarray(a.u_min, dtype=float),
+        u_max=np.ascontiguousarray(a.u_max, dtype=float),
+        v=v,
+        omega=omega,
+        spread=np.ascontiguousarray(spread),
+        by_input=lift,
+        by_cell=np.ascontiguousarray(by_cell, dtype=np.float32),
+        best=best,
+        screen=screened,
+        most=most,
+        status=code,
     )
     return _STATUS_OF_CODE[code], best
 
 
-# _cells.classify's status codes (S_CERTIFIED ... S_OUTSIDE) as casl.verification.config's
-_STATUS_OF_CODE = np.array([CERTIFIED, VIOLATED, UNKNOWN, OUTSIDE], np.int8)
+# _cells.classify's status codes (_cells_core.h's) as casl.verification.config's, by name
+_STATUS_OF_CODE = np.zeros(4, np.int8)
+if _cells is not None:
+    for _code, _status in (
+        (_cells.CERTIFIED, CERTIFIED),
+        (_cells.VIOLATED, VIOLATED),
+        (_cells.UNKNOWN, UNKNOWN),
+        (_cells.OUTSIDE, OUTSIDE),
+    ):
+        _STATUS_OF_CODE[_code] = _status
 
 
 def starts(
@@ -173,7 +183,6 @@ def windows(
     _cells.windows(
         np.ascontiguousarray(floor.hlo, dtype=float),
         np.ascontiguousarray(floor.hhi, dtype=float),
-        floor.shape[0],
         np.ascontiguousarray(a0, dtype=np.int64),
         np.ascontiguousarray(b0, dtype=np.int64),
         np.ascontiguousarray(wa, dtype=np.int64),
@@ -184,8 +193,22 @@ def windows(
     return out
 
 
-# the arguments _cells_on_floor gives, in _cells.c's order (typed, so that mypy checks each call)
-_OnFloor = tuple[Array, int, float, float, float, Array, Array, Array, float, float, Array, Array]
+class _OnFloor(TypedDict):
+    """The keyword arguments :func:`_cells_on_floor` gives (typed, so that mypy checks each
+    call)."""
+
+    fields: Array
+    cols: int
+    x0: float
+    y0: float
+    f: float
+    lo: Array
+    cos: Array
+    sin: Array
+    side: float
+    dth: float
+    ahead: Array
+    rims: Array
 
 
 def _cells_on_floor(pack: _Pack, a: _Assist, lo: Array, side: float, dth: float) -> _OnFloor:
@@ -196,19 +219,19 @@ def _cells_on_floor(pack: _Pack, a: _Assist, lo: Array, side: float, dth: float)
     floor, p = pack.floor, a.pts
     lo = np.ascontiguousarray(lo, dtype=float)
     theta = lo[:, 2] + dth / 2
-    return (
-        pack.fields,
-        floor.shape[1],
-        floor.x0,
-        floor.y0,
-        floor.f,
-        lo,
-        np.cos(theta),
-        np.sin(theta),
-        side,
-        dth,
-        np.ascontiguousarray(p.ahead, dtype=float),
-        np.ascontiguousarray(p.rims, dtype=float),
+    return _OnFloor(
+        fields=pack.fields,
+        cols=floor.shape[1],
+        x0=floor.x0,
+        y0=floor.y0,
+        f=floor.f,
+        lo=lo,
+        cos=np.cos(theta),
+        sin=np.sin(theta),
+        side=side,
+        dth=dth,
+        ahead=np.ascontiguousarray(p.ahead, dtype=float),
+        rims=np.ascontiguousarray(p.rims, dtype=float),
     )
 
 
@@ -216,26 +239,33 @@ def expand(
     pack: _Pack, a: _Assist, lo: Array, side: float, dth: float
 ) -> tuple[_Cells, Array, Array, Array, NDArray[np.float32]]:
     """``_expand(pack, a, lo, side, dth)``, and ``_h_range`` of it (low, high), in one compiled
-    pass; the array the cells' fields view, ``(len(FIELDS) + 2, n, K)``, for :func:`bounded`;
+    pass; the array the cells' fields view, ``(len(LAYOUT), n, K)``, for :func:`bounded`;
     and the screen's terms ``(n, K, 4)`` (:func:`casl.verification.bounds._screen_terms`)."""
     assert _cells is not None
     p = a.pts
     n, k = len(lo), len(p.ahead)
-    out = np.empty((len(FIELDS) + 2, n, k))
+    out = np.empty((len(LAYOUT), n, k))
     terms = np.empty((n, k, 4), np.float32)
     gains = a.gains
     _cells.expand(
-        *_cells_on_floor(pack, a, lo, side, dth), a.tail, out, a.level, gains[0], gains[-1], terms
+        **_cells_on_floor(pack, a, lo, side, dth),
+        tail=a.tail,
+        out=out,
+        level=a.level,
+        alpha=gains[0],
+        below=gains[-1],
+        terms=terms,
     )
     cells = _Cells(
         theta=lo[:, 2] + dth / 2,
-        **dict(zip(FIELDS, out[: len(FIELDS)], strict=True)),
+        **{name: out[LAYOUT.index(name)] for name in FIELDS},
         rho=side / math.sqrt(2) + p.ahead * dth / 2,
         r_xy=side / math.sqrt(2),
         r_th=dth / 2,
         half=side / 2,
     )
-    return cells, out[-2], out[-1], out, terms
+    hlo, hhi = (out[LAYOUT.index(name)] for name in _RANGE)
+    return cells, hlo, hhi, out, terms
 
 
 def tighten(
@@ -250,7 +280,6 @@ def tighten(
     verdict = np.zeros(len(rest), np.uint8)
     _cells.tighten(
         data,
-        data.shape[1],
         tight,
         np.ascontiguousarray(rest, dtype=np.int64),
         np.ascontiguousarray(a.pts.learned, dtype=np.uint8),
@@ -277,7 +306,6 @@ def screen(
     best = np.empty((len(rows), m), np.int64)
     _cells.screen(
         terms,
-        len(terms),
         np.ascontiguousarray(rows, dtype=np.int64),
         np.ascontiguousarray(by_cell, dtype=np.float32),
         v,
@@ -315,7 +343,6 @@ def bounded(
     near = np.zeros(nb, np.uint8)
     _cells.bounded(
         data,
-        data.shape[1],
         np.ascontiguousarray(rows, dtype=np.int64),
         np.ascontiguousarray(hlo, dtype=float),
         np.ascontiguousarray(tries, dtype=np.int64),
@@ -348,7 +375,6 @@ def violated(
     out = np.zeros(len(rows), np.uint8)
     _cells.violated(
         data,
-        data.shape[1],
         np.ascontiguousarray(rows, dtype=np.int64),
         np.cos(theta),  # numpy's, as _violated's
         np.sin(theta),
