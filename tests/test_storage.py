@@ -696,6 +696,13 @@ def test_importing_the_same_runs_twice_is_refused_whole(store: Store, paper_data
     assert len(store._db().execute("SELECT * FROM imports").fetchall()) == 1
 
 
+def test_a_3d_dataset_is_refused_by_a_profile_saying_profiles_hold_planar_runs(store: Store):
+    profile = store.open_profile(store.create_profile("arm").name)
+    with pytest.raises(InvalidDemonstration, match="a profile holds planar runs") as refused:
+        profile.import_dataset(casl.arm_dataset(seed=0))
+    assert "got 3 and 3" in str(refused.value) and profile.runs() == []
+
+
 # --- rankings and the labels the fit sees ------------------------------------------------------
 
 

@@ -83,8 +83,9 @@ def dynamics_of(dynamics: str | None, n: int, m: int) -> str:
     cls = DYNAMICS[dynamics]
     if (cls.state_dim, cls.control_dim) != (n, m):
         raise InvalidDemonstration(
-            f"{dynamics} needs {cls.state_dim} states and {cls.control_dim} "
-            f"controls, got {n} and {m}",
+            f"a profile holds planar runs: {dynamics} here needs {cls.state_dim} states and "
+            f"{cls.control_dim} controls, got {n} and {m} (fit other robots' runs from a dataset "
+            "file: casl fit)",
             field="states",
         )
     return dynamics
