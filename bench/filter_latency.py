@@ -223,10 +223,10 @@ def world_rows(
     world = casl.World.load(name)
     dataset = casl.scripted_dataset(world, n_runs=runs, seed=seed)
     t0 = time.perf_counter()
-    result = casl.fit(dataset)
+    result = casl.fit(dataset, casl.fit_config_for(dataset, world).config)
     fit_s = time.perf_counter() - t0
     lookahead = casl.fit(
-        dataset, casl.fit_config_for(dataset, overrides={"barrier": "lookahead"}).config
+        dataset, casl.fit_config_for(dataset, world, overrides={"barrier": "lookahead"}).config
     )
     no_frontier = casl.fit(
         dataset, casl.fit_config_for(dataset, world, overrides={"frontier": 0.0}).config

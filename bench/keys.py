@@ -75,7 +75,8 @@ def episode(
 
 def world_rows(name: str, speeds, episodes: int, seed: int, time_limit: float) -> list[dict]:
     world = casl.World.load(name)
-    model = casl.fit(casl.scripted_dataset(world, n_runs=12, seed=0)).model
+    dataset = casl.scripted_dataset(world, n_runs=12, seed=0)
+    model = casl.fit(dataset, casl.fit_config_for(dataset, world).config).model
     shown = np.array([f.contact for f in failures_of(model)]).reshape(-1, 2)
     assists = {
         "default": SafetyFilter(model),

@@ -441,7 +441,7 @@ def world_episodes(
     settings, its defaults if None; ``pinned``: also that many :func:`pinned_starts`)."""
     world = casl.World.load(name)
     dataset = casl.scripted_dataset(world, n_runs=runs, seed=data_seed)
-    model = casl.fit(dataset).model
+    model = casl.fit(dataset, casl.fit_config_for(dataset, world).config).model
     assist = SafetyFilter(model, config=config)
     starts: list[int | Pose] = list(range(len(world.starts)))
     if failed:
