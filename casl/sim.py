@@ -17,6 +17,9 @@ State ``x = (x, y, heading)`` [m, m, rad], input ``u = (v, omega)`` [m/s, rad/s]
    "timeout"``: it reached neither the goal nor an obstacle (no success, no failure).
 
 A run over (``done``) refuses further steps with :class:`casl.SimulationDone` until ``reset()``.
+:func:`step_many` steps many simulators at once (the app's 50 Hz tick over every driving tab):
+the arcs and clearances of all of them in one vectorised pass, the same result as each
+:meth:`Simulator.step`.
 :meth:`Simulator.to_demonstration` turns the run into a :class:`casl.Demonstration` of the unicycle
 (states and applied inputs, sampled every ``dt``; the contact sample of a collision comes a
 fraction of ``dt`` after the one before it).
@@ -25,6 +28,7 @@ fraction of ``dt`` after the one before it).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -113,6 +117,9 @@ class Simulator:
         self.dt = float(dt)
         self.time_limit = time_limit
         self.dynamics = self.config.dynamics()
+        cfg = self.config
+        self._u_min, self._u_max = cfg.u_min, cfg.u_max
+        self._reach = np.array([cfg.accel, cfg.omega_accel]) * self.dt
         self.reset(0)
 
     # ---- state ------------------------------------------------------------------------------
@@ -141,8 +148,12 @@ class Simulator:
         self._t = 0.0
         self._outcome: str | None = None
         self._contact: Array | None = None
-        self._states = [x.copy()]
-        self._controls: list[Array] = []
+        # the run so far: states[i] (k, 3) and the input applied from it, controls[i] (k - 1, 2),
+        # in arrays that double when full (the trail is read from them five times a second)
+        self._states = np.empty((256, 3))
+        self._controls = np.empty((256, 2))
+        self._states[0] = x
+        self._n = 1
         self._clearance = float(clearance)
         self._min_clearance = float(clearance)
         return x.copy()
@@ -183,10 +194,8 @@ class Simulator:
 
     def input_bounds(self) -> tuple[Array, Array]:
         """``(u_lo, u_hi)``: the inputs the next step can apply (speed box and acceleration limits)."""
-        cfg = self.config
-        reach = np.array([cfg.accel, cfg.omega_accel]) * self.dt
-        lo = np.maximum(cfg.u_min, self._u - reach)
-        hi = np.minimum(cfg.u_max, self._u + reach)
+        lo = np.maximum(self._u_min, self._u - self._reach)
+        hi = np.minimum(self._u_max, self._u + self._reach)
         return lo, np.maximum(lo, hi)
 
     # ---- stepping ---------------------------------------------------------------------------
@@ -218,19 +227,31 @@ class Simulator:
             x1 = self.dynamics.step(x0, u, fraction * dt)
             c1 = float(self._footprint_clearance(x1[None, :2])[0])
         self._t += fraction * dt
+        return self._commit(u, x1, c1, collided)
+
+    def _commit(
+        self, u: Array, x1: Array, c1: float, collided: bool, reached: bool | None = None
+    ) -> StepResult:
+        """Record the step to ``x1`` (clearance ``c1``) under ``u``; the outcome, if it ended.
+        ``reached``: whether ``x1`` is in the goal, if the caller knows it already."""
+        if self._n == len(self._states):
+            self._states = np.concatenate([self._states, np.empty_like(self._states)])
+            self._controls = np.concatenate([self._controls, np.empty_like(self._controls)])
+        self._controls[self._n - 1] = u
+        self._states[self._n] = x1
+        self._n += 1
         self._x = x1
-        self._controls.append(u.copy())
-        self._states.append(x1.copy())
         self._clearance = c1
         self._min_clearance = min(self._min_clearance, c1)
-        reached = False
         if collided:
+            reached = False
             self._outcome = "collision"
             self._contact = self._touched(x1)
             self._u = np.zeros(2)
         else:
             self._u = u
-            reached = bool(self.world.in_goal(x1[None, :2])[0])
+            if reached is None:
+                reached = bool(self.world.in_goal(x1[None, :2])[0])
             if reached:
                 self._outcome = "goal"
             elif self.time_limit is not None and self._t >= self.time_limit - 1e-9:
@@ -288,9 +309,14 @@ class Simulator:
         """``(states (k, 3), controls (k, 2))`` of the run: ``controls[i]`` was applied from
         ``states[i]``; the last row's control is the chair's velocity at the end (zero after a
         collision)."""
-        states = np.array(self._states)
-        controls = np.array([*self._controls, self._u])
+        n = self._n
+        states = self._states[:n].copy()
+        controls = np.concatenate([self._controls[: n - 1], self._u[None]])
         return states, controls
+
+    def path(self) -> Array:
+        """The positions ``(k, 2)`` of the run so far (a view: read it, do not keep it)."""
+        return self._states[: self._n, :2]
 
     def to_demonstration(
         self,
@@ -338,4 +364,51 @@ class Simulator:
         )
 
 
-__all__ = ["Simulator", "StepResult", "WheelchairConfig"]
+def step_many(sims: Sequence[Simulator], commands: ArrayLike) -> list[StepResult]:
+    """Step every simulator in ``sims`` by its row of ``commands`` ``(k, 2)``: the same results
+    as ``[s.step(u) for s, u in zip(sims, commands)]``, with the clipping, the arcs, the
+    clearances and the goal tests of all of them in one vectorised pass (grouped by world and
+    footprint). A step whose arc may touch something takes :meth:`Simulator.step`'s exact path
+    (the contact scan). Raises as :meth:`Simulator.step` does, before any simulator has moved."""
+    k = len(sims)
+    if k == 0:
+        return []
+    U = np.asarray(commands, dtype=float).reshape(k, 2)
+    for sim in sims:
+        if sim.done:
+            raise SimulationDone(f"the run is over ({sim.outcome}); call reset() to drive again")
+        if type(sim.dynamics) is not Unicycle:
+            raise InvalidConfig("step_many steps unicycle simulators only")
+    if not np.all(np.isfinite(U)):
+        raise InvalidConfig(f"u_command must be finite, got {U.tolist()}")
+    prev = np.array([s._u for s in sims])
+    lo = np.maximum(np.array([s._u_min for s in sims]), prev - np.array([s._reach for s in sims]))
+    hi = np.maximum(
+        lo,
+        np.minimum(np.array([s._u_max for s in sims]), prev + np.array([s._reach for s in sims])),
+    )
+    U = np.minimum(np.maximum(U, lo), hi)
+    dt = np.array([s.dt for s in sims])
+    X1 = sims[0].dynamics.step(np.array([s._x for s in sims]), U, dt)
+    C1 = np.empty(k)
+    goal = np.empty(k, dtype=bool)
+    groups: dict[tuple[int, float], list[int]] = {}
+    for i, sim in enumerate(sims):
+        groups.setdefault((id(sim.world), sim.config.radius), []).append(i)
+    for (_, radius), rows in groups.items():
+        world = sims[rows[0]].world
+        C1[rows] = world.obstacle_distance(X1[rows, :2], radius)
+        goal[rows] = world.in_goal(X1[rows, :2])
+    out = []
+    for i, sim in enumerate(sims):
+        c1 = float(C1[i])
+        length = abs(float(U[i, 0])) * sim.dt
+        if c1 < 0 or sim._clearance + c1 <= length:  # it may touch: the exact path
+            out.append(sim.step(U[i]))
+            continue
+        sim._t += sim.dt
+        out.append(sim._commit(U[i].copy(), X1[i].copy(), c1, False, bool(goal[i])))
+    return out
+
+
+__all__ = ["Simulator", "StepResult", "WheelchairConfig", "step_many"]

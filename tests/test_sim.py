@@ -168,3 +168,52 @@ def test_successful_run_gets_the_clearance_reward():
 def test_a_run_without_steps_cannot_be_saved():
     with pytest.raises(InvalidDemonstration, match="at least one step"):
         Simulator(make_world()).to_demonstration("empty")
+
+
+def test_step_many_gives_each_simulator_exactly_its_own_step():
+    """Chairs in two worlds, one driving into a wall (the exact contact path), one reaching the
+    goal, one turning in place: the batched step and one step() each agree bit for bit."""
+    from casl.sim import step_many
+
+    wall = make_world([{"kind": "circle", "center": [3.0, 2.0], "radius": 0.5}])
+    open_floor = make_world(goal=((2.5, 2.0), 0.5))
+    starts = [
+        (wall, (1.2, 0.0)),
+        (open_floor, (1.2, 0.0)),
+        (wall, (0.0, 1.5)),
+        (wall, (-0.5, -1.0)),
+    ]
+    batched = [Simulator(w) for w, _ in starts]
+    serial = [Simulator(w) for w, _ in starts]
+    for _ in range(400):
+        live = [i for i, s in enumerate(batched) if not s.done]
+        if not live:
+            break
+        got = step_many([batched[i] for i in live], [starts[i][1] for i in live])
+        want = [serial[i].step(starts[i][1]) for i in live]
+        for a, b in zip(got, want, strict=True):
+            assert a.state.tobytes() == b.state.tobytes()
+            assert (a.t, a.clearance, a.collided, a.reached_goal, a.done) == (
+                b.t,
+                b.clearance,
+                b.collided,
+                b.reached_goal,
+                b.done,
+            )
+    assert [s.outcome for s in batched] == [s.outcome for s in serial]
+    assert {"collision", "goal"} <= {s.outcome for s in batched}
+    for a, b in zip(batched, serial, strict=True):
+        for x, y in zip(a.trajectory(), b.trajectory(), strict=True):
+            assert x.tobytes() == y.tobytes()
+
+
+def test_step_many_refuses_a_finished_run_before_moving_any_chair():
+    from casl.sim import step_many
+
+    world = make_world([{"kind": "circle", "center": [2.0, 2.0], "radius": 0.3}])
+    crashed, other = Simulator(world), Simulator(world)
+    drive(crashed, (1.2, 0.0))
+    before = other.state
+    with pytest.raises(SimulationDone):
+        step_many([other, crashed], [(1.0, 0.0), (1.0, 0.0)])
+    assert other.state.tobytes() == before.tobytes() and other.t == 0.0
