@@ -25,6 +25,7 @@ from app.fitting import FloorDrawing
 from app.profiles import RunView
 from app.verifying import COLORS as VERIFY_RGBA
 from app.verifying import VerifyDrawing
+from app.viser_compat import move_node
 from casl import render
 from casl.world import Circle, Rectangle, Wall, World
 
@@ -125,6 +126,7 @@ class SceneView:
         self.visible = {layer: layer not in HIDDEN_AT_FIRST for layer in LAYERS}
         self._lock = threading.Lock()
         self._nodes: dict[str, viser.SceneNodeHandle] = {}
+        self._colors: dict[str, tuple[int, int, int]] = {}  # of the lines _retrace redraws
         self._world: World | None = None
         self._halo_color: tuple[int, int, int] | None = None
         self.scene.configure_environment_map(None)  # the default one stalls the first frames
@@ -450,9 +452,8 @@ class SceneView:
         if pose == self._pose:
             return False
         self._pose = pose
-        with self.client.atomic():
-            self.chair.position = (x, y, 0.0)
-            self.chair.wxyz = yaw_wxyz(heading)
+        with self.client.atomic():  # one wake of viser's event loop for both messages
+            move_node(self.chair, (x, y, 0.0), yaw_wxyz(heading))
         return True
 
     def set_halo(self, color: tuple[int, int, int]) -> None:
@@ -500,6 +501,24 @@ class SceneView:
             visible=self._visible_for(path),
         )
         self._replace(path, node)
+
+    def _retrace(
+        self, path: str, segments: np.ndarray, color: tuple[int, int, int], thickness: float
+    ) -> None:
+        """:meth:`_lines` of one colour for a line redrawn five times a second (the live trail,
+        the assist's paths): the node at ``path`` gets new points (56 us for 200 segments)
+        rather than a new node (590 us in viser 1.1), and a new colour only when it changed."""
+        with self._lock:
+            node = self._nodes.get(path)
+        if not isinstance(node, viser.LineSegmentsHandle) or len(segments) == 0:
+            self._lines(path, segments, color, thickness)
+            self._colors[path] = color
+            return
+        with self.client.atomic():
+            node.points = segments
+            if self._colors.get(path) != color:
+                node.colors = np.array(color, dtype=np.uint8)
+                self._colors[path] = color
 
     def _points(
         self, path: str, points: np.ndarray, color: tuple[int, int, int], size: float
@@ -635,7 +654,7 @@ class SceneView:
             self._replace("/runs/live", None)
             return
         seg = render.polyline_segments(render.decimate(points[:, :2], 0.05), Z_RUNS + 0.005)
-        self._lines("/runs/live", seg, color, 0.045)
+        self._retrace("/runs/live", seg, color, 0.045)
 
     def draw_correction(self, asked: np.ndarray | None, applied: np.ndarray | None) -> None:
         """Where the chair would go in the next 1.5 s under the command asked (grey) and under
@@ -647,7 +666,7 @@ class SceneView:
             if points is None or len(points) < 2:
                 self._replace(path, None)
             else:
-                self._lines(path, render.polyline_segments(points[:, :2], Z_ASSIST), color, 0.05)
+                self._retrace(path, render.polyline_segments(points[:, :2], Z_ASSIST), color, 0.05)
 
     def draw_suggestion(
         self, pose: tuple[float, float, float] | None, target: tuple[float, float, float] | None

@@ -4,7 +4,8 @@
 (:class:`app.profiles.ProfileHub`, shared by the tabs of one profile), the sessions (a dict under
 a lock, filled in ``on_client_connect`` and emptied in ``on_client_disconnect``), the background
 refits (:class:`app.fitting.FitService`), one I/O thread for storing finished runs, and the tick
-thread that steps every tab's chair at a fixed 50 Hz. :func:`main` is what ``casl serve`` and
+thread that steps every tab's chair at a fixed 50 Hz, all driving chairs in one vectorised step
+(:func:`app.ticks.run_tick`). :func:`main` is what ``casl serve`` and
 ``python -m app`` run.
 
 A reload of the page is a new viser client: the tab keeps a random token in the browser's
@@ -30,6 +31,7 @@ from app.binding import check_bindable
 from app.fitting import FitService
 from app.profiles import ProfileHub
 from app.session import DT, Session
+from app.ticks import run_tick
 from app.tokens import ResumeTokens
 from app.verifying import VerifyService
 from app.viser_compat import refuse_share_tunnel
@@ -57,6 +59,7 @@ class CaslApp:
         debounce: float = 0.25,
         verbose: bool = False,
         verify_config: VerifyConfig | None = None,
+        batch_ticks: bool = True,
     ):
         check_bindable(host, port)  # before anything starts: viser would hang or move port
         self.store = Store(db)
@@ -72,6 +75,9 @@ class CaslApp:
         self.tick_durations: deque[float] = deque(maxlen=30_000)  # [s] work per tick
         self.tick_lateness: deque[float] = deque(maxlen=30_000)  # [s] start after schedule
         self.ticks = 0
+        self.batch_ticks = (
+            batch_ticks  # False: each chair its own step (bench/app_load.py's baseline)
+        )
         self._stop = threading.Event()
         # The driving loop should not wait 5 ms for the GIL behind a callback thread.
         sys.setswitchinterval(0.001)
@@ -203,11 +209,7 @@ class CaslApp:
             self.tick_lateness.append(now - next_at)
             with self._lock:
                 sessions = list(self.sessions.values())
-            for session in sessions:
-                try:
-                    session.tick(k)
-                except Exception:
-                    log.exception("tick of tab %s failed", session.id)
+            run_tick(sessions, k, batch=self.batch_ticks)
             self.tick_durations.append(time.perf_counter() - now)
             self.ticks += 1
             k += 1

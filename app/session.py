@@ -6,6 +6,7 @@ state's lock while drawing, storing or notifying; ``_actions`` serialises the us
 
 from __future__ import annotations
 
+import functools
 import logging
 import threading
 from collections.abc import Callable
@@ -21,8 +22,17 @@ from app.panels.rank import any_ended_well
 from app.profiles import ProfileHub
 from app.runs import StoredVerdict, hand_over
 from app.scene import HALO_IDLE, SceneView
-from app.tabstate import ASSIST_READY, DT, NO_SAFE_RUN, EndedRun, Mode, TabState
-from app.ticks import TRAIL_EVERY, show_tick
+from app.tabstate import (
+    ASSIST_READY,
+    DT,
+    NO_SAFE_RUN,
+    EndedRun,
+    Mode,
+    StepPlan,
+    TabState,
+    TickReport,
+)
+from app.ticks import TRAIL_EVERY, run_tick, show_tick
 from casl.errors import CaslError
 from casl.filter import SafetyFilter
 from casl.storage import ProfileStore, Store
@@ -32,6 +42,13 @@ if TYPE_CHECKING:
     from app.host import SessionHost
 
 log = logging.getLogger(__name__)
+
+
+@functools.cache
+def bundled_world(name: str) -> World:
+    """The bundled world ``name``, one object for every tab (a ``World`` is frozen): the tick
+    steps the chairs of one world together (:func:`casl.sim.step_many` groups by world)."""
+    return World.load(name)
 
 
 class Session:
@@ -157,7 +174,7 @@ class Session:
         with self._actions:
             if self.world is not None and name == self.world.name:
                 return
-            world = World.load(name)
+            world = bundled_world(name)
             ended = self.state.change_world(world)
             self.save(ended, f"you changed the world to {name}")
             if (
@@ -262,13 +279,18 @@ class Session:
     # -- the 50 Hz tick -------------------------------------------------------------------
 
     def tick(self, k: int) -> None:
-        """One step of the chair or the replay (the tick thread; never blocks on I/O)."""
+        """One tick of this tab alone (:func:`app.ticks.run_tick` ticks all tabs at once)."""
+        run_tick([self], k)
+
+    def tick_begin(self, k: int) -> StepPlan | TickReport | None:
+        """The tick thread's first pass: plan the chair's step (never waits for a lock)."""
         k += self.id  # the 5 Hz extras are staggered by tab
-        report = self.state.step(self.drive.command(), trail=k % TRAIL_EVERY == 0)
-        if report is None:
-            return
+        return self.state.begin_step(self.drive.command(), trail=k % TRAIL_EVERY == 0)
+
+    def tick_end(self, k: int, report: TickReport) -> None:
+        """The tick thread's last pass: draw what the tick did; hand an ended run over."""
         drive, replay = (self.screen.drive, self.screen.replay) if self.screen else (None, None)
-        if show_tick(self.scene, drive, replay, report, k, self.state):
+        if show_tick(self.scene, drive, replay, report, k, self.state, stagger=self.id):
             self.poses_sent += 1
         if report.ended is not None:
             self.save(report.ended, None)

@@ -28,7 +28,7 @@ from __future__ import annotations
 import enum
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -36,7 +36,7 @@ import numpy as np
 from app.readout import ASSIST_READY, NO_SAFE_RUN, AssistInfo, ExecutedStep
 from casl.filter import SafetyFilter
 from casl.shared_control import SharedControlFigures, SharedControlTally
-from casl.sim import Simulator, WheelchairConfig
+from casl.sim import Simulator, StepResult, WheelchairConfig
 from casl.world import Pose, World
 
 DT = 0.02  # [s] simulation step: 50 Hz
@@ -82,6 +82,20 @@ class EndedRun:
     start_index: int
     moved: bool = True  # False: no command came, the run is empty
     shared: SharedControlFigures | None = None  # the assisted steps' figures, if any
+
+
+@dataclass(frozen=True)
+class StepPlan:
+    """A chair's step, planned by :meth:`TabState.begin_step`: ``u`` is the input to apply (the
+    assist's, if it is on), ``asked`` the person's; the tab's lock is held until it is
+    finished (:meth:`TabState.finish_step`) or abandoned."""
+
+    sim: Simulator
+    u: np.ndarray
+    asked: np.ndarray
+    result: Any  # the assist's FilterResult, or None
+    halo: str
+    trail: bool
 
 
 @dataclass(frozen=True)
@@ -352,20 +366,58 @@ class TabState:
     def step(self, command: tuple[float, float], *, trail: bool) -> TickReport | None:
         """One tick: step the chair by ``command`` (speed, turn in [-1, 1]) or the replay.
         ``trail``: also return the path so far. None when there is nothing to step."""
-        with self.lock:
-            if self._mode is Mode.RECORDING and self.sim is not None:
-                report = self._drive(self.sim, command, trail)
-            elif self._mode is Mode.REPLAY and self._replay is not None:
-                report = self._play(self._replay, trail)
-            else:
-                return None
-            return replace(report, generation=self._generation)
+        begun = self.begin_step(command, trail=trail, blocking=True)
+        if isinstance(begun, StepPlan):
+            try:
+                step = begun.sim.step(begun.u)
+            except BaseException:
+                self.abandon(begun)
+                raise
+            return self.finish_step(begun, step)
+        return begun
 
-    def _drive(self, sim: Simulator, command: tuple[float, float], trail: bool) -> TickReport:
+    def begin_step(
+        self, command: tuple[float, float], *, trail: bool, blocking: bool = False
+    ) -> StepPlan | TickReport | None:
+        """The first half of a tick, for a tick that steps many tabs' chairs in one pass
+        (:func:`casl.sim.step_many`): the input to apply (the assist's, if it is on) as a
+        :class:`StepPlan`, which holds the lock until :meth:`finish_step` or :meth:`abandon`;
+        or the report of a tick that needs no step (a replay, a chair waiting for its first
+        command); or None: nothing to step, or (``blocking=False``) the lock is held by another
+        thread right now, so this tab skips this tick rather than make every other tab wait
+        (a simulated run's clock is its steps, so a skipped tick delays nothing of the run)."""
+        if not self.lock.acquire(blocking=blocking):
+            return None
+        keep = False
+        try:
+            if self._mode is Mode.RECORDING and self.sim is not None:
+                begun = self._plan(self.sim, command, trail)
+                keep = isinstance(begun, StepPlan)
+                return begun
+            if self._mode is Mode.REPLAY and self._replay is not None:
+                return self._play(self._replay, trail)
+            return None
+        finally:
+            if not keep:
+                self.lock.release()
+
+    def abandon(self, plan: StepPlan) -> None:
+        """Give up a planned step (its chair did not move): let go of the lock."""
+        self.lock.release()
+
+    def _plan(
+        self, sim: Simulator, command: tuple[float, float], trail: bool
+    ) -> StepPlan | TickReport:
         speed, turn = command
         if not self._moved and speed == 0.0 and turn == 0.0:
             # the clock starts at the first command: standing still at the start is no part of it
-            return TickReport(Mode.RECORDING, pose=sim.state, waiting=True, clearance=sim.clearance)
+            return TickReport(
+                Mode.RECORDING,
+                pose=sim.state,
+                waiting=True,
+                clearance=sim.clearance,
+                generation=self._generation,
+            )
         self._moved = True
         cfg = self.config
         v = speed * self.speed_fraction * (cfg.v_max if speed >= 0 else -cfg.v_min)
@@ -381,12 +433,23 @@ class TabState:
             self._corrected_steps += bool(result.active)
             self._last_filter = result
             halo = "correcting" if result.active else "assist"
-        step = sim.step(u)
+        return StepPlan(sim, u, asked, result, halo, trail)
+
+    def finish_step(self, plan: StepPlan, step: StepResult) -> TickReport:
+        """The second half of a tick: record ``step`` (the chair's step under ``plan.u``), end
+        the run if it ended, and let go of the lock :meth:`begin_step` took."""
+        try:
+            return self._finish(plan, step)
+        finally:
+            self.lock.release()
+
+    def _finish(self, plan: StepPlan, step: StepResult) -> TickReport:
+        sim, result, halo = plan.sim, plan.result, plan.halo
         self._steps += 1
         if result is not None and result.active:
             self._last_cut = step.t
         executed = ExecutedStep(
-            asked=(float(asked[0]), float(asked[1])),
+            asked=(float(plan.asked[0]), float(plan.asked[1])),
             done=(float(step.u_applied[0]), float(step.u_applied[1])),
             result=result,
             since_cut=None if self._last_cut is None else step.t - self._last_cut,
@@ -398,7 +461,7 @@ class TabState:
             assert sim.outcome is not None
             ended = self._end_run(sim.outcome)  # goal, collision or timeout
             halo = {"collision": "crash", "goal": "goal"}.get(sim.outcome, "timeout")
-        path = sim.trajectory()[0] if trail or ended is not None else None
+        path = sim.path().copy() if plan.trail or ended is not None else None
         return TickReport(
             Mode.RECORDING,
             pose=step.state,
@@ -409,6 +472,7 @@ class TabState:
             executed=executed,
             t=sim.t,
             clearance=sim.clearance,
+            generation=self._generation,
         )
 
     def _play(self, states: np.ndarray, trail: bool) -> TickReport:
@@ -426,6 +490,7 @@ class TabState:
                 duration=duration,
                 replay_finished=True,
                 number=self.replay_number,
+                generation=self._generation,
             )
         self._replay_index += self._replay_step
         return TickReport(
@@ -436,6 +501,7 @@ class TabState:
             t=index * self._replay_dt,
             duration=duration,
             number=self.replay_number,
+            generation=self._generation,
         )
 
     # -- for the panels -------------------------------------------------------------------
@@ -460,6 +526,7 @@ __all__ = [
     "EndedRun",
     "IllegalTransition",
     "Mode",
+    "StepPlan",
     "TabState",
     "TickReport",
 ]

@@ -47,7 +47,7 @@ class _Recorder:
         self.ks: list[int] = []
         self.stall_at, self.stall = stall_at, stall
 
-    def tick(self, k: int) -> None:
+    def tick_begin(self, k: int) -> None:
         self.ks.append(k)
         if len(self.ks) == self.stall_at:
             time.sleep(self.stall)
