@@ -75,9 +75,8 @@ class CaslApp:
         self.tick_durations: deque[float] = deque(maxlen=30_000)  # [s] work per tick
         self.tick_lateness: deque[float] = deque(maxlen=30_000)  # [s] start after schedule
         self.ticks = 0
-        self.batch_ticks = (
-            batch_ticks  # False: each chair its own step (bench/app_load.py's baseline)
-        )
+        # False: each tab ticked alone, as before the batched tick (bench/app_load.py's baseline)
+        self.batch_ticks = batch_ticks
         self._stop = threading.Event()
         # The driving loop should not wait 5 ms for the GIL behind a callback thread.
         sys.setswitchinterval(0.001)
@@ -209,7 +208,11 @@ class CaslApp:
             self.tick_lateness.append(now - next_at)
             with self._lock:
                 sessions = list(self.sessions.values())
-            run_tick(sessions, k, batch=self.batch_ticks)
+            if self.batch_ticks:
+                run_tick(sessions, k)
+            else:  # the reference: each tab alone, its chair's own step, its own wake
+                for session in sessions:
+                    run_tick([session], k, batch=False)
             self.tick_durations.append(time.perf_counter() - now)
             self.ticks += 1
             k += 1

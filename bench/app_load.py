@@ -17,15 +17,25 @@ and time the chair's pose messages as they arrive.
    in circles (``Forward and left``) for ``--seconds``; every ``--run-seconds`` each stops its run
    (stored, refit in the background) and starts another. Reported: the server's tick (work per
    50 Hz step) p50/p95/max and how late ticks start, and per tab the pose messages received per
-   second while driving. Targets: tick p95 <= 10 ms, every tab >= 15 Hz.
+   second while driving. Targets: tick p95 <= 10 ms with no missed deadline, every tab >= 15 Hz.
+   Run twice in the same server, the baseline first: each tab ticked alone, its chair's own
+   ``Simulator.step`` and its own wake of viser's event loop (``CaslApp(batch_ticks=False)``),
+   then the batched tick (:func:`app.ticks.run_tick`); ``--no-baseline`` skips the first.
+   ``--assist``: every profile starts with 12 scripted runs and its tabs drive with the *Safety
+   assist* on (the filter in every step, the assist's paths drawn).
 
-    python bench/app_load.py [--clients 8] [--seconds 20]
+The simulated tabs run in this process, beside the server: their decoding competes with the
+server's threads for the GIL, as a browser on the same machine would not. The load average
+(other work on the machine) is printed with the figures.
+
+    python bench/app_load.py [--clients 8] [--seconds 20] [--assist] [--no-baseline]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import tempfile
@@ -220,15 +230,42 @@ def idle_ticks(app: CaslApp, seconds: float) -> dict[str, float]:
     return {"rate_hz": rate, **app.tick_stats()}
 
 
-def load(app: CaslApp, clients: int, seconds: float, run_seconds: float) -> dict[str, Any]:
+def load(
+    app: CaslApp,
+    clients: int,
+    seconds: float,
+    run_seconds: float,
+    *,
+    prefix: str = "bench-load",
+    assist: bool = False,
+) -> dict[str, Any]:
+    """``clients`` tabs driving circles (module docstring); ``assist``: each profile starts with
+    12 scripted runs and drives with the *Safety assist* on (the filter in every step)."""
+    if assist:
+        world = World.load("paper")
+        runs = scripted_dataset(world, n_runs=12, seed=0)
+        for i in range(clients):
+            app.store.create_profile(f"{prefix}-{i}")
+            app.store.open_profile(f"{prefix}-{i}").import_dataset(
+                runs.with_demonstrations(
+                    [
+                        d.model_copy(update={"world": "paper", "id": f"s{j}"})
+                        for j, d in enumerate(runs.demonstrations)
+                    ]
+                )
+            )
     tabs = [SimulatedTab(f"ws://127.0.0.1:{app.port}") for _ in range(clients)]
     for t in tabs:
         t.start()
     for i, t in enumerate(tabs):
-        t.open_profile(f"bench-load-{i}")
+        t.open_profile(f"{prefix}-{i}")
     for t in tabs:
         t.set_value("Start pose", "4")
         t.set_value("Top speed", 0.3)  # circles of 0.3 m around start 4 stay clear of everything
+    if assist:
+        for t in tabs:  # every profile's first fit, one after the other in the solver process
+            t.wait_text("model: fit 1", timeout=30 + 10 * clients)
+            t.set_value("Safety assist", True)
     time.sleep(0.5)
     app.tick_durations.clear()
     app.tick_lateness.clear()
@@ -257,10 +294,46 @@ def load(app: CaslApp, clients: int, seconds: float, run_seconds: float) -> dict
         count = sum(int(np.sum((times >= a) & (times <= b))) for a, b in driving[id(t)])
         span = sum(b - a for a, b in driving[id(t)])
         rates.append(count / span)
+    with app._lock:
+        infos = [s.state.assist_info() for s in app.sessions.values()]
+    assisted = sum(1 for a in infos if a.on and a.ready)
     for t in tabs:
         t.close()
-    runs = sum(len(app.store.open_profile(f"bench-load-{i}").runs()) for i in range(clients))
-    return {"tick": stats, "pose_hz": rates, "runs_stored": runs, "fits": app.fits.fits}
+    runs = sum(len(app.store.open_profile(f"{prefix}-{i}").runs()) for i in range(clients))
+    return {
+        "tick": stats,
+        "pose_hz": rates,
+        "runs_stored": runs,
+        "fits": app.fits.fits,
+        "assisted_tabs": assisted,
+    }
+
+
+def load_average() -> str:
+    """The machine's 1-minute load average now (other work on it skews every figure here)."""
+    return f"{os.getloadavg()[0]:.2f}"
+
+
+def verdict(ok: bool) -> str:
+    return "met" if ok else "NOT MET"
+
+
+def print_load(name: str, clients: int, seconds: float, result: dict[str, Any]) -> None:
+    tick, hz = result["tick"], result["pose_hz"]
+    ok = tick["p95_ms"] <= 10.0 and tick["missed"] == 0
+    print(
+        f"{name}: {clients} tabs driving for {seconds:.0f} s "
+        f"({result['assisted_tabs']} with the assist; load average {result['load']}): "
+        f"tick p50 {tick['p50_ms']:.2f} ms, p95 {tick['p95_ms']:.2f} ms, max "
+        f"{tick['max_ms']:.1f} ms, {tick['missed']:.0f} missed deadlines of {tick['ticks']:.0f} "
+        f"(target p95 <= 10 ms and none missed: {verdict(ok)}); ticks start late by p95 "
+        f"{tick['late_p95_ms']:.1f} ms; {tick['rate_hz']:.1f} ticks/s"
+    )
+    print(
+        f"  pose updates per tab while driving: min {min(hz):.1f} Hz, median "
+        f"{statistics.median(hz):.1f} Hz (target >= 15 Hz: {verdict(min(hz) >= 15)}); "
+        f"{result['runs_stored']} runs stored, {result['fits']} background refits so far"
+    )
 
 
 def main() -> None:
@@ -270,41 +343,51 @@ def main() -> None:
     parser.add_argument("--run-seconds", type=float, default=8.0)
     parser.add_argument("--ratings", type=int, default=6)
     parser.add_argument("--idle-seconds", type=float, default=3.0)
+    parser.add_argument(
+        "--assist", action="store_true", help="profiles with 12 runs, driven with the assist on"
+    )
+    parser.add_argument(
+        "--no-baseline",
+        action="store_true",
+        help="skip the baseline (each tab ticked alone, as before the batched tick)",
+    )
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = parser.parse_args()
+    phases = [("batched", True)] if args.no_baseline else [("baseline", False), ("batched", True)]
+    result: dict[str, Any] = {"load_start": load_average()}
     with tempfile.TemporaryDirectory() as tmp, CaslApp(port=0, db=Path(tmp) / "bench.db") as app:
         app.fits.wait_idle(5)
         time.sleep(3.0)  # let the solver process finish importing
-        idle = idle_ticks(app, args.idle_seconds)
-        latencies = refit_latency(app, args.ratings)
-        result = load(app, args.clients, args.seconds, args.run_seconds)
-    result["refit_to_floor_s"] = latencies
-    result["idle_tick"] = idle
+        result["idle_tick"] = idle = idle_ticks(app, args.idle_seconds)
+        result["refit_to_floor_s"] = latencies = refit_latency(app, args.ratings)
+        for name, batch in phases:
+            app.batch_ticks = batch
+            app.fits.wait_idle(60)
+            result[name] = load(
+                app,
+                args.clients,
+                args.seconds,
+                args.run_seconds,
+                prefix=f"bench-{name}",
+                assist=args.assist,
+            )
+            result[name]["load"] = load_average()
     if args.json:
         print(json.dumps(result, indent=1))
         return
-    tick = result["tick"]
-    hz = result["pose_hz"]
     good = [x for x in latencies if x == x]
+    print(f"load average at the start: {result['load_start']}")
     print(
         f"idle server for {args.idle_seconds:.0f} s: {idle['rate_hz']:.1f} ticks/s (target 50), "
         f"tick p95 {idle['p95_ms']:.2f} ms (target <= 10 ms), {idle['missed']:.0f} missed deadlines"
     )
-    print(
-        f"refit to floor, 20-run profile ({len(latencies)} rating changes): median "
-        f"{statistics.median(good):.2f} s, max {max(good):.2f} s  (target <= 1 s)"
-    )
-    print(
-        f"{args.clients} tabs driving for {args.seconds:.0f} s: tick p50 {tick['p50_ms']:.2f} ms, "
-        f"p95 {tick['p95_ms']:.2f} ms, max {tick['max_ms']:.1f} ms (target p95 <= 10 ms); "
-        f"ticks start late by p95 {tick['late_p95_ms']:.1f} ms; {tick['rate_hz']:.1f} ticks/s, "
-        f"{tick['missed']:.0f} missed deadlines"
-    )
-    print(
-        f"pose updates per tab while driving: min {min(hz):.1f} Hz, median "
-        f"{statistics.median(hz):.1f} Hz (target >= 15 Hz); {result['runs_stored']} runs stored, "
-        f"{result['fits']} background refits"
-    )
+    if good:
+        print(
+            f"refit to floor, 20-run profile ({len(latencies)} rating changes): median "
+            f"{statistics.median(good):.2f} s, max {max(good):.2f} s  (target <= 1 s)"
+        )
+    for name, _ in phases:
+        print_load(name, args.clients, args.seconds, result[name])
 
 
 if __name__ == "__main__":
