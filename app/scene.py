@@ -127,6 +127,7 @@ class SceneView:
         self._lock = threading.Lock()
         self._nodes: dict[str, viser.SceneNodeHandle] = {}
         self._colors: dict[str, tuple[int, int, int]] = {}  # of the lines _retrace redraws
+        self._trail = render.Decimator(0.05)  # the live trail's, read five times a second
         self._world: World | None = None
         self._halo_color: tuple[int, int, int] | None = None
         self.scene.configure_environment_map(None)  # the default one stalls the first frames
@@ -653,8 +654,8 @@ class SceneView:
         if points is None or len(points) < 2:
             self._replace("/runs/live", None)
             return
-        seg = render.polyline_segments(render.decimate(points[:, :2], 0.05), Z_RUNS + 0.005)
-        self._retrace("/runs/live", seg, color, 0.045)
+        kept = self._trail.update(points[:, :2])  # only the points added since the last call
+        self._retrace("/runs/live", render.polyline_segments(kept, Z_RUNS + 0.005), color, 0.045)
 
     def draw_correction(self, asked: np.ndarray | None, applied: np.ndarray | None) -> None:
         """Where the chair would go in the next 1.5 s under the command asked (grey) and under

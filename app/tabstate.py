@@ -461,7 +461,8 @@ class TabState:
             assert sim.outcome is not None
             ended = self._end_run(sim.outcome)  # goal, collision or timeout
             halo = {"collision": "crash", "goal": "goal"}.get(sim.outcome, "timeout")
-        path = sim.path().copy() if plan.trail or ended is not None else None
+        # a view: the tick thread, the only one that steps the chair, draws it before the next step
+        path = sim.path() if plan.trail or ended is not None else None
         return TickReport(
             Mode.RECORDING,
             pose=step.state,

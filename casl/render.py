@@ -241,6 +241,69 @@ def decimate(points: ArrayLike, min_step: float) -> Array:
     return p[keep]
 
 
+class Decimator:
+    """:func:`decimate` of a polyline that only grows (a run being driven, read five times a
+    second): each :meth:`update` reads only the points added since the last one, and gives the
+    same points as ``decimate(points, min_step)`` (the arc length is summed in the same order).
+    A polyline that is not the last one extended (shorter, or another first or last-read point)
+    starts over."""
+
+    def __init__(self, min_step: float):
+        self.min_step = float(min_step)
+        self._reset()
+
+    def _reset(self) -> None:
+        self._n = 0  # points read
+        self._first: Array | None = None
+        self._last: Array | None = None
+        self._arc = 0.0  # arc length at the last point read
+        self._bucket = -1.0
+        self._kept: list[Array] = []  # the first point of each stretch, in chunks
+        self._kept_last = -1  # the index of the last of them
+
+    def update(self, points: ArrayLike) -> Array:
+        """The decimated polyline of ``points (k, d)``, which extends the last one given."""
+        p = np.asarray(points, dtype=float)
+        if (
+            len(p) < self._n
+            or (self._n and not np.array_equal(p[0], self._first))
+            or (self._n and not np.array_equal(p[self._n - 1], self._last))
+            or len(p) <= 2
+            or self.min_step <= 0
+        ):
+            self._reset()
+        if len(p) <= 2 or self.min_step <= 0:
+            return p.copy()
+        if self._n == 0:
+            self._first = p[0].copy()
+            steps = np.linalg.norm(np.diff(p[:, :2], axis=0), axis=1)
+            arc = np.concatenate([[0.0], np.cumsum(steps)])
+            new = p
+        else:
+            assert self._last is not None
+            new = p[self._n :]
+            steps = np.linalg.norm(
+                np.diff(np.vstack([self._last[None], new])[:, :2], axis=0), axis=1
+            )
+            arc = np.cumsum(np.concatenate([[self._arc], steps]))[1:]
+        if len(new):
+            bucket = np.floor(arc / self.min_step)
+            starts = np.flatnonzero(np.diff(bucket, prepend=self._bucket) > 0)
+            if len(starts):
+                self._kept.append(new[starts].copy())
+                self._kept_last = self._n + int(starts[-1])
+            self._bucket = float(bucket[-1])
+            self._arc = float(arc[-1])
+            self._last = new[-1].copy()
+            self._n = len(p)
+        kept = np.concatenate(self._kept) if self._kept else p[:0]
+        if len(self._kept) > 1:
+            self._kept = [kept]
+        if self._kept_last != len(p) - 1:
+            kept = np.vstack([kept, p[-1:]])
+        return kept
+
+
 def polyline_segments(points: ArrayLike, z: float = 0.0) -> NDArray[np.float32]:
     """A polyline ``(k, 2)`` as segments ``(k - 1, 2, 3)`` at height ``z`` (viser's line format)."""
     p = np.asarray(points, dtype=float).reshape(-1, 2)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from casl import render
 
@@ -161,3 +163,22 @@ def test_polyline_segments_join_consecutive_points_at_height():
     np.testing.assert_allclose(segments[1], [[1, 0, 0.2], [1, 1, 0.2]])
     assert render.polyline_segments([[0, 0]]).shape == (0, 2, 3)
     np.testing.assert_allclose(render.lift(np.zeros((1, 2, 2)), 0.5)[0, :, 2], 0.5)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 10_000), still=st.floats(0.0, 0.6))
+def test_decimator_reads_only_new_points_and_gives_what_decimate_gives(seed, still):
+    """The live trail's incremental decimation, called as the tick calls it (a growing path,
+    with stretches where the chair stands still), and after a new run from the same start."""
+    rng = np.random.default_rng(seed)
+    steps = rng.normal(0.0, 0.02, (int(rng.integers(1, 400)), 2))
+    steps[rng.random(len(steps)) < still] = 0.0
+    path = np.cumsum(steps, axis=0)
+    decimator = render.Decimator(0.05)
+    n = 1
+    while n <= len(path):
+        assert np.array_equal(decimator.update(path[:n]), render.decimate(path[:n], 0.05))
+        n += int(rng.integers(1, 25))
+    other = path.copy()
+    other[1:] += 0.3  # another run from the same first point
+    assert np.array_equal(decimator.update(other), render.decimate(other, 0.05))
