@@ -74,6 +74,9 @@ class CaslApp:
         self.tokens = ResumeTokens()
         self.tick_durations: deque[float] = deque(maxlen=30_000)  # [s] work per tick
         self.tick_lateness: deque[float] = deque(maxlen=30_000)  # [s] start after schedule
+        # [s] the tick thread's own CPU time per tick: its work without the waits for the GIL
+        # and for a core (on a loaded machine the wall-clock durations above measure those too)
+        self.tick_cpu: deque[float] = deque(maxlen=30_000)
         self.ticks = 0
         # False: each tab ticked alone, as before the batched tick (bench/app_load.py's baseline)
         self.batch_ticks = batch_ticks
@@ -206,6 +209,7 @@ class CaslApp:
                 time.sleep(next_at - now)
                 now = time.perf_counter()
             self.tick_lateness.append(now - next_at)
+            cpu = time.thread_time()
             with self._lock:
                 sessions = list(self.sessions.values())
             if self.batch_ticks:
@@ -214,6 +218,7 @@ class CaslApp:
                 for session in sessions:
                     run_tick([session], k, batch=False)
             self.tick_durations.append(time.perf_counter() - now)
+            self.tick_cpu.append(time.thread_time() - cpu)
             self.ticks += 1
             k += 1
             if k % 500 == 0:  # every 10 s
@@ -224,12 +229,19 @@ class CaslApp:
 
     def tick_stats(self) -> dict[str, float]:
         """Tick work and lateness percentiles [ms] over the last ``maxlen`` ticks, and ``missed``:
-        how many of them started more than one period (``DT``) after their scheduled time."""
+        how many of them started more than one period (``DT``) after their scheduled time;
+        ``cpu_*``: the tick thread's own CPU time per tick (:attr:`tick_cpu`)."""
         d = np.array(self.tick_durations) * 1e3
         late = np.array(self.tick_lateness)[: d.size] * 1e3
+        cpu = np.array(getattr(self, "tick_cpu", ()))[: d.size] * 1e3
         if d.size == 0:
             return {"ticks": 0}
         return {
+            **(
+                {"cpu_p50_ms": float(np.median(cpu)), "cpu_p95_ms": float(np.percentile(cpu, 95))}
+                if cpu.size
+                else {}
+            ),
             "ticks": float(d.size),
             "missed": float(np.sum(late > DT * 1e3)),
             "p50_ms": float(np.percentile(d, 50)),

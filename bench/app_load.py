@@ -25,22 +25,27 @@ and time the chair's pose messages as they arrive.
    assist* on (the filter in every step, the assist's paths drawn).
 
 The simulated tabs run in this process, beside the server: their decoding competes with the
-server's threads for the GIL, as a browser on the same machine would not. The load average
-(other work on the machine) is printed with the figures.
+server's threads for the GIL, as a browser would not; ``--tabs-process`` runs them in a process
+of their own (on the same two cores). The load average (other work on the machine) is printed
+with the figures, and so is the tick thread's own CPU time per tick (its work without the waits
+for the GIL and for a core).
 
-    python bench/app_load.py [--clients 8] [--seconds 20] [--assist] [--no-baseline]
+    python bench/app_load.py [--clients 8] [--seconds 20] [--assist] [--no-baseline] [--tabs-process]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import os
 import statistics
 import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable
+from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
 
@@ -230,31 +235,36 @@ def idle_ticks(app: CaslApp, seconds: float) -> dict[str, float]:
     return {"rate_hz": rate, **app.tick_stats()}
 
 
-def load(
-    app: CaslApp,
+def seed_profiles(app: CaslApp, clients: int, prefix: str) -> None:
+    """Give each load profile 12 scripted runs, so that it has a model (and the assist a filter)."""
+    world = World.load("paper")
+    runs = scripted_dataset(world, n_runs=12, seed=0)
+    for i in range(clients):
+        app.store.create_profile(f"{prefix}-{i}")
+        app.store.open_profile(f"{prefix}-{i}").import_dataset(
+            runs.with_demonstrations(
+                [
+                    d.model_copy(update={"world": "paper", "id": f"s{j}"})
+                    for j, d in enumerate(runs.demonstrations)
+                ]
+            )
+        )
+
+
+def drive_tabs(
+    url: str,
     clients: int,
     seconds: float,
     run_seconds: float,
-    *,
-    prefix: str = "bench-load",
-    assist: bool = False,
-) -> dict[str, Any]:
-    """``clients`` tabs driving circles (module docstring); ``assist``: each profile starts with
-    12 scripted runs and drives with the *Safety assist* on (the filter in every step)."""
-    if assist:
-        world = World.load("paper")
-        runs = scripted_dataset(world, n_runs=12, seed=0)
-        for i in range(clients):
-            app.store.create_profile(f"{prefix}-{i}")
-            app.store.open_profile(f"{prefix}-{i}").import_dataset(
-                runs.with_demonstrations(
-                    [
-                        d.model_copy(update={"world": "paper", "id": f"s{j}"})
-                        for j, d in enumerate(runs.demonstrations)
-                    ]
-                )
-            )
-    tabs = [SimulatedTab(f"ws://127.0.0.1:{app.port}") for _ in range(clients)]
+    prefix: str,
+    assist: bool,
+    started: Callable[[], None],
+    stopped: Callable[[], None],
+) -> list[float]:
+    """Open ``clients`` tabs and drive them in circles (module docstring); calls ``started``
+    when they start driving and ``stopped`` when they stop (the tabs still open); returns each
+    tab's pose messages per second while driving."""
+    tabs = [SimulatedTab(url) for _ in range(clients)]
     for t in tabs:
         t.start()
     for i, t in enumerate(tabs):
@@ -267,12 +277,9 @@ def load(
             t.wait_text("model: fit 1", timeout=30 + 10 * clients)
             t.set_value("Safety assist", True)
     time.sleep(0.5)
-    app.tick_durations.clear()
-    app.tick_lateness.clear()
+    started()
     driving = {id(t): [] for t in tabs}  # (start, end) of each run, per tab
-    ticks_before, t0 = app.ticks, time.perf_counter()
     t_end = time.monotonic() + seconds
-    run_started = 0.0
     while time.monotonic() < t_end:
         for t in tabs:
             t.click("Start run")
@@ -286,27 +293,80 @@ def load(
             driving[id(t)].append((run_started + 0.3, time.monotonic()))
             t.click("Stop run")
         time.sleep(0.5)
-    stats = {"rate_hz": (app.ticks - ticks_before) / (time.perf_counter() - t0), **app.tick_stats()}
+    stopped()
     rates = []
     for t in tabs:
         with t._lock:
             times = np.array(t.pose_times)
         count = sum(int(np.sum((times >= a) & (times <= b))) for a, b in driving[id(t)])
-        span = sum(b - a for a, b in driving[id(t)])
-        rates.append(count / span)
-    with app._lock:
-        infos = [s.state.assist_info() for s in app.sessions.values()]
-    assisted = sum(1 for a in infos if a.on and a.ready)
+        rates.append(count / sum(b - a for a, b in driving[id(t)]))
     for t in tabs:
         t.close()
+    return rates
+
+
+def _tabs_process(conn: Connection, *args: Any) -> None:
+    """The simulated tabs in a process of their own (``--tabs-process``)."""
+    rates = drive_tabs(*args, started=lambda: conn.send("started"), stopped=lambda: _stopped(conn))
+    conn.send(rates)
+
+
+def _stopped(conn: Connection) -> None:
+    conn.send("stopped")
+    conn.recv()  # the server's figures are read while the tabs are still open
+
+
+def load(
+    app: CaslApp,
+    clients: int,
+    seconds: float,
+    run_seconds: float,
+    *,
+    prefix: str = "bench-load",
+    assist: bool = False,
+    tabs_process: bool = False,
+) -> dict[str, Any]:
+    """``clients`` tabs driving circles (module docstring); ``assist``: each profile starts with
+    12 scripted runs and drives with the *Safety assist* on (the filter in every step);
+    ``tabs_process``: the tabs run in another process, as browsers would."""
+    if assist:
+        seed_profiles(app, clients, prefix)
+    figures: dict[str, Any] = {}
+    t0 = [0.0, 0]
+
+    def started() -> None:
+        app.tick_durations.clear()
+        app.tick_lateness.clear()
+        app.tick_cpu.clear()
+        t0[:] = [time.perf_counter(), app.ticks]
+
+    def stopped() -> None:
+        figures["tick"] = {
+            "rate_hz": (app.ticks - t0[1]) / (time.perf_counter() - t0[0]),
+            **app.tick_stats(),
+        }
+        with app._lock:
+            infos = [s.state.assist_info() for s in app.sessions.values()]
+        figures["assisted_tabs"] = sum(1 for a in infos if a.on and a.ready)
+
+    args = (f"ws://127.0.0.1:{app.port}", clients, seconds, run_seconds, prefix, assist)
+    if tabs_process:
+        ours, theirs = multiprocessing.Pipe()
+        child = multiprocessing.get_context("spawn").Process(
+            target=_tabs_process, args=(theirs, *args), daemon=True
+        )
+        child.start()
+        assert ours.recv() == "started"
+        started()
+        assert ours.recv() == "stopped"
+        stopped()
+        ours.send("go on")
+        rates = ours.recv()
+        child.join(30)
+    else:
+        rates = drive_tabs(*args, started=started, stopped=stopped)
     runs = sum(len(app.store.open_profile(f"{prefix}-{i}").runs()) for i in range(clients))
-    return {
-        "tick": stats,
-        "pose_hz": rates,
-        "runs_stored": runs,
-        "fits": app.fits.fits,
-        "assisted_tabs": assisted,
-    }
+    return {**figures, "pose_hz": rates, "runs_stored": runs, "fits": app.fits.fits}
 
 
 def load_average() -> str:
@@ -327,7 +387,8 @@ def print_load(name: str, clients: int, seconds: float, result: dict[str, Any]) 
         f"tick p50 {tick['p50_ms']:.2f} ms, p95 {tick['p95_ms']:.2f} ms, max "
         f"{tick['max_ms']:.1f} ms, {tick['missed']:.0f} missed deadlines of {tick['ticks']:.0f} "
         f"(target p95 <= 10 ms and none missed: {verdict(ok)}); ticks start late by p95 "
-        f"{tick['late_p95_ms']:.1f} ms; {tick['rate_hz']:.1f} ticks/s"
+        f"{tick['late_p95_ms']:.1f} ms; {tick['rate_hz']:.1f} ticks/s; the tick thread's own "
+        f"CPU time p50 {tick['cpu_p50_ms']:.2f} ms, p95 {tick['cpu_p95_ms']:.2f} ms a tick"
     )
     print(
         f"  pose updates per tab while driving: min {min(hz):.1f} Hz, median "
@@ -351,6 +412,11 @@ def main() -> None:
         action="store_true",
         help="skip the baseline (each tab ticked alone, as before the batched tick)",
     )
+    parser.add_argument(
+        "--tabs-process",
+        action="store_true",
+        help="run the simulated tabs in a process of their own (as browsers are)",
+    )
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = parser.parse_args()
     phases = [("batched", True)] if args.no_baseline else [("baseline", False), ("batched", True)]
@@ -370,6 +436,7 @@ def main() -> None:
                 args.run_seconds,
                 prefix=f"bench-{name}",
                 assist=args.assist,
+                tabs_process=args.tabs_process,
             )
             result[name]["load"] = load_average()
     if args.json:
