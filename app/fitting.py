@@ -157,8 +157,12 @@ def draw_uncertainty(
     as a violet RGBA image, opaque where it is largest and clear where ``h`` is sure."""
     xs, ys = render.floor_grid(bounds, resolution)
     gx, gy = np.meshgrid(xs, ys[::-1])  # row 0 = largest y, as the heat map
+    m = model.model if isinstance(model, FitResult) else model
+    # h on the grid as the heat map has it (one matrix product: render.rbf_grid), not a kernel
+    # row per grid point (SafetyModel.h): 10-30x faster on the floor's grid
+    h = render.rbf_grid(m.centers, m.theta, m.kernel_widths, m.bias, xs, ys)[::-1].ravel()
     u = uncertainty_of(model, dataset, measure=SUGGEST_MEASURE).points(
-        np.column_stack([gx.ravel(), gy.ravel()])
+        np.column_stack([gx.ravel(), gy.ravel()]), h=h
     )
     u = (u / max(float(u.max()), 1e-12)).reshape(gx.shape)
     image = np.empty((*gx.shape, 4), dtype=np.uint8)
