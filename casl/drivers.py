@@ -24,6 +24,7 @@ the benchmarks and the app's demo data use. The same ``seed`` gives the same run
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -236,20 +237,31 @@ def scripted_runs(
     if unknown or not styles:
         raise InvalidConfig(f"unknown styles {unknown}; choose from {list(STYLE_PARAMS)}")
     cfg = config or WheelchairConfig()
-    sim = Simulator(world, cfg, dt=dt, time_limit=_TIME_LIMIT)
+    keys = (world.model_dump_json(), cfg.model_dump_json(), float(dt))
     runs = []
     for i in range(n_runs):
         style = styles[i % len(styles)]
         start_index = (i // len(styles) + i % len(styles)) % len(world.starts)
-        rng = np.random.default_rng([seed, i])
-        runs.append(
-            _one_run(
-                sim, world, style, STYLE_PARAMS[style], start_index, rng, run_id=f"{style}-{i:03d}"
-            )
-        )
+        runs.append(_remembered_run(*keys, style, start_index, seed, i).model_copy(deep=True))
         if progress is not None:
             progress(i + 1, n_runs)
     return runs
+
+
+@functools.lru_cache(maxsize=256)
+def _remembered_run(
+    world_json: str, config_json: str, dt: float, style: str, start_index: int, seed: int, i: int
+) -> Demonstration:
+    """Run ``i`` of :func:`scripted_runs`, computed once per process: each run depends only on
+    these arguments (its own ``rng`` from ``[seed, i]``), and *Load example runs*, the tests and
+    the benchmarks ask for the same runs many times (0.1-0.3 s a run; the caller copies it)."""
+    world = World.model_validate_json(world_json)
+    cfg = WheelchairConfig.model_validate_json(config_json)
+    sim = Simulator(world, cfg, dt=dt, time_limit=_TIME_LIMIT)
+    rng = np.random.default_rng([seed, i])
+    return _one_run(
+        sim, world, style, STYLE_PARAMS[style], start_index, rng, run_id=f"{style}-{i:03d}"
+    )
 
 
 def _one_run(

@@ -82,3 +82,23 @@ def test_scripted_dataset_is_a_valid_unicycle_dataset_with_every_label():
 def test_unknown_style_is_refused():
     with pytest.raises(InvalidConfig, match="reckless"):
         scripted_runs(World.load("paper"), n_runs=1, seed=0, styles=("reckless",))
+
+
+def test_the_same_scripted_runs_again_come_from_memory_as_independent_copies():
+    """Load example runs, the tests and the benchmarks ask for the same runs many times."""
+    from casl.drivers import _remembered_run
+
+    world = World.load("doorway")
+    first = scripted_dataset(world, n_runs=3, seed=5)
+    hits = _remembered_run.cache_info().hits
+    again = scripted_dataset(world, n_runs=4, seed=5)  # the first three remembered, one new
+    assert _remembered_run.cache_info().hits == hits + 3
+
+    def as_json(runs):
+        return [d.model_dump_json() for d in runs]
+
+    assert as_json(again.demonstrations[:3]) == as_json(first.demonstrations)
+    again.demonstrations[0].states[0, 0] += 1.0  # a copy: what is remembered stays as it was
+    assert as_json(scripted_dataset(world, n_runs=3, seed=5).demonstrations) == as_json(
+        first.demonstrations
+    )
