@@ -447,12 +447,16 @@ class SceneView:
 
     # -- the chair ------------------------------------------------------------------------
 
-    def set_pose(self, x: float, y: float, heading: float) -> bool:
-        """Move the chair; returns whether anything was sent (unchanged poses are not)."""
+    def set_pose(self, x: float, y: float, heading: float, *, grouped: bool = False) -> bool:
+        """Move the chair; returns whether anything was sent (unchanged poses are not).
+        ``grouped``: the caller already holds this tab's messages (the tick does)."""
         pose = (round(x, 4), round(y, 4), round(heading, 4))
         if pose == self._pose:
             return False
         self._pose = pose
+        if grouped:  # the tick holds every tab's messages already (app.viser_compat.one_wake)
+            move_node(self.chair, (x, y, 0.0), yaw_wxyz(heading))
+            return True
         with self.client.atomic():  # one wake of viser's event loop for both messages
             move_node(self.chair, (x, y, 0.0), yaw_wxyz(heading))
         return True

@@ -287,10 +287,13 @@ class Session:
         k += self.id  # the 5 Hz extras are staggered by tab
         return self.state.begin_step(self.drive.command(), trail=k % TRAIL_EVERY == 0)
 
-    def tick_end(self, k: int, report: TickReport) -> None:
-        """The tick thread's last pass: draw what the tick did; hand an ended run over."""
+    def tick_end(self, k: int, report: TickReport, *, grouped: bool = False) -> None:
+        """The tick thread's last pass: draw what the tick did; hand an ended run over.
+        ``grouped``: the tick holds this tab's messages (:func:`app.viser_compat.one_wake`)."""
         drive, replay = (self.screen.drive, self.screen.replay) if self.screen else (None, None)
-        if show_tick(self.scene, drive, replay, report, k, self.state, stagger=self.id):
+        if show_tick(
+            self.scene, drive, replay, report, k, self.state, stagger=self.id, grouped=grouped
+        ):
             self.poses_sent += 1
         if report.ended is not None:
             self.save(report.ended, None)

@@ -52,15 +52,18 @@ def show_tick(
     state: TabState,
     *,
     stagger: int = 0,
+    grouped: bool = False,
 ) -> bool:
     """Draw ``r`` of tick number ``k`` (``stagger``: the tab's, so that tabs take their turns
     at the 5 Hz extras); returns whether a pose was sent. The trail and the readouts are drawn
-    only if no transition has come since the report was made."""
+    only if no transition has come since the report was made. ``grouped``: the tick holds this
+    tab's messages (:func:`app.viser_compat.one_wake`)."""
     k += stagger
     final = r.ended is not None or r.replay_finished
     sent = False
     if r.pose is not None and (k % POSE_EVERY == 0 or final):
-        sent = scene.set_pose(float(r.pose[0]), float(r.pose[1]), float(r.pose[2]))
+        x, y, heading = r.pose.tolist()
+        sent = scene.set_pose(x, y, heading, grouped=grouped)
     scene.set_halo(HALOS[r.halo])
     if not state.view_lock.acquire(blocking=False):
         return sent  # an action is drawing its verdict: this tick's trail and readouts wait
@@ -97,7 +100,7 @@ class TickingTab(Protocol):
 
     def tick_begin(self, k: int) -> StepPlan | TickReport | None: ...
 
-    def tick_end(self, k: int, report: TickReport) -> None: ...
+    def tick_end(self, k: int, report: TickReport, *, grouped: bool = False) -> None: ...
 
 
 def run_tick(tabs: Sequence[TickingTab], k: int, *, batch: bool = True) -> int:
@@ -125,10 +128,10 @@ def run_tick(tabs: Sequence[TickingTab], k: int, *, batch: bool = True) -> int:
         except Exception:
             log.exception("tick of tab %s failed", tab.id)
     clients = [c for tab, _ in reports if (c := getattr(tab, "client", None)) is not None]
-    with one_wake(clients):  # one wake of viser's event loop for every tab's drawing
+    with one_wake(clients) as held:  # one wake of viser's event loop for every tab's drawing
         for tab, report in reports:
             try:
-                tab.tick_end(k, report)
+                tab.tick_end(k, report, grouped=held)
             except Exception:
                 log.exception("drawing the tick of tab %s failed", tab.id)
     return sum(step is not None for step in steps)

@@ -126,7 +126,7 @@ _BUFFER_PARTS = ("atomic_start", "buffer_lock", "atomic_counter", "message_event
 
 
 @contextlib.contextmanager
-def one_wake(clients: Sequence[viser.ClientHandle]) -> Iterator[None]:
+def one_wake(clients: Sequence[viser.ClientHandle]) -> Iterator[bool]:
     """Hold what the block queues for ``clients`` and wake viser's event loop once at its end.
 
     Outside an atomic block every message a thread queues wakes the event loop
@@ -138,7 +138,7 @@ def one_wake(clients: Sequence[viser.ClientHandle]) -> Iterator[None]:
     ``atomic_end`` does one client at a time. Checked on viser 1.1.1:
     ``client._websock_connection.get_message_buffer()`` is an ``AsyncMessageBuffer`` with
     ``atomic_start``, ``buffer_lock``, ``atomic_counter``, ``message_event``, ``event_loop``.
-    Without them, the block runs as it is."""
+    Without them, the block runs as it is. Yields whether it holds the messages."""
     try:
         buffers = [c._websock_connection.get_message_buffer() for c in clients]
     except AttributeError:
@@ -151,7 +151,7 @@ def one_wake(clients: Sequence[viser.ClientHandle]) -> Iterator[None]:
         for b in buffers:
             b.atomic_start()
             held.append(b)
-        yield
+        yield bool(held) and len(held) == len(clients)
     finally:
         for b in held:
             with b.buffer_lock:

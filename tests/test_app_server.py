@@ -193,3 +193,42 @@ def test_serve_says_on_start_that_it_makes_a_new_database(tmp_path, capsys):
     (tmp_path / "x.db").write_bytes(b"")
     announce_new_database(str(tmp_path / "x.db"))
     assert capsys.readouterr().err == ""
+
+
+def test_one_wake_holds_every_clients_messages_and_wakes_the_loop_once():
+    """The tick's drawing for many tabs: nothing goes out while it draws, then one callback on
+    viser's event loop tells every client's sender (instead of one wake per message)."""
+    import asyncio
+    import threading
+
+    from viser import _messages
+    from viser.infra._async_message_buffer import AsyncMessageBuffer
+
+    loop = asyncio.new_event_loop()
+    runner = threading.Thread(target=loop.run_forever, daemon=True)
+    runner.start()
+    wakes = []
+    original = loop.call_soon_threadsafe
+    loop.call_soon_threadsafe = lambda *a: (wakes.append(a[0]), original(*a))  # type: ignore[method-assign]
+    buffers = [AsyncMessageBuffer(loop, persistent_messages=False) for _ in range(3)]
+    clients = [
+        SimpleNamespace(_websock_connection=SimpleNamespace(get_message_buffer=lambda b=b: b))
+        for b in buffers
+    ]
+    try:
+        with viser_compat.one_wake(clients) as held:
+            assert held
+            for b in buffers:
+                for i in range(4):
+                    b.push(_messages.SetPositionMessage("/chair", (float(i), 0.0, 0.0)))
+                assert b.atomic_counter == 1  # the sender leaves an atomic block alone
+            assert wakes == []
+        assert len(wakes) == 1 and all(b.atomic_counter == 0 for b in buffers)
+        done = threading.Event()
+        loop.call_soon_threadsafe(done.set)
+        assert done.wait(5)  # the wake ran before this
+        assert all(b.message_event.is_set() for b in buffers)
+    finally:
+        loop.call_soon_threadsafe(loop.stop)
+        runner.join(5)
+        loop.close()

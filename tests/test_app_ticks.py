@@ -29,7 +29,7 @@ class FakeTab:
             raise RuntimeError("a bug in this tab's plan")
         return self.state.begin_step((0.4, 0.3), trail=False)
 
-    def tick_end(self, k: int, report: TickReport) -> None:
+    def tick_end(self, k: int, report: TickReport, *, grouped: bool = False) -> None:
         if self.fails == "end":
             raise RuntimeError("a bug in this tab's drawing")
         self.drawn.append(report)
