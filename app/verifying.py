@@ -73,11 +73,12 @@ class _Request:
 class VerifyService:
     """Background verification, newest request per key first (module docstring).
     ``processes=False`` verifies in the worker thread (tests); ``config``: the grid (default
-    :class:`casl.VerifyConfig`'s, the CLI's)."""
+    :class:`casl.VerifyConfig`'s, the CLI's), read at each request (a test may set a coarser
+    one on a running server)."""
 
     def __init__(self, *, processes: bool = True, config: VerifyConfig | None = None):
         self._processes = processes
-        self._config = config
+        self.config = config
         self._pool: ProcessPoolExecutor | None = None
         self._cond = threading.Condition()
         self._pending: dict[Hashable, _Request] = {}
@@ -156,7 +157,7 @@ class VerifyService:
                     self._cond.notify_all()
 
     def _run(self, request: _Request) -> VerifyDrawing:
-        docs = (request.model.to_json_dict(), request.world.to_json_dict(), self._config)
+        docs = (request.model.to_json_dict(), request.world.to_json_dict(), self.config)
         if not self._processes:
             return compute(*docs)
         with self._cond:
