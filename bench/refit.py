@@ -13,6 +13,9 @@ larger profile: the parts of one refit as the app runs them, each timed on its o
   ``filter`` (building the assist's :class:`casl.SafetyFilter`), ``png`` (encoding the heat map
   and uncertainty images as the scene sends them).
 
+*Load example runs* also simulates its 12 runs first (printed per world): the click-to-map
+time is that, storing them, and the refit of 12 runs.
+
 Targets (issue 29): a refit to the floor in <= 0.5 s at the median on paper and doorway and
 <= 1 s on cluttered, with 8 tabs driving (this bench runs none: see ``bench/app_load.py``).
 
@@ -134,6 +137,15 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.worlds:
             world = World.load(name)
+            t0 = time.perf_counter()
+            scripted_dataset(world, n_runs=12, seed=0, config=WheelchairConfig())
+            first = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            scripted_dataset(world, n_runs=12, seed=0, config=WheelchairConfig())
+            print(
+                f"{name}: Load example runs simulates its 12 runs in {first:.2f} s the first "
+                f"time in a process, {time.perf_counter() - t0:.3f} s after (casl.drivers remembers)"
+            )
             for n in args.runs:
                 dataset = example_dataset(world, n)
                 runs = [one_refit(world, dataset, Path(tmp)) for _ in range(args.repeat)]
