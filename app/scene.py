@@ -25,6 +25,7 @@ from app.fitting import FloorDrawing
 from app.profiles import RunView
 from app.verifying import COLORS as VERIFY_RGBA
 from app.verifying import VerifyDrawing
+from app.viser_compat import move_node
 from casl import render
 from casl.world import Circle, Rectangle, Wall, World
 
@@ -125,6 +126,8 @@ class SceneView:
         self.visible = {layer: layer not in HIDDEN_AT_FIRST for layer in LAYERS}
         self._lock = threading.Lock()
         self._nodes: dict[str, viser.SceneNodeHandle] = {}
+        self._colors: dict[str, tuple[int, int, int]] = {}  # of the lines _retrace redraws
+        self._trail = render.Decimator(0.05)  # the live trail's, read five times a second
         self._world: World | None = None
         self._halo_color: tuple[int, int, int] | None = None
         self.scene.configure_environment_map(None)  # the default one stalls the first frames
@@ -444,15 +447,18 @@ class SceneView:
 
     # -- the chair ------------------------------------------------------------------------
 
-    def set_pose(self, x: float, y: float, heading: float) -> bool:
-        """Move the chair; returns whether anything was sent (unchanged poses are not)."""
+    def set_pose(self, x: float, y: float, heading: float, *, grouped: bool = False) -> bool:
+        """Move the chair; returns whether anything was sent (unchanged poses are not).
+        ``grouped``: the caller already holds this tab's messages (the tick does)."""
         pose = (round(x, 4), round(y, 4), round(heading, 4))
         if pose == self._pose:
             return False
         self._pose = pose
-        with self.client.atomic():
-            self.chair.position = (x, y, 0.0)
-            self.chair.wxyz = yaw_wxyz(heading)
+        if grouped:  # the tick holds every tab's messages already (app.viser_compat.one_wake)
+            move_node(self.chair, (x, y, 0.0), yaw_wxyz(heading))
+            return True
+        with self.client.atomic():  # one wake of viser's event loop for both messages
+            move_node(self.chair, (x, y, 0.0), yaw_wxyz(heading))
         return True
 
     def set_halo(self, color: tuple[int, int, int]) -> None:
@@ -500,6 +506,24 @@ class SceneView:
             visible=self._visible_for(path),
         )
         self._replace(path, node)
+
+    def _retrace(
+        self, path: str, segments: np.ndarray, color: tuple[int, int, int], thickness: float
+    ) -> None:
+        """:meth:`_lines` of one colour for a line redrawn five times a second (the live trail,
+        the assist's paths): the node at ``path`` gets new points (56 us for 200 segments)
+        rather than a new node (590 us in viser 1.1), and a new colour only when it changed."""
+        with self._lock:
+            node = self._nodes.get(path)
+        if not isinstance(node, viser.LineSegmentsHandle) or len(segments) == 0:
+            self._lines(path, segments, color, thickness)
+            self._colors[path] = color
+            return
+        with self.client.atomic():
+            node.points = segments
+            if self._colors.get(path) != color:
+                node.colors = np.array(color, dtype=np.uint8)
+                self._colors[path] = color
 
     def _points(
         self, path: str, points: np.ndarray, color: tuple[int, int, int], size: float
@@ -634,8 +658,8 @@ class SceneView:
         if points is None or len(points) < 2:
             self._replace("/runs/live", None)
             return
-        seg = render.polyline_segments(render.decimate(points[:, :2], 0.05), Z_RUNS + 0.005)
-        self._lines("/runs/live", seg, color, 0.045)
+        kept = self._trail.update(points[:, :2])  # only the points added since the last call
+        self._retrace("/runs/live", render.polyline_segments(kept, Z_RUNS + 0.005), color, 0.045)
 
     def draw_correction(self, asked: np.ndarray | None, applied: np.ndarray | None) -> None:
         """Where the chair would go in the next 1.5 s under the command asked (grey) and under
@@ -647,7 +671,7 @@ class SceneView:
             if points is None or len(points) < 2:
                 self._replace(path, None)
             else:
-                self._lines(path, render.polyline_segments(points[:, :2], Z_ASSIST), color, 0.05)
+                self._retrace(path, render.polyline_segments(points[:, :2], Z_ASSIST), color, 0.05)
 
     def draw_suggestion(
         self, pose: tuple[float, float, float] | None, target: tuple[float, float, float] | None

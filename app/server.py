@@ -4,7 +4,8 @@
 (:class:`app.profiles.ProfileHub`, shared by the tabs of one profile), the sessions (a dict under
 a lock, filled in ``on_client_connect`` and emptied in ``on_client_disconnect``), the background
 refits (:class:`app.fitting.FitService`), one I/O thread for storing finished runs, and the tick
-thread that steps every tab's chair at a fixed 50 Hz. :func:`main` is what ``casl serve`` and
+thread that steps every tab's chair at a fixed 50 Hz, all driving chairs in one vectorised step
+(:func:`app.ticks.run_tick`). :func:`main` is what ``casl serve`` and
 ``python -m app`` run.
 
 A reload of the page is a new viser client: the tab keeps a random token in the browser's
@@ -30,6 +31,7 @@ from app.binding import check_bindable
 from app.fitting import FitService
 from app.profiles import ProfileHub
 from app.session import DT, Session
+from app.ticks import run_tick
 from app.tokens import ResumeTokens
 from app.verifying import VerifyService
 from app.viser_compat import refuse_share_tunnel
@@ -57,6 +59,7 @@ class CaslApp:
         debounce: float = 0.25,
         verbose: bool = False,
         verify_config: VerifyConfig | None = None,
+        batch_ticks: bool = True,
     ):
         check_bindable(host, port)  # before anything starts: viser would hang or move port
         self.store = Store(db)
@@ -71,7 +74,12 @@ class CaslApp:
         self.tokens = ResumeTokens()
         self.tick_durations: deque[float] = deque(maxlen=30_000)  # [s] work per tick
         self.tick_lateness: deque[float] = deque(maxlen=30_000)  # [s] start after schedule
+        # [s] the tick thread's own CPU time per tick: its work without the waits for the GIL
+        # and for a core (on a loaded machine the wall-clock durations above measure those too)
+        self.tick_cpu: deque[float] = deque(maxlen=30_000)
         self.ticks = 0
+        # False: each tab ticked alone, as before the batched tick (bench/app_load.py's baseline)
+        self.batch_ticks = batch_ticks
         self._stop = threading.Event()
         # The driving loop should not wait 5 ms for the GIL behind a callback thread.
         sys.setswitchinterval(0.001)
@@ -201,14 +209,16 @@ class CaslApp:
                 time.sleep(next_at - now)
                 now = time.perf_counter()
             self.tick_lateness.append(now - next_at)
+            cpu = time.thread_time()
             with self._lock:
                 sessions = list(self.sessions.values())
-            for session in sessions:
-                try:
-                    session.tick(k)
-                except Exception:
-                    log.exception("tick of tab %s failed", session.id)
+            if self.batch_ticks:
+                run_tick(sessions, k)
+            else:  # the reference: each tab alone, its chair's own step, its own wake
+                for session in sessions:
+                    run_tick([session], k, batch=False)
             self.tick_durations.append(time.perf_counter() - now)
+            self.tick_cpu.append(time.thread_time() - cpu)
             self.ticks += 1
             k += 1
             if k % 500 == 0:  # every 10 s
@@ -219,12 +229,19 @@ class CaslApp:
 
     def tick_stats(self) -> dict[str, float]:
         """Tick work and lateness percentiles [ms] over the last ``maxlen`` ticks, and ``missed``:
-        how many of them started more than one period (``DT``) after their scheduled time."""
+        how many of them started more than one period (``DT``) after their scheduled time;
+        ``cpu_*``: the tick thread's own CPU time per tick (:attr:`tick_cpu`)."""
         d = np.array(self.tick_durations) * 1e3
         late = np.array(self.tick_lateness)[: d.size] * 1e3
+        cpu = np.array(getattr(self, "tick_cpu", ()))[: d.size] * 1e3
         if d.size == 0:
             return {"ticks": 0}
         return {
+            **(
+                {"cpu_p50_ms": float(np.median(cpu)), "cpu_p95_ms": float(np.percentile(cpu, 95))}
+                if cpu.size
+                else {}
+            ),
             "ticks": float(d.size),
             "missed": float(np.sum(late > DT * 1e3)),
             "p50_ms": float(np.percentile(d, 50)),
