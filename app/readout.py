@@ -10,7 +10,10 @@ browser. The rules it keeps:
 - a command the assist cut a moment ago, which the chair is still getting back up to (it
   accelerates at a bounded rate), is still "correcting";
 - once the run has ended it says nothing about correcting, and the share of corrected steps is
-  that of the run being recorded only (a new run or a world change starts from none).
+  that of the run being recorded only (a new run or a world change starts from none);
+- where the assist holds the chair (:func:`held`), it names the way out the filter finds
+  (:func:`way_out_words`: "turn right to get out"), or, with none, that switching the assist off
+  lets the person drive out.
 """
 
 from __future__ import annotations
@@ -18,17 +21,28 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from app.text import md
-from casl.filter import FilterResult
+from casl.filter import FilterResult, WayOut
 
 TOLERANCE = 0.005  # [m/s], [rad/s]: the smallest difference the readout's two decimals show
 RECENT_CUT = 0.5  # [s]: a chair still behind the command this soon after a cut is being corrected
+HELD_SHARE = 0.25  # a cut that lets through at most this share of the asked speed holds the chair
 
 ASSIST_READY = "ready"  # AssistInfo.note of an assist with nothing to add
 # ... of one whose fit has no run that ended well: h has seen no safe floor, so it is below the
 # level wherever the chair is and the assist can only hold it there (or least unsafe).
+# The assist keeps every point of the chair from getting closer (casl.FilterConfig's "hold"):
+# it lets the chair turn on the spot and move only where it gets no closer to the red.
 NO_SAFE_RUN = (
-    "no run in the fit has reached the goal or been rated yet, so h knows no safe floor and the "
-    "assist will hold the chair: record a run that reaches the goal"
+    "no run in the fit has reached the goal or been rated yet, so h knows no safe floor: the "
+    "assist lets the chair turn on the spot, and move only where it gets no closer to the red; "
+    "switch the assist off and record a run that reaches the goal"
+)
+# ... where the way out is forward and the person already asks forward
+KEEP_FORWARD = "keep driving forward to get out"
+# ... where the assist holds the chair and no move it lets through gets it out
+NO_WAY_OUT = (
+    "nothing the assist lets through gets the chair out from here: switch Safety assist off to "
+    "drive out yourself"
 )
 
 
@@ -58,9 +72,34 @@ class ExecutedStep:
     result: FilterResult | None = None
     since_cut: float | None = None
     ended: str | None = None
-    # Hook for the never-trap assist: a way out in plain words ("turn left to get out") when the
-    # filter names one. Nothing fills it yet; the readout shows it whenever it is set.
+    # Where the assist holds the chair (held()): the way out in plain words (way_out_words), shown
+    # with the cut; None: not held, or not looked for in this step.
     way_out: str | None = None
+
+
+def held(asked: tuple[float, float], result: FilterResult | None) -> bool:
+    """Whether the assist holds the chair in this step: it found no safe input, or it cut the
+    asked speed (or, asked only to turn, the turn) to at most :data:`HELD_SHARE` of it. A cut that
+    steers round an obstacle at speed is no hold."""
+    if result is None or not result.active:
+        return False
+    if not result.feasible:
+        return True
+    av, aw = asked
+    if abs(av) > TOLERANCE:
+        return abs(float(result.u[0])) <= HELD_SHARE * abs(av)
+    return abs(aw) > TOLERANCE and abs(float(result.u[1])) <= HELD_SHARE * abs(aw)
+
+
+def way_out_words(out: WayOut | None, asked: tuple[float, float] = (0.0, 0.0)) -> str:
+    """The readout's words for the way out the filter found (``casl.filter.way_out``), or, with
+    none, that switching the assist off lets the person drive out. Forward while the person asks
+    forward: what holds the chair is its own motion (a turn still dying away), so keep going."""
+    if out is None:
+        return NO_WAY_OUT
+    if out.move == "forward" and asked[0] > TOLERANCE:
+        return KEEP_FORWARD
+    return out.words
 
 
 def assist_readout(info: AssistInfo, step: ExecutedStep | None) -> str:
@@ -88,7 +127,7 @@ def _step_text(info: AssistInfo, step: ExecutedStep) -> str:
     h = f"h = {r.h:.2f}"
     same = abs(av - dv) <= TOLERANCE and abs(aw - dw) <= TOLERANCE
     behind = abs(dv) < abs(av) - TOLERANCE or abs(dw) < abs(aw) - TOLERANCE
-    way_out = f" · {md(step.way_out)}" if step.way_out else ""
+    way_out = f" · **{md(step.way_out)}**" if step.way_out else ""
     if r.active and not r.feasible:
         return (
             f"Safety assist: **no safe input** here · {numbers} · every input takes the chair "
@@ -133,9 +172,14 @@ def _at_top_speed(step: ExecutedStep, top: float | None) -> bool:
 
 __all__ = [
     "ASSIST_READY",
+    "HELD_SHARE",
+    "KEEP_FORWARD",
     "NO_SAFE_RUN",
+    "NO_WAY_OUT",
     "RECENT_CUT",
     "AssistInfo",
     "ExecutedStep",
     "assist_readout",
+    "held",
+    "way_out_words",
 ]

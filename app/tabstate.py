@@ -33,8 +33,8 @@ from typing import Any
 
 import numpy as np
 
-from app.readout import ASSIST_READY, NO_SAFE_RUN, AssistInfo, ExecutedStep
-from casl.filter import SafetyFilter
+from app.readout import ASSIST_READY, NO_SAFE_RUN, AssistInfo, ExecutedStep, held, way_out_words
+from casl.filter import SafetyFilter, WayOut, way_out
 from casl.shared_control import SharedControlFigures, SharedControlTally
 from casl.sim import Simulator, WheelchairConfig
 from casl.world import Pose, World
@@ -385,13 +385,19 @@ class TabState:
         self._steps += 1
         if result is not None and result.active:
             self._last_cut = step.t
+        asked_u = (float(asked[0]), float(asked[1]))
+        out = None
+        if trail and self._filter is not None and held(asked_u, result):
+            # from where the step left the chair; looked for only on the ticks whose readout is
+            # drawn (5 Hz): it takes up to a few dozen filter steps (under a millisecond)
+            out = way_out_words(self._way_out(self._filter, step.state, asked_u[0]), asked_u)
         executed = ExecutedStep(
-            asked=(float(asked[0]), float(asked[1])),
+            asked=asked_u,
             done=(float(step.u_applied[0]), float(step.u_applied[1])),
             result=result,
             since_cut=None if self._last_cut is None else step.t - self._last_cut,
             ended=sim.outcome,
-            # way_out: the never-trap assist's way out in words, once casl.filter names one
+            way_out=out,
         )
         ended = None
         if step.done:
@@ -410,6 +416,13 @@ class TabState:
             t=sim.t,
             clearance=sim.clearance,
         )
+
+    @staticmethod
+    def _way_out(f: SafetyFilter, x: np.ndarray, asked_speed: float) -> WayOut | None:
+        """The filter's way out from ``x`` (:func:`casl.filter.way_out`): forward at the speed
+        the person asked (within the assist's top speed), else at the filter's default."""
+        speed = min(asked_speed, float(f.u_max[0])) if asked_speed > 0.0 else None
+        return way_out(f, x, speed=speed)
 
     def _play(self, states: np.ndarray, trail: bool) -> TickReport:
         index = int(self._replay_index)

@@ -9,14 +9,20 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from app.readout import (
+    HELD_SHARE,
+    KEEP_FORWARD,
     NO_SAFE_RUN,
+    NO_WAY_OUT,
     RECENT_CUT,
     TOLERANCE,
     AssistInfo,
     ExecutedStep,
     assist_readout,
+    held,
+    way_out_words,
 )
-from casl.filter import FilterResult
+from casl.filter import FilterResult, WayOut
+from casl.filter.way_out import WORDS
 
 ON = AssistInfo(
     on=True,
@@ -136,15 +142,58 @@ def test_off_and_waiting_say_so():
     assert assist_readout(waiting, None) == "Safety assist: on, waiting (no model yet)"
 
 
-def test_with_no_run_that_ended_well_in_the_fit_the_readout_says_the_assist_will_hold_the_chair():
+def test_with_no_run_that_ended_well_in_the_fit_the_readout_says_what_the_assist_lets_through():
     info = AssistInfo(
         on=True, note=NO_SAFE_RUN, ready=True, corrected=3, assisted=3, level=0.4, recording=True
     )
     held = assist_readout(info, step([0.5, 0.0], [0.0, 0.0], active=True, feasible=False, h=-0.4))
     assert held.startswith("Safety assist: **no safe input** here")
     assert held.endswith("· corrected 100% of this run · " + NO_SAFE_RUN)
+    # what the hold rule does (casl.FilterConfig below_level="hold"), not "will hold the chair"
+    assert "turn on the spot" in NO_SAFE_RUN and "switch the assist off" in NO_SAFE_RUN
+    assert "will hold" not in NO_SAFE_RUN
 
 
 def test_a_way_out_named_by_the_assist_is_shown_with_the_cut():
     text = assist_readout(ON, step([0.5, 0.0], [0.0, 0.0], active=True, out="turn left to get out"))
-    assert "· turn left to get out · corrected 25% of this run" in text
+    assert "· **turn left to get out** · corrected 25% of this run" in text
+
+
+def result_of(asked, u, *, active=True, feasible=True) -> FilterResult:
+    return FilterResult(
+        np.array(u, dtype=float), np.array(asked, dtype=float), 0.1, active, feasible, 0.0
+    )
+
+
+@pytest.mark.parametrize(
+    ("asked", "u", "active", "feasible", "expected"),
+    [
+        ((0.72, 0.0), (0.0, 0.0), True, True, True),  # Forward cut to nothing
+        ((0.72, 0.0), (HELD_SHARE * 0.72, 0.3), True, True, True),  # to a quarter
+        ((0.72, 0.0), (0.5, 0.4), True, True, False),  # steered round at speed: no hold
+        ((0.72, 0.0), (0.72, 0.0), False, True, False),  # let through
+        ((0.0, 1.0), (0.0, 0.0), True, True, True),  # asked only to turn, turn cut
+        ((0.0, 0.0), (0.0, 0.0), True, True, False),  # asked nothing: nothing held
+        ((0.5, 0.0), (-0.2, 1.0), True, False, True),  # no safe input
+    ],
+)
+def test_the_chair_is_held_when_the_cut_leaves_at_most_a_quarter_of_what_was_asked(
+    asked, u, active, feasible, expected
+):
+    assert held(asked, result_of(asked, u, active=active, feasible=feasible)) is expected
+    assert held(asked, None) is False  # the assist off: nothing holds the chair
+
+
+def test_the_way_out_in_words_is_the_filters_or_else_switching_the_assist_off():
+    out = WayOut("right", WORDS["right"], -0.6, (0.5, 0.0))
+    assert way_out_words(out) == "turn right to get out"
+    assert way_out_words(out, (0.72, 0.0)) == "turn right to get out"
+    forward = WayOut("forward", WORDS["forward"], 0.0, (0.5, 0.0))
+    assert way_out_words(forward, (0.0, 0.0)) == "drive forward to get out"
+    # already asking forward, held only while its own turn dies away: no "drive forward"
+    assert way_out_words(forward, (0.72, 0.0)) == KEEP_FORWARD == "keep driving forward to get out"
+    assert way_out_words(None) == NO_WAY_OUT
+    assert "switch Safety assist off" in NO_WAY_OUT
+    text = assist_readout(ON, step([0.5, 0.0], [0.0, 0.0], active=True, out=way_out_words(None)))
+    assert text.startswith("Safety assist: **correcting**")
+    assert f"· **{NO_WAY_OUT}** · corrected 25% of this run" in text

@@ -9,7 +9,12 @@ import threading
 import numpy as np
 import pytest
 
+from app.readout import held
 from app.tabstate import TRANSITIONS, IllegalTransition, Mode, TabState
+from casl.barrier import BarrierPoints
+from casl.dynamics import Unicycle
+from casl.filter import SafetyFilter, way_out
+from casl.model import SafetyModel
 from casl.world import World
 
 PAPER = World.load("paper")
@@ -253,3 +258,49 @@ def test_a_tick_report_made_before_a_transition_is_stale(state: TabState):
     assert report is not None and report.generation == state.generation
     assert state.discard_run()
     assert report.generation != state.generation
+
+
+def wall_ahead_of_start_1(distance: float) -> SafetyFilter:
+    """A filter whose h falls across a wall ``distance`` ahead of paper's start 1, square to its
+    heading (centres along the wall), rising to 1 elsewhere."""
+    start = PAPER.starts[0]
+    ahead = np.array([np.cos(start.heading), np.sin(start.heading)])
+    across = np.array([-ahead[1], ahead[0]])
+    centres = (
+        np.array([start.x, start.y]) + distance * ahead + np.outer(np.arange(-2, 2.01, 0.2), across)
+    )
+    model = SafetyModel(
+        sigma=0.3,
+        centers=centres,
+        theta=np.full(len(centres), -1.3),
+        bias=1.0,
+        dynamics="unicycle",
+        barrier=BarrierPoints.footprint(Unicycle(), 8),
+    )
+    return SafetyFilter(model)
+
+
+def test_a_held_chair_gets_the_filters_way_out_on_the_ticks_whose_readout_is_drawn(state: TabState):
+    f = wall_ahead_of_start_1(1.2)  # the chair at the start is just below the assist's level
+    state.set_filter(f, "ready")
+    state.set_assist(True)
+    assert state.start_run() is None
+    quiet = state.step((1.0, 0.0), trail=False)  # no readout drawn for this tick: not looked for
+    assert quiet.executed.way_out is None and held(quiet.executed.asked, quiet.executed.result)
+    drawn = state.step((1.0, 0.0), trail=True)
+    executed = drawn.executed
+    assert held(executed.asked, executed.result)  # Forward cut to (almost) nothing
+    out = way_out(f, drawn.pose, speed=executed.asked[0])
+    assert out is not None and out.move in ("left", "right")  # a wall square ahead: turn
+    assert executed.way_out == out.words == f"turn {out.move} to get out"
+    turning = state.step((0.0, 1.0), trail=True)  # turning on the spot is let through: no hold
+    assert not turning.executed.result.active and turning.executed.way_out is None
+
+
+def test_a_chair_the_assist_does_not_hold_gets_no_way_out(state: TabState):
+    state.set_filter(wall_ahead_of_start_1(3.0), "ready")  # the wall far ahead
+    state.set_assist(True)
+    assert state.start_run() is None
+    report = state.step((1.0, 0.0), trail=True)
+    assert not held(report.executed.asked, report.executed.result)
+    assert report.executed.way_out is None

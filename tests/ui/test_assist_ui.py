@@ -132,11 +132,12 @@ def test_at_the_apps_speed_the_assist_lets_the_chair_into_the_goal_the_runs_reac
     expect_text(page, re.compile(r"Run 13 stored: success \(goal reached\)"))
 
 
-def test_after_only_crashes_the_assist_says_it_will_hold_the_chair_and_why(
+def test_after_only_crashes_the_assist_says_what_it_lets_through_and_why(
     page: Page, casl_app: CaslApp
 ):
-    """A new user's first runs all crash: h has seen no safe floor, so the assist can only hold
-    the chair; the readout says so instead of leaving the user to wonder why nothing moves."""
+    """A new user's first runs all crash: h has seen no safe floor, so the assist lets the chair
+    only turn on the spot and move no closer to the red; the readout says so instead of leaving
+    the user to wonder why nothing moves, and says what to do."""
     name = unique("Crashes")
     open_profile(page, name)
     session = session_of(casl_app, name)
@@ -147,4 +148,4 @@ def test_after_only_crashes_the_assist_says_it_will_hold_the_chair_and_why(
     field(page, "Safety assist").check()
     wait_for(lambda: session.state.assist_info().ready, timeout=60, what="the assist's model")
     assert session.state.assist_info().note == NO_SAFE_RUN
-    expect_text(page, "h knows no safe floor and the assist will hold the chair")
+    expect_text(page, "h knows no safe floor: the assist lets the chair turn on the spot")
