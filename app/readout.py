@@ -78,13 +78,12 @@ class ExecutedStep:
 
 
 def held(asked: tuple[float, float], result: FilterResult | None) -> bool:
-    """Whether the assist holds the chair in this step: it found no safe input, or it cut the
-    asked speed (or, asked only to turn, the turn) to at most :data:`HELD_SHARE` of it. A cut that
-    steers round an obstacle at speed is no hold."""
+    """Whether the assist holds the chair in this step: it cut the asked speed (or, asked only to
+    turn, the turn) to at most :data:`HELD_SHARE` of it, with or without a safe input. A cut that
+    steers round an obstacle at speed is no hold, nor is a chair too fast to brake in one step
+    (no safe input within its acceleration limits) that the assist slows."""
     if result is None or not result.active:
         return False
-    if not result.feasible:
-        return True
     av, aw = asked
     if abs(av) > TOLERANCE:
         return abs(float(result.u[0])) <= HELD_SHARE * abs(av)

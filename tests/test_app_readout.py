@@ -174,7 +174,8 @@ def result_of(asked, u, *, active=True, feasible=True) -> FilterResult:
         ((0.72, 0.0), (0.72, 0.0), False, True, False),  # let through
         ((0.0, 1.0), (0.0, 0.0), True, True, True),  # asked only to turn, turn cut
         ((0.0, 0.0), (0.0, 0.0), True, True, False),  # asked nothing: nothing held
-        ((0.5, 0.0), (-0.2, 1.0), True, False, True),  # no safe input
+        ((0.5, 0.0), (0.0, 1.0), True, False, True),  # no safe input, the chair stopped
+        ((0.72, 0.0), (0.51, -0.3), True, False, False),  # too fast to brake in a step: slowed
     ],
 )
 def test_the_chair_is_held_when_the_cut_leaves_at_most_a_quarter_of_what_was_asked(

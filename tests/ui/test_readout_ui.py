@@ -1,21 +1,28 @@
 """The *Safety assist* readout in the browser: while the assist cuts Forward it shows what was
-asked and what the chair did in a step it executed; a world change starts it afresh; and a run
-the time limit ends is shown as timed out, not as a success."""
+asked and what the chair did in a step it executed; a world change starts it afresh; a run the
+time limit ends is shown as timed out, not as a success; and where the assist holds the chair it
+names the way out, which gets the chair out (a start in red, cluttered's corridor) and it never
+says "not correcting" while the command is cut."""
 
 from __future__ import annotations
 
+import json
 import re
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
+from pathlib import Path
 
 import numpy as np
 import pytest
 from playwright.sync_api import Page
 from uihelpers import (
+    choose,
     expect_text,
     field,
+    hold,
     load_examples,
+    open_folder,
     open_profile,
     row,
     session_of,
@@ -25,10 +32,12 @@ from uihelpers import (
 )
 
 from app.drive import Direction
-from app.readout import TOLERANCE
+from app.readout import TOLERANCE, ExecutedStep
 from app.server import CaslApp
 from app.session import Session
 from app.tabstate import Mode
+from casl.drivers import scripted_dataset
+from casl.world import World
 
 pytestmark = pytest.mark.ui
 
@@ -159,3 +168,158 @@ def test_a_run_the_time_limit_ends_is_shown_as_timed_out(page: Page, casl_app: C
     expect_text(page, "timed out")  # the runs table's result
     (run,) = session.hub.store.runs("paper")
     assert run.outcome == "timeout" and session.hub.store.dataset("paper").demonstrations == []
+
+
+# The way out the readout names (app.readout.way_out_words), and the pad button that does it.
+WAY_KEYS = {
+    "turn left to get out": "Left",
+    "turn right to get out": "Right",
+    "back up to get out": "Reverse",
+}
+
+
+def named_way(session: Session) -> str | None:
+    """The way out (of :data:`WAY_KEYS`) the tab's readout names now, if any."""
+    content = session.screen.drive.gui_assist_status.content
+    return next((words for words in WAY_KEYS if f"**{words}**" in content), None)
+
+
+def drive_by_the_readout(
+    page: Page, session: Session, *, far: float, timeout: float
+) -> list[tuple[str, str]]:
+    """Hold Forward (as the pad does, from a thread: see the first test) and, whenever the
+    readout names a way out, read it off the browser, let go and press the pad button it names
+    for 0.3 s of the run, then go on: until the run ends or the chair is ``far`` [m] from its
+    start. Returns what the browser showed at each way out, with the words it named."""
+    sim = session.state.sim
+    start = sim.state[:2].copy()
+    shown: list[tuple[str, str]] = []
+    resumed = 0.0
+
+    def out_or_held() -> bool:
+        return (
+            sim.done
+            or np.hypot(*(sim.state[:2] - start)) >= far
+            or (sim.t >= resumed + 0.4 and named_way(session) is not None)  # a fresh readout
+        )
+
+    while not (sim.done or np.hypot(*(sim.state[:2] - start)) >= far):
+        assert len(shown) < 12, f"still held after {len(shown)} ways out: {shown}"
+        with holding(session, "forward"):
+            wait_for(out_or_held, timeout=timeout, what="the chair out, or a way out named")
+            if sim.done or named_way(session) is None:
+                continue
+            seen: list[str] = []
+
+            def browser_names_one(seen: list[str] = seen) -> bool:
+                seen.append(readout(page))
+                return any(w in seen[-1] for w in WAY_KEYS)
+
+            try:
+                wait_for(browser_names_one, timeout=60, what="the browser to show a way out")
+            except AssertionError as exc:
+                raise AssertionError(f"{exc}; it showed {seen[-3:]}") from None
+            words = next(w for w in WAY_KEYS if w in seen[-1])
+            shown.append((words, seen[-1]))
+        t0 = sim.t
+        hold(page, WAY_KEYS[words], lambda t=t0: sim.done or sim.t >= t + 0.3, timeout=60)
+        resumed = sim.t
+    return shown
+
+
+def upload_runs(page: Page, path: Path, world: str, runs: list) -> None:
+    """Upload ``runs`` of ``world`` as a dataset file through *Upload dataset*."""
+    dataset = scripted_dataset(World.load(world), n_runs=0).model_copy(
+        update={"demonstrations": runs}
+    )
+    path.write_text(json.dumps(dataset.to_json_dict()))
+    open_folder(page, "Files", "Upload dataset")
+    page.locator("input[type=file]").set_input_files(path)
+
+
+def assert_names_a_step_it_executed(session: Session, text: str) -> None:
+    """``text`` (a readout the browser showed) names a step of the run, one the assist cut."""
+    asked_v, asked_w, done_v, done_w = (float(g) for g in SHOWN.search(text).groups())
+    applied = session.state.sim.trajectory()[1]
+    executed = np.flatnonzero(np.all(np.abs(applied - [done_v, done_w]) <= TOLERANCE, axis=1))
+    assert executed.size > 0, f"{text!r} names no step of the run"
+    assert max(abs(asked_v - done_v), abs(asked_w - done_w)) > TOLERANCE
+    assert text.startswith("Safety assist: correcting · ") and "not correcting" not in text
+
+
+def test_from_a_start_in_red_the_readout_names_the_way_out_and_it_gets_the_chair_out(
+    page: Page, casl_app: CaslApp, tmp_path: Path
+):
+    """Issue 26: a profile whose one run went from start 1 to the goal; paper's start 2, beside
+    that corridor, is red (the prior: no run passed there). Forward is held there; the readout
+    says which way gets the chair out, and pressing that button and Forward drives it out."""
+    name = unique("Red start")
+    open_profile(page, name)
+    expect_text(page, re.compile(r"Runs: 0 "))
+    session = session_of(casl_app, name)
+    careful = scripted_dataset(World.load("paper"), n_runs=1, seed=2).demonstrations
+    upload_runs(page, tmp_path / "one-careful-run.json", "paper", careful)
+    expect_text(page, re.compile(r"Runs: 1 "))
+    field(page, "Safety assist").check()
+    wait_for(lambda: session.state.assist_info().ready, timeout=60, what="the assist's model")
+    start = World.load("paper").starts[1]
+    model = session.hub.view("paper").product.model
+    assert model.h([[start.x, start.y]])[0] < 0.0  # a start in red
+    choose(page, "Start pose", "2")
+    page.get_by_role("button", name="Start run").click()
+    expect_text(page, re.compile(r"^Recording"))
+    sim = session.state.sim
+    shown = drive_by_the_readout(page, session, far=2.0, timeout=60)
+    assert shown, "the chair was never held: no way out to name"
+    first_words, first_text = shown[0]
+    assert first_words in ("turn left to get out", "turn right to get out")
+    assert_names_a_step_it_executed(session, first_text)
+    assert sim.outcome != "collision" and sim.min_clearance >= 0.0
+    assert sim.outcome == "goal" or np.hypot(sim.state[0] - start.x, sim.state[1] - start.y) >= 2.0
+
+
+def test_in_clutters_corridor_the_chair_moves_on_and_not_correcting_is_never_said_while_cut(
+    page: Page, casl_app: CaslApp
+):
+    """Issue 26: in cluttered, from start 2, Forward alone leaves the chair held in the corridor
+    beside the first round obstacle (there it read "not correcting (h = 0.40)" while nothing
+    moved for 60 s). Every readout drawn says "not correcting" only for a step done as asked;
+    the way out it names takes the chair on."""
+    name = unique("Corridor")
+    open_profile(page, name)
+    choose(page, "World", "cluttered")
+    session = session_of(casl_app, name)
+    wait_for(
+        lambda: session.world.name == "cluttered" and session.state.mode is Mode.IDLE,
+        what="the world switch",
+    )
+    load_examples(page)
+    drawn: list[tuple[ExecutedStep | None, str]] = []
+    drive = session.screen.drive
+    show = drive.show_assist
+
+    def recording_show(step: ExecutedStep | None) -> None:  # the real readout, recorded
+        show(step)
+        drawn.append((step, drive.gui_assist_status.content))
+
+    drive.show_assist = recording_show
+    field(page, "Safety assist").check()
+    wait_for(lambda: session.state.assist_info().ready, timeout=60, what="the assist's model")
+    choose(page, "Start pose", "2")
+    page.get_by_role("button", name="Start run").click()
+    expect_text(page, re.compile(r"^Recording"))
+    sim = session.state.sim
+    shown = drive_by_the_readout(page, session, far=4.0, timeout=90)
+    assert sim.outcome != "collision" and sim.min_clearance >= 0.0
+    assert shown, "the chair was never held here: the case did not arise"
+    for _, text in shown:
+        assert_names_a_step_it_executed(session, text)
+    steps = [(s, c) for s, c in drawn if s is not None and s.result is not None]
+    cut = [
+        c
+        for s, c in steps
+        if s.result.active
+        or abs(s.asked[0] - s.done[0]) > TOLERANCE
+        or abs(s.asked[1] - s.done[1]) > TOLERANCE
+    ]
+    assert cut and all("not correcting" not in c for c in cut)
