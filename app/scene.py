@@ -100,10 +100,17 @@ LEGEND: tuple[tuple[str, tuple[int, int, int], str], ...] = (
 LEGEND_ROWS = -(-len(LEGEND) // LEGEND_COLUMNS)
 
 
-def arrowhead(length: float, width: float) -> tuple[np.ndarray, np.ndarray]:
-    """A flat triangle pointing along +x, its tip at ``x = length / 2``: ``(vertices, faces)``."""
+ARROW_WIDTH = 0.55  # an arrowhead's width, of its length: its tip is then its one sharp corner
+
+
+def arrowhead(length: float) -> tuple[np.ndarray, np.ndarray]:
+    """A flat triangle pointing along +x, its tip at ``x = length / 2``, ``ARROW_WIDTH`` of its
+    length wide: ``(vertices, faces)``. Slender, so that the tip (31 degrees) is its sharpest
+    corner: one wider than long has its sharpest corners at the back and reads as pointing
+    sideways (the second suggestion's ghost chair seemed to face away from its ring)."""
+    half = ARROW_WIDTH * length / 2
     vertices = np.array(
-        [[length / 2, 0.0, 0.0], [-length / 2, width / 2, 0.0], [-length / 2, -width / 2, 0.0]],
+        [[length / 2, 0.0, 0.0], [-length / 2, half, 0.0], [-length / 2, -half, 0.0]],
         dtype=np.float32,
     )
     return vertices, np.array([[0, 1, 2]], dtype=np.uint32)
@@ -153,14 +160,14 @@ class SceneView:
             position=(radius * 0.3, 0.0, 0.27),
             cast_shadow=False,
         )
-        tip, faces = arrowhead(radius * 0.6, radius * 0.9)  # the front: an arrowhead on the seat
+        tip, faces = arrowhead(radius * 0.9)  # the front: an arrowhead on the seat
         self.scene.add_mesh_simple(
             "/chair/front",
             tip,
             faces,
             color=(40, 40, 40),
             side="double",
-            position=(radius * 0.62, 0.0, 0.27),
+            position=(radius * 0.45, 0.0, 0.27),
             cast_shadow=False,
             receive_shadow=False,
         )
@@ -229,7 +236,7 @@ class SceneView:
             cast_shadow=False,
         )
         s.add_label("/world/goal/label", "Goal", position=(0.0, 0.0, 0.1))
-        tip, faces = arrowhead(0.22, 0.24)
+        tip, faces = arrowhead(0.22)
         for i, start in enumerate(world.starts):  # an arrow: where the chair starts, facing where
             s.add_box(
                 f"/world/starts/{i}",
@@ -377,7 +384,7 @@ class SceneView:
                 position=(x - 0.04, y, 0.0),
                 **flat,
             )
-            tip, faces = arrowhead(0.12, 0.16)
+            tip, faces = arrowhead(0.18)
             s.add_mesh_simple(
                 f"{name}/front",
                 tip,
@@ -673,14 +680,14 @@ class SceneView:
                 cast_shadow=False,
                 receive_shadow=False,
             )
-            tip, faces = arrowhead(self.radius * 0.6, self.radius * 0.9)
+            tip, faces = arrowhead(self.radius * 0.9)
             self.scene.add_mesh_simple(
                 "/suggestion/chair/front",
                 tip,
                 faces,
                 color=GHOST_COLOR,
                 side="double",
-                position=(self.radius * 0.62, 0.0, 0.13),
+                position=(self.radius * 0.45, 0.0, 0.13),
                 cast_shadow=False,
                 receive_shadow=False,
             )
