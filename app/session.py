@@ -191,10 +191,18 @@ class Session:
         self.storage_session = None
 
     def place_at_start(self) -> None:
+        """Put the chair on the chosen start pose, and show which it is in the *Start pose* box
+        (a world start's number, or the ghost chair's)."""
         pose = self.state.start_pose()
         if pose is not None:
             self.scene.set_pose(*pose)
             self.scene.set_halo(HALO_IDLE)
+        self.show_start()
+
+    def show_start(self) -> None:
+        """Show the chosen start in the *Start pose* box (the chair stays where it is)."""
+        if self.screen is not None:
+            self.screen.drive.show_start(*self.state.start_choice())
 
     # -- runs -----------------------------------------------------------------------------
 

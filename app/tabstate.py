@@ -128,6 +128,7 @@ class TabState:
         self.sim: Simulator | None = None
         self.start_index = 0
         self._start_here: Pose | None = None  # a suggested start, instead of the world's
+        self._suggested: Pose | None = None  # the suggested start last chosen in this world
         self.speed_fraction = 0.6
         self._assist = False
         self._filter: SafetyFilter | None = None
@@ -195,7 +196,7 @@ class TabState:
             ended = self._end_run("stopped") if self._mode is Mode.RECORDING else None
             self.world = world
             self.start_index = 0
-            self._start_here = None
+            self._start_here = self._suggested = None
             self.sim = Simulator(world, self.config, dt=self.dt, time_limit=self.time_limit)
             self._filter = None
             self._filter_note = "no model yet"
@@ -241,8 +242,14 @@ class TabState:
         with self.lock:
             if self.world is None:
                 return False
-            self._start_here = pose
+            self._start_here = self._suggested = pose
             return self._mode is Mode.IDLE
+
+    def start_choice(self) -> tuple[int | None, Pose | None]:
+        """What the *Start pose* box shows: the world start's index, or None for the suggested
+        start; and the suggested start last chosen in this world, to choose again (or None)."""
+        with self.lock:
+            return (None if self._start_here is not None else self.start_index), self._suggested
 
     def start_pose(self) -> tuple[float, float, float] | None:
         with self.lock:

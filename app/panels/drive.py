@@ -19,6 +19,7 @@ from app.tabstate import Mode
 from app.viser_compat import HotkeyKey
 from casl.dynamics import ControlAffine
 from casl.filter import FilterConfig
+from casl.world import Pose
 
 if TYPE_CHECKING:
     from app.panels.tab import Tab
@@ -38,6 +39,7 @@ STOP_HOTKEY: HotkeyKey = "space"
 # One line, like "Recording: 4.0 s, clearance 0.83 m": a status that changes height would move
 # the pad buttons from under a held mouse button (the clock starts with the first command).
 WAITING = "Recording: waiting for your first command"
+SUGGESTED_START = "ghost chair"  # the Start pose box's entry for the start Start from here chose
 
 
 class DrivePanel:
@@ -47,6 +49,7 @@ class DrivePanel:
         self._hint_at = 0.0
         self._verdict_at = 0.0
         self._commands: list[Any] = []
+        self._starts = 1  # how many start poses the world has
         self.folder: Any = gui.add_folder("Drive", order=4)
         with self.folder:
             self.gui_start_pose: Any = gui.add_dropdown("Start pose", ["1"], initial_value="1")
@@ -92,7 +95,7 @@ class DrivePanel:
         on(self.gui_start, lambda _: self.start_run(), kind="on_click")
         on(self.gui_stop, lambda _: self.stop_run(), kind="on_click")
         on(self.gui_discard, lambda _: self.discard_run(), kind="on_click")
-        on(self.gui_start_pose, lambda v: self._start_pose(int(v) - 1))
+        on(self.gui_start_pose, self._start_pose)
         on(self.gui_speed, lambda v: setattr(s.state, "speed_fraction", float(v)))
         on(self.gui_assist, lambda v: self._assist(bool(v)))
 
@@ -162,8 +165,15 @@ class DrivePanel:
         if idle:
             self.buttons_idle()
 
-    def _start_pose(self, index: int) -> None:
-        if self.session.state.set_start(index):
+    def _start_pose(self, value: str) -> None:
+        """The person picked a start in the box: a world start's number, or the ghost chair's."""
+        state = self.session.state
+        if value == SUGGESTED_START:
+            suggested = state.start_choice()[1]
+            moved = suggested is not None and state.start_here(suggested)
+        else:
+            moved = state.set_start(int(value) - 1)
+        if moved:
             self.session.place_at_start()
 
     def _assist(self, on: bool) -> None:
@@ -261,8 +271,20 @@ class DrivePanel:
         self.gui_discard.disabled = True
 
     def show_start_poses(self, n: int) -> None:
+        self._starts = n
         self.gui_start_pose.options = [str(i + 1) for i in range(n)]
         self.gui_start_pose.value = "1"
+
+    def show_start(self, index: int | None, suggested: Pose | None) -> None:
+        """The *Start pose* box shows the start chosen: world start ``index`` (from 0), or None
+        for the ghost chair's, an entry of its own once *Start from here* chose one."""
+        options = [str(i + 1) for i in range(self._starts)]
+        if suggested is not None:
+            options.append(SUGGESTED_START)
+        value = SUGGESTED_START if index is None else str(index + 1)
+        if tuple(self.gui_start_pose.options) != tuple(options):
+            self.gui_start_pose.options = options
+        self.gui_start_pose.value = value
 
     def show_assist(self, step: ExecutedStep | None) -> None:
         """The *Safety assist* readout for the chair's last executed ``step`` (None: no step of

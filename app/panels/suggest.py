@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Any
 
 import viser
 
+from app.panels.drive import SUGGESTED_START
 from casl.suggest import Suggestion, suggest
 from casl.world import Pose
 
@@ -136,13 +137,20 @@ class SuggestPanel:
             s.notify("No suggestion yet", "Press Suggest next run first.", error=True)
             return
         start = self.shown.start
+        back = "Pick a number in Start pose to go back to the world's starts."
         if s.state.start_here(Pose(x=start.x, y=start.y, heading=start.heading)):
             s.place_at_start()
-            s.notify("Start from here", "The next run starts at the ghost chair.")
-        else:
             s.notify(
                 "Start from here",
-                "The next run starts at the ghost chair, once this one is over.",
+                f"The chair is on the ghost chair, facing its ring: the next run starts there "
+                f"(Start pose: {SUGGESTED_START}). {back}",
+            )
+        else:
+            s.show_start()
+            s.notify(
+                "Start from here",
+                f"The next run starts at the ghost chair (Start pose: {SUGGESTED_START}), once "
+                f"this one is over. {back}",
             )
 
     def clear(self) -> None:

@@ -53,7 +53,10 @@ class Tab(Protocol):
     def select_for_rating(self, run_id: int) -> None: ...
 
     def place_at_start(self) -> None:
-        """Put the chair on the chosen start pose."""
+        """Put the chair on the chosen start pose (and show it in the *Start pose* box)."""
+
+    def show_start(self) -> None:
+        """Show the chosen start in the *Start pose* box (the chair stays where it is)."""
 
 
 __all__ = ["Tab"]

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from playwright.sync_api import Page, expect
 from uihelpers import (
+    choose,
     field,
     load_examples,
     open_folder,
@@ -74,6 +75,17 @@ def test_the_ghost_chair_appears_at_the_suggestion_and_start_from_here_puts_the_
         what="the chair on the ghost",
     )
     assert session.state.start_pose() == pose
+    # it says what it did, and the Start pose box shows it (it read "1" before)
+    expect(page.get_by_text(re.compile(r"The chair is on the ghost chair")).first).to_be_visible()
+    expect(field(page, "Start pose")).to_have_value("ghost chair")
+    first = session.world.starts[0]
+    choose(page, "Start pose", "1")  # back to the world's start 1, and to the ghost again
+    wait_for(
+        lambda: session.state.start_pose() == (first.x, first.y, first.heading), what="start 1"
+    )
+    expect(field(page, "Start pose")).to_have_value("1")
+    choose(page, "Start pose", "ghost chair")
+    wait_for(lambda: session.state.start_pose() == pose, what="the ghost chair's start again")
     page.get_by_role("button", name="Start run").click()
     wait_for(lambda: session.state.is_(Mode.RECORDING), what="recording")
     np.testing.assert_allclose(session.state.sim.state, pose, atol=1e-9)
