@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import threading
 from collections.abc import Sequence
+from typing import Literal
 
 import numpy as np
 import viser
@@ -56,6 +57,9 @@ OBSTACLE_HEIGHT = 0.45
 Z_HEAT, Z_UNCERTAINTY, Z_CONTOUR, Z_CREDIT, Z_RUNS = 0.004, 0.008, 0.02, 0.025, 0.035
 GHOST_COLOR, TARGET_COLOR = (150, 110, 40), (150, 110, 40)  # the suggested run: olive
 Z_VERIFY = 0.012  # the Verify layer: over the heat map, under the contours
+# the metre grid: light lines just over the heat map (under every other layer) and their labels
+Z_GRID, GRID_COLOR, GRID_LABEL = 0.006, (250, 250, 250), 0.16
+_Anchor = Literal["bottom-left", "bottom-center", "center-right", "bottom-right"]
 Z_ASSIST = 0.32  # above the chair's body, so the predicted paths show from above
 HALO_IDLE, HALO_ASSIST, HALO_CORRECTING, HALO_CRASH, HALO_GOAL = (
     (120, 120, 120),
@@ -204,6 +208,7 @@ class SceneView:
             position=(cx, cy, -0.011),
             cast_shadow=False,
         )
+        self._metre_grid(world)
         for i, ob in enumerate(world.obstacles):
             name = f"/world/obstacles/{i}"
             if isinstance(ob, Circle):
@@ -284,6 +289,46 @@ class SceneView:
         self.draw_legend(world)
         self.chair.visible = True
         self.frame_camera(world)
+
+    def _metre_grid(self, world: World) -> None:
+        """A light line every metre across the floor, numbered along its top (x) and left (y)
+        edges (``self.grid_labels``): the words that name places on the floor (the Verify
+        line's "x 1.20-1.50 y 2.30-2.60") can be found on it."""
+        xmin, xmax, ymin, ymax = world.bounds
+        xs = np.arange(math.ceil(xmin), math.floor(xmax) + 1)
+        ys = np.arange(math.ceil(ymin), math.floor(ymax) + 1)
+        inner_x, inner_y = xs[(xs > xmin) & (xs < xmax)], ys[(ys > ymin) & (ys < ymax)]
+        segments = np.array(
+            [[(x, ymin, Z_GRID), (x, ymax, Z_GRID)] for x in inner_x]
+            + [[(xmin, y, Z_GRID), (xmax, y, Z_GRID)] for y in inner_y],
+            dtype=np.float32,
+        ).reshape(-1, 2, 3)
+        top, left = ymax + 0.06, xmin - 0.06
+        labels: list[tuple[str, str, tuple[float, float], _Anchor]] = [
+            (f"x{i}", f"x {x:g} m" if i == 0 else f"{x:g}", (float(x), top), "bottom-center")
+            for i, x in enumerate(xs)
+        ]
+        labels[0] = (*labels[0][:3], "bottom-left")
+        labels += [(f"y{j}", f"{y:g}", (left, float(y)), "center-right") for j, y in enumerate(ys)]
+        labels.append(("y_unit", "y m", (left, top), "bottom-right"))
+        self.grid_labels: list[viser.LabelHandle] = []
+        with self.client.atomic():
+            if len(segments):
+                grid = self.scene.add_line_segments(
+                    "/world/grid", segments, GRID_COLOR, thickness=0.015, thickness_units="world"
+                )
+                self._replace("/world/grid", grid)
+            for name, text, (x, y), anchor in labels:
+                self.grid_labels.append(
+                    self.scene.add_label(
+                        f"/world/grid_labels/{name}",
+                        text,
+                        position=(x, y, 0.0),
+                        anchor=anchor,
+                        font_size_mode="scene",
+                        font_scene_height=GRID_LABEL,
+                    )
+                )
 
     def draw_legend(self, world: World) -> None:
         """The legend of the floor, on the floor's own plane just below it (so it is always in
@@ -423,13 +468,15 @@ class SceneView:
             )
 
     def frame_camera(self, world: World) -> None:
-        """Look straight down on the whole floor (with the joystick on its right and the legend
-        below), +y up, in the part of the window left of the control panel
+        """Look straight down on the whole floor (with the joystick on its right, the legend
+        below and the metre grid's numbers on its left and top), +y up, in the part of the window left of the control panel
         (:data:`PANEL_PX` wide): at 1024 px the puck stays clear of the panel. Uses the window's
         size and field of view as the browser reported them (else a 1400 x 900 window's)."""
         xmin, xmax, ymin, ymax = world.bounds
         xmax += 2 * JOYSTICK_RADIUS + 0.6
         ymin -= LEGEND_ROW * (LEGEND_ROWS + 0.4)
+        xmin -= 2.5 * GRID_LABEL  # the metre grid's numbers left of the floor and above it
+        ymax += 1.5 * GRID_LABEL
         w, d = xmax - xmin, ymax - ymin
         cam = self.client.camera
         try:  # viser asserts the browser has reported its camera

@@ -134,4 +134,15 @@ def test_at_1024_by_700_the_puck_and_the_legend_stay_clear_of_the_panel(new_page
     for node in session.scene.legend:
         x, y = screen_point(session, tuple(node.position))
         assert 0 <= x < panel["x"] and 0 <= y <= 700
+    # the light metre grid the Verify line's places ("x 1.20-1.50 y 2.30-2.60") are read on:
+    # a line at every inner metre, numbered on the top and left edges, all in the window
+    grid = session.scene.node("/world/grid")
+    xs = {round(float(a[0]), 6) for a, b in grid.points if a[0] == b[0]}
+    ys = {round(float(a[1]), 6) for a, b in grid.points if a[1] == b[1]}
+    assert xs == set(range(1, 8)) and ys == set(range(1, 8))  # paper: 8 m by 8 m
+    texts = {node.text for node in session.scene.grid_labels}
+    assert {"x 0 m", "y m"} | {str(k) for k in range(1, 9)} <= texts
+    for node in session.scene.grid_labels:
+        x, y = screen_point(session, tuple(node.position))
+        assert 12 <= x < panel["x"] and 12 <= y <= 700  # room for the text's own width
     shot(narrow, "narrow-1024x700")
