@@ -87,7 +87,11 @@ def test_the_rating_and_threshold_show_as_selected(wide: Page, casl_app: CaslApp
     shot(wide, "rating-selected")
 
 
-def test_the_runs_table_reads_at_1400_by_900_without_wrapping(wide: Page, casl_app: CaslApp, shot):
+@pytest.mark.parametrize(("width", "height"), [(1400, 900), (1024, 700)])
+def test_the_runs_table_reads_without_wrapping_or_clipping(
+    new_page, casl_app: CaslApp, shot, width: int, height: int
+):
+    wide = new_page(width, height)
     open_profile(wide, unique("Table"))
     load_examples(wide)
     table = wide.locator("table").first
@@ -104,7 +108,8 @@ def test_the_runs_table_reads_at_1400_by_900_without_wrapping(wide: Page, casl_a
         assert b["x"] >= a["x"] + a["width"] - 0.5  # headers do not run together
     panel = table.locator("xpath=..").bounding_box()
     assert boxes[-1]["x"] + boxes[-1]["width"] <= panel["x"] + panel["width"] + 1
-    shot(wide, "runs-table")
+    assert boxes[-1]["x"] + boxes[-1]["width"] <= width  # inside the window
+    shot(wide, f"runs-table-{width}x{height}")
 
 
 def test_replay_shows_its_progress_in_its_own_folder(wide: Page, casl_app: CaslApp, shot):
