@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Any
 
 import viser
 
+from app.text import md
 from app.viser_compat import hide_upload_toasts
 from casl.demonstrations import Dataset
 from casl.errors import CaslError, InvalidConfig, InvalidFile
@@ -17,6 +18,9 @@ if TYPE_CHECKING:
     from app.panels.tab import Tab
 
 MAX_UPLOAD_BYTES = 20 * 2**20
+EXAMPLE_RUNS = 12
+EXAMPLES_LOADING = "Driving {n} example runs (scripted drivers, careful to crashing)…"
+EXAMPLES_LOADED = "Loaded {n} example runs in {world}."
 
 
 class FilesPanel:
@@ -32,6 +36,9 @@ class FilesPanel:
             )
             self.gui_upload_status = gui.add_html("")
             self.gui_examples = gui.add_button("Load example runs", icon=viser.Icon.WAND)
+            # what became of the press: the runs take seconds to drive and store on a busy
+            # machine, and a button that only greys out for that long reads as a lost click
+            self.gui_examples_status = gui.add_markdown("")
 
     def handles(self) -> list[Any]:
         return [self.folder]
@@ -117,18 +124,21 @@ class FilesPanel:
 
         world = s.world
         self.gui_examples.disabled = True
+        self.gui_examples_status.content = EXAMPLES_LOADING.format(n=EXAMPLE_RUNS)
         try:
             if s.hub.store.runs(world.name):
                 raise InvalidConfig(
                     "example runs only fill a world with no runs; this one has some"
                 )
-            dataset = scripted_dataset(world, n_runs=12, seed=0, config=s.config)
+            dataset = scripted_dataset(world, n_runs=EXAMPLE_RUNS, seed=0, config=s.config)
             n = s.hub.load_examples(world, dataset)
         except CaslError as exc:
+            self.gui_examples_status.content = f"No example runs loaded: {md(exc)}"
             s.notify("No example runs loaded", str(exc), error=True)
             return
         finally:
             self.gui_examples.disabled = False
+        self.gui_examples_status.content = EXAMPLES_LOADED.format(n=n, world=md(world.name))
         s.notify("Example runs loaded", f"{n} runs of scripted drivers (careful to crashing).")
 
 

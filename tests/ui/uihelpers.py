@@ -110,19 +110,17 @@ def choose(page: Page, label: str, option: str) -> None:
 
 
 def load_examples(page: Page) -> None:
+    """Press *Load example runs* once and wait for the 12 runs and their model. The app says at
+    once that it took the press ("Driving 12 example runs", under the button), so a press that
+    never arrived fails here, with that message, apart from runs that take long to drive and
+    store on a loaded machine (issue 31: "Runs: 0" after 30 s could be either, and the second
+    press that followed it would only have hit a greyed-out button, or been refused)."""
     open_folder(page, "Files", "Load example runs")
-    # The screen reaches the browser wired (app.session's _enter), yet in one full run of 42
-    # browser tests a click on the just-opened Files folder still did nothing ("Runs: 0" after
-    # 30 s; issue 31 stays open on it). A second click only when the first left no run at all:
-    # examples only fill an empty world, so it cannot double anything.
-    loaded = page.get_by_text(re.compile(r"Runs: 12 ")).first
     page.get_by_role("button", name="Load example runs").click()
-    try:
-        expect(loaded).to_be_visible(timeout=TIMEOUT_MS)
-    except AssertionError:
-        expect(page.get_by_text(re.compile(r"Runs: 0 ")).first).to_be_visible()
-        page.get_by_role("button", name="Load example runs").click()
-        expect(loaded).to_be_visible(timeout=TIMEOUT_MS)
+    took = page.get_by_text(re.compile(r"^(Driving|Loaded) 12 example runs")).first
+    expect(took, "the app never said it took the press").to_be_visible(timeout=TIMEOUT_MS)
+    loaded = page.get_by_text(re.compile(r"Runs: 12 ")).first
+    expect(loaded).to_be_visible(timeout=3 * TIMEOUT_MS)
     expect_text(page, re.compile(r"model: fit \d+ in"), timeout=2 * TIMEOUT_MS)
 
 
