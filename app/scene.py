@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import threading
 from collections.abc import Sequence
+from typing import Literal
 
 import numpy as np
 import viser
@@ -57,6 +58,9 @@ OBSTACLE_HEIGHT = 0.45
 Z_HEAT, Z_UNCERTAINTY, Z_CONTOUR, Z_CREDIT, Z_RUNS = 0.004, 0.008, 0.02, 0.025, 0.035
 GHOST_COLOR, TARGET_COLOR = (150, 110, 40), (150, 110, 40)  # the suggested run: olive
 Z_VERIFY = 0.012  # the Verify layer: over the heat map, under the contours
+# the metre grid: light lines just over the heat map (under every other layer) and their labels
+Z_GRID, GRID_COLOR, GRID_LABEL = 0.006, (250, 250, 250), 0.16
+_Anchor = Literal["bottom-left", "bottom-center", "center-right", "bottom-right"]
 Z_ASSIST = 0.32  # above the chair's body, so the predicted paths show from above
 HALO_IDLE, HALO_ASSIST, HALO_CORRECTING, HALO_CRASH, HALO_GOAL = (
     (120, 120, 120),
@@ -101,10 +105,17 @@ LEGEND: tuple[tuple[str, tuple[int, int, int], str], ...] = (
 LEGEND_ROWS = -(-len(LEGEND) // LEGEND_COLUMNS)
 
 
-def arrowhead(length: float, width: float) -> tuple[np.ndarray, np.ndarray]:
-    """A flat triangle pointing along +x, its tip at ``x = length / 2``: ``(vertices, faces)``."""
+ARROW_WIDTH = 0.55  # an arrowhead's width, of its length: its tip is then its one sharp corner
+
+
+def arrowhead(length: float) -> tuple[np.ndarray, np.ndarray]:
+    """A flat triangle pointing along +x, its tip at ``x = length / 2``, ``ARROW_WIDTH`` of its
+    length wide: ``(vertices, faces)``. Slender, so that the tip (31 degrees) is its sharpest
+    corner: one wider than long has its sharpest corners at the back and reads as pointing
+    sideways (the second suggestion's ghost chair seemed to face away from its ring)."""
+    half = ARROW_WIDTH * length / 2
     vertices = np.array(
-        [[length / 2, 0.0, 0.0], [-length / 2, width / 2, 0.0], [-length / 2, -width / 2, 0.0]],
+        [[length / 2, 0.0, 0.0], [-length / 2, half, 0.0], [-length / 2, -half, 0.0]],
         dtype=np.float32,
     )
     return vertices, np.array([[0, 1, 2]], dtype=np.uint32)
@@ -156,14 +167,14 @@ class SceneView:
             position=(radius * 0.3, 0.0, 0.27),
             cast_shadow=False,
         )
-        tip, faces = arrowhead(radius * 0.6, radius * 0.9)  # the front: an arrowhead on the seat
+        tip, faces = arrowhead(radius * 0.9)  # the front: an arrowhead on the seat
         self.scene.add_mesh_simple(
             "/chair/front",
             tip,
             faces,
             color=(40, 40, 40),
             side="double",
-            position=(radius * 0.62, 0.0, 0.27),
+            position=(radius * 0.45, 0.0, 0.27),
             cast_shadow=False,
             receive_shadow=False,
         )
@@ -200,6 +211,7 @@ class SceneView:
             position=(cx, cy, -0.011),
             cast_shadow=False,
         )
+        self._metre_grid(world)
         for i, ob in enumerate(world.obstacles):
             name = f"/world/obstacles/{i}"
             if isinstance(ob, Circle):
@@ -232,7 +244,7 @@ class SceneView:
             cast_shadow=False,
         )
         s.add_label("/world/goal/label", "Goal", position=(0.0, 0.0, 0.1))
-        tip, faces = arrowhead(0.22, 0.24)
+        tip, faces = arrowhead(0.22)
         for i, start in enumerate(world.starts):  # an arrow: where the chair starts, facing where
             s.add_box(
                 f"/world/starts/{i}",
@@ -280,6 +292,46 @@ class SceneView:
         self.draw_legend(world)
         self.chair.visible = True
         self.frame_camera(world)
+
+    def _metre_grid(self, world: World) -> None:
+        """A light line every metre across the floor, numbered along its top (x) and left (y)
+        edges (``self.grid_labels``): the words that name places on the floor (the Verify
+        line's "x 1.20-1.50 y 2.30-2.60") can be found on it."""
+        xmin, xmax, ymin, ymax = world.bounds
+        xs = np.arange(math.ceil(xmin), math.floor(xmax) + 1)
+        ys = np.arange(math.ceil(ymin), math.floor(ymax) + 1)
+        inner_x, inner_y = xs[(xs > xmin) & (xs < xmax)], ys[(ys > ymin) & (ys < ymax)]
+        segments = np.array(
+            [[(x, ymin, Z_GRID), (x, ymax, Z_GRID)] for x in inner_x]
+            + [[(xmin, y, Z_GRID), (xmax, y, Z_GRID)] for y in inner_y],
+            dtype=np.float32,
+        ).reshape(-1, 2, 3)
+        top, left = ymax + 0.06, xmin - 0.06
+        labels: list[tuple[str, str, tuple[float, float], _Anchor]] = [
+            (f"x{i}", f"x {x:g} m" if i == 0 else f"{x:g}", (float(x), top), "bottom-center")
+            for i, x in enumerate(xs)
+        ]
+        labels[0] = (*labels[0][:3], "bottom-left")
+        labels += [(f"y{j}", f"{y:g}", (left, float(y)), "center-right") for j, y in enumerate(ys)]
+        labels.append(("y_unit", "y m", (left, top), "bottom-right"))
+        self.grid_labels: list[viser.LabelHandle] = []
+        with self.client.atomic():
+            if len(segments):
+                grid = self.scene.add_line_segments(
+                    "/world/grid", segments, GRID_COLOR, thickness=0.015, thickness_units="world"
+                )
+                self._replace("/world/grid", grid)
+            for name, text, (x, y), anchor in labels:
+                self.grid_labels.append(
+                    self.scene.add_label(
+                        f"/world/grid_labels/{name}",
+                        text,
+                        position=(x, y, 0.0),
+                        anchor=anchor,
+                        font_size_mode="scene",
+                        font_scene_height=GRID_LABEL,
+                    )
+                )
 
     def draw_legend(self, world: World) -> None:
         """The legend of the floor, on the floor's own plane just below it (so it is always in
@@ -380,7 +432,7 @@ class SceneView:
                 position=(x - 0.04, y, 0.0),
                 **flat,
             )
-            tip, faces = arrowhead(0.12, 0.16)
+            tip, faces = arrowhead(0.18)
             s.add_mesh_simple(
                 f"{name}/front",
                 tip,
@@ -419,13 +471,15 @@ class SceneView:
             )
 
     def frame_camera(self, world: World) -> None:
-        """Look straight down on the whole floor (with the joystick on its right and the legend
-        below), +y up, in the part of the window left of the control panel
+        """Look straight down on the whole floor (with the joystick on its right, the legend
+        below and the metre grid's numbers on its left and top), +y up, in the part of the window left of the control panel
         (:data:`PANEL_PX` wide): at 1024 px the puck stays clear of the panel. Uses the window's
         size and field of view as the browser reported them (else a 1400 x 900 window's)."""
         xmin, xmax, ymin, ymax = world.bounds
         xmax += 2 * JOYSTICK_RADIUS + 0.6
         ymin -= LEGEND_ROW * (LEGEND_ROWS + 0.4)
+        xmin -= 2.5 * GRID_LABEL  # the metre grid's numbers left of the floor and above it
+        ymax += 1.5 * GRID_LABEL
         w, d = xmax - xmin, ymax - ymin
         cam = self.client.camera
         try:  # viser asserts the browser has reported its camera
@@ -697,14 +751,14 @@ class SceneView:
                 cast_shadow=False,
                 receive_shadow=False,
             )
-            tip, faces = arrowhead(self.radius * 0.6, self.radius * 0.9)
+            tip, faces = arrowhead(self.radius * 0.9)
             self.scene.add_mesh_simple(
                 "/suggestion/chair/front",
                 tip,
                 faces,
                 color=GHOST_COLOR,
                 side="double",
-                position=(self.radius * 0.62, 0.0, 0.13),
+                position=(self.radius * 0.45, 0.0, 0.13),
                 cast_shadow=False,
                 receive_shadow=False,
             )

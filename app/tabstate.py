@@ -33,8 +33,8 @@ from typing import Any
 
 import numpy as np
 
-from app.readout import ASSIST_READY, NO_SAFE_RUN, AssistInfo, ExecutedStep
-from casl.filter import SafetyFilter
+from app.readout import ASSIST_READY, NO_SAFE_RUN, AssistInfo, ExecutedStep, held, way_out_words
+from casl.filter import SafetyFilter, WayOut, way_out
 from casl.shared_control import SharedControlFigures, SharedControlTally
 from casl.sim import Simulator, StepResult, WheelchairConfig
 from casl.world import Pose, World
@@ -142,6 +142,7 @@ class TabState:
         self.sim: Simulator | None = None
         self.start_index = 0
         self._start_here: Pose | None = None  # a suggested start, instead of the world's
+        self._suggested: Pose | None = None  # the suggested start last chosen in this world
         self.speed_fraction = 0.6
         self._assist = False
         self._filter: SafetyFilter | None = None
@@ -209,7 +210,7 @@ class TabState:
             ended = self._end_run("stopped") if self._mode is Mode.RECORDING else None
             self.world = world
             self.start_index = 0
-            self._start_here = None
+            self._start_here = self._suggested = None
             self.sim = Simulator(world, self.config, dt=self.dt, time_limit=self.time_limit)
             self._filter = None
             self._filter_note = "no model yet"
@@ -255,8 +256,14 @@ class TabState:
         with self.lock:
             if self.world is None:
                 return False
-            self._start_here = pose
+            self._start_here = self._suggested = pose
             return self._mode is Mode.IDLE
+
+    def start_choice(self) -> tuple[int | None, Pose | None]:
+        """What the *Start pose* box shows: the world start's index, or None for the suggested
+        start; and the suggested start last chosen in this world, to choose again (or None)."""
+        with self.lock:
+            return (None if self._start_here is not None else self.start_index), self._suggested
 
     def start_pose(self) -> tuple[float, float, float] | None:
         with self.lock:
@@ -448,13 +455,19 @@ class TabState:
         self._steps += 1
         if result is not None and result.active:
             self._last_cut = step.t
+        asked_u = (float(plan.asked[0]), float(plan.asked[1]))
+        out = None
+        if plan.trail and self._filter is not None and held(asked_u, result):
+            # from where the step left the chair; looked for only on the ticks whose readout is
+            # drawn (5 Hz): it takes up to a few dozen filter steps (under a millisecond)
+            out = way_out_words(self._way_out(self._filter, step.state, asked_u[0]), asked_u)
         executed = ExecutedStep(
-            asked=(float(plan.asked[0]), float(plan.asked[1])),
+            asked=asked_u,
             done=(float(step.u_applied[0]), float(step.u_applied[1])),
             result=result,
             since_cut=None if self._last_cut is None else step.t - self._last_cut,
             ended=sim.outcome,
-            # way_out: the never-trap assist's way out in words, once casl.filter names one
+            way_out=out,
         )
         ended = None
         if step.done:
@@ -475,6 +488,13 @@ class TabState:
             clearance=sim.clearance,
             generation=self._generation,
         )
+
+    @staticmethod
+    def _way_out(f: SafetyFilter, x: np.ndarray, asked_speed: float) -> WayOut | None:
+        """The filter's way out from ``x`` (:func:`casl.filter.way_out`): forward at the speed
+        the person asked (within the assist's top speed), else at the filter's default."""
+        speed = min(asked_speed, float(f.u_max[0])) if asked_speed > 0.0 else None
+        return way_out(f, x, speed=speed)
 
     def _play(self, states: np.ndarray, trail: bool) -> TickReport:
         index = int(self._replay_index)

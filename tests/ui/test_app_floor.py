@@ -87,7 +87,11 @@ def test_the_rating_and_threshold_show_as_selected(wide: Page, casl_app: CaslApp
     shot(wide, "rating-selected")
 
 
-def test_the_runs_table_reads_at_1400_by_900_without_wrapping(wide: Page, casl_app: CaslApp, shot):
+@pytest.mark.parametrize(("width", "height"), [(1400, 900), (1024, 700)])
+def test_the_runs_table_reads_without_wrapping_or_clipping(
+    new_page, casl_app: CaslApp, shot, width: int, height: int
+):
+    wide = new_page(width, height)
     open_profile(wide, unique("Table"))
     load_examples(wide)
     table = wide.locator("table").first
@@ -104,7 +108,8 @@ def test_the_runs_table_reads_at_1400_by_900_without_wrapping(wide: Page, casl_a
         assert b["x"] >= a["x"] + a["width"] - 0.5  # headers do not run together
     panel = table.locator("xpath=..").bounding_box()
     assert boxes[-1]["x"] + boxes[-1]["width"] <= panel["x"] + panel["width"] + 1
-    shot(wide, "runs-table")
+    assert boxes[-1]["x"] + boxes[-1]["width"] <= width  # inside the window
+    shot(wide, f"runs-table-{width}x{height}")
 
 
 def test_replay_shows_its_progress_in_its_own_folder(wide: Page, casl_app: CaslApp, shot):
@@ -134,4 +139,15 @@ def test_at_1024_by_700_the_puck_and_the_legend_stay_clear_of_the_panel(new_page
     for node in session.scene.legend:
         x, y = screen_point(session, tuple(node.position))
         assert 0 <= x < panel["x"] and 0 <= y <= 700
+    # the light metre grid the Verify line's places ("x 1.20-1.50 y 2.30-2.60") are read on:
+    # a line at every inner metre, numbered on the top and left edges, all in the window
+    grid = session.scene.node("/world/grid")
+    xs = {round(float(a[0]), 6) for a, b in grid.points if a[0] == b[0]}
+    ys = {round(float(a[1]), 6) for a, b in grid.points if a[1] == b[1]}
+    assert xs == set(range(1, 8)) and ys == set(range(1, 8))  # paper: 8 m by 8 m
+    texts = {node.text for node in session.scene.grid_labels}
+    assert {"x 0 m", "y m"} | {str(k) for k in range(1, 9)} <= texts
+    for node in session.scene.grid_labels:
+        x, y = screen_point(session, tuple(node.position))
+        assert 12 <= x < panel["x"] and 12 <= y <= 700  # room for the text's own width
     shot(narrow, "narrow-1024x700")
