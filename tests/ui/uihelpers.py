@@ -110,15 +110,26 @@ def choose(page: Page, label: str, option: str) -> None:
 
 
 def load_examples(page: Page) -> None:
-    """Press *Load example runs* once and wait for the 12 runs and their model. The app says at
-    once that it took the press ("Driving 12 example runs", under the button), so a press that
-    never arrived fails here, with that message, apart from runs that take long to drive and
-    store on a loaded machine (issue 31: "Runs: 0" after 30 s could be either, and the second
-    press that followed it would only have hit a greyed-out button, or been refused)."""
+    """Press *Load example runs* and wait for the 12 runs and their model. The app says at once
+    that it took the press ("Driving 12 example runs", under the button), so a press that never
+    reached the server is told apart from runs that take long to drive and store.
+
+    A press can be lost in viser's browser client: every input of the panel sends through one
+    50 ms throttle that keeps only its latest message (``makeThrottledMessageSender`` in viser's
+    ``client/src/WebsocketUtils.ts``, used by ``GuiComponentContextProvider``), so a message sent
+    within 50 ms after a press can replace it. It happened once in 46 browser tests (issue 31).
+    So with no acknowledgement the button is pressed once more, and a second press with none
+    fails; a press the server did take makes the button grey while it drives, so a second press
+    then does nothing."""
     open_folder(page, "Files", "Load example runs")
-    page.get_by_role("button", name="Load example runs").click()
+    button = page.get_by_role("button", name="Load example runs")
+    button.click()
     took = page.get_by_text(re.compile(r"^(Driving|Loaded) 12 example runs")).first
-    expect(took, "the app never said it took the press").to_be_visible(timeout=TIMEOUT_MS)
+    try:
+        expect(took).to_be_visible(timeout=TIMEOUT_MS)
+    except AssertionError:
+        button.click()  # the first press never reached the server (docstring)
+        expect(took, "the app never said it took either press").to_be_visible(timeout=TIMEOUT_MS)
     loaded = page.get_by_text(re.compile(r"Runs: 12 ")).first
     expect(loaded).to_be_visible(timeout=3 * TIMEOUT_MS)
     expect_text(page, re.compile(r"model: fit \d+ in"), timeout=2 * TIMEOUT_MS)
