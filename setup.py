@@ -1,9 +1,10 @@
 """The compiled filter step (casl/filter/_step.c) and the verification's per-cell arithmetic
-(casl/verification/_cells_core.c, plain C, behind the Cython module casl/verification/_cells.pyx,
-whose typed memoryviews check the arrays it is given). Both have a Python twin (casl.filter.compiled,
-casl.verification.compiled), but a build that fails does not fall back to it silently: without a C
-compiler, install with ``CASL_PUREPYTHON=1`` (no extension is built, and casl runs the Python
-paths; casl.backends), as msgpack does."""
+(casl/assessment/verification/_cells_core.c, plain C, behind the Cython module
+casl/assessment/verification/_cells.pyx, whose typed memoryviews check the arrays it is given).
+Both have a Python twin (casl.filter.compiled, casl.assessment.verification.compiled), but a build
+that fails does not fall back to it silently: without a C compiler, install with
+``CASL_PUREPYTHON=1`` (no extension is built, and casl runs the Python paths; casl.core.backends),
+as msgpack does."""
 
 import os
 
@@ -19,9 +20,12 @@ EXTENSIONS = [
         extra_compile_args=["-O3", "-ffp-contract=off", "-fno-fast-math"],
     ),
     Extension(
-        "casl.verification._cells",
-        sources=["casl/verification/_cells.pyx", "casl/verification/_cells_core.c"],
-        depends=["casl/verification/_cells_core.h"],
+        "casl.assessment.verification._cells",
+        sources=[
+            "casl/assessment/verification/_cells.pyx",
+            "casl/assessment/verification/_cells_core.c",
+        ],
+        depends=["casl/assessment/verification/_cells_core.h"],
         # Vectorised loops with the same values: no errno from sqrt (its arguments are never
         # negative) and no floating-point traps assumed (selects for the loops' branches).
         extra_compile_args=[

@@ -8,7 +8,7 @@ from collections.abc import Sequence
 from app.cli import add_serve_options
 from app.cli import run as serve
 from casl.cli import OneLineParser
-from casl.errors import CaslError
+from casl.core.errors import CaslError
 
 
 def run(argv: Sequence[str] | None = None) -> int:

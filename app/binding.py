@@ -7,7 +7,7 @@ from __future__ import annotations
 import errno
 import socket
 
-from casl.errors import InvalidConfig
+from casl.core.errors import InvalidConfig
 
 
 def check_bindable(host: str, port: int) -> None:

@@ -32,16 +32,16 @@ from typing import Any
 import numpy as np
 
 from app.pools import exit_with_parent, stop_pool
-from casl import render
-from casl.demonstrations import Dataset
-from casl.errors import CaslError, InvalidConfig
+from casl.active.suggest import SUGGEST_MEASURE, Suggestion, suggest
+from casl.active.uncertainty import uncertainty_of
+from casl.core.errors import CaslError, InvalidConfig
+from casl.core.margin_model import MarginModel
+from casl.core.model import SafetyModel
+from casl.data.demonstrations import Dataset
+from casl.data.world import World, list_worlds
+from casl.drawing import render
 from casl.learner import CreditAssignment, FitConfig, FitResult, fit
 from casl.learner.margins import run_world
-from casl.margin_model import MarginModel
-from casl.model import SafetyModel
-from casl.suggest import SUGGEST_MEASURE, Suggestion, suggest
-from casl.uncertainty import uncertainty_of
-from casl.world import World, list_worlds
 
 log = logging.getLogger(__name__)
 
@@ -75,7 +75,9 @@ class FitProduct:
     drawing: FloorDrawing
     fit_time: float  # [s] build + solve
     draw_time: float  # [s]
-    suggestions: tuple[Suggestion, ...] = ()  # casl.suggest's, best first (drive and compare)
+    suggestions: tuple[
+        Suggestion, ...
+    ] = ()  # casl.active.suggest's, best first (drive and compare)
 
 
 def draw_model(

@@ -30,22 +30,23 @@ from app.fitting import (
     draw_uncertainty,
     sign_flips,
 )
-from casl.demonstrations import Dataset
-from casl.errors import CaslError, InvalidConfig
+from casl.core.errors import CaslError, InvalidConfig
+from casl.core.margin_model import AnyModel, MarginModel, on_floor
+from casl.core.model import SafetyModel
+from casl.data.demonstrations import Dataset
+from casl.data.rewards import RATINGS, Answer, compare_in_order
+from casl.data.world import World
 from casl.learner import credit_of, fit_config_for
-from casl.margin_model import AnyModel, MarginModel, on_floor
-from casl.model import SafetyModel
-from casl.rewards import RATINGS, Answer, compare_in_order
 from casl.storage import ProfileStore, StoredRun
 from casl.storage.ranking import fine_order, first_comfortable, order_of, shown_ratings
-from casl.world import World
 
 log = logging.getLogger(__name__)
 
 
 class Subscriber(Protocol):
     def profile_changed(self, world: str, what: str) -> None:
-        """``what``: ``"runs"`` (runs, labels, rewards), ``"model"`` (a new drawing) or ``"status"``."""
+        """``what``: ``"runs"`` (runs, labels, rewards), ``"model"`` (a new drawing) or
+        ``"status"``."""
 
 
 @dataclass(frozen=True)
@@ -221,7 +222,7 @@ class ProfileHub:
         self._changed(world)
 
     def compare(self, world: World, a: int, b: int, answer: Answer) -> None:
-        """The answer to "which felt safer, run ``a`` or run ``b``?" (:func:`casl.rewards.
+        """The answer to "which felt safer, run ``a`` or run ``b``?" (:func:`casl.data.rewards.
         compare_in_order`; ``about the same`` is a tie), recorded in the ranking history. With
         ratings in force it orders runs within their rating (their rewards move by less than a
         quarter step, :func:`casl.rating_rewards`); a script's order changes as an order, groups

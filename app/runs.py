@@ -8,7 +8,7 @@ from typing import Any, Protocol
 
 from app.profiles import ProfileHub
 from app.tabstate import EndedRun
-from casl.errors import CaslError
+from casl.core.errors import CaslError
 from casl.storage import FIT_ONCE_RATED
 
 log = logging.getLogger(__name__)

@@ -6,10 +6,10 @@ plane), ``/safety/zero`` (h = 0, thick), ``/safety/comfort`` and ``/safety/level
 levels, thinner), ``/runs/all`` (stored runs coloured by reward), ``/runs/live`` (the run being
 driven or replayed), ``/credit/blamed`` and ``/credit/exonerated`` (failure samples),
 ``/safety/uncertainty`` (how unsure h is, hidden at first), ``/safety/flipped`` (for a few
-seconds after a refit, the outline of the floor whose sign of h it changed), ``/suggestion/chair`` and
-``/suggestion/target`` (the suggested run's ghost chair and target), ``/chair`` and
+seconds after a refit, the outline of the floor whose sign of h it changed), ``/suggestion/chair``
+and ``/suggestion/target`` (the suggested run's ghost chair and target), ``/chair`` and
 ``/joystick``. Layers keep their visibility across redraws. This module only sends what
-:mod:`casl.render` and the library computed.
+:mod:`casl.drawing.render` and the library computed.
 """
 
 from __future__ import annotations
@@ -27,8 +27,8 @@ from app.profiles import RunView
 from app.verifying import COLORS as VERIFY_RGBA
 from app.verifying import VerifyDrawing
 from app.viser_compat import move_node
-from casl import render
-from casl.world import Circle, Rectangle, Wall, World
+from casl.data.world import Circle, Rectangle, Wall, World
+from casl.drawing import render
 
 LAYERS = ("heat", "zero", "levels", "runs", "credit", "uncertainty", "verify")
 LAYER_LABELS = {
@@ -194,7 +194,8 @@ class SceneView:
     # -- the world ------------------------------------------------------------------------
 
     def draw_world(self, world: World) -> None:
-        """Floor, obstacles, goal, starts and the joystick; clears every drawing of the last world."""
+        """Floor, obstacles, goal, starts and the joystick; clears every drawing of the last
+        world."""
         with self._lock:
             for name in ("/world", "/safety", "/runs", "/credit", "/assist", "/joystick"):
                 self.scene.remove_by_name(name)
@@ -472,9 +473,10 @@ class SceneView:
 
     def frame_camera(self, world: World) -> None:
         """Look straight down on the whole floor (with the joystick on its right, the legend
-        below and the metre grid's numbers on its left and top), +y up, in the part of the window left of the control panel
-        (:data:`PANEL_PX` wide): at 1024 px the puck stays clear of the panel. Uses the window's
-        size and field of view as the browser reported them (else a 1400 x 900 window's)."""
+        below and the metre grid's numbers on its left and top), +y up, in the part of the window
+        left of the control panel (:data:`PANEL_PX` wide): at 1024 px the puck stays clear of the
+        panel. Uses the window's size and field of view as the browser reported them (else a 1400 x
+        900 window's)."""
         xmin, xmax, ymin, ymax = world.bounds
         xmax += 2 * JOYSTICK_RADIUS + 0.6
         ymin -= LEGEND_ROW * (LEGEND_ROWS + 0.4)

@@ -35,9 +35,9 @@ from app.ticks import run_tick
 from app.tokens import ResumeTokens
 from app.verifying import VerifyService
 from app.viser_compat import refuse_share_tunnel
-from casl.errors import CaslError, InvalidConfig
+from casl.assessment.verification import VerifyConfig
+from casl.core.errors import CaslError, InvalidConfig
 from casl.storage import ProfileStore, Store
-from casl.verification import VerifyConfig
 
 log = logging.getLogger(__name__)
 

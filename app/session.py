@@ -33,10 +33,10 @@ from app.tabstate import (
     TickReport,
 )
 from app.ticks import TRAIL_EVERY, run_tick, show_tick
-from casl.errors import CaslError
+from casl.core.errors import CaslError
+from casl.data.world import World, list_worlds
 from casl.filter import SafetyFilter
 from casl.storage import ProfileStore, Store
-from casl.world import World, list_worlds
 
 if TYPE_CHECKING:
     from app.host import SessionHost
@@ -47,7 +47,8 @@ log = logging.getLogger(__name__)
 @functools.cache
 def bundled_world(name: str) -> World:
     """The bundled world ``name``, one object for every tab (a ``World`` is frozen): the tick
-    steps the chairs of one world together (:func:`casl.sim.step_many` groups by world)."""
+    steps the chairs of one world together (:func:`casl.simulation.sim.step_many` groups by
+    world)."""
     return World.load(name)
 
 

@@ -34,10 +34,10 @@ from typing import Any
 import numpy as np
 
 from app.readout import ASSIST_READY, NO_SAFE_RUN, AssistInfo, ExecutedStep, held, way_out_words
+from casl.assessment.shared_control import SharedControlFigures, SharedControlTally
+from casl.data.world import Pose, World
 from casl.filter import SafetyFilter, WayOut, way_out
-from casl.shared_control import SharedControlFigures, SharedControlTally
-from casl.sim import Simulator, StepResult, WheelchairConfig
-from casl.world import Pose, World
+from casl.simulation.sim import Simulator, StepResult, WheelchairConfig
 
 DT = 0.02  # [s] simulation step: 50 Hz
 RUN_TIME_LIMIT = 180.0  # [s] of simulated time; the run ends as "timeout"
@@ -387,7 +387,7 @@ class TabState:
         self, command: tuple[float, float], *, trail: bool, blocking: bool = False
     ) -> StepPlan | TickReport | None:
         """The first half of a tick, for a tick that steps many tabs' chairs in one pass
-        (:func:`casl.sim.step_many`): the input to apply (the assist's, if it is on) as a
+        (:func:`casl.simulation.sim.step_many`): the input to apply (the assist's, if it is on) as a
         :class:`StepPlan`, which holds the lock until :meth:`finish_step` or :meth:`abandon`;
         or the report of a tick that needs no step (a replay, a chair waiting for its first
         command); or None: nothing to step, or (``blocking=False``) the lock is held by another

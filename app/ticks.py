@@ -4,8 +4,8 @@ screen (:func:`show_tick`): the chair's pose and ring, the trail, and the 5 Hz r
 
 One tick in three passes: every tab plans its chair's step (its command, the assist's filter:
 :meth:`app.tabstate.TabState.begin_step`); every planned chair steps in one vectorised call
-(:func:`casl.sim.step_many`); every tab records its step and draws it. Each tab is on its own
-in each pass: one that raises is logged and left out of this tick, one whose state another
+(:func:`casl.simulation.sim.step_many`); every tab records its step and draws it. Each tab is on its
+own in each pass: one that raises is logged and left out of this tick, one whose state another
 thread holds (a user action under way) is skipped this tick, and one that is drawing a verdict
 gets its readouts on a later tick; none of them holds up the others.
 """
@@ -20,7 +20,7 @@ from app.panels.drive import WAITING
 from app.scene import HALO_ASSIST, HALO_CORRECTING, HALO_CRASH, HALO_GOAL, HALO_IDLE
 from app.tabstate import Mode, StepPlan, TabState, TickReport
 from app.viser_compat import one_wake
-from casl.sim import StepResult, step_many
+from casl.simulation.sim import StepResult, step_many
 
 log = logging.getLogger(__name__)
 
@@ -138,8 +138,9 @@ def run_tick(tabs: Sequence[TickingTab], k: int, *, batch: bool = True) -> int:
 
 
 def _step_all(plans: list[StepPlan], batch: bool) -> list[StepResult | None]:
-    """Each plan's chair stepped: all in one :func:`casl.sim.step_many` (which raises before any
-    chair moved), else, or if it raised, one by one; None for a chair whose step raised."""
+    """Each plan's chair stepped: all in one :func:`casl.simulation.sim.step_many` (which raises
+    before any chair moved), else, or if it raised, one by one; None for a chair whose step
+    raised."""
     if batch and plans:
         try:
             return list(step_many([p.sim for p in plans], [p.u for p in plans]))

@@ -24,10 +24,10 @@ from typing import Any
 import numpy as np
 
 from app.pools import exit_with_parent, stop_pool
-from casl.errors import CaslError
-from casl.model import SafetyModel
-from casl.verification import VerifyConfig, verify
-from casl.world import World
+from casl.assessment.verification import VerifyConfig, verify
+from casl.core.errors import CaslError
+from casl.core.model import SafetyModel
+from casl.data.world import World
 
 log = logging.getLogger(__name__)
 

@@ -2,9 +2,9 @@
 scene.
 
 It shows the surface ``{h = level}`` (scikit-image's marching cubes on a grid of ``h``,
-:mod:`casl.level_surface`), a *Level* slider that redraws it, and with ``--dataset`` the runs
-coloured by label (safe teal, daring orange, failed grey) and their failure samples, blamed in red
-and exonerated in blue. The maths is the library's; this module only draws it. Registered on the
+:mod:`casl.drawing.level_surface`), a *Level* slider that redraws it, and with ``--dataset`` the
+runs coloured by label (safe teal, daring orange, failed grey) and their failure samples, blamed in
+red and exonerated in blue. The maths is the library's; this module only draws it. Registered on the
 ``casl`` command line through the ``casl.commands`` entry points, as ``casl serve`` is.
 """
 
@@ -38,14 +38,14 @@ class ModelView:
 
         import casl
         from app.viser_compat import refuse_share_tunnel
-        from casl.level_surface import (
+        from casl.core.model import SafetyModel
+        from casl.drawing.level_surface import (
             blame_points,
             level_grid,
             require_3d,
             run_segments,
             view_box,
         )
-        from casl.model import SafetyModel
 
         model = casl.load_model(model_path)
         if not isinstance(model, SafetyModel):

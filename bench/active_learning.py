@@ -1,24 +1,25 @@
 """Random next runs against suggested ones (:func:`casl.suggest`), with a simulated person.
 
 The person has a hidden comfort margin ``m`` [m] (uniform in 0.1-0.3 per seed). They drive a
-route planned with their style's margin (:func:`casl.drivers.plan_route`, styles careful /
-average / daring drawn at random, the same sequence in both arms), followed by the pure-pursuit
-driver of :mod:`casl.drivers`. If the run's closest approach ``c`` (footprint clearance) is below
-``m``, they crash with probability ``0.7 (m - c) / m``: the run is driven again, swerving into
-the nearest obstacle where it came closest. They rank their successful runs by ``c`` and call
+route planned with their style's margin (:func:`casl.simulation.drivers.plan_route`, styles careful
+/ average / daring drawn at random, the same sequence in both arms), followed by the pure-pursuit
+driver of :mod:`casl.simulation.drivers`. If the run's closest approach ``c`` (footprint clearance)
+is below ``m``, they crash with probability ``0.7 (m - c) / m``: the run is driven again, swerving
+into the nearest obstacle where it came closest. They rank their successful runs by ``c`` and call
 those with ``c < m`` too close (:func:`casl.ranking_rewards`). Their true unsafe set is the floor
 within ``m`` of an obstacle or wall (``World.clearance < m``).
 
 From the same 3 random runs, each arm adds runs up to ``--runs``:
 
-* **random**: a random start (:func:`casl.evaluation.random_starts`), straight for the goal;
+* **random**: a random start (:func:`casl.assessment.evaluation.random_starts`), straight for the
+goal;
 * **suggested**: the first drive suggestion of :func:`casl.suggest` (after the refit), the route
   going through its target on the way from its start to the goal.
 
 After every run: the fit (:func:`casl.fit_config_for`'s settings) and the IoU of ``{h < 0}`` with
 the true unsafe set over the floor within 1 m of where any run went. At ``--checkpoints``: the
-assist's repeat-collision rate (:func:`casl.evaluation.evaluate`'s repeat driver, with the assist,
-``--repeats`` episodes at the failures the model was shown; 0 with no failure). Writes
+assist's repeat-collision rate (:func:`casl.assessment.evaluation.evaluate`'s repeat driver, with
+the assist, ``--repeats`` episodes at the failures the model was shown; 0 with no failure). Writes
 ``active_learning.json``, ``active_learning.png`` (both curves, median and quartiles over the
 seeds) and ``active_learning.md`` (the table) in ``--out``.
 
@@ -41,12 +42,12 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 import casl
-from casl.demonstrations import Dataset, Demonstration
-from casl.drivers import STYLE_PARAMS, follow, plan_route
-from casl.evaluation import evaluate, random_starts
-from casl.rewards import ranking_rewards
-from casl.sim import Simulator, WheelchairConfig
-from casl.world import Pose, World
+from casl.assessment.evaluation import evaluate, random_starts
+from casl.data.demonstrations import Dataset, Demonstration
+from casl.data.rewards import ranking_rewards
+from casl.data.world import Pose, World
+from casl.simulation.drivers import STYLE_PARAMS, follow, plan_route
+from casl.simulation.sim import Simulator, WheelchairConfig
 
 STYLES = ("careful", "average", "daring")
 

@@ -58,8 +58,8 @@ from websockets.sync.client import connect
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from app.server import CaslApp
-from casl.drivers import scripted_dataset
-from casl.world import World
+from casl.data.world import World
+from casl.simulation.drivers import scripted_dataset
 
 CAMERA = {
     "type": "ViewerCameraMessage",

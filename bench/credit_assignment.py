@@ -23,10 +23,10 @@ import time
 from pathlib import Path
 
 import casl
-from casl.drivers import scripted_dataset
-from casl.metrics import evaluate_fit
-from casl.sim import WheelchairConfig
-from casl.world import World
+from casl.assessment.metrics import evaluate_fit
+from casl.data.world import World
+from casl.simulation.drivers import scripted_dataset
+from casl.simulation.sim import WheelchairConfig
 
 COLUMNS = [
     ("contacts_blamed", "contacts", ">= 1.00"),

@@ -8,19 +8,19 @@
 
 For each world and seed: :func:`casl.scripted_dataset` (12 runs by default, all four styles,
 crashes included), fitted with ``casl.fit(dataset)`` (the defaults every entry point uses), and
-:func:`casl.evaluation.evaluate` with ``casl.SafetyFilter(model)`` (the app's assist): the reckless
-driver flat out for the goal and the repeat driver aimed at each crash, each without and with the
-assist. In the same process, two baselines on the same runs and starts: the look-ahead point
-alone (``barrier="lookahead"``, the ``casl.model/v1`` fit) with the evaluation's former assist
+:func:`casl.assessment.evaluation.evaluate` with ``casl.SafetyFilter(model)`` (the app's assist):
+the reckless driver flat out for the goal and the repeat driver aimed at each crash, each without
+and with the assist. In the same process, two baselines on the same runs and starts: the look-ahead
+point alone (``barrier="lookahead"``, the ``casl.model/v1`` fit) with the evaluation's former assist
 (alpha 2, level 0.5, turn weight 0.02), and with the app's former assist (alpha 1, level 0, unit
 weights), the footprint fitted without the frontier and filtered at level 0.5 (the defaults
 before the frontier), and the default fit filtered without the assist's top speed (``braking``
 None, the default before it: flat out, this driver reached some goals only by overshooting,
-too fast for the assist to brake; ``bench/keys.py``). ``tests/data/worlds/hallway.json`` was made as a world nobody
-tuned on; the frontier was chosen because the assist failed there, so ``office.json`` and
-``lobby.json``, made afterwards and never tuned on, are the untuned worlds now (``office``'s goal
-lies behind a partition, where a driver that only heads for the goal cannot go; ``lobby``'s is in
-reach round a desk).
+too fast for the assist to brake; ``bench/keys.py``). ``tests/data/worlds/hallway.json`` was made as
+a world nobody tuned on; the frontier was chosen because the assist failed there, so ``office.json``
+and ``lobby.json``, made afterwards and never tuned on, are the untuned worlds now (``office``'s
+goal lies behind a partition, where a driver that only heads for the goal cannot go; ``lobby``'s is
+in reach round a desk).
 
 Latency: on each world's fitted model, ``SafetyFilter(model).filter(x, u)`` for states near the
 runs (their samples moved up to 0.3 m, any heading) and commands uniform over the whole input box
@@ -35,9 +35,9 @@ filter's Python code) and solves the same QP with cvxpy + Clarabel, built once w
 ``cp.Parameter`` and re-solved each step: the ratio counts mostly the solve's cost.
 The ratio is taken on the first ``--baseline-steps`` states, timed with both filters in turns of
 25 steps (so that the machine's load, which changes over a run, weighs on both alike).
-Closed loop: the filter steps of :func:`casl.evaluation.evaluate` (the assisted episodes of both
-drivers, the box narrowed to the chair's acceleration limits each step, as in the app), from the
-``--episodes`` run or, with ``--episodes 0``, from ``--closed-loop-episodes`` episodes.
+Closed loop: the filter steps of :func:`casl.assessment.evaluation.evaluate` (the assisted episodes
+of both drivers, the box narrowed to the chair's acceleration limits each step, as in the app), from
+the ``--episodes`` run or, with ``--episodes 0``, from ``--closed-loop-episodes`` episodes.
 
 Targets (issue 8): repeat collisions 0 % on every world for both drivers; reckless collisions
 <= 5 % (paper, doorway), <= 10 % (cluttered), goal >= 90 % (paper, doorway), >= 70 % (cluttered);
@@ -56,9 +56,9 @@ import numpy as np
 from bench_worlds import DRIVEN_WORLDS
 
 import casl
-from casl.evaluation import EvaluationReport, evaluate
+from casl.assessment.evaluation import EvaluationReport, evaluate
+from casl.core.model import SafetyModel
 from casl.filter import FilterConfig, SafetyFilter
-from casl.model import SafetyModel
 
 TARGETS = {  # world: (max collisions, min goal) of the reckless driver with the assist
     "paper": (0.05, 0.90),

@@ -47,7 +47,7 @@ def base_samples(dataset) -> int:
 
 def _ours(samples: int, queue) -> None:
     import casl
-    from casl.metrics import evaluate_fit
+    from casl.assessment.metrics import evaluate_fit
 
     ds = _dataset(samples)
     t0 = time.perf_counter()
@@ -78,7 +78,7 @@ def _naive(samples: int, queue) -> None:
     import cvxpy as cp
 
     import casl
-    from casl.kernel import rbf_directional, rbf_features, suggest_sigma
+    from casl.core.kernel import rbf_directional, rbf_features, suggest_sigma
 
     ds = _dataset(samples)
     dyn = ds.dynamics_model()

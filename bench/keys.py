@@ -33,9 +33,9 @@ from bench_worlds import DRIVEN_WORLDS
 
 import casl
 from app.tabstate import TabState
-from casl.evaluation import REPEAT_RADIUS, failures_of
+from casl.assessment.evaluation import REPEAT_RADIUS, failures_of
 from casl.filter import FilterConfig, SafetyFilter
-from casl.sim import WheelchairConfig
+from casl.simulation.sim import WheelchairConfig
 
 FROZEN = 5.0  # [s] standing still while asked to move, with no safe input: frozen
 KEYS = [(1, 0), (1, 1), (1, -1), (0, 1), (0, -1), (-1, 0), (1, 0), (1, 0)]

@@ -18,8 +18,8 @@ The driver drives the way people drive the app, through the app's own code for i
 * **Stray taps**: at ``stray_rate`` per second, a tap of J or L; the key it held stops repeating
   (as on a real keyboard) and it presses it again once it has reacted.
 * **A known route**: the shortest route to the goal keeping ``margin`` of footprint clearance
-  (:func:`casl.drivers.plan_route`, unbent), followed by aiming at the route ``lookahead`` ahead
-  (:func:`casl.drivers.pursuit_command`'s bearing), turned into keys with some hysteresis: I when
+  (:func:`casl.simulation.drivers.plan_route`, unbent), followed by aiming at the route ``lookahead`` ahead
+  (:func:`casl.simulation.drivers.pursuit_command`'s bearing), turned into keys with some hysteresis: I when
   the aim is nearly ahead, U/O when it is off to one side, J/L when it is far off or behind.
 * **When held for 3 s** (the chair moved under 5 cm and turned under 0.1 rad while it pressed a
   key): turn toward the route for 1 s, try forward for 1.5 s, turn the other way for 2 s, back up
@@ -40,10 +40,10 @@ Run as a script: per world (:data:`bench_worlds.DRIVEN_WORLDS` by default), the 
 ``casl.fit(casl.scripted_dataset(world))`` (12 runs, seed 0, as ``bench/keys.py``), the person
 from every world start and every failed run's start of that dataset, ``--episodes`` seeds each,
 without and with ``casl.SafetyFilter(model)``: goals, held, collisions, repeat crashes (within
-``casl.evaluation.REPEAT_RADIUS`` of a contact the model was shown), collisions with the assist
-correcting at contact, and the median time to the goal against the unassisted run from the same
-start and seed. The issue's targets (held <= 2 %, collisions <= 2 %, repeats 0, goal >= 90 %, with
-the assist) are checked at the end, "NOT MET" where they are not.
+``casl.assessment.evaluation.REPEAT_RADIUS`` of a contact the model was shown), collisions with the
+assist correcting at contact, and the median time to the goal against the unassisted run from the
+same start and seed. The issue's targets (held <= 2 %, collisions <= 2 %, repeats 0, goal >= 90 %,
+with the assist) are checked at the end, "NOT MET" where they are not.
 """
 
 from __future__ import annotations
@@ -61,10 +61,10 @@ from bench_worlds import DRIVEN_WORLDS
 import casl
 from app.drive import DriveInput
 from app.tabstate import TabState
-from casl.drivers import plan_route
-from casl.evaluation import REPEAT_RADIUS, failures_of
+from casl.assessment.evaluation import REPEAT_RADIUS, failures_of
+from casl.data.world import Pose
 from casl.filter import FilterConfig, SafetyFilter
-from casl.world import Pose
+from casl.simulation.drivers import plan_route
 
 Outcome = Literal["goal", "collision", "held", "timeout"]
 OUTCOMES: tuple[Outcome, ...] = ("goal", "collision", "held", "timeout")

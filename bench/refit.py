@@ -39,13 +39,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from app.fitting import barrier_points, draw_model, draw_uncertainty, sign_flips, suggestions_for
 from casl import fit_config_for
-from casl.demonstrations import Dataset
-from casl.drivers import scripted_dataset
+from casl.data.demonstrations import Dataset
+from casl.data.world import World
 from casl.filter import SafetyFilter
 from casl.learner import fit
-from casl.sim import WheelchairConfig
+from casl.simulation.drivers import scripted_dataset
+from casl.simulation.sim import WheelchairConfig
 from casl.storage import Store
-from casl.world import World
 
 TARGETS = {"paper": 0.5, "doorway": 0.5, "cluttered": 1.0}
 
@@ -144,7 +144,7 @@ def main() -> None:
             scripted_dataset(world, n_runs=12, seed=0, config=WheelchairConfig())
             print(
                 f"{name}: Load example runs simulates its 12 runs in {first:.2f} s the first "
-                f"time in a process, {time.perf_counter() - t0:.3f} s after (casl.drivers remembers)"
+                f"time in a process, {time.perf_counter() - t0:.3f} s after (casl.simulation.drivers remembers)"
             )
             for n in args.runs:
                 dataset = example_dataset(world, n)

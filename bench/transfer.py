@@ -5,9 +5,10 @@
                              [--below-level hold|climb] [--level 0.4]
 
 **Persons.** A simulated person has a known margin (0.15, 0.3 or 0.5 m of footprint
-clearance): :func:`casl.drivers.person_dataset` drives their runs (two of every four keep a
-little more room than the margin, one slips closer, one crashes) and rates them by the margin
-(:func:`casl.drivers.rated_by_margin`: closer than it felt too close, the rest comfortable).
+clearance): :func:`casl.simulation.drivers.person_dataset` drives their runs (two of every four keep
+a little more room than the margin, one slips closer, one crashes) and rates them by the margin
+(:func:`casl.simulation.drivers.rated_by_margin`: closer than it felt too close, the rest
+comfortable).
 
 **Part A, a world never driven.** Each bundled world is held out in turn: the person's runs in the
 other two are fitted as one profile (``space="margins"``, :mod:`casl.learner.margins`) and the
@@ -43,8 +44,8 @@ import numpy as np
 from person import Episode, PersonStyle, drive, failed_starts, mark_repeats
 
 import casl
-from casl.drivers import person_dataset
-from casl.evaluation import failures_of
+from casl.assessment.evaluation import failures_of
+from casl.simulation.drivers import person_dataset
 
 WORLDS = ["paper", "doorway", "cluttered"]
 

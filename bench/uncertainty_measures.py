@@ -22,8 +22,8 @@ from scipy.spatial import cKDTree
 from scipy.stats import spearmanr
 
 import casl
-from casl.uncertainty import MEASURES, uncertainty_of
-from casl.world import World
+from casl.active.uncertainty import MEASURES, uncertainty_of
+from casl.data.world import World
 
 
 def grid(world: World, step: float = 0.2) -> np.ndarray:

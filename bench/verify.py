@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 import casl
-from casl.verification import Verification, VerifyConfig
+from casl.assessment.verification import Verification, VerifyConfig
 
 NEAR = 0.5  # [m] "where runs show the obstacle": within this of a failed run's contact
 

@@ -73,8 +73,8 @@ def test_a_tap_turns_the_chair_by_a_few_degrees_in_the_simulator(clock):
     import numpy as np
 
     from app.tabstate import TURN_FRACTION
-    from casl.sim import Simulator, WheelchairConfig
-    from casl.world import World
+    from casl.data.world import World
+    from casl.simulation.sim import Simulator, WheelchairConfig
 
     drive = DriveInput(clock=clock)
     cfg = WheelchairConfig()

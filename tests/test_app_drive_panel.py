@@ -8,10 +8,10 @@ import pytest
 
 from app.readout import TOLERANCE, assist_readout
 from app.tabstate import TabState
-from casl.drivers import scripted_dataset
+from casl.data.world import World
 from casl.filter import SafetyFilter
 from casl.learner import fit
-from casl.world import World
+from casl.simulation.drivers import scripted_dataset
 
 PAPER = World.load("paper")
 

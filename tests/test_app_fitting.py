@@ -22,12 +22,12 @@ from app.fitting import (
 )
 from app.profiles import ProfileHub
 from app.text import md
-from casl import render
-from casl.drivers import scripted_dataset
-from casl.errors import FitError, InvalidConfig
+from casl.core.errors import FitError, InvalidConfig
+from casl.data.world import World
+from casl.drawing import render
 from casl.learner import FitConfig, fit_config_for
+from casl.simulation.drivers import scripted_dataset
 from casl.storage import Store
-from casl.world import World
 
 BOUNDS = (0.0, 8.0, 0.0, 8.0)
 

@@ -43,9 +43,9 @@ SERVER = {
     "fit": """
 import sys, threading, time
 from app.fitting import FitJob, FitService
-from casl.drivers import scripted_dataset
+from casl.simulation.drivers import scripted_dataset
 from casl.learner import FitConfig
-from casl.world import World
+from casl.data.world import World
 
 if __name__ == "__main__":
     world = World.load("paper")

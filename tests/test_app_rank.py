@@ -10,9 +10,9 @@ import pytest
 from app.panels.rank import RankPanel
 from app.panels.suggest import WHY, plain_reason
 from app.profiles import WorldView
-from casl.drivers import scripted_dataset
-from casl.suggest import suggest
-from casl.world import World
+from casl.active.suggest import suggest
+from casl.data.world import World
+from casl.simulation.drivers import scripted_dataset
 
 
 def test_fitting_takes_the_place_of_the_latency_so_the_status_keeps_its_length():

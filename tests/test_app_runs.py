@@ -10,8 +10,8 @@ from app.panels.rank import RankPanel, choice_label, outcome_of
 from app.profiles import ProfileHub
 from app.runs import StoredVerdict, store_run
 from app.tabstate import Mode, TabState
+from casl.data.world import World
 from casl.storage import Store
-from casl.world import World
 
 PAPER = World.load("paper")
 

@@ -26,7 +26,7 @@ def test_a_panel_neither_imports_the_session_nor_touches_private_state(path: Pat
             assert owner == "self", f"{path.name} reaches into {owner}.{node.attr}"
 
 
-WIRING_IMPORTS = {"casl.errors", "casl.filter", "casl.storage", "casl.world"}
+WIRING_IMPORTS = {"casl.core.errors", "casl.filter", "casl.storage", "casl.data.world"}
 
 
 def test_the_session_is_wiring_only():
@@ -65,7 +65,7 @@ def test_the_apps_assist_is_safety_filter_of_the_model():
     import re
 
     import casl
-    from casl.sim import WheelchairConfig
+    from casl.simulation.sim import WheelchairConfig
 
     calls = [
         m

@@ -10,12 +10,12 @@ import pytest
 from app.fitting import UNCERTAINTY_RESOLUTION, FitService, compute
 from app.profiles import ProfileHub
 from app.tabstate import Mode, TabState
-from casl.demonstrations import Dataset
-from casl.drivers import scripted_dataset
-from casl.errors import InvalidConfig
+from casl.core.errors import InvalidConfig
+from casl.data.demonstrations import Dataset
+from casl.data.world import Pose, World
 from casl.learner import fit_config_for
+from casl.simulation.drivers import scripted_dataset
 from casl.storage import Store
-from casl.world import Pose, World
 
 
 @pytest.fixture(scope="module")

@@ -11,11 +11,11 @@ import pytest
 
 from app.readout import held
 from app.tabstate import TRANSITIONS, IllegalTransition, Mode, TabState
-from casl.barrier import BarrierPoints
-from casl.dynamics import Unicycle
+from casl.core.barrier import BarrierPoints
+from casl.core.dynamics import Unicycle
+from casl.core.model import SafetyModel
+from casl.data.world import World
 from casl.filter import SafetyFilter, way_out
-from casl.model import SafetyModel
-from casl.world import World
 
 PAPER = World.load("paper")
 DOORWAY = World.load("doorway")

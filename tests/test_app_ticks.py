@@ -8,7 +8,7 @@ import pytest
 
 from app.tabstate import StepPlan, TabState, TickReport
 from app.ticks import run_tick
-from casl.world import World
+from casl.data.world import World
 
 
 class FakeTab:

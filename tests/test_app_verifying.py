@@ -8,7 +8,7 @@ import threading
 import numpy as np
 
 from app.verifying import COLORS, VerifyService, compute
-from casl.verification import VerifyConfig
+from casl.assessment.verification import VerifyConfig
 from tests.test_verification import half_model, half_world
 
 CONFIG = VerifyConfig(cell=0.05, min_cell=0.05, headings=8)

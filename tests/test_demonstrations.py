@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import casl
-from casl.errors import InvalidDemonstration, InvalidFile
+from casl.core.errors import InvalidDemonstration, InvalidFile
 
 
 def _doc(**overrides):

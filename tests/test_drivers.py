@@ -1,10 +1,10 @@
 import numpy as np
 import pytest
 
-from casl.demonstrations import Dataset
-from casl.drivers import STYLES, plan_route, scripted_dataset, scripted_runs
-from casl.errors import InvalidConfig
-from casl.world import World, list_worlds
+from casl.core.errors import InvalidConfig
+from casl.data.demonstrations import Dataset
+from casl.data.world import World, list_worlds
+from casl.simulation.drivers import STYLES, plan_route, scripted_dataset, scripted_runs
 
 
 @pytest.fixture(scope="module", params=list_worlds())
@@ -86,7 +86,7 @@ def test_unknown_style_is_refused():
 
 def test_the_same_scripted_runs_again_come_from_memory_as_independent_copies():
     """Load example runs, the tests and the benchmarks ask for the same runs many times."""
-    from casl.drivers import _remembered_run
+    from casl.simulation.drivers import _remembered_run
 
     world = World.load("doorway")
     first = scripted_dataset(world, n_runs=3, seed=5)

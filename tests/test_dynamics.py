@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from casl.dynamics import (
+from casl.core.dynamics import (
     DYNAMICS,
     ControlAffine,
     SingleIntegrator,
@@ -13,7 +13,7 @@ from casl.dynamics import (
     Unicycle,
     make_dynamics,
 )
-from casl.errors import CaslError
+from casl.core.errors import CaslError
 
 MODELS = [make_dynamics(name) for name in sorted(DYNAMICS)] + [
     make_dynamics("single_integrator", state_dim=n) for n in (3, 6)

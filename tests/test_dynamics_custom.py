@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 import casl
-from casl.dynamics import DYNAMICS
-from casl.scenarios import ArmScenario, arm_dataset
+from casl.core.dynamics import DYNAMICS
+from casl.simulation.scenarios import ArmScenario, arm_dataset
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "dynamics.md"
 

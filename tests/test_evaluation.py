@@ -4,10 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from casl.cli import main
-from casl.drivers import scripted_dataset
-from casl.errors import InvalidConfig
-from casl.evaluation import (
+from casl.assessment.evaluation import (
     evaluate,
     failures_in,
     failures_of,
@@ -15,11 +12,14 @@ from casl.evaluation import (
     reckless_command,
     run_episode,
 )
+from casl.cli import main
+from casl.core.errors import InvalidConfig
+from casl.core.model import SafetyModel
+from casl.data.world import Pose, World
 from casl.filter import FilterConfig, SafetyFilter, available_backends
 from casl.learner import fit
-from casl.model import SafetyModel
-from casl.sim import Simulator, WheelchairConfig
-from casl.world import Pose, World
+from casl.simulation.drivers import scripted_dataset
+from casl.simulation.sim import Simulator, WheelchairConfig
 
 
 def constant_model(value):
@@ -300,8 +300,8 @@ def test_a_negative_seed_is_refused():
 
 
 def test_cli_refuses_a_model_of_another_chair(tmp_path, capsys):
-    from casl.barrier import BarrierPoints
-    from casl.dynamics import Unicycle
+    from casl.core.barrier import BarrierPoints
+    from casl.core.dynamics import Unicycle
 
     bigger = Unicycle(radius=0.45)
     path = tmp_path / "model.json"

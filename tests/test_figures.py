@@ -1,12 +1,12 @@
-"""casl.figures: the paper's figure shows all of its title."""
+"""casl.drawing.figures: the paper's figure shows all of its title."""
 
 from __future__ import annotations
 
 import matplotlib.pyplot as plt
 from matplotlib.text import Text
 
-from casl.figures import fit_figure
-from casl.scenarios import PaperScenario
+from casl.drawing.figures import fit_figure
+from casl.simulation.scenarios import PaperScenario
 
 TITLE = "CASL: learned safety value function h(x), paper scenario"  # casl paper's
 

@@ -1,4 +1,4 @@
-"""casl.files: an output path is written where the user means, and refused before the work."""
+"""casl.core.files: an output path is written where the user means, and refused before the work."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from casl.files import check_folder_writable, check_writable, write_atomically
+from casl.core.files import check_folder_writable, check_writable, write_atomically
 
 CANNOT_CREATE = Path("/sys/casl-test.json")  # sysfs takes no new files, even from root
 

@@ -6,9 +6,10 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from casl.barrier import BarrierPoints
-from casl.dynamics import SingleIntegrator, Unicycle
-from casl.errors import InvalidConfig
+from casl.core.barrier import BarrierPoints
+from casl.core.dynamics import SingleIntegrator, Unicycle
+from casl.core.errors import InvalidConfig
+from casl.core.model import SafetyModel
 from casl.filter import (
     FilterConfig,
     FilterProblem,
@@ -19,7 +20,6 @@ from casl.filter import (
     solve,
 )
 from casl.filter.config import HOLD_SLACK
-from casl.model import SafetyModel
 
 
 def blob_model(dynamics="unicycle", *, depth=3.0, seed=0):
@@ -293,7 +293,7 @@ def test_a_climbing_filter_that_cannot_tell_which_way_is_safe_stops():
 
 
 def test_a_rear_point_below_the_level_forbids_reversing_and_pushes_nothing():
-    """The footprint's rim guards reversing only (casl.barrier). Behind the chair, in h < 0, it
+    """The footprint's rim guards reversing only (casl.core.barrier). Behind the chair, in h < 0, it
     keeps the chair from backing into that floor but does not drive it forward: asked to make h
     climb there, a rim whose gradient lay across the heading needed more speed than the chair
     has, and the filter held the chair still for good (doorway, docs/worlds.md)."""
@@ -553,9 +553,9 @@ def reference_rows(f: SafetyFilter, x, *, rears=False):
 
 
 def lattice_footprint_model(seed=0):
-    """Centres where the learner puts them (a lattice over the visited floor, casl.kernel), random
-    weights: the filter's lattice path (casl.local_kernel)."""
-    from casl.kernel import lattice_centers
+    """Centres where the learner puts them (a lattice over the visited floor, casl.core.kernel),
+    random weights: the filter's lattice path (casl.core.local_kernel)."""
+    from casl.core.kernel import lattice_centers
 
     rng = np.random.default_rng(seed)
     walk = np.cumsum(rng.normal(0.0, 0.12, (300, 2)), axis=0) + 2.0

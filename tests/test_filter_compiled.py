@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 
 import casl
-from casl.backends import PUREPYTHON
-from casl.barrier import BarrierPoints
-from casl.dynamics import Unicycle
-from casl.errors import BackendUnavailable
+from casl.core.backends import PUREPYTHON
+from casl.core.barrier import BarrierPoints
+from casl.core.dynamics import Unicycle
+from casl.core.errors import BackendUnavailable
+from casl.core.kernel import lattice_centers
+from casl.core.model import SafetyModel
 from casl.filter import FilterConfig, SafetyFilter, available_backends, compiled
-from casl.kernel import lattice_centers
-from casl.model import SafetyModel
 
 UNICYCLE = Unicycle()
 needs_compiled = pytest.mark.skipif(

@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from casl.barrier import BarrierPoints
-from casl.dynamics import SingleIntegrator, Unicycle
+from casl.core.barrier import BarrierPoints
+from casl.core.dynamics import SingleIntegrator, Unicycle
+from casl.core.model import SafetyModel
 from casl.filter import SafetyFilter, WayOut, way_out
-from casl.model import SafetyModel
 
 UNICYCLE = Unicycle()
 

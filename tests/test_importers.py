@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 import casl
-from casl.errors import CaslError, InvalidFile
-from casl.importers import from_arrays, from_csv
-from casl.scenarios import arm_dataset
+from casl.core.errors import CaslError, InvalidFile
+from casl.data.importers import from_arrays, from_csv
+from casl.simulation.scenarios import arm_dataset
 
 
 @pytest.fixture(scope="module")

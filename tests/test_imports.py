@@ -131,19 +131,20 @@ def test_the_import_graph_of_casl_and_app_has_no_circle():
 @pytest.mark.parametrize(
     "source",
     [
-        "\ndef f():\n    import casl.sim\n",  # inside a function: a circle all the same
-        "\nfrom casl.sim import Simulator\n",
-        "\nfrom casl import sim\n",
+        "\ndef f():\n    import casl.simulation.sim\n",  # inside a function: a circle all the same
+        "\nfrom casl.simulation.sim import Simulator\n",
+        "\nfrom casl.simulation import sim\n",
     ],
 )
 def test_a_circle_is_found_at_module_level_or_inside_a_function(source):
-    """The test above can fail: casl.errors importing casl.sim (which imports it) is a circle
-    wherever the import line stands; under ``if TYPE_CHECKING:`` it is none."""
+    """The test above can fail: casl.core.errors importing casl.simulation.sim (which imports it) is
+    a circle wherever the import line stands; under ``if TYPE_CHECKING:`` it is none."""
     assert any(
-        {"casl.errors", "casl.sim"} <= set(c) for c in cycles(import_graph({"casl.errors": source}))
+        {"casl.core.errors", "casl.simulation.sim"} <= set(c)
+        for c in cycles(import_graph({"casl.core.errors": source}))
     )
-    guarded = "\nif TYPE_CHECKING:\n    import casl.sim\n"
-    assert cycles(import_graph({"casl.errors": guarded})) == []
+    guarded = "\nif TYPE_CHECKING:\n    import casl.simulation.sim\n"
+    assert cycles(import_graph({"casl.core.errors": guarded})) == []
 
 
 def _modules_after(code: str) -> set[str]:
@@ -161,7 +162,7 @@ def _modules_after(code: str) -> set[str]:
 def test_import_casl_loads_none_of_its_modules():
     """``import casl`` is the package alone (each public name loads its module on first use)."""
     loaded = _modules_after("import casl")
-    assert {m for m in loaded if m.startswith("casl.")} == set()
+    assert {m for m in loaded if m.startswith("casl.")} == {"casl._moved"}  # old paths
     assert "numpy" not in loaded and "cvxpy" not in loaded
 
 
@@ -191,4 +192,52 @@ def test_a_name_that_is_not_public_is_an_attribute_error_and_a_submodule_loads()
     with pytest.raises(AttributeError, match="no attribute 'nonesuch'"):
         casl.nonesuch  # noqa: B018
     loaded = _modules_after("import casl\nassert casl.metrics.evaluate_fit")
-    assert "casl.metrics" in loaded
+    assert "casl.assessment.metrics" in loaded
+
+
+# casl/ by layer, in the order data flows (README "Layout"): each imports only the layers before it
+LAYERS = (
+    "core",
+    "data",
+    "simulation",
+    "learner",
+    "active",
+    "filter",
+    "assessment",
+    "drawing",
+    "storage",
+    "cli",
+)
+
+
+def layer_of(module: str) -> int | None:
+    parts = module.split(".")
+    if parts[0] != "casl" or len(parts) < 2 or parts[1] not in LAYERS:
+        return None
+    return LAYERS.index(parts[1])
+
+
+def upward_imports(graph: dict[str, set[str]]) -> list[tuple[str, str]]:
+    """The imports of a layer's module from a layer after it."""
+    found = []
+    for module, targets in sorted(graph.items()):
+        here = layer_of(module)
+        for target in sorted(targets):
+            there = layer_of(target)
+            if here is not None and there is not None and there > here:
+                found.append((module, target))
+    return found
+
+
+def test_casl_is_laid_out_by_layer_and_each_imports_only_the_layers_before_it():
+    flat = sorted(p.name for p in (ROOT / "casl").glob("*.py"))
+    assert flat == ["__init__.py", "__main__.py", "_moved.py"]  # every module is in a layer
+    assert {p.name for p in (ROOT / "casl").iterdir() if (p / "__init__.py").exists()} == set(
+        LAYERS
+    )
+    assert upward_imports(import_graph()) == []
+
+
+def test_an_import_from_a_later_layer_is_found():
+    graph = import_graph({"casl.core.model": "\nfrom casl.learner import fit\n"})
+    assert ("casl.core.model", "casl.learner") in upward_imports(graph)

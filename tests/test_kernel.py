@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from casl.kernel import (
+from casl.core.kernel import (
     lattice_centers,
     rbf_directional,
     rbf_features,
@@ -65,7 +65,7 @@ def test_sparse_features_are_the_dense_ones_without_the_entries_below_the_floor(
 
 @pytest.mark.parametrize("d", [3, 6])
 def test_occupied_centers_are_one_per_occupied_cell_in_any_dimension(d, rng):
-    from casl.kernel import occupied_centers
+    from casl.core.kernel import occupied_centers
 
     points = rng.random((400, d))
     centres = occupied_centers(points, 0.25)

@@ -10,12 +10,12 @@ import pytest
 import casl
 import casl.learner.fitting
 import casl.learner.solver
-from casl.errors import FitError, InvalidDemonstration
-from casl.kernel import lattice_centers
+from casl.assessment.metrics import evaluate_fit
+from casl.core.errors import FitError, InvalidDemonstration
+from casl.core.kernel import lattice_centers
 from casl.learner import build_program
 from casl.learner.program import frontier
 from casl.learner.rows import Samples
-from casl.metrics import evaluate_fit
 
 SCENARIO = casl.PaperScenario()
 
@@ -378,7 +378,7 @@ def test_clarabel_matrices_agree_with_the_program_written_in_cvxpy(paper_data, u
     same centres reaches the same optimum as the sparse matrices handed to Clarabel."""
     import cvxpy as cp
 
-    from casl.kernel import rbf_directional, rbf_features, rbf_gram
+    from casl.core.kernel import rbf_directional, rbf_features, rbf_gram
 
     data = paper_data.with_demonstrations(paper_data.demonstrations[::2])
     cfg = casl.FitConfig(merge=0.0, unexplored=unexplored)

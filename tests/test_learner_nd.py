@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 import casl
-from casl.kernel import occupied_centers
-from casl.metrics import evaluate_fit
-from casl.scenarios import ArmScenario, arm_dataset
+from casl.assessment.metrics import evaluate_fit
+from casl.core.kernel import occupied_centers
+from casl.simulation.scenarios import ArmScenario, arm_dataset
 
 ARM = ArmScenario()
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import casl
-from casl.errors import InvalidModel
-from casl.level_surface import blame_points, level_grid, require_3d, run_segments
+from casl.core.errors import InvalidModel
+from casl.drawing.level_surface import blame_points, level_grid, require_3d, run_segments
 
 
 @pytest.fixture(scope="module")

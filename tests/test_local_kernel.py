@@ -3,11 +3,11 @@ import math
 import numpy as np
 import pytest
 
-from casl.barrier import BarrierPoints
-from casl.dynamics import Unicycle
-from casl.kernel import lattice_centers
-from casl.local_kernel import LocalKernel
-from casl.model import SafetyModel
+from casl.core.barrier import BarrierPoints
+from casl.core.dynamics import Unicycle
+from casl.core.kernel import lattice_centers
+from casl.core.local_kernel import LocalKernel
+from casl.core.model import SafetyModel
 
 UNICYCLE = Unicycle()
 REACH = 0.65  # the footprint's farthest barrier point from the axle: lookahead + radius

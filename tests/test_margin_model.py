@@ -1,5 +1,5 @@
-"""The margins model (casl.margin_model, casl.learner.margins): h over the clearance at the rim,
-learned from runs in several worlds, drawn on any world's floor, filed as casl.model/v3."""
+"""The margins model (casl.core.margin_model, casl.learner.margins): h over the clearance at the
+rim, learned from runs in several worlds, drawn on any world's floor, filed as casl.model/v3."""
 
 from __future__ import annotations
 
@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 import casl
-from casl.drivers import person_dataset, rated_by_margin
-from casl.errors import InvalidConfig, InvalidDemonstration, InvalidModel
+from casl.core.errors import InvalidConfig, InvalidDemonstration, InvalidModel
+from casl.core.margin_model import MarginModel, clearance_and_gradient, load_model, on_floor
 from casl.learner.margins import build_margin_program, combine
-from casl.margin_model import MarginModel, clearance_and_gradient, load_model, on_floor
+from casl.simulation.drivers import person_dataset, rated_by_margin
 
 
 @pytest.fixture(scope="module")

@@ -11,9 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import casl
-from casl.barrier import BarrierPoints
-from casl.errors import InvalidModel
-from casl.kernel import rbf_features
+from casl.core.barrier import BarrierPoints
+from casl.core.errors import InvalidModel
+from casl.core.kernel import rbf_features
 
 
 def _model(seed: int, n: int = 20) -> casl.SafetyModel:
@@ -42,9 +42,9 @@ def test_gradient_matches_finite_difference(seed, x, y):
 def test_h_and_grad_of_many_points_are_summed_in_blocks_and_equal_the_dense_sum(monkeypatch):
     """Bounded memory: more points than one block holds give the same values as one kernel
     matrix, across the blocks' seams; none gives empty arrays."""
-    import casl.model
+    import casl.core.model
 
-    monkeypatch.setattr(casl.model, "BLOCK_ENTRIES", 7 * 20)  # 7 points per block
+    monkeypatch.setattr(casl.core.model, "BLOCK_ENTRIES", 7 * 20)  # 7 points per block
     model = _model(3)
     p = np.random.default_rng(1).uniform(-0.5, 1.5, (50, 2))
     phi = rbf_features(p, model.centers, model.sigma)

@@ -1,4 +1,5 @@
-"""casl.render: the grid, colours, marching-squares contours and user levels the app draws."""
+"""casl.drawing.render: the grid, colours, marching-squares contours and user levels the app
+draws."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from casl import render
+from casl.drawing import render
 
 
 def disc_h(points: np.ndarray) -> np.ndarray:

@@ -1,10 +1,10 @@
-"""casl.render's unexplored space: cells far from every sample, drawn hatched grey."""
+"""casl.drawing.render's unexplored space: cells far from every sample, drawn hatched grey."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from casl import render
+from casl.drawing import render
 
 
 def test_explored_is_within_the_radius_of_some_sample():

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from casl.errors import InvalidConfig
-from casl.rewards import RewardConfig, clearance_reward, ranking_rewards, rewards_from_ratings
+from casl.core.errors import InvalidConfig
+from casl.data.rewards import RewardConfig, clearance_reward, ranking_rewards, rewards_from_ratings
 
 
 def test_clearance_rule_is_five_times_clearance():
@@ -54,7 +54,7 @@ def test_bad_ranking_is_refused():
 
 
 def test_unranked_runs_are_placed_by_clearance_among_the_ranked():
-    from casl.rewards import partial_ranking_rewards
+    from casl.data.rewards import partial_ranking_rewards
 
     clearances = {"a": 0.1, "b": 0.5, "new": 0.3, "blind": None}
     out = partial_ranking_rewards(["a", "b"], clearances, failures=["f"], comfortable_from=1)
@@ -66,7 +66,7 @@ def test_unranked_runs_are_placed_by_clearance_among_the_ranked():
 
 
 def test_no_ranking_yet_orders_by_clearance_all_safe():
-    from casl.rewards import partial_ranking_rewards
+    from casl.data.rewards import partial_ranking_rewards
 
     out = partial_ranking_rewards([], {"x": 0.4, "y": 0.2})
     assert out["y"].reward < out["x"].reward
@@ -74,7 +74,7 @@ def test_no_ranking_yet_orders_by_clearance_all_safe():
 
 
 def test_partial_ranking_refuses_runs_it_cannot_place():
-    from casl.rewards import partial_ranking_rewards
+    from casl.data.rewards import partial_ranking_rewards
 
     with pytest.raises(InvalidConfig, match="no entry in clearances"):
         partial_ranking_rewards(["ghost"], {"a": 0.1})

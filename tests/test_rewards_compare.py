@@ -1,11 +1,11 @@
-"""casl.rewards.compare_in_order: the answer to "which felt safer?" entering a ranking."""
+"""casl.data.rewards.compare_in_order: the answer to "which felt safer?" entering a ranking."""
 
 from __future__ import annotations
 
 import pytest
 
-from casl.errors import InvalidConfig
-from casl.rewards import compare_in_order, ranking_rewards
+from casl.core.errors import InvalidConfig
+from casl.data.rewards import compare_in_order, ranking_rewards
 
 ORDER = [["a"], ["b", "c"], ["d"]]
 

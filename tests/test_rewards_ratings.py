@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 
 import casl
-from casl.errors import InvalidConfig
-from casl.rewards import RATINGS, RewardConfig, rating_reward, rating_rewards
+from casl.core.errors import InvalidConfig
+from casl.data.rewards import RATINGS, RewardConfig, rating_reward, rating_rewards
 
 
 def test_each_rating_has_a_fixed_reward_from_r_low_to_r_high():

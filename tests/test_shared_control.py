@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from casl.shared_control import SharedControlTally
+from casl.assessment.shared_control import SharedControlTally
 
 
 def test_an_unchanged_run_agrees_fully_and_was_never_corrected():

@@ -5,9 +5,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from casl.errors import InvalidConfig, InvalidDemonstration, SimulationDone
-from casl.sim import Simulator, WheelchairConfig
-from casl.world import Pose, World
+from casl.core.errors import InvalidConfig, InvalidDemonstration, SimulationDone
+from casl.data.world import Pose, World
+from casl.simulation.sim import Simulator, WheelchairConfig
 
 
 def make_world(obstacles=(), goal=((9.0, 2.0), 0.5), bounds=(0.0, 10.0, 0.0, 4.0)):
@@ -173,7 +173,7 @@ def test_a_run_without_steps_cannot_be_saved():
 def test_step_many_gives_each_simulator_exactly_its_own_step():
     """Chairs in two worlds, one driving into a wall (the exact contact path), one reaching the
     goal, one turning in place: the batched step and one step() each agree bit for bit."""
-    from casl.sim import step_many
+    from casl.simulation.sim import step_many
 
     wall = make_world([{"kind": "circle", "center": [3.0, 2.0], "radius": 0.5}])
     open_floor = make_world(goal=((2.5, 2.0), 0.5))
@@ -208,7 +208,7 @@ def test_step_many_gives_each_simulator_exactly_its_own_step():
 
 
 def test_step_many_refuses_a_finished_run_before_moving_any_chair():
-    from casl.sim import step_many
+    from casl.simulation.sim import step_many
 
     world = make_world([{"kind": "circle", "center": [2.0, 2.0], "radius": 0.3}])
     crashed, other = Simulator(world), Simulator(world)

@@ -18,7 +18,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import casl
-from casl.errors import (
+from casl.core.errors import (
     InvalidConfig,
     InvalidDemonstration,
     InvalidProfileName,

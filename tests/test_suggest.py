@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 import casl
-from casl.drivers import plan_route
-from casl.suggest import ANSWERS, QUESTION, check_world
+from casl.active.suggest import ANSWERS, QUESTION, check_world
+from casl.simulation.drivers import plan_route
 
 RADIUS = casl.WheelchairConfig().radius
 
@@ -131,7 +131,7 @@ def test_a_suggestion_after_a_refit_reuses_that_fit(monkeypatch):
     def no_refit(*args, **kwargs):
         raise AssertionError("suggest fitted again")
 
-    for module in ("casl.suggest", "casl.uncertainty"):
+    for module in ("casl.active.suggest", "casl.active.uncertainty"):
         monkeypatch.setattr(importlib.import_module(module), "fit", no_refit)
     found = casl.suggest(data, world, k=3, seed=0, result=result)
     assert any(s.kind == "drive" for s in found)

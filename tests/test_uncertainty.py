@@ -7,8 +7,8 @@ import pytest
 from scipy.spatial import cKDTree
 
 import casl
+from casl.active.uncertainty import MEASURES, uncertainty_of
 from casl.learner.rows import collect
-from casl.uncertainty import MEASURES, uncertainty_of
 
 
 @pytest.fixture(scope="module")

@@ -11,9 +11,16 @@ import numpy as np
 import pytest
 
 import casl
-from casl.barrier import BarrierPoints
-from casl.errors import InvalidConfig
-from casl.verification import CERTIFIED, OUTSIDE, VIOLATED, Verification, VerifyConfig, verify
+from casl.assessment.verification import (
+    CERTIFIED,
+    OUTSIDE,
+    VIOLATED,
+    Verification,
+    VerifyConfig,
+    verify,
+)
+from casl.core.barrier import BarrierPoints
+from casl.core.errors import InvalidConfig
 
 CONFIG = VerifyConfig(cell=0.05, headings=8, min_cell=0.05)
 
@@ -212,7 +219,7 @@ def test_the_cells_tile_the_state_space_and_the_shares_leave_the_outside_out(ref
 def test_the_cells_are_the_same_on_one_thread_or_several(refined, monkeypatch):
     """Threads share out the chunks of cells of each level; each chunk's cells come out as on
     one thread, whichever thread ends first."""
-    import casl.verification.bisection as bisection
+    import casl.assessment.verification.bisection as bisection
 
     monkeypatch.setattr(bisection, "CHUNK", 256)  # many chunks, so the threads interleave
     model, world, _ = refined
@@ -279,8 +286,8 @@ def test_margins_report_every_sample_and_the_worst_of_each_kind(paper_data, pape
 def test_margins_evaluate_h_by_the_lattice_as_the_model_does(rng, monkeypatch):
     """Where each width's centres lie on a grid (two widths of lattices here), the margins' h
     by the grid's factors equals ``model.h`` to rounding; scattered centres take ``model.h``."""
-    from casl.kernel import lattice_centers
-    from casl.verification.margins import _h
+    from casl.assessment.verification.margins import _h
+    from casl.core.kernel import lattice_centers
 
     walk = np.cumsum(rng.normal(0.0, 0.12, (300, 2)), axis=0)
     wide, narrow = lattice_centers(walk, 0.3), lattice_centers(walk[:80], 0.1)
@@ -430,8 +437,8 @@ def _derivatives(model: casl.SafetyModel, p: np.ndarray) -> tuple[np.ndarray, ..
 
 def lattice_model(rng: np.random.Generator) -> casl.SafetyModel:
     """Two widths, each on its own lattice as the learner places them
-    (:func:`casl.kernel.lattice_centers`): the floor sums every centre by products."""
-    from casl.kernel import lattice_centers
+    (:func:`casl.core.kernel.lattice_centers`): the floor sums every centre by products."""
+    from casl.core.kernel import lattice_centers
 
     walk = rng.uniform(-0.8, 0.8, (30, 2))
     wide, narrow = lattice_centers(walk, 0.3), lattice_centers(walk[:4], 0.12)
@@ -449,7 +456,7 @@ def lattice_model(rng: np.random.Generator) -> casl.SafetyModel:
 
 @pytest.mark.parametrize("centres", ["scattered", "lattice"])
 def test_floor_bounds_hold_over_every_square(rng, centres):
-    from casl.verification import _Floor
+    from casl.assessment.verification import _Floor
 
     model = random_model(rng) if centres == "scattered" else lattice_model(rng)
     f = 0.025
@@ -478,7 +485,7 @@ def test_floor_bounds_hold_over_every_square(rng, centres):
 def test_the_floors_sums_over_the_lattices_equal_its_sums_by_tiles(rng, monkeypatch):
     """Both ways give the same values to rounding, and the products' bounds are the tighter,
     by the tiles' tail."""
-    import casl.verification.floor as floors
+    import casl.assessment.verification.floor as floors
 
     model = lattice_model(rng)
     lo, hi, f = np.array([-1.5, -1.5]), np.array([1.5, 1.5]), 0.02
@@ -498,7 +505,7 @@ def test_a_gaussians_fourth_derivative_is_within_its_bound_and_the_bound_is_reac
     """``FOURTH exp(-s^2 / 4)`` bounds the fourth directional derivative of ``exp(-|z|^2 / 2)``
     at distance ``s`` along every direction (by finite differences, not the Hermite formula the
     bound is derived from), and is reached within a thousandth (the constant is not loose)."""
-    from casl.verification import FOURTH
+    from casl.assessment.verification import FOURTH
 
     s = np.linspace(0.0, 7.0, 701)
     angles = np.linspace(0.0, np.pi, 361)

@@ -1,5 +1,5 @@
-"""The verification's compiled cells (casl.verification._cells) against the numpy bounds they
-stand in for: the same Taylor data, the same verdicts, the same statuses."""
+"""The verification's compiled cells (casl.assessment.verification._cells) against the numpy bounds
+they stand in for: the same Taylor data, the same verdicts, the same statuses."""
 
 import numpy as np
 import pytest
@@ -7,9 +7,9 @@ from test_verification import CONFIG, half_model, half_world, random_model
 
 import casl
 from casl import verification as V
-from casl.backends import PUREPYTHON
-from casl.verification import backend, bounds, compiled
-from casl.verification.assist import _candidates
+from casl.assessment.verification import backend, bounds, compiled
+from casl.assessment.verification.assist import _candidates
+from casl.core.backends import PUREPYTHON
 
 SIDES = [(0.05, 2 * np.pi / 16), (0.0125, 2 * np.pi / 64)]
 needs_compiled = pytest.mark.skipif(
@@ -86,10 +86,10 @@ def test_the_compiled_taylor_data_range_of_h_and_screen_equal_numpys(side, dth, 
 
 @needs_compiled
 def test_the_compiled_cells_read_the_floor_packs_rows_by_floors_names(rng, monkeypatch):
-    """The pack's order of fields is written once, in casl.verification.floor (``_H`` ... ``_T``):
-    with its rows put in another order and those names moved with them, the compiled Taylor data
-    stay the same, bit for bit; and the fields of expand's output are _Cells' by name."""
-    from casl.verification import floor as fl
+    """The pack's order of fields is written once, in casl.assessment.verification.floor (``_H`` ...
+    ``_T``): with its rows put in another order and those names moved with them, the compiled Taylor
+    data stay the same, bit for bit; and the fields of expand's output are _Cells' by name."""
+    from casl.assessment.verification import floor as fl
 
     side, dth = SIDES[0]
     a, pack, lo = cells_of(rng, side, dth, model=half_model(0.25))
@@ -218,7 +218,7 @@ def test_the_compiled_violation_search_equals_numpys(side, dth, recovery, most, 
     """On ``half_model(0.07)``'s floor, where the rim ahead meets a cliff no input climbs fast
     enough: the cells proved violated are numpy's, some and not all of them with the full search
     (not vacuous); with the search cut to three rows as well."""
-    from casl.verification import classify
+    from casl.assessment.verification import classify
 
     monkeypatch.setattr(classify, "VIOLATION_ROWS", most)
     a, pack, lo = cells_of(rng, side, dth, recovery, n=600, model=half_model(0.07))
@@ -237,7 +237,7 @@ def test_the_compiled_violation_search_equals_numpys(side, dth, recovery, most, 
 def test_the_compiled_exact_feasibility_test_equals_numpys(rng):
     """Random rows through random points of the box, some unused: feasible exactly where
     ``rows.feasible_rows`` says, including thin polygons that no candidate input lies in."""
-    from casl.verification.rows import feasible_rows
+    from casl.assessment.verification.rows import feasible_rows
 
     u_min, u_max = np.array([-0.5, -1.5]), np.array([1.2, 1.5])
     n, k = 4000, 6
@@ -272,7 +272,7 @@ def test_the_compiled_cells_classified_start_to_end_equal_numpys_steps(
     against numpy's steps (``classify._band``) on cells about ``half_model(0.07)``'s cliff, some
     rows of ``tight`` narrowing them: the same statuses, all four of them, the same candidates
     (screened, or the given ones kept) and the same narrowed bounds."""
-    from casl.verification import classify
+    from casl.assessment.verification import classify
 
     a, pack, lo = cells_of(rng, side, dth, recovery, n=800, model=half_model(0.07))
     lo[:, 0] = rng.uniform(-0.9, -0.1, len(lo))  # about S's edge, x = -0.42
@@ -315,7 +315,7 @@ def test_the_compiled_cells_classified_start_to_end_equal_numpys_steps(
 
 @needs_compiled
 def test_the_compiled_classification_refuses_bad_rows_and_a_point_off_the_floor(rng):
-    from casl.verification import classify
+    from casl.assessment.verification import classify
 
     side, dth = SIDES[0]
     a, pack, lo = cells_of(rng, side, dth, n=6)
@@ -347,7 +347,7 @@ def test_the_compiled_windows_equal_the_running_extremes_read_at_their_starts(rn
     """Over random windows of the floor's squares, 1 to 14 a side, some running past its last
     row or column: the largest ``hhi`` (learned points) or least ``hlo`` (the others) of each,
     as ``floor._running``'s extremes of the whole floor read at the window's start."""
-    from casl.verification import floor as fl
+    from casl.assessment.verification import floor as fl
 
     side, dth = SIDES[0]
     _, pack, _ = cells_of(rng, side, dth, model=half_model(0.25))
@@ -371,7 +371,7 @@ def test_the_squares_range_is_the_same_with_and_without_the_compiled_windows(rng
     """Every point's box of the cells of one heading sector: its first square and span (``starts``)
     and the extremes over it (``windows``) give numpy's bounds; no cell, no bound (the false-safe
     search may find no cell by an obstacle at some level)."""
-    from casl.verification import floor as fl
+    from casl.assessment.verification import floor as fl
 
     side, dth = SIDES[0]
     a, pack, lo = cells_of(rng, side, dth, model=half_model(0.25))
@@ -446,7 +446,7 @@ def test_the_backend_is_chosen_by_name_and_a_missing_one_is_refused(monkeypatch)
     assert not backend.chosen("python")
     assert backend.chosen("auto") == compiled.AVAILABLE
     monkeypatch.setattr(compiled, "AVAILABLE", False)  # an installation built without them
-    with pytest.raises(casl.errors.BackendUnavailable, match="not available"):
+    with pytest.raises(casl.core.errors.BackendUnavailable, match="not available"):
         V.verify(half_model(0.25), half_world(), CONFIG.model_copy(update={"backend": "compiled"}))
     with pytest.raises(ValueError, match="backend"):
         V.VerifyConfig(backend="fast")  # type: ignore[arg-type]

@@ -8,9 +8,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from casl.errors import InvalidFile, InvalidWorld
-from casl.sim import WheelchairConfig
-from casl.world import WORLDS_DIR, World, list_worlds
+from casl.core.errors import InvalidFile, InvalidWorld
+from casl.data.world import WORLDS_DIR, World, list_worlds
+from casl.simulation.sim import WheelchairConfig
 
 
 def make_world(**overrides):

@@ -17,9 +17,9 @@ from app.runs import StoredVerdict
 from app.scene import JOYSTICK_RADIUS
 from app.tabstate import Mode
 from app.viser_compat import HotkeyKey
-from casl.dynamics import ControlAffine
+from casl.core.dynamics import ControlAffine
+from casl.data.world import Pose
 from casl.filter import FilterConfig
-from casl.world import Pose
 
 if TYPE_CHECKING:
     from app.panels.tab import Tab

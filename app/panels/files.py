@@ -11,8 +11,8 @@ import viser
 
 from app.text import md
 from app.viser_compat import hide_upload_toasts
-from casl.demonstrations import Dataset
-from casl.errors import CaslError, InvalidConfig, InvalidFile
+from casl.core.errors import CaslError, InvalidConfig, InvalidFile
+from casl.data.demonstrations import Dataset
 
 if TYPE_CHECKING:
     from app.panels.tab import Tab
@@ -120,7 +120,7 @@ class FilesPanel:
     def load_examples(self) -> None:
         s = self.session
         assert s.hub is not None and s.world is not None
-        from casl.drivers import scripted_dataset
+        from casl.simulation.drivers import scripted_dataset
 
         world = s.world
         self.gui_examples.disabled = True

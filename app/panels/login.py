@@ -5,8 +5,8 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 from app.text import md
-from casl.errors import CaslError, InvalidConfig, ProfileNotFound
-from casl.world import World
+from casl.core.errors import CaslError, InvalidConfig, ProfileNotFound
+from casl.data.world import World
 
 if TYPE_CHECKING:
     from app.panels.tab import Tab

@@ -15,7 +15,7 @@ from app.panels.rank import RankPanel
 from app.panels.replay import ReplayPanel
 from app.panels.suggest import SuggestPanel
 from app.text import md
-from casl.world import list_worlds
+from casl.data.world import list_worlds
 
 if TYPE_CHECKING:
     from app.panels.tab import Tab

@@ -10,9 +10,9 @@ import viser
 
 from app.profiles import RATINGS, RunView, WorldView
 from app.text import md
-from casl.rewards import RATING_WORDS
+from casl.active.suggest import ANSWERS, QUESTION
+from casl.data.rewards import RATING_WORDS
 from casl.storage import StoredRun
-from casl.suggest import ANSWERS, QUESTION
 
 if TYPE_CHECKING:
     from app.panels.tab import Tab
@@ -333,7 +333,8 @@ class RankPanel:
 
 def assist_cell(run: StoredRun) -> str:
     """``off``, or for an assisted run the share of steps the assist corrected and the agreement
-    of what it applied with what was asked (:mod:`casl.shared_control`): ``23% · 0.95``."""
+    of what it applied with what was asked (:mod:`casl.assessment.shared_control`): ``23% ·
+    0.95``."""
     if not run.assist:
         return "off"
     figures = run.metadata.get("shared_control") or {}

@@ -11,16 +11,16 @@ from typing import TYPE_CHECKING, Any
 import viser
 
 from app.panels.drive import SUGGESTED_START
-from casl.suggest import Suggestion, suggest
-from casl.world import Pose
+from casl.active.suggest import Suggestion, suggest
+from casl.data.world import Pose
 
 if TYPE_CHECKING:
     from app.panels.tab import Tab
     from app.profiles import WorldView
 
 WAITING = "Working out what to drive next (after the refit)…"
-# Why a drive is suggested, in plain words, by how casl.suggest's reason begins (the reason itself,
-# with h, its coordinates and the score, stays in the tooltip).
+# Why a drive is suggested, in plain words, by how casl.active.suggest's reason begins (the reason
+# itself, with h, its coordinates and the score, stays in the tooltip).
 WHY = (
     (
         "Nothing is learned yet",
@@ -102,7 +102,8 @@ class SuggestPanel:
             s.hub.request_fit(s.world)
 
     def model_changed(self, view: WorldView) -> None:
-        """A new model: its suggestions replace the old; a press that waited for them is answered."""
+        """A new model: its suggestions replace the old; a press that waited for them is
+        answered."""
         self._next = 0
         if self._waiting:
             drives = self._drives(view)

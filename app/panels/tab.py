@@ -1,4 +1,5 @@
-"""What a panel may use of its tab: :class:`Tab`, the narrow interface of :class:`app.session.Session`.
+"""What a panel may use of its tab: :class:`Tab`, the narrow interface of
+:class:`app.session.Session`.
 
 Panels build GUI controls and turn their events into these calls; they read the tab's state only
 through :class:`app.tabstate.TabState`'s public methods, and never take its lock.
@@ -15,9 +16,9 @@ from app.drive import DriveInput
 from app.profiles import ProfileHub
 from app.scene import SceneView
 from app.tabstate import EndedRun, TabState
-from casl.sim import WheelchairConfig
+from casl.data.world import World
+from casl.simulation.sim import WheelchairConfig
 from casl.storage import ProfileStore, Store
-from casl.world import World
 
 
 class Tab(Protocol):

@@ -19,7 +19,7 @@ import sys
 from collections.abc import Sequence
 from typing import NoReturn
 
-from casl.errors import CaslError
+from casl.core.errors import CaslError
 
 COMMAND_MODULES = (
     "fit",

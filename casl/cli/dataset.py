@@ -1,5 +1,5 @@
 """``casl dataset from-csv FILE -o DATASET.json``: recorded runs, one CSV row per sample, written
-as ``casl.dataset/v1`` (the rules: :mod:`casl.importers`).
+as ``casl.dataset/v1`` (the rules: :mod:`casl.data.importers`).
 
 What the import decided (label aliases read, rewards or controls filled in, how the rows were
 split into runs) is printed, one line each, and kept in the dataset's ``imported`` field.
@@ -49,8 +49,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from casl.files import check_writable
-    from casl.importers import from_csv
+    from casl.core.files import check_writable
+    from casl.data.importers import from_csv
 
     check_writable(args.output)  # before reading: a path it cannot write fails now
     imported = from_csv(

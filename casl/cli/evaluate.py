@@ -5,7 +5,7 @@ goal from random starts, and a repeat driver aimed from each failed run's start 
 crashed. Prints collision, repeat-collision and goal rates, time to goal, clearance, the
 shared-control figures and the filter's latency (a table, or JSON with ``--json``). The assist is
 ``casl.SafetyFilter(model)``, the app's, unless ``--alpha``, ``--recovery``, ``--level``,
-``--turn-weight`` or ``--braking`` change it. See :mod:`casl.evaluation`.
+``--turn-weight`` or ``--braking`` change it. See :mod:`casl.assessment.evaluation`.
 """
 
 from __future__ import annotations
@@ -16,11 +16,11 @@ from typing import TYPE_CHECKING
 
 from casl.cli.arguments import number, seed, whole
 from casl.cli.progress import Progress, add_quiet
-from casl.errors import InvalidConfig, first_error
+from casl.core.errors import InvalidConfig, first_error
 
 if TYPE_CHECKING:
-    from casl.model import SafetyModel
-    from casl.world import World
+    from casl.core.model import SafetyModel
+    from casl.data.world import World
 
 # casl.FilterConfig()'s, written out so that `casl evaluate --help` imports nothing heavy
 # (tests/test_cli.py holds them to the library's)
@@ -122,12 +122,12 @@ def _check_level(model: SafetyModel, world: World, level: float) -> None:
 def run(args: argparse.Namespace) -> int:
     from pydantic import ValidationError
 
-    from casl.demonstrations import load_dataset
-    from casl.evaluation import evaluate, failures_in
+    from casl.assessment.evaluation import evaluate, failures_in
+    from casl.assessment.verification.checks import check_learned_in
+    from casl.core.margin_model import load_model, on_floor
+    from casl.data.demonstrations import load_dataset
+    from casl.data.world import World
     from casl.filter import FilterConfig
-    from casl.margin_model import load_model, on_floor
-    from casl.verification.checks import check_learned_in
-    from casl.world import World
 
     overrides = {
         k: v

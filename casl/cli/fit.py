@@ -16,12 +16,12 @@ import sys
 from typing import TYPE_CHECKING
 
 from casl.cli.options import add_fit_options, fit_overrides, fit_warnings
-from casl.errors import InvalidConfig
+from casl.core.errors import InvalidConfig
 
 if TYPE_CHECKING:
-    from casl.demonstrations import Dataset
+    from casl.data.demonstrations import Dataset
+    from casl.data.world import World
     from casl.learner import FitResult
-    from casl.world import World
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -48,8 +48,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from casl.demonstrations import load_dataset  # here: `casl fit --help` stays quick
-    from casl.files import check_writable
+    from casl.core.files import check_writable
+    from casl.data.demonstrations import load_dataset  # here: `casl fit --help` stays quick
     from casl.learner import fit, fit_config_for
     from casl.learner.config import run_worlds
     from casl.learner.margins import combine
@@ -96,8 +96,8 @@ def run(args: argparse.Namespace) -> int:
 
 def _world(name: str | None) -> World | None:
     """``--world``: a bundled name or a world file, refused in :func:`fit_config_for`'s words."""
-    from casl.errors import InvalidWorld
-    from casl.world import World
+    from casl.core.errors import InvalidWorld
+    from casl.data.world import World
 
     if name is None:
         return None
@@ -123,7 +123,7 @@ def _summary(result: FitResult, output: str) -> str:
         f"{blamed}/{result.credit.h.size} failure samples blamed, "
         f"build {result.build_time * 1e3:.0f} ms, solve {result.solve_time * 1e3:.0f} ms -> {output}"
     )
-    from casl.margin_model import MarginModel
+    from casl.core.margin_model import MarginModel
 
     model = result.model
     if isinstance(model, MarginModel):

@@ -6,7 +6,7 @@ import argparse
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from casl.demonstrations import Dataset
+    from casl.data.demonstrations import Dataset
     from casl.learner import FitResult
 
 
@@ -48,7 +48,7 @@ def fit_warnings(result: FitResult, dataset: Dataset) -> list[str]:
     wider than all the runs, with which ``h`` hardly varies over the floor they drove."""
     import numpy as np
 
-    from casl.model import SafetyModel
+    from casl.core.model import SafetyModel
 
     if not isinstance(result.model, SafetyModel):  # a margins model has no floor width
         return []

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from casl.cli.arguments import seed, whole
 from casl.cli.options import add_fit_options, fit_overrides
-from casl.errors import InvalidConfig
+from casl.core.errors import InvalidConfig
 
 MAX_RUNS = 1000
 
@@ -38,11 +38,11 @@ def _blamed(quality: dict[str, float]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from casl.figures import plot_fit  # here: `casl paper --help` stays quick
-    from casl.files import check_folder_writable, write_atomically
+    from casl.assessment.metrics import evaluate_fit
+    from casl.core.files import check_folder_writable, write_atomically
+    from casl.drawing.figures import plot_fit  # here: `casl paper --help` stays quick
     from casl.learner import fit, fit_config_for
-    from casl.metrics import evaluate_fit
-    from casl.scenarios import PaperScenario, paper_dataset
+    from casl.simulation.scenarios import PaperScenario, paper_dataset
 
     config = fit_config_for(None, overrides=fit_overrides(args)).config
     if args.successes + args.failures == 0:

@@ -1,6 +1,6 @@
 """``casl simulate WORLD --runs N --seed S -o DATASET.json`` (or ``--world WORLD``, as the
 other commands name it): a wheelchair dataset from the scripted drivers
-(:func:`casl.drivers.scripted_dataset`), written as ``casl.dataset/v1``.
+(:func:`casl.simulation.drivers.scripted_dataset`), written as ``casl.dataset/v1``.
 
 The runs are driven by the simulated chair in a bundled world (or a world file), some careful and
 some reckless, so the file has successes and failures to fit: ``casl fit DATASET.json -o
@@ -54,9 +54,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from casl.drivers import scripted_dataset  # here: `casl simulate --help` stays quick
-    from casl.files import check_writable
-    from casl.world import World
+    from casl.core.files import check_writable
+    from casl.data.world import World
+    from casl.simulation.drivers import scripted_dataset  # here: `casl simulate --help` stays quick
 
     world = World.load(_world_name(args))
     check_writable(args.output)  # before driving: a path it cannot write fails now

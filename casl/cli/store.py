@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 
 from casl.cli.options import fit_warnings
 from casl.cli.words import counted
-from casl.errors import InvalidConfig, StorageError
+from casl.core.errors import InvalidConfig, StorageError
 
 if TYPE_CHECKING:
     from casl.storage import ProfileStore, Store
@@ -86,7 +86,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "(1 far too close, 2 too close, 3 all right, 4 comfortable, 5 relaxed)",
     )
     p.add_argument("run_id", type=int, metavar="RUN", help="the id shown by `casl runs list`")
-    # casl.rewards.RATINGS, not imported here: building the parser loads no numpy
+    # casl.data.rewards.RATINGS, not imported here: building the parser loads no numpy
     p.add_argument("rating", type=int, choices=(1, 2, 3, 4, 5), metavar="RATING", help="1..5")
     p.add_argument("--profile", required=True, metavar="NAME")
     _add_db(p)
@@ -228,7 +228,7 @@ def _confirm_delete(name: str, n_runs: int, n_models: int, *, yes: bool) -> None
 
 
 def run_import(args: argparse.Namespace) -> int:
-    from casl.demonstrations import load_dataset
+    from casl.data.demonstrations import load_dataset
 
     dataset = load_dataset(args.file)  # a bad file fails here, before the database is opened
     with _store(args) as store:
@@ -271,7 +271,7 @@ def _app_numbers(profile: ProfileStore) -> dict[int, int]:
 
 
 def run_runs_rate(args: argparse.Namespace) -> int:
-    from casl.rewards import RATING_WORDS
+    from casl.data.rewards import RATING_WORDS
 
     with _store(args) as store:
         profile = _open(store, args.profile)
@@ -313,7 +313,7 @@ def _check_world(profile: ProfileStore, world: str) -> None:
 
 
 def run_export(args: argparse.Namespace) -> int:
-    from casl.files import check_writable
+    from casl.core.files import check_writable
 
     check_writable(args.output)
     with _store(args, read=True) as store:
@@ -340,7 +340,7 @@ def _world_option(given: str | None) -> tuple[str | None, Any]:
     name (a dataset naming a world nobody bundled is fitted with ``--world FILE``)."""
     if given is None or not Path(given).is_file():
         return given, given
-    from casl.world import World
+    from casl.data.world import World
 
     loaded = World.load(given)
     return loaded.name, loaded
@@ -350,7 +350,7 @@ def fit_profile(args: argparse.Namespace, overrides: dict[str, Any]) -> int:
     """``casl fit --profile NAME [--world W] [--db PATH] [-o MODEL.json]``: fit the profile's
     stored runs (rewards from its ranking) with the app's settings (:func:`fit_config_for`),
     store the model, and print what was used and one line of results."""
-    from casl.files import check_writable
+    from casl.core.files import check_writable
     from casl.learner import fit, fit_config_for
 
     if getattr(args, "dataset", None) is not None:

@@ -15,7 +15,7 @@ from casl.cli.arguments import seed, whole
 from casl.cli.words import counted
 
 if TYPE_CHECKING:
-    from casl.suggest import Suggestion
+    from casl.active.suggest import Suggestion
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -56,9 +56,9 @@ def describe(s: Suggestion) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from casl.demonstrations import load_dataset  # here: `casl suggest --help` stays quick
-    from casl.suggest import suggest, suggestions_json
-    from casl.world import World
+    from casl.active.suggest import suggest, suggestions_json
+    from casl.data.demonstrations import load_dataset  # here: `casl suggest --help` stays quick
+    from casl.data.world import World
 
     world = World.load(args.world)
     dataset = load_dataset(args.dataset)

@@ -3,7 +3,8 @@ on the model can keep its promise, and where ``h`` says safe but the chair would
 
 Prints the certified share of ``{h >= level}``, the false-safe area and where it is, and (with
 ``--dataset``) the worst margins of the training data; ``--json`` prints the
-``casl.verification/v1`` document instead (``docs/verify.md``). See :mod:`casl.verification`.
+``casl.verification/v1`` document instead (``docs/verify.md``). See
+:mod:`casl.assessment.verification`.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import json
 from types import SimpleNamespace
 
 from casl.cli.arguments import positive_count
-from casl.errors import InvalidConfig, first_error
+from casl.core.errors import InvalidConfig, first_error
 
 # casl.VerifyConfig()'s, written out so that `casl verify --help` imports nothing heavy
 # (tests/test_cli.py holds them to the library's)
@@ -58,9 +59,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from pydantic import ValidationError
 
-    from casl.margin_model import load_model, on_floor
-    from casl.verification import VerifyConfig, verify
-    from casl.world import World
+    from casl.assessment.verification import VerifyConfig, verify
+    from casl.core.margin_model import load_model, on_floor
+    from casl.data.world import World
 
     try:
         config = VerifyConfig(
@@ -82,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
     model = on_floor(load_model(args.model), world)  # a margins model: on this world's floor
     dataset = None
     if args.dataset is not None:
-        from casl.demonstrations import load_dataset
+        from casl.data.demonstrations import load_dataset
 
         dataset = load_dataset(args.dataset)
     result = verify(model, world, config, dataset=dataset)

@@ -33,9 +33,9 @@ the unicycle on a lattice model the whole step runs compiled where the installat
 The modules, each building on those before it: ``config`` (:class:`FilterConfig`, the assist's
 settings), ``qp`` (the exact small-QP solvers, which know nothing of ``h``), ``problem``
 (:class:`FilterProblem`, :class:`FilterResult`, :func:`solve`), ``sectors`` (the unicycle's
-barrier points in use at each heading), ``compiled`` (the step in C), ``way_out`` (:func:`way_out`: the move the assist lets through,
-in plain words, for a readout) and ``safety_filter`` (:class:`SafetyFilter`, which builds
-each step's rows and solves them).
+barrier points in use at each heading), ``compiled`` (the step in C), ``way_out`` (:func:`way_out`:
+the move the assist lets through, in plain words, for a readout) and ``safety_filter``
+(:class:`SafetyFilter`, which builds each step's rows and solves them).
 """
 
 from casl.filter.compiled import BACKENDS as _BACKENDS
@@ -53,7 +53,7 @@ from casl.filter.qp import _solve2 as _solve2
 
 def available_backends() -> tuple[str, ...]:
     """The filter steps this installation has: ``("compiled", "python")`` or ``("python",)``
-    (``SafetyFilter(backend=...)``; :mod:`casl.backends`)."""
+    (``SafetyFilter(backend=...)``; :mod:`casl.core.backends`)."""
     return _BACKENDS
 
 

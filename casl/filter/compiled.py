@@ -6,8 +6,8 @@ A step in Python spends about 13 us in six numpy calls for ``h`` and ``grad h`` 
 points and up to tens of microseconds solving the rows as Python floats; compiled, the whole
 step takes a few microseconds (``bench/filter_latency.py``). Python's step stays the reference
 and the fallback: where the extension was not built (no C compiler), with ``CASL_PUREPYTHON=1``
-(:mod:`casl.backends`), for ``SafetyFilter(backend="python")``, or for a model whose centres lie
-on no lattice, :func:`compiled_step` gives ``None`` and the filter runs in Python.
+(:mod:`casl.core.backends`), for ``SafetyFilter(backend="python")``, or for a model whose centres
+lie on no lattice, :func:`compiled_step` gives ``None`` and the filter runs in Python.
 The two agree to rounding (``tests/test_filter_compiled.py``).
 """
 
@@ -17,9 +17,9 @@ import warnings
 from types import ModuleType
 from typing import Any
 
-from casl.backends import PUREPYTHON, available
+from casl.core.backends import PUREPYTHON, available
+from casl.core.local_kernel import LocalKernel
 from casl.filter.sectors import _HeadingSectors
-from casl.local_kernel import LocalKernel
 
 _step: ModuleType | None = None  # CASL_PUREPYTHON=1: the Python step, the extension not imported
 if not PUREPYTHON:

@@ -9,7 +9,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from casl.dynamics import CHAIR_ACCEL, ControlAffine, Unicycle
+from casl.core.dynamics import CHAIR_ACCEL, ControlAffine, Unicycle
 
 # [1/s] with below_level="hold", how fast h may fall at the worst point: a rounding-sized rate,
 # so that a row of h almost flat (floor far from every run, gradient ~1e-9) forbids nothing,
@@ -19,7 +19,8 @@ CHAIR_BRAKING = CHAIR_ACCEL  # [m/s^2] the simulated chair's acceleration limit 
 
 
 class FilterConfig(BaseModel):
-    """The assist's settings. Defaults: the measured best on the bundled worlds (``docs/worlds.md``).
+    """The assist's settings. Defaults: the measured best on the bundled worlds
+    (``docs/worlds.md``).
 
     ``alpha``: class-K gain [1/s], how fast ``h`` may fall toward ``level``; ``recovery`` (with
     ``below_level="climb"`` only): the gain
@@ -67,7 +68,8 @@ class FilterConfig(BaseModel):
     )
 
     def weights(self, dynamics: ControlAffine) -> tuple[float, ...]:
-        """``W``'s diagonal for ``dynamics``: ``(1, turn_weight)`` for the unicycle, ones otherwise."""
+        """``W``'s diagonal for ``dynamics``: ``(1, turn_weight)`` for the unicycle, ones
+        otherwise."""
         if isinstance(dynamics, Unicycle):
             return (1.0, self.turn_weight)
         return (1.0,) * dynamics.control_dim

@@ -8,13 +8,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from casl.core.kernel import Array
 from casl.filter.qp import _solve_rows
-from casl.kernel import Array
 
 
 @dataclass(frozen=True)
 class FilterProblem:
-    """One step's QP in numbers: min |u - u_nominal|_W^2 s.t. ``C u >= d``, ``u_min <= u <= u_max``."""
+    """One step's QP in numbers: min |u - u_nominal|_W^2 s.t. ``C u >= d``, ``u_min <= u <=
+    u_max``."""
 
     c: Array  # (K, m) one row per barrier point
     d: Array  # (K,)

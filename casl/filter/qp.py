@@ -36,8 +36,8 @@ import math
 
 import numpy as np
 
-from casl.errors import InvalidConfig
-from casl.kernel import Array
+from casl.core.errors import InvalidConfig
+from casl.core.kernel import Array
 
 
 def _solve_rows(
@@ -244,7 +244,8 @@ def _least_violating(
 def _solve(
     c: list[float], d: float, lo: list[float], hi: list[float], un: list[float], inv_w: list[float]
 ) -> tuple[list[float], float, bool, bool]:
-    """``(u, c . u, active, feasible)`` for min |u - un|_W^2 s.t. ``c . u >= d``, ``lo <= u <= hi``."""
+    """``(u, c . u, active, feasible)`` for min |u - un|_W^2 s.t. ``c . u >= d``, ``lo <= u <=
+    hi``."""
     m = len(c)
     u0 = [min(max(un[i], lo[i]), hi[i]) for i in range(m)]
     g0 = sum(c[i] * u0[i] for i in range(m))

@@ -8,7 +8,7 @@ For the unicycle on a lattice model the step is one call into the compiled step
 (:mod:`casl.filter.compiled`, a few microseconds) where the installation has it. Otherwise it
 takes tens of microseconds, and on arrays this small a numpy call's fixed cost (about a
 microsecond) outweighs its arithmetic: ``h`` and ``grad h`` at the points come from a handful of
-calls (:mod:`casl.local_kernel`), and the rows are then solved as Python floats (an operation
+calls (:mod:`casl.core.local_kernel`), and the rows are then solved as Python floats (an operation
 ~30 ns), first checking whether the clipped nominal already meets them all. The two are the same
 step (``tests/test_filter_compiled.py``).
 """
@@ -21,20 +21,20 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from casl.backends import Backend, use_compiled
-from casl.dynamics import ControlAffine, Unicycle
-from casl.errors import BackendUnavailable, InvalidConfig
+from casl.core.backends import Backend, use_compiled
+from casl.core.dynamics import ControlAffine, Unicycle
+from casl.core.errors import BackendUnavailable, InvalidConfig
+from casl.core.kernel import Array
+from casl.core.local_kernel import LocalKernel
+from casl.core.margin_model import AnyModel, on_floor
+from casl.core.model import SafetyModel
+from casl.data.world import World
 from casl.filter.compiled import compiled_step, has_step
 from casl.filter.config import HOLD_SLACK, FilterConfig
 from casl.filter.problem import FilterProblem, FilterResult
 from casl.filter.qp import _solve2, _solve_polygon, _solve_rows
 from casl.filter.sectors import _HeadingSectors
 from casl.filter.way_out import WayOut, way_out
-from casl.kernel import Array
-from casl.local_kernel import LocalKernel
-from casl.margin_model import AnyModel, on_floor
-from casl.model import SafetyModel
-from casl.world import World
 
 
 class SafetyFilter:
@@ -43,13 +43,14 @@ class SafetyFilter:
 
     ``SafetyFilter(model)`` builds it from the model's own dynamics and :class:`FilterConfig`'s
     defaults. ``world``: the world the chair is in, which a margins model
-    (:class:`casl.margin_model.MarginModel`) needs to read ``h`` from its geometry
-    (``SafetyFilter(model, world=world)``; a positional model ignores it). ``dynamics``: the robot's dynamics (must match the model's, parameters included);
-    ``config``: the settings; ``alpha``, ``recovery``, ``level``, ``weights`` (per-input cost weights, e.g.
-    ``(1, 0.02)``), ``u_min``/``u_max`` (the input box, default the dynamics'): overrides. The
-    box's top speed is at most :meth:`FilterConfig.top_speed` (``top_speed``). ``backend``:
-    ``"auto"`` (the compiled step where there is one), ``"compiled"`` (raise
-    :class:`~casl.errors.BackendUnavailable` where not) or ``"python"`` (:mod:`casl.backends`).
+    (:class:`casl.core.margin_model.MarginModel`) needs to read ``h`` from its geometry
+    (``SafetyFilter(model, world=world)``; a positional model ignores it). ``dynamics``: the robot's
+    dynamics (must match the model's, parameters included); ``config``: the settings; ``alpha``,
+    ``recovery``, ``level``, ``weights`` (per-input cost weights, e.g. ``(1, 0.02)``),
+    ``u_min``/``u_max`` (the input box, default the dynamics'): overrides. The box's top speed is at
+    most :meth:`FilterConfig.top_speed` (``top_speed``). ``backend``: ``"auto"`` (the compiled step
+    where there is one), ``"compiled"`` (raise :class:`~casl.core.errors.BackendUnavailable` where
+    not) or ``"python"`` (:mod:`casl.core.backends`).
     """
 
     def __init__(
@@ -225,8 +226,8 @@ class SafetyFilter:
     def barrier_condition(self, x: ArrayLike, u: ArrayLike) -> float:
         """``min_k c_k . u - d_k`` over the rows that bind ``u``: ``>= 0`` when ``u`` is safe at
         ``x``. With ``below_level="hold"`` an input that does not drive forward is bound by the
-        rear rows only (``v <= 0``; with no rear points, ``v = 0`` by no row: :class:`FilterConfig`);
-        ``inf`` if no row binds it."""
+        rear rows only (``v <= 0``; with no rear points, ``v = 0`` by no row:
+        :class:`FilterConfig`); ``inf`` if no row binds it."""
         c, d, _, rear = self._constraints_rear(x)
         u = np.asarray(u, dtype=float).reshape(self._u_shape)
         if self._hold and self._sectors is not None:

@@ -1,7 +1,7 @@
 """The unicycle's barrier points in use at each heading, as tables built once per interval of
 headings (:class:`_HeadingSectors`), so that a filter step finds its points by one bisection.
 
-A rear point (:class:`casl.barrier.BarrierPoints`' ``rear``) guards reversing only: the filter
+A rear point (:class:`casl.core.barrier.BarrierPoints`' ``rear``) guards reversing only: the filter
 uses it only while its rim lies behind the heading, the half where reversing could take it into
 lower ``h``.
 """
@@ -14,10 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from casl.barrier import BarrierPoints
-from casl.errors import InvalidConfig
-from casl.kernel import Array
-from casl.local_kernel import FootprintPoints, LocalKernel
+from casl.core.barrier import BarrierPoints
+from casl.core.errors import InvalidConfig
+from casl.core.kernel import Array
+from casl.core.local_kernel import FootprintPoints, LocalKernel
 
 
 class _HeadingSectors:
@@ -74,7 +74,8 @@ class _HeadingSectors:
 @dataclass(frozen=True, eq=False)
 class _Sector:
     """The barrier points in use over one interval of headings, laid out for the kernel
-    (:meth:`casl.local_kernel.LocalKernel.footprint_rows`), and which of them are rear points."""
+    (:meth:`casl.core.local_kernel.LocalKernel.footprint_rows`), and which of them are rear
+    points."""
 
     points: FootprintPoints
     rear_list: list[bool]

@@ -20,11 +20,11 @@ from typing import TYPE_CHECKING, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from casl.errors import InvalidConfig, InvalidWorld, WorldMismatch, first_error
+from casl.core.errors import InvalidConfig, InvalidWorld, WorldMismatch, first_error
 
 if TYPE_CHECKING:
-    from casl.demonstrations import Dataset
-    from casl.world import World
+    from casl.data.demonstrations import Dataset
+    from casl.data.world import World
 
 
 class FitConfig(BaseModel):
@@ -125,7 +125,7 @@ class FitConfig(BaseModel):
     space: Literal["floor", "margins"] = Field(
         default="floor",
         description="floor: h on floor positions, the paper's program; margins: h over the "
-        "clearance at the chair's rim, a margin that carries to any world (casl.margin_model)",
+        "clearance at the chair's rim, a margin that carries to any world (casl.core.margin_model)",
     )
     margin_width: float = Field(
         default=0.05, gt=0, le=1, description="margins: RBF width in clearance [m]"
@@ -208,10 +208,11 @@ def fit_config_for(
     """The fit settings for ``dataset`` (module docstring): ``overrides`` > the world's ``fit`` >
         the dynamics' defaults > :class:`FitConfig`. The runs of one person in several worlds (the
     wheelchair's) are fitted as their margins (``space="margins"``, :mod:`casl.learner.margins`):
-    a floor's coordinates say nothing of another floor's. ``world`` defaults to the bundled world the
+    a floor's coordinates say nothing of another floor's. ``world`` defaults to the bundled world
+    the
         dataset names, if any; a name that is no bundled world is refused there as when passed, and
         so is a world other than the one the dataset names (:class:`casl.WorldMismatch`)."""
-    from casl.world import World, list_worlds  # loaded when a world is named, not at import
+    from casl.data.world import World, list_worlds  # loaded when a world is named, not at import
 
     sources: dict[str, str] = {}
     values: dict[str, Any] = {}

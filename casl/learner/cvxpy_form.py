@@ -21,9 +21,9 @@ import cvxpy as cp
 import numpy as np
 from numpy.typing import ArrayLike
 
-from casl.demonstrations import Dataset
-from casl.errors import FitError
-from casl.kernel import Array, rbf_features
+from casl.core.errors import FitError
+from casl.core.kernel import Array, rbf_features
+from casl.data.demonstrations import Dataset
 from casl.learner.config import FitConfig
 from casl.learner.program import SafetyProgram, build_program
 from casl.learner.result import FitResult
@@ -35,8 +35,8 @@ class CvxpyProgram:
     """The program's variables, objective and constraints in cvxpy, and the program they state.
 
     ``theta`` (centres' weights), ``bias`` (a variable, or the fixed number), ``xi`` (the slack of
-    every merged failure row, then every contact, then every frontier point). Edit ``objective`` and ``constraints``, then
-    :meth:`solve`."""
+    every merged failure row, then every contact, then every frontier point). Edit ``objective`` and
+    ``constraints``, then :meth:`solve`."""
 
     program: SafetyProgram
     dataset: Dataset
@@ -88,7 +88,8 @@ class CvxpyProgram:
 
 
 def cvxpy_program(dataset: Dataset, config: FitConfig | None = None) -> CvxpyProgram:
-    """The program of :func:`casl.learner.build_program` for ``dataset`` as a :class:`CvxpyProgram`."""
+    """The program of :func:`casl.learner.build_program` for ``dataset`` as a
+    :class:`CvxpyProgram`."""
     p = build_program(dataset, config or FitConfig())
     cfg = p.config
     theta = cp.Variable(p.n_theta, name="theta")
@@ -104,7 +105,7 @@ def cvxpy_program(dataset: Dataset, config: FitConfig | None = None) -> CvxpyPro
         return rbf_features(points, p.centers, p.widths) @ theta + bias
 
     lie_rows = p.dynamics_rows
-    from casl.kernel import rbf_directional  # the barrier condition's rows
+    from casl.core.kernel import rbf_directional  # the barrier condition's rows
 
     lie = rbf_directional(lie_rows.points, lie_rows.velocity, p.centers, p.widths) @ theta
     constraints = []

@@ -8,16 +8,16 @@ from typing import Any
 
 import numpy as np
 
-from casl.demonstrations import Dataset
+from casl.core.margin_model import MarginModel
+from casl.core.model import SafetyModel
+from casl.data.demonstrations import Dataset
+from casl.data.world import World
 from casl.learner.config import FitConfig, fit_config_for
 from casl.learner.margins import MarginProgram, build_margin_program, combine
 from casl.learner.program import SafetyProgram, build_program
 from casl.learner.result import CreditAssignment, FitResult
 from casl.learner.rows import Barrier, Samples, collect, contacts
 from casl.learner.solver import Solution, solve
-from casl.margin_model import MarginModel
-from casl.model import SafetyModel
-from casl.world import World
 
 
 def fit(
@@ -61,7 +61,8 @@ def fit_margins(
     *,
     worlds: Mapping[str, World] | Sequence[World] | None = None,
 ) -> FitResult:
-    """The margins fit (:mod:`casl.learner.margins`): a :class:`casl.margin_model.MarginModel`."""
+    """The margins fit (:mod:`casl.learner.margins`): a
+    :class:`casl.core.margin_model.MarginModel`."""
     program = build_margin_program(dataset, config, worlds=worlds)
     solution = solve(program)  # type: ignore[arg-type]
     z = solution.z
@@ -181,8 +182,9 @@ def _evidence(
     world_names: tuple[str, ...] | None = None,
 ) -> dict[str, Any]:
     """Where each failed run started and where it touched something: what the assist is asked
-    never to repeat (:mod:`casl.evaluation`'s repeat driver reads it from the model file); with
-    ``world_names`` (a margins fit) the world of each, so a floor drawn of it aims at its own."""
+    never to repeat (:mod:`casl.assessment.evaluation`'s repeat driver reads it from the model
+    file); with ``world_names`` (a margins fit) the world of each, so a floor drawn of it aims at
+    its own."""
     failed = dataset.failures
     out = []
     for i, d in enumerate(failed):

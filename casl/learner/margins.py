@@ -1,8 +1,8 @@
 """The paper's program over the sensed clearance: one person's margins, from runs in any worlds.
 
 With ``h(x) = min_k h_m(s_k)``, ``s_k = clip(d_W(p_k), low, cap)`` the clearance at the chair's
-barrier points (:mod:`casl.margin_model`), every row of :mod:`casl.learner.program` keeps its form
-and stays linear in ``theta``; only where it is read changes:
+barrier points (:mod:`casl.core.margin_model`), every row of :mod:`casl.learner.program` keeps its
+form and stays linear in ``theta``; only where it is read changes:
 
     minimise    theta' K theta + C sum_j w_j xi_j + C_c sum_f xi_f
     subject to  h_m(s_i) >= r                          rim of successful runs (their reward)
@@ -43,9 +43,11 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from casl.demonstrations import Dataset, Demonstration, Label
-from casl.errors import InvalidConfig, InvalidDemonstration, InvalidWorld
-from casl.kernel import Array
+from casl.core.errors import InvalidConfig, InvalidDemonstration, InvalidWorld
+from casl.core.kernel import Array
+from casl.core.margin_model import _dpsi, _psi, clearance_and_gradient
+from casl.data.demonstrations import Dataset, Demonstration, Label
+from casl.data.world import World, list_worlds
 from casl.learner.config import FitConfig
 from casl.learner.program import stack_blocks
 from casl.learner.rows import (
@@ -57,8 +59,6 @@ from casl.learner.rows import (
     merge_bounds,
     merge_dynamics,
 )
-from casl.margin_model import _dpsi, _psi, clearance_and_gradient
-from casl.world import World, list_worlds
 
 CAP_LIMIT = 3.0  # [m] the default cap never exceeds this: beyond, a room is open floor
 MONOTONE_PER_WIDTH = (

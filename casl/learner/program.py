@@ -7,7 +7,7 @@
                 h(p_j) <= r_f + xi_j,   xi_j >= 0               leading points of failed runs
                 h(c_f) <= r_f + xi_f,   xi_f >= 0               the contact of each failed run
 
-``h(p) = sum_i theta_i phi_i(p) + bias`` on lattice centres (:mod:`casl.kernel`), ``p`` the
+``h(p) = sum_i theta_i phi_i(p) + bias`` on lattice centres (:mod:`casl.core.kernel`), ``p`` the
 barrier points of the samples (:mod:`casl.learner.rows`). A failure sample the fit puts in
 ``{h < 0}`` is *blamed*; one it keeps at ``h >= 0`` (paying slack) is *exonerated*: safe runs pass
 there, so the failure was not its fault.
@@ -68,9 +68,8 @@ from numpy.typing import NDArray
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from casl.demonstrations import Dataset, Label
-from casl.errors import FitError, InvalidConfig, InvalidDemonstration
-from casl.kernel import (
+from casl.core.errors import FitError, InvalidConfig, InvalidDemonstration
+from casl.core.kernel import (
     Array,
     lattice_centers,
     occupied_centers,
@@ -78,6 +77,7 @@ from casl.kernel import (
     rbf_pairs,
     suggest_sigma,
 )
+from casl.data.demonstrations import Dataset, Label
 from casl.learner.config import FitConfig
 from casl.learner.rows import (
     Barrier,
@@ -213,7 +213,7 @@ def _lie_rows(
 
 
 def _definite_gram(centers: Array, widths: Array) -> sp.csr_matrix:
-    """The Gram matrix (:func:`casl.kernel.rbf_gram`) without its negligible entries, made safe
+    """The Gram matrix (:func:`casl.core.kernel.rbf_gram`) without its negligible entries, made safe
     to drop: each row's dropped mass goes onto the diagonal. ``K - D + diag(sum_j |D_ij|)`` is
     ``K`` plus a diagonally dominant matrix, so it stays positive definite however dense the
     lattice (dropping alone broke definiteness below a spacing of about one width), and ``theta'
@@ -249,7 +249,7 @@ def _centres(points: Array, close: Array, sigma: float, cfg: FitConfig) -> tuple
 
 def _centres_nd(points: Array, close: Array, sigma: float, cfg: FitConfig) -> tuple[Array, Array]:
     """Beyond the plane: centres in the occupied cells of side ``center_spacing x sigma``
-    (:func:`casl.kernel.occupied_centers`), and narrow ones in the occupied cells of side
+    (:func:`casl.core.kernel.occupied_centers`), and narrow ones in the occupied cells of side
     ``fine_width x sigma`` among the points within ``fine_reach`` narrow widths of a contact
     to refine (the contact's own cell always)."""
     main = occupied_centers(points, sigma, spacing=cfg.center_spacing)

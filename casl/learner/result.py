@@ -8,13 +8,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from casl.kernel import Array
+from casl.core.kernel import Array
+from casl.core.margin_model import MarginModel, on_floor
+from casl.core.model import SafetyModel
 from casl.learner.config import FitConfig
 from casl.learner.margins import MarginProgram
 from casl.learner.program import SafetyProgram
 from casl.learner.solver import Solution
-from casl.margin_model import MarginModel, on_floor
-from casl.model import SafetyModel
 
 
 @dataclass(frozen=True)
@@ -136,7 +136,7 @@ class FitResult:
         return int(self.model.centers.shape[0])
 
     def floor_model(self, world: Any | None = None) -> SafetyModel:
-        """The positional model on ``world``'s floor (:func:`casl.margin_model.on_floor`): the
+        """The positional model on ``world``'s floor (:func:`casl.core.margin_model.on_floor`): the
         model itself for a floor fit."""
         return on_floor(self.model, world)
 

@@ -1,7 +1,7 @@
 """From runs to the program's rows: the barrier points of every sample, merged onto cells.
 
 Where ``h`` is read on a sample of state ``x``: at the learned barrier points
-(:class:`casl.barrier.BarrierPoints`, the rim of the footprint for the wheelchair):
+(:class:`casl.core.barrier.BarrierPoints`, the rim of the footprint for the wheelchair):
 
 * samples of **successful** runs give every such point: the whole chair was there, safely; the
   last sample of one that reached the goal also gives the points the filter reads ahead of the
@@ -39,18 +39,18 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from casl.barrier import BarrierPoints
-from casl.demonstrations import Dataset, Demonstration, Label
-from casl.dynamics import ControlAffine, Unicycle
-from casl.errors import InvalidDemonstration
-from casl.kernel import Array
+from casl.core.barrier import BarrierPoints
+from casl.core.dynamics import ControlAffine, Unicycle
+from casl.core.errors import InvalidDemonstration
+from casl.core.kernel import Array
+from casl.data.demonstrations import Dataset, Demonstration, Label
 from casl.learner.config import FitConfig
 
 
 @dataclass(frozen=True)
 class Barrier:
     """The robot's dynamics and the barrier points a fit reads (the learned ones) and gives its
-    model (all of them): :class:`casl.barrier.BarrierPoints`."""
+    model (all of them): :class:`casl.core.barrier.BarrierPoints`."""
 
     dynamics: ControlAffine
     points: BarrierPoints
@@ -265,7 +265,8 @@ def direction_bins(velocity: Array) -> NDArray[np.int64]:
 
 
 def merge_dynamics(s: Samples, cell: float) -> Rows:
-    """Barrier-condition rows, one per cell and direction class, so that crossing runs keep theirs."""
+    """Barrier-condition rows, one per cell and direction class, so that crossing runs keep
+    theirs."""
     s = s.where(np.linalg.norm(s.velocity, axis=1) > 1e-12)
     if cell <= 0 or len(s) == 0:
         return Rows(s.points, s.reward, s.velocity, np.ones(len(s)), np.arange(len(s)))

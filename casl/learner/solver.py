@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import clarabel
 import numpy as np
 
-from casl.errors import FitError
-from casl.kernel import Array
+from casl.core.errors import FitError
+from casl.core.kernel import Array
 from casl.learner.program import SafetyProgram
 
 STATUS = {"Solved": "optimal", "AlmostSolved": "optimal_inaccurate"}

@@ -5,7 +5,7 @@ The schema is applied with sqlite-utils ``Migrations`` whenever a :class:`Store`
 ``docs/storage.md`` for the tables). Connections run in WAL mode with foreign keys on,
 ``synchronous=FULL`` and a busy timeout.
 
-Public API (everything raises :class:`casl.CaslError` subclasses, see :mod:`casl.errors`)::
+Public API (everything raises :class:`casl.CaslError` subclasses, see :mod:`casl.core.errors`)::
 
     store = Store(path=None, *, clock=time.time, busy_timeout=30.0, power_safe=True)
     # path None: default_db_path()
@@ -36,10 +36,10 @@ Public API (everything raises :class:`casl.CaslError` subclasses, see :mod:`casl
 
 **Threads.** A :class:`Store` and its :class:`ProfileStore` handles may be shared by any number of
 threads: every thread gets its own SQLite connection (``threading.local``), writers in one process
-take turns on a lock and open their transaction with ``BEGIN IMMEDIATE`` (so another process's writer
-makes them wait for the busy timeout instead of failing with "database is locked"); readers never
-wait in WAL mode and see one consistent snapshot per call. Do not share a store across ``fork()``:
-open a new one in the child.
+take turns on a lock and open their transaction with ``BEGIN IMMEDIATE`` (so another process's
+writer makes them wait for the busy timeout instead of failing with "database is locked"); readers
+never wait in WAL mode and see one consistent snapshot per call. Do not share a store across
+``fork()``: open a new one in the child.
 
 **Durability.** Every call that writes is one transaction: a run and its samples, a whole import, a
 ranking change and its history row. After a crash (a killed process or a power cut) each of them
@@ -53,17 +53,18 @@ profile are reported as not found. Sessions and imports are tied to runs by comp
 Profile names are validated (:func:`validate_profile_name`) and only ever passed as SQL parameters.
 
 **PINs.** Stored only as a salted ``hashlib.scrypt`` hash (n=2**14, r=8, p=1), compared with
-``hmac.compare_digest``. After ``MAX_PIN_ATTEMPTS`` (5) wrong PINs in a row the profile is locked for
-``LOCKOUT_SECONDS`` (5 min); each further lockout in a row doubles it, up to a day. While locked, even
-the right PIN is refused (:class:`casl.errors.ProfileLocked` says until when). The counters live in
-the database, so they survive restarts; a right PIN resets them.
+``hmac.compare_digest``. After ``MAX_PIN_ATTEMPTS`` (5) wrong PINs in a row the profile is locked
+for ``LOCKOUT_SECONDS`` (5 min); each further lockout in a row doubles it, up to a day. While
+locked, even the right PIN is refused (:class:`casl.core.errors.ProfileLocked` says until when). The
+counters live in the database, so they survive restarts; a right PIN resets them.
 
 **Labels and rewards of** :meth:`ProfileStore.dataset` **(the rule the fit sees**, in
-:mod:`casl.storage.labels` **and** :func:`casl.rewards.partial_ranking_rewards`\ **).**
+:mod:`casl.storage.labels` **and** :func:`casl.data.rewards.partial_ranking_rewards`\ **).**
 
 1. *No ranking set and every successful run carries its own reward* (an imported dataset): every run
    keeps the label and reward it came with; a failure without one gets ``r_f``.
-2. *Otherwise* :func:`casl.rewards.ranking_rewards`: failures get ``r_f``; successful runs are ordered
+2. *Otherwise* :func:`casl.data.rewards.ranking_rewards`: failures get ``r_f``; successful runs are
+ordered
    by the user's ranking (:meth:`ProfileStore.set_ranking`) or ratings
    (:meth:`ProfileStore.set_ratings`). **A successful run the user has not ranked** is placed by its
    minimum clearance: before ranked group ``p``, where ``p`` is the number of ranked groups whose mean
@@ -71,8 +72,8 @@ the database, so they survive restarts; a right PIN resets them.
    clearance counts as the lowest). It is ``semisafe`` if it lands before the user's "comfortable
    from" threshold. With no ranking at all every successful run is ordered by clearance and ``safe``.
 
-A run is a failure if it was given the label ``failure`` or, recorded without a label, its outcome is
-one of :data:`FAILURE_OUTCOMES` (``collision``, ``failure``). A run whose outcome is one of
+A run is a failure if it was given the label ``failure`` or, recorded without a label, its outcome
+is one of :data:`FAILURE_OUTCOMES` (``collision``, ``failure``). A run whose outcome is one of
 :data:`FIT_ONCE_RATED` (``stopped``, ``timeout``: it reached neither the goal nor an obstacle) is
 stored and listed, and enters the fit only once rated or ranked.
 

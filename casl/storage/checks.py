@@ -1,5 +1,6 @@
-"""Checks of the values a caller hands the store, each raising :class:`casl.errors.InvalidConfig`
-with a message that says what was expected. (The exports' atomic write is :mod:`casl.files`.)"""
+"""Checks of the values a caller hands the store, each raising
+:class:`casl.core.errors.InvalidConfig` with a message that says what was expected. (The exports'
+atomic write is :mod:`casl.core.files`.)"""
 
 from __future__ import annotations
 
@@ -10,8 +11,8 @@ from typing import Any
 
 import numpy as np
 
-from casl.errors import InvalidConfig
-from casl.files import write_atomically
+from casl.core.errors import InvalidConfig
+from casl.core.files import write_atomically
 
 __all__ = ["finite_or_none", "int64", "printable", "short", "to_json", "token", "write_atomically"]
 

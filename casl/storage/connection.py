@@ -16,7 +16,7 @@ from pathlib import Path
 
 from sqlite_utils import Database
 
-from casl.errors import StorageError
+from casl.core.errors import StorageError
 
 
 def connect(

@@ -2,12 +2,13 @@
 
 1. *No ranking set and every successful run carries its own reward* (an imported dataset): every run
    keeps the label and reward it came with; a failure without one gets ``r_f``.
-2. *Ratings, or no ranking at all* (the app, ``casl runs rate``): :func:`casl.rewards.rating_rewards`,
+2. *Ratings, or no ranking at all* (the app, ``casl runs rate``):
+:func:`casl.data.rewards.rating_rewards`,
    the app's rule. A rating is an absolute statement with a fixed reward; a successful run nobody
    rated counts as a 3; failures get ``r_f``; runs rated below the threshold (default 3) are
    ``semisafe``.
 3. *An order set by a script* (:meth:`ProfileStore.set_ranking`): the ordinal rule,
-   :func:`casl.rewards.partial_ranking_rewards`: successful runs are ordered by the ranking, and a
+   :func:`casl.data.rewards.partial_ranking_rewards`: successful runs are ordered by the ranking, and a
    successful run it leaves out is placed by its minimum clearance.
 
 Before either, :func:`in_fit` leaves out the stopped and timed-out runs nobody rated: they are
@@ -21,9 +22,9 @@ from collections import Counter
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from casl.demonstrations import Dataset, Demonstration, Label
-from casl.errors import InvalidDemonstration
-from casl.rewards import TOO_CLOSE_BELOW, RewardConfig, partial_ranking_rewards, rating_rewards
+from casl.core.errors import InvalidDemonstration
+from casl.data.demonstrations import Dataset, Demonstration, Label
+from casl.data.rewards import TOO_CLOSE_BELOW, RewardConfig, partial_ranking_rewards, rating_rewards
 from casl.storage.records import Ranking
 from casl.storage.runs import FIT_ONCE_RATED, decode_run, dynamics_clash
 

@@ -9,9 +9,9 @@ from typing import TYPE_CHECKING, Any
 
 from sqlite_utils import Database
 
-from casl.errors import InvalidConfig
-from casl.margin_model import AnyModel, MarginModel, model_from_json_dict
-from casl.model import SafetyModel
+from casl.core.errors import InvalidConfig
+from casl.core.margin_model import AnyModel, MarginModel, model_from_json_dict
+from casl.core.model import SafetyModel
 from casl.storage.checks import finite_or_none, int64, to_json
 from casl.storage.records import StoredModel, model_from_row
 
@@ -64,7 +64,8 @@ def values(
     metrics: Mapping[str, Any] | None,
     world: str | None = None,
 ) -> list[Any]:
-    """The ``models`` columns from ``status`` on, checked (``profile_id`` and ``created`` go first)."""
+    """The ``models`` columns from ``status`` on, checked (``profile_id`` and ``created`` go
+    first)."""
     model, row = model_record(result)
     row["metrics"] = {**row["metrics"], **dict(metrics or {})}
     ids = [int64(i, "run id") for i in (run_ids or ())]

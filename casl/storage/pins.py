@@ -19,7 +19,7 @@ from typing import Any
 
 from sqlite_utils import Database
 
-from casl.errors import InvalidConfig, PinRequired, ProfileLocked, StorageError, WrongPin
+from casl.core.errors import InvalidConfig, PinRequired, ProfileLocked, StorageError, WrongPin
 
 MAX_PIN_ATTEMPTS = 5
 LOCKOUT_SECONDS = 300.0

@@ -14,8 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from sqlite_utils import Database
 
-from casl.demonstrations import Dataset, Demonstration
-from casl.errors import (
+from casl.core.errors import (
     InvalidConfig,
     InvalidDemonstration,
     ProfileNotFound,
@@ -23,8 +22,9 @@ from casl.errors import (
     SessionNotFound,
     StorageError,
 )
-from casl.model import SafetyModel
-from casl.rewards import RewardConfig
+from casl.core.model import SafetyModel
+from casl.data.demonstrations import Dataset, Demonstration
+from casl.data.rewards import RewardConfig
 from casl.storage import labels, pins
 from casl.storage import models as stored_models
 from casl.storage import ranking as rankings
@@ -144,8 +144,8 @@ class ProfileStore:
     ) -> StoredRun:
         """Store one run, samples and all, in one transaction.
 
-        ``run`` is a :class:`casl.Demonstration` (its id, label, reward, dt, outcome and metadata are
-        kept) or ``(states (k, n), controls (k, m))``, which needs ``outcome`` and ``dt`` [s].
+        ``run`` is a :class:`casl.Demonstration` (its id, label, reward, dt, outcome and metadata
+        are kept) or ``(states (k, n), controls (k, m))``, which needs ``outcome`` and ``dt`` [s].
         ``world`` defaults to the session's; ``clearance`` is the run's minimum distance to the
         obstacles [m]; ``dynamics`` defaults to the one model whose dimensions match.
         """
@@ -393,8 +393,8 @@ class ProfileStore:
     def rate(self, run_id: int, rating: int) -> None:
         """Rate one successful run 1..5 the way the app does (:func:`casl.storage.ranking.rated`):
         with ratings in force (or none) the rating joins them, keeping the threshold (default
-        :data:`casl.rewards.TOO_CLOSE_BELOW`) and the order of the answers to "which felt safer?";
-        while an order set by :meth:`set_ranking` is in force the run moves within it."""
+        :data:`casl.data.rewards.TOO_CLOSE_BELOW`) and the order of the answers to "which felt
+        safer?"; while an order set by :meth:`set_ranking` is in force the run moves within it."""
         with self._connections.read() as db:
             profile = self._alive(db)
             rankings.rankable(db, self.id, self.name, [run_id])
@@ -422,7 +422,8 @@ class ProfileStore:
 
     # datasets
     def dataset(self, world: str | None = None, *, rewards: RewardConfig | None = None) -> Dataset:
-        """The runs as a :class:`casl.Dataset`, labelled by the rule of :mod:`casl.storage.labels`."""
+        """The runs as a :class:`casl.Dataset`, labelled by the rule of
+        :mod:`casl.storage.labels`."""
         return self.dataset_with_run_ids(world, rewards=rewards)[0]
 
     def dataset_with_run_ids(

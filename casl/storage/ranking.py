@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 from sqlite_utils import Database
 
-from casl.errors import InvalidConfig, RunNotFound
-from casl.rewards import RATINGS, TOO_CLOSE_BELOW
+from casl.core.errors import InvalidConfig, RunNotFound
+from casl.data.rewards import RATINGS, TOO_CLOSE_BELOW
 from casl.storage.checks import int64
 from casl.storage.records import Ranking, RankingChange
 
@@ -142,8 +142,8 @@ def history(db: Database, profile_id: int) -> list[RankingChange]:
 
 def shown_ratings(ranking: Ranking) -> tuple[dict[int, int], int]:
     """The ratings of ``ranking`` as the app shows them, and the lowest rating not too close
-    (1: nothing is too close; :data:`casl.rewards.TOO_CLOSE_BELOW` until the person picks one). An
-    order (set by a script) has its groups spread over 1..5."""
+    (1: nothing is too close; :data:`casl.data.rewards.TOO_CLOSE_BELOW` until the person picks one).
+    An order (set by a script) has its groups spread over 1..5."""
     if ranking.kind == "ratings":
         return dict(ranking.ratings), int(ranking.comfortable_from or TOO_CLOSE_BELOW)
     if ranking.kind == "order":

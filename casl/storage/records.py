@@ -7,7 +7,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from casl.demonstrations import Label
+from casl.data.demonstrations import Label
 
 RUN_COLUMNS = (
     "id, name, session_id, import_id, world, dynamics, dynamics_params, outcome, failed, "

@@ -13,9 +13,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from casl.demonstrations import Demonstration
-from casl.dynamics import DYNAMICS, make_dynamics
-from casl.errors import InvalidConfig, InvalidDemonstration, StorageError
+from casl.core.dynamics import DYNAMICS, make_dynamics
+from casl.core.errors import InvalidConfig, InvalidDemonstration, StorageError
+from casl.data.demonstrations import Demonstration
 from casl.storage.checks import finite_or_none, int64, printable, short, to_json, token
 
 FAILURE_OUTCOMES = frozenset({"collision", "failure"})
@@ -27,7 +27,8 @@ _F8 = np.dtype("<f8")
 
 
 def as_samples(value: ArrayLike, what: str) -> np.ndarray:
-    """``value`` as a finite ``(k >= 2, d >= 1)`` float64 array, else :class:`InvalidDemonstration`."""
+    """``value`` as a finite ``(k >= 2, d >= 1)`` float64 array, else
+    :class:`InvalidDemonstration`."""
     try:
         arr = np.asarray(value, dtype=_F8)
     except (TypeError, ValueError, OverflowError) as exc:

@@ -15,7 +15,7 @@ from typing import Any
 
 from sqlite_utils import Database
 
-from casl.errors import (
+from casl.core.errors import (
     InvalidConfig,
     InvalidProfileName,
     PinRequired,
@@ -274,5 +274,6 @@ class Store:
         return ProfileStore(self, row["id"], row["name"], _opened=opened)
 
     def delete_profile(self, name: str, pin: str | None = None) -> None:
-        """Delete a profile and everything it owns (its PIN is checked as by :meth:`open_profile`)."""
+        """Delete a profile and everything it owns (its PIN is checked as by
+        :meth:`open_profile`)."""
         self._checked(name, pin, delete=True)

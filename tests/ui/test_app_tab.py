@@ -185,9 +185,9 @@ def test_a_server_shared_beyond_loopback_lists_no_profiles_and_new_ones_need_a_p
 
 
 def casl_errors():
-    import casl.errors
+    import casl.core.errors
 
-    return casl.errors
+    return casl.core.errors
 
 
 def test_a_tap_of_j_turns_a_few_degrees_and_repeats_keep_turning(page: Page, casl_app: CaslApp):

@@ -14,7 +14,7 @@ from uihelpers import choose, expect_text, field, hold, open_profile, session_of
 
 import casl
 from app.server import CaslApp
-from casl.drivers import person_dataset
+from casl.simulation.drivers import person_dataset
 
 pytestmark = pytest.mark.ui
 

@@ -36,8 +36,8 @@ from app.readout import TOLERANCE, ExecutedStep
 from app.server import CaslApp
 from app.session import Session
 from app.tabstate import Mode
-from casl.drivers import scripted_dataset
-from casl.world import World
+from casl.data.world import World
+from casl.simulation.drivers import scripted_dataset
 
 pytestmark = pytest.mark.ui
 

@@ -18,7 +18,7 @@ from uihelpers import (
     wait_for,
 )
 
-from casl.verification import VerifyConfig
+from casl.assessment.verification import VerifyConfig
 
 pytestmark = pytest.mark.ui
 
