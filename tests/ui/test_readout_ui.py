@@ -216,12 +216,15 @@ def drive_by_the_readout(
 
             def browser_names_one(seen: list[str] = seen) -> bool:
                 seen.append(readout(page))
-                return any(w in seen[-1] for w in WAY_KEYS)
+                # or the tab's readout names none any more: Forward got through again
+                return any(w in seen[-1] for w in WAY_KEYS) or named_way(session) is None
 
             try:
                 wait_for(browser_names_one, timeout=60, what="the browser to show a way out")
             except AssertionError as exc:
                 raise AssertionError(f"{exc}; it showed {seen[-3:]}") from None
+            if not any(w in seen[-1] for w in WAY_KEYS):
+                continue  # the chair drives on with Forward held: no way out to follow
             words = next(w for w in WAY_KEYS if w in seen[-1])
             shown.append((words, seen[-1]))
         t0 = sim.t
