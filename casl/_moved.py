@@ -1,7 +1,8 @@
 """The module paths casl had before it was laid out by layer (``casl.kernel``, ``casl.sim``,
 ``casl.verification.floor``, ...), kept working: each is the module at its new path
 (``casl.core.kernel``, ...), the same object, so scripts, pickles and the docs' paths still
-import. Installed by ``casl/__init__.py``; imports nothing until an old path is asked for."""
+import. Installed by ``casl/__init__.py``; imports nothing until an old path is asked for.
+Also the layer packages' ``__getattr__`` (:func:`submodules`)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import importlib.machinery
 import importlib.util
 import sys
 import types
+from collections.abc import Callable
 
 # old path -> new path, of every module or package that moved (its submodules follow)
 MOVED: dict[str, str] = {
@@ -71,6 +73,23 @@ class _OldPaths(importlib.abc.MetaPathFinder, importlib.abc.Loader):
         """Nothing runs (the module ran at its new path); it keeps its own spec."""
         assert module.__spec__ is not None
         module.__spec__ = module.__spec__.loader_state
+
+
+def submodules(package: str) -> Callable[[str], types.ModuleType]:
+    """A layer package's ``__getattr__``: a module of the layer read as an attribute
+    (``casl.core.kernel`` after ``import casl``) loads on first use."""
+
+    def load(name: str) -> types.ModuleType:
+        if name.startswith("__"):
+            raise AttributeError(name)
+        try:
+            return importlib.import_module(f"{package}.{name}")
+        except ModuleNotFoundError as error:
+            if error.name != f"{package}.{name}":
+                raise  # the module is there and something it imports is not
+            raise AttributeError(f"module {package!r} has no attribute {name!r}") from error
+
+    return load
 
 
 def install() -> None:
