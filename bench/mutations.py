@@ -75,7 +75,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "filter passes the nominal through",
         "casl/filter/safety_filter.py",
-        "if meets:  # rows that no box input violates are met at the clipped nominal too",
+        "if meets or (hold and meets_behind and (u0 <= 0.0 if self._has_rear else u0 == 0.0)):",
         "if True:",
         ("tests/test_filter.py", "tests/test_filter_compiled.py"),
     ),
