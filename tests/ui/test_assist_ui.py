@@ -21,10 +21,11 @@ from uihelpers import (
     session_of,
     unique,
     wait_for,
+    wait_for_world,
 )
 
 from app.server import CaslApp
-from app.tabstate import NO_SAFE_RUN, Mode
+from app.tabstate import NO_SAFE_RUN
 
 pytestmark = pytest.mark.ui
 
@@ -115,10 +116,7 @@ def test_at_the_apps_speed_the_assist_lets_the_chair_into_the_goal_the_runs_reac
     open_profile(page, name)
     choose(page, "World", "doorway")
     session = session_of(casl_app, name)
-    wait_for(
-        lambda: session.world.name == "doorway" and session.state.mode is Mode.IDLE,
-        what="the world switch",
-    )
+    wait_for_world(session, "doorway")
     load_examples(page)
     field(page, "Safety assist").check()
     expect_text(page, re.compile(r"Safety assist: on"))

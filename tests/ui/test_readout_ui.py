@@ -29,13 +29,13 @@ from uihelpers import (
     ticks_pass,
     unique,
     wait_for,
+    wait_for_world,
 )
 
 from app.drive import Direction
 from app.readout import TOLERANCE, ExecutedStep
 from app.server import CaslApp
 from app.session import Session
-from app.tabstate import Mode
 from casl.data.world import World
 from casl.simulation.drivers import scripted_dataset
 
@@ -133,10 +133,7 @@ def test_the_readout_shows_the_step_the_assist_cut_and_starts_afresh_in_a_new_wo
 
     # A world change while recording: the run is stored as stopped, the readout starts afresh.
     choose_slowly(page, "World", "doorway")
-    wait_for(
-        lambda: session.world.name == "doorway" and session.state.mode is Mode.IDLE,
-        what="the world switch",
-    )
+    wait_for_world(session, "doorway")
     # doorway was never driven: h there is the profile's margins, from its runs in paper
     wait_for(lambda: session.state.assist_info().ready, timeout=90, what="doorway's margins")
     expect_text(page, re.compile(r"h from your runs in paper"))
@@ -295,10 +292,7 @@ def test_in_clutters_corridor_the_chair_moves_on_and_not_correcting_is_never_sai
     open_profile(page, name)
     choose(page, "World", "cluttered")
     session = session_of(casl_app, name)
-    wait_for(
-        lambda: session.world.name == "cluttered" and session.state.mode is Mode.IDLE,
-        what="the world switch",
-    )
+    wait_for_world(session, "cluttered")
     load_examples(page)
     drawn: list[tuple[ExecutedStep | None, str]] = []
     drive = session.screen.drive

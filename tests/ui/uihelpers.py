@@ -11,6 +11,7 @@ from playwright.sync_api import Locator, Page, expect
 
 from app.server import CaslApp
 from app.session import Session
+from app.tabstate import Mode
 
 TIMEOUT_MS = 30_000
 
@@ -107,6 +108,14 @@ def choose(page: Page, label: str, option: str) -> None:
     """Pick ``option`` in the dropdown labelled ``label``."""
     field(page, label).click()
     page.get_by_role("option", name=option, exact=True).click()
+
+
+def wait_for_world(session: Session, world: str) -> None:
+    """Wait for the tab to be in ``world`` and idle: a world switch chosen in the browser done."""
+    wait_for(
+        lambda: session.world.name == world and session.state.mode is Mode.IDLE,
+        what="the world switch",
+    )
 
 
 def load_examples(page: Page) -> None:
