@@ -2,7 +2,7 @@
 
     PYTHONPATH=. python3 bench/person.py [--worlds paper doorway ...] [--episodes 1] [--seed 0]
                            [--time-limit 90] [--no-failed-starts] [--below-level hold|climb]
-                           [--runs 12] [--data-seeds 0 1 2] [--pinned 6]
+                           [--runs 12] [--data-seeds 0 1 2] [--pinned 6] [--front-level none|0]
 
 The driver drives the way people drive the app, through the app's own code for it:
 
@@ -475,6 +475,12 @@ def main() -> None:
     parser.add_argument(
         "--pinned", type=int, default=0, help="also this many starts pinned at a surface per world"
     )
+    parser.add_argument(
+        "--front-level",
+        default=None,
+        help="the level kept on the chair's own front rim (FilterConfig.front_level; 'none': no "
+        "rows there; default its default)",
+    )
     parser.add_argument("--runs", type=int, default=12, help="scripted runs in each fit")
     parser.add_argument(
         "--data-seeds", nargs="*", type=int, default=[0], help="a fit per scripted dataset seed"
@@ -482,6 +488,12 @@ def main() -> None:
     args = parser.parse_args()
     if not (math.isfinite(args.time_limit) and args.time_limit > 0) or args.episodes < 1:
         parser.error("--time-limit must be a positive number of seconds, --episodes at least 1")
+    settings: dict[str, object] = {}
+    if args.below_level:
+        settings["below_level"] = args.below_level
+    if args.front_level is not None:
+        front = args.front_level.lower()
+        settings["front_level"] = None if front == "none" else float(front)
     print(HEADER)
     total = {"n": 0, "goals": 0, "held": 0, "collisions": 0, "repeats": 0}
     for name, data_seed in ((n, s) for n in args.worlds for s in args.data_seeds):
@@ -493,7 +505,7 @@ def main() -> None:
             failed=not args.no_failed_starts,
             runs=args.runs,
             data_seed=data_seed,
-            config=FilterConfig(below_level=args.below_level) if args.below_level else None,
+            config=FilterConfig.model_validate(settings) if settings else None,
             pinned=args.pinned,
         )
         label = casl.World.load(name).name

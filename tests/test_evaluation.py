@@ -154,6 +154,33 @@ def test_four_left_taps_then_forward_at_the_doorway_touch_no_door_frame(
     assert sim.outcome == "goal" and sim.min_clearance > 0.0
 
 
+@pytest.fixture(scope="module")
+def doorway_seed1_model():
+    return fit(scripted_dataset(World.load("doorway"), n_runs=12, seed=1)).model
+
+
+@pytest.mark.parametrize("front_level", [None, 0.0])
+def test_the_repeat_driver_turning_round_the_door_frames_end_touches_nothing(
+    doorway_seed1_model, front_level
+):
+    """Issue 26: a repeat episode of ``casl evaluate`` on doorway (seed 1 data and starts, #3),
+    flat out at the crash on the lower frame's near face. Through the door, the chair turns in
+    place to face the frame's end and then drives forward while turning: the points carried
+    ahead, already below the level there, slide along the frame with their ``h`` held, and the
+    chair's own front rim, between them and the axle, went into the frame's end. The rows on
+    the chair's own front rim (``FilterConfig.front_level``, the default 0) stop it."""
+    sim = Simulator(World.load("doorway"), WheelchairConfig(), dt=0.02, time_limit=20.0)
+    start = Pose(x=1.9876583, y=1.5432406, heading=0.4186895)
+    target = np.array([3.925, 2.4053607])
+    assist = SafetyFilter(doorway_seed1_model, config=FilterConfig(front_level=front_level))
+    episode = run_episode(sim, start, target=target, safety_filter=assist)
+    if front_level is None:  # the failure: the frame's end, with the assist on
+        assert episode.outcome == "collision"
+        assert episode.contact == pytest.approx((4.075, 2.5), abs=1e-6)
+    else:
+        assert episode.outcome == "timeout" and episode.min_clearance > 0.0
+
+
 # A person on the keys at the top of the speed slider (speed, turn; from t seconds): forward-right
 # into the middle of doorway's room, forward, forward-left, reverse, a sharp right, forward.
 KEYS = [(0.0, (1.2, -0.6)), (1.92, (1.2, 0.0)), (3.58, (1.2, 0.6)), (5.48, (1.2, 0.0))]

@@ -205,7 +205,8 @@ def test_unicycle_scalar_path_matches_the_generic_dynamics_contract():
 def test_footprint_rows_are_the_barrier_condition_at_each_point_in_use(below):
     """Finite differences of h at the rim points along the unicycle's motion give the rows (a
     rear point's condition below the level is ``hdot >= 0``: it guards reversing only; holding,
-    every point's is)."""
+    every point's is, and the rim points ahead of the heading guard driving forward at
+    ``front_level`` 0 where their ``h`` is not negative)."""
     f = SafetyFilter(
         FOOTPRINT, UNICYCLE, config=FilterConfig(below_level=below), alpha=1.3, level=0.2
     )
@@ -223,15 +224,18 @@ def test_footprint_rows_are_the_barrier_condition_at_each_point_in_use(below):
     for x in rng.uniform([0, 0, -3], [4, 4, 3], (30, 3)):
         forward, h = rates(x, [1.0, 0.0])  # c_k0 of every point
         behind = rims @ (np.cos(x[2]), np.sin(x[2])) < 0
-        if np.any(rear & behind & (np.abs(forward) < 1e-3)):
-            continue  # a rear row on the edge of being kept: finite differences cannot tell
-        kept = ~rear | (behind & (forward > 0))
+        front = rear & ~behind & (forward < 0) & (h >= 0) if below == "hold" else rear & False
+        if np.any(rear & (np.abs(forward) < 1e-3)) or np.any(rear & (np.abs(h) < 1e-3)):
+            continue  # a rim row on the edge of being kept: finite differences cannot tell
+        kept = ~rear | (behind & (forward > 0)) | front
         c, d, _ = f._constraints(x)
         assert len(d) == int(kept.sum())  # every point in use has its row, no other has one
-        gain = phi(f, h - 0.2)
+        gain = np.where(front, 1.3 * h, phi(f, h - 0.2))
         for u in ([0.0, 1.0], [1.0, 0.0], [-0.4, 0.7]):
             moved, _ = rates(x, u)
-            conditions = np.sort((moved + np.where(rear, np.maximum(gain, 0.0), gain))[kept])
+            conditions = np.sort(
+                (moved + np.where(rear & ~front, np.maximum(gain, 0.0), gain))[kept]
+            )
             np.testing.assert_allclose(np.sort(c @ u - d), conditions, atol=2e-4)
         checked += 1
     assert checked >= 20
@@ -535,8 +539,10 @@ def test_the_chairs_inner_side_stays_in_the_kept_set_round_a_post_inside_a_turn(
 def reference_rows(f: SafetyFilter, x, *, rears=False):
     """The rows straight from the definitions: full kernel sums at every barrier point, ``c_k =
     grad h B_k``, ``d_k = -phi(h_k - level) - grad h . a_k`` (:func:`phi`); a rear point only
-    while its rim is behind the heading and the row bounds reversing (``c_k0 > 0``). ``rears``:
-    also which rows are rear points'."""
+    while its rim is behind the heading and the row bounds reversing (``c_k0 > 0``); holding, the
+    same rim point while it is ahead of the heading, where ``h >= 0`` and the row bounds driving
+    forward (``c_k0 < 0``), with ``phi`` toward ``front_level`` instead. ``rears``: also which rows
+    are rear points'."""
     model, dyn = f.model, f.dynamics
     pts = model.barrier_points(x[None])[0]
     a, b = model.points.rates(dyn, x)
@@ -544,12 +550,17 @@ def reference_rows(f: SafetyFilter, x, *, rears=False):
     c = np.einsum("kp,kpm->km", grad, b)
     behind = model.points.rims @ (math.cos(x[2]), math.sin(x[2])) < 0.0
     rear = model.points.rear_flags
-    keep = ~rear | (behind & (c[:, 0] > 0.0))
+    fl = f.config.front_level if f.below_level == "hold" else None
+    front = rear & ~behind & (c[:, 0] < 0.0) & (h >= 0.0) if fl is not None else rear & False
+    keep = ~rear | (behind & (c[:, 0] > 0.0)) | front
     d = -phi(f, h - f.level) - np.einsum("kp,kp->k", grad, a)
+    if fl is not None:
+        d = np.where(front, -f.alpha * np.maximum(h - fl, 0.0) - HOLD_SLACK, d)
     if f.below_level == "climb":
         d = np.where(rear, np.minimum(d, 0.0), d)  # below the level a rear row forbids reversing
-    low = float(h[~rear | behind].min())
-    return (c[keep], d[keep], low, rear[keep]) if rears else (c[keep], d[keep], low)
+    low = float(h[~rear | behind | (fl is not None)].min())
+    behind_rows = rear & ~front
+    return (c[keep], d[keep], low, behind_rows[keep]) if rears else (c[keep], d[keep], low)
 
 
 def lattice_footprint_model(seed=0):

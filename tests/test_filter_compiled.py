@@ -121,7 +121,7 @@ def test_the_compiled_qp_is_the_python_qp_on_the_same_rows(which, below, fitted,
         lo, hi = f._box_lists if i % 2 else np.sort(rng.uniform(f.u_min, f.u_max, (2, 2)), 0)
         lo, hi = list(lo), list(hi)
         rows = np.array(f._compiled.rows(*x.tolist())).reshape(-1, 3).tolist()
-        rear = py._sectors.at(float(x[2])).rear_list
+        rear = py._sectors.at(float(x[2])).kinds
         monkeypatch.setattr(py, "_footprint_table", lambda _x, r=rows, q=rear: (r, q))
         u_py, violation, active, feasible, low = py._footprint_step(x, lo, hi, u.tolist())
         u0, u1, c_violation, c_active, c_feasible, c_low = f._compiled.step(

@@ -20,6 +20,8 @@
 #include <string.h>
 
 #define HOLD_SLACK 1e-6 /* casl.filter.config.HOLD_SLACK */
+#define REAR 1          /* casl.filter.sectors.REAR: a point's kind in a sector */
+#define FRONT 2         /* casl.filter.sectors.FRONT */
 
 #ifndef M_PI /* not in strict C: the double Python's math.pi is */
 #define M_PI 3.14159265358979323846
@@ -36,7 +38,7 @@ typedef struct {
 typedef struct {
     int k;
     double *ahead, *rx, *ry;
-    unsigned char *rear;
+    unsigned char *rear; /* each point's kind: 0 carried, REAR or FRONT */
 } Sector;
 
 typedef struct {
@@ -63,6 +65,7 @@ typedef struct {
     int n_cuts;
     double *cuts;
     double bias, alpha, alpha_level, level, recovery;
+    double front_level; /* FilterConfig.front_level (used only where a sector has FRONT points) */
     int hold;        /* FilterConfig.below_level == "hold" */
     int has_rear;    /* some sector has a rear point (SafetyFilter._has_rear) */
     double w0, w1;   /* the polygon's weights (SafetyFilter._w2) */
@@ -531,13 +534,14 @@ static void *copy_buffer(PyObject *obj, const char *format, Py_ssize_t count, co
 
 static int step_init(Step *self, PyObject *args, PyObject *kwds) {
     PyObject *lattices, *sectors, *cuts;
-    double params[10];
-    static char *names[] = {"lattices", "sectors", "cuts", "bias", "alpha", "alpha_level",
-                            "level", "recovery", "hold", "w0", "w1", "iw0", "iw1", NULL};
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOdddddddddd", names, &lattices, &sectors,
+    double params[11];
+    static char *names[] = {"lattices",    "sectors", "cuts", "bias", "alpha", "alpha_level",
+                            "level",       "recovery", "hold", "front_level", "w0", "w1", "iw0",
+                            "iw1",         NULL};
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOddddddddddd", names, &lattices, &sectors,
                                      &cuts, &params[0], &params[1], &params[2], &params[3],
-                                     &params[4], &params[9], &params[5], &params[6], &params[7],
-                                     &params[8]))
+                                     &params[4], &params[9], &params[10], &params[5], &params[6],
+                                     &params[7], &params[8]))
         return -1;
     if (self->lat != NULL) {
         PyErr_SetString(PyExc_RuntimeError, "a Step is built once");
@@ -545,6 +549,7 @@ static int step_init(Step *self, PyObject *args, PyObject *kwds) {
     }
     self->bias = params[0], self->alpha = params[1], self->alpha_level = params[2];
     self->level = params[3], self->recovery = params[4], self->hold = params[9] != 0.0;
+    self->front_level = params[10];
     self->w0 = params[5], self->w1 = params[6], self->iw0 = params[7], self->iw1 = params[8];
     if (!PyList_Check(lattices) || !PyList_Check(sectors) || !PyList_Check(cuts)) {
         PyErr_SetString(PyExc_TypeError, "lattices, sectors and cuts are lists");
@@ -606,7 +611,7 @@ static int step_init(Step *self, PyObject *args, PyObject *kwds) {
         if (S->rear == NULL) return -1;
         if (S->k > self->kmax) self->kmax = S->k;
         for (int q = 0; q < S->k; q++)
-            if (S->rear[q]) self->has_rear = 1;
+            if (S->rear[q] == REAR) self->has_rear = 1;
     }
     int K = self->kmax, n = self->nmax;
     self->cap = K + K * (K - 1) / 2 + 1;
@@ -712,7 +717,7 @@ static PyObject *step_step(Step *self, PyObject *const *args, Py_ssize_t nargs) 
     double l0 = v[3], l1 = v[4], h0 = v[5], h1 = v[6], n0 = v[7], n1 = v[8];
     const Sector *S = fill_table(self, v[0], v[1], v[2]);
     double bias = self->bias, alpha = self->alpha, alpha_level = self->alpha_level;
-    double level = self->level, recovery = self->recovery;
+    double level = self->level, recovery = self->recovery, front = self->front_level;
     int hold = self->hold;
     double u0 = n0 < l0 ? l0 : n0 > h0 ? h0 : n0;
     double u1 = n1 < l1 ? l1 : n1 > h1 ? h1 : n1;
@@ -721,12 +726,15 @@ static PyObject *step_step(Step *self, PyObject *const *args, Py_ssize_t nargs) 
     Row *rows = self->rows, *behind = self->behind;
     for (int p = 0; p < S->k; p++) {
         double c0 = self->table[3 * p], c1 = self->table[3 * p + 1], h = self->table[3 * p + 2];
-        int rear = S->rear[p];
+        int rear = S->rear[p] == REAR;
         h += bias;
         if (h < low) low = h;
         if (rear && !(c0 > 0.0)) continue; /* a rear point guards reversing only */
         double d;
-        if (hold) {
+        if (S->rear[p] == FRONT) { /* the own front rim guards driving forward, at h >= 0 */
+            if (!(c0 < 0.0) || h < 0.0) continue;
+            d = (h >= front ? self->alpha * (front - h) : 0.0) - HOLD_SLACK;
+        } else if (hold) {
             d = (h >= level ? alpha_level - alpha * h : 0.0) - HOLD_SLACK;
         } else {
             d = h >= level ? alpha_level - alpha * h : recovery * (level - h);

@@ -46,11 +46,14 @@ def compiled_step(
     level: float,
     recovery: float,
     hold: bool,
+    front_level: float | None = None,
     w2: list[float],
     inverse_weights: list[float],
 ) -> Any | None:
     """The compiled step for this filter's kernel, points and settings, or ``None`` where there
-    is none (module docstring). ``w2``: the polygon's weights; ``inverse_weights``: one row's."""
+    is none (module docstring). ``front_level``: the own front rim's level where the sectors have
+    front points (:class:`casl.filter.FilterConfig`); ``w2``: the polygon's weights;
+    ``inverse_weights``: one row's."""
     lattices = kernel.lattice_parts()
     if _step is None or lattices is None:
         return None
@@ -66,6 +69,7 @@ def compiled_step(
             level,
             recovery,
             float(hold),
+            0.0 if front_level is None else float(front_level),
             w2[0],
             w2[1],
             inverse_weights[0],

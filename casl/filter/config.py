@@ -45,7 +45,18 @@ class FilterConfig(BaseModel):
     by the rear points; with no rear points, ``v = 0`` only), so turning in place is never
     blocked. ``"climb"``: the former rule, ``h`` must climb back at ``recovery (level - h)``,
     which from a start in red or a chair pinned at a wall no bounded input may meet: the chair
-    was held where it stood (issue 26; measured in ``docs/worlds.md``)."""
+    was held where it stood (issue 26; measured in ``docs/worlds.md``).
+
+    ``front_level`` (with ``"hold"`` only): the level kept on the chair's own front rim, the
+    footprint's rim points ahead of the heading: where driving forward lowers ``h`` at such a
+    point, ``hdot >= -alpha (h - front_level)``, below ``front_level`` ``h`` may not fall there,
+    and below 0 (floor the model calls unsafe: a start in red, where holding would trap the
+    chair) the point binds nothing. Below the level the rows of the points carried ahead only
+    keep their ``h`` from falling, and across a thin obstacle (a door frame's end) a forward
+    turn slid those points along it while the chair's own rim, between them and the axle, drove
+    into it. The rim's rows bound the speed alone (``c1 = 0``) and only forward, so turning and
+    reversing stay as they were and ``u = 0`` still meets every row. ``None``: no rows on the
+    chair's own front rim (the rule before; ``docs/worlds.md``)."""
 
     model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
@@ -60,6 +71,10 @@ class FilterConfig(BaseModel):
         description="below the level: hold (do not make it worse) or climb at the recovery rate",
     )
     level: float = Field(default=0.4, description="keep h >= level at every barrier point")
+    front_level: float | None = Field(
+        default=0.0,
+        description="with hold: keep h >= front_level on the chair's own front rim; None: no rows there",
+    )
     turn_weight: float = Field(default=0.02, gt=0, description="unicycle: weight of omega vs v")
     braking: float | None = Field(
         default=CHAIR_BRAKING,

@@ -33,7 +33,7 @@ from casl.filter.compiled import compiled_step, has_step
 from casl.filter.config import HOLD_SLACK, FilterConfig
 from casl.filter.problem import FilterProblem, FilterResult
 from casl.filter.qp import _solve2, _solve_polygon, _solve_rows
-from casl.filter.sectors import _HeadingSectors
+from casl.filter.sectors import FRONT, REAR, _HeadingSectors
 from casl.filter.way_out import WayOut, way_out
 
 
@@ -93,6 +93,8 @@ class SafetyFilter:
         self.level = float(level)
         self.below_level = cfg.below_level
         self._hold = cfg.below_level == "hold"
+        # the chair's own front rim guards driving forward (FilterConfig.front_level), with hold
+        self._front_level = cfg.front_level if self._hold else None
         self._has_rear = bool(np.any(model.points.rear_flags))
         self.u_min = (
             dynamics.u_min.copy() if u_min is None else np.asarray(u_min, dtype=float).reshape(m)
@@ -130,7 +132,7 @@ class SafetyFilter:
         )
         self._kernel = LocalKernel(model, reach=reach) if self._planar else None
         self._sectors = (
-            _HeadingSectors(model.points, self._kernel)
+            _HeadingSectors(model.points, self._kernel, front=self._front_level is not None)
             if isinstance(dynamics, Unicycle) and self._kernel is not None
             else None
         )
@@ -153,6 +155,7 @@ class SafetyFilter:
             level=self.level,
             recovery=self.recovery,
             hold=self._hold,
+            front_level=self._front_level,
             w2=self._w2,
             inverse_weights=self._inverse_weights,
         )
@@ -263,32 +266,50 @@ class SafetyFilter:
             return [float(v)] * self._u_shape[0]
         raise InvalidConfig(f"u_min and u_max must have {self._u_shape[0]} entries")
 
-    def _footprint_table(self, x: ArrayLike) -> tuple[list[list[float]], list[bool]]:
+    def _footprint_table(self, x: ArrayLike) -> tuple[list[list[float]], list[int]]:
         """``(grad h . (cos, sin), l_k grad h . (-sin, cos), h - bias)`` at each barrier point in
         use at the unicycle's state ``x`` (in closed form: ``a = 0``, ``B_k = [[cos, -l_k sin],
-        [sin, l_k cos]]``, so these are ``c_k``), and which of the points are rear points."""
+        [sin, l_k cos]]``, so these are ``c_k``), and each point's kind
+        (:mod:`casl.filter.sectors`: carried, rear or front)."""
         px, py, th = _state3(x)
         assert self._sectors is not None
         sector = self._sectors.at(th)
         assert self._kernel is not None
         rows = self._kernel.footprint_rows(sector.points, px, py, math.cos(th), math.sin(th))
-        return rows.tolist(), sector.rear_list
+        return rows.tolist(), sector.kinds
+
+    def _front_d(self, h: float) -> float | None:
+        """A front point's ``d`` (``c0 v >= d``): ``h`` falls toward ``front_level`` at most at
+        ``alpha``, below it not at all, and below 0 (floor the model calls unsafe, where holding
+        would trap the chair) the point binds nothing: ``None`` (:class:`FilterConfig`)."""
+        front = self._front_level
+        assert front is not None
+        if h < 0.0:
+            return None
+        return (self.alpha * (front - h) if h >= front else 0.0) - HOLD_SLACK
 
     def _footprint_rows(
         self, x: ArrayLike
     ) -> tuple[list[tuple[float, float, float]], float, list[bool]]:
         """The unicycle's rows ``(c_k0, c_k1, d_k)`` of ``C u >= d`` at state ``x`` as Python
         floats, the least ``h`` over the barrier points, and which rows are rear points'."""
-        table, rear_list = self._footprint_table(x)
+        table, kinds = self._footprint_table(x)
         bias, alpha, alpha_level = self._bias, self.alpha, self._alpha_level
         level, recovery, hold = self.level, self.recovery, self._hold
         rows, rears = [], []
         low = math.inf
-        for (c0, c1, h), rear in zip(table, rear_list, strict=True):
+        for (c0, c1, h), kind in zip(table, kinds, strict=True):
             h += bias
             if h < low:
                 low = h
+            rear = kind == REAR
             if rear and not c0 > 0.0:  # a rear point guards reversing only (casl.filter.sectors)
+                continue
+            if kind == FRONT:  # the chair's own front rim guards driving forward only
+                front_d = self._front_d(h) if c0 < 0.0 else None
+                if front_d is not None:
+                    rows.append((c0, c1, front_d))
+                    rears.append(False)
                 continue
             if hold:
                 d = (alpha_level - alpha * h if h >= level else 0.0) - HOLD_SLACK
@@ -307,7 +328,7 @@ class SafetyFilter:
         each row is made, kept only if some box input violates it, and checked at the clipped
         nominal. With ``below_level="hold"`` the input is the nearest of two sets: every row, or
         ``v <= 0`` and the rear rows only (:class:`FilterConfig`)."""
-        table, rear_list = self._footprint_table(x)
+        table, kinds = self._footprint_table(x)
         bias, alpha, alpha_level = self._bias, self.alpha, self._alpha_level
         level, recovery, hold = self.level, self.recovery, self._hold
         (l0, l1), (h0, h1), (n0, n1) = lo, hi, un
@@ -316,13 +337,19 @@ class SafetyFilter:
         binding, behind = [], []
         meets = meets_behind = True
         low = math.inf
-        for (c0, c1, h), rear in zip(table, rear_list, strict=True):
+        for (c0, c1, h), kind in zip(table, kinds, strict=True):
             h += bias
             if h < low:
                 low = h
+            rear = kind == REAR
             if rear and not c0 > 0.0:  # as in _footprint_rows
                 continue
-            if hold:
+            if kind == FRONT:
+                front_d = self._front_d(h) if c0 < 0.0 else None
+                if front_d is None:
+                    continue
+                d = front_d
+            elif hold:
                 d = (alpha_level - alpha * h if h >= level else 0.0) - HOLD_SLACK
             else:
                 d = alpha_level - alpha * h if h >= level else recovery * (level - h)
