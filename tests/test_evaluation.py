@@ -210,7 +210,8 @@ def test_flat_out_the_assist_brakes_in_time_and_never_freezes_the_chair(doorway_
     the top speed its footprint runs into the learned unsafe set (on the doorway model of the
     time, fitted with narrow frontier centres, it then stood still for good, no input meeting the
     rows, whatever the person pressed). The assist's top speed is what it can brake from."""
-    low, _ = _drive_keys(doorway_model, FilterConfig(braking=None))
+    # the failure, without the rows on the chair's own front rim too (they alone keep it at h 0.008)
+    low, _ = _drive_keys(doorway_model, FilterConfig(braking=None, front_level=None))
     assert low < 0.0  # the failure: the footprint inside {h < 0}
     low, moved = _drive_keys(doorway_model, FilterConfig())
     assert low > 0.15 and moved > 2.0
