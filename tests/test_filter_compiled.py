@@ -14,7 +14,7 @@ from casl.core.dynamics import Unicycle
 from casl.core.errors import BackendUnavailable
 from casl.core.kernel import lattice_centers
 from casl.core.model import SafetyModel
-from casl.filter import FilterConfig, SafetyFilter, available_backends, compiled
+from casl.filter import FilterConfig, SafetyFilter, available_backends, compiled, solve
 
 UNICYCLE = Unicycle()
 needs_compiled = pytest.mark.skipif(
@@ -263,3 +263,176 @@ def test_asking_for_the_compiled_step_where_the_model_has_none_is_refused():
     )  # fmt: skip
     with pytest.raises(BackendUnavailable, match="lattice"):
         SafetyFilter(off_lattice, backend="compiled")
+
+
+# The planar single integrator (the paper's system): its compiled step, _step.PointStep, against
+# SafetyFilter._point_step, and that step against the filter's generic numpy rows.
+
+
+def point_model(seed=0, sigma=0.3, *, disc=False):
+    """A single integrator's lattice model over a random walk, random weights: ``h`` at the
+    position itself (``casl.model/v1``), or on six points of a disc of radius 0.15 round it
+    (several rows a step: the polygon solver)."""
+    rng = np.random.default_rng(seed)
+    walk = np.cumsum(rng.normal(0.0, 0.12, (300, 2)), axis=0) + 2.0
+    centres = lattice_centers(walk, sigma)
+    angle = 2.0 * np.pi * np.arange(6) / 6
+    rims = 0.15 * np.column_stack([np.cos(angle), np.sin(angle)])
+    points = (
+        {"barrier": BarrierPoints("position", np.zeros((6, 2)), rims, np.ones(6, bool))}
+        if disc
+        else {}
+    )
+    theta = rng.normal(0.0, 1.5, len(centres))
+    return SafetyModel(sigma=sigma, centers=centres, theta=theta, bias=0.3, **points)
+
+
+POINT_MODELS = ["lattice", "disc", "paper"]
+
+
+def point_model_of(which, paper_fit):
+    return {
+        "lattice": point_model,
+        "disc": lambda: point_model(disc=True),
+        "paper": lambda: paper_fit.model,
+    }[which]()
+
+
+def point_steps(model, n, seed):
+    """Positions over the centres and a metre beyond, commands over the whole box."""
+    rng = np.random.default_rng(seed)
+    lo, hi = model.centers.min(axis=0) - 1.0, model.centers.max(axis=0) + 1.0
+    f = SafetyFilter(model)
+    return rng.uniform(lo, hi, (n, 2)), rng.uniform(f.u_min, f.u_max, (n, 2))
+
+
+@pytest.mark.skipif(PUREPYTHON, reason="CASL_PUREPYTHON=1: pure Python on purpose")
+def test_the_paper_systems_filter_runs_compiled(paper_fit):
+    """The paper's single integrator on its fitted lattice model takes the compiled step; an
+    installation that lost it would be ten times slower (bench/filter_latency.py --si)."""
+    assert SafetyFilter(paper_fit.model).compiled
+    assert SafetyFilter(point_model(disc=True)).compiled
+
+
+@needs_compiled
+@pytest.mark.parametrize("which", POINT_MODELS)
+def test_the_compiled_point_rows_equal_the_python_rows_to_rounding(which, paper_fit):
+    model = point_model_of(which, paper_fit)
+    f = SafetyFilter(model)
+    py = python_twin(f)
+    xs, _ = point_steps(model, 400, seed=1)
+    for x in xs:
+        rows = np.array(f._compiled.rows(*x.tolist())).reshape(-1, 3)
+        rows[:, 2] += model.bias
+        np.testing.assert_allclose(rows, np.array(py._point_table(x)), rtol=1e-11, atol=1e-11)
+
+
+@needs_compiled
+@pytest.mark.parametrize("below", ["hold", "climb"])
+@pytest.mark.parametrize("which", POINT_MODELS)
+def test_the_compiled_point_qp_is_the_python_qp_on_the_same_rows(
+    which, below, paper_fit, monkeypatch
+):
+    """Fed the compiled step's rows, the Python step returns the same input, violation, flags and
+    least ``h`` bit for bit, under either rule below the level, in boxes narrowed at random."""
+    model = point_model_of(which, paper_fit)
+    f = SafetyFilter(model, config=FilterConfig(below_level=below))
+    py = python_twin(f)
+    rng = np.random.default_rng(5)
+    xs, us = point_steps(model, 1500, seed=2)
+    kinds = {"met": 0, "moved": 0, "infeasible": 0}
+    for i, (x, u) in enumerate(zip(xs, us, strict=True)):
+        lo, hi = f._box_lists if i % 2 else np.sort(rng.uniform(f.u_min, f.u_max, (2, 2)), 0)
+        lo, hi = list(lo), list(hi)
+        rows = np.array(f._compiled.rows(*x.tolist())).reshape(-1, 3).tolist()
+        table = [[c0, c1, h + model.bias] for c0, c1, h in rows]
+        monkeypatch.setattr(py, "_point_table", lambda _x, t=table: t)
+        u_py, violation, active, feasible, low = py._point_step(x, lo, hi, u.tolist())
+        got = f._compiled.step(*x.tolist(), lo[0], lo[1], hi[0], hi[1], *u.tolist())
+        assert got == (u_py[0], u_py[1], violation, active, feasible, low)
+        kinds["met" if not active else "infeasible" if not feasible else "moved"] += 1
+    assert min(kinds.values()) > 20, kinds  # every branch was reached
+
+
+@pytest.mark.parametrize("below", ["hold", "climb"])
+@pytest.mark.parametrize("which", POINT_MODELS)
+def test_the_point_step_is_the_generic_step_on_the_numpy_rows(which, below, paper_fit):
+    """SafetyFilter._point_step (rows as Python floats) is the filter's generic path (the rows of
+    :meth:`SafetyFilter.build` from body points and rates, solved by ``casl.filter.solve``) to
+    rounding: ``c_k = grad h`` exactly, as ``B_k = I`` and ``a_k = 0``."""
+    model = point_model_of(which, paper_fit)
+    py = SafetyFilter(model, config=FilterConfig(below_level=below), backend="python")
+    xs, us = point_steps(model, 600, seed=4)
+    moved = 0
+    for x, u in zip(xs, us, strict=True):
+        a = py.filter(x, u)
+        b = solve(py.build(x, u))
+        assert (a.active, a.feasible) == (b.active, b.feasible)
+        assert a.h == pytest.approx(b.h, abs=1e-12)
+        np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-12)
+        moved += a.active
+    assert moved > 50
+
+
+@needs_compiled
+@pytest.mark.parametrize("which", POINT_MODELS)
+def test_the_compiled_and_python_point_filters_agree_on_random_states_and_boxes(which, paper_fit):
+    model = point_model_of(which, paper_fit)
+    f = SafetyFilter(model)
+    py = python_twin(f)
+    rng = np.random.default_rng(3)
+    xs, us = point_steps(model, 1000, seed=3)
+    for i, (x, u) in enumerate(zip(xs, us, strict=True)):
+        box = (None, None) if i % 2 else np.sort(rng.uniform(f.u_min, f.u_max, (2, 2)), axis=0)
+        a = f.filter(x, u, u_min=box[0], u_max=box[1])
+        b = py.filter(x, u, u_min=box[0], u_max=box[1])
+        assert (a.active, a.feasible) == (b.active, b.feasible)
+        assert a.h == pytest.approx(b.h, abs=1e-12)
+        if a.feasible:
+            np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-9)
+        else:
+            assert a.violation == pytest.approx(b.violation, abs=1e-3 * (1 + b.violation))
+
+
+@pytest.mark.parametrize("backend", ["auto", "python"])
+def test_a_point_state_that_is_not_finite_or_of_another_size_is_refused(backend):
+    f = SafetyFilter(point_model(), backend=backend)
+    for bad in ([math.nan, 2.0], [2.0, math.inf]):
+        with pytest.raises(ValueError, match="finite"):
+            f.filter(np.array(bad), np.array([0.5, 0.0]))
+    with pytest.raises(ValueError, match="2 entries"):
+        f.filter(np.array([2.0, 2.0, 0.0]), np.array([0.5, 0.0]))
+
+
+def test_a_point_state_far_off_the_lattice_sees_no_centre():
+    model = point_model()
+    f = SafetyFilter(model)
+    for x in ([1e9, -1e9], [1e300, 3.0], [-50.0, 2.0]):
+        result = f.filter(np.array(x), np.array([0.5, 0.1]))
+        assert result.h == pytest.approx(model.bias)
+        assert result.h == python_twin(f).filter(np.array(x), np.array([0.5, 0.1])).h
+
+
+@needs_compiled
+def test_a_point_filter_pickles_with_its_compiled_step():
+    f = SafetyFilter(point_model(disc=True))
+    x, u = np.array([2.1, 1.9]), np.array([0.9, -0.3])
+    other = pickle.loads(pickle.dumps(f))
+    assert other.compiled
+    a, b = f.filter(x, u), other.filter(x, u)
+    assert (a.u.tolist(), a.h, a.active, a.feasible) == (b.u.tolist(), b.h, b.active, b.feasible)
+
+
+def test_the_n_dimensional_single_integrator_filters_in_python():
+    """Beyond the plane the local kernel's windows do not apply: the generic numpy path."""
+    rng = np.random.default_rng(0)
+    model = SafetyModel(
+        sigma=0.6,
+        centers=rng.uniform(0.0, 4.0, (40, 3)),
+        theta=rng.normal(0.0, 1.0, 40),
+        bias=0.5,
+        dynamics_params={"u_min": [-1.0] * 3, "u_max": [1.0] * 3},
+    )
+    f = SafetyFilter(model)
+    assert not f.compiled
+    assert f.filter(np.full(3, 2.0), np.array([0.5, 0.2, -0.1])).u.shape == (3,)

@@ -27,8 +27,9 @@ for good; measured: ``docs/worlds.md``).
 
 Each row is a half-plane ``c_k . u >= d_k`` (``c_k = B_k' grad h``, ``d_k = -phi(h_k - level) -
 grad h . a_k``), and the rows are solved exactly, without a solver (:mod:`casl.filter.qp`). For
-the unicycle on a lattice model the whole step runs compiled where the installation has it
-(:mod:`casl.filter.compiled`; :attr:`SafetyFilter.compiled`), the same step as in Python.
+the unicycle and the planar single integrator on a lattice model the whole step runs compiled
+where the installation has it (:mod:`casl.filter.compiled`; :attr:`SafetyFilter.compiled`), the
+same step as in Python.
 
 The modules, each building on those before it: ``config`` (:class:`FilterConfig`, the assist's
 settings), ``qp`` (the exact small-QP solvers, which know nothing of ``h``), ``problem``

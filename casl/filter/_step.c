@@ -10,6 +10,9 @@
  * recurrence outward from the node nearest q (two exponentials per point and axis instead of n;
  * each factor falls monotonically there, so nothing overflows and the far ones underflow to 0).
  *
+ * PointStep, built with the same numbers, is the planar single integrator's step
+ * (SafetyFilter._point_step): h and grad h at the points x + o_k are its rows, solved the same way.
+ *
  * Plain C and the CPython API only (no numpy headers): the model's arrays are copied in once.
  * The interpreter's lock is held throughout, so one object's scratch space is never shared.
  */
@@ -768,6 +771,132 @@ static PyObject *step_step(Step *self, PyObject *const *args, Py_ssize_t nargs) 
                          out.active ? Py_True : Py_False, out.feasible ? Py_True : Py_False, low);
 }
 
+/* ---------------------------------------------------------------------------------------------
+ * The planar single integrator's step (PointStep): xdot = u, h read at points p_k = x + o_k, so
+ * each row is c_k = grad h(p_k) (B_k = I, a_k = 0) and d_k from h(p_k) alone. It is
+ * SafetyFilter._point_step in Python: casl.local_kernel._Lattice.add at the points, the rows,
+ * then casl.filter.qp._solve_two. A PointStep is built with Step's own numbers
+ * (casl/filter/compiled.py): its one "sector" holds the points' offsets as rims (ahead 0).
+ */
+
+/* Add one lattice's (dh/dx, dh/dy, h - bias) at the points x + o_k to self->table. */
+static void point_sums(Step *self, const Lattice *L, const Sector *S, double x, double y) {
+    Py_ssize_t n = L->n;
+    double fi = py_floordiv(x - L->x0, L->step) - (double)L->off;
+    double fj = py_floordiv(y - L->y0, L->step) - (double)L->off;
+    if (!(-n < fi && fi < (double)(L->last0 - n) && -n < fj && fj < (double)(L->last1 - n)))
+        return;
+    Py_ssize_t i = (Py_ssize_t)fi, j = (Py_ssize_t)fj;
+    double wx0 = L->x0 + L->step * (double)i, wy0 = L->y0 + L->step * (double)j;
+    const double *block = L->padded + (i + n) * L->cols + 3 * (j + n);
+    double g = L->inv_s2;
+    double *ex = self->ex, *ey = self->ey, *acc = self->acc;
+    for (int p0 = 0; p0 < S->k; p0 += GROUP) {
+        int count = S->k - p0 < GROUP ? S->k - p0 : GROUP;
+        for (int t = 0; t < count; t++) {
+            double px = x + S->rx[p0 + t], py = y + S->ry[p0 + t];
+            factors(ex + t * n, n, L->step, L->k, L->c1, L->c2, px - wx0);
+            factors(ey + t * n, n, L->step, L->k, L->c1, L->c2, py - wy0);
+        }
+        window_sums(acc, ex, block, n, L->cols, count);
+        for (int t = 0; t < count; t++) {
+            int p = p0 + t;
+            const double *at = acc + t * 3 * n, *et = ey + t * n;
+            double h = 0.0, tx = 0.0, ty = 0.0;
+            for (Py_ssize_t q = 0; q < n; q++) {
+                h += et[q] * at[3 * q];
+                tx += et[q] * at[3 * q + 1];
+                ty += et[q] * at[3 * q + 2];
+            }
+            double px = x + S->rx[p], py = y + S->ry[p];
+            double *row = self->table + 3 * p;
+            row[0] += (tx - px * h) * g; /* grad h = (t - p h) / sigma^2 */
+            row[1] += (ty - py * h) * g;
+            row[2] += h;
+        }
+    }
+}
+
+/* The table (dh/dx, dh/dy, h - bias) at every point at (x, y). */
+static const Sector *point_table(Step *self, double x, double y) {
+    const Sector *S = &self->sec[0];
+    memset(self->table, 0, sizeof(double) * 3 * (size_t)S->k);
+    for (int p = 0; p < self->n_lat; p++) point_sums(self, &self->lat[p], S, x, y);
+    return S;
+}
+
+/* The call's `want` numbers into v, a position (x, y) first, which must be finite. */
+static int read_point_args(PyObject *const *args, Py_ssize_t nargs, Py_ssize_t want, double *v,
+                           const char *usage) {
+    if (nargs != want) {
+        PyErr_SetString(PyExc_TypeError, usage);
+        return -1;
+    }
+    for (Py_ssize_t p = 0; p < want; p++) {
+        v[p] = PyFloat_AsDouble(args[p]);
+        if (v[p] == -1.0 && PyErr_Occurred()) return -1;
+    }
+    if (!(isfinite(v[0]) && isfinite(v[1]))) {
+        PyErr_SetString(PyExc_ValueError, "the state must be finite");
+        return -1;
+    }
+    return 0;
+}
+
+/* rows(x, y) -> (dh/dx, dh/dy, h - bias, ...) at every point (tests). */
+static PyObject *point_rows(Step *self, PyObject *const *args, Py_ssize_t nargs) {
+    double v[2];
+    if (not_built(self) || read_point_args(args, nargs, 2, v, "rows(x, y)") < 0) return NULL;
+    const Sector *S = point_table(self, v[0], v[1]);
+    PyObject *out = PyTuple_New(3 * S->k);
+    if (out == NULL) return NULL;
+    for (int p = 0; p < 3 * S->k; p++) {
+        PyObject *f = PyFloat_FromDouble(self->table[p]);
+        if (f == NULL) {
+            Py_DECREF(out);
+            return NULL;
+        }
+        PyTuple_SET_ITEM(out, p, f);
+    }
+    return out;
+}
+
+/* step(x, y, l0, l1, h0, h1, n0, n1) -> (u0, u1, violation, active, feasible, low):
+ * SafetyFilter._point_step. */
+static PyObject *point_step(Step *self, PyObject *const *args, Py_ssize_t nargs) {
+    double v[8];
+    const char *usage = "step(x, y, l0, l1, h0, h1, n0, n1)";
+    if (not_built(self) || read_point_args(args, nargs, 8, v, usage) < 0) return NULL;
+    double l0 = v[2], l1 = v[3], h0 = v[4], h1 = v[5], n0 = v[6], n1 = v[7];
+    const Sector *S = point_table(self, v[0], v[1]);
+    double bias = self->bias, alpha = self->alpha, level = self->level;
+    double recovery = self->recovery;
+    double u0 = n0 < l0 ? l0 : n0 > h0 ? h0 : n0;
+    double u1 = n1 < l1 ? l1 : n1 > h1 ? h1 : n1;
+    double low = INFINITY;
+    int nr = 0, meets = 1;
+    Row *rows = self->rows;
+    for (int p = 0; p < S->k; p++) {
+        double c0 = self->table[3 * p], c1 = self->table[3 * p + 1];
+        double h = self->table[3 * p + 2] + bias;
+        if (h < low) low = h;
+        double d;
+        if (self->hold) {
+            double s = level - h;
+            d = alpha * (s < 0.0 ? s : 0.0) - HOLD_SLACK;
+        } else {
+            d = (h >= level ? alpha : recovery) * (level - h);
+        }
+        if (!(c0 * u0 + c1 * u1 - d >= 0.0)) meets = 0;
+        if ((c0 >= 0 ? c0 * l0 : c0 * h0) + (c1 >= 0 ? c1 * l1 : c1 * h1) < d)
+            rows[nr++] = (Row){c0, c1, d};
+    }
+    Solved out = meets ? (Solved){u0, u1, 0.0, 0, 1}
+                       : solve_binding(self, rows, nr, l0, l1, h0, h1, n0, n1);
+    return Py_BuildValue("(dddOOd)", out.u0, out.u1, out.violation,
+                         out.active ? Py_True : Py_False, out.feasible ? Py_True : Py_False, low);
+}
+
 static PyMethodDef step_methods[] = {
     {"step", (PyCFunction)(void (*)(void))step_step, METH_FASTCALL,
      "step(x, y, heading, l0, l1, h0, h1, n0, n1) -> (u0, u1, violation, active, feasible, "
@@ -788,6 +917,27 @@ static PyTypeObject StepType = {
     .tp_methods = step_methods,
 };
 
+static PyMethodDef point_methods[] = {
+    {"step", (PyCFunction)(void (*)(void))point_step, METH_FASTCALL,
+     "step(x, y, l0, l1, h0, h1, n0, n1) -> (u0, u1, violation, active, feasible, least h): "
+     "one filter step of the planar single integrator (SafetyFilter._point_step)."},
+    {"rows", (PyCFunction)(void (*)(void))point_rows, METH_FASTCALL,
+     "rows(x, y) -> (dh/dx, dh/dy, h - bias) at each barrier point, flat."},
+    {NULL, NULL, 0, NULL},
+};
+
+static PyTypeObject PointStepType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "casl.filter._step.PointStep",
+    .tp_doc = "The planar single integrator's filter step on a lattice model, compiled "
+              "(casl.filter.compiled); built with Step's arguments.",
+    .tp_basicsize = sizeof(Step),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)step_init,
+    .tp_dealloc = (destructor)step_dealloc,
+    .tp_methods = point_methods,
+};
+
 static struct PyModuleDef module = {
     PyModuleDef_HEAD_INIT,
     .m_name = "_step",
@@ -796,12 +946,18 @@ static struct PyModuleDef module = {
 };
 
 PyMODINIT_FUNC PyInit__step(void) {
-    if (PyType_Ready(&StepType) < 0) return NULL;
+    if (PyType_Ready(&StepType) < 0 || PyType_Ready(&PointStepType) < 0) return NULL;
     PyObject *m = PyModule_Create(&module);
     if (m == NULL) return NULL;
     Py_INCREF(&StepType);
     if (PyModule_AddObject(m, "Step", (PyObject *)&StepType) < 0) {
         Py_DECREF(&StepType);
+        Py_DECREF(m);
+        return NULL;
+    }
+    Py_INCREF(&PointStepType);
+    if (PyModule_AddObject(m, "PointStep", (PyObject *)&PointStepType) < 0) {
+        Py_DECREF(&PointStepType);
         Py_DECREF(m);
         return NULL;
     }

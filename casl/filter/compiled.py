@@ -1,6 +1,8 @@
-"""The unicycle filter's step compiled (:mod:`casl.filter._step`, plain C on the CPython API),
-when the package was built with it: the same rows and the same exact QP as
-:meth:`casl.SafetyFilter._footprint_step`, operation for operation, in one call.
+"""The filter's step compiled (:mod:`casl.filter._step`, plain C on the CPython API), when the
+package was built with it: for the unicycle the same rows and the same exact QP as
+:meth:`casl.SafetyFilter._footprint_step`, operation for operation, in one call
+(:func:`compiled_step`); for the planar single integrator those of
+:meth:`casl.SafetyFilter._point_step` (:func:`compiled_point_step`).
 
 A step in Python spends about 13 us in six numpy calls for ``h`` and ``grad h`` at the barrier
 points and up to tens of microseconds solving the rows as Python floats; compiled, the whole
@@ -17,7 +19,10 @@ import warnings
 from types import ModuleType
 from typing import Any
 
+import numpy as np
+
 from casl.core.backends import PUREPYTHON, available
+from casl.core.kernel import Array
 from casl.core.local_kernel import LocalKernel
 from casl.filter.sectors import _HeadingSectors
 
@@ -72,6 +77,57 @@ def compiled_step(
             inverse_weights[1],
         )
     except (TypeError, ValueError) as error:  # a stale build, or arrays it cannot read as they are
+        warnings.warn(
+            f"the compiled filter step refused this model ({error}); filtering in Python",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        return None
+
+
+def compiled_point_step(
+    kernel: LocalKernel,
+    offsets: Array,
+    *,
+    bias: float,
+    alpha: float,
+    level: float,
+    recovery: float,
+    hold: bool,
+    w2: list[float],
+    inverse_weights: list[float],
+) -> Any | None:
+    """The planar single integrator's compiled step (``_step.PointStep``: ``h`` and ``grad h`` at
+    the points ``x + offsets_k`` ``(K, 2)``, then the same QP), or ``None`` where there is none.
+    It takes :func:`compiled_step`'s numbers: the offsets are one sector's rims, ahead 0."""
+    lattices = kernel.lattice_parts()
+    if _step is None or lattices is None:
+        return None
+    k = len(offsets)
+    points = (
+        k,
+        np.zeros(k),
+        np.ascontiguousarray(offsets[:, 0], dtype=np.float64),
+        np.ascontiguousarray(offsets[:, 1], dtype=np.float64),
+        bytes(k),
+    )
+    try:
+        return _step.PointStep(
+            lattices,
+            [points],
+            [],
+            bias,
+            alpha,
+            alpha * level,
+            level,
+            recovery,
+            float(hold),
+            w2[0],
+            w2[1],
+            inverse_weights[0],
+            inverse_weights[1],
+        )
+    except (AttributeError, TypeError, ValueError) as error:  # a stale build, as compiled_step
         warnings.warn(
             f"the compiled filter step refused this model ({error}); filtering in Python",
             RuntimeWarning,
