@@ -768,3 +768,38 @@ def test_n_dimensional_filter_refuses_a_state_of_another_dimension():
     f = SafetyFilter(blob_model_nd(3))
     with pytest.raises(InvalidConfig, match="3 entries"):
         f.filter(np.zeros(2), np.zeros(3))
+
+
+@pytest.mark.parametrize("below", ["hold", "climb"])
+@pytest.mark.parametrize("backend", ["auto", "python"])
+def test_a_held_step_keeps_h_at_the_next_sample(paper_fit, backend, below):
+    """With ``FilterConfig.dt`` the single integrator's input, held for ``dt``, ends where ``h``
+    at every barrier point has fallen no more than its row allows over the step (and never
+    less than not at all): ``h(x + dt u) >= h(x) + dt min(d, 0)``; steps the linear rows alone
+    would let overshoot are cut."""
+    model = paper_fit.model
+    dt = 0.2
+    f = SafetyFilter(model, config=FilterConfig(dt=dt, below_level=below), backend=backend)
+    plain = SafetyFilter(model, config=FilterConfig(below_level=below), backend=backend)
+    rng = np.random.default_rng(0)
+    cut = 0
+    for _ in range(400):
+        x = rng.uniform(0.0, 1.0, 2)
+        nominal = rng.uniform(-1.0, 1.0, 2)
+        result = f.filter(x, nominal)
+        d = f.build(x, nominal).d
+        h_now = model.h(x[None])[0]
+        assert model.h((x + dt * result.u)[None])[0] >= h_now + dt * min(d[0], 0.0) - 1e-6
+        free = plain.filter(x, nominal)
+        if not np.allclose(result.u, free.u):
+            cut += 1
+            assert result.active
+            assert np.linalg.norm(result.u) < np.linalg.norm(free.u)  # a fraction of it
+    assert cut >= 10
+
+
+def test_the_sampled_check_is_refused_where_the_held_step_is_not_x_plus_dt_u():
+    with pytest.raises(InvalidConfig, match="planar single integrator"):
+        SafetyFilter(FOOTPRINT, config=FilterConfig(dt=0.1))
+    with pytest.raises(InvalidConfig, match="planar single integrator"):
+        SafetyFilter(blob_model_nd(3), config=FilterConfig(dt=0.1))

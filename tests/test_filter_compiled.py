@@ -348,7 +348,7 @@ def test_the_compiled_point_qp_is_the_python_qp_on_the_same_rows(
         table = [[c0, c1, h + model.bias] for c0, c1, h in rows]
         monkeypatch.setattr(py, "_point_table", lambda _x, t=table: t)
         u_py, violation, active, feasible, low = py._point_step(x, lo, hi, u.tolist())
-        got = f._compiled.step(*x.tolist(), lo[0], lo[1], hi[0], hi[1], *u.tolist())
+        got = f._compiled.step(*x.tolist(), lo[0], lo[1], hi[0], hi[1], *u.tolist(), 0.0)
         assert got == (u_py[0], u_py[1], violation, active, feasible, low)
         kinds["met" if not active else "infeasible" if not feasible else "moved"] += 1
     assert min(kinds.values()) > 20, kinds  # every branch was reached
@@ -375,10 +375,14 @@ def test_the_point_step_is_the_generic_step_on_the_numpy_rows(which, below, pape
 
 
 @needs_compiled
+@pytest.mark.parametrize("dt", [None, 0.2])
 @pytest.mark.parametrize("which", POINT_MODELS)
-def test_the_compiled_and_python_point_filters_agree_on_random_states_and_boxes(which, paper_fit):
+def test_the_compiled_and_python_point_filters_agree_on_random_states_and_boxes(
+    which, dt, paper_fit
+):
+    """Without and with the sampled-data check (``FilterConfig.dt``, the same bisection)."""
     model = point_model_of(which, paper_fit)
-    f = SafetyFilter(model)
+    f = SafetyFilter(model, config=FilterConfig(dt=dt))
     py = python_twin(f)
     rng = np.random.default_rng(3)
     xs, us = point_steps(model, 1000, seed=3)

@@ -861,13 +861,40 @@ static PyObject *point_rows(Step *self, PyObject *const *args, Py_ssize_t nargs)
     return out;
 }
 
-/* step(x, y, l0, l1, h0, h1, n0, n1) -> (u0, u1, violation, active, feasible, low):
- * SafetyFilter._point_step. */
+/* SafetyFilter._held_step: whether (u0, u1) had to be cut to the largest fraction s of it (by
+ * bisection from [0, 1]) that keeps h(x + s dt u + o_k) >= floors_k (self->behind[k].d) at every
+ * point. */
+enum { SAMPLED_BISECTIONS = 12 }; /* casl.filter.config.SAMPLED_BISECTIONS */
+
+static int held_keeps(Step *self, double x, double y, double s, double dt, double u0,
+                      double u1) {
+    const Sector *S = point_table(self, x + s * dt * u0, y + s * dt * u1);
+    for (int p = 0; p < S->k; p++)
+        if (!(self->table[3 * p + 2] + self->bias >= self->behind[p].d)) return 0;
+    return 1;
+}
+
+static int held_step(Step *self, double x, double y, double dt, double *u0, double *u1) {
+    if (held_keeps(self, x, y, 1.0, dt, *u0, *u1)) return 0;
+    double lo = 0.0, hi = 1.0;
+    for (int q = 0; q < SAMPLED_BISECTIONS; q++) {
+        double mid = 0.5 * (lo + hi);
+        if (held_keeps(self, x, y, mid, dt, *u0, *u1))
+            lo = mid;
+        else
+            hi = mid;
+    }
+    *u0 = lo * *u0, *u1 = lo * *u1;
+    return 1;
+}
+
+/* step(x, y, l0, l1, h0, h1, n0, n1, dt) -> (u0, u1, violation, active, feasible, low):
+ * SafetyFilter._point_step; dt 0: no sampled-data check (FilterConfig.dt None). */
 static PyObject *point_step(Step *self, PyObject *const *args, Py_ssize_t nargs) {
-    double v[8];
-    const char *usage = "step(x, y, l0, l1, h0, h1, n0, n1)";
-    if (not_built(self) || read_point_args(args, nargs, 8, v, usage) < 0) return NULL;
-    double l0 = v[2], l1 = v[3], h0 = v[4], h1 = v[5], n0 = v[6], n1 = v[7];
+    double v[9];
+    const char *usage = "step(x, y, l0, l1, h0, h1, n0, n1, dt)";
+    if (not_built(self) || read_point_args(args, nargs, 9, v, usage) < 0) return NULL;
+    double l0 = v[2], l1 = v[3], h0 = v[4], h1 = v[5], n0 = v[6], n1 = v[7], dt = v[8];
     const Sector *S = point_table(self, v[0], v[1]);
     double bias = self->bias, alpha = self->alpha, level = self->level;
     double recovery = self->recovery;
@@ -890,9 +917,11 @@ static PyObject *point_step(Step *self, PyObject *const *args, Py_ssize_t nargs)
         if (!(c0 * u0 + c1 * u1 - d >= 0.0)) meets = 0;
         if ((c0 >= 0 ? c0 * l0 : c0 * h0) + (c1 >= 0 ? c1 * l1 : c1 * h1) < d)
             rows[nr++] = (Row){c0, c1, d};
+        self->behind[p].d = h + dt * (d < 0.0 ? d : 0.0); /* the sampled check's floor */
     }
     Solved out = meets ? (Solved){u0, u1, 0.0, 0, 1}
                        : solve_binding(self, rows, nr, l0, l1, h0, h1, n0, n1);
+    if (dt > 0.0 && held_step(self, v[0], v[1], dt, &out.u0, &out.u1)) out.active = 1;
     return Py_BuildValue("(dddOOd)", out.u0, out.u1, out.violation,
                          out.active ? Py_True : Py_False, out.feasible ? Py_True : Py_False, low);
 }
@@ -919,8 +948,9 @@ static PyTypeObject StepType = {
 
 static PyMethodDef point_methods[] = {
     {"step", (PyCFunction)(void (*)(void))point_step, METH_FASTCALL,
-     "step(x, y, l0, l1, h0, h1, n0, n1) -> (u0, u1, violation, active, feasible, least h): "
-     "one filter step of the planar single integrator (SafetyFilter._point_step)."},
+     "step(x, y, l0, l1, h0, h1, n0, n1, dt) -> (u0, u1, violation, active, feasible, least h): "
+     "one filter step of the planar single integrator (SafetyFilter._point_step); dt 0: no "
+     "sampled-data check."},
     {"rows", (PyCFunction)(void (*)(void))point_rows, METH_FASTCALL,
      "rows(x, y) -> (dh/dx, dh/dy, h - bias) at each barrier point, flat."},
     {NULL, NULL, 0, NULL},

@@ -65,6 +65,7 @@ class PointStep:
         h1: float,
         n0: float,
         n1: float,
+        dt: float,
         /,
     ) -> tuple[float, float, float, bool, bool, float]: ...
     def rows(self, x: float, y: float, /) -> tuple[float, ...]: ...

@@ -15,6 +15,9 @@ from casl.core.dynamics import CHAIR_ACCEL, ControlAffine, Unicycle
 # so that a row of h almost flat (floor far from every run, gradient ~1e-9) forbids nothing,
 # where "hdot >= 0" exactly cut half of all inputs along the rounding's direction.
 HOLD_SLACK = 1e-6
+# halvings of the held step's fraction when FilterConfig.dt is set: the input kept is within
+# 2^-12 (0.02 %) of the largest fraction of the solved one that keeps h at the next sample
+SAMPLED_BISECTIONS = 12
 CHAIR_BRAKING = CHAIR_ACCEL  # [m/s^2] the simulated chair's acceleration limit bounds its braking
 
 
@@ -35,6 +38,14 @@ class FilterConfig(BaseModel):
     braking [m/s^2] (unicycle): the assist drives no faster than the chair can stop from within
     its look-ahead, ``sqrt(2 braking lookahead)`` (0.95 m/s for the simulated chair, 1.5 m/s^2
     and 0.3 m), since it reads ``h`` no farther ahead; ``None``: no such limit.
+    ``dt``: the single integrator's control period [s], ``None`` (the default): the condition
+    in continuous time only. An input held for ``dt`` moves the single integrator exactly to
+    ``x + dt u``, and from a step that is long against the kernel's width (the paper's 10 Hz at
+    the box's full 1.4 m/s is 0.14 m, two widths) ``h`` at the next sample is far from its
+    linearisation: the filter then also keeps ``h(x + dt u + o_k) >= h_k + dt min(d_k, 0)`` at
+    every barrier point (``h`` falls over the step no more than the row allows, and never rises
+    less than not at all), taking the largest fraction of the solved input that does (``u = 0``
+    always does; :meth:`casl.SafetyFilter.filter`).
 
     ``below_level``: what the assist asks at a barrier point already below the level.
     ``"hold"`` (the default): do not make it worse and let it get better. Such a point's ``h``
@@ -65,6 +76,12 @@ class FilterConfig(BaseModel):
         default=CHAIR_BRAKING,
         gt=0,
         description="unicycle: the chair's braking [m/s^2]; top speed sqrt(2 braking lookahead)",
+    )
+    dt: float | None = Field(
+        default=None,
+        gt=0,
+        description="single integrator: the control period [s] its input is held for; also keep "
+        "the condition at the next sample, h(x + dt u) >= h + dt min(d, 0)",
     )
 
     def weights(self, dynamics: ControlAffine) -> tuple[float, ...]:

@@ -30,7 +30,7 @@ from casl.core.margin_model import AnyModel, on_floor
 from casl.core.model import SafetyModel
 from casl.data.world import World
 from casl.filter.compiled import compiled_point_step, compiled_step, has_step
-from casl.filter.config import HOLD_SLACK, FilterConfig
+from casl.filter.config import HOLD_SLACK, SAMPLED_BISECTIONS, FilterConfig
 from casl.filter.problem import FilterProblem, FilterResult
 from casl.filter.qp import _solve2, _solve_polygon, _solve_rows, _solve_two
 from casl.filter.sectors import _HeadingSectors
@@ -141,6 +141,12 @@ class SafetyFilter:
             if isinstance(dynamics, SingleIntegrator) and self._kernel is not None
             else None
         )
+        self._dt = cfg.dt
+        if self._dt is not None and self._offsets is None:
+            raise InvalidConfig(
+                "dt (the sampled-data check) is for the planar single integrator, whose held "
+                f"input moves it exactly to x + dt u; not for {dynamics.name} in {model.dim}-D"
+            )
         self._compiled = self._compile()
         if backend == "compiled" and self._compiled is None:
             raise BackendUnavailable(
@@ -238,7 +244,7 @@ class SafetyFilter:
                 px, py = _state2(x)
                 n0, n1 = nominal.tolist()
                 u0, u1, violation, active, feasible, h = self._compiled.step(
-                    px, py, lo[0], lo[1], hi[0], hi[1], n0, n1
+                    px, py, lo[0], lo[1], hi[0], hi[1], n0, n1, self._dt or 0.0
                 )
                 return FilterResult(np.array((u0, u1)), nominal, h, active, feasible, violation)
             u, violation, active, feasible, h = self._point_step(x, lo, hi, nominal.tolist())
@@ -314,10 +320,11 @@ class SafetyFilter:
         self, x: ArrayLike, lo: list[float], hi: list[float], un: list[float]
     ) -> tuple[list[float], float, bool, bool, float]:
         """The planar single integrator's step: :meth:`_point_table`'s rows, ``d_k`` as
-        :meth:`_constraints_rear` makes it (no drift), solved by :func:`casl.filter.qp._solve_two`
-        (the compiled ``PointStep`` does the same, operation for operation)."""
-        alpha, level, recovery = self.alpha, self.level, self.recovery
-        rows = []
+        :meth:`_constraints_rear` makes it (no drift), solved by :func:`casl.filter.qp._solve_two`;
+        with ``FilterConfig.dt``, then :meth:`_held_step` (the compiled ``PointStep`` does the
+        same, operation for operation)."""
+        alpha, level, recovery, dt = self.alpha, self.level, self.recovery, self._dt
+        rows, floors = [], []
         low = math.inf
         for c0, c1, h in self._point_table(x):
             if h < low:
@@ -328,10 +335,40 @@ class SafetyFilter:
             else:
                 d = (alpha if h >= level else recovery) * (level - h)
             rows.append((c0, c1, d))
+            if dt is not None:
+                floors.append(h + dt * (d if d < 0.0 else 0.0))
         u, violation, active, feasible = _solve_two(
             rows, lo, hi, un, self._inverse_weights, self._w2
         )
+        if dt is not None and self._held_step(x, u, floors):
+            active = True
         return u, violation, active, feasible, low
+
+    def _held_step(self, x: ArrayLike, u: list[float], floors: list[float]) -> bool:
+        """Whether ``u`` (changed in place) had to be cut to keep ``h(x + dt u + o_k) >=
+        floors_k`` at every point (``FilterConfig.dt``): the input itself if it does, else the
+        largest fraction ``s`` of it found by bisection, ``SAMPLED_BISECTIONS`` halvings from
+        ``[0, 1]`` (``s = 0``, standing still, always does)."""
+        px, py = _state2(x)
+        dt = self._dt
+        assert dt is not None
+        u0, u1 = u
+
+        def keeps(s: float) -> bool:
+            table = self._point_table([px + s * dt * u0, py + s * dt * u1])
+            return all([row[2] >= f for row, f in zip(table, floors, strict=True)])
+
+        if keeps(1.0):
+            return False
+        lo, hi = 0.0, 1.0
+        for _ in range(SAMPLED_BISECTIONS):
+            mid = 0.5 * (lo + hi)
+            if keeps(mid):
+                lo = mid
+            else:
+                hi = mid
+        u[0], u[1] = lo * u0, lo * u1
+        return True
 
     def _footprint_table(self, x: ArrayLike) -> tuple[list[list[float]], list[bool]]:
         """``(grad h . (cos, sin), l_k grad h . (-sin, cos), h - bias)`` at each barrier point in

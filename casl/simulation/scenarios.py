@@ -1,5 +1,5 @@
-"""The paper's preliminary-results setting, and a robot arm's reach round an obstacle in 3-D, each
-generated deterministically from a seed.
+"""The paper's preliminary-results setting (and two of it side by side, two obstacles), and a
+robot arm's reach round an obstacle in 3-D, each generated deterministically from a seed.
 
 A single integrator on the unit square, one round obstacle at (0.5, 0.4) of radius 0.1, a target
 near (0.9, 0.8). Every run heads from a start toward the obstacle and swerves around it past a
@@ -154,6 +154,40 @@ def paper_dataset(
             )
         )
     return Dataset(dynamics="single_integrator", dt=sc.dt, demonstrations=demos)
+
+
+def two_obstacle_scenarios() -> tuple[PaperScenario, PaperScenario]:
+    """Two obstacles on a 2 x 1 floor: the paper scenario and its mirror image across ``x = 1``
+    (obstacles at (0.5, 0.4) and (1.5, 0.4), runs from both outer sides to goals 0.2 apart in
+    the middle)."""
+    a = PaperScenario()
+    b = PaperScenario(
+        obstacle_center=(2.0 - a.obstacle_center[0], a.obstacle_center[1]),
+        goal=(2.0 - a.goal[0], a.goal[1]),
+        bounds=(1.0, 2.0, 0.0, 1.0),
+        starts=tuple((2.0 - x, y) for x, y in a.starts),
+    )
+    return a, b
+
+
+def two_obstacle_dataset(*, n_success: int = 8, n_failure: int = 6, seed: int = 0) -> Dataset:
+    """:func:`paper_dataset`'s runs round each obstacle of :func:`two_obstacle_scenarios` (ids
+    ``left-`` and ``right-``); every run keeps clear of the other obstacle, so its rewards and
+    contacts are its own scene's."""
+    demos: list[Demonstration] = []
+    scenes = two_obstacle_scenarios()
+    for side, sc, other in (("left", scenes[0], scenes[1]), ("right", scenes[1], scenes[0])):
+        part = paper_dataset(
+            n_success=n_success,
+            n_failure=n_failure,
+            seed=seed if side == "left" else seed + 1,
+            scenario=sc,
+        )
+        for d in part.demonstrations:
+            if np.min(other.clearance(d.states)) <= 0.05:
+                raise InvalidConfig(f"run {d.id} passes within 5 cm of the other obstacle")
+            demos.append(d.model_copy(update={"id": f"{side}-{d.id}"}))
+    return Dataset(dynamics="single_integrator", dt=scenes[0].dt, demonstrations=demos)
 
 
 @dataclass(frozen=True)
