@@ -266,7 +266,7 @@ def test_asking_for_the_compiled_step_where_the_model_has_none_is_refused():
 
 
 # The planar single integrator (the paper's system): its compiled step, _step.PointStep, against
-# SafetyFilter._point_step, and that step against the filter's generic numpy rows.
+# casl.filter.points._PointRows.step, and that step against the filter's generic numpy rows.
 
 
 def point_model(seed=0, sigma=0.3, *, disc=False):
@@ -324,7 +324,7 @@ def test_the_compiled_point_rows_equal_the_python_rows_to_rounding(which, paper_
     for x in xs:
         rows = np.array(f._compiled.rows(*x.tolist())).reshape(-1, 3)
         rows[:, 2] += model.bias
-        np.testing.assert_allclose(rows, np.array(py._point_table(x)), rtol=1e-11, atol=1e-11)
+        np.testing.assert_allclose(rows, np.array(py._points.table(x)), rtol=1e-11, atol=1e-11)
 
 
 @needs_compiled
@@ -346,8 +346,8 @@ def test_the_compiled_point_qp_is_the_python_qp_on_the_same_rows(
         lo, hi = list(lo), list(hi)
         rows = np.array(f._compiled.rows(*x.tolist())).reshape(-1, 3).tolist()
         table = [[c0, c1, h + model.bias] for c0, c1, h in rows]
-        monkeypatch.setattr(py, "_point_table", lambda _x, t=table: t)
-        u_py, violation, active, feasible, low = py._point_step(x, lo, hi, u.tolist())
+        monkeypatch.setattr(py._points, "table", lambda _x, t=table: t)
+        u_py, violation, active, feasible, low = py._points.step(x, lo, hi, u.tolist())
         got = f._compiled.step(*x.tolist(), lo[0], lo[1], hi[0], hi[1], *u.tolist(), 0.0)
         assert got == (u_py[0], u_py[1], violation, active, feasible, low)
         kinds["met" if not active else "infeasible" if not feasible else "moved"] += 1
@@ -357,7 +357,7 @@ def test_the_compiled_point_qp_is_the_python_qp_on_the_same_rows(
 @pytest.mark.parametrize("below", ["hold", "climb"])
 @pytest.mark.parametrize("which", POINT_MODELS)
 def test_the_point_step_is_the_generic_step_on_the_numpy_rows(which, below, paper_fit):
-    """SafetyFilter._point_step (rows as Python floats) is the filter's generic path (the rows of
+    """The point step (casl.filter.points: rows as Python floats) is the filter's generic path (the rows of
     :meth:`SafetyFilter.build` from body points and rates, solved by ``casl.filter.solve``) to
     rounding: ``c_k = grad h`` exactly, as ``B_k = I`` and ``a_k = 0``."""
     model = point_model_of(which, paper_fit)

@@ -34,8 +34,9 @@ same step as in Python.
 The modules, each building on those before it: ``config`` (:class:`FilterConfig`, the assist's
 settings), ``qp`` (the exact small-QP solvers, which know nothing of ``h``), ``problem``
 (:class:`FilterProblem`, :class:`FilterResult`, :func:`solve`), ``sectors`` (the unicycle's
-barrier points in use at each heading), ``compiled`` (the step in C), ``way_out`` (:func:`way_out`:
-the move the assist lets through, in plain words, for a readout) and ``safety_filter``
+barrier points in use at each heading), ``points`` (the planar single integrator's step),
+``compiled`` (the step in C), ``way_out`` (:func:`way_out`: the move the assist lets through, in
+plain words, for a readout) and ``safety_filter``
 (:class:`SafetyFilter`, which builds each step's rows and solves them).
 """
 

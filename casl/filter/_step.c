@@ -11,7 +11,7 @@
  * each factor falls monotonically there, so nothing overflows and the far ones underflow to 0).
  *
  * PointStep, built with the same numbers, is the planar single integrator's step
- * (SafetyFilter._point_step): h and grad h at the points x + o_k are its rows, solved the same way.
+ * (casl.filter.points): h and grad h at the points x + o_k are its rows, solved the same way.
  *
  * Plain C and the CPython API only (no numpy headers): the model's arrays are copied in once.
  * The interpreter's lock is held throughout, so one object's scratch space is never shared.
@@ -774,9 +774,10 @@ static PyObject *step_step(Step *self, PyObject *const *args, Py_ssize_t nargs) 
 /* ---------------------------------------------------------------------------------------------
  * The planar single integrator's step (PointStep): xdot = u, h read at points p_k = x + o_k, so
  * each row is c_k = grad h(p_k) (B_k = I, a_k = 0) and d_k from h(p_k) alone. It is
- * SafetyFilter._point_step in Python: casl.local_kernel._Lattice.add at the points, the rows,
- * then casl.filter.qp._solve_two. A PointStep is built with Step's own numbers
- * (casl/filter/compiled.py): its one "sector" holds the points' offsets as rims (ahead 0).
+ * casl.filter.points._PointRows.step in Python: casl.local_kernel._Lattice.add at the points,
+ * the rows, then casl.filter.qp._solve_two, then (with dt) _PointRows.held. A PointStep is built
+ * with Step's own numbers (casl/filter/compiled.py): its one "sector" holds the points' offsets
+ * as rims (ahead 0).
  */
 
 /* Add one lattice's (dh/dx, dh/dy, h - bias) at the points x + o_k to self->table. */
@@ -861,7 +862,7 @@ static PyObject *point_rows(Step *self, PyObject *const *args, Py_ssize_t nargs)
     return out;
 }
 
-/* SafetyFilter._held_step: whether (u0, u1) had to be cut to the largest fraction s of it (by
+/* _PointRows.held: whether (u0, u1) had to be cut to the largest fraction s of it (by
  * bisection from [0, 1]) that keeps h(x + s dt u + o_k) >= floors_k (self->behind[k].d) at every
  * point. */
 enum { SAMPLED_BISECTIONS = 12 }; /* casl.filter.config.SAMPLED_BISECTIONS */
@@ -889,7 +890,7 @@ static int held_step(Step *self, double x, double y, double dt, double *u0, doub
 }
 
 /* step(x, y, l0, l1, h0, h1, n0, n1, dt) -> (u0, u1, violation, active, feasible, low):
- * SafetyFilter._point_step; dt 0: no sampled-data check (FilterConfig.dt None). */
+ * _PointRows.step; dt 0: no sampled-data check (FilterConfig.dt None). */
 static PyObject *point_step(Step *self, PyObject *const *args, Py_ssize_t nargs) {
     double v[9];
     const char *usage = "step(x, y, l0, l1, h0, h1, n0, n1, dt)";
@@ -949,7 +950,7 @@ static PyTypeObject StepType = {
 static PyMethodDef point_methods[] = {
     {"step", (PyCFunction)(void (*)(void))point_step, METH_FASTCALL,
      "step(x, y, l0, l1, h0, h1, n0, n1, dt) -> (u0, u1, violation, active, feasible, least h): "
-     "one filter step of the planar single integrator (SafetyFilter._point_step); dt 0: no "
+     "one filter step of the planar single integrator (casl.filter.points); dt 0: no "
      "sampled-data check."},
     {"rows", (PyCFunction)(void (*)(void))point_rows, METH_FASTCALL,
      "rows(x, y) -> (dh/dx, dh/dy, h - bias) at each barrier point, flat."},

@@ -2,7 +2,7 @@
 package was built with it: for the unicycle the same rows and the same exact QP as
 :meth:`casl.SafetyFilter._footprint_step`, operation for operation, in one call
 (:func:`compiled_step`); for the planar single integrator those of
-:meth:`casl.SafetyFilter._point_step` (:func:`compiled_point_step`).
+:meth:`casl.filter.points._PointRows.step` (:func:`compiled_point_step`).
 
 A step in Python spends about 13 us in six numpy calls for ``h`` and ``grad h`` at the barrier
 points and up to tens of microseconds solving the rows as Python floats; compiled, the whole

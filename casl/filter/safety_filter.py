@@ -4,9 +4,10 @@
 ``filter(x, u_nominal, u_min=..., u_max=...)`` narrows the box for one call, e.g. to what the
 wheelchair's acceleration limits allow this step (:meth:`casl.Simulator.input_bounds`).
 
-For the unicycle, and for the planar single integrator (the paper's system), on a lattice model
-the step is one call into the compiled step (:mod:`casl.filter.compiled`, a few microseconds)
-where the installation has it. Otherwise it takes tens of microseconds, and on arrays this small a numpy call's fixed cost (about a
+For the unicycle, and for the planar single integrator (the paper's system,
+:mod:`casl.filter.points`), on a lattice model the step is one call into the compiled step
+(:mod:`casl.filter.compiled`, a few microseconds) where the installation has it. Otherwise it
+takes tens of microseconds, and on arrays this small a numpy call's fixed cost (about a
 microsecond) outweighs its arithmetic: ``h`` and ``grad h`` at the points come from a handful of
 calls (:mod:`casl.core.local_kernel`), and the rows are then solved as Python floats (an operation
 ~30 ns), first checking whether the clipped nominal already meets them all. The two are the same
@@ -30,9 +31,10 @@ from casl.core.margin_model import AnyModel, on_floor
 from casl.core.model import SafetyModel
 from casl.data.world import World
 from casl.filter.compiled import compiled_point_step, compiled_step, has_step
-from casl.filter.config import HOLD_SLACK, SAMPLED_BISECTIONS, FilterConfig
+from casl.filter.config import HOLD_SLACK, FilterConfig
+from casl.filter.points import _PointRows, _state2
 from casl.filter.problem import FilterProblem, FilterResult
-from casl.filter.qp import _solve2, _solve_polygon, _solve_rows, _solve_two
+from casl.filter.qp import _solve2, _solve_polygon, _solve_rows
 from casl.filter.sectors import _HeadingSectors
 from casl.filter.way_out import WayOut, way_out
 
@@ -135,14 +137,24 @@ class SafetyFilter:
             else None
         )
         # the planar single integrator: h read at p_k = x + o_k, so c_k = grad h(p_k) (B_k = I,
-        # a_k = 0), its step in Python floats (_point_step) or compiled
-        self._offsets = (
-            np.ascontiguousarray(self._anchors + self._rims)
+        # a_k = 0), its step in Python floats (casl.filter.points) or compiled
+        self._points = (
+            _PointRows(
+                self._kernel,
+                np.ascontiguousarray(self._anchors + self._rims),
+                alpha=self.alpha,
+                level=self.level,
+                recovery=self.recovery,
+                hold=self._hold,
+                dt=cfg.dt,
+                inverse_weights=self._inverse_weights,
+                w2=self._w2,
+            )
             if isinstance(dynamics, SingleIntegrator) and self._kernel is not None
             else None
         )
         self._dt = cfg.dt
-        if self._dt is not None and self._offsets is None:
+        if self._dt is not None and self._points is None:
             raise InvalidConfig(
                 "dt (the sampled-data check) is for the planar single integrator, whose held "
                 f"input moves it exactly to x + dt u; not for {dynamics.name} in {model.dim}-D"
@@ -156,7 +168,7 @@ class SafetyFilter:
 
     def _compile(self) -> Any | None:
         """The compiled step for this filter (:mod:`casl.filter.compiled`), or ``None``."""
-        if self._offsets is not None and self._use_compiled:
+        if self._points is not None and self._use_compiled:
             return self._compile_point()
         if self._sectors is None or not self._use_compiled:
             return None
@@ -175,10 +187,10 @@ class SafetyFilter:
 
     def _compile_point(self) -> Any | None:
         """The planar single integrator's compiled step, or ``None``."""
-        assert self._kernel is not None and self._offsets is not None
+        assert self._kernel is not None and self._points is not None
         return compiled_point_step(
             self._kernel,
-            self._offsets,
+            self._points.offsets,
             bias=self._bias,
             alpha=self.alpha,
             level=self.level,
@@ -239,7 +251,7 @@ class SafetyFilter:
         nominal = np.asarray(u_nominal, dtype=float)
         if nominal.shape != self._u_shape:
             nominal = nominal.reshape(self._u_shape)
-        if self._offsets is not None:  # the planar single integrator
+        if self._points is not None:  # the planar single integrator
             if self._compiled is not None:
                 px, py = _state2(x)
                 n0, n1 = nominal.tolist()
@@ -247,7 +259,7 @@ class SafetyFilter:
                     px, py, lo[0], lo[1], hi[0], hi[1], n0, n1, self._dt or 0.0
                 )
                 return FilterResult(np.array((u0, u1)), nominal, h, active, feasible, violation)
-            u, violation, active, feasible, h = self._point_step(x, lo, hi, nominal.tolist())
+            u, violation, active, feasible, h = self._points.step(x, lo, hi, nominal.tolist())
             return FilterResult(np.array(u), nominal, h, active, feasible, violation)
         if self._compiled is not None:  # the hot path, compiled: the same step in one call
             px, py, th = _state3(x)
@@ -304,71 +316,6 @@ class SafetyFilter:
         if v.shape == ():
             return [float(v)] * self._u_shape[0]
         raise InvalidConfig(f"u_min and u_max must have {self._u_shape[0]} entries")
-
-    def _point_table(self, x: ArrayLike) -> list[list[float]]:
-        """``(dh/dx, dh/dy, h)`` at each barrier point ``x + o_k`` of the planar single
-        integrator (its rows' ``c_k = grad h``), as Python floats."""
-        px, py = _state2(x)
-        assert self._kernel is not None and self._offsets is not None
-        if not (math.isfinite(px) and math.isfinite(py)):
-            raise InvalidConfig("the state must be finite")
-        points = np.array(((px,), (py,))) + self._offsets.T
-        h, gx, gy = self._kernel.evaluate(points, px, py).tolist()
-        return [list(row) for row in zip(gx, gy, h, strict=True)]
-
-    def _point_step(
-        self, x: ArrayLike, lo: list[float], hi: list[float], un: list[float]
-    ) -> tuple[list[float], float, bool, bool, float]:
-        """The planar single integrator's step: :meth:`_point_table`'s rows, ``d_k`` as
-        :meth:`_constraints_rear` makes it (no drift), solved by :func:`casl.filter.qp._solve_two`;
-        with ``FilterConfig.dt``, then :meth:`_held_step` (the compiled ``PointStep`` does the
-        same, operation for operation)."""
-        alpha, level, recovery, dt = self.alpha, self.level, self.recovery, self._dt
-        rows, floors = [], []
-        low = math.inf
-        for c0, c1, h in self._point_table(x):
-            if h < low:
-                low = h
-            if self._hold:
-                s = level - h
-                d = alpha * (s if s < 0.0 else 0.0) - HOLD_SLACK
-            else:
-                d = (alpha if h >= level else recovery) * (level - h)
-            rows.append((c0, c1, d))
-            if dt is not None:
-                floors.append(h + dt * (d if d < 0.0 else 0.0))
-        u, violation, active, feasible = _solve_two(
-            rows, lo, hi, un, self._inverse_weights, self._w2
-        )
-        if dt is not None and self._held_step(x, u, floors):
-            active = True
-        return u, violation, active, feasible, low
-
-    def _held_step(self, x: ArrayLike, u: list[float], floors: list[float]) -> bool:
-        """Whether ``u`` (changed in place) had to be cut to keep ``h(x + dt u + o_k) >=
-        floors_k`` at every point (``FilterConfig.dt``): the input itself if it does, else the
-        largest fraction ``s`` of it found by bisection, ``SAMPLED_BISECTIONS`` halvings from
-        ``[0, 1]`` (``s = 0``, standing still, always does)."""
-        px, py = _state2(x)
-        dt = self._dt
-        assert dt is not None
-        u0, u1 = u
-
-        def keeps(s: float) -> bool:
-            table = self._point_table([px + s * dt * u0, py + s * dt * u1])
-            return all([row[2] >= f for row, f in zip(table, floors, strict=True)])
-
-        if keeps(1.0):
-            return False
-        lo, hi = 0.0, 1.0
-        for _ in range(SAMPLED_BISECTIONS):
-            mid = 0.5 * (lo + hi)
-            if keeps(mid):
-                lo = mid
-            else:
-                hi = mid
-        u[0], u[1] = lo * u0, lo * u1
-        return True
 
     def _footprint_table(self, x: ArrayLike) -> tuple[list[list[float]], list[bool]]:
         """``(grad h . (cos, sin), l_k grad h . (-sin, cos), h - bias)`` at each barrier point in
@@ -539,18 +486,6 @@ def _reachable_level(model: SafetyModel, level: float) -> float:
     if isinstance(highest, int | float) and math.isfinite(highest) and highest > 0:
         return min(level, 0.5 * float(highest))
     return level
-
-
-def _state2(x: ArrayLike) -> list[float]:
-    """The planar single integrator's state ``(x, y)`` as Python floats."""
-    if type(x) is np.ndarray and x.shape == (2,):
-        return x.tolist()
-    x = np.asarray(x, dtype=float)
-    if x.shape != (2,):
-        raise InvalidConfig(
-            f"the state must have 2 entries (single_integrator), got shape {x.shape}"
-        )
-    return x.tolist()
 
 
 def _state3(x: ArrayLike) -> list[float]:
