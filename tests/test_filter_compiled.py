@@ -440,3 +440,21 @@ def test_the_n_dimensional_single_integrator_filters_in_python():
     f = SafetyFilter(model)
     assert not f.compiled
     assert f.filter(np.full(3, 2.0), np.array([0.5, 0.2, -0.1])).u.shape == (3,)
+
+
+def test_a_point_model_off_any_lattice_filters_in_python_as_the_generic_step():
+    """Centres scattered by hand are summed directly (the local kernel's neighbourhoods), by the
+    Python point step only, which still equals the generic rows solved."""
+    rng = np.random.default_rng(1)
+    model = SafetyModel(
+        sigma=0.4,
+        centers=rng.uniform(0.0, 4.0, (40, 2)),
+        theta=rng.normal(0.0, 1.0, 40),
+        bias=0.5,
+    )
+    f = SafetyFilter(model)
+    assert not f.compiled
+    for x, u in zip(rng.uniform(0.0, 4.0, (100, 2)), rng.uniform(-1.0, 1.0, (100, 2)), strict=True):
+        a, b = f.filter(x, u), solve(f.build(x, u))
+        np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-12)
+        assert a.h == pytest.approx(b.h, abs=1e-12)
