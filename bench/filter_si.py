@@ -1,7 +1,7 @@
 """The paper's system: the single integrator's filter step beside a cvxpy QP, and its repeat driver.
 
     python bench/filter_si.py [--seeds 0 1 2] [--steps 5000] [--baseline-steps 1000]
-                              [--periods 0.1 0.2] [--json OUT.json]
+                              [--periods 0.1 0.2] [--reckless 10] [--json OUT.json]
 
 Two scenes, each fitted with ``casl.fit(dataset)`` (the defaults): the paper scenario
 (:func:`casl.paper_dataset`, one obstacle) and two of it side by side
@@ -19,9 +19,10 @@ both alike), on the first ``--baseline-steps`` states; the p99 of each state's b
 timings is printed beside the p99 (on a shared machine a single timing's tail holds its
 interruptions).
 
-Repeats (:func:`casl.assessment.point_repeats.point_repeats`): three repeats of every failed
-run, flat out for its contact, the input held for each ``--periods`` value, with the filter
-told that period (``FilterConfig(dt=...)``) and without (the condition in continuous time only).
+Drivers (:mod:`casl.assessment.point_drivers`): three repeats of every failed run, flat out for
+its contact, and a reckless driver flat out for each obstacle's goal from ``--reckless`` of its
+starts (moved up to 3 cm), the input held for each ``--periods`` value, with the filter told
+that period (``FilterConfig(dt=...)``) and without (the condition in continuous time only).
 
 Targets (issue 29): p99 <= 100 us, >= 100x a cvxpy QP at p99, 0 repeat collisions.
 """
@@ -36,7 +37,7 @@ import numpy as np
 from filter_latency import CvxpyFilter, time_pairs, time_steps
 
 import casl
-from casl.assessment.point_repeats import point_repeats
+from casl.assessment.point_drivers import point_reckless, point_repeats
 from casl.filter import FilterConfig, SafetyFilter
 from casl.simulation.scenarios import (
     PaperScenario,
@@ -50,13 +51,10 @@ RATIO_TARGET = 100.0
 
 
 def scenes() -> dict:
-    paper = PaperScenario()
+    """Each scene's dataset maker and its scenarios (an obstacle, starts and a goal each)."""
     return {
-        "paper (one obstacle)": (paper_dataset, [(paper.obstacle_center, paper.obstacle_radius)]),
-        "two obstacles": (
-            two_obstacle_dataset,
-            [(s.obstacle_center, s.obstacle_radius) for s in two_obstacle_scenarios()],
-        ),
+        "paper (one obstacle)": (paper_dataset, [PaperScenario()]),
+        "two obstacles": (two_obstacle_dataset, list(two_obstacle_scenarios())),
     }
 
 
@@ -111,14 +109,25 @@ def latency(model, dataset, steps: int, baseline_steps: int) -> dict:
     return out
 
 
-def repeats(model, dataset, obstacles, periods: list[float], seed: int) -> dict:
+def drivers(model, dataset, scenarios, periods: list[float], seed: int, reckless: int) -> dict:
+    """The repeat driver and the reckless one (``reckless`` starts per scenario, world starts
+    moved up to 3 cm), each input held for each period, the filter told it and not."""
+    obstacles = [(s.obstacle_center, s.obstacle_radius) for s in scenarios]
+    rng = np.random.default_rng(seed)
+    starts = [
+        np.asarray(s.starts)[rng.integers(len(s.starts), size=reckless)]
+        + rng.uniform(-0.03, 0.03, (reckless, 2))
+        for s in scenarios
+    ]
     out = {}
     for dt in periods:
         for told in (True, False):
-            config = FilterConfig(dt=dt if told else None)
-            r = point_repeats(
-                SafetyFilter(model, config=config), dataset, obstacles, dt=dt, seed=seed
-            )
+            f = SafetyFilter(model, config=FilterConfig(dt=dt if told else None))
+            r = point_repeats(f, dataset, obstacles, dt=dt, seed=seed)
+            goals = [
+                point_reckless(f, s0, s.goal, obstacles, dt=dt)
+                for s, s0 in zip(scenarios, starts, strict=True)
+            ]
             out[f"held {dt:g} s, {'told' if told else 'not told'}"] = {
                 "episodes": r.episodes,
                 "repeats": r.repeat_collisions,
@@ -126,6 +135,9 @@ def repeats(model, dataset, obstacles, periods: list[float], seed: int) -> dict:
                 "min_clearance": r.min_clearance,
                 "closed_loop_median_us": r.latency_median_us,
                 "closed_loop_p99_us": r.latency_p99_us,
+                "reckless_episodes": sum(g.episodes for g in goals),
+                "reckless_goals": sum(g.goals for g in goals),
+                "reckless_collisions": sum(g.collisions for g in goals),
             }
     return out
 
@@ -140,17 +152,18 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=5000)
     parser.add_argument("--baseline-steps", type=int, default=1000)
     parser.add_argument("--periods", type=float, nargs="+", default=[0.1, 0.2])
+    parser.add_argument("--reckless", type=int, default=10, help="reckless starts per obstacle")
     parser.add_argument("--json", help="also write the figures to this file")
     args = parser.parse_args()
     rows = []
-    for scene, (make, obstacles) in scenes().items():
+    for scene, (make, scenarios) in scenes().items():
         for seed in args.seeds:
             dataset = make(seed=seed)
             t0 = time.perf_counter()
             model = casl.fit(dataset).model
             fit_s = time.perf_counter() - t0
             lat = latency(model, dataset, args.steps, args.baseline_steps)
-            rep = repeats(model, dataset, obstacles, args.periods, seed)
+            rep = drivers(model, dataset, scenarios, args.periods, seed, args.reckless)
             rows.append({"scene": scene, "seed": seed, "latency": lat, "repeats": rep})
             print(
                 f"\n{scene}, seed {seed}: {len(dataset.demonstrations)} runs "
@@ -181,10 +194,11 @@ def main() -> None:
                 told = "not told" not in name
                 target = f"; 0 repeats {mark(r['repeats'] == 0)}" if told else ""
                 print(
-                    f"  repeat driver, {name:22} {r['repeats']:3d} repeats, {r['collisions']:3d} "
-                    f"collisions in {r['episodes']} episodes; closest {r['min_clearance']:+.3f}; "
-                    f"closed loop {r['closed_loop_median_us']:.1f} us median, "
-                    f"{r['closed_loop_p99_us']:.1f} us p99{target}"
+                    f"  {name:20} repeat driver {r['repeats']:3d} repeats, {r['collisions']:3d} "
+                    f"collisions in {r['episodes']}, closest {r['min_clearance']:+.3f}, closed "
+                    f"loop {r['closed_loop_median_us']:.1f}/{r['closed_loop_p99_us']:.1f} us "
+                    f"median/p99; reckless {r['reckless_goals']}/{r['reckless_episodes']} goal, "
+                    f"{r['reckless_collisions']} collisions{target}"
                 )
     if args.json:
         with open(args.json, "w") as fh:

@@ -1,11 +1,16 @@
-"""The single integrator's repeat driver on the two-obstacle scene: the assist stops every repeat
-when it knows the period its input is held for."""
+"""The single integrator's drivers on the two-obstacle scene: the assist stops every repeat when it
+knows the period its input is held for, and still takes a reckless driver to the goal."""
 
 import numpy as np
 import pytest
 
 import casl
-from casl.assessment.point_repeats import flat_out, point_repeats, segment_clearance
+from casl.assessment.point_drivers import (
+    flat_out,
+    point_reckless,
+    point_repeats,
+    segment_clearance,
+)
 from casl.core.errors import InvalidConfig
 from casl.core.model import SafetyModel
 from casl.filter import FilterConfig, SafetyFilter
@@ -46,6 +51,18 @@ def test_a_condition_kept_in_continuous_time_only_lets_long_steps_through(scene)
     assert report.repeat_collisions > 0
 
 
+@pytest.mark.parametrize("dt", [0.1, 0.2])
+def test_told_the_period_the_assist_takes_a_reckless_driver_to_each_goal(scene, dt):
+    """The sampled-data check cuts an input to a fraction of itself, never more: flat out for
+    the goal from every start of both obstacles, it still gets there, and touches nothing."""
+    _, model = scene
+    f = SafetyFilter(model, config=FilterConfig(dt=dt))
+    for sc in two_obstacle_scenarios():
+        report = point_reckless(f, np.array(sc.starts), sc.goal, OBSTACLES, dt=dt)
+        assert report.collisions == 0
+        assert report.goals == report.episodes == len(sc.starts)
+
+
 def test_a_segment_through_an_obstacle_is_a_collision_though_both_ends_are_clear():
     obstacles = [((1.0, 0.0), 0.1)]
     x, step = np.array([0.8, 0.0]), np.array([0.4, 0.0])
@@ -59,6 +76,8 @@ def test_flat_out_is_the_fastest_input_of_the_box_toward_the_target():
     np.testing.assert_allclose(flat_out(np.zeros(2), np.array([2.0, 1.0]), lo, hi), [1.0, 0.5])
     np.testing.assert_allclose(flat_out(np.zeros(2), np.array([-1.0, -3.0]), lo, hi), [-1 / 3, -1])
     assert not flat_out(np.ones(2), np.ones(2), lo, hi).any()
+    near = flat_out(np.zeros(2), np.array([0.05, 0.0]), lo, hi, arrive_in=0.1)
+    np.testing.assert_allclose(near, [0.5, 0.0])  # never past the target in one step
 
 
 def test_the_driver_refuses_other_dynamics_and_a_bad_period(scene):
@@ -68,3 +87,5 @@ def test_the_driver_refuses_other_dynamics_and_a_bad_period(scene):
     chair = SafetyModel(sigma=0.4, centers=[[0.0, 0.0]], theta=[1.0], bias=0.5, dynamics="unicycle")
     with pytest.raises(InvalidConfig, match="planar single integrator"):
         point_repeats(SafetyFilter(chair), data, OBSTACLES, dt=0.1)
+    with pytest.raises(InvalidConfig, match="planar single integrator"):
+        point_reckless(SafetyFilter(chair), np.zeros((1, 2)), (1.0, 1.0), OBSTACLES, dt=0.1)
