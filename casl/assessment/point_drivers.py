@@ -16,7 +16,7 @@ figures and ``tests/test_point_drivers.py`` holds them. The reckless driver
 but never past the goal in one step, and has reached it within ``tolerance``.
 
 Give the filter the period it runs at (``FilterConfig(dt=...)``): held 0.2 s at the box's full
-speed a step is one to two kernel widths, and a condition kept only in continuous time let 12 of
+speed a step is about three kernel widths, and a condition kept only in continuous time let 12 of
 18 repeats through on the paper scenario (docs/dynamics.md).
 """
 

@@ -40,12 +40,12 @@ class FilterConfig(BaseModel):
     and 0.3 m), since it reads ``h`` no farther ahead; ``None``: no such limit.
     ``dt``: the single integrator's control period [s], ``None`` (the default): the condition
     in continuous time only. An input held for ``dt`` moves the single integrator exactly to
-    ``x + dt u``, and from a step that is long against the kernel's width (the paper's 10 Hz at
-    the box's full 1.4 m/s is 0.14 m, two widths) ``h`` at the next sample is far from its
-    linearisation: the filter then also keeps ``h(x + dt u + o_k) >= h_k + dt min(d_k, 0)`` at
-    every barrier point (``h`` falls over the step no more than the row allows, and never rises
-    less than not at all), taking the largest fraction of the solved input that does (``u = 0``
-    always does; :meth:`casl.SafetyFilter.filter`).
+    ``x + dt u``, and from a step that is long against the kernel's width (held 0.2 s at the
+    box's full 1.4 m/s, 0.28 m: three widths of the paper's fit) ``h`` at the next sample is far
+    from its linearisation: the filter then also keeps ``h(x + dt u + o_k) >= h_k + dt min(d_k,
+    0)`` at every barrier point (``h`` falls over the step no more than its row allows; where the
+    row asks a climb, it may at least not fall), taking the largest fraction of the solved input
+    that does (``u = 0`` always does; :mod:`casl.filter.points`).
 
     ``below_level``: what the assist asks at a barrier point already below the level.
     ``"hold"`` (the default): do not make it worse and let it get better. Such a point's ``h``
