@@ -79,6 +79,27 @@ MUTATIONS: tuple[Mutation, ...] = (
         "if True:",
         ("tests/test_filter.py", "tests/test_filter_compiled.py"),
     ),
+    Mutation(
+        "single integrator's sampled-data check skipped",
+        "casl/filter/points.py",
+        "if dt is not None and self.held(x, u, floors):",
+        "if False:",
+        ("tests/test_filter.py", "tests/test_filter_compiled.py", "tests/test_point_drivers.py"),
+    ),
+    Mutation(
+        "single integrator's sampled floor forgets the row",
+        "casl/filter/points.py",
+        "floors.append(h + dt * (d if d < 0.0 else 0.0))",
+        "floors.append(h - 1.0)",
+        ("tests/test_filter.py", "tests/test_filter_compiled.py", "tests/test_point_drivers.py"),
+    ),
+    Mutation(
+        "single integrator's h may fall below the level (hold)",
+        "casl/filter/points.py",
+        "d = alpha * (s if s < 0.0 else 0.0) - HOLD_SLACK",
+        "d = alpha * s - HOLD_SLACK",
+        ("tests/test_filter.py", "tests/test_filter_compiled.py", "tests/test_point_drivers.py"),
+    ),
 )
 
 
