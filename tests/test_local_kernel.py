@@ -104,3 +104,18 @@ def test_centres_off_a_lattice_are_summed_directly():
     assert kernel._lattices == [] and kernel._rest is not None
     p = np.array([[1.0], [1.5]])
     np.testing.assert_allclose(kernel.evaluate(p, 1.0, 1.5)[0], model.h(p.T), atol=1e-7)
+
+
+@pytest.mark.parametrize(
+    "kind", [dict(), dict(fine=True), dict(stray=40), dict(fine=True, stray=40)]
+)
+def test_one_point_is_evaluates_sum_bit_for_bit(kind):
+    """``LocalKernel.point`` (the single integrator's filter step) makes the same operations
+    as :meth:`evaluate` on one point, so the same numbers, near the centres and far from all."""
+    model = lattice_model(**kind)
+    kernel = LocalKernel(model, reach=0.0)
+    rng = np.random.default_rng(2)
+    for x, y, _ in [*states_near(model, 300), (1e9, -1e9, 0.0)]:
+        px, py = x + rng.uniform(-1e-3, 1e-3), y  # both read the window round (x, y)
+        expected = kernel.evaluate(np.array([[px], [py]]), x, y)[:, 0].tolist()
+        assert list(kernel.point(px, py, x, y)) == expected

@@ -87,6 +87,20 @@ class LocalKernel:
         out[0] += self.bias
         return out
 
+    def point(self, px: float, py: float, x: float, y: float) -> tuple[float, float, float]:
+        """``(h, dh/dx, dh/dy)`` at one floor point ``(px, py)`` within ``reach`` of ``(x, y)``:
+        :meth:`evaluate`'s numbers for one point, in half its numpy calls (the planar single
+        integrator's filter step, :mod:`casl.filter.points`)."""
+        h = gx = gy = 0.0
+        for lattice in self._lattices:
+            part = lattice.point(px, py, x, y)
+            if part is not None:
+                h, gx, gy = h + part[0], gx + part[1], gy + part[2]
+        if self._rest is not None:
+            rest = self._rest.evaluate(np.array(((px,), (py,))), x, y)[:, 0].tolist()
+            h, gx, gy = h + rest[0], gx + rest[1], gy + rest[2]
+        return h + self.bias, gx, gy
+
     def lattice_parts(self) -> list[tuple[float | int | Array, ...]] | None:
         """Each lattice's numbers for the compiled step (:mod:`casl.filter.compiled`), or
         ``None`` if some centres lie on no lattice (summed directly, in Python only)."""
@@ -145,6 +159,7 @@ class _Lattice:
         self._off = math.ceil((reach + CUTOFF * sigma) / step)
         n = self._n = 2 * self._off + 1
         self._local = step * np.arange(n)  # the window's nodes in its own coordinates
+        self._local2 = np.ascontiguousarray(np.vstack([self._local, self._local]))  # (2, n)
         # [Theta, x Theta, y Theta] at each node (x, y: the node's floor coordinates), the three
         # side by side for each column j, so the window's (n, 3 n) block is a strided view.
         nx, ny = grid.shape
@@ -237,6 +252,21 @@ class _Lattice:
         h = f[:, 0, 0]
         out[0] += h
         out[1:] += (f[:, 0, 1:].T - points * h) * self._inv_s2
+
+    def point(self, px: float, py: float, x: float, y: float) -> tuple[float, float, float] | None:
+        """:meth:`add` for one point ``(px, py)``: ``(h - bias, dh/dx, dh/dy)``, the same
+        operations on vectors instead of ``(1, n)`` blocks; ``None`` where no node is near."""
+        window = self._window(x, y)
+        if window is None:
+            return None
+        x0, y0, theta3 = window
+        e = self._local2 - np.array(((px - x0,), (py - y0,)))  # (2, n): s i - q
+        e *= e
+        e *= self._k
+        np.exp(e, out=e)
+        h, tx, ty = (e[1] @ (e[0] @ theta3).reshape(self._n, 3)).tolist()
+        g = self._inv_s2
+        return h, (tx - px * h) * g, (ty - py * h) * g
 
     def footprint_map(self, ahead: Array, rims: Array) -> Array:
         """The linear map ``(15, 2 K n + 9 K)`` from ``w`` (:meth:`footprint_rows`) to the

@@ -45,6 +45,7 @@ class _PointRows:
         self.kernel = kernel
         self.offsets = offsets  # (K, 2)
         self._offsets_t = np.ascontiguousarray(offsets.T)
+        self._origin_only = offsets.shape == (1, 2) and not offsets.any()
         self.alpha, self.level, self.recovery = alpha, level, recovery
         self.hold, self.dt = hold, dt
         self._inverse_weights, self._w2 = inverse_weights, w2
@@ -54,6 +55,9 @@ class _PointRows:
         px, py = _state2(x)
         if not (math.isfinite(px) and math.isfinite(py)):
             raise InvalidConfig("the state must be finite")
+        if self._origin_only:  # the one point at the state itself: half the numpy calls
+            h, gx, gy = self.kernel.point(px, py, px, py)
+            return [[gx, gy, h]]
         points = np.array(((px,), (py,))) + self._offsets_t
         h, gx, gy = self.kernel.evaluate(points, px, py).tolist()
         return [list(row) for row in zip(gx, gy, h, strict=True)]
