@@ -55,6 +55,10 @@ class _PointRows:
         px, py = _state2(x)
         if not (math.isfinite(px) and math.isfinite(py)):
             raise InvalidConfig("the state must be finite")
+        return self._at(px, py)
+
+    def _at(self, px: float, py: float) -> list[list[float]]:
+        """:meth:`table` at the state ``(px, py)``, finite."""
         if self._origin_only:  # the one point at the state itself: half the numpy calls
             h, gx, gy = self.kernel.point(px, py, px, py)
             return [[gx, gy, h]]
@@ -99,7 +103,7 @@ class _PointRows:
         u0, u1 = u
 
         def keeps(s: float) -> bool:
-            table = self.table([px + s * dt * u0, py + s * dt * u1])
+            table = self._at(px + s * dt * u0, py + s * dt * u1)
             return all([row[2] >= f for row, f in zip(table, floors, strict=True)])
 
         if keeps(1.0):
