@@ -243,6 +243,18 @@ def test_a_step_that_was_never_built_refuses_to_run():
         bare.step(1.0, 2.0, 0.0, 0.0, -1.0, 1.0, 1.0, 0.5, 0.0)
 
 
+@needs_compiled
+def test_a_point_step_that_was_never_built_or_is_built_twice_refuses():
+    from casl.filter import _step
+
+    bare = _step.PointStep.__new__(_step.PointStep)
+    with pytest.raises(RuntimeError, match="not built"):
+        bare.step(1.0, 2.0, -1.0, -1.0, 1.0, 1.0, 0.5, 0.0, 0.0)
+    f = SafetyFilter(point_model())
+    with pytest.raises(RuntimeError, match="built once"):
+        f._compiled.__init__([], 1, np.zeros(1), np.zeros(1), *[0.0] * 9)
+
+
 def test_the_backend_is_chosen_by_name_and_a_missing_one_is_refused(monkeypatch):
     model = lattice_model()
     assert not SafetyFilter(model, backend="python").compiled

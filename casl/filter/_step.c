@@ -10,7 +10,7 @@
  * recurrence outward from the node nearest q (two exponentials per point and axis instead of n;
  * each factor falls monotonically there, so nothing overflows and the far ones underflow to 0).
  *
- * PointStep, built with the same numbers, is the planar single integrator's step
+ * PointStep, a Step with its own constructor, is the planar single integrator's step
  * (casl.filter.points): h and grad h at the points x + o_k are its rows, solved the same way.
  *
  * Plain C and the CPython API only (no numpy headers): the model's arrays are copied in once.
@@ -775,9 +775,9 @@ static PyObject *step_step(Step *self, PyObject *const *args, Py_ssize_t nargs) 
  * The planar single integrator's step (PointStep): xdot = u, h read at points p_k = x + o_k, so
  * each row is c_k = grad h(p_k) (B_k = I, a_k = 0) and d_k from h(p_k) alone. It is
  * casl.filter.points._PointRows.step in Python: casl.local_kernel._Lattice.add at the points,
- * the rows, then casl.filter.qp._solve_two, then (with dt) _PointRows.held. A PointStep is built
- * with Step's own numbers (casl/filter/compiled.py): its one "sector" holds the points' offsets
- * as rims (ahead 0).
+ * the rows, then casl.filter.qp._solve_two, then (with dt) _PointRows.held. A PointStep is a
+ * Step object with its own constructor (point_init): its one "sector" holds the points' offsets
+ * as rims (ahead 0), and the solvers are Step's.
  */
 
 /* Add one lattice's (dh/dx, dh/dy, h - bias) at the points x + o_k to self->table. */
@@ -947,6 +947,107 @@ static PyTypeObject StepType = {
     .tp_methods = step_methods,
 };
 
+/* Each lattice's numbers into self->lat (as step_init reads them): 0, or -1 with the exception
+ * set. */
+static int point_lattices(Step *self, PyObject *lattices) {
+    if (!PyList_Check(lattices)) {
+        PyErr_SetString(PyExc_TypeError, "lattices is a list");
+        return -1;
+    }
+    self->n_lat = (int)PyList_GET_SIZE(lattices);
+    self->lat = PyMem_Calloc((size_t)self->n_lat + 1, sizeof(Lattice));
+    if (!self->lat) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    self->nmax = 1;
+    for (int p = 0; p < self->n_lat; p++) {
+        /* (x0, y0, step, k, inv_s2, off, n, last0, last1, rows, cols, padded) */
+        Lattice *L = &self->lat[p];
+        PyObject *grid;
+        if (!PyArg_ParseTuple(PyList_GET_ITEM(lattices, p), "dddddnnnnnnO", &L->x0, &L->y0,
+                              &L->step, &L->k, &L->inv_s2, &L->off, &L->n, &L->last0, &L->last1,
+                              &L->rows, &L->cols, &grid))
+            return -1;
+        if (L->n != 2 * L->off + 1 || L->cols < 3 * L->n || L->rows < L->n) {
+            PyErr_SetString(PyExc_ValueError, "a lattice's window does not fit its grid");
+            return -1;
+        }
+        L->c1 = exp(L->k * L->step * L->step);
+        L->c2 = L->c1 * L->c1;
+        L->padded = copy_buffer(grid, "d", L->rows * L->cols, "padded");
+        if (L->padded == NULL) return -1;
+        if (L->n > self->nmax) self->nmax = (int)L->n;
+    }
+    return 0;
+}
+
+/* PointStep(lattices, k, offsets_x, offsets_y, bias, alpha, level, recovery, hold, w0, w1, iw0,
+ * iw1): the barrier points' k offsets become one sector's rims (ahead 0, no rear point, no
+ * cuts), and the scratch space is step_init's. */
+static int point_init(Step *self, PyObject *args, PyObject *kwds) {
+    PyObject *lattices, *ox, *oy;
+    int k;
+    double hold;
+    static char *names[] = {"lattices", "k",  "offsets_x", "offsets_y", "bias", "alpha", "level",
+                            "recovery", "hold", "w0",      "w1",        "iw0",  "iw1",   NULL};
+    if (self->lat != NULL) {
+        PyErr_SetString(PyExc_RuntimeError, "a PointStep is built once");
+        return -1;
+    }
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OiOOddddddddd", names, &lattices, &k, &ox, &oy,
+                                     &self->bias, &self->alpha, &self->level, &self->recovery,
+                                     &hold, &self->w0, &self->w1, &self->iw0, &self->iw1))
+        return -1;
+    if (k < 1) {
+        PyErr_SetString(PyExc_ValueError, "no barrier point");
+        return -1;
+    }
+    self->hold = hold != 0.0;
+    self->alpha_level = self->alpha * self->level;
+    if (point_lattices(self, lattices) < 0) return -1;
+    self->n_sec = 1, self->n_cuts = 0;
+    self->sec = PyMem_Calloc(1, sizeof(Sector));
+    self->cuts = PyMem_Calloc(1, sizeof(double));
+    if (!self->sec || !self->cuts) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    Sector *S = &self->sec[0];
+    S->k = k;
+    S->ahead = PyMem_Calloc((size_t)k, sizeof(double));
+    S->rear = PyMem_Calloc((size_t)k, 1);
+    if (!S->ahead || !S->rear) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    S->rx = copy_buffer(ox, "d", k, "offsets x");
+    S->ry = S->rx ? copy_buffer(oy, "d", k, "offsets y") : NULL;
+    if (S->ry == NULL) return -1;
+    int n = self->nmax;
+    self->kmax = k;
+    self->cap = k + k * (k - 1) / 2 + 1;
+    self->table = PyMem_Calloc((size_t)k * 3, sizeof(double));
+    self->ex = PyMem_Calloc((size_t)(GROUP * n), sizeof(double));
+    self->ey = PyMem_Calloc((size_t)(GROUP * n), sizeof(double));
+    self->acc = PyMem_Calloc((size_t)(GROUP * 3 * n), sizeof(double));
+    self->rows = PyMem_Calloc((size_t)k, sizeof(Row));
+    self->work = PyMem_Calloc((size_t)k, sizeof(Row));
+    self->behind = PyMem_Calloc((size_t)k, sizeof(Row));
+    self->slacks = PyMem_Calloc((size_t)k, sizeof(double));
+    self->found = PyMem_Calloc((size_t)self->cap, sizeof(Cand));
+    self->scores = PyMem_Calloc((size_t)self->cap + 7, sizeof(double));
+    self->fresh = PyMem_Calloc((size_t)k + 1, sizeof(Cand));
+    self->meeting = PyMem_Calloc((size_t)self->cap, sizeof(Meeting));
+    if (!self->table || !self->ex || !self->ey || !self->acc || !self->rows || !self->work ||
+        !self->behind || !self->slacks || !self->scores || !self->found || !self->fresh ||
+        !self->meeting) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    return 0;
+}
+
 static PyMethodDef point_methods[] = {
     {"step", (PyCFunction)(void (*)(void))point_step, METH_FASTCALL,
      "step(x, y, l0, l1, h0, h1, n0, n1, dt) -> (u0, u1, violation, active, feasible, least h): "
@@ -960,11 +1061,11 @@ static PyMethodDef point_methods[] = {
 static PyTypeObject PointStepType = {
     PyVarObject_HEAD_INIT(NULL, 0).tp_name = "casl.filter._step.PointStep",
     .tp_doc = "The planar single integrator's filter step on a lattice model, compiled "
-              "(casl.filter.compiled); built with Step's arguments.",
+              "(casl.filter.compiled).",
     .tp_basicsize = sizeof(Step),
     .tp_flags = Py_TPFLAGS_DEFAULT,
     .tp_new = PyType_GenericNew,
-    .tp_init = (initproc)step_init,
+    .tp_init = (initproc)point_init,
     .tp_dealloc = (destructor)step_dealloc,
     .tp_methods = point_methods,
 };

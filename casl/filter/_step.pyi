@@ -36,17 +36,16 @@ class Step:
     def rows(self, x: float, y: float, heading: float, /) -> tuple[float, ...]: ...
 
 class PointStep:
-    """The planar single integrator's step: built with :class:`Step`'s arguments, one sector
-    whose rims are the barrier points' offsets (ahead 0), no cuts."""
+    """The planar single integrator's step: ``k`` barrier points at ``x + offsets``."""
 
     def __init__(
         self,
         lattices: Sequence[tuple[float | int | Any, ...]],
-        sectors: Sequence[tuple[int, Any, Any, Any, bytes]],
-        cuts: Sequence[float],
+        k: int,
+        offsets_x: Any,
+        offsets_y: Any,
         bias: float,
         alpha: float,
-        alpha_level: float,
         level: float,
         recovery: float,
         hold: float,

@@ -98,27 +98,19 @@ def compiled_point_step(
     inverse_weights: list[float],
 ) -> Any | None:
     """The planar single integrator's compiled step (``_step.PointStep``: ``h`` and ``grad h`` at
-    the points ``x + offsets_k`` ``(K, 2)``, then the same QP), or ``None`` where there is none.
-    It takes :func:`compiled_step`'s numbers: the offsets are one sector's rims, ahead 0."""
+    the points ``x + offsets_k`` ``(K, 2)``, then the same QP), or ``None`` where there is none
+    (as :func:`compiled_step`)."""
     lattices = kernel.lattice_parts()
     if _step is None or lattices is None:
         return None
-    k = len(offsets)
-    points = (
-        k,
-        np.zeros(k),
-        np.ascontiguousarray(offsets[:, 0], dtype=np.float64),
-        np.ascontiguousarray(offsets[:, 1], dtype=np.float64),
-        bytes(k),
-    )
     try:
         return _step.PointStep(
             lattices,
-            [points],
-            [],
+            len(offsets),
+            np.ascontiguousarray(offsets[:, 0], dtype=np.float64),
+            np.ascontiguousarray(offsets[:, 1], dtype=np.float64),
             bias,
             alpha,
-            alpha * level,
             level,
             recovery,
             float(hold),
