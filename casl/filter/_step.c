@@ -10,6 +10,9 @@
  * recurrence outward from the node nearest q (two exponentials per point and axis instead of n;
  * each factor falls monotonically there, so nothing overflows and the far ones underflow to 0).
  *
+ * PointStep, a Step with its own constructor, is the planar single integrator's step
+ * (casl.filter.points): h and grad h at the points x + o_k are its rows, solved the same way.
+ *
  * Plain C and the CPython API only (no numpy headers): the model's arrays are copied in once.
  * The interpreter's lock is held throughout, so one object's scratch space is never shared.
  */
@@ -776,6 +779,162 @@ static PyObject *step_step(Step *self, PyObject *const *args, Py_ssize_t nargs) 
                          out.active ? Py_True : Py_False, out.feasible ? Py_True : Py_False, low);
 }
 
+/* ---------------------------------------------------------------------------------------------
+ * The planar single integrator's step (PointStep): xdot = u, h read at points p_k = x + o_k, so
+ * each row is c_k = grad h(p_k) (B_k = I, a_k = 0) and d_k from h(p_k) alone. It is
+ * casl.filter.points._PointRows.step in Python: casl.local_kernel._Lattice.add at the points,
+ * the rows, then casl.filter.qp._solve_two, then (with dt) _PointRows.held. A PointStep is a
+ * Step object with its own constructor (point_init): its one "sector" holds the points' offsets
+ * as rims (ahead 0), and the solvers are Step's.
+ */
+
+/* Add one lattice's (dh/dx, dh/dy, h - bias) at the points x + o_k to self->table. */
+static void point_sums(Step *self, const Lattice *L, const Sector *S, double x, double y) {
+    Py_ssize_t n = L->n;
+    double fi = py_floordiv(x - L->x0, L->step) - (double)L->off;
+    double fj = py_floordiv(y - L->y0, L->step) - (double)L->off;
+    if (!(-n < fi && fi < (double)(L->last0 - n) && -n < fj && fj < (double)(L->last1 - n)))
+        return;
+    Py_ssize_t i = (Py_ssize_t)fi, j = (Py_ssize_t)fj;
+    double wx0 = L->x0 + L->step * (double)i, wy0 = L->y0 + L->step * (double)j;
+    const double *block = L->padded + (i + n) * L->cols + 3 * (j + n);
+    double g = L->inv_s2;
+    double *ex = self->ex, *ey = self->ey, *acc = self->acc;
+    for (int p0 = 0; p0 < S->k; p0 += GROUP) {
+        int count = S->k - p0 < GROUP ? S->k - p0 : GROUP;
+        for (int t = 0; t < count; t++) {
+            double px = x + S->rx[p0 + t], py = y + S->ry[p0 + t];
+            factors(ex + t * n, n, L->step, L->k, L->c1, L->c2, px - wx0);
+            factors(ey + t * n, n, L->step, L->k, L->c1, L->c2, py - wy0);
+        }
+        window_sums(acc, ex, block, n, L->cols, count);
+        for (int t = 0; t < count; t++) {
+            int p = p0 + t;
+            const double *at = acc + t * 3 * n, *et = ey + t * n;
+            double h = 0.0, tx = 0.0, ty = 0.0;
+            for (Py_ssize_t q = 0; q < n; q++) {
+                h += et[q] * at[3 * q];
+                tx += et[q] * at[3 * q + 1];
+                ty += et[q] * at[3 * q + 2];
+            }
+            double px = x + S->rx[p], py = y + S->ry[p];
+            double *row = self->table + 3 * p;
+            row[0] += (tx - px * h) * g; /* grad h = (t - p h) / sigma^2 */
+            row[1] += (ty - py * h) * g;
+            row[2] += h;
+        }
+    }
+}
+
+/* The table (dh/dx, dh/dy, h - bias) at every point at (x, y). */
+static const Sector *point_table(Step *self, double x, double y) {
+    const Sector *S = &self->sec[0];
+    memset(self->table, 0, sizeof(double) * 3 * (size_t)S->k);
+    for (int p = 0; p < self->n_lat; p++) point_sums(self, &self->lat[p], S, x, y);
+    return S;
+}
+
+/* The call's `want` numbers into v, a position (x, y) first, which must be finite. */
+static int read_point_args(PyObject *const *args, Py_ssize_t nargs, Py_ssize_t want, double *v,
+                           const char *usage) {
+    if (nargs != want) {
+        PyErr_SetString(PyExc_TypeError, usage);
+        return -1;
+    }
+    for (Py_ssize_t p = 0; p < want; p++) {
+        v[p] = PyFloat_AsDouble(args[p]);
+        if (v[p] == -1.0 && PyErr_Occurred()) return -1;
+    }
+    if (!(isfinite(v[0]) && isfinite(v[1]))) {
+        PyErr_SetString(PyExc_ValueError, "the state must be finite");
+        return -1;
+    }
+    return 0;
+}
+
+/* rows(x, y) -> (dh/dx, dh/dy, h - bias, ...) at every point (tests). */
+static PyObject *point_rows(Step *self, PyObject *const *args, Py_ssize_t nargs) {
+    double v[2];
+    if (not_built(self) || read_point_args(args, nargs, 2, v, "rows(x, y)") < 0) return NULL;
+    const Sector *S = point_table(self, v[0], v[1]);
+    PyObject *out = PyTuple_New(3 * S->k);
+    if (out == NULL) return NULL;
+    for (int p = 0; p < 3 * S->k; p++) {
+        PyObject *f = PyFloat_FromDouble(self->table[p]);
+        if (f == NULL) {
+            Py_DECREF(out);
+            return NULL;
+        }
+        PyTuple_SET_ITEM(out, p, f);
+    }
+    return out;
+}
+
+/* _PointRows.held: whether (u0, u1) had to be cut to the largest fraction s of it (by
+ * bisection from [0, 1]) that keeps h(x + s dt u + o_k) >= floors_k (self->behind[k].d) at every
+ * point. */
+enum { SAMPLED_BISECTIONS = 12 }; /* casl.filter.config.SAMPLED_BISECTIONS */
+
+static int held_keeps(Step *self, double x, double y, double s, double dt, double u0,
+                      double u1) {
+    const Sector *S = point_table(self, x + s * dt * u0, y + s * dt * u1);
+    for (int p = 0; p < S->k; p++)
+        if (!(self->table[3 * p + 2] + self->bias >= self->behind[p].d)) return 0;
+    return 1;
+}
+
+static int held_step(Step *self, double x, double y, double dt, double *u0, double *u1) {
+    if (held_keeps(self, x, y, 1.0, dt, *u0, *u1)) return 0;
+    double lo = 0.0, hi = 1.0;
+    for (int q = 0; q < SAMPLED_BISECTIONS; q++) {
+        double mid = 0.5 * (lo + hi);
+        if (held_keeps(self, x, y, mid, dt, *u0, *u1))
+            lo = mid;
+        else
+            hi = mid;
+    }
+    *u0 = lo * *u0, *u1 = lo * *u1;
+    return 1;
+}
+
+/* step(x, y, l0, l1, h0, h1, n0, n1, dt) -> (u0, u1, violation, active, feasible, low):
+ * _PointRows.step; dt 0: no sampled-data check (FilterConfig.dt None). */
+static PyObject *point_step(Step *self, PyObject *const *args, Py_ssize_t nargs) {
+    double v[9];
+    const char *usage = "step(x, y, l0, l1, h0, h1, n0, n1, dt)";
+    if (not_built(self) || read_point_args(args, nargs, 9, v, usage) < 0) return NULL;
+    double l0 = v[2], l1 = v[3], h0 = v[4], h1 = v[5], n0 = v[6], n1 = v[7], dt = v[8];
+    const Sector *S = point_table(self, v[0], v[1]);
+    double bias = self->bias, alpha = self->alpha, level = self->level;
+    double recovery = self->recovery;
+    double u0 = n0 < l0 ? l0 : n0 > h0 ? h0 : n0;
+    double u1 = n1 < l1 ? l1 : n1 > h1 ? h1 : n1;
+    double low = INFINITY;
+    int nr = 0, meets = 1;
+    Row *rows = self->rows;
+    for (int p = 0; p < S->k; p++) {
+        double c0 = self->table[3 * p], c1 = self->table[3 * p + 1];
+        double h = self->table[3 * p + 2] + bias;
+        if (h < low) low = h;
+        double d;
+        if (self->hold) {
+            double s = level - h;
+            d = alpha * (s < 0.0 ? s : 0.0) - HOLD_SLACK;
+        } else {
+            d = (h >= level ? alpha : recovery) * (level - h);
+        }
+        if (!(c0 * u0 + c1 * u1 - d >= 0.0)) meets = 0;
+        if ((c0 >= 0 ? c0 * l0 : c0 * h0) + (c1 >= 0 ? c1 * l1 : c1 * h1) < d)
+            rows[nr++] = (Row){c0, c1, d};
+        self->behind[p].d = h + dt * (d < 0.0 ? d : 0.0); /* the sampled check's floor */
+    }
+    Solved out = meets ? (Solved){u0, u1, 0.0, 0, 1}
+                       : solve_binding(self, rows, nr, l0, l1, h0, h1, n0, n1);
+    if (dt > 0.0 && held_step(self, v[0], v[1], dt, &out.u0, &out.u1)) out.active = 1;
+    return Py_BuildValue("(dddOOd)", out.u0, out.u1, out.violation,
+                         out.active ? Py_True : Py_False, out.feasible ? Py_True : Py_False, low);
+}
+
 static PyMethodDef step_methods[] = {
     {"step", (PyCFunction)(void (*)(void))step_step, METH_FASTCALL,
      "step(x, y, heading, l0, l1, h0, h1, n0, n1) -> (u0, u1, violation, active, feasible, "
@@ -796,6 +955,129 @@ static PyTypeObject StepType = {
     .tp_methods = step_methods,
 };
 
+/* Each lattice's numbers into self->lat (as step_init reads them): 0, or -1 with the exception
+ * set. */
+static int point_lattices(Step *self, PyObject *lattices) {
+    if (!PyList_Check(lattices)) {
+        PyErr_SetString(PyExc_TypeError, "lattices is a list");
+        return -1;
+    }
+    self->n_lat = (int)PyList_GET_SIZE(lattices);
+    self->lat = PyMem_Calloc((size_t)self->n_lat + 1, sizeof(Lattice));
+    if (!self->lat) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    self->nmax = 1;
+    for (int p = 0; p < self->n_lat; p++) {
+        /* (x0, y0, step, k, inv_s2, off, n, last0, last1, rows, cols, padded) */
+        Lattice *L = &self->lat[p];
+        PyObject *grid;
+        if (!PyArg_ParseTuple(PyList_GET_ITEM(lattices, p), "dddddnnnnnnO", &L->x0, &L->y0,
+                              &L->step, &L->k, &L->inv_s2, &L->off, &L->n, &L->last0, &L->last1,
+                              &L->rows, &L->cols, &grid))
+            return -1;
+        if (L->n != 2 * L->off + 1 || L->cols < 3 * L->n || L->rows < L->n) {
+            PyErr_SetString(PyExc_ValueError, "a lattice's window does not fit its grid");
+            return -1;
+        }
+        L->c1 = exp(L->k * L->step * L->step);
+        L->c2 = L->c1 * L->c1;
+        L->padded = copy_buffer(grid, "d", L->rows * L->cols, "padded");
+        if (L->padded == NULL) return -1;
+        if (L->n > self->nmax) self->nmax = (int)L->n;
+    }
+    return 0;
+}
+
+/* PointStep(lattices, k, offsets_x, offsets_y, bias, alpha, level, recovery, hold, w0, w1, iw0,
+ * iw1): the barrier points' k offsets become one sector's rims (ahead 0, no rear point, no
+ * cuts), and the scratch space is step_init's. */
+static int point_init(Step *self, PyObject *args, PyObject *kwds) {
+    PyObject *lattices, *ox, *oy;
+    int k;
+    double hold;
+    static char *names[] = {"lattices", "k",  "offsets_x", "offsets_y", "bias", "alpha", "level",
+                            "recovery", "hold", "w0",      "w1",        "iw0",  "iw1",   NULL};
+    if (self->lat != NULL) {
+        PyErr_SetString(PyExc_RuntimeError, "a PointStep is built once");
+        return -1;
+    }
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OiOOddddddddd", names, &lattices, &k, &ox, &oy,
+                                     &self->bias, &self->alpha, &self->level, &self->recovery,
+                                     &hold, &self->w0, &self->w1, &self->iw0, &self->iw1))
+        return -1;
+    if (k < 1) {
+        PyErr_SetString(PyExc_ValueError, "no barrier point");
+        return -1;
+    }
+    self->hold = hold != 0.0;
+    self->alpha_level = self->alpha * self->level;
+    if (point_lattices(self, lattices) < 0) return -1;
+    self->n_sec = 1, self->n_cuts = 0;
+    self->sec = PyMem_Calloc(1, sizeof(Sector));
+    self->cuts = PyMem_Calloc(1, sizeof(double));
+    if (!self->sec || !self->cuts) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    Sector *S = &self->sec[0];
+    S->k = k;
+    S->ahead = PyMem_Calloc((size_t)k, sizeof(double));
+    S->rear = PyMem_Calloc((size_t)k, 1);
+    if (!S->ahead || !S->rear) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    S->rx = copy_buffer(ox, "d", k, "offsets x");
+    S->ry = S->rx ? copy_buffer(oy, "d", k, "offsets y") : NULL;
+    if (S->ry == NULL) return -1;
+    int n = self->nmax;
+    self->kmax = k;
+    self->cap = k + k * (k - 1) / 2 + 1;
+    self->table = PyMem_Calloc((size_t)k * 3, sizeof(double));
+    self->ex = PyMem_Calloc((size_t)(GROUP * n), sizeof(double));
+    self->ey = PyMem_Calloc((size_t)(GROUP * n), sizeof(double));
+    self->acc = PyMem_Calloc((size_t)(GROUP * 3 * n), sizeof(double));
+    self->rows = PyMem_Calloc((size_t)k, sizeof(Row));
+    self->work = PyMem_Calloc((size_t)k, sizeof(Row));
+    self->behind = PyMem_Calloc((size_t)k, sizeof(Row));
+    self->slacks = PyMem_Calloc((size_t)k, sizeof(double));
+    self->found = PyMem_Calloc((size_t)self->cap, sizeof(Cand));
+    self->scores = PyMem_Calloc((size_t)self->cap + 7, sizeof(double));
+    self->fresh = PyMem_Calloc((size_t)k + 1, sizeof(Cand));
+    self->meeting = PyMem_Calloc((size_t)self->cap, sizeof(Meeting));
+    if (!self->table || !self->ex || !self->ey || !self->acc || !self->rows || !self->work ||
+        !self->behind || !self->slacks || !self->scores || !self->found || !self->fresh ||
+        !self->meeting) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    return 0;
+}
+
+static PyMethodDef point_methods[] = {
+    {"step", (PyCFunction)(void (*)(void))point_step, METH_FASTCALL,
+     "step(x, y, l0, l1, h0, h1, n0, n1, dt) -> (u0, u1, violation, active, feasible, least h): "
+     "one filter step of the planar single integrator (casl.filter.points); dt 0: no "
+     "sampled-data check."},
+    {"rows", (PyCFunction)(void (*)(void))point_rows, METH_FASTCALL,
+     "rows(x, y) -> (dh/dx, dh/dy, h - bias) at each barrier point, flat."},
+    {NULL, NULL, 0, NULL},
+};
+
+static PyTypeObject PointStepType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "casl.filter._step.PointStep",
+    .tp_doc = "The planar single integrator's filter step on a lattice model, compiled "
+              "(casl.filter.compiled).",
+    .tp_basicsize = sizeof(Step),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)point_init,
+    .tp_dealloc = (destructor)step_dealloc,
+    .tp_methods = point_methods,
+};
+
 static struct PyModuleDef module = {
     PyModuleDef_HEAD_INIT,
     .m_name = "_step",
@@ -804,12 +1086,18 @@ static struct PyModuleDef module = {
 };
 
 PyMODINIT_FUNC PyInit__step(void) {
-    if (PyType_Ready(&StepType) < 0) return NULL;
+    if (PyType_Ready(&StepType) < 0 || PyType_Ready(&PointStepType) < 0) return NULL;
     PyObject *m = PyModule_Create(&module);
     if (m == NULL) return NULL;
     Py_INCREF(&StepType);
     if (PyModule_AddObject(m, "Step", (PyObject *)&StepType) < 0) {
         Py_DECREF(&StepType);
+        Py_DECREF(m);
+        return NULL;
+    }
+    Py_INCREF(&PointStepType);
+    if (PyModule_AddObject(m, "PointStep", (PyObject *)&PointStepType) < 0) {
+        Py_DECREF(&PointStepType);
         Py_DECREF(m);
         return NULL;
     }

@@ -4,7 +4,8 @@
 ``filter(x, u_nominal, u_min=..., u_max=...)`` narrows the box for one call, e.g. to what the
 wheelchair's acceleration limits allow this step (:meth:`casl.Simulator.input_bounds`).
 
-For the unicycle on a lattice model the step is one call into the compiled step
+For the unicycle, and for the planar single integrator (the paper's system,
+:mod:`casl.filter.points`), on a lattice model the step is one call into the compiled step
 (:mod:`casl.filter.compiled`, a few microseconds) where the installation has it. Otherwise it
 takes tens of microseconds, and on arrays this small a numpy call's fixed cost (about a
 microsecond) outweighs its arithmetic: ``h`` and ``grad h`` at the points come from a handful of
@@ -22,15 +23,16 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from casl.core.backends import Backend, use_compiled
-from casl.core.dynamics import ControlAffine, Unicycle
+from casl.core.dynamics import ControlAffine, SingleIntegrator, Unicycle
 from casl.core.errors import BackendUnavailable, InvalidConfig
 from casl.core.kernel import Array
 from casl.core.local_kernel import LocalKernel
 from casl.core.margin_model import AnyModel, on_floor
 from casl.core.model import SafetyModel
 from casl.data.world import World
-from casl.filter.compiled import compiled_step, has_step
+from casl.filter.compiled import compiled_point_step, compiled_step, has_step
 from casl.filter.config import HOLD_SLACK, FilterConfig
+from casl.filter.points import _PointRows, _state2
 from casl.filter.problem import FilterProblem, FilterResult
 from casl.filter.qp import _solve2, _solve_polygon, _solve_rows
 from casl.filter.sectors import FRONT, REAR, _HeadingSectors
@@ -136,14 +138,40 @@ class SafetyFilter:
             if isinstance(dynamics, Unicycle) and self._kernel is not None
             else None
         )
+        # the planar single integrator: h read at p_k = x + o_k, so c_k = grad h(p_k) (B_k = I,
+        # a_k = 0), its step in Python floats (casl.filter.points) or compiled
+        self._points = (
+            _PointRows(
+                self._kernel,
+                np.ascontiguousarray(self._anchors + self._rims),
+                alpha=self.alpha,
+                level=self.level,
+                recovery=self.recovery,
+                hold=self._hold,
+                dt=cfg.dt,
+                inverse_weights=self._inverse_weights,
+                w2=self._w2,
+            )
+            if isinstance(dynamics, SingleIntegrator) and self._kernel is not None
+            else None
+        )
+        self._dt = cfg.dt
+        if self._dt is not None and self._points is None:
+            raise InvalidConfig(
+                "dt (the sampled-data check) is for the planar single integrator, whose held "
+                f"input moves it exactly to x + dt u; not for {dynamics.name} in {model.dim}-D"
+            )
         self._compiled = self._compile()
         if backend == "compiled" and self._compiled is None:
             raise BackendUnavailable(
-                "the compiled filter step needs a unicycle on a lattice model; use 'auto'"
+                "the compiled filter step needs a unicycle or a planar single integrator on a "
+                "lattice model; use 'auto'"
             )
 
     def _compile(self) -> Any | None:
         """The compiled step for this filter (:mod:`casl.filter.compiled`), or ``None``."""
+        if self._points is not None and self._use_compiled:
+            return self._compile_point()
         if self._sectors is None or not self._use_compiled:
             return None
         assert self._kernel is not None  # sectors exist only with the planar kernel
@@ -156,6 +184,21 @@ class SafetyFilter:
             recovery=self.recovery,
             hold=self._hold,
             front_level=self._front_level,
+            w2=self._w2,
+            inverse_weights=self._inverse_weights,
+        )
+
+    def _compile_point(self) -> Any | None:
+        """The planar single integrator's compiled step, or ``None``."""
+        assert self._kernel is not None and self._points is not None
+        return compiled_point_step(
+            self._kernel,
+            self._points.offsets,
+            bias=self._bias,
+            alpha=self.alpha,
+            level=self.level,
+            recovery=self.recovery,
+            hold=self._hold,
             w2=self._w2,
             inverse_weights=self._inverse_weights,
         )
@@ -173,7 +216,8 @@ class SafetyFilter:
     @property
     def compiled(self) -> bool:
         """Whether :meth:`filter` runs the compiled step (:mod:`casl.filter.compiled`): a
-        unicycle on a lattice model, in an installation built with it."""
+        unicycle or a planar single integrator on a lattice model, in an installation built
+        with it."""
         return self._compiled is not None
 
     def build(
@@ -210,6 +254,16 @@ class SafetyFilter:
         nominal = np.asarray(u_nominal, dtype=float)
         if nominal.shape != self._u_shape:
             nominal = nominal.reshape(self._u_shape)
+        if self._points is not None:  # the planar single integrator
+            if self._compiled is not None:
+                px, py = _state2(x)
+                n0, n1 = nominal.tolist()
+                u0, u1, violation, active, feasible, h = self._compiled.step(
+                    px, py, lo[0], lo[1], hi[0], hi[1], n0, n1, self._dt or 0.0
+                )
+                return FilterResult(np.array((u0, u1)), nominal, h, active, feasible, violation)
+            u, violation, active, feasible, h = self._points.step(x, lo, hi, nominal.tolist())
+            return FilterResult(np.array(u), nominal, h, active, feasible, violation)
         if self._compiled is not None:  # the hot path, compiled: the same step in one call
             px, py, th = _state3(x)
             n0, n1 = nominal.tolist()
