@@ -50,3 +50,21 @@ def test_hatch_marks_only_unexplored_cells_and_flips_rows_like_colorize():
     assert np.array_equal(out[-1], image[-1])
     assert not np.array_equal(out[:-1], image[:-1])
     assert (out[:-1] == (120, 120, 116)).all(axis=-1).any()
+
+
+def test_nearest_sample_mask_equals_the_row_loop_reference(rng):
+    xs = np.linspace(-0.3, 6.3, 167)
+    ys = np.linspace(-0.2, 4.2, 111)
+    points = np.vstack(
+        [
+            rng.uniform(0.0, 6.0, size=(3000, 2)),
+            np.column_stack([np.arange(6.0), np.full(6, 2.0)]),  # grid points at exactly the radius
+        ]
+    )
+    for radius in (0.25, 0.4, 1.0):
+        fast = render.explored_mask(xs, ys, points[:: int(40 * radius)], radius)
+        assert np.array_equal(
+            fast, render.explored_mask_rows(xs, ys, points[:: int(40 * radius)], radius)
+        )
+    on_edge = render.explored_mask([0.0, 1.0, 2.0], [0.0], np.array([[1.0, 1.0]]), 1.0)
+    assert on_edge.tolist() == [[False, True, False]]  # exactly at the radius counts as explored
