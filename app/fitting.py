@@ -66,6 +66,8 @@ class FloorDrawing:
     uncertainty: np.ndarray | None = None  # (ny, nx, 4) uint8 RGBA, row 0 = largest y
     flipped: np.ndarray | None = None  # (k, 2, 2) outline of the floor whose sign of h the refit
     # changed (None: no previous model to compare with)
+    safe: np.ndarray | None = None  # (ny, nx) bool: h >= 0 on the FLIP_RESOLUTION grid, what the
+    # next refit's outline compares with (flip_outline), drawn here once rather than each refit
 
 
 @dataclass(frozen=True)
@@ -118,6 +120,7 @@ def draw_model(
     others = [render.contour_segments(H, xs, ys, v) for v in levels.levels]
     empty = np.zeros((0, 2))
     return FloorDrawing(
+        safe=safe_grid(model, bounds),
         bounds=tuple(float(b) for b in bounds),  # type: ignore[arg-type]
         image=image,
         zero=zero,
@@ -133,6 +136,30 @@ def draw_model(
 FLIP_RESOLUTION = 0.08  # [m] the grid the sign flips of a refit are found on
 
 
+def safe_grid(
+    model: SafetyModel,
+    bounds: tuple[float, float, float, float],
+    *,
+    resolution: float = FLIP_RESOLUTION,
+) -> np.ndarray:
+    """``(ny, nx)`` bool: ``h >= 0`` on the floor's grid of ``resolution`` (row ``i`` is ``y``)."""
+    xs, ys = render.floor_grid(bounds, resolution)
+    return render.rbf_grid(model.centers, model.theta, model.kernel_widths, model.bias, xs, ys) >= 0
+
+
+def flip_outline(
+    before: np.ndarray,
+    after: np.ndarray,
+    bounds: tuple[float, float, float, float],
+    *,
+    resolution: float = FLIP_RESOLUTION,
+) -> np.ndarray:
+    """``(k, 2, 2)`` segments outlining the cells where the :func:`safe_grid` ``before`` and
+    ``after`` (of the same ``bounds`` and ``resolution``) differ."""
+    xs, ys = render.floor_grid(bounds, resolution)
+    return render.contour_segments((before != after).astype(float), xs, ys, 0.5)
+
+
 def sign_flips(
     old: SafetyModel,
     new: SafetyModel,
@@ -142,11 +169,28 @@ def sign_flips(
 ) -> np.ndarray:
     """``(k, 2, 2)`` segments outlining the floor where ``h`` changed sign from ``old`` to
     ``new`` (safe became unsafe or the reverse): what a refit changed, however far from the run
-    that caused it."""
-    xs, ys = render.floor_grid(bounds, resolution)
-    before = render.rbf_grid(old.centers, old.theta, old.kernel_widths, old.bias, xs, ys) >= 0
-    after = render.rbf_grid(new.centers, new.theta, new.kernel_widths, new.bias, xs, ys) >= 0
-    return render.contour_segments((before != after).astype(float), xs, ys, 0.5)
+    that caused it. A refit's drawings carry their :func:`safe_grid` (``FloorDrawing.safe``), so
+    the server outlines the flips from those (:func:`flips_between`) without evaluating ``h``."""
+    before = safe_grid(old, bounds, resolution=resolution)
+    after = safe_grid(new, bounds, resolution=resolution)
+    return flip_outline(before, after, bounds, resolution=resolution)
+
+
+def flips_between(
+    old: FitProduct, new: FitProduct, bounds: tuple[float, float, float, float]
+) -> np.ndarray:
+    """:func:`sign_flips` of two products' models, from their drawings' :func:`safe_grid` when
+    both carry one of these ``bounds`` (a grid lookup, in the server's process: 1 ms where
+    evaluating both models took 50-80 ms), else from the models."""
+    a, b = old.drawing.safe, new.drawing.safe
+    if (
+        a is not None
+        and b is not None
+        and a.shape == b.shape
+        and old.drawing.bounds == tuple(float(v) for v in bounds) == new.drawing.bounds
+    ):
+        return flip_outline(a, b, bounds)
+    return sign_flips(old.model, new.model, bounds)
 
 
 def draw_uncertainty(
@@ -538,5 +582,8 @@ __all__ = [
     "compute",
     "draw_model",
     "draw_uncertainty",
+    "flip_outline",
+    "flips_between",
+    "safe_grid",
     "suggestions_for",
 ]

@@ -28,7 +28,7 @@ from app.fitting import (
     barrier_points,
     draw_model,
     draw_uncertainty,
-    sign_flips,
+    flips_between,
 )
 from casl.core.errors import CaslError, InvalidConfig
 from casl.core.margin_model import AnyModel, MarginModel, on_floor
@@ -434,7 +434,7 @@ class ProfileHub:
                 with self._lock:
                     previous = view.product
                 if previous is not None:  # outline what the refit turned over
-                    flips = sign_flips(previous.model, product.model, world.bounds)
+                    flips = flips_between(previous, product, world.bounds)
                     product = replace(product, drawing=replace(product.drawing, flipped=flips))
                 with self._lock:
                     view.product = product

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import threading
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,8 @@ from app.fitting import (
     FitService,
     compute,
     draw_model,
+    flips_between,
+    safe_grid,
     sign_flips,
 )
 from app.profiles import ProfileHub
@@ -103,6 +106,26 @@ def test_sign_flips_outline_what_a_refit_turned_over_and_nothing_else(examples, 
     mid = flips.mean(axis=1)  # each segment's middle lies beside floor whose sign flipped
     gap = np.hypot(*(mid[:, None, :] - turned[None]).transpose(2, 0, 1)).min(axis=1)
     assert gap.max() <= FLIP_RESOLUTION
+
+
+def test_flips_between_products_read_their_drawings_sign_grids_not_the_models(examples, world):
+    config = fit_config_for(examples, world).config
+    before = compute(
+        examples.with_demonstrations(examples.demonstrations[:-3]), config, world.bounds
+    )
+    after = compute(examples, config, world.bounds)
+    assert np.array_equal(after.drawing.safe, safe_grid(after.model, world.bounds))
+    flips = flips_between(before, after, world.bounds)
+    assert len(flips) > 0
+    np.testing.assert_array_equal(flips, sign_flips(before.model, after.model, world.bounds))
+    # the outline comes from the grids the drawings carry: a model swapped behind them is not read
+    blank = replace(after.model, theta=np.zeros_like(after.model.theta))
+    np.testing.assert_array_equal(
+        flips_between(before, replace(after, model=blank), world.bounds), flips
+    )
+    # a drawing without a grid (or of other bounds) falls back to the models
+    bare = replace(after, drawing=replace(after.drawing, safe=None))
+    np.testing.assert_array_equal(flips_between(before, bare, world.bounds), flips)
 
 
 def test_a_refit_outlines_the_sign_flips_of_the_model_it_replaces(tmp_path, world):
