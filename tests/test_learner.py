@@ -71,6 +71,7 @@ def test_solver_is_clarabel_and_status_optimal(paper_fit, monkeypatch):
         return real(*args)
 
     monkeypatch.setattr(casl.learner.solver.clarabel, "DefaultSolver", spy)
+    casl.learner.solver.forget_solvers()  # else the fixture's kept solver would solve it
     casl.learner.solve(paper_fit.program)
     assert len(called) == 1 and called[0][-1].direct_solve_method == "qdldl"
 
@@ -83,9 +84,77 @@ def test_a_solver_panic_becomes_a_fit_error(paper_fit, monkeypatch):
         raise PanicException("index out of bounds")
 
     monkeypatch.setattr(casl.learner.solver.clarabel, "DefaultSolver", panic)
+    casl.learner.solver.forget_solvers()
     with pytest.raises(FitError, match="failed inside: PanicException") as info:
         casl.learner.solve(paper_fit.program)
     assert info.value.status == "solver_error"
+
+
+def _rerated(dataset: casl.Dataset, factor: float) -> casl.Dataset:
+    """``dataset`` with its first safe run's reward scaled: a re-rating, same rows and centres."""
+    demos = list(dataset.demonstrations)
+    i = next(k for k, d in enumerate(demos) if d.label == "safe")
+    demos[i] = demos[i].model_copy(update={"reward": demos[i].reward * factor})
+    return dataset.with_demonstrations(demos)
+
+
+def _floor_h(result: casl.FitResult) -> np.ndarray:
+    from casl.drawing import render
+
+    m = result.model
+    xs, ys = render.floor_grid(SCENARIO.bounds, 0.02)
+    return render.rbf_grid(m.centers, m.theta, m.kernel_widths, m.bias, xs, ys)
+
+
+def test_a_rerating_is_solved_by_the_kept_solver_to_the_same_model(paper_data):
+    casl.learner.solver.forget_solvers()
+    cfg = casl.FitConfig()
+    first = casl.fit(paper_data, cfg)
+    assert not first.solution.reused
+    again = casl.fit(_rerated(paper_data, 0.8), cfg)
+    assert again.solution.reused  # same sparsity pattern: the solver's setup was skipped
+    fresh = casl.fit(_rerated(paper_data, 0.8), cfg.model_copy(update={"solver_reuse": 0}))
+    assert not fresh.solution.reused
+    assert again.solution.objective == pytest.approx(fresh.solution.objective, rel=1e-9)
+    assert np.abs(_floor_h(again) - _floor_h(fresh)).max() <= 1e-6
+    np.testing.assert_array_equal(again.credit.blamed, fresh.credit.blamed)
+    assert again.credit.contacts_blamed.all()
+
+
+def test_a_program_of_another_pattern_gets_a_new_solver(paper_data):
+    casl.learner.solver.forget_solvers()
+    cfg = casl.FitConfig()
+    casl.fit(paper_data, cfg)
+    fewer = paper_data.with_demonstrations(paper_data.demonstrations[:-1])
+    other = casl.fit(fewer, cfg)
+    assert not other.solution.reused
+    fresh = casl.fit(fewer, cfg.model_copy(update={"solver_reuse": 0}))
+    assert other.solution.objective == pytest.approx(fresh.solution.objective, rel=1e-12)
+
+
+def test_kept_solvers_are_at_most_solver_reuse(paper_data):
+    casl.learner.solver.forget_solvers()
+    cfg = casl.FitConfig(solver_reuse=1)
+    casl.fit(paper_data, cfg)
+    casl.fit(paper_data.with_demonstrations(paper_data.demonstrations[:-1]), cfg)
+    assert not casl.fit(paper_data, cfg).solution.reused  # the first one's solver was let go
+    assert len(casl.learner.solver._KEPT) == 1
+
+
+def test_a_kept_solver_that_fails_hands_over_to_a_new_one(paper_data, monkeypatch):
+    casl.learner.solver.forget_solvers()
+    cfg = casl.FitConfig()
+    casl.fit(paper_data, cfg)
+    kept = casl.learner.solver._KEPT[0].solver
+
+    class Broken:
+        def update(self, **values):
+            raise RuntimeError("stale")
+
+    casl.learner.solver._KEPT[0].solver = Broken()
+    result = casl.fit(_rerated(paper_data, 0.9), cfg)
+    assert not result.solution.reused and result.status == "optimal"
+    assert kept is not casl.learner.solver._KEPT[-1].solver
 
 
 def test_defaults_are_the_papers():

@@ -122,6 +122,15 @@ class FitConfig(BaseModel):
         default=2.5, gt=0, le=10, description="narrow centres this near a contact / their width"
     )
     max_centers: int = Field(default=5000, ge=1, description="refuse to build a larger program")
+    solver_reuse: int = Field(
+        default=2,
+        ge=0,
+        le=16,
+        description="Clarabel solvers kept by the sparsity pattern of their program: a refit of "
+        "the same rows and centres with new values (a re-rating) skips the solver's setup, a "
+        "fifth to a third of a solve, for the same h to 2e-8 (casl.learner.solver); each holds "
+        "15-35 MB; 0: a new solver every time",
+    )
     space: Literal["floor", "margins"] = Field(
         default="floor",
         description="floor: h on floor positions, the paper's program; margins: h over the "
