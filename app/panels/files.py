@@ -13,12 +13,12 @@ from app.text import md
 from app.viser_compat import hide_upload_toasts
 from casl.core.errors import CaslError, InvalidConfig, InvalidFile
 from casl.data.demonstrations import Dataset
+from casl.simulation.examples import EXAMPLE_RUNS, example_dataset
 
 if TYPE_CHECKING:
     from app.panels.tab import Tab
 
 MAX_UPLOAD_BYTES = 20 * 2**20
-EXAMPLE_RUNS = 12
 EXAMPLES_LOADING = "Driving {n} example runs (scripted drivers, careful to crashing)…"
 EXAMPLES_LOADED = "Loaded {n} example runs in {world}."
 
@@ -120,8 +120,6 @@ class FilesPanel:
     def load_examples(self) -> None:
         s = self.session
         assert s.hub is not None and s.world is not None
-        from casl.simulation.drivers import scripted_dataset
-
         world = s.world
         self.gui_examples.disabled = True
         self.gui_examples_status.content = EXAMPLES_LOADING.format(n=EXAMPLE_RUNS)
@@ -130,7 +128,7 @@ class FilesPanel:
                 raise InvalidConfig(
                     "example runs only fill a world with no runs; this one has some"
                 )
-            dataset = scripted_dataset(world, n_runs=EXAMPLE_RUNS, seed=0, config=s.config)
+            dataset = example_dataset(world, s.config, n_runs=EXAMPLE_RUNS)
             n = s.hub.load_examples(world, dataset)
         except CaslError as exc:
             self.gui_examples_status.content = f"No example runs loaded: {md(exc)}"
