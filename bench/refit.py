@@ -19,8 +19,9 @@ issue 29's changes to these parts, reconstructed from the references kept beside
 ``FloorDrawing.safe`` grid, and the refit's sign flips from both models (as
 :func:`app.fitting.sign_flips` does), instead of the drawings' grids, :func:`app.fitting.flips_between`).
 
-**Load example runs, click to map**: the app's own path without the browser: the 12 runs
-simulated (the first time in the process, as after a server start), stored, and fitted and
+**Load example runs, click to map**: the app's own path without the browser: the 12 runs read
+(:func:`casl.simulation.examples.example_dataset`, shipped pre-simulated; the baseline simulates
+them, the first time in the process as after a server start), stored, and fitted and
 drawn by the app's :class:`app.fitting.FitService` in its solver process, until the world's
 product is there (plus the PNG encoding the tab does). Target <= 2 s on every world.
 
@@ -67,7 +68,6 @@ from app.fitting import (
     flips_between,
     suggestions_for,
 )
-from app.panels.files import EXAMPLE_RUNS
 from app.profiles import ProfileHub
 from casl import fit_config_for
 from casl.core.model import SafetyModel
@@ -77,8 +77,9 @@ from casl.drawing import render
 from casl.filter import SafetyFilter
 from casl.learner import FitConfig, fit
 from casl.learner.solver import forget_solvers
-from casl.simulation import drivers
+from casl.simulation import drivers, examples
 from casl.simulation.drivers import scripted_dataset
+from casl.simulation.examples import EXAMPLE_RUNS
 from casl.simulation.sim import WheelchairConfig
 from casl.storage import Store
 
@@ -219,19 +220,23 @@ PARTS = ("build", "solve", "draw", "uncertainty", "suggest", "transport", "store
 PARTS += ("filter", "png")
 
 
-def load_examples(world: World, store_dir: Path) -> float:
-    """[s] from *Load example runs*'s click to the world's product (module docstring)."""
+def load_examples(world: World, store_dir: Path, *, baseline: bool = False) -> float:
+    """[s] from *Load example runs*'s click to the world's product (module docstring);
+    ``baseline``: the runs simulated as the click did before (the first time in the process)."""
     drivers._remembered_run.cache_clear()  # as the first click after a server start
     service = FitService()
     try:
         service._executor().submit(app.fitting._warm_up).result(timeout=120)  # at server start
-        with Store(store_dir / f"examples-{world.name}.db") as store:
+        with Store(store_dir / f"examples-{world.name}-{baseline}.db") as store:
             store.create_profile("bench")
             hub = ProfileHub(store.open_profile("bench"), service)
             t0 = time.perf_counter()
-            dataset = scripted_dataset(
-                world, n_runs=EXAMPLE_RUNS, seed=0, config=WheelchairConfig()
-            )
+            if baseline:
+                dataset = scripted_dataset(
+                    world, n_runs=EXAMPLE_RUNS, seed=0, config=WheelchairConfig()
+                )
+            else:  # what the button does (app.panels.files): the shipped runs
+                dataset = examples.example_dataset(world, WheelchairConfig())
             hub.load_examples(world, dataset)
             if not service.wait_idle(120):
                 raise RuntimeError("the example runs' fit did not finish in 120 s")
@@ -344,9 +349,11 @@ def main() -> None:
             world = World.load(name)
             if not args.no_examples:
                 took = load_examples(world, Path(tmp))
+                before = load_examples(world, Path(tmp), baseline=True)
                 print(
-                    f"{name}: Load example runs, click to map (no browser): {took:.2f} s "
-                    f"(target <= 2.0 s: {'met' if took <= 2.0 else 'NOT MET'})"
+                    f"{name}: Load example runs, click to map (no browser): {took:.2f} s, "
+                    f"baseline {before:.2f} s (target <= 2.0 s: "
+                    f"{'met' if took <= 2.0 else 'NOT MET'})"
                 )
             for n in args.runs:
                 dataset = example_dataset(world, n)
