@@ -49,6 +49,30 @@ def test_rbf_grid_matches_the_model_pointwise(paper_fit):
     np.testing.assert_allclose(fast, render.evaluate_grid(model.h, xs, ys), atol=1e-10)
 
 
+def test_rbf_grid_on_a_lattice_equals_one_product_over_every_centre(rng):
+    """A fit's centres (a lattice of one width, a finer one, and scattered frontier centres)
+    summed over their distinct x and y give the one product over every centre."""
+    gx, gy = np.meshgrid(np.arange(-1.0, 9.0, 0.3), np.arange(0.5, 7.0, 0.3))
+    main = np.column_stack([gx.ravel(), gy.ravel()])
+    main = main[rng.random(len(main)) < 0.6]  # a lattice with holes, as lattice_centers keeps
+    fine = np.column_stack(
+        [g.ravel() for g in np.meshgrid(np.arange(3, 4, 0.1), np.arange(2, 3, 0.1))]
+    )
+    scattered = rng.uniform(0.0, 8.0, size=(40, 2))  # not a lattice: the one product
+    centers = np.vstack([main, fine, scattered])
+    widths = np.concatenate([np.full(len(main), 0.3), np.full(len(fine), 0.1), np.full(40, 0.15)])
+    theta = rng.normal(size=len(centers))
+    xs, ys = render.floor_grid((0, 8, 0, 7), 0.04)
+    fast = render.rbf_grid(centers, theta, widths, -0.1, xs, ys)
+    np.testing.assert_allclose(
+        fast, render.rbf_grid_direct(centers, theta, widths, -0.1, xs, ys), atol=1e-12
+    )
+    one = render.rbf_grid(main, theta[: len(main)], 0.3, 0.2, xs, ys)  # one width, as a float
+    np.testing.assert_allclose(
+        one, render.rbf_grid_direct(main, theta[: len(main)], 0.3, 0.2, xs, ys), atol=1e-12
+    )
+
+
 def test_colorize_puts_largest_y_on_the_first_row_and_colours_by_sign():
     H = np.array([[-1.0, -1.0], [1.0, 1.0]])  # row 0 is the lower y: unsafe
     img = render.colorize(H)

@@ -96,18 +96,60 @@ def rbf_grid(
     """:func:`evaluate_grid` of the RBF model ``h(p) = sum_c theta_c exp(-|p - c|^2 / (2 sigma^2))
     + bias`` (:class:`casl.SafetyModel`), exactly and fast: the Gaussian separates in ``x`` and
     ``y``, so ``H = (E_y * theta) E_x' + bias`` with ``E_x[j, c] = exp(-(xs_j - c_x)^2 / (2
-    sigma^2))``: one matrix product instead of a kernel row per grid point."""
+    sigma^2))``: one matrix product instead of a kernel row per grid point. Centres of one width
+    on a lattice (a fit's are) share their few distinct ``x`` and ``y``: then ``H = E_y Theta
+    E_x'`` over those, ``Theta`` the weights placed on the lattice's nodes, 30x fewer products
+    (:func:`rbf_grid_direct` is the one product over every centre)."""
+    c, t, widths, xs, ys = _grid_args(centers, theta, sigma, xs, ys)
+    H = np.full((len(ys), len(xs)), float(bias))
+    for width in np.unique(widths):
+        same = widths == width
+        H += _lattice_sum(c[same], t[same], float(width), xs, ys)
+    return H
+
+
+def rbf_grid_direct(
+    centers: ArrayLike,
+    theta: ArrayLike,
+    sigma: float | ArrayLike,
+    bias: float,
+    xs: ArrayLike,
+    ys: ArrayLike,
+) -> Array:
+    """:func:`rbf_grid` as one product over every centre: the reference it is held to."""
+    c, t, widths, xs, ys = _grid_args(centers, theta, sigma, xs, ys)
+    k = -0.5 / widths**2
+    ex = np.exp(k * (xs[:, None] - c[None, :, 0]) ** 2)  # (nx, c)
+    ey = np.exp(k * (ys[:, None] - c[None, :, 1]) ** 2)  # (ny, c)
+    return (ey * t) @ ex.T + float(bias)
+
+
+def _grid_args(
+    centers: ArrayLike, theta: ArrayLike, sigma: float | ArrayLike, xs: ArrayLike, ys: ArrayLike
+) -> tuple[Array, Array, Array, Array, Array]:
     c = np.asarray(centers, dtype=float)
     if c.size and (c.ndim != 2 or c.shape[1] != 2):
         raise InvalidConfig(f"the floor's drawing is planar: centres (c, 2), got shape {c.shape}")
     c = c.reshape(-1, 2)
     t = np.asarray(theta, dtype=float).reshape(-1)
+    widths = np.broadcast_to(np.asarray(sigma, dtype=float), t.shape)  # one, or one per centre
     xs = np.asarray(xs, dtype=float).reshape(-1)
     ys = np.asarray(ys, dtype=float).reshape(-1)
-    k = -0.5 / np.asarray(sigma, dtype=float) ** 2  # one width, or one per centre
-    ex = np.exp(k * (xs[:, None] - c[None, :, 0]) ** 2)  # (nx, c)
-    ey = np.exp(k * (ys[:, None] - c[None, :, 1]) ** 2)  # (ny, c)
-    return (ey * t) @ ex.T + float(bias)
+    return c, t, widths, xs, ys
+
+
+def _lattice_sum(c: Array, t: Array, width: float, xs: Array, ys: Array) -> Array:
+    """``sum_c theta_c exp(-|p - c|^2 / (2 width^2))`` on the grid, for centres of one width."""
+    k = -0.5 / width**2
+    ux, ix = np.unique(c[:, 0], return_inverse=True)
+    uy, iy = np.unique(c[:, 1], return_inverse=True)
+    ex = np.exp(k * (xs[:, None] - ux[None, :]) ** 2)  # (nx, distinct x)
+    ey = np.exp(k * (ys[:, None] - uy[None, :]) ** 2)  # (ny, distinct y)
+    if len(ux) * len(uy) <= 4 * len(t):  # a lattice (or near one): weights on its nodes
+        nodes = np.zeros((len(uy), len(ux)))
+        np.add.at(nodes, (iy.reshape(-1), ix.reshape(-1)), t)
+        return (ey @ nodes) @ ex.T
+    return (ey[:, iy.reshape(-1)] * t) @ ex[:, ix.reshape(-1)].T
 
 
 def _ramp(t: Array, start: Sequence[int], end: Sequence[int]) -> Array:
@@ -420,6 +462,7 @@ __all__ = [
     "lift",
     "polyline_segments",
     "rbf_grid",
+    "rbf_grid_direct",
     "reward_colors",
     "shade_unexplored",
     "user_levels",
