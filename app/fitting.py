@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from app.pools import exit_with_parent, stop_pool
+from app.pools import fit_process, stop_pool
 from casl.active.suggest import SUGGEST_MEASURE, Suggestion, suggest
 from casl.active.uncertainty import uncertainty_of
 from casl.core.errors import CaslError, InvalidConfig
@@ -493,7 +493,7 @@ class FitService:
                 self._pool = ProcessPoolExecutor(
                     max_workers=1,
                     mp_context=multiprocessing.get_context("spawn"),
-                    initializer=exit_with_parent,
+                    initializer=fit_process,
                     initargs=(os.getpid(),),
                 )
             return self._pool

@@ -1,8 +1,10 @@
 """The app's solver processes (the fit's and the verification's): each exits when the server is
-gone, and stopping them leaves no hang or traceback at exit."""
+gone, and stopping them leaves no hang or traceback at exit. The fit's computes on one BLAS
+thread (:func:`blas_threads`)."""
 
 from __future__ import annotations
 
+import ctypes
 import os
 import threading
 import time
@@ -23,6 +25,59 @@ def exit_with_parent(parent: int) -> None:
     threading.Thread(target=watch, name="casl-parent-watch", daemon=True).start()
 
 
+# OpenBLAS's setters and getters as the wheels of numpy (64-bit integers) and scipy name them,
+# and as a plain OpenBLAS does
+_OPENBLAS = (
+    ("scipy_openblas_set_num_threads64_", "scipy_openblas_get_num_threads64_"),
+    ("scipy_openblas_set_num_threads", "scipy_openblas_get_num_threads"),
+    ("openblas_set_num_threads64_", "openblas_get_num_threads64_"),
+    ("openblas_set_num_threads", "openblas_get_num_threads"),
+)
+
+
+def blas_threads(n: int) -> int | None:
+    """Set every OpenBLAS this process has loaded (numpy's, scipy's) to ``n`` threads; return
+    how many the first had, or None if none is loaded (another BLAS, or not Linux: nothing set).
+
+    A refit's drawing is small matrix products (a 200 x 40 by 40 x 250 heat map), on which
+    OpenBLAS's threads cost more than they share: on this 2-core machine, loaded, two threads
+    took 28-32 ms for a heat map that one thread computes in 1 ms, and a whole refit's drawing,
+    uncertainty and suggestions 150-200 ms against 70-100 (``bench/refit.py``). Waiting, its
+    threads spin on the cores the server's tick needs."""
+    try:
+        with open("/proc/self/maps") as maps:
+            paths = {
+                line.split()[-1]
+                for line in maps
+                if "openblas" in line.lower() and line.split()[-1].startswith("/")
+            }
+    except OSError:
+        return None
+    before: int | None = None
+    for path in sorted(paths):
+        try:
+            lib = ctypes.CDLL(path)  # the loaded library itself (dlopen returns its handle)
+        except OSError:
+            continue
+        for setter, getter in _OPENBLAS:
+            if hasattr(lib, setter) and hasattr(lib, getter):
+                if before is None:
+                    before = int(getattr(lib, getter)())
+                getattr(lib, setter)(ctypes.c_int(n))
+                break
+    return before
+
+
+def fit_process(parent: int) -> None:
+    """The fit's solver process (its pool's initializer): :func:`exit_with_parent`, and one BLAS
+    thread (:func:`blas_threads`)."""
+    exit_with_parent(parent)
+    import numpy  # noqa: F401  (load the OpenBLAS of each before setting it: the fit uses both)
+    import scipy.linalg  # noqa: F401
+
+    blas_threads(1)
+
+
 def stop_pool(pool: ProcessPoolExecutor, timeout: float = 5.0) -> None:
     """Stop ``pool`` without waiting for the job it is running: cancel what is queued, end its
     worker processes and wait (at most ``timeout``) for its manager thread. Left running, that
@@ -38,4 +93,4 @@ def stop_pool(pool: ProcessPoolExecutor, timeout: float = 5.0) -> None:
         manager.join(timeout)
 
 
-__all__ = ["exit_with_parent", "stop_pool"]
+__all__ = ["blas_threads", "exit_with_parent", "fit_process", "stop_pool"]

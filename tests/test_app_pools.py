@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from app.pools import stop_pool
+from app.pools import blas_threads, fit_process, stop_pool
 
 
 def _start_then_sleep(marker: str) -> None:
@@ -104,3 +104,32 @@ def test_a_solver_process_exits_when_the_server_is_killed(service, tmp_path):
     while not _gone(worker) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert _gone(worker)
+
+
+def _blas_threads_here() -> int | None:
+    """In a pool's process: the threads its OpenBLAS has now (None: no OpenBLAS loaded)."""
+    import numpy  # noqa: F401  (numpy's OpenBLAS, as the fit's process has it loaded)
+
+    before = blas_threads(1)
+    if before is not None:
+        blas_threads(before)
+    return before
+
+
+def test_the_fit_process_computes_on_one_blas_thread():
+    import numpy  # noqa: F401
+
+    if not any(
+        "openblas" in line.lower() for line in Path("/proc/self/maps").read_text().splitlines()
+    ):
+        pytest.skip("numpy here uses no OpenBLAS: nothing to set")
+    before = blas_threads(1)
+    try:
+        assert before is not None and blas_threads(1) == 1  # set, and read back
+    finally:
+        blas_threads(before)
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(
+        1, mp_context=context, initializer=fit_process, initargs=(os.getpid(),)
+    ) as pool:
+        assert pool.submit(_blas_threads_here).result(timeout=120) == 1
