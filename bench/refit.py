@@ -15,9 +15,12 @@ larger profile: the parts of one refit as the app runs them, each timed on its o
 
 Each figure has its **baseline** beside it, measured in the same process: the code before
 issue 29's changes to these parts, reconstructed from the references kept beside them
-(:func:`casl.drawing.render.explored_mask_rows` for the unexplored hatching, no
-``FloorDrawing.safe`` grid, and the refit's sign flips from both models (as
-:func:`app.fitting.sign_flips` does), instead of the drawings' grids, :func:`app.fitting.flips_between`).
+(:func:`casl.drawing.render.explored_mask_rows` for the unexplored hatching,
+:func:`casl.drawing.render.rbf_grid_direct` for ``h`` on the floor's grids, no
+``FloorDrawing.safe`` grid, OpenBLAS's default threads in the solver process rather than one
+(:func:`app.pools.blas_threads`), no kept solver (``FitConfig.solver_reuse=0``), and the refit's
+sign flips from both models (as :func:`app.fitting.sign_flips` does) instead of the drawings'
+grids (:func:`app.fitting.flips_between`).
 
 **Load example runs, click to map**: the app's own path without the browser: the 12 runs read
 (:func:`casl.simulation.examples.example_dataset`, shipped pre-simulated; the baseline simulates
@@ -68,6 +71,7 @@ from app.fitting import (
     flips_between,
     suggestions_for,
 )
+from app.pools import blas_threads
 from app.profiles import ProfileHub
 from casl import fit_config_for
 from casl.core.model import SafetyModel
@@ -113,13 +117,29 @@ def baseline_code(on: bool):
     if not on:
         yield
         return
-    fast, grid = render.explored_mask, app.fitting.safe_grid
+    saved = render.explored_mask, render.rbf_grid, app.fitting.safe_grid
     render.explored_mask = render.explored_mask_rows
+    render.rbf_grid = render.rbf_grid_direct
     app.fitting.safe_grid = lambda *args, **kwargs: None
     try:
         yield
     finally:
-        render.explored_mask, app.fitting.safe_grid = fast, grid
+        render.explored_mask, render.rbf_grid, app.fitting.safe_grid = saved
+
+
+@contextlib.contextmanager
+def solver_process(baseline: bool):
+    """The BLAS threads of the fit's solver process (one, ``app.pools.fit_process``; the
+    baseline's: the default), then back to the server's."""
+    if baseline:
+        yield
+        return
+    before = blas_threads(1)
+    try:
+        yield
+    finally:
+        if before is not None:
+            blas_threads(before)
 
 
 def baseline_sign_flips(old: SafetyModel, new: SafetyModel, bounds: tuple[float, ...]) -> None:
@@ -167,26 +187,27 @@ def _one_refit(
     job = pickle.dumps((dataset, config, world.bounds))
     pickle.loads(job)
     t["transport"] = time.perf_counter() - t0
-    result = fit(dataset, config)
-    t["build"], t["solve"] = result.build_time, result.solve_time
-    t["reused"] = float(result.solution.reused)
-    t0 = time.perf_counter()
-    drawing = draw_model(
-        result.model,
-        world.bounds,
-        [d.label for d in dataset.demonstrations],
-        [d.reward for d in dataset.demonstrations],
-        result.credit,
-        samples=barrier_points(result.model, [d.states for d in dataset.demonstrations]),
-        failures=barrier_points(result.model, [d.states for d in dataset.failures]),
-    )
-    t["draw"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    uncertainty = draw_uncertainty(result, dataset, world.bounds)
-    t["uncertainty"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    suggestions_for(dataset, result)
-    t["suggest"] = time.perf_counter() - t0
+    with solver_process(baseline):  # the parts the solver process runs
+        result = fit(dataset, config)
+        t["build"], t["solve"] = result.build_time, result.solve_time
+        t["reused"] = float(result.solution.reused)
+        t0 = time.perf_counter()
+        drawing = draw_model(
+            result.model,
+            world.bounds,
+            [d.label for d in dataset.demonstrations],
+            [d.reward for d in dataset.demonstrations],
+            result.credit,
+            samples=barrier_points(result.model, [d.states for d in dataset.demonstrations]),
+            failures=barrier_points(result.model, [d.states for d in dataset.failures]),
+        )
+        t["draw"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        uncertainty = draw_uncertainty(result, dataset, world.bounds)
+        t["uncertainty"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        suggestions_for(dataset, result)
+        t["suggest"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     back = pickle.dumps((result, drawing, uncertainty))
     pickle.loads(back)
