@@ -407,7 +407,9 @@ class ProfileHub:
                     "demonstrations": dataset.demonstrations,
                 }
             )
-            chosen = fit_config_for(dataset, world, {"space": "margins"} if margins else None)
+            chosen = fit_config_for(
+                dataset, world, {"space": "margins"} if margins else None, service=True
+            )
             return FitJob(named, chosen.config, world.bounds, context=run_ids)
 
         def started() -> None:

@@ -161,9 +161,7 @@ def one_refit(
     """The parts of one refit [s] (module docstring); ``baseline``: with the code before;
     ``before``: the runs as they were before a re-rating, fitted first (untimed), so that the
     solver of their program is kept as in the app's solver process (the baseline keeps none)."""
-    config = fit_config_for(dataset, world, None).config
-    if baseline:
-        config = config.model_copy(update={"solver_reuse": 0})
+    config = fit_config_for(dataset, world, None, service=not baseline).config
     forget_solvers()  # a refit after a new run: no kept solver of its pattern
     if before is not None:
         fit(before, config)

@@ -90,6 +90,14 @@ def test_a_solver_panic_becomes_a_fit_error(paper_fit, monkeypatch):
     assert info.value.status == "solver_error"
 
 
+def test_fits_keep_no_solver_unless_asked(paper_data):
+    casl.learner.solver.forget_solvers()
+    casl.fit(paper_data, casl.FitConfig())
+    assert casl.learner.solver._KEPT == []  # a fit depends on its input alone, bit for bit
+    chosen = casl.fit_config_for(paper_data, service=True)
+    assert chosen.config.solver_reuse == 2 and chosen.sources["solver_reuse"] == "service default"
+
+
 def _rerated(dataset: casl.Dataset, factor: float) -> casl.Dataset:
     """``dataset`` with its first safe run's reward scaled: a re-rating, same rows and centres."""
     demos = list(dataset.demonstrations)
@@ -108,7 +116,7 @@ def _floor_h(result: casl.FitResult) -> np.ndarray:
 
 def test_a_rerating_is_solved_by_the_kept_solver_to_the_same_model(paper_data):
     casl.learner.solver.forget_solvers()
-    cfg = casl.FitConfig()
+    cfg = casl.FitConfig(solver_reuse=2)  # the app's (SERVICE_DEFAULTS)
     first = casl.fit(paper_data, cfg)
     assert not first.solution.reused
     again = casl.fit(_rerated(paper_data, 0.8), cfg)
@@ -123,7 +131,7 @@ def test_a_rerating_is_solved_by_the_kept_solver_to_the_same_model(paper_data):
 
 def test_a_program_of_another_pattern_gets_a_new_solver(paper_data):
     casl.learner.solver.forget_solvers()
-    cfg = casl.FitConfig()
+    cfg = casl.FitConfig(solver_reuse=2)  # the app's (SERVICE_DEFAULTS)
     casl.fit(paper_data, cfg)
     fewer = paper_data.with_demonstrations(paper_data.demonstrations[:-1])
     other = casl.fit(fewer, cfg)
@@ -143,7 +151,7 @@ def test_kept_solvers_are_at_most_solver_reuse(paper_data):
 
 def test_a_kept_solver_that_fails_hands_over_to_a_new_one(paper_data, monkeypatch):
     casl.learner.solver.forget_solvers()
-    cfg = casl.FitConfig()
+    cfg = casl.FitConfig(solver_reuse=2)  # the app's (SERVICE_DEFAULTS)
     casl.fit(paper_data, cfg)
     kept = casl.learner.solver._KEPT[0].solver
 

@@ -123,13 +123,14 @@ class FitConfig(BaseModel):
     )
     max_centers: int = Field(default=5000, ge=1, description="refuse to build a larger program")
     solver_reuse: int = Field(
-        default=2,
+        default=0,
         ge=0,
         le=16,
         description="Clarabel solvers kept by the sparsity pattern of their program: a refit of "
         "the same rows and centres with new values (a re-rating) skips the solver's setup, a "
         "fifth to a third of a solve, for the same h to 2e-8 (casl.learner.solver); each holds "
-        "15-35 MB; 0: a new solver every time",
+        "15-35 MB. 0 (a new solver every time): a fit then depends on its input alone, bit for "
+        "bit; a long-lived process that refits the same profiles sets SERVICE_DEFAULTS",
     )
     space: Literal["floor", "margins"] = Field(
         default="floor",
@@ -183,6 +184,12 @@ DYNAMICS_DEFAULTS: dict[str, dict[str, Any]] = {
 }
 
 
+# A process that refits the same people's runs again and again (the app's solver process,
+# fit_config_for(service=True)): keep the solvers of the last two programs, so that a re-rating
+# skips the solver's setup (casl.learner.solver; 2 x 15-35 MB). Elsewhere a fit is the same
+# bit for bit whatever was fitted before it.
+SERVICE_DEFAULTS: dict[str, Any] = {"solver_reuse": 2}
+
 # A fit over the clearance (space="margins", casl.learner.margins): the barrier condition would
 # assert on every run rated too close that its approach was admissible, which the rating denies.
 MARGINS_DEFAULTS: dict[str, Any] = {"dynamics_on": "none"}
@@ -213,14 +220,17 @@ def fit_config_for(
     dataset: Dataset | None = None,
     world: World | str | None = None,
     overrides: Mapping[str, Any] | None = None,
+    *,
+    service: bool = False,
 ) -> ChosenConfig:
     """The fit settings for ``dataset`` (module docstring): ``overrides`` > the world's ``fit`` >
-        the dynamics' defaults > :class:`FitConfig`. The runs of one person in several worlds (the
+    the dynamics' defaults > :class:`FitConfig`. The runs of one person in several worlds (the
     wheelchair's) are fitted as their margins (``space="margins"``, :mod:`casl.learner.margins`):
     a floor's coordinates say nothing of another floor's. ``world`` defaults to the bundled world
-    the
-        dataset names, if any; a name that is no bundled world is refused there as when passed, and
-        so is a world other than the one the dataset names (:class:`casl.WorldMismatch`)."""
+    the dataset names, if any; a name that is no bundled world is refused there as when passed,
+    and so is a world other than the one the dataset names (:class:`casl.WorldMismatch`).
+    ``service``: for a long-lived process's refits (the app's), with :data:`SERVICE_DEFAULTS`
+    under the dynamics' defaults."""
     from casl.data.world import World, list_worlds  # loaded when a world is named, not at import
 
     sources: dict[str, str] = {}
@@ -228,6 +238,9 @@ def fit_config_for(
     dynamics = dataset.dynamics if dataset is not None else None
     for key, value in DYNAMICS_DEFAULTS.get(dynamics or "", {}).items():
         values[key], sources[key] = value, f"{dynamics} default"
+    if service:  # the app's refits (SERVICE_DEFAULTS)
+        for key, value in SERVICE_DEFAULTS.items():
+            values[key], sources[key] = value, "service default"
     named = (dataset.model_extra or {}).get("world") if dataset is not None else None
     named = named if isinstance(named, str) else None
     several = len(run_worlds(dataset)) > 1 if dataset is not None else False
@@ -293,6 +306,7 @@ def run_worlds(dataset: Dataset) -> set[str]:
 __all__ = [
     "DYNAMICS_DEFAULTS",
     "MARGINS_DEFAULTS",
+    "SERVICE_DEFAULTS",
     "ChosenConfig",
     "FitConfig",
     "fit_config_for",

@@ -9,7 +9,9 @@ than (almost) solved becomes one that says which.
 **Kept solvers.** A fifth to a third of a solve is Clarabel's setup: the KKT matrix, its fill-reducing
 ordering and symbolic factorisation, all fixed by the *sparsity pattern* of ``P`` and ``A``. A refit
 after a re-rating changes rewards (``b``), not which rows and centres there are, so the pattern
-repeats; :func:`solve` keeps the last ``FitConfig.solver_reuse`` solvers by pattern and gives a
+repeats; :func:`solve` keeps the last ``FitConfig.solver_reuse`` solvers by pattern (none by
+default, so that a fit depends on its input alone; the app's solver process keeps two,
+``casl.learner.config.SERVICE_DEFAULTS``) and gives a
 program of the same pattern to one of them with its new values (``DefaultSolver.update``), skipping
 the setup: paper 0.37 -> 0.26 s, cluttered 0.86 -> 0.69 s of CPU, with ``h`` on the floor within
 2e-8 of a new solver's (a tenth of a thousandth of what the solver's own tolerance moves it:
