@@ -329,8 +329,8 @@ def report(
 ) -> None:
     """One line: the median refit's parts now and in the baseline, beside the target."""
     runs: dict[bool, list[dict[str, float]]] = {False: [], True: []}
-    for _ in range(repeat):  # interleaved, so changes of the machine's load hit both alike
-        for base in (True, False):
+    for i in range(repeat):  # interleaved, each first in turn: the machine's load hits both alike
+        for base in (True, False)[:: 1 if i % 2 else -1]:
             runs[base].append(one_refit(world, dataset, store_dir, baseline=base, before=before))
     med = {
         base: {p: statistics.median(r[p] for r in rs) for p in (*PARTS, "kB back", "reused")}
