@@ -106,27 +106,44 @@ def _rerated(dataset: casl.Dataset, factor: float) -> casl.Dataset:
     return dataset.with_demonstrations(demos)
 
 
-def _floor_h(result: casl.FitResult) -> np.ndarray:
+def _floor_h(result: casl.FitResult, data: casl.Dataset) -> np.ndarray:
+    """``h`` on a 2 cm grid over the runs' floor."""
     from casl.drawing import render
 
     m = result.model
-    xs, ys = render.floor_grid(SCENARIO.bounds, 0.02)
+    p = np.concatenate([d.states[:, :2] for d in data.demonstrations])
+    lo, hi = p.min(axis=0) - 0.5, p.max(axis=0) + 0.5
+    xs, ys = render.floor_grid((lo[0], hi[0], lo[1], hi[1]), 0.02)
     return render.rbf_grid(m.centers, m.theta, m.kernel_widths, m.bias, xs, ys)
 
 
-def test_a_rerating_is_solved_by_the_kept_solver_to_the_same_model(paper_data):
+def _scripted(world: str, styles: tuple[str, ...]) -> casl.Dataset:
+    from casl.simulation.drivers import scripted_dataset
+
+    return scripted_dataset(casl.World.load(world), n_runs=12, seed=0, styles=styles)
+
+
+@pytest.mark.parametrize("case", ["paper", "doorway", "failure-heavy"])
+def test_a_rerating_is_solved_by_the_kept_solver_to_the_same_model(case, paper_data):
+    data = {
+        "paper": lambda: paper_data,
+        "doorway": lambda: _scripted("doorway", ("careful", "average", "daring", "crashing")),
+        "failure-heavy": lambda: _scripted("cluttered", ("crashing", "daring")),
+    }[case]()
+    assert len(data.failures) >= (6 if case == "failure-heavy" else 1)
     casl.learner.solver.forget_solvers()
-    cfg = casl.FitConfig(solver_reuse=2)  # the app's (SERVICE_DEFAULTS)
-    first = casl.fit(paper_data, cfg)
+    cfg = casl.fit_config_for(data, service=True).config
+    assert cfg.solver_reuse == 2  # the app's (SERVICE_DEFAULTS)
+    first = casl.fit(data, cfg)
     assert not first.solution.reused
-    again = casl.fit(_rerated(paper_data, 0.8), cfg)
+    again = casl.fit(_rerated(data, 0.8), cfg)
     assert again.solution.reused  # same sparsity pattern: the solver's setup was skipped
-    fresh = casl.fit(_rerated(paper_data, 0.8), cfg.model_copy(update={"solver_reuse": 0}))
+    fresh = casl.fit(_rerated(data, 0.8), cfg.model_copy(update={"solver_reuse": 0}))
     assert not fresh.solution.reused
     assert again.solution.objective == pytest.approx(fresh.solution.objective, rel=1e-9)
-    assert np.abs(_floor_h(again) - _floor_h(fresh)).max() <= 1e-6
+    assert np.abs(_floor_h(again, data) - _floor_h(fresh, data)).max() <= 1e-6
     np.testing.assert_array_equal(again.credit.blamed, fresh.credit.blamed)
-    assert again.credit.contacts_blamed.all()
+    assert again.credit.contacts_blamed.all() and fresh.credit.contacts_blamed.all()
 
 
 def test_a_program_of_another_pattern_gets_a_new_solver(paper_data):
