@@ -6,16 +6,17 @@ extension, and a panic inside it reaches Python as ``pyo3_runtime.PanicException
 Here any failure of the solver itself becomes a :class:`casl.FitError` that says so; a status other
 than (almost) solved becomes one that says which.
 
-**Kept solvers.** A fifth to a third of a solve is Clarabel's setup: the KKT matrix, its fill-reducing
-ordering and symbolic factorisation, all fixed by the *sparsity pattern* of ``P`` and ``A``. A refit
-after a re-rating changes rewards (``b``), not which rows and centres there are, so the pattern
-repeats; :func:`solve` keeps the last ``FitConfig.solver_reuse`` solvers by pattern (none by
-default, so that a fit depends on its input alone; the app's solver process keeps two,
-``casl.learner.config.SERVICE_DEFAULTS``) and gives a
-program of the same pattern to one of them with its new values (``DefaultSolver.update``), skipping
-the setup: paper 0.37 -> 0.26 s, cluttered 0.86 -> 0.69 s of CPU, with ``h`` on the floor within
-2e-8 of a new solver's (a tenth of a thousandth of what the solver's own tolerance moves it:
-``bench/refit.py``). A program of another pattern (a new run, other centres) gets a new solver.
+**Kept solvers.** A fifth to a third of a solve is Clarabel's setup: the KKT matrix, its
+fill-reducing ordering and symbolic factorisation, all fixed by the *sparsity pattern* of ``P``
+and ``A``. A refit after a re-rating changes rewards (``b``), not which rows and centres there
+are (unless the run crosses the too-close threshold, which adds or drops its barrier-condition
+rows), so the pattern repeats. :func:`solve` keeps the last ``FitConfig.solver_reuse`` solvers by
+pattern (none by default, so that a fit depends on its input alone; the app's solver process
+keeps two, ``casl.learner.config.SERVICE_DEFAULTS``) and hands a program of the same pattern to
+one of them with its new values (``DefaultSolver.update``), skipping the setup: paper 0.37 ->
+0.26 s, cluttered 0.86 -> 0.69 s of CPU, with ``h`` on the floor within 2e-8 of a new solver's
+(the solver's own tolerance moves it by 3e-5: 1e-8 against 1e-9). A program of another pattern
+(a new run, other centres) gets a new solver.
 """
 
 from __future__ import annotations
