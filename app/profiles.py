@@ -28,7 +28,7 @@ from app.fitting import (
     barrier_points,
     draw_model,
     draw_uncertainty,
-    sign_flips,
+    flips_between,
 )
 from casl.core.errors import CaslError, InvalidConfig
 from casl.core.margin_model import AnyModel, MarginModel, on_floor
@@ -407,7 +407,9 @@ class ProfileHub:
                     "demonstrations": dataset.demonstrations,
                 }
             )
-            chosen = fit_config_for(dataset, world, {"space": "margins"} if margins else None)
+            chosen = fit_config_for(
+                dataset, world, {"space": "margins"} if margins else None, service=True
+            )
             return FitJob(named, chosen.config, world.bounds, context=run_ids)
 
         def started() -> None:
@@ -434,7 +436,7 @@ class ProfileHub:
                 with self._lock:
                     previous = view.product
                 if previous is not None:  # outline what the refit turned over
-                    flips = sign_flips(previous.model, product.model, world.bounds)
+                    flips = flips_between(previous, product, world.bounds)
                     product = replace(product, drawing=replace(product.drawing, flipped=flips))
                 with self._lock:
                     view.product = product

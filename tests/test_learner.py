@@ -71,6 +71,7 @@ def test_solver_is_clarabel_and_status_optimal(paper_fit, monkeypatch):
         return real(*args)
 
     monkeypatch.setattr(casl.learner.solver.clarabel, "DefaultSolver", spy)
+    casl.learner.solver.forget_solvers()  # else the fixture's kept solver would solve it
     casl.learner.solve(paper_fit.program)
     assert len(called) == 1 and called[0][-1].direct_solve_method == "qdldl"
 
@@ -83,9 +84,102 @@ def test_a_solver_panic_becomes_a_fit_error(paper_fit, monkeypatch):
         raise PanicException("index out of bounds")
 
     monkeypatch.setattr(casl.learner.solver.clarabel, "DefaultSolver", panic)
+    casl.learner.solver.forget_solvers()
     with pytest.raises(FitError, match="failed inside: PanicException") as info:
         casl.learner.solve(paper_fit.program)
     assert info.value.status == "solver_error"
+
+
+def test_fits_keep_no_solver_unless_asked(paper_data):
+    casl.learner.solver.forget_solvers()
+    casl.fit(paper_data, casl.FitConfig())
+    assert casl.learner.solver._KEPT == []  # a fit depends on its input alone, bit for bit
+    chosen = casl.fit_config_for(paper_data, service=True)
+    assert chosen.config.solver_reuse == 2 and chosen.sources["solver_reuse"] == "service default"
+
+
+def _rerated(dataset: casl.Dataset, factor: float) -> casl.Dataset:
+    """``dataset`` with its first safe run's reward scaled: a re-rating, same rows and centres."""
+    demos = list(dataset.demonstrations)
+    i = next(k for k, d in enumerate(demos) if d.label == "safe")
+    demos[i] = demos[i].model_copy(update={"reward": demos[i].reward * factor})
+    return dataset.with_demonstrations(demos)
+
+
+def _floor_h(result: casl.FitResult, data: casl.Dataset) -> np.ndarray:
+    """``h`` on a 2 cm grid over the runs' floor."""
+    from casl.drawing import render
+
+    m = result.model
+    p = np.concatenate([d.states[:, :2] for d in data.demonstrations])
+    lo, hi = p.min(axis=0) - 0.5, p.max(axis=0) + 0.5
+    xs, ys = render.floor_grid((lo[0], hi[0], lo[1], hi[1]), 0.02)
+    return render.rbf_grid(m.centers, m.theta, m.kernel_widths, m.bias, xs, ys)
+
+
+def _scripted(world: str, styles: tuple[str, ...]) -> casl.Dataset:
+    from casl.simulation.drivers import scripted_dataset
+
+    return scripted_dataset(casl.World.load(world), n_runs=12, seed=0, styles=styles)
+
+
+@pytest.mark.parametrize("case", ["paper", "doorway", "failure-heavy"])
+def test_a_rerating_is_solved_by_the_kept_solver_to_the_same_model(case, paper_data):
+    data = {
+        "paper": lambda: paper_data,
+        "doorway": lambda: _scripted("doorway", ("careful", "average", "daring", "crashing")),
+        "failure-heavy": lambda: _scripted("cluttered", ("crashing", "daring")),
+    }[case]()
+    assert len(data.failures) >= (6 if case == "failure-heavy" else 1)
+    casl.learner.solver.forget_solvers()
+    cfg = casl.fit_config_for(data, service=True).config
+    assert cfg.solver_reuse == 2  # the app's (SERVICE_DEFAULTS)
+    first = casl.fit(data, cfg)
+    assert not first.solution.reused
+    again = casl.fit(_rerated(data, 0.8), cfg)
+    assert again.solution.reused  # same sparsity pattern: the solver's setup was skipped
+    fresh = casl.fit(_rerated(data, 0.8), cfg.model_copy(update={"solver_reuse": 0}))
+    assert not fresh.solution.reused
+    assert again.solution.objective == pytest.approx(fresh.solution.objective, rel=1e-9)
+    assert np.abs(_floor_h(again, data) - _floor_h(fresh, data)).max() <= 1e-6
+    np.testing.assert_array_equal(again.credit.blamed, fresh.credit.blamed)
+    assert again.credit.contacts_blamed.all() and fresh.credit.contacts_blamed.all()
+
+
+def test_a_program_of_another_pattern_gets_a_new_solver(paper_data):
+    casl.learner.solver.forget_solvers()
+    cfg = casl.FitConfig(solver_reuse=2)  # the app's (SERVICE_DEFAULTS)
+    casl.fit(paper_data, cfg)
+    fewer = paper_data.with_demonstrations(paper_data.demonstrations[:-1])
+    other = casl.fit(fewer, cfg)
+    assert not other.solution.reused
+    fresh = casl.fit(fewer, cfg.model_copy(update={"solver_reuse": 0}))
+    assert other.solution.objective == pytest.approx(fresh.solution.objective, rel=1e-12)
+
+
+def test_kept_solvers_are_at_most_solver_reuse(paper_data):
+    casl.learner.solver.forget_solvers()
+    cfg = casl.FitConfig(solver_reuse=1)
+    casl.fit(paper_data, cfg)
+    casl.fit(paper_data.with_demonstrations(paper_data.demonstrations[:-1]), cfg)
+    assert not casl.fit(paper_data, cfg).solution.reused  # the first one's solver was let go
+    assert len(casl.learner.solver._KEPT) == 1
+
+
+def test_a_kept_solver_that_fails_hands_over_to_a_new_one(paper_data, monkeypatch):
+    casl.learner.solver.forget_solvers()
+    cfg = casl.FitConfig(solver_reuse=2)  # the app's (SERVICE_DEFAULTS)
+    casl.fit(paper_data, cfg)
+    kept = casl.learner.solver._KEPT[0].solver
+
+    class Broken:
+        def update(self, **values):
+            raise RuntimeError("stale")
+
+    casl.learner.solver._KEPT[0].solver = Broken()
+    result = casl.fit(_rerated(paper_data, 0.9), cfg)
+    assert not result.solution.reused and result.status == "optimal"
+    assert kept is not casl.learner.solver._KEPT[-1].solver
 
 
 def test_defaults_are_the_papers():

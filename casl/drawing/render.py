@@ -31,6 +31,7 @@ from typing import cast
 import numpy as np
 from contourpy import LineType, contour_generator
 from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
 
 from casl.core.errors import InvalidConfig
 
@@ -95,18 +96,60 @@ def rbf_grid(
     """:func:`evaluate_grid` of the RBF model ``h(p) = sum_c theta_c exp(-|p - c|^2 / (2 sigma^2))
     + bias`` (:class:`casl.SafetyModel`), exactly and fast: the Gaussian separates in ``x`` and
     ``y``, so ``H = (E_y * theta) E_x' + bias`` with ``E_x[j, c] = exp(-(xs_j - c_x)^2 / (2
-    sigma^2))``: one matrix product instead of a kernel row per grid point."""
+    sigma^2))``: one matrix product instead of a kernel row per grid point. Centres of one width
+    on a lattice (a fit's are) share their few distinct ``x`` and ``y``: then ``H = E_y Theta
+    E_x'`` over those, ``Theta`` the weights placed on the lattice's nodes, 30x fewer products
+    (:func:`rbf_grid_direct` is the one product over every centre)."""
+    c, t, widths, xs, ys = _grid_args(centers, theta, sigma, xs, ys)
+    H = np.full((len(ys), len(xs)), float(bias))
+    for width in np.unique(widths):
+        same = widths == width
+        H += _lattice_sum(c[same], t[same], float(width), xs, ys)
+    return H
+
+
+def rbf_grid_direct(
+    centers: ArrayLike,
+    theta: ArrayLike,
+    sigma: float | ArrayLike,
+    bias: float,
+    xs: ArrayLike,
+    ys: ArrayLike,
+) -> Array:
+    """:func:`rbf_grid` as one product over every centre: the reference it is held to."""
+    c, t, widths, xs, ys = _grid_args(centers, theta, sigma, xs, ys)
+    k = -0.5 / widths**2
+    ex = np.exp(k * (xs[:, None] - c[None, :, 0]) ** 2)  # (nx, c)
+    ey = np.exp(k * (ys[:, None] - c[None, :, 1]) ** 2)  # (ny, c)
+    return (ey * t) @ ex.T + float(bias)
+
+
+def _grid_args(
+    centers: ArrayLike, theta: ArrayLike, sigma: float | ArrayLike, xs: ArrayLike, ys: ArrayLike
+) -> tuple[Array, Array, Array, Array, Array]:
     c = np.asarray(centers, dtype=float)
     if c.size and (c.ndim != 2 or c.shape[1] != 2):
         raise InvalidConfig(f"the floor's drawing is planar: centres (c, 2), got shape {c.shape}")
     c = c.reshape(-1, 2)
     t = np.asarray(theta, dtype=float).reshape(-1)
+    widths = np.broadcast_to(np.asarray(sigma, dtype=float), t.shape)  # one, or one per centre
     xs = np.asarray(xs, dtype=float).reshape(-1)
     ys = np.asarray(ys, dtype=float).reshape(-1)
-    k = -0.5 / np.asarray(sigma, dtype=float) ** 2  # one width, or one per centre
-    ex = np.exp(k * (xs[:, None] - c[None, :, 0]) ** 2)  # (nx, c)
-    ey = np.exp(k * (ys[:, None] - c[None, :, 1]) ** 2)  # (ny, c)
-    return (ey * t) @ ex.T + float(bias)
+    return c, t, widths, xs, ys
+
+
+def _lattice_sum(c: Array, t: Array, width: float, xs: Array, ys: Array) -> Array:
+    """``sum_c theta_c exp(-|p - c|^2 / (2 width^2))`` on the grid, for centres of one width."""
+    k = -0.5 / width**2
+    ux, ix = np.unique(c[:, 0], return_inverse=True)
+    uy, iy = np.unique(c[:, 1], return_inverse=True)
+    ex = np.exp(k * (xs[:, None] - ux[None, :]) ** 2)  # (nx, distinct x)
+    ey = np.exp(k * (ys[:, None] - uy[None, :]) ** 2)  # (ny, distinct y)
+    if len(ux) * len(uy) <= 4 * len(t):  # a lattice (or near one): weights on its nodes
+        nodes = np.zeros((len(uy), len(ux)))
+        np.add.at(nodes, (iy.reshape(-1), ix.reshape(-1)), t)
+        return (ey @ nodes) @ ex.T
+    return (ey[:, iy.reshape(-1)] * t) @ ex[:, ix.reshape(-1)].T
 
 
 def _ramp(t: Array, start: Sequence[int], end: Sequence[int]) -> Array:
@@ -330,25 +373,58 @@ def explored_mask(
     least one of ``points (k, 2)`` (the samples the model was fitted to). Elsewhere no run
     has been near, and ``h`` there is the model's guess for empty space, not something learned:
     with an RBF model of width ``sigma``, ``radius = UNEXPLORED_SIGMAS * sigma`` is where a
-    sample's kernel has fallen below ``exp(-2) = 0.14``. Exact (a distance transform over the
-    points, one grid row at a time), so cost is ``O(k * nx * ny)`` in chunks."""
+    sample's kernel has fallen below ``exp(-2) = 0.14``. Exact: each grid point's nearest sample
+    (a k-d tree) is held to ``dx^2 + dy^2 <= radius^2``, as :func:`explored_mask_rows` holds
+    every sample a row at a time, in about 2/5 of its time (cluttered's floor: 18 ms for 40)."""
     xs = np.asarray(xs, dtype=float).reshape(-1)
     ys = np.asarray(ys, dtype=float).reshape(-1)
-    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    p = _thinned(np.asarray(points, dtype=float).reshape(-1, 2), radius)
+    mask = np.zeros((len(ys), len(xs)), dtype=bool)
+    if len(p) == 0 or not radius > 0:
+        return mask
+    gx, gy = np.meshgrid(xs, ys)
+    grid = np.column_stack([gx.ravel(), gy.ravel()])
+    distance, nearest = cKDTree(p).query(grid, distance_upper_bound=float(radius) * (1 + 1e-9))
+    near = np.flatnonzero(np.isfinite(distance))
+    q = p[nearest[near]]
+    # the row loop's test, on the nearest sample (the same sums: the same verdicts, but for a
+    # second sample at the disc's edge within rounding of the nearest's distance)
+    within = (grid[near, 0] - q[:, 0]) ** 2 + (q[:, 1] - grid[near, 1]) ** 2 <= float(radius) ** 2
+    mask.reshape(-1)[near[within]] = True
+    return mask
+
+
+def explored_mask_rows(
+    xs: ArrayLike, ys: ArrayLike, points: ArrayLike, radius: float
+) -> NDArray[np.bool_]:
+    """:func:`explored_mask` one grid row at a time over every thinned sample: the reference its
+    tests hold it to (``O(k * nx * ny)``)."""
+    xs = np.asarray(xs, dtype=float).reshape(-1)
+    ys = np.asarray(ys, dtype=float).reshape(-1)
+    p = _thinned(np.asarray(points, dtype=float).reshape(-1, 2), radius)
     mask = np.zeros((len(ys), len(xs)), dtype=bool)
     if len(p) == 0 or not radius > 0:
         return mask
     r2 = float(radius) ** 2
-    # thin the samples to one per radius/4 cell: the mask changes by at most radius/4 at its edge
-    cell = np.floor(p / (radius / 4.0))
-    _, keep = np.unique(cell, axis=0, return_index=True)
-    p = p[np.sort(keep)]
     dx2 = (xs[None, :] - p[:, 0, None]) ** 2  # (k, nx)
     for i, y in enumerate(ys):
         near = (p[:, 1] - y) ** 2 <= r2
         if np.any(near):
             mask[i] = np.any(dx2[near] + (p[near, 1, None] - y) ** 2 <= r2, axis=0)
     return mask
+
+
+def _thinned(p: Array, radius: float) -> Array:
+    """The first of ``p (k, 2)`` in each cell of side ``radius / 4`` (in order): the mask changes
+    by at most ``radius / 4`` at its edge. The cells are numbered as integers (``np.unique`` on
+    rows sorts row views, several times slower)."""
+    if len(p) == 0 or not radius > 0:
+        return p
+    cell = np.floor(p / (float(radius) / 4.0)).astype(np.int64)
+    cell -= cell.min(axis=0)
+    code = cell[:, 0] * (int(cell[:, 1].max()) + 1) + cell[:, 1]
+    _, keep = np.unique(code, return_index=True)
+    return p[np.sort(keep)]
 
 
 def shade_unexplored(image: ArrayLike, explored: ArrayLike, *, stripe: int = 6) -> Image:
@@ -381,10 +457,12 @@ __all__ = [
     "decimate",
     "evaluate_grid",
     "explored_mask",
+    "explored_mask_rows",
     "floor_grid",
     "lift",
     "polyline_segments",
     "rbf_grid",
+    "rbf_grid_direct",
     "reward_colors",
     "shade_unexplored",
     "user_levels",
