@@ -4,7 +4,8 @@ Chromium driven by Playwright, shared by the UI tests of one pytest session.
 Each test gets a fresh browser context (its own ``localStorage``, so its own resume token) and
 uses its own profile names, so tests do not see each other's runs. Screenshots taken with the
 ``shot`` fixture go to ``--screenshots=DIR`` (or ``$CASL_SCREENSHOTS``) when given, else to the
-test's temporary folder.
+test's temporary folder. The 3-D view is drawn at half resolution (``uihelpers.RENDER_DPR``;
+``CASL_UI_DPR=1`` for full-resolution screenshots).
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from pathlib import Path
 
 import pytest
 from playwright.sync_api import Browser, Page, sync_playwright
-from uihelpers import TIMEOUT_MS
+from uihelpers import RENDER_DPR, TIMEOUT_MS
 
 from app.server import CaslApp
 
@@ -70,14 +71,16 @@ def new_page(browser: Browser, casl_app: CaslApp) -> Iterator[Callable[[], Page]
     """Open the app in a new browser context (a new visitor); closed after the test."""
     contexts = []
 
-    def make(width: int = 1280, height: int = 860, url: str | None = None) -> Page:
+    def make(
+        width: int = 1280, height: int = 860, url: str | None = None, dpr: float = RENDER_DPR
+    ) -> Page:
         context = browser.new_context(
             viewport={"width": width, "height": height}, accept_downloads=True
         )
         context.set_default_timeout(TIMEOUT_MS)
         contexts.append(context)
         page = context.new_page()
-        page.goto(url or casl_app.url)
+        page.goto(f"{url or casl_app.url}/?fixedDpr={dpr:g}")
         return page
 
     yield make

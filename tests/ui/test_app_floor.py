@@ -37,7 +37,8 @@ def wide(new_page) -> Page:
     return new_page(1400, 900)
 
 
-def test_the_legend_is_in_view_with_the_floor(wide: Page, casl_app: CaslApp, shot):
+def test_the_legend_is_in_view_with_the_floor(new_page, casl_app: CaslApp, shot):
+    wide = new_page(1400, 900, dpr=1)  # the floor framed as at full resolution (uihelpers)
     name = unique("Legend")
     open_profile(wide, name)
     expect_text(wide, re.compile(r"Runs: 0 "))
@@ -47,7 +48,7 @@ def test_the_legend_is_in_view_with_the_floor(wide: Page, casl_app: CaslApp, sho
     framed = session.scene.camera_position
     wait_for(lambda: np.allclose(camera.position, framed, atol=0.1), what="the top-down camera")
     for node in session.scene.legend:  # on the floor's plane: in view whatever the panel shows
-        x, y = screen_point(session, tuple(node.position))
+        x, y = screen_point(wide, session, tuple(node.position))
         assert 0 <= x <= 980 and 0 <= y <= 900  # left of the control panel, inside the window
     shot(wide, "legend-empty-floor")
 
@@ -125,7 +126,7 @@ def test_replay_shows_its_progress_in_its_own_folder(wide: Page, casl_app: CaslA
 
 
 def test_at_1024_by_700_the_puck_and_the_legend_stay_clear_of_the_panel(new_page, casl_app, shot):
-    narrow = new_page(1024, 700)
+    narrow = new_page(1024, 700, dpr=1)  # framed as at full resolution
     name = unique("Narrow")
     open_profile(narrow, name)
     expect_text(narrow, re.compile(r"Runs: 0 "))
@@ -134,10 +135,10 @@ def test_at_1024_by_700_the_puck_and_the_legend_stay_clear_of_the_panel(new_page
     camera = session.client.camera
     wait_for(lambda: np.allclose(camera.position, framed, atol=0.1), what="the top-down camera")
     panel = narrow.get_by_text(re.compile(r"^Profile:")).first.bounding_box()
-    puck = screen_point(session, tuple(session.scene.joystick.position))
+    puck = screen_point(narrow, session, tuple(session.scene.joystick.position))
     assert puck[0] + 60 < panel["x"]  # the whole puck (0.6 m) left of the panel
     for node in session.scene.legend:
-        x, y = screen_point(session, tuple(node.position))
+        x, y = screen_point(narrow, session, tuple(node.position))
         assert 0 <= x < panel["x"] and 0 <= y <= 700
     # the light metre grid the Verify line's places ("x 1.20-1.50 y 2.30-2.60") are read on:
     # a line at every inner metre, numbered on the top and left edges, all in the window
@@ -148,6 +149,6 @@ def test_at_1024_by_700_the_puck_and_the_legend_stay_clear_of_the_panel(new_page
     texts = {node.text for node in session.scene.grid_labels}
     assert {"x 0 m", "y m"} | {str(k) for k in range(1, 9)} <= texts
     for node in session.scene.grid_labels:
-        x, y = screen_point(session, tuple(node.position))
+        x, y = screen_point(narrow, session, tuple(node.position))
         assert 12 <= x < panel["x"] and 12 <= y <= 700  # room for the text's own width
     shot(narrow, "narrow-1024x700")

@@ -320,8 +320,8 @@ def test_dragging_the_joystick_drives_forward_and_letting_go_stops(page: Page, c
         lambda: np.allclose(camera.position, framed, atol=0.1),
         what="the browser to report the top-down camera",
     )
-    start = screen_point(session, (cx, cy, 0.04))
-    ahead = screen_point(session, (cx, cy + 0.8 * JOYSTICK_RADIUS, 0.04))  # "up" on the puck
+    start = screen_point(page, session, (cx, cy, 0.04))
+    ahead = screen_point(page, session, (cx, cy + 0.8 * JOYSTICK_RADIUS, 0.04))  # "up" on the puck
     x0 = session.state.sim.state.copy()
     page.mouse.move(*start)
     page.mouse.down()

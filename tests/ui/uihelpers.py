@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import itertools
+import os
 import re
 import time
 from collections.abc import Callable
+from urllib.parse import parse_qs, urlparse
 
 from playwright.sync_api import Locator, Page, expect
 
@@ -14,6 +16,15 @@ from app.session import Session
 from app.tabstate import Mode
 
 TIMEOUT_MS = 30_000
+
+# The 3-D view is drawn at this fraction of the window's resolution (viser's ``fixedDpr``) unless a
+# test asks for full resolution. Headless Chromium draws WebGL in software, one core's worth: at
+# full resolution a browser test spent most of its time waiting for frames (tests/ui/
+# test_app_floor.py: 83 s at 1, 71 s at 0.5 on a quiet machine; 175 s and 100 s under load).
+# The tests of where the floor is framed take full resolution: the app frames it from the canvas
+# size the browser reports, in the drawing's pixels. ``CASL_UI_DPR=1`` for full-resolution
+# screenshots everywhere.
+RENDER_DPR = float(os.environ.get("CASL_UI_DPR", "0.5"))
 
 _names = itertools.count(1)
 
@@ -144,20 +155,31 @@ def load_examples(page: Page) -> None:
     expect_text(page, re.compile(r"model: fit \d+ in"), timeout=2 * TIMEOUT_MS)
 
 
-def screen_point(session: Session, xyz: tuple[float, float, float]) -> tuple[float, float]:
-    """Where a world point appears in the tab's viewport [px], from the camera the browser reported
-    (OpenCV convention: +z forward, +y down; vertical field of view ``fov``)."""
+def screen_point(
+    page: Page, session: Session, xyz: tuple[float, float, float]
+) -> tuple[float, float]:
+    """Where a world point appears in the tab's viewport [CSS px], from the camera the browser
+    reported (OpenCV convention: +z forward, +y down; vertical field of view ``fov``), in the
+    drawing's pixels: ``fixedDpr`` of a CSS pixel each (the page's address says, see new_page)."""
     import numpy as np
     import viser.transforms as tf
 
     cam = session.client.camera
     rotation = tf.SO3(np.asarray(cam.wxyz)).as_matrix()
     p = rotation.T @ (np.asarray(xyz, dtype=float) - np.asarray(cam.position))
-    focal = (cam.image_height / 2) / np.tan(cam.fov / 2)
+    dpr = page_dpr(page)
+    width, height = cam.image_width / dpr, cam.image_height / dpr
+    focal = (height / 2) / np.tan(cam.fov / 2)
     return (
-        float(cam.image_width / 2 + focal * p[0] / p[2]),
-        float(cam.image_height / 2 + focal * p[1] / p[2]),
+        float(width / 2 + focal * p[0] / p[2]),
+        float(height / 2 + focal * p[1] / p[2]),
     )
+
+
+def page_dpr(page: Page) -> float:
+    """The resolution the page draws its 3-D view at (its address's ``fixedDpr``, else 1)."""
+    query = parse_qs(urlparse(page.url).query)
+    return float(query.get("fixedDpr", ["1"])[0])
 
 
 def start_recording(page: Page, app: CaslApp, prefix: str) -> tuple[str, Session]:
