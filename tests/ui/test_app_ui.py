@@ -248,11 +248,19 @@ def test_replay_and_layer_switches(page: Page, casl_app: CaslApp):
     session = session_of(casl_app, name)
     open_folder(page, "Replay", "Replay run")
     choose(page, "Replay run", "Run 9 (goal)")  # 13.5 s long: still playing when stopped
-    page.get_by_role("button", name="Replay", exact=True).click()
-    expect_text(page, re.compile(r"Replaying run 9"))
-    wait_for(lambda: session.scene.has_node("/runs/live"), what="the replayed path")
-    page.get_by_role("button", name="Stop replay").click()
-    expect_text(page, "Replay stopped.")
+    said = page.get_by_text(re.compile(r"^Replay (stopped\.|of run 9 finished)")).first
+    # On a loaded machine the Stop click has reached the server only after the 13.5 s replay had
+    # ended (seen once): then the stop was not tried, so the replay is played again.
+    for _ in range(3):
+        page.get_by_role("button", name="Replay", exact=True).click()
+        expect_text(page, re.compile(r"Replaying run 9"))
+        wait_for(lambda: session.scene.has_node("/runs/live"), what="the replayed path")
+        page.get_by_role("button", name="Stop replay").click()
+        expect(said, "the replay neither stopped nor finished").to_be_visible()
+        if said.inner_text() == "Replay stopped.":
+            break
+    assert said.inner_text() == "Replay stopped.", "each replay had ended before its Stop click"
+    assert session.state.mode is Mode.IDLE
     open_folder(page, "Layers", "Heat map of h")
     field(page, "Heat map of h").uncheck()
     wait_for(lambda: not session.scene.visible["heat"], what="the heat layer off")
