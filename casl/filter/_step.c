@@ -535,46 +535,18 @@ static void *copy_buffer(PyObject *obj, const char *format, Py_ssize_t count, co
     return out;
 }
 
-static int step_init(Step *self, PyObject *args, PyObject *kwds) {
-    PyObject *lattices, *sectors, *cuts;
-    double params[11];
-    static char *names[] = {"lattices",    "sectors", "cuts", "bias", "alpha", "alpha_level",
-                            "level",       "recovery", "hold", "front_level", "w0", "w1", "iw0",
-                            "iw1",         NULL};
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOddddddddddd", names, &lattices, &sectors,
-                                     &cuts, &params[0], &params[1], &params[2], &params[3],
-                                     &params[4], &params[9], &params[10], &params[5], &params[6],
-                                     &params[7], &params[8]))
-        return -1;
-    if (self->lat != NULL) {
-        PyErr_SetString(PyExc_RuntimeError, "a Step is built once");
-        return -1;
-    }
-    self->bias = params[0], self->alpha = params[1], self->alpha_level = params[2];
-    self->level = params[3], self->recovery = params[4], self->hold = params[9] != 0.0;
-    self->front_level = params[10];
-    self->w0 = params[5], self->w1 = params[6], self->iw0 = params[7], self->iw1 = params[8];
-    if (!PyList_Check(lattices) || !PyList_Check(sectors) || !PyList_Check(cuts)) {
-        PyErr_SetString(PyExc_TypeError, "lattices, sectors and cuts are lists");
+/* The lattices of a step, each (x0, y0, step, k, inv_s2, off, n, last0, last1, rows, cols,
+   padded): shared by the unicycle's Step and the single integrator's PointStep. */
+static int parse_lattices(Step *self, PyObject *lattices) {
+    if (!PyList_Check(lattices)) {
+        PyErr_SetString(PyExc_TypeError, "lattices is a list");
         return -1;
     }
     self->n_lat = (int)PyList_GET_SIZE(lattices);
-    self->n_sec = (int)PyList_GET_SIZE(sectors);
-    self->n_cuts = (int)PyList_GET_SIZE(cuts);
-    if (self->n_sec < 1) {
-        PyErr_SetString(PyExc_ValueError, "no sector");
-        return -1;
-    }
     self->lat = PyMem_Calloc((size_t)self->n_lat + 1, sizeof(Lattice));
-    self->sec = PyMem_Calloc((size_t)self->n_sec, sizeof(Sector));
-    self->cuts = PyMem_Calloc((size_t)self->n_cuts + 1, sizeof(double));
-    if (!self->lat || !self->sec || !self->cuts) {
+    if (!self->lat) {
         PyErr_NoMemory();
         return -1;
-    }
-    for (int p = 0; p < self->n_cuts; p++) {
-        self->cuts[p] = PyFloat_AsDouble(PyList_GET_ITEM(cuts, p));
-        if (PyErr_Occurred()) return -1;
     }
     self->nmax = 1;
     for (int p = 0; p < self->n_lat; p++) {
@@ -594,6 +566,49 @@ static int step_init(Step *self, PyObject *args, PyObject *kwds) {
         L->padded = copy_buffer(grid, "d", L->rows * L->cols, "padded");
         if (L->padded == NULL) return -1;
         if (L->n > self->nmax) self->nmax = (int)L->n;
+    }
+    return 0;
+}
+
+static int step_init(Step *self, PyObject *args, PyObject *kwds) {
+    PyObject *lattices, *sectors, *cuts;
+    double params[11];
+    static char *names[] = {"lattices",    "sectors", "cuts", "bias", "alpha", "alpha_level",
+                            "level",       "recovery", "hold", "front_level", "w0", "w1", "iw0",
+                            "iw1",         NULL};
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOddddddddddd", names, &lattices, &sectors,
+                                     &cuts, &params[0], &params[1], &params[2], &params[3],
+                                     &params[4], &params[9], &params[10], &params[5], &params[6],
+                                     &params[7], &params[8]))
+        return -1;
+    if (self->lat != NULL) {
+        PyErr_SetString(PyExc_RuntimeError, "a Step is built once");
+        return -1;
+    }
+    self->bias = params[0], self->alpha = params[1], self->alpha_level = params[2];
+    self->level = params[3], self->recovery = params[4], self->hold = params[9] != 0.0;
+    self->front_level = params[10];
+    self->w0 = params[5], self->w1 = params[6], self->iw0 = params[7], self->iw1 = params[8];
+    if (!PyList_Check(sectors) || !PyList_Check(cuts)) {
+        PyErr_SetString(PyExc_TypeError, "sectors and cuts are lists");
+        return -1;
+    }
+    self->n_sec = (int)PyList_GET_SIZE(sectors);
+    self->n_cuts = (int)PyList_GET_SIZE(cuts);
+    if (self->n_sec < 1) {
+        PyErr_SetString(PyExc_ValueError, "no sector");
+        return -1;
+    }
+    if (parse_lattices(self, lattices) < 0) return -1;
+    self->sec = PyMem_Calloc((size_t)self->n_sec, sizeof(Sector));
+    self->cuts = PyMem_Calloc((size_t)self->n_cuts + 1, sizeof(double));
+    if (!self->sec || !self->cuts) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    for (int p = 0; p < self->n_cuts; p++) {
+        self->cuts[p] = PyFloat_AsDouble(PyList_GET_ITEM(cuts, p));
+        if (PyErr_Occurred()) return -1;
     }
     self->kmax = 1;
     for (int p = 0; p < self->n_sec; p++) {
@@ -957,38 +972,6 @@ static PyTypeObject StepType = {
 
 /* Each lattice's numbers into self->lat (as step_init reads them): 0, or -1 with the exception
  * set. */
-static int point_lattices(Step *self, PyObject *lattices) {
-    if (!PyList_Check(lattices)) {
-        PyErr_SetString(PyExc_TypeError, "lattices is a list");
-        return -1;
-    }
-    self->n_lat = (int)PyList_GET_SIZE(lattices);
-    self->lat = PyMem_Calloc((size_t)self->n_lat + 1, sizeof(Lattice));
-    if (!self->lat) {
-        PyErr_NoMemory();
-        return -1;
-    }
-    self->nmax = 1;
-    for (int p = 0; p < self->n_lat; p++) {
-        /* (x0, y0, step, k, inv_s2, off, n, last0, last1, rows, cols, padded) */
-        Lattice *L = &self->lat[p];
-        PyObject *grid;
-        if (!PyArg_ParseTuple(PyList_GET_ITEM(lattices, p), "dddddnnnnnnO", &L->x0, &L->y0,
-                              &L->step, &L->k, &L->inv_s2, &L->off, &L->n, &L->last0, &L->last1,
-                              &L->rows, &L->cols, &grid))
-            return -1;
-        if (L->n != 2 * L->off + 1 || L->cols < 3 * L->n || L->rows < L->n) {
-            PyErr_SetString(PyExc_ValueError, "a lattice's window does not fit its grid");
-            return -1;
-        }
-        L->c1 = exp(L->k * L->step * L->step);
-        L->c2 = L->c1 * L->c1;
-        L->padded = copy_buffer(grid, "d", L->rows * L->cols, "padded");
-        if (L->padded == NULL) return -1;
-        if (L->n > self->nmax) self->nmax = (int)L->n;
-    }
-    return 0;
-}
 
 /* PointStep(lattices, k, offsets_x, offsets_y, bias, alpha, level, recovery, hold, w0, w1, iw0,
  * iw1): the barrier points' k offsets become one sector's rims (ahead 0, no rear point, no
@@ -1013,7 +996,7 @@ static int point_init(Step *self, PyObject *args, PyObject *kwds) {
     }
     self->hold = hold != 0.0;
     self->alpha_level = self->alpha * self->level;
-    if (point_lattices(self, lattices) < 0) return -1;
+    if (parse_lattices(self, lattices) < 0) return -1;
     self->n_sec = 1, self->n_cuts = 0;
     self->sec = PyMem_Calloc(1, sizeof(Sector));
     self->cuts = PyMem_Calloc(1, sizeof(double));
