@@ -67,6 +67,23 @@ def python_twin(f: SafetyFilter) -> SafetyFilter:
     return SafetyFilter(f.model, config=f.config, backend="python")
 
 
+def assert_twins_agree(f: SafetyFilter, py: SafetyFilter, xs, us) -> None:
+    """``f`` (compiled) and ``py`` (its Python twin) give the same step at each ``(x, u)``, every
+    other one in a random narrower box: the same input to 1e-9 where feasible, else the same
+    violation to a thousandth."""
+    rng = np.random.default_rng(3)
+    for i, (x, u) in enumerate(zip(xs, us, strict=True)):
+        box = (None, None) if i % 2 else np.sort(rng.uniform(f.u_min, f.u_max, (2, 2)), axis=0)
+        a = f.filter(x, u, u_min=box[0], u_max=box[1])
+        b = py.filter(x, u, u_min=box[0], u_max=box[1])
+        assert (a.active, a.feasible) == (b.active, b.feasible)
+        assert a.h == pytest.approx(b.h, abs=1e-12)
+        if a.feasible:
+            np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-9)
+        else:
+            assert a.violation == pytest.approx(b.violation, abs=1e-3 * (1 + b.violation))
+
+
 def random_steps(model, n, seed):
     """States over the centres and a metre beyond, any heading (some beyond +-pi), and commands
     over the whole box (more rows bind and more steps are infeasible than while driving)."""
@@ -149,19 +166,8 @@ def test_the_compiled_and_python_filters_agree_on_random_states_and_boxes(which,
     violation to that thousandth."""
     model = model_of(which, fitted)
     f = SafetyFilter(model)
-    py = python_twin(f)
-    rng = np.random.default_rng(3)
     xs, us = random_steps(model, 1000, seed=3)
-    for i, (x, u) in enumerate(zip(xs, us, strict=True)):
-        box = (None, None) if i % 2 else np.sort(rng.uniform(f.u_min, f.u_max, (2, 2)), axis=0)
-        a = f.filter(x, u, u_min=box[0], u_max=box[1])
-        b = py.filter(x, u, u_min=box[0], u_max=box[1])
-        assert (a.active, a.feasible) == (b.active, b.feasible)
-        assert a.h == pytest.approx(b.h, abs=1e-12)
-        if a.feasible:
-            np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-9)
-        else:
-            assert a.violation == pytest.approx(b.violation, abs=1e-3 * (1 + b.violation))
+    assert_twins_agree(f, python_twin(f), xs, us)
 
 
 def test_a_model_off_any_lattice_filters_in_python():
@@ -395,19 +401,8 @@ def test_the_compiled_and_python_point_filters_agree_on_random_states_and_boxes(
     """Without and with the sampled-data check (``FilterConfig.dt``, the same bisection)."""
     model = point_model_of(which, paper_fit)
     f = SafetyFilter(model, config=FilterConfig(dt=dt))
-    py = python_twin(f)
-    rng = np.random.default_rng(3)
     xs, us = point_steps(model, 1000, seed=3)
-    for i, (x, u) in enumerate(zip(xs, us, strict=True)):
-        box = (None, None) if i % 2 else np.sort(rng.uniform(f.u_min, f.u_max, (2, 2)), axis=0)
-        a = f.filter(x, u, u_min=box[0], u_max=box[1])
-        b = py.filter(x, u, u_min=box[0], u_max=box[1])
-        assert (a.active, a.feasible) == (b.active, b.feasible)
-        assert a.h == pytest.approx(b.h, abs=1e-12)
-        if a.feasible:
-            np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-9)
-        else:
-            assert a.violation == pytest.approx(b.violation, abs=1e-3 * (1 + b.violation))
+    assert_twins_agree(f, python_twin(f), xs, us)
 
 
 @pytest.mark.parametrize("backend", ["auto", "python"])
