@@ -4,11 +4,12 @@ thread (:func:`blas_threads`)."""
 
 from __future__ import annotations
 
-import ctypes
 import os
 import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
+
+from threadpoolctl import threadpool_info, threadpool_limits
 
 
 def exit_with_parent(parent: int) -> None:
@@ -25,46 +26,20 @@ def exit_with_parent(parent: int) -> None:
     threading.Thread(target=watch, name="casl-parent-watch", daemon=True).start()
 
 
-# OpenBLAS's setters and getters as the wheels of numpy (64-bit integers) and scipy name them,
-# and as a plain OpenBLAS does
-_OPENBLAS = (
-    ("scipy_openblas_set_num_threads64_", "scipy_openblas_get_num_threads64_"),
-    ("scipy_openblas_set_num_threads", "scipy_openblas_get_num_threads"),
-    ("openblas_set_num_threads64_", "openblas_get_num_threads64_"),
-    ("openblas_set_num_threads", "openblas_get_num_threads"),
-)
-
-
 def blas_threads(n: int) -> int | None:
-    """Set every OpenBLAS this process has loaded (numpy's, scipy's) to ``n`` threads; return
-    how many the first had, or None if none is loaded (another BLAS, or not Linux: nothing set).
+    """Set every BLAS this process has loaded (numpy's, scipy's; through threadpoolctl) to ``n``
+    threads; return how many the first had, or None if none is loaded (nothing set).
 
     A refit's drawing is small matrix products (a 200 x 40 by 40 x 250 heat map), on which
     OpenBLAS's threads cost more than they share: on this 2-core machine, loaded, two threads
     took 28-32 ms for a heat map that one thread computes in 1 ms, and a whole refit's drawing,
     uncertainty and suggestions 150-200 ms against 70-100 (``bench/refit.py``). Waiting, its
     threads spin on the cores the server's tick needs."""
-    try:
-        with open("/proc/self/maps") as maps:
-            paths = {
-                line.split()[-1]
-                for line in maps
-                if "openblas" in line.lower() and line.split()[-1].startswith("/")
-            }
-    except OSError:
+    loaded = [lib for lib in threadpool_info() if lib.get("user_api") == "blas"]
+    if not loaded:
         return None
-    before: int | None = None
-    for path in sorted(paths):
-        try:
-            lib = ctypes.CDLL(path)  # the loaded library itself (dlopen returns its handle)
-        except OSError:
-            continue
-        for setter, getter in _OPENBLAS:
-            if hasattr(lib, setter) and hasattr(lib, getter):
-                if before is None:
-                    before = int(getattr(lib, getter)())
-                getattr(lib, setter)(ctypes.c_int(n))
-                break
+    before = int(loaded[0]["num_threads"])
+    threadpool_limits(limits=n, user_api="blas")
     return before
 
 
