@@ -535,6 +535,32 @@ static void *copy_buffer(PyObject *obj, const char *format, Py_ssize_t count, co
     return out;
 }
 
+/* The step's workspace for at most K points in use (rows, candidates, the lattice windows'
+   sums): shared by the unicycle's Step and the single integrator's PointStep. */
+static int alloc_workspace(Step *self, int K) {
+    int n = self->nmax;
+    self->cap = K + K * (K - 1) / 2 + 1;
+    self->table = PyMem_Calloc((size_t)K * 3, sizeof(double));
+    self->ex = PyMem_Calloc((size_t)(GROUP * n), sizeof(double));
+    self->ey = PyMem_Calloc((size_t)(GROUP * n), sizeof(double));
+    self->acc = PyMem_Calloc((size_t)(GROUP * 3 * n), sizeof(double));
+    self->rows = PyMem_Calloc((size_t)K, sizeof(Row));
+    self->work = PyMem_Calloc((size_t)K, sizeof(Row));
+    self->behind = PyMem_Calloc((size_t)K, sizeof(Row));
+    self->slacks = PyMem_Calloc((size_t)K, sizeof(double));
+    self->found = PyMem_Calloc((size_t)self->cap, sizeof(Cand));
+    self->scores = PyMem_Calloc((size_t)self->cap + 7, sizeof(double));
+    self->fresh = PyMem_Calloc((size_t)K + 1, sizeof(Cand));
+    self->meeting = PyMem_Calloc((size_t)self->cap, sizeof(Meeting));
+    if (!self->table || !self->ex || !self->ey || !self->acc || !self->rows || !self->work ||
+        !self->behind || !self->slacks || !self->scores || !self->found || !self->fresh ||
+        !self->meeting) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    return 0;
+}
+
 /* The lattices of a step, each (x0, y0, step, k, inv_s2, off, n, last0, last1, rows, cols,
    padded): shared by the unicycle's Step and the single integrator's PointStep. */
 static int parse_lattices(Step *self, PyObject *lattices) {
@@ -631,27 +657,7 @@ static int step_init(Step *self, PyObject *args, PyObject *kwds) {
         for (int q = 0; q < S->k; q++)
             if (S->rear[q] == REAR) self->has_rear = 1;
     }
-    int K = self->kmax, n = self->nmax;
-    self->cap = K + K * (K - 1) / 2 + 1;
-    self->table = PyMem_Calloc((size_t)K * 3, sizeof(double));
-    self->ex = PyMem_Calloc((size_t)(GROUP * n), sizeof(double));
-    self->ey = PyMem_Calloc((size_t)(GROUP * n), sizeof(double));
-    self->acc = PyMem_Calloc((size_t)(GROUP * 3 * n), sizeof(double));
-    self->rows = PyMem_Calloc((size_t)K, sizeof(Row));
-    self->work = PyMem_Calloc((size_t)K, sizeof(Row));
-    self->behind = PyMem_Calloc((size_t)K, sizeof(Row));
-    self->slacks = PyMem_Calloc((size_t)K, sizeof(double));
-    self->found = PyMem_Calloc((size_t)self->cap, sizeof(Cand));
-    self->scores = PyMem_Calloc((size_t)self->cap + 7, sizeof(double));
-    self->fresh = PyMem_Calloc((size_t)K + 1, sizeof(Cand));
-    self->meeting = PyMem_Calloc((size_t)self->cap, sizeof(Meeting));
-    if (!self->table || !self->ex || !self->ey || !self->acc || !self->rows || !self->work ||
-        !self->behind ||
-        !self->slacks || !self->scores || !self->found || !self->fresh || !self->meeting) {
-        PyErr_NoMemory();
-        return -1;
-    }
-    return 0;
+    return alloc_workspace(self, self->kmax);
 }
 
 /* The rows (c0, c1, h - bias) at every point of the sector in use at (x, y, th). */
@@ -1015,28 +1021,8 @@ static int point_init(Step *self, PyObject *args, PyObject *kwds) {
     S->rx = copy_buffer(ox, "d", k, "offsets x");
     S->ry = S->rx ? copy_buffer(oy, "d", k, "offsets y") : NULL;
     if (S->ry == NULL) return -1;
-    int n = self->nmax;
     self->kmax = k;
-    self->cap = k + k * (k - 1) / 2 + 1;
-    self->table = PyMem_Calloc((size_t)k * 3, sizeof(double));
-    self->ex = PyMem_Calloc((size_t)(GROUP * n), sizeof(double));
-    self->ey = PyMem_Calloc((size_t)(GROUP * n), sizeof(double));
-    self->acc = PyMem_Calloc((size_t)(GROUP * 3 * n), sizeof(double));
-    self->rows = PyMem_Calloc((size_t)k, sizeof(Row));
-    self->work = PyMem_Calloc((size_t)k, sizeof(Row));
-    self->behind = PyMem_Calloc((size_t)k, sizeof(Row));
-    self->slacks = PyMem_Calloc((size_t)k, sizeof(double));
-    self->found = PyMem_Calloc((size_t)self->cap, sizeof(Cand));
-    self->scores = PyMem_Calloc((size_t)self->cap + 7, sizeof(double));
-    self->fresh = PyMem_Calloc((size_t)k + 1, sizeof(Cand));
-    self->meeting = PyMem_Calloc((size_t)self->cap, sizeof(Meeting));
-    if (!self->table || !self->ex || !self->ey || !self->acc || !self->rows || !self->work ||
-        !self->behind || !self->slacks || !self->scores || !self->found || !self->fresh ||
-        !self->meeting) {
-        PyErr_NoMemory();
-        return -1;
-    }
-    return 0;
+    return alloc_workspace(self, k);
 }
 
 static PyMethodDef point_methods[] = {
