@@ -13,7 +13,9 @@ browser. The rules it keeps:
   that of the run being recorded only (a new run or a world change starts from none);
 - where the assist holds the chair (:func:`held`), it names the way out the filter finds
   (:func:`way_out_words`: "turn right to get out"), or, with none, that switching the assist off
-  lets the person drive out.
+  lets the person drive out; where the assist itself turns the chair toward the way out
+  (``casl.FilterConfig.steer_when_held``, ``FilterResult.steered``), it says so ("turning left
+  to get out").
 """
 
 from __future__ import annotations
@@ -131,6 +133,12 @@ def _step_text(info: AssistInfo, step: ExecutedStep) -> str:
         return (
             f"Safety assist: **no safe input** here · {numbers} · every input takes the chair "
             f"closer than your runs say is safe: it does what takes it least close ({h}){way_out}"
+        )
+    if r.steered is not None:
+        return (
+            f"Safety assist: **turning {r.steered} to get out** · {numbers} · straight ahead "
+            f"would take the chair closer than your runs say is safe, so it turns {r.steered} "
+            f"on the spot toward the nearest way on ({h})"
         )
     if r.active:
         return f"Safety assist: **correcting** · {numbers} · {_why_cut(r.h, info.level)}{way_out}"

@@ -159,6 +159,17 @@ def test_a_way_out_named_by_the_assist_is_shown_with_the_cut():
     assert "· **turn left to get out** · corrected 25% of this run" in text
 
 
+def test_a_turn_the_assist_makes_toward_the_way_out_is_said_as_such():
+    """``FilterResult.steered``: asked straight ahead and held, the assist turned the chair on the
+    spot; the readout says it turns, and which way, not that it holds the chair."""
+    r = FilterResult(np.array([0.0, 0.75]), np.array([0.72, 0.0]), 0.35, True, True, 0.0, "left")
+    executed = ExecutedStep(asked=(0.72, 0.0), done=(0.0, 0.75), result=r)
+    text = assist_readout(ON, executed)
+    assert text.startswith("Safety assist: **turning left to get out** · ")
+    assert "done 0.00 m/s, 0.75 rad/s" in text and "turns left on the spot" in text
+    assert "not correcting" not in text
+
+
 def result_of(asked, u, *, active=True, feasible=True) -> FilterResult:
     return FilterResult(
         np.array(u, dtype=float), np.array(asked, dtype=float), 0.1, active, feasible, 0.0

@@ -15,7 +15,7 @@ from casl.core.barrier import BarrierPoints
 from casl.core.dynamics import Unicycle
 from casl.core.model import SafetyModel
 from casl.data.world import World
-from casl.filter import SafetyFilter, way_out
+from casl.filter import FilterConfig, SafetyFilter, way_out
 
 PAPER = World.load("paper")
 DOORWAY = World.load("doorway")
@@ -260,9 +260,10 @@ def test_a_tick_report_made_before_a_transition_is_stale(state: TabState):
     assert report.generation != state.generation
 
 
-def wall_ahead_of_start_1(distance: float) -> SafetyFilter:
+def wall_ahead_of_start_1(distance: float, *, steer: bool = True) -> SafetyFilter:
     """A filter whose h falls across a wall ``distance`` ahead of paper's start 1, square to its
-    heading (centres along the wall), rising to 1 elsewhere."""
+    heading (centres along the wall), rising to 1 elsewhere; ``steer``:
+    ``FilterConfig.steer_when_held``."""
     start = PAPER.starts[0]
     ahead = np.array([np.cos(start.heading), np.sin(start.heading)])
     across = np.array([-ahead[1], ahead[0]])
@@ -277,11 +278,12 @@ def wall_ahead_of_start_1(distance: float) -> SafetyFilter:
         dynamics="unicycle",
         barrier=BarrierPoints.footprint(Unicycle(), 8),
     )
-    return SafetyFilter(model)
+    return SafetyFilter(model, config=FilterConfig(steer_when_held=steer))
 
 
 def test_a_held_chair_gets_the_filters_way_out_on_the_ticks_whose_readout_is_drawn(state: TabState):
-    f = wall_ahead_of_start_1(1.2)  # the chair at the start is just below the assist's level
+    # the chair at the start is just below the assist's level; the assist only holds it
+    f = wall_ahead_of_start_1(1.2, steer=False)
     state.set_filter(f, "ready")
     state.set_assist(True)
     assert state.start_run() is None
@@ -295,6 +297,19 @@ def test_a_held_chair_gets_the_filters_way_out_on_the_ticks_whose_readout_is_dra
     assert executed.way_out == out.words == f"turn {out.move} to get out"
     turning = state.step((0.0, 1.0), trail=True)  # turning on the spot is let through: no hold
     assert not turning.executed.result.active and turning.executed.way_out is None
+
+
+def test_held_straight_ahead_the_assist_turns_the_chair_and_no_way_out_is_looked_for(
+    state: TabState,
+):
+    f = wall_ahead_of_start_1(1.2)  # FilterConfig.steer_when_held, the default
+    state.set_filter(f, "ready")
+    state.set_assist(True)
+    assert state.start_run() is None
+    executed = state.step((1.0, 0.0), trail=True).executed
+    assert executed.result.steered in ("left", "right")
+    assert executed.way_out is None  # the readout says the turn itself
+    assert abs(executed.done[1]) > 0.0 and executed.done[0] <= 0.1 * executed.asked[0]
 
 
 def test_a_chair_the_assist_does_not_hold_gets_no_way_out(state: TabState):

@@ -154,6 +154,22 @@ def test_four_left_taps_then_forward_at_the_doorway_touch_no_door_frame(
     assert sim.outcome == "goal" and sim.min_clearance > 0.0
 
 
+def test_the_reckless_driver_aimed_past_papers_obstacle_is_turned_round_it_not_held():
+    """``casl evaluate`` on paper, seed 1 (data and starts, #5): the goal lies straight past the
+    obstacle, whose pessimistic rim of low h the chair meets on its axis. The points carried ahead
+    ask opposite turns and the QP's step holds the straight command: 13 of 100 episodes stood
+    60 s there. Turned toward the way out (``FilterConfig.steer_when_held``) it gets round."""
+    model = fit(scripted_dataset(World.load("paper"), n_runs=12, seed=1)).model
+    sim = Simulator(World.load("paper"), WheelchairConfig(), dt=0.02, time_limit=30.0)
+    start = Pose(x=1.99, y=0.935, heading=0.81)
+    held = run_episode(
+        sim, start, safety_filter=SafetyFilter(model, config=FilterConfig(steer_when_held=False))
+    )
+    assert held.outcome == "timeout"
+    steered = run_episode(sim, start, safety_filter=SafetyFilter(model))
+    assert steered.outcome == "goal" and steered.min_clearance > 0.0
+
+
 @pytest.fixture(scope="module")
 def doorway_seed1_model():
     return fit(scripted_dataset(World.load("doorway"), n_runs=12, seed=1)).model

@@ -330,8 +330,10 @@ def test_nominal_outside_the_box_is_clipped_without_counting_as_an_intervention(
 
 def test_a_positive_level_keeps_the_chair_further_inside_the_safe_set():
     x = np.array([0.9, 2.0, 0.0])
-    plain = SafetyFilter(MODEL, UNICYCLE, alpha=1.0, level=0.0).filter(x, [1.2, 0.0])
-    strict = SafetyFilter(MODEL, UNICYCLE, alpha=1.0, level=0.5)
+    # the QP's step alone: held, a straight command would be turned toward the way out
+    no_steer = FilterConfig(steer_when_held=False)
+    plain = SafetyFilter(MODEL, UNICYCLE, config=no_steer, alpha=1.0, level=0.0).filter(x, [1.2, 0])
+    strict = SafetyFilter(MODEL, UNICYCLE, config=no_steer, alpha=1.0, level=0.5)
     result = strict.filter(x, [1.2, 0.0])
     assert strict.barrier_condition(x, result.u) >= -1e-9
     problem = strict.build(x, [1.2, 0.0])
@@ -616,8 +618,9 @@ def union_optimum(f, x, u, lo, hi):
 @pytest.mark.parametrize("model", [lattice_footprint_model(), FOOTPRINT], ids=["lattice", "blob"])
 def test_the_filter_equals_a_straightforward_reference_on_random_states(model, below):
     """The fast step (window sums, rows and solve in Python floats) against rows from the full
-    sums, solved by enumeration, on random states, commands and boxes; a Clarabel QP on some."""
-    f = SafetyFilter(model, config=FilterConfig(below_level=below))
+    sums, solved by enumeration, on random states, commands and boxes; a Clarabel QP on some.
+    The QP's step alone: no turn toward the way out in place of a held step."""
+    f = SafetyFilter(model, config=FilterConfig(below_level=below, steer_when_held=False))
     rng = np.random.default_rng(5)
     lo_c, hi_c = model.centers.min(axis=0) - 0.5, model.centers.max(axis=0) + 0.5
     active = infeasible = 0
@@ -744,6 +747,75 @@ def test_from_inside_the_red_the_chair_drives_out_and_is_not_held():
     assert inward.feasible and inward.active and 0.0 < inward.u[0] < 0.6
     climbing = SafetyFilter(FOOTPRINT, config=CLIMB).filter(np.array([2.0, 2.0, 0.0]), [0.6, 0.0])
     assert not climbing.feasible
+
+
+# one round patch of low h, so that a chair on its axis meets it exactly symmetrically
+ROUND_PATCH = SafetyModel(
+    sigma=0.6,
+    centers=[[2.0, 2.0]],
+    theta=[-3.0],
+    bias=1.0,
+    dynamics="unicycle",
+    barrier=BarrierPoints.footprint(UNICYCLE, 8),
+)
+NO_STEER = FilterConfig(steer_when_held=False)
+
+
+@pytest.mark.parametrize("backend", ["auto", "python"])
+def test_held_straight_ahead_the_chair_turns_toward_the_way_out(backend):
+    """On the patch's axis the points carried ahead ask opposite turns: the QP's step holds a
+    straight command (``u = 0``), and ``steer_when_held`` turns the chair on the spot at half its
+    fastest turn toward the way out (a tie to the left)."""
+    x = np.array([0.3, 2.0, 0.0])
+    held = SafetyFilter(ROUND_PATCH, config=NO_STEER, backend=backend).filter(x, [0.6, 0.0])
+    assert held.h >= 0.0 and held.active and held.steered is None
+    np.testing.assert_allclose(held.u, [0.0, 0.0], atol=1e-6)  # HOLD_SLACK
+    f = SafetyFilter(ROUND_PATCH, backend=backend)
+    turned = f.filter(x, [0.6, 0.0])
+    assert turned.steered == "left" == f.way_out(x).move
+    assert turned.active and turned.feasible
+    np.testing.assert_allclose(turned.u, [0.0, 0.5 * f.u_max[1]], atol=1e-9)
+    np.testing.assert_array_equal(turned.u_nominal, [0.6, 0.0])
+
+
+@pytest.mark.parametrize("asked", [(0.6, 0.5), (0.6, -0.3), (0.0, 0.8), (-0.3, 0.0)])
+def test_a_persons_own_turn_or_reverse_is_never_replaced_by_the_assists_turn(asked):
+    x = np.array([0.3, 2.0, 0.0])
+    steering = SafetyFilter(ROUND_PATCH).filter(x, asked)
+    plain = SafetyFilter(ROUND_PATCH, config=NO_STEER).filter(x, asked)
+    assert steering.steered is None
+    np.testing.assert_array_equal(steering.u, plain.u)
+
+
+def test_in_the_red_the_assist_does_not_turn_the_chair_for_the_person():
+    """Below 0 the front rim's rows bind nothing, so a way out found there is unguarded."""
+    x = np.array([0.5, 2.0, 0.0])
+    result = SafetyFilter(ROUND_PATCH).filter(x, [0.6, 0.0])
+    assert result.h < 0.0 and result.steered is None
+
+
+def _drive_at(f: SafetyFilter, goal, x, *, seconds=30.0, dt=0.02):
+    """A driver flat out (half speed) for ``goal``, turning toward it: the time it got 1.5 m past
+    the patch's middle (None: never) and the least h on the way."""
+    from casl.assessment.evaluation import reckless_command
+    from casl.simulation.sim import WheelchairConfig
+
+    cfg, least = WheelchairConfig(), math.inf
+    for k in range(int(seconds / dt)):
+        u = f.filter(x, reckless_command(x, goal, cfg) * [0.5, 1.0]).u
+        x = x + dt * np.array([u[0] * math.cos(x[2]), u[0] * math.sin(x[2]), u[1]])
+        least = min(least, f.filter(x, [0.0, 0.0]).h)
+        if x[0] > 3.5:
+            return k * dt, least
+    return None, least
+
+
+def test_driving_straight_at_a_round_patch_gets_round_it_only_with_the_assists_turn():
+    goal, start = np.array([4.0, 2.0]), np.array([0.0, 2.0, 0.0])
+    stuck, _ = _drive_at(SafetyFilter(ROUND_PATCH, config=NO_STEER), goal, start)
+    assert stuck is None  # held in front of it for the whole 30 s
+    passed, least = _drive_at(SafetyFilter(ROUND_PATCH), goal, start)
+    assert passed is not None and least >= 0.0
 
 
 def blob_model_nd(d, *, seed=0):

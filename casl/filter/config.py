@@ -18,6 +18,10 @@ HOLD_SLACK = 1e-6
 # halvings of the held step's fraction when FilterConfig.dt is set: the input kept is within
 # 2^-12 (0.02 %) of the largest fraction of the solved one that keeps h at the next sample
 SAMPLED_BISECTIONS = 12
+# steer_when_held: a step that lets through at most this share of the asked forward speed holds
+# the chair, and a turn rate of at most STRAIGHT_AHEAD [rad/s] asks none (the Forward key asks 0)
+HELD_FORWARD_SHARE = 0.1
+STRAIGHT_AHEAD = 0.1  # [rad/s]
 CHAIR_BRAKING = CHAIR_ACCEL  # [m/s^2] the simulated chair's acceleration limit bounds its braking
 
 
@@ -67,7 +71,22 @@ class FilterConfig(BaseModel):
     turn slid those points along it while the chair's own rim, between them and the axle, drove
     into it. The rim's rows bound the speed alone (``c1 = 0``) and only forward, so turning and
     reversing stay as they were and ``u = 0`` still meets every row. ``None``: no rows on the
-    chair's own front rim (the rule before; ``docs/worlds.md``)."""
+    chair's own front rim (the rule before; ``docs/worlds.md``).
+
+    ``steer_when_held`` (with ``"hold"``, unicycle only): where the person drives straight ahead
+    (a turn rate of at most ``STRAIGHT_AHEAD``) and the step holds the chair (it lets through at
+    most ``HELD_FORWARD_SHARE`` of the asked speed) with every barrier point at ``h >= 0`` (in
+    the red the front rim's rows bind nothing, so a way out found there would be unguarded:
+    steering there turned a repeat driver into a door frame's end), the chair turns on the spot
+    toward the way
+    out (:func:`casl.filter.way_out.way_out`: the nearest heading from which driving forward
+    passes, a tie to the left) at half the filter's fastest turn, instead of standing still.
+    Driving straight at a round patch of low ``h``, the points carried ahead to its left and right
+    ask opposite turns, no forward input meets both, and the least change to a straight command is
+    to stand still: a chair so held never gets round (the scripted reckless driver of ``casl
+    evaluate``, which keeps aiming at the goal, stood 60 s there in 13 of 100 episodes of
+    ``paper``). A person who turns is never overridden: their own turn passes as before. ``False``:
+    stand still (the rule before; ``docs/worlds.md``)."""
 
     model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
@@ -85,6 +104,11 @@ class FilterConfig(BaseModel):
     front_level: float | None = Field(
         default=0.0,
         description="with hold: keep h >= front_level on the chair's own front rim; None: no rows there",
+    )
+    steer_when_held: bool = Field(
+        default=True,
+        description="with hold (unicycle): held while driving straight ahead, turn toward the "
+        "way out instead of standing still",
     )
     turn_weight: float = Field(default=0.02, gt=0, description="unicycle: weight of omega vs v")
     braking: float | None = Field(

@@ -36,6 +36,9 @@ class FilterResult:
     active: bool  # the barrier constraints changed the (box-clipped) command
     feasible: bool  # some bounded input meets every constraint; False: u violates them least
     violation: float  # max_k max(0, d_k - c_k . u): how far u falls short
+    # where the assist held a forward command and turned the chair toward the way out instead
+    # (FilterConfig.steer_when_held): "left" or "right"; None: it did not
+    steered: str | None = None
 
 
 def solve(problem: FilterProblem) -> FilterResult:

@@ -17,6 +17,7 @@ step (``tests/test_filter_compiled.py``).
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -31,7 +32,7 @@ from casl.core.margin_model import AnyModel, on_floor
 from casl.core.model import SafetyModel
 from casl.data.world import World
 from casl.filter.compiled import compiled_point_step, compiled_step, has_step
-from casl.filter.config import HOLD_SLACK, FilterConfig
+from casl.filter.config import HELD_FORWARD_SHARE, HOLD_SLACK, STRAIGHT_AHEAD, FilterConfig
 from casl.filter.points import _PointRows, _state2
 from casl.filter.problem import FilterProblem, FilterResult
 from casl.filter.qp import _solve2, _solve_polygon, _solve_rows
@@ -97,6 +98,8 @@ class SafetyFilter:
         self._hold = cfg.below_level == "hold"
         # the chair's own front rim guards driving forward (FilterConfig.front_level), with hold
         self._front_level = cfg.front_level if self._hold else None
+        # held while driving straight ahead: a turn toward the way out (unicycle, hold only)
+        self._steer = bool(cfg.steer_when_held and self._hold and isinstance(dynamics, Unicycle))
         self._has_rear = bool(np.any(model.points.rear_flags))
         self.u_min = (
             dynamics.u_min.copy() if u_min is None else np.asarray(u_min, dtype=float).reshape(m)
@@ -249,7 +252,42 @@ class SafetyFilter:
         u_min: ArrayLike | None = None,
         u_max: ArrayLike | None = None,
     ) -> FilterResult:
-        """The safe input closest to ``u_nominal`` at state ``x`` (:mod:`casl.filter`)."""
+        """The safe input closest to ``u_nominal`` at state ``x`` (:mod:`casl.filter`); held
+        while driving straight ahead, a turn toward the way out
+        (:attr:`FilterConfig.steer_when_held`)."""
+        result = self._step(x, u_nominal, u_min=u_min, u_max=u_max)
+        if self._steer and _held_straight_ahead(result):
+            return self._steer_out(x, result, u_min, u_max)
+        return result
+
+    def _steer_out(
+        self,
+        x: ArrayLike,
+        held: FilterResult,
+        u_min: ArrayLike | None,
+        u_max: ArrayLike | None,
+    ) -> FilterResult:
+        """The turn on the spot toward the way out from ``x``, at half the filter's fastest turn
+        (within this call's box), in place of the ``held`` step; ``held`` itself where the way out
+        is no turn or the box allows none that way."""
+        out = way_out(self, x)
+        if out is None or out.move not in ("left", "right"):
+            return held
+        rate = 0.5 * float(self.u_max[1] if out.move == "left" else self.u_min[1])
+        turned = self._step(x, (0.0, rate), u_min=u_min, u_max=u_max)
+        if turned.u[1] * rate <= 0.0 or abs(turned.u[0]) > abs(held.u[0]) + 1e-12:
+            return held
+        return replace(turned, u_nominal=held.u_nominal, active=True, steered=out.move)
+
+    def _step(
+        self,
+        x: ArrayLike,
+        u_nominal: ArrayLike,
+        *,
+        u_min: ArrayLike | None = None,
+        u_max: ArrayLike | None = None,
+    ) -> FilterResult:
+        """The QP's step alone: the safe input closest to ``u_nominal`` at ``x``."""
         lo, hi = self._box(u_min, u_max)
         nominal = np.asarray(u_nominal, dtype=float)
         if nominal.shape != self._u_shape:
@@ -503,6 +541,21 @@ class SafetyFilter:
             c, d, self.u_min, self.u_max, zero, self._inverse_weights, self._sqrt_w
         )
         return ok
+
+
+def _held_straight_ahead(result: FilterResult) -> bool:
+    """Whether a step held a straight-ahead forward command (:attr:`FilterConfig.steer_when_held`):
+    it let through at most ``HELD_FORWARD_SHARE`` of the asked speed, the person asked a turn of
+    at most ``STRAIGHT_AHEAD``, and every barrier point is on floor the model calls safe (below 0
+    the rows on the chair's own front rim bind nothing, so a way out found there is unguarded)."""
+    v, omega = float(result.u_nominal[0]), float(result.u_nominal[1])
+    return (
+        result.active
+        and result.h >= 0.0
+        and v > 0.0
+        and abs(omega) <= STRAIGHT_AHEAD
+        and float(result.u[0]) <= HELD_FORWARD_SHARE * v
+    )
 
 
 def _reachable_level(model: SafetyModel, level: float) -> float:

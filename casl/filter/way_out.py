@@ -74,8 +74,9 @@ def way_out(
 def _passes(
     f: SafetyFilter, x: tuple[float, float, float] | ArrayLike, u: tuple[float, float]
 ) -> bool:
-    """Whether ``f`` lets ``u`` through unchanged at ``x``."""
-    result = f.filter(np.asarray(x, dtype=float), np.asarray(u, dtype=float))
+    """Whether ``f``'s step lets ``u`` through unchanged at ``x`` (its QP alone: a held step's
+    turn toward the way out, :attr:`casl.FilterConfig.steer_when_held`, asks this module)."""
+    result = f._step(np.asarray(x, dtype=float), np.asarray(u, dtype=float))
     return bool(result.feasible and not result.active)
 
 
