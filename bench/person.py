@@ -3,6 +3,7 @@
     PYTHONPATH=. python3 bench/person.py [--worlds paper doorway ...] [--episodes 1] [--seed 0]
                            [--time-limit 90] [--no-failed-starts] [--below-level hold|climb]
                            [--runs 12] [--data-seeds 0 1 2] [--pinned 6] [--front-level none|0]
+                           [--steer-when-held on|off]
 
 The driver drives the way people drive the app, through the app's own code for it:
 
@@ -481,6 +482,13 @@ def main() -> None:
         help="the level kept on the chair's own front rim (FilterConfig.front_level; 'none': no "
         "rows there; default its default)",
     )
+    parser.add_argument(
+        "--steer-when-held",
+        choices=["on", "off"],
+        default=None,
+        help="held straight ahead, the assist turns toward the way out "
+        "(FilterConfig.steer_when_held; default its default)",
+    )
     parser.add_argument("--runs", type=int, default=12, help="scripted runs in each fit")
     parser.add_argument(
         "--data-seeds", nargs="*", type=int, default=[0], help="a fit per scripted dataset seed"
@@ -494,6 +502,8 @@ def main() -> None:
     if args.front_level is not None:
         front = args.front_level.lower()
         settings["front_level"] = None if front == "none" else float(front)
+    if args.steer_when_held is not None:
+        settings["steer_when_held"] = args.steer_when_held == "on"
     print(HEADER)
     total = {"n": 0, "goals": 0, "held": 0, "collisions": 0, "repeats": 0}
     for name, data_seed in ((n, s) for n in args.worlds for s in args.data_seeds):
