@@ -3,7 +3,7 @@
     PYTHONPATH=. python3 bench/person.py [--worlds paper doorway ...] [--episodes 1] [--seed 0]
                            [--time-limit 90] [--no-failed-starts] [--below-level hold|climb]
                            [--runs 12] [--data-seeds 0 1 2] [--pinned 6] [--front-level none|0]
-                           [--steer-when-held on|off]
+                           [--steer-when-held on|off] [--space floor|margins]
 
 The driver drives the way people drive the app, through the app's own code for it:
 
@@ -436,14 +436,19 @@ def world_episodes(
     data_seed: int = 0,
     config: FilterConfig | None = None,
     pinned: int = 0,
+    space: str | None = None,
 ) -> tuple[list[Episode], list[Episode]]:
     """The person on world ``name`` without and with the assist of the default fit of
     ``casl.scripted_dataset(world, n_runs=runs, seed=data_seed)`` (``config``: the assist's
-    settings, its defaults if None; ``pinned``: also that many :func:`pinned_starts`)."""
+    settings, its defaults if None; ``pinned``: also that many :func:`pinned_starts`;
+    ``space``: the fit's ``FitConfig.space``, ``"margins"`` for the margins ``h`` of issue 25,
+    None for the world's default)."""
     world = casl.World.load(name)
     dataset = casl.scripted_dataset(world, n_runs=runs, seed=data_seed)
-    model = casl.fit(dataset, casl.fit_config_for(dataset, world).config).model
-    assist = SafetyFilter(model, config=config)
+    overrides = {"space": space} if space else None
+    config_fit = casl.fit_config_for(dataset, world, overrides).config
+    model = casl.fit(dataset, config_fit, worlds=[world]).model
+    assist = SafetyFilter(model, world=world, config=config)
     starts: list[int | Pose] = list(range(len(world.starts)))
     if failed:
         starts += failed_starts(dataset)
@@ -489,6 +494,13 @@ def main() -> None:
         help="held straight ahead, the assist turns toward the way out "
         "(FilterConfig.steer_when_held; default its default)",
     )
+    parser.add_argument(
+        "--space",
+        choices=["floor", "margins"],
+        default=None,
+        help="the fit's space (FitConfig.space): the positional h or the margins h of issue 25; "
+        "default the world's",
+    )
     parser.add_argument("--runs", type=int, default=12, help="scripted runs in each fit")
     parser.add_argument(
         "--data-seeds", nargs="*", type=int, default=[0], help="a fit per scripted dataset seed"
@@ -517,6 +529,7 @@ def main() -> None:
             data_seed=data_seed,
             config=FilterConfig.model_validate(settings) if settings else None,
             pinned=args.pinned,
+            space=args.space,
         )
         label = casl.World.load(name).name
         if len(args.data_seeds) > 1:

@@ -787,6 +787,21 @@ def test_a_persons_own_turn_or_reverse_is_never_replaced_by_the_assists_turn(ask
     np.testing.assert_array_equal(steering.u, plain.u)
 
 
+def test_a_chair_held_in_place_looks_for_its_way_out_once_not_every_step(monkeypatch):
+    import casl.filter.safety_filter as module
+
+    calls = []
+    search = module.way_out
+    monkeypatch.setattr(module, "way_out", lambda f, x: calls.append(x) or search(f, x))
+    f = SafetyFilter(ROUND_PATCH)
+    x = np.array([0.3, 2.0, 0.0])
+    first = f.filter(x, [0.6, 0.0])
+    again = f.filter(x + [0.002, 0.0, 0.01], [0.6, 0.0])  # 2 mm and 0.6 degrees on
+    assert len(calls) == 1 and first.steered == again.steered == "left"
+    f.filter(x + [0.0, 0.02, 0.0], [0.6, 0.0])  # 2 cm aside: looked for again
+    assert len(calls) == 2
+
+
 def test_in_the_red_the_assist_does_not_turn_the_chair_for_the_person():
     """Below 0 the front rim's rows bind nothing, so a way out found there is unguarded."""
     x = np.array([0.5, 2.0, 0.0])

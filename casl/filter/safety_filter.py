@@ -100,6 +100,7 @@ class SafetyFilter:
         self._front_level = cfg.front_level if self._hold else None
         # held while driving straight ahead: a turn toward the way out (unicycle, hold only)
         self._steer = bool(cfg.steer_when_held and self._hold and isinstance(dynamics, Unicycle))
+        self._last_way_out: tuple[Array, WayOut | None] | None = None
         self._has_rear = bool(np.any(model.points.rear_flags))
         self.u_min = (
             dynamics.u_min.copy() if u_min is None else np.asarray(u_min, dtype=float).reshape(m)
@@ -270,7 +271,7 @@ class SafetyFilter:
         """The turn on the spot toward the way out from ``x``, at half the filter's fastest turn
         (within this call's box), in place of the ``held`` step; ``held`` itself where the way out
         is no turn or the box allows none that way."""
-        out = way_out(self, x)
+        out = self._cached_way_out(x)
         if out is None or out.move not in ("left", "right"):
             return held
         rate = 0.5 * float(self.u_max[1] if out.move == "left" else self.u_min[1])
@@ -278,6 +279,21 @@ class SafetyFilter:
         if turned.u[1] * rate <= 0.0 or abs(turned.u[0]) > abs(held.u[0]) + 1e-12:
             return held
         return replace(turned, u_nominal=held.u_nominal, active=True, steered=out.move)
+
+    def _cached_way_out(self, x: ArrayLike) -> WayOut | None:
+        """:func:`way_out` from ``x``, or the last one found where the chair was within
+        ``WAY_OUT_REUSE`` of ``x``: a chair held in place asks every step, and a search takes
+        up to 37 steps (0.2-0.6 ms against 20 us)."""
+        state = np.asarray(x, dtype=float).reshape(3)
+        last = self._last_way_out
+        if last is not None:
+            near, turned = WAY_OUT_REUSE
+            dx, dy, dth = state - last[0]
+            if math.hypot(dx, dy) <= near and abs(math.remainder(dth, math.tau)) <= turned:
+                return last[1]
+        out = way_out(self, state)
+        self._last_way_out = (state.copy(), out)  # one assignment: safe beside other threads
+        return out
 
     def _step(
         self,
@@ -541,6 +557,10 @@ class SafetyFilter:
             c, d, self.u_min, self.u_max, zero, self._inverse_weights, self._sqrt_w
         )
         return ok
+
+
+# [m], [rad]: a way out found this near the chair's pose is reused for the turn toward it
+WAY_OUT_REUSE = (0.01, math.radians(2.0))
 
 
 def _held_straight_ahead(result: FilterResult) -> bool:
