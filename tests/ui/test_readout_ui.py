@@ -281,6 +281,55 @@ def test_from_a_start_in_red_the_readout_names_the_way_out_and_it_gets_the_chair
     assert sim.outcome == "goal" or np.hypot(sim.state[0] - start.x, sim.state[1] - start.y) >= 2.0
 
 
+def test_forward_alone_at_papers_obstacle_is_turned_round_it_and_the_readout_says_so(
+    page: Page, casl_app: CaslApp, tmp_path: Path
+):
+    """Issue 26: with 12 scripted runs of paper (seed 1), Forward from start 2 heads straight at
+    the obstacle's middle. The points carried ahead ask opposite turns, and the assist used to
+    hold the chair there for as long as Forward was held; now it turns the chair toward the way
+    out (``FilterConfig.steer_when_held``), the browser says so, and Forward alone reaches the
+    goal."""
+    name = unique("Turned round")
+    open_profile(page, name)
+    session = session_of(casl_app, name)
+    runs = scripted_dataset(World.load("paper"), n_runs=12, seed=1).demonstrations
+    upload_runs(page, tmp_path / "twelve-runs.json", "paper", runs)
+    expect_text(page, re.compile(r"Runs: 12 "))
+    field(page, "Safety assist").check()
+    wait_for(lambda: session.state.assist_info().ready, timeout=60, what="the assist's model")
+    choose(page, "Start pose", "2")
+    page.get_by_role("button", name="Start run").click()
+    expect_text(page, re.compile(r"^Recording"))
+    sim = session.state.sim
+    drawn: list[tuple[ExecutedStep | None, str]] = []
+    drive = session.screen.drive
+    show = drive.show_assist
+
+    def recording_show(step: ExecutedStep | None) -> None:  # the real readout, recorded
+        show(step)
+        drawn.append((step, drive.gui_assist_status.content))
+
+    drive.show_assist = recording_show
+    seen: list[str] = []
+
+    def turning_shown() -> bool:
+        seen.append(readout(page))
+        return sim.done or re.match(r"Safety assist: turning (left|right) to get out", seen[-1])
+
+    with holding(session, "forward"):
+        wait_for(turning_shown, timeout=120, what="the browser to say the assist turns the chair")
+        wait_for(lambda: sim.done, timeout=120, what="the run to end with Forward held")
+    assert sim.outcome == "goal" and sim.min_clearance > 0.0
+    turned = [(s, text) for s, text in drawn if s is not None and s.result.steered is not None]
+    assert turned, "the assist never turned the chair: the case did not arise"
+    step, text = turned[0]
+    assert text.startswith(f"Safety assist: **turning {step.result.steered} to get out** · ")
+    # braking at the chair's bounded rate, turning that way
+    assert step.asked == (pytest.approx(0.72), 0.0) and step.done[0] < 0.72
+    assert step.done[1] * (1 if step.result.steered == "left" else -1) > 0.0
+    assert re.match(r"Safety assist: turning (left|right) to get out · asked speed 0.72", seen[-1])
+
+
 def test_in_clutters_corridor_the_chair_moves_on_and_not_correcting_is_never_said_while_cut(
     page: Page, casl_app: CaslApp
 ):
