@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 from app.text import md
 from casl.filter import FilterResult, WayOut
+from casl.filter.config import HELD_FORWARD_SHARE
 
 TOLERANCE = 0.005  # [m/s], [rad/s]: the smallest difference the readout's two decimals show
 RECENT_CUT = 0.5  # [s]: a chair still behind the command this soon after a cut is being corrected
@@ -60,6 +61,9 @@ class AssistInfo:
     top_speed: float | None = None  # [m/s] the assist's (casl.FilterConfig.braking)
     level: float | None = None  # the level of h the assist keeps (casl.FilterConfig.level)
     recording: bool = False  # a run is being recorded (else the counts are of no run)
+    # [m/s] below the level, the chair may still go on toward a surface this fast (a margins
+    # model's assist: casl.FilterConfig.creep_speed); None: below the level it is held
+    creep_speed: float | None = None
 
 
 @dataclass(frozen=True)
@@ -79,14 +83,21 @@ class ExecutedStep:
     way_out: str | None = None
 
 
-def held(asked: tuple[float, float], result: FilterResult | None) -> bool:
+def held(
+    asked: tuple[float, float], result: FilterResult | None, creep_speed: float | None = None
+) -> bool:
     """Whether the assist holds the chair in this step: it cut the asked speed (or, asked only to
     turn, the turn) to at most :data:`HELD_SHARE` of it, with or without a safe input. A cut that
     steers round an obstacle at speed is no hold, nor is a chair too fast to brake in one step
-    (no safe input within its acceleration limits) that the assist slows."""
+    (no safe input within its acceleration limits) that the assist slows. With a
+    ``creep_speed`` (:attr:`AssistInfo.creep_speed`) the chair let on at a creep below the level
+    is not held either: held is at most the assist's own share of the creep
+    (``casl.filter.config.HELD_FORWARD_SHARE``, the test it turns the chair by)."""
     if result is None or not result.active:
         return False
     av, aw = asked
+    if abs(av) > TOLERANCE and creep_speed:
+        return abs(float(result.u[0])) <= HELD_FORWARD_SHARE * min(abs(av), creep_speed)
     if abs(av) > TOLERANCE:
         return abs(float(result.u[0])) <= HELD_SHARE * abs(av)
     return abs(aw) > TOLERANCE and abs(float(result.u[1])) <= HELD_SHARE * abs(aw)
@@ -141,7 +152,8 @@ def _step_text(info: AssistInfo, step: ExecutedStep) -> str:
             f"on the spot toward the nearest way on ({h})"
         )
     if r.active:
-        return f"Safety assist: **correcting** · {numbers} · {_why_cut(r.h, info.level)}{way_out}"
+        why = _why_cut(r.h, info.level, info.creep_speed)
+        return f"Safety assist: **correcting** · {numbers} · {why}{way_out}"
     if behind and step.since_cut is not None and step.since_cut <= RECENT_CUT:
         return (
             f"Safety assist: **correcting** · {numbers} · the chair is getting back up to what "
@@ -159,12 +171,19 @@ def _step_text(info: AssistInfo, step: ExecutedStep) -> str:
     return f"Safety assist: on · {numbers} · the chair is slowing to what you ask ({h})"
 
 
-def _why_cut(h: float, level: float | None) -> str:
-    """Why a feasible cut: the chair above the assist's level or already below it."""
+def _why_cut(h: float, level: float | None, creep_speed: float | None = None) -> str:
+    """Why a feasible cut: the chair above the assist's level or already below it (and there,
+    with a creep, let on slowly)."""
     if level is None or h >= level:
         kept = f"; the assist keeps h at {level:.2f} or more" if level is not None else ""
         return (
             f"as asked, the chair would get closer than your runs say is safe (h = {h:.2f}{kept})"
+        )
+    if creep_speed and h >= 0.0:
+        return (
+            f"the chair is closer than you like to be (h = {h:.2f}, under the assist's level "
+            f"{level:.2f}): it lets the chair on slowly, at most {creep_speed:.2f} m/s toward "
+            "what is near, and never as close as your runs say is unsafe"
         )
     return (
         f"the chair is closer than your runs say is safe (h = {h:.2f}, under the assist's level "

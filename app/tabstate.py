@@ -340,6 +340,7 @@ class TabState:
                 self._filter.top_speed if self._filter is not None else None,
                 self._filter.level if self._filter is not None else None,
                 self._mode is Mode.RECORDING,
+                self._filter.creep_speed if self._filter is not None else None,
             )
 
     # -- replay ---------------------------------------------------------------------------
@@ -458,7 +459,12 @@ class TabState:
         asked_u = (float(plan.asked[0]), float(plan.asked[1]))
         out = None
         steered = result is not None and result.steered is not None  # the readout names it
-        if plan.trail and self._filter is not None and held(asked_u, result) and not steered:
+        if (
+            plan.trail
+            and self._filter is not None
+            and held(asked_u, result, self._filter.creep_speed)
+            and not steered
+        ):
             # from where the step left the chair; looked for only on the ticks whose readout is
             # drawn (5 Hz): it takes up to a few dozen filter steps (under a millisecond)
             out = way_out_words(self._way_out(self._filter, step.state, asked_u[0]), asked_u)

@@ -4,6 +4,7 @@
                            [--time-limit 90] [--no-failed-starts] [--below-level hold|climb]
                            [--runs 12] [--data-seeds 0 1 2] [--pinned 6] [--front-level none|0]
                            [--steer-when-held on|off] [--space floor|margins]
+                           [--creep-speed 0.3|none]
 
 The driver drives the way people drive the app, through the app's own code for it:
 
@@ -495,6 +496,12 @@ def main() -> None:
         "(FilterConfig.steer_when_held; default its default)",
     )
     parser.add_argument(
+        "--creep-speed",
+        default=None,
+        help="below the level of a margins model, the creep on toward a surface [m/s] "
+        "(FilterConfig.creep_speed; 'none': hold; default its default)",
+    )
+    parser.add_argument(
         "--space",
         choices=["floor", "margins"],
         default=None,
@@ -516,6 +523,9 @@ def main() -> None:
         settings["front_level"] = None if front == "none" else float(front)
     if args.steer_when_held is not None:
         settings["steer_when_held"] = args.steer_when_held == "on"
+    if args.creep_speed is not None:
+        creep = args.creep_speed.lower()
+        settings["creep_speed"] = None if creep == "none" else float(creep)
     print(HEADER)
     total = {"n": 0, "goals": 0, "held": 0, "collisions": 0, "repeats": 0}
     for name, data_seed in ((n, s) for n in args.worlds for s in args.data_seeds):

@@ -3,6 +3,7 @@
     python bench/transfer.py [--margins 0.15 0.3 0.5] [--worlds paper doorway cluttered]
                              [--runs 12] [--seeds 1] [--time-limit 90] [--part A B]
                              [--below-level hold|climb] [--level 0.4]
+                             [--creep-speed 0.3|none]
 
 **Persons.** A simulated person has a known margin (0.15, 0.3 or 0.5 m of footprint
 clearance): :func:`casl.simulation.drivers.person_dataset` drives their runs (two of every four keep
@@ -104,10 +105,14 @@ def show(row: dict) -> str:
 
 
 def filter_config(args: argparse.Namespace) -> casl.FilterConfig:
-    """The margins assist's settings: the defaults, with ``--below-level`` and ``--level`` if
-    given."""
+    """The margins assist's settings: the defaults, with ``--below-level``, ``--level`` and
+    ``--creep-speed`` if given."""
     chosen = {"below_level": args.below_level, "level": args.level}
-    return casl.FilterConfig(**{k: v for k, v in chosen.items() if v is not None})
+    settings = {k: v for k, v in chosen.items() if v is not None}
+    if args.creep_speed is not None:
+        creep = args.creep_speed.lower()
+        settings["creep_speed"] = None if creep == "none" else float(creep)
+    return casl.FilterConfig(**settings)
 
 
 def part_a(args: argparse.Namespace) -> list[dict]:
@@ -256,6 +261,11 @@ def main() -> None:
     )
     parser.add_argument(
         "--level", type=float, default=None, help="the margins assist's FilterConfig.level"
+    )
+    parser.add_argument(
+        "--creep-speed",
+        default=None,
+        help="the margins assist's FilterConfig.creep_speed [m/s] ('none': hold below the level)",
     )
     args = parser.parse_args()
     rows = []

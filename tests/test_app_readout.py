@@ -209,3 +209,38 @@ def test_the_way_out_in_words_is_the_filters_or_else_switching_the_assist_off():
     text = assist_readout(ON, step([0.5, 0.0], [0.0, 0.0], active=True, out=way_out_words(None)))
     assert text.startswith("Safety assist: **correcting**")
     assert f"· **{NO_WAY_OUT}** · corrected 25% of this run" in text
+
+
+CREEPING = AssistInfo(
+    on=True,
+    note="ready",
+    ready=True,
+    corrected=1,
+    assisted=4,
+    top_speed=0.95,
+    level=0.4,
+    recording=True,
+    creep_speed=0.3,
+)
+
+
+def test_below_a_margins_assists_level_the_readout_says_the_chair_is_let_on_slowly():
+    """A margins model's assist lets the chair on below its level (casl.FilterConfig
+    .creep_speed): the readout says that, not "only what takes it no closer"."""
+    text = assist_readout(CREEPING, step([0.72, 0.0], [0.12, 0.0], active=True, h=0.11))
+    assert "**correcting**" in text and "done 0.12 m/s, 0.00 rad/s" in text
+    assert (
+        "the chair is closer than you like to be (h = 0.11, under the assist's level 0.40): it "
+        "lets the chair on slowly, at most 0.30 m/s toward what is near" in text
+    )
+    assert "no closer" not in text
+    in_red = assist_readout(CREEPING, step([0.72, 0.0], [0.0, 0.3], active=True, h=-0.2))
+    assert "it lets through only what takes it no closer" in in_red  # no creep in the red
+
+
+def test_a_chair_let_on_at_a_creep_is_not_held_and_one_stopped_still_is():
+    asked = (0.72, 0.0)
+    creeping = result_of(asked, [0.08, 0.0])
+    assert held(asked, creeping)  # under a quarter of the asked speed: held, without a creep
+    assert not held(asked, creeping, creep_speed=0.3)
+    assert held(asked, result_of(asked, [0.02, 0.0]), creep_speed=0.3)

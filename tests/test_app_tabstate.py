@@ -260,10 +260,13 @@ def test_a_tick_report_made_before_a_transition_is_stale(state: TabState):
     assert report.generation != state.generation
 
 
-def wall_ahead_of_start_1(distance: float, *, steer: bool = True) -> SafetyFilter:
+def wall_ahead_of_start_1(
+    distance: float, *, steer: bool = True, margins: bool = False
+) -> SafetyFilter:
     """A filter whose h falls across a wall ``distance`` ahead of paper's start 1, square to its
     heading (centres along the wall), rising to 1 elsewhere; ``steer``:
-    ``FilterConfig.steer_when_held``."""
+    ``FilterConfig.steer_when_held``; ``margins``: the model marked as a margins model's floor,
+    whose assist creeps on below its level (``FilterConfig.creep_speed``)."""
     start = PAPER.starts[0]
     ahead = np.array([np.cos(start.heading), np.sin(start.heading)])
     across = np.array([-ahead[1], ahead[0]])
@@ -277,6 +280,7 @@ def wall_ahead_of_start_1(distance: float, *, steer: bool = True) -> SafetyFilte
         bias=1.0,
         dynamics="unicycle",
         barrier=BarrierPoints.footprint(Unicycle(), 8),
+        info={"margins": {"world": PAPER.name}} if margins else {},
     )
     return SafetyFilter(model, config=FilterConfig(steer_when_held=steer))
 
@@ -319,3 +323,24 @@ def test_a_chair_the_assist_does_not_hold_gets_no_way_out(state: TabState):
     report = state.step((1.0, 0.0), trail=True)
     assert not held(report.executed.asked, report.executed.result)
     assert report.executed.way_out is None
+
+
+def test_below_a_margins_assists_level_the_chair_creeps_on_and_no_way_out_is_looked_for(
+    state: TabState,
+):
+    """Where the assist lets the chair on at a creep (a margins model), the readout gets the
+    creep speed and the chair is not taken for held: it moves, and no way out is searched."""
+    f = wall_ahead_of_start_1(1.3, steer=False, margins=True)
+    assert f.creep_speed == FilterConfig().creep_speed
+    state.set_filter(f, "ready")
+    state.set_assist(True)
+    assert state.assist_info().creep_speed == f.creep_speed
+    assert state.start_run() is None
+    steps = [state.step((1.0, 0.0), trail=True).executed for _ in range(25)]
+    below = [s for s in steps if s.result.h < f.level]
+    assert len(below) > 10  # it drove on below the level, toward the wall
+    for s in below:
+        assert s.result.active and s.way_out is None
+        assert 0.03 < s.done[0] <= f.creep_speed + 1e-6
+    state.set_filter(wall_ahead_of_start_1(1.2), "ready")
+    assert state.assist_info().creep_speed is None  # a positional model's assist holds

@@ -1,3 +1,4 @@
+import dataclasses
 import math
 
 import cvxpy as cp
@@ -20,6 +21,7 @@ from casl.filter import (
     solve,
 )
 from casl.filter.config import HOLD_SLACK
+from casl.filter.sectors import CARRIED
 
 
 def blob_model(dynamics="unicycle", *, depth=3.0, seed=0):
@@ -555,7 +557,11 @@ def reference_rows(f: SafetyFilter, x, *, rears=False):
     fl = f.config.front_level if f.below_level == "hold" else None
     front = rear & ~behind & (c[:, 0] < 0.0) & (h >= 0.0) if fl is not None else rear & False
     keep = ~rear | (behind & (c[:, 0] > 0.0)) | front
-    d = -phi(f, h - f.level) - np.einsum("kp,kp->k", grad, a)
+    drift = np.einsum("kp,kp->k", grad, a)
+    d = -phi(f, h - f.level) - drift
+    if f._creep:  # a margins model: below its level it may fall at the creep speed, toward 0
+        creep = np.minimum(f._creep * np.abs(c[:, 0]), f.alpha * h)
+        d = np.where(h > 0.0, np.minimum(d + HOLD_SLACK, -creep - drift) - HOLD_SLACK, d)
     if fl is not None:
         d = np.where(front, -f.alpha * np.maximum(h - fl, 0.0) - HOLD_SLACK, d)
     if f.below_level == "climb":
@@ -581,6 +587,13 @@ def lattice_footprint_model(seed=0):
         dynamics="unicycle",
         barrier=BarrierPoints.footprint(UNICYCLE, 8),
     )
+
+
+def margins_lattice_model(seed=0):
+    """:func:`lattice_footprint_model` marked as a margins model drawn on a floor (its ``h`` read
+    from a world's geometry): the filter creeps on below its level (FilterConfig.creep_speed)."""
+    m = lattice_footprint_model(seed)
+    return dataclasses.replace(m, info={**m.info, "margins": {"world": "random"}})
 
 
 def enumerated_optimum(c, d, lo, hi, u, weights):
@@ -615,7 +628,11 @@ def union_optimum(f, x, u, lo, hi):
 
 
 @pytest.mark.parametrize("below", ["hold", "climb"])
-@pytest.mark.parametrize("model", [lattice_footprint_model(), FOOTPRINT], ids=["lattice", "blob"])
+@pytest.mark.parametrize(
+    "model",
+    [lattice_footprint_model(), FOOTPRINT, margins_lattice_model()],
+    ids=["lattice", "blob", "margins"],
+)
 def test_the_filter_equals_a_straightforward_reference_on_random_states(model, below):
     """The fast step (window sums, rows and solve in Python floats) against rows from the full
     sums, solved by enumeration, on random states, commands and boxes; a Clarabel QP on some.
@@ -901,3 +918,82 @@ def test_the_sampled_check_is_refused_where_the_held_step_is_not_x_plus_dt_u():
         SafetyFilter(FOOTPRINT, config=FilterConfig(dt=0.1))
     with pytest.raises(InvalidConfig, match="planar single integrator"):
         SafetyFilter(blob_model_nd(3), config=FilterConfig(dt=0.1))
+
+
+@pytest.fixture(scope="module")
+def cautious_person():
+    """The margins model of a person who keeps 0.5 m from everything and rated every closer
+    pass too close (paper's runs, :func:`casl.simulation.drivers.person_dataset`): its level
+    lies at 0.5 m of clearance, its ``h = 0`` near 0.1 m; doorway's door leaves 0.15 m a side."""
+    import casl
+    from casl.simulation.drivers import person_dataset
+
+    runs = person_dataset(casl.World.load("paper"), 0.5, n_runs=8)
+    config = casl.fit_config_for(runs, overrides={"space": "margins"}).config
+    return casl.fit(runs, config).model
+
+
+def forward_through_doorways_door(model, config: FilterConfig, seconds: float = 40.0):
+    """Forward alone, straight at doorway's door along its axis; the steps the assist took."""
+    import casl
+
+    world = casl.World.load("doorway")
+    f = SafetyFilter(model, world=world, config=config)
+    sim = casl.Simulator(world, dt=0.05, time_limit=seconds)
+    sim.reset(casl.Pose(x=2.4, y=3.0, heading=0.0))
+    steps = []
+    while not sim.done:
+        x = sim.state.copy()
+        result = f.filter(x, np.array([0.72, 0.0]))
+        steps.append((x, result, f._footprint_table(x)))
+        sim.step(result.u)
+    return sim, f, steps
+
+
+def test_below_a_margins_models_level_forward_creeps_through_a_door_narrower_than_the_margin(
+    cautious_person,
+):
+    """Issue 25: the door is narrower than the person's comfortable margin but wider than their
+    ``h = 0`` (passes that close succeeded). The assist lets the chair on through it slowly:
+    where driving forward lowers a point's ``h`` below the level, no faster than the creep speed,
+    and never across ``h = 0``; it is not taken for held and turned away from the door."""
+    config = FilterConfig()
+    sim, f, steps = forward_through_doorways_door(cautious_person, config)
+    assert f.level > 0.3 and cautious_person.clearance_at(f.level) > 0.4  # the door is below it
+    assert sim.outcome == "goal" and sim.min_clearance > 0.0
+    assert min(r.h for _, r, _ in steps) > -0.01
+    assert not any(r.steered for _, r, _ in steps)
+    crept = 0
+    for _x, result, (table, kinds) in steps:
+        below = [
+            c0
+            for (c0, _c1, h), kind in zip(table, kinds, strict=True)
+            if kind == CARRIED and 0.0 < h + f._bias < f.level and c0 < 0.0
+        ]
+        if below and result.u[1] == 0.0:
+            assert result.u[0] <= config.creep_speed + 1e-6
+            crept += result.u[0] > 0.05
+    assert crept > 20  # it went on, through the door, at a creep
+
+
+def test_with_no_creep_the_margins_assist_holds_the_chair_short_of_the_door(cautious_person):
+    """``creep_speed=None`` is the rule before: below the level ``h`` may not fall, and the
+    chair stands in front of a door narrower than the person's margin."""
+    sim, _, _ = forward_through_doorways_door(
+        cautious_person, FilterConfig(creep_speed=None), seconds=30.0
+    )
+    assert sim.outcome == "timeout" and sim.state[0] < 3.6
+
+
+def test_a_positional_model_keeps_the_hold_below_its_level_whatever_the_creep_speed():
+    """Low ``h`` on a positional floor is floor nobody drove, not a margin: the creep is for
+    margins models only, so the setting changes no step of a positional filter."""
+    model = lattice_footprint_model()
+    a = SafetyFilter(model, config=FilterConfig(creep_speed=0.3))
+    b = SafetyFilter(model, config=FilterConfig(creep_speed=None))
+    rng = np.random.default_rng(2)
+    lo, hi = model.centers.min(axis=0) - 0.5, model.centers.max(axis=0) + 0.5
+    for _ in range(200):
+        x = rng.uniform([*lo, -math.pi], [*hi, math.pi])
+        u = rng.uniform(a.u_min, a.u_max)
+        assert a.filter(x, u).u.tolist() == b.filter(x, u).u.tolist()

@@ -1,6 +1,7 @@
 """The compiled filter step (casl.filter._step) against the Python step it stands in for."""
 
 import copy
+import dataclasses
 import math
 import pickle
 
@@ -44,7 +45,14 @@ def lattice_model(seed=0, sigma=0.3, *, lookahead_only=False):
     )
 
 
-MODELS = ["lattice", "look-ahead", "fitted"]
+MODELS = ["lattice", "look-ahead", "fitted", "margins"]
+
+
+def margins_model():
+    """The lattice model marked as a margins model drawn on a floor: below its level the
+    filter creeps on (FilterConfig.creep_speed), a rule the compiled step has too."""
+    m = lattice_model()
+    return dataclasses.replace(m, info={**m.info, "margins": {"world": "random"}})
 
 
 def model_of(which, fitted):
@@ -52,6 +60,7 @@ def model_of(which, fitted):
         "lattice": lattice_model,
         "look-ahead": lambda: lattice_model(lookahead_only=True),
         "fitted": lambda: fitted,
+        "margins": margins_model,
     }[which]()
 
 

@@ -70,6 +70,7 @@ typedef struct {
     double bias, alpha, alpha_level, level, recovery;
     double front_level; /* FilterConfig.front_level (used only where a sector has FRONT points) */
     int hold;        /* FilterConfig.below_level == "hold" */
+    double creep;    /* FilterConfig.creep_speed with a margins model, 0 for none */
     int has_rear;    /* some sector has a rear point (SafetyFilter._has_rear) */
     double w0, w1;   /* the polygon's weights (SafetyFilter._w2) */
     double iw0, iw1; /* one row's inverse weights (SafetyFilter._inverse_weights) */
@@ -598,14 +599,14 @@ static int parse_lattices(Step *self, PyObject *lattices) {
 
 static int step_init(Step *self, PyObject *args, PyObject *kwds) {
     PyObject *lattices, *sectors, *cuts;
-    double params[11];
-    static char *names[] = {"lattices",    "sectors", "cuts", "bias", "alpha", "alpha_level",
-                            "level",       "recovery", "hold", "front_level", "w0", "w1", "iw0",
-                            "iw1",         NULL};
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOddddddddddd", names, &lattices, &sectors,
+    double params[12];
+    static char *names[] = {"lattices", "sectors", "cuts",  "bias",        "alpha",
+                            "alpha_level", "level", "recovery", "hold", "front_level",
+                            "creep",    "w0",      "w1",    "iw0",         "iw1", NULL};
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOdddddddddddd", names, &lattices, &sectors,
                                      &cuts, &params[0], &params[1], &params[2], &params[3],
-                                     &params[4], &params[9], &params[10], &params[5], &params[6],
-                                     &params[7], &params[8]))
+                                     &params[4], &params[9], &params[10], &params[11], &params[5],
+                                     &params[6], &params[7], &params[8]))
         return -1;
     if (self->lat != NULL) {
         PyErr_SetString(PyExc_RuntimeError, "a Step is built once");
@@ -613,7 +614,7 @@ static int step_init(Step *self, PyObject *args, PyObject *kwds) {
     }
     self->bias = params[0], self->alpha = params[1], self->alpha_level = params[2];
     self->level = params[3], self->recovery = params[4], self->hold = params[9] != 0.0;
-    self->front_level = params[10];
+    self->front_level = params[10], self->creep = params[11];
     self->w0 = params[5], self->w1 = params[6], self->iw0 = params[7], self->iw1 = params[8];
     if (!PyList_Check(sectors) || !PyList_Check(cuts)) {
         PyErr_SetString(PyExc_TypeError, "sectors and cuts are lists");
@@ -742,6 +743,7 @@ static PyObject *step_step(Step *self, PyObject *const *args, Py_ssize_t nargs) 
     const Sector *S = fill_table(self, v[0], v[1], v[2]);
     double bias = self->bias, alpha = self->alpha, alpha_level = self->alpha_level;
     double level = self->level, recovery = self->recovery, front = self->front_level;
+    double creep = self->creep;
     int hold = self->hold;
     double u0 = n0 < l0 ? l0 : n0 > h0 ? h0 : n0;
     double u1 = n1 < l1 ? l1 : n1 > h1 ? h1 : n1;
@@ -758,8 +760,13 @@ static PyObject *step_step(Step *self, PyObject *const *args, Py_ssize_t nargs) 
         if (S->rear[p] == FRONT) { /* the own front rim guards driving forward, at h >= 0 */
             if (!(c0 < 0.0) || h < 0.0) continue;
             d = (h >= front ? self->alpha * (front - h) : 0.0) - HOLD_SLACK;
-        } else if (hold) {
-            d = (h >= level ? alpha_level - alpha * h : 0.0) - HOLD_SLACK;
+        } else if (hold) { /* SafetyFilter._hold_d */
+            d = h >= level ? alpha_level - alpha * h : 0.0;
+            if (creep > 0.0 && h > 0.0) {
+                double allowed = fmin(creep * fabs(c0), alpha * h);
+                if (-allowed < d) d = -allowed;
+            }
+            d -= HOLD_SLACK;
         } else {
             d = h >= level ? alpha_level - alpha * h : recovery * (level - h);
             if (rear && d > 0.0) d = 0.0;

@@ -15,6 +15,8 @@ class Step:
         level: float,
         recovery: float,
         hold: float,
+        front_level: float,
+        creep: float,
         w0: float,
         w1: float,
         iw0: float,

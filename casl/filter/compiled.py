@@ -52,12 +52,14 @@ def compiled_step(
     recovery: float,
     hold: bool,
     front_level: float | None = None,
+    creep: float = 0.0,
     w2: list[float],
     inverse_weights: list[float],
 ) -> Any | None:
     """The compiled step for this filter's kernel, points and settings, or ``None`` where there
     is none (module docstring). ``front_level``: the own front rim's level where the sectors have
-    front points (:class:`casl.filter.FilterConfig`); ``w2``: the polygon's weights;
+    front points (:class:`casl.filter.FilterConfig`); ``creep``: the creep below the level
+    [m/s] (``FilterConfig.creep_speed``), 0 for none; ``w2``: the polygon's weights;
     ``inverse_weights``: one row's."""
     lattices = kernel.lattice_parts()
     if _step is None or lattices is None:
@@ -75,6 +77,7 @@ def compiled_step(
             recovery,
             float(hold),
             0.0 if front_level is None else float(front_level),
+            float(creep),
             w2[0],
             w2[1],
             inverse_weights[0],

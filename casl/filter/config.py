@@ -22,6 +22,9 @@ SAMPLED_BISECTIONS = 12
 # the chair, and a turn rate of at most STRAIGHT_AHEAD [rad/s] asks none (the Forward key asks 0)
 HELD_FORWARD_SHARE = 0.1
 STRAIGHT_AHEAD = 0.1  # [rad/s]
+# creep_speed [m/s]: below the level of a margins model, how fast the chair may still go on
+# toward a surface (at 0.15 m/s, 2 of 5 episodes of a 0.3 m person were held at doorway's door)
+CREEP_SPEED = 0.3
 CHAIR_BRAKING = CHAIR_ACCEL  # [m/s^2] the simulated chair's acceleration limit bounds its braking
 
 
@@ -73,6 +76,18 @@ class FilterConfig(BaseModel):
     reversing stay as they were and ``u = 0`` still meets every row. ``None``: no rows on the
     chair's own front rim (the rule before; ``docs/worlds.md``).
 
+    ``creep_speed`` (with ``"hold"``, unicycle, a margins model only: ``h`` read from the
+    world's geometry, :mod:`casl.core.margin_model`): below the level the chair may still drive
+    on toward a surface, at most ``creep_speed`` [m/s] where driving lowers a point's ``h``, and
+    near ``h = 0`` ever slower, so ``{h >= 0}`` is still kept: a point's row is
+    ``hdot >= -min(creep_speed |c_k0|, alpha h)`` where that asks less than the rule above. A
+    margins model's level is the person's comfort, and its ``h = 0`` the closest they came in a
+    run that succeeded: a door narrower than their comfortable margin is still one they have
+    passed, and holding there kept a 0.3 m or 0.5 m person short of every door and corridor
+    narrower than their margin (``bench/transfer.py``: goal 64 % in a world never driven). A
+    positional ``h`` keeps the hold: its low ``h`` is floor nobody drove, not a margin.
+    ``None``: hold below the level (the rule before; ``docs/margins.md``).
+
     ``steer_when_held`` (with ``"hold"``, unicycle only): where the person drives straight ahead
     (a turn rate of at most ``STRAIGHT_AHEAD``) and the step holds the chair (it lets through at
     most ``HELD_FORWARD_SHARE`` of the asked speed) with every barrier point at ``h >= 0`` (in
@@ -104,6 +119,12 @@ class FilterConfig(BaseModel):
     front_level: float | None = Field(
         default=0.0,
         description="with hold: keep h >= front_level on the chair's own front rim; None: no rows there",
+    )
+    creep_speed: float | None = Field(
+        default=CREEP_SPEED,
+        gt=0,
+        description="with hold, a margins model: below the level, the chair may still drive on "
+        "toward a surface at up to this speed [m/s], h = 0 never crossed; None: hold there",
     )
     steer_when_held: bool = Field(
         default=True,

@@ -100,6 +100,16 @@ class SafetyFilter:
         self._front_level = cfg.front_level if self._hold else None
         # held while driving straight ahead: a turn toward the way out (unicycle, hold only)
         self._steer = bool(cfg.steer_when_held and self._hold and isinstance(dynamics, Unicycle))
+        # below the level of a margins model, a creep on toward a surface (unicycle, hold only)
+        self._creep = (
+            float(cfg.creep_speed)
+            if cfg.creep_speed is not None
+            and self._hold
+            and isinstance(dynamics, Unicycle)
+            and _is_margins(model)
+            else 0.0
+        )
+        self.creep_speed: float | None = self._creep or None  # None: held below the level
         self._last_way_out: tuple[Array, WayOut | None] | None = None
         self._has_rear = bool(np.any(model.points.rear_flags))
         self.u_min = (
@@ -188,6 +198,7 @@ class SafetyFilter:
             recovery=self.recovery,
             hold=self._hold,
             front_level=self._front_level,
+            creep=self._creep,
             w2=self._w2,
             inverse_weights=self._inverse_weights,
         )
@@ -257,7 +268,7 @@ class SafetyFilter:
         while driving straight ahead, a turn toward the way out
         (:attr:`FilterConfig.steer_when_held`)."""
         result = self._step(x, u_nominal, u_min=u_min, u_max=u_max)
-        if self._steer and _held_straight_ahead(result):
+        if self._steer and _held_straight_ahead(result, self._creep):
             return self._steer_out(x, result, u_min, u_max)
         return result
 
@@ -396,6 +407,17 @@ class SafetyFilter:
             return None
         return (self.alpha * (front - h) if h >= front else 0.0) - HOLD_SLACK
 
+    def _hold_d(self, c0: float, h: float) -> float:
+        """A barrier point's ``d`` with ``below_level="hold"``: ``h`` falls toward the level at
+        most at ``alpha`` and below it not at all, or, with a creep (``FilterConfig.creep_speed``),
+        at most ``creep |c0|`` or ``alpha h``, whichever asks less."""
+        d = self._alpha_level - self.alpha * h if h >= self.level else 0.0
+        if self._creep and h > 0.0:
+            allowed = min(self._creep * abs(c0), self.alpha * h)
+            if -allowed < d:
+                d = -allowed
+        return d - HOLD_SLACK
+
     def _footprint_rows(
         self, x: ArrayLike
     ) -> tuple[list[tuple[float, float, float]], float, list[bool]]:
@@ -420,7 +442,7 @@ class SafetyFilter:
                     rears.append(False)
                 continue
             if hold:
-                d = (alpha_level - alpha * h if h >= level else 0.0) - HOLD_SLACK
+                d = self._hold_d(c0, h)
             else:
                 d = alpha_level - alpha * h if h >= level else recovery * (level - h)
                 if rear and d > 0.0:  # below the level it forbids reversing; it asks no climb
@@ -458,7 +480,7 @@ class SafetyFilter:
                     continue
                 d = front_d
             elif hold:
-                d = (alpha_level - alpha * h if h >= level else 0.0) - HOLD_SLACK
+                d = self._hold_d(c0, h)
             else:
                 d = alpha_level - alpha * h if h >= level else recovery * (level - h)
                 if rear and d > 0.0:
@@ -537,7 +559,11 @@ class SafetyFilter:
         c = np.einsum("kp,kpm->km", g, b)
         drift = np.einsum("kp,kp->k", g, a)
         if self._hold:
-            d = self.alpha * np.minimum(self.level - h, 0.0) - HOLD_SLACK - drift
+            d = self.alpha * np.minimum(self.level - h, 0.0)
+            if self._creep:
+                allowed = np.minimum(self._creep * np.abs(c[:, 0]), self.alpha * h)
+                d = np.where(h > 0.0, np.minimum(d, -allowed), d)
+            d = d - HOLD_SLACK - drift
         else:
             gain = np.where(h >= self.level, self.alpha, self.recovery)
             d = gain * (self.level - h) - drift
@@ -563,10 +589,12 @@ class SafetyFilter:
 WAY_OUT_REUSE = (0.01, math.radians(2.0))
 
 
-def _held_straight_ahead(result: FilterResult) -> bool:
+def _held_straight_ahead(result: FilterResult, creep: float = 0.0) -> bool:
     """Whether a step held a straight-ahead forward command (:attr:`FilterConfig.steer_when_held`):
-    it let through at most ``HELD_FORWARD_SHARE`` of the asked speed, the person asked a turn of
-    at most ``STRAIGHT_AHEAD``, and every barrier point is on floor the model calls safe (below 0
+    it let through at most ``HELD_FORWARD_SHARE`` of the asked speed (and, with a ``creep``
+    below the level, of the creep speed: a chair let on slowly through a door narrower than the
+    person's margin is not held, and turned toward a way out it left the door), the person asked
+    a turn of at most ``STRAIGHT_AHEAD``, and every barrier point is on floor the model calls safe (below 0
     the rows on the chair's own front rim bind nothing, so a way out found there is unguarded)."""
     v, omega = float(result.u_nominal[0]), float(result.u_nominal[1])
     return (
@@ -574,8 +602,14 @@ def _held_straight_ahead(result: FilterResult) -> bool:
         and result.h >= 0.0
         and v > 0.0
         and abs(omega) <= STRAIGHT_AHEAD
-        and float(result.u[0]) <= HELD_FORWARD_SHARE * v
+        and float(result.u[0]) <= HELD_FORWARD_SHARE * (min(v, creep) if creep else v)
     )
+
+
+def _is_margins(model: SafetyModel) -> bool:
+    """Whether ``model`` is a margins model drawn on a floor (its ``h`` read from the world's
+    geometry, :meth:`casl.core.margin_model.MarginModel.for_world`)."""
+    return bool(model.info.get("margins"))
 
 
 def _reachable_level(model: SafetyModel, level: float) -> float:
