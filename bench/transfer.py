@@ -20,7 +20,10 @@ seeds each. Beside it the same episodes with no assist, which is what the app ga
 were per world, so a profile had no model on a floor it never drove (a positional ``h`` of other
 floors' coordinates says nothing about this one). Reported: goal, held (no 0.3 m of progress in
 20 s), collisions, repeats (none can be: nothing failed here), and the median closest approach
-of the assisted chair against the person's margin.
+of the assisted chair against the person's margin, and against the most of it that a way from
+the start to the goal can keep (:func:`room_allows`, "keepable": doorway's door leaves 0.15 m,
+cluttered's corridors 0.335 m, paper's starts lie 0.45 m from a wall), since a person whose margin
+is wider than the room cannot both keep it and reach the goal.
 
 **Part B, routes never driven.** The person drives each world they drove, on the shortest route
 (their runs were bent by a random cost field) from every start and every failed run's start, with
@@ -79,6 +82,37 @@ def episodes(
     return out
 
 
+ROOM_GRID = 0.02  # [m] the grid room_allows() reads the floor's clearance on
+
+
+def room_allows(world: casl.World, start: casl.Pose, radius: float) -> float:
+    """The most footprint clearance [m] any way from ``start`` to the goal can keep: the largest
+    ``t`` with start and goal connected in ``{clearance >= t}`` (a bottleneck path, on a 2 cm
+    grid), the start's own clearance included. A person whose margin is wider than this cannot
+    reach the goal and keep their margin."""
+    from scipy import ndimage
+
+    xmin, xmax, ymin, ymax = world.bounds
+    xs = np.arange(xmin, xmax + 1e-9, ROOM_GRID)
+    ys = np.arange(ymin, ymax + 1e-9, ROOM_GRID)
+    grid = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1)
+    clearance = world.obstacle_distance(grid.reshape(-1, 2), radius).reshape(grid.shape[:2])
+
+    def cell(x: float, y: float) -> tuple[int, int]:
+        return round((x - xmin) / ROOM_GRID), round((y - ymin) / ROOM_GRID)
+
+    a, b = cell(start.x, start.y), cell(*world.goal.center)
+    lo, hi = 0.0, float(min(clearance[a], clearance[b]))
+    for _ in range(20):  # bisect the bottleneck to 2 mm at most
+        mid = 0.5 * (lo + hi)
+        labels, _ = ndimage.label(clearance >= mid, structure=np.ones((3, 3)))
+        if labels[a] != 0 and labels[a] == labels[b]:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
 def summary(label: str, eps: Sequence[Episode], margin: float | None = None) -> dict:
     n = max(len(eps), 1)
     row = {
@@ -97,6 +131,8 @@ def summary(label: str, eps: Sequence[Episode], margin: float | None = None) -> 
 
 def show(row: dict) -> str:
     margin = f" margin {row['margin']:.2f} m" if "margin" in row else ""
+    if "keepable" in row:  # the most of the margin a way to the goal keeps (room_allows)
+        margin += f" (keepable {row['keepable']:.2f} m)"
     return (
         f"  {row['label']:34} n={row['n']:3d} goal {100 * row['goal']:5.1f} %  held "
         f"{100 * row['held']:5.1f} %  collisions {100 * row['collisions']:5.1f} %  repeats "
@@ -144,8 +180,16 @@ def part_a(args: argparse.Namespace) -> list[dict]:
                 f"clearance; fit and floor {fit_s:.2f} s):",
                 flush=True,
             )
+            radius = casl.WheelchairConfig().radius
+            rooms = {i: room_allows(world, world.starts[i], radius) for i in starts}
+            keepable = [min(margin, rooms[i]) for i in starts for _ in range(args.seeds)]
             for label, eps in (("margins h, assist", on), ("no model here (the app before)", off)):
                 row = summary(label, eps, margin)
+                # the closest approach against the most of the margin a way to the goal keeps
+                row["keepable"] = statistics.median(keepable)
+                row["off_keepable"] = statistics.median(
+                    [e.min_clearance - k for e, k in zip(eps, keepable, strict=True)]
+                )
                 row.update(world=held_out, part="A")
                 rows.append(row)
                 print(show(row), flush=True)
@@ -236,6 +280,21 @@ def targets(rows: list[dict]) -> None:
                     f"A: closest approach within 0.1 m of {m:.2f}",
                     med,
                     lambda v, m=m: abs(v - m) <= 0.1,
+                    False,
+                )
+            )
+            off = statistics.median(
+                [
+                    r["off_keepable"]
+                    for r in rows
+                    if r["part"] == "A" and r["label"].startswith("margins") and r["margin"] == m
+                ]
+            )
+            checks.append(
+                (
+                    f"A: ... of min({m:.2f}, what the room allows)",
+                    off,
+                    lambda v: abs(v) <= 0.1,
                     False,
                 )
             )
