@@ -18,7 +18,11 @@ standing still always meets every row and a command is projected onto what is al
 to zero; an input that does not drive forward is bound by the rear points only, so turning in
 place is never blocked; ``"climb"``, the former rule, asked ``h`` to climb back at
 ``recovery (level - h)``, which from a start in red no bounded input met (measured:
-``docs/worlds.md``). :func:`way_out` names the move the assist lets through, in plain words.
+``docs/worlds.md``). For a margins model (``h`` read from the world's geometry, the person's
+comfort as its level) a point below the level may still lose ``h`` as fast as driving on at
+``creep_speed`` would, and ever slower near ``h = 0``: a door narrower than the person's margin
+is passed slowly, not refused (:class:`FilterConfig`; ``docs/margins.md``). :func:`way_out`
+names the move the assist lets through, in plain words.
 
 The unicycle's top speed is at most ``sqrt(2 braking lookahead)`` (:class:`FilterConfig`): the
 filter reads ``h`` no farther ahead than the look-ahead, and from faster the chair cannot stop
