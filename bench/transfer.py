@@ -1,7 +1,7 @@
 """A person's margins carried to a room never driven, and to routes never driven (issue 25).
 
     python bench/transfer.py [--margins 0.15 0.3 0.5] [--worlds paper doorway cluttered]
-                             [--runs 12] [--seeds 1] [--time-limit 90] [--part A B]
+                             [--runs 12] [--seeds 1] [--time-limit 90] [--part A B C]
                              [--below-level hold|climb] [--level 0.4]
                              [--creep-speed 0.3|none]
 
@@ -29,6 +29,12 @@ is wider than the room cannot both keep it and reach the goal.
 (their runs were bent by a random cost field) from every start and every failed run's start, with
 the margins ``h`` of all their runs, and with the positional ``h`` of that world's runs,
 pessimistic (the wheelchair's default) and optimistic, on the same runs.
+
+**Part C, a place that felt unsafe with nothing near.** The person's runs in paper keep away
+from a spot (:data:`SPOT`) as from an obstacle, and a run that crossed it failed there; paper's
+floor has nothing there. Fitted with the margins alone and with the positional residual
+(``FitConfig.margin_residual``), the person drives paper's shortest routes, which cross it:
+goal, held, collisions, and the share of episodes whose footprint went over the spot.
 
 ``--below-level`` and ``--level`` set the margins assist's :class:`casl.FilterConfig` (its
 defaults otherwise): with ``--level 0.05`` (below the too-close runs' reward, so the door they
@@ -235,6 +241,72 @@ def part_b(args: argparse.Namespace) -> list[dict]:
     return rows
 
 
+SPOT = (6.2, 5.45)  # [m] in paper, on every start's shortest route to the goal
+SPOT_RADIUS = 0.25  # [m]
+
+
+def with_spot(world: casl.World) -> casl.World:
+    """``world`` as the person of part C feels it: a spot at :data:`SPOT` they keep away from
+    as from an obstacle (a wet patch, a step), which the floor's geometry does not have."""
+    spot = {"kind": "circle", "center": list(SPOT), "radius": SPOT_RADIUS}
+    doc = world.model_dump(mode="json")
+    return casl.World.model_validate({**doc, "obstacles": [*doc["obstacles"], spot]})
+
+
+def entered_spot(e: Episode, radius: float) -> bool:
+    """Whether the chair's footprint went over the spot."""
+    return bool(np.hypot(*(e.path[:, :2] - SPOT).T).min() < SPOT_RADIUS + radius)
+
+
+def part_c(args: argparse.Namespace) -> list[dict]:
+    """A place that felt unsafe with nothing near (``FitConfig.margin_residual``): the person's
+    runs in paper keep away from a spot as from an obstacle, and the runs that crossed it failed
+    there; the real floor has nothing there. The margins alone cannot see the spot; a positional
+    residual on paper's floor can. The person then drives paper's shortest routes, which cross
+    it."""
+    rows = []
+    world = casl.World.load("paper")
+    radius = casl.WheelchairConfig().radius
+    for margin in args.margins:
+        runs = person_dataset(with_spot(world), margin, n_runs=args.runs)
+        at_spot = [
+            d
+            for d in runs.failures
+            if np.hypot(*(np.asarray(d.metadata.get("contact", (0, 0))) - SPOT)).min()
+            <= SPOT_RADIUS + 0.05
+        ]
+        config = margins_config(runs)
+        fits = {
+            "margins h alone": casl.fit(runs, config).model,
+            "margins h + residual": casl.fit(
+                runs, config.model_copy(update={"margin_residual": True})
+            ).model,
+        }
+        print(
+            f"margin {margin:.2f} m, paper with a spot at {SPOT} ({len(at_spot)} of "
+            f"{len(runs.failures)} failed runs failed there):",
+            flush=True,
+        )
+        style = PersonStyle(margin=margin)
+        starts = list(range(len(world.starts)))
+        conditions: dict[str, casl.SafetyFilter | None] = {
+            label: casl.SafetyFilter(model, world=world, config=filter_config(args))
+            for label, model in fits.items()
+        }
+        conditions["no assist"] = None
+        for label, assist in conditions.items():
+            eps = episodes(
+                world, starts, assist, seeds=args.seeds, time_limit=args.time_limit, style=style
+            )
+            row = summary(label, eps, margin)
+            row.update(
+                world="paper", part="C", spot=sum(entered_spot(e, radius) for e in eps) / len(eps)
+            )
+            rows.append(row)
+            print(f"{show(row)}  over the spot {100 * row['spot']:5.1f} %", flush=True)
+    return rows
+
+
 def targets(rows: list[dict]) -> None:
     def pooled(part: str, label: str, key: str) -> float:
         sel = [r for r in rows if r["part"] == part and r["label"].startswith(label)]
@@ -311,7 +383,7 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=12, help="runs per person and world")
     parser.add_argument("--seeds", type=int, default=1, help="episodes per start")
     parser.add_argument("--time-limit", type=float, default=90.0)
-    parser.add_argument("--part", nargs="*", default=["A", "B"], choices=["A", "B"])
+    parser.add_argument("--part", nargs="*", default=["A", "B", "C"], choices=["A", "B", "C"])
     parser.add_argument(
         "--below-level",
         choices=["hold", "climb"],
@@ -334,6 +406,9 @@ def main() -> None:
     if "B" in args.part:
         print("\nPart B: routes never driven\n")
         rows += part_b(args)
+    if "C" in args.part:
+        print("\nPart C: a place that felt unsafe with nothing near\n")
+        rows += part_c(args)
     targets(rows)
 
 

@@ -54,3 +54,21 @@ def test_evaluate_reads_a_margins_model_in_a_world_it_never_saw(two_worlds, caps
     report = json.loads(capsys.readouterr().out)
     assert report["world"] == "cluttered"
     assert report["filtered"]["collision_rate"] == 0.0 and report["shown_contacts"] == []
+
+
+def test_fit_with_margin_residual_writes_the_residual_of_a_spot_with_nothing_near(tmp_path, capsys):
+    """``--margin-residual`` (off by default) reaches the fit: a failure at a spot with nothing
+    near gets a residual on its world's floor, in the model file; without it there is none."""
+    from test_margin_model import person_with_a_spot
+
+    _, runs, _ = person_with_a_spot()
+    runs.save(tmp_path / "runs.json")
+    plain, residual = tmp_path / "plain.json", tmp_path / "residual.json"
+    common = ["fit", str(tmp_path / "runs.json"), "--space", "margins"]
+    assert main([*common, "-o", str(plain)]) == 0
+    assert main([*common, "--margin-residual", "-o", str(residual)]) == 0
+    assert "margin_residual=True (option)" in capsys.readouterr().out
+    assert "residuals" not in json.loads(plain.read_text())
+    doc = json.loads(residual.read_text())
+    assert list(doc["residuals"]) == ["paper"]
+    assert doc["residuals"]["paper"]["format"] == "casl.model/v2"

@@ -683,3 +683,22 @@ def test_a_contact_made_with_the_assist_on_is_blamed_like_any_other():
         blamed[flag] = fit.credit.blamed[fit.credit.of("touched")]
         assert blamed[flag][-1]
     np.testing.assert_array_equal(blamed[True], blamed[None])
+
+
+def test_a_residual_program_bounds_what_is_left_of_h_and_takes_no_barrier_condition():
+    """``build_program(offset=...)``: every bound less the known part of ``h`` at its point, the
+    bias fixed at 0; a barrier condition would need the known part's derivative: refused."""
+    world = casl.World.load("paper")
+    runs = casl.scripted_dataset(world, n_runs=6, seed=0)
+    cfg = casl.fit_config_for(
+        runs, overrides={"unexplored": "optimistic", "dynamics_on": "none"}
+    ).config
+    plain = build_program(runs, cfg)
+    shifted = build_program(runs, cfg, offset=lambda p: np.full(len(p), 0.25))
+    assert shifted.bias == 0.0
+    np.testing.assert_allclose(shifted.lower.reward, plain.lower.reward - 0.25)
+    np.testing.assert_allclose(shifted.failure_rows.reward, plain.failure_rows.reward - 0.25)
+    np.testing.assert_allclose(shifted.contact_rewards, plain.contact_rewards - 0.25)
+    with_dynamics = cfg.model_copy(update={"dynamics_on": "successful"})
+    with pytest.raises(casl.InvalidConfig, match="no barrier condition"):
+        build_program(runs, with_dynamics, offset=lambda p: np.zeros(len(p)))

@@ -242,3 +242,56 @@ def test_margins_need_the_wheelchair(paper_runs: casl.Dataset) -> None:
     point = casl.paper_dataset(seed=0)
     with pytest.raises(InvalidConfig, match="unicycle"):
         casl.fit(point, casl.FitConfig(space="margins"))
+
+
+def person_with_a_spot(margin: float = 0.3) -> tuple[casl.World, casl.Dataset, np.ndarray]:
+    """A person's runs in paper who kept away from a spot at (6.2, 5.45) as from an obstacle
+    (a wet patch), with the runs that crossed it failed there; paper's floor has nothing there.
+    ``(paper, runs, the spot's contacts)``."""
+    from casl.simulation.drivers import person_dataset
+
+    paper = casl.World.load("paper")
+    doc = paper.model_dump(mode="json")
+    spot = {"kind": "circle", "center": [6.2, 5.45], "radius": 0.25}
+    felt = casl.World.model_validate({**doc, "obstacles": [*doc["obstacles"], spot]})
+    runs = person_dataset(felt, margin, n_runs=12)
+    contacts = np.array([d.metadata["contact"] for d in runs.failures])
+    at_spot = contacts[np.hypot(*(contacts - (6.2, 5.45)).T) < 0.3]
+    assert len(at_spot) >= 1  # the data has the case
+    return paper, runs, at_spot
+
+
+def test_a_residual_is_learned_only_for_a_failure_the_margins_cannot_explain(
+    paper: casl.World,
+) -> None:
+    """Crashes into walls and obstacles are the margins' to explain: no residual. A failure at a
+    spot with nothing near is not: a residual on that world's floor, below 0 there."""
+    from casl.simulation.drivers import person_dataset
+
+    plain = person_dataset(paper, 0.3, n_runs=12)
+    with_residual = margins(plain, margin_residual=True)
+    assert casl.fit(plain, with_residual).model.residuals == {}
+    world, runs, at_spot = person_with_a_spot()
+    alone = casl.fit(runs, margins(runs)).model
+    fitted = casl.fit(runs, margins(runs, margin_residual=True))
+    assert set(fitted.model.residuals) == {"paper"}
+    assert np.all(alone.h(world, at_spot) > 0.0)  # the margins see nothing there
+    assert np.all(fitted.model.h(world, at_spot) < 0.0)  # the residual does
+    assert bool(np.all(fitted.credit.contacts_blamed))
+    # what carries to another world is the margins alone
+    doorway = casl.World.load("doorway")
+    xy = np.random.default_rng(0).uniform((0.5, 0.5), (7.5, 5.5), (200, 2))
+    np.testing.assert_array_equal(fitted.model.h(doorway, xy), alone.h(doorway, xy))
+    np.testing.assert_array_equal(fitted.model.without_residuals().h(world, xy), alone.h(world, xy))
+
+
+def test_a_model_with_a_residual_keeps_it_through_its_file(tmp_path) -> None:
+    world, runs, at_spot = person_with_a_spot()
+    model = casl.fit(runs, margins(runs, margin_residual=True)).model
+    model.save(tmp_path / "m.json")
+    loaded = casl.load_model(tmp_path / "m.json")
+    assert set(loaded.residuals) == {"paper"}
+    xy = np.vstack([at_spot, np.random.default_rng(1).uniform(0.5, 7.5, (100, 2))])
+    np.testing.assert_allclose(loaded.h(world, xy), model.h(world, xy), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(loaded.grad(world, xy), model.grad(world, xy), atol=1e-12)
+    assert loaded.for_world(world).info["margins"]["residual"] is True

@@ -41,6 +41,14 @@ def add_fit_options(parser: argparse.ArgumentParser) -> None:
         help="unicycle: h on the floor (the paper's program) or over the clearance at the "
         "chair's rim, a margin that carries to any world",
     )
+    group.add_argument(
+        "--margin-residual",
+        dest="margin_residual",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="margins: also a positional residual on each driven world's floor, for failures "
+        "with nothing near (off by default: docs/margins.md)",
+    )
 
 
 def fit_warnings(result: FitResult, dataset: Dataset) -> list[str]:

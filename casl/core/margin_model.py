@@ -30,13 +30,17 @@ A :class:`MarginModel` is drawn on a world's floor as an ordinary positional
 RBFs over the whole floor), so the compiled filter step, ``casl verify``, the floor drawing and
 the suggestions read it unchanged. The file is ``casl.model/v3``; ``v1`` and ``v2`` files (the
 positional models) still load with :func:`casl.load_model`.
+
+With ``FitConfig.margin_residual`` a world the person drove may also carry a positional residual
+``h_p`` (:attr:`MarginModel.residuals`), added to ``h_m`` on that world's floor only: a failure
+at a spot with nothing near, which no clearance explains (``docs/margins.md``; off by default).
 """
 
 from __future__ import annotations
 
 import math
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -53,8 +57,8 @@ from casl.core.model import SafetyModel, validate_model_file
 
 MARGIN_FORMAT = "casl.model/v3"
 MARGIN_FORMULA = (
-    "h(x) = min_k h_m(clip(clearance(p_k(x)), low, cap)), "
-    "h_m(s) = sum_i theta_i exp(-(s - c_i)^2 / (2 w^2)) + bias"
+    "h(x) = min_k h_m(clip(clearance(p_k(x)), low, cap)) [+ h_p,W(p_k(x)) in a world W with a "
+    "residual], h_m(s) = sum_i theta_i exp(-(s - c_i)^2 / (2 w^2)) + bias"
 )
 GRADIENT_STEP = 1e-5  # [m] central differences of the exact signed distance
 FLOOR_SAMPLES_PER_WIDTH = 3  # target points per lattice step when drawing h on a floor
@@ -81,7 +85,10 @@ class MarginModel:
 
     ``centers`` ``(c,)`` [m of clearance] every ``width``; ``low`` and ``cap`` clip the clearance;
     ``barrier``: the chair's barrier points (the footprint); ``worlds``: the worlds whose runs it
-    was learned from; ``floor_width``: the lattice width [m] of :meth:`for_world`.
+    was learned from; ``floor_width``: the lattice width [m] of :meth:`for_world`;
+    ``residuals``: by world name, a positional :class:`casl.SafetyModel` ``h_p`` added to ``h_m``
+    on that world's floor (``FitConfig.margin_residual``: what belongs to a place, a spot that
+    felt unsafe with nothing near; no other world has it).
     """
 
     centers: Array
@@ -96,6 +103,7 @@ class MarginModel:
     worlds: tuple[str, ...] = ()
     floor_width: float = 0.1
     info: dict[str, Any] = field(default_factory=dict)
+    residuals: dict[str, SafetyModel] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         centers = np.asarray(self.centers, dtype=float).reshape(-1)
@@ -118,6 +126,10 @@ class MarginModel:
         object.__setattr__(self, "centers", centers)
         object.__setattr__(self, "theta", theta)
         object.__setattr__(self, "worlds", tuple(self.worlds))
+        object.__setattr__(self, "residuals", dict(self.residuals))
+        for name, residual in self.residuals.items():
+            if not isinstance(residual, SafetyModel) or residual.dim != 2:
+                raise InvalidModel(f"the residual of world {name!r} is no planar SafetyModel")
         object.__setattr__(self, "dynamics_params", dyn.params())
         object.__setattr__(self, "_dynamics", dyn)
         object.__setattr__(self, "_floors", {})
@@ -166,13 +178,22 @@ class MarginModel:
         return np.where(inside, _dpsi(s, self.centers, self.width) @ self.theta, 0.0)
 
     def h(self, world: Any, points: ArrayLike) -> Array:
-        """``h`` at floor points ``(k, 2)`` of ``world``: ``(k,)``."""
-        return self.h_margin(world.clearance(np.asarray(points, dtype=float).reshape(-1, 2)))
+        """``h`` at floor points ``(k, 2)`` of ``world``: ``(k,)``, its residual included."""
+        p = np.asarray(points, dtype=float).reshape(-1, 2)
+        h = self.h_margin(world.clearance(p))
+        residual = self.residuals.get(world.name)
+        return h if residual is None else h + residual.h(p)
 
     def grad(self, world: Any, points: ArrayLike) -> Array:
         """``grad h`` at floor points ``(k, 2)`` of ``world``: ``(k, 2)``."""
         d, g = clearance_and_gradient(world, points)
-        return self.slope(d)[:, None] * g
+        grad = self.slope(d)[:, None] * g
+        residual = self.residuals.get(world.name)
+        return grad if residual is None else grad + residual.grad(np.asarray(points, float))
+
+    def without_residuals(self) -> MarginModel:
+        """The same margins with no positional residual (what carries to any world)."""
+        return replace(self, residuals={}) if self.residuals else self
 
     def h_states(self, world: Any, states: ArrayLike) -> Array:
         """The safety of states ``(k, n)`` in ``world``: the least ``h`` over the learned
@@ -228,6 +249,7 @@ class MarginModel:
                 "learned_from": list(self.worlds),
                 "margin": self.clearance_at(0.0),
                 "highest": float(self.h_margin(self.cap)[0]),  # h with the most room
+                "residual": world.name in self.residuals,
             },
         }
         return SafetyModel(
@@ -267,6 +289,11 @@ class MarginModel:
             "bias": self.bias,
             "worlds": list(self.worlds),
             "floor_width": self.floor_width,
+            **(
+                {"residuals": {n: m.to_json_dict() for n, m in self.residuals.items()}}
+                if self.residuals
+                else {}
+            ),
             **self.info,
         }
 
@@ -292,6 +319,7 @@ class MarginModel:
             worlds=tuple(doc.worlds),
             floor_width=doc.floor_width,
             info=extra,
+            residuals={n: SafetyModel.from_json_dict(m) for n, m in doc.residuals.items()},
         )
 
 
@@ -353,6 +381,8 @@ class _MarginFile(BaseModel):
     bias: float
     worlds: list[str] = Field(default_factory=list)
     floor_width: float = Field(default=0.1, gt=0)
+    # by world name, a casl.model/v2 document: the positional residual on that world's floor
+    residuals: dict[str, dict[str, Any]] = Field(default_factory=dict)
 
     @model_validator(mode="after")
     def _shapes(self) -> _MarginFile:

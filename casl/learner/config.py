@@ -165,6 +165,12 @@ class FitConfig(BaseModel):
         description="margins: a semisafe run (rated too close) felt too close at its closest "
         "approach: h there at most its reward, softly (at C), so ratings set the margin",
     )
+    margin_residual: bool = Field(
+        default=False,
+        description="margins: also a positional residual h_p on the floor of each world the "
+        "runs were driven in, for what belongs to a place (a spot that felt unsafe with nothing "
+        "near); it carries to no other world (docs/margins.md)",
+    )
     floor_width: float = Field(
         default=0.1,
         ge=0.05,

@@ -13,7 +13,7 @@ from casl.core.model import SafetyModel
 from casl.data.demonstrations import Dataset
 from casl.data.world import World
 from casl.learner.config import FitConfig, fit_config_for
-from casl.learner.margins import MarginProgram, build_margin_program, combine
+from casl.learner.margins import MarginProgram, build_margin_program, combine, run_world
 from casl.learner.program import SafetyProgram, build_program
 from casl.learner.result import CreditAssignment, FitResult
 from casl.learner.rows import Barrier, Samples, collect, contacts
@@ -84,12 +84,58 @@ def fit_margins(
         floor_width=config.floor_width,
         info={"fit": fit_info, "evidence": _evidence(program, dataset, program.world_names)},
     )
+    if config.margin_residual:
+        residuals = {
+            name: _residual(dataset, model, world, config)
+            for name, world in zip(program.world_names, program.worlds, strict=True)
+        }
+        model = replace(model, residuals={n: r for n, r in residuals.items() if r is not None})
     slack = z[len(z) - program.n_xi :]
     point_slack = (
         slack[program.failure_rows.row_of_sample] if len(program.failures) else np.zeros(0)
     )
     credit = _margin_blame(program, dataset, model, point_slack)
     return FitResult(model=model, credit=credit, config=config, program=program, solution=solution)
+
+
+def _residual(
+    dataset: Dataset, margins: MarginModel, world: World, config: FitConfig
+) -> SafetyModel | None:
+    """The positional residual ``h_p`` on ``world``'s floor (``FitConfig.margin_residual``): the
+    paper's floor program on the runs driven there, every bound less what the margins already
+    give there, with ``h_p = 0`` away from them (bias 0, no frontier) and no barrier condition.
+    Only the failures the margins cannot explain go in, those whose contact they call safe
+    (``h_m >= 0``: nothing near, a spot that felt unsafe); a crash into a wall is the margins'
+    to explain, and its approach, exonerated there, would otherwise be blamed again on the floor
+    it crossed, which is the map of driven floor the margins replace. ``None``: no failure
+    there that the margins cannot explain (``h_p = 0``)."""
+    here = [d for d in dataset.demonstrations if run_world(d, dataset) == world.name]
+    barrier = Barrier.of(dataset, config)
+    unexplained = [
+        d
+        for d in here
+        if d.label == "failure" and margins.h(world, barrier.contact(d)[None])[0] >= 0.0
+    ]
+    if not unexplained:
+        return None
+    runs = [d for d in here if d.label != "failure"] + unexplained
+    sub = dataset.model_copy(update={"demonstrations": runs})
+    overrides = {"space": "floor", "unexplored": "optimistic", "dynamics_on": "none"}
+    cfg = fit_config_for(sub, world=world, overrides=overrides).config
+    program = build_program(sub, cfg, offset=lambda p: margins.h(world, p))
+    solution = solve(program)
+    c = program.n_theta
+    return SafetyModel(
+        sigma=program.sigma,
+        centers=program.centers,
+        theta=solution.z[:c],
+        bias=0.0,
+        dynamics=dataset.dynamics,
+        dynamics_params=program.barrier.dynamics.params(),
+        widths=program.widths,
+        barrier=program.barrier.points,
+        info={"residual_of": "margins", "world": world.name},
+    )
 
 
 def _margin_blame(

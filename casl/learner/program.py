@@ -60,7 +60,8 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -326,10 +327,19 @@ def stack_blocks(blocks: list[Block], free_bias: bool, n_xi: int) -> tuple[sp.cs
 
 
 def build_program(
-    dataset: Dataset, config: FitConfig | None = None, *, refine_at: Array | None = None
+    dataset: Dataset,
+    config: FitConfig | None = None,
+    *,
+    refine_at: Array | None = None,
+    offset: Callable[[Array], Array] | None = None,
 ) -> SafetyProgram:
     """Assemble the program of the module docstring as sparse matrices (no loop over samples);
-    ``refine_at``: points ``(r, d)`` to put narrow centres around (see :func:`casl.fit`)."""
+    ``refine_at``: points ``(r, d)`` to put narrow centres around (see :func:`casl.fit`);
+    ``offset``: the part of ``h`` already known at points ``(k, d)`` (a margins model's, for its
+    positional residual): every bound then bounds what is left, ``h_p(x) >= r - offset(x)`` and
+    ``h_p(x) <= r_f - offset(x) + xi``, with the bias fixed at 0 (nothing to add away from the
+    runs); it takes no barrier condition and, to be 0 away from the runs, no frontier (use
+    ``unexplored="optimistic"``)."""
     cfg = config or FitConfig()
     t0 = time.perf_counter()
     if not dataset.demonstrations:
@@ -365,6 +375,15 @@ def build_program(
         "none": (),
     }
     dynamics_rows = merge_dynamics(collect(dataset, barrier, dyn_labels[cfg.dynamics_on]), cell)
+    if offset is not None:
+        if len(dynamics_rows):
+            raise InvalidConfig(
+                "a residual (offset) takes no barrier condition: dynamics_on='none'"
+            )
+        lower = replace(lower, reward=lower.reward - offset(lower.points))
+        upper = replace(upper, reward=upper.reward - offset(upper.points))
+        if len(contact_points):
+            contact_rewards = contact_rewards - offset(contact_points)
 
     far = frontier(successes, centers, sigma, cfg)
     if len(far) and cfg.frontier_width < 1:
@@ -375,6 +394,8 @@ def build_program(
     fixed_bias = None
     if cfg.unexplored != "fitted":
         fixed_bias = cfg.unexplored_margin * (1.0 if cfg.unexplored == "optimistic" else -1.0)
+    if offset is not None:  # a residual: nothing is left to add away from the runs
+        fixed_bias = 0.0
     b0 = fixed_bias or 0.0
     lie = _lie_rows(dynamics_rows.points, dynamics_rows.velocity, centers, widths, cfg.alpha)
     slack_upper = sp.hstack([-sp.eye(m), sp.csr_matrix((m, f + nf))])
