@@ -3,6 +3,8 @@ chair executed (pure: no tab, no browser)."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import given
@@ -211,17 +213,7 @@ def test_the_way_out_in_words_is_the_filters_or_else_switching_the_assist_off():
     assert f"· **{NO_WAY_OUT}** · corrected 25% of this run" in text
 
 
-CREEPING = AssistInfo(
-    on=True,
-    note="ready",
-    ready=True,
-    corrected=1,
-    assisted=4,
-    top_speed=0.95,
-    level=0.4,
-    recording=True,
-    creep_speed=0.3,
-)
+CREEPING = dataclasses.replace(ON, creep_speed=0.3)  # a margins model's assist
 
 
 def test_below_a_margins_assists_level_the_readout_says_the_chair_is_let_on_slowly():
