@@ -828,26 +828,33 @@ def test_in_the_red_the_assist_does_not_turn_the_chair_for_the_person():
 
 def _drive_at(f: SafetyFilter, goal, x, *, seconds=30.0, dt=0.02):
     """A driver flat out (half speed) for ``goal``, turning toward it: the time it got 1.5 m past
-    the patch's middle (None: never) and the least h on the way."""
+    the patch's middle (None: never), the least h on the way, and the longest time [s] it stood
+    still (neither driving nor turning)."""
     from casl.assessment.evaluation import reckless_command
     from casl.simulation.sim import WheelchairConfig
 
-    cfg, least = WheelchairConfig(), math.inf
+    cfg, least, still, longest = WheelchairConfig(), math.inf, 0.0, 0.0
     for k in range(int(seconds / dt)):
         u = f.filter(x, reckless_command(x, goal, cfg) * [0.5, 1.0]).u
         x = x + dt * np.array([u[0] * math.cos(x[2]), u[0] * math.sin(x[2]), u[1]])
         least = min(least, f.filter(x, [0.0, 0.0]).h)
+        still = still + dt if abs(u[0]) < 0.05 and abs(u[1]) < 0.05 else 0.0
+        longest = max(longest, still)
         if x[0] > 3.5:
-            return k * dt, least
-    return None, least
+            return k * dt, least, longest
+    return None, least, longest
 
 
 def test_driving_straight_at_a_round_patch_gets_round_it_only_with_the_assists_turn():
+    """Straight at the patch's middle, the least change to the command is to stand still. How
+    long the chair then stands depends on rounding alone (the compiled step keeps the two sides
+    equal to the bit, for all 30 s; the Python step's sums tip it to one side after some 4 s):
+    at least 2 s, either way. With the assist's turn it never stands still and gets round."""
     goal, start = np.array([4.0, 2.0]), np.array([0.0, 2.0, 0.0])
-    stuck, _ = _drive_at(SafetyFilter(ROUND_PATCH, config=NO_STEER), goal, start)
-    assert stuck is None  # held in front of it for the whole 30 s
-    passed, least = _drive_at(SafetyFilter(ROUND_PATCH), goal, start)
-    assert passed is not None and least >= 0.0
+    _, _, stood = _drive_at(SafetyFilter(ROUND_PATCH, config=NO_STEER), goal, start)
+    assert stood >= 2.0  # held in front of it
+    passed, least, stood = _drive_at(SafetyFilter(ROUND_PATCH), goal, start)
+    assert passed is not None and passed < 15.0 and least >= 0.0 and stood == 0.0
 
 
 def blob_model_nd(d, *, seed=0):
