@@ -594,8 +594,9 @@ def _held_straight_ahead(result: FilterResult, creep: float = 0.0) -> bool:
     it let through at most ``HELD_FORWARD_SHARE`` of the asked speed (and, with a ``creep``
     below the level, of the creep speed: a chair let on slowly through a door narrower than the
     person's margin is not held, and turned toward a way out it left the door), the person asked
-    a turn of at most ``STRAIGHT_AHEAD``, and every barrier point is on floor the model calls safe (below 0
-    the rows on the chair's own front rim bind nothing, so a way out found there is unguarded)."""
+    a turn of at most ``STRAIGHT_AHEAD``, and every barrier point is on floor the model calls
+    safe (below 0 the rows on the chair's own front rim bind nothing, so a way out found there
+    is unguarded)."""
     v, omega = float(result.u_nominal[0]), float(result.u_nominal[1])
     return (
         result.active
