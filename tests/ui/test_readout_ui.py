@@ -240,14 +240,19 @@ def upload_runs(page: Page, path: Path, world: str, runs: list) -> None:
     page.locator("input[type=file]").set_input_files(path)
 
 
+CUT_READOUTS = ("Safety assist: correcting · ", "Safety assist: no safe input here · ")
+
+
 def assert_names_a_step_it_executed(session: Session, text: str) -> None:
-    """``text`` (a readout the browser showed) names a step of the run, one the assist cut."""
+    """``text`` (a readout the browser showed) names a step of the run, one the assist cut: as
+    correcting, or, where no input met every row (a chair too fast to brake within a step, say;
+    which steps those are depends on the browser's timing), as no safe input."""
     asked_v, asked_w, done_v, done_w = (float(g) for g in SHOWN.search(text).groups())
     applied = session.state.sim.trajectory()[1]
     executed = np.flatnonzero(np.all(np.abs(applied - [done_v, done_w]) <= TOLERANCE, axis=1))
     assert executed.size > 0, f"{text!r} names no step of the run"
     assert max(abs(asked_v - done_v), abs(asked_w - done_w)) > TOLERANCE
-    assert text.startswith("Safety assist: correcting · ") and "not correcting" not in text
+    assert text.startswith(CUT_READOUTS) and "not correcting" not in text
 
 
 def test_from_a_start_in_red_the_readout_names_the_way_out_and_it_gets_the_chair_out(
