@@ -181,9 +181,9 @@ def _why_cut(h: float, level: float | None, creep_speed: float | None = None) ->
         )
     if creep_speed and h >= 0.0:
         return (
-            f"the chair is closer than you like to be (h = {h:.2f}, under the assist's level "
-            f"{level:.2f}): it lets the chair on slowly, at most {creep_speed:.2f} m/s toward "
-            "what is near, and never as close as your runs say is unsafe"
+            f"the chair is getting closer than you like to be (h = {h:.2f}, under the assist's "
+            f"level {level:.2f}): it lets the chair on slowly, at most {creep_speed:.2f} m/s "
+            "toward what is near, and never as close as your runs say is unsafe"
         )
     return (
         f"the chair is closer than your runs say is safe (h = {h:.2f}, under the assist's level "

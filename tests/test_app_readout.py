@@ -222,8 +222,8 @@ def test_below_a_margins_assists_level_the_readout_says_the_chair_is_let_on_slow
     text = assist_readout(CREEPING, step([0.72, 0.0], [0.12, 0.0], active=True, h=0.11))
     assert "**correcting**" in text and "done 0.12 m/s, 0.00 rad/s" in text
     assert (
-        "the chair is closer than you like to be (h = 0.11, under the assist's level 0.40): it "
-        "lets the chair on slowly, at most 0.30 m/s toward what is near" in text
+        "the chair is getting closer than you like to be (h = 0.11, under the assist's level "
+        "0.40): it lets the chair on slowly, at most 0.30 m/s toward what is near" in text
     )
     assert "no closer" not in text
     in_red = assist_readout(CREEPING, step([0.72, 0.0], [0.0, 0.3], active=True, h=-0.2))
