@@ -341,6 +341,6 @@ def test_below_a_margins_assists_level_the_chair_creeps_on_and_no_way_out_is_loo
     assert len(below) > 10  # it drove on below the level, toward the wall
     for s in below:
         assert s.result.active and s.way_out is None
-        assert 0.03 < s.done[0] <= f.creep_speed + 1e-6
+        assert 0.03 < s.done[0] <= f.creep_speed + 1e-4  # the rows allow HOLD_SLACK / |c0| more
     state.set_filter(wall_ahead_of_start_1(1.2), "ready")
     assert state.assist_info().creep_speed is None  # a positional model's assist holds

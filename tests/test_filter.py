@@ -977,8 +977,8 @@ def test_below_a_margins_models_level_forward_creeps_through_a_door_narrower_tha
             for (c0, _c1, h), kind in zip(table, kinds, strict=True)
             if kind == CARRIED and 0.0 < h + f._bias < f.level and c0 < 0.0
         ]
-        if below and result.u[1] == 0.0:
-            assert result.u[0] <= config.creep_speed + 1e-6
+        if below and result.u[1] == 0.0:  # each row: c0 v >= -creep |c0| - HOLD_SLACK
+            assert result.u[0] <= config.creep_speed + HOLD_SLACK / max(map(abs, below)) + 1e-12
             crept += result.u[0] > 0.05
     assert crept > 20  # it went on, through the door, at a creep
 
