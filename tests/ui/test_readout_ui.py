@@ -243,6 +243,21 @@ def upload_runs(page: Page, path: Path, world: str, runs: list) -> None:
 CUT_READOUTS = ("Safety assist: correcting · ", "Safety assist: no safe input here · ")
 
 
+def record_readouts(session: Session) -> list[tuple[ExecutedStep | None, str]]:
+    """Every step the tab's readout is drawn for, with the markdown drawn: the real readout,
+    recorded as it is shown."""
+    drawn: list[tuple[ExecutedStep | None, str]] = []
+    drive = session.screen.drive
+    show = drive.show_assist
+
+    def recording_show(step: ExecutedStep | None) -> None:
+        show(step)
+        drawn.append((step, drive.gui_assist_status.content))
+
+    drive.show_assist = recording_show
+    return drawn
+
+
 def assert_names_a_step_it_executed(session: Session, text: str) -> None:
     """``text`` (a readout the browser showed) names a step of the run, one the assist cut: as
     correcting, or, where no input met every row (a chair too fast to brake within a step, say;
@@ -306,15 +321,7 @@ def test_forward_alone_at_papers_obstacle_is_turned_round_it_and_the_readout_say
     page.get_by_role("button", name="Start run").click()
     expect_text(page, re.compile(r"^Recording"))
     sim = session.state.sim
-    drawn: list[tuple[ExecutedStep | None, str]] = []
-    drive = session.screen.drive
-    show = drive.show_assist
-
-    def recording_show(step: ExecutedStep | None) -> None:  # the real readout, recorded
-        show(step)
-        drawn.append((step, drive.gui_assist_status.content))
-
-    drive.show_assist = recording_show
+    drawn = record_readouts(session)
     seen: list[str] = []
 
     def turning_shown() -> bool:
@@ -348,15 +355,7 @@ def test_in_clutters_corridor_the_chair_moves_on_and_not_correcting_is_never_sai
     session = session_of(casl_app, name)
     wait_for_world(session, "cluttered")
     load_examples(page)
-    drawn: list[tuple[ExecutedStep | None, str]] = []
-    drive = session.screen.drive
-    show = drive.show_assist
-
-    def recording_show(step: ExecutedStep | None) -> None:  # the real readout, recorded
-        show(step)
-        drawn.append((step, drive.gui_assist_status.content))
-
-    drive.show_assist = recording_show
+    drawn = record_readouts(session)
     field(page, "Safety assist").check()
     wait_for(lambda: session.state.assist_info().ready, timeout=60, what="the assist's model")
     choose(page, "Start pose", "2")
