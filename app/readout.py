@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 from app.text import md
 from casl.filter import FilterResult, WayOut
-from casl.filter.config import HELD_FORWARD_SHARE
+from casl.filter.config import held_speed
 
 TOLERANCE = 0.005  # [m/s], [rad/s]: the smallest difference the readout's two decimals show
 RECENT_CUT = 0.5  # [s]: a chair still behind the command this soon after a cut is being corrected
@@ -91,13 +91,13 @@ def held(
     steers round an obstacle at speed is no hold, nor is a chair too fast to brake in one step
     (no safe input within its acceleration limits) that the assist slows. With a
     ``creep_speed`` (:attr:`AssistInfo.creep_speed`) the chair let on at a creep below the level
-    is not held either: held is at most the assist's own share of the creep
-    (``casl.filter.config.HELD_FORWARD_SHARE``, the test it turns the chair by)."""
+    is not held either: held is the assist's own test, by which it turns the chair
+    (``casl.filter.config.held_speed``)."""
     if result is None or not result.active:
         return False
     av, aw = asked
     if abs(av) > TOLERANCE and creep_speed:
-        return abs(float(result.u[0])) <= HELD_FORWARD_SHARE * min(abs(av), creep_speed)
+        return abs(float(result.u[0])) <= held_speed(abs(av), creep_speed)
     if abs(av) > TOLERANCE:
         return abs(float(result.u[0])) <= HELD_SHARE * abs(av)
     return abs(aw) > TOLERANCE and abs(float(result.u[1])) <= HELD_SHARE * abs(aw)

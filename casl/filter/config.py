@@ -25,7 +25,17 @@ STRAIGHT_AHEAD = 0.1  # [rad/s]
 # creep_speed [m/s]: below the level of a margins model, how fast the chair may still go on
 # toward a surface (at 0.15 m/s, 2 of 5 episodes of a 0.3 m person were held at doorway's door)
 CREEP_SPEED = 0.3
-CHAIR_BRAKING = CHAIR_ACCEL  # [m/s^2] the simulated chair's acceleration limit bounds its braking
+CHAIR_BRAKING = CHAIR_ACCEL
+
+
+def held_speed(asked: float, creep_speed: float | None = None) -> float:
+    """The forward speed [m/s] at or under which a step holds a chair asked ``asked`` forward:
+    ``HELD_FORWARD_SHARE`` of it, and with a creep below the level (``creep_speed``) of the
+    creep speed, since a chair let on at a creep is moving (``steer_when_held``; the app's
+    readout reads the same)."""
+    return HELD_FORWARD_SHARE * (
+        min(asked, creep_speed) if creep_speed else asked
+    )  # [m/s^2] the simulated chair's acceleration limit bounds its braking
 
 
 class FilterConfig(BaseModel):

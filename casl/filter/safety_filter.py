@@ -32,7 +32,7 @@ from casl.core.margin_model import AnyModel, on_floor
 from casl.core.model import SafetyModel
 from casl.data.world import World
 from casl.filter.compiled import compiled_point_step, compiled_step, has_step
-from casl.filter.config import HELD_FORWARD_SHARE, HOLD_SLACK, STRAIGHT_AHEAD, FilterConfig
+from casl.filter.config import HOLD_SLACK, STRAIGHT_AHEAD, FilterConfig, held_speed
 from casl.filter.points import _PointRows, _state2
 from casl.filter.problem import FilterProblem, FilterResult
 from casl.filter.qp import _solve2, _solve_polygon, _solve_rows
@@ -603,7 +603,7 @@ def _held_straight_ahead(result: FilterResult, creep: float = 0.0) -> bool:
         and result.h >= 0.0
         and v > 0.0
         and abs(omega) <= STRAIGHT_AHEAD
-        and float(result.u[0]) <= HELD_FORWARD_SHARE * (min(v, creep) if creep else v)
+        and float(result.u[0]) <= held_speed(v, creep)
     )
 
 
